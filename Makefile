@@ -1,0 +1,43 @@
+# Two commands on a fresh machine: `make demo` and `make test`. Both do the whole set-up first.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# ROS 2 discovery stays on this host; every test or launcher process picks its own domain id.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: setup demo test test-slow bench lint clean
+
+setup: $(STAMP)
+
+# The ros-jazzy-* wheels only where no ROS 2 is installed (CONTRACT.md: never forced onto ROS).
+$(STAMP): setup.py requirements/ros.txt requirements/dev.txt package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	if [ -f /opt/ros/jazzy/setup.bash ]; then \
+	  echo "ROS 2 Jazzy found in /opt/ros/jazzy: not installing the ros-jazzy-* wheels"; \
+	else \
+	  $(PY) -m pip install -q -r requirements/ros.txt; \
+	fi
+	$(PY) -m pip install -q -r requirements/dev.txt
+	$(PY) -m pip install -q -e .
+	touch $(STAMP)
+
+demo: setup
+	$(PY) -m slip_ukf_ros.demo
+
+test: setup
+	$(PY) -m pytest -q -m "not slow"
+
+test-slow: setup
+	$(PY) -m pytest -q -m slow
+
+bench: setup
+	$(PY) benchmarks/run_all.py
+
+lint: setup
+	$(VENV)/bin/ruff check slip_ukf_ros test benchmarks
+
+clean:
+	rm -rf $(VENV) build install log runs *.egg-info

@@ -1,0 +1,52 @@
+"""ament_python package setup. Dependencies that ROS 2 provides on a ROS machine (rclpy, message
+packages) are NOT listed here: on a machine without ROS they come from requirements/ros.txt."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "slip_ukf_ros"
+NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+COMMANDS = {
+    "slip-ukf-sim": "slip_ukf_ros.sim:main",
+    "slip-ukf-launch": "slip_ukf_ros.launch:main",
+    "slip-ukf-analyze": "slip_ukf_ros.analysis.analyze:main",
+    "slip-ukf-replay": "slip_ukf_ros.bag.replay:main",
+    "slip-ukf-reestimate": "slip_ukf_ros.analysis.reestimate:main",
+    "slip-ukf-sweep": "slip_ukf_ros.sweep:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "benchmarks"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/params", glob("params/*.yaml")),
+        (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "pyyaml>=6",
+        "pybullet>=3.2.5",
+        "pin>=2.7",
+        "rosbags>=0.10.11",
+        "mcap>=1.1",
+        "mcap-ros2-support>=0.5",
+        "matplotlib>=3.7",
+        "tqdm>=4.60",
+    ],
+    extras_require={"test": ["pytest", "pytest-timeout", "filterpy"]},
+    zip_safe=True,
+    maintainer="slip_ukf_ros developers",
+    maintainer_email="slip-ukf-ros@example.org",
+    description="UKF wheel-slip estimation and backstepping control for a differential-drive robot (ROS 2 Jazzy)",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [f"{name} = {PACKAGE}.nodes.{name}:main" for name in NODES]
+        + [f"{cmd} = {target}" for cmd, target in COMMANDS.items()],
+    },
+)

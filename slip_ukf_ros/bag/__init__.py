@@ -1,0 +1,1 @@
+"""MCAP recording and reading (rosbag2 layout)."""

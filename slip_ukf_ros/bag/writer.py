@@ -1,0 +1,286 @@
+"""Write MCAP recordings: a rosbag2 directory (:class:`BagWriter`) or one bare file
+(:class:`McapFileWriter`), with the same interface and the same on-disk conventions.
+
+Both files have the MCAP header profile ``ros2``, one schema per message type with encoding
+``ros2msg`` holding the full message definition (the type and every nested type, as
+``typestore.generate_msgdef(..., ros_version=2)`` / ``ros2 bag record`` write it), channels with
+message encoding ``cdr`` and the ``offered_qos_profiles`` channel metadata. So rosbags'
+``AnyReader``, the ``mcap`` reader with ``mcap_ros2.decoder.DecoderFactory`` and ``ros2 bag`` all
+read them.
+
+- :class:`BagWriter` wraps ``rosbags.rosbag2.Writer(path, version=9, storage_plugin=MCAP)``: a real
+  rosbag2 directory ``path/`` with ``metadata.yaml`` and ``path/<name>.mcap`` (the launcher's
+  ``DIR/bag/``). rosbags writes the index, statistics and metadata.yaml only on close.
+- :class:`McapFileWriter` writes one bare, indexed ``.mcap`` file (the simulator's
+  ``DIR/run.mcap``) with the ``mcap`` library's writer, because rosbags' writer can only make a
+  directory. rosbags' ``AnyReader([Path('run.mcap')])`` opens a bare ``.mcap`` file (its rosbag2
+  ``Reader`` dispatches on the ``.mcap`` suffix), so one reader serves both.
+
+``write(topic, t_ns, msg)`` takes a rosbags typestore message (serialised with
+``typestore.serialize_cdr``), raw CDR ``bytes``/``memoryview`` (what rclpy ``raw=True``
+subscriptions deliver) or an rclpy message (serialised with ``rclpy.serialization``; rclpy is
+imported only then). A topic of :data:`slip_ukf_ros.msgs.TOPICS` is added on its first write.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..msgs import TOPICS, rosbags_resolver
+
+RAW_TYPES = (bytes, bytearray, memoryview)
+
+
+def qos(depth: int = 10, reliable: bool = True, transient_local: bool = False) -> Any:
+    """A rosbags ``Qos`` for ``add_topic(..., qos_profiles=[qos(...)])``."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    inf = QosTime(9223372036, 854775807)  # RMW_DURATION_INFINITE since Galactic
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+        QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+        inf,
+        inf,
+        QosLiveliness.AUTOMATIC,
+        inf,
+        False,
+    )
+
+
+#: QoS offered on the latched topics (a late subscriber of a replay still gets the path)
+DEFAULT_QOS: dict[str, Any] = {'/reference_path': lambda: [qos(depth=1, transient_local=True)]}
+
+
+def _qos_list(qos_profiles: str | Sequence[Any] | None) -> list[Any]:
+    if not qos_profiles:
+        return []
+    if isinstance(qos_profiles, str):  # rosbag2 metadata.yaml form
+        from rosbags.rosbag2.metadata import parse_qos
+
+        return parse_qos(qos_profiles)
+    return list(qos_profiles)
+
+
+def _qos_yaml(qos_list: list[Any]) -> str:
+    """offered_qos_profiles as rosbags' Writer puts it into the MCAP channel metadata (v9)."""
+    from io import StringIO
+
+    from rosbags.rosbag2.metadata import dump_qos_v9
+    from ruamel.yaml import YAML
+
+    if not qos_list:
+        return ''
+    stream = StringIO()
+    yaml = YAML(typ='safe')
+    yaml.default_flow_style = False
+    yaml.dump(dump_qos_v9(qos_list), stream)
+    return stream.getvalue().strip()
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
+
+
+class _Base:
+    """Topic table, serialisation and counting shared by both writers."""
+
+    def __init__(self, path: str | Path, overwrite: bool = False):
+        self.path = Path(path)
+        if self.path.exists():
+            if not overwrite:
+                raise FileExistsError(f'{self.path} exists already (pass overwrite=True)')
+            _remove(self.path)
+        self.typestore = rosbags_resolver().typestore
+        self._types: dict[str, str] = {}
+        self._counts: dict[str, int] = {}
+        self._open = False
+
+    # --- subclass hooks
+    def _open_storage(self) -> None:
+        raise NotImplementedError
+
+    def _add(self, name: str, typename: str, qos_list: list[Any]) -> None:
+        raise NotImplementedError
+
+    def _write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:
+        raise NotImplementedError
+
+    def _close_storage(self) -> None:
+        raise NotImplementedError
+
+    # --- public interface
+    def open(self) -> None:
+        if self._open:
+            raise RuntimeError(f'{self.path} is already open')
+        self._open_storage()
+        self._open = True
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self._close_storage()
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.close()  # a partial recording is still worth keeping, even after an error
+        return False
+
+    def add_topic(
+        self, name: str, typename: str | None = None, qos_profiles: str | Sequence[Any] = ''
+    ) -> None:
+        """Register ``name`` (type from :data:`TOPICS` when omitted); QoS as a rosbags ``Qos``
+        list or the rosbag2 YAML string (default: transient local for /reference_path)."""
+        if not self._open:
+            raise RuntimeError(f'{self.path} is not open')
+        typename = typename or TOPICS.get(name)
+        if typename is None:
+            raise KeyError(f'no type known for topic {name!r}: pass typename')
+        if name in self._types:
+            if self._types[name] != typename:
+                raise ValueError(f'{name} already added as {self._types[name]}, not {typename}')
+            return
+        qos_list = _qos_list(qos_profiles)
+        if not qos_list and name in DEFAULT_QOS:
+            qos_list = DEFAULT_QOS[name]()
+        self._add(name, typename, qos_list)
+        self._types[name] = typename
+        self._counts[name] = 0
+
+    def serialize(self, topic: str, msg: Any) -> bytes | memoryview:
+        """CDR bytes of ``msg`` (raw bytes are passed through)."""
+        if isinstance(msg, RAW_TYPES):
+            return msg
+        typename = self._types[topic]
+        if hasattr(type(msg), '__msgtype__'):  # rosbags typestore dataclass
+            if msg.__msgtype__ != typename:
+                raise TypeError(f'{topic} is {typename}, got {msg.__msgtype__}')
+            return self.typestore.serialize_cdr(msg, typename)
+        from rclpy.serialization import serialize_message  # an rclpy message object
+
+        return serialize_message(msg)
+
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        """Write one message logged at ``t_ns`` (int nanoseconds)."""
+        if topic not in self._types:
+            self.add_topic(topic)
+        self._write(topic, int(t_ns), self.serialize(topic, msg))
+        self._counts[topic] += 1
+
+    def message_counts(self) -> dict[str, int]:
+        """{topic: messages written}, topics with no message included."""
+        return dict(self._counts)
+
+    def topics(self) -> dict[str, str]:
+        return dict(self._types)
+
+
+class BagWriter(_Base):
+    """rosbag2 directory (metadata.yaml + ``<name>.mcap``) written by rosbags' Writer."""
+
+    def __init__(self, path: str | Path, overwrite: bool = False):
+        super().__init__(path, overwrite)
+        self._writer: Any = None
+        self._conns: dict[str, Any] = {}
+
+    @property
+    def mcap_path(self) -> Path:
+        return self.path / f'{self.path.name}.mcap'
+
+    def _open_storage(self) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+
+    def _add(self, name: str, typename: str, qos_list: list[Any]) -> None:
+        self._conns[name] = self._writer.add_connection(
+            name, typename, typestore=self.typestore, offered_qos_profiles=qos_list
+        )
+
+    def _write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:
+        self._writer.write(self._conns[topic], t_ns, data)
+
+    def _close_storage(self) -> None:
+        self._writer.close()
+
+
+class McapFileWriter(_Base):
+    """One bare indexed ``.mcap`` file (profile ros2, ros2msg schemas, cdr) via the mcap library.
+
+    ``chunk_size`` bounds what a killed writer loses (the reader recovers every complete chunk);
+    ``compression`` is 'zstd' (default: about 4x smaller here, reads as fast), 'lz4' or ''.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        overwrite: bool = False,
+        chunk_size: int = 512 * 1024,
+        compression: str = 'zstd',
+    ):
+        super().__init__(path, overwrite)
+        self.chunk_size = chunk_size
+        self.compression = compression
+        self._file: Any = None
+        self._writer: Any = None
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+
+    @property
+    def mcap_path(self) -> Path:
+        return self.path
+
+    def _open_storage(self) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        from .. import __version__
+
+        comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = self.path.open('xb')
+        self._writer = Writer(self._file, chunk_size=self.chunk_size,
+                              compression=comp[self.compression])
+        self._writer.start(profile='ros2', library=f'slip_ukf_ros-{__version__}')
+
+    def _add(self, name: str, typename: str, qos_list: list[Any]) -> None:
+        if typename not in self._schemas:
+            msgdef, _ = self.typestore.generate_msgdef(typename, ros_version=2)
+            self._schemas[typename] = self._writer.register_schema(
+                name=typename, encoding='ros2msg', data=msgdef.encode()
+            )
+        self._channels[name] = self._writer.register_channel(
+            topic=name,
+            message_encoding='cdr',
+            schema_id=self._schemas[typename],
+            metadata={'offered_qos_profiles': _qos_yaml(qos_list)},
+        )
+
+    def _write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:
+        self._writer.add_message(
+            channel_id=self._channels[topic], log_time=t_ns, data=bytes(data),
+            publish_time=t_ns, sequence=self._counts[topic],
+        )
+
+    def _close_storage(self) -> None:
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()

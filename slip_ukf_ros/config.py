@@ -1,0 +1,353 @@
+"""Experiment parameters: one schema, read from ROS 2 parameter files, validated before any run.
+
+A parameter file has the ROS 2 layout::
+
+    /**:
+      ros__parameters: {dt: 0.01, duration: 100.0, seed: 1}
+    plant:
+      ros__parameters: {backend: ode}
+
+``load_config`` merges the shared ``/**`` section into each node's section, applies
+``--set NODE.PARAM=VALUE`` overrides and checks every value against :data:`SCHEMA` (type, range,
+choices, cross-parameter consistency). Any problem raises :class:`ConfigError` with a one-line
+message naming the file, the parameter and what is allowed.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+SHARED = "/**"
+INF = float("inf")
+
+
+class ConfigError(ValueError):
+    """A user mistake in a parameter file or override; the message is one line."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: kind is 'float', 'int', 'bool', 'str', 'floats' (list of float), 'ints'."""
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float = -INF
+    hi: float = INF
+    choices: tuple[str, ...] = ()
+    length: int | None = None  # exact list length for list kinds
+    open_lo: bool = False  # lo excluded
+    open_hi: bool = False  # hi excluded
+
+
+def _f(default: float, doc: str, lo: float = -INF, hi: float = INF, **kw: Any) -> Spec:
+    return Spec("float", default, doc, lo, hi, **kw)
+
+
+def _pos(default: float, doc: str, hi: float = INF) -> Spec:
+    return Spec("float", default, doc, 0.0, hi, open_lo=True)
+
+
+SHARED_SCHEMA: dict[str, Spec] = {
+    "dt": _pos(0.01, "control and estimation period, s", hi=1.0),
+    "duration": _pos(100.0, "run length, s"),
+    "seed": Spec("int", 1, "random seed (plant noise and filter initialisation)", 0, 2**31 - 1),
+    "wheel_radius": _pos(0.0985, "wheel radius r, m"),
+    "wheel_separation": _pos(0.2022, "wheel separation b (full track), m"),
+    "mass": _pos(62.53, "total mass m, kg"),
+    "yaw_inertia": _pos(2.06, "yaw inertia I about the base centre, kg m^2"),
+    "urdf": Spec("str", "", "URDF to take mass and yaw inertia from (empty: use mass/yaw_inertia)"),
+    "use_sim_time": Spec("bool", True, "ROS: follow /clock (lock-step)"),
+}
+
+NODE_SCHEMA: dict[str, dict[str, Spec]] = {
+    "plant": {
+        "backend": Spec("str", "ode", "plant backend", choices=("ode", "pybullet")),
+        "initial_pose": Spec("floats", [1.0, 1.0, math.pi / 4], "true initial pose (x, y, θ), m, rad", length=3),
+        "slip_left.times": Spec("floats", [0.0], "prescribed left slip: breakpoint times, s (ode)", 0.0),
+        "slip_left.values": Spec("floats", [0.0], "prescribed left slip: values in [0, 1) (ode)", 0.0, 1.0, open_hi=True),
+        "slip_right.times": Spec("floats", [0.0], "prescribed right slip: breakpoint times, s (ode)", 0.0),
+        "slip_right.values": Spec("floats", [0.0], "prescribed right slip: values in [0, 1) (ode)", 0.0, 1.0, open_hi=True),
+        "measurement_noise_std": Spec(
+            "floats", [math.sqrt(1e-5)] * 5, "std of (x, y, θ, ω_L, ω_R) noise (m, m, rad, rad/s, rad/s)", 0.0, length=5
+        ),
+        "lateral_friction": _f(1.0, "wheel-ground lateral (longitudinal) friction, pybullet", 0.0),
+        "spinning_friction": _f(0.0, "wheel-ground spinning friction, pybullet", 0.0),
+        "rolling_friction": _f(0.0, "wheel-ground rolling friction, pybullet", 0.0),
+        "anisotropic_friction": Spec("floats", [1.0, 1.0, 1.0], "pybullet anisotropic friction scales", 0.0, length=3),
+        "mu": _f(-1.0, "Gazebo μ: if ≥ 0 overrides lateral_friction", -1.0),
+        "mu2": _f(-1.0, "Gazebo μ2: if ≥ 0 overrides spinning_friction (see README)", -1.0),
+        "physics_rate": _pos(1000.0, "physics sub-step rate, Hz (pybullet); a multiple of 1/dt"),
+        "effort_limit": _pos(6.0, "wheel axle torque limit applied by the plant, N m"),
+        "torso_height.times": Spec("floats", [0.0], "torso lift profile: times, s (pybullet)", 0.0),
+        "torso_height.values": Spec("floats", [0.0], "torso lift profile: heights, m (pybullet)", 0.0, 0.35),
+        "gui": Spec("bool", False, "open the PyBullet GUI"),
+        "clock_mode": Spec("str", "lockstep", "ROS: lockstep or freerun", choices=("lockstep", "freerun")),
+        "real_time_factor": _pos(1.0, "ROS free-run: simulated seconds per wall second"),
+        "step_timeout": _pos(2.0, "ROS lock-step: wall seconds to wait for torques before counting a miss"),
+    },
+    "estimator": {
+        "alpha": _f(0.001, "UKF sigma-point spread α", 0.0, 1.0, open_lo=True),
+        "beta": _f(2.0, "UKF prior-knowledge parameter β", 0.0),
+        "kappa": _f(0.0, "UKF secondary scaling κ (the report's γ)", -6.0),
+        "q_diag": Spec("floats", [1e-5] * 7, "process noise Q diagonal (7 states)", 0.0, length=7),
+        "r_diag": Spec("floats", [1e-5] * 5, "measurement noise R diagonal (5 outputs)", 0.0, length=5, open_lo=True),
+        "p0_diag": Spec("floats", [1.0] * 7, "initial covariance P0 diagonal", 0.0, length=7, open_lo=True),
+        "x0": Spec("floats", [1.0, 1.0, math.pi / 4, 0.0, 0.0, 0.0, 0.0], "initial state mean", length=7),
+        "x0_noise_std": Spec("floats", [0.01] * 7, "std of the random offset added to x0", 0.0, length=7),
+        "slip_bounds": Spec("floats", [0.0, 0.95], "slip estimates kept inside [lo, hi]", -1.0, 0.999, length=2),
+    },
+    "controller": {
+        "k1": _pos(1.0, "kinematic gain on e1"),
+        "k2": _pos(15.0, "kinematic gain on e2 (report law)"),
+        "k3": _pos(1.0, "kinematic gain on e3"),
+        "k4": _pos(10.0, "wheel-speed gain, left"),
+        "k5": _pos(10.0, "wheel-speed gain, right"),
+        "law": Spec("str", "report", "kinematic law", choices=("report", "linearized", "nonlinear")),
+        "zeta": _f(0.7, "damping ζ of the linearized/nonlinear laws", 0.0, 1.0, open_lo=True, open_hi=True),
+        "a": _pos(1.0, "natural frequency a of the linearized/nonlinear laws, rad/s"),
+        "slip_compensation": Spec("str", "estimate", "slip used by the controller", choices=("estimate", "none", "truth")),
+        "feedback": Spec("str", "estimate", "state the controller acts on", choices=("estimate", "measurement")),
+        "slip_clamp": _f(0.9, "slip estimates clamped to at most this before 1/(1−i)", 0.0, 0.99),
+        "torque_limit": _pos(1e6, "controller saturation of the axle torque, N m"),
+        "xi_d_filter_tau": _f(0.05, "time constant of the filtered derivative of ξ_d, s (0: backward difference)", 0.0),
+        "estimate_timeout": _pos(0.5, "ROS: seconds without an estimate before zero torque"),
+    },
+    "trajectory": {
+        "shape": Spec("str", "circle", "reference shape", choices=("line", "circle", "figure8", "waypoints")),
+        "v": _f(0.3, "cruise forward speed v_r, m/s", -5.0, 5.0),
+        "omega": _f(0.1, "cruise yaw rate ω_r, rad/s", -5.0, 5.0),
+        "ramp": Spec("str", "bezier2", "start-up ramp", choices=("none", "bezier2", "bezier3")),
+        "ramp_time": _pos(5.0, "start-up ramp duration, s"),
+        "period": _pos(60.0, "figure8: period of one figure, s"),
+        "waypoints": Spec("floats", [0.0, 0.0, 2.0, 0.0, 2.0, 2.0], "waypoints as x0, y0, x1, y1, ... (m)"),
+        "initial_pose": Spec("floats", [1.0, 1.0, math.pi / 4], "reference start pose (x, y, θ)", length=3),
+    },
+    "recorder": {
+        "out": Spec("str", "", "rosbag2 directory to write (must not exist)"),
+        "topics": Spec("floats", [], "unused placeholder; the recorder records every topic"),
+    },
+}
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads YAML 1.2 floats such as ``1e-5`` and ``1.0e6`` as numbers, as ROS 2 does."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+$|^[-+]?\d+\.\d*$|^[-+]?\.\d+$|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"),
+    list("-+0123456789."),
+)
+
+
+def yaml_load(text: str):
+    """Parse YAML text with ROS 2's number rules."""
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+
+
+def schema_for(node: str) -> dict[str, Spec]:
+    """All parameters a node accepts: the shared ones and its own."""
+    return {**SHARED_SCHEMA, **NODE_SCHEMA.get(node, {})}
+
+
+def _nearest(name: str, known: list[str]) -> str:
+    match = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+    return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+def _range_text(spec: Spec) -> str:
+    if spec.choices:
+        return "one of " + ", ".join(spec.choices)
+    lo = "(" if spec.open_lo else "["
+    hi = ")" if spec.open_hi else "]"
+    what = {"float": "a number", "int": "an integer", "floats": "numbers", "ints": "integers"}.get(spec.kind, spec.kind)
+    if spec.lo == -INF and spec.hi == INF:
+        return what
+    return f"{what} in {lo}{spec.lo:g}, {spec.hi:g}{hi}"
+
+
+def _check_scalar(where: str, spec: Spec, value: Any) -> float | int:
+    kind = "int" if spec.kind in ("int", "ints") else "float"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where}: expected {_range_text(spec)}, got {value!r}")
+    if kind == "int" and not float(value).is_integer():
+        raise ConfigError(f"{where}: expected an integer, got {value!r}")
+    x = float(value)
+    bad = (
+        not math.isfinite(x) and not (x == INF and spec.hi == INF)
+        or x < spec.lo
+        or x > spec.hi
+        or (spec.open_lo and x == spec.lo)
+        or (spec.open_hi and x == spec.hi)
+    )
+    if bad:
+        raise ConfigError(f"{where}: {value!r} is out of range, allowed {_range_text(spec)}")
+    return int(value) if kind == "int" else x
+
+
+def check_value(where: str, spec: Spec, value: Any) -> Any:
+    """Validate and normalise one value against its spec; raise ConfigError naming ``where``."""
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if spec.kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(f"{where}: {value!r} is not allowed, expected {_range_text(spec)}")
+        return value
+    if spec.kind in ("floats", "ints"):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list of {_range_text(spec)}, got {value!r}")
+        if spec.length is not None and len(value) != spec.length:
+            raise ConfigError(f"{where}: expected {spec.length} values, got {len(value)}")
+        return [_check_scalar(f"{where}[{k}]", spec, v) for k, v in enumerate(value)]
+    return _check_scalar(where, spec, value)
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Split ``NODE.PARAM=VALUE`` (or ``PARAM=VALUE`` for shared) into (node, param, value)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected NODE.PARAM=VALUE or PARAM=VALUE")
+    key, raw = text.split("=", 1)
+    try:
+        value = yaml_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {text!r}: value is not valid YAML ({exc.problem})") from None
+    head, _, rest = key.partition(".")
+    if rest and head in NODES:
+        return head, rest, value
+    if rest and head == SHARED:
+        return SHARED, rest, value
+    return SHARED, key, value
+
+
+def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Read a ROS 2 parameter file into ``{section: {param: value}}`` with nested keys dotted."""
+    path = Path(path)
+    try:
+        data = yaml_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such parameter file") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" at line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of node sections, got {type(data).__name__}")
+    sections: dict[str, dict[str, Any]] = {}
+    for section, body in data.items():
+        if section not in NODES and section != SHARED:
+            raise ConfigError(
+                f"{path}: unknown section '{section}'{_nearest(str(section), [*NODES, SHARED])}, "
+                f"allowed {', '.join([SHARED, *NODES])}"
+            )
+        if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(body["ros__parameters"], dict):
+            raise ConfigError(f"{path}: section '{section}' must contain only a 'ros__parameters' mapping")
+        sections[section] = _flatten(body["ros__parameters"])
+    return sections
+
+
+def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+@dataclass
+class Config:
+    """Validated parameters: ``shared`` and one dict per node (shared values merged in)."""
+
+    shared: dict[str, Any]
+    nodes: dict[str, dict[str, Any]]
+    source: str = ""
+
+    def node(self, name: str) -> dict[str, Any]:
+        return self.nodes[name]
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        """Every parameter actually used, by section (for metrics.json)."""
+        out = {SHARED: dict(self.shared)}
+        for name, values in self.nodes.items():
+            out[name] = {k: v for k, v in values.items() if k not in self.shared}
+        return out
+
+    def to_param_file(self) -> dict[str, Any]:
+        """The same parameters as a ROS 2 parameter-file mapping (nested keys kept dotted)."""
+        return {sec: {"ros__parameters": vals} for sec, vals in self.as_dict().items()}
+
+
+def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read, override and validate an experiment; raise ConfigError on the first problem."""
+    where = str(path) if path is not None else "<defaults>"
+    sections = read_param_file(path) if path is not None else {}
+    for text in overrides:
+        node, name, value = parse_override(text)
+        sections.setdefault(node, {})[name] = value
+    shared = {k: s.default for k, s in SHARED_SCHEMA.items()}
+    for name, value in sections.get(SHARED, {}).items():
+        spec = SHARED_SCHEMA.get(name)
+        if spec is None:
+            owners = [n for n in NODE_SCHEMA if name in NODE_SCHEMA[n]]
+            hint = f" (it belongs to section '{owners[0]}')" if owners else _nearest(name, list(SHARED_SCHEMA))
+            raise ConfigError(f"{where}: unknown shared parameter '{name}'{hint}")
+        shared[name] = check_value(f"{where}: /**.{name}", spec, value)
+    nodes: dict[str, dict[str, Any]] = {}
+    for node in NODES:
+        own = NODE_SCHEMA[node]
+        values = {**shared, **{k: s.default for k, s in own.items()}}
+        for name, value in sections.get(node, {}).items():
+            spec = own.get(name) or SHARED_SCHEMA.get(name)
+            if spec is None:
+                raise ConfigError(f"{where}: unknown parameter '{node}.{name}'{_nearest(name, list(own) + list(SHARED_SCHEMA))}")
+            values[name] = check_value(f"{where}: {node}.{name}", spec, value)
+        nodes[node] = values
+    config = Config(shared=shared, nodes=nodes, source=where)
+    check_consistency(config)
+    return config
+
+
+def _check_profile(where: str, times: list[float], values: list[float]) -> None:
+    if len(times) != len(values) or not times:
+        raise ConfigError(f"{where}: times and values must be non-empty and of equal length, got {len(times)} and {len(values)}")
+    if any(b < a for a, b in zip(times, times[1:])):
+        raise ConfigError(f"{where}.times: must not decrease, got {times}")
+
+
+def check_consistency(config: Config) -> None:
+    """Checks that involve several parameters (physics rate a multiple of the control rate, ...)."""
+    plant = config.node("plant")
+    src = config.source
+    for side in ("slip_left", "slip_right", "torso_height"):
+        _check_profile(f"{src}: plant.{side}", plant[f"{side}.times"], plant[f"{side}.values"])
+    dt = config.shared["dt"]
+    if config.shared["duration"] < dt:
+        raise ConfigError(f"{src}: duration {config.shared['duration']} must be at least one step dt = {dt}")
+    sub = plant["physics_rate"] * dt
+    if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+        raise ConfigError(
+            f"{src}: plant.physics_rate {plant['physics_rate']:g} Hz must be an integer multiple of the control rate 1/dt = {1 / dt:g} Hz"
+        )
+    lo, hi = config.node("estimator")["slip_bounds"]
+    if lo >= hi:
+        raise ConfigError(f"{src}: estimator.slip_bounds must have lo < hi, got [{lo}, {hi}]")
+    waypoints = config.node("trajectory")["waypoints"]
+    if config.node("trajectory")["shape"] == "waypoints" and (len(waypoints) < 4 or len(waypoints) % 2):
+        raise ConfigError(f"{src}: trajectory.waypoints must hold at least two (x, y) pairs, got {len(waypoints)} numbers")

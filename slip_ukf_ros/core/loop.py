@@ -1,0 +1,156 @@
+"""One closed-loop step (measurement → UKF → controller → torque) and the in-process runner.
+
+Timing of step k (period δt, DESIGN.md "Data flow"): the plant reports ``y_k`` at ``t_k``; the
+filter predicts with the torque applied over ``[t_{k−1}, t_k]`` (no prediction at k = 0) and
+updates with ``y_k``; the controller computes ``τ_k`` from the estimate and the reference at
+``t_k``; the plant applies ``τ_k`` over ``[t_k, t_{k+1}]``. The ROS nodes run the same
+:class:`EstimatorStep` and :class:`ControllerStep`, so both give identical numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
+from slip_ukf_ros.core.model import RobotParams, model_force
+from slip_ukf_ros.core.trajectory import Reference
+from slip_ukf_ros.core.ukf import SlipUKF
+
+COMPENSATIONS = ("estimate", "none", "truth")
+FEEDBACKS = ("estimate", "measurement")
+
+
+class SampleLike(Protocol):
+    t: float
+    measurement: np.ndarray
+    pose: np.ndarray
+    wheel_speed: np.ndarray
+    twist: np.ndarray
+    slip: np.ndarray
+    slip_valid: np.ndarray
+    model: RobotParams
+
+
+class PlantLike(Protocol):
+    dt: float
+
+    def reset(self) -> Any: ...
+    def step(self, axle_torque: np.ndarray) -> Any: ...
+
+
+@dataclass
+class EstimatorStep:
+    """The estimator's work at one step: predict with the last torque, update with ``y_k``."""
+
+    ukf: SlipUKF
+    dt: float
+    started: bool = False
+    step_times: list[float] = field(default_factory=list)
+
+    def __call__(self, y: np.ndarray, axle_prev: np.ndarray, params: RobotParams) -> float:
+        """Process measurement ``y`` given the axle torque (N·m) applied since the last one; return NIS."""
+        tic = time.perf_counter()
+        self.ukf.params = params
+        if self.started:
+            self.ukf.predict(model_force(params, axle_prev), self.dt)
+        self.started = True
+        nis = self.ukf.update(y)
+        self.step_times.append(time.perf_counter() - tic)
+        return nis
+
+
+@dataclass
+class ControllerStep:
+    """The controller's work at one step: choose the state and slip it acts on, compute τ_k."""
+
+    controller: BacksteppingController
+    reference: Reference
+    compensation: str = "estimate"
+    feedback: str = "estimate"
+
+    def __call__(
+        self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams
+    ) -> ControlOutput:
+        q_r, v_r, w_r = self.reference.at(t)
+        state = x_hat if self.feedback == "estimate" else y
+        if self.compensation == "estimate":
+            slip = x_hat[5:7]
+        elif self.compensation == "truth":
+            slip = np.zeros(2) if slip_true is None else slip_true
+        else:
+            slip = np.zeros(2)
+        return self.controller.compute(params, state[:3], state[3:5], slip, q_r, v_r, w_r)
+
+
+@dataclass
+class RunLog:
+    """Time series of an in-process run, one row per step k = 0 … K (K plant steps)."""
+
+    t: np.ndarray
+    measurement: np.ndarray
+    x_hat: np.ndarray
+    P: np.ndarray
+    nis: np.ndarray
+    reference: np.ndarray  # (x_r, y_r, θ_r, v_r, ω_r)
+    error: np.ndarray
+    axle: np.ndarray
+    pose: np.ndarray
+    twist: np.ndarray
+    wheel_speed: np.ndarray
+    slip: np.ndarray
+    slip_valid: np.ndarray
+    slip_velocity: np.ndarray
+    mass: np.ndarray
+    yaw_inertia: np.ndarray
+    repairs: int = 0
+    saturated_steps: int = 0
+    ukf_step_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wall_s: float = 0.0
+
+    @classmethod
+    def allocate(cls, rows: int) -> RunLog:
+        z = np.zeros
+        return cls(
+            t=z(rows), measurement=z((rows, 5)), x_hat=z((rows, 7)), P=z((rows, 7, 7)), nis=z(rows),
+            reference=z((rows, 5)), error=z((rows, 3)), axle=z((rows, 2)), pose=z((rows, 3)),
+            twist=z((rows, 2)), wheel_speed=z((rows, 2)), slip=z((rows, 2)),
+            slip_valid=np.zeros((rows, 2), dtype=bool), slip_velocity=z((rows, 2)), mass=z(rows), yaw_inertia=z(rows),
+        )
+
+
+def run_closed_loop(
+    plant: PlantLike, estimator: EstimatorStep, control: ControllerStep, steps: int
+) -> RunLog:
+    """Run ``steps`` plant steps in one process; log every step k = 0 … steps."""
+    log = RunLog.allocate(steps + 1)
+    tic = time.perf_counter()
+    sample = plant.reset()
+    axle = np.zeros(2)
+    for k in range(steps + 1):
+        nis = estimator(sample.measurement, axle, sample.model)
+        ukf = estimator.ukf
+        out = control(sample.t, ukf.x, sample.measurement, np.where(sample.slip_valid, sample.slip, 0.0), sample.model)
+        axle = out.axle
+        q_r, v_r, w_r = control.reference.at(sample.t)
+        log.t[k] = sample.t
+        log.measurement[k] = sample.measurement
+        log.x_hat[k] = ukf.x
+        log.P[k] = ukf.P
+        log.nis[k] = nis
+        log.reference[k, :3], log.reference[k, 3], log.reference[k, 4] = q_r, v_r, w_r
+        log.error[k] = out.e
+        log.axle[k] = axle
+        log.pose[k], log.twist[k], log.wheel_speed[k] = sample.pose, sample.twist, sample.wheel_speed
+        log.slip[k], log.slip_valid[k], log.slip_velocity[k] = sample.slip, sample.slip_valid, sample.slip_velocity
+        log.mass[k], log.yaw_inertia[k] = sample.model.m, sample.model.I
+        log.saturated_steps += out.saturated
+        if k < steps:
+            sample = plant.step(axle)
+    log.wall_s = time.perf_counter() - tic
+    log.repairs = estimator.ukf.repairs
+    log.ukf_step_s = np.asarray(estimator.step_times)
+    return log

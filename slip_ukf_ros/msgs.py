@@ -1,0 +1,445 @@
+"""Topic table and message conventions: the one source of truth for what goes on the wire.
+
+Every builder takes a *resolver* ``T`` first (a callable ``'nav_msgs/msg/Odometry' -> class``) and
+constructs messages with keyword arguments for all fields, so the same code makes rosbags
+typestore dataclasses (:func:`rosbags_resolver`, used by the in-process simulator and offline
+tools) and rclpy message objects (:func:`rclpy_resolver`, used by the nodes). Readers use
+attribute access only and work on both kinds, and on messages deserialised from a bag.
+
+Conventions (units SI, angles in radians, frames after REP-103/REP-105):
+
+``/odom`` (nav_msgs/Odometry, plant, measured)
+    pose = noisy measured (x, y, θ); twist = 0 (not measured, covariance 0: ignore it);
+    pose covariance = measurement noise variances of x, y, yaw at 6x6 indices (0,0), (1,1), (5,5).
+``/joint_states`` (sensor_msgs/JointState, plant, measured)
+    name = ``['wheel_left_joint', 'wheel_right_joint']`` (+ ``'torso_lift_joint'`` when present);
+    velocity = measured wheel speeds ω_L, ω_R in rad/s; position = ``[]`` (or, only when the torso
+    joint is present, position = ``[nan, nan, z_torso]``: JointState needs one position per name,
+    and the wheel entries are not measured); effort = ``[]``.
+``/wheel_left/torque``, ``/wheel_right/torque`` (geometry_msgs/WrenchStamped, controller)
+    frame_id ``wheel_left_link`` / ``wheel_right_link``; torque.y = axle torque in N·m; every
+    other field 0.
+``/reference`` (nav_msgs/Odometry, trajectory)
+    pose = reference pose q_r; twist.linear.x = v_r; twist.angular.z = ω_r; covariances 0.
+``/reference_path`` (nav_msgs/Path, trajectory, transient local): the whole reference path.
+``/slip_ukf/odom`` (nav_msgs/Odometry, estimator)
+    pose = estimated (x, y, θ); pose covariance = the (x, y, θ) block of P at indices x=0, y=1,
+    yaw=5, the unobserved z/roll/pitch variances = :data:`UNOBSERVED_VARIANCE`; twist.linear.x =
+    v̂, twist.angular.z = ω̂ (computed by the caller), twist covariance from the caller (same
+    mapping, vx=0, wz=5, other diagonal entries :data:`UNOBSERVED_VARIANCE`).
+``/slip_ukf/slip`` (sensor_msgs/JointState, estimator)
+    name = the two wheel joints; **position = slip ratio estimates [i_L, i_R]**; **velocity =
+    their variances [σ²_L, σ²_R]** (diagonal of P); effort = ``[]``.
+``/slip_ukf/joint_states`` (sensor_msgs/JointState, estimator)
+    name = the two wheel joints; velocity = estimated wheel speeds [ω̂_L, ω̂_R]; position and
+    effort ``[]``. With ``/slip_ukf/odom`` and ``/slip_ukf/slip`` the whole 7-state estimate
+    (x, y, θ, ω_L, ω_R, i_L, i_R) is on the wire.
+``/slip_ukf/covariance`` (std_msgs/Float64MultiArray, estimator)
+    the full 7x7 P row-major; layout dims ``row`` (size 7, stride 49) and ``col`` (7, 7).
+``/ground_truth/odom`` (nav_msgs/Odometry, plant): true pose, true body twist v, ω; cov 0.
+``/ground_truth/slip`` (sensor_msgs/JointState, plant)
+    name lists ONLY the wheels whose true slip ratio is defined (the mask is carried by the
+    name list, never by NaN); position = their true slip ratios; velocity = effort = ``[]``.
+``/ground_truth/joint_states`` (sensor_msgs/JointState, plant)
+    name = the two wheel joints; velocity = true wheel speeds rad/s; **effort = slip velocity of
+    each wheel in m/s** (r·ω − v_wheel, not a torque); position = ``[]``.
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray, every node): one DiagnosticStatus per
+    message, hardware_id ``slip_ukf_ros``, values as KeyValue strings (floats with ``repr``).
+``/clock`` (rosgraph_msgs/Clock, plant).
+
+Header stamps are the step time t_k (sim time); the bag's log time is the same instant.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+Resolver = Callable[[str], Any]
+
+TOPICS: dict[str, str] = {
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/odom': 'nav_msgs/msg/Odometry',
+    '/joint_states': 'sensor_msgs/msg/JointState',
+    '/wheel_left/torque': 'geometry_msgs/msg/WrenchStamped',
+    '/wheel_right/torque': 'geometry_msgs/msg/WrenchStamped',
+    '/reference': 'nav_msgs/msg/Odometry',
+    '/reference_path': 'nav_msgs/msg/Path',
+    '/slip_ukf/odom': 'nav_msgs/msg/Odometry',
+    '/slip_ukf/slip': 'sensor_msgs/msg/JointState',
+    '/slip_ukf/joint_states': 'sensor_msgs/msg/JointState',
+    '/slip_ukf/covariance': 'std_msgs/msg/Float64MultiArray',
+    '/ground_truth/odom': 'nav_msgs/msg/Odometry',
+    '/ground_truth/slip': 'sensor_msgs/msg/JointState',
+    '/ground_truth/joint_states': 'sensor_msgs/msg/JointState',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+}
+
+ODOM_FRAME = 'odom'
+BASE_FRAME = 'base_link'
+WHEEL_JOINTS: tuple[str, str] = ('wheel_left_joint', 'wheel_right_joint')
+WHEEL_FRAMES: tuple[str, str] = ('wheel_left_link', 'wheel_right_link')
+TORQUE_TOPICS: tuple[str, str] = ('/wheel_left/torque', '/wheel_right/torque')
+TORSO_JOINT = 'torso_lift_joint'
+HARDWARE_ID = 'slip_ukf_ros'
+#: variance put on the pose/twist axes a planar estimate does not observe (REP-105 habit)
+UNOBSERVED_VARIANCE = 1e6
+#: indices of x, y, yaw in the 6x6 pose covariance (x, y, z, roll, pitch, yaw)
+POSE_COV_INDEX: tuple[int, int, int] = (0, 1, 5)
+#: indices of v_x, ω_z in the 6x6 twist covariance
+TWIST_COV_INDEX: tuple[int, int] = (0, 5)
+#: state order of the 7x7 covariance on /slip_ukf/covariance
+STATE_NAMES: tuple[str, ...] = ('x', 'y', 'theta', 'omega_l', 'omega_r', 'i_l', 'i_r')
+
+
+# --------------------------------------------------------------------------- resolvers
+
+
+class _Resolver:
+    """Callable type name -> message class, cached; ``kind`` is 'rosbags' or 'rclpy'."""
+
+    def __init__(self, kind: str, lookup: Callable[[str], Any], typestore: Any = None):
+        self.kind = kind
+        self.typestore = typestore
+        self._lookup = functools.lru_cache(maxsize=None)(lookup)
+
+    def __call__(self, typename: str) -> Any:
+        return self._lookup(typename)
+
+    def __repr__(self) -> str:
+        return f'<{self.kind} message resolver>'
+
+
+@functools.lru_cache(maxsize=1)
+def rosbags_resolver() -> _Resolver:
+    """Resolver backed by ``rosbags.typesys.get_typestore(Stores.ROS2_JAZZY)``.
+
+    The returned object also carries the typestore as ``.typestore`` (for serialisation).
+    """
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    return _Resolver('rosbags', lambda name: store.types[name], store)
+
+
+@functools.lru_cache(maxsize=1)
+def rclpy_resolver() -> _Resolver:
+    """Resolver backed by the rclpy message packages (``importlib('nav_msgs.msg').Odometry``)."""
+    import importlib
+
+    def lookup(name: str) -> Any:
+        pkg, kind, cls = name.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), cls)
+
+    return _Resolver('rclpy', lookup)
+
+
+# --------------------------------------------------------------------------- time
+
+
+def to_ns(t: float) -> int:
+    """Seconds (float) -> integer nanoseconds, rounded to nearest."""
+    return int(round(float(t) * 1e9))
+
+
+def stamp(T: Resolver, t: float) -> Any:
+    """builtin_interfaces/Time for ``t`` seconds (integer ns rounding; nanosec in [0, 1e9))."""
+    sec, nanosec = divmod(to_ns(t), 1_000_000_000)
+    return T('builtin_interfaces/msg/Time')(sec=sec, nanosec=nanosec)
+
+
+def stamp_to_ns(st: Any) -> int:
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
+def stamp_to_sec(st: Any) -> float:
+    return int(st.sec) + int(st.nanosec) * 1e-9
+
+
+def header(T: Resolver, t: float, frame_id: str = '') -> Any:
+    return T('std_msgs/msg/Header')(stamp=stamp(T, t), frame_id=frame_id)
+
+
+def clock(T: Resolver, t: float) -> Any:
+    return T('rosgraph_msgs/msg/Clock')(clock=stamp(T, t))
+
+
+# --------------------------------------------------------------------------- geometry helpers
+
+
+def _f64(values: Any, n: int | None = None) -> np.ndarray:
+    a = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    if n is not None and a.size != n:
+        raise ValueError(f'expected {n} values, got {a.size}')
+    return a
+
+
+def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` about z."""
+    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+
+
+def quaternion_to_yaw(q: Any) -> float:
+    """Yaw (rad, in (-π, π]) of a geometry_msgs/Quaternion."""
+    x, y, z, w = float(q.x), float(q.y), float(q.z), float(q.w)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _vector3(T: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
+    return T('geometry_msgs/msg/Vector3')(x=float(x), y=float(y), z=float(z))
+
+
+def _pose(T: Resolver, pose3: Any) -> Any:
+    x, y, yaw = (float(v) for v in _f64(pose3, 3))
+    qx, qy, qz, qw = yaw_to_quaternion(yaw)
+    return T('geometry_msgs/msg/Pose')(
+        position=T('geometry_msgs/msg/Point')(x=x, y=y, z=0.0),
+        orientation=T('geometry_msgs/msg/Quaternion')(x=qx, y=qy, z=qz, w=qw),
+    )
+
+
+def _cov6(block: Any, index: Sequence[int]) -> np.ndarray:
+    """6x6 row-major covariance (36,) with ``block`` at ``index``; other diagonals unobserved."""
+    cov = np.zeros((6, 6))
+    if block is None:
+        return cov.reshape(36)
+    n = len(index)
+    b = np.asarray(block, dtype=np.float64).reshape(n, n)
+    for k in set(range(6)) - set(index):
+        cov[k, k] = UNOBSERVED_VARIANCE
+    cov[np.ix_(index, index)] = b
+    return cov.reshape(36)
+
+
+# --------------------------------------------------------------------------- builders
+
+
+def odometry(
+    T: Resolver,
+    t: float,
+    pose3: Any,
+    twist2: Any = (0.0, 0.0),
+    pose_cov3x3: Any = None,
+    twist_cov2x2: Any = None,
+    frame: str = ODOM_FRAME,
+    child: str = BASE_FRAME,
+) -> Any:
+    """nav_msgs/Odometry: pose (x, y, θ), twist (v, ω) = (linear.x, angular.z).
+
+    A covariance block given is mapped to (x, y, yaw) = (0, 1, 5) / (vx, wz) = (0, 5) and the
+    other diagonal entries of that 6x6 matrix are :data:`UNOBSERVED_VARIANCE`; ``None`` -> all 0.
+    """
+    v, w = (float(u) for u in _f64(twist2, 2))
+    return T('nav_msgs/msg/Odometry')(
+        header=header(T, t, frame),
+        child_frame_id=child,
+        pose=T('geometry_msgs/msg/PoseWithCovariance')(
+            pose=_pose(T, pose3), covariance=_cov6(pose_cov3x3, POSE_COV_INDEX)
+        ),
+        twist=T('geometry_msgs/msg/TwistWithCovariance')(
+            twist=T('geometry_msgs/msg/Twist')(linear=_vector3(T, x=v), angular=_vector3(T, z=w)),
+            covariance=_cov6(twist_cov2x2, TWIST_COV_INDEX),
+        ),
+    )
+
+
+def joint_state(
+    T: Resolver,
+    t: float,
+    names: Sequence[str],
+    position: Any = (),
+    velocity: Any = (),
+    effort: Any = (),
+) -> Any:
+    """sensor_msgs/JointState; each of position/velocity/effort is empty or one value per name."""
+    names = [str(n) for n in names]
+    arrays = {}
+    for field, values in (('position', position), ('velocity', velocity), ('effort', effort)):
+        a = _f64(values)
+        if a.size not in (0, len(names)):
+            raise ValueError(f'JointState.{field}: {a.size} values for {len(names)} names')
+        arrays[field] = a
+    return T('sensor_msgs/msg/JointState')(header=header(T, t, ''), name=names, **arrays)
+
+
+def wrench(T: Resolver, t: float, frame: str, axle_torque: float) -> Any:
+    """geometry_msgs/WrenchStamped with torque.y = axle torque (N·m), all else 0."""
+    return T('geometry_msgs/msg/WrenchStamped')(
+        header=header(T, t, frame),
+        wrench=T('geometry_msgs/msg/Wrench')(
+            force=_vector3(T), torque=_vector3(T, y=float(axle_torque))
+        ),
+    )
+
+
+def wheel_torques(T: Resolver, t: float, tau2: Any) -> tuple[Any, Any]:
+    """(left, right) WrenchStamped for ``tau2 = (τ_L, τ_R)``, for :data:`TORQUE_TOPICS`."""
+    tl, tr = _f64(tau2, 2)
+    return wrench(T, t, WHEEL_FRAMES[0], tl), wrench(T, t, WHEEL_FRAMES[1], tr)
+
+
+def covariance_array(T: Resolver, P: Any) -> Any:
+    """std_msgs/Float64MultiArray: square P row-major, layout dims 'row' and 'col'."""
+    P = np.asarray(P, dtype=np.float64)
+    if P.ndim != 2 or P.shape[0] != P.shape[1]:
+        raise ValueError(f'covariance must be square, got shape {P.shape}')
+    n = P.shape[0]
+    Dim = T('std_msgs/msg/MultiArrayDimension')
+    layout = T('std_msgs/msg/MultiArrayLayout')(
+        dim=[Dim(label='row', size=n, stride=n * n), Dim(label='col', size=n, stride=n)],
+        data_offset=0,
+    )
+    return T('std_msgs/msg/Float64MultiArray')(layout=layout, data=_f64(P))
+
+
+def path(T: Resolver, t: float, poses: Any, frame: str = ODOM_FRAME) -> Any:
+    """nav_msgs/Path of an (N, 3) array of (x, y, θ), every pose stamped ``t``."""
+    P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    PoseStamped = T('geometry_msgs/msg/PoseStamped')
+    return T('nav_msgs/msg/Path')(
+        header=header(T, t, frame),
+        poses=[PoseStamped(header=header(T, t, frame), pose=_pose(T, p)) for p in P],
+    )
+
+
+def _value_str(v: Any) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v)).lower()
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return repr(float(v))
+
+
+def diagnostics(
+    T: Resolver,
+    t: float,
+    name: str,
+    level: int,
+    message: str,
+    values: Mapping[str, float | int | str] | None = None,
+) -> Any:
+    """diagnostic_msgs/DiagnosticArray with one status (hardware_id 'slip_ukf_ros').
+
+    ``level`` is 0 OK, 1 WARN, 2 ERROR, 3 STALE (rclpy wants ``bytes`` for ``byte``, rosbags an
+    ``int``: the class constant ``OK`` tells which).
+    """
+    Status = T('diagnostic_msgs/msg/DiagnosticStatus')
+    KeyValue = T('diagnostic_msgs/msg/KeyValue')
+    lvl = bytes([int(level)]) if isinstance(Status.OK, bytes) else int(level)
+    status = Status(
+        level=lvl,
+        name=name,
+        message=message,
+        hardware_id=HARDWARE_ID,
+        values=[KeyValue(key=str(k), value=_value_str(v)) for k, v in (values or {}).items()],
+    )
+    return T('diagnostic_msgs/msg/DiagnosticArray')(header=header(T, t, ''), status=[status])
+
+
+def measured_joint_states(T: Resolver, t: float, omega2: Any, torso: float | None = None) -> Any:
+    """/joint_states: wheel speeds in velocity; with a torso joint, position = [nan, nan, z] and
+    velocity = [ω_L, ω_R, nan] (JointState wants one entry per name or none; NaN = not measured)."""
+    w = _f64(omega2, 2)
+    if torso is None:
+        return joint_state(T, t, WHEEL_JOINTS, velocity=w)
+    nan = float('nan')
+    return joint_state(
+        T, t, (*WHEEL_JOINTS, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan)
+    )
+
+
+def slip_estimate(T: Resolver, t: float, i2: Any, var2: Any) -> Any:
+    """/slip_ukf/slip: position = [i_L, i_R], velocity = [σ²_L, σ²_R]."""
+    return joint_state(T, t, WHEEL_JOINTS, position=_f64(i2, 2), velocity=_f64(var2, 2))
+
+
+def true_slip(T: Resolver, t: float, i2: Any, valid2: Any = (True, True)) -> Any:
+    """/ground_truth/slip: only the wheels with ``valid2`` True are listed (the mask)."""
+    i2 = _f64(i2, 2)
+    keep = [k for k in range(2) if bool(np.asarray(valid2).reshape(-1)[k])]
+    return joint_state(T, t, [WHEEL_JOINTS[k] for k in keep], position=i2[keep])
+
+
+# --------------------------------------------------------------------------- readers
+
+
+def odometry_to_arrays(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, pose3 (x, y, θ), twist2 (v, ω), pose_cov3x3) of a nav_msgs/Odometry."""
+    p = msg.pose.pose
+    pose3 = np.array([p.position.x, p.position.y, quaternion_to_yaw(p.orientation)])
+    tw = msg.twist.twist
+    twist2 = np.array([tw.linear.x, tw.angular.z], dtype=np.float64)
+    cov = np.asarray(msg.pose.covariance, dtype=np.float64).reshape(6, 6)
+    return stamp_to_sec(msg.header.stamp), pose3, twist2, cov[np.ix_(POSE_COV_INDEX, POSE_COV_INDEX)]
+
+
+def odometry_twist_cov(msg: Any) -> np.ndarray:
+    """(2, 2) covariance of (v, ω) of a nav_msgs/Odometry."""
+    cov = np.asarray(msg.twist.covariance, dtype=np.float64).reshape(6, 6)
+    return cov[np.ix_(TWIST_COV_INDEX, TWIST_COV_INDEX)]
+
+
+def joint_state_to_dict(msg: Any) -> dict[str, tuple[float, float, float]]:
+    """{name: (position, velocity, effort)}; a field left empty reads as NaN."""
+    names = list(msg.name)
+    out = {}
+    cols = []
+    for field in (msg.position, msg.velocity, msg.effort):
+        a = np.asarray(field, dtype=np.float64)
+        cols.append(a if a.size == len(names) else np.full(len(names), np.nan))
+    for k, n in enumerate(names):
+        out[n] = (float(cols[0][k]), float(cols[1][k]), float(cols[2][k]))
+    return out
+
+
+def wheel_arrays(msg: Any, field: str) -> np.ndarray:
+    """(2,) values of ``field`` ('position'|'velocity'|'effort') for the two wheel joints, NaN
+    where a wheel is not listed or the field is empty."""
+    d = joint_state_to_dict(msg)
+    k = ('position', 'velocity', 'effort').index(field)
+    return np.array([d[n][k] if n in d else np.nan for n in WHEEL_JOINTS])
+
+
+def wrench_axle_torque(msg: Any) -> float:
+    return float(msg.wrench.torque.y)
+
+
+def covariance_from_array(msg: Any) -> np.ndarray:
+    """(n, m) matrix of a Float64MultiArray written by :func:`covariance_array`."""
+    dims = list(msg.layout.dim)
+    data = np.asarray(msg.data, dtype=np.float64)
+    if len(dims) != 2:
+        raise ValueError(f'expected a 2-D layout, got {len(dims)} dims')
+    n, m = int(dims[0].size), int(dims[1].size)
+    off = int(msg.layout.data_offset)
+    return data[off : off + n * m].reshape(n, m).copy()
+
+
+def path_to_array(msg: Any) -> np.ndarray:
+    """(N, 3) array of (x, y, θ) of a nav_msgs/Path."""
+    return np.array(
+        [[p.pose.position.x, p.pose.position.y, quaternion_to_yaw(p.pose.orientation)]
+         for p in msg.poses],
+        dtype=np.float64,
+    ).reshape(-1, 3)
+
+
+def diagnostics_to_dict(msg: Any) -> dict[str, dict[str, Any]]:
+    """{status name: {'level': int, 'message': str, 'hardware_id': str, 'values': {k: str}}}."""
+    out = {}
+    for s in msg.status:
+        lvl = s.level
+        lvl = lvl[0] if isinstance(lvl, (bytes, bytearray)) else int(lvl)
+        out[s.name] = {
+            'level': lvl,
+            'message': s.message,
+            'hardware_id': s.hardware_id,
+            'values': {kv.key: kv.value for kv in s.values},
+        }
+    return out

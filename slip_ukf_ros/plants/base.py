@@ -1,0 +1,56 @@
+"""What every plant (ODE, PyBullet) gives the closed loop: one sample per control step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from slip_ukf_ros.core.model import RobotParams
+
+
+@dataclass
+class PlantSample:
+    """Everything a plant reports at time ``t`` (s).
+
+    Attributes:
+        t: simulated time, s.
+        measurement: noisy sensor reading ``y = (x, y, θ, ω_L, ω_R)`` (m, m, rad wrapped to
+            (−π, π], rad/s, rad/s): what the estimator sees.
+        pose: true pose ``(x, y, θ)`` of the base centre in ``odom``; θ continuous (not wrapped).
+        wheel_speed: true wheel speeds ``(ω_L, ω_R)``, rad/s.
+        twist: true body twist ``(v, ω)`` in ``base_link``, m/s and rad/s.
+        slip: true slip ratio ``(i_L, i_R)``; only meaningful where ``slip_valid``.
+        slip_valid: False where the ratio is undefined (wheel and ground speed below a floor).
+        slip_velocity: longitudinal slip velocity ``v_contact·e_long − r·ω`` per wheel, m/s.
+        model: the model parameters of the current configuration (mass and yaw inertia may
+            change with the torso and arm).
+        extra: plant-specific diagnostics (normal/friction forces, torso height, ...).
+    """
+
+    t: float
+    measurement: np.ndarray
+    pose: np.ndarray
+    wheel_speed: np.ndarray
+    twist: np.ndarray
+    slip: np.ndarray
+    slip_valid: np.ndarray
+    slip_velocity: np.ndarray
+    model: RobotParams
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class Plant(Protocol):
+    """A plant stepped at the control period ``dt`` with wheel axle torques (N·m)."""
+
+    dt: float
+
+    def reset(self) -> PlantSample:
+        """Put the robot at its initial state; return the sample at t = 0."""
+
+    def step(self, axle_torque: np.ndarray) -> PlantSample:
+        """Apply ``axle_torque = (τ_L, τ_R)`` in N·m (held over one ``dt``); return the next sample."""
+
+    def close(self) -> None:
+        """Release resources (physics client, files)."""

@@ -1,0 +1,146 @@
+"""Mass and yaw inertia of the robot from its URDF, with Pinocchio (SPEC §2).
+
+The model's ``m`` is the total mass and ``I`` the yaw inertia about the vertical axis through the
+base centre, the ``base_link`` origin. Both come from the URDF for a given joint configuration
+(torso lift, arm): the URDF is loaded with a free-flyer root joint, and the joint-space inertia
+matrix ``M(q)`` of :func:`pinocchio.crba` has, in its free-flyer block, the composite rigid-body
+inertia of the whole tree expressed in the ``base_link`` frame: ``M[0, 0]`` is the total mass and
+``M[5, 5]`` the inertia about the ``base_link`` z axis. With the base level (as on the ground)
+that axis is the vertical one.
+
+A vertical prismatic joint (TIAGo's torso lift) moves mass along z only, so it changes the roll
+and pitch inertia but not the yaw inertia; a yaw joint off the base's vertical axis (the arm swing)
+does change it.
+
+Joint positions are given by URDF joint name (``{"torso_lift_joint": 0.2}``); joints not named
+stay at zero. Continuous joints (Pinocchio's 2-dimensional unit-circle joints) take an angle.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from slip_ukf_ros.core.model import RobotParams
+
+WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
+
+
+@dataclass(frozen=True)
+class _Loaded:
+    model: pin.Model
+    root: ET.Element
+
+
+def _fail(path: str, why: str) -> ValueError:
+    why = " ".join(str(why).split())  # one line
+    return ValueError(f"{path}: cannot use URDF ({why})")
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str) -> _Loaded:
+    """Parse the URDF once per (resolved) path: the Pinocchio model and the XML tree."""
+    if not Path(path).is_file():
+        raise _fail(path, "no such file")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise _fail(path, f"not valid XML: {exc}") from None
+    if root.tag != "robot":
+        raise _fail(path, f"root element is <{root.tag}>, expected <robot>")
+    try:
+        model = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
+    except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with multi-line text
+        raise _fail(path, str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    return _Loaded(model=model, root=root)
+
+
+def load(urdf_path: str | Path) -> _Loaded:
+    """The cached Pinocchio model and XML tree of ``urdf_path`` (ValueError if unusable)."""
+    return _load(str(Path(urdf_path).resolve()))
+
+
+def configuration(model: pin.Model, q_named: dict[str, float] | None, where: str = "") -> np.ndarray:
+    """Pinocchio configuration vector with the named joints set (others at their neutral value)."""
+    q = pin.neutral(model)
+    for name, value in (q_named or {}).items():
+        if not model.existJointName(name):
+            raise ValueError(f"{where}: no joint named {name!r} in the URDF")
+        joint = model.joints[model.getJointId(name)]
+        value = float(value)
+        if joint.nq == 1:
+            q[joint.idx_q] = value
+        elif joint.nq == 2:  # continuous joint on the unit circle
+            q[joint.idx_q : joint.idx_q + 2] = (math.cos(value), math.sin(value))
+        else:
+            raise ValueError(f"{where}: joint {name!r} has {joint.nq} coordinates, cannot set it from one number")
+    return q
+
+
+def composite_inertia(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+    """Whole-robot rigid-body inertia expressed in ``base_link`` at configuration ``q_named``.
+
+    Returns:
+        ``(m, c, I)``: total mass (kg), centre of mass in ``base_link`` (m, shape (3,)) and the
+        rotational inertia about the ``base_link`` origin in ``base_link`` axes (kg·m², (3, 3)).
+    """
+    loaded = load(urdf_path)
+    model = loaded.model
+    data = model.createData()
+    q = configuration(model, q_named, str(urdf_path))
+    M = pin.crba(model, data, q)
+    M6 = np.triu(M[:6, :6]) + np.triu(M[:6, :6], 1).T  # crba fills the upper triangle
+    m = float(M6[0, 0])
+    # Spatial inertia at the origin: [[m I3, −m ĉ], [m ĉ, I_o]] (linear part first in Pinocchio).
+    c_hat = M6[3:6, 0:3] / m
+    c = np.array([c_hat[2, 1], c_hat[0, 2], c_hat[1, 0]])
+    return m, c, M6[3:6, 3:6].copy()
+
+
+def mass_and_yaw_inertia(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> tuple[float, float]:
+    """Total mass (kg) and yaw inertia about the vertical axis through ``base_link`` (kg·m²)."""
+    m, _, inertia = composite_inertia(urdf_path, q_named)
+    return m, float(inertia[2, 2])
+
+
+def _wheel_radius(loaded: _Loaded, joint_name: str, where: str) -> float:
+    joint = loaded.root.find(f"joint[@name='{joint_name}']")
+    if joint is None or joint.find("child") is None:
+        raise ValueError(f"{where}: no joint {joint_name!r} with a child link")
+    link_name = joint.find("child").get("link")
+    link = loaded.root.find(f"link[@name='{link_name}']")
+    shape = None if link is None else link.find("collision/geometry/*")
+    if shape is None or shape.tag not in ("sphere", "cylinder") or shape.get("radius") is None:
+        raise ValueError(f"{where}: link {link_name!r} needs a sphere or cylinder collision with a radius")
+    return float(shape.get("radius"))
+
+
+def wheel_geometry(urdf_path: str | Path) -> tuple[float, float]:
+    """Wheel radius ``r`` (collision radius of the wheel links) and separation ``b`` (m).
+
+    ``b`` is the distance between the two wheel joint origins at the neutral configuration;
+    the two wheels must have the same radius (to 1e-9 m).
+    """
+    where = str(urdf_path)
+    loaded = load(urdf_path)
+    model = loaded.model
+    radii = [_wheel_radius(loaded, name, where) for name in WHEEL_JOINTS]
+    if abs(radii[0] - radii[1]) > 1e-9:
+        raise ValueError(f"{where}: wheel radii differ ({radii[0]} vs {radii[1]} m)")
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    left, right = (data.oMi[model.getJointId(name)].translation for name in WHEEL_JOINTS)
+    return radii[0], float(np.linalg.norm(left - right))
+
+
+def robot_params_from_urdf(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> RobotParams:
+    """:class:`RobotParams` of the URDF robot at configuration ``q_named``."""
+    r, b = wheel_geometry(urdf_path)
+    m, inertia = mass_and_yaw_inertia(urdf_path, q_named)
+    return RobotParams(r=r, b=b, m=m, I=inertia)

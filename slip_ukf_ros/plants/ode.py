@@ -1,0 +1,104 @@
+"""The report's "ODE" plant (SPEC §6, report §3.1): RK4 on the slip dynamics with prescribed slip.
+
+State ``(x, y, θ, ω_L, ω_R)``; the true slip ``i(t)`` comes from piecewise-linear profiles and is
+held constant over each control step (evaluated at its start, as the report's ``f(M, τ, x, i_L,
+i_R)`` takes it as an input). Torques are applied noise-free; measurements are the state plus
+Gaussian noise of the given standard deviations, θ wrapped to (−π, π] as a real sensor reports it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from slip_ukf_ros.core.model import RobotParams, body_velocity, model_force, state_derivative, wrap_angle
+from slip_ukf_ros.core.profiles import PiecewiseLinear
+from slip_ukf_ros.plants.base import PlantSample
+
+
+def rk4_step(params: RobotParams, state: np.ndarray, tau: np.ndarray, slip: np.ndarray, dt: float) -> np.ndarray:
+    """One classical Runge–Kutta step of ``state_derivative`` over ``dt`` with constant ``tau``, ``slip``."""
+    s1 = state_derivative(params, state, tau, slip)
+    s2 = state_derivative(params, state + 0.5 * dt * s1, tau, slip)
+    s3 = state_derivative(params, state + 0.5 * dt * s2, tau, slip)
+    s4 = state_derivative(params, state + dt * s3, tau, slip)
+    return state + dt / 6.0 * (s1 + 2 * s2 + 2 * s3 + s4)
+
+
+class OdePlant:
+    """RK4 plant with prescribed slip; stepped with axle torques (N·m), see :class:`Plant`."""
+
+    def __init__(
+        self,
+        params: RobotParams,
+        dt: float,
+        slip_left: PiecewiseLinear,
+        slip_right: PiecewiseLinear,
+        noise_std: np.ndarray,
+        rng: np.random.Generator,
+        initial_pose: np.ndarray,
+        effort_limit: float = np.inf,
+    ) -> None:
+        self.params, self.dt = params, dt
+        self.slip_left, self.slip_right = slip_left, slip_right
+        self.noise_std = np.asarray(noise_std, dtype=float)
+        self.rng = rng
+        self.initial_pose = np.asarray(initial_pose, dtype=float)
+        self.effort_limit = effort_limit
+        self.reset()
+
+    @classmethod
+    def from_config(cls, plant: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> OdePlant:
+        """Build from the merged ``plant`` section of a :class:`~slip_ukf_ros.config.Config`."""
+        return cls(
+            params,
+            plant["dt"],
+            PiecewiseLinear(tuple(plant["slip_left.times"]), tuple(plant["slip_left.values"])),
+            PiecewiseLinear(tuple(plant["slip_right.times"]), tuple(plant["slip_right.values"])),
+            np.asarray(plant["measurement_noise_std"]),
+            rng,
+            np.asarray(plant["initial_pose"]),
+            plant["effort_limit"],
+        )
+
+    def slip(self, t: float) -> np.ndarray:
+        """True slip ``(i_L, i_R)`` at time ``t``."""
+        return np.array([self.slip_left.value(t), self.slip_right.value(t)])
+
+    def reset(self) -> PlantSample:
+        self.t = 0.0
+        self.k = 0
+        self.state = np.concatenate([self.initial_pose, np.zeros(2)])
+        return self._sample()
+
+    def step(self, axle_torque: np.ndarray) -> PlantSample:
+        axle = np.clip(np.asarray(axle_torque, dtype=float), -self.effort_limit, self.effort_limit)
+        self.state = rk4_step(self.params, self.state, model_force(self.params, axle), self.slip(self.t), self.dt)
+        self.k += 1
+        self.t = self.k * self.dt
+        if not np.all(np.isfinite(self.state)):
+            raise FloatingPointError(f"ODE plant state became non-finite at t = {self.t:.3f} s")
+        return self._sample()
+
+    def _sample(self) -> PlantSample:
+        slip = self.slip(self.t)
+        xi = self.state[3:5]
+        y = self.state + self.noise_std * self.rng.standard_normal(5)
+        y[2] = wrap_angle(y[2])
+        v, w = body_velocity(self.params, xi, slip)
+        r_omega = self.params.r * xi
+        return PlantSample(
+            t=self.t,
+            measurement=y,
+            pose=self.state[:3].copy(),
+            wheel_speed=xi.copy(),
+            twist=np.array([float(v), float(w)]),
+            slip=slip,
+            slip_valid=np.ones(2, dtype=bool),
+            slip_velocity=-slip * r_omega,
+            model=self.params,
+        )
+
+    def close(self) -> None:
+        """Nothing to release."""

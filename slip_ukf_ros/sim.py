@@ -1,0 +1,105 @@
+"""``slip-ukf-sim``: the closed loop in one process (no ROS), plant backend from the parameter file.
+
+Writes ``DIR/metrics.json``, the time series as ``DIR/run.mcap`` (standard ROS 2 messages, the
+same topics as the node suite records) and, with ``--plots``, figures in ``DIR/plots/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from slip_ukf_ros.cli import prepare_out_dir, run_cli
+from slip_ukf_ros.config import Config, load_config
+from slip_ukf_ros.core.loop import RunLog, run_closed_loop
+from slip_ukf_ros.core.scoring import RunSeries, score
+from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
+
+
+def series_from_log(log: RunLog) -> RunSeries:
+    """The scoring view of an in-process log."""
+    slip_true = np.where(log.slip_valid, log.slip, np.nan)
+    x_true = np.concatenate([log.pose, log.wheel_speed, slip_true], axis=1)
+    return RunSeries(log.t, log.reference[:, :3], log.pose, log.x_hat, log.P, x_true, log.nis, log.axle)
+
+
+def run_experiment(config: Config) -> tuple[RunLog, dict]:
+    """Run one experiment in-process; return its log and its metrics (CONTRACT metrics.json)."""
+    plant_rng, filter_rng = random_streams(config.shared["seed"])
+    params = robot_params(config.shared)
+    plant = make_plant(config, params, plant_rng)
+    try:
+        estimator, control = make_steps(config, params, filter_rng)
+        steps = step_count(config)
+        log = run_closed_loop(plant, estimator, control, steps)
+    finally:
+        plant.close()
+    traj = config.node("trajectory")
+    metrics = score(series_from_log(log), steady_from=steady_start(config))
+    metrics["timing"] = {
+        "wall_s": log.wall_s,
+        "real_time_factor": config.shared["duration"] / log.wall_s if log.wall_s > 0 else None,
+        "ukf_step_us_median": float(np.median(log.ukf_step_s) * 1e6),
+    }
+    metrics["steps"] = steps
+    metrics["missed_steps"] = 0
+    metrics["repairs"] = log.repairs
+    metrics["saturated_steps"] = log.saturated_steps
+    metrics["backend"] = config.node("plant")["backend"]
+    metrics["trajectory"] = traj["shape"]
+    metrics["params"] = config.as_dict()
+    return log, metrics
+
+
+def steady_start(config: Config) -> float:
+    """Start of the 'steady part' of a run: after the ramp and the first 20 % of the run."""
+    traj = config.node("trajectory")
+    ramp = traj["ramp_time"] if traj["ramp"] != "none" else 0.0
+    return max(ramp, 0.2 * config.shared["duration"])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="slip-ukf-sim", description=__doc__.splitlines()[0])
+    parser.add_argument("params", help="ROS 2 parameter file (params/*.yaml)")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override one parameter")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--plots", action="store_true", help="also write figures to OUT/plots/")
+    parser.add_argument("--overwrite", action="store_true", help="allow writing into an existing run directory")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), _main, argv)
+
+
+def _main(args: argparse.Namespace) -> int:
+    config = load_config(args.params, args.set)
+    out = prepare_out_dir(args.out, args.overwrite)
+    log, metrics = run_experiment(config)
+    from slip_ukf_ros.bag.runlog import write_run_mcap
+
+    write_run_mcap(log, out / "run.mcap", config)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    if args.plots:
+        from slip_ukf_ros.analysis.figures import plot_run
+
+        plot_run(series_from_log(log), log, out / "plots", title=Path(args.params).stem)
+    te, sr = metrics["tracking_error"], metrics["slip_rmse"]
+    print(
+        f"steps {metrics['steps']}  |e| mean {te['mean']:.4f} max {te['max']:.4f} final {te['final']:.4f}  "
+        f"slip RMSE L {_fmt(sr['left'])} R {_fmt(sr['right'])}  wall {log.wall_s:.2f} s  -> {out}"
+    )
+    return 0
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.4f}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
