@@ -19,8 +19,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from slip_ukf_ros import msgs as M  # noqa: E402
-from slip_ukf_ros.bag import reader as R  # noqa: E402
+from slip_ukf_ros import msgs  # noqa: E402
+from slip_ukf_ros.bag import reader as rd  # noqa: E402
 from slip_ukf_ros.bag.writer import BagWriter, McapFileWriter  # noqa: E402
 
 TARGET = 200_000.0
@@ -30,39 +30,39 @@ def step_messages(T, t: float, k: int, rng: np.random.Generator):
     """The ~13 messages of one control step at time t (plus diagnostics at 1 Hz)."""
     q = np.array([0.5 * t, 0.1 * np.sin(t), 0.05 * t])
     P = np.diag(rng.uniform(1e-4, 1e-2, 7))
-    yield '/clock', M.clock(T, t)
-    yield '/odom', M.odometry(T, t, q + rng.normal(0, 0.01, 3), pose_cov3x3=np.eye(3) * 1e-4)
-    yield '/joint_states', M.measured_joint_states(T, t, (5.0, 5.1))
-    tl, tr = M.wheel_torques(T, t, (1.0, 1.2))
+    yield '/clock', msgs.clock(T, t)
+    yield '/odom', msgs.odometry(T, t, q + rng.normal(0, 0.01, 3), pose_cov3x3=np.eye(3) * 1e-4)
+    yield '/joint_states', msgs.measured_joint_states(T, t, (5.0, 5.1))
+    tl, tr = msgs.wheel_torques(T, t, (1.0, 1.2))
     yield '/wheel_left/torque', tl
     yield '/wheel_right/torque', tr
-    yield '/reference', M.odometry(T, t, q, (0.5, 0.05))
-    yield '/slip_ukf/odom', M.odometry(T, t, q, (0.5, 0.05), P[:3, :3], np.eye(2) * 1e-3)
-    yield '/slip_ukf/slip', M.slip_estimate(T, t, (0.1, 0.12), (1e-3, 1e-3))
-    yield '/slip_ukf/joint_states', M.joint_state(T, t, M.WHEEL_JOINTS, velocity=(5.0, 5.1))
-    yield '/slip_ukf/covariance', M.covariance_array(T, P)
-    yield '/ground_truth/odom', M.odometry(T, t, q, (0.5, 0.05))
-    yield '/ground_truth/slip', M.true_slip(T, t, (0.1, 0.12), (True, k % 50 != 0))
-    yield '/ground_truth/joint_states', M.joint_state(
-        T, t, M.WHEEL_JOINTS, velocity=(5.0, 5.1), effort=(0.01, 0.02))
+    yield '/reference', msgs.odometry(T, t, q, (0.5, 0.05))
+    yield '/slip_ukf/odom', msgs.odometry(T, t, q, (0.5, 0.05), P[:3, :3], np.eye(2) * 1e-3)
+    yield '/slip_ukf/slip', msgs.slip_estimate(T, t, (0.1, 0.12), (1e-3, 1e-3))
+    yield '/slip_ukf/joint_states', msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=(5.0, 5.1))
+    yield '/slip_ukf/covariance', msgs.covariance_array(T, P)
+    yield '/ground_truth/odom', msgs.odometry(T, t, q, (0.5, 0.05))
+    yield '/ground_truth/slip', msgs.true_slip(T, t, (0.1, 0.12), (True, k % 50 != 0))
+    yield '/ground_truth/joint_states', msgs.joint_state(
+        T, t, msgs.WHEEL_JOINTS, velocity=(5.0, 5.1), effort=(0.01, 0.02))
     if k % 100 == 0:
-        yield '/diagnostics', M.diagnostics(T, t, 'estimator', 0, 'ok', {'nis': 2.9, 'misses': 0})
+        yield '/diagnostics', msgs.diagnostics(T, t, 'estimator', 0, 'ok', {'nis': 2.9, 'misses': 0})
 
 
 def write_run(writer, duration: float, rate: float) -> tuple[int, float]:
-    T = M.rosbags_resolver()
+    T = msgs.rosbags_resolver()
     rng = np.random.default_rng(0)
     n = 0
     t0 = time.perf_counter()
     with writer as w:
-        for topic in M.TOPICS:
+        for topic in msgs.TOPICS:
             w.add_topic(topic)
-        w.write('/reference_path', 0, M.path(T, 0.0, np.zeros((200, 3))))
+        w.write('/reference_path', 0, msgs.path(T, 0.0, np.zeros((200, 3))))
         n += 1
         for k in range(int(round(duration * rate))):
             t = k / rate
             for topic, msg in step_messages(T, t, k, rng):
-                w.write(topic, M.to_ns(t), msg)
+                w.write(topic, msgs.to_ns(t), msg)
                 n += 1
     return n, time.perf_counter() - t0
 
@@ -78,14 +78,34 @@ def timed(label: str, n_expected: int, fn, target: float | None = None) -> float
     return rate
 
 
+def count_anyreader_raw(path: Path) -> int:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path]) as reader:
+        return sum(1 for _ in reader.messages())
+
+
+def count_mcap(path: Path, decoded: bool) -> int:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with rd.mcap_file(path).open('rb') as f:
+        if not decoded:
+            return sum(1 for _ in make_reader(f).iter_messages())
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return sum(1 for _ in reader.iter_decoded_messages())
+
+
 def bench(path: Path, n: int) -> None:
-    timed('iter_raw (linear MCAP scan)', n, lambda: sum(1 for _ in R.iter_raw(path)), TARGET)
-    timed('rosbags AnyReader raw', n, lambda: R.count_anyreader_raw(path), TARGET)
-    timed('mcap make_reader raw', n, lambda: R.count_mcap_raw(path), TARGET)
-    timed('open_messages (rosbags deserialize_cdr)', n, lambda: sum(1 for _ in R.open_messages(path)))
-    timed('mcap_ros2 DecoderFactory decoded', n, lambda: R.count_mcap_decoded(path))
-    timed('read_series (deserialise + numpy)', n,
-          lambda: sum(R.read_series(path).counts.values()))
+    timed('iter_raw (linear MCAP scan)', n, lambda: sum(1 for _ in rd.iter_raw(path)), TARGET)
+    timed('rosbags AnyReader raw', n, lambda: count_anyreader_raw(path), TARGET)
+    timed('mcap make_reader raw', n, lambda: count_mcap(path, False), TARGET)
+    for backend in ('rosbags', 'scan'):
+        timed(f'open_messages(reader={backend!r}) deserialised', n,
+              lambda b=backend: sum(1 for _ in rd.open_messages(path, reader=b)))
+    timed('mcap_ros2 DecoderFactory decoded', n, lambda: count_mcap(path, True))
+    timed('read_series (scan + deserialise + numpy)', n,
+          lambda: sum(rd.read_series(path).counts.values()))
 
 
 def main() -> None:
@@ -106,6 +126,15 @@ def main() -> None:
             print(f'{label}: wrote {n} msgs in {dt:.2f} s ({n / dt:,.0f} msg/s), '
                   f'{size / 1e6:.1f} MB')
             bench(writer.path, n)
+        # what the recorder does: raw CDR bytes in (each checked by a decode and trimmed)
+        raw = [(topic, t_ns, bytes(data)) for topic, t_ns, data in rd.iter_raw(base / 'bag')]
+        t0 = time.perf_counter()
+        with BagWriter(base / 'bag_raw', overwrite=True) as w:
+            for topic, t_ns, data in raw:
+                w.write(topic, t_ns, data)
+        dt = time.perf_counter() - t0
+        print(f'raw CDR bytes into BagWriter: {len(raw)} msgs in {dt:.2f} s '
+              f'({len(raw) / dt:,.0f} msg/s)')
 
 
 if __name__ == '__main__':

@@ -325,10 +325,12 @@ def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] 
 
 
 def _check_profile(where: str, times: list[float], values: list[float]) -> None:
-    if len(times) != len(values) or not times:
-        raise ConfigError(f"{where}: times and values must be non-empty and of equal length, got {len(times)} and {len(values)}")
     if any(b < a for a, b in zip(times, times[1:])):
         raise ConfigError(f"{where}.times: must not decrease, got {times}")
+    if len(times) != len(values) or not times:
+        raise ConfigError(
+            f"{where}: times and values must be non-empty and of equal length, got {len(times)} and {len(values)}"
+        )
 
 
 def check_consistency(config: Config) -> None:

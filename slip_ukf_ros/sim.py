@@ -83,7 +83,7 @@ def _main(args: argparse.Namespace) -> int:
     log, metrics = run_experiment(config)
     from slip_ukf_ros.bag.runlog import write_run_mcap
 
-    write_run_mcap(log, out / "run.mcap", config)
+    write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if args.plots:
         from slip_ukf_ros.analysis.figures import plot_run

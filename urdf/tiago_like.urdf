@@ -40,7 +40,7 @@
   <!-- Base: 28.27 kg, centre of mass 0.06 m above the axle -->
   <link name="base_link">
     <inertial>
-      <origin xyz="0 0 0.06" rpy="0 0 0"/>
+      <origin xyz="-0.0318 0 0.06" rpy="0 0 0"/>
       <mass value="28.27"/>
       <inertia ixx="0.43" ixy="0" ixz="0" iyy="0.42" iyz="0" izz="0.551"/>
     </inertial>
@@ -229,7 +229,7 @@
   <joint name="arm_swing_joint" type="revolute">
     <parent link="torso_lift_link"/>
     <child link="arm_link"/>
-    <origin xyz="0.155 0.014 -0.151" rpy="0 0 0"/>
+    <origin xyz="0.155 0 -0.151" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-2.75" upper="2.75" effort="200.0" velocity="2.0"/>
   </joint>

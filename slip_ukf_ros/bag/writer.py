@@ -4,9 +4,10 @@
 Both files have the MCAP header profile ``ros2``, one schema per message type with encoding
 ``ros2msg`` holding the full message definition (the type and every nested type, as
 ``typestore.generate_msgdef(..., ros_version=2)`` / ``ros2 bag record`` write it), channels with
-message encoding ``cdr`` and the ``offered_qos_profiles`` channel metadata. So rosbags'
-``AnyReader``, the ``mcap`` reader with ``mcap_ros2.decoder.DecoderFactory`` and ``ros2 bag`` all
-read them.
+message encoding ``cdr`` and the ``offered_qos_profiles`` channel metadata; chunks are zstd
+compressed by default. rosbags' ``AnyReader`` and the ``mcap`` reader with
+``mcap_ros2.decoder.DecoderFactory`` read both (tested); ``ros2 bag`` should too (no ROS CLI here
+to check it).
 
 - :class:`BagWriter` wraps ``rosbags.rosbag2.Writer(path, version=9, storage_plugin=MCAP)``: a real
   rosbag2 directory ``path/`` with ``metadata.yaml`` and ``path/<name>.mcap`` (the launcher's
@@ -19,7 +20,9 @@ read them.
 ``write(topic, t_ns, msg)`` takes a rosbags typestore message (serialised with
 ``typestore.serialize_cdr``), raw CDR ``bytes``/``memoryview`` (what rclpy ``raw=True``
 subscriptions deliver) or an rclpy message (serialised with ``rclpy.serialization``; rclpy is
-imported only then). A topic of :data:`slip_ukf_ros.msgs.TOPICS` is added on its first write.
+imported only then). Raw and rclpy-serialised bytes are decoded once as a check and cut at the
+message's end (see :meth:`_Base.serialize`). A topic of :data:`slip_ukf_ros.msgs.TOPICS` is added
+on its first write (``/reference_path`` offered transient local).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from ..msgs import TOPICS, rosbags_resolver
+from .reader import BagError, decode_cdr
 
 RAW_TYPES = (bytes, bytearray, memoryview)
 
@@ -165,17 +169,31 @@ class _Base:
         self._counts[name] = 0
 
     def serialize(self, topic: str, msg: Any) -> bytes | memoryview:
-        """CDR bytes of ``msg`` (raw bytes are passed through)."""
-        if isinstance(msg, RAW_TYPES):
-            return msg
+        """CDR bytes of ``msg``.
+
+        Raw bytes and rclpy-serialised messages are checked against the topic's type by
+        deserialising them (~20 µs) and cut at the message's end: rclpy's ``serialize_message``
+        leaves up to 8 trailing padding bytes (JointState with empty arrays) that rosbags'
+        strict ``deserialize_cdr`` would reject in any reader of the bag.
+        """
         typename = self._types[topic]
         if hasattr(type(msg), '__msgtype__'):  # rosbags typestore dataclass
             if msg.__msgtype__ != typename:
                 raise TypeError(f'{topic} is {typename}, got {msg.__msgtype__}')
             return self.typestore.serialize_cdr(msg, typename)
-        from rclpy.serialization import serialize_message  # an rclpy message object
+        if not isinstance(msg, RAW_TYPES):  # an rclpy message object
+            if hasattr(type(msg), '_TYPE_SUPPORT') and \
+                    f'{type(msg).__module__.split(".")[0]}/msg/{type(msg).__name__}' != typename:
+                raise TypeError(f'{topic} is {typename}, got {type(msg).__module__}.'
+                                f'{type(msg).__name__}')
+            from rclpy.serialization import serialize_message
 
-        return serialize_message(msg)
+            msg = serialize_message(msg)
+        try:
+            _, end = decode_cdr(self.typestore, msg, typename)
+        except BagError as err:
+            raise TypeError(f'{topic}: bytes are not a valid {typename}: {err}') from err
+        return msg if end >= len(msg) - 3 else memoryview(msg)[:end]
 
     def write(self, topic: str, t_ns: int, msg: Any) -> None:
         """Write one message logged at ``t_ns`` (int nanoseconds)."""
@@ -193,10 +211,18 @@ class _Base:
 
 
 class BagWriter(_Base):
-    """rosbag2 directory (metadata.yaml + ``<name>.mcap``) written by rosbags' Writer."""
+    """rosbag2 directory (metadata.yaml + ``<name>.mcap``) written by rosbags' Writer.
 
-    def __init__(self, path: str | Path, overwrite: bool = False):
+    ``compression`` 'zstd' (default) compresses each 1 MiB MCAP chunk (rosbags' storage
+    compression: metadata.yaml keeps compression_mode '', as ``ros2 bag`` with MCAP chunk
+    compression); '' writes plain chunks (about 11x larger here).
+    """
+
+    def __init__(self, path: str | Path, overwrite: bool = False, compression: str = 'zstd'):
         super().__init__(path, overwrite)
+        if compression not in ('', 'zstd'):
+            raise ValueError(f"compression must be '' or 'zstd', not {compression!r}")
+        self.compression = compression
         self._writer: Any = None
         self._conns: dict[str, Any] = {}
 
@@ -208,6 +234,10 @@ class BagWriter(_Base):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if self.compression == 'zstd':
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode
+
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
 
     def _add(self, name: str, typename: str, qos_list: list[Any]) -> None:
@@ -226,7 +256,7 @@ class McapFileWriter(_Base):
     """One bare indexed ``.mcap`` file (profile ros2, ros2msg schemas, cdr) via the mcap library.
 
     ``chunk_size`` bounds what a killed writer loses (the reader recovers every complete chunk);
-    ``compression`` is 'zstd' (default: about 4x smaller here, reads as fast), 'lz4' or ''.
+    ``compression`` is 'zstd' (default: about 11x smaller here, reads as fast), 'lz4' or ''.
     """
 
     def __init__(

@@ -5,8 +5,11 @@ Placeholder docstring, rewritten below once the measurements are in.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
+import tempfile
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -14,11 +17,11 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from slip_ukf_ros.core.model import RobotParams, wrap_angle
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants.base import PlantSample
-from slip_ukf_ros.plants.inertia import robot_params_from_urdf
+from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
 
-WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
 TORSO_JOINT = "torso_lift_joint"
 ARM_JOINT = "arm_swing_joint"
 CASTER_PREFIX = "caster_"
@@ -26,6 +29,7 @@ CASTER_PREFIX = "caster_"
 GRAVITY = 9.81  # m/s²
 SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
 NUM_SOLVER_ITERATIONS = 50
+SOLVER_RESIDUAL_THRESHOLD = 0.0
 CASTER_STIFFNESS = 3.0e4  # N/m per caster contact
 CASTER_DAMPING = 2.0e3  # N·s/m per caster contact
 MAX_WHEEL_SPEED = 500.0  # rad/s: Bullet's joint-velocity clamp (its default 100 rad/s would cap spin)
@@ -53,6 +57,104 @@ def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tupl
     return t, v
 
 
+def _substeps_exact(dt: float, n: int) -> bool:
+    """True if Bullet's fixed-step accumulator runs exactly ``n`` sub-steps per ``dt`` forever.
+
+    ``stepSimulation(dt, n, dt/n)`` adds dt to a time accumulator and runs
+    ``int(acc / (dt/n))`` sub-steps, subtracting their duration. In IEEE doubles (PyBullet's
+    btScalar) that is exactly n every call when ``int(dt / h) == n`` and ``dt − n·h ≥ 0`` with
+    ``h = dt/n``: the accumulator then never falls below zero. Otherwise stepping is explicit.
+    """
+    h = dt / n
+    return int(dt / h) == n and dt - n * h >= 0.0
+
+
+def _fmt(values: Sequence[float]) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (URDF convention R = Rz·Ry·Rx) of a rotation matrix."""
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    if abs(R[2, 0]) < 1.0 - 1e-12:
+        return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
+    return np.array([math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0])
+
+
+def _origin(element: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation and translation of a URDF ``<origin>`` element (identity when absent)."""
+    if element is None:
+        return np.eye(3), np.zeros(3)
+    xyz = np.array([float(v) for v in element.get("xyz", "0 0 0").split()])
+    r, p, y = (float(v) for v in element.get("rpy", "0 0 0").split())
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    R = np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+    return R, xyz
+
+
+def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> str:
+    """URDF text of the robot with every joint but the two wheel joints frozen at ``q_named``.
+
+    The frozen links (base, casters, torso, head, arm) become one ``base_link`` whose inertia is
+    their composite inertia from Pinocchio (:func:`inertia.rigid_inertia`) and whose collision and
+    visual elements are theirs, moved to where the links are; the wheel joints and links are copied
+    unchanged. PyBullet then simulates 3 bodies instead of 11 and no servo constraints: the same
+    rigid-body system as the full model with its torso and arm held still, about 20 % faster.
+    """
+    root = inertia.load(urdf_path).root
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    wheel_links = set()
+    for name in WHEEL_JOINTS:
+        joint = joints.get(name)
+        if joint is None or joint.find("parent").get("link") != "base_link":
+            raise ValueError(f"{urdf_path}: {name} must exist and have base_link as parent")
+        wheel_links.add(joint.find("child").get("link"))
+    for joint in joints.values():
+        if joint.find("parent").get("link") in wheel_links:
+            raise ValueError(f"{urdf_path}: the wheel links must be leaves, {joint.get('name')} hangs on one")
+    placements = inertia.link_placements(urdf_path, q_named)
+    m, com, inertia_c = inertia.rigid_inertia(urdf_path, q_named, WHEEL_JOINTS)
+
+    out = ET.Element("robot", name=root.get("name", "robot") + "_rigid_upper_body")
+    for material in root.findall("material"):
+        out.append(material)
+    base = ET.SubElement(out, "link", name="base_link")
+    inertial = ET.SubElement(base, "inertial")
+    ET.SubElement(inertial, "origin", xyz=_fmt(com), rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=repr(float(m)))
+    Ic = [[float(v) for v in row] for row in inertia_c]
+    ET.SubElement(
+        inertial, "inertia",
+        ixx=repr(Ic[0][0]), ixy=repr(Ic[0][1]), ixz=repr(Ic[0][2]),
+        iyy=repr(Ic[1][1]), iyz=repr(Ic[1][2]), izz=repr(Ic[2][2]),
+    )
+    for link in root.findall("link"):
+        name = link.get("name")
+        if name in wheel_links:
+            continue
+        R_link, p_link = placements[name]
+        for tag in ("visual", "collision"):
+            for element in link.findall(tag):
+                R_el, p_el = _origin(element.find("origin"))
+                copy = ET.SubElement(base, tag)
+                ET.SubElement(copy, "origin", xyz=_fmt(R_link @ p_el + p_link), rpy=_fmt(_rpy(R_link @ R_el)))
+                for child in element:
+                    if child.tag != "origin":
+                        copy.append(child)
+    for name in WHEEL_JOINTS:
+        joint = joints[name]
+        child = joint.find("child").get("link")
+        out.append(next(link for link in root.findall("link") if link.get("name") == child))
+        out.append(joint)
+    return ET.tostring(out, encoding="unicode")
+
+
 def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
     """Piecewise-linear profile value and slope at ``t`` (held constant outside the breakpoints)."""
     value = float(np.interp(t, times, values))
@@ -64,14 +166,26 @@ def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, flo
     return value, slope
 
 
+def _wrap(angle: float) -> float:
+    """Scalar :func:`wrap_angle` to (−π, π] (math, not NumPy: it runs every control step)."""
+    a = math.fmod(angle + math.pi, 2.0 * math.pi)
+    if a < 0.0:
+        a += 2.0 * math.pi
+    a -= math.pi
+    return math.pi if a == -math.pi else a
+
+
 class BulletPlant:
     """The TIAGo-like robot in PyBullet, stepped at ``dt`` with wheel axle torques (N·m).
 
     Implements the :class:`slip_ukf_ros.plants.base.Plant` protocol. Every instance owns its own
     physics client (DIRECT, or GUI when ``gui=True``); nothing touches PyBullet's global state.
     Public attributes ``client`` (the :class:`BulletClient`), ``client_id``, ``robot``,
-    ``ground`` and ``joint_index`` (name → index) are there for tests and tools.
+    ``ground``, ``joint_index`` (name → index) and ``wheels`` are there for tests and tools.
     """
+
+    # Sign that makes the reported friction force the force of the ground on the wheel.
+    _friction_sign = 1.0
 
     def __init__(
         self,
@@ -95,7 +209,10 @@ class BulletPlant:
         urdf_path: str | Path | None = None,
         gui: bool = False,
         num_solver_iterations: int = NUM_SOLVER_ITERATIONS,
+        solver_residual_threshold: float = SOLVER_RESIDUAL_THRESHOLD,
         settle_time: float = SETTLE_TIME,
+        internal_substeps: bool | None = None,
+        rigid_upper_body: bool | None = None,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
@@ -110,6 +227,10 @@ class BulletPlant:
         self.physics_rate = float(physics_rate)
         self.substeps = int(round(sub))
         self.physics_dt = self.dt / self.substeps
+        exact = _substeps_exact(self.dt, self.substeps)
+        if internal_substeps and not exact:
+            raise ValueError(f"dt = {dt!r} s cannot be split into {self.substeps} exact Bullet sub-steps")
+        self.internal_substeps = exact if internal_substeps is None else bool(internal_substeps)
 
         for name, value in (
             ("lateral_friction", lateral_friction),
@@ -127,7 +248,7 @@ class BulletPlant:
         if mu2 is not None:
             if self.friction <= 0:
                 raise ValueError(f"mu2 = {mu2:g} needs a positive μ (lateral friction), got {self.friction:g}")
-            aniso[1] = mu2 / self.friction
+            aniso[1] = mu2 / self.friction  # wheel-link y = axle: the sideways direction
         self.anisotropic_friction = tuple(aniso)
         self.spinning_friction = float(spinning_friction)
         self.rolling_friction = float(rolling_friction)
@@ -151,24 +272,49 @@ class BulletPlant:
         self.urdf_path = Path(urdf_path) if urdf_path else default_urdf_path()
         if not self.urdf_path.is_file():
             raise ValueError(f"{self.urdf_path}: no such URDF file")
-        self.base_params = robot_params_from_urdf(self.urdf_path)  # r, b; raises ValueError on a bad URDF
+        self.base_params = robot_params_from_urdf(self.urdf_path)  # r, b; ValueError on a bad URDF
         self.num_solver_iterations = int(num_solver_iterations)
+        self.solver_residual_threshold = float(solver_residual_threshold)
         self.settle_time = float(settle_time)
         self.gui = bool(gui)
+
+        still = bool(np.all(self.torso_profile[1] == self.torso_profile[1][0])) and bool(
+            np.all(self.arm_profile[1] == self.arm_profile[1][0])
+        )
+        if rigid_upper_body and not still:
+            raise ValueError("rigid_upper_body needs constant torso_height and arm_swing profiles")
+        self.rigid_upper_body = still if rigid_upper_body is None else bool(rigid_upper_body)
+        self._tmpdir: tempfile.TemporaryDirectory[str] | None = None
+        self._sim_urdf = self.urdf_path
+        if self.rigid_upper_body:
+            frozen = {TORSO_JOINT: float(self.torso_profile[1][0]), ARM_JOINT: float(self.arm_profile[1][0])}
+            model = inertia.load(self.urdf_path).model
+            frozen = {k: v for k, v in frozen.items() if model.existJointName(k)}
+            text = rigid_upper_body_urdf(self.urdf_path, frozen)
+            self._tmpdir = tempfile.TemporaryDirectory(prefix="slip_ukf_bullet_")
+            self._sim_urdf = Path(self._tmpdir.name) / "rigid_upper_body.urdf"
+            self._sim_urdf.write_text(text)
 
         self.client = bullet_client.BulletClient(pybullet.GUI if self.gui else pybullet.DIRECT)
         self.client_id = self.client._client
         self.robot = -1
         self.ground = -1
         self.joint_index: dict[str, int] = {}
+        self.wheels: list[int] = []
         self._closed = False
-        self.t = 0.0
         self._built = False
+        self.t = 0.0
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> "BulletPlant":
-        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.config.load_config`."""
+        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.config.load_config`.
+
+        Reads ``physics_rate``, ``lateral_friction``, ``spinning_friction``, ``rolling_friction``,
+        ``anisotropic_friction``, ``mu``, ``mu2`` (−1: unset), ``effort_limit``,
+        ``measurement_noise_std``, ``initial_pose``, ``torso_height.times``/``.values``, ``gui`` and
+        the shared ``urdf`` (empty: the packaged URDF); ``arm_swing.times``/``.values`` if present.
+        """
         p = plant_section
         return cls(
             dt=dt,
@@ -196,10 +342,14 @@ class BulletPlant:
         c = self.client
         c.resetSimulation()
         c.setGravity(0.0, 0.0, -GRAVITY)
+        if self.internal_substeps:
+            # One stepSimulation call advances dt in `substeps` fixed sub-steps of physics_dt.
+            c.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=self.substeps)
+        else:
+            c.setPhysicsEngineParameter(fixedTimeStep=self.physics_dt, numSubSteps=0)
         c.setPhysicsEngineParameter(
-            fixedTimeStep=self.physics_dt,
-            numSubSteps=0,
             numSolverIterations=self.num_solver_iterations,
+            solverResidualThreshold=self.solver_residual_threshold,
             enableConeFriction=0,
             deterministicOverlappingPairs=1,
         )
@@ -207,109 +357,117 @@ class BulletPlant:
         self.ground = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=plane)
         c.changeDynamics(self.ground, -1, lateralFriction=1.0, spinningFriction=0.0, rollingFriction=0.0, restitution=0.0)
 
-        r = self.base_params.r
-        x0, y0, th0 = self.initial_pose
-        self.robot = c.loadURDF(
-            str(self.urdf_path),
-            basePosition=[x0, y0, r],
-            baseOrientation=c.getQuaternionFromEuler([0.0, 0.0, th0]),
+        x0, y0, th0 = (float(v) for v in self.initial_pose)
+        self.robot = rb = c.loadURDF(
+            str(self._sim_urdf),
+            basePosition=[x0, y0, self.base_params.r],
+            baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, th0]),
             flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
         )
-        rb = self.robot
         self.joint_index = {}
         movable = []
-        casters = []
         for j in range(c.getNumJoints(rb)):
             info = c.getJointInfo(rb, j)
-            name = info[1].decode()
-            self.joint_index[name] = j
+            self.joint_index[info[1].decode()] = j
             if info[2] != pybullet.JOINT_FIXED:
                 movable.append(j)
-            if info[12].decode().startswith(CASTER_PREFIX):
-                casters.append(j)
-        missing = [n for n in (*WHEEL_JOINTS, TORSO_JOINT) if n not in self.joint_index]
+        missing = [n for n in WHEEL_JOINTS if n not in self.joint_index]
         if missing:
             raise ValueError(f"{self.urdf_path}: missing joints {missing}")
         self.wheels = [self.joint_index[n] for n in WHEEL_JOINTS]
-        self.torso = self.joint_index[TORSO_JOINT]
+        self.torso = self.joint_index.get(TORSO_JOINT)
         self.arm = self.joint_index.get(ARM_JOINT)
-        self.casters = casters
 
         # Free dynamics: no default velocity motors, no artificial damping.
         c.setJointMotorControlArray(rb, movable, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(movable))
         for link in [-1, *range(c.getNumJoints(rb))]:
             c.changeDynamics(rb, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, restitution=0.0)
-        for w in self.wheels:
-            c.changeDynamics(
-                rb,
-                w,
-                lateralFriction=self.friction,
-                spinningFriction=self.spinning_friction,
-                rollingFriction=self.rolling_friction,
-                anisotropicFriction=list(self.anisotropic_friction),
-                maxJointVelocity=MAX_WHEEL_SPEED,
-            )
-        for k in casters:
-            c.changeDynamics(
-                rb,
-                k,
-                lateralFriction=0.0,
-                spinningFriction=0.0,
-                rollingFriction=0.0,
-                contactStiffness=CASTER_STIFFNESS,
-                contactDamping=CASTER_DAMPING,
-            )
+            if link in self.wheels:
+                c.changeDynamics(
+                    rb,
+                    link,
+                    lateralFriction=self.friction,
+                    spinningFriction=self.spinning_friction,
+                    rollingFriction=self.rolling_friction,
+                    anisotropicFriction=list(self.anisotropic_friction),
+                    maxJointVelocity=MAX_WHEEL_SPEED,
+                )
+            else:  # casters (and any other collision shape): frictionless, compliant
+                c.changeDynamics(
+                    rb,
+                    link,
+                    lateralFriction=0.0,
+                    spinningFriction=0.0,
+                    rollingFriction=0.0,
+                    contactStiffness=CASTER_STIFFNESS,
+                    contactDamping=CASTER_DAMPING,
+                )
 
-        # Torso and arm at their profile start, held by position servos.
-        torso0, _ = _interp(0.0, *self.torso_profile)
-        c.resetJointState(rb, self.torso, torso0, 0.0)
+        # Torso and arm at their profile start, held by position servos (full model only).
+        self._servo_target: dict[int, tuple[float, float]] = {}
+        if self.torso is not None:
+            c.resetJointState(rb, self.torso, _interp(0.0, *self.torso_profile)[0], 0.0)
         if self.arm is not None:
-            arm0, _ = _interp(0.0, *self.arm_profile)
-            c.resetJointState(rb, self.arm, arm0, 0.0)
+            c.resetJointState(rb, self.arm, _interp(0.0, *self.arm_profile)[0], 0.0)
         self._command_servos(0.0)
 
         info = c.getDynamicsInfo(rb, -1)
-        self._inertial_inv = c.invertTransform(info[3], info[4])  # base COM frame → base_link
+        self._inertial = (info[3], info[4])  # base_link → base COM frame
+        self._inertial_inv = pybullet.invertTransform(info[3], info[4])  # base COM frame → base_link
+        self._sensed_joints = [*self.wheels] + [j for j in (self.torso, self.arm) if j is not None]
+        self._wheel_slot = {self.wheels[0]: 0, self.wheels[1]: 1}
+
+        # Hot-path calls bound once (BulletClient.__getattr__ costs a few µs per call).
+        cid = self.client_id
+        self._p_step = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
+        self._p_torque = functools.partial(
+            pybullet.setJointMotorControlArray, rb, list(self.wheels), pybullet.TORQUE_CONTROL, physicsClientId=cid
+        )
+        self._p_base_pose = functools.partial(pybullet.getBasePositionAndOrientation, rb, physicsClientId=cid)
+        self._p_base_vel = functools.partial(pybullet.getBaseVelocity, rb, physicsClientId=cid)
+        self._p_joints = functools.partial(pybullet.getJointStates, rb, self._sensed_joints, physicsClientId=cid)
+        self._p_wheel_links = functools.partial(
+            pybullet.getLinkStates, rb, list(self.wheels), computeLinkVelocity=1, physicsClientId=cid
+        )
+        self._p_contacts = functools.partial(
+            pybullet.getContactPoints, bodyA=rb, bodyB=self.ground, physicsClientId=cid
+        )
         self._built = True
 
-        # Hot-path calls bound once: no BulletClient.__getattr__ per physics sub-step.
-        cid = self.client_id
-        self._p_step = lambda: pybullet.stepSimulation(physicsClientId=cid)
-        self._p_torque = lambda forces: pybullet.setJointMotorControlArray(
-            rb, self.wheels, pybullet.TORQUE_CONTROL, forces=forces, physicsClientId=cid
-        )
-
     def _command_servos(self, t: float) -> None:
-        """Torso (and arm) position servos follow their profiles (target and slope at ``t``)."""
-        c = self.client
-        h, dh = _interp(t, *self.torso_profile)
-        c.setJointMotorControl2(
-            self.robot, self.torso, pybullet.POSITION_CONTROL, targetPosition=h, targetVelocity=dh, force=TORSO_FORCE
-        )
-        if self.arm is not None:
-            a, da = _interp(t, *self.arm_profile)
-            c.setJointMotorControl2(
-                self.robot, self.arm, pybullet.POSITION_CONTROL, targetPosition=a, targetVelocity=da, force=ARM_TORQUE
-            )
+        """Torso and arm position servos follow their profiles (target and slope at ``t``).
+
+        A command is sent only when the target changed (a constant profile costs nothing).
+        """
+        for joint, profile, force in ((self.torso, self.torso_profile, TORSO_FORCE), (self.arm, self.arm_profile, ARM_TORQUE)):
+            if joint is None:
+                continue
+            target = _interp(t, *profile)
+            if target != self._servo_target.get(joint):
+                self._servo_target[joint] = target
+                self.client.setJointMotorControl2(
+                    self.robot, joint, pybullet.POSITION_CONTROL,
+                    targetPosition=target[0], targetVelocity=target[1], force=force,
+                )
 
     # ------------------------------------------------------------------ Plant protocol
     def reset(self) -> PlantSample:
         """Rebuild the world with the robot at ``initial_pose``; return the sample at t = 0.
 
-        The robot is first left ``settle_time`` seconds under zero torque so the contacts and
-        the caster compliance reach equilibrium; that time is not counted.
+        The robot is first left ``settle_time`` seconds under zero torque so that the contacts
+        and the caster compliance reach equilibrium, then moved (height, roll and pitch kept) to
+        the exact initial x, y, θ; that time is not counted.
         """
         self._check_open()
         self._build()
-        zero = [0.0, 0.0]
-        for _ in range(int(round(self.settle_time / self.physics_dt))):
-            self._p_torque(zero)
-            self._p_step()
+        for _ in range(int(round(self.settle_time / self.dt))):
+            self._advance([0.0, 0.0])
+        self._place_at_initial_pose()
         self.t = 0.0
-        self._theta = None
-        self._model_q: tuple[float, float] | None = None
+        self._theta: float | None = None
+        self._model_key: tuple[float, float] | None = None
         self._model: RobotParams = self.base_params
-        self.applied_torque = np.zeros(2)
+        self.applied_torque = (0.0, 0.0)
         return self._sense()
 
     def step(self, axle_torque: np.ndarray) -> PlantSample:
@@ -317,28 +475,61 @@ class BulletPlant:
         self._check_open()
         if not self._built:
             raise RuntimeError("BulletPlant.step() before reset()")
-        tau = np.asarray(axle_torque, dtype=float).ravel()
-        if tau.shape != (2,) or not np.all(np.isfinite(tau)):
+        try:
+            tau_l, tau_r = (float(v) for v in np.asarray(axle_torque, dtype=float).ravel())
+        except (TypeError, ValueError):
+            raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}") from None
+        if not (math.isfinite(tau_l) and math.isfinite(tau_r)):
             raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}")
-        tau = np.clip(tau, -self.effort_limit, self.effort_limit)
-        self.applied_torque = tau
-        forces = [float(tau[0]), float(tau[1])]
-        # Bullet clears joint torques after every step: re-apply them on every sub-step.
-        for _ in range(self.substeps):
-            self._p_torque(forces)
-            self._p_step()
+        lim = self.effort_limit
+        forces = [min(lim, max(-lim, tau_l)), min(lim, max(-lim, tau_r))]
+        self.applied_torque = (forces[0], forces[1])
+        self._advance(forces)
         self.t += self.dt
         self._command_servos(self.t)
         return self._sense()
 
+    def _advance(self, forces: list[float]) -> None:
+        """Advance one control period with the wheel torques applied on every physics sub-step.
+
+        Bullet keeps a TORQUE_CONTROL torque until the end of a stepSimulation call and then
+        clears it. With internal sub-stepping one call runs all ``substeps`` sub-steps under the
+        torque; otherwise the torque is sent again before each single-sub-step call. Both give
+        bit-identical trajectories (test_bullet_plant checks it).
+        """
+        if self.internal_substeps:
+            self._p_torque(forces=forces)
+            self._p_step()
+        else:
+            for _ in range(self.substeps):
+                self._p_torque(forces=forces)
+                self._p_step()
+
+    def _place_at_initial_pose(self) -> None:
+        """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ."""
+        c = self.client
+        com_pos, com_orn = c.getBasePositionAndOrientation(self.robot)
+        pos, orn = pybullet.multiplyTransforms(com_pos, com_orn, *self._inertial_inv)
+        roll, pitch, _ = pybullet.getEulerFromQuaternion(orn)
+        x0, y0, th0 = (float(v) for v in self.initial_pose)
+        new_orn = pybullet.getQuaternionFromEuler([roll, pitch, th0])
+        new_com, new_com_orn = pybullet.multiplyTransforms([x0, y0, pos[2]], new_orn, *self._inertial)
+        c.resetBasePositionAndOrientation(self.robot, new_com, new_com_orn)
+        c.resetBaseVelocity(self.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        for w in self.wheels:
+            c.resetJointState(self.robot, w, c.getJointState(self.robot, w)[0], 0.0)
+
     def close(self) -> None:
-        """Disconnect the physics client (idempotent)."""
+        """Disconnect the physics client and remove the generated URDF (idempotent)."""
         if not self._closed:
             self._closed = True
             try:
                 self.client.disconnect()
             except pybullet.error:
                 pass
+            if self._tmpdir is not None:
+                self._tmpdir.cleanup()
+                self._tmpdir = None
 
     def __enter__(self) -> "BulletPlant":
         return self
@@ -352,107 +543,135 @@ class BulletPlant:
 
     # ------------------------------------------------------------------ sensing
     def _model_params(self, torso: float, arm: float) -> RobotParams:
-        """RobotParams at the current torso/arm position; Pinocchio is called only when they move."""
+        """RobotParams at the current torso/arm position; Pinocchio runs only when they moved.
+
+        Positions are compared on a 10 µm / 10 µrad grid so that servo jitter does not
+        trigger a recomputation; the inertia change over that grid is below 1e-6 kg·m².
+        """
         key = (round(torso, 5), round(arm, 5))
-        if key != self._model_q:
-            q = {TORSO_JOINT: torso}
-            if self.arm is not None:
-                q[ARM_JOINT] = arm
-            self._model = robot_params_from_urdf(self.urdf_path, q)
-            self._model_q = key
+        if key != self._model_key:
+            self._model_key = key
+            q = {TORSO_JOINT: torso, ARM_JOINT: arm}
+            model = inertia.load(self.urdf_path).model
+            m, inertia_zz = inertia.mass_and_yaw_inertia(
+                self.urdf_path, {k: v for k, v in q.items() if model.existJointName(k)}
+            )
+            self._model = RobotParams(r=self.base_params.r, b=self.base_params.b, m=m, I=inertia_zz)
         return self._model
 
     def _sense(self) -> PlantSample:
-        c = self.client
-        rb = self.robot
+        """Read the world once (one control step): pose, twist, wheel slip, contact forces, model.
+
+        Written with scalar arithmetic on PyBullet's tuples: NumPy's small-array calls cost more
+        than the physics here (see the module docstring, "Speed").
+        """
         r = self.base_params.r
 
-        com_pos, com_orn = c.getBasePositionAndOrientation(rb)
-        pos, orn = c.multiplyTransforms(com_pos, com_orn, *self._inertial_inv)
-        R = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        lin_com, ang = c.getBaseVelocity(rb)
-        ang = np.array(ang)
-        p_link = np.array(pos)
-        v_link = np.array(lin_com) + np.cross(ang, p_link - np.array(com_pos))
+        com_pos, com_orn = self._p_base_pose()
+        pos, orn = pybullet.multiplyTransforms(com_pos, com_orn, *self._inertial_inv)
+        m = pybullet.getMatrixFromQuaternion(orn)  # row-major 3×3
+        (vcx, vcy, _), (wx, wy, wz) = self._p_base_vel()
+        # base_link origin velocity: v_com + ω × (p_link − p_com)
+        dx, dy, dz = pos[0] - com_pos[0], pos[1] - com_pos[1], pos[2] - com_pos[2]
+        vx = vcx + wy * dz - wz * dy
+        vy = vcy + wz * dx - wx * dz
 
-        yaw = math.atan2(R[1, 0], R[0, 0])
+        yaw = math.atan2(m[3], m[0])
         if self._theta is None:
-            self._theta = float(self.initial_pose[2] + wrap_angle(yaw - self.initial_pose[2]))
+            theta0 = float(self.initial_pose[2])
+            self._theta = theta0 + _wrap(yaw - theta0)
         else:
-            self._theta = float(self._theta + wrap_angle(yaw - self._theta))
-        heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        v_body = float(v_link @ heading)
-        omega_body = float(ang[2])
+            self._theta += _wrap(yaw - self._theta)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        v_body = vx * cy + vy * sy
+        omega_body = wz
 
-        joints = [*self.wheels, self.torso] + ([self.arm] if self.arm is not None else [])
-        states = c.getJointStates(rb, joints)
-        wheel_speed = np.array([states[0][1], states[1][1]])
-        torso = float(states[2][0])
-        arm = float(states[3][0]) if self.arm is not None else 0.0
+        states = self._p_joints()
+        wheel_l, wheel_r = states[0][1], states[1][1]
+        k = 2
+        if self.torso is not None:
+            torso = states[k][0]
+            k += 1
+        else:
+            torso = float(self.torso_profile[1][0])
+        arm = states[k][0] if self.arm is not None else float(self.arm_profile[1][0])
 
-        # Wheel kinematics: axle a (base y axis), rolling direction e = a × ẑ on the ground.
-        axle = R[:, 1]
-        e_long = np.array([axle[1], -axle[0], 0.0])
-        e_long /= max(np.linalg.norm(e_long), 1e-12)
-        links = c.getLinkStates(rb, self.wheels, computeLinkVelocity=1)
-        v_ground = np.empty(2)
-        spin_abs = np.empty(2)
-        for k, ls in enumerate(links):
-            v_ground[k] = float(np.dot(ls[6], e_long))
-            spin_abs[k] = float(np.dot(ls[7], axle))
-        r_omega = r * wheel_speed
-        slip_velocity = v_ground - r_omega
-        scale = np.maximum(np.abs(r_omega), np.abs(v_ground))
-        slip_valid = scale >= SLIP_SPEED_FLOOR
-        slip = np.where(slip_valid, np.clip((r_omega - v_ground) / np.where(slip_valid, scale, 1.0), -1.0, 1.0), 0.0)
+        # Axle a = base y axis; rolling direction e = a × ẑ (horizontal, forward).
+        ax, ay, az = m[1], m[4], m[7]
+        norm = math.hypot(ax, ay) or 1.0
+        ex, ey = ay / norm, -ax / norm
+        links = self._p_wheel_links()
+        v_ground = [ls[6][0] * ex + ls[6][1] * ey for ls in links]
+        spin_abs = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]
+        r_omega = (r * wheel_l, r * wheel_r)
+        slip = np.zeros(2)
+        slip_valid = np.zeros(2, dtype=bool)
+        for k in range(2):
+            scale = max(abs(r_omega[k]), abs(v_ground[k]))
+            if scale >= SLIP_SPEED_FLOOR:
+                slip_valid[k] = True
+                slip[k] = min(1.0, max(-1.0, (r_omega[k] - v_ground[k]) / scale))
+        slip_velocity = np.array([v_ground[0] - r_omega[0], v_ground[1] - r_omega[1]])
 
-        # Contact forces of the last physics sub-step, per wheel, and the casters' total load.
-        normal = np.zeros(2)
-        friction = np.zeros((2, 3))
+        # Contact forces of the last physics sub-step: normal and friction per wheel, caster total.
+        # PyBullet reports impulse / (its time step), which is dt with internal sub-stepping.
+        normal = [0.0, 0.0]
+        f_long = [0.0, 0.0]
+        f_lat = [0.0, 0.0]
         caster_load = 0.0
-        wheel_slot = {self.wheels[0]: 0, self.wheels[1]: 1}
-        for cp in c.getContactPoints(bodyA=rb, bodyB=self.ground):
-            k = wheel_slot.get(cp[3])
+        slot = self._wheel_slot
+        for cp in self._p_contacts():
+            k = slot.get(cp[3])
             if k is None:
                 caster_load += cp[9]
                 continue
+            d1, d2 = cp[11], cp[13]
+            fx = cp[10] * d1[0] + cp[12] * d2[0]
+            fy = cp[10] * d1[1] + cp[12] * d2[1]
+            fz = cp[10] * d1[2] + cp[12] * d2[2]
             normal[k] += cp[9]
-            friction[k] += cp[10] * np.asarray(cp[11]) + cp[12] * np.asarray(cp[13])
-        f_long = friction @ e_long
-        f_lat = friction @ axle
+            f_long[k] += self._friction_sign * (fx * ex + fy * ey)
+            f_lat[k] += self._friction_sign * (fx * ax + fy * ay + fz * az)
 
+        if self.internal_substeps and self.substeps > 1:
+            n = self.substeps
+            normal = [n * f for f in normal]
+            f_long = [n * f for f in f_long]
+            f_lat = [n * f for f in f_lat]
+            caster_load *= n
         model = self._model_params(torso, arm)
-        pose = np.array([p_link[0], p_link[1], self._theta])
-        measurement = np.array([pose[0], pose[1], pose[2], wheel_speed[0], wheel_speed[1]])
-        measurement = measurement + self.rng.normal(0.0, 1.0, 5) * self.noise_std
-        measurement[2] = wrap_angle(measurement[2])
+        theta = self._theta
+        pose = np.array([pos[0], pos[1], theta])
+        noise = self.rng.standard_normal(5) * self.noise_std
+        measurement = np.array([pos[0], pos[1], theta, wheel_l, wheel_r]) + noise
+        measurement[2] = _wrap(float(measurement[2]))
 
         extra = {
-            "normal_force_left": float(normal[0]),
-            "normal_force_right": float(normal[1]),
-            "friction_force_left": float(f_long[0]),
-            "friction_force_right": float(f_long[1]),
-            "lateral_force_left": float(f_lat[0]),
-            "lateral_force_right": float(f_lat[1]),
-            "caster_normal_force": float(caster_load),
-            "wheel_ground_speed_left": float(v_ground[0]),
-            "wheel_ground_speed_right": float(v_ground[1]),
-            "sliding_velocity_left": float(v_ground[0] - r * spin_abs[0]),
-            "sliding_velocity_right": float(v_ground[1] - r * spin_abs[1]),
-            "applied_torque_left": float(self.applied_torque[0]),
-            "applied_torque_right": float(self.applied_torque[1]),
+            "normal_force_left": normal[0],
+            "normal_force_right": normal[1],
+            "friction_force_left": f_long[0],
+            "friction_force_right": f_long[1],
+            "lateral_force_left": f_lat[0],
+            "lateral_force_right": f_lat[1],
+            "caster_normal_force": caster_load,
+            "wheel_ground_speed_left": v_ground[0],
+            "wheel_ground_speed_right": v_ground[1],
+            "sliding_velocity_left": v_ground[0] - r * spin_abs[0],
+            "sliding_velocity_right": v_ground[1] - r * spin_abs[1],
+            "applied_torque_left": self.applied_torque[0],
+            "applied_torque_right": self.applied_torque[1],
             "torso_height": torso,
             "arm_swing": arm,
-            "base_height": float(p_link[2]),
-            "pitch": float(math.asin(max(-1.0, min(1.0, -R[2, 0])))),
-            "mass": float(model.m),
-            "yaw_inertia": float(model.I),
+            "base_height": pos[2],
+            "pitch": math.asin(max(-1.0, min(1.0, -m[6]))),
+            "mass": model.m,
+            "yaw_inertia": model.I,
         }
         return PlantSample(
             t=self.t,
             measurement=measurement,
             pose=pose,
-            wheel_speed=wheel_speed,
+            wheel_speed=np.array([wheel_l, wheel_r]),
             twist=np.array([v_body, omega_body]),
             slip=slip,
             slip_valid=slip_valid,

@@ -139,6 +139,48 @@ def wheel_geometry(urdf_path: str | Path) -> tuple[float, float]:
     return radii[0], float(np.linalg.norm(left - right))
 
 
+def link_placements(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Pose ``(R (3, 3), p (3,))`` of every URDF link in ``base_link`` at configuration ``q_named``."""
+    model = load(urdf_path).model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, configuration(model, q_named, str(urdf_path)))
+    return {
+        f.name: (data.oMf[k].rotation.copy(), data.oMf[k].translation.copy())
+        for k, f in enumerate(model.frames)
+        if f.type == pin.FrameType.BODY
+    }
+
+
+def rigid_inertia(
+    urdf_path: str | Path, q_named: dict[str, float] | None = None, exclude_joints: tuple[str, ...] = WHEEL_JOINTS
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Inertia of the robot without the subtrees of ``exclude_joints``, frozen at ``q_named``.
+
+    This is the single rigid body the robot's upper part (base, casters, torso, arm, head) forms
+    when its joints are held: what the PyBullet plant loads as one link when they do not move.
+
+    Returns:
+        ``(m, c, I_c)``: mass (kg), centre of mass in ``base_link`` (m) and the rotational inertia
+        about that centre of mass in ``base_link`` axes (kg·m²).
+    """
+    model = load(urdf_path).model
+    data = model.createData()
+    pin.forwardKinematics(model, data, configuration(model, q_named, str(urdf_path)))
+    excluded: set[int] = set()
+    for name in exclude_joints:
+        if not model.existJointName(name):
+            raise ValueError(f"{urdf_path}: no joint named {name!r} in the URDF")
+        excluded.add(model.getJointId(name))
+    total = pin.Inertia.Zero()
+    for j in range(1, model.njoints):
+        k = j
+        while k > 0 and k not in excluded:
+            k = model.parents[k]
+        if k == 0:
+            total = total + data.oMi[j].act(model.inertias[j])
+    return float(total.mass), total.lever.copy(), total.inertia.copy()
+
+
 def robot_params_from_urdf(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> RobotParams:
     """:class:`RobotParams` of the URDF robot at configuration ``q_named``."""
     r, b = wheel_geometry(urdf_path)

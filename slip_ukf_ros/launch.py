@@ -1,0 +1,423 @@
+"""``slip-ukf-launch``: the ROS 2 node suite as separate processes, recorded to ``DIR/bag/``.
+
+Validates the parameter file first (exit 2 on a mistake), writes the effective parameters to
+``DIR/params.yaml`` and starts recorder, estimator, controller, trajectory and plant (last), each
+as ``python -m slip_ukf_ros.nodes.NAME --ros-args --params-file DIR/params.yaml`` with its output
+in ``DIR/logs/NAME.log``. Unless set already, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
+free ``ROS_DOMAIN_ID`` (1–101, held with a lock file in ``/tmp/slip_ukf_ros_domains/``) are set.
+The plant starts stepping once every node reported its endpoints matched. At the end
+``DIR/metrics.json`` is computed from the bag with the same scoring as ``slip-ukf-sim``.
+Ctrl-C / SIGTERM stop the children (SIGINT, then SIGTERM, then SIGKILL) with the bag closed; a
+node that dies stops the run with a non-zero exit naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, IO
+
+import numpy as np
+import yaml
+
+from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
+from slip_ukf_ros.config import Config, load_config
+
+NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # plant last
+DOMAIN_LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
+DOMAIN_RANGE = range(1, 102)
+STOP_GRACE = 5.0  # s per escalation step (SIGINT → SIGTERM → SIGKILL)
+FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
+EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+
+
+class RunFailed(Exception):
+    """The run stopped abnormally (a node died, nothing matched in time)."""
+
+
+# --------------------------------------------------------------------------- environment
+
+
+def acquire_domain_id(lock_dir: Path = DOMAIN_LOCK_DIR) -> tuple[int, IO[str]]:
+    """A ROS_DOMAIN_ID no other slip-ukf-launch on this host holds, and its held lock file."""
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    ids = list(DOMAIN_RANGE)
+    random.shuffle(ids)
+    for domain in ids:
+        fh = open(lock_dir / f"{domain}.lock", "a+")  # noqa: SIM115 - held for the run
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        return domain, fh
+    raise UserError(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}-{DOMAIN_RANGE.stop - 1} (locks in {lock_dir})")
+
+
+def node_environment(base: dict[str, str] | None = None) -> tuple[dict[str, str], IO[str] | None]:
+    """Environment for the children: LOCALHOST discovery and a domain id unless given."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    lock = None
+    if not env.get("ROS_DOMAIN_ID"):
+        domain, lock = acquire_domain_id()
+        env["ROS_DOMAIN_ID"] = str(domain)
+    return env, lock
+
+
+def write_param_file(config: Config, path: Path) -> Path:
+    """The effective parameters as a ROS 2 parameter file (empty lists left out: rcl cannot type them)."""
+    data = config.to_param_file()
+    for section in data.values():
+        params = section["ros__parameters"]
+        for key in [k for k, v in params.items() if isinstance(v, list) and not v]:
+            del params[key]
+    path.write_text(yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+    return path
+
+
+# --------------------------------------------------------------------------- the children
+
+
+class Child:
+    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_path: Path):
+        self.name = name
+        self.log_path = log_path
+        self._log = log_path.open("wb")
+        self.proc = subprocess.Popen(
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+        )
+        self.exited_at: float | None = None
+
+    @property
+    def returncode(self) -> int | None:
+        rc = self.proc.poll()
+        if rc is not None and self.exited_at is None:
+            self.exited_at = time.monotonic()
+        return rc
+
+    def signal(self, sig: int) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(sig)
+
+    def log_text(self) -> str:
+        self._log.flush()
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def close(self) -> None:
+        self._log.close()
+
+
+def describe_exit(rc: int) -> str:
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exit status {rc}"
+
+
+def stop_children(children: list[Child], grace: float = STOP_GRACE) -> None:
+    """SIGINT → SIGTERM → SIGKILL; the recorder last, so it records what the others sent."""
+    first = [c for c in children if c.name != "recorder"]
+    last = [c for c in children if c.name == "recorder"]
+    for group in (first, last):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            alive = [c for c in group if c.returncode is None]
+            if not alive:
+                break
+            for c in alive:
+                c.signal(sig)
+            deadline = time.monotonic() + grace
+            while time.monotonic() < deadline and any(c.returncode is None for c in alive):
+                time.sleep(0.02)
+    for c in children:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.proc.wait(timeout=grace)
+
+
+class Suite:
+    """Starts the nodes, watches them, stops them."""
+
+    def __init__(self, out: Path, params: Path, env: dict[str, str], ready_timeout: float, timeout: float | None):
+        self.out, self.params, self.env = out, params, env
+        self.ready_timeout, self.timeout = ready_timeout, timeout
+        self.children: list[Child] = []
+        self.interrupted: int | None = None
+        self.started_at: float | None = None
+
+    def start(self) -> None:
+        logs = self.out / "logs"
+        logs.mkdir(exist_ok=True)
+        for name in NODE_ORDER:
+            cmd = [sys.executable, "-m", f"slip_ukf_ros.nodes.{name}", "--ros-args", "--params-file", str(self.params)]
+            self.children.append(Child(name, cmd, self.env, logs / f"{name}.log"))
+
+    def child(self, name: str) -> Child:
+        return next(c for c in self.children if c.name == name)
+
+    def watch(self) -> None:
+        """Return when the run completed; raise RunFailed / set ``interrupted`` otherwise."""
+        from slip_ukf_ros.nodes.common import START_LINE
+
+        t0 = time.monotonic()
+        plant = self.child("plant")
+        plant_done_at: float | None = None
+        while True:
+            if self.interrupted is not None:
+                return
+            now = time.monotonic()
+            if self.started_at is None and START_LINE in plant.log_text():
+                self.started_at = now
+            rc = plant.returncode
+            if rc is not None:
+                if rc != 0:
+                    raise RunFailed(f"node 'plant' died ({describe_exit(rc)}); see {plant.log_path}")
+                plant_done_at = plant_done_at or now
+            for c in self.children:
+                if c is plant:
+                    continue
+                rc = c.returncode
+                if rc is None:
+                    continue
+                if rc != 0:
+                    raise RunFailed(f"node '{c.name}' died ({describe_exit(rc)}); see {c.log_path}")
+                if plant_done_at is None and now - c.exited_at > EARLY_EXIT_GRACE:
+                    raise RunFailed(f"node '{c.name}' left before the run ended; see {c.log_path}")
+            if plant_done_at is not None:
+                if all(c.returncode is not None for c in self.children):
+                    return
+                if now - plant_done_at > FOLLOW_TIMEOUT:
+                    late = [c.name for c in self.children if c.returncode is None]
+                    raise RunFailed(f"node(s) {', '.join(late)} did not stop after the plant finished")
+            if self.started_at is None and now - t0 > self.ready_timeout:
+                waiting = [ln for ln in plant.log_text().splitlines() if "waiting for" in ln]
+                why = waiting[-1].split("waiting for:", 1)[-1].strip() if waiting else "the plant never reported"
+                raise RunFailed(f"the nodes did not match within {self.ready_timeout:g} s (waiting for: {why})")
+            if self.timeout is not None and now - t0 > self.timeout:
+                raise RunFailed(f"run exceeded --timeout {self.timeout:g} s")
+            time.sleep(0.05)
+
+    def stop(self) -> None:
+        stop_children(self.children)
+        for c in self.children:
+            c.close()
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def _ns(t: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def final_statuses(series: Any) -> dict[str, dict[str, str]]:
+    """{node: values of its last 'final' status} from a bag's /diagnostics."""
+    out: dict[str, dict[str, str]] = {}
+    for statuses in series["/diagnostics"]["status"]:
+        for name, s in statuses.items():
+            if s["message"] == "final":
+                out[name] = s["values"]
+    return out
+
+
+def _num(values: dict[str, str], key: str, default: float | None = None) -> float | None:
+    try:
+        x = float(values[key])
+    except (KeyError, ValueError):
+        return default
+    return x if np.isfinite(x) else default
+
+
+def metrics_from_bag(bag: Path, config: Config) -> dict[str, Any]:
+    """metrics.json of a recorded run: sim's scoring on the bag's series plus the run figures."""
+    from slip_ukf_ros.bag.reader import read_series
+    from slip_ukf_ros.core.scoring import RunSeries, score
+    from slip_ukf_ros.factory import step_count
+    from slip_ukf_ros.sim import steady_start
+
+    rs = read_series(bag)
+    S = rs.series
+    stamps = _ns(S["/ground_truth/odom"]["t"])
+    tables = {
+        "ref": ("/reference", "pose"), "pose": ("/ground_truth/odom", "pose"),
+        "xh_pose": ("/slip_ukf/odom", "pose"), "xh_omega": ("/slip_ukf/joint_states", "omega"),
+        "xh_slip": ("/slip_ukf/slip", "i"), "P": ("/slip_ukf/covariance", "P"),
+        "true_omega": ("/ground_truth/joint_states", "omega"), "true_slip": ("/ground_truth/slip", "i"),
+        "tau_l": ("/wheel_left/torque", "tau"), "tau_r": ("/wheel_right/torque", "tau"),
+    }
+    nis_t, nis_v = [], []
+    for t, statuses in zip(S["/diagnostics"]["t"], S["/diagnostics"]["status"]):
+        s = statuses.get("estimator")
+        if s is not None and s["message"] == "step":
+            nis_t.append(t)
+            nis_v.append(float(s["values"]["nis"]))
+    index = {}
+    common = set(stamps.tolist())
+    for key, (topic, field) in tables.items():
+        index[key] = {s: k for k, s in enumerate(_ns(S[topic]["t"]).tolist())}
+        common &= set(index[key])
+    nis_index = {s: k for k, s in enumerate(_ns(np.asarray(nis_t)).tolist())}
+    common &= set(nis_index)
+    rows = np.array(sorted(common), dtype=np.int64)
+    if rows.size == 0:
+        raise ValueError(f"{bag}: no step has every topic recorded")
+
+    def col(key: str) -> np.ndarray:
+        topic, field = tables[key]
+        return np.asarray(S[topic][field])[[index[key][s] for s in rows.tolist()]]
+
+    x_hat = np.concatenate([col("xh_pose"), col("xh_omega"), col("xh_slip")], axis=1)
+    pose = col("pose")
+    x_true = np.concatenate([pose, col("true_omega"), col("true_slip")], axis=1)
+    nis = np.asarray(nis_v)[[nis_index[s] for s in rows.tolist()]]
+    axle = np.stack([col("tau_l"), col("tau_r")], axis=1)
+    series = RunSeries(rows * 1e-9, col("ref"), pose, x_hat, col("P"), x_true, nis, axle)
+    metrics = score(series, steady_from=steady_start(config))
+
+    finals = final_statuses(S)
+    plant, est, ctl = finals.get("plant", {}), finals.get("estimator", {}), finals.get("controller", {})
+    wall = _num(plant, "wall_s")
+    duration = config.shared["duration"]
+    metrics["timing"] = {
+        "wall_s": wall,
+        "real_time_factor": duration / wall if wall else None,
+        "ukf_step_us_median": _num(est, "ukf_step_us_median"),
+        "steps_per_s": _num(plant, "steps_per_s"),
+        "round_trip_ms": {k: _num(plant, f"round_trip_ms_{k}") for k in ("median", "p99", "max")},
+        "clock_mode": plant.get("clock_mode", config.node("plant")["clock_mode"]),
+    }
+    metrics["steps"] = int(_num(plant, "steps", step_count(config)))
+    metrics["recorded_steps"] = int(rows.size)
+    missed = _num(plant, "missed_steps")
+    metrics["missed_steps"] = int(missed) if missed is not None else None
+    misses = _num(plant, "deadline_misses")
+    metrics["deadline_misses"] = int(misses) if misses is not None else None
+    repairs = _num(est, "repairs")
+    metrics["repairs"] = int(repairs) if repairs is not None else None
+    sat = _num(ctl, "saturated_steps")
+    metrics["saturated_steps"] = int(sat) if sat is not None else None
+    metrics["backend"] = config.node("plant")["backend"]
+    metrics["trajectory"] = config.node("trajectory")["shape"]
+    published: dict[str, int] = {}
+    for values in finals.values():
+        for key, v in values.items():
+            if key.startswith("published:"):
+                topic = key.split(":", 1)[1]
+                published[topic] = published.get(topic, 0) + int(v)
+    metrics["messages"] = {
+        topic: {"published": published.get(topic), "recorded": rs.counts.get(topic, 0)} for topic in sorted(rs.counts)
+    }
+    metrics["messages_complete"] = bool(finals) and all(
+        m["published"] is not None and m["published"] == m["recorded"] for m in metrics["messages"].values()
+    )
+    metrics["nodes_final"] = sorted(finals)
+    metrics["params"] = config.as_dict()
+    return metrics
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="slip-ukf-launch", description=__doc__.splitlines()[0])
+    parser.add_argument("params", help="ROS 2 parameter file (params/*.yaml)")
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override one parameter")
+    parser.add_argument("--out", required=True, help="output directory (bag/, logs/, params.yaml, metrics.json)")
+    parser.add_argument("--overwrite", action="store_true", help="allow reusing an existing run directory")
+    parser.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
+                        help="wall seconds for every node to match before the first step (default 60)")
+    parser.add_argument("--timeout", type=float, default=None, metavar="S", help="stop the run after S wall seconds")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), _main, argv)
+
+
+def _main(args: argparse.Namespace) -> int:
+    config = load_config(args.params, args.set)
+    out = prepare_out_dir(args.out, args.overwrite).absolute()
+    for stale in ("bag", "logs"):
+        if (out / stale).exists():
+            shutil.rmtree(out / stale)
+    for stale in ("metrics.json", "params.yaml"):
+        (out / stale).unlink(missing_ok=True)
+    config.nodes["recorder"]["out"] = str(out / "bag")
+    params = write_param_file(config, out / "params.yaml")
+    env, lock = node_environment()
+    suite = Suite(out, params, env, args.ready_timeout, args.timeout)
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        suite.interrupted = signum
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    failure: str | None = None
+    tic = time.perf_counter()
+    try:
+        print(f"slip-ukf-launch: ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {out / 'logs'}", flush=True)
+        suite.start()
+        try:
+            suite.watch()
+        except RunFailed as exc:
+            failure = str(exc)
+            print(f"slip-ukf-launch: error: {failure}; stopping the run", file=sys.stderr, flush=True)
+    finally:
+        suite.stop()
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if lock is not None:
+            lock.close()
+    wall = time.perf_counter() - tic
+    bag = out / "bag"
+    if suite.interrupted is not None:
+        print(f"slip-ukf-launch: interrupted ({signal.Signals(suite.interrupted).name}); bag in {bag}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if failure is not None:
+        print(f"slip-ukf-launch: run failed; partial bag in {bag}", file=sys.stderr)
+        return EXIT_FAILED
+    metrics = metrics_from_bag(bag, config)
+    metrics["timing"]["launch_wall_s"] = wall
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    te, sr = metrics["tracking_error"], metrics["slip_rmse"]
+    rt = metrics["timing"]["round_trip_ms"]
+    print(
+        f"steps {metrics['steps']}  missed {metrics['missed_steps']}  |e| mean {te['mean']:.4f} max {te['max']:.4f} "
+        f"final {te['final']:.4f}  slip RMSE L {_fmt(sr['left'])} R {_fmt(sr['right'])}  "
+        f"RTF {_fmt(metrics['timing']['real_time_factor'], 1)}  round trip median {_fmt(rt['median'], 2)} ms "
+        f"p99 {_fmt(rt['p99'], 2)} ms  -> {out}"
+    )
+    if not metrics["messages_complete"]:
+        lost = {t: m for t, m in metrics["messages"].items() if m["published"] != m["recorded"]}
+        print(f"slip-ukf-launch: warning: bag counts differ from published counts: {lost}", file=sys.stderr)
+    return 0
+
+
+def _fmt(x: float | None, digits: int = 4) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,448 @@
+"""What every node shares: parameters from the schema, raw (CDR) messaging, readiness, shutdown.
+
+Parameters
+    Each node declares every parameter of :func:`slip_ukf_ros.config.schema_for` (its section and
+    the shared ``/**`` ones) with a :class:`ParameterDescriptor` (description, allowed range as
+    ``additional_constraints``, ``FloatingPointRange``/``IntegerRange`` where a bound is finite,
+    read-only). Overrides from ``--params-file`` are checked with :func:`config.check_value`
+    *before* they are declared (so ``times: [0, 20]`` written with integers is accepted as for
+    ``slip-ukf-sim``) and an unknown parameter in the node's section is an error, as in
+    ``slip-ukf-sim``. :func:`node_config` turns the declared values into a validated
+    :class:`~slip_ukf_ros.config.Config` (cross-parameter checks included), so the node builds its
+    core objects with the same :mod:`slip_ukf_ros.factory` calls as the in-process simulator.
+
+Messages
+    Nodes build messages with :mod:`slip_ukf_ros.msgs` using the rosbags resolver, serialise them
+    with the rosbags typestore and publish the CDR bytes; subscriptions are ``raw=True`` and are
+    deserialised with the same typestore. This is 2-3x cheaper than rclpy message objects here
+    (Odometry: 100 µs instead of 250 µs build + publish) and keeps one field mapping.
+
+Run protocol (see the README's node section)
+    ready    a node whose publishers and subscriptions all have their peers matched publishes a
+             ``/diagnostics`` status (name = node name, message ``ready``) every 0.5 s (wall)
+             until its first step input arrives; the plant starts stepping once it has the ready
+             status of estimator, controller, trajectory and recorder and its own endpoints are
+             matched.
+    end      the plant publishes its final status and leaves once the torques of the last step
+             arrived; every other node notices that ``/clock`` has no publisher any more,
+             publishes a final status (message ``final``, values ``published:<topic>`` = messages
+             it published on that topic, this final one included), waits until every reliable
+             subscriber acknowledged everything and exits 0. SIGINT/SIGTERM: clean exit 0.
+
+Spinning uses :func:`rclpy.experimental.EventsExecutor` with ``spin_once`` in the main thread
+(DESIGN.md: shutting it down from another thread hangs); rclpy's own signal handlers are off and
+SIGINT/SIGTERM set a flag checked between events; shutdown is ``rclpy.try_shutdown()`` first.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from slip_ukf_ros import config as C
+from slip_ukf_ros import msgs as M
+from slip_ukf_ros.config import Config, ConfigError
+from slip_ukf_ros.core.model import RobotParams, body_velocity
+
+#: every step topic: reliable, keep-all (nothing dropped, a slow reader slows the writer instead)
+STEP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: /reference_path: latched for late joiners
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+LATCHED_TOPICS = ("/reference_path",)
+
+READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
+POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
+DRAIN_TIME = 0.2  # s (wall) of spinning between 'plant gone' and the final status
+ACK_TIMEOUT = 5.0  # s (wall) to wait for subscribers to acknowledge at the end
+RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
+UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
+START_LINE = "all nodes matched, stepping"  # printed by the plant when the run starts
+
+_PTYPE = {
+    "float": Parameter.Type.DOUBLE,
+    "int": Parameter.Type.INTEGER,
+    "bool": Parameter.Type.BOOL,
+    "str": Parameter.Type.STRING,
+    "floats": Parameter.Type.DOUBLE_ARRAY,
+    "ints": Parameter.Type.INTEGER_ARRAY,
+}
+_FMAX = sys.float_info.max
+_IMAX = 2**63 - 1
+
+
+def qos_for(topic: str) -> QoSProfile:
+    return LATCHED_QOS if topic in LATCHED_TOPICS else STEP_QOS
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def descriptor_for(name: str, spec: C.Spec) -> ParameterDescriptor:
+    """Descriptor of one schema parameter: description, constraints text, range, read-only."""
+    d = ParameterDescriptor(
+        name=name, type=_PTYPE[spec.kind].value, description=spec.doc, read_only=True,
+        additional_constraints=f"allowed: {C._range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
+    )
+    finite = math.isfinite(spec.lo) or math.isfinite(spec.hi)
+    if spec.kind == "float" and finite:
+        d.floating_point_range = [FloatingPointRange(
+            from_value=spec.lo if math.isfinite(spec.lo) else -_FMAX,
+            to_value=spec.hi if math.isfinite(spec.hi) else _FMAX, step=0.0,
+        )]
+    elif spec.kind == "int" and finite:
+        d.integer_range = [IntegerRange(
+            from_value=int(spec.lo) if math.isfinite(spec.lo) else -_IMAX,
+            to_value=int(spec.hi) if math.isfinite(spec.hi) else _IMAX, step=1,
+        )]
+    return d
+
+
+def _plain(value: Any) -> Any:
+    """rclpy parameter value → plain Python (arrays as lists)."""
+    if isinstance(value, (str, bytes, bool, int, float)) or value is None:
+        return value
+    return list(value)
+
+
+def _typed(spec: C.Spec, value: Any) -> Any:
+    if spec.kind == "floats":
+        return [float(v) for v in value]
+    if spec.kind == "ints":
+        return [int(v) for v in value]
+    return value
+
+
+def declare_schema_parameters(node: Node) -> dict[str, Any]:
+    """Declare the node's schema parameters (overrides validated first); return their values.
+
+    Raises :class:`ConfigError` (one line, naming ``NODE.PARAM``) for an unknown parameter in the
+    node's section or a value outside its allowed range.
+    """
+    name = node.get_name()
+    schema = C.schema_for(name)
+    overrides: dict[str, Parameter] = node._parameter_overrides  # rclpy: params-file/CLI values
+    for key in overrides:
+        if key not in schema and key != "use_sim_time" and not key.startswith("qos_overrides."):
+            match = difflib.get_close_matches(key, list(schema), n=1, cutoff=0.5)
+            hint = f" (did you mean '{match[0]}'?)" if match else ""
+            raise ConfigError(f"unknown parameter '{name}.{key}'{hint}")
+    values: dict[str, Any] = {}
+    for pname, spec in schema.items():
+        if pname == "use_sim_time":  # declared by rclpy's Node itself
+            continue
+        if pname in overrides:
+            given = overrides[pname]
+            raw = _plain(given.value)
+            if given.type_ == Parameter.Type.NOT_SET and spec.kind in ("floats", "ints"):
+                raw = []  # an empty YAML list has no type in rcl
+            value = _typed(spec, C.check_value(f"{name}.{pname}", spec, raw))
+            overrides[pname] = Parameter(pname, _PTYPE[spec.kind], value)
+        else:
+            value = _typed(spec, copy.deepcopy(spec.default))
+        default = _PTYPE[spec.kind] if isinstance(value, list) and not value else value
+        node.declare_parameter(pname, default, descriptor_for(pname, spec))
+        got = node.get_parameter_or(pname, Parameter(pname, value=None)).value
+        values[pname] = value if got is None else _typed(spec, _plain(got))
+    use_sim_time = node.get_parameter("use_sim_time").value
+    values["use_sim_time"] = bool(use_sim_time)
+    return values
+
+
+def node_config(name: str, values: dict[str, Any]) -> Config:
+    """A validated :class:`Config` seen from node ``name``: its values, defaults elsewhere."""
+    shared = {k: copy.deepcopy(s.default) for k, s in C.SHARED_SCHEMA.items()}
+    own = {}
+    for k, v in values.items():
+        (shared if k in C.SHARED_SCHEMA else own)[k] = v
+    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in C.NODE_SCHEMA[n].items()}} for n in C.NODES}
+    nodes[name].update(own)
+    config = Config(shared=shared, nodes=nodes, source=f"node '{name}' parameters")
+    C.check_consistency(config)
+    return config
+
+
+# --------------------------------------------------------------------------- model parameters
+
+
+class ModelTracker:
+    """The model (r, b, m, I) the estimator and controller use at each step.
+
+    In-process the loop takes ``sample.model`` from the plant. Across processes: with no torso
+    joint in ``/joint_states`` (ODE plant) it is :func:`factory.robot_params` of the shared
+    parameters (what the ODE plant itself uses); when ``/joint_states`` carries the torso joint
+    (PyBullet plant) it is recomputed from the URDF with Pinocchio at that torso height, cached
+    exactly as :class:`~slip_ukf_ros.plants.bullet.BulletPlant` caches it (the arm joint, which
+    stays at its zero servo target, is taken as 0).
+    """
+
+    def __init__(self, shared: dict[str, Any], plant_urdf: str = ""):
+        from slip_ukf_ros.factory import robot_params
+
+        self.shared = shared
+        self.base = robot_params(shared)
+        self._urdf = plant_urdf or shared.get("urdf") or ""
+        self._key: float | None = None
+        self._model: RobotParams = self.base
+
+    def at(self, torso: float | None) -> RobotParams:
+        if torso is None or not math.isfinite(torso):
+            return self.base
+        key = round(float(torso), 5)
+        if key != self._key:
+            from slip_ukf_ros.plants.bullet import TORSO_JOINT, default_urdf_path
+            from slip_ukf_ros.plants.inertia import robot_params_from_urdf
+
+            self._model = robot_params_from_urdf(self._urdf or default_urdf_path(), {TORSO_JOINT: float(torso)})
+            self._key = key
+        return self._model
+
+
+def body_twist(params: RobotParams, x: np.ndarray, P: np.ndarray) -> tuple[tuple[float, float], np.ndarray]:
+    """Estimated body twist ``(v, ω)`` of the 7-state ``x`` and its first-order covariance.
+
+    ``v, ω`` from :func:`core.model.body_velocity`; covariance ``J P J^T`` with ``J`` the
+    Jacobian of ``(v, ω)`` with respect to ``(ω_L, ω_R, i_L, i_R)``.
+    """
+    xi, s = x[3:5], x[5:7]
+    v, w = body_velocity(params, xi, s)
+    r, b = params.r, params.b
+    J = np.array([
+        [0.5 * r * (1 - s[0]), 0.5 * r * (1 - s[1]), -0.5 * r * xi[0], -0.5 * r * xi[1]],
+        [-r / b * (1 - s[0]), r / b * (1 - s[1]), r / b * xi[0], -r / b * xi[1]],
+    ])
+    return (float(v), float(w)), J @ P[3:7, 3:7] @ J.T
+
+
+def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
+    """median / p99 / max of wall-time samples (s) in ms; NaN when empty."""
+    if not samples_s:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    a = np.asarray(samples_s) * 1e3
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+# --------------------------------------------------------------------------- the node base
+
+
+class SlipNode(Node):
+    """Base of the five nodes: parameters, raw publishers/subscriptions, readiness, the end."""
+
+    NAME = ""
+
+    def __init__(self) -> None:
+        super().__init__(self.NAME)
+        self.params = declare_schema_parameters(self)
+        self.config = node_config(self.NAME, self.params)
+        self.shared = self.config.shared
+        self.section = self.config.node(self.NAME)
+        self.dt = float(self.shared["dt"])
+        self.T = M.rosbags_resolver()
+        self._ser = self.T.typestore.serialize_cdr
+        self._deser = self.T.typestore.deserialize_cdr
+        self._rclpy_types = M.rclpy_resolver()
+        self.published: dict[str, int] = {}
+        self._pubs: dict[str, Any] = {}
+        self._want_subscribers: dict[str, int] = {}
+        self._subs: dict[str, Any] = {}
+        self._want_publishers: dict[str, int] = {}
+        self.done = False
+        self.exit_code = 0
+        self.ready = False
+        self.running = False  # the first step input arrived
+        self._ready_sent = -math.inf
+        self._next_poll = 0.0
+        self._plant_seen = False
+        self._finish_at: float | None = None
+        self.log = self.get_logger()
+        # recorder and plant read the statuses (the plant only until the run starts)
+        self.publisher("/diagnostics", subscribers=2)
+
+    # ---- endpoints
+    def publisher(self, topic: str, subscribers: int = 1) -> Any:
+        """Raw publisher of ``topic`` (type from msgs.TOPICS); readiness wants ``subscribers``."""
+        pub = self.create_publisher(self._rclpy_types(M.TOPICS[topic]), topic, qos_for(topic))
+        self._pubs[topic] = pub
+        self._want_subscribers[topic] = subscribers
+        self.published.setdefault(topic, 0)
+        return pub
+
+    def subscribe(
+        self, topic: str, callback: Callable[[Any], None], publishers: int = 1, decode: bool = True,
+        qos: QoSProfile | None = None,
+    ) -> Any:
+        """Raw subscription; ``callback`` gets the rosbags-deserialised message (or the bytes)."""
+        typename = M.TOPICS[topic]
+        if decode:
+            deser = self._deser
+
+            def handler(raw: bytes) -> None:
+                callback(deser(raw, typename))
+        else:
+            handler = callback
+        sub = self.create_subscription(
+            self._rclpy_types(typename), topic, handler, qos or qos_for(topic), raw=True
+        )
+        self._subs[topic] = sub
+        self._want_publishers[topic] = publishers
+        return sub
+
+    def unsubscribe(self, topic: str) -> None:
+        sub = self._subs.pop(topic, None)
+        self._want_publishers.pop(topic, None)
+        if sub is not None:
+            self.destroy_subscription(sub)
+
+    def send(self, topic: str, msg: Any) -> None:
+        """Serialise a rosbags-typed message and publish the CDR bytes; count it."""
+        self._pubs[topic].publish(bytes(self._ser(msg, M.TOPICS[topic])))
+        self.published[topic] += 1
+
+    def diagnose(self, t: float, level: int, message: str, values: dict[str, Any] | None = None) -> None:
+        """One /diagnostics status named after this node, stamped ``t`` (sim time, s)."""
+        self.send("/diagnostics", M.diagnostics(self.T, t, self.NAME, level, message, values))
+
+    def endpoints_matched(self) -> bool:
+        for topic, n in self._want_subscribers.items():
+            if self._pubs[topic].get_subscription_count() < n:
+                return False
+        for topic, n in self._want_publishers.items():
+            if self._subs[topic].get_publisher_count() < n:
+                return False
+        return True
+
+    def unmatched(self) -> list[str]:
+        """What readiness still waits for (for logs)."""
+        out = []
+        for topic, n in self._want_subscribers.items():
+            got = self._pubs[topic].get_subscription_count()
+            if got < n:
+                out.append(f"{topic} subscribers {got}/{n}")
+        for topic, n in self._want_publishers.items():
+            got = self._subs[topic].get_publisher_count()
+            if got < n:
+                out.append(f"{topic} publishers {got}/{n}")
+        return out
+
+    # ---- life cycle hooks
+    def sim_time(self) -> float:
+        """Latest sim time seen (s) for stamping statuses outside a step; subclasses refine."""
+        return 0.0
+
+    def on_ready(self) -> None:
+        """Called once when every endpoint is matched."""
+
+    def final_values(self) -> dict[str, Any]:
+        """Node-specific figures for the final status."""
+        return {}
+
+    def spin_timeout(self) -> float:
+        return 0.05
+
+    def poll(self) -> None:
+        """Wall-clock duties between events: readiness, 'plant gone', the end."""
+        now = time.monotonic()
+        if now < self._next_poll:
+            return
+        self._next_poll = now + POLL_PERIOD
+        self.on_poll(now)
+
+    def on_poll(self, now: float) -> None:
+        if not self.running and self.endpoints_matched():
+            if not self.ready:
+                self.ready = True
+                self.on_ready()
+            if now - self._ready_sent >= READY_PERIOD:
+                self._ready_sent = now
+                self.diagnose(self.sim_time(), 0, "ready", {"node": self.NAME})
+        if self._finish_at is None:
+            if self.count_publishers("/clock") > 0:
+                self._plant_seen = True
+            elif self._plant_seen:
+                self._finish_at = now + DRAIN_TIME
+        elif now >= self._finish_at and not self.done:
+            self.finish("plant finished")
+
+    def finish(self, reason: str) -> None:
+        """Publish the final status, wait for the acknowledgements, end the spin loop."""
+        values = {"reason": reason, **self.final_values()}
+        counts = dict(self.published)
+        counts["/diagnostics"] += 1  # this final status
+        values.update({f"published:{k}": v for k, v in counts.items()})
+        self.diagnose(self.sim_time(), 0, "final", values)
+        self.wait_acked()
+        self.log.info(f"{reason}; published {counts}")
+        self.done = True
+
+    def wait_acked(self, timeout: float = ACK_TIMEOUT) -> None:
+        deadline = time.monotonic() + timeout
+        for pub in self._pubs.values():
+            left = max(0.0, deadline - time.monotonic())
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+    def close(self) -> None:
+        """Release resources (bag, physics) before the process exits."""
+
+
+# --------------------------------------------------------------------------- main
+
+
+def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
+    """init / spin / shutdown of one node; returns the process exit status.
+
+    0 after a completed run or SIGINT/SIGTERM; 2 for a parameter error (one line on stderr).
+    """
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    name = node_cls.NAME
+    try:
+        node = node_cls()
+    except (ConfigError, ValueError) as exc:
+        print(f"{name}: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = EventsExecutor()
+    executor.add_node(node)
+    print(f"{name}: {UP_LINE}", flush=True)
+    try:
+        while not node.done and not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=node.spin_timeout())
+            node.poll()
+        if stop:
+            print(f"{name}: {signal.Signals(stop[0]).name}, shutting down", flush=True)
+        return node.exit_code
+    finally:
+        try:
+            node.close()
+        finally:
+            rclpy.try_shutdown()
+            node.destroy_node()
+            for s, h in previous.items():
+                signal.signal(s, h)

@@ -1,0 +1,228 @@
+"""``plant`` node: owns the simulated robot (ODE or PyBullet) and the simulated time.
+
+At step k it publishes ``/clock`` = t_k, then ``/odom`` and ``/joint_states`` (measured), then
+``/ground_truth/odom``, ``/ground_truth/slip`` and ``/ground_truth/joint_states``, all stamped t_k.
+It waits (see :mod:`.common`) until every other node reported ready before step 0.
+
+- lock-step (``clock_mode: lockstep``): the plant applies τ_k over [t_k, t_{k+1}] as soon as both
+  ``/wheel_left/torque`` and ``/wheel_right/torque`` stamped t_k arrived. If they do not arrive
+  within ``step_timeout`` wall seconds the step is *missed*: counted, reported (WARN status) and
+  taken with the last complete torque pair held.
+- free-run (``clock_mode: freerun``): step k+1 is taken at wall time t0 + t_{k+1}/real_time_factor
+  with the newest complete torque pair; if the pair stamped t_k is not there by then it is a
+  deadline miss (counted, reported).
+
+Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
+measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
+status (steps, missed steps, wall time, round trip) and exits; the other nodes follow.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from slip_ukf_ros import msgs as M
+from slip_ukf_ros.factory import make_plant, random_streams, robot_params, step_count
+from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+
+
+class PlantNode(SlipNode):
+    NAME = "plant"
+
+    def __init__(self) -> None:
+        super().__init__()
+        p = self.section
+        self.mode = p["clock_mode"]
+        self.rtf = float(p["real_time_factor"])
+        self.step_timeout = float(p["step_timeout"])
+        self.steps = step_count(self.config)
+        plant_rng, _ = random_streams(self.shared["seed"])
+        self.plant = make_plant(self.config, robot_params(self.shared), plant_rng)
+        self.has_torso = p["backend"] == "pybullet"
+        var = np.asarray(p["measurement_noise_std"], dtype=float) ** 2
+        self.odom_cov = np.diag(var[:3])
+        # subscribers: time sources aside, recorder + trajectory on /clock, estimator + recorder on
+        # /odom, estimator + controller + recorder on /joint_states
+        self.publisher("/clock", 2)
+        self.publisher("/odom", 2)
+        self.publisher("/joint_states", 3)
+        for topic in ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states"):
+            self.publisher(topic, 1)
+        self.subscribe(M.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
+        self.subscribe(M.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
+        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(RUN_NODES))
+        self.ready_nodes: set[str] = set()
+        self.sample = self.plant.reset()
+        self.k = 0
+        self.t_ns = M.to_ns(self.sample.t)
+        self.pending: dict[int, list[float | None]] = {}
+        self.held = np.zeros(2)  # newest complete torque pair
+        self.held_ns = -1
+        self.got_current = False
+        self.sent_at = 0.0  # wall time y_k was published
+        self.wall_t0: float | None = None
+        self.wall_end: float | None = None
+        self.round_trip: list[float] = []
+        self.missed = 0
+        self.deadline_misses = 0
+        self.late_torques = 0
+        self.rejected = 0
+        self.status_every = max(1, int(round(1.0 / self.dt)))
+        self._next_wait_log = 0.0
+
+    # ---- readiness
+    def on_status(self, msg: Any) -> None:
+        if self.running:
+            return
+        for status in msg.status:
+            if status.message == "ready" and status.name in RUN_NODES:
+                self.ready_nodes.add(status.name)
+
+    def on_poll(self, now: float) -> None:
+        if self.running:
+            return
+        missing = [n for n in RUN_NODES if n not in self.ready_nodes]
+        if not missing and self.endpoints_matched():
+            self.start()
+        elif now >= self._next_wait_log:
+            self._next_wait_log = now + 5.0
+            self.log.info(f"waiting for: {', '.join(missing + self.unmatched()) or 'nothing'}")
+
+    def start(self) -> None:
+        self.running = True
+        self.unsubscribe("/diagnostics")
+        print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
+        self.wall_t0 = time.perf_counter()
+        self.publish_sample()
+
+    # ---- stepping
+    def sim_time(self) -> float:
+        return self.t_ns * 1e-9
+
+    def publish_sample(self) -> None:
+        s = self.sample
+        t = s.t
+        T = self.T
+        y = s.measurement
+        torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
+        self.send("/clock", M.clock(T, t))
+        self.send("/odom", M.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov))
+        self.send("/joint_states", M.measured_joint_states(T, t, y[3:5], torso))
+        self.sent_at = time.perf_counter()
+        self.got_current = False
+        self.send("/ground_truth/odom", M.odometry(T, t, s.pose, s.twist))
+        self.send("/ground_truth/slip", M.true_slip(T, t, s.slip, s.slip_valid))
+        self.send("/ground_truth/joint_states", M.joint_state(
+            T, t, M.WHEEL_JOINTS, velocity=s.wheel_speed, effort=s.slip_velocity))
+        if self.k % self.status_every == 0 and self.k:
+            self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
+
+    def on_torque(self, side: int, msg: Any) -> None:
+        stamp = M.stamp_to_ns(msg.header.stamp)
+        pair = self.pending.setdefault(stamp, [None, None])
+        if pair[side] is not None:
+            self.rejected += 1  # a second torque for the same stamp and wheel: the newer wins
+        pair[side] = M.wrench_axle_torque(msg)
+        if pair[0] is None or pair[1] is None:
+            return
+        del self.pending[stamp]
+        if stamp < self.t_ns:
+            self.late_torques += 1  # the plant has moved past this stamp already
+        if stamp > self.held_ns:
+            self.held, self.held_ns = np.array(pair, dtype=float), stamp
+        for old in [s for s in self.pending if s < self.held_ns]:
+            del self.pending[old]
+        if stamp == self.t_ns and self.running and not self.got_current:
+            self.got_current = True
+            self.round_trip.append(time.perf_counter() - self.sent_at)
+            if self.mode == "lockstep":
+                self.advance(self.held)
+
+    def advance(self, axle: np.ndarray) -> None:
+        """Apply ``axle`` over [t_k, t_{k+1}] and publish sample k+1 (or end after step K)."""
+        if self.k >= self.steps:
+            self.end()
+            return
+        self.sample = self.plant.step(axle)
+        self.k += 1
+        self.t_ns = M.to_ns(self.sample.t)
+        self.publish_sample()
+
+    def end(self) -> None:
+        if self.wall_end is None:
+            self.wall_end = time.perf_counter()
+            self.finish("run complete")
+
+    def spin_timeout(self) -> float:
+        if not self.running or self.done:
+            return 0.05
+        if self.mode == "freerun":
+            return min(0.05, max(0.0, self.deadline() - time.perf_counter()))
+        return min(0.05, max(0.0, self.sent_at + self.step_timeout - time.perf_counter()))
+
+    def deadline(self) -> float:
+        """Wall time at which step k must be left (free-run)."""
+        return self.wall_t0 + (self.k + 1) * self.dt / self.rtf
+
+    def poll(self) -> None:  # timing-critical: checked after every event, not on the slow poll
+        if self.running and not self.done:
+            now = time.perf_counter()
+            if self.mode == "freerun":
+                if now >= self.deadline():
+                    if not self.got_current:
+                        self.deadline_misses += 1
+                    if self.k >= self.steps:
+                        self.end()
+                    else:
+                        self.advance(self.held)
+            elif now >= self.sent_at + self.step_timeout and not self.got_current:
+                self.missed += 1
+                self.log.warning(
+                    f"step {self.k} (t = {self.sample.t:.3f} s): no torques within {self.step_timeout} s, "
+                    f"holding the last pair ({self.missed} missed)")
+                self.diagnose(self.sample.t, 1, "missed step", self.figures())
+                self.got_current = True
+                self.advance(self.held)
+        super().poll()
+
+    # ---- reporting
+    def figures(self) -> dict[str, Any]:
+        wall = (self.wall_end or time.perf_counter()) - (self.wall_t0 or time.perf_counter())
+        rt = percentiles_ms(self.round_trip)
+        sim = self.k * self.dt
+        return {
+            "step": self.k,
+            "steps": self.steps,
+            "clock_mode": self.mode,
+            "backend": self.section["backend"],
+            "missed_steps": self.missed,
+            "deadline_misses": self.deadline_misses,
+            "late_torques": self.late_torques,
+            "rejected": self.rejected,
+            "wall_s": wall,
+            "sim_s": sim,
+            "real_time_factor": sim / wall if wall > 0 else math.nan,
+            "steps_per_s": self.k / wall if wall > 0 else math.nan,
+            "round_trip_ms_median": rt["median"],
+            "round_trip_ms_p99": rt["p99"],
+            "round_trip_ms_max": rt["max"],
+        }
+
+    def final_values(self) -> dict[str, Any]:
+        return self.figures()
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(PlantNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
