@@ -86,9 +86,9 @@ def _main(args: argparse.Namespace) -> int:
     write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if args.plots:
-        from slip_ukf_ros.analysis.figures import plot_run
+        from slip_ukf_ros.analysis.figures import plot_bag
 
-        plot_run(series_from_log(log), log, out / "plots", title=Path(args.params).stem)
+        plot_bag(out / "run.mcap", out / "plots", title=Path(args.params).stem)
     te, sr = metrics["tracking_error"], metrics["slip_rmse"]
     print(
         f"steps {metrics['steps']}  |e| mean {te['mean']:.4f} max {te['max']:.4f} final {te['final']:.4f}  "

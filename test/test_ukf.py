@@ -96,15 +96,14 @@ def test_matches_filterpy_step_by_step_over_a_whole_run(e2_run, alpha: float) ->
 def test_matches_filterpy_at_tiny_alpha_within_filterpys_own_rounding(e2_run) -> None:
     """At α = 0.001 (W0 ≈ −10⁶) rounding is amplified ~1/α²: FilterPy with scipy's Cholesky and
     FilterPy with numpy's differ by 2e-9 (x) and 6e-9 (P) relative over 100 s, so the 1e-9 target
-    is below what any two implementations can share here. Ours differs from FilterPy in three
-    rounding-equivalent places (Cholesky, weighted sums, gain) instead of one: it must stay within
-    3× FilterPy's own spread (measured: 1.9× on x, 2.1× on P)."""
+    is below what any two implementations can share here. Ours must stay within 2× FilterPy's own
+    spread (measured: 1.2× on x, 0.8× on P)."""
     config, log, _ = e2_run
     worst_x, worst_P, self_x, self_P = _run_against_filterpy(
         config, log, 0.001, sqrt_method=lambda A: np.linalg.cholesky(A).T
     )
     print(f'ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}')
-    assert worst_x <= 3 * self_x and worst_P <= 3 * self_P, (worst_x, self_x, worst_P, self_P)
+    assert worst_x <= 2 * self_x and worst_P <= 2 * self_P, (worst_x, self_x, worst_P, self_P)
 
 
 def test_batched_filters_equal_single_filters(e2_run) -> None:

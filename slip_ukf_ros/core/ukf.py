@@ -12,7 +12,8 @@ The steps follow FilterPy's ``UnscentedKalmanFilter`` with ``MerweScaledSigmaPoi
 - sigma points ``X = x ± columns of chol((n+λ)P)``;
 - predict: ``sigmas_f = f(X)``, ``x̄ = mean(sigmas_f)``, ``P̄ = Σ Wc d dᵀ + Q``;
 - update: sigma points redrawn from the predicted ``(x̄, P̄)`` (the report's ``X_{k−1}`` typo fixed),
-  ``ŷ``, ``S = Σ Wc dy dyᵀ + R``, ``Pxy``, ``K = Pxy S⁻¹``, ``x = x̄ + K(y − ŷ)``, ``P = P̄ − K S Kᵀ``.
+  ``ŷ``, ``S = Σ Wc dy dyᵀ + R``, ``Pxy``, ``K = Pxy S⁻¹``, ``x = x̄ + K(y − ŷ)``, ``P = P̄ − K S Kᵀ``;
+  for our linear ``h`` these sums have exact closed forms (see :meth:`BatchedSlipUKF.update`).
 
 Angles: the estimated θ is kept continuous (never wrapped), so the estimate does not jump when
 the robot turns past ±π and sigma points, means and covariances of θ never straddle a cut. Only
@@ -165,19 +166,23 @@ class BatchedSlipUKF:
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Correct with measurements ``y`` ``(N, 5)``; filters where ``mask`` is False are left as
-        predicted. Returns the NIS ``νᵀS⁻¹ν`` of each filter (NaN where not updated)."""
+        predicted. Returns the NIS ``νᵀS⁻¹ν`` of each filter (NaN where not updated).
+
+        The measurement model is linear, ``h(x) = Hx`` with ``H = [I₅ 0]``. For sigma points drawn
+        from ``(x̄, P̄)`` the unscented transform of a linear map is exact: ``ŷ = Hx̄``,
+        ``S = HP̄Hᵀ + R``, ``Pxy = P̄Hᵀ`` (the ± pairs cancel, the centre point has zero deviation),
+        so the update uses these closed forms. It equals FilterPy's sigma-point update (tested),
+        costs no second factorisation, and avoids the cancellation of ``W0 ≈ −10⁶`` at α = 0.001.
+        """
         y = np.asarray(y, dtype=float).reshape(-1, N_MEAS)
-        sigmas = self.sigma_points(self.x, self.P)
-        sigmas_h = measurement_model(sigmas)
-        zp, S, dz = self._transform(sigmas_h, self.R)
-        Pxz = weighted_outer(self.Wc, sigmas - self.x[:, None, :], dz)
+        Pxz = self.P[:, :, :N_MEAS]
+        S = Pxz[:, :N_MEAS, :] + self.R
         SI = np.linalg.inv(S)
         K = Pxz @ SI
-        nu = residual(y, zp)[..., None]
-        x_new = self.x + (K @ nu)[..., 0]
-        P_new = self.P - K @ S @ np.swapaxes(K, -1, -2)
-        nis = (np.swapaxes(nu, -1, -2) @ SI @ nu)[:, 0, 0]
-        nu = nu[..., 0]
+        nu = residual(y, measurement_model(self.x))
+        x_new = self.x + (K @ nu[..., None])[..., 0]
+        P_new = self.P - K @ np.swapaxes(Pxz, -1, -2)
+        nis = np.einsum("ni,nij,nj->n", nu, SI, nu)
         if mask is None:
             self.x, self.P = x_new, P_new
         else:

@@ -439,6 +439,7 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
             print(f"{name}: {signal.Signals(stop[0]).name}, shutting down", flush=True)
         return node.exit_code
     finally:
+        dump_trace(name)
         try:
             node.close()
         finally:
@@ -446,3 +447,22 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
             node.destroy_node()
             for s, h in previous.items():
                 signal.signal(s, h)
+
+
+# --------------------------------------------------------------------------- TEMP tracing
+import os as _os  # noqa: E402
+
+_TRACE = [] if _os.environ.get("X_TRACE") else None
+
+
+def trace(label: str) -> None:
+    if _TRACE is not None:
+        _TRACE.append((label, time.monotonic_ns()))
+
+
+def dump_trace(name: str) -> None:
+    if _TRACE is not None:
+        import json as _json
+
+        with open(f"{_os.environ['X_TRACE']}/trace_{name}.json", "w") as fh:
+            _json.dump(_TRACE, fh)

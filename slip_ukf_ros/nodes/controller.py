@@ -22,7 +22,7 @@ import numpy as np
 from slip_ukf_ros import msgs as M
 from slip_ukf_ros.core.loop import ControllerStep
 from slip_ukf_ros.factory import make_controller
-from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, run
+from slip_ukf_ros.nodes.common import trace, ModelTracker, SlipNode, run
 
 
 class WireReference:
@@ -70,6 +70,7 @@ class ControllerNode(SlipNode):
 
     def on_part(self, topic: str, msg: Any) -> None:
         self.running = True
+        trace("C" + topic)
         stamp = M.stamp_to_ns(msg.header.stamp)
         if self.last_ns is not None and stamp <= self.last_ns:
             self.rejected += 1
@@ -99,8 +100,11 @@ class ControllerNode(SlipNode):
         slip_true = None
         if "/ground_truth/slip" in m:
             slip_true = np.nan_to_num(M.wheel_arrays(m["/ground_truth/slip"], "position"))  # masked → 0
+        trace("Cc")
         out = self.ctl(t, x_hat, y, slip_true, params)
+        trace("Cd")
         self.publish_torques(t, out.axle)
+        trace("Ce")
         self.last_ns = stamp
         self.t_last = t
         self.k += 1

@@ -26,7 +26,7 @@ import numpy as np
 from slip_ukf_ros import msgs as M
 from slip_ukf_ros.core.loop import EstimatorStep
 from slip_ukf_ros.factory import make_ukf, random_streams
-from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, run
+from slip_ukf_ros.nodes.common import trace, ModelTracker, SlipNode, body_twist, run
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 
@@ -60,10 +60,12 @@ class EstimatorNode(SlipNode):
 
     # ---- inputs
     def on_odom(self, msg: Any) -> None:
+        trace("E0")
         t, pose, _tw, _cov = M.odometry_to_arrays(msg)
         self.add_measurement(M.stamp_to_ns(msg.header.stamp), "pose", pose)
 
     def on_joints(self, msg: Any) -> None:
+        trace("E1")
         joints = M.joint_state_to_dict(msg)
         omega = M.wheel_arrays(msg, "velocity")
         torso = joints.get(M.TORSO_JOINT, (math.nan,))[0]
@@ -118,7 +120,9 @@ class EstimatorNode(SlipNode):
         omega, torso = m["omega"]
         y = np.concatenate([m["pose"], omega])
         params = self.model.at(torso)
+        trace("E2")
         nis = self.est(y, axle, params)
+        trace("E3")
         self.k += 1
         self.last_ns = stamp
         t = stamp * 1e-9
@@ -131,6 +135,7 @@ class EstimatorNode(SlipNode):
         self.send("/slip_ukf/odom", M.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
         self.send("/slip_ukf/joint_states", M.joint_state(T, t, M.WHEEL_JOINTS, velocity=x[3:5]))
         self.send("/slip_ukf/slip", M.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
+        trace("E4")
         self.send("/slip_ukf/covariance", M.covariance_array(T, P))
         self.diagnose(t, 1 if self.missing_torques else 0, "step", {
             "step": self.k,
@@ -140,6 +145,8 @@ class EstimatorNode(SlipNode):
             "rejected": self.rejected,
             "ukf_step_us": self.est.step_times[-1] * 1e6,
         })
+
+        trace("E5")
 
     def final_values(self) -> dict[str, Any]:
         times = np.asarray(self.est.step_times)

@@ -28,7 +28,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs as M
 from slip_ukf_ros.factory import make_plant, random_streams, robot_params, step_count
-from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+from slip_ukf_ros.nodes.common import trace, RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
 
 
 class PlantNode(SlipNode):
@@ -74,6 +74,8 @@ class PlantNode(SlipNode):
         self.rejected = 0
         self.status_every = max(1, int(round(1.0 / self.dt)))
         self._next_wait_log = 0.0
+        import os
+        self.clock_first = not os.environ.get("X_MEAS_FIRST")
 
     # ---- readiness
     def on_status(self, msg: Any) -> None:
@@ -110,15 +112,23 @@ class PlantNode(SlipNode):
         T = self.T
         y = s.measurement
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
-        self.send("/clock", M.clock(T, t))
-        self.send("/odom", M.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov))
-        self.send("/joint_states", M.measured_joint_states(T, t, y[3:5], torso))
+        trace("P0")
+        odom = M.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
+        joints = M.measured_joint_states(T, t, y[3:5], torso)
+        if self.clock_first:
+            self.send("/clock", M.clock(T, t))
+        self.send("/odom", odom)
+        self.send("/joint_states", joints)
         self.sent_at = time.perf_counter()
+        trace("P1")
+        if not self.clock_first:
+            self.send("/clock", M.clock(T, t))
         self.got_current = False
         self.send("/ground_truth/odom", M.odometry(T, t, s.pose, s.twist))
         self.send("/ground_truth/slip", M.true_slip(T, t, s.slip, s.slip_valid))
         self.send("/ground_truth/joint_states", M.joint_state(
             T, t, M.WHEEL_JOINTS, velocity=s.wheel_speed, effort=s.slip_velocity))
+        trace("P2")
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
 
@@ -139,6 +149,7 @@ class PlantNode(SlipNode):
             del self.pending[old]
         if stamp == self.t_ns and self.running and not self.got_current:
             self.got_current = True
+            trace("P3")
             self.round_trip.append(time.perf_counter() - self.sent_at)
             if self.mode == "lockstep":
                 self.advance(self.held)
@@ -149,6 +160,7 @@ class PlantNode(SlipNode):
             self.end()
             return
         self.sample = self.plant.step(axle)
+        trace("P4")
         self.k += 1
         self.t_ns = M.to_ns(self.sample.t)
         self.publish_sample()

@@ -15,7 +15,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs as M
 from slip_ukf_ros.factory import make_reference_from, step_count
-from slip_ukf_ros.nodes.common import SlipNode, run
+from slip_ukf_ros.nodes.common import trace, SlipNode, run
 
 PATH_POSES = 1000  # at most this many poses in /reference_path
 
@@ -48,6 +48,7 @@ class TrajectoryNode(SlipNode):
         self.send("/reference_path", M.path(self.T, 0.0, poses))
 
     def on_clock(self, msg: Any) -> None:
+        trace("T0")
         self.running = True
         stamp = M.stamp_to_ns(msg.clock)
         if stamp <= self.last_ns:
@@ -58,6 +59,7 @@ class TrajectoryNode(SlipNode):
         self.t_last = t
         q_r, v_r, w_r = self.reference.at(t)
         self.send("/reference", M.odometry(self.T, t, q_r, (v_r, w_r)))
+        trace("T1")
         self.k += 1
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 0, "running", self.final_values())
