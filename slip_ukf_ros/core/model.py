@@ -16,6 +16,7 @@ filters in one call.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,33 +113,41 @@ def _wheel_inertia_terms(params: RobotParams) -> tuple[float, float]:
     return base + turn, base - turn
 
 
-def wheel_acceleration(params: RobotParams, theta: np.ndarray, slip: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Forward dynamics ``ξ̇ = M̄⁻¹ B̄ τ`` in rad/s², shape ``(..., 2)`` (closed form, θ-independent)."""
+@functools.lru_cache(maxsize=64)
+def _inertia_matrices(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """``M̄₀`` and ``M̄₀⁻¹`` (both symmetric 2×2) from :func:`_wheel_inertia_terms`."""
     A, C = _wheel_inertia_terms(params)
-    scale = params.r / (A * A - C * C)
-    tau_l, tau_r = tau[..., 0], tau[..., 1]
-    return np.stack([A * tau_l - C * tau_r, A * tau_r - C * tau_l], axis=-1) * (scale / (1.0 - slip))
+    M0 = np.array([[A, C], [C, A]])
+    return M0, np.array([[A, -C], [-C, A]]) / (A * A - C * C)
+
+
+def wheel_acceleration(params: RobotParams, theta: np.ndarray, slip: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Forward dynamics ``ξ̇ = M̄⁻¹ B̄ τ = r D⁻¹ M̄₀⁻¹ τ`` in rad/s², shape ``(..., 2)`` (θ-independent)."""
+    return (tau @ _inertia_matrices(params)[1]) * (params.r / (1.0 - slip))
 
 
 def torque_for_acceleration(params: RobotParams, theta: np.ndarray, slip: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Inverse dynamics ``τ = B̄⁻¹ M̄ u`` (N) that makes the wheels accelerate at ``u`` (rad/s²)."""
-    A, C = _wheel_inertia_terms(params)
-    du = (1.0 - slip) * u
-    return np.stack([A * du[..., 0] + C * du[..., 1], C * du[..., 0] + A * du[..., 1]], axis=-1) / params.r
+    """Inverse dynamics ``τ = B̄⁻¹ M̄ u = M̄₀ D u / r`` (N) that makes the wheels accelerate at ``u`` (rad/s²)."""
+    return (((1.0 - slip) * u) @ _inertia_matrices(params)[0]) / params.r
 
 
 def pose_rate(params: RobotParams, theta: np.ndarray, xi: np.ndarray, slip: np.ndarray) -> np.ndarray:
     """Pose derivative ``q̇ = S(q)ξ`` as ``(ẋ, ẏ, θ̇)``, shape ``(..., 3)``."""
     v, omega = body_velocity(params, xi, slip)
-    return np.stack([v * np.cos(theta), v * np.sin(theta), omega], axis=-1)
+    out = np.empty(np.shape(v) + (3,))
+    out[..., 0] = v * np.cos(theta)
+    out[..., 1] = v * np.sin(theta)
+    out[..., 2] = omega
+    return out
 
 
 def state_derivative(params: RobotParams, state: np.ndarray, tau: np.ndarray, slip: np.ndarray) -> np.ndarray:
     """Time derivative of the plant state ``(x, y, θ, ω_L, ω_R)`` under slip ``slip`` and force ``tau``."""
+    out = np.empty(state.shape)
     theta, xi = state[..., 2], state[..., 3:5]
-    return np.concatenate(
-        [pose_rate(params, theta, xi, slip), wheel_acceleration(params, theta, slip, tau)], axis=-1
-    )
+    out[..., :3] = pose_rate(params, theta, xi, slip)
+    out[..., 3:5] = wheel_acceleration(params, theta, slip, tau)
+    return out
 
 
 def axle_torque(params: RobotParams, tau: np.ndarray) -> np.ndarray:
