@@ -95,6 +95,7 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "step_timeout": _pos(2.0, "ROS lock-step: wall seconds to wait for torques before counting a miss"),
     },
     "estimator": {
+        "method": Spec("str", "ukf", "slip filter: the UKF of SPEC §4 or an EKF of the same model", choices=("ukf", "ekf")),
         "alpha": _f(0.001, "UKF sigma-point spread α", 0.0, 1.0, open_lo=True),
         "beta": _f(2.0, "UKF prior-knowledge parameter β", 0.0),
         "kappa": _f(0.0, "UKF secondary scaling κ (the report's γ)", -6.0),

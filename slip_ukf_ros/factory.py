@@ -16,6 +16,7 @@ from slip_ukf_ros.core.control import BacksteppingController, Gains
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.trajectory import Reference, make_reference
+from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings
 
 
@@ -34,8 +35,9 @@ def robot_params(shared: dict[str, Any]) -> RobotParams:
     return RobotParams(shared["wheel_radius"], shared["wheel_separation"], shared["mass"], shared["yaw_inertia"])
 
 
-def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> SlipUKF:
-    """The slip UKF of the ``estimator`` section; ``x0`` gets its random offset from ``rng``."""
+def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> SlipUKF | SlipEKF:
+    """The slip filter (``estimator.method``: UKF, or the EKF baseline) of the ``estimator``
+    section; ``x0`` gets its random offset from ``rng``."""
     settings = UKFSettings(
         alpha=est["alpha"],
         beta=est["beta"],
@@ -45,7 +47,8 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
         slip_bounds=tuple(est["slip_bounds"]),
     )
     x0 = np.asarray(est["x0"]) + np.asarray(est["x0_noise_std"]) * rng.standard_normal(7)
-    return SlipUKF(params, settings, x0, np.diag(est["p0_diag"]))
+    kind = SlipEKF if est.get("method", "ukf") == "ekf" else SlipUKF
+    return kind(params, settings, x0, np.diag(est["p0_diag"]))
 
 
 def make_controller(ctl: dict[str, Any]) -> BacksteppingController:

@@ -155,3 +155,37 @@ def test_slip_estimates_stay_inside_bounds() -> None:
         f.predict(np.array([20.0, 20.0]), 0.01)
         f.update(np.array([0, 0, 0, 10.0, 10.0]))
     assert np.all(f.x[5:7] <= 0.5) and np.all(f.x[5:7] >= 0.0)
+
+
+def test_ekf_jacobian_matches_finite_differences() -> None:
+    from slip_ukf_ros.core.ekf import process_jacobian
+
+    params = RobotParams(0.0985, 0.2022, 62.5, 2.0)
+    rng = np.random.default_rng(7)
+    x = np.concatenate([rng.normal(0, 1, (5, 3)), rng.normal(3, 1, (5, 2)), rng.uniform(0, 0.5, (5, 2))], axis=1)
+    tau = rng.normal(0, 30, (5, 2))
+    F = process_jacobian(params, x, tau, 0.01)
+    h = 1e-6
+    for j in range(7):
+        dx = np.zeros(7)
+        dx[j] = h
+        num = (process_model(params, x + dx, tau, 0.01) - process_model(params, x - dx, tau, 0.01)) / (2 * h)
+        np.testing.assert_allclose(F[:, :, j], num, rtol=1e-6, atol=1e-9)
+
+
+def test_ekf_tracks_slip_on_e2_data(e2_run) -> None:
+    from slip_ukf_ros.core.ekf import SlipEKF
+
+    config, log, _ = e2_run
+    params = RobotParams(0.0985, 0.2022, config.shared["mass"], config.shared["yaw_inertia"])
+    ekf = SlipEKF(params, UKFSettings(), np.asarray(config.node("estimator")["x0"]), np.eye(7))
+    tau = model.model_force(params, log.axle)
+    est = np.zeros((len(log.t), 2))
+    for k in range(len(log.t)):
+        if k:
+            ekf.predict(tau[k - 1], 0.01)
+        ekf.update(log.measurement[k])
+        est[k] = ekf.x[5:7]
+    after = log.t >= 25.0
+    rmse = np.sqrt(np.mean((est[after] - log.slip[after]) ** 2, axis=0))
+    assert np.all(rmse < 0.05), rmse

@@ -1,0 +1,171 @@
+"""What the slip UKF and EKF share (SPEC §4): state layout, process and measurement models, the
+Kalman update of the linear measurement model, slip bounds and covariance repair.
+
+State ``x = (x, y, θ, ω_L, ω_R, i_L, i_R)`` (n = 7), input ``τ`` (model force, N), measurement
+``y = (x, y, θ, ω_L, ω_R)`` with additive noise of covariance R. Every filter here is *batched*: N
+independent filters in arrays with a leading filter axis (``x`` ``(N, 7)``, ``P`` ``(N, 7, 7)``);
+:class:`SingleFilter` wraps N = 1 with un-batched accessors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration, wrap_angle
+
+N_STATE = 7
+N_MEAS = 5
+THETA = 2
+SLIP = slice(5, 7)
+
+
+def process_model(params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+    """First-order process model f (report §2.6): pose by the slip kinematics, wheel speeds by
+    ``ξ̇ = M̄⁻¹B̄τ``, slips constant (their random walk is Q). ``X`` is ``(..., 7)``, ``tau`` ``(..., 2)``."""
+    theta, xi, slip = X[..., THETA], X[..., 3:5], X[..., SLIP]
+    v, omega = body_velocity(params, xi, slip)
+    out = X.copy()
+    out[..., 0] += dt * v * np.cos(theta)
+    out[..., 1] += dt * v * np.sin(theta)
+    out[..., 2] += dt * omega
+    out[..., 3:5] += dt * wheel_acceleration(params, theta, slip, tau)
+    return out
+
+
+def measurement_model(X: np.ndarray) -> np.ndarray:
+    """h(x): the measured components ``(x, y, θ, ω_L, ω_R)`` of the state."""
+    return X[..., :N_MEAS]
+
+
+def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a − b`` with the θ component wrapped to (−π, π] (state or measurement vectors)."""
+    d = a - b
+    d[..., THETA] = wrap_angle(d[..., THETA])
+    return d
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """Tuning of a slip filter. α, β, κ are the UKF's sigma-point parameters (unused by the EKF);
+    ``slip_bounds=None`` leaves the slip states unclamped."""
+
+    alpha: float = 0.001
+    beta: float = 2.0
+    kappa: float = 0.0
+    Q: np.ndarray = field(default_factory=lambda: np.eye(N_STATE) * 1e-5)
+    R: np.ndarray = field(default_factory=lambda: np.eye(N_MEAS) * 1e-5)
+    slip_bounds: tuple[float, float] | None = (0.0, 0.95)
+
+
+class BatchedFilter:
+    """State, covariance, the linear-measurement update and the slip bounds of N filters.
+
+    Subclasses provide ``predict(tau, dt)``.
+    """
+
+    def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
+        self.params = params
+        self.settings = settings
+        self.x = np.array(x0, dtype=float, ndmin=2)
+        self.P = np.array(P0, dtype=float, ndmin=3)
+        if self.x.shape[1:] != (N_STATE,) or self.P.shape[1:] != (N_STATE, N_STATE) or len(self.P) != len(self.x):
+            raise ValueError(f"x0 must be (N, 7) and P0 (N, 7, 7), got {self.x.shape} and {self.P.shape}")
+        self.Q = np.asarray(settings.Q, dtype=float)
+        self.R = np.asarray(settings.R, dtype=float)
+        n = len(self.x)
+        self.repairs = np.zeros(n, dtype=int)
+        self.nis = np.zeros(n)
+        self.S = np.zeros((n, N_MEAS, N_MEAS))
+        self.innovation = np.zeros((n, N_MEAS))
+        self._clip_slip()
+
+    @property
+    def n_filters(self) -> int:
+        return len(self.x)
+
+    def update(self, y: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Correct with measurements ``y`` ``(N, 5)``; filters where ``mask`` is False are left as
+        predicted. Returns the NIS ``νᵀS⁻¹ν`` of each filter (NaN where not updated).
+
+        The measurement model is linear, ``h(x) = Hx`` with ``H = [I₅ 0]``. For sigma points drawn
+        from ``(x̄, P̄)`` the unscented transform of a linear map is exact: ``ŷ = Hx̄``,
+        ``S = HP̄Hᵀ + R``, ``Pxy = P̄Hᵀ`` (the ± pairs cancel, the centre point has zero deviation),
+        so the update uses these closed forms. It equals FilterPy's sigma-point update (tested),
+        costs no second factorisation, and avoids the cancellation of ``W0 ≈ −10⁶`` at α = 0.001.
+        """
+        y = np.asarray(y, dtype=float).reshape(-1, N_MEAS)
+        Pxz = self.P[:, :, :N_MEAS]
+        S = Pxz[:, :N_MEAS, :] + self.R
+        SI = np.linalg.inv(S)
+        K = Pxz @ SI
+        nu = residual(y, measurement_model(self.x))
+        x_new = self.x + (K @ nu[..., None])[..., 0]
+        P_new = self.P - K @ np.swapaxes(Pxz, -1, -2)
+        nis = np.einsum("ni,nij,nj->n", nu, SI, nu)
+        if mask is None:
+            self.x, self.P = x_new, P_new
+        else:
+            mask = np.asarray(mask, dtype=bool)
+            self.x = np.where(mask[:, None], x_new, self.x)
+            self.P = np.where(mask[:, None, None], P_new, self.P)
+            nis = np.where(mask, nis, np.nan)
+        self.S, self.innovation, self.K = S, nu, K
+        self._clip_slip()
+        self.nis = nis
+        return nis
+
+    def _clip_slip(self) -> None:
+        bounds = self.settings.slip_bounds
+        if bounds is not None:
+            self.x[:, SLIP] = np.clip(self.x[:, SLIP], bounds[0], bounds[1])
+
+
+class SingleFilter:
+    """One filter: a batched filter (class attribute ``batched``) with N = 1, un-batched accessors."""
+
+    batched: type[BatchedFilter] = BatchedFilter
+
+    def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
+        self.batch = self.batched(params, settings, np.asarray(x0)[None], np.asarray(P0)[None])
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.batch.x[0]
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.batch.P[0]
+
+    @property
+    def S(self) -> np.ndarray:
+        return self.batch.S[0]
+
+    @property
+    def repairs(self) -> int:
+        return int(self.batch.repairs[0])
+
+    @property
+    def params(self) -> RobotParams:
+        return self.batch.params
+
+    @params.setter
+    def params(self, value: RobotParams) -> None:
+        self.batch.params = value
+
+    def predict(self, tau: np.ndarray, dt: float) -> None:
+        self.batch.predict(np.asarray(tau)[None], dt)
+
+    def update(self, y: np.ndarray) -> float:
+        return float(self.batch.update(np.asarray(y)[None])[0])
+
+
+def repair_covariance(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:
+    """Nearest symmetric positive definite matrix by eigenvalue clipping (non-finite → identity)."""
+    if not np.all(np.isfinite(P)):
+        return np.eye(len(P))
+    P = 0.5 * (P + P.T)
+    w, V = np.linalg.eigh(P)
+    w = np.maximum(w, max(floor, floor * float(np.max(np.abs(w)))))
+    return (V * w) @ V.T
