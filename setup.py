@@ -39,7 +39,7 @@ setup(
         "matplotlib>=3.7",
         "tqdm>=4.60",
     ],
-    extras_require={"test": ["pytest", "pytest-timeout", "filterpy"]},
+    extras_require={"test": ["pytest", "pytest-timeout", "filterpy"], "cluster": ["dask[distributed]>=2024.1"]},
     zip_safe=True,
     maintainer="slip_ukf_ros developers",
     maintainer_email="slip-ukf-ros@example.org",

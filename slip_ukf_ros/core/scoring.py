@@ -44,6 +44,9 @@ def score(series: RunSeries, startup_window: float = 2.0, steady_from: float | N
         out["steady"] = {
             "from_s": steady_from,
             "slip_estimate_mean": _side_means(series.x_hat[steady, 5:7], np.ones_like(valid[steady])),
+            "slip_estimate_sigma": _side_means(
+                np.sqrt(np.maximum(series.P[steady][:, [5, 6], [5, 6]], 0.0)), np.ones_like(valid[steady])
+            ),
             "true_slip_mean": _side_means(slip_true[steady], valid[steady]),
         }
     return out
