@@ -46,10 +46,12 @@ def _rmse(err: np.ndarray) -> float | None:
 def slip_scores(
     slip_est: np.ndarray, slip_true: np.ndarray, valid: np.ndarray, onset_threshold: float = 0.01
 ) -> dict[str, dict[str, float | None]]:
-    """Slip RMSE per wheel (whole run and after onset), mean estimate and mean truth."""
+    """Slip RMSE per wheel (whole run and after onset), mean estimate, mean and RMS of the truth
+    (the latter is the slip RMSE of assuming no slip, i_e = 0)."""
     rmse: dict[str, float | None] = {}
     est_mean: dict[str, float | None] = {}
     true_mean: dict[str, float | None] = {}
+    true_rms: dict[str, float | None] = {}
     for k, side in enumerate(("left", "right")):
         ok = valid[:, k] & np.isfinite(slip_true[:, k])
         err = slip_est[ok, k] - slip_true[ok, k]
@@ -59,7 +61,8 @@ def slip_scores(
         rmse[f"{side}_after_onset"] = _rmse(slip_est[after, k] - slip_true[after, k])
         est_mean[side] = float(slip_est[:, k].mean())
         true_mean[side] = float(slip_true[ok, k].mean()) if ok.any() else None
-    return {"slip_rmse": rmse, "slip_estimate_mean": est_mean, "true_slip_mean": true_mean}
+        true_rms[side] = _rmse(slip_true[ok, k])
+    return {"slip_rmse": rmse, "slip_estimate_mean": est_mean, "true_slip_mean": true_mean, "true_slip_rms": true_rms}
 
 
 def torque_peaks(t: np.ndarray, axle: np.ndarray, startup_window: float = 2.0) -> dict[str, float]:
