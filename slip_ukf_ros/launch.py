@@ -8,7 +8,10 @@ free ``ROS_DOMAIN_ID`` (1–101, held with a lock file in ``/tmp/slip_ukf_ros_do
 The plant starts stepping once every node reported its endpoints matched. At the end
 ``DIR/metrics.json`` is computed from the bag with the same scoring as ``slip-ukf-sim``.
 Ctrl-C / SIGTERM stop the children (SIGINT, then SIGTERM, then SIGKILL) with the bag closed; a
-node that dies stops the run with a non-zero exit naming it.
+node that dies stops the run with a non-zero exit naming it. ``--scheduling realtime`` (default)
+runs the nodes under SCHED_FIFO where permitted (measured on 2 cores: lock-step 1.2-1.5x faster,
+free-run p99 latency 2.9 instead of 7.6 ms, and other load on the machine cannot starve the run);
+a Fast DDS profile (heartbeats every 50 ms) makes the final acknowledgements quick.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, IO
+from typing import IO, Any
 
 import numpy as np
 import yaml
@@ -40,11 +43,27 @@ STOP_GRACE = 5.0  # s per escalation step (SIGINT → SIGTERM → SIGKILL)
 FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
 EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
 EXIT_FAILED = 1
+LOG_TAIL = 15  # lines of a failed node's log shown on stderr
+#: Fast DDS writer profile: heartbeats every 50 ms instead of 3 s, so a node's final
+#: ``wait_for_all_acked`` returns in milliseconds instead of seconds
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="slip_ukf_ros_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
 EXIT_INTERRUPTED = 130
 
 
-class RunFailed(Exception):
-    """The run stopped abnormally (a node died, nothing matched in time)."""
+class RunFailedError(Exception):
+    """The run stopped abnormally (a node died, nothing matched in time); ``node`` names it."""
+
+    def __init__(self, message: str, node: str | None = None):
+        super().__init__(message)
+        self.node = node
 
 
 # --------------------------------------------------------------------------- environment
@@ -70,11 +89,19 @@ def acquire_domain_id(lock_dir: Path = DOMAIN_LOCK_DIR) -> tuple[int, IO[str]]:
     raise UserError(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}-{DOMAIN_RANGE.stop - 1} (locks in {lock_dir})")
 
 
-def node_environment(base: dict[str, str] | None = None) -> tuple[dict[str, str], IO[str] | None]:
-    """Environment for the children: LOCALHOST discovery and a domain id unless given."""
+def node_environment(
+    base: dict[str, str] | None = None, fastdds_profile: Path | None = None
+) -> tuple[dict[str, str], IO[str] | None]:
+    """Environment for the children: LOCALHOST discovery and a domain id unless given; the
+    Fast DDS profile (:data:`FASTDDS_PROFILE`) unless the user has one."""
     env = dict(os.environ if base is None else base)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
+    if fastdds_profile is not None and not (
+        env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")
+    ):
+        fastdds_profile.write_text(FASTDDS_PROFILE)
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile)
     lock = None
     if not env.get("ROS_DOMAIN_ID"):
         domain, lock = acquire_domain_id()
@@ -102,7 +129,7 @@ class Child:
         self.log_path = log_path
         self._log = log_path.open("wb")
         self.proc = subprocess.Popen(
-            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
         )
         self.exited_at: float | None = None
 
@@ -160,25 +187,34 @@ def stop_children(children: list[Child], grace: float = STOP_GRACE) -> None:
 class Suite:
     """Starts the nodes, watches them, stops them."""
 
-    def __init__(self, out: Path, params: Path, env: dict[str, str], ready_timeout: float, timeout: float | None):
+    def __init__(
+        self, out: Path, params: Path, env: dict[str, str], ready_timeout: float, timeout: float | None,
+        scheduling: str = "realtime", freerun: bool = False,
+    ):
         self.out, self.params, self.env = out, params, env
+        self.scheduling, self.freerun = scheduling, freerun
         self.ready_timeout, self.timeout = ready_timeout, timeout
         self.children: list[Child] = []
         self.interrupted: int | None = None
         self.started_at: float | None = None
 
     def start(self) -> None:
+        from slip_ukf_ros.nodes.common import SCHED_ENV
+
         logs = self.out / "logs"
         logs.mkdir(exist_ok=True)
         for name in NODE_ORDER:
             cmd = [sys.executable, "-m", f"slip_ukf_ros.nodes.{name}", "--ros-args", "--params-file", str(self.params)]
-            self.children.append(Child(name, cmd, self.env, logs / f"{name}.log"))
+            env = dict(self.env)
+            if self.scheduling == "realtime":
+                env[SCHED_ENV] = "fifo-low" if name == "recorder" and self.freerun else "fifo"
+            self.children.append(Child(name, cmd, env, logs / f"{name}.log"))
 
     def child(self, name: str) -> Child:
         return next(c for c in self.children if c.name == name)
 
     def watch(self) -> None:
-        """Return when the run completed; raise RunFailed / set ``interrupted`` otherwise."""
+        """Return when the run completed; raise RunFailedError / set ``interrupted`` otherwise."""
         from slip_ukf_ros.nodes.common import START_LINE
 
         t0 = time.monotonic()
@@ -193,7 +229,7 @@ class Suite:
             rc = plant.returncode
             if rc is not None:
                 if rc != 0:
-                    raise RunFailed(f"node 'plant' died ({describe_exit(rc)}); see {plant.log_path}")
+                    raise RunFailedError(f"node 'plant' died ({describe_exit(rc)}); see {plant.log_path}", "plant")
                 plant_done_at = plant_done_at or now
             for c in self.children:
                 if c is plant:
@@ -202,21 +238,21 @@ class Suite:
                 if rc is None:
                     continue
                 if rc != 0:
-                    raise RunFailed(f"node '{c.name}' died ({describe_exit(rc)}); see {c.log_path}")
+                    raise RunFailedError(f"node '{c.name}' died ({describe_exit(rc)}); see {c.log_path}", c.name)
                 if plant_done_at is None and now - c.exited_at > EARLY_EXIT_GRACE:
-                    raise RunFailed(f"node '{c.name}' left before the run ended; see {c.log_path}")
+                    raise RunFailedError(f"node '{c.name}' left before the run ended; see {c.log_path}", c.name)
             if plant_done_at is not None:
                 if all(c.returncode is not None for c in self.children):
                     return
                 if now - plant_done_at > FOLLOW_TIMEOUT:
                     late = [c.name for c in self.children if c.returncode is None]
-                    raise RunFailed(f"node(s) {', '.join(late)} did not stop after the plant finished")
+                    raise RunFailedError(f"node(s) {', '.join(late)} did not stop after the plant finished")
             if self.started_at is None and now - t0 > self.ready_timeout:
                 waiting = [ln for ln in plant.log_text().splitlines() if "waiting for" in ln]
                 why = waiting[-1].split("waiting for:", 1)[-1].strip() if waiting else "the plant never reported"
-                raise RunFailed(f"the nodes did not match within {self.ready_timeout:g} s (waiting for: {why})")
+                raise RunFailedError(f"the nodes did not match within {self.ready_timeout:g} s (waiting for: {why})")
             if self.timeout is not None and now - t0 > self.timeout:
-                raise RunFailed(f"run exceeded --timeout {self.timeout:g} s")
+                raise RunFailedError(f"run exceeded --timeout {self.timeout:g} s")
             time.sleep(0.05)
 
     def stop(self) -> None:
@@ -267,15 +303,15 @@ def metrics_from_bag(bag: Path, config: Config) -> dict[str, Any]:
         "true_omega": ("/ground_truth/joint_states", "omega"), "true_slip": ("/ground_truth/slip", "i"),
         "tau_l": ("/wheel_left/torque", "tau"), "tau_r": ("/wheel_right/torque", "tau"),
     }
-    nis_t, nis_v = [], []
-    for t, statuses in zip(S["/diagnostics"]["t"], S["/diagnostics"]["status"]):
+    nis_t, nis_v = [], []  # the estimator's per-step statuses, stamped t_k
+    for t, statuses in zip(S["/diagnostics"]["t"], S["/diagnostics"]["status"], strict=True):
         s = statuses.get("estimator")
         if s is not None and s["message"] == "step":
             nis_t.append(t)
             nis_v.append(float(s["values"]["nis"]))
     index = {}
     common = set(stamps.tolist())
-    for key, (topic, field) in tables.items():
+    for key, (topic, _field) in tables.items():
         index[key] = {s: k for k, s in enumerate(_ns(S[topic]["t"]).tolist())}
         common &= set(index[key])
     nis_index = {s: k for k, s in enumerate(_ns(np.asarray(nis_t)).tolist())}
@@ -349,6 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
                         help="wall seconds for every node to match before the first step (default 60)")
     parser.add_argument("--timeout", type=float, default=None, metavar="S", help="stop the run after S wall seconds")
+    parser.add_argument(
+        "--scheduling", choices=("realtime", "normal"), default="realtime",
+        help="realtime (default): every node under SCHED_FIFO when permitted (root or CAP_SYS_NICE), "
+        "else normal; normal: leave the scheduler alone",
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
@@ -363,12 +404,13 @@ def _main(args: argparse.Namespace) -> int:
     for stale in ("bag", "logs"):
         if (out / stale).exists():
             shutil.rmtree(out / stale)
-    for stale in ("metrics.json", "params.yaml"):
+    for stale in ("metrics.json", "params.yaml", "fastdds.xml"):
         (out / stale).unlink(missing_ok=True)
     config.nodes["recorder"]["out"] = str(out / "bag")
     params = write_param_file(config, out / "params.yaml")
-    env, lock = node_environment()
-    suite = Suite(out, params, env, args.ready_timeout, args.timeout)
+    env, lock = node_environment(fastdds_profile=out / "fastdds.xml")
+    freerun = config.node("plant")["clock_mode"] == "freerun"
+    suite = Suite(out, params, env, args.ready_timeout, args.timeout, args.scheduling, freerun)
 
     def on_signal(signum: int, _frame: Any) -> None:
         suite.interrupted = signum
@@ -381,9 +423,12 @@ def _main(args: argparse.Namespace) -> int:
         suite.start()
         try:
             suite.watch()
-        except RunFailed as exc:
+        except RunFailedError as exc:
             failure = str(exc)
             print(f"slip-ukf-launch: error: {failure}; stopping the run", file=sys.stderr, flush=True)
+            if exc.node is not None:
+                tail = suite.child(exc.node).log_text().splitlines()[-LOG_TAIL:]
+                print("\n".join(f"  {exc.node}| {line}" for line in tail), file=sys.stderr, flush=True)
     finally:
         suite.stop()
         for s, h in previous.items():

@@ -23,11 +23,14 @@ Run protocol (see the README's node section)
              until its first step input arrives; the plant starts stepping once it has the ready
              status of estimator, controller, trajectory and recorder and its own endpoints are
              matched.
-    end      the plant publishes its final status and leaves once the torques of the last step
-             arrived; every other node notices that ``/clock`` has no publisher any more,
-             publishes a final status (message ``final``, values ``published:<topic>`` = messages
-             it published on that topic, this final one included), waits until every reliable
-             subscriber acknowledged everything and exits 0. SIGINT/SIGTERM: clean exit 0.
+    end      the plant publishes its final status once the torques of the last step arrived;
+             every other node does so when it notices that ``/clock`` has no publisher any more.
+             A final status (message ``final``) carries ``published:<topic>`` = the messages the
+             node published on each topic, this final one included. The node then stays until
+             the recorder confirms (its status ``recorded``, value ``nodes``) that every one of
+             them is in the bag, and exits 0: a DDS reader drops what it has not yet taken when
+             the writer leaves, and the recorder may be thousands of messages behind the loop.
+             Without a recorder in the graph the node leaves at once. SIGINT/SIGTERM: exit 0.
 
 Spinning uses :func:`rclpy.experimental.EventsExecutor` with ``spin_once`` in the main thread
 (DESIGN.md: shutting it down from another thread hangs); rclpy's own signal handlers are off and
@@ -40,6 +43,7 @@ import copy
 import difflib
 import math
 import signal
+import struct
 import sys
 import time
 from collections.abc import Callable
@@ -53,8 +57,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from slip_ukf_ros import config as C
-from slip_ukf_ros import msgs as M
+from slip_ukf_ros import config as cfg
+from slip_ukf_ros import msgs
 from slip_ukf_ros.config import Config, ConfigError
 from slip_ukf_ros.core.model import RobotParams, body_velocity
 
@@ -74,6 +78,9 @@ READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
 POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
 DRAIN_TIME = 0.2  # s (wall) of spinning between 'plant gone' and the final status
 ACK_TIMEOUT = 5.0  # s (wall) to wait for subscribers to acknowledge at the end
+RECORDED_TIMEOUT = 60.0  # s (wall) to wait for the recorder to confirm a node's messages are in the bag
+RECORDED_MESSAGE = "recorded"  # the recorder's status message naming the nodes fully recorded
+PUBLISH_RETRY_TIME = 30.0  # s (wall) a publish may be retried while a reader is full
 RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
 UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
 START_LINE = "all nodes matched, stepping"  # printed by the plant when the run starts
@@ -90,6 +97,15 @@ _FMAX = sys.float_info.max
 _IMAX = 2**63 - 1
 
 
+_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
+
+
+def cdr_stamp_ns(raw: bytes) -> int:
+    """Header stamp (or Clock value) of a CDR message whose first field is a Time: ns."""
+    sec, nsec = (_STAMP_LE if raw[1] == 1 else _STAMP_BE).unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def qos_for(topic: str) -> QoSProfile:
     return LATCHED_QOS if topic in LATCHED_TOPICS else STEP_QOS
 
@@ -97,11 +113,11 @@ def qos_for(topic: str) -> QoSProfile:
 # --------------------------------------------------------------------------- parameters
 
 
-def descriptor_for(name: str, spec: C.Spec) -> ParameterDescriptor:
+def descriptor_for(name: str, spec: cfg.Spec) -> ParameterDescriptor:
     """Descriptor of one schema parameter: description, constraints text, range, read-only."""
     d = ParameterDescriptor(
         name=name, type=_PTYPE[spec.kind].value, description=spec.doc, read_only=True,
-        additional_constraints=f"allowed: {C._range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
+        additional_constraints=f"allowed: {cfg._range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
     )
     finite = math.isfinite(spec.lo) or math.isfinite(spec.hi)
     if spec.kind == "float" and finite:
@@ -124,7 +140,7 @@ def _plain(value: Any) -> Any:
     return list(value)
 
 
-def _typed(spec: C.Spec, value: Any) -> Any:
+def _typed(spec: cfg.Spec, value: Any) -> Any:
     if spec.kind == "floats":
         return [float(v) for v in value]
     if spec.kind == "ints":
@@ -139,7 +155,7 @@ def declare_schema_parameters(node: Node) -> dict[str, Any]:
     node's section or a value outside its allowed range.
     """
     name = node.get_name()
-    schema = C.schema_for(name)
+    schema = cfg.schema_for(name)
     overrides: dict[str, Parameter] = node._parameter_overrides  # rclpy: params-file/CLI values
     for key in overrides:
         if key not in schema and key != "use_sim_time" and not key.startswith("qos_overrides."):
@@ -155,7 +171,7 @@ def declare_schema_parameters(node: Node) -> dict[str, Any]:
             raw = _plain(given.value)
             if given.type_ == Parameter.Type.NOT_SET and spec.kind in ("floats", "ints"):
                 raw = []  # an empty YAML list has no type in rcl
-            value = _typed(spec, C.check_value(f"{name}.{pname}", spec, raw))
+            value = _typed(spec, cfg.check_value(f"{name}.{pname}", spec, raw))
             overrides[pname] = Parameter(pname, _PTYPE[spec.kind], value)
         else:
             value = _typed(spec, copy.deepcopy(spec.default))
@@ -163,21 +179,23 @@ def declare_schema_parameters(node: Node) -> dict[str, Any]:
         node.declare_parameter(pname, default, descriptor_for(pname, spec))
         got = node.get_parameter_or(pname, Parameter(pname, value=None)).value
         values[pname] = value if got is None else _typed(spec, _plain(got))
-    use_sim_time = node.get_parameter("use_sim_time").value
-    values["use_sim_time"] = bool(use_sim_time)
+    if "use_sim_time" not in overrides:  # the schema's default (true: follow the plant's /clock)
+        default = bool(cfg.SHARED_SCHEMA["use_sim_time"].default)
+        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, default)])
+    values["use_sim_time"] = bool(node.get_parameter("use_sim_time").value)
     return values
 
 
 def node_config(name: str, values: dict[str, Any]) -> Config:
     """A validated :class:`Config` seen from node ``name``: its values, defaults elsewhere."""
-    shared = {k: copy.deepcopy(s.default) for k, s in C.SHARED_SCHEMA.items()}
+    shared = {k: copy.deepcopy(s.default) for k, s in cfg.SHARED_SCHEMA.items()}
     own = {}
     for k, v in values.items():
-        (shared if k in C.SHARED_SCHEMA else own)[k] = v
-    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in C.NODE_SCHEMA[n].items()}} for n in C.NODES}
+        (shared if k in cfg.SHARED_SCHEMA else own)[k] = v
+    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in cfg.NODE_SCHEMA[n].items()}} for n in cfg.NODES}
     nodes[name].update(own)
     config = Config(shared=shared, nodes=nodes, source=f"node '{name}' parameters")
-    C.check_consistency(config)
+    cfg.check_consistency(config)
     return config
 
 
@@ -203,6 +221,11 @@ class ModelTracker:
         self._urdf = plant_urdf or shared.get("urdf") or ""
         self._key: float | None = None
         self._model: RobotParams = self.base
+        try:  # import Pinocchio and parse the URDF now: ~0.25 s that would otherwise stall step 0
+            self.at(0.0)
+        except Exception:  # noqa: BLE001 - no Pinocchio or no URDF: only the ODE model is usable
+            pass
+        self._key, self._model = None, self.base
 
     def at(self, torso: float | None) -> RobotParams:
         if torso is None or not math.isfinite(torso):
@@ -256,16 +279,19 @@ class SlipNode(Node):
         self.shared = self.config.shared
         self.section = self.config.node(self.NAME)
         self.dt = float(self.shared["dt"])
-        self.T = M.rosbags_resolver()
+        self.T = msgs.rosbags_resolver()
         self._ser = self.T.typestore.serialize_cdr
         self._deser = self.T.typestore.deserialize_cdr
-        self._rclpy_types = M.rclpy_resolver()
+        self._rclpy_types = msgs.rclpy_resolver()
         self.published: dict[str, int] = {}
         self._pubs: dict[str, Any] = {}
         self._want_subscribers: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
         self._want_publishers: dict[str, int] = {}
         self.done = False
+        self.finishing = False
+        self._recorded_deadline = math.inf
+        self.publish_retries = 0
         self.exit_code = 0
         self.ready = False
         self.running = False  # the first step input arrived
@@ -280,7 +306,8 @@ class SlipNode(Node):
     # ---- endpoints
     def publisher(self, topic: str, subscribers: int = 1) -> Any:
         """Raw publisher of ``topic`` (type from msgs.TOPICS); readiness wants ``subscribers``."""
-        pub = self.create_publisher(self._rclpy_types(M.TOPICS[topic]), topic, qos_for(topic))
+        self.T.typestore.get_msgdef(msgs.TOPICS[topic])  # generate the serialiser now, not at step 0
+        pub = self.create_publisher(self._rclpy_types(msgs.TOPICS[topic]), topic, qos_for(topic))
         self._pubs[topic] = pub
         self._want_subscribers[topic] = subscribers
         self.published.setdefault(topic, 0)
@@ -291,7 +318,8 @@ class SlipNode(Node):
         qos: QoSProfile | None = None,
     ) -> Any:
         """Raw subscription; ``callback`` gets the rosbags-deserialised message (or the bytes)."""
-        typename = M.TOPICS[topic]
+        typename = msgs.TOPICS[topic]
+        self.T.typestore.get_msgdef(typename)  # generate the deserialiser now, not at step 0
         if decode:
             deser = self._deser
 
@@ -313,13 +341,32 @@ class SlipNode(Node):
             self.destroy_subscription(sub)
 
     def send(self, topic: str, msg: Any) -> None:
-        """Serialise a rosbags-typed message and publish the CDR bytes; count it."""
-        self._pubs[topic].publish(bytes(self._ser(msg, M.TOPICS[topic])))
+        """Serialise a rosbags-typed message and publish the CDR bytes; count it.
+
+        A keep-all reader that is far behind (10,000 unread samples in Fast DDS) makes ``publish``
+        fail after blocking 100 ms: the message is then offered again (backpressure, counted in
+        ``publish_retries``) for up to :data:`PUBLISH_RETRY_TIME` before the error is raised.
+        """
+        data = bytes(self._ser(msg, msgs.TOPICS[topic]))
+        pub = self._pubs[topic]
+        try:
+            pub.publish(data)
+        except RuntimeError:
+            deadline = time.monotonic() + PUBLISH_RETRY_TIME
+            while True:
+                self.publish_retries += 1
+                time.sleep(0.01)
+                try:
+                    pub.publish(data)
+                    break
+                except RuntimeError:
+                    if time.monotonic() > deadline:
+                        raise
         self.published[topic] += 1
 
     def diagnose(self, t: float, level: int, message: str, values: dict[str, Any] | None = None) -> None:
         """One /diagnostics status named after this node, stamped ``t`` (sim time, s)."""
-        self.send("/diagnostics", M.diagnostics(self.T, t, self.NAME, level, message, values))
+        self.send("/diagnostics", msgs.diagnostics(self.T, t, self.NAME, level, message, values))
 
     def endpoints_matched(self) -> bool:
         for topic, n in self._want_subscribers.items():
@@ -364,6 +411,11 @@ class SlipNode(Node):
         if now < self._next_poll:
             return
         self._next_poll = now + POLL_PERIOD
+        if self.finishing:
+            if not self.done and now > self._recorded_deadline:
+                self.log.warning(f"the recorder did not confirm within {RECORDED_TIMEOUT:g} s; leaving")
+                self.done = True
+            return
         self.on_poll(now)
 
     def on_poll(self, now: float) -> None:
@@ -379,19 +431,39 @@ class SlipNode(Node):
                 self._plant_seen = True
             elif self._plant_seen:
                 self._finish_at = now + DRAIN_TIME
-        elif now >= self._finish_at and not self.done:
+        elif now >= self._finish_at:
             self.finish("plant finished")
 
     def finish(self, reason: str) -> None:
-        """Publish the final status, wait for the acknowledgements, end the spin loop."""
-        values = {"reason": reason, **self.final_values()}
+        """Publish the final status; end the spin loop once the recorder has everything."""
+        if self.finishing:
+            return
+        self.finishing = True
+        self.publish_final(reason)
+        if "recorder" in self.get_node_names():
+            self._recorded_deadline = time.monotonic() + RECORDED_TIMEOUT
+            self.subscribe("/diagnostics", self._on_recorded, publishers=0, decode=False)
+        else:
+            self.done = True
+
+    def publish_final(self, reason: str) -> None:
+        """The final status (figures and published counts); waits for the DDS acknowledgements."""
+        values = {"reason": reason, "publish_retries": self.publish_retries, **self.final_values()}
         counts = dict(self.published)
         counts["/diagnostics"] += 1  # this final status
         values.update({f"published:{k}": v for k, v in counts.items()})
         self.diagnose(self.sim_time(), 0, "final", values)
         self.wait_acked()
         self.log.info(f"{reason}; published {counts}")
-        self.done = True
+
+    def _on_recorded(self, raw: bytes) -> None:
+        if RECORDED_MESSAGE.encode() not in raw:  # cheap filter before decoding
+            return
+        for s in self._deser(raw, msgs.TOPICS["/diagnostics"]).status:
+            if s.name == "recorder" and s.message == RECORDED_MESSAGE:
+                nodes = next((kv.value for kv in s.values if kv.key == "nodes"), "")
+                if self.NAME in nodes.split(","):
+                    self.done = True
 
     def wait_acked(self, timeout: float = ACK_TIMEOUT) -> None:
         deadline = time.monotonic() + timeout
@@ -401,6 +473,35 @@ class SlipNode(Node):
 
     def close(self) -> None:
         """Release resources (bag, physics) before the process exits."""
+
+
+# --------------------------------------------------------------------------- scheduling
+
+SCHED_ENV = "SLIP_UKF_SCHED"  # 'fifo' or 'fifo-low', set by slip-ukf-launch --scheduling realtime
+FIFO_PRIORITY = {"fifo": 10, "fifo-low": 5}
+
+
+def apply_scheduling(policy: str | None) -> str:
+    """Scheduling of this process after start-up (imports ran at normal priority); returns it.
+
+    ``fifo`` / ``fifo-low``: every thread (rclpy's and Fast DDS's) SCHED_FIFO at priority 10 / 5
+    (needs root or CAP_SYS_NICE; otherwise left as it is): a message wakes its reader at once and
+    other load on the machine cannot starve the nodes. The launcher gives the recorder the same
+    priority as the loop in lock-step (measured on 2 cores: below the loop it falls thousands of
+    messages behind, its full keep-all queues then block the publishers and steps are missed)
+    and the lower one in free-run (the loop leaves most of the CPU idle, and the recorder's
+    bursts no longer delay a torque: p99 latency 2.7 instead of 5.9 ms). Anything else: unchanged.
+    """
+    import os
+
+    if policy not in FIFO_PRIORITY:
+        return "normal"
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY[policy]))
+    except (OSError, AttributeError):
+        return "normal (no permission for SCHED_FIFO)"
+    return f"SCHED_FIFO {FIFO_PRIORITY[policy]}"
 
 
 # --------------------------------------------------------------------------- main
@@ -430,7 +531,10 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
         return 2
     executor = EventsExecutor()
     executor.add_node(node)
-    print(f"{name}: {UP_LINE}", flush=True)
+    import os
+
+    sched = apply_scheduling(os.environ.get(SCHED_ENV))
+    print(f"{name}: {UP_LINE} (scheduling: {sched})", flush=True)
     try:
         while not node.done and not stop and rclpy.ok():
             executor.spin_once(timeout_sec=node.spin_timeout())
@@ -439,7 +543,6 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
             print(f"{name}: {signal.Signals(stop[0]).name}, shutting down", flush=True)
         return node.exit_code
     finally:
-        dump_trace(name)
         try:
             node.close()
         finally:
@@ -448,21 +551,3 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
             for s, h in previous.items():
                 signal.signal(s, h)
 
-
-# --------------------------------------------------------------------------- TEMP tracing
-import os as _os  # noqa: E402
-
-_TRACE = [] if _os.environ.get("X_TRACE") else None
-
-
-def trace(label: str) -> None:
-    if _TRACE is not None:
-        _TRACE.append((label, time.monotonic_ns()))
-
-
-def dump_trace(name: str) -> None:
-    if _TRACE is not None:
-        import json as _json
-
-        with open(f"{_os.environ['X_TRACE']}/trace_{name}.json", "w") as fh:
-            _json.dump(_TRACE, fh)

@@ -19,10 +19,31 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs as M
+from slip_ukf_ros import msgs
 from slip_ukf_ros.core.loop import ControllerStep
 from slip_ukf_ros.factory import make_controller
-from slip_ukf_ros.nodes.common import trace, ModelTracker, SlipNode, run
+from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, run
+
+
+def _reference(msg: Any) -> tuple[np.ndarray, float, float]:
+    _, q_r, eta_r, _ = msgs.odometry_to_arrays(msg)
+    return q_r, float(eta_r[0]), float(eta_r[1])
+
+
+def _joints(msg: Any) -> tuple[np.ndarray, float]:
+    return msgs.wheel_arrays(msg, "velocity"), msgs.joint_state_to_dict(msg).get(msgs.TORSO_JOINT, (np.nan,))[0]
+
+
+#: what the controller takes from each input message
+READERS = {
+    "/slip_ukf/odom": lambda m: msgs.odometry_to_arrays(m)[1],
+    "/slip_ukf/joint_states": lambda m: msgs.wheel_arrays(m, "velocity"),
+    "/slip_ukf/slip": lambda m: msgs.wheel_arrays(m, "position"),
+    "/reference": _reference,
+    "/joint_states": _joints,  # measured wheel speeds and the torso height (model)
+    "/odom": lambda m: msgs.odometry_to_arrays(m)[1],
+    "/ground_truth/slip": lambda m: np.nan_to_num(msgs.wheel_arrays(m, "position")),  # masked wheel → 0
+}
 
 
 class WireReference:
@@ -45,7 +66,7 @@ class ControllerNode(SlipNode):
         self.reference = WireReference()
         self.ctl = ControllerStep(make_controller(c), self.reference, c["slip_compensation"], c["feedback"])
         self.estimate_timeout_ns = int(c["estimate_timeout"] * 1e9)
-        for topic in M.TORQUE_TOPICS:
+        for topic in msgs.TORQUE_TOPICS:
             self.publisher(topic, 3)  # plant, estimator, recorder
         self.parts = {"/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference", "/joint_states"}
         if c["feedback"] == "measurement":
@@ -70,13 +91,12 @@ class ControllerNode(SlipNode):
 
     def on_part(self, topic: str, msg: Any) -> None:
         self.running = True
-        trace("C" + topic)
-        stamp = M.stamp_to_ns(msg.header.stamp)
+        stamp = msgs.stamp_to_ns(msg.header.stamp)
         if self.last_ns is not None and stamp <= self.last_ns:
             self.rejected += 1
             return
         slot = self.slots.setdefault(stamp, {})
-        slot[topic] = msg
+        slot[topic] = READERS[topic](msg)  # read on arrival: only the last part is on the critical path
         if len(slot) == len(self.parts):
             for old in [s for s in self.slots if s < stamp]:
                 del self.slots[old]
@@ -85,26 +105,14 @@ class ControllerNode(SlipNode):
 
     def step(self, stamp: int, m: dict[str, Any]) -> None:
         t = stamp * 1e-9
-        _, pose, _tw, _cov = M.odometry_to_arrays(m["/slip_ukf/odom"])
-        omega = M.wheel_arrays(m["/slip_ukf/joint_states"], "velocity")
-        slip = M.wheel_arrays(m["/slip_ukf/slip"], "position")
-        x_hat = np.concatenate([pose, omega, slip])
-        _, q_r, eta_r, _ = M.odometry_to_arrays(m["/reference"])
-        self.reference.sample = (q_r, float(eta_r[0]), float(eta_r[1]))
-        joints = M.joint_state_to_dict(m["/joint_states"])
-        params = self.model.at(joints.get(M.TORSO_JOINT, (np.nan,))[0])
-        if "/odom" in m:
-            y = np.concatenate([M.odometry_to_arrays(m["/odom"])[1], M.wheel_arrays(m["/joint_states"], "velocity")])
-        else:
-            y = x_hat[:5]
-        slip_true = None
-        if "/ground_truth/slip" in m:
-            slip_true = np.nan_to_num(M.wheel_arrays(m["/ground_truth/slip"], "position"))  # masked → 0
-        trace("Cc")
+        x_hat = np.concatenate([m["/slip_ukf/odom"], m["/slip_ukf/joint_states"], m["/slip_ukf/slip"]])
+        self.reference.sample = m["/reference"]
+        omega_measured, torso = m["/joint_states"]
+        params = self.model.at(torso)
+        y = np.concatenate([m["/odom"], omega_measured]) if "/odom" in m else x_hat[:5]
+        slip_true = m.get("/ground_truth/slip")
         out = self.ctl(t, x_hat, y, slip_true, params)
-        trace("Cd")
         self.publish_torques(t, out.axle)
-        trace("Ce")
         self.last_ns = stamp
         self.t_last = t
         self.k += 1
@@ -113,9 +121,9 @@ class ControllerNode(SlipNode):
             self.diagnose(t, 0, "running", self.final_values())
 
     def publish_torques(self, t: float, axle: np.ndarray) -> None:
-        left, right = M.wheel_torques(self.T, t, axle)
-        self.send(M.TORQUE_TOPICS[0], left)
-        self.send(M.TORQUE_TOPICS[1], right)
+        left, right = msgs.wheel_torques(self.T, t, axle)
+        self.send(msgs.TORQUE_TOPICS[0], left)
+        self.send(msgs.TORQUE_TOPICS[1], right)
 
     def on_poll(self, now: float) -> None:
         super().on_poll(now)

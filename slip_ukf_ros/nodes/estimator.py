@@ -11,8 +11,9 @@ as y_{k+1} arriving first) the newest torque pair up to t_{k−1} is used and co
 
 Publishes, stamped t_k: ``/slip_ukf/odom`` (pose, body twist and their covariances),
 ``/slip_ukf/joint_states`` (ω̂), ``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance``
-(full P) and one ``/diagnostics`` status per step (message ``step``; values ``step``, ``nis``,
-``repairs``, ``missing_torques``, ``rejected``, ``ukf_step_us``): the NIS series of the run.
+(full P), and one ``/diagnostics`` status per step (message ``step``, stamped t_k; values
+``step``, ``nis``, ``repairs``, ``missing_torques``, ``rejected``, ``ukf_step_us``): the NIS series
+of the run is in the bag (measured: no visible cost against a once-per-second digest).
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs as M
+from slip_ukf_ros import msgs
 from slip_ukf_ros.core.loop import EstimatorStep
 from slip_ukf_ros.factory import make_ukf, random_streams
-from slip_ukf_ros.nodes.common import trace, ModelTracker, SlipNode, body_twist, run
+from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, run
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 
@@ -44,8 +45,8 @@ class EstimatorNode(SlipNode):
         self.publisher("/slip_ukf/covariance", 1)
         self.subscribe("/odom", self.on_odom)
         self.subscribe("/joint_states", self.on_joints)
-        self.subscribe(M.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
-        self.subscribe(M.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
+        self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
+        self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
         self.meas: dict[int, dict[str, Any]] = {}  # stamp → {'pose': , 'omega': , 'torso': }
         self.torques: dict[int, list[float | None]] = {}
         self.last_ns: int | None = None  # stamp of the last processed measurement
@@ -60,16 +61,14 @@ class EstimatorNode(SlipNode):
 
     # ---- inputs
     def on_odom(self, msg: Any) -> None:
-        trace("E0")
-        t, pose, _tw, _cov = M.odometry_to_arrays(msg)
-        self.add_measurement(M.stamp_to_ns(msg.header.stamp), "pose", pose)
+        t, pose, _tw, _cov = msgs.odometry_to_arrays(msg)
+        self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "pose", pose)
 
     def on_joints(self, msg: Any) -> None:
-        trace("E1")
-        joints = M.joint_state_to_dict(msg)
-        omega = M.wheel_arrays(msg, "velocity")
-        torso = joints.get(M.TORSO_JOINT, (math.nan,))[0]
-        self.add_measurement(M.stamp_to_ns(msg.header.stamp), "omega", (omega, torso))
+        joints = msgs.joint_state_to_dict(msg)
+        omega = msgs.wheel_arrays(msg, "velocity")
+        torso = joints.get(msgs.TORSO_JOINT, (math.nan,))[0]
+        self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "omega", (omega, torso))
 
     def add_measurement(self, stamp: int, part: str, value: Any) -> None:
         self.running = True
@@ -80,9 +79,9 @@ class EstimatorNode(SlipNode):
         self.process()
 
     def on_torque(self, side: int, msg: Any) -> None:
-        stamp = M.stamp_to_ns(msg.header.stamp)
+        stamp = msgs.stamp_to_ns(msg.header.stamp)
         pair = self.torques.setdefault(stamp, [None, None])
-        pair[side] = M.wrench_axle_torque(msg)
+        pair[side] = msgs.wrench_axle_torque(msg)
         self.process()
 
     # ---- the step
@@ -120,9 +119,7 @@ class EstimatorNode(SlipNode):
         omega, torso = m["omega"]
         y = np.concatenate([m["pose"], omega])
         params = self.model.at(torso)
-        trace("E2")
         nis = self.est(y, axle, params)
-        trace("E3")
         self.k += 1
         self.last_ns = stamp
         t = stamp * 1e-9
@@ -132,11 +129,10 @@ class EstimatorNode(SlipNode):
         x, P = ukf.x, ukf.P
         twist, twist_cov = body_twist(params, x, P)
         T = self.T
-        self.send("/slip_ukf/odom", M.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
-        self.send("/slip_ukf/joint_states", M.joint_state(T, t, M.WHEEL_JOINTS, velocity=x[3:5]))
-        self.send("/slip_ukf/slip", M.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
-        trace("E4")
-        self.send("/slip_ukf/covariance", M.covariance_array(T, P))
+        self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
+        self.send("/slip_ukf/joint_states", msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
+        self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
+        self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
         self.diagnose(t, 1 if self.missing_torques else 0, "step", {
             "step": self.k,
             "nis": nis,
@@ -145,8 +141,6 @@ class EstimatorNode(SlipNode):
             "rejected": self.rejected,
             "ukf_step_us": self.est.step_times[-1] * 1e6,
         })
-
-        trace("E5")
 
     def final_values(self) -> dict[str, Any]:
         times = np.asarray(self.est.step_times)

@@ -1,16 +1,21 @@
 """``plant`` node: owns the simulated robot (ODE or PyBullet) and the simulated time.
 
-At step k it publishes ``/clock`` = t_k, then ``/odom`` and ``/joint_states`` (measured), then
-``/ground_truth/odom``, ``/ground_truth/slip`` and ``/ground_truth/joint_states``, all stamped t_k.
+At step k it publishes ``/odom`` and ``/joint_states`` (measured), then ``/ground_truth/odom``,
+``/ground_truth/slip`` and ``/ground_truth/joint_states``, then ``/clock`` = t_k, all stamped t_k.
+(The measurement goes first because estimator and trajectory are on the critical path of the
+lock-step loop; ``/clock`` wakes every node's time source, so it goes last. Nothing depends on the
+order: every consumer pairs messages by header stamp.)
 It waits (see :mod:`.common`) until every other node reported ready before step 0.
 
 - lock-step (``clock_mode: lockstep``): the plant applies τ_k over [t_k, t_{k+1}] as soon as both
   ``/wheel_left/torque`` and ``/wheel_right/torque`` stamped t_k arrived. If they do not arrive
   within ``step_timeout`` wall seconds the step is *missed*: counted, reported (WARN status) and
   taken with the last complete torque pair held.
-- free-run (``clock_mode: freerun``): step k+1 is taken at wall time t0 + t_{k+1}/real_time_factor
-  with the newest complete torque pair; if the pair stamped t_k is not there by then it is a
-  deadline miss (counted, reported).
+- free-run (``clock_mode: freerun``): step k+1 is taken one period dt/real_time_factor after
+  step k was due, with the newest complete torque pair; if the pair stamped t_k is not there by
+  then it is a deadline miss (counted, reported). A step that starts more than half a period late
+  (an overrun: the plant itself was late) restarts the schedule from now instead of catching up
+  with back-to-back steps; overruns are counted too.
 
 Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
 measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
@@ -26,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs as M
+from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import make_plant, random_streams, robot_params, step_count
-from slip_ukf_ros.nodes.common import trace, RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
 
 
 class PlantNode(SlipNode):
@@ -46,26 +51,29 @@ class PlantNode(SlipNode):
         self.has_torso = p["backend"] == "pybullet"
         var = np.asarray(p["measurement_noise_std"], dtype=float) ** 2
         self.odom_cov = np.diag(var[:3])
-        # subscribers: time sources aside, recorder + trajectory on /clock, estimator + recorder on
+        # subscribers (time sources aside): recorder on /clock, estimator + trajectory + recorder on
         # /odom, estimator + controller + recorder on /joint_states
-        self.publisher("/clock", 2)
-        self.publisher("/odom", 2)
+        self.publisher("/clock", 1)
+        self.publisher("/odom", 3)
         self.publisher("/joint_states", 3)
         for topic in ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states"):
             self.publisher(topic, 1)
-        self.subscribe(M.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
-        self.subscribe(M.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
+        self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
+        self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
         self.subscribe("/diagnostics", self.on_status, publishers=1 + len(RUN_NODES))
         self.ready_nodes: set[str] = set()
         self.sample = self.plant.reset()
         self.k = 0
-        self.t_ns = M.to_ns(self.sample.t)
+        self.t_ns = msgs.to_ns(self.sample.t)
         self.pending: dict[int, list[float | None]] = {}
         self.held = np.zeros(2)  # newest complete torque pair
         self.held_ns = -1
         self.got_current = False
         self.sent_at = 0.0  # wall time y_k was published
+        self.sent_times: dict[int, float] = {}  # stamp → wall time its measurement went out
         self.wall_t0: float | None = None
+        self.next_deadline = 0.0
+        self.overruns = 0
         self.wall_end: float | None = None
         self.round_trip: list[float] = []
         self.missed = 0
@@ -74,8 +82,7 @@ class PlantNode(SlipNode):
         self.rejected = 0
         self.status_every = max(1, int(round(1.0 / self.dt)))
         self._next_wait_log = 0.0
-        import os
-        self.clock_first = not os.environ.get("X_MEAS_FIRST")
+        percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
 
     # ---- readiness
     def on_status(self, msg: Any) -> None:
@@ -100,6 +107,8 @@ class PlantNode(SlipNode):
         self.unsubscribe("/diagnostics")
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
+        self.period = self.dt / self.rtf
+        self.next_deadline = self.wall_t0 + self.period
         self.publish_sample()
 
     # ---- stepping
@@ -112,35 +121,35 @@ class PlantNode(SlipNode):
         T = self.T
         y = s.measurement
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
-        trace("P0")
-        odom = M.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
-        joints = M.measured_joint_states(T, t, y[3:5], torso)
-        if self.clock_first:
-            self.send("/clock", M.clock(T, t))
+        odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
+        joints = msgs.measured_joint_states(T, t, y[3:5], torso)
         self.send("/odom", odom)
         self.send("/joint_states", joints)
         self.sent_at = time.perf_counter()
-        trace("P1")
-        if not self.clock_first:
-            self.send("/clock", M.clock(T, t))
+        self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
-        self.send("/ground_truth/odom", M.odometry(T, t, s.pose, s.twist))
-        self.send("/ground_truth/slip", M.true_slip(T, t, s.slip, s.slip_valid))
-        self.send("/ground_truth/joint_states", M.joint_state(
-            T, t, M.WHEEL_JOINTS, velocity=s.wheel_speed, effort=s.slip_velocity))
-        trace("P2")
+        self.send("/ground_truth/odom", msgs.odometry(T, t, s.pose, s.twist))
+        self.send("/ground_truth/slip", msgs.true_slip(T, t, s.slip, s.slip_valid))
+        self.send("/ground_truth/joint_states", msgs.joint_state(
+            T, t, msgs.WHEEL_JOINTS, velocity=s.wheel_speed, effort=s.slip_velocity))
+        self.send("/clock", msgs.clock(T, t))
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
 
     def on_torque(self, side: int, msg: Any) -> None:
-        stamp = M.stamp_to_ns(msg.header.stamp)
+        stamp = msgs.stamp_to_ns(msg.header.stamp)
         pair = self.pending.setdefault(stamp, [None, None])
         if pair[side] is not None:
             self.rejected += 1  # a second torque for the same stamp and wheel: the newer wins
-        pair[side] = M.wrench_axle_torque(msg)
+        pair[side] = msgs.wrench_axle_torque(msg)
         if pair[0] is None or pair[1] is None:
             return
         del self.pending[stamp]
+        sent = self.sent_times.pop(stamp, None)
+        if sent is not None:  # measurement-to-torque latency, late pairs included
+            self.round_trip.append(time.perf_counter() - sent)
+        for old in [s for s in self.sent_times if s < stamp]:
+            del self.sent_times[old]
         if stamp < self.t_ns:
             self.late_torques += 1  # the plant has moved past this stamp already
         if stamp > self.held_ns:
@@ -149,8 +158,6 @@ class PlantNode(SlipNode):
             del self.pending[old]
         if stamp == self.t_ns and self.running and not self.got_current:
             self.got_current = True
-            trace("P3")
-            self.round_trip.append(time.perf_counter() - self.sent_at)
             if self.mode == "lockstep":
                 self.advance(self.held)
 
@@ -160,9 +167,8 @@ class PlantNode(SlipNode):
             self.end()
             return
         self.sample = self.plant.step(axle)
-        trace("P4")
         self.k += 1
-        self.t_ns = M.to_ns(self.sample.t)
+        self.t_ns = msgs.to_ns(self.sample.t)
         self.publish_sample()
 
     def end(self) -> None:
@@ -174,20 +180,23 @@ class PlantNode(SlipNode):
         if not self.running or self.done:
             return 0.05
         if self.mode == "freerun":
-            return min(0.05, max(0.0, self.deadline() - time.perf_counter()))
+            return min(0.05, max(0.0, self.next_deadline - time.perf_counter()))
         return min(0.05, max(0.0, self.sent_at + self.step_timeout - time.perf_counter()))
-
-    def deadline(self) -> float:
-        """Wall time at which step k must be left (free-run)."""
-        return self.wall_t0 + (self.k + 1) * self.dt / self.rtf
 
     def poll(self) -> None:  # timing-critical: checked after every event, not on the slow poll
         if self.running and not self.done:
             now = time.perf_counter()
             if self.mode == "freerun":
-                if now >= self.deadline():
+                if now >= self.next_deadline:
+                    self.next_deadline += self.period
+                    if now > self.next_deadline - 0.5 * self.period:
+                        self.overruns += 1
+                        self.next_deadline = now + self.period
                     if not self.got_current:
                         self.deadline_misses += 1
+                        if self.deadline_misses <= 10:
+                            self.log.warning(f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
+                                             f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement")
                     if self.k >= self.steps:
                         self.end()
                     else:
@@ -215,6 +224,7 @@ class PlantNode(SlipNode):
             "missed_steps": self.missed,
             "deadline_misses": self.deadline_misses,
             "late_torques": self.late_torques,
+            "overruns": self.overruns,
             "rejected": self.rejected,
             "wall_s": wall,
             "sim_s": sim,

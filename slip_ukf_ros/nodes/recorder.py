@@ -7,9 +7,16 @@ so a completed run loses nothing. The log time of a message is its header stamp 
 t_k; ``/clock``: its clock value); ``/slip_ukf/covariance`` has no header and takes the stamp of
 the ``/slip_ukf/odom`` message published with it (the i-th of one with the i-th of the other).
 
-The recording ends when every publisher it recorded from has left after the run started (the
-plant finished, the other nodes followed): it then publishes its own final status, records it,
-closes the bag and exits 0. SIGINT/SIGTERM close the bag too. ``out`` names the bag directory
+Each node publishes a final status with its published counts and waits; once the bag holds all
+of them (its final status and, per topic, as many messages as it says it published) the recorder
+names it in a ``/diagnostics`` status ``recorded`` (value ``nodes``, repeated every 0.25 s) and the
+node leaves. (A DDS reader drops the messages it has not taken yet when their writer leaves, and
+the recorder, which yields the CPU to the control loop, can be thousands of messages behind.)
+The recording ends once the plant's final status is in the bag, every publisher has left and the
+queues are drained (a publisher that stays is given :data:`LINGER_TIMEOUT`); with no plant of
+ours (recording someone else's system) once every publisher has been gone for
+:data:`FOREIGN_DRAIN`. It then publishes its own final status, records it, closes the bag and
+exits 0. SIGINT/SIGTERM close the bag too. ``out`` names the bag directory
 (it must not exist; default ``rosbag2_<date>-<time>`` in the working directory).
 """
 
@@ -17,40 +24,29 @@ from __future__ import annotations
 
 import collections
 import json
-import struct
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from slip_ukf_ros import msgs as M
+from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.writer import BagWriter, qos
 from slip_ukf_ros.config import ConfigError
-from slip_ukf_ros.nodes.common import DRAIN_TIME, READY_PERIOD, RUN_NODES, SlipNode, run
+from slip_ukf_ros.nodes.common import (
+    DRAIN_TIME,
+    READY_PERIOD,
+    RECORDED_MESSAGE,
+    RUN_NODES,
+    SlipNode,
+    cdr_stamp_ns,
+    run,
+)
 
-_LE, _BE = struct.Struct("<iI"), struct.Struct(">iI")
 NO_HEADER = {"/slip_ukf/covariance": "/slip_ukf/odom"}  # header-less topic → its stamped partner
 FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded
-
-
-def cdr_stamp_ns(raw: bytes) -> int:
-    """Header stamp (or Clock value) of a CDR message whose first field is a Time: ns."""
-    sec, nsec = (_LE if raw[1] == 1 else _BE).unpack_from(raw, 4)
-    return sec * 1_000_000_000 + nsec
-
-
-class _TrustedWriter:
-    def __init__(self, w):
-        self.w = w
-        import os
-        self.fast = bool(os.environ.get('X_FAST'))
-
-    def write(self, topic, t, raw):
-        if self.fast:
-            self.w._write(topic, t, raw)
-            self.w._counts[topic] += 1
-        else:
-            self.w.write(topic, t, raw)
+LINGER_TIMEOUT = 10.0  # s (wall) after the plant's final status for the other publishers to leave
+FOREIGN_DRAIN = 2.0  # s (wall) with no publisher left before a recording without our plant ends
+RECORDED_PERIOD = 0.25  # s (wall) between repeated 'recorded' statuses
 
 
 class RecorderNode(SlipNode):
@@ -63,21 +59,26 @@ class RecorderNode(SlipNode):
         try:
             self.writer = BagWriter(self.out)
         except FileExistsError:
-            raise ConfigError(f"recorder.out: {self.out} exists already (a bag directory is never overwritten)") from None
+            raise ConfigError(f"recorder.out: {self.out} exists already (bags are never overwritten)") from None
         self.writer.open()
-        for topic in M.TOPICS:
+        for topic in msgs.TOPICS:
             self.writer.add_topic(topic, qos_profiles=[qos(depth=1 if topic == "/reference_path" else 1000,
                                                            transient_local=topic == "/reference_path")])
-        self.counts = dict.fromkeys(M.TOPICS, 0)
+        self.counts = dict.fromkeys(msgs.TOPICS, 0)
         self.partner_stamps: dict[str, collections.deque] = {p: collections.deque() for p in NO_HEADER.values()}
         self.pending: dict[str, collections.deque] = {t: collections.deque() for t in NO_HEADER}
-        for topic in M.TOPICS:
+        for topic in msgs.TOPICS:
             wanted = 1 + len(RUN_NODES) if topic == "/diagnostics" else 1
             self.subscribe(topic, self._callback(topic), publishers=wanted, decode=False)
         self.last_clock_ns = 0
         self.next_status_ns = 0
         self.status_every_ns = 1_000_000_000
         self.state = "recording"  # → 'final sent' → 'closed'
+        self.plant_final_at: float | None = None  # wall time the plant's final status was recorded
+        self.last_msg_at = 0.0  # wall time of the last message taken (a backlog keeps it fresh)
+        self.finals: dict[str, dict[str, str]] = {}  # node → values of its final status
+        self.recorded_nodes: set[str] = set()  # nodes whose every message is in the bag
+        self._recorded_sent = -1e9
         self.final_sent_at = 0.0
         self.closed = False
         self.log.info(f"recording to {self.out}")
@@ -86,13 +87,13 @@ class RecorderNode(SlipNode):
         return self.last_clock_ns * 1e-9
 
     def _callback(self, topic: str):
-        counts = self.counts
-        writer = _TrustedWriter(self.writer)
+        writer, counts = self.writer, self.counts
         if topic in NO_HEADER:
             partner = NO_HEADER[topic]
             stamps, pending = self.partner_stamps[partner], self.pending[topic]
 
             def on_headerless(raw: bytes) -> None:
+                self.last_msg_at = time.monotonic()
                 if stamps:
                     writer.write(topic, stamps.popleft(), raw)
                     counts[topic] += 1
@@ -103,6 +104,7 @@ class RecorderNode(SlipNode):
         partner_stamps = self.partner_stamps.get(topic)
 
         def on_message(raw: bytes) -> None:
+            self.last_msg_at = time.monotonic()
             t_ns = cdr_stamp_ns(raw)
             writer.write(topic, t_ns, raw)
             counts[topic] += 1
@@ -115,9 +117,15 @@ class RecorderNode(SlipNode):
                         partner_stamps.append(t_ns)
             if topic == "/clock":
                 self.on_clock(t_ns)
-            elif topic == "/diagnostics" and self.state == "final sent":
-                msg = self._deser(raw, M.TOPICS[topic])
-                if any(s.name == self.NAME and s.message == "final" for s in msg.status):
+            elif topic == "/diagnostics" and b"final" in raw:  # cheap filter before decoding
+                self.running = True
+                finals = [s for s in self._deser(raw, msgs.TOPICS[topic]).status if s.message == "final"]
+                for s in finals:
+                    self.finals[s.name] = {kv.key: kv.value for kv in s.values}
+                names = {s.name for s in finals}
+                if "plant" in names and self.plant_final_at is None:
+                    self.plant_final_at = time.monotonic()
+                if self.NAME in names and self.state == "final sent":
                     self.close_bag()
         return on_message
 
@@ -135,23 +143,40 @@ class RecorderNode(SlipNode):
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now
                 self.diagnose(self.sim_time(), 0, "ready", {"node": self.NAME, "bag": str(self.out)})
+        if self.state == "recording":
+            self.confirm_recorded(now)
         if self.state == "recording" and self.running:
             remote = sum(sub.get_publisher_count() for sub in self._subs.values()) - 1  # own /diagnostics
+            reason = None
             if remote > 0:
                 self._finish_at = None
+                if self.plant_final_at is not None and now - self.plant_final_at > LINGER_TIMEOUT:
+                    reason = f"plant finished {LINGER_TIMEOUT:g} s ago; {remote} publisher(s) still there"
             elif self._finish_at is None:
-                self._finish_at = now + DRAIN_TIME
-            elif now >= self._finish_at:
-                self.finish("every publisher left")
+                self._finish_at = now + (DRAIN_TIME if self.plant_final_at is not None else FOREIGN_DRAIN)
+            elif now >= self._finish_at and now - self.last_msg_at >= DRAIN_TIME:  # queues drained
+                reason = "plant finished, every publisher left" if self.plant_final_at else "every publisher left"
+            if reason is not None:
+                self.publish_final(reason)
                 self.state = "final sent"
-                self.final_sent_at = now
-        elif self.state == "final sent" and now - self.final_sent_at > FINAL_TIMEOUT:
+                self.final_sent_at = time.monotonic()
+        elif self.state == "final sent" and now - max(self.final_sent_at, self.last_msg_at) > FINAL_TIMEOUT:
             self.log.warning("own final status not seen on /diagnostics; closing anyway")
             self.close_bag()
 
-    def finish(self, reason: str) -> None:
-        super().finish(reason)
-        self.done = False  # done once the final status is in the bag
+    def confirm_recorded(self, now: float) -> None:
+        """Name the nodes whose final status and every counted message are in the bag."""
+        changed = False
+        for name, values in self.finals.items():
+            if name == self.NAME or name in self.recorded_nodes:
+                continue
+            expected = {k.split(":", 1)[1]: int(v) for k, v in values.items() if k.startswith("published:")}
+            if all(self.counts.get(t, 0) >= n for t, n in expected.items() if t != "/diagnostics"):
+                self.recorded_nodes.add(name)  # (its /diagnostics: the final status is the last)
+                changed = True
+        if self.recorded_nodes and (changed or now - self._recorded_sent >= RECORDED_PERIOD):
+            self._recorded_sent = now
+            self.diagnose(self.sim_time(), 0, RECORDED_MESSAGE, {"nodes": ",".join(sorted(self.recorded_nodes))})
 
     def final_values(self) -> dict[str, Any]:
         return {f"recorded:{k}": v for k, v in self.counts.items()}

@@ -1,8 +1,10 @@
 """``trajectory`` node: publishes the reference of :mod:`slip_ukf_ros.core.trajectory`.
 
-Driven by ``/clock`` (its own reliable subscription, not the time source's best-effort one), so
-it is in lock-step with the plant: for every clock value t_k it publishes ``/reference`` stamped
-t_k (pose q_r, twist.linear.x = v_r, twist.angular.z = ω_r). ``/reference_path`` (the whole path,
+Driven by the plant's measurement stamps (``/odom``, read raw: only the header stamp is taken),
+so it is in lock-step with the plant: for every step time t_k it publishes ``/reference`` stamped
+t_k (pose q_r, twist.linear.x = v_r, twist.angular.z = ω_r). (``/clock`` would do as well, but the
+plant sends it after the measurement and the ground truth; ``/odom`` comes first, so the reference
+is ready before the estimate reaches the controller.) ``/reference_path`` (the whole path,
 transient local) is published once, when every endpoint is matched.
 """
 
@@ -13,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs as M
+from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import make_reference_from, step_count
-from slip_ukf_ros.nodes.common import trace, SlipNode, run
+from slip_ukf_ros.nodes.common import SlipNode, cdr_stamp_ns, run
 
 PATH_POSES = 1000  # at most this many poses in /reference_path
 
@@ -28,7 +30,7 @@ class TrajectoryNode(SlipNode):
         self.reference = make_reference_from(self.section)
         self.publisher("/reference", 2)  # controller, recorder
         self.publisher("/reference_path", 1)
-        self.subscribe("/clock", self.on_clock)
+        self.subscribe("/odom", self.on_step, decode=False)
         self.last_ns = -1
         self.t_last = 0.0
         self.k = -1
@@ -45,12 +47,11 @@ class TrajectoryNode(SlipNode):
         self.path_sent = True
         n = min(step_count(self.config), PATH_POSES) + 1
         poses, _, _ = self.reference.sample(np.linspace(0.0, self.shared["duration"], n))
-        self.send("/reference_path", M.path(self.T, 0.0, poses))
+        self.send("/reference_path", msgs.path(self.T, 0.0, poses))
 
-    def on_clock(self, msg: Any) -> None:
-        trace("T0")
+    def on_step(self, raw: bytes) -> None:
         self.running = True
-        stamp = M.stamp_to_ns(msg.clock)
+        stamp = cdr_stamp_ns(raw)
         if stamp <= self.last_ns:
             self.rejected += 1
             return
@@ -58,8 +59,7 @@ class TrajectoryNode(SlipNode):
         t = stamp * 1e-9
         self.t_last = t
         q_r, v_r, w_r = self.reference.at(t)
-        self.send("/reference", M.odometry(self.T, t, q_r, (v_r, w_r)))
-        trace("T1")
+        self.send("/reference", msgs.odometry(self.T, t, q_r, (v_r, w_r)))
         self.k += 1
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 0, "running", self.final_values())

@@ -1,0 +1,146 @@
+"""Helpers for the tests that start real ROS 2 processes (test_nodes.py, test_colcon.py).
+
+- every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` of its
+  own, held with the same lock files as ``slip-ukf-launch`` (``/tmp/slip_ukf_ros_domains/``) in
+  a range the launcher never picks, so parallel test runs and launches never see each other;
+- :func:`colcon_install` builds the package once per test session into a temporary workspace.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import IO
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / "params"
+E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
+VENV_BIN = Path(sys.executable).parent
+LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
+TEST_DOMAINS = range(102, 150)  # the launcher picks in 1-101, test/conftest.py's default is 150-209
+NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "slip_ukf_ros", "params", "urdf")
+
+_held: list[IO[str]] = []
+
+
+def domain_id() -> int:
+    """A free ROS_DOMAIN_ID, locked until the test process exits."""
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    ids = list(TEST_DOMAINS)
+    random.shuffle(ids)
+    for domain in ids:
+        fh = open(LOCK_DIR / f"{domain}.lock", "a+")  # noqa: SIM115 - held for the session
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        _held.append(fh)
+        return domain
+    raise RuntimeError(f"no free test ROS_DOMAIN_ID in {TEST_DOMAINS}")
+
+
+def ros_env(domain: int | None = None, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id() if domain is None else domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["PATH"] = f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}"
+    env.update(extra)
+    return env
+
+
+def run_command(args: list[str], env: dict[str, str], timeout: float = 180.0) -> subprocess.CompletedProcess:
+    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def launch(params: Path, out: Path, *sets: str, timeout: float = 180.0, env: dict[str, str] | None = None):
+    """``slip-ukf-launch params --set ... --out out`` in a fresh domain; the CompletedProcess."""
+    cmd = [str(VENV_BIN / "slip-ukf-launch"), str(params), "--out", str(out)]
+    for s in sets:
+        cmd += ["--set", s]
+    return run_command(cmd, env or ros_env(), timeout)
+
+
+def sim(params: Path, out: Path, *sets: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
+    cmd = [str(VENV_BIN / "slip-ukf-sim"), str(params), "--out", str(out)]
+    for s in sets:
+        cmd += ["--set", s]
+    return run_command(cmd, ros_env(), timeout)
+
+
+def wait_for_text(path: Path, text: str, timeout: float, proc: subprocess.Popen | None = None) -> bool:
+    """Wait until ``text`` appears in the file ``path`` (False on timeout or if ``proc`` ended)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return True
+        if proc is not None and proc.poll() is not None:
+            return path.exists() and text in path.read_text(errors="replace")
+        time.sleep(0.05)
+    return False
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT, then SIGKILL after ``timeout``; the exit status."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise
+
+
+_colcon: dict[str, Path] = {}
+
+
+def colcon_install(base: Path) -> Path:
+    """Build the package with colcon once per session (sources copied to ``base/ws/src``);
+    returns the install prefix of the package (``.../install/slip_ukf_ros``)."""
+    if "prefix" in _colcon:
+        return _colcon["prefix"]
+    ws = base / "ws"
+    src = ws / "src" / "slip_ukf_ros"
+    src.mkdir(parents=True)
+    for name in SOURCES:
+        path = ROOT / name
+        if path.is_dir():
+            shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        else:
+            shutil.copy2(path, src / name)
+    env = ros_env()
+    result = subprocess.run(
+        [str(VENV_BIN / "colcon"), "build", "--build-base", str(ws / "build"), "--install-base", str(ws / "install")],
+        cwd=ws, env=env, capture_output=True, text=True, timeout=300,
+    )
+    if result.returncode != 0:
+        log = f"{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+        raise RuntimeError(f"colcon build failed ({result.returncode}):\n{log}")
+    _colcon["prefix"] = ws / "install" / "slip_ukf_ros"
+    return _colcon["prefix"]
+
+
+def installed_env(prefix: Path, domain: int | None = None) -> dict[str, str]:
+    """What sourcing ``install/setup.sh`` gives the package: ament index, Python path."""
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    env = ros_env(domain)
+    env["AMENT_PREFIX_PATH"] = str(prefix)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(site), env.get("PYTHONPATH", "")) if p)
+    return env
+
+
+def ros2_run_path(package: str, executable: str, env: dict[str, str]) -> Path:
+    """Resolve an executable as ``ros2 run`` does: ament index prefix + lib/<package>/<name>."""
+    code = f"from ament_index_python.packages import get_package_prefix; print(get_package_prefix({package!r}))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    return Path(out.stdout.strip()) / "lib" / package / executable

@@ -1,0 +1,296 @@
+"""The ROS 2 node suite with real processes and real DDS (issue 4).
+
+(a) ``slip-ukf-launch`` reproduces ``slip-ukf-sim`` on the E2 file (10 s); (b) the bag holds every
+topic with the expected counts, for rosbags' AnyReader and the ``mcap`` reader alike, and its
+series equal what the nodes published; (c) each node starts alone, resolved the way ``ros2 run``
+does it from a colcon install, and stops cleanly on SIGINT; (d) a node killed mid-run ends the
+run with a message naming it and a readable bag; (e) E8 low friction on PyBullet runs with no
+missed step. Every process has ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and its own domain.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import ros_helpers as rh
+import yaml
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
+
+DURATION = 10.0
+STEPS = int(DURATION / 0.01)
+STEP_TOPICS = [t for t in msgs.TOPICS if t not in ("/reference_path", "/diagnostics")]
+REL = 1e-6
+
+
+def rel_diff(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(a), abs(b), 1e-300)
+
+
+@pytest.fixture(scope="module")
+def e2_runs(tmp_path_factory):
+    """The E2 file shortened to 10 s, once in-process and once through the node suite."""
+    base = tmp_path_factory.mktemp("e2")
+    sim_out, launch_out = base / "sim", base / "launch"
+    sim = rh.sim(rh.E2, sim_out, f"duration={DURATION}")
+    assert sim.returncode == 0, sim.stderr
+    tic = time.monotonic()
+    run = rh.launch(rh.E2, launch_out, f"duration={DURATION}")
+    wall = time.monotonic() - tic
+    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{_logs(launch_out)}"
+    return {
+        "sim": json.loads((sim_out / "metrics.json").read_text()),
+        "launch": json.loads((launch_out / "metrics.json").read_text()),
+        "sim_dir": sim_out, "dir": launch_out, "stdout": run.stdout, "wall": wall,
+    }
+
+
+def _logs(out: Path) -> str:
+    logs = sorted((out / "logs").glob("*.log"))
+    return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-2000:]}" for p in logs)
+
+
+# --------------------------------------------------------------------------- (a)
+
+
+def test_launch_reproduces_sim(e2_runs):
+    sim, launch = e2_runs["sim"], e2_runs["launch"]
+    assert launch["steps"] == sim["steps"] == STEPS
+    assert launch["recorded_steps"] == STEPS + 1
+    assert launch["missed_steps"] == 0
+    for key in ("mean", "max", "final", "rms"):
+        assert rel_diff(sim["tracking_error"][key], launch["tracking_error"][key]) < REL, key
+    for key, value in sim["slip_rmse"].items():
+        if value is None:
+            assert launch["slip_rmse"][key] is None
+        else:
+            assert rel_diff(value, launch["slip_rmse"][key]) < REL, key
+    assert rel_diff(sim["consistency"]["anis"], launch["consistency"]["anis"]) < REL
+    assert rel_diff(sim["torque"]["peak"], launch["torque"]["peak"]) < REL
+    for key in ("timing", "params", "missed_steps", "steps"):
+        assert key in launch
+    assert launch["params"]["plant"]["backend"] == "ode"
+
+
+def test_launch_writes_run_directory(e2_runs):
+    out = e2_runs["dir"]
+    assert sorted(p.name for p in (out / "logs").glob("*.log")) == sorted(f"{n}.log" for n in rh.NODES)
+    params = yaml.safe_load((out / "params.yaml").read_text())
+    assert set(params) == {"/**", *rh.NODES}
+    assert params["recorder"]["ros__parameters"]["out"] == str(out / "bag")
+    assert (out / "bag" / "metadata.yaml").exists()
+    assert START_LINE in (out / "logs" / "plant.log").read_text()
+
+
+# --------------------------------------------------------------------------- (b)
+
+
+def test_bag_counts_equal_published(e2_runs):
+    m = e2_runs["launch"]["messages"]
+    assert set(m) == set(msgs.TOPICS)
+    for topic in STEP_TOPICS:
+        assert m[topic] == {"published": STEPS + 1, "recorded": STEPS + 1}, topic
+    assert m["/reference_path"] == {"published": 1, "recorded": 1}
+    assert m["/diagnostics"]["published"] == m["/diagnostics"]["recorded"] > STEPS
+    assert e2_runs["launch"]["messages_complete"]
+    assert e2_runs["launch"]["nodes_final"] == sorted(rh.NODES)
+
+
+def test_bag_read_by_anyreader(e2_runs):
+    from rosbags.highlevel import AnyReader
+
+    bag = e2_runs["dir"] / "bag"
+    counts: dict[str, int] = {}
+    with AnyReader([bag]) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == msgs.TOPICS
+        for conn, t_ns, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/slip_ukf/odom" and counts[conn.topic] in (1, STEPS + 1):
+                msg = reader.deserialize(raw, conn.msgtype)
+                assert msgs.stamp_to_ns(msg.header.stamp) == t_ns  # log time = header stamp
+    for topic in STEP_TOPICS:
+        assert counts[topic] == STEPS + 1, topic
+    assert counts["/reference_path"] == 1
+
+
+def test_bag_read_by_mcap_reader_equals_published(e2_runs):
+    """The independent ``mcap`` reader (with mcap_ros2 decoding) sees the same messages, stamped
+    at their log time, and the series equal what the in-process run published (sim's run.mcap)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from slip_ukf_ros.bag.reader import read_series
+
+    mcap_file = next((e2_runs["dir"] / "bag").glob("*.mcap"))
+    counts: dict[str, int] = {}
+    poses, slips, taus = [], [], []
+    with mcap_file.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+        assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+        wanted = {"/ground_truth/odom", "/slip_ukf/slip", "/wheel_left/torque"}
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=sorted(wanted)):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            assert msgs.stamp_to_ns(decoded.header.stamp) == message.log_time
+            if channel.topic == "/ground_truth/odom":
+                poses.append(msgs.odometry_to_arrays(decoded)[1])
+            elif channel.topic == "/slip_ukf/slip":
+                slips.append(msgs.wheel_arrays(decoded, "position"))
+            else:
+                taus.append(msgs.wrench_axle_torque(decoded))
+        raw_counts: dict[str, int] = {}
+        for _schema, channel, _message in reader.iter_messages():
+            raw_counts[channel.topic] = raw_counts.get(channel.topic, 0) + 1
+    assert all(counts[t] == STEPS + 1 for t in wanted)
+    assert raw_counts == {t: v["recorded"] for t, v in e2_runs["launch"]["messages"].items()}
+
+    ours = read_series(e2_runs["dir"] / "bag")  # rosbags path
+    ref = read_series(e2_runs["sim_dir"] / "run.mcap")  # published in-process
+    np.testing.assert_array_equal(np.asarray(poses), ours["/ground_truth/odom"]["pose"])
+    np.testing.assert_array_equal(np.asarray(slips), ours["/slip_ukf/slip"]["i"])
+    np.testing.assert_array_equal(np.asarray(taus), ours["/wheel_left/torque"]["tau"])
+    for topic, field in (("/ground_truth/odom", "pose"), ("/slip_ukf/slip", "i"), ("/wheel_left/torque", "tau"),
+                         ("/slip_ukf/covariance", "P"), ("/reference", "pose")):
+        np.testing.assert_array_equal(ours[topic]["t"], ref[topic]["t"])
+        scale = float(np.abs(ref[topic][field]).max())  # 1e-6 of the series' scale
+        np.testing.assert_allclose(ours[topic][field], ref[topic][field], rtol=0, atol=1e-6 * scale, err_msg=topic)
+
+
+# --------------------------------------------------------------------------- (c)
+
+
+def test_each_node_starts_alone_and_stops_on_sigint(tmp_path_factory):
+    prefix = rh.colcon_install(tmp_path_factory.mktemp("colcon"))
+    base = tmp_path_factory.mktemp("alone")
+    procs = {}
+    for name in rh.NODES:
+        env = rh.installed_env(prefix)  # a domain of its own: the node is alone
+        exe = rh.ros2_run_path("slip_ukf_ros", name, env)
+        assert exe.is_file() and os.access(exe, os.X_OK), exe
+        cmd = [str(exe), "--ros-args", "--params-file", str(rh.E2)]
+        if name == "recorder":
+            cmd += ["-p", f"out:={base / 'bag'}"]
+        log = base / f"{name}.log"
+        proc = subprocess.Popen(cmd, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=base)
+        procs[name] = (proc, log)
+    try:
+        for name, (proc, log) in procs.items():
+            assert rh.wait_for_text(log, UP_LINE, 60, proc), f"{name} did not come up:\n{log.read_text()}"
+        time.sleep(0.5)
+        for name, (proc, log) in procs.items():
+            text = log.read_text()
+            assert START_LINE not in text
+            rc = rh.stop(proc)
+            assert rc == 0, f"{name} exited {rc}:\n{log.read_text()}"
+            assert "Traceback" not in log.read_text(), log.read_text()
+    finally:
+        for proc, _ in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+    assert (base / "bag" / "metadata.yaml").exists()  # the recorder closed its (empty) bag
+
+
+# --------------------------------------------------------------------------- (d)
+
+
+def _node_pids(name: str, marker: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        text = [c.decode(errors="replace") for c in cmd]
+        if f"slip_ukf_ros.nodes.{name}" in text and any(marker in c for c in text):
+            pids.append(int(entry.name))
+    return pids
+
+
+def test_killed_node_ends_run_naming_it(tmp_path):
+    out = tmp_path / "run"
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", "duration=60"]
+    proc = subprocess.Popen(cmd, env=rh.ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 60, proc), "the run did not start"
+        time.sleep(1.0)
+        pids = _node_pids("estimator", str(out))
+        assert len(pids) == 1, pids
+        os.kill(pids[0], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode not in (0, 2), (proc.returncode, stdout, stderr)
+    assert "node 'estimator' died" in stderr and "SIGKILL" in stderr, stderr
+    assert not _node_pids("plant", str(out)) and not _node_pids("recorder", str(out))
+
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([out / "bag"]) as reader:  # closed cleanly by the recorder
+        n = sum(1 for _ in reader.messages(connections=[c for c in reader.connections if c.topic == "/odom"]))
+    assert n > 10
+
+
+# --------------------------------------------------------------------------- (e)
+
+
+E8 = {
+    "/**": {"ros__parameters": {"dt": 0.01, "duration": 4.0, "seed": 1}},
+    "plant": {"ros__parameters": {
+        "backend": "pybullet", "initial_pose": [0.0, 0.0, 0.0], "lateral_friction": 0.5,
+        "measurement_noise_std": [0.01] * 5,
+    }},
+    "estimator": {"ros__parameters": {"alpha": 0.001, "r_diag": [1e-4] * 5, "x0": [0.0] * 7}},
+    "controller": {"ros__parameters": {"k1": 1.0, "k2": 8.0, "k3": 2.0, "k4": 3.0, "k5": 3.0}},
+    "trajectory": {"ros__parameters": {
+        "shape": "circle", "v": 0.8, "omega": 0.2, "ramp": "none", "initial_pose": [0.0, 0.0, 0.0],
+    }},
+}
+
+
+def test_e8_low_friction_pybullet_through_nodes(tmp_path):
+    pytest.importorskip("pybullet")
+    params = rh.PARAMS / "e8_bullet_low_friction.yaml"
+    sets = ["duration=4.0"]
+    if not params.exists():
+        params = tmp_path / "e8.yaml"
+        params.write_text(yaml.safe_dump(E8))
+        sets = []
+    run = rh.launch(params, tmp_path / "launch", *sets)
+    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{_logs(tmp_path / 'launch')}"
+    sim = rh.sim(params, tmp_path / "sim", *sets)
+    assert sim.returncode == 0, sim.stderr
+    got = json.loads((tmp_path / "launch" / "metrics.json").read_text())
+    ref = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    assert got["backend"] == "pybullet"
+    assert got["missed_steps"] == 0
+    assert got["steps"] == ref["steps"]
+    assert got["messages_complete"]
+    # PyBullet near the friction limit amplifies 1e-16 differences (the quaternion round trip of θ
+    # on the wire): the node suite follows the in-process run closely, not to the last digit.
+    assert got["tracking_error"]["mean"] == pytest.approx(ref["tracking_error"]["mean"], rel=0.25)
+    for side in ("left", "right"):
+        assert got["slip_estimate_mean"][side] == pytest.approx(ref["slip_estimate_mean"][side], abs=0.05)
+
+
+# --------------------------------------------------------------------------- user errors
+
+
+def test_launch_rejects_bad_parameter_before_starting(tmp_path):
+    run = rh.launch(rh.E2, tmp_path / "out", "plant.backend=gazebo", timeout=60)
+    assert run.returncode == 2
+    lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "plant.backend" in lines[0], run.stderr
+    assert not (tmp_path / "out" / "logs").exists()
