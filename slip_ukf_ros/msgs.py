@@ -189,6 +189,16 @@ def quaternion_to_yaw(q: Any) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def wire_yaw(yaw: float) -> float:
+    """``yaw`` as it arrives after the quaternion round trip of a pose message (in (−π, π]).
+
+    Plants report their measured θ through this, so an estimator fed in-process and one fed from
+    ``/odom`` see bit-identical inputs.
+    """
+    x, y, z, w = yaw_to_quaternion(yaw)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def _vector3(T: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
     return T('geometry_msgs/msg/Vector3')(x=float(x), y=float(y), z=float(z))
 

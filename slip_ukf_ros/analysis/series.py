@@ -187,6 +187,7 @@ def _decode_odometry(A: np.ndarray, lay: dict[str, Any]) -> dict[str, np.ndarray
     pc = F[:, 7:43].reshape(-1, 6, 6)
     tc = F[:, 49:85].reshape(-1, 6, 6)
     return {
+        'orientation': F[:, 3:7].copy(),
         'pose': np.column_stack([F[:, 0], F[:, 1], yaw]),
         'twist': np.column_stack([F[:, 43], F[:, 48]]),
         'pose_cov': pc[:, i][:, :, i],
@@ -240,17 +241,43 @@ _DECODERS: dict[str, Any] = {
 _STAMPED = {t for t in _DECODERS if t != '/slip_ukf/covariance'}
 
 
-def _groups(datas: list[memoryview], typename: str) -> list[tuple[np.ndarray, np.ndarray, dict[str, Any]]]:
+class _Rows:
+    """The CDR messages of one topic: a list of buffers, or (start, length) into one big buffer."""
+
+    def __init__(self, datas: list[memoryview] | None = None, big: np.ndarray | None = None,
+                 starts: np.ndarray | None = None, lengths: np.ndarray | None = None) -> None:
+        self.datas, self.big, self.starts = datas, big, starts
+        if datas is not None:
+            lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
+        self.lengths = np.asarray(lengths, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def item(self, k: int) -> memoryview:
+        if self.datas is not None:
+            return self.datas[k]
+        a = int(self.starts[k])
+        return memoryview(self.big[a : a + int(self.lengths[k])])
+
+    def matrix(self, rows: np.ndarray, L: int) -> np.ndarray:
+        """(len(rows), L) uint8 of the given rows, all of length L."""
+        if self.datas is not None:
+            return np.frombuffer(b''.join(self.datas[k] for k in rows), dtype=np.uint8).reshape(len(rows), L)
+        return np.lib.stride_tricks.sliding_window_view(self.big, L)[self.starts[rows]]  # copies n x L bytes
+
+
+def _groups(datas: _Rows, typename: str) -> list[tuple[np.ndarray, np.ndarray, dict[str, Any]]]:
     """Split the messages of one topic into (row indices, uint8 matrix, layout) of equal layout.
 
     Rows that cannot be decoded this way (big-endian, malformed) are returned with layout None.
     """
     layout_of = _LAYOUTS[typename]
-    lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
+    lengths = datas.lengths
     out: list[tuple[np.ndarray, np.ndarray, dict[str, Any]]] = []
     for L in np.unique(lengths):
         rows = np.flatnonzero(lengths == L)
-        A = np.frombuffer(b''.join(datas[k] for k in rows), dtype=np.uint8).reshape(len(rows), int(L))
+        A = datas.matrix(rows, int(L))
         while len(rows):
             first = A[0].tobytes()
             if len(first) < 12 or first[:2] != b'\x00\x01':
@@ -273,7 +300,7 @@ def _groups(datas: list[memoryview], typename: str) -> list[tuple[np.ndarray, np
     return out
 
 
-def _decode_topic(topic: str, typename: str, datas: list[memoryview], store: Any) -> dict[str, Any]:
+def _decode_topic(topic: str, typename: str, datas: _Rows, store: Any) -> dict[str, Any]:
     """Arrays of one topic (keys as in reader.read_series), vectorised where the layout allows."""
     n = len(datas)
     decode = _DECODERS[topic]
@@ -287,7 +314,7 @@ def _decode_topic(topic: str, typename: str, datas: list[memoryview], store: Any
     if slow:  # message by message through rosbags and the reader's collectors
         col = reader._COLLECTORS[topic]()
         for k in slow:
-            col.add(reader.deserialize_cdr(store, datas[k], typename))
+            col.add(reader.deserialize_cdr(store, datas.item(k), typename))
         arr = col.arrays()
         st = np.zeros((len(slow), 2), dtype=np.int64)
         if 'stamp_ns' in arr:
@@ -325,9 +352,10 @@ def _diagnostic_statuses(b: memoryview) -> tuple[int, int, dict[str, dict[str, A
     return sec, nsec, out
 
 
-def _decode_diagnostics(datas: list[memoryview], store: Any) -> dict[str, Any]:
+def _decode_diagnostics(datas: _Rows, store: Any) -> dict[str, Any]:
     stamps, status = [], []
-    for d in datas:
+    for k in range(len(datas)):
+        d = datas.item(k)
         try:
             if d[1] != 1:
                 raise BagError('big-endian')
@@ -348,19 +376,99 @@ def _empty(topic: str) -> dict[str, np.ndarray]:
     return {k: v for k, v in col.arrays().items() if k not in ('t', 'stamp_ns')}
 
 
-def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunSeries:
-    """Numpy series of a bag, as :func:`slip_ukf_ros.bag.reader.read_series` gives them, fast.
+_OP_MESSAGE_INDEX = 0x07
 
-    ``topics`` restricts what is decoded (None: all). Topics of :data:`msgs.TOPICS` absent from the
-    file are present with zero-length arrays and count 0. A truncated file gives one
-    :class:`~slip_ukf_ros.bag.reader.TruncatedBagWarning` and ``truncated=True``. Every topic also
-    has ``log_ns`` (int64 log time).
+
+def _index_scan(path: Path, wanted: set[str] | None) -> tuple[reader._Scan, dict[str, tuple[_Rows, np.ndarray]]] | None:
+    """Messages of the wanted topics of a chunked, indexed MCAP file, found through the message
+    index records that follow every chunk (no per-message Python work): {topic: (rows, log ns)}.
+
+    None when the file is not like that (truncated, unchunked, a chunk without index): the caller
+    then scans record by record.
     """
-    path = Path(path)
-    wanted = None if topics is None else set(topics)
+    f = reader.mcap_file(path)
+    data = f.read_bytes()
+    if data[:8] != reader.MAGIC:
+        raise BagError(f'{f}: not an MCAP file')
+    mv = memoryview(data)
+    scan = reader._Scan(f)
+    scan.size = len(data)
+    chunks: list[np.ndarray] = []
+    base = 0
+    parts: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}  # channel -> [(global starts of records, log)]
+    cur: memoryview | None = None
+    cur_scanned = False
+    indexed = True
+    off = 8
+    rec, u16, u32, u64 = reader._REC, reader._U16, reader._U32, reader._U64
+    while True:
+        if off + 9 > len(data):
+            return None  # no end record: truncated
+        op, length = rec.unpack_from(data, off)
+        body, nxt = off + 9, off + 9 + length
+        if nxt > len(data):
+            return None
+        if op == reader._OP_CHUNK:
+            if not indexed:
+                return None  # the previous chunk had no message index
+            _s, _e, usize, _crc = reader._CHUNK.unpack_from(data, body)
+            comp, p = reader._string(mv, body + 28)
+            (clen,) = u64.unpack_from(data, p)
+            cur = memoryview(reader._decompress(mv[p + 8 : p + 8 + clen], comp, usize))
+            if chunks:
+                base += len(chunks[-1])
+            chunks.append(np.frombuffer(cur, dtype=np.uint8))
+            cur_scanned, indexed = False, False
+        elif op == _OP_MESSAGE_INDEX:
+            indexed = True
+            (cid,) = u16.unpack_from(data, body)
+            (nbytes,) = u32.unpack_from(data, body + 2)
+            entries = np.frombuffer(data, dtype='<u8', count=nbytes // 8, offset=body + 6).reshape(-1, 2)
+            if cid not in scan.channels and not cur_scanned and cur is not None:
+                for _ in reader._records(scan, cur, False):  # registers the chunk's schemas/channels
+                    pass
+                cur_scanned = True
+            if cid not in scan.channels:
+                return None
+            topic = scan.channels[cid][0]
+            if wanted is None or topic in wanted:
+                starts = entries[:, 1].astype(np.int64) + base
+                parts.setdefault(cid, []).append((starts, entries[:, 0].astype(np.int64)))
+        elif op == reader._OP_SCHEMA or op == reader._OP_CHANNEL:
+            for _ in reader._records(scan, mv[off:nxt], False):
+                pass
+        elif op == reader._OP_MESSAGE:
+            return None  # messages outside chunks
+        elif op in (reader._OP_DATA_END, reader._OP_FOOTER):
+            break
+        off = nxt
+    if not indexed:
+        return None
+    big = np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.uint8)
+    out: dict[str, tuple[_Rows, np.ndarray]] = {}
+    for cid, plist in parts.items():
+        recs = np.concatenate([a for a, _ in plist])
+        logs = np.concatenate([b for _, b in plist])
+        order = np.argsort(recs, kind='stable')  # file order
+        recs, logs = recs[order], logs[order]
+        if len(recs) and (recs.max() + 31 > len(big) or np.any(big[recs] != reader._OP_MESSAGE)):
+            return None
+        head = np.lib.stride_tricks.sliding_window_view(big, 11)[recs]  # opcode, length, channel id
+        reclen = head[:, 1:9].copy().view('<u8').reshape(-1).astype(np.int64)
+        if np.any(head[:, 9:11].copy().view('<u2').reshape(-1) != cid):
+            return None
+        topic = scan.channels[cid][0]
+        out[topic] = (_Rows(big=big, starts=recs + 9 + 22, lengths=reclen - 22), logs)
+    scan.complete = True
+    return scan, out
+
+
+def _linear_scan(path: Path, wanted: set[str] | None) -> tuple[reader._Scan, dict[str, tuple[_Rows, np.ndarray]], bool]:
+    """The same by :func:`bag.reader.iter_raw`'s record-by-record scan (truncated files too)."""
     datas: dict[str, list[memoryview]] = {}
     logs: dict[str, list[int]] = {}
     scan = reader._Scan(reader.mcap_file(path))
+    truncated = False
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', TruncatedBagWarning)
         chan: dict[int, tuple[list, list] | None] = {}
@@ -375,34 +483,66 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunSeries
             if slot is not None:
                 slot[0].append(data)
                 slot[1].append(t_ns)
-    truncated = False
     for w in caught:
         if issubclass(w.category, TruncatedBagWarning):
             truncated = True
-            warnings.warn(str(w.message), TruncatedBagWarning, stacklevel=2)
+            warnings.warn(str(w.message), TruncatedBagWarning, stacklevel=3)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    out = {t: (_Rows(datas=d), np.array(logs[t], dtype=np.int64)) for t, d in datas.items()}
+    return scan, out, truncated
+
+
+class _LazyStore:
+    """The typestore of the bag's embedded definitions, built on first use (parsing them costs
+    ~40 ms, and the vectorised decoders never need it)."""
+
+    def __init__(self, scan: reader._Scan) -> None:
+        self.scan, self.store = scan, None
+
+    def __getattr__(self, name: str) -> Any:
+        if self.store is None:
+            self.store = reader._typestore_from_schemas(self.scan.schemas.values())
+        return getattr(self.store, name)
+
+
+def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunSeries:
+    """Numpy series of a bag, as :func:`slip_ukf_ros.bag.reader.read_series` gives them, fast.
+
+    ``topics`` restricts what is decoded (None: all). Topics of :data:`msgs.TOPICS` absent from the
+    file are present with zero-length arrays and count 0. A truncated file gives one
+    :class:`~slip_ukf_ros.bag.reader.TruncatedBagWarning` and ``truncated=True``. Every topic also
+    has ``log_ns`` (int64 log time).
+
+    A complete chunked file is read through its message index records (per chunk and channel one
+    numpy view: ~2M msg/s here); otherwise (truncated, unindexed) record by record.
+    """
+    path = Path(path)
+    wanted = None if topics is None else set(topics)
+    found = _index_scan(path, wanted) if reader.is_complete(path) else None
+    if found is not None:
+        scan, rows = found
+        truncated = False
+    else:
+        scan, rows, truncated = _linear_scan(path, wanted)
     types = {topic: scan.typename(cid) for cid, (topic, _sid) in scan.channels.items()}
-    store: Any = None
-    names = set(msgs.TOPICS) | set(datas)
+    store = _LazyStore(scan)
+    names = set(msgs.TOPICS) | set(rows)
     if wanted is not None:
         names &= wanted
     series: dict[str, dict[str, Any]] = {}
     counts: dict[str, int] = {}
     for topic in sorted(names):
-        ds = datas.get(topic, [])
-        log_ns = np.array(logs.get(topic, []), dtype=np.int64)
+        ds, log_ns = rows.get(topic, (_Rows(datas=[]), np.zeros(0, dtype=np.int64)))
         typename = types.get(topic, msgs.TOPICS.get(topic, ''))
-        if ds and store is None:
-            store = reader._typestore_from_schemas(scan.schemas.values())
-        if ds and topic in _DECODERS and typename == msgs.TOPICS[topic]:
+        if len(ds) and topic in _DECODERS and typename == msgs.TOPICS[topic]:
             arr = _decode_topic(topic, typename, ds, store)
-        elif ds and topic == '/diagnostics' and typename == msgs.TOPICS[topic]:
+        elif len(ds) and topic == '/diagnostics' and typename == msgs.TOPICS[topic]:
             arr = _decode_diagnostics(ds, store)
         else:  # as reader.read_series does it (also for topics without messages)
             col = reader._COLLECTORS.get(topic, reader._LogOnly)()
-            for d in ds:
-                col.add(reader.deserialize_cdr(store, d, typename))
+            for k in range(len(ds)):
+                col.add(reader.deserialize_cdr(store, ds.item(k), typename))
             arr = col.arrays()
         t_log = log_ns * 1e-9
         out = {'t_log': t_log, 'log_ns': log_ns, **arr}
@@ -463,7 +603,7 @@ def recorded_nis(run: RunSeries, steps: np.ndarray) -> tuple[np.ndarray, str]:
     nis = np.full(len(steps), np.nan)
     diag = run.series.get('/diagnostics', {})
     stamps, values, names = [], [], set()
-    for st_ns, statuses in zip(diag.get('stamp_ns', []), diag.get('status', [])):
+    for st_ns, statuses in zip(diag.get('stamp_ns', []), diag.get('status', []), strict=True):
         for name, s in statuses.items():
             v = s['values'].get('nis')
             if v is not None and s['message'] not in ('ready', 'final'):
@@ -660,3 +800,21 @@ def _diag_values(run: RunSeries, key: str) -> np.ndarray:
                 except ValueError:
                     pass
     return np.asarray(vals, dtype=float)
+
+
+def raw_messages(path: str | Path, topics: Iterable[str] | None = None
+                 ) -> tuple[dict[str, str], list[tuple[str, int, bytes]]]:
+    """({topic: message type} of every channel, [(topic, log ns, CDR bytes)] of ``topics`` in file
+    order) of a bag, complete or truncated (one warning), by the linear scan."""
+    wanted = None if topics is None else set(topics)
+    scan = reader._Scan(reader.mcap_file(path))
+    out: list[tuple[str, int, bytes]] = []
+    keep: dict[int, str | None] = {}
+    for cid, t_ns, data in reader._scan(path, scan):
+        topic = keep.get(cid, '')
+        if topic == '':
+            name = scan.channels[cid][0]
+            topic = keep[cid] = name if wanted is None or name in wanted else None
+        if topic is not None:
+            out.append((topic, t_ns, bytes(data)))
+    return {topic: scan.typename(cid) for cid, (topic, _sid) in scan.channels.items()}, out

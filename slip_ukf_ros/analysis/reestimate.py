@@ -1,0 +1,517 @@
+"""``slip-ukf-reestimate``: run the slip UKF again on a recorded run's measurements and torques.
+
+    slip-ukf-reestimate BAG PARAMS.yaml [--set NODE.PARAM=V ...]
+                        [--set-grid estimator.PARAM=V1,V2,... ...] --out DIR
+
+The filter sees what the estimator node saw: y_k = (x, y, θ) of ``/odom`` and (ω_L, ω_R) of
+``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1} (``/wheel_left/torque``,
+``/wheel_right/torque``), converted by ``model.model_force`` and applied over [t_{k−1}, t_k]; it
+is built by ``factory.make_ukf`` from the *second* stream of ``factory.random_streams(seed)``,
+and each step is :class:`~slip_ukf_ros.core.loop.EstimatorStep`'s (no prediction at k = 0). So
+with the parameters the bag was recorded with, the estimates reproduce the recorded ones (tested
+to 1e-9). The model comes from the parameter file; when ``/joint_states`` carries the torso joint
+(PyBullet plant) it follows the torso height as the estimator node does.
+
+``--set-grid`` (repeatable) runs the cartesian product of the values; a value is YAML, lists in
+brackets (``estimator.q_diag=[1e-5,...],[1e-4,...]``); a plain number given to a 7- or 5-value
+diagonal (``q_diag``, ``r_diag``, ``p0_diag``, ``x0_noise_std``) fills the whole diagonal. Grid
+points that share the method, α, β, κ, the slip bounds, dt and the model run as ONE
+:class:`~slip_ukf_ros.core.ukf.BatchedSlipUKF` (or EKF batch; Q, R, P0, x0 and the seed may differ
+per filter: Q and R are given to it as (N, n, n) stacks, which its arithmetic broadcasts); points
+with other sigma-point weights are separate batches (λ, Wm, Wc are scalars/vectors of a batch).
+A grid of N points costs little more than one point (the step is bound by numpy call overhead).
+
+Writes ``DIR/metrics.json`` (per point: slip RMSE against the truth, mean estimates, NIS average
+and its 95 % band, ANEES, agreement with the recorded estimate when the bag has one),
+``DIR/grid.csv`` and ``DIR/grid.md`` (one row per point) and, for a single point,
+``DIR/reestimated.mcap``: the estimator's topics of the new estimate (``/slip_ukf/*`` and one
+``/diagnostics`` status with the NIS per step) plus every other recorded topic copied, so
+``slip-ukf-analyze DIR/reestimated.mcap`` shows the new estimate against the truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import itertools
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.analysis import series as ser
+from slip_ukf_ros.bag.reader import BagError, RunSeries, require_topics
+from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
+from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
+from slip_ukf_ros.core import metrics as mx
+from slip_ukf_ros.core.model import RobotParams, model_force
+from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
+
+#: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
+READ_TOPICS = (*ser.MEASUREMENT_TOPICS, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
+#: how much memory the stored covariances of one batch may take (the grid is split beyond it)
+P_STORE_BYTES = 256 * 2**20
+
+
+# --------------------------------------------------------------------------- inputs from a bag
+
+
+@dataclass
+class Inputs:
+    """The estimator's input streams on the measurement steps (K of them).
+
+    ``y`` (K, 5); ``axle_prev[k]`` (K, 2) the axle torques applied over [t_{k−1}, t_k] (row 0
+    unused); ``torso`` (K,) torso height or NaN; ``truth`` (K, 7) true state or NaN;
+    ``recorded`` the recorded estimate on the same steps (x (K, 7), P (K, 7, 7), NaN where the bag
+    has none) or None.
+    """
+
+    stamp_ns: np.ndarray
+    y: np.ndarray
+    axle_prev: np.ndarray
+    torso: np.ndarray
+    truth: np.ndarray
+    recorded: tuple[np.ndarray, np.ndarray] | None
+    missing_torques: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return len(self.stamp_ns)
+
+
+def _column(run: RunSeries, topic: str, key: str, steps: np.ndarray, width: int | None) -> np.ndarray:
+    shape = (len(steps),) if width is None else (len(steps), width)
+    out = np.full(shape, np.nan)
+    if run.counts.get(topic, 0):
+        i = ser.match(steps, ser.topic_ns(run, topic))
+        out[i >= 0] = np.asarray(run.series[topic][key])[i[i >= 0]]
+    return out
+
+
+def node_yaw(q: np.ndarray) -> np.ndarray:
+    """Yaw of (N, 4) quaternions (x, y, z, w) with the very floating-point operations of
+    :func:`slip_ukf_ros.msgs.quaternion_to_yaw` (``math.atan2``, which numpy's ``arctan2`` need not
+    match to the last bit): the filter turns a 1-ulp difference of θ into ~1e-9 in its estimate."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    num = (2.0 * (w * z + x * y)).tolist()
+    den = (1.0 - 2.0 * (y * y + z * z)).tolist()
+    return np.array([math.atan2(a, b) for a, b in zip(num, den, strict=True)], dtype=np.float64)
+
+
+def estimator_inputs(run: RunSeries) -> Inputs:
+    """Measurement steps = stamps on both /odom and /joint_states; torques paired by stamp.
+
+    A missing torque pair of t_{k−1} is replaced by the newest complete pair before it (zeros
+    if none), as the estimator node does, and counted in ``missing_torques``.
+    """
+    require_topics(run, ser.MEASUREMENT_TOPICS)
+    odom_ns, js_ns = ser.topic_ns(run, '/odom'), ser.topic_ns(run, '/joint_states')
+    steps = np.intersect1d(odom_ns, js_ns)
+    dropped = {}
+    for topic, st in (('/odom', odom_ns), ('/joint_states', js_ns)):
+        n = len(np.setdiff1d(st, steps))
+        if n:
+            dropped[f'only on {topic}'] = n
+    if len(steps) == 0:
+        raise BagError(f'{run.path}: no step has both /odom and /joint_states')
+    y = np.concatenate([_column(run, '/odom', 'pose', steps, 3), _column(run, '/joint_states', 'omega', steps, 2)],
+                       axis=1)
+    if 'orientation' in run.series['/odom']:  # θ exactly as the estimator node decodes it
+        q = _column(run, '/odom', 'orientation', steps, 4)
+        y[:, 2] = node_yaw(q)
+    torso = _column(run, '/joint_states', 'torso', steps, None)
+    # complete torque pairs, sorted by stamp
+    left_ns, right_ns = ser.topic_ns(run, msgs.TORQUE_TOPICS[0]), ser.topic_ns(run, msgs.TORQUE_TOPICS[1])
+    pair_ns = np.intersect1d(left_ns, right_ns)
+    pairs = np.stack([run.series[msgs.TORQUE_TOPICS[0]]['tau'][ser.match(pair_ns, left_ns)],
+                      run.series[msgs.TORQUE_TOPICS[1]]['tau'][ser.match(pair_ns, right_ns)]], axis=1)
+    prev = steps[:-1]
+    j = np.searchsorted(pair_ns, prev, side='right') - 1
+    exact = (j >= 0) & (pair_ns[np.maximum(j, 0)] == prev) if len(pair_ns) else np.zeros(len(prev), bool)
+    axle_prev = np.zeros((len(steps), 2))
+    axle_prev[1:] = np.where((j >= 0)[:, None], pairs[np.maximum(j, 0)] if len(pairs) else 0.0, 0.0)
+    truth = np.concatenate([
+        _column(run, '/ground_truth/odom', 'pose', steps, 3),
+        _column(run, '/ground_truth/joint_states', 'omega', steps, 2),
+        _column(run, '/ground_truth/slip', 'i', steps, 2),
+    ], axis=1)
+    recorded = None
+    if all(run.counts.get(t, 0) for t in ser.ESTIMATE_TOPICS):
+        x_rec = np.concatenate([_column(run, '/slip_ukf/odom', 'pose', steps, 3),
+                                _column(run, '/slip_ukf/joint_states', 'omega', steps, 2),
+                                _column(run, '/slip_ukf/slip', 'i', steps, 2)], axis=1)
+        P_rec = np.full((len(steps), 7, 7), np.nan)
+        i = ser.match(steps, ser.topic_ns(run, '/slip_ukf/covariance'))
+        P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0]]
+        recorded = (x_rec, P_rec)
+    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped)
+
+
+def load_inputs(path: str | Path) -> tuple[Inputs, RunSeries]:
+    """Read only the topics re-estimation needs (fast reader) and build :class:`Inputs`."""
+    loc = ser.locate(path)
+    run = ser.read_run(loc.bag, READ_TOPICS)
+    return estimator_inputs(run), run
+
+
+# --------------------------------------------------------------------------- the filters
+
+
+@dataclass
+class Estimate:
+    """Re-estimated series of one grid point: x (K, 7), P (K, 7, 7) or None, nis (K,), nees (K,)."""
+
+    x: np.ndarray
+    P: np.ndarray | None
+    nis: np.ndarray
+    nees: np.ndarray
+    repairs: int
+
+
+class _Models:
+    """Model per step: the file's, or the URDF's at the torso height (as the estimator node)."""
+
+    def __init__(self, shared: dict[str, Any], torso: np.ndarray):
+        self.base = robot_params(shared)
+        self.varying = bool(np.isfinite(torso).any())
+        self.torso = torso
+        self._tracker: Any = None
+        if self.varying:
+            from slip_ukf_ros.nodes.common import ModelTracker  # Pinocchio; the node's exact cache
+
+            self._tracker = ModelTracker(shared)
+
+    def at(self, k: int) -> RobotParams:
+        return self._tracker.at(float(self.torso[k])) if self.varying else self.base
+
+
+def _batch_key(config: Config) -> tuple:
+    est, sh = config.node('estimator'), config.shared
+    return (est.get('method', 'ukf'), est['alpha'], est['beta'], est['kappa'], tuple(est['slip_bounds']), sh['dt'],
+            sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
+
+
+def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) -> list[Estimate]:
+    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps."""
+    cfg0 = configs[0]
+    models = _Models(cfg0.shared, inputs.torso)
+    filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
+    batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
+    batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
+                    np.stack([f.P for f in filters]))
+    Qs = np.stack([f.batch.Q for f in filters])
+    Rs = np.stack([f.batch.R for f in filters])
+    if len(filters) > 1 and not (np.all(Qs == Qs[0]) and np.all(Rs == Rs[0])):
+        batch.Q, batch.R = Qs, Rs  # (N, n, n): broadcast by the batch's arithmetic
+    dt = float(cfg0.shared['dt'])
+    K, N = inputs.steps, len(configs)
+    X = np.empty((K, N, 7))
+    P = np.empty((K, N, 7, 7))  # memory bounded by reestimate()'s chunks of filters
+    nis = np.empty((K, N))
+    nees = np.full((K, N), np.nan)
+    y, axle_prev, truth = inputs.y, inputs.axle_prev, inputs.truth
+    for k in range(K):  # EstimatorStep.__call__, batched
+        if k:
+            params = models.at(k)
+            batch.params = params
+            batch.predict(model_force(params, axle_prev[k]), dt)
+        nis[k] = batch.update(y[k])
+        X[k] = batch.x
+        P[k] = batch.P
+    ok = np.isfinite(truth).all(axis=1)
+    for n in range(N):
+        nees[ok, n] = mx.nees(X[ok, n].copy(), P[ok, n], truth[ok])
+    return [Estimate(X[:, n], P[:, n] if keep_P else None, nis[:, n], nees[:, n], int(batch.repairs[n]))
+            for n in range(N)]
+
+
+def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None) -> list[Estimate]:
+    """Estimates for every config, batching those with equal sigma-point weights and model (in
+    chunks of filters whose stored covariances fit :data:`P_STORE_BYTES`). ``keep_P``: keep the
+    covariance series in the results (default: only for a single config)."""
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(configs):
+        groups.setdefault(_batch_key(c), []).append(i)
+    out: list[Estimate | None] = [None] * len(configs)
+    per_filter = inputs.steps * 49 * 8
+    chunk = max(1, P_STORE_BYTES // max(per_filter, 1))
+    for members in groups.values():
+        for a in range(0, len(members), chunk):
+            part = members[a : a + chunk]
+            store = keep_P if keep_P is not None else len(configs) == 1
+            for i, est in zip(part, run_batch(inputs, [configs[i] for i in part], store), strict=True):
+                out[i] = est
+    return out  # type: ignore[return-value]
+
+
+def reestimate_nis(run: RunSeries, config: Config, steps: np.ndarray) -> np.ndarray:
+    """Per-step NIS of the estimator with ``config`` re-run on ``run``, at ``steps`` (NaN if absent)."""
+    inputs = estimator_inputs(run)
+    est = reestimate(inputs, [config], keep_P=False)[0]
+    i = ser.match(steps, inputs.stamp_ns)
+    out = np.full(len(steps), np.nan)
+    out[i >= 0] = est.nis[i[i >= 0]]
+    return out
+
+
+# --------------------------------------------------------------------------- scores
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.mod(a + np.pi, 2 * np.pi) - np.pi
+
+
+def agreement(x: np.ndarray, P: np.ndarray | None, x_ref: np.ndarray, P_ref: np.ndarray | None) -> dict[str, Any]:
+    """Largest |difference| of two estimate series (θ modulo 2π) on the steps both have."""
+    d = x - x_ref
+    d[:, 2] = _wrap(d[:, 2])
+    ok = np.isfinite(d).all(axis=1)
+    out: dict[str, Any] = {'steps': int(ok.sum()),
+                           'x': float(np.abs(d[ok]).max()) if ok.any() else None,
+                           'slip': float(np.abs(d[ok, 5:7]).max()) if ok.any() else None}
+    if P is not None and P_ref is not None:
+        dP = np.abs(P - P_ref)
+        okP = np.isfinite(dP).all(axis=(1, 2))
+        out['P'] = float(dP[okP].max()) if okP.any() else None
+    return out
+
+
+def point_metrics(inputs: Inputs, est: Estimate) -> dict[str, Any]:
+    truth_slip = inputs.truth[:, 5:7]
+    valid = np.isfinite(truth_slip)
+    out = mx.slip_scores(est.x[:, 5:7], np.nan_to_num(truth_slip), valid)
+    cons = mx.consistency(est.nees, est.nis)
+    lo, hi = cons['nis_bounds']
+    cons['anis_in_bounds'] = cons['anis'] is not None and lo <= cons['anis'] <= hi
+    out['consistency'] = cons
+    out['repairs'] = est.repairs
+    if inputs.recorded is not None:
+        out['recorded_max_abs_diff'] = agreement(est.x, est.P, *inputs.recorded)
+    return out
+
+
+# --------------------------------------------------------------------------- the grid
+
+
+def split_values(text: str) -> list[str]:
+    """Split ``V1,V2,...`` on the commas outside brackets (so ``[1,2],[3,4]`` is two values)."""
+    out, depth, cur = [], 0, []
+    for ch in text:
+        if ch in '[{(':
+            depth += 1
+        elif ch in ']})':
+            depth -= 1
+        if ch == ',' and depth == 0:
+            out.append(''.join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+    out.append(''.join(cur).strip())
+    return [v for v in out if v != '']
+
+
+def _spec(node: str, name: str):
+    return (SHARED_SCHEMA if node == '/**' else {**SHARED_SCHEMA, **NODE_SCHEMA.get(node, {})}).get(name)
+
+
+def _override(node: str, name: str, raw: str) -> str:
+    """The ``--set`` text for one grid value; a number given to a fixed-length list fills it."""
+    from slip_ukf_ros.config import yaml_load
+
+    spec = _spec(node, name)
+    value = yaml_load(raw) if raw.strip() else ''
+    if spec is not None and spec.kind == 'floats' and spec.length and isinstance(value, (int, float)) \
+            and not isinstance(value, bool):
+        value = [float(value)] * spec.length
+    key = name if node == '/**' else f'{node}.{name}'
+    return f'{key}={json.dumps(value)}'
+
+
+def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[str], list[Any]]]:
+    """``NODE.PARAM=V1,V2`` texts → [(label, [--set texts], [values])]."""
+    from slip_ukf_ros.config import yaml_load
+
+    axes = []
+    for text in specs:
+        if '=' not in text:
+            raise ConfigError(f'--set-grid {text!r}: expected NODE.PARAM=V1,V2,...')
+        key, raw = text.split('=', 1)
+        node, name, _ = parse_override(f'{key}=0')
+        values = split_values(raw)
+        if not values:
+            raise ConfigError(f'--set-grid {text!r}: no values')
+        label = key if node != '/**' else name
+        sets = [_override(node, name, v) for v in values]
+        axes.append((label, sets, [yaml_load(v) for v in values]))
+    return axes
+
+
+def grid_configs(params: str | Path, sets: Sequence[str], grid: Sequence[str]) -> tuple[list[Config], list[dict]]:
+    """One validated Config per grid point (cartesian product) and its {label: value} row."""
+    axes = parse_grid(grid)
+    configs, rows = [], []
+    for combo in itertools.product(*[range(len(a[1])) for a in axes]) if axes else [()]:
+        extra = [axes[i][1][j] for i, j in enumerate(combo)]
+        configs.append(load_config(params, [*sets, *extra]))
+        rows.append({axes[i][0]: axes[i][2][j] for i, j in enumerate(combo)})
+    return configs, rows
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+COLUMNS = (
+    ('slip_rmse_left', lambda m: m['slip_rmse']['left']),
+    ('slip_rmse_right', lambda m: m['slip_rmse']['right']),
+    ('slip_rmse_left_after_onset', lambda m: m['slip_rmse']['left_after_onset']),
+    ('slip_rmse_right_after_onset', lambda m: m['slip_rmse']['right_after_onset']),
+    ('anis', lambda m: m['consistency']['anis']),
+    ('nis_lo', lambda m: m['consistency']['nis_bounds'][0]),
+    ('nis_hi', lambda m: m['consistency']['nis_bounds'][1]),
+    ('anis_in_bounds', lambda m: m['consistency']['anis_in_bounds']),
+    ('nis_in_step_band', lambda m: m['consistency']['nis_fraction_in_step_bounds']),
+    ('anees', lambda m: m['consistency']['anees']),
+    ('nees_lo', lambda m: m['consistency']['nees_bounds'][0]),
+    ('nees_hi', lambda m: m['consistency']['nees_bounds'][1]),
+    ('repairs', lambda m: m['repairs']),
+)
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return 'n/a'
+    if isinstance(v, bool):
+        return 'yes' if v else 'no'
+    if isinstance(v, float):
+        return f'{v:.4g}' if math.isfinite(v) else str(v)
+    if isinstance(v, list):
+        return '[' + ' '.join(_cell(x) for x in v) + ']' if len(set(map(str, v))) > 1 else f'{_cell(v[0])}×{len(v)}'
+    return str(v)
+
+
+def grid_table(rows: list[dict], points: list[dict]) -> tuple[str, str]:
+    """(CSV text, markdown text) of the grid: the grid values, then :data:`COLUMNS`."""
+    keys = list(rows[0]) if rows else []
+    head = ['point', *keys, *[c for c, _ in COLUMNS]]
+    pairs = enumerate(zip(rows, points, strict=True))
+    body = [[i, *[r[k] for k in keys], *[f(m) for _, f in COLUMNS]] for i, (r, m) in pairs]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator='\n')
+    w.writerow(head)
+    for row in body:
+        w.writerow(['' if v is None else json.dumps(v) if isinstance(v, list) else v for v in row])
+    md = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    md += ['| ' + ' | '.join(_cell(v) for v in row) + ' |' for row in body]
+    return buf.getvalue(), '\n'.join(md) + '\n'
+
+
+def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config) -> dict[str, int]:
+    """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw."""
+    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.writer import McapFileWriter
+    from slip_ukf_ros.core.model import body_velocity
+
+    T = msgs.rosbags_resolver()
+    models = _Models(config.shared, inputs.torso)
+    skip = {'/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/slip_ukf/covariance', '/diagnostics'}
+    with McapFileWriter(path) as bag:
+        for topic, typename in msgs.TOPICS.items():
+            bag.add_topic(topic, typename)
+        for topic, t_ns, data in iter_raw(run_path):
+            if topic not in skip and topic in msgs.TOPICS:
+                bag.write(topic, t_ns, data)
+        for k, stamp in enumerate(inputs.stamp_ns.tolist()):
+            t = stamp * 1e-9
+            x, P = est.x[k], est.P[k]
+            params = models.at(k)
+            v, w = body_velocity(params, x[3:5], x[5:7])
+            bag.write('/slip_ukf/odom', stamp, msgs.odometry(T, t, x[:3], (v, w), P[:3, :3]))
+            bag.write('/slip_ukf/joint_states', stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
+            bag.write('/slip_ukf/slip', stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
+            bag.write('/slip_ukf/covariance', stamp, msgs.covariance_array(T, P))
+            bag.write('/diagnostics', stamp, msgs.diagnostics(T, t, 'reestimate', 0, 'step', {
+                'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs}))
+        return bag.message_counts()
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='slip-ukf-reestimate', description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog='\n'.join(__doc__.splitlines()[2:4]))
+    parser.add_argument('bag', help='rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)')
+    parser.add_argument('params', help='ROS 2 parameter file (the estimator section and the model)')
+    parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE', help='override one parameter')
+    parser.add_argument('--set-grid', action='append', default=[], metavar='NODE.PARAM=V1,V2,...',
+                        help='sweep a parameter (repeatable: cartesian product)')
+    parser.add_argument('--out', required=True, help='output directory')
+    parser.add_argument('--overwrite', action='store_true', help='allow writing into an existing directory')
+    parser.add_argument('--no-mcap', action='store_true', help='do not write reestimated.mcap (single point)')
+    parser.add_argument('--debug', action='store_true', help='show tracebacks')
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), _main, argv)
+
+
+def _main(args: argparse.Namespace) -> int:
+    try:
+        return _run(args)
+    except BagError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    configs, rows = grid_configs(args.params, args.set, args.set_grid)  # every point validated first
+    loc = ser.locate(args.bag)
+    out = prepare_out_dir(args.out, args.overwrite)
+    tic = time.perf_counter()
+    inputs, run = load_inputs(loc.bag)
+    t_read = time.perf_counter() - tic
+    single = len(configs) == 1
+    estimates = reestimate(inputs, configs, keep_P=True if single else None)
+    t_est = time.perf_counter() - tic - t_read
+    points = [{'grid': row, **point_metrics(inputs, e)} for row, e in zip(rows, estimates, strict=True)]
+    result: dict[str, Any] = {
+        'bag': str(loc.bag),
+        'steps': inputs.steps,
+        'dropped_steps': inputs.dropped,
+        'missing_torques': inputs.missing_torques,
+        'truncated': run.truncated,
+        'grid': [a for a in rows[0]] if rows and rows[0] else [],
+        'batches': len({_batch_key(c) for c in configs}),
+        'timing': {'read_s': t_read, 'estimate_s': t_est, 'total_s': t_read + t_est, 'filters': len(configs),
+                   'filter_steps_per_s': inputs.steps * len(configs) / t_est if t_est > 0 else None},
+        'points': points,
+        'params': configs[0].as_dict() if single else [c.as_dict()['estimator'] for c in configs],
+    }
+    if single:
+        result.update({k: v for k, v in points[0].items() if k != 'grid'})
+    csv_text, md_text = grid_table(rows, points)
+    (out / 'grid.csv').write_text(csv_text)
+    (out / 'grid.md').write_text(md_text)
+    if single and not args.no_mcap:
+        t0 = time.perf_counter()
+        write_estimate_mcap(out / 'reestimated.mcap', loc.bag, inputs, estimates[0], configs[0])
+        result['timing']['write_mcap_s'] = time.perf_counter() - t0
+    (out / 'metrics.json').write_text(json.dumps(result, indent=2) + '\n')
+    print(md_text, end='')
+    print(f'{inputs.steps} steps x {len(configs)} filter(s) in {result["batches"]} batch(es): read {t_read:.3f} s, '
+          f'estimate {t_est:.3f} s -> {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
