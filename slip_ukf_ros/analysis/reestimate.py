@@ -428,7 +428,7 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
             bag.add_topic(topic, typename)
         for topic, t_ns, data in iter_raw(run_path):
             if topic not in skip and topic in msgs.TOPICS:
-                bag.write(topic, t_ns, data)
+                bag.write(topic, t_ns, data, trusted=True)  # bytes of a bag already checked
         for k, stamp in enumerate(inputs.stamp_ns.tolist()):
             t = stamp * 1e-9
             x, P = est.x[k], est.P[k]

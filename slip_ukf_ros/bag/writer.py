@@ -195,11 +195,16 @@ class _Base:
             raise TypeError(f'{topic}: bytes are not a valid {typename}: {err}') from err
         return msg if end >= len(msg) - 3 else memoryview(msg)[:end]
 
-    def write(self, topic: str, t_ns: int, msg: Any) -> None:
-        """Write one message logged at ``t_ns`` (int nanoseconds)."""
+    def write(self, topic: str, t_ns: int, msg: Any, trusted: bool = False) -> None:
+        """Write one message logged at ``t_ns`` (int nanoseconds).
+
+        ``trusted=True`` writes raw bytes as they are, without the decode check of
+        :meth:`serialize`: for bytes that come from a bag this writer (or rosbags) wrote.
+        """
         if topic not in self._types:
             self.add_topic(topic)
-        self._write(topic, int(t_ns), self.serialize(topic, msg))
+        data = msg if trusted and isinstance(msg, RAW_TYPES) else self.serialize(topic, msg)
+        self._write(topic, int(t_ns), data)
         self._counts[topic] += 1
 
     def message_counts(self) -> dict[str, int]:
