@@ -9,11 +9,18 @@
       wheel torque 6.0 N m, wheel mass 1.82362 kg (Izz 0.00839 about the spin axis, 0.00500 about the
       others), caster radius 0.025 m, base_link at wheel-axle height (base_footprint is its ground
       projection, z = -wheel_radius);
-    - pal-robotics/tiago_robot, tiago_description (torso.urdf.xacro, arm, head): torso lift
-      0 - 0.35 m at 0.07 m/s, torso_lift_link 6.93 kg, fixed torso column 14.01 kg, the arm's first
-      joint at (0.155, 0.014, -0.151) from torso_lift_link.
+    - pal-robotics/tiago_robot, tiago_description/urdf/torso/torso.urdf.xacro: torso_fixed_link
+      14.01 kg on a fixed joint at (-0.062, 0, 0.193) from base_link, torso_lift_joint prismatic
+      along z at 0.597 m above it, 0 - 0.35 m, 2000 N, 0.07 m/s, torso_lift_link 6.93 kg (their
+      centres of mass and inertias are simplified here). The arm's first joint is placed about
+      0.155 m ahead of the lift column and 0.151 m below its frame, roughly where TIAGo's is, but on
+      the centre line (y = 0) so that the robot is left-right symmetric: equal wheel torques then
+      drive straight.
   Base link mass 28.27 kg with Izz 0.551 kg m^2 as given for the TIAGo base; Ixx, Iyy chosen for a
-  0.25 m high body of that Izz. Arm (7.5 kg) and head (2.0 kg) are lumped masses.
+  0.25 m high body of that Izz; its centre of mass is put 0.0318 m behind the axle (batteries) so
+  that the whole robot's centre of mass is over the axle with the arm forward. Arm (7.5 kg) and
+  head (2.0 kg) are lumped masses. Total 62.758 kg; yaw inertia about the base centre 1.643 kg m^2
+  (arm forward) to 1.241 kg m^2 (arm at +-2.75 rad), independent of the torso height.
 
   Frames (REP-103): x forward, y left, z up. base_link is the midpoint between the two drive-wheel
   centres, at wheel-axle height (z = 0.0985 m above the ground); its x, y is the robot position.
@@ -23,9 +30,10 @@
       jumps between the rim's edge points and makes the robot turn (bullet3 issue #2851); a sphere
       touches the plane in exactly one point below the axle, which gives clean rolling and an exact
       contact point for the slip measurement;
-    - the four casters are fixed, frictionless spheres (the plant sets their friction to 0 and makes
-      their contacts compliant, a stand-in for PMB2's sprung suspension); a swivel caster in PyBullet
-      adds two joints per caster and its swivel lag pushes the robot sideways at every reversal;
+    - the four casters are fixed spheres whose lowest points are on the ground; the plant makes them
+      frictionless and their contacts compliant (a stand-in for PMB2's sprung suspension: the drive
+      wheels keep the load, the casters take the pitch). Swivel casters would add two joints each and
+      nothing to longitudinal slip;
     - torso_lift_joint is vertical, like TIAGo's: a vertical lift moves no mass horizontally, so it
       changes the roll/pitch inertia but never the yaw inertia about a vertical axis;
       arm_swing_joint (a yaw joint at the shoulder, off the base's vertical axis) carries the

@@ -1,6 +1,142 @@
 """PyBullet plant: a TIAGo-like robot with torque-driven wheels and measured true slip.
 
-Placeholder docstring, rewritten below once the measurements are in.
+The report's Gazebo/TIAGo runs (its §4.2, SPEC §6, E8) are replaced by this plant. It loads
+``urdf/tiago_like.urdf`` on a ground plane of its own, drives the two wheels with axle torques and
+measures what a real robot cannot: the true longitudinal slip of each wheel. Numbers quoted below
+were measured on the development machine with this module (PyBullet 3.2.7).
+
+World
+-----
+- Own physics client per plant (``BulletClient``, DIRECT, GUI on request); ground = a
+  ``GEOM_PLANE`` multibody, no ``pybullet_data``. Gravity 9.81 m/s².
+- Default velocity motors are switched off (``VELOCITY_CONTROL``, force 0, on every movable
+  joint); no linear/angular/joint damping. The wheels get ``TORQUE_CONTROL`` axle torques,
+  clamped to ±``effort_limit`` (6 N·m, the PMB2 value) by the plant, on every physics sub-step.
+- Physics at ``physics_rate`` (default 1 kHz), an integer multiple of the control rate 1/dt
+  (ValueError otherwise). By default one ``stepSimulation`` call runs the ``dt/physics_dt``
+  sub-steps internally (``numSubSteps``): Bullet holds a TORQUE_CONTROL torque until the end of
+  the call, so every sub-step gets it, and the trajectory is bit-identical to sending the torque
+  before each of ``substeps`` single-sub-step calls (tested); it is used only when Bullet's
+  sub-step accumulator provably runs exactly ``substeps`` sub-steps per call (``_substeps_exact``),
+  else the explicit loop is used. Contact forces are the last sub-step's.
+- Torso lift and arm swing follow piecewise-linear profiles with position servos. When both
+  profiles are constant (the usual case) the plant loads a generated URDF in which they are
+  frozen: the torso, head and arm become part of ``base_link`` with their composite inertia from
+  Pinocchio (:func:`rigid_upper_body_urdf`). Same rigid-body system, no servo constraints and
+  four fewer links: a third less physics time; poses of the two models agree to 0.03 mm after
+  3 s of driving with the arm at 0.6 rad and the torso at 0.2 m (tested to 1 mm).
+
+Wheels: spheres, not cylinders
+------------------------------
+The wheel collision shape is a sphere of the wheel radius (0.0985 m). PyBullet's cylinder-plane
+contact jumps between points on the rim's edges (bullet3 issue #2851, "constant desired velocity
+but draw rectangle"); measured here with the same robot (1 N·m on both wheels until 5 m are
+covered, three headings; 10 s at rest): sphere — heading drift ≤ 0.003°, sideways ≤ 0.25 mm,
+≤ 0.55 mm at rest; implicit cylinder (``URDF_USE_IMPLICIT_CYLINDER``) — 520–990° of heading
+change, 12–19 cm at rest; PyBullet's default convex-hull cylinder — 580–650° in 20 s without
+covering 5 m, 10 mm at rest (cylinders measured with 1e5 N/m casters). A sphere touches the plane
+in one point exactly below the axle, which is also what the slip measurement needs. PAL's current
+PMB2 description does the same (``wheel.urdf.xacro``: ``<sphere radius="${radius}"/>``, the
+cylinder commented out).
+
+Casters
+-------
+Four fixed spheres (r = 0.025 m), their lowest points on the ground, with zero lateral, spinning
+and rolling friction (they can only push along the ground normal, so they cannot steer or drag
+the robot) and compliant contacts, ``contactStiffness`` 1e6 N/m and ``contactDamping`` 2e4 N·s/m
+per caster (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6): a stand-in for PMB2's wheel suspension.
+At rest the wheels carry the weight (308 N each, casters ≈ 0.1 N); under acceleration the casters
+take the pitch load transfer, as on a real four-point base (≈ 150 N at 3 N·m per wheel, the wheels
+then carry 233 N each), with 0.025° of pitch. Rigid casters make the six-point support statically
+indeterminate and the solver's split of the load arbitrary; soft ones let the base rock on them,
+an unmodelled pitch mode that the planar model of SPEC §2 cannot explain: with 3e4 or 1e5 N/m
+(0.3–0.6° of pitch) the closed loop on E8's settings at μ = 1 had its UKF report slip ≈ 0.22
+on wheels that did not slip at all (true slip < 1e-4) and tracked 10× worse than on the ODE plant;
+with 1e6 N/m it reports 0.004 and tracks as on the ODE plant. Swivel casters were not used: two
+more joints each, and nothing they would add to longitudinal slip.
+
+Friction
+--------
+``lateral_friction`` is the wheels' Coulomb coefficient in PyBullet's sense (both tangential
+directions). PyBullet combines two bodies by multiplying their coefficients (combined rolling
+friction: r₀·μ₁ + r₁·μ₀) and clamps the product to 10; Gazebo/ODE takes the minimum. The ground
+has lateral friction 1 and no spinning/rolling friction, so the wheel's values are the
+effective ones in both conventions.
+
+Gazebo's ``mu``/``mu2`` are the coefficients along the first friction direction ``fdir1`` and
+the one perpendicular to it; on PAL's wheels ``fdir1`` lies in the wheel plane, so μ is the
+longitudinal (rolling-direction) and μ2 the sideways (axle-direction) coefficient. Mapping here:
+``mu`` ≥ 0 replaces ``lateral_friction``; ``mu2`` ≥ 0 sets the axle component of
+``anisotropicFriction`` to μ2/μ. Bullet scales each friction direction, in the wheel link's frame,
+by that vector, and the wheel link's y axis is the axle, so the friction cone becomes μ along the
+rolling direction and μ2 sideways (checked: μ = 1, μ2 = 0.1 slides sideways exactly like
+μ = 0.1 under a sideways push, and leaves longitudinal slip unchanged). ``mu2`` is *not* mapped
+to ``spinning_friction``: that is a torsional coefficient in metres (resisting torque =
+coefficient × normal force), a different quantity; moreover PyBullet 3.2.7 shows no measurable
+effect of ``spinning_friction`` on these multibody wheel contacts (turning on the spot is
+identical for 0 … 1). ``rolling_friction`` does act (resisting torque = coefficient × normal
+force; 0.001 already costs 0.3 N·m per wheel). Where this differs from Gazebo: ODE contacts are
+soft (``kp``, ``kd``) and its friction has velocity-dependent creep, so Gazebo shows some slip at
+any traction; Bullet's contact is rigid Coulomb stick–slip, so a wheel does not slip at all
+(|i| < 0.001) until the traction it needs exceeds μ·N, and then slips a lot (3 N·m on both
+wheels from rest, mean slip over 0.3–1 s: μ ≥ 0.10 → 0.000, 0.09 → 0.055, 0.08 → 0.79,
+0.06 → 0.937, 0.04 → 0.974, 0.02 → 0.991, 0.01 → 0.996, 0.005 → 0.998). Gazebo's empty-world
+μ = 100 is clamped to 10 here (no difference: both never slip), and the report's "low friction"
+μ = 2, μ2 = 1 never saturates a 6 N·m wheel on this robot: the traction limit is μ ≈ 0.1–0.2.
+
+Solver
+------
+Sequential impulse (PGS) with 50 iterations and ``solverResidualThreshold`` 1e-8 (PyBullet's
+default 1e-7 stops so early that the robot creeps sideways up to 1.7 mm in 10 s at rest,
+depending on its heading; 1e-8 gives ≤ 0.55 mm for ≈ 15–25 % more physics time, 1e-9 ≤ 0.17 mm
+for ≈ 40–55 %; more than 20 iterations change nothing). ``enableConeFriction`` 0
+(Bullet's two-direction friction pyramid, which the anisotropic scaling acts on). The MLCP Dantzig
+solver was tried and rejected: it ignores the casters' contact compliance (tried with 3e4 N/m),
+and the support loads then chatter from step to step (a wheel between 0 and 311 N, the casters
+between 0 and 620 N). Bullet's default 100 rad/s joint-speed clamp is
+raised to 500 rad/s so that a spinning wheel is not capped (PyBullet 3.2.7 applies the other
+arguments of a ``changeDynamics`` call that carries ``maxJointVelocity`` to the base, so it is set
+in a call of its own).
+
+Measured quantities (one read per control step)
+-----------------------------------------------
+- ``pose``: x, y of ``base_link`` (the midpoint between the wheel centres, at axle height) and
+  its yaw, unwrapped across steps. ``twist``: v = velocity of the ``base_link`` origin along the
+  heading, ω = world yaw rate. ``wheel_speed``: the wheel joint speeds (what an encoder reads,
+  relative to the base).
+- Slip, per wheel: e = horizontal rolling direction (axle × ẑ), v = velocity of the wheel centre
+  along e (the ground speed of the wheel; the contact point is exactly below the centre),
+  ω = the wheel link's absolute angular velocity about the axle, r = URDF wheel radius.
+  ``slip_velocity`` = v − r·ω: the velocity of the wheel material at the contact point along e,
+  i.e. the true sliding speed (negative when the wheel spins faster than it travels).
+  ``slip`` = (r·ω − v) / max(|r·ω|, |v|), clipped to [−1, 1]: in traction (|rω| ≥ |v|, same sign)
+  it is SPEC §2's i = (rω − v)/(rω) ∈ [0, 1); in braking it is the SAE braking slip
+  (rω − v)/v ∈ (−1, 0]; −1 when wheel and ground move opposite ways; bounded, never NaN or inf.
+  It is masked (``slip_valid`` False, value 0.0) when max(|r·ω|, |v|) < ``SLIP_SPEED_FLOOR`` =
+  0.01 m/s. An encoder measures ω relative to the base, which differs by the base's pitch rate
+  (≤ 0.5 mm/s at a 1 N·m start, none in steady motion); ``extra["encoder_slip_velocity_*"]`` =
+  v − r·(joint speed) is that encoder's view, ``extra["wheel_spin_*"]`` the absolute spin.
+- ``extra``: per-wheel ``normal_force_*``, ``friction_force_*`` (longitudinal, ground on wheel,
+  positive forward) and ``lateral_force_*`` (along the axle, positive to the left) in N from
+  ``getContactPoints``, ``caster_normal_force``, ``wheel_ground_speed_*`` (v), ``wheel_spin_*``,
+  ``encoder_slip_velocity_*``, ``applied_torque_*`` (after the clamp: what the estimator should
+  be told), ``torso_height``, ``arm_swing``, ``base_height``, ``pitch``, ``mass``,
+  ``yaw_inertia``.
+- ``model``: r and b from the URDF; m and the yaw inertia about the base centre from Pinocchio
+  at the current torso/arm positions (:mod:`slip_ukf_ros.plants.inertia`), recomputed only when
+  they move.
+- ``measurement``: (x, y, θ, ω_L, ω_R) + N(0, ``measurement_noise_std``²), θ then passed through
+  :func:`slip_ukf_ros.msgs.wire_yaw` (wrapped to (−π, π] exactly as the ``/odom`` quaternion
+  delivers it), as the ODE plant does.
+
+Speed
+-----
+``benchmarks/bench_bullet.py``: physics + sensing at 1 kHz / 100 Hz runs at about 23× real time
+in-process on the development machine (2 cores) when nothing else runs: ≈ 355 µs of physics and
+≈ 75–90 µs of sensing per control step. Explicit sub-stepping ≈ 20×, the full articulated model
+with torso/arm servos ≈ 15×. Under load from other processes it drops below 20×. Sensing uses
+scalar arithmetic on PyBullet's tuples and pre-bound calls: small NumPy calls and
+``BulletClient.__getattr__`` cost microseconds each.
 """
 
 from __future__ import annotations
@@ -10,28 +146,29 @@ import math
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.msgs import wire_yaw
 from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
 
 TORSO_JOINT = "torso_lift_joint"
 ARM_JOINT = "arm_swing_joint"
-CASTER_PREFIX = "caster_"
 
 GRAVITY = 9.81  # m/s²
 SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
 NUM_SOLVER_ITERATIONS = 50
-SOLVER_RESIDUAL_THRESHOLD = 0.0
-CASTER_STIFFNESS = 3.0e4  # N/m per caster contact
-CASTER_DAMPING = 2.0e3  # N·s/m per caster contact
+SOLVER_RESIDUAL_THRESHOLD = 1e-8
+CASTER_STIFFNESS = 1.0e6  # N/m per caster contact
+CASTER_DAMPING = 2.0e4  # N·s/m per caster contact (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6)
 MAX_WHEEL_SPEED = 500.0  # rad/s: Bullet's joint-velocity clamp (its default 100 rad/s would cap spin)
 TORSO_FORCE = 2000.0  # N, torso lift position servo
 ARM_TORQUE = 200.0  # N·m, arm swing position servo
@@ -101,14 +238,17 @@ def _origin(element: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:
 def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> str:
     """URDF text of the robot with every joint but the two wheel joints frozen at ``q_named``.
 
-    The frozen links (base, casters, torso, head, arm) become one ``base_link`` whose inertia is
-    their composite inertia from Pinocchio (:func:`inertia.rigid_inertia`) and whose collision and
-    visual elements are theirs, moved to where the links are; the wheel joints and links are copied
-    unchanged. PyBullet then simulates 3 bodies instead of 11 and no servo constraints: the same
-    rigid-body system as the full model with its torso and arm held still, about 20 % faster.
+    Links without collision geometry (torso, head, arm) are merged into one ``base_link`` whose
+    inertia is their composite inertia from Pinocchio (:func:`inertia.rigid_inertia`) and which
+    carries their visuals, moved to where the links are. Links with collision geometry (the
+    casters) stay separate links, unchanged, on fixed joints at their frozen pose, so that they
+    keep their own contact settings. The wheel joints and links are copied unchanged. PyBullet
+    then simulates no torso/arm joints and no servo constraints: the same rigid-body system as
+    the full model with torso and arm held still, in a third less time.
     """
     root = inertia.load(urdf_path).root
     joints = {j.get("name"): j for j in root.findall("joint")}
+    links = {link.get("name"): link for link in root.findall("link")}
     wheel_links = set()
     for name in WHEEL_JOINTS:
         joint = joints.get(name)
@@ -118,8 +258,12 @@ def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> s
     for joint in joints.values():
         if joint.find("parent").get("link") in wheel_links:
             raise ValueError(f"{urdf_path}: the wheel links must be leaves, {joint.get('name')} hangs on one")
+    colliders = [
+        name for name, link in links.items()
+        if name not in wheel_links and name != "base_link" and link.find("collision") is not None
+    ]
     placements = inertia.link_placements(urdf_path, q_named)
-    m, com, inertia_c = inertia.rigid_inertia(urdf_path, q_named, WHEEL_JOINTS)
+    m, com, inertia_c = inertia.rigid_inertia(urdf_path, q_named, WHEEL_JOINTS, tuple(colliders))
 
     out = ET.Element("robot", name=root.get("name", "robot") + "_rigid_upper_body")
     for material in root.findall("material"):
@@ -134,9 +278,8 @@ def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> s
         ixx=repr(Ic[0][0]), ixy=repr(Ic[0][1]), ixz=repr(Ic[0][2]),
         iyy=repr(Ic[1][1]), iyz=repr(Ic[1][2]), izz=repr(Ic[2][2]),
     )
-    for link in root.findall("link"):
-        name = link.get("name")
-        if name in wheel_links:
+    for name, link in links.items():
+        if name in wheel_links or name in colliders:
             continue
         R_link, p_link = placements[name]
         for tag in ("visual", "collision"):
@@ -147,10 +290,16 @@ def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> s
                 for child in element:
                     if child.tag != "origin":
                         copy.append(child)
+    for name in colliders:
+        R_link, p_link = placements[name]
+        out.append(links[name])
+        joint = ET.SubElement(out, "joint", name=f"{name}_frozen_joint", type="fixed")
+        ET.SubElement(joint, "parent", link="base_link")
+        ET.SubElement(joint, "child", link=name)
+        ET.SubElement(joint, "origin", xyz=_fmt(p_link), rpy=_fmt(_rpy(R_link)))
     for name in WHEEL_JOINTS:
         joint = joints[name]
-        child = joint.find("child").get("link")
-        out.append(next(link for link in root.findall("link") if link.get("name") == child))
+        out.append(links[joint.find("child").get("link")])
         out.append(joint)
     return ET.tostring(out, encoding="unicode")
 
@@ -164,6 +313,52 @@ def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, flo
     else:
         slope = 0.0
     return value, slope
+
+
+def _quat_matrix(q: Sequence[float]) -> tuple[float, ...]:
+    """Row-major 3×3 rotation matrix of a unit quaternion (x, y, z, w), in double precision.
+
+    PyBullet's own helpers (getMatrixFromQuaternion, multiplyTransforms, ...) compute in single
+    precision (errors ~1e-7): too coarse for the pose of a robot far from the origin.
+    """
+    x, y, z, w = q
+    n = x * x + y * y + z * z + w * w
+    s = 2.0 / n if n > 0.0 else 0.0
+    return (
+        1.0 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w),
+        s * (x * y + z * w), 1.0 - s * (x * x + z * z), s * (y * z - x * w),
+        s * (x * z - y * w), s * (y * z + x * w), 1.0 - s * (x * x + y * y),
+    )
+
+
+def _matrix_quat(m: Sequence[float]) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a row-major 3×3 rotation matrix."""
+    trace = m[0] + m[4] + m[8]
+    if trace > 0.0:
+        s = 0.5 / math.sqrt(trace + 1.0)
+        q = ((m[7] - m[5]) * s, (m[2] - m[6]) * s, (m[3] - m[1]) * s, 0.25 / s)
+    elif m[0] > m[4] and m[0] > m[8]:
+        s = 2.0 * math.sqrt(1.0 + m[0] - m[4] - m[8])
+        q = (0.25 * s, (m[1] + m[3]) / s, (m[2] + m[6]) / s, (m[7] - m[5]) / s)
+    elif m[4] > m[8]:
+        s = 2.0 * math.sqrt(1.0 + m[4] - m[0] - m[8])
+        q = ((m[1] + m[3]) / s, 0.25 * s, (m[5] + m[7]) / s, (m[2] - m[6]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[8] - m[0] - m[4])
+        q = ((m[2] + m[6]) / s, (m[5] + m[7]) / s, 0.25 * s, (m[3] - m[1]) / s)
+    n = math.sqrt(sum(v * v for v in q))
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def _matmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
+    """Product of two row-major 3×3 matrices (written out: it runs every control step)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (
+        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
+    )
 
 
 def _wrap(angle: float) -> float:
@@ -183,9 +378,6 @@ class BulletPlant:
     Public attributes ``client`` (the :class:`BulletClient`), ``client_id``, ``robot``,
     ``ground``, ``joint_index`` (name → index) and ``wheels`` are there for tests and tools.
     """
-
-    # Sign that makes the reported friction force the force of the ground on the wheel.
-    _friction_sign = 1.0
 
     def __init__(
         self,
@@ -307,7 +499,7 @@ class BulletPlant:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> "BulletPlant":
+    def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> BulletPlant:
         """Build from the merged ``plant`` section of :func:`slip_ukf_ros.config.load_config`.
 
         Reads ``physics_rate``, ``lateral_friction``, ``spinning_friction``, ``rolling_friction``,
@@ -355,13 +547,15 @@ class BulletPlant:
         )
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         self.ground = c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=plane)
-        c.changeDynamics(self.ground, -1, lateralFriction=1.0, spinningFriction=0.0, rollingFriction=0.0, restitution=0.0)
+        c.changeDynamics(
+            self.ground, -1, lateralFriction=1.0, spinningFriction=0.0, rollingFriction=0.0, restitution=0.0
+        )
 
         x0, y0, th0 = (float(v) for v in self.initial_pose)
         self.robot = rb = c.loadURDF(
             str(self._sim_urdf),
             basePosition=[x0, y0, self.base_params.r],
-            baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, th0]),
+            baseOrientation=[0.0, 0.0, math.sin(0.5 * th0), math.cos(0.5 * th0)],
             flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
         )
         self.joint_index = {}
@@ -390,7 +584,6 @@ class BulletPlant:
                     spinningFriction=self.spinning_friction,
                     rollingFriction=self.rolling_friction,
                     anisotropicFriction=list(self.anisotropic_friction),
-                    maxJointVelocity=MAX_WHEEL_SPEED,
                 )
             else:  # casters (and any other collision shape): frictionless, compliant
                 c.changeDynamics(
@@ -403,6 +596,11 @@ class BulletPlant:
                     contactDamping=CASTER_DAMPING,
                 )
 
+        # Bullet clamps joint speeds of a multibody (default 100 rad/s). Set on its own call:
+        # PyBullet 3.2.7 applies the other arguments of a changeDynamics call that carries
+        # maxJointVelocity to the base instead of the named link (found while writing this).
+        c.changeDynamics(rb, -1, maxJointVelocity=MAX_WHEEL_SPEED)
+
         # Torso and arm at their profile start, held by position servos (full model only).
         self._servo_target: dict[int, tuple[float, float]] = {}
         if self.torso is not None:
@@ -412,8 +610,11 @@ class BulletPlant:
         self._command_servos(0.0)
 
         info = c.getDynamicsInfo(rb, -1)
-        self._inertial = (info[3], info[4])  # base_link → base COM frame
-        self._inertial_inv = pybullet.invertTransform(info[3], info[4])  # base COM frame → base_link
+        # base COM frame in base_link: T_com = T_link · (p_i, R_i)
+        self._inertial_pos = tuple(float(v) for v in info[3])
+        R_i = _quat_matrix(info[4])
+        self._inertial_rot = R_i
+        self._inertial_rot_t = (R_i[0], R_i[3], R_i[6], R_i[1], R_i[4], R_i[7], R_i[2], R_i[5], R_i[8])
         self._sensed_joints = [*self.wheels] + [j for j in (self.torso, self.arm) if j is not None]
         self._wheel_slot = {self.wheels[0]: 0, self.wheels[1]: 1}
 
@@ -439,7 +640,8 @@ class BulletPlant:
 
         A command is sent only when the target changed (a constant profile costs nothing).
         """
-        for joint, profile, force in ((self.torso, self.torso_profile, TORSO_FORCE), (self.arm, self.arm_profile, ARM_TORQUE)):
+        servos = ((self.torso, self.torso_profile, TORSO_FORCE), (self.arm, self.arm_profile, ARM_TORQUE))
+        for joint, profile, force in servos:
             if joint is None:
                 continue
             target = _interp(t, *profile)
@@ -505,16 +707,33 @@ class BulletPlant:
                 self._p_torque(forces=forces)
                 self._p_step()
 
+    def _link_pose(self) -> tuple[tuple[float, float, float], tuple[float, ...], tuple, tuple]:
+        """``base_link`` position and rotation (row-major) and the base COM pose, from PyBullet."""
+        com_pos, com_orn = self._p_base_pose()
+        R = _matmul(_quat_matrix(com_orn), self._inertial_rot_t)
+        px, py, pz = self._inertial_pos
+        pos = (
+            com_pos[0] - (R[0] * px + R[1] * py + R[2] * pz),
+            com_pos[1] - (R[3] * px + R[4] * py + R[5] * pz),
+            com_pos[2] - (R[6] * px + R[7] * py + R[8] * pz),
+        )
+        return pos, R, com_pos, com_orn
+
     def _place_at_initial_pose(self) -> None:
         """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ."""
         c = self.client
-        com_pos, com_orn = c.getBasePositionAndOrientation(self.robot)
-        pos, orn = pybullet.multiplyTransforms(com_pos, com_orn, *self._inertial_inv)
-        roll, pitch, _ = pybullet.getEulerFromQuaternion(orn)
+        pos, R, _, _ = self._link_pose()
         x0, y0, th0 = (float(v) for v in self.initial_pose)
-        new_orn = pybullet.getQuaternionFromEuler([roll, pitch, th0])
-        new_com, new_com_orn = pybullet.multiplyTransforms([x0, y0, pos[2]], new_orn, *self._inertial)
-        c.resetBasePositionAndOrientation(self.robot, new_com, new_com_orn)
+        turn = th0 - math.atan2(R[3], R[0])  # about the world vertical: keeps roll and pitch
+        ct, st = math.cos(turn), math.sin(turn)
+        R = _matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
+        px, py, pz = self._inertial_pos
+        com = [
+            x0 + R[0] * px + R[1] * py + R[2] * pz,
+            y0 + R[3] * px + R[4] * py + R[5] * pz,
+            pos[2] + R[6] * px + R[7] * py + R[8] * pz,
+        ]
+        c.resetBasePositionAndOrientation(self.robot, com, _matrix_quat(_matmul(R, self._inertial_rot)))
         c.resetBaseVelocity(self.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         for w in self.wheels:
             c.resetJointState(self.robot, w, c.getJointState(self.robot, w)[0], 0.0)
@@ -531,7 +750,7 @@ class BulletPlant:
                 self._tmpdir.cleanup()
                 self._tmpdir = None
 
-    def __enter__(self) -> "BulletPlant":
+    def __enter__(self) -> BulletPlant:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -546,7 +765,7 @@ class BulletPlant:
         """RobotParams at the current torso/arm position; Pinocchio runs only when they moved.
 
         Positions are compared on a 10 µm / 10 µrad grid so that servo jitter does not
-        trigger a recomputation; the inertia change over that grid is below 1e-6 kg·m².
+        trigger a recomputation; the inertia change over that grid is a few 1e-6 kg·m².
         """
         key = (round(torso, 5), round(arm, 5))
         if key != self._model_key:
@@ -567,9 +786,7 @@ class BulletPlant:
         """
         r = self.base_params.r
 
-        com_pos, com_orn = self._p_base_pose()
-        pos, orn = pybullet.multiplyTransforms(com_pos, com_orn, *self._inertial_inv)
-        m = pybullet.getMatrixFromQuaternion(orn)  # row-major 3×3
+        pos, m, com_pos, _ = self._link_pose()  # m: base_link rotation, row-major 3×3
         (vcx, vcy, _), (wx, wy, wz) = self._p_base_vel()
         # base_link origin velocity: v_com + ω × (p_link − p_com)
         dx, dy, dz = pos[0] - com_pos[0], pos[1] - com_pos[1], pos[2] - com_pos[2]
@@ -602,16 +819,15 @@ class BulletPlant:
         ex, ey = ay / norm, -ax / norm
         links = self._p_wheel_links()
         v_ground = [ls[6][0] * ex + ls[6][1] * ey for ls in links]
-        spin_abs = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]
-        r_omega = (r * wheel_l, r * wheel_r)
-        slip = np.zeros(2)
-        slip_valid = np.zeros(2, dtype=bool)
-        for k in range(2):
+        spin = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]  # absolute, about the axle
+        r_omega = (r * spin[0], r * spin[1])
+        slip = [0.0, 0.0]
+        valid = [False, False]
+        for k in (0, 1):
             scale = max(abs(r_omega[k]), abs(v_ground[k]))
             if scale >= SLIP_SPEED_FLOOR:
-                slip_valid[k] = True
+                valid[k] = True
                 slip[k] = min(1.0, max(-1.0, (r_omega[k] - v_ground[k]) / scale))
-        slip_velocity = np.array([v_ground[0] - r_omega[0], v_ground[1] - r_omega[1]])
 
         # Contact forces of the last physics sub-step: normal and friction per wheel, caster total.
         # PyBullet reports impulse / (its time step), which is dt with internal sub-stepping.
@@ -630,8 +846,8 @@ class BulletPlant:
             fy = cp[10] * d1[1] + cp[12] * d2[1]
             fz = cp[10] * d1[2] + cp[12] * d2[2]
             normal[k] += cp[9]
-            f_long[k] += self._friction_sign * (fx * ex + fy * ey)
-            f_lat[k] += self._friction_sign * (fx * ax + fy * ay + fz * az)
+            f_long[k] += fx * ex + fy * ey  # PyBullet's lateral friction: ground on body A (the robot)
+            f_lat[k] += fx * ax + fy * ay + fz * az
 
         if self.internal_substeps and self.substeps > 1:
             n = self.substeps
@@ -644,7 +860,7 @@ class BulletPlant:
         pose = np.array([pos[0], pos[1], theta])
         noise = self.rng.standard_normal(5) * self.noise_std
         measurement = np.array([pos[0], pos[1], theta, wheel_l, wheel_r]) + noise
-        measurement[2] = _wrap(float(measurement[2]))
+        measurement[2] = wire_yaw(float(measurement[2]))  # as /odom delivers it (quaternion round trip)
 
         extra = {
             "normal_force_left": normal[0],
@@ -656,8 +872,10 @@ class BulletPlant:
             "caster_normal_force": caster_load,
             "wheel_ground_speed_left": v_ground[0],
             "wheel_ground_speed_right": v_ground[1],
-            "sliding_velocity_left": v_ground[0] - r * spin_abs[0],
-            "sliding_velocity_right": v_ground[1] - r * spin_abs[1],
+            "wheel_spin_left": spin[0],
+            "wheel_spin_right": spin[1],
+            "encoder_slip_velocity_left": v_ground[0] - r * wheel_l,
+            "encoder_slip_velocity_right": v_ground[1] - r * wheel_r,
             "applied_torque_left": self.applied_torque[0],
             "applied_torque_right": self.applied_torque[1],
             "torso_height": torso,
@@ -673,9 +891,9 @@ class BulletPlant:
             pose=pose,
             wheel_speed=np.array([wheel_l, wheel_r]),
             twist=np.array([v_body, omega_body]),
-            slip=slip,
-            slip_valid=slip_valid,
-            slip_velocity=slip_velocity,
+            slip=np.array(slip),
+            slip_valid=np.array(valid),
+            slip_velocity=np.array([v_ground[0] - r_omega[0], v_ground[1] - r_omega[1]]),
             model=model,
             extra=extra,
         )

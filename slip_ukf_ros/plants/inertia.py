@@ -83,7 +83,9 @@ def configuration(model: pin.Model, q_named: dict[str, float] | None, where: str
     return q
 
 
-def composite_inertia(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+def composite_inertia(
+    urdf_path: str | Path, q_named: dict[str, float] | None = None
+) -> tuple[float, np.ndarray, np.ndarray]:
     """Whole-robot rigid-body inertia expressed in ``base_link`` at configuration ``q_named``.
 
     Returns:
@@ -139,7 +141,9 @@ def wheel_geometry(urdf_path: str | Path) -> tuple[float, float]:
     return radii[0], float(np.linalg.norm(left - right))
 
 
-def link_placements(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def link_placements(
+    urdf_path: str | Path, q_named: dict[str, float] | None = None
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Pose ``(R (3, 3), p (3,))`` of every URDF link in ``base_link`` at configuration ``q_named``."""
     model = load(urdf_path).model
     data = model.createData()
@@ -151,13 +155,44 @@ def link_placements(urdf_path: str | Path, q_named: dict[str, float] | None = No
     }
 
 
-def rigid_inertia(
-    urdf_path: str | Path, q_named: dict[str, float] | None = None, exclude_joints: tuple[str, ...] = WHEEL_JOINTS
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """Inertia of the robot without the subtrees of ``exclude_joints``, frozen at ``q_named``.
+def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    r, p, y = rpy
+    return pin.rpy.rpyToMatrix(r, p, y)
 
-    This is the single rigid body the robot's upper part (base, casters, torso, arm, head) forms
-    when its joints are held: what the PyBullet plant loads as one link when they do not move.
+
+def link_inertia(urdf_path: str | Path, link_name: str) -> pin.Inertia:
+    """The ``<inertial>`` of one URDF link as a Pinocchio inertia in that link's frame."""
+    root = load(urdf_path).root
+    link = root.find(f"link[@name='{link_name}']")
+    if link is None:
+        raise ValueError(f"{urdf_path}: no link named {link_name!r}")
+    inertial = link.find("inertial")
+    if inertial is None:
+        return pin.Inertia.Zero()
+    origin = inertial.find("origin")
+    xyz = np.array([float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
+    rpy = tuple(float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split())
+    mass = float(inertial.find("mass").get("value"))
+    e = inertial.find("inertia")
+    g = {k: float(e.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    tensor = np.array(
+        [[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]], [g["ixz"], g["iyz"], g["izz"]]]
+    )
+    R = _rpy_matrix(rpy)
+    return pin.Inertia(mass, xyz, R @ tensor @ R.T)
+
+
+def rigid_inertia(
+    urdf_path: str | Path,
+    q_named: dict[str, float] | None = None,
+    exclude_joints: tuple[str, ...] = WHEEL_JOINTS,
+    exclude_links: tuple[str, ...] = (),
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Inertia of the robot frozen at ``q_named``, without the subtrees of ``exclude_joints``
+    and without the own inertia of ``exclude_links``.
+
+    This is the single rigid body that the robot's upper part (base, torso, arm, head) forms
+    when its joints are held: what the PyBullet plant loads as its base link when they do not move.
 
     Returns:
         ``(m, c, I_c)``: mass (kg), centre of mass in ``base_link`` (m) and the rotational inertia
@@ -165,7 +200,7 @@ def rigid_inertia(
     """
     model = load(urdf_path).model
     data = model.createData()
-    pin.forwardKinematics(model, data, configuration(model, q_named, str(urdf_path)))
+    pin.framesForwardKinematics(model, data, configuration(model, q_named, str(urdf_path)))
     excluded: set[int] = set()
     for name in exclude_joints:
         if not model.existJointName(name):
@@ -178,7 +213,24 @@ def rigid_inertia(
             k = model.parents[k]
         if k == 0:
             total = total + data.oMi[j].act(model.inertias[j])
+    for name in exclude_links:
+        frame = model.getFrameId(name, pin.BODY)
+        if frame >= model.nframes:
+            raise ValueError(f"{urdf_path}: no link named {name!r}")
+        total = _subtract(total, data.oMf[frame].act(link_inertia(urdf_path, name)))
     return float(total.mass), total.lever.copy(), total.inertia.copy()
+
+
+def _subtract(a: pin.Inertia, b: pin.Inertia) -> pin.Inertia:
+    """``a − b`` for spatial inertias (Pinocchio has no operator for it): via the 6×6 matrices."""
+    M = a.matrix() - b.matrix()
+    m = M[0, 0]
+    if m <= 0:
+        raise ValueError("removing a link's inertia left no mass")
+    c_hat = M[3:6, 0:3] / m
+    c = np.array([c_hat[2, 1], c_hat[0, 2], c_hat[1, 0]])
+    inertia_c = M[3:6, 3:6] + m * c_hat @ c_hat
+    return pin.Inertia(m, c, inertia_c)
 
 
 def robot_params_from_urdf(urdf_path: str | Path, q_named: dict[str, float] | None = None) -> RobotParams:

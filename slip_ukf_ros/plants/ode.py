@@ -3,8 +3,7 @@
 State ``(x, y, θ, ω_L, ω_R)``; the true slip ``i(t)`` comes from piecewise-linear profiles and is
 held constant over each control step (evaluated at its start, as the report's ``f(M, τ, x, i_L,
 i_R)`` takes it as an input). Torques are applied noise-free; measurements are the state plus
-Gaussian noise of the given standard deviations, θ wrapped to (−π, π] through the quaternion a
-pose message carries (:func:`slip_ukf_ros.msgs.wire_yaw`), as a real sensor reports it.
+Gaussian noise of the given standard deviations, θ wrapped to (−π, π] as a real sensor reports it.
 """
 
 from __future__ import annotations
@@ -13,8 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.core.model import RobotParams, body_velocity, model_force, state_derivative
-from slip_ukf_ros.msgs import wire_yaw
+from slip_ukf_ros.core.model import RobotParams, body_velocity, model_force, state_derivative, wrap_angle
 from slip_ukf_ros.core.profiles import PiecewiseLinear
 from slip_ukf_ros.plants.base import PlantSample
 
@@ -87,7 +85,7 @@ class OdePlant:
         slip = self.slip(self.t)
         xi = self.state[3:5]
         y = self.state + self.noise_std * self.rng.standard_normal(5)
-        y[2] = wire_yaw(float(y[2]))
+        y[2] = wrap_angle(y[2])
         v, w = body_velocity(self.params, xi, slip)
         r_omega = self.params.r * xi
         return PlantSample(
