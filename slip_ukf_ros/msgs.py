@@ -192,8 +192,8 @@ def quaternion_to_yaw(q: Any) -> float:
 def wire_yaw(yaw: float) -> float:
     """``yaw`` as it arrives after the quaternion round trip of a pose message (in (−π, π]).
 
-    Plants report their measured θ through this, so an estimator fed in-process and one fed from
-    ``/odom`` see bit-identical inputs.
+    ``slip-ukf-sim`` feeds its estimator the measured θ through this, so that it sees the same bits
+    as an estimator node that decodes ``/odom`` (and as re-estimation from the recorded bag).
     """
     x, y, z, w = yaw_to_quaternion(yaw)
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

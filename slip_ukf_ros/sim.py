@@ -18,6 +18,7 @@ from slip_ukf_ros.config import Config, load_config
 from slip_ukf_ros.core.loop import RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries, score
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
+from slip_ukf_ros.msgs import wire_yaw
 
 
 def series_from_log(log: RunLog) -> RunSeries:
@@ -25,6 +26,13 @@ def series_from_log(log: RunLog) -> RunSeries:
     slip_true = np.where(log.slip_valid, log.slip, np.nan)
     x_true = np.concatenate([log.pose, log.wheel_speed, slip_true], axis=1)
     return RunSeries(log.t, log.reference[:, :3], log.pose, log.x_hat, log.P, x_true, log.nis, log.axle)
+
+
+def as_received(y: np.ndarray) -> np.ndarray:
+    """The measurement as an estimator node receives it: θ after the ``/odom`` quaternion round trip."""
+    out = y.copy()
+    out[2] = wire_yaw(float(y[2]))
+    return out
 
 
 def run_experiment(config: Config) -> tuple[RunLog, dict]:
@@ -35,7 +43,7 @@ def run_experiment(config: Config) -> tuple[RunLog, dict]:
     try:
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
-        log = run_closed_loop(plant, estimator, control, steps)
+        log = run_closed_loop(plant, estimator, control, steps, sensor=as_received)
     finally:
         plant.close()
     traj = config.node("trajectory")

@@ -49,7 +49,8 @@ def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class FilterSettings:
     """Tuning of a slip filter. α, β, κ are the UKF's sigma-point parameters (unused by the EKF);
-    ``slip_bounds=None`` leaves the slip states unclamped."""
+    ``slip_bounds=None`` leaves the slip states unclamped; ``nis_gate`` is a NIS threshold (e.g. a
+    χ²(5) quantile) above which a measurement is rejected as an outlier."""
 
     alpha: float = 0.001
     beta: float = 2.0
@@ -57,6 +58,8 @@ class FilterSettings:
     Q: np.ndarray = field(default_factory=lambda: np.eye(N_STATE) * 1e-5)
     R: np.ndarray = field(default_factory=lambda: np.eye(N_MEAS) * 1e-5)
     slip_bounds: tuple[float, float] | None = (0.0, 0.95)
+    #: outlier gate: an update whose NIS exceeds this threshold is skipped (inf: no gate)
+    nis_gate: float = np.inf
 
 
 class BatchedFilter:
@@ -79,6 +82,8 @@ class BatchedFilter:
         self.nis = np.zeros(n)
         self.S = np.zeros((n, N_MEAS, N_MEAS))
         self.innovation = np.zeros((n, N_MEAS))
+        self.nis_raw = np.zeros(n)  # NIS of the last update, also where it was gated or masked
+        self.gated = np.zeros(n, dtype=bool)  # the last update was rejected by the NIS gate
         self._clip_slip()
 
     @property
@@ -86,8 +91,9 @@ class BatchedFilter:
         return len(self.x)
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-        """Correct with measurements ``y`` ``(N, 5)``; filters where ``mask`` is False are left as
-        predicted. Returns the NIS ``νᵀS⁻¹ν`` of each filter (NaN where not updated).
+        """Correct with measurements ``y`` ``(N, 5)``; filters where ``mask`` is False, or whose NIS
+        exceeds ``settings.nis_gate`` (``gated``), are left as predicted. Returns the NIS ``νᵀS⁻¹ν``
+        of each filter (NaN where not updated; ``nis_raw`` keeps every value).
 
         The measurement model is linear, ``h(x) = Hx`` with ``H = [I₅ 0]``. For sigma points drawn
         from ``(x̄, P̄)`` the unscented transform of a linear map is exact: ``ŷ = Hx̄``,
@@ -101,9 +107,16 @@ class BatchedFilter:
         SI = np.linalg.inv(S)
         K = Pxz @ SI
         nu = residual(y, measurement_model(self.x))
-        x_new = self.x + (K @ nu[..., None])[..., 0]
+        w = SI @ nu[..., None]  # S⁻¹ν: gives both the correction Kν = Pxz S⁻¹ν and the NIS νᵀS⁻¹ν
+        x_new = self.x + (Pxz @ w)[..., 0]
         P_new = self.P - K @ np.swapaxes(Pxz, -1, -2)
-        nis = np.einsum("ni,nij,nj->n", nu, SI, nu)
+        nis = (nu[:, None, :] @ w)[:, 0, 0]
+        self.nis_raw = nis
+        gate = self.settings.nis_gate
+        if gate < np.inf:  # the gate is off by default: this branch is never taken then
+            passed = nis <= gate  # (a NaN NIS fails the gate too)
+            self.gated = ~passed if mask is None else (~passed & np.asarray(mask, dtype=bool))
+            mask = passed if mask is None else (passed & np.asarray(mask, dtype=bool))
         if mask is None:
             self.x, self.P = x_new, P_new
         else:
@@ -119,7 +132,7 @@ class BatchedFilter:
     def _clip_slip(self) -> None:
         bounds = self.settings.slip_bounds
         if bounds is not None:
-            self.x[:, SLIP] = np.clip(self.x[:, SLIP], bounds[0], bounds[1])
+            self.x[:, SLIP] = np.minimum(np.maximum(self.x[:, SLIP], bounds[0]), bounds[1])
 
 
 class SingleFilter:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -123,15 +124,23 @@ class RunLog:
 
 
 def run_closed_loop(
-    plant: PlantLike, estimator: EstimatorStep, control: ControllerStep, steps: int
+    plant: PlantLike,
+    estimator: EstimatorStep,
+    control: ControllerStep,
+    steps: int,
+    sensor: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> RunLog:
-    """Run ``steps`` plant steps in one process; log every step k = 0 … steps."""
+    """Run ``steps`` plant steps in one process; log every step k = 0 … steps.
+
+    ``sensor`` maps the plant's measurement to what the estimator receives (default: unchanged);
+    the log keeps the plant's measurement.
+    """
     log = RunLog.allocate(steps + 1)
     tic = time.perf_counter()
     sample = plant.reset()
     axle = np.zeros(2)
     for k in range(steps + 1):
-        nis = estimator(sample.measurement, axle, sample.model)
+        nis = estimator(sample.measurement if sensor is None else sensor(sample.measurement), axle, sample.model)
         ukf = estimator.ukf
         out = control(sample.t, ukf.x, sample.measurement, np.where(sample.slip_valid, sample.slip, 0.0), sample.model)
         axle = out.axle

@@ -51,13 +51,18 @@ class RobotParams:
 def body_velocity(params: RobotParams, xi: np.ndarray, slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Forward speed v (m/s) and yaw rate ω (rad/s) of the base from wheel speeds and slip.
 
-    ``v = (r/2)[(1−i_L)ω_L + (1−i_R)ω_R]``, ``ω = (r/b)[(1−i_R)ω_R − (1−i_L)ω_L]``
-    (SPEC §2, the report's typo in ``T`` fixed).
+    ``v = (r/2)[(1−i_L)ω_L + (1−i_R)ω_R]``, ``ω = (r/b)[(1−i_R)ω_R − (1−i_L)ω_L]`` (SPEC §2, the
+    report's typo in ``T`` fixed), evaluated as one product ``[(1−i)ξ] Tᵀ`` with
+    ``T = [[r/2, r/2], [−r/b, r/b]]``.
     """
-    rolled = (1.0 - slip) * xi
-    v = 0.5 * params.r * (rolled[..., 0] + rolled[..., 1])
-    omega = params.r / params.b * (rolled[..., 1] - rolled[..., 0])
-    return v, omega
+    vw = ((1.0 - slip) * xi) @ _velocity_map(params)
+    return vw[..., 0], vw[..., 1]
+
+
+@functools.lru_cache(maxsize=64)
+def _velocity_map(params: RobotParams) -> np.ndarray:
+    """``Tᵀ`` of :func:`body_velocity` (2×2)."""
+    return np.array([[0.5 * params.r, -params.r / params.b], [0.5 * params.r, params.r / params.b]])
 
 
 def S_matrix(params: RobotParams, theta: np.ndarray, slip: np.ndarray) -> np.ndarray:
