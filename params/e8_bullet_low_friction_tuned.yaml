@@ -1,7 +1,7 @@
 # Our tuning of E8 (not the report's): the pose process noise is small (1e-7) and the wheel-speed process
 # noise large (1e-3), because on a physical plant the dynamic model (no wheel inertia, no contact
-# compliance) is the uncertain part, not the kinematics; with the report's Q = 1e-5·I the filter explains
-# that model error as slip. Slip estimates are clamped to 0.5 in the controller.
+# compliance) is the uncertain part, not the kinematics, and slip estimates are clamped to 0.5 in the
+# controller (without the clamp, compensation spins the wheels ever faster at low friction).
 # E8, low friction (report §4.2, Figs. 10-11: Gazebo μ = 2, μ2 = 1, reduced by 50 from the empty world).
 # TIAGo-like plant, circle v = 0.8 m/s, ω = 0.2 rad/s with a step start, k = (1, 8, 2, 3, 3),
 # α = 0.001, R = 1e-4·I (and the matching sensor noise, std 0.01), Q = 1e-5·I, 60 s.

@@ -11,7 +11,7 @@ from slip_ukf_ros.sim import run_experiment
 
 @pytest.fixture(scope="module")
 def e8() -> dict[str, dict]:
-    names = ["e8_bullet_high_friction_tuned", "e8_bullet_low_friction_tuned", "e8_bullet_high_friction"]
+    names = ["e8_bullet_high_friction_tuned", "e8_bullet_low_friction_tuned", "e8_bullet_high_friction", "e8_bullet_low_friction"]
     return {n: run_experiment(load_config(PARAMS / f"{n}.yaml", ["duration=30.0"]))[1] for n in names}
 
 
@@ -30,9 +30,18 @@ def test_low_friction_slips_more_than_high_in_truth_and_estimate(e8) -> None:
         assert low["slip_estimate_mean"][side] > high["slip_estimate_mean"][side]
 
 
-def test_report_tuning_reads_model_error_as_slip(e8) -> None:
-    """With the report's Q = 1e-5·I on a physical plant the filter reports slip where there is none
-    (the report's "≈ 0.1 at high μ"): our measured truth shows it, the tuned filter does not."""
+def test_report_settings_lose_the_robot_at_low_friction(e8) -> None:
+    """README, E8: with the report's controller (slip estimates used up to 0.9) the wheels are
+    spun ever faster once the estimate rises on a Coulomb contact, and the robot is lost; the
+    same world with the estimate clamped to 0.5 (the tuned file) tracks."""
+    lost, kept = e8["e8_bullet_low_friction"], e8["e8_bullet_low_friction_tuned"]
+    assert lost["tracking_error"]["mean"] > 1.0
+    assert min(lost["slip_estimate_mean"].values()) > 0.5
+    assert kept["tracking_error"]["mean"] < 0.05
+
+
+def test_report_settings_track_at_high_friction(e8) -> None:
     m = e8["e8_bullet_high_friction"]
     assert max(abs(v) for v in m["true_slip_mean"].values()) < 0.01
-    assert min(m["slip_estimate_mean"].values()) > 0.1
+    assert max(m["slip_estimate_mean"].values()) < 0.05
+    assert m["tracking_error"]["mean"] < 0.05

@@ -262,12 +262,8 @@ E8 = {
 
 def test_e8_low_friction_pybullet_through_nodes(tmp_path):
     pytest.importorskip("pybullet")
-    params = rh.PARAMS / "e8_bullet_low_friction.yaml"
+    params = rh.PARAMS / "e8_bullet_low_friction_tuned.yaml"
     sets = ["duration=4.0"]
-    if not params.exists():
-        params = tmp_path / "e8.yaml"
-        params.write_text(yaml.safe_dump(E8))
-        sets = []
     run = rh.launch(params, tmp_path / "launch", *sets)
     assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{_logs(tmp_path / 'launch')}"
     sim = rh.sim(params, tmp_path / "sim", *sets)
@@ -278,11 +274,12 @@ def test_e8_low_friction_pybullet_through_nodes(tmp_path):
     assert got["missed_steps"] == 0
     assert got["steps"] == ref["steps"]
     assert got["messages_complete"]
-    # PyBullet near the friction limit amplifies 1e-16 differences (the quaternion round trip of θ
-    # on the wire): the node suite follows the in-process run closely, not to the last digit.
-    assert got["tracking_error"]["mean"] == pytest.approx(ref["tracking_error"]["mean"], rel=0.25)
+    # The in-process run feeds its estimator what /odom carries: the suite repeats it (measured
+    # ≈ 4e-9 relative; the model parameters reach the nodes through the URDF, not the plant).
+    assert got["tracking_error"]["mean"] == pytest.approx(ref["tracking_error"]["mean"], rel=1e-6)
     for side in ("left", "right"):
-        assert got["slip_estimate_mean"][side] == pytest.approx(ref["slip_estimate_mean"][side], abs=0.05)
+        assert got["slip_estimate_mean"][side] == pytest.approx(ref["slip_estimate_mean"][side], rel=1e-6, abs=1e-9)
+        assert got["true_slip_mean"][side] == pytest.approx(ref["true_slip_mean"][side], rel=1e-6, abs=1e-9)
 
 
 # --------------------------------------------------------------------------- user errors
