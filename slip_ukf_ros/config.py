@@ -62,8 +62,8 @@ SHARED_SCHEMA: dict[str, Spec] = {
     "seed": Spec("int", 1, "random seed (plant noise and filter initialisation)", 0, 2**31 - 1),
     "wheel_radius": _pos(0.0985, "wheel radius r, m"),
     "wheel_separation": _pos(0.2022, "wheel separation b (full track), m"),
-    "mass": _pos(62.53, "total mass m, kg"),
-    "yaw_inertia": _pos(2.06, "yaw inertia I about the base centre, kg m^2"),
+    "mass": _pos(62.758, "total mass m, kg (default: urdf/tiago_like.urdf by Pinocchio)"),
+    "yaw_inertia": _pos(1.6434, "yaw inertia I about the base centre, kg m^2 (default: the URDF, arm forward)"),
     "urdf": Spec("str", "", "URDF to take mass and yaw inertia from (empty: use mass/yaw_inertia)"),
     "use_sim_time": Spec("bool", True, "ROS: follow /clock (lock-step)"),
 }
@@ -84,15 +84,30 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "rolling_friction": _f(0.0, "wheel-ground rolling friction, pybullet", 0.0),
         "anisotropic_friction": Spec("floats", [1.0, 1.0, 1.0], "pybullet anisotropic friction scales", 0.0, length=3),
         "mu": _f(-1.0, "Gazebo μ: if ≥ 0 overrides lateral_friction", -1.0),
-        "mu2": _f(-1.0, "Gazebo μ2: if ≥ 0 overrides spinning_friction (see README)", -1.0),
+        "mu2": _f(-1.0, "Gazebo μ2: if ≥ 0 the sideways (axle-direction) friction μ2 (anisotropic μ2/μ)", -1.0),
         "physics_rate": _pos(1000.0, "physics sub-step rate, Hz (pybullet); a multiple of 1/dt"),
         "effort_limit": _pos(6.0, "wheel axle torque limit applied by the plant, N m"),
         "torso_height.times": Spec("floats", [0.0], "torso lift profile: times, s (pybullet)", 0.0),
         "torso_height.values": Spec("floats", [0.0], "torso lift profile: heights, m (pybullet)", 0.0, 0.35),
+        "arm_swing.times": Spec("floats", [0.0], "arm swing (yaw) profile: times, s (pybullet)", 0.0),
+        "arm_swing.values": Spec("floats", [0.0], "arm swing (yaw) profile: angles, rad (pybullet)", -2.75, 2.75),
         "gui": Spec("bool", False, "open the PyBullet GUI"),
         "clock_mode": Spec("str", "lockstep", "ROS: lockstep or freerun", choices=("lockstep", "freerun")),
         "real_time_factor": _pos(1.0, "ROS free-run: simulated seconds per wall second"),
         "step_timeout": _pos(2.0, "ROS lock-step: wall seconds to wait for torques before counting a miss"),
+        # fault injection (plant node only; docs/faults.md): off by default, own random stream
+        "fault_drop_fraction": _f(
+            0.0, "fault injection: fraction of measurements (/odom + /joint_states) not published", 0.0, 1.0),
+        "fault_delay_fraction": _f(
+            0.0, "fault injection: fraction of measurements sent fault_delay_steps late (own stamp)", 0.0, 1.0),
+        "fault_delay_steps": Spec(
+            "int", 5, "fault injection: how many steps late a delayed measurement goes out", 1, 10000),
+        "fault_outlier_fraction": _f(
+            0.0, "fault injection: fraction of measurements with a Gaussian outlier error added", 0.0, 1.0),
+        "fault_outlier_std": _pos(
+            1.0, "fault injection: std of the outlier error on each of (x, y, θ, ω_L, ω_R), m, rad, rad/s"),
+        "fault_nonfinite_fraction": _f(
+            0.0, "fault injection: fraction of measurements with one value set to NaN or ±inf", 0.0, 1.0),
     },
     "estimator": {
         "method": Spec("str", "ukf", "slip filter: the UKF of SPEC §4 or an EKF of the same model", choices=("ukf", "ekf")),
@@ -105,6 +120,12 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "x0": Spec("floats", [1.0, 1.0, math.pi / 4, 0.0, 0.0, 0.0, 0.0], "initial state mean", length=7),
         "x0_noise_std": Spec("floats", [0.01] * 7, "std of the random offset added to x0", 0.0, length=7),
         "slip_bounds": Spec("floats", [0.0, 0.95], "slip estimates kept inside [lo, hi]", -1.0, 0.999, length=2),
+        "nis_gate": _f(
+            0.0, "outlier gate: no update when NIS exceeds the χ²(5) quantile of this probability (0: off)",
+            0.0, 1.0, open_hi=True),
+        "measurement_timeout": _f(
+            0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
+            "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),
     },
     "controller": {
         "k1": _pos(1.0, "kinematic gain on e1"),
@@ -240,6 +261,12 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
         data = yaml_load(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such parameter file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, expected a parameter file") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text (UTF-8) file (byte {exc.start}: {exc.reason})") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f" at line {mark.line + 1}" if mark else ""
@@ -322,7 +349,27 @@ def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] 
         nodes[node] = values
     config = Config(shared=shared, nodes=nodes, source=where)
     check_consistency(config)
+    check_files(config)
     return config
+
+
+def check_files(config: Config) -> None:
+    """Input files named by parameters exist and can be used (the URDF is parsed with Pinocchio
+    here, not half-way into a run); ConfigError naming the parameter and the file otherwise."""
+    urdf = config.shared.get("urdf") or ""
+    if not urdf:
+        return
+    try:
+        from slip_ukf_ros.plants.inertia import robot_params_from_urdf
+    except ImportError as exc:
+        raise ConfigError(f"{config.source}: urdf {urdf}: cannot read URDFs here ({exc})") from None
+    try:
+        robot_params_from_urdf(urdf)
+    except (ValueError, KeyError, RuntimeError, OSError) as exc:
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        if urdf not in text:
+            text = f"{urdf}: {text}"
+        raise ConfigError(f"{config.source}: urdf: {text}") from None
 
 
 def _check_profile(where: str, times: list[float], values: list[float]) -> None:
@@ -338,7 +385,7 @@ def check_consistency(config: Config) -> None:
     """Checks that involve several parameters (physics rate a multiple of the control rate, ...)."""
     plant = config.node("plant")
     src = config.source
-    for side in ("slip_left", "slip_right", "torso_height"):
+    for side in ("slip_left", "slip_right", "torso_height", "arm_swing"):
         _check_profile(f"{src}: plant.{side}", plant[f"{side}.times"], plant[f"{side}.values"])
     dt = config.shared["dt"]
     if config.shared["duration"] < dt:
