@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -30,20 +32,45 @@ def prepare_out_dir(path: str | Path, overwrite: bool) -> Path:
         raise UserError(f"--out {out}: cannot create directory ({exc.strerror})") from None
     if not os.access(out, os.W_OK):
         raise UserError(f"--out {out}: directory is not writable")
+    probe = out / ".slip_ukf_ros_write_test"
+    try:  # os.access says yes to root on a read-only file system: write something
+        with probe.open("wb") as fh:
+            fh.write(b"\0" * 4096)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        raise UserError(f"--out {out}: directory is not writable ({exc.strerror or exc})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            probe.unlink()
     return out
 
 
 def run_cli(parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None) -> int:
     """Parse ``argv`` and run ``body``; map user errors to exit status 2 and a single stderr line."""
     args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
+    previous = warnings.showwarning
+    if not debug:  # a warning is one line too (no source line, no file position)
+        def one_line(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001, ARG001
+            print(f"{parser.prog}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+        warnings.showwarning = one_line
     try:
         return body(args)
     except (ConfigError, UserError, FileNotFoundError) as exc:
-        if getattr(args, "debug", False):
+        if debug:
             raise
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"{parser.prog}: error: {message}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:  # unreadable input, full disk, ...: the file and the reason, one line
+        if debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"{parser.prog}: error: {where}{exc.strerror or ' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"{parser.prog}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = previous

@@ -26,6 +26,21 @@ def random_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]
     return np.random.default_rng(plant_seq), np.random.default_rng(filter_seq)
 
 
+def fault_stream(seed: int) -> np.random.Generator:
+    """The plant node's fault-injection stream: the third child of the seed's SeedSequence, so
+    switching faults on changes neither the plant noise nor the filter initialisation."""
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
+
+
+def nis_gate_threshold(probability: float, n_meas: int = 5) -> float:
+    """``estimator.nis_gate`` (a probability, 0 = off) as a NIS threshold: the χ²(n) quantile."""
+    if not probability:
+        return np.inf
+    from scipy.special import chdtri
+
+    return float(chdtri(n_meas, 1.0 - probability))
+
+
 def robot_params(shared: dict[str, Any]) -> RobotParams:
     """Model parameters: from the URDF (Pinocchio) when ``urdf`` is set, else from the file."""
     if shared.get("urdf"):
@@ -45,6 +60,7 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
         Q=np.diag(est["q_diag"]),
         R=np.diag(est["r_diag"]),
         slip_bounds=tuple(est["slip_bounds"]),
+        nis_gate=nis_gate_threshold(est.get("nis_gate", 0.0)),
     )
     x0 = np.asarray(est["x0"]) + np.asarray(est["x0_noise_std"]) * rng.standard_normal(7)
     kind = SlipEKF if est.get("method", "ukf") == "ekf" else SlipUKF

@@ -8,7 +8,13 @@ free ``ROS_DOMAIN_ID`` (1–101, held with a lock file in ``/tmp/slip_ukf_ros_do
 The plant starts stepping once every node reported its endpoints matched. At the end
 ``DIR/metrics.json`` is computed from the bag with the same scoring as ``slip-ukf-sim``.
 Ctrl-C / SIGTERM stop the children (SIGINT, then SIGTERM, then SIGKILL) with the bag closed; a
-node that dies stops the run with a non-zero exit naming it. ``--scheduling realtime`` (default)
+node that dies stops the run with a non-zero exit naming it. Either way every node that could
+publishes its final status first and the recorder confirms it, so the bag holds every message
+published until then, and ``DIR/metrics.json`` is written with ``status`` ``interrupted`` or
+``failed`` and the published-vs-recorded counts. The output directory is checked before anything
+starts: writable (a file is written and removed) and with room for the bag (about
+:data:`BAG_BYTES_PER_STEP` per step, see :func:`check_room`); ``--out`` never reuses a non-empty
+directory unless ``--overwrite`` is given. ``--scheduling realtime`` (default)
 runs the nodes under SCHED_FIFO where permitted (measured on 2 cores: lock-step 1.2-1.5x faster,
 free-run p99 latency 2.9 instead of 7.6 ms, and other load on the machine cannot starve the run);
 a Fast DDS profile (heartbeats every 50 ms) makes the final acknowledgements quick.
@@ -56,6 +62,9 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 </profiles>
 """
 EXIT_INTERRUPTED = 130
+BAG_BYTES_PER_STEP = 1500  # measured: E2 (ODE) bag 1.02 MB for 1001 steps; PyBullet adds the torso joint
+ROOM_MARGIN = 1.5  # free space asked for: margin x estimated bag + logs
+ROOM_BASE = 16 * 2**20  # bytes: logs, params, metrics, filesystem slack
 
 
 class RunFailedError(Exception):
@@ -109,6 +118,21 @@ def node_environment(
     return env, lock
 
 
+def check_room(out: Path, steps: int) -> int:
+    """Raise UserError unless ``out`` has room for the bag of ``steps`` steps; the bytes needed."""
+    need = int(ROOM_BASE + ROOM_MARGIN * BAG_BYTES_PER_STEP * (steps + 1))
+    try:
+        free = shutil.disk_usage(out).free
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot query free space ({exc.strerror or exc})") from None
+    if free < need:
+        raise UserError(
+            f"--out {out}: not enough free space: {free / 2**20:.1f} MiB free, the run needs about "
+            f"{need / 2**20:.1f} MiB ({steps} steps)"
+        )
+    return need
+
+
 def write_param_file(config: Config, path: Path) -> Path:
     """The effective parameters as a ROS 2 parameter file (empty lists left out: rcl cannot type them)."""
     data = config.to_param_file()
@@ -154,6 +178,16 @@ class Child:
 
     def close(self) -> None:
         self._log.close()
+
+
+def log_error_line(text: str) -> str | None:
+    """The last error a node logged (rclpy ``[ERROR]`` line or ``NAME: error:``), without prefixes."""
+    for line in reversed(text.splitlines()):
+        if "[ERROR]" in line:
+            return line.split("]: ", 1)[-1].strip()
+        if ": error: " in line:
+            return line.split(": error: ", 1)[-1].strip()
+    return None
 
 
 def describe_exit(rc: int) -> str:
@@ -229,7 +263,7 @@ class Suite:
             rc = plant.returncode
             if rc is not None:
                 if rc != 0:
-                    raise RunFailedError(f"node 'plant' died ({describe_exit(rc)}); see {plant.log_path}", "plant")
+                    raise self.died(plant, rc)
                 plant_done_at = plant_done_at or now
             for c in self.children:
                 if c is plant:
@@ -238,7 +272,7 @@ class Suite:
                 if rc is None:
                     continue
                 if rc != 0:
-                    raise RunFailedError(f"node '{c.name}' died ({describe_exit(rc)}); see {c.log_path}", c.name)
+                    raise self.died(c, rc)
                 if plant_done_at is None and now - c.exited_at > EARLY_EXIT_GRACE:
                     raise RunFailedError(f"node '{c.name}' left before the run ended; see {c.log_path}", c.name)
             if plant_done_at is not None:
@@ -254,6 +288,12 @@ class Suite:
             if self.timeout is not None and now - t0 > self.timeout:
                 raise RunFailedError(f"run exceeded --timeout {self.timeout:g} s")
             time.sleep(0.05)
+
+    @staticmethod
+    def died(c: Child, rc: int) -> RunFailedError:
+        why = log_error_line(c.log_text()) if rc > 0 else None
+        detail = f": {why}" if why else ""
+        return RunFailedError(f"node '{c.name}' died ({describe_exit(rc)}){detail}; see {c.log_path}", c.name)
 
     def stop(self) -> None:
         stop_children(self.children)
@@ -369,7 +409,68 @@ def metrics_from_bag(bag: Path, config: Config) -> dict[str, Any]:
         m["published"] is not None and m["published"] == m["recorded"] for m in metrics["messages"].values()
     )
     metrics["nodes_final"] = sorted(finals)
+    metrics["faults"] = fault_figures(finals)
     metrics["params"] = config.as_dict()
+    return metrics
+
+
+#: counters of the final statuses reported in metrics.json "faults" (docs/faults.md)
+FAULT_KEYS = {
+    "plant": ("fault_dropped", "fault_delayed", "fault_outliers", "fault_nonfinite", "rejected_torques",
+              "clamped_torques", "missed_steps", "late_torques"),
+    "estimator": ("rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
+                  "predicted_only", "gap_steps", "missing_torques", "rejected_torques", "repairs", "resets"),
+    "controller": ("saturated_steps", "rejected_nonfinite", "nonfinite_torques", "watchdog_zero_torques", "dropped",
+                   "rejected"),
+    "trajectory": ("rejected",),
+}
+
+
+def fault_figures(finals: dict[str, dict[str, str]]) -> dict[str, dict[str, int | None]]:
+    """{node: {counter: value}} of the fault counters in the nodes' final statuses."""
+    out: dict[str, dict[str, int | None]] = {}
+    for node, keys in FAULT_KEYS.items():
+        values = finals.get(node, {})
+        out[node] = {k: (int(v) if (v := _num(values, k)) is not None else None) for k in keys}
+        if node in finals:
+            out[node]["reason"] = values.get("reason")
+    return out
+
+
+def message_counts(bag: Path) -> dict[str, Any]:
+    """Published (final statuses) vs recorded counts of a bag, for runs that did not complete."""
+    from slip_ukf_ros.bag.reader import read_series
+
+    rs = read_series(bag)
+    finals = final_statuses(rs.series)
+    published: dict[str, int] = {}
+    for values in finals.values():
+        for key, v in values.items():
+            if key.startswith("published:"):
+                topic = key.split(":", 1)[1]
+                published[topic] = published.get(topic, 0) + int(v)
+    messages = {t: {"published": published.get(t), "recorded": rs.counts.get(t, 0)} for t in sorted(rs.counts)}
+    return {
+        "messages": messages,
+        "messages_complete": bool(finals) and all(
+            m["published"] is not None and m["published"] == m["recorded"] for m in messages.values()),
+        "nodes_final": sorted(finals),
+        "faults": fault_figures(finals),
+    }
+
+
+def partial_metrics(bag: Path, config: Config, status: str, why: str) -> dict[str, Any]:
+    """metrics.json of an interrupted or failed run: the scores if the bag has steps, the counts."""
+    try:
+        metrics = metrics_from_bag(bag, config)
+    except Exception:  # noqa: BLE001 - a short bag may have no complete step: the counts still matter
+        try:
+            metrics = message_counts(bag)
+        except Exception as exc:  # noqa: BLE001
+            metrics = {"messages": None, "messages_complete": False, "bag_error": " ".join(str(exc).split())}
+        metrics["params"] = config.as_dict()
+    metrics["status"] = status
+    metrics["reason"] = why
     return metrics
 
 
@@ -406,6 +507,9 @@ def _main(args: argparse.Namespace) -> int:
             shutil.rmtree(out / stale)
     for stale in ("metrics.json", "params.yaml", "fastdds.xml"):
         (out / stale).unlink(missing_ok=True)
+    from slip_ukf_ros.factory import step_count
+
+    check_room(out, step_count(config))
     config.nodes["recorder"]["out"] = str(out / "bag")
     params = write_param_file(config, out / "params.yaml")
     env, lock = node_environment(fastdds_profile=out / "fastdds.xml")
@@ -437,13 +541,21 @@ def _main(args: argparse.Namespace) -> int:
             lock.close()
     wall = time.perf_counter() - tic
     bag = out / "bag"
-    if suite.interrupted is not None:
-        print(f"slip-ukf-launch: interrupted ({signal.Signals(suite.interrupted).name}); bag in {bag}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if failure is not None:
-        print(f"slip-ukf-launch: run failed; partial bag in {bag}", file=sys.stderr)
+    if suite.interrupted is not None or failure is not None:
+        status = "interrupted" if suite.interrupted is not None else "failed"
+        why = signal.Signals(suite.interrupted).name if suite.interrupted is not None else failure
+        metrics = partial_metrics(bag, config, status, why)
+        metrics.setdefault("timing", {})["launch_wall_s"] = wall
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        counts = "every published message recorded" if metrics.get("messages_complete") else (
+            "bag counts differ from published counts (a node died without its final status)")
+        if suite.interrupted is not None:
+            print(f"slip-ukf-launch: interrupted ({why}); bag in {bag}: {counts}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        print(f"slip-ukf-launch: run failed; partial bag in {bag}: {counts}", file=sys.stderr)
         return EXIT_FAILED
     metrics = metrics_from_bag(bag, config)
+    metrics["status"] = "completed"
     metrics["timing"]["launch_wall_s"] = wall
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     te, sr = metrics["tracking_error"], metrics["slip_rmse"]

@@ -1,14 +1,22 @@
 """``slip-ukf-sweep``: one run per point of a parameter grid, in parallel, with one table and figures.
 
-    slip-ukf-sweep PARAMS.yaml --set-grid plant.lateral_friction=1.0,0.3,0.1 [--set-grid ...]
-        [--set NODE.PARAM=VALUE ...] --out DIR [--jobs N] [--via sim|launch] [--scheduler ADDRESS]
+    slip-ukf-sweep PARAMS.yaml --set-grid plant.mu=1.0,0.3,0.15 [--zip plant.mu2=0.5,0.15,0.075]
+        [--set-grid ...] [--set NODE.PARAM=VALUE ...] --out DIR [--jobs N] [--via sim|launch]
+        [--scheduler ADDRESS] [--no-progress]
 
 Every grid point (the cartesian product of all ``--set-grid`` lists) runs as its own process
 (``slip-ukf-sim`` or ``slip-ukf-launch``; every launch picks its own ``ROS_DOMAIN_ID``) in
-``DIR/runs/NNN_<point>/``. A run is finished when its ``metrics.json`` exists: interrupting a sweep
-keeps the finished runs, and running the same command again skips them. At the end ``DIR/sweep.csv``,
-``DIR/sweep.md`` and ``DIR/sweep.png`` (true and estimated slip with ±2σ, and tracking error, against
-the first grid parameter) are written.
+``DIR/runs/NNN_<point>/``. ``--zip NODE.PARAM=V1,V2,...`` ties a parameter to the ``--set-grid``
+before it (same number of values, varied together, not a new axis), e.g. Gazebo's μ2 = μ/2 with μ.
+
+A run is finished when its ``metrics.json`` exists: interrupting a sweep (Ctrl-C, SIGINT or SIGTERM)
+stops the running children (SIGINT, then SIGTERM, then SIGKILL), keeps the finished runs and writes
+the tables of those; running the same command again skips them (a finished run made with another
+parameter file or other overrides is refused, not silently reused). At the end ``DIR/sweep.csv``,
+``DIR/sweep.md`` and ``DIR/sweep.png`` are written: slip (true and estimated; whole run, and the
+steady part with the estimate's ±2σ) and tracking error against the first grid parameter, one curve
+per combination of the other grid axes. ``*_run_*`` columns are whole-run means (start-up included),
+``*_steady_*`` columns means over the steady part (metrics.json ``steady``).
 
 Parallelism: local runs use a thread pool that supervises one subprocess per run (``--jobs``);
 ``--scheduler ADDRESS`` sends the runs of a ``--via sim`` sweep to a Dask distributed cluster instead.
@@ -18,13 +26,17 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import itertools
 import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import threading
+import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +46,9 @@ from slip_ukf_ros.cli import UserError, run_cli
 from slip_ukf_ros.config import ConfigError, load_config, parse_override
 
 VIAS = {"sim": "slip_ukf_ros.sim", "launch": "slip_ukf_ros.launch"}
+STAMP = "sweep_point.json"  # what a run directory was made with: params file digest, overrides, via
+STOP_GRACE = 15.0  # s per escalation step when stopping a child (a launch needs up to 3 × 5 s itself)
+EXIT_INTERRUPTED = 130
 
 
 @dataclass(frozen=True)
@@ -49,18 +64,45 @@ class GridPoint:
         return f"{self.index:03d}_" + re.sub(r"[^A-Za-z0-9._-]+", "", label)[:120]
 
 
-def parse_grid(specs: list[str]) -> list[tuple[str, list[str]]]:
-    """``NODE.PARAM=V1,V2,...`` → (key, [raw values]); values stay YAML text for ``--set``."""
-    grid = []
+# A grid axis: the keys varied together (the --set-grid key, then its --zip keys) and one tuple of
+# raw values per step.
+Axis = tuple[list[str], list[tuple[str, ...]]]
+
+
+def parse_grid(specs: list[str], zips: list[tuple[int, str]] | None = None) -> list[Axis]:
+    """``--set-grid NODE.PARAM=V1,V2,...`` specs → axes; ``zips`` = (index of the --set-grid it follows,
+    ``NODE.PARAM=V1,V2,...``). Values stay YAML text for ``--set``."""
+    axes: list[Axis] = []
     for spec in specs:
-        if "=" not in spec:
-            raise ConfigError(f"--set-grid {spec!r}: expected NODE.PARAM=V1,V2,...")
-        key, raw = spec.split("=", 1)
-        values = _split_values(raw)
-        if not values:
-            raise ConfigError(f"--set-grid {spec!r}: no values")
-        grid.append((key, values))
-    return grid
+        key, values = _parse_spec(spec, "--set-grid")
+        axes.append(([key], [(v,) for v in values]))
+    for index, spec in zips or []:
+        key, values = _parse_spec(spec, "--zip")
+        if index < 0:
+            raise ConfigError(f"--zip {spec!r}: must follow a --set-grid")
+        keys, steps = axes[index]
+        if len(values) != len(steps):
+            raise ConfigError(
+                f"--zip {spec!r}: {len(values)} values, but --set-grid {keys[0]} has {len(steps)}"
+            )
+        axes[index] = ([*keys, key], [(*s, v) for s, v in zip(steps, values, strict=True)])
+    seen: set[str] = set()
+    for keys, _ in axes:
+        for key in keys:
+            if key in seen:
+                raise ConfigError(f"--set-grid/--zip: {key} is given twice")
+            seen.add(key)
+    return axes
+
+
+def _parse_spec(spec: str, option: str) -> tuple[str, list[str]]:
+    if "=" not in spec:
+        raise ConfigError(f"{option} {spec!r}: expected NODE.PARAM=V1,V2,...")
+    key, raw = spec.split("=", 1)
+    values = _split_values(raw)
+    if not values:
+        raise ConfigError(f"{option} {spec!r}: no values")
+    return key.strip(), values
 
 
 def _split_values(raw: str) -> list[str]:
@@ -79,30 +121,106 @@ def _split_values(raw: str) -> list[str]:
     return out
 
 
-def grid_points(grid: list[tuple[str, list[str]]]) -> list[GridPoint]:
-    combos = itertools.product(*[[f"{key}={v}" for v in values] for key, values in grid])
-    return [GridPoint(k, tuple(c)) for k, c in enumerate(combos)]
+def grid_points(axes: list[Axis]) -> list[GridPoint]:
+    per_axis = [[tuple(f"{k}={v}" for k, v in zip(keys, step, strict=True)) for step in steps] for keys, steps in axes]
+    return [GridPoint(k, tuple(itertools.chain(*combo))) for k, combo in enumerate(itertools.product(*per_axis))]
+
+
+# --- running one point ------------------------------------------------------------------------------
+
+_children: set[subprocess.Popen] = set()
+_children_lock = threading.Lock()
+_stopping = threading.Event()
+
+
+def point_stamp(params: str, overrides: list[str], via: str) -> dict[str, Any]:
+    """What makes a run directory reusable: the parameter file's content, the overrides, the runner."""
+    digest = hashlib.sha256(Path(params).read_bytes()).hexdigest()
+    return {"params": str(params), "params_sha256": digest, "overrides": list(overrides), "via": via}
+
+
+def finished_metrics(run_dir: Path) -> dict | None:
+    """The metrics of a finished run, or None (no or unreadable metrics.json: not finished)."""
+    try:
+        return json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def stamp_mismatch(run_dir: Path, stamp: dict[str, Any]) -> str | None:
+    """Why a finished run directory does not belong to this grid point (None: it does)."""
+    try:
+        old = json.loads((run_dir / STAMP).read_text())
+    except (OSError, ValueError):
+        return None  # made by hand or by an older sweep: trusted
+    for key, what in (("params_sha256", "another parameter file"), ("overrides", "other overrides"), ("via", "--via")):
+        if old.get(key) != stamp[key]:
+            return f"made with {what} ({old.get(key)!r})" if key != "params_sha256" else f"made with {what}"
+    return None
 
 
 def run_point(params: str, overrides: list[str], out: str, via: str, env: dict[str, str] | None = None) -> dict:
     """Run one grid point as a subprocess; return its metrics (raises RuntimeError on failure).
 
-    A module-level function so that Dask can ship it to a worker.
+    A module-level function so that Dask can ship it to a worker. The child runs in a session of its
+    own, so that a Ctrl-C reaches it only through :func:`stop_children` (a launch then stops its nodes).
     """
     run_dir = Path(out)
-    if (run_dir / "metrics.json").exists():
-        return json.loads((run_dir / "metrics.json").read_text())
+    metrics = finished_metrics(run_dir)
+    if metrics is not None:
+        return metrics
+    if _stopping.is_set():
+        raise RuntimeError(f"{run_dir.name}: not started (interrupted)")
     if run_dir.exists():
         shutil.rmtree(run_dir)  # an interrupted run: start it again
-    cmd = [sys.executable, "-m", VIAS[via], params, "--out", str(run_dir)]
+    run_dir.mkdir(parents=True)
+    (run_dir / STAMP).write_text(json.dumps(point_stamp(params, overrides, via), indent=2) + "\n")
+    cmd = [sys.executable, "-m", VIAS[via], params, "--out", str(run_dir), "--overwrite"]
     for o in overrides:
         cmd += ["--set", o]
     child_env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **(env or {})}
     child_env.pop("ROS_DOMAIN_ID", None)  # every launched run picks a free domain of its own
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
+    with _children_lock:
+        if _stopping.is_set():
+            raise RuntimeError(f"{run_dir.name}: not started (interrupted)")
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env, start_new_session=True
+        )
+        _children.add(proc)
+    try:
+        _, stderr = proc.communicate()
+    finally:
+        with _children_lock:
+            _children.discard(proc)
     if proc.returncode != 0:
-        raise RuntimeError(f"{run_dir.name}: exit {proc.returncode}: {proc.stderr.strip().splitlines()[-1:] or ''}")
-    return json.loads((run_dir / "metrics.json").read_text())
+        last = stderr.strip().splitlines()[-1:] or [""]
+        raise RuntimeError(f"{run_dir.name}: exit {proc.returncode}: {last[0]}")
+    metrics = finished_metrics(run_dir)
+    if metrics is None:
+        raise RuntimeError(f"{run_dir.name}: exit 0 but no readable metrics.json")
+    return metrics
+
+
+def stop_children(grace: float = STOP_GRACE) -> None:
+    """Stop every running child of this process: SIGINT, then SIGTERM, then SIGKILL (each after ``grace``)."""
+    with _children_lock:
+        _stopping.set()
+        procs = list(_children)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [p for p in procs if p.poll() is None]
+        if not alive:
+            return
+        for p in alive:
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
+            time.sleep(0.05)
+
+
+# --- tables and figure ------------------------------------------------------------------------------
 
 
 def summary_row(point: GridPoint, metrics: dict) -> dict[str, Any]:
@@ -111,24 +229,35 @@ def summary_row(point: GridPoint, metrics: dict) -> dict[str, Any]:
     for o in point.overrides:
         key, value = o.split("=", 1)
         row[key] = value
-    te, sr = metrics["tracking_error"], metrics["slip_rmse"]
+    te, sr, cons = metrics["tracking_error"], metrics["slip_rmse"], metrics["consistency"]
     steady = metrics.get("steady", {})
     row.update(
         {
             "e_mean": te["mean"],
             "e_max": te["max"],
             "e_final": te["final"],
+            "e_rms": te.get("rms"),
+            "true_slip_run_left": metrics.get("true_slip_mean", {}).get("left"),
+            "true_slip_run_right": metrics.get("true_slip_mean", {}).get("right"),
+            "est_slip_run_left": metrics.get("slip_estimate_mean", {}).get("left"),
+            "est_slip_run_right": metrics.get("slip_estimate_mean", {}).get("right"),
             "slip_rmse_left": sr["left"],
             "slip_rmse_right": sr["right"],
-            "true_slip_left": steady.get("true_slip_mean", {}).get("left"),
-            "true_slip_right": steady.get("true_slip_mean", {}).get("right"),
-            "est_slip_left": steady.get("slip_estimate_mean", {}).get("left"),
-            "est_slip_right": steady.get("slip_estimate_mean", {}).get("right"),
-            "est_sigma_left": steady.get("slip_estimate_sigma", {}).get("left"),
-            "est_sigma_right": steady.get("slip_estimate_sigma", {}).get("right"),
-            "anis": metrics["consistency"]["anis"],
-            "nis_lo": metrics["consistency"]["nis_bounds"][0],
-            "nis_hi": metrics["consistency"]["nis_bounds"][1],
+            "steady_from_s": steady.get("from_s"),
+            "true_slip_steady_left": steady.get("true_slip_mean", {}).get("left"),
+            "true_slip_steady_right": steady.get("true_slip_mean", {}).get("right"),
+            "est_slip_steady_left": steady.get("slip_estimate_mean", {}).get("left"),
+            "est_slip_steady_right": steady.get("slip_estimate_mean", {}).get("right"),
+            "est_sigma_steady_left": steady.get("slip_estimate_sigma", {}).get("left"),
+            "est_sigma_steady_right": steady.get("slip_estimate_sigma", {}).get("right"),
+            "anis": cons["anis"],
+            "nis_lo": cons["nis_bounds"][0],
+            "nis_hi": cons["nis_bounds"][1],
+            "nis_in_band": cons["nis_bounds"][0] <= cons["anis"] <= cons["nis_bounds"][1],
+            "anees": cons.get("anees"),
+            "nees_lo": (cons.get("nees_bounds") or [None, None])[0],
+            "nees_hi": (cons.get("nees_bounds") or [None, None])[1],
+            "torque_peak": metrics.get("torque", {}).get("peak"),
             "missed_steps": metrics.get("missed_steps", 0),
             "wall_s": metrics.get("timing", {}).get("wall_s"),
         }
@@ -136,59 +265,110 @@ def summary_row(point: GridPoint, metrics: dict) -> dict[str, Any]:
     return row
 
 
-def write_tables(rows: list[dict[str, Any]], out: Path) -> None:
+def write_tables(rows: list[dict[str, Any]], out: Path, grid_keys: list[str] | None = None) -> None:
+    """``sweep.csv``: every column; ``sweep.md``: the grid parameters and the main figures of merit."""
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with (out / "sweep.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    grid_keys = grid_keys if grid_keys is not None else [k for k in keys if "." in k or k in ("seed", "duration", "dt")]
+    columns = [
+        ("‖e‖ mean / max (m)", ("e_mean", "e_max")),
+        ("true slip, run L / R", ("true_slip_run_left", "true_slip_run_right")),
+        ("estimate, run L / R", ("est_slip_run_left", "est_slip_run_right")),
+        ("true slip, steady L / R", ("true_slip_steady_left", "true_slip_steady_right")),
+        ("estimate ± 2σ, steady L / R", None),
+        ("slip RMSE L / R", ("slip_rmse_left", "slip_rmse_right")),
+        ("ANIS [95 % band]", None),
+        ("missed", ("missed_steps",)),
+    ]
+    header = [*grid_keys, *(c for c, _ in columns)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
-        lines.append("| " + " | ".join(_cell(r.get(k)) for k in keys) + " |")
+        cells = [str(r.get(k, "–")) for k in grid_keys]
+        for title, cols in columns:
+            if title.startswith("estimate ± 2σ"):
+                cells.append(" / ".join(
+                    f"{_cell3(r.get(f'est_slip_steady_{s}'))} ± {_cell3(_twice(r.get(f'est_sigma_steady_{s}')))}"
+                    for s in ("left", "right")
+                ))
+            elif title.startswith("ANIS"):
+                cells.append(f"{_cell3(r.get('anis'))} [{_cell3(r.get('nis_lo'))}, {_cell3(r.get('nis_hi'))}]")
+            else:
+                cells.append(" / ".join(_cell3(r.get(c)) for c in cols))
+        lines.append("| " + " | ".join(cells) + " |")
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
 
 
-def _cell(v: Any) -> str:
+def _cell3(v: Any) -> str:
+    if isinstance(v, bool) or isinstance(v, int):
+        return str(v)
     if isinstance(v, float):
-        return f"{v:.4g}"
+        text = f"{v:.3f}" if abs(v) < 100 else f"{v:.1f}"
+        return "0.000" if text == "-0.000" else text
     return "–" if v is None else str(v)
 
 
-def plot_sweep(rows: list[dict[str, Any]], keys: list[str], out: Path) -> Path:
-    """True slip, estimated slip (±2σ) and ‖e‖ against the first grid parameter, one curve per
-    combination of the other grid parameters (a non-numeric first parameter is plotted by index)."""
+def _twice(v: Any) -> Any:
+    return None if v is None else 2 * float(v)
+
+
+def plot_sweep(rows: list[dict[str, Any]], axes: list[list[str]], out: Path) -> Path:
+    """Slip (whole run; steady part with the estimate's ±2σ) and ‖e‖ against the first grid parameter,
+    one curve per combination of the other axes (a non-numeric first parameter is plotted by index).
+
+    ``axes``: the keys of each grid axis (the first key names the axis; zipped keys follow it)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    key, others = keys[0], keys[1:]
+    key, others = axes[0][0], [a[0] for a in axes[1:]]
     values = [str(r[key]) for r in rows]
     numeric = all(_is_number(v) for v in values)
     xs = [float(v) if numeric else float(sorted(set(values)).index(v)) for v in values]
+    log_x = numeric and min(xs) > 0 and max(xs) / min(xs) >= 5
     groups: dict[str, list[int]] = {}
     for k, r in enumerate(rows):
         groups.setdefault(", ".join(f"{o}={r[o]}" for o in others), []).append(k)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5), dpi=100)
+    fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.8), dpi=100)
     for g, (label, members) in enumerate(groups.items()):
         members.sort(key=lambda k: xs[k])
         x = [xs[k] for k in members]
         for side, marker in (("left", "o"), ("right", "s")):
-            true = [_num(rows[k][f"true_slip_{side}"]) for k in members]
-            est = [_num(rows[k][f"est_slip_{side}"]) for k in members]
-            sig = [2 * _num(rows[k][f"est_sigma_{side}"]) for k in members]
             tag = f"{side} {label}".strip()
-            ax1.plot(x, true, marker + "-", color=f"C{2 * g}", label=f"true {tag}")
-            ax1.errorbar(x, est, yerr=sig, fmt=marker + "--", color=f"C{2 * g + 1}", capsize=3, label=f"estimate ±2σ {tag}")
-        ax2.plot(x, [rows[k]["e_mean"] for k in members], "o-", color=f"C{2 * g}", label=f"mean ‖e‖ {label}".strip())
-        ax2.plot(x, [rows[k]["e_max"] for k in members], "s--", color=f"C{2 * g + 1}", label=f"max ‖e‖ {label}".strip())
-    for ax in (ax1, ax2):
+            col = [f"C{2 * g}", f"C{2 * g + 1}"]
+            true = [_num(rows[k][f"true_slip_run_{side}"]) for k in members]
+            est = [_num(rows[k][f"est_slip_run_{side}"]) for k in members]
+            ax1.plot(x, true, marker + "-", color=col[0], label=f"true {tag}")
+            ax1.plot(x, est, marker + "--", color=col[1], label=f"estimate {tag}")
+            true = [_num(rows[k][f"true_slip_steady_{side}"]) for k in members]
+            est = [_num(rows[k][f"est_slip_steady_{side}"]) for k in members]
+            sig = [2 * _num(rows[k][f"est_sigma_steady_{side}"]) for k in members]
+            ax2.plot(x, true, marker + "-", color=col[0], label=f"true {tag}")
+            ax2.errorbar(x, est, yerr=sig, fmt=marker + "--", color=col[1], capsize=3, label=f"estimate ±2σ {tag}")
+        ax3.plot(x, [rows[k]["e_mean"] for k in members], "o-", color=f"C{2 * g}", label=f"mean ‖e‖ {label}".strip())
+        ax3.plot(x, [rows[k]["e_max"] for k in members], "s--", color=f"C{2 * g + 1}", label=f"max ‖e‖ {label}".strip())
+    for ax in (ax1, ax2, ax3):
         ax.set_xlabel(key)
+        if log_x:
+            ax.set_xscale("log")
+            ticks = sorted(set(xs))
+            ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=8)
+            ax.minorticks_off()
+        if numeric:
+            ax.invert_xaxis()  # friction (or whatever the first parameter is) falls to the right
         if not numeric:
             ax.set_xticks(range(len(set(values))), sorted(set(values)), rotation=20, fontsize=7)
+        ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    ax1.set_ylabel("slip ratio, steady part")
-    ax2.set_ylabel("tracking error ‖e‖")
+    ax1.set_title("mean slip, whole run (start-up included)", fontsize=10)
+    ax2.set_title("mean slip, steady part", fontsize=10)
+    ax3.set_title("tracking error of the true pose", fontsize=10)
+    ax1.set_ylabel("slip ratio")
+    ax2.set_ylabel("slip ratio")
+    ax3.set_ylabel("‖e‖ (m)")
     fig.tight_layout()
     path = out / "sweep.png"
     fig.savefig(path)
@@ -208,10 +388,30 @@ def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
+# --- command line -----------------------------------------------------------------------------------
+
+
+class _GridAction(argparse.Action):
+    """``--set-grid`` and ``--zip`` in the order given: a --zip belongs to the --set-grid before it."""
+
+    def __call__(self, parser: Any, namespace: argparse.Namespace, value: Any, option_string: Any = None) -> None:
+        grid = getattr(namespace, "set_grid", None) or []
+        if self.dest == "set_grid":
+            namespace.set_grid = [*grid, value]
+        else:
+            namespace.zip = [*(getattr(namespace, "zip", None) or []), (len(grid) - 1, value)]
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slip-ukf-sweep", description=__doc__.splitlines()[0])
     parser.add_argument("params")
-    parser.add_argument("--set-grid", action="append", default=[], required=True, metavar="NODE.PARAM=V1,V2,...")
+    parser.add_argument(
+        "--set-grid", action=_GridAction, dest="set_grid", default=[], required=True, metavar="NODE.PARAM=V1,V2,..."
+    )
+    parser.add_argument(
+        "--zip", action=_GridAction, dest="zip", default=[], metavar="NODE.PARAM=V1,V2,...",
+        help="vary this parameter together with the --set-grid before it (same number of values)",
+    )
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     parser.add_argument("--out", required=True)
     parser.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2))
@@ -227,12 +427,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    grid = parse_grid(args.set_grid)
-    points = grid_points(grid)
+    axes = parse_grid(args.set_grid, args.zip)
+    points = grid_points(axes)
+    for keys, _ in axes:
+        for key in keys:
+            parse_override(f"{key}=0")
     for point in points:  # validate every point before anything runs
         load_config(args.params, [*args.set, *point.overrides])
-    for key, _ in grid:
-        parse_override(f"{key}=0")
     if args.scheduler and args.via != "sim":
         raise UserError("--scheduler: only --via sim runs on a Dask cluster (launch runs need a local ROS graph)")
     if args.jobs < 1:
@@ -240,18 +441,45 @@ def _main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     params = str(Path(args.params).resolve())
-    results, failures = _execute(args, params, points, out)
+    reused = 0
+    for p in points:  # a finished run of another sweep in the same directory is never reused
+        run_dir = out / "runs" / p.name
+        if finished_metrics(run_dir) is not None:
+            why = stamp_mismatch(run_dir, point_stamp(params, [*args.set, *p.overrides], args.via))
+            if why:
+                raise UserError(f"--out {out}: runs/{p.name} is a finished run {why}; use another --out or delete it")
+            reused += 1
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt) if _main_thread() else None
+    interrupted = False
+    try:
+        results, failures, interrupted = _execute(args, params, points, out)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     rows = [summary_row(p, results[p.index]) for p in points if p.index in results]
     if rows:
-        write_tables(rows, out)
-        plot_sweep(rows, [key for key, _ in grid], out)
+        write_tables(rows, out, [key for keys, _ in axes for key in keys])
+        plot_sweep(rows, [keys for keys, _ in axes], out)
+    if interrupted:
+        print(f"slip-ukf-sweep: interrupted; {len(rows)}/{len(points)} runs finished (kept in {out / 'runs'})",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     for message in failures:
         print(f"slip-ukf-sweep: run failed: {message}", file=sys.stderr)
-    print(f"{len(rows)}/{len(points)} runs finished -> {out / 'sweep.md'}")
+    print(f"{len(rows)}/{len(points)} runs finished ({reused} reused from an earlier sweep) -> {out / 'sweep.md'}")
     return 0 if not failures else 1
 
 
-def _execute(args: argparse.Namespace, params: str, points: list[GridPoint], out: Path) -> tuple[dict, list[str]]:
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _raise_interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _execute(args: argparse.Namespace, params: str, points: list[GridPoint], out: Path) -> tuple[dict, list[str], bool]:
+    """Run the points; return (metrics by index, failure messages, interrupted)."""
     from tqdm import tqdm
 
     overrides = {p.index: [*args.set, *p.overrides] for p in points}
@@ -259,25 +487,42 @@ def _execute(args: argparse.Namespace, params: str, points: list[GridPoint], out
     results: dict[int, dict] = {}
     failures: list[str] = []
     bar = tqdm(total=len(points), desc="sweep", unit="run", disable=args.no_progress, file=sys.stderr)
-    if args.scheduler:
-        from dask.distributed import Client, as_completed as dask_completed
+    _stopping.clear()
+    try:
+        if args.scheduler:
+            from dask.distributed import Client
+            from dask.distributed import as_completed as dask_completed
 
-        with Client(args.scheduler) as client:
-            futures = {client.submit(run_point, params, overrides[k], dirs[k], "sim", pure=False): k for k in overrides}
-            for fut in dask_completed(futures):
-                _collect(fut, futures[fut], results, failures, bar)
-    else:
-        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            with Client(args.scheduler) as client:
+                futures = {
+                    client.submit(run_point, params, overrides[k], dirs[k], "sim", pure=False): k for k in overrides
+                }
+                try:
+                    for fut in dask_completed(futures):
+                        _collect(fut, futures[fut], results, failures, bar)
+                except KeyboardInterrupt:
+                    client.cancel(list(futures))  # a run already started on a worker finishes there
+                    raise
+        else:
+            pool = ThreadPoolExecutor(max_workers=args.jobs)
             futures = {pool.submit(run_point, params, overrides[k], dirs[k], args.via): k for k in overrides}
             try:
                 for fut in as_completed(futures):
                     _collect(fut, futures[fut], results, failures, bar)
             except KeyboardInterrupt:
-                for fut in futures:
-                    fut.cancel()
+                pool.shutdown(wait=False, cancel_futures=True)
+                stop_children()
+                for fut, k in futures.items():  # runs that finished while stopping are kept too
+                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                        results[k] = fut.result()
                 raise
+            finally:
+                pool.shutdown(wait=True)
+    except KeyboardInterrupt:
+        bar.close()
+        return results, failures, True
     bar.close()
-    return results, failures
+    return results, failures, False
 
 
 def _collect(fut: Any, index: int, results: dict, failures: list[str], bar: Any) -> None:

@@ -30,7 +30,13 @@ Run protocol (see the README's node section)
              the recorder confirms (its status ``recorded``, value ``nodes``) that every one of
              them is in the bag, and exits 0: a DDS reader drops what it has not yet taken when
              the writer leaves, and the recorder may be thousands of messages behind the loop.
-             Without a recorder in the graph the node leaves at once. SIGINT/SIGTERM: exit 0.
+             Without a recorder in the graph the node leaves at once.
+    stop     SIGINT/SIGTERM: the node stops taking step inputs, publishes its final status (reason
+             ``interrupted (SIGINT)``) and waits, as at the end, for the recorder to confirm it
+             (at most :data:`INTERRUPT_RECORDED_TIMEOUT`), then exits 0; a second signal leaves at
+             once. An exception in a callback (a bug) is logged with its traceback, the final
+             status (reason ``error: ...``) is published and confirmed the same way, exit 1. So
+             an interrupted or failed run leaves a bag that holds every message published.
 
 Spinning uses :func:`rclpy.experimental.EventsExecutor` with ``spin_once`` in the main thread
 (DESIGN.md: shutting it down from another thread hangs); rclpy's own signal handlers are off and
@@ -79,6 +85,7 @@ POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
 DRAIN_TIME = 0.2  # s (wall) of spinning between 'plant gone' and the final status
 ACK_TIMEOUT = 5.0  # s (wall) to wait for subscribers to acknowledge at the end
 RECORDED_TIMEOUT = 60.0  # s (wall) to wait for the recorder to confirm a node's messages are in the bag
+INTERRUPT_RECORDED_TIMEOUT = 4.0  # s (wall): the same after SIGINT/SIGTERM (the launcher escalates after 5 s)
 RECORDED_MESSAGE = "recorded"  # the recorder's status message naming the nodes fully recorded
 PUBLISH_RETRY_TIME = 30.0  # s (wall) a publish may be retried while a reader is full
 RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
@@ -196,6 +203,7 @@ def node_config(name: str, values: dict[str, Any]) -> Config:
     nodes[name].update(own)
     config = Config(shared=shared, nodes=nodes, source=f"node '{name}' parameters")
     cfg.check_consistency(config)
+    cfg.check_files(config)
     return config
 
 
@@ -271,6 +279,8 @@ class SlipNode(Node):
     """Base of the five nodes: parameters, raw publishers/subscriptions, readiness, the end."""
 
     NAME = ""
+    #: step inputs are ignored once the node is finishing (its final status counts are final)
+    GUARD_INPUTS = True
 
     def __init__(self) -> None:
         super().__init__(self.NAME)
@@ -293,6 +303,7 @@ class SlipNode(Node):
         self._recorded_deadline = math.inf
         self.publish_retries = 0
         self.exit_code = 0
+        self.stop_reason: str | None = None  # set by a signal or a failure: step inputs are ignored
         self.ready = False
         self.running = False  # the first step input arrived
         self._ready_sent = -math.inf
@@ -320,11 +331,18 @@ class SlipNode(Node):
         """Raw subscription; ``callback`` gets the rosbags-deserialised message (or the bytes)."""
         typename = msgs.TOPICS[topic]
         self.T.typestore.get_msgdef(typename)  # generate the deserialiser now, not at step 0
+        guard = self.GUARD_INPUTS and topic != "/diagnostics"
         if decode:
             deser = self._deser
 
             def handler(raw: bytes) -> None:
+                if guard and self.finishing:
+                    return  # the final status is out: nothing more is stepped or published
                 callback(deser(raw, typename))
+        elif guard:
+            def handler(raw: bytes) -> None:
+                if not self.finishing:
+                    callback(raw)
         else:
             handler = callback
         sub = self.create_subscription(
@@ -434,17 +452,31 @@ class SlipNode(Node):
         elif now >= self._finish_at:
             self.finish("plant finished")
 
-    def finish(self, reason: str) -> None:
+    def finish(self, reason: str, recorded_timeout: float = RECORDED_TIMEOUT) -> None:
         """Publish the final status; end the spin loop once the recorder has everything."""
         if self.finishing:
             return
         self.finishing = True
         self.publish_final(reason)
         if "recorder" in self.get_node_names():
-            self._recorded_deadline = time.monotonic() + RECORDED_TIMEOUT
+            self._recorded_deadline = time.monotonic() + recorded_timeout
             self.subscribe("/diagnostics", self._on_recorded, publishers=0, decode=False)
         else:
             self.done = True
+
+    def interrupt(self, reason: str) -> None:
+        """SIGINT/SIGTERM (``reason`` names it) or a failure: stop stepping, publish the final
+        status, wait for the recorder as at the end (a shorter while)."""
+        self.stop_reason = self.stop_reason or reason
+        self.finish(reason, INTERRUPT_RECORDED_TIMEOUT)
+
+    def fail(self, message: str, values: dict[str, Any] | None = None) -> None:
+        """A fault that ends this node's run: ERROR status, then :meth:`interrupt`; exit 1."""
+        self.log.error(message)
+        self.exit_code = 1
+        if not self.finishing:
+            self.diagnose(self.sim_time(), 2, message, values)
+        self.interrupt(f"error: {message}")
 
     def publish_final(self, reason: str) -> None:
         """The final status (figures and published counts); waits for the DDS acknowledgements."""
@@ -507,27 +539,50 @@ def apply_scheduling(policy: str | None) -> str:
 # --------------------------------------------------------------------------- main
 
 
+def _init_error(exc: Exception, args: list[str]) -> str:
+    """One line for an rcl initialisation failure (bad ``--ros-args``, unreadable params file)."""
+    files = [args[k + 1] for k, a in enumerate(args[:-1]) if a == "--params-file"]
+    for path in files:
+        try:
+            cfg.read_param_file(path)
+        except ConfigError as err:
+            return str(err).splitlines()[0]
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return text.split(", at /")[0]  # rcl appends the C source locations
+
+
 def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
     """init / spin / shutdown of one node; returns the process exit status.
 
-    0 after a completed run or SIGINT/SIGTERM; 2 for a parameter error (one line on stderr).
+    0 after a completed run or SIGINT/SIGTERM (final status published and recorded, see the
+    module notes); 1 after a failure (an exception, a plant blow-up); 2 for a parameter error or
+    an unreadable parameter file (one line on stderr, no traceback).
     """
+    import traceback
+
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    argv = sys.argv if args is None else args
+    name = node_cls.NAME
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl reports argument and params-file errors as RCLError
+        print(f"{name}: error: {_init_error(exc, list(argv))}", file=sys.stderr)
+        return 2
     stop: list[int] = []
 
     def on_signal(signum: int, _frame: Any) -> None:
         stop.append(signum)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    name = node_cls.NAME
     try:
         node = node_cls()
     except (ConfigError, ValueError) as exc:
         print(f"{name}: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
         rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
         return 2
     executor = EventsExecutor()
     executor.add_node(node)
@@ -535,12 +590,29 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
 
     sched = apply_scheduling(os.environ.get(SCHED_ENV))
     print(f"{name}: {UP_LINE} (scheduling: {sched})", flush=True)
+    handled = 0
+    errors = 0
     try:
-        while not node.done and not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=node.spin_timeout())
-            node.poll()
-        if stop:
-            print(f"{name}: {signal.Signals(stop[0]).name}, shutting down", flush=True)
+        while not node.done and rclpy.ok():
+            if len(stop) > handled:
+                handled = len(stop)
+                signame = signal.Signals(stop[-1]).name
+                if handled > 1:
+                    print(f"{name}: {signame} again, leaving now", flush=True)
+                    break
+                print(f"{name}: {signame}, shutting down", flush=True)
+                node.interrupt(f"interrupted ({signame})")
+                continue
+            try:
+                executor.spin_once(timeout_sec=node.spin_timeout())
+                node.poll()
+            except Exception as exc:  # noqa: BLE001 - a bug: log it, leave a complete bag, exit 1
+                errors += 1
+                traceback.print_exc()
+                if errors > 1 or node.finishing:
+                    node.exit_code = 1
+                    break
+                node.fail(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
         return node.exit_code
     finally:
         try:
@@ -550,4 +622,3 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
             node.destroy_node()
             for s, h in previous.items():
                 signal.signal(s, h)
-

@@ -2,34 +2,69 @@
 
 Step k: ``/odom`` and ``/joint_states`` stamped t_k give y_k = (x, y, θ, ω_L, ω_R); the
 torques stamped t_{k−1} (``/wheel_left/torque``, ``/wheel_right/torque``) are the ones applied over
-[t_{k−1}, t_k]. Messages are paired by header stamp only. The step is the in-process
-:class:`~slip_ukf_ros.core.loop.EstimatorStep` (predict with τ_{k−1} except at k = 0, update with
-y_k), with the filter built by :func:`factory.make_ukf` from the *second* random stream of
+[t_{k−1}, t_k]. Messages are paired by header stamp only. The step is what the in-process
+:class:`~slip_ukf_ros.core.loop.EstimatorStep` does (predict with τ_{k−1} except at k = 0, update
+with y_k), with the filter built by :func:`factory.make_ukf` from the *second* random stream of
 :func:`factory.random_streams` (the plant draws its noise from the first), so the numbers equal
 ``slip-ukf-sim``'s. If the torques of t_{k−1} never come (the plant timed out and moved on, seen
-as y_{k+1} arriving first) the newest torque pair up to t_{k−1} is used and counted.
+as something later arriving first) the newest torque pair up to t_{k−1} is used and counted.
+
+Faults and bad input (docs/faults.md); every case is counted in the step status and the final one:
+- a measurement with NaN/inf (or a missing wheel) in any field is rejected (``rejected_nonfinite``);
+  the step is then a prediction only;
+- a stamp older than the last step (``rejected_old``) or a second message of the same kind for a
+  stamp (``rejected_duplicate``) is rejected; a step whose other half never came is dropped
+  (``rejected_incomplete``);
+- ``/clock`` tells the node that time t_k has come: if no usable measurement stamped t_k is there
+  ``estimator.measurement_timeout`` wall seconds later, the estimate of t_k is published as a
+  prediction (``predicted_only``), so the controller and the lock-step loop go on without it. A gap
+  of n steps between two processed stamps is predicted through with n predictions of dt, each with
+  the torque pair of its own stamp (or the newest before it); a gap of more than
+  :data:`MAX_GAP_STEPS` re-initialises the filter instead;
+- the NIS gate (``estimator.nis_gate``, a probability, 0 = off) skips updates whose NIS exceeds the
+  χ²(5) quantile (``gated``); a non-finite torque is replaced by the last one used for that wheel
+  (``rejected_torques``), as the plant does;
+- covariance repairs of the core are reported (``repairs``); a non-finite filter state (never seen)
+  re-initialises the filter with an ERROR status; ``/clock`` going backwards re-initialises it too;
+- the ``~/reset`` service (std_srvs/Trigger) re-initialises the filter (``resets``); the next
+  measurement is then used as at k = 0.
 
 Publishes, stamped t_k: ``/slip_ukf/odom`` (pose, body twist and their covariances),
-``/slip_ukf/joint_states`` (ω̂), ``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance``
-(full P), and one ``/diagnostics`` status per step (message ``step``, stamped t_k; values
-``step``, ``nis``, ``repairs``, ``missing_torques``, ``rejected``, ``ukf_step_us``): the NIS series
-of the run is in the bag (measured: no visible cost against a once-per-second digest).
+``/slip_ukf/joint_states`` (ω̂; and the torso height the model used, for the controller),
+``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance`` (full P), and one ``/diagnostics``
+status per step (message ``step``, stamped t_k; values ``step``, ``nis`` (NaN when not updated),
+``updated``, the counters above, ``ukf_step_us``; level WARN on a step with a fault): the NIS
+series of the run is in the bag.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import time
 from typing import Any
 
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.core.loop import EstimatorStep
+from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.factory import make_ukf, random_streams
-from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, run
+from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
+MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter
+COUNTERS = (
+    "rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
+    "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps",
+)
+
+
+def _finite_pose(msg: Any) -> bool:
+    p = msg.pose.pose
+    return all(math.isfinite(v) for v in (
+        p.position.x, p.position.y, p.position.z,
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w,
+    ))
 
 
 class EstimatorNode(SlipNode):
@@ -37,9 +72,13 @@ class EstimatorNode(SlipNode):
 
     def __init__(self) -> None:
         super().__init__()
-        _, filter_rng = random_streams(self.shared["seed"])
+        from std_srvs.srv import Trigger
+
         self.model = ModelTracker(self.shared)
-        self.est = EstimatorStep(make_ukf(self.section, self.model.base, filter_rng), self.dt)
+        self.ukf = self.new_filter()
+        self.started = False  # the filter has had its first step (no prediction before it)
+        self.dt_ns = msgs.to_ns(self.dt)
+        self.timeout = float(self.section["measurement_timeout"])
         for topic in OUTPUTS:
             self.publisher(topic, 2)  # controller, recorder
         self.publisher("/slip_ukf/covariance", 1)
@@ -47,109 +86,234 @@ class EstimatorNode(SlipNode):
         self.subscribe("/joint_states", self.on_joints)
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
         self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
-        self.meas: dict[int, dict[str, Any]] = {}  # stamp → {'pose': , 'omega': , 'torso': }
+        self.subscribe("/clock", self.on_clock, decode=False)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.meas: dict[int, dict[str, Any]] = {}  # stamp → {'pose': , 'omega': , 'bad': }
         self.torques: dict[int, list[float | None]] = {}
-        self.last_ns: int | None = None  # stamp of the last processed measurement
+        self.due: dict[int, float] = {}  # stamp seen on /clock → wall time to predict without y
+        self.clock_ns: int | None = None
+        self.last_ns: int | None = None  # stamp of the last processed step
+        self.last_updated = False  # ... and whether it had a measurement
+        self.last_torso = math.nan
+        self.last_tau = np.zeros(2)  # the last torque pair used (non-finite values fall back to it)
         self.t_last = 0.0
         self.k = -1
-        self.missing_torques = 0
-        self.rejected = 0
+        self.count = dict.fromkeys(COUNTERS, 0)
+        self.repairs_before = 0  # repairs of filters replaced by a reset
         self.nis: list[float] = []
+        self.step_times: list[float] = []
+
+    def new_filter(self) -> Any:
+        """The filter as at the start: x0 offset drawn from a fresh second stream of the seed."""
+        _, filter_rng = random_streams(self.shared["seed"])
+        return make_ukf(self.section, self.model.base, filter_rng)
+
+    @property
+    def repairs(self) -> int:
+        return self.repairs_before + self.ukf.repairs
+
+    def reinitialise(self, reason: str, level: int = 1) -> None:
+        self.repairs_before += self.ukf.repairs
+        self.ukf = self.new_filter()
+        self.started = False
+        self.count["resets"] += 1
+        self.log.warning(f"filter re-initialised: {reason}")
+        self.diagnose(self.sim_time(), level, "reset", {"reason": reason, "resets": self.count["resets"]})
 
     def sim_time(self) -> float:
         return self.t_last
 
     # ---- inputs
     def on_odom(self, msg: Any) -> None:
-        t, pose, _tw, _cov = msgs.odometry_to_arrays(msg)
-        self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "pose", pose)
+        stamp = msgs.stamp_to_ns(msg.header.stamp)
+        if not _finite_pose(msg):
+            self.add_measurement(stamp, "pose", None)
+            return
+        _t, pose, _tw, _cov = msgs.odometry_to_arrays(msg)
+        self.add_measurement(stamp, "pose", pose)
 
     def on_joints(self, msg: Any) -> None:
         joints = msgs.joint_state_to_dict(msg)
         omega = msgs.wheel_arrays(msg, "velocity")
-        torso = joints.get(msgs.TORSO_JOINT, (math.nan,))[0]
-        self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "omega", (omega, torso))
+        torso = joints[msgs.TORSO_JOINT][0] if msgs.TORSO_JOINT in joints else math.nan
+        ok = bool(np.all(np.isfinite(omega))) and (msgs.TORSO_JOINT not in joints or math.isfinite(torso))
+        self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "omega", (omega, torso) if ok else None)
 
     def add_measurement(self, stamp: int, part: str, value: Any) -> None:
         self.running = True
         if self.last_ns is not None and stamp <= self.last_ns:
-            self.rejected += 1  # older than what was processed: cannot be used any more
+            # the step of this stamp was taken already: a repeat, or a measurement that came late
+            late = stamp < self.last_ns or not self.last_updated
+            self.count["rejected_old" if late else "rejected_duplicate"] += 1
             return
-        self.meas.setdefault(stamp, {})[part] = value
+        m = self.meas.setdefault(stamp, {})
+        if part in m:
+            self.count["rejected_duplicate"] += 1  # the first one of the stamp is kept
+            return
+        if value is None:
+            self.count["rejected_nonfinite"] += 1
+            m["bad"] = True
+        m[part] = value
         self.process()
 
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)
+        value = msgs.wrench_axle_torque(msg)
+        if not math.isfinite(value):
+            self.count["rejected_torques"] += 1
         pair = self.torques.setdefault(stamp, [None, None])
-        pair[side] = msgs.wrench_axle_torque(msg)
+        pair[side] = value
         self.process()
 
+    def on_clock(self, raw: bytes) -> None:
+        t = cdr_stamp_ns(raw)
+        if self.clock_ns is not None and t < self.clock_ns:
+            self.meas.clear()
+            self.torques.clear()
+            self.due.clear()
+            self.last_ns = None
+            self.reinitialise(f"/clock went back from {self.clock_ns * 1e-9:.3f} s to {t * 1e-9:.3f} s")
+        self.clock_ns = t
+        if self.timeout > 0 and (self.last_ns is None or t > self.last_ns) and t not in self.due:
+            self.running = True
+            self.due[t] = time.monotonic() + self.timeout
+        self.process()
+
+    def on_reset(self, _request: Any, response: Any) -> Any:
+        self.reinitialise("~/reset service")
+        response.success = True
+        response.message = f"filter re-initialised at t = {self.t_last:.3f} s; the next measurement starts it"
+        return response
+
     # ---- the step
-    def torque_for(self, stamp: int, force: bool) -> np.ndarray | None:
+    def pair_at(self, stamp: int, force: bool = True) -> np.ndarray | None:
+        """The torque pair stamped ``stamp`` (None to wait for it unless ``force``; forced: the
+        newest complete pair before it, counted); non-finite values are the last ones used."""
         pair = self.torques.get(stamp)
-        if pair is not None and None not in pair:
-            return np.array(pair, dtype=float)
-        if not force:
-            return None
-        self.missing_torques += 1
-        done = [s for s, p in self.torques.items() if s <= stamp and None not in p]
-        return np.array(self.torques[max(done)], dtype=float) if done else np.zeros(2)
+        if pair is None or None in pair:
+            if not force:
+                return None
+            self.count["missing_torques"] += 1
+            done = [s for s, p in self.torques.items() if s <= stamp and None not in p]
+            pair = self.torques[max(done)] if done else [self.last_tau[0], self.last_tau[1]]
+        tau = np.array(pair, dtype=float)
+        bad = ~np.isfinite(tau)
+        if bad.any():
+            tau[bad] = self.last_tau[bad]
+        self.last_tau = tau
+        return tau
+
+    def poll(self) -> None:
+        if self.due and not self.finishing:
+            self.process()
+        super().poll()
+
+    def spin_timeout(self) -> float:
+        if self.due:
+            return min(0.05, max(0.0, min(self.due.values()) - time.monotonic()))
+        return 0.05
 
     def process(self) -> None:
-        while True:
-            complete = sorted(s for s, m in self.meas.items() if len(m) == 2)
-            if not complete:
+        while not self.finishing:
+            now = time.monotonic()
+            complete = [s for s, m in self.meas.items() if "pose" in m and "omega" in m]
+            expired = [s for s, deadline in self.due.items() if deadline <= now]
+            if not complete and not expired:
                 return
-            stamp = complete[0]
-            if self.last_ns is None:
-                axle = np.zeros(2)  # not used: no prediction at k = 0
-            else:
-                later = len(complete) > 1 or any(s > stamp for s in self.meas)
-                axle = self.torque_for(self.last_ns, force=later)
-                if axle is None:
-                    return  # wait for τ_{k−1}
-            self.step(stamp, self.meas.pop(stamp), axle)
+            stamp = min(complete + expired)
+            m = self.meas.get(stamp, {})
+            valid = "pose" in m and "omega" in m and not m.get("bad")
+            axles: list[tuple[np.ndarray, float]] = []
+            if self.last_ns is not None and self.started:
+                gap = stamp - self.last_ns
+                n = max(1, round(gap / self.dt_ns))
+                if n > MAX_GAP_STEPS:
+                    self.reinitialise(f"{gap * 1e-9:.3f} s without a step")
+                else:
+                    exact = abs(gap - n * self.dt_ns) <= 1000  # stamps k·dt: predict with dt itself
+                    dt = self.dt if exact else gap * 1e-9 / n
+                    stamps = [self.last_ns + (j * self.dt_ns if exact else round(j * gap / n)) for j in range(n)]
+                    force = stamp in expired or any(s > stamp for s in self.meas) or (
+                        self.clock_ns is not None and self.clock_ns > stamp)
+                    if not force and None in self.torques.get(stamps[-1], [None]):
+                        return  # wait for τ_{k−1}: it is on its way unless time has moved on
+                    axles = [(self.pair_at(s, force=True), dt) for s in stamps]
+                    self.count["gap_steps"] += n - 1
+            if m and not ("pose" in m and "omega" in m):
+                self.count["rejected_incomplete"] += 1  # half a measurement, the other half never came
+            self.meas.pop(stamp, None)
+            self.step(stamp, m if valid else None, axles)
             for s in [s for s in self.meas if s < stamp]:
                 del self.meas[s]
-                self.rejected += 1
-            for s in [s for s in self.torques if s < stamp - 10 * int(self.dt * 1e9)]:
+                self.count["rejected_incomplete"] += 1
+            for s in [s for s in self.due if s <= stamp]:
+                del self.due[s]
+            for s in [s for s in self.torques if s < stamp - 10 * self.dt_ns]:
                 del self.torques[s]
 
-    def step(self, stamp: int, m: dict[str, Any], axle: np.ndarray) -> None:
-        omega, torso = m["omega"]
-        y = np.concatenate([m["pose"], omega])
-        params = self.model.at(torso)
-        nis = self.est(y, axle, params)
+    def step(self, stamp: int, m: dict[str, Any] | None, axles: list[tuple[np.ndarray, float]]) -> None:
+        tic = time.perf_counter()
+        ukf = self.ukf
+        repairs = self.repairs
+        if m is not None:
+            omega, torso = m["omega"]
+            self.last_torso = torso
+        params = self.model.at(self.last_torso)
+        ukf.params = params
+        if self.started:
+            for tau, dt in axles:
+                ukf.predict(model_force(params, tau), dt)
+        self.started = True
+        gated = False
+        if m is not None:
+            nis = ukf.update(np.concatenate([m["pose"], omega]))
+            gated = bool(ukf.batch.gated[0])
+            self.count["gated"] += gated
+        else:
+            nis = math.nan
+            self.count["predicted_only"] += 1
+        self.step_times.append(time.perf_counter() - tic)
         self.k += 1
         self.last_ns = stamp
+        self.last_updated = m is not None and not gated
         t = stamp * 1e-9
         self.t_last = t
         self.nis.append(nis)
-        ukf = self.est.ukf
+        level = 0 if (m is not None and not gated and len(axles) <= 1 and self.repairs == repairs) else 1
         x, P = ukf.x, ukf.P
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)
+            x, P, level = self.ukf.x, self.ukf.P, 2
         twist, twist_cov = body_twist(params, x, P)
         T = self.T
         self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
-        self.send("/slip_ukf/joint_states", msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
+        torso_out = self.last_torso
+        if math.isfinite(torso_out):
+            names, pos, vel = [*msgs.WHEEL_JOINTS, msgs.TORSO_JOINT], [math.nan, math.nan, torso_out], [*x[3:5], 0.0]
+            self.send("/slip_ukf/joint_states", msgs.joint_state(T, t, names, position=pos, velocity=vel))
+        else:
+            self.send("/slip_ukf/joint_states", msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
         self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
         self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
-        self.diagnose(t, 1 if self.missing_torques else 0, "step", {
-            "step": self.k,
-            "nis": nis,
-            "repairs": ukf.repairs,
-            "missing_torques": self.missing_torques,
-            "rejected": self.rejected,
-            "ukf_step_us": self.est.step_times[-1] * 1e6,
-        })
+        values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
+        if gated:
+            values["nis_rejected"] = float(ukf.batch.nis_raw[0])
+        values.update(self.figures())
+        values["ukf_step_us"] = self.step_times[-1] * 1e6
+        self.diagnose(t, level, "step", values)
+
+    def figures(self) -> dict[str, Any]:
+        rejected = sum(self.count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate",
+                                                "rejected_incomplete"))
+        return {"repairs": self.repairs, "rejected": rejected, **self.count}
 
     def final_values(self) -> dict[str, Any]:
-        times = np.asarray(self.est.step_times)
+        times = np.asarray(self.step_times)
         nis = np.asarray(self.nis)
+        nis = nis[np.isfinite(nis)]
         return {
             "steps": self.k + 1,
-            "repairs": self.est.ukf.repairs,
-            "missing_torques": self.missing_torques,
-            "rejected": self.rejected,
+            **self.figures(),
             "ukf_step_us_median": float(np.median(times) * 1e6) if times.size else math.nan,
             "anis": float(nis.mean()) if nis.size else math.nan,
         }

@@ -20,6 +20,21 @@ It waits (see :mod:`.common`) until every other node reported ready before step 
 Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
 measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
 status (steps, missed steps, wall time, round trip) and exits; the other nodes follow.
+
+Bad commands and faults (docs/faults.md), counted in the ``running`` and ``final`` statuses:
+- a torque that is NaN/inf is ignored: that wheel keeps the last torque applied
+  (``rejected_torques``); a torque beyond ``effort_limit`` is clamped to it (``clamped_torques``);
+- a physics blow-up (a non-finite state, or the backend raising FloatingPointError) is never
+  published: the plant sends an ERROR status, its final status (reason ``error: ...``), waits for
+  the recorder and exits 1, which stops the run;
+- fault injection (all off by default), drawn per step from a third child of the seed's
+  SeedSequence (:func:`factory.fault_stream`, so the plant noise and the filter do not change):
+  ``fault_drop_fraction`` of the measurements (``/odom`` and ``/joint_states`` of a step) are not
+  published; ``fault_delay_fraction`` go out ``fault_delay_steps`` steps late with their own
+  stamp (the ones still held at the end go out before the final status);
+  ``fault_outlier_fraction`` get N(0, ``fault_outlier_std``²) added to each of the five values;
+  ``fault_nonfinite_fraction`` get one value replaced by NaN, +inf or −inf. Counted as
+  ``fault_dropped``, ``fault_delayed``, ``fault_outliers``, ``fault_nonfinite``.
 """
 
 from __future__ import annotations
@@ -32,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.factory import make_plant, random_streams, robot_params, step_count
+from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
 
 
@@ -55,7 +70,7 @@ class PlantNode(SlipNode):
         # /odom, estimator + controller + recorder on /joint_states
         self.publisher("/clock", 1)
         self.publisher("/odom", 3)
-        self.publisher("/joint_states", 3)
+        self.publisher("/joint_states", 2)
         for topic in ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states"):
             self.publisher(topic, 1)
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
@@ -80,6 +95,13 @@ class PlantNode(SlipNode):
         self.deadline_misses = 0
         self.late_torques = 0
         self.rejected = 0
+        self.rejected_torques = 0
+        self.clamped_torques = 0
+        self.effort_limit = float(p["effort_limit"])
+        self.faults = {k: float(p[f"fault_{k}_fraction"]) for k in ("drop", "delay", "outlier", "nonfinite")}
+        self.fault_rng = fault_stream(self.shared["seed"]) if any(self.faults.values()) else None
+        self.fault_counts = dict.fromkeys(("fault_dropped", "fault_delayed", "fault_outliers", "fault_nonfinite"), 0)
+        self.delayed: list[tuple[int, Any, Any]] = []  # (release step, /odom, /joint_states)
         self.status_every = max(1, int(round(1.0 / self.dt)))
         self._next_wait_log = 0.0
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
@@ -115,16 +137,53 @@ class PlantNode(SlipNode):
     def sim_time(self) -> float:
         return self.t_ns * 1e-9
 
+    def inject_faults(self, y: np.ndarray) -> tuple[np.ndarray, str | None]:
+        """Faults for this step's measurement: (the values to send, 'drop' / 'delay' / None)."""
+        rng, f = self.fault_rng, self.faults
+        u = rng.random(6)  # a fixed number of draws per step: each kind keeps its own sequence
+        z = rng.standard_normal(5)
+        if u[0] < f["drop"]:
+            self.fault_counts["fault_dropped"] += 1
+            return y, "drop"
+        y = y.copy()
+        if u[2] < f["outlier"]:
+            self.fault_counts["fault_outliers"] += 1
+            y += self.section["fault_outlier_std"] * z
+        if u[3] < f["nonfinite"]:
+            self.fault_counts["fault_nonfinite"] += 1
+            y[min(4, int(u[4] * 5))] = (math.nan, math.inf, -math.inf)[min(2, int(u[5] * 3))]
+        if u[1] < f["delay"]:
+            self.fault_counts["fault_delayed"] += 1
+            return y, "delay"
+        return y, None
+
+    def release_delayed(self, everything: bool = False) -> None:
+        keep = []
+        for item in self.delayed:
+            if everything or item[0] <= self.k:
+                self.send("/odom", item[1])
+                self.send("/joint_states", item[2])
+            else:
+                keep.append(item)
+        self.delayed = keep
+
     def publish_sample(self) -> None:
         s = self.sample
         t = s.t
         T = self.T
         y = s.measurement
+        fault = None
+        if self.fault_rng is not None:
+            y, fault = self.inject_faults(y)
+            self.release_delayed()
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
-        odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
-        joints = msgs.measured_joint_states(T, t, y[3:5], torso)
-        self.send("/odom", odom)
-        self.send("/joint_states", joints)
+        if fault is None:
+            self.send("/odom", msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov))
+            self.send("/joint_states", msgs.measured_joint_states(T, t, y[3:5], torso))
+        elif fault == "delay":
+            self.delayed.append((self.k + int(self.section["fault_delay_steps"]),
+                                 msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov),
+                                 msgs.measured_joint_states(T, t, y[3:5], torso)))
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
@@ -141,7 +200,14 @@ class PlantNode(SlipNode):
         pair = self.pending.setdefault(stamp, [None, None])
         if pair[side] is not None:
             self.rejected += 1  # a second torque for the same stamp and wheel: the newer wins
-        pair[side] = msgs.wrench_axle_torque(msg)
+        value = msgs.wrench_axle_torque(msg)
+        if not math.isfinite(value):
+            self.rejected_torques += 1
+            value = float(self.held[side])  # ignored: the wheel keeps the torque it has
+        elif abs(value) > self.effort_limit:
+            self.clamped_torques += 1
+            value = math.copysign(self.effort_limit, value)
+        pair[side] = value
         if pair[0] is None or pair[1] is None:
             return
         del self.pending[stamp]
@@ -163,17 +229,39 @@ class PlantNode(SlipNode):
 
     def advance(self, axle: np.ndarray) -> None:
         """Apply ``axle`` over [t_k, t_{k+1}] and publish sample k+1 (or end after step K)."""
+        if self.finishing:
+            return
         if self.k >= self.steps:
             self.end()
             return
-        self.sample = self.plant.step(axle)
+        t_next = (self.k + 1) * self.dt
+        try:
+            sample = self.plant.step(axle)
+        except FloatingPointError as exc:
+            self.blow_up(t_next, str(exc))
+            return
+        bad = [name for name in ("measurement", "pose", "twist", "wheel_speed")
+               if not np.all(np.isfinite(getattr(sample, name)))]
+        if bad:
+            self.blow_up(t_next, f"non-finite {', '.join(bad)}")
+            return
+        self.sample = sample
         self.k += 1
         self.t_ns = msgs.to_ns(self.sample.t)
         self.publish_sample()
 
+    def blow_up(self, t: float, what: str) -> None:
+        """Physics blow-up: nothing of it is published; ERROR status, final status, exit 1."""
+        self.wall_end = time.perf_counter()
+        applied = ", ".join(f"{v:.6g}" for v in self.held)
+        self.fail(f"physics blow-up at t = {t:.3f} s ({what}; torques {applied} N m): run stopped",
+                  {"step": self.k, "t": t})
+
     def end(self) -> None:
         if self.wall_end is None:
             self.wall_end = time.perf_counter()
+            if self.delayed:
+                self.release_delayed(everything=True)
             self.finish("run complete")
 
     def spin_timeout(self) -> float:
@@ -184,7 +272,7 @@ class PlantNode(SlipNode):
         return min(0.05, max(0.0, self.sent_at + self.step_timeout - time.perf_counter()))
 
     def poll(self) -> None:  # timing-critical: checked after every event, not on the slow poll
-        if self.running and not self.done:
+        if self.running and not self.done and not self.finishing:
             now = time.perf_counter()
             if self.mode == "freerun":
                 if now >= self.next_deadline:
@@ -226,6 +314,9 @@ class PlantNode(SlipNode):
             "late_torques": self.late_torques,
             "overruns": self.overruns,
             "rejected": self.rejected,
+            "rejected_torques": self.rejected_torques,
+            "clamped_torques": self.clamped_torques,
+            **self.fault_counts,
             "wall_s": wall,
             "sim_s": sim,
             "real_time_factor": sim / wall if wall > 0 else math.nan,

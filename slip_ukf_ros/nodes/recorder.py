@@ -16,8 +16,14 @@ The recording ends once the plant's final status is in the bag, every publisher 
 queues are drained (a publisher that stays is given :data:`LINGER_TIMEOUT`); with no plant of
 ours (recording someone else's system) once every publisher has been gone for
 :data:`FOREIGN_DRAIN`. It then publishes its own final status, records it, closes the bag and
-exits 0. SIGINT/SIGTERM close the bag too. ``out`` names the bag directory
-(it must not exist; default ``rosbag2_<date>-<time>`` in the working directory).
+exits 0. ``out`` names the bag directory (it must not exist; default ``rosbag2_<date>-<time>``
+in the working directory).
+
+SIGINT/SIGTERM: the recorder goes on recording (and confirming the final statuses of the nodes,
+which stop on the same signal) until every publisher has left and the queues are drained, for at
+most :data:`INTERRUPT_DRAIN`, then publishes its final status and closes the bag; a second signal
+closes it at once. A write that fails (disk full) stops the recording with an ERROR status and
+exit 1; the bag is closed with what was written.
 """
 
 from __future__ import annotations
@@ -47,10 +53,12 @@ FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded
 LINGER_TIMEOUT = 10.0  # s (wall) after the plant's final status for the other publishers to leave
 FOREIGN_DRAIN = 2.0  # s (wall) with no publisher left before a recording without our plant ends
 RECORDED_PERIOD = 0.25  # s (wall) between repeated 'recorded' statuses
+INTERRUPT_DRAIN = 8.0  # s (wall) of recording after SIGINT/SIGTERM while publishers remain
 
 
 class RecorderNode(SlipNode):
     NAME = "recorder"
+    GUARD_INPUTS = False  # records until the bag is closed
 
     def __init__(self) -> None:
         super().__init__()
@@ -58,9 +66,11 @@ class RecorderNode(SlipNode):
         self.out = Path(out).absolute()
         try:
             self.writer = BagWriter(self.out)
+            self.writer.open()
         except FileExistsError:
             raise ConfigError(f"recorder.out: {self.out} exists already (bags are never overwritten)") from None
-        self.writer.open()
+        except OSError as exc:
+            raise ConfigError(f"recorder.out: cannot write {self.out} ({exc.strerror or exc})") from None
         for topic in msgs.TOPICS:
             self.writer.add_topic(topic, qos_profiles=[qos(depth=1 if topic == "/reference_path" else 1000,
                                                            transient_local=topic == "/reference_path")])
@@ -80,6 +90,8 @@ class RecorderNode(SlipNode):
         self.recorded_nodes: set[str] = set()  # nodes whose every message is in the bag
         self._recorded_sent = -1e9
         self.final_sent_at = 0.0
+        self.interrupted_at: float | None = None
+        self.write_error: str | None = None
         self.closed = False
         self.log.info(f"recording to {self.out}")
 
@@ -93,9 +105,15 @@ class RecorderNode(SlipNode):
             stamps, pending = self.partner_stamps[partner], self.pending[topic]
 
             def on_headerless(raw: bytes) -> None:
+                if self.write_error:
+                    return
                 self.last_msg_at = time.monotonic()
                 if stamps:
-                    writer.write(topic, stamps.popleft(), raw)
+                    try:
+                        writer.write(topic, stamps.popleft(), raw)
+                    except OSError as exc:
+                        self.on_write_error(exc)
+                        return
                     counts[topic] += 1
                 else:
                     pending.append(raw)
@@ -104,17 +122,23 @@ class RecorderNode(SlipNode):
         partner_stamps = self.partner_stamps.get(topic)
 
         def on_message(raw: bytes) -> None:
+            if self.write_error:
+                return
             self.last_msg_at = time.monotonic()
             t_ns = cdr_stamp_ns(raw)
-            writer.write(topic, t_ns, raw)
-            counts[topic] += 1
-            if partner_stamps is not None:
-                for other, pend in paired:
-                    if pend:
-                        writer.write(other, t_ns, pend.popleft())
-                        counts[other] += 1
-                    else:
-                        partner_stamps.append(t_ns)
+            try:
+                writer.write(topic, t_ns, raw)
+                counts[topic] += 1
+                if partner_stamps is not None:
+                    for other, pend in paired:
+                        if pend:
+                            writer.write(other, t_ns, pend.popleft())
+                            counts[other] += 1
+                        else:
+                            partner_stamps.append(t_ns)
+            except OSError as exc:
+                self.on_write_error(exc)
+                return
             if topic == "/clock":
                 self.on_clock(t_ns)
             elif topic == "/diagnostics" and b"final" in raw:  # cheap filter before decoding
@@ -137,6 +161,28 @@ class RecorderNode(SlipNode):
             if t_ns:
                 self.diagnose(t_ns * 1e-9, 0, "running", {"messages": sum(self.counts.values()), "bag": str(self.out)})
 
+    def on_write_error(self, exc: OSError) -> None:
+        """The bag cannot be written (disk full, ...): ERROR status, close what there is, exit 1."""
+        self.write_error = f"cannot write {self.out}: {exc.strerror or exc}"
+        self.log.error(f"{self.write_error}; recording stopped")
+        self.exit_code = 1
+        try:
+            self.diagnose(self.sim_time(), 2, self.write_error, {"bag": str(self.out)})
+        except Exception:  # noqa: BLE001 - the error is logged; the status is a courtesy
+            pass
+        try:
+            self.close_bag()
+        except OSError as err:
+            self.log.error(f"closing {self.out} failed too: {err.strerror or err}")
+            self.closed, self.done = True, True
+
+    def interrupt(self, reason: str) -> None:
+        """Keep recording until the publishers (stopping on the same signal) have left."""
+        if self.interrupted_at is None:
+            self.interrupted_at = time.monotonic()
+            self.stop_reason = reason
+            self.running = True
+
     def on_poll(self, now: float) -> None:
         if not self.running and self.endpoints_matched():
             self.ready = True
@@ -153,9 +199,14 @@ class RecorderNode(SlipNode):
                 if self.plant_final_at is not None and now - self.plant_final_at > LINGER_TIMEOUT:
                     reason = f"plant finished {LINGER_TIMEOUT:g} s ago; {remote} publisher(s) still there"
             elif self._finish_at is None:
-                self._finish_at = now + (DRAIN_TIME if self.plant_final_at is not None else FOREIGN_DRAIN)
+                ours = self.plant_final_at is not None or self.interrupted_at is not None
+                self._finish_at = now + (DRAIN_TIME if ours else FOREIGN_DRAIN)
             elif now >= self._finish_at and now - self.last_msg_at >= DRAIN_TIME:  # queues drained
                 reason = "plant finished, every publisher left" if self.plant_final_at else "every publisher left"
+                if self.interrupted_at is not None:
+                    reason = f"{self.stop_reason}; every publisher left"
+            if self.interrupted_at is not None and reason is None and now - self.interrupted_at > INTERRUPT_DRAIN:
+                reason = f"{self.stop_reason}; {remote} publisher(s) still there after {INTERRUPT_DRAIN:g} s"
             if reason is not None:
                 self.publish_final(reason)
                 self.state = "final sent"
@@ -186,7 +237,7 @@ class RecorderNode(SlipNode):
             return
         self.closed = True
         for topic, pend in self.pending.items():  # partner never came (run interrupted)
-            while pend:
+            while pend and self.write_error is None:
                 self.writer.write(topic, self.last_clock_ns, pend.popleft())
                 self.counts[topic] += 1
         self.writer.close()

@@ -1,10 +1,12 @@
 """``trajectory`` node: publishes the reference of :mod:`slip_ukf_ros.core.trajectory`.
 
-Driven by the plant's measurement stamps (``/odom``, read raw: only the header stamp is taken),
-so it is in lock-step with the plant: for every step time t_k it publishes ``/reference`` stamped
-t_k (pose q_r, twist.linear.x = v_r, twist.angular.z = ω_r). (``/clock`` would do as well, but the
-plant sends it after the measurement and the ground truth; ``/odom`` comes first, so the reference
-is ready before the estimate reaches the controller.) ``/reference_path`` (the whole path,
+Driven by the plant's step times, so it is in lock-step with the plant: for every step time t_k
+it publishes ``/reference`` stamped t_k (pose q_r, twist.linear.x = v_r, twist.angular.z = ω_r),
+on whichever comes first of ``/odom`` stamped t_k (read raw: only the header stamp is taken; the
+plant sends it first, so the reference is ready before the estimate reaches the controller) and
+``/clock`` = t_k (the plant sends it last, every step: a lost measurement does not cost the
+reference). The second of the two is the expected repeat; a stamp older than the newest (a
+measurement delivered late) is rejected and counted. ``/reference_path`` (the whole path,
 transient local) is published once, when every endpoint is matched.
 """
 
@@ -31,6 +33,7 @@ class TrajectoryNode(SlipNode):
         self.publisher("/reference", 2)  # controller, recorder
         self.publisher("/reference_path", 1)
         self.subscribe("/odom", self.on_step, decode=False)
+        self.subscribe("/clock", self.on_step, decode=False)
         self.last_ns = -1
         self.t_last = 0.0
         self.k = -1
@@ -53,7 +56,7 @@ class TrajectoryNode(SlipNode):
         self.running = True
         stamp = cdr_stamp_ns(raw)
         if stamp <= self.last_ns:
-            self.rejected += 1
+            self.rejected += stamp < self.last_ns  # equal: the same step seen on the other topic
             return
         self.last_ns = stamp
         t = stamp * 1e-9

@@ -180,8 +180,17 @@ def default_urdf_path() -> Path:
     here = Path(__file__).resolve().parents[2] / "urdf" / "tiago_like.urdf"
     if here.is_file():
         return here
-    shared = Path(sys.prefix) / "share" / "slip_ukf_ros" / "urdf" / "tiago_like.urdf"
-    return shared if shared.is_file() else here
+    shares = [Path(sys.prefix) / "share" / "slip_ukf_ros"]
+    try:  # a colcon / ament install tree
+        from ament_index_python.packages import get_package_share_directory
+
+        shares.insert(0, Path(get_package_share_directory("slip_ukf_ros")))
+    except Exception:  # noqa: BLE001 - no ament index, or the package is not in it
+        pass
+    for share in shares:
+        if (share / "urdf" / "tiago_like.urdf").is_file():
+            return share / "urdf" / "tiago_like.urdf"
+    return here
 
 
 def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:
