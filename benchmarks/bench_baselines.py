@@ -17,8 +17,8 @@ PARAMS = Path(__file__).resolve().parents[1] / "params"
 SCENARIOS = {
     "e2": "e2_ode_alpha0001_bezier.yaml",
     "own": "own_small_robot_figure8.yaml",
-    "e8_high": "e8_bullet_high_friction.yaml",
-    "e8_low": "e8_bullet_low_friction.yaml",
+    "e8_high": "e8_bullet_high_friction_tuned.yaml",
+    "e8_low": "e8_bullet_low_friction_tuned.yaml",
 }
 METHODS = {
     "none": ["controller.slip_compensation=none"],
