@@ -1,0 +1,66 @@
+"""How cost grows (issue 7): batched UKF throughput against N, in-process loop real-time factors,
+and time per simulated second against run length (must stay flat: no growth from history).
+
+    python benchmarks/bench_scaling.py [--lengths 10 100 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.core.model import RobotParams
+from slip_ukf_ros.core.ukf import BatchedSlipUKF, UKFSettings
+from slip_ukf_ros.sim import run_experiment
+
+PARAMS = Path(__file__).resolve().parents[1] / "params"
+
+
+def batched_throughput(n: int, steps: int) -> float:
+    """Filter-steps per second (predict + update) of N filters advanced together."""
+    params = RobotParams(0.0985, 0.2022, 62.758, 1.6434)
+    rng = np.random.default_rng(0)
+    x0 = np.tile([1.0, 1.0, 0.78, 3.0, 3.0, 0.1, 0.1], (n, 1)) + 0.01 * rng.standard_normal((n, 7))
+    f = BatchedSlipUKF(params, UKFSettings(), x0, np.tile(np.eye(7) * 1e-3, (n, 1, 1)))
+    tau, y = rng.normal(0, 5, (n, 2)), x0[:, :5] + 0.001
+    f.predict(tau, 0.01)
+    f.update(y)
+    tic = time.perf_counter()
+    for _ in range(steps):
+        f.predict(tau, 0.01)
+        f.update(y)
+    return n * steps / (time.perf_counter() - tic)
+
+
+def loop_rtf(name: str, duration: float) -> tuple[float, float]:
+    """(real-time factor, wall seconds per simulated second) of the in-process loop."""
+    _, m = run_experiment(load_config(PARAMS / name, [f"duration={duration}"]))
+    return m["timing"]["real_time_factor"], m["timing"]["wall_s"] / duration
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--lengths", type=float, nargs="+", default=[10.0, 100.0, 1000.0])
+    args = parser.parse_args()
+    print("| measurement | value | target | ratio |")
+    print("|---|---|---|---|")
+    for n in (1, 10, 100, 1000):
+        rate = batched_throughput(n, max(20, 2000 // n))
+        target = "≥ 100,000" if n == 1000 else ""
+        ratio = f"{rate / 1e5:.2f}" if n == 1000 else ""
+        print(f"| batched UKF, N = {n} | {rate:,.0f} filter-steps/s | {target} | {ratio} |")
+    rtf_ode, _ = loop_rtf("e2_ode_alpha0001_bezier.yaml", 20.0)
+    rtf_bullet, _ = loop_rtf("e8_bullet_low_friction_tuned.yaml", 20.0)
+    print(f"| in-process loop, ODE plant | {rtf_ode:.1f}× real time | ≥ 100× | {rtf_ode / 100:.2f} |")
+    print(f"| in-process loop, PyBullet plant | {rtf_bullet:.1f}× real time | ≥ 20× | {rtf_bullet / 20:.2f} |")
+    per = [loop_rtf("e2_ode_alpha0001_bezier.yaml", length)[1] for length in args.lengths]
+    for length, cost in zip(args.lengths, per):
+        print(f"| ODE loop, {length:g} s run | {cost * 1e3:.1f} ms wall per simulated s | flat | {per[0] / cost:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
