@@ -69,6 +69,11 @@ def run_cli(parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace]
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"{parser.prog}: error: {where}{exc.strerror or ' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_USAGE
+    except FloatingPointError as exc:  # a plant blow-up (non-finite state): the run failed, no traceback
+        if debug:
+            raise
+        print(f"{parser.prog}: error: {' '.join(str(exc).split())}; run stopped", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{parser.prog}: interrupted", file=sys.stderr)
         return 130

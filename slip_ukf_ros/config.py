@@ -73,9 +73,11 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "backend": Spec("str", "ode", "plant backend", choices=("ode", "pybullet")),
         "initial_pose": Spec("floats", [1.0, 1.0, math.pi / 4], "true initial pose (x, y, θ), m, rad", length=3),
         "slip_left.times": Spec("floats", [0.0], "prescribed left slip: breakpoint times, s (ode)", 0.0),
-        "slip_left.values": Spec("floats", [0.0], "prescribed left slip: values in [0, 1) (ode)", 0.0, 1.0, open_hi=True),
+        "slip_left.values": Spec(
+            "floats", [0.0], "prescribed left slip: values in [0, 1) (ode)", 0.0, 1.0, open_hi=True),
         "slip_right.times": Spec("floats", [0.0], "prescribed right slip: breakpoint times, s (ode)", 0.0),
-        "slip_right.values": Spec("floats", [0.0], "prescribed right slip: values in [0, 1) (ode)", 0.0, 1.0, open_hi=True),
+        "slip_right.values": Spec(
+            "floats", [0.0], "prescribed right slip: values in [0, 1) (ode)", 0.0, 1.0, open_hi=True),
         "measurement_noise_std": Spec(
             "floats", [math.sqrt(1e-5)] * 5, "std of (x, y, θ, ω_L, ω_R) noise (m, m, rad, rad/s, rad/s)", 0.0, length=5
         ),
@@ -110,7 +112,8 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             0.0, "fault injection: fraction of measurements with one value set to NaN or ±inf", 0.0, 1.0),
     },
     "estimator": {
-        "method": Spec("str", "ukf", "slip filter: the UKF of SPEC §4 or an EKF of the same model", choices=("ukf", "ekf")),
+        "method": Spec(
+            "str", "ukf", "slip filter: the UKF of SPEC §4 or an EKF of the same model", choices=("ukf", "ekf")),
         "alpha": _f(0.001, "UKF sigma-point spread α", 0.0, 1.0, open_lo=True),
         "beta": _f(2.0, "UKF prior-knowledge parameter β", 0.0),
         "kappa": _f(0.0, "UKF secondary scaling κ (the report's γ)", -6.0),
@@ -136,7 +139,8 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "law": Spec("str", "report", "kinematic law", choices=("report", "linearized", "nonlinear")),
         "zeta": _f(0.7, "damping ζ of the linearized/nonlinear laws", 0.0, 1.0, open_lo=True, open_hi=True),
         "a": _pos(1.0, "natural frequency a of the linearized/nonlinear laws, rad/s"),
-        "slip_compensation": Spec("str", "estimate", "slip used by the controller", choices=("estimate", "none", "truth")),
+        "slip_compensation": Spec(
+            "str", "estimate", "slip used by the controller", choices=("estimate", "none", "truth")),
         "feedback": Spec("str", "estimate", "state the controller acts on", choices=("estimate", "measurement")),
         "slip_clamp": _f(0.9, "slip estimates clamped to at most this before 1/(1−i)", 0.0, 0.99),
         "torque_limit": _pos(1e6, "controller saturation of the axle torque, N m"),
@@ -282,7 +286,9 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
                 f"{path}: unknown section '{section}'{_nearest(str(section), [*NODES, SHARED])}, "
                 f"allowed {', '.join([SHARED, *NODES])}"
             )
-        if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(body["ros__parameters"], dict):
+        if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
+            body["ros__parameters"], dict
+        ):
             raise ConfigError(f"{path}: section '{section}' must contain only a 'ros__parameters' mapping")
         sections[section] = _flatten(body["ros__parameters"])
     return sections
@@ -344,7 +350,8 @@ def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] 
         for name, value in sections.get(node, {}).items():
             spec = own.get(name) or SHARED_SCHEMA.get(name)
             if spec is None:
-                raise ConfigError(f"{where}: unknown parameter '{node}.{name}'{_nearest(name, list(own) + list(SHARED_SCHEMA))}")
+                hint = _nearest(name, list(own) + list(SHARED_SCHEMA))
+                raise ConfigError(f"{where}: unknown parameter '{node}.{name}'{hint}")
             values[name] = check_value(f"{where}: {node}.{name}", spec, value)
         nodes[node] = values
     config = Config(shared=shared, nodes=nodes, source=where)
@@ -373,7 +380,7 @@ def check_files(config: Config) -> None:
 
 
 def _check_profile(where: str, times: list[float], values: list[float]) -> None:
-    if any(b < a for a, b in zip(times, times[1:])):
+    if any(b < a for a, b in zip(times, times[1:], strict=False)):
         raise ConfigError(f"{where}.times: must not decrease, got {times}")
     if len(times) != len(values) or not times:
         raise ConfigError(
@@ -393,11 +400,13 @@ def check_consistency(config: Config) -> None:
     sub = plant["physics_rate"] * dt
     if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
         raise ConfigError(
-            f"{src}: plant.physics_rate {plant['physics_rate']:g} Hz must be an integer multiple of the control rate 1/dt = {1 / dt:g} Hz"
+            f"{src}: plant.physics_rate {plant['physics_rate']:g} Hz must be an integer multiple of the "
+            f"control rate 1/dt = {1 / dt:g} Hz"
         )
     lo, hi = config.node("estimator")["slip_bounds"]
     if lo >= hi:
         raise ConfigError(f"{src}: estimator.slip_bounds must have lo < hi, got [{lo}, {hi}]")
     waypoints = config.node("trajectory")["waypoints"]
     if config.node("trajectory")["shape"] == "waypoints" and (len(waypoints) < 4 or len(waypoints) % 2):
-        raise ConfigError(f"{src}: trajectory.waypoints must hold at least two (x, y) pairs, got {len(waypoints)} numbers")
+        raise ConfigError(
+            f"{src}: trajectory.waypoints must hold at least two (x, y) pairs, got {len(waypoints)} numbers")

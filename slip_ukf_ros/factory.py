@@ -13,10 +13,10 @@ import numpy as np
 
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.control import BacksteppingController, Gains
+from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.trajectory import Reference, make_reference
-from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings
 
 
@@ -100,7 +100,9 @@ def make_plant(config: Config, params: RobotParams, rng: np.random.Generator) ->
     return OdePlant.from_config(plant, params, rng)
 
 
-def make_steps(config: Config, params: RobotParams, filter_rng: np.random.Generator) -> tuple[EstimatorStep, ControllerStep]:
+def make_steps(
+    config: Config, params: RobotParams, filter_rng: np.random.Generator
+) -> tuple[EstimatorStep, ControllerStep]:
     ctl = config.node("controller")
     estimator = EstimatorStep(make_ukf(config.node("estimator"), params, filter_rng), config.shared["dt"])
     control = ControllerStep(

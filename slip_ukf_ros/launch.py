@@ -182,10 +182,12 @@ class Child:
 
 def log_error_line(text: str) -> str | None:
     """The last error a node logged (rclpy ``[ERROR]`` line or ``NAME: error:``), without prefixes."""
-    for line in reversed(text.splitlines()):
+    lines = text.splitlines()
+    for line in reversed(lines):
         if "[ERROR]" in line:
             return line.split("]: ", 1)[-1].strip()
-        if ": error: " in line:
+    for line in reversed(lines):
+        if ": error: " in line and not line.startswith("["):
             return line.split(": error: ", 1)[-1].strip()
     return None
 

@@ -140,11 +140,15 @@ def point_stamp(params: str, overrides: list[str], via: str) -> dict[str, Any]:
 
 
 def finished_metrics(run_dir: Path) -> dict | None:
-    """The metrics of a finished run, or None (no or unreadable metrics.json: not finished)."""
+    """The metrics of a finished run, or None: no or unreadable metrics.json, or one that
+    ``slip-ukf-launch`` wrote for an interrupted or failed run (``status`` other than ``completed``)."""
     try:
-        return json.loads((run_dir / "metrics.json").read_text())
+        metrics = json.loads((run_dir / "metrics.json").read_text())
     except (OSError, ValueError):
         return None
+    if not isinstance(metrics, dict) or metrics.get("status", "completed") != "completed":
+        return None
+    return metrics
 
 
 def stamp_mismatch(run_dir: Path, stamp: dict[str, Any]) -> str | None:
@@ -316,7 +320,8 @@ def _twice(v: Any) -> Any:
 
 def plot_sweep(rows: list[dict[str, Any]], axes: list[list[str]], out: Path) -> Path:
     """Slip (whole run; steady part with the estimate's ±2σ) and ‖e‖ against the first grid parameter,
-    one curve per combination of the other axes (a non-numeric first parameter is plotted by index).
+    one curve per combination of the other axes. The levels are evenly spaced and labelled with their
+    values; numeric ones fall from left to right (friction falls to the right).
 
     ``axes``: the keys of each grid axis (the first key names the axis; zipped keys follow it)."""
     import matplotlib
@@ -326,19 +331,21 @@ def plot_sweep(rows: list[dict[str, Any]], axes: list[list[str]], out: Path) -> 
 
     key, others = axes[0][0], [a[0] for a in axes[1:]]
     values = [str(r[key]) for r in rows]
-    numeric = all(_is_number(v) for v in values)
-    xs = [float(v) if numeric else float(sorted(set(values)).index(v)) for v in values]
-    log_x = numeric and min(xs) > 0 and max(xs) / min(xs) >= 5
+    levels = list(dict.fromkeys(values))
+    if all(_is_number(v) for v in levels):
+        levels.sort(key=lambda v: -float(v))
+    xs = [levels.index(v) for v in values]
     groups: dict[str, list[int]] = {}
     for k, r in enumerate(rows):
         groups.setdefault(", ".join(f"{o}={r[o]}" for o in others), []).append(k)
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 4.8), dpi=100)
+    ax3b = ax3.twinx()
     for g, (label, members) in enumerate(groups.items()):
         members.sort(key=lambda k: xs[k])
         x = [xs[k] for k in members]
+        col = [f"C{2 * g}", f"C{2 * g + 1}"]
         for side, marker in (("left", "o"), ("right", "s")):
             tag = f"{side} {label}".strip()
-            col = [f"C{2 * g}", f"C{2 * g + 1}"]
             true = [_num(rows[k][f"true_slip_run_{side}"]) for k in members]
             est = [_num(rows[k][f"est_slip_run_{side}"]) for k in members]
             ax1.plot(x, true, marker + "-", color=col[0], label=f"true {tag}")
@@ -348,27 +355,23 @@ def plot_sweep(rows: list[dict[str, Any]], axes: list[list[str]], out: Path) -> 
             sig = [2 * _num(rows[k][f"est_sigma_steady_{side}"]) for k in members]
             ax2.plot(x, true, marker + "-", color=col[0], label=f"true {tag}")
             ax2.errorbar(x, est, yerr=sig, fmt=marker + "--", color=col[1], capsize=3, label=f"estimate ±2σ {tag}")
-        ax3.plot(x, [rows[k]["e_mean"] for k in members], "o-", color=f"C{2 * g}", label=f"mean ‖e‖ {label}".strip())
-        ax3.plot(x, [rows[k]["e_max"] for k in members], "s--", color=f"C{2 * g + 1}", label=f"max ‖e‖ {label}".strip())
+        ax3.plot(x, [_num(rows[k]["e_mean"]) for k in members], "o-", color=col[0], label=f"mean ‖e‖ {label}".strip())
+        ax3b.plot(x, [_num(rows[k]["e_max"]) for k in members], "s:", color=col[1], label=f"max ‖e‖ {label}".strip())
     for ax in (ax1, ax2, ax3):
         ax.set_xlabel(key)
-        if log_x:
-            ax.set_xscale("log")
-            ticks = sorted(set(xs))
-            ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=8)
-            ax.minorticks_off()
-        if numeric:
-            ax.invert_xaxis()  # friction (or whatever the first parameter is) falls to the right
-        if not numeric:
-            ax.set_xticks(range(len(set(values))), sorted(set(values)), rotation=20, fontsize=7)
+        ax.set_xticks(range(len(levels)), levels, fontsize=8, rotation=0 if len(levels) < 10 else 45)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
+    ax1.legend(fontsize=7)
+    ax2.legend(fontsize=7)
+    handles = ax3.get_legend_handles_labels()[0] + ax3b.get_legend_handles_labels()[0]
+    ax3.legend(handles, [h.get_label() for h in handles], fontsize=7, loc="upper left")
     ax1.set_title("mean slip, whole run (start-up included)", fontsize=10)
     ax2.set_title("mean slip, steady part", fontsize=10)
     ax3.set_title("tracking error of the true pose", fontsize=10)
     ax1.set_ylabel("slip ratio")
     ax2.set_ylabel("slip ratio")
-    ax3.set_ylabel("‖e‖ (m)")
+    ax3.set_ylabel("mean ‖e‖ (m)")
+    ax3b.set_ylabel("max ‖e‖ (m)")
     fig.tight_layout()
     path = out / "sweep.png"
     fig.savefig(path)
@@ -493,10 +496,17 @@ def _execute(args: argparse.Namespace, params: str, points: list[GridPoint], out
             from dask.distributed import Client
             from dask.distributed import as_completed as dask_completed
 
-            with Client(args.scheduler) as client:
-                futures = {
-                    client.submit(run_point, params, overrides[k], dirs[k], "sim", pure=False): k for k in overrides
-                }
+            # by reference, also when this file runs as __main__ (python -m): workers import the module
+            from slip_ukf_ros.sweep import run_point as remote_run_point
+
+            try:
+                client = Client(args.scheduler, timeout=30)
+            except OSError as exc:
+                raise UserError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+            with client:
+                futures = {}
+                for k in overrides:
+                    futures[client.submit(remote_run_point, params, overrides[k], dirs[k], "sim", pure=False)] = k
                 try:
                     for fut in dask_completed(futures):
                         _collect(fut, futures[fut], results, failures, bar)
@@ -512,8 +522,9 @@ def _execute(args: argparse.Namespace, params: str, points: list[GridPoint], out
             except KeyboardInterrupt:
                 pool.shutdown(wait=False, cancel_futures=True)
                 stop_children()
+                pool.shutdown(wait=True)
                 for fut, k in futures.items():  # runs that finished while stopping are kept too
-                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                    if not fut.cancelled() and fut.exception() is None:
                         results[k] = fut.result()
                 raise
             finally:

@@ -539,16 +539,23 @@ def apply_scheduling(policy: str | None) -> str:
 # --------------------------------------------------------------------------- main
 
 
-def _init_error(exc: Exception, args: list[str]) -> str:
-    """One line for an rcl initialisation failure (bad ``--ros-args``, unreadable params file)."""
-    files = [args[k + 1] for k, a in enumerate(args[:-1]) if a == "--params-file"]
-    for path in files:
+def _params_file_error(args: list[str]) -> str | None:
+    """Our one-line message for a ``--params-file`` we cannot read (before rcl parses it and
+    logs its own multi-line error); sections of other nodes are left to rcl, which ignores them."""
+    ros = args[args.index("--ros-args"):] if "--ros-args" in args else []
+    for path in [ros[k + 1] for k, a in enumerate(ros[:-1]) if a == "--params-file"]:
         try:
             cfg.read_param_file(path)
         except ConfigError as err:
-            return str(err).splitlines()[0]
+            if "unknown section" not in str(err):
+                return str(err).splitlines()[0]
+    return None
+
+
+def _init_error(exc: Exception, args: list[str]) -> str:
+    """One line for an rcl initialisation failure (bad ``--ros-args``, unreadable params file)."""
     text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return text.split(", at /")[0]  # rcl appends the C source locations
+    return _params_file_error(args) or text.split(", at /")[0]  # rcl appends the C source locations
 
 
 def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
@@ -565,6 +572,10 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
 
     argv = sys.argv if args is None else args
     name = node_cls.NAME
+    bad_file = _params_file_error(list(argv))
+    if bad_file is not None:
+        print(f"{name}: error: {bad_file}", file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl reports argument and params-file errors as RCLError

@@ -235,8 +235,11 @@ class EstimatorNode(SlipNode):
                     stamps = [self.last_ns + (j * self.dt_ns if exact else round(j * gap / n)) for j in range(n)]
                     force = stamp in expired or any(s > stamp for s in self.meas) or (
                         self.clock_ns is not None and self.clock_ns > stamp)
-                    if not force and None in self.torques.get(stamps[-1], [None]):
-                        return  # wait for τ_{k−1}: it is on its way unless time has moved on
+                    if not force and None in self.torques.get(stamps[0], [None]):
+                        # the answer to the last estimate published (τ_{k−1} when there is no gap)
+                        # is on its way unless time has moved on; torques inside a gap answer no
+                        # estimate of ours and are used if they are there (the controller's watchdog)
+                        return
                     axles = [(self.pair_at(s, force=True), dt) for s in stamps]
                     self.count["gap_steps"] += n - 1
             if m and not ("pose" in m and "omega" in m):
@@ -287,12 +290,8 @@ class EstimatorNode(SlipNode):
         twist, twist_cov = body_twist(params, x, P)
         T = self.T
         self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
-        torso_out = self.last_torso
-        if math.isfinite(torso_out):
-            names, pos, vel = [*msgs.WHEEL_JOINTS, msgs.TORSO_JOINT], [math.nan, math.nan, torso_out], [*x[3:5], 0.0]
-            self.send("/slip_ukf/joint_states", msgs.joint_state(T, t, names, position=pos, velocity=vel))
-        else:
-            self.send("/slip_ukf/joint_states", msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
+        torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
+        self.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, x[3:5], torso))
         self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
         self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}

@@ -1,0 +1,110 @@
+"""A stand-in for the rest of the node suite, for the fault tests (test_faults_*.py).
+
+:class:`Peer` is one rclpy node in the test process (its own context and domain) that publishes
+and subscribes any topic of :data:`slip_ukf_ros.msgs.TOPICS` the way the nodes do (CDR bytes of
+the rosbags-built messages, reliable keep-all), so a test can feed one real node process exactly
+the input it wants (NaN, stale stamps, gaps, torques out of range) and read what it publishes.
+:func:`start_node` starts a node process (``python -m slip_ukf_ros.nodes.NAME``) in that domain.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import ros_helpers as rh
+from rclpy.executors import SingleThreadedExecutor
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.nodes.common import STEP_QOS, UP_LINE, qos_for
+
+
+class Peer:
+    def __init__(self, domain: int, name: str = "faults_peer"):
+        self.domain = domain
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.T = msgs.rosbags_resolver()
+        self._types = msgs.rclpy_resolver()
+        self.pubs: dict[str, list[Any]] = defaultdict(list)
+        self.subs: dict[str, list[Any]] = defaultdict(list)
+        self.got: dict[str, list[Any]] = defaultdict(list)  # topic → decoded messages, in arrival order
+
+    # ---- endpoints
+    def publisher(self, topic: str, copies: int = 1) -> None:
+        for _ in range(copies):
+            self.pubs[topic].append(self.node.create_publisher(self._types(msgs.TOPICS[topic]), topic, qos_for(topic)))
+
+    def subscriber(self, topic: str, copies: int = 1) -> None:
+        typename = msgs.TOPICS[topic]
+        store = self.T.typestore
+
+        def on_raw(raw: bytes) -> None:
+            self.got[topic].append(store.deserialize_cdr(raw, typename))
+
+        for k in range(copies):
+            cb = on_raw if k == 0 else (lambda _raw: None)
+            self.subs[topic].append(self.node.create_subscription(
+                self._types(typename), topic, cb, STEP_QOS if topic != "/reference_path" else qos_for(topic), raw=True))
+
+    def send(self, topic: str, msg: Any, copy: int = 0) -> None:
+        self.pubs[topic][copy].publish(bytes(self.T.typestore.serialize_cdr(msg, msgs.TOPICS[topic])))
+
+    # ---- waiting
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def wait(self, predicate: Callable[[], bool], timeout: float = 10.0, what: str = "") -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out waiting for {what or predicate}")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def matched(self, pub_topics: list[str], sub_topics: list[str]) -> bool:
+        return all(p.get_subscription_count() > 0 for t in pub_topics for p in self.pubs[t]) and all(
+            s.get_publisher_count() > 0 for t in sub_topics for s in self.subs[t])
+
+    def stamps(self, topic: str) -> list[int]:
+        return [msgs.stamp_to_ns(m.header.stamp) for m in self.got[topic]]
+
+    def statuses(self, name: str, message: str | None = None) -> list[dict[str, Any]]:
+        """Every /diagnostics status of node ``name`` (dicts of msgs.diagnostics_to_dict)."""
+        out = []
+        for m in self.got["/diagnostics"]:
+            s = msgs.diagnostics_to_dict(m).get(name)
+            if s is not None and (message is None or s["message"] == message):
+                out.append(s)
+        return out
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def start_node(name: str, domain: int, log: Path, *ros_args: str, params: Path = rh.E2) -> subprocess.Popen:
+    """``python -m slip_ukf_ros.nodes.NAME --ros-args --params-file params ros_args...``; waits for UP_LINE."""
+    cmd = [sys.executable, "-m", f"slip_ukf_ros.nodes.{name}", "--ros-args", "--params-file", str(params), *ros_args]
+    proc = subprocess.Popen(cmd, env=rh.ros_env(domain), stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=rh.ROOT)
+    if not rh.wait_for_text(log, UP_LINE, 60, proc):
+        proc.kill()
+        raise AssertionError(f"{name} did not come up:\n{log.read_text()}")
+    return proc
+
+
+def stop_node(proc: subprocess.Popen, log: Path) -> int:
+    rc = rh.stop(proc)
+    assert "Traceback" not in log.read_text(), log.read_text()
+    return rc

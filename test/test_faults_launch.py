@@ -1,0 +1,214 @@
+"""Issue 8, launcher and recorder: SIGINT, SIGTERM and a crashed child leave a readable bag with
+every message published until then; an unwritable or full output directory fails at start with
+one clear line; ``--out`` never overwrites an earlier run unless ``--overwrite``.
+
+Real ``slip-ukf-launch`` runs (E2, ODE plant), real processes and DDS.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import ros_helpers as rh
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.nodes.common import START_LINE
+
+
+def _start(out: Path, *sets: str) -> subprocess.Popen:
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out)]
+    for s in sets:
+        cmd += ["--set", s]
+    return subprocess.Popen(cmd, env=rh.ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _bag_counts(bag: Path) -> dict[str, int]:
+    from rosbags.highlevel import AnyReader
+
+    counts: dict[str, int] = {}
+    with AnyReader([bag]) as reader:
+        for conn, _t, _raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    return counts
+
+
+def _finish(proc: subprocess.Popen, timeout: float = 60) -> tuple[str, str]:
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _one_error_line(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, stderr
+    assert "Traceback" not in stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = _start(out, "duration=60")
+    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 60, proc), "the run did not start"
+    time.sleep(1.5)
+    proc.send_signal(sig)
+    stdout, stderr = _finish(proc)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert f"interrupted ({sig.name})" in stderr and "every published message recorded" in stderr, stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "interrupted" and m["messages_complete"], m["messages"]
+    assert m["nodes_final"] == sorted(rh.NODES)
+    assert m["recorded_steps"] > 100
+    counts = _bag_counts(out / "bag")  # rosbags' AnyReader: the bag was closed properly
+    assert counts == {t: v["recorded"] for t, v in m["messages"].items() if v["recorded"]}
+    for topic, v in m["messages"].items():
+        assert v["published"] == v["recorded"], topic
+    reasons = {n: f["reason"] for n, f in m["faults"].items() if "reason" in f}
+    assert all(r == "interrupted (SIGINT)" for r in reasons.values()), reasons  # the launcher stops them with SIGINT
+
+
+def test_plant_blow_up_stops_the_run_with_an_error_and_a_complete_bag(tmp_path):
+    """Wheel-speed gains of 400/s at 100 Hz make the loop unstable: the ODE state overflows."""
+    out = tmp_path / "run"
+    proc = _start(out, "duration=30", "controller.k4=400", "controller.k5=400", "controller.torque_limit=1e308",
+                  "plant.effort_limit=1e308")
+    stdout, stderr = _finish(proc, 120)
+    assert proc.returncode == 1, (stdout, stderr)
+    assert "node 'plant' died (exit status 1): physics blow-up at t = " in stderr, stderr
+    assert "every published message recorded" in stderr, stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "failed" and m["messages_complete"] and m["nodes_final"] == sorted(rh.NODES)
+    assert m["faults"]["plant"]["reason"].startswith("error: physics blow-up")
+    from slip_ukf_ros.bag.reader import read_series
+
+    series = read_series(out / "bag").series
+    assert np.all(np.isfinite(series["/ground_truth/odom"]["pose"]))  # the blow-up was never published
+    assert np.all(np.isfinite(series["/odom"]["pose"]))
+
+
+def _pids(name: str, marker: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                cmd = [c.decode(errors="replace") for c in (entry / "cmdline").read_bytes().split(b"\0")]
+                if f"slip_ukf_ros.nodes.{name}" in cmd and any(marker in c for c in cmd):
+                    pids.append(int(entry.name))
+    return pids
+
+
+def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out, "duration=60")
+    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 60, proc), "the run did not start"
+    time.sleep(1.5)
+    pids = _pids("controller", str(out))
+    assert len(pids) == 1
+    os.kill(pids[0], signal.SIGKILL)
+    stdout, stderr = _finish(proc)
+    assert proc.returncode == 1 and "node 'controller' died (killed by SIGKILL)" in stderr, stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "failed" and m["nodes_final"] == ["estimator", "plant", "recorder", "trajectory"]
+    for topic, v in m["messages"].items():
+        if v["published"] is not None and topic != "/diagnostics":  # topics of nodes with a final status
+            assert v["published"] == v["recorded"], topic
+    counts = _bag_counts(out / "bag")
+    # the controller left no count; the plant stepped on every torque pair it got: the bag has them
+    steps = m["messages"]["/odom"]["recorded"]
+    assert counts[msgs.TORQUE_TOPICS[0]] >= steps - 1 and counts[msgs.TORQUE_TOPICS[1]] >= steps - 1
+
+
+def test_out_is_never_overwritten_without_overwrite(tmp_path):
+    out = tmp_path / "run"
+    first = rh.launch(rh.E2, out, "duration=0.2")
+    assert first.returncode == 0, first.stderr
+    before = (out / "metrics.json").read_bytes()
+    again = rh.launch(rh.E2, out, "duration=0.2", timeout=60)
+    assert again.returncode == 2
+    line = _one_error_line(again.stderr)
+    assert "directory exists and is not empty" in line and "--overwrite" in line
+    assert (out / "metrics.json").read_bytes() == before  # untouched
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", "duration=0.3", "--overwrite"]
+    third = rh.run_command(cmd, rh.ros_env())
+    assert third.returncode == 0, third.stderr
+    assert json.loads((out / "metrics.json").read_text())["steps"] == 30
+
+
+def test_output_that_is_a_file_or_cannot_be_created_fails_at_start(tmp_path):
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    for out, text in ((afile, "exists and is not a directory"), (afile / "sub", "cannot create directory"),
+                      (Path("/proc/slip_ukf_ros_test"), "cannot create directory")):
+        r = rh.launch(rh.E2, out, "duration=0.2", timeout=60)
+        assert r.returncode == 2, r.stderr
+        line = _one_error_line(r.stderr)
+        assert str(out) in line and text in line, line
+
+
+@contextlib.contextmanager
+def _tmpfs(path: Path, options: str):
+    path.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({r.stderr.strip()})")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", str(path)], capture_output=True)
+
+
+def test_read_only_or_full_file_system_fails_at_start(tmp_path):
+    with _tmpfs(tmp_path / "ro", "ro,size=1m") as ro:
+        r = rh.launch(rh.E2, ro / "run", "duration=0.2", timeout=60)
+        assert r.returncode == 2
+        line = _one_error_line(r.stderr)
+        assert "cannot create directory (Read-only file system)" in line, line
+    with _tmpfs(tmp_path / "small", "size=2m") as small:
+        r = rh.launch(rh.E2, small / "run", timeout=60)  # 100 s: about 30 MiB of bag
+        assert r.returncode == 2
+        line = _one_error_line(r.stderr)
+        assert "not enough free space" in line and "MiB free" in line, line
+        assert not (small / "run" / "logs").exists()
+        (small / "run").rmdir()
+        (small / "fill").write_bytes(b"\0" * (2 * 2**20 - 64 * 1024))  # nearly full: even the probe fails
+        r = rh.launch(rh.E2, small / "run2", "duration=0.2", timeout=60)
+        assert r.returncode == 2
+        line = _one_error_line(r.stderr)
+        assert "No space left on device" in line or "not enough free space" in line, line
+
+
+def test_recorder_node_with_unwritable_output_exits_2_with_one_line(tmp_path):
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    cmd = [str(rh.VENV_BIN / "python"), "-m", "slip_ukf_ros.nodes.recorder", "--ros-args",
+           "-p", f"out:={afile / 'bag'}"]
+    r = rh.run_command(cmd, rh.ros_env(), timeout=60)
+    assert r.returncode == 2
+    line = _one_error_line(r.stderr)
+    assert line.startswith("recorder: error: recorder.out: cannot write") and str(afile) in line, line
+
+
+def test_room_check_names_what_is_free_and_needed(tmp_path, monkeypatch):
+    """The free-space check on its own (the tmpfs test above needs mount permission)."""
+    from collections import namedtuple
+
+    from slip_ukf_ros import launch
+    from slip_ukf_ros.cli import UserError
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(launch.shutil, "disk_usage", lambda _p: usage(10 * 2**20, 9 * 2**20, 2**20))
+    with pytest.raises(UserError, match=r"not enough free space: 1\.0 MiB free, the run needs about 37\.5 MiB "
+                                        r"\(10000 steps\)"):
+        launch.check_room(tmp_path, 10000)
+    monkeypatch.setattr(launch.shutil, "disk_usage", lambda _p: usage(10 * 2**30, 0, 10 * 2**30))
+    assert launch.check_room(tmp_path, 10000) < 40 * 2**20
