@@ -30,7 +30,9 @@ def _residual_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def time_filters(log, params, est: dict, steps: int) -> tuple[float, float]:
     """Seconds per predict+update for ours and FilterPy's on the first ``steps`` of the log."""
-    settings = UKFSettings(est["alpha"], est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]), None)
+    settings = UKFSettings(
+        est["alpha"], est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]), None
+    )
     x0, P0 = np.asarray(est["x0"], dtype=float), np.diag(est["p0_diag"])
     tau = model_force(params, log.axle)
     ours = SlipUKF(params, settings, x0, P0)
@@ -40,8 +42,15 @@ def time_filters(log, params, est: dict, steps: int) -> tuple[float, float]:
         ours.update(log.measurement[k])
     t_ours = (time.perf_counter() - tic) / steps
     points = MerweScaledSigmaPoints(7, est["alpha"], est["beta"], est["kappa"])
-    ref = UnscentedKalmanFilter(7, 5, 0.01, hx=lambda x: x[:5].copy(), fx=lambda x, dt, tau: process_model(params, x, tau, dt),
-                                points=points, residual_z=_residual_z)
+    ref = UnscentedKalmanFilter(
+        7,
+        5,
+        0.01,
+        hx=lambda x: x[:5].copy(),
+        fx=lambda x, dt, tau: process_model(params, x, tau, dt),
+        points=points,
+        residual_z=_residual_z,
+    )
     ref.x, ref.P, ref.Q, ref.R = x0.copy(), P0.copy(), settings.Q, settings.R
     tic = time.perf_counter()
     for k in range(1, steps + 1):

@@ -58,7 +58,7 @@ def main() -> None:
     print(f"| in-process loop, ODE plant | {rtf_ode:.1f}× real time | ≥ 100× | {rtf_ode / 100:.2f} |")
     print(f"| in-process loop, PyBullet plant | {rtf_bullet:.1f}× real time | ≥ 20× | {rtf_bullet / 20:.2f} |")
     per = [loop_rtf("e2_ode_alpha0001_bezier.yaml", length)[1] for length in args.lengths]
-    for length, cost in zip(args.lengths, per):
+    for length, cost in zip(args.lengths, per, strict=True):
         print(f"| ODE loop, {length:g} s run | {cost * 1e3:.1f} ms wall per simulated s | flat | {per[0] / cost:.2f} |")
 
 

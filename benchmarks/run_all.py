@@ -16,7 +16,15 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["bench_core.py", "bench_scaling.py", "bench_bullet.py", "bench_bag.py", "bench_analysis.py", "bench_nodes.py", "bench_baselines.py"]
+ORDER = [
+    "bench_core.py",
+    "bench_scaling.py",
+    "bench_bullet.py",
+    "bench_bag.py",
+    "bench_analysis.py",
+    "bench_nodes.py",
+    "bench_baselines.py",
+]
 
 
 def machine() -> str:

@@ -1,6 +1,6 @@
 """Regenerate the README's results tables: run every experiment file in-process and print markdown.
 
-    python docs/experiments.py [e1 e2 ...]   # default: all params/e*.yaml, in parallel processes
+python docs/experiments.py [e1 e2 ...]   # default: all params/e*.yaml, in parallel processes
 """
 
 from __future__ import annotations
@@ -30,7 +30,10 @@ def main(names: list[str]) -> None:
     files = sorted(p for p in PARAMS.glob("e*.yaml") if not names or any(p.stem.startswith(n) for n in names))
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = dict(pool.map(run, files))
-    print("| run | ‖e‖ mean | ‖e‖ max | ‖e‖ final | slip RMSE L / R (after onset) | est. slip mean L / R | true slip mean L / R | τ peak / start-up (N·m) | ANIS [95 % band] | repairs |")
+    print(
+        "| run | ‖e‖ mean | ‖e‖ max | ‖e‖ final | slip RMSE L / R (after onset) | est. slip mean L / R "
+        "| true slip mean L / R | τ peak / start-up (N·m) | ANIS [95 % band] | repairs |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, m in results.items():
         te, sr, c = m["tracking_error"], m["slip_rmse"], m["consistency"]
@@ -40,7 +43,8 @@ def main(names: list[str]) -> None:
             f"{fmt(sr['left_after_onset'])} / {fmt(sr['right_after_onset'])} | "
             f"{fmt(m['slip_estimate_mean']['left'], 3)} / {fmt(m['slip_estimate_mean']['right'], 3)} | "
             f"{fmt(m['true_slip_mean']['left'], 3)} / {fmt(m['true_slip_mean']['right'], 3)} | "
-            f"{m['torque']['peak']:.2f} / {m['torque']['startup_peak']:.2f} | {fmt(c['anis'], 2)} {band} | {m['repairs']} |"
+            f"{m['torque']['peak']:.2f} / {m['torque']['startup_peak']:.2f} | "
+            f"{fmt(c['anis'], 2)} {band} | {m['repairs']} |"
         )
     Path("/tmp/slip_ukf_experiments.json").write_text(json.dumps(results, indent=1))
 

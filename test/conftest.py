@@ -18,3 +18,14 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 @pytest.fixture(scope="session")
 def params_dir() -> Path:
     return PARAMS
+
+
+@pytest.fixture(autouse=True)
+def _release_ros_domains():
+    """Domain ids taken by a test (test/ros_helpers.py) are free again once it ended."""
+    yield
+    import sys
+
+    helpers = sys.modules.get("ros_helpers")
+    if helpers is not None:
+        helpers.release_domains()

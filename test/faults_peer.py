@@ -9,6 +9,7 @@ the input it wants (NaN, stale stamps, gaps, torques out of range) and read what
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -23,6 +24,42 @@ from rclpy.executors import SingleThreadedExecutor
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import STEP_QOS, UP_LINE, qos_for
+
+_DOMAIN: list[int] = []
+
+
+def domain(slot: int = 0) -> int:
+    """A few ROS_DOMAIN_IDs shared by every fault test of the session (the tests run one after
+    the other; ros_helpers' test range has 48 ids for the whole suite, each held until the
+    session ends); ``slot`` > 0 for a second set of processes running at the same time."""
+    while len(_DOMAIN) <= slot:
+        _DOMAIN.append(rh.domain_id())
+    return _DOMAIN[slot]
+
+
+def env(slot: int = 0) -> dict[str, str]:
+    """The nodes' environment: the shared domain and the launcher's Fast DDS profile (heartbeats
+    every 50 ms, so a node's final acknowledgement wait at SIGINT takes milliseconds, not 3 s)."""
+    import tempfile
+
+    from slip_ukf_ros.launch import FASTDDS_PROFILE
+
+    profile = Path(tempfile.gettempdir()) / f"slip_ukf_ros_faults_fastdds_{os.getpid()}.xml"
+    if not profile.exists():
+        profile.write_text(FASTDDS_PROFILE)
+    return rh.ros_env(domain(slot), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
+                      FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
+
+
+def launch(params: Path, out: Path, *sets: str, timeout: float = 180.0):
+    return rh.launch(params, out, *sets, timeout=timeout, env=env())
+
+
+def sim(params: Path, out: Path, *sets: str, timeout: float = 180.0):
+    cmd = [str(rh.VENV_BIN / "slip-ukf-sim"), str(params), "--out", str(out)]
+    for s in sets:
+        cmd += ["--set", s]
+    return rh.run_command(cmd, env(), timeout)
 
 
 class Peer:
@@ -97,7 +134,9 @@ class Peer:
 def start_node(name: str, domain: int, log: Path, *ros_args: str, params: Path = rh.E2) -> subprocess.Popen:
     """``python -m slip_ukf_ros.nodes.NAME --ros-args --params-file params ros_args...``; waits for UP_LINE."""
     cmd = [sys.executable, "-m", f"slip_ukf_ros.nodes.{name}", "--ros-args", "--params-file", str(params), *ros_args]
-    proc = subprocess.Popen(cmd, env=rh.ros_env(domain), stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=rh.ROOT)
+    slot = _DOMAIN.index(domain) if domain in _DOMAIN else 0
+    proc = subprocess.Popen(cmd, env=env(slot) if domain in _DOMAIN else rh.ros_env(domain), stdout=log.open("w"),
+                            stderr=subprocess.STDOUT, cwd=rh.ROOT)
     if not rh.wait_for_text(log, UP_LINE, 60, proc):
         proc.kill()
         raise AssertionError(f"{name} did not come up:\n{log.read_text()}")

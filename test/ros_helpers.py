@@ -32,7 +32,7 @@ _held: list[IO[str]] = []
 
 
 def domain_id() -> int:
-    """A free ROS_DOMAIN_ID, locked until the test process exits."""
+    """A free ROS_DOMAIN_ID, locked until the test ends (:func:`release_domains`)."""
     LOCK_DIR.mkdir(parents=True, exist_ok=True)
     ids = list(TEST_DOMAINS)
     random.shuffle(ids)
@@ -46,6 +46,12 @@ def domain_id() -> int:
         _held.append(fh)
         return domain
     raise RuntimeError(f"no free test ROS_DOMAIN_ID in {TEST_DOMAINS}")
+
+
+def release_domains() -> None:
+    """Give back every domain id this process holds (called after each test by conftest.py)."""
+    while _held:
+        _held.pop().close()
 
 
 def ros_env(domain: int | None = None, **extra: str) -> dict[str, str]:

@@ -11,7 +11,12 @@ from slip_ukf_ros.sim import run_experiment
 
 @pytest.fixture(scope="module")
 def e8() -> dict[str, dict]:
-    names = ["e8_bullet_high_friction_tuned", "e8_bullet_low_friction_tuned", "e8_bullet_high_friction", "e8_bullet_low_friction"]
+    names = [
+        "e8_bullet_high_friction_tuned",
+        "e8_bullet_low_friction_tuned",
+        "e8_bullet_high_friction",
+        "e8_bullet_low_friction",
+    ]
     return {n: run_experiment(load_config(PARAMS / f"{n}.yaml", ["duration=30.0"]))[1] for n in names}
 
 

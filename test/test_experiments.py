@@ -50,7 +50,11 @@ def test_one_seed_fixes_a_run_and_streams_are_separate() -> None:
     b = run_experiment(load_config(PARAMS / "e2_ode_alpha0001_bezier.yaml", base))[0]
     np.testing.assert_array_equal(a.x_hat, b.x_hat)
     # Another filter initialisation leaves the plant's noise stream untouched (first sample).
-    c = run_experiment(load_config(PARAMS / "e2_ode_alpha0001_bezier.yaml", [*base, "estimator.x0_noise_std=[0.2, 0.2, 0.2, 0, 0, 0, 0]"]))[0]
+    c = run_experiment(
+        load_config(
+            PARAMS / "e2_ode_alpha0001_bezier.yaml", [*base, "estimator.x0_noise_std=[0.2, 0.2, 0.2, 0, 0, 0, 0]"]
+        )
+    )[0]
     np.testing.assert_array_equal(a.measurement[0], c.measurement[0])
     assert not np.array_equal(a.x_hat[0], c.x_hat[0]) or not np.array_equal(a.x_hat[1], c.x_hat[1])
 
@@ -58,8 +62,13 @@ def test_one_seed_fixes_a_run_and_streams_are_separate() -> None:
 def test_theta_crossing_pi_keeps_estimates_and_errors_continuous() -> None:
     config = load_config(
         PARAMS / "e2_ode_alpha0001_bezier.yaml",
-        ["duration=40.0", "trajectory.omega=0.5", "trajectory.initial_pose=[1.0, 1.0, 3.0]", "plant.initial_pose=[1.0, 1.0, 3.0]",
-         "estimator.x0=[1.0, 1.0, 3.0, 0, 0, 0, 0]"],
+        [
+            "duration=40.0",
+            "trajectory.omega=0.5",
+            "trajectory.initial_pose=[1.0, 1.0, 3.0]",
+            "plant.initial_pose=[1.0, 1.0, 3.0]",
+            "estimator.x0=[1.0, 1.0, 3.0, 0, 0, 0, 0]",
+        ],
     )
     log, metrics = run_experiment(config)
     laps = (log.pose[-1, 2] - log.pose[0, 2]) / (2 * np.pi)
@@ -72,7 +81,9 @@ def test_theta_crossing_pi_keeps_estimates_and_errors_continuous() -> None:
 
 
 def run_sim(tmp_path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "slip_ukf_ros.sim", *args], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "slip_ukf_ros.sim", *args], capture_output=True, text=True, cwd=tmp_path, timeout=120
+    )
 
 
 def test_sim_writes_metrics_and_a_readable_mcap(tmp_path) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
@@ -30,8 +31,8 @@ def t_ns(k: int) -> int:
 
 
 class Rig:
-    def __init__(self, tmp_path, **controller: object):
-        self.domain = rh.domain_id()
+    def __init__(self, tmp_path, slot: int = 0, **controller: object):
+        self.domain = fp.domain(slot)
         self.peer = Peer(self.domain)
         for topic in IN:
             self.peer.publisher(topic)
@@ -87,7 +88,7 @@ def rig(tmp_path):
     def make(**controller):
         path = tmp_path / f"rig{len(rigs)}"
         path.mkdir()
-        rigs.append(Rig(path, **controller))
+        rigs.append(Rig(path, len(rigs), **controller))
         return rigs[-1]
 
     yield make

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 
+import faults_peer as fp
 import pytest
 import ros_helpers as rh
 
@@ -24,14 +25,14 @@ ALL = ("plant.fault_drop_fraction=0.1", "plant.fault_delay_fraction=0.02", "plan
 
 
 def _sim(tmp_path, duration: float) -> dict:
-    r = rh.sim(rh.E2, tmp_path / "sim", f"duration={duration}")
+    r = fp.sim(rh.E2, tmp_path / "sim", f"duration={duration}")
     assert r.returncode == 0, r.stderr
     return json.loads((tmp_path / "sim" / "metrics.json").read_text())
 
 
 def _launch(tmp_path, duration: float, sets: tuple[str, ...]) -> dict:
     out = tmp_path / "launch"
-    r = rh.launch(rh.E2, out, f"duration={duration}", *sets, timeout=600)
+    r = fp.launch(rh.E2, out, f"duration={duration}", *sets, timeout=600)
     assert r.returncode == 0, f"{r.stdout}\n{r.stderr}"
     m = json.loads((out / "metrics.json").read_text())
     print(f"{sets}: slip RMSE after onset {m['slip_rmse']}; faults {json.dumps(m['faults'])}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
@@ -60,8 +61,8 @@ class Replica:
 class Rig:
     """One estimator process and a peer playing plant and controller."""
 
-    def __init__(self, tmp_path, **estimator: object):
-        self.domain = rh.domain_id()
+    def __init__(self, tmp_path, slot: int = 0, **estimator: object):
+        self.domain = fp.domain(slot)
         self.peer = Peer(self.domain)
         for topic in IN:
             self.peer.publisher(topic)
@@ -154,7 +155,7 @@ def rig(tmp_path):
     def make(**estimator):
         path = tmp_path / f"rig{len(rigs)}"
         path.mkdir()
-        rigs.append(Rig(path, **estimator))
+        rigs.append(Rig(path, len(rigs), **estimator))  # rigs of one test run side by side
         return rigs[-1]
 
     yield make

@@ -9,6 +9,7 @@ import json
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import faults_peer as fp
 import pytest
 import ros_helpers as rh
 
@@ -32,7 +33,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     f["magic"].write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 2)
     f["bagdir"].mkdir()
     (f["bagdir"] / "metadata.yaml").write_text("rosbag2_bagfile_information: {")
-    sim = rh.sim(rh.E2, d / "sim", "duration=0.5")
+    sim = fp.sim(rh.E2, d / "sim", "duration=0.5")
     assert sim.returncode == 0, sim.stderr
     f["trunc"].write_bytes((d / "sim" / "run.mcap").read_bytes()[:3000])
     f["out"] = d / "out"
@@ -42,7 +43,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
 def _run(args: list[str]):
     exe = args[0]
     cmd = [str(rh.VENV_BIN / exe), *args[1:]] if exe.startswith("slip-ukf") else [str(rh.VENV_BIN / "python"), *args]
-    return rh.run_command(cmd, rh.ros_env(), timeout=120)
+    return rh.run_command(cmd, fp.env(), timeout=120)
 
 
 def _check_one_line(result, prog: str, *needles: str) -> None:

@@ -15,6 +15,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
@@ -27,7 +28,7 @@ def _start(out: Path, *sets: str) -> subprocess.Popen:
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out)]
     for s in sets:
         cmd += ["--set", s]
-    return subprocess.Popen(cmd, env=rh.ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _bag_counts(bag: Path) -> dict[str, int]:
@@ -130,16 +131,16 @@ def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published
 
 def test_out_is_never_overwritten_without_overwrite(tmp_path):
     out = tmp_path / "run"
-    first = rh.launch(rh.E2, out, "duration=0.2")
+    first = fp.launch(rh.E2, out, "duration=0.2")
     assert first.returncode == 0, first.stderr
     before = (out / "metrics.json").read_bytes()
-    again = rh.launch(rh.E2, out, "duration=0.2", timeout=60)
+    again = fp.launch(rh.E2, out, "duration=0.2", timeout=60)
     assert again.returncode == 2
     line = _one_error_line(again.stderr)
     assert "directory exists and is not empty" in line and "--overwrite" in line
     assert (out / "metrics.json").read_bytes() == before  # untouched
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", "duration=0.3", "--overwrite"]
-    third = rh.run_command(cmd, rh.ros_env())
+    third = rh.run_command(cmd, fp.env())
     assert third.returncode == 0, third.stderr
     assert json.loads((out / "metrics.json").read_text())["steps"] == 30
 
@@ -149,7 +150,7 @@ def test_output_that_is_a_file_or_cannot_be_created_fails_at_start(tmp_path):
     afile.write_text("x")
     for out, text in ((afile, "exists and is not a directory"), (afile / "sub", "cannot create directory"),
                       (Path("/proc/slip_ukf_ros_test"), "cannot create directory")):
-        r = rh.launch(rh.E2, out, "duration=0.2", timeout=60)
+        r = fp.launch(rh.E2, out, "duration=0.2", timeout=60)
         assert r.returncode == 2, r.stderr
         line = _one_error_line(r.stderr)
         assert str(out) in line and text in line, line
@@ -169,19 +170,19 @@ def _tmpfs(path: Path, options: str):
 
 def test_read_only_or_full_file_system_fails_at_start(tmp_path):
     with _tmpfs(tmp_path / "ro", "ro,size=1m") as ro:
-        r = rh.launch(rh.E2, ro / "run", "duration=0.2", timeout=60)
+        r = fp.launch(rh.E2, ro / "run", "duration=0.2", timeout=60)
         assert r.returncode == 2
         line = _one_error_line(r.stderr)
         assert "cannot create directory (Read-only file system)" in line, line
     with _tmpfs(tmp_path / "small", "size=2m") as small:
-        r = rh.launch(rh.E2, small / "run", timeout=60)  # 100 s: about 30 MiB of bag
+        r = fp.launch(rh.E2, small / "run", timeout=60)  # 100 s: about 30 MiB of bag
         assert r.returncode == 2
         line = _one_error_line(r.stderr)
         assert "not enough free space" in line and "MiB free" in line, line
         assert not (small / "run" / "logs").exists()
         (small / "run").rmdir()
         (small / "fill").write_bytes(b"\0" * (2 * 2**20 - 64 * 1024))  # nearly full: even the probe fails
-        r = rh.launch(rh.E2, small / "run2", "duration=0.2", timeout=60)
+        r = fp.launch(rh.E2, small / "run2", "duration=0.2", timeout=60)
         assert r.returncode == 2
         line = _one_error_line(r.stderr)
         assert "No space left on device" in line or "not enough free space" in line, line
@@ -192,7 +193,7 @@ def test_recorder_node_with_unwritable_output_exits_2_with_one_line(tmp_path):
     afile.write_text("x")
     cmd = [str(rh.VENV_BIN / "python"), "-m", "slip_ukf_ros.nodes.recorder", "--ros-args",
            "-p", f"out:={afile / 'bag'}"]
-    r = rh.run_command(cmd, rh.ros_env(), timeout=60)
+    r = rh.run_command(cmd, fp.env(), timeout=60)
     assert r.returncode == 2
     line = _one_error_line(r.stderr)
     assert line.startswith("recorder: error: recorder.out: cannot write") and str(afile) in line, line

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import faults_peer as fp
 import numpy as np
 import ros_helpers as rh
 from faults_peer import Peer, start_node
@@ -25,7 +26,7 @@ GT = ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states")
 
 class Rig:
     def __init__(self, tmp_path, **plant: object):
-        self.domain = rh.domain_id()
+        self.domain = fp.domain()
         self.peer = p = Peer(self.domain)
         for topic in msgs.TORQUE_TOPICS:
             p.publisher(topic)

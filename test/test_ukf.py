@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import PARAMS
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from slip_ukf_ros.config import load_config
@@ -11,8 +12,6 @@ from slip_ukf_ros.core import model
 from slip_ukf_ros.core.model import RobotParams, wrap_angle
 from slip_ukf_ros.core.ukf import BatchedSlipUKF, SlipUKF, UKFSettings, merwe_weights, process_model
 from slip_ukf_ros.sim import run_experiment
-
-from conftest import PARAMS
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +53,12 @@ def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[
     FilterPy-with-``numpy.linalg.cholesky`` (x, P), the latter being FilterPy's own rounding spread.
     """
     est = config.node("estimator")
-    params = RobotParams(config.shared["wheel_radius"], config.shared["wheel_separation"], config.shared["mass"], config.shared["yaw_inertia"])
+    params = RobotParams(
+        config.shared["wheel_radius"],
+        config.shared["wheel_separation"],
+        config.shared["mass"],
+        config.shared["yaw_inertia"],
+    )
     dt = config.shared["dt"]
     settings = UKFSettings(alpha, est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]), None)
     x0, P0 = np.asarray(est["x0"]), np.diag(est["p0_diag"])
@@ -62,8 +66,17 @@ def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[
 
     def filterpy(sqrt=None) -> UnscentedKalmanFilter:
         points = MerweScaledSigmaPoints(7, alpha, est["beta"], est["kappa"], **({"sqrt_method": sqrt} if sqrt else {}))
-        f = UnscentedKalmanFilter(7, 5, dt, hx=lambda x: x[:5].copy(), fx=filterpy_fx(params), points=points,
-                                  x_mean_fn=mean_about_centre, z_mean_fn=mean_about_centre, residual_z=residual_z)
+        f = UnscentedKalmanFilter(
+            7,
+            5,
+            dt,
+            hx=lambda x: x[:5].copy(),
+            fx=filterpy_fx(params),
+            points=points,
+            x_mean_fn=mean_about_centre,
+            z_mean_fn=mean_about_centre,
+            residual_z=residual_z,
+        )
         f.x, f.P, f.Q, f.R = x0.copy(), P0.copy(), settings.Q.copy(), settings.R.copy()
         f.sigmas_f = points.sigma_points(f.x, f.P)  # what predict() leaves for update(); k = 0 has no predict
         return f
@@ -102,7 +115,7 @@ def test_matches_filterpy_at_tiny_alpha_within_filterpys_own_rounding(e2_run) ->
     worst_x, worst_P, self_x, self_P = _run_against_filterpy(
         config, log, 0.001, sqrt_method=lambda A: np.linalg.cholesky(A).T
     )
-    print(f'ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}')
+    print(f"ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}")
     assert worst_x <= 2 * self_x and worst_P <= 2 * self_P, (worst_x, self_x, worst_P, self_P)
 
 

@@ -10,8 +10,8 @@ updates with ``y_k``; the controller computes ``τ_k`` from the estimate and the
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -116,10 +116,22 @@ class RunLog:
     def allocate(cls, rows: int) -> RunLog:
         z = np.zeros
         return cls(
-            t=z(rows), measurement=z((rows, 5)), x_hat=z((rows, 7)), P=z((rows, 7, 7)), nis=z(rows),
-            reference=z((rows, 5)), error=z((rows, 3)), axle=z((rows, 2)), pose=z((rows, 3)),
-            twist=z((rows, 2)), wheel_speed=z((rows, 2)), slip=z((rows, 2)),
-            slip_valid=np.zeros((rows, 2), dtype=bool), slip_velocity=z((rows, 2)), mass=z(rows), yaw_inertia=z(rows),
+            t=z(rows),
+            measurement=z((rows, 5)),
+            x_hat=z((rows, 7)),
+            P=z((rows, 7, 7)),
+            nis=z(rows),
+            reference=z((rows, 5)),
+            error=z((rows, 3)),
+            axle=z((rows, 2)),
+            pose=z((rows, 3)),
+            twist=z((rows, 2)),
+            wheel_speed=z((rows, 2)),
+            slip=z((rows, 2)),
+            slip_valid=np.zeros((rows, 2), dtype=bool),
+            slip_velocity=z((rows, 2)),
+            mass=z(rows),
+            yaw_inertia=z(rows),
         )
 
 

@@ -21,7 +21,7 @@ def bezier(s: np.ndarray, points: tuple[float, ...]) -> np.ndarray:
     s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
     n = len(points) - 1
     coeff = [1, 2, 1] if n == 2 else [1, 3, 3, 1] if n == 3 else [1] * (n + 1)
-    return sum(c * p * (1 - s) ** (n - k) * s**k for k, (c, p) in enumerate(zip(coeff, points)))
+    return sum(c * p * (1 - s) ** (n - k) * s**k for k, (c, p) in enumerate(zip(coeff, points, strict=True)))
 
 
 def ramp_factor(t: np.ndarray, ramp: str, ramp_time: float) -> np.ndarray:
@@ -58,7 +58,11 @@ class Reference:
         k = min(int(u), len(self.t) - 2)
         f = u - k
         pose = (1 - f) * self.pose[k] + f * self.pose[k + 1]
-        return pose, float((1 - f) * self.v[k] + f * self.v[k + 1]), float((1 - f) * self.omega[k] + f * self.omega[k + 1])
+        return (
+            pose,
+            float((1 - f) * self.v[k] + f * self.v[k + 1]),
+            float((1 - f) * self.omega[k] + f * self.omega[k + 1]),
+        )
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised :meth:`at`: poses ``(N, 3)``, ``v_r`` and ``ω_r`` ``(N,)``."""
@@ -115,7 +119,9 @@ def _waypoint_reference(t: np.ndarray, v: float, f: np.ndarray, waypoints: np.nd
     s = np.minimum(np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * abs(v) * (f[1:] + f[:-1]))]), arclen[-1])
     v_r = np.where(s < arclen[-1], abs(v) * f, 0.0)
     kappa = np.gradient(heading, arclen)
-    pose = np.stack([np.interp(s, arclen, path[:, 0]), np.interp(s, arclen, path[:, 1]), np.interp(s, arclen, heading)], -1)
+    pose = np.stack(
+        [np.interp(s, arclen, path[:, 0]), np.interp(s, arclen, path[:, 1]), np.interp(s, arclen, heading)], -1
+    )
     return Reference(t, pose, v_r, np.interp(s, arclen, kappa) * v_r)
 
 

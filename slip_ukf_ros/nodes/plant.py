@@ -33,7 +33,8 @@ Bad commands and faults (docs/faults.md), counted in the ``running`` and ``final
   published; ``fault_delay_fraction`` go out ``fault_delay_steps`` steps late with their own
   stamp (the ones still held at the end go out before the final status);
   ``fault_outlier_fraction`` get N(0, ``fault_outlier_std``²) added to each of the five values;
-  ``fault_nonfinite_fraction`` get one value replaced by NaN, +inf or −inf. Counted as
+  ``fault_nonfinite_fraction`` get one value replaced by NaN, +inf or −inf (at most one fault per
+  measurement: drop, delay, non-finite, outlier, in that order). Counted as
   ``fault_dropped``, ``fault_delayed``, ``fault_outliers``, ``fault_nonfinite``.
 """
 
@@ -137,25 +138,39 @@ class PlantNode(SlipNode):
     def sim_time(self) -> float:
         return self.t_ns * 1e-9
 
-    def inject_faults(self, y: np.ndarray) -> tuple[np.ndarray, str | None]:
-        """Faults for this step's measurement: (the values to send, 'drop' / 'delay' / None)."""
+    def inject_faults(self, y: np.ndarray) -> tuple[np.ndarray, str | None, tuple[int, float] | None]:
+        """Faults for this step's measurement: (the values to send, 'drop' / 'delay' / None, the
+        value to break: (index in y, NaN or ±inf) or None). At most one fault per measurement, in
+        this order: drop, delay, non-finite value, outlier (so every count is exact downstream)."""
         rng, f = self.fault_rng, self.faults
         u = rng.random(6)  # a fixed number of draws per step: each kind keeps its own sequence
         z = rng.standard_normal(5)
         if u[0] < f["drop"]:
             self.fault_counts["fault_dropped"] += 1
-            return y, "drop"
-        y = y.copy()
-        if u[2] < f["outlier"]:
-            self.fault_counts["fault_outliers"] += 1
-            y += self.section["fault_outlier_std"] * z
-        if u[3] < f["nonfinite"]:
-            self.fault_counts["fault_nonfinite"] += 1
-            y[min(4, int(u[4] * 5))] = (math.nan, math.inf, -math.inf)[min(2, int(u[5] * 3))]
+            return y, "drop", None
         if u[1] < f["delay"]:
             self.fault_counts["fault_delayed"] += 1
-            return y, "delay"
-        return y, None
+            return y, "delay", None
+        if u[3] < f["nonfinite"]:
+            self.fault_counts["fault_nonfinite"] += 1
+            return y, None, (min(4, int(u[4] * 5)), (math.nan, math.inf, -math.inf)[min(2, int(u[5] * 3))])
+        if u[2] < f["outlier"]:
+            self.fault_counts["fault_outliers"] += 1
+            return y + self.section["fault_outlier_std"] * z, None, None
+        return y, None, None
+
+    @staticmethod
+    def break_value(odom: Any, joints: Any, broken: tuple[int, float]) -> None:
+        """Put the non-finite value into the message field of y[index] (θ: the quaternion)."""
+        index, value = broken
+        if index == 0:
+            odom.pose.pose.position.x = value
+        elif index == 1:
+            odom.pose.pose.position.y = value
+        elif index == 2:
+            odom.pose.pose.orientation.z = value
+        else:
+            joints.velocity[index - 3] = value
 
     def release_delayed(self, everything: bool = False) -> None:
         keep = []
@@ -172,18 +187,21 @@ class PlantNode(SlipNode):
         t = s.t
         T = self.T
         y = s.measurement
-        fault = None
+        fault, broken = None, None
         if self.fault_rng is not None:
-            y, fault = self.inject_faults(y)
+            y, fault, broken = self.inject_faults(y)
             self.release_delayed()
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
-        if fault is None:
-            self.send("/odom", msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov))
-            self.send("/joint_states", msgs.measured_joint_states(T, t, y[3:5], torso))
-        elif fault == "delay":
-            self.delayed.append((self.k + int(self.section["fault_delay_steps"]),
-                                 msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov),
-                                 msgs.measured_joint_states(T, t, y[3:5], torso)))
+        if fault != "drop":
+            odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
+            joints = msgs.measured_joint_states(T, t, y[3:5], torso)
+            if broken is not None:
+                self.break_value(odom, joints, broken)
+            if fault == "delay":
+                self.delayed.append((self.k + int(self.section["fault_delay_steps"]), odom, joints))
+            else:
+                self.send("/odom", odom)
+                self.send("/joint_states", joints)
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
