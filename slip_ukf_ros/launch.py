@@ -45,7 +45,7 @@ from slip_ukf_ros.config import Config, load_config
 NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # plant last
 DOMAIN_LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
 DOMAIN_RANGE = range(1, 102)
-STOP_GRACE = 5.0  # s per escalation step (SIGINT → SIGTERM → SIGKILL)
+STOP_GRACE = 15.0  # s per escalation step (SIGINT → SIGTERM → SIGKILL); > the recorder's 8 s drain, with margin for a loaded machine
 FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
 EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
 EXIT_FAILED = 1
