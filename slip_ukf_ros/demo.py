@@ -1,6 +1,6 @@
 """``make demo``: the default experiment through the ROS 2 node suite on the PyBullet plant.
 
-Runs ``slip-ukf-launch params/e8_bullet_low_friction.yaml`` (plant, estimator, controller,
+Runs ``slip-ukf-launch params/e8_bullet_low_friction_tuned.yaml`` (plant, estimator, controller,
 trajectory and recorder as separate processes, recorded to MCAP), prints the figures of merit and
 writes the figures, all under ``runs/demo-<time>/``.
 """
@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT = ROOT / "params" / "e8_bullet_low_friction.yaml"
+DEFAULT = ROOT / "params" / "e8_bullet_low_friction_tuned.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:
