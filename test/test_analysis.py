@@ -499,7 +499,8 @@ def test_live_and_offline_reestimation_agree(sim_run, procs, tmp_path) -> None:
     env = ros_env()
     doc = yaml.safe_load(E2.read_text())
     doc["/**"]["ros__parameters"].update(duration=5.0, use_sim_time=True)
-    doc["estimator"]["ros__parameters"].update(alpha=0.5, r_diag=[1e-4] * 5)  # other parameters
+    # other parameters; a replay, not a robot: wait for every measurement instead of predicting after 10 ms
+    doc["estimator"]["ros__parameters"].update(alpha=0.5, r_diag=[1e-4] * 5, measurement_timeout=0.0)
     params = tmp_path / "other.yaml"
     params.write_text(yaml.safe_dump(doc))
     bag = tmp_path / "live"
