@@ -126,6 +126,9 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "nis_gate": _f(
             0.0, "outlier gate: no update when NIS exceeds the χ²(5) quantile of this probability (0: off)",
             0.0, 1.0, open_hi=True),
+        "nis_gate_max_rejects": Spec(
+            "int", 10, "outlier gate: after this many consecutive rejections the gate is suspended until a "
+            "measurement is within it again (a plant change, not an outlier; 0: never)", 0, 1_000_000),
         "measurement_timeout": _f(
             0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
             "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),

@@ -61,6 +61,7 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
         R=np.diag(est["r_diag"]),
         slip_bounds=tuple(est["slip_bounds"]),
         nis_gate=nis_gate_threshold(est.get("nis_gate", 0.0)),
+        nis_gate_max_rejects=int(est.get("nis_gate_max_rejects", 10)),
     )
     x0 = np.asarray(est["x0"]) + np.asarray(est["x0_noise_std"]) * rng.standard_normal(7)
     kind = SlipEKF if est.get("method", "ukf") == "ekf" else SlipUKF

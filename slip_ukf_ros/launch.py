@@ -45,7 +45,8 @@ from slip_ukf_ros.config import Config, load_config
 NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # plant last
 DOMAIN_LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
 DOMAIN_RANGE = range(1, 102)
-STOP_GRACE = 15.0  # s per escalation step (SIGINT → SIGTERM → SIGKILL); > the recorder's 8 s drain, with margin for a loaded machine
+# s per escalation step (SIGINT → SIGTERM → SIGKILL); > the recorder's 8 s drain, with margin for a loaded machine
+STOP_GRACE = 15.0
 FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
 EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
 EXIT_FAILED = 1
@@ -421,7 +422,8 @@ FAULT_KEYS = {
     "plant": ("fault_dropped", "fault_delayed", "fault_outliers", "fault_nonfinite", "rejected_torques",
               "clamped_torques", "missed_steps", "late_torques"),
     "estimator": ("rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
-                  "predicted_only", "gap_steps", "missing_torques", "rejected_torques", "repairs", "resets"),
+                  "gate_suspensions", "predicted_only", "gap_steps", "missing_torques", "rejected_torques", "repairs",
+                  "resets"),
     "controller": ("saturated_steps", "rejected_nonfinite", "nonfinite_torques", "watchdog_zero_torques", "dropped",
                    "rejected"),
     "trajectory": ("rejected",),

@@ -26,14 +26,19 @@ from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import STEP_QOS, UP_LINE, qos_for
 
 _DOMAIN: list[int] = []
+_LOCKS: list[object] = []
 
 
 def domain(slot: int = 0) -> int:
-    """A few ROS_DOMAIN_IDs shared by every fault test of the session (the tests run one after
-    the other; ros_helpers' test range has 48 ids for the whole suite, each held until the
-    session ends); ``slot`` > 0 for a second set of processes running at the same time."""
+    """The ROS_DOMAIN_ID of this test (the same for every process of the test, held with
+    ros_helpers' lock, which conftest.py gives back after each test); ``slot`` > 0 for a second
+    set of processes running at the same time."""
+    if any(lock not in rh._held for lock in _LOCKS):  # the previous test's: released
+        _DOMAIN.clear()
+        _LOCKS.clear()
     while len(_DOMAIN) <= slot:
         _DOMAIN.append(rh.domain_id())
+        _LOCKS.append(rh._held[-1])
     return _DOMAIN[slot]
 
 
@@ -112,6 +117,10 @@ class Peer:
     def matched(self, pub_topics: list[str], sub_topics: list[str]) -> bool:
         return all(p.get_subscription_count() > 0 for t in pub_topics for p in self.pubs[t]) and all(
             s.get_publisher_count() > 0 for t in sub_topics for s in self.subs[t])
+
+    def wait_ready(self, name: str, timeout: float = 30.0) -> None:
+        """Until node ``name`` reports ``ready`` (its endpoints matched, from its side too)."""
+        self.wait(lambda: bool(self.statuses(name, "ready")), timeout, f"{name} ready")
 
     def stamps(self, topic: str) -> list[int]:
         return [msgs.stamp_to_ns(m.header.stamp) for m in self.got[topic]]

@@ -37,11 +37,12 @@ class Rig:
         for topic in IN:
             self.peer.publisher(topic)
         for topic in OUT:
-            self.peer.subscriber(topic)
+            self.peer.subscriber(topic, copies=3 if topic in msgs.TORQUE_TOPICS else 2)  # as the node waits for
         self.log = tmp_path / "controller.log"
         args = [a for k, v in controller.items() for a in ("-p", f"controller:{k}:={v}")]
         self.proc = start_node("controller", self.domain, self.log, *args)
         self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:2])), 30, "controller endpoints")
+        self.peer.wait_ready("controller")
         config = load_config(rh.E2, [f"controller.{k}={v}" for k, v in controller.items()])
         self.params = robot_params(config.shared)
         self.core = make_controller(config.node("controller"))  # the same law, run in the test

@@ -59,7 +59,10 @@ def _check_dropped(m: dict, steps: int) -> None:
 def _check_gated(m: dict) -> None:
     plant, est = m["faults"]["plant"], m["faults"]["estimator"]
     assert plant["fault_outliers"] > 0
-    assert plant["fault_outliers"] - 1 <= est["gated"] <= plant["fault_outliers"] + 2  # (+ the gate's 0.1 %)
+    # every outlier, plus the gate's 0.1 % false alarms, plus at most 10 rejections before each
+    # suspension of the gate (a slip step is a lasting change, not an outlier)
+    suspended = 10 * est["gate_suspensions"]
+    assert plant["fault_outliers"] - 1 <= est["gated"] <= plant["fault_outliers"] + 2 + suspended
 
 
 def test_e2_with_10_percent_of_measurements_dropped(tmp_path):
@@ -85,7 +88,7 @@ def test_every_fault_kind_is_counted_where_it_lands(tmp_path):
     assert e["rejected_nonfinite"] == p["fault_nonfinite"]  # one broken message per step
     assert e["rejected_old"] == 2 * p["fault_delayed"]  # /odom and /joint_states, both late
     assert t["rejected"] == p["fault_delayed"]  # the late /odom
-    assert 0 < e["gated"] <= p["fault_outliers"] + 2
+    assert 0 < e["gated"] <= p["fault_outliers"] + 2 + 10 * e["gate_suspensions"]
     assert c["rejected_nonfinite"] == 0 and c["watchdog_zero_torques"] == 0 and e["repairs"] == 0
     assert m["messages"]["/odom"]["published"] == 1001 - p["fault_dropped"]
 
@@ -100,5 +103,5 @@ def test_e2_full_length_with_faults(tmp_path, sets):
         assert m["faults"]["plant"]["fault_dropped"] > 0.07 * 10000
     if sets == DROP:
         _check_dropped(m, 10000)
-    if sets == OUTLIERS:
+    if sets in (OUTLIERS, ALL):
         _check_gated(m)

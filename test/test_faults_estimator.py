@@ -67,11 +67,12 @@ class Rig:
         for topic in IN:
             self.peer.publisher(topic)
         for topic in OUT:
-            self.peer.subscriber(topic)
+            self.peer.subscriber(topic, copies=1 if topic == "/slip_ukf/covariance" else 2)  # as the node waits for
         self.log = tmp_path / "estimator.log"
         args = [a for k, v in estimator.items() for a in ("-p", f"estimator:{k}:={v}")]
         self.proc = start_node("estimator", self.domain, self.log, *args)
         self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:3])), 30, "estimator endpoints")
+        self.peer.wait_ready("estimator")  # matched from the node's side too: nothing sent is late
         self.rng = np.random.default_rng(7)
         self.T = self.peer.T
 
@@ -337,18 +338,29 @@ def test_reset_service_reinitialises_the_filter(rig):
 
 def test_nis_gate_rejects_outliers_and_counts_them(rig):
     """``nis_gate: 0.999`` (χ²(5) quantile 20.5): a 0.5 m outlier is not used and is counted;
-    with the gate off (the default, as in the report) the same outlier is taken in."""
+    with the gate off (the default, as in the report) the same outlier is taken in. A lasting
+    change (the pose jumps 0.3 m for good at step 25: a relocalisation, or a slip step) is
+    rejected 10 times (``nis_gate_max_rejects``), then the gate is suspended until the filter
+    has followed: it cannot lock itself out."""
     gate, open_ = rig(nis_gate=0.999), rig()
     rep_gate, rep_open = Replica(nis_gate=0.999), Replica()
-    for k in range(30):
+    for k in range(60):
         y = gate.truth(k)
         if k == 15:
             y = y.copy()
             y[0] += 0.5
-        _close(gate.step(k, y), rep_gate.step(None if k == 15 else y))
+        elif k >= 25:
+            y = y.copy()
+            y[0] += 0.3
+        _close(gate.step(k, y), rep_gate.step(y))  # the core gate, run in the test
         _close(open_.step(k, y), rep_open.step(y))
-    g, o = gate.values(15), open_.values(15)
-    assert g["updated"] == 0 and g["gated"] == 1 and g["nis_rejected"] > 20.5 and math.isnan(g["nis"])
-    assert o["updated"] == 1 and o["gated"] == 0 and o["nis"] > 1000
-    assert gate.values(29)["gated"] == 1 and open_.values(29)["gated"] == 0
-    assert abs(gate.estimate(15)[0] - gate.truth(15)[0]) < 0.02 < abs(open_.estimate(15)[0] - open_.truth(15)[0])
+        if k == 15:
+            g, o = gate.values(15), open_.values(15)
+            assert g["updated"] == 0 and g["gated"] == 1 and g["nis_rejected"] > 20.5 and math.isnan(g["nis"])
+            assert o["updated"] == 1 and o["gated"] == 0 and o["nis"] > 1000
+            assert abs(gate.estimate(15)[0] - y[0] + 0.5) < 0.02 < abs(open_.estimate(15)[0] - y[0] + 0.5)
+    rejected = [k for k in range(25, 60) if gate.values(k)["updated"] == 0]
+    assert rejected == list(range(25, 35))  # 10 in a row, then suspended
+    v = gate.values(59)
+    assert v["gated"] == 11 and v["gate_suspensions"] == 1 and open_.values(59)["gated"] == 0
+    assert abs(gate.estimate(59)[0] - (gate.truth(59)[0] + 0.3)) < 0.02  # followed the change

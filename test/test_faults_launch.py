@@ -213,3 +213,31 @@ def test_room_check_names_what_is_free_and_needed(tmp_path, monkeypatch):
         launch.check_room(tmp_path, 10000)
     monkeypatch.setattr(launch.shutil, "disk_usage", lambda _p: usage(10 * 2**30, 0, 10 * 2**30))
     assert launch.check_room(tmp_path, 10000) < 40 * 2**20
+
+
+def test_disk_full_while_recording_stops_the_recorder_with_an_error_and_a_readable_bag(tmp_path):
+    """The recorder alone on a 300 kB file system, fed a 5 s run at full speed by slip-ukf-replay."""
+    from faults_peer import start_node
+
+    from slip_ukf_ros.bag.reader import read_series
+
+    run = fp.sim(rh.E2, tmp_path / "sim", "duration=5")
+    assert run.returncode == 0, run.stderr
+    with _tmpfs(tmp_path / "tiny", "size=300k") as tiny:
+        log = tmp_path / "recorder.log"
+        proc = start_node("recorder", fp.domain(), log, "-p", f"out:={tiny / 'bag'}")
+        try:
+            replay = rh.run_command([str(rh.VENV_BIN / "slip-ukf-replay"), str(tmp_path / "sim"), "--rate", "max",
+                                     "--wait-subscribers", "1"], fp.env(), timeout=120)
+            assert replay.returncode == 0, replay.stderr
+            rc = proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        text = log.read_text()
+        assert rc == 1, text
+        assert f"cannot write {tiny / 'bag'}: No space left on device; recording stopped" in text
+        assert "Traceback" not in text
+        with pytest.warns(UserWarning, match="truncated recording"):
+            series = read_series(tiny / "bag").series  # readable up to its last complete chunk
+        assert len(series["/clock"]["t"]) > 10

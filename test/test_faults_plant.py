@@ -45,7 +45,10 @@ class Rig:
         self.T = p.T
 
     def start(self) -> None:
-        """Announce the four nodes as ready until the plant publishes step 0."""
+        """Announce the four nodes as ready (once the peer sees the plant's endpoints) until the
+        plant publishes step 0."""
+        topics = ["/clock", "/odom", "/joint_states", *GT]
+        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, "/diagnostics"], topics), 30, "plant endpoints")
         while not self.peer.got["/clock"]:
             for copy, name in enumerate(RUN_NODES):
                 self.peer.send("/diagnostics", msgs.diagnostics(self.T, 0.0, name, 0, "ready", {"node": name}), copy)

@@ -50,7 +50,10 @@ def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class FilterSettings:
     """Tuning of a slip filter. α, β, κ are the UKF's sigma-point parameters (unused by the EKF);
     ``slip_bounds=None`` leaves the slip states unclamped; ``nis_gate`` is a NIS threshold (e.g. a
-    χ²(5) quantile) above which a measurement is rejected as an outlier."""
+    χ²(5) quantile) above which a measurement is rejected as an outlier. Outliers come alone: after
+    ``nis_gate_max_rejects`` consecutive measurements over the gate (the plant changed, e.g. a slip
+    step, rather than one bad reading) the gate is suspended until a measurement is within it
+    again, so the filter cannot lock itself out (0: never suspended)."""
 
     alpha: float = 0.001
     beta: float = 2.0
@@ -60,6 +63,7 @@ class FilterSettings:
     slip_bounds: tuple[float, float] | None = (0.0, 0.95)
     #: outlier gate: an update whose NIS exceeds this threshold is skipped (inf: no gate)
     nis_gate: float = np.inf
+    nis_gate_max_rejects: int = 10
 
 
 class BatchedFilter:
@@ -84,6 +88,9 @@ class BatchedFilter:
         self.innovation = np.zeros((n, N_MEAS))
         self.nis_raw = np.zeros(n)  # NIS of the last update, also where it was gated or masked
         self.gated = np.zeros(n, dtype=bool)  # the last update was rejected by the NIS gate
+        self.gate_rejects = np.zeros(n, dtype=int)  # consecutive measurements over the gate
+        self.gate_open = np.zeros(n, dtype=bool)  # the gate is suspended (see FilterSettings)
+        self.gate_openings = np.zeros(n, dtype=int)  # how often it was
         self._clip_slip()
 
     @property
@@ -114,9 +121,17 @@ class BatchedFilter:
         self.nis_raw = nis
         gate = self.settings.nis_gate
         if gate < np.inf:  # the gate is off by default: this branch is never taken then
-            passed = nis <= gate  # (a NaN NIS fails the gate too)
-            self.gated = ~passed if mask is None else (~passed & np.asarray(mask, dtype=bool))
-            mask = passed if mask is None else (passed & np.asarray(mask, dtype=bool))
+            within = nis <= gate  # (a NaN NIS fails the gate too)
+            passed = within | self.gate_open
+            used = np.ones(len(nis), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+            self.gated = ~passed & used
+            rejects = np.where(used, np.where(within, 0, self.gate_rejects + 1), self.gate_rejects)
+            limit = self.settings.nis_gate_max_rejects
+            opening = used & ~self.gate_open & (rejects >= limit) if limit > 0 else np.zeros_like(used)
+            self.gate_openings += opening
+            self.gate_open = np.where(used, ~within & (self.gate_open | opening), self.gate_open)
+            self.gate_rejects = rejects
+            mask = passed & used
         if mask is None:
             self.x, self.P = x_new, P_new
         else:

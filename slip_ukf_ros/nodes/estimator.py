@@ -22,8 +22,10 @@ Faults and bad input (docs/faults.md); every case is counted in the step status 
   the torque pair of its own stamp (or the newest before it); a gap of more than
   :data:`MAX_GAP_STEPS` re-initialises the filter instead;
 - the NIS gate (``estimator.nis_gate``, a probability, 0 = off) skips updates whose NIS exceeds the
-  χ²(5) quantile (``gated``); a non-finite torque is replaced by the last one used for that wheel
-  (``rejected_torques``), as the plant does;
+  χ²(5) quantile (``gated``); after ``nis_gate_max_rejects`` rejections in a row the gate is
+  suspended until a measurement is within it again (``gate_suspensions``);
+- a non-finite torque is replaced by the last one used for that wheel (``rejected_torques``), as
+  the plant does;
 - covariance repairs of the core are reported (``repairs``); a non-finite filter state (never seen)
   re-initialises the filter with an ERROR status; ``/clock`` going backwards re-initialises it too;
 - the ``~/reset`` service (std_srvs/Trigger) re-initialises the filter (``resets``); the next
@@ -100,6 +102,7 @@ class EstimatorNode(SlipNode):
         self.k = -1
         self.count = dict.fromkeys(COUNTERS, 0)
         self.repairs_before = 0  # repairs of filters replaced by a reset
+        self.openings_before = 0  # ... and their gate suspensions
         self.nis: list[float] = []
         self.step_times: list[float] = []
 
@@ -114,6 +117,7 @@ class EstimatorNode(SlipNode):
 
     def reinitialise(self, reason: str, level: int = 1) -> None:
         self.repairs_before += self.ukf.repairs
+        self.openings_before += int(self.ukf.batch.gate_openings[0])
         self.ukf = self.new_filter()
         self.started = False
         self.count["resets"] += 1
@@ -304,7 +308,8 @@ class EstimatorNode(SlipNode):
     def figures(self) -> dict[str, Any]:
         rejected = sum(self.count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate",
                                                 "rejected_incomplete"))
-        return {"repairs": self.repairs, "rejected": rejected, **self.count}
+        openings = self.openings_before + int(self.ukf.batch.gate_openings[0])
+        return {"repairs": self.repairs, "rejected": rejected, **self.count, "gate_suspensions": openings}
 
     def final_values(self) -> dict[str, Any]:
         times = np.asarray(self.step_times)
