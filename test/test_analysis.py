@@ -7,10 +7,7 @@ held with the launcher's lock files), and compare decoded values, never bytes.
 
 from __future__ import annotations
 
-import fcntl
 import json
-import os
-import random
 import shutil
 import signal
 import struct
@@ -20,10 +17,10 @@ import textwrap
 import time
 import warnings
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 import pytest
+import ros_helpers as rh
 import yaml
 
 from slip_ukf_ros import msgs
@@ -38,35 +35,14 @@ ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
 BIN = Path(sys.executable).parent
 DURATION = "duration=5.0"
-LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
-DOMAINS = range(181, 231)
-_held: list[IO[str]] = []
 
 
 # --------------------------------------------------------------------------- helpers
 
 
-def domain_id() -> int:
-    LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    ids = list(DOMAINS)
-    random.shuffle(ids)
-    for d in ids:
-        fh = open(LOCK_DIR / f"{d}.lock", "a+")  # noqa: SIM115 - held for the session
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        _held.append(fh)
-        return d
-    raise RuntimeError("no free ROS_DOMAIN_ID in 181-230")
-
-
 def ros_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id()), PYTHONUNBUFFERED="1",
-               MPLBACKEND="Agg", PATH=f"{BIN}{os.pathsep}{env.get('PATH', '')}")
-    return env
+    """A process environment on a domain of its own (test/ros_helpers.py holds the domain locks)."""
+    return rh.ros_env(MPLBACKEND="Agg")
 
 
 def cli(cmd: str, *args: str, env: dict[str, str] | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
