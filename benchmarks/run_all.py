@@ -23,6 +23,7 @@ ORDER = [
     "bench_bag.py",
     "bench_analysis.py",
     "bench_nodes.py",
+    "bench_replay.py",
     "bench_baselines.py",
 ]
 

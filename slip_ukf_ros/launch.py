@@ -4,7 +4,8 @@ Validates the parameter file first (exit 2 on a mistake), writes the effective p
 ``DIR/params.yaml`` and starts recorder, estimator, controller, trajectory and plant (last), each
 as ``python -m slip_ukf_ros.nodes.NAME --ros-args --params-file DIR/params.yaml`` with its output
 in ``DIR/logs/NAME.log``. Unless set already, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
-free ``ROS_DOMAIN_ID`` (1–101, held with a lock file in ``/tmp/slip_ukf_ros_domains/``) are set.
+free ``ROS_DOMAIN_ID`` of the shared pool (:mod:`slip_ukf_ros.domains`: ``SLIP_UKF_DOMAIN_RANGE``,
+default 1–101, held with a lock file in ``/tmp/slip_ukf_ros_domains/``) are set.
 The plant starts stepping once every node reported its endpoints matched. At the end
 ``DIR/metrics.json`` is computed from the bag with the same scoring as ``slip-ukf-sim``.
 Ctrl-C / SIGTERM stop the children (SIGINT, then SIGTERM, then SIGKILL) with the bag closed; a
@@ -24,10 +25,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import fcntl
 import json
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -39,12 +38,12 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
+from slip_ukf_ros import domains
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
 
 NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # plant last
-DOMAIN_LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
-DOMAIN_RANGE = range(1, 102)
+DOMAIN_LOCK_DIR = domains.LOCK_DIR
 # s per escalation step (SIGINT → SIGTERM → SIGKILL); > the recorder's 8 s drain, with margin for a loaded machine
 STOP_GRACE = 15.0
 FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
@@ -80,23 +79,11 @@ class RunFailedError(Exception):
 
 
 def acquire_domain_id(lock_dir: Path = DOMAIN_LOCK_DIR) -> tuple[int, IO[str]]:
-    """A ROS_DOMAIN_ID no other slip-ukf-launch on this host holds, and its held lock file."""
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    ids = list(DOMAIN_RANGE)
-    random.shuffle(ids)
-    for domain in ids:
-        fh = open(lock_dir / f"{domain}.lock", "a+")  # noqa: SIM115 - held for the run
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()}\n")
-        fh.flush()
-        return domain, fh
-    raise UserError(f"no free ROS_DOMAIN_ID in {DOMAIN_RANGE.start}-{DOMAIN_RANGE.stop - 1} (locks in {lock_dir})")
+    """A ROS_DOMAIN_ID of the shared pool (:mod:`slip_ukf_ros.domains`) and its held lock file."""
+    try:
+        return domains.acquire(lock_dir=lock_dir)
+    except domains.DomainError as exc:
+        raise UserError(str(exc)) from None
 
 
 def node_environment(

@@ -183,10 +183,23 @@ def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
     return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
 
 
-def quaternion_to_yaw(q: Any) -> float:
-    """Yaw (rad, in (-π, π]) of a geometry_msgs/Quaternion."""
-    x, y, z, w = float(q.x), float(q.y), float(q.z), float(q.w)
+def yaw_of(x: float, y: float, z: float, w: float) -> float:
+    """Yaw (rad, in (−π, π]) of the unit quaternion (x, y, z, w): THE one yaw-from-quaternion of
+    the package (nodes, simulator, bag readers, re-estimation all call it), so that every path
+    turns the same four doubles into the same bits (``math.atan2``; numpy's SIMD ``arctan2`` may
+    differ from it by 1 ulp, e.g. on CPUs with AVX-512)."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_to_yaw(q: Any) -> float:
+    """Yaw (rad, in (-π, π]) of a geometry_msgs/Quaternion (:func:`yaw_of`)."""
+    return yaw_of(float(q.x), float(q.y), float(q.z), float(q.w))
+
+
+def quaternion_yaws(q: Any) -> np.ndarray:
+    """Yaws (rad) of (N, 4) quaternions (x, y, z, w), each by :func:`yaw_of` (bit for bit)."""
+    rows = np.asarray(q, dtype=np.float64).reshape(-1, 4).tolist()
+    return np.fromiter((yaw_of(*r) for r in rows), dtype=np.float64, count=len(rows))
 
 
 def wire_yaw(yaw: float) -> float:
@@ -195,8 +208,7 @@ def wire_yaw(yaw: float) -> float:
     ``slip-ukf-sim`` feeds its estimator the measured θ through this, so that it sees the same bits
     as an estimator node that decodes ``/odom`` (and as re-estimation from the recorded bag).
     """
-    x, y, z, w = yaw_to_quaternion(yaw)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw_of(*yaw_to_quaternion(yaw))
 
 
 def _vector3(T: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:

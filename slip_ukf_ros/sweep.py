@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from slip_ukf_ros import domains
 from slip_ukf_ros.cli import UserError, run_cli
 from slip_ukf_ros.config import ConfigError, load_config, parse_override
 
@@ -183,7 +184,9 @@ def run_point(params: str, overrides: list[str], out: str, via: str, env: dict[s
     for o in overrides:
         cmd += ["--set", o]
     child_env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", **(env or {})}
-    child_env.pop("ROS_DOMAIN_ID", None)  # every launched run picks a free domain of its own
+    user = child_env.pop("ROS_DOMAIN_ID", None)  # every launched run picks a free domain of its own
+    if user and domains.USER_ENV not in child_env:
+        child_env[domains.USER_ENV] = user  # ... never the user's own (slip_ukf_ros.domains)
     with _children_lock:
         if _stopping.is_set():
             raise RuntimeError(f"{run_dir.name}: not started (interrupted)")
@@ -441,6 +444,11 @@ def _main(args: argparse.Namespace) -> int:
         raise UserError("--scheduler: only --via sim runs on a Dask cluster (launch runs need a local ROS graph)")
     if args.jobs < 1:
         raise UserError(f"--jobs {args.jobs}: must be at least 1")
+    if args.via == "launch":
+        try:
+            domains.pool()  # a bad SLIP_UKF_DOMAIN_RANGE stops the sweep, not each of its runs
+        except domains.DomainError as exc:
+            raise UserError(str(exc)) from None
     out = Path(args.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     params = str(Path(args.params).resolve())

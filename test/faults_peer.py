@@ -56,11 +56,11 @@ def env(slot: int = 0) -> dict[str, str]:
                       FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
 
 
-def launch(params: Path, out: Path, *sets: str, timeout: float = 180.0):
+def launch(params: Path, out: Path, *sets: str, timeout: float = 600.0):
     return rh.launch(params, out, *sets, timeout=timeout, env=env())
 
 
-def sim(params: Path, out: Path, *sets: str, timeout: float = 180.0):
+def sim(params: Path, out: Path, *sets: str, timeout: float = 600.0):
     cmd = [str(rh.VENV_BIN / "slip-ukf-sim"), str(params), "--out", str(out)]
     for s in sets:
         cmd += ["--set", s]
@@ -107,7 +107,7 @@ class Peer:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
-    def wait(self, predicate: Callable[[], bool], timeout: float = 10.0, what: str = "") -> None:
+    def wait(self, predicate: Callable[[], bool], timeout: float = 120.0, what: str = "") -> None:
         end = time.monotonic() + timeout
         while not predicate():
             if time.monotonic() > end:
@@ -118,7 +118,7 @@ class Peer:
         return all(p.get_subscription_count() > 0 for t in pub_topics for p in self.pubs[t]) and all(
             s.get_publisher_count() > 0 for t in sub_topics for s in self.subs[t])
 
-    def wait_ready(self, name: str, timeout: float = 30.0) -> None:
+    def wait_ready(self, name: str, timeout: float = 120.0) -> None:
         """Until node ``name`` reports ``ready`` (its endpoints matched, from its side too)."""
         self.wait(lambda: bool(self.statuses(name, "ready")), timeout, f"{name} ready")
 
@@ -156,3 +156,24 @@ def stop_node(proc: subprocess.Popen, log: Path) -> int:
     rc = rh.stop(proc)
     assert "Traceback" not in log.read_text(), log.read_text()
     return rc
+
+
+def wait_for_sim_time(domain: int, seconds: float, proc: subprocess.Popen | None = None,
+                      timeout: float = 600.0) -> None:
+    """Until the run on ``domain`` has published ``/clock`` ≥ ``seconds`` (a subscriber of its own,
+    closed again at once): how far a run got, counted in its steps, not in wall time. ``timeout``
+    is a hang guard only; the wait ends early (and fails) if ``proc`` exits first."""
+    target = msgs.to_ns(seconds)
+    peer = Peer(domain, "progress_probe")
+    try:
+        peer.subscriber("/clock")
+
+        def reached() -> bool:
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f"the run ended (exit {proc.returncode}) before t = {seconds} s")
+            got = peer.got["/clock"]
+            return bool(got) and msgs.stamp_to_ns(got[-1].clock) >= target
+
+        peer.wait(reached, timeout, f"/clock at {seconds} s")
+    finally:
+        peer.close()

@@ -1,16 +1,15 @@
 """Helpers for the tests that start real ROS 2 processes (test_nodes.py, test_colcon.py).
 
 - every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` of its
-  own, held with the same lock files as ``slip-ukf-launch`` (``/tmp/slip_ukf_ros_domains/``) in
-  a range the launcher never picks, so parallel test runs and launches never see each other;
+  own from the allocator ``slip-ukf-launch`` uses (:mod:`slip_ukf_ros.domains`: the pool
+  ``SLIP_UKF_DOMAIN_RANGE``, lock files in ``/tmp/slip_ukf_ros_domains/``, never the user's own
+  ``ROS_DOMAIN_ID``), so parallel test runs and launches never see each other;
 - :func:`colcon_install` builds the package once per test session into a temporary workspace.
 """
 
 from __future__ import annotations
 
-import fcntl
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -19,33 +18,32 @@ import time
 from pathlib import Path
 from typing import IO
 
+from slip_ukf_ros import domains
+
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 VENV_BIN = Path(sys.executable).parent
-LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
-TEST_DOMAINS = range(102, 150)  # the launcher picks in 1-101, test/conftest.py's default is 150-209
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+#: --set overrides of every launch a test starts: the lock-step plant counts a step as missed when its
+#: torques take longer than ``step_timeout`` of wall time (2 s by default); a test that asserts
+#: ``missed_steps == 0`` must not fail because the machine was busy, so a miss takes 10 minutes here.
+NO_ACCIDENTAL_TIMEOUTS = ("plant.step_timeout=600",)
+
+
+def set_args(*sets: str) -> list[str]:
+    """``["--set", s1, "--set", s2, ...]`` for a command line."""
+    return [a for s in sets for a in ("--set", s)]
 SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "slip_ukf_ros", "params", "urdf")
 
 _held: list[IO[str]] = []
 
 
 def domain_id() -> int:
-    """A free ROS_DOMAIN_ID, locked until the test ends (:func:`release_domains`)."""
-    LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    ids = list(TEST_DOMAINS)
-    random.shuffle(ids)
-    for domain in ids:
-        fh = open(LOCK_DIR / f"{domain}.lock", "a+")  # noqa: SIM115 - held for the session
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.close()
-            continue
-        _held.append(fh)
-        return domain
-    raise RuntimeError(f"no free test ROS_DOMAIN_ID in {TEST_DOMAINS}")
+    """A free ROS_DOMAIN_ID of the shared pool, locked until the test ends (:func:`release_domains`)."""
+    domain, fh = domains.acquire()
+    _held.append(fh)
+    return domain
 
 
 def release_domains() -> None:
@@ -64,19 +62,18 @@ def ros_env(domain: int | None = None, **extra: str) -> dict[str, str]:
     return env
 
 
-def run_command(args: list[str], env: dict[str, str], timeout: float = 180.0) -> subprocess.CompletedProcess:
+def run_command(args: list[str], env: dict[str, str], timeout: float = 600.0) -> subprocess.CompletedProcess:
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
-def launch(params: Path, out: Path, *sets: str, timeout: float = 180.0, env: dict[str, str] | None = None):
-    """``slip-ukf-launch params --set ... --out out`` in a fresh domain; the CompletedProcess."""
-    cmd = [str(VENV_BIN / "slip-ukf-launch"), str(params), "--out", str(out)]
-    for s in sets:
-        cmd += ["--set", s]
+def launch(params: Path, out: Path, *sets: str, timeout: float = 600.0, env: dict[str, str] | None = None):
+    """``slip-ukf-launch params --set ... --out out`` in a fresh domain (with
+    :data:`NO_ACCIDENTAL_TIMEOUTS` first); the CompletedProcess."""
+    cmd = [str(VENV_BIN / "slip-ukf-launch"), str(params), "--out", str(out), *set_args(*NO_ACCIDENTAL_TIMEOUTS, *sets)]
     return run_command(cmd, env or ros_env(), timeout)
 
 
-def sim(params: Path, out: Path, *sets: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
+def sim(params: Path, out: Path, *sets: str, timeout: float = 600.0) -> subprocess.CompletedProcess:
     cmd = [str(VENV_BIN / "slip-ukf-sim"), str(params), "--out", str(out)]
     for s in sets:
         cmd += ["--set", s]

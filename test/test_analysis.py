@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import ros_helpers as rh
 import yaml
+from tolerance import assert_same_decoded
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import figures as fig
@@ -45,7 +46,7 @@ def ros_env() -> dict[str, str]:
     return rh.ros_env(MPLBACKEND="Agg")
 
 
-def cli(cmd: str, *args: str, env: dict[str, str] | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
+def cli(cmd: str, *args: str, env: dict[str, str] | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([str(BIN / cmd), *map(str, args)], capture_output=True, text=True, timeout=timeout,
                           env=env or ros_env())
 
@@ -64,7 +65,7 @@ class Procs:
         self.procs.append((p, log))
         return p, log
 
-    def wait_text(self, log: Path, text: str, timeout: float = 30.0) -> None:
+    def wait_text(self, log: Path, text: str, timeout: float = 120.0) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if text in log.read_text():
@@ -91,15 +92,6 @@ def procs(tmp_path):
     p.stop()
 
 
-def _wire_yaw(theta: float) -> float:
-    class Q:
-        pass
-
-    q = Q()
-    q.x, q.y, q.z, q.w = msgs.yaw_to_quaternion(theta)
-    return msgs.quaternion_to_yaw(q)
-
-
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory) -> Path:
     """``slip-ukf-sim`` E2, 5 s: the run directory (run.mcap, metrics.json)."""
@@ -121,7 +113,7 @@ def wire_run(tmp_path_factory) -> tuple[Path, object]:
     class WireEstimatorStep(EstimatorStep):
         def __call__(self, y, axle_prev, params):
             y = np.array(y, dtype=float)
-            y[2] = _wire_yaw(y[2])
+            y[2] = msgs.wire_yaw(y[2])
             return super().__call__(y, axle_prev, params)
 
     config = load_config(E2, [DURATION])
@@ -145,8 +137,7 @@ def test_fast_reader_equals_the_reference_reader(sim_run) -> None:
         for key, v in arrays.items():
             w = fast.series[topic][key]
             if isinstance(v, np.ndarray):
-                assert v.shape == w.shape, (topic, key)
-                np.testing.assert_array_equal(w, v, err_msg=f"{topic} {key}")
+                assert_same_decoded(w, v, f"{topic} {key}")  # two decoders: a few ulp (test/tolerance.py)
             else:
                 assert w == v, (topic, key)
 
@@ -199,7 +190,7 @@ def test_node_suite_bag_metrics_and_reestimation(tmp_path) -> None:
     """A slip-ukf-launch bag (rosbag2 directory): the launcher's metrics, NIS of every step from
     the estimator's diagnostics, and the recorded estimates reproduced to 1e-9 (exactly, here)."""
     run = tmp_path / "launch"
-    r = cli("slip-ukf-launch", E2, "--set", "duration=2.0", "--out", run, timeout=180)
+    r = cli("slip-ukf-launch", E2, *rh.set_args("duration=2.0", *rh.NO_ACCIDENTAL_TIMEOUTS), "--out", run)
     assert r.returncode == 0, r.stdout + r.stderr
     m = ser.run_metrics(run)
     launched = json.loads((run / "metrics.json").read_text())
@@ -370,63 +361,30 @@ def test_truncated_bag_is_read_to_its_last_chunk_with_one_warning(sim_run, tmp_p
     assert run.counts == ref.counts
     for topic in ("/odom", "/slip_ukf/covariance", "/ground_truth/slip", "/joint_states"):
         for key, v in ref.series[topic].items():
-            np.testing.assert_array_equal(run.series[topic][key], v, err_msg=f"{topic} {key}")
+            assert_same_decoded(run.series[topic][key], v, f"{topic} {key}")  # two decoders
 
 
 # --------------------------------------------------------------------------- replay (ROS)
 
 
-CLOCK_PROBE = textwrap.dedent("""
-    import json, os, struct, sys, time
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-    except (AttributeError, OSError):
-        pass
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
-    n, out = int(sys.argv[1]), sys.argv[2]
-    rclpy.init()
-    node = rclpy.create_node('clock_probe')
-    got = []
-    node.create_subscription(Clock, '/clock', lambda raw: got.append((time.perf_counter_ns(), raw)),
-                             QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                                        reliability=ReliabilityPolicy.RELIABLE), raw=True)
-    ex = EventsExecutor()
-    ex.add_node(node)
-    print('probe up', flush=True)
-    deadline = time.monotonic() + 60
-    while len(got) < n and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.1)
-    rows = []
-    for wall, raw in got:
-        sec, nsec = struct.unpack_from('<iI', raw, 4)
-        rows.append((wall, sec * 10**9 + nsec))
-    json.dump(rows, open(out, 'w'))
-    rclpy.try_shutdown()
-""")
+CLOCK_PROBE = ROOT / "benchmarks" / "clock_probe.py"  # also used by benchmarks/bench_replay.py
 
 
 def test_replay_keeps_the_recorded_timing_on_clock(sim_run, procs, tmp_path) -> None:
+    """Every recorded /clock stamp arrives, once, in the recorded order, from a real-time replay.
+    How evenly they arrive is a speed figure: benchmarks/bench_replay.py prints it (issue 11)."""
     env = ros_env()
     out = tmp_path / "arrivals.json"
-    probe, log = procs.start("probe", [sys.executable, "-c", CLOCK_PROBE, "501", str(out)], env)
+    probe, log = procs.start("probe", [sys.executable, str(CLOCK_PROBE), "501", str(out)], env)
     procs.wait_text(log, "probe up")
     r = cli("slip-ukf-replay", sim_run, "--topics", "/clock", "--wait-subscribers", "1", "--realtime", env=env)
     assert r.returncode == 0, r.stderr
-    probe.wait(30)
+    probe.wait(400)
     rows = np.array(json.loads(out.read_text()), dtype=np.int64)
-    assert len(rows) == 501
     recorded = rd.read_series(sim_run / "run.mcap", ["/clock"])["/clock"]["stamp_ns"]
-    np.testing.assert_array_equal(rows[:, 1], recorded)
-    err_ms = np.abs(np.diff(rows[:, 0]) - np.diff(rows[:, 1])) / 1e6
-    print(f"replay /clock inter-arrival error: median {np.median(err_ms):.3f} ms, p99 "
-          f"{np.percentile(err_ms, 99):.3f} ms, max {err_ms.max():.3f} ms")
-    assert np.median(err_ms) <= 0.2
-    assert np.percentile(err_ms, 99) <= 1.0
-    total = (rows[-1, 0] - rows[0, 0]) - (rows[-1, 1] - rows[0, 1])
-    assert abs(total) / 1e6 <= 5.0  # no drift over the run
+    assert len(recorded) == 501
+    np.testing.assert_array_equal(rows[:, 1], recorded)  # integers: every stamp, once, in order
+    assert np.all(np.diff(rows[:, 0]) >= 0)  # and received one after the other
 
 
 def _decoded(path: Path, skip_status: str | None = None) -> dict[str, list]:
@@ -459,7 +417,7 @@ def test_replay_then_record_gives_the_same_messages_in_the_same_order(sim_run, p
     procs.wait_text(rec_log, "up")
     r = cli("slip-ukf-replay", sim_run, "--rate", "max", "--wait-subscribers", "1", "--linger", "2", env=env)
     assert r.returncode == 0, r.stderr
-    procs.wait_text(rec_log, "closed", 30)
+    procs.wait_text(rec_log, "closed")
     a, b = _decoded(sim_run / "run.mcap"), _decoded(bag, skip_status="recorder")
     assert sorted(a) == sorted(b)
     for topic in a:
@@ -487,9 +445,9 @@ def test_live_and_offline_reestimation_agree(sim_run, procs, tmp_path) -> None:
     procs.wait_text(est_log, "up")
     procs.wait_text(rec_log, "up")
     r = cli("slip-ukf-replay", sim_run, "--rate", "max", "--topics", *ser.MEASUREMENT_TOPICS,
-            "--wait-subscribers", "2", "--sync-topic", "/slip_ukf/slip", env=env)
+            "--wait-subscribers", "2", "--sync-topic", "/slip_ukf/slip", "--sync-timeout", "300", env=env)
     assert r.returncode == 0 and "0 sync timeouts" in r.stdout, r.stdout + r.stderr
-    procs.wait_text(rec_log, "closed", 30)
+    procs.wait_text(rec_log, "closed")
     out = tmp_path / "offline"
     r = cli("slip-ukf-reestimate", bag, params, "--out", out, "--no-mcap")
     assert r.returncode == 0, r.stderr

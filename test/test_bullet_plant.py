@@ -170,7 +170,8 @@ def test_torque_beyond_the_effort_limit_is_clamped() -> None:
     assert runs[(100.0, -100.0)][2] == (6.0, -6.0)
     np.testing.assert_allclose(runs[(100.0, -100.0)][1], [6.0, -6.0], rtol=0.03)
     np.testing.assert_allclose(runs[(5.0, -5.0)][1], [5.0, -5.0], rtol=0.03)
-    np.testing.assert_array_equal(runs[(100.0, -100.0)][0], runs[(6.0, -6.0)][0])  # same physics
+    # same physics: the demand is clamped to the same 6.0 before the same code runs, so bit-equal
+    np.testing.assert_array_equal(runs[(100.0, -100.0)][0], runs[(6.0, -6.0)][0])
 
 
 def test_non_finite_torque_is_rejected() -> None:
@@ -192,7 +193,11 @@ def test_internal_and_explicit_substeps_give_identical_trajectories() -> None:
         return states, forces
 
     (states_i, forces_i), (states_e, forces_e) = run(True), run(False)
-    np.testing.assert_array_equal(states_i, states_e)
+    # Bullet's own sub-step loop and ours are two code paths (equal bit for bit on the machines
+    # measured so far, but nothing promises it): 1e-12 relative to each series' scale, 1e6 times
+    # below anything physical here, and a contact model that differed would be off by far more
+    scale = np.maximum(np.abs(states_e).max(axis=0), 1e-3)
+    np.testing.assert_allclose(states_i / scale, states_e / scale, rtol=0, atol=1e-12)
     # contact forces: impulse / step time, scaled back by the plant: equal to rounding
     np.testing.assert_allclose(forces_i, forces_e, rtol=1e-12, atol=1e-9)
     assert states_i[:, 7:].max() > 0.3  # the run included real slip

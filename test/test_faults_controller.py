@@ -41,23 +41,28 @@ class Rig:
         self.log = tmp_path / "controller.log"
         args = [a for k, v in controller.items() for a in ("-p", f"controller:{k}:={v}")]
         self.proc = start_node("controller", self.domain, self.log, *args)
-        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:2])), 30, "controller endpoints")
+        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:2])), 120, "controller endpoints")
         self.peer.wait_ready("controller")
         config = load_config(rh.E2, [f"controller.{k}={v}" for k, v in controller.items()])
         self.params = robot_params(config.shared)
         self.core = make_controller(config.node("controller"))  # the same law, run in the test
         self.T = self.peer.T
 
-    def send(self, k: int, pose, omega, slip, q_r, v_r: float, w_r: float, estimate: bool = True) -> None:
+    def send(self, k: int, pose, omega, slip, q_r, v_r: float, w_r: float, estimate: bool = True,
+             clock: bool = True) -> None:
         T, t = self.T, k * DT
         self.peer.send("/reference", msgs.odometry(T, t, q_r, (v_r, w_r)))
         if estimate:
             self.peer.send("/slip_ukf/odom", msgs.odometry(T, t, pose, (0.0, 0.0)))
             self.peer.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, omega))
             self.peer.send("/slip_ukf/slip", msgs.slip_estimate(T, t, slip, (0.0, 0.0)))
-        self.peer.send("/clock", msgs.clock(T, t))
+        if clock:
+            self.clock(k)
 
-    def torques(self, k: int, timeout: float = 10.0) -> np.ndarray:
+    def clock(self, k: int) -> None:
+        self.peer.send("/clock", msgs.clock(self.T, k * DT))
+
+    def torques(self, k: int, timeout: float = 120.0) -> np.ndarray:
         stamp = t_ns(k)
         self.peer.wait(lambda: all(stamp in self.peer.stamps(t) for t in msgs.TORQUE_TOPICS), timeout, f"torques {k}")
         return np.array([msgs.wrench_axle_torque(self.peer.got[t][self.peer.stamps(t).index(stamp)])
@@ -101,6 +106,10 @@ POSE = np.array([0.0, 0.0, 0.0])
 
 
 def test_no_estimate_zero_torque_and_error_until_estimates_return(rig):
+    """The watchdog counts sim time (/clock) but looks at it from a wall-clock poll (every 20 ms):
+    the test drives the clock itself, one /clock at a time, waiting for the node's answer before the
+    next, so that the node sees every instant and the steps with zero torques are the same however
+    loaded the machine is (issue 11): exactly the steps more than 0.05 s after the last estimate."""
     r = rig(estimate_timeout=0.05)
     omega, slip = np.array([3.0, 3.0]), np.zeros(2)
 
@@ -110,22 +119,23 @@ def test_no_estimate_zero_torque_and_error_until_estimates_return(rig):
     for k in range(10):
         r.send(k, POSE, omega, slip, *ref(k))
         assert np.all(r.torques(k) != 0.0)
-    for k in range(10, 30):  # the estimator is gone; the clock goes on
+    for k in range(10, 15):  # the estimator is gone; the clock goes on, ≤ 0.05 s after step 9
         r.send(k, POSE, omega, slip, *ref(k), estimate=False)
-        r.peer.spin(0.06)  # the watchdog looks every 20 ms (wall)
-    r.peer.spin(0.2)
-    zero_at = [k for k in range(10, 30) if t_ns(k) in r.peer.stamps(msgs.TORQUE_TOPICS[0])]
-    assert all(np.all(r.torques(k) == 0.0) for k in zero_at)
-    # from 0.06 s > 0.05 s after step 9 on (within the watchdog's wall-clock polling), every step
-    assert zero_at and 15 <= zero_at[0] <= 19 and zero_at == list(range(zero_at[0], 30)), zero_at
+    for k in range(15, 30):  # > 0.05 s: zero torques stamped t_k, each instant once
+        r.send(k, POSE, omega, slip, *ref(k), estimate=False)
+        assert np.all(r.torques(k) == 0.0), k
+    r.peer.wait(lambda: bool(r.statuses("no estimate")), what="the 'no estimate' status")
     errors = r.statuses("no estimate")
-    assert errors and all(s["level"] == 2 for s in errors)
-    for k in range(30, 40):
-        r.send(k, POSE, omega, slip, *ref(k))
+    assert all(s["level"] == 2 for s in errors)
+    for k in range(30, 40):  # estimates again; /clock t_k once the step is answered
+        r.send(k, POSE, omega, slip, *ref(k), clock=False)
         assert np.all(r.torques(k) != 0.0)
+        r.clock(k)
+    r.peer.wait(lambda: bool(r.statuses("estimates back")), what="the 'estimates back' status")
     back = r.statuses("estimates back")
     assert len(back) == 1 and back[0]["level"] == 0
-    assert r.peer.stamps(msgs.TORQUE_TOPICS[0]) == [t_ns(k) for k in (*range(10), *zero_at, *range(30, 40))]
+    assert r.peer.stamps(msgs.TORQUE_TOPICS[0]) == [t_ns(k) for k in (*range(10), *range(15, 40))]
+    assert r.peer.stamps(msgs.TORQUE_TOPICS[1]) == r.peer.stamps(msgs.TORQUE_TOPICS[0])
 
 
 def test_torques_saturated_slip_clamped_nonfinite_rejected(rig):

@@ -49,10 +49,24 @@ def _check_survived(m: dict, base: dict, steps: int) -> None:
         assert got <= FACTOR * ref, (side, got, ref)
 
 
+def _late_steps(est: dict, delayed: int = 0) -> int:
+    """Steps whose measurement came after the estimator's ``measurement_timeout`` (10 ms of wall time
+    after their /clock) had made them a prediction. How many depends on the machine's load; each
+    leaves exactly two traces: its halves are counted as ``rejected_old`` (came after the step) or
+    ``rejected_incomplete`` (the half that was there when the step was taken without the other).
+    The plant's delayed measurements (``fault_delayed``) leave two ``rejected_old`` each."""
+    traces = est["rejected_old"] - 2 * delayed + est["rejected_incomplete"]
+    assert traces >= 0 and traces % 2 == 0, est
+    return traces // 2
+
+
 def _check_dropped(m: dict, steps: int) -> None:
     plant, est = m["faults"]["plant"], m["faults"]["estimator"]
     assert 0.07 * steps < plant["fault_dropped"] < 0.13 * steps
-    assert est["predicted_only"] == plant["fault_dropped"] and est["rejected_incomplete"] == 0
+    late = _late_steps(est)
+    print(f"measurements later than the estimator's timeout (machine load): {late}")
+    # every prediction-only step is a dropped measurement or one that came too late (counted)
+    assert est["predicted_only"] == plant["fault_dropped"] + late
     assert m["messages"]["/odom"]["published"] == steps + 1 - plant["fault_dropped"]
 
 
@@ -84,9 +98,10 @@ def test_every_fault_kind_is_counted_where_it_lands(tmp_path):
     p, e, c, t = (m["faults"][n] for n in ("plant", "estimator", "controller", "trajectory"))
     assert m["status"] == "completed" and m["messages_complete"] and m["missed_steps"] == 0
     assert min(p["fault_dropped"], p["fault_delayed"], p["fault_outliers"], p["fault_nonfinite"]) > 0
-    assert e["predicted_only"] == p["fault_dropped"] + p["fault_delayed"] + p["fault_nonfinite"]
+    late = _late_steps(e, p["fault_delayed"])  # /odom and /joint_states of a delayed step: both late
+    print(f"measurements later than the estimator's timeout (machine load): {late}")
+    assert e["predicted_only"] == p["fault_dropped"] + p["fault_delayed"] + p["fault_nonfinite"] + late
     assert e["rejected_nonfinite"] == p["fault_nonfinite"]  # one broken message per step
-    assert e["rejected_old"] == 2 * p["fault_delayed"]  # /odom and /joint_states, both late
     assert t["rejected"] == p["fault_delayed"]  # the late /odom
     assert 0 < e["gated"] <= p["fault_outliers"] + 2 + 10 * e["gate_suspensions"]
     assert c["rejected_nonfinite"] == 0 and c["watchdog_zero_torques"] == 0 and e["repairs"] == 0

@@ -71,7 +71,7 @@ class Rig:
         self.log = tmp_path / "estimator.log"
         args = [a for k, v in estimator.items() for a in ("-p", f"estimator:{k}:={v}")]
         self.proc = start_node("estimator", self.domain, self.log, *args)
-        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:3])), 30, "estimator endpoints")
+        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:3])), 120, "estimator endpoints")
         self.peer.wait_ready("estimator")  # matched from the node's side too: nothing sent is late
         self.rng = np.random.default_rng(7)
         self.T = self.peer.T
@@ -101,7 +101,7 @@ class Rig:
         self.peer.send(msgs.TORQUE_TOPICS[0], left)
         self.peer.send(msgs.TORQUE_TOPICS[1], right)
 
-    def estimate(self, k: int, timeout: float = 10.0) -> np.ndarray:
+    def estimate(self, k: int, timeout: float = 120.0) -> np.ndarray:
         """Wait for the estimate stamped t_k; the 7-state."""
         stamp = t_ns(k)
         self.peer.wait(lambda: stamp in self.peer.stamps("/slip_ukf/slip") and self.step_status(k) is not None,
@@ -126,11 +126,20 @@ class Rig:
         return {key: float(v) for key, v in self.step_status(k)["values"].items() if _number(v)}
 
     def step(self, k: int, y: np.ndarray | None = None, tau=(0.0, 0.0)) -> np.ndarray:
-        """One normal step: y_k, /clock t_k, wait for the estimate, torques t_k."""
+        """One normal step: y_k, wait for the estimate, then /clock t_k and torques t_k.
+
+        /clock t_k goes out only once the step is taken: a /clock ahead of its measurement starts
+        the node's ``measurement_timeout`` (10 ms of wall time), which a loaded machine can let
+        expire before y_k is delivered, turning the step into a prediction. Sent after the
+        estimate, it cannot: the counts do not depend on the machine's load (issue 11)."""
         y = self.truth(k) if y is None else y
         self.send_measurement(k, y)
-        self.clock(k)
+        return self.finish(k, tau)
+
+    def finish(self, k: int, tau=(0.0, 0.0)) -> np.ndarray:
+        """Wait for the estimate of step k, then send /clock t_k and the torques t_k."""
         x = self.estimate(k)
+        self.clock(k)
         self.torques(k, tau)
         return x
 
@@ -189,9 +198,7 @@ def test_nonfinite_measurement_rejected_counted_and_filter_keeps_predicting(rig)
             joints = msgs.joint_state(r.T, k * DT, msgs.WHEEL_JOINTS[:1], velocity=y[3:4])  # a wheel missing
         bad[k] = k in (8, 10, 12, 14, 16)
         r.send_measurement(k, y, odom, joints)
-        r.clock(k)
-        x = r.estimate(k)
-        r.torques(k)
+        x = r.finish(k)  # a broken measurement is a prediction at once, without waiting for /clock
         _close(x, rep.step(None if bad[k] else y))
         status = r.step_status(k)
         assert status["values"]["updated"] == ("0" if bad[k] else "1")
@@ -210,9 +217,7 @@ def test_stale_and_duplicate_stamps_rejected_and_counted(rig):
             r.peer.send("/odom", r.odom(k, y))
             r.peer.send("/odom", r.odom(k, y + 0.05))
             r.peer.send("/joint_states", r.joints(k, y))
-            r.clock(k)
-            x = r.estimate(k)
-            r.torques(k)
+            x = r.finish(k)
         else:
             x = r.step(k, y)
         _close(x, rep.step(y))
@@ -231,7 +236,7 @@ def test_lost_measurements_are_predicted_when_the_clock_moves_on(rig):
     for k in range(40):
         y = r.truth(k)
         if 20 <= k < 25:
-            r.clock(k)  # the plant lost y_k
+            r.clock(k)  # the plant lost y_k: the only /clock ahead of nothing, the timeout fires
             x = r.estimate(k)
             r.torques(k)
             _close(x, rep.step(None))
@@ -316,9 +321,9 @@ def _reset(r: Rig) -> None:
     from std_srvs.srv import Trigger
 
     client = r.peer.node.create_client(Trigger, "/estimator/reset")
-    assert client.wait_for_service(timeout_sec=10)
+    assert client.wait_for_service(timeout_sec=120)
     future = client.call_async(Trigger.Request())
-    r.peer.wait(future.done, 10, "the reset service")
+    r.peer.wait(future.done, 120, "the reset service")
     assert future.result().success, future.result().message
 
 

@@ -12,7 +12,6 @@ import json
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import faults_peer as fp
@@ -25,9 +24,8 @@ from slip_ukf_ros.nodes.common import START_LINE
 
 
 def _start(out: Path, *sets: str) -> subprocess.Popen:
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out)]
-    for s in sets:
-        cmd += ["--set", s]
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
+           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets)]
     return subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -41,7 +39,7 @@ def _bag_counts(bag: Path) -> dict[str, int]:
     return counts
 
 
-def _finish(proc: subprocess.Popen, timeout: float = 60) -> tuple[str, str]:
+def _finish(proc: subprocess.Popen, timeout: float = 600) -> tuple[str, str]:
     try:
         return proc.communicate(timeout=timeout)
     finally:
@@ -60,8 +58,8 @@ def _one_error_line(stderr: str) -> str:
 def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
     out = tmp_path / "run"
     proc = _start(out, "duration=60")
-    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 60, proc), "the run did not start"
-    time.sleep(1.5)
+    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
+    fp.wait_for_sim_time(fp.domain(), 1.5, proc)  # 150 steps published, however long that took
     proc.send_signal(sig)
     stdout, stderr = _finish(proc)
     assert proc.returncode == 130, (stdout, stderr)
@@ -69,7 +67,7 @@ def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "interrupted" and m["messages_complete"], m["messages"]
     assert m["nodes_final"] == sorted(rh.NODES)
-    assert m["recorded_steps"] > 100
+    assert m["recorded_steps"] >= 150  # stopped after /clock t = 1.5 s (step 150) was published
     counts = _bag_counts(out / "bag")  # rosbags' AnyReader: the bag was closed properly
     assert counts == {t: v["recorded"] for t, v in m["messages"].items() if v["recorded"]}
     for topic, v in m["messages"].items():
@@ -83,7 +81,7 @@ def test_plant_blow_up_stops_the_run_with_an_error_and_a_complete_bag(tmp_path):
     out = tmp_path / "run"
     proc = _start(out, "duration=30", "controller.k4=400", "controller.k5=400", "controller.torque_limit=1e308",
                   "plant.effort_limit=1e308")
-    stdout, stderr = _finish(proc, 120)
+    stdout, stderr = _finish(proc)
     assert proc.returncode == 1, (stdout, stderr)
     assert "node 'plant' died (exit status 1): physics blow-up at t = " in stderr, stderr
     assert "every published message recorded" in stderr, stderr
@@ -111,8 +109,8 @@ def _pids(name: str, marker: str) -> list[int]:
 def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published(tmp_path):
     out = tmp_path / "run"
     proc = _start(out, "duration=60")
-    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 60, proc), "the run did not start"
-    time.sleep(1.5)
+    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
+    fp.wait_for_sim_time(fp.domain(), 1.5, proc)
     pids = _pids("controller", str(out))
     assert len(pids) == 1
     os.kill(pids[0], signal.SIGKILL)
@@ -134,7 +132,7 @@ def test_out_is_never_overwritten_without_overwrite(tmp_path):
     first = fp.launch(rh.E2, out, "duration=0.2")
     assert first.returncode == 0, first.stderr
     before = (out / "metrics.json").read_bytes()
-    again = fp.launch(rh.E2, out, "duration=0.2", timeout=60)
+    again = fp.launch(rh.E2, out, "duration=0.2", timeout=300)
     assert again.returncode == 2
     line = _one_error_line(again.stderr)
     assert "directory exists and is not empty" in line and "--overwrite" in line
@@ -150,7 +148,7 @@ def test_output_that_is_a_file_or_cannot_be_created_fails_at_start(tmp_path):
     afile.write_text("x")
     for out, text in ((afile, "exists and is not a directory"), (afile / "sub", "cannot create directory"),
                       (Path("/proc/slip_ukf_ros_test"), "cannot create directory")):
-        r = fp.launch(rh.E2, out, "duration=0.2", timeout=60)
+        r = fp.launch(rh.E2, out, "duration=0.2", timeout=300)
         assert r.returncode == 2, r.stderr
         line = _one_error_line(r.stderr)
         assert str(out) in line and text in line, line
@@ -170,19 +168,19 @@ def _tmpfs(path: Path, options: str):
 
 def test_read_only_or_full_file_system_fails_at_start(tmp_path):
     with _tmpfs(tmp_path / "ro", "ro,size=1m") as ro:
-        r = fp.launch(rh.E2, ro / "run", "duration=0.2", timeout=60)
+        r = fp.launch(rh.E2, ro / "run", "duration=0.2", timeout=300)
         assert r.returncode == 2
         line = _one_error_line(r.stderr)
         assert "cannot create directory (Read-only file system)" in line, line
     with _tmpfs(tmp_path / "small", "size=2m") as small:
-        r = fp.launch(rh.E2, small / "run", timeout=60)  # 100 s: about 30 MiB of bag
+        r = fp.launch(rh.E2, small / "run", timeout=300)  # 100 s: about 30 MiB of bag
         assert r.returncode == 2
         line = _one_error_line(r.stderr)
         assert "not enough free space" in line and "MiB free" in line, line
         assert not (small / "run" / "logs").exists()
         (small / "run").rmdir()
         (small / "fill").write_bytes(b"\0" * (2 * 2**20 - 64 * 1024))  # nearly full: even the probe fails
-        r = fp.launch(rh.E2, small / "run2", "duration=0.2", timeout=60)
+        r = fp.launch(rh.E2, small / "run2", "duration=0.2", timeout=300)
         assert r.returncode == 2
         line = _one_error_line(r.stderr)
         assert "No space left on device" in line or "not enough free space" in line, line
@@ -193,7 +191,7 @@ def test_recorder_node_with_unwritable_output_exits_2_with_one_line(tmp_path):
     afile.write_text("x")
     cmd = [str(rh.VENV_BIN / "python"), "-m", "slip_ukf_ros.nodes.recorder", "--ros-args",
            "-p", f"out:={afile / 'bag'}"]
-    r = rh.run_command(cmd, fp.env(), timeout=60)
+    r = rh.run_command(cmd, fp.env(), timeout=300)
     assert r.returncode == 2
     line = _one_error_line(r.stderr)
     assert line.startswith("recorder: error: recorder.out: cannot write") and str(afile) in line, line
@@ -228,9 +226,9 @@ def test_disk_full_while_recording_stops_the_recorder_with_an_error_and_a_readab
         proc = start_node("recorder", fp.domain(), log, "-p", f"out:={tiny / 'bag'}")
         try:
             replay = rh.run_command([str(rh.VENV_BIN / "slip-ukf-replay"), str(tmp_path / "sim"), "--rate", "max",
-                                     "--wait-subscribers", "1"], fp.env(), timeout=120)
+                                     "--wait-subscribers", "1"], fp.env(), timeout=600)
             assert replay.returncode == 0, replay.stderr
-            rc = proc.wait(timeout=60)
+            rc = proc.wait(timeout=300)
         finally:
             if proc.poll() is None:
                 proc.kill()

@@ -48,7 +48,7 @@ class Rig:
         """Announce the four nodes as ready (once the peer sees the plant's endpoints) until the
         plant publishes step 0."""
         topics = ["/clock", "/odom", "/joint_states", *GT]
-        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, "/diagnostics"], topics), 30, "plant endpoints")
+        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, "/diagnostics"], topics), 120, "plant endpoints")
         while not self.peer.got["/clock"]:
             for copy, name in enumerate(RUN_NODES):
                 self.peer.send("/diagnostics", msgs.diagnostics(self.T, 0.0, name, 0, "ready", {"node": name}), copy)
@@ -62,7 +62,7 @@ class Rig:
         """Answer each /clock t_k with the torques ``torque_at(k)`` (k = 0 … steps)."""
         for k in range(steps + 1):
             stamp = msgs.to_ns(k * DT)
-            self.peer.wait(lambda s=stamp: s in self.clock_stamps() or self.proc.poll() is not None, 20, f"step {k}")
+            self.peer.wait(lambda s=stamp: s in self.clock_stamps() or self.proc.poll() is not None, 120, f"step {k}")
             if self.proc.poll() is not None:
                 return
             left, right = msgs.wheel_torques(self.T, k * DT, np.asarray(torque_at(k), dtype=float))
@@ -75,7 +75,7 @@ class Rig:
 
     def close(self) -> int:
         try:
-            return self.proc.wait(timeout=30)
+            return self.proc.wait(timeout=300)
         finally:
             if self.proc.poll() is None:
                 self.proc.kill()
@@ -85,7 +85,7 @@ class Rig:
 
 
 def test_nonfinite_torque_ignored_and_out_of_range_clamped(tmp_path):
-    r = Rig(tmp_path, effort_limit=2.0, duration=1.05)
+    r = Rig(tmp_path, effort_limit=2.0, duration=1.05, step_timeout=600.0)  # a miss only if the peer hangs
     commanded = {5: (math.nan, 0.4), 8: (0.5, math.inf), 9: (-math.inf, math.nan), 10: (100.0, 0.4), 11: (0.5, -50.0)}
 
     def torque_at(k):
@@ -94,7 +94,9 @@ def test_nonfinite_torque_ignored_and_out_of_range_clamped(tmp_path):
     try:
         r.start()
         r.run(torque_at, 105)
-        r.peer.spin(0.3)
+        # the plant's last figures are in its final status, which it publishes on leaving
+        r.peer.wait(lambda: bool(r.peer.statuses("plant", "final")) and len(r.peer.got["/ground_truth/odom"]) >= 106
+                    or r.proc.poll() not in (None, 0), 600, "the plant's final status")
     finally:
         rc = r.close()
     assert rc == 0, r.log.read_text()
@@ -111,9 +113,9 @@ def test_nonfinite_torque_ignored_and_out_of_range_clamped(tmp_path):
     stamps, poses = r.ground_truth()
     assert stamps == [msgs.to_ns(k * DT) for k in range(106)]
     np.testing.assert_allclose(poses[:, :2], np.asarray(want)[:, :2], rtol=0, atol=1e-12)
-    running = r.peer.statuses("plant", "running")[-1]["values"]
-    assert running["rejected_torques"] == "4" and running["clamped_torques"] == "2"
-    assert running["missed_steps"] == "0"  # ignoring a NaN does not stall the loop
+    final = r.peer.statuses("plant", "final")[-1]["values"]
+    assert final["rejected_torques"] == "4" and final["clamped_torques"] == "2"
+    assert final["missed_steps"] == "0"  # ignoring a NaN does not stall the loop
 
 
 def test_physics_blow_up_stops_the_run_and_is_never_published(tmp_path):

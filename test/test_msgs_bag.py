@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', '91')
 
 from slip_ukf_ros import msgs  # noqa: E402
 from slip_ukf_ros.bag import reader as rd  # noqa: E402
@@ -390,12 +389,11 @@ def test_killed_writer_leaves_a_readable_bag(tmp_path):
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.Popen([sys.executable, '-c', code, str(bag), str(root), str(root / 'test')])
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            f = bag / 'bag.mcap'
-            if f.exists() and f.stat().st_size > 250_000:  # a few zstd chunks
-                break
+        deadline = time.monotonic() + 600  # a hang guard only: the kill waits for the bytes, not a time
+        f = bag / 'bag.mcap'
+        while not (f.exists() and f.stat().st_size > 250_000):  # a few zstd chunks
             assert proc.poll() is None, 'writer died on its own'
+            assert time.monotonic() < deadline, 'hang guard: the writer wrote nothing in 10 minutes'
             time.sleep(0.02)
         proc.send_signal(signal.SIGKILL)
     finally:

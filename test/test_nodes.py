@@ -17,10 +17,12 @@ import subprocess
 import time
 from pathlib import Path
 
+import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
 import yaml
+from tolerance import assert_same_decoded
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
@@ -156,9 +158,10 @@ def test_bag_read_by_mcap_reader_equals_published(e2_runs):
 
     ours = read_series(e2_runs["dir"] / "bag")  # rosbags path
     ref = read_series(e2_runs["sim_dir"] / "run.mcap")  # published in-process
-    np.testing.assert_array_equal(np.asarray(poses), ours["/ground_truth/odom"]["pose"])
-    np.testing.assert_array_equal(np.asarray(slips), ours["/slip_ukf/slip"]["i"])
-    np.testing.assert_array_equal(np.asarray(taus), ours["/wheel_left/torque"]["tau"])
+    # two independent decoders of the same bytes (test/tolerance.py: a few ulp, not bit-equality)
+    assert_same_decoded(np.asarray(poses), ours["/ground_truth/odom"]["pose"], "/ground_truth/odom pose")
+    assert_same_decoded(np.asarray(slips), ours["/slip_ukf/slip"]["i"], "/slip_ukf/slip i")
+    assert_same_decoded(np.asarray(taus), ours["/wheel_left/torque"]["tau"], "/wheel_left/torque tau")
     for topic, field in (("/ground_truth/odom", "pose"), ("/slip_ukf/slip", "i"), ("/wheel_left/torque", "tau"),
                          ("/slip_ukf/covariance", "P"), ("/reference", "pose")):
         np.testing.assert_array_equal(ours[topic]["t"], ref[topic]["t"])
@@ -185,8 +188,8 @@ def test_each_node_starts_alone_and_stops_on_sigint(tmp_path_factory):
         procs[name] = (proc, log)
     try:
         for name, (proc, log) in procs.items():
-            assert rh.wait_for_text(log, UP_LINE, 60, proc), f"{name} did not come up:\n{log.read_text()}"
-        time.sleep(0.5)
+            assert rh.wait_for_text(log, UP_LINE, 600, proc), f"{name} did not come up:\n{log.read_text()}"
+        time.sleep(0.5)  # a little time to do something wrong (start a run alone); asserts nothing about speed
         for name, (proc, log) in procs.items():
             text = log.read_text()
             assert START_LINE not in text
@@ -221,14 +224,15 @@ def _node_pids(name: str, marker: str) -> list[int]:
 def test_killed_node_ends_run_naming_it(tmp_path):
     out = tmp_path / "run"
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", "duration=60"]
-    proc = subprocess.Popen(cmd, env=rh.ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = rh.ros_env()
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 60, proc), "the run did not start"
-        time.sleep(1.0)
+        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
+        fp.wait_for_sim_time(int(env["ROS_DOMAIN_ID"]), 0.5, proc)  # 50 steps in, however long it took
         pids = _node_pids("estimator", str(out))
         assert len(pids) == 1, pids
         os.kill(pids[0], signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=60)
+        stdout, stderr = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -240,7 +244,7 @@ def test_killed_node_ends_run_naming_it(tmp_path):
 
     with AnyReader([out / "bag"]) as reader:  # closed cleanly by the recorder
         n = sum(1 for _ in reader.messages(connections=[c for c in reader.connections if c.topic == "/odom"]))
-    assert n > 10
+    assert n >= 50  # /odom of every step up to t = 0.5 s at least
 
 
 # --------------------------------------------------------------------------- (e)

@@ -26,7 +26,10 @@ import time
 from pathlib import Path
 
 import pytest
+import ros_helpers as rh
 from conftest import PARAMS
+
+from slip_ukf_ros.nodes.common import START_LINE
 
 TUNED = PARAMS / "e8_bullet_low_friction_tuned.yaml"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
@@ -44,7 +47,7 @@ def sweep_cmd(*args: str | Path) -> list[str]:
     return [sys.executable, "-m", "slip_ukf_ros.sweep", *map(str, args), "--no-progress"]
 
 
-def run_sweep(*args: str | Path, timeout: float = 600) -> subprocess.CompletedProcess:
+def run_sweep(*args: str | Path, timeout: float = 1800) -> subprocess.CompletedProcess:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     proc = subprocess.run(sweep_cmd(*args), capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -108,31 +111,54 @@ def assert_friction_trends(rows: list[dict[str, str]], what: str) -> None:
 # --- the fast subset: through the node suite, interrupted and resumed ----------------------------
 
 
+def _started(run_dir: Path) -> bool:
+    """The run's plant has taken its first step (its START_LINE is in the plant's log)."""
+    log = run_dir / "logs" / "plant.log"
+    return log.exists() and START_LINE in log.read_text(errors="replace")
+
+
+def _wait(proc: subprocess.Popen, predicate, what: str) -> None:
+    """Until ``predicate()``; fails if the sweep ended first (no wall-clock bound: a hang guard of
+    30 minutes only)."""
+    deadline = time.monotonic() + 1800
+    while not predicate():
+        assert proc.poll() is None, f"the sweep ended before {what}: {proc.communicate()}"
+        assert time.monotonic() < deadline, f"hang guard: no {what} in 30 minutes"
+        time.sleep(0.05)
+
+
 @pytest.fixture(scope="module")
 def launch_sweep(tmp_path_factory) -> dict:
     """Three friction levels, 10 s runs, ``--via launch --jobs 2``: SIGINT once the first run has
-    finished, then the same command again (completes the rest), then once more (skips all)."""
+    finished and a later one has just taken its first step (so that a launch is certainly running,
+    1000 lock-step steps from its end), then the same command again (completes the rest), then once
+    more (skips all). Wall times are printed, not asserted (issue 11)."""
     out = tmp_path_factory.mktemp("launch_sweep")
-    args = [TUNED, "--set", "duration=10", "--set-grid", "plant.mu=" + ",".join(FAST_MU),
+    args = [TUNED, *rh.set_args("duration=10", *rh.NO_ACCIDENTAL_TIMEOUTS),
+            "--set-grid", "plant.mu=" + ",".join(FAST_MU),
             "--zip", "plant.mu2=" + half(FAST_MU), "--via", "launch", "--jobs", "2", "--out", out]
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     tic = time.monotonic()
     proc = subprocess.Popen(sweep_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        while not completed(out):
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - tic < 300, "no run finished in 300 s"
-            time.sleep(0.1)
+        _wait(proc, lambda: completed(out), "finished run")
         first_done = time.monotonic() - tic
+        old = {d.name for d in (out / "runs").iterdir() if _started(d)}
+
+        def fresh() -> list[str]:
+            return [d.name for d in (out / "runs").iterdir() if d.name not in old and _started(d)]
+
+        _wait(proc, fresh, "run started after the first one finished")
+        running = fresh()
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=120)
+        stdout, stderr = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
     interrupted = {"rc": proc.returncode, "stderr": stderr, "stop_s": time.monotonic() - tic - first_done,
-                   "done": completed(out), "first_done_s": first_done,
+                   "done": completed(out), "first_done_s": first_done, "running": running,
                    "left_behind": [line for line in ps.splitlines() if str(out) in line]}
     tic = time.monotonic()
     resumed = run_sweep(*args)
@@ -141,17 +167,23 @@ def launch_sweep(tmp_path_factory) -> dict:
     done_after_resume = completed(out)
     tic = time.monotonic()
     again = run_sweep(*args)
+    again_s = time.monotonic() - tic
+    print(f"launch sweep: first run finished after {first_done:.1f} s, stopped {interrupted['stop_s']:.1f} s after "
+          f"it, resumed in {resumed_s:.1f} s, the re-run with nothing to do took {again_s:.1f} s")
     return {"out": out, "interrupted": interrupted, "resumed": resumed, "resumed_s": resumed_s,
             "csv_after_resume": csv_after_resume, "done_after_resume": done_after_resume,
-            "again": again, "again_s": time.monotonic() - tic, "rows": by_mu(read_rows(out))}
+            "again": again, "again_s": again_s, "rows": by_mu(read_rows(out))}
 
 
 def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(launch_sweep) -> None:
     intr = launch_sweep["interrupted"]
     assert intr["rc"] == 130, intr["stderr"][-2000:]
     assert "interrupted" in intr["stderr"]
-    assert intr["stop_s"] < 30, "the running launches are stopped (SIGINT to each), not waited for"
     assert 1 <= len(intr["done"]) < len(FAST_MU), intr["done"]
+    # the running launches are stopped (SIGINT to each), not waited for: the one that had just
+    # started stepping when the sweep got SIGINT did not finish
+    for name in intr["running"]:
+        assert name not in intr["done"], f"{name} was run to its end"
     # The resumed sweep reused exactly the runs finished before, without touching them.
     assert f"({len(intr['done'])} reused" in launch_sweep["resumed"].stdout
     after = launch_sweep["done_after_resume"]
@@ -162,8 +194,8 @@ def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(launch_sweep) 
 
 
 def test_launch_sweep_rerun_skips_finished_runs(launch_sweep) -> None:
+    """Nothing to run: only the tables and the figure (every run reused, no run directory touched)."""
     assert f"{len(FAST_MU)}/{len(FAST_MU)} runs finished ({len(FAST_MU)} reused" in launch_sweep["again"].stdout
-    assert launch_sweep["again_s"] < 20, "nothing to run: only the tables and the figure"
     assert (launch_sweep["out"] / "sweep.csv").read_bytes() == launch_sweep["csv_after_resume"]
     assert completed(launch_sweep["out"]) == launch_sweep["done_after_resume"]
 
@@ -284,11 +316,12 @@ def full_sweep(tmp_path_factory) -> dict:
     with the true slip, beside the estimate."""
     out = tmp_path_factory.mktemp("full_sweep")
     tic = time.monotonic()
-    run_sweep(TUNED, *FULL_ARGS, "--via", "launch", "--jobs", "2", "--out", out / "friction", timeout=1500)
-    run_sweep(TUNED, "--set", f"plant.mu={FULL_MU[-1]}", "--set", f"plant.mu2={float(FULL_MU[-1]) / 2:g}",
+    steady = rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS)
+    run_sweep(TUNED, *steady, *FULL_ARGS, "--via", "launch", "--jobs", "2", "--out", out / "friction", timeout=3600)
+    run_sweep(TUNED, *steady, "--set", f"plant.mu={FULL_MU[-1]}", "--set", f"plant.mu2={float(FULL_MU[-1]) / 2:g}",
               "--set-grid", "controller.slip_compensation=estimate,none,truth",
               "--set-grid", "trajectory.shape=circle,line", "--zip", "trajectory.omega=0.2,0.0",
-              "--via", "launch", "--jobs", "2", "--out", out / "compensation", timeout=900)
+              "--via", "launch", "--jobs", "2", "--out", out / "compensation", timeout=3600)
     return {"friction": read_rows(out / "friction"), "compensation": read_rows(out / "compensation"),
             "wall_s": time.monotonic() - tic}
 

@@ -106,17 +106,29 @@ def test_matches_filterpy_step_by_step_over_a_whole_run(e2_run, alpha: float) ->
     assert worst_P < 1e-9, worst_P
 
 
+#: Rounding floor of the α = 0.001 comparison: the sigma-point weights W0 ≈ −1/α² amplify every
+#: rounding of the state by ~1/α² = 10⁶, so two correct implementations of the same filter can
+#: differ by ~ε/α² = 2.2e-10 per step, accumulating over the run. 100·ε/α² = 2.2e-8 sits 4–10× above
+#: the spreads measured between FilterPy with scipy's and with numpy's Cholesky where they link
+#: different LAPACKs (2e-9 on x, 6e-9 on P), and 10⁶× below the 1e-2 scale of the slip estimates.
+TINY_ALPHA = 0.001
+ROUNDING_FLOOR = 100 * np.finfo(float).eps / TINY_ALPHA**2
+
+
 def test_matches_filterpy_at_tiny_alpha_within_filterpys_own_rounding(e2_run) -> None:
     """At α = 0.001 (W0 ≈ −10⁶) rounding is amplified ~1/α²: FilterPy with scipy's Cholesky and
-    FilterPy with numpy's differ by 2e-9 (x) and 6e-9 (P) relative over 100 s, so the 1e-9 target
-    is below what any two implementations can share here. Ours must stay within 2× FilterPy's own
-    spread (measured: 1.2× on x, 0.8× on P)."""
+    FilterPy with numpy's differ by 2e-9 (x) and 6e-9 (P) relative over 100 s where scipy and numpy
+    link different LAPACKs (and by 0 where they link the same one), so the 1e-9 target is below
+    what any two implementations can share here. Ours must stay within 2× FilterPy's own spread,
+    or within :data:`ROUNDING_FLOOR` when that spread is smaller (measured: 1.2× on x, 0.8× on P)."""
     config, log, _ = e2_run
     worst_x, worst_P, self_x, self_P = _run_against_filterpy(
-        config, log, 0.001, sqrt_method=lambda A: np.linalg.cholesky(A).T
+        config, log, TINY_ALPHA, sqrt_method=lambda A: np.linalg.cholesky(A).T
     )
-    print(f"ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}")
-    assert worst_x <= 2 * self_x and worst_P <= 2 * self_P, (worst_x, self_x, worst_P, self_P)
+    print(f"ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}; "
+          f"floor {ROUNDING_FLOOR:.3g}")
+    bound_x, bound_P = max(2 * self_x, ROUNDING_FLOOR), max(2 * self_P, ROUNDING_FLOOR)
+    assert worst_x <= bound_x and worst_P <= bound_P, (worst_x, self_x, worst_P, self_P, ROUNDING_FLOOR)
 
 
 def test_batched_filters_equal_single_filters(e2_run) -> None:

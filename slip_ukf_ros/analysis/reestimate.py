@@ -97,16 +97,6 @@ def _column(run: RunSeries, topic: str, key: str, steps: np.ndarray, width: int 
     return out
 
 
-def node_yaw(q: np.ndarray) -> np.ndarray:
-    """Yaw of (N, 4) quaternions (x, y, z, w) with the very floating-point operations of
-    :func:`slip_ukf_ros.msgs.quaternion_to_yaw` (``math.atan2``, which numpy's ``arctan2`` need not
-    match to the last bit): the filter turns a 1-ulp difference of θ into ~1e-9 in its estimate."""
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    num = (2.0 * (w * z + x * y)).tolist()
-    den = (1.0 - 2.0 * (y * y + z * z)).tolist()
-    return np.array([math.atan2(a, b) for a, b in zip(num, den, strict=True)], dtype=np.float64)
-
-
 def estimator_inputs(run: RunSeries) -> Inputs:
     """Measurement steps = stamps on both /odom and /joint_states; torques paired by stamp.
 
@@ -127,7 +117,7 @@ def estimator_inputs(run: RunSeries) -> Inputs:
                        axis=1)
     if 'orientation' in run.series['/odom']:  # θ exactly as the estimator node decodes it
         q = _column(run, '/odom', 'orientation', steps, 4)
-        y[:, 2] = node_yaw(q)
+        y[:, 2] = msgs.quaternion_yaws(q)  # as the node decodes it, bit for bit (1 ulp → ~1e-9)
     torso = _column(run, '/joint_states', 'torso', steps, None)
     # complete torque pairs, sorted by stamp
     left_ns, right_ns = ser.topic_ns(run, msgs.TORQUE_TOPICS[0]), ser.topic_ns(run, msgs.TORQUE_TOPICS[1])

@@ -181,8 +181,7 @@ def _joint_cols(A: np.ndarray, lay: dict[str, Any], fld: str, names: Iterable[st
 
 def _decode_odometry(A: np.ndarray, lay: dict[str, Any]) -> dict[str, np.ndarray]:
     F = _f64_cols(A, lay['f'], 85)
-    qx, qy, qz, qw = F[:, 3], F[:, 4], F[:, 5], F[:, 6]
-    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    yaw = msgs.quaternion_yaws(F[:, 3:7])
     i, j = msgs.POSE_COV_INDEX, msgs.TWIST_COV_INDEX
     pc = F[:, 7:43].reshape(-1, 6, 6)
     tc = F[:, 49:85].reshape(-1, 6, 6)

@@ -377,8 +377,7 @@ class _Odometry(_Collector):
     def arrays(self) -> dict[str, np.ndarray]:
         out = super().arrays()
         A = np.array(self.rows, dtype=np.float64).reshape(-1, 8)
-        qx, qy, qz, qw = A[:, 2], A[:, 3], A[:, 4], A[:, 5]
-        yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        yaw = msgs.quaternion_yaws(A[:, 2:6])
         out['pose'] = np.column_stack([A[:, 0], A[:, 1], yaw])
         out['twist'] = A[:, 6:8].copy()
         i, j = msgs.POSE_COV_INDEX, msgs.TWIST_COV_INDEX
