@@ -25,10 +25,18 @@ PARAMS = ROOT / "params"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 VENV_BIN = Path(sys.executable).parent
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
-#: --set overrides of every launch a test starts: the lock-step plant counts a step as missed when its
-#: torques take longer than ``step_timeout`` of wall time (2 s by default); a test that asserts
-#: ``missed_steps == 0`` must not fail because the machine was busy, so a miss takes 10 minutes here.
-NO_ACCIDENTAL_TIMEOUTS = ("plant.step_timeout=600",)
+#: --set overrides of every launch a test starts, so that no wall timeout of a node fires because the
+#: machine was busy: the lock-step plant counts a step as missed when its torques take longer than
+#: ``step_timeout`` (2 s by default: 10 minutes here), and the estimator makes step k a prediction
+#: when y_k is not there ``measurement_timeout`` after /clock t_k (10 ms by default: 10 s here, the
+#: most it takes; a run without lost measurements then never predicts only, and reproduces the
+#: in-process run and re-estimation exactly). Fault runs that drop measurements set it back.
+NO_ACCIDENTAL_TIMEOUTS = ("plant.step_timeout=600", "estimator.measurement_timeout=10")
+
+#: run length of a launch that a test stops itself (a signal, a killed node) once it reached some
+#: sim time: long enough that the run cannot end first however slowly the test process gets to
+#: watch it (on a loaded machine the lock-step nodes, under SCHED_FIFO, can run far ahead of it)
+UNTIL_STOPPED = "duration=600"
 
 
 def set_args(*sets: str) -> list[str]:

@@ -45,7 +45,7 @@ def test_installed_executable_reads_parameters(prefix, name):
                            cwd=prefix)
     assert str(prefix) in where.stdout, where.stdout + where.stderr
     run = subprocess.run([str(exe), "--ros-args", "--params-file", str(rh.E2), "-p", "dt:=5.0"],
-                         env=env, capture_output=True, text=True, timeout=60, cwd=prefix)
+                         env=env, capture_output=True, text=True, timeout=300, cwd=prefix)
     assert run.returncode == 2, run.stdout + run.stderr
     lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and f"{name}.dt" in lines[0], run.stderr

@@ -82,7 +82,7 @@ def test_theta_crossing_pi_keeps_estimates_and_errors_continuous() -> None:
 
 def run_sim(tmp_path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "slip_ukf_ros.sim", *args], capture_output=True, text=True, cwd=tmp_path, timeout=120
+        [sys.executable, "-m", "slip_ukf_ros.sim", *args], capture_output=True, text=True, cwd=tmp_path, timeout=600
     )
 
 

@@ -18,10 +18,13 @@ import ros_helpers as rh
 
 BOUND = 0.03  # E2's slip RMSE after onset (the report's Fig. 4 quality)
 FACTOR = 1.5
-DROP = ("plant.fault_drop_fraction=0.1",)
+# lost measurements need the estimator's own timeout (10 ms after /clock: predict), which the test
+# launches otherwise raise to 10 s (ros_helpers.NO_ACCIDENTAL_TIMEOUTS); its races are accounted for
+LOSSY = "estimator.measurement_timeout=0.01"
+DROP = ("plant.fault_drop_fraction=0.1", LOSSY)
 OUTLIERS = ("plant.fault_outlier_fraction=0.01", "plant.fault_outlier_std=1.0", "estimator.nis_gate=0.999")
 ALL = ("plant.fault_drop_fraction=0.1", "plant.fault_delay_fraction=0.02", "plant.fault_delay_steps=5",
-       "plant.fault_outlier_fraction=0.01", "plant.fault_nonfinite_fraction=0.01", "estimator.nis_gate=0.999")
+       "plant.fault_outlier_fraction=0.01", "plant.fault_nonfinite_fraction=0.01", "estimator.nis_gate=0.999", LOSSY)
 
 
 def _sim(tmp_path, duration: float) -> dict:

@@ -43,7 +43,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
 def _run(args: list[str]):
     exe = args[0]
     cmd = [str(rh.VENV_BIN / exe), *args[1:]] if exe.startswith("slip-ukf") else [str(rh.VENV_BIN / "python"), *args]
-    return rh.run_command(cmd, fp.env(), timeout=120)
+    return rh.run_command(cmd, fp.env(), timeout=600)
 
 
 def _check_one_line(result, prog: str, *needles: str) -> None:

@@ -57,7 +57,7 @@ def _one_error_line(stderr: str) -> str:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
     out = tmp_path / "run"
-    proc = _start(out, "duration=60")
+    proc = _start(out, rh.UNTIL_STOPPED)
     assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
     fp.wait_for_sim_time(fp.domain(), 1.5, proc)  # 150 steps published, however long that took
     proc.send_signal(sig)
@@ -108,7 +108,7 @@ def _pids(name: str, marker: str) -> list[int]:
 
 def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published(tmp_path):
     out = tmp_path / "run"
-    proc = _start(out, "duration=60")
+    proc = _start(out, rh.UNTIL_STOPPED)
     assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
     fp.wait_for_sim_time(fp.domain(), 1.5, proc)
     pids = _pids("controller", str(out))

@@ -44,14 +44,12 @@ def e2_runs(tmp_path_factory):
     sim_out, launch_out = base / "sim", base / "launch"
     sim = rh.sim(rh.E2, sim_out, f"duration={DURATION}")
     assert sim.returncode == 0, sim.stderr
-    tic = time.monotonic()
     run = rh.launch(rh.E2, launch_out, f"duration={DURATION}")
-    wall = time.monotonic() - tic
     assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{_logs(launch_out)}"
     return {
         "sim": json.loads((sim_out / "metrics.json").read_text()),
         "launch": json.loads((launch_out / "metrics.json").read_text()),
-        "sim_dir": sim_out, "dir": launch_out, "stdout": run.stdout, "wall": wall,
+        "sim_dir": sim_out, "dir": launch_out, "stdout": run.stdout,
     }
 
 
@@ -223,7 +221,7 @@ def _node_pids(name: str, marker: str) -> list[int]:
 
 def test_killed_node_ends_run_naming_it(tmp_path):
     out = tmp_path / "run"
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", "duration=60"]
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", rh.UNTIL_STOPPED]
     env = rh.ros_env()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
