@@ -8,6 +8,7 @@ tests start) and this process gets a domain of the pool instead, held for the wh
 
 from __future__ import annotations
 
+import atexit
 import os
 from pathlib import Path
 
@@ -23,6 +24,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 if os.environ.get("ROS_DOMAIN_ID", "").strip() and domains.USER_ENV not in os.environ:
     os.environ[domains.USER_ENV] = os.environ["ROS_DOMAIN_ID"].strip()
 _SESSION_DOMAIN, _SESSION_LOCK = domains.acquire()  # the test process's own, for the session
+atexit.register(_SESSION_LOCK.close)
 os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN)
 
 
