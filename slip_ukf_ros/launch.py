@@ -87,13 +87,16 @@ def acquire_domain_id(lock_dir: Path = DOMAIN_LOCK_DIR) -> tuple[int, IO[str]]:
 
 
 def node_environment(
-    base: dict[str, str] | None = None, fastdds_profile: Path | None = None
+    base: dict[str, str] | None = None, fastdds_profile: Path | None = None, domain: int | None = None
 ) -> tuple[dict[str, str], IO[str] | None]:
-    """Environment for the children: LOCALHOST discovery and a domain id unless given; the
-    Fast DDS profile (:data:`FASTDDS_PROFILE`) unless the user has one."""
+    """Environment for the children: LOCALHOST discovery and ``domain`` (else the given id, else a
+    free one: its lock is returned); the Fast DDS profile (:data:`FASTDDS_PROFILE`) unless the user
+    has one."""
     env = dict(os.environ if base is None else base)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
+    if domain is not None:
+        env["ROS_DOMAIN_ID"] = str(domain)
     if fastdds_profile is not None and not (
         env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")
     ):
@@ -490,8 +493,40 @@ def main(argv: list[str] | None = None) -> int:
     return run_cli(build_parser(), _main, argv)
 
 
+def claim_domain() -> tuple[int | None, list[IO[str]]]:
+    """This run's ROS_DOMAIN_ID and its locks (:func:`slip_ukf_ros.domains.for_run`); (None, [])
+    after printing one line when the domain is taken (exit 1); UserError for a bad value (exit 2)."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    try:
+        return domains.for_run(env)
+    except domains.DomainBusyError as exc:
+        print(f"slip-ukf-launch: error: {exc}", file=sys.stderr)
+        return None, []
+    except domains.DomainError as exc:
+        raise UserError(str(exc)) from None
+
+
+def shared_topics(metrics: dict[str, Any]) -> list[str]:
+    """Topics with more messages recorded than this run published: another run on the domain."""
+    messages = metrics.get("messages") or {}
+    return [f"{t} ({m['recorded']} recorded, {m['published']} published)" for t, m in messages.items()
+            if m.get("published") is not None and m["recorded"] > m["published"]]
+
+
 def _main(args: argparse.Namespace) -> int:
     config = load_config(args.params, args.set)
+    domain, locks = claim_domain()
+    if domain is None:
+        return EXIT_FAILED
+    try:
+        return _run(args, config, domain)
+    finally:
+        for fh in locks:
+            fh.close()
+
+
+def _run(args: argparse.Namespace, config: Config, domain: int) -> int:
     out = prepare_out_dir(args.out, args.overwrite).absolute()
     for stale in ("bag", "logs"):
         if (out / stale).exists():
@@ -503,7 +538,7 @@ def _main(args: argparse.Namespace) -> int:
     check_room(out, step_count(config))
     config.nodes["recorder"]["out"] = str(out / "bag")
     params = write_param_file(config, out / "params.yaml")
-    env, lock = node_environment(fastdds_profile=out / "fastdds.xml")
+    env, lock = node_environment(fastdds_profile=out / "fastdds.xml", domain=domain)
     freerun = config.node("plant")["clock_mode"] == "freerun"
     suite = Suite(out, params, env, args.ready_timeout, args.timeout, args.scheduling, freerun)
 
@@ -548,7 +583,14 @@ def _main(args: argparse.Namespace) -> int:
     metrics = metrics_from_bag(bag, config)
     metrics["status"] = "completed"
     metrics["timing"]["launch_wall_s"] = wall
+    shared = shared_topics(metrics)
+    if shared:
+        metrics["status"], metrics["reason"] = "failed", f"ROS_DOMAIN_ID={domain} shared with another run"
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    if shared:
+        print(f"slip-ukf-launch: error: ROS_DOMAIN_ID={domain} was shared with another run: {', '.join(shared[:3])}; "
+              f"the bag in {bag} mixes both", file=sys.stderr)
+        return EXIT_FAILED
     te, sr = metrics["tracking_error"], metrics["slip_rmse"]
     rt = metrics["timing"]["round_trip_ms"]
     print(

@@ -57,7 +57,8 @@ def env(slot: int = 0) -> dict[str, str]:
 
 
 def launch(params: Path, out: Path, *sets: str, timeout: float = 600.0):
-    return rh.launch(params, out, *sets, timeout=timeout, env=env())
+    """``slip-ukf-launch`` with the nodes' environment; the launcher picks the domain itself."""
+    return rh.launch(params, out, *sets, timeout=timeout, env=rh.launcher_env(env()))
 
 
 def sim(params: Path, out: Path, *sets: str, timeout: float = 600.0):

@@ -70,6 +70,14 @@ def ros_env(domain: int | None = None, **extra: str) -> dict[str, str]:
     return env
 
 
+def launcher_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """``base`` (default :func:`ros_env`) without ROS_DOMAIN_ID: the launcher takes a free id of the
+    pool itself (an explicit one costs it a second of looking for other nodes on that domain)."""
+    env = dict(ros_env() if base is None else base)
+    env.pop("ROS_DOMAIN_ID", None)
+    return env
+
+
 def run_command(args: list[str], env: dict[str, str], timeout: float = 600.0) -> subprocess.CompletedProcess:
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
@@ -78,7 +86,7 @@ def launch(params: Path, out: Path, *sets: str, timeout: float = 600.0, env: dic
     """``slip-ukf-launch params --set ... --out out`` in a fresh domain (with
     :data:`NO_ACCIDENTAL_TIMEOUTS` first); the CompletedProcess."""
     cmd = [str(VENV_BIN / "slip-ukf-launch"), str(params), "--out", str(out), *set_args(*NO_ACCIDENTAL_TIMEOUTS, *sets)]
-    return run_command(cmd, env or ros_env(), timeout)
+    return run_command(cmd, env or launcher_env(), timeout)
 
 
 def sim(params: Path, out: Path, *sets: str, timeout: float = 600.0) -> subprocess.CompletedProcess:

@@ -190,7 +190,8 @@ def test_node_suite_bag_metrics_and_reestimation(tmp_path) -> None:
     """A slip-ukf-launch bag (rosbag2 directory): the launcher's metrics, NIS of every step from
     the estimator's diagnostics, and the recorded estimates reproduced to 1e-9 (exactly, here)."""
     run = tmp_path / "launch"
-    r = cli("slip-ukf-launch", E2, *rh.set_args("duration=2.0", *rh.NO_ACCIDENTAL_TIMEOUTS), "--out", run)
+    r = cli("slip-ukf-launch", E2, *rh.set_args("duration=2.0", *rh.NO_ACCIDENTAL_TIMEOUTS), "--out", run,
+            env=rh.launcher_env(ros_env()))
     assert r.returncode == 0, r.stdout + r.stderr
     m = ser.run_metrics(run)
     launched = json.loads((run / "metrics.json").read_text())

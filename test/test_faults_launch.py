@@ -138,7 +138,7 @@ def test_out_is_never_overwritten_without_overwrite(tmp_path):
     assert "directory exists and is not empty" in line and "--overwrite" in line
     assert (out / "metrics.json").read_bytes() == before  # untouched
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", "duration=0.3", "--overwrite"]
-    third = rh.run_command(cmd, fp.env())
+    third = rh.run_command(cmd, rh.launcher_env(fp.env()))
     assert third.returncode == 0, third.stderr
     assert json.loads((out / "metrics.json").read_text())["steps"] == 30
 
