@@ -56,6 +56,8 @@ def _pos(default: float, doc: str, hi: float = INF) -> Spec:
     return Spec("float", default, doc, 0.0, hi, open_lo=True)
 
 
+MAX_STEPS = 10_000_000  # duration / dt: 27.8 h at 100 Hz, a 15 GB bag; beyond it a run is a mistake
+
 SHARED_SCHEMA: dict[str, Spec] = {
     "dt": _pos(0.01, "control and estimation period, s", hi=1.0),
     "duration": _pos(100.0, "run length, s"),
@@ -278,8 +280,8 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
         mark = getattr(exc, "problem_mark", None)
         line = f" at line {mark.line + 1}" if mark else ""
         raise ConfigError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
-    if data is None:
-        data = {}
+    if data is None or data == {}:
+        raise ConfigError(f"{path}: empty parameter file (expected sections {', '.join([SHARED, *NODES])})")
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of node sections, got {type(data).__name__}")
     sections: dict[str, dict[str, Any]] = {}
@@ -400,6 +402,10 @@ def check_consistency(config: Config) -> None:
     dt = config.shared["dt"]
     if config.shared["duration"] < dt:
         raise ConfigError(f"{src}: duration {config.shared['duration']} must be at least one step dt = {dt}")
+    if not config.shared["duration"] / dt <= MAX_STEPS:
+        raise ConfigError(f"{src}: duration {config.shared['duration']:g} s is {config.shared['duration'] / dt:.3g} "
+                          f"steps of dt = {dt:g} s, more than the cap of {MAX_STEPS} steps "
+                          f"(duration <= {MAX_STEPS * dt:g} s)")
     sub = plant["physics_rate"] * dt
     if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
         raise ConfigError(

@@ -10,6 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import faults_peer as fp
+import numpy as np
 import pytest
 import ros_helpers as rh
 
@@ -23,7 +24,11 @@ def files(tmp_path_factory) -> dict[str, Path]:
         "yaml": d / "unclosed.yaml", "binary": d / "binary.yaml", "dir": d / "adir.yaml", "list": d / "list.yaml",
         "urdf": d / "broken.urdf", "nourdf": d / "missing.urdf", "mcap": d / "garbage.mcap",
         "magic": d / "magic.mcap", "trunc": d / "cut.mcap", "bagdir": d / "badbag",
+        "empty": d / "empty.yaml", "comments": d / "comments.yaml", "foreign": d / "foreign.mcap",
     }
+    f["empty"].write_text("")
+    f["comments"].write_text("# only a comment\n")
+    _foreign_bag(f["foreign"])
     f["yaml"].write_text("plant:\n  ros__parameters:\n    backend: [ode\n")
     f["binary"].write_bytes(b"\xff\xfe\x00\x01garbage")
     f["dir"].mkdir()
@@ -38,6 +43,20 @@ def files(tmp_path_factory) -> dict[str, Path]:
     f["trunc"].write_bytes((d / "sim" / "run.mcap").read_bytes()[:3000])
     f["out"] = d / "out"
     return f
+
+
+def _foreign_bag(path: Path) -> None:
+    """A bag whose /odom is std_msgs/msg/String (with a /clock beside it)."""
+    from slip_ukf_ros import msgs
+    from slip_ukf_ros.bag.writer import McapFileWriter
+
+    T = msgs.rosbags_resolver()
+    with McapFileWriter(path) as w:
+        w.add_topic("/odom", "std_msgs/msg/String")
+        w.add_topic("/clock")
+        for k in range(5):
+            w.write("/clock", k * 10_000_000, msgs.clock(T, k * 0.01))
+            w.write("/odom", k * 10_000_000, T("std_msgs/msg/String")(data="not odometry"))
 
 
 def _run(args: list[str]):
@@ -78,13 +97,29 @@ CASES = {
                         "{list}", "expected a mapping"),
     "reestimate-bag": (["slip-ukf-reestimate", "{mcap}", E2, "--out", "{out}/l"], "{mcap}", "not an MCAP file"),
     "reestimate-magic": (["slip-ukf-reestimate", "{magic}", E2, "--out", "{out}/m"],
-                         "{magic}", "missing required topics"),
+                         "{magic}", "MCAP magic, then no valid MCAP record"),
+    "analyze-magic": (["slip-ukf-analyze", "{magic}"], "{magic}", "MCAP magic, then no valid MCAP record"),
     "analyze-bag": (["slip-ukf-analyze", "{mcap}"], "{mcap}", "not an MCAP file"),
     "analyze-cut": (["slip-ukf-analyze", "{trunc}"], "{trunc}", "missing required topics"),
     "analyze-bagdir": (["slip-ukf-analyze", "{bagdir}"], "{bagdir}", "expected one .mcap file"),
     "replay-bag": (["slip-ukf-replay", "{mcap}"], "{mcap}", "not an MCAP file"),
-    "replay-magic": (["slip-ukf-replay", "{magic}"], "{magic}", "nothing to replay"),
+    "replay-magic": (["slip-ukf-replay", "{magic}"], "{magic}", "MCAP magic, then no valid MCAP record"),
     "replay-bagdir": (["slip-ukf-replay", "{bagdir}"], "{bagdir}", "expected one .mcap file"),
+    # issue 18: limits a user can understand, empty files, foreign message types
+    "sim-inf": (["slip-ukf-sim", E2, "--set", "duration=.inf", "--out", "{out}/n"],
+                "duration inf s", "cap of 10000000 steps"),
+    "launch-huge": (["slip-ukf-launch", E2, "--set", "duration=1e308", "--out", "{out}/o"],
+                    "duration 1e+308 s", "cap of 10000000 steps"),
+    "sweep-inf": (["slip-ukf-sweep", E2, "--set", "duration=.inf", "--set-grid", "seed=1,2", "--out", "{out}/p"],
+                  "duration inf s", "cap of 10000000 steps"),
+    "sim-empty": (["slip-ukf-sim", "{empty}", "--out", "{out}/q"], "{empty}", "empty parameter file"),
+    "launch-comments": (["slip-ukf-launch", "{comments}", "--out", "{out}/r"], "{comments}", "empty parameter file"),
+    "analyze-foreign": (["slip-ukf-analyze", "{foreign}"], "{foreign}",
+                        "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry"),
+    "reestimate-foreign": (["slip-ukf-reestimate", "{foreign}", E2, "--out", "{out}/s"], "{foreign}",
+                           "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry"),
+    "replay-foreign": (["slip-ukf-replay", "{foreign}"], "{foreign}",
+                       "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry"),
     # the nodes, as ros2 run starts them
     "node-yaml": (["-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "--params-file", "{yaml}"],
                   "{yaml}", "not valid YAML"),
@@ -119,7 +154,7 @@ def test_user_mistakes_exit_2_with_one_line_for_every_command(files):
         except AssertionError as exc:
             failures.append(f"{name}: {exc}")
     assert not failures, "\n".join(failures)
-    assert not any((files["out"] / x).exists() for x in "abcdefghij")  # nothing ran, nothing was written
+    assert not any((files["out"] / x).exists() for x in "abcdefghijklmnopqrs")  # nothing ran, nothing was written
 
 
 def test_debug_shows_the_traceback(files):
@@ -141,3 +176,16 @@ def test_every_new_parameter_is_off_by_default_and_validated():
             load_config(rh.E2, [f"{name}={json.dumps(bad) if isinstance(bad, str) else bad}"])
     assert set(NODE_SCHEMA["plant"]) >= {"fault_drop_fraction", "fault_delay_fraction", "fault_delay_steps",
                                         "fault_outlier_fraction", "fault_outlier_std", "fault_nonfinite_fraction"}
+
+
+def test_slip_rmse_after_an_onset_at_the_last_step_is_null():
+    """One sample after the onset is no RMSE: null (analyze prints n/a and says why)."""
+    from slip_ukf_ros.core.metrics import slip_scores
+
+    true = np.zeros((100, 2))
+    true[-1, 0] = 0.2  # onset at the last step on the left
+    true[-2:, 1] = 0.2  # two steps on the right
+    est = np.full((100, 2), 0.1)
+    rmse = slip_scores(est, true, np.ones((100, 2), bool))["slip_rmse"]
+    assert rmse["left_after_onset"] is None and rmse["right_after_onset"] == pytest.approx(0.1)
+    assert rmse["left"] == pytest.approx(np.sqrt((99 * 0.01 + 0.01) / 100))

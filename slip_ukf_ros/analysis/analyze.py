@@ -85,7 +85,9 @@ def summary(m: dict[str, Any], label: str) -> str:
         ('steps', f"{m['steps']}" + (f"  (dropped: {m['dropped_steps']})" if m['dropped_steps'] else '')),
         ('‖e‖ mean / max / final / rms', ' / '.join(_f(te[k]) for k in ('mean', 'max', 'final', 'rms'))),
         ('slip RMSE L / R', f"{_f(sr['left'])} / {_f(sr['right'])}"),
-        ('slip RMSE after onset L / R', f"{_f(sr['left_after_onset'])} / {_f(sr['right_after_onset'])}"),
+        ('slip RMSE after onset L / R', f"{_f(sr['left_after_onset'])} / {_f(sr['right_after_onset'])}"
+         + (" (n/a: fewer than 2 steps after a slip onset)" if None in (sr['left_after_onset'], sr['right_after_onset'])
+            else "")),
         ('slip estimate mean L / R', f"{_f(m['slip_estimate_mean']['left'])} / {_f(m['slip_estimate_mean']['right'])}"),
         ('true slip mean L / R', f"{_f(m['true_slip_mean']['left'])} / {_f(m['true_slip_mean']['right'])}"),
         ('|τ| peak / start-up peak (N·m)', f"{_f(tq['peak'])} / {_f(tq['startup_peak'])}"),

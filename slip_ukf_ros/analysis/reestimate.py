@@ -457,10 +457,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
+    created = not Path(args.out).exists()
     try:
         return _run(args)
     except BagError as exc:
         raise UserError(str(exc)) from None
+    finally:  # a run that failed before writing anything leaves no empty --out behind
+        if created and Path(args.out).is_dir() and not any(Path(args.out).iterdir()):
+            Path(args.out).rmdir()
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -106,6 +106,14 @@ class _Scan:
         return self.schemas[self.channels[cid][1]][0]
 
 
+def check_type(path: str | Path, topic: str, typename: str) -> None:
+    """BagError unless a topic of :data:`slip_ukf_ros.msgs.TOPICS` has its own message type (a
+    bag whose ``/odom`` is ``std_msgs/msg/String`` is not a run of ours); other topics pass."""
+    expected = msgs.TOPICS.get(topic)
+    if expected is not None and typename != expected:
+        raise BagError(f'{path}: topic {topic} has message type {typename}, expected {expected}')
+
+
 def _string(buf: memoryview, off: int) -> tuple[str, int]:
     (n,) = _U32.unpack_from(buf, off)
     return bytes(buf[off + 4 : off + 4 + n]).decode(), off + 4 + n
@@ -156,6 +164,7 @@ def _records(scan: _Scan, buf: memoryview, top: bool) -> Iterator[tuple[int, int
         elif op == _OP_CHANNEL:
             cid, sid = struct.unpack_from('<HH', buf, body)
             topic, _ = _string(buf, body + 4)
+            check_type(scan.path, topic, scan.schemas[sid][0] if sid in scan.schemas else '')
             scan.channels[cid] = (topic, sid)
         elif top and op in (_OP_DATA_END, _OP_FOOTER):
             scan.complete = True
@@ -174,6 +183,8 @@ def _scan(path: str | Path, scan: _Scan | None = None) -> Iterator[tuple[int, in
     if data[:8] != MAGIC:
         raise BagError(f'{f}: not an MCAP file')
     yield from _records(scan, memoryview(data), True)
+    if not scan.complete and scan.good_bytes <= len(MAGIC):
+        raise BagError(f'{f}: MCAP magic, then no valid MCAP record (the file is {scan.size} bytes of something else)')
     if not scan.complete:
         warnings.warn(
             f'{f}: truncated recording (writer killed?): read up to byte {scan.good_bytes} of '
@@ -270,6 +281,8 @@ def open_messages(
             log.warning('%s: rosbags could not open it (%s); scanning the records', path, err)
         else:
             try:
+                for c in any_reader.connections:
+                    check_type(path, c.topic, c.msgtype)
                 conns = [c for c in any_reader.connections if wanted is None or c.topic in wanted]
                 store = any_reader.typestore
                 for conn, t_ns, raw in any_reader.messages(connections=conns) if conns else ():

@@ -58,7 +58,7 @@ def slip_scores(
         rmse[side] = _rmse(err)
         onset = np.flatnonzero(ok & (slip_true[:, k] > onset_threshold))
         after = ok & (np.arange(len(ok)) >= (onset[0] if onset.size else len(ok)))
-        rmse[f"{side}_after_onset"] = _rmse(slip_est[after, k] - slip_true[after, k])
+        rmse[f"{side}_after_onset"] = _rmse(slip_est[after, k] - slip_true[after, k]) if after.sum() > 1 else None
         est_mean[side] = float(slip_est[:, k].mean())
         true_mean[side] = float(slip_true[ok, k].mean()) if ok.any() else None
         true_rms[side] = _rmse(slip_true[ok, k])
