@@ -453,6 +453,45 @@ def message_counts(bag: Path) -> dict[str, Any]:
     }
 
 
+def published_from_logs(logs: Path) -> dict[str, int]:
+    """Messages each node says it published, summed by topic, from the last ``...; published
+    {...}`` line of each node's log (written with its final status, also when the recorder that
+    should have recorded that status is gone)."""
+    import ast
+    import re
+
+    total: dict[str, int] = {}
+    for log in sorted(logs.glob("*.log")):
+        found = re.findall(r"; published (\{.*\})\s*$", log.read_text(errors="replace"), re.MULTILINE)
+        if not found:
+            continue
+        try:
+            counts = ast.literal_eval(found[-1])
+        except (ValueError, SyntaxError):
+            continue
+        for topic, n in counts.items():
+            total[topic] = total.get(topic, 0) + int(n)
+    return total
+
+
+def fill_published(metrics: dict[str, Any], logs: Path) -> None:
+    """Published counts missing from the bag (recorder dead: no final statuses in it) taken from
+    the nodes' logs (:func:`published_from_logs`); ``published_source`` says where they came from."""
+    messages = metrics.get("messages")
+    if isinstance(messages, dict) and all(m.get("published") is not None for m in messages.values()):
+        return
+    logged = published_from_logs(logs)
+    if not logged:
+        return
+    messages = messages if isinstance(messages, dict) else {}
+    for topic, n in logged.items():
+        messages.setdefault(topic, {"published": None, "recorded": 0})
+        if messages[topic]["published"] is None:
+            messages[topic]["published"] = n
+    metrics["messages"] = dict(sorted(messages.items()))
+    metrics["published_source"] = "node logs (the bag has no final statuses)"
+
+
 def partial_metrics(bag: Path, config: Config, status: str, why: str) -> dict[str, Any]:
     """metrics.json of an interrupted or failed run: the scores if the bag has steps, the counts."""
     try:
@@ -571,6 +610,7 @@ def _run(args: argparse.Namespace, config: Config, domain: int) -> int:
         status = "interrupted" if suite.interrupted is not None else "failed"
         why = signal.Signals(suite.interrupted).name if suite.interrupted is not None else failure
         metrics = partial_metrics(bag, config, status, why)
+        fill_published(metrics, out / "logs")
         metrics.setdefault("timing", {})["launch_wall_s"] = wall
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         counts = "every published message recorded" if metrics.get("messages_complete") else (

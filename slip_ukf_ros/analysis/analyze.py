@@ -13,7 +13,9 @@ NIS is taken from the bag's ``/diagnostics`` (every step from the estimator node
 from ``slip-ukf-sim``); ``--reestimate-nis`` re-runs the estimator on the bag for the NIS of every
 step, with ``--params FILE [--set ...]`` or the parameters in the run directory's metrics.json.
 
-A truncated bag (recorder killed) is read up to its last complete chunk, with a one-line warning.
+A truncated bag (recorder killed) is read up to its last complete chunk, with a one-line warning;
+``--repair`` first rewrites it complete in place (:mod:`slip_ukf_ros.bag.repair`), so that rosbags'
+AnyReader and the ``mcap`` reader open it too.
 A bag without the topics the figures of merit need stops with exit status 2 naming them.
 """
 
@@ -153,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--params', help='parameter file for --reestimate-nis (default: the run\'s metrics.json)')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='override for --params')
+    parser.add_argument('--repair', action='store_true',
+                        help='first rewrite a truncated bag (recorder killed) complete, in place, the old one kept '
+                             'as BAG.truncated, so that rosbags and the mcap reader open it too')
     parser.add_argument('--debug', action='store_true', help='show tracebacks')
     return parser
 
@@ -178,6 +183,9 @@ def _main(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from slip_ukf_ros.analysis import figures
+
+    if args.repair:
+        _repair(args.runs)
 
     results: list[tuple[str, dict[str, Any]]] = []
     aligned: list[ser.AlignedRun] = []
@@ -213,6 +221,19 @@ def _run(args: argparse.Namespace) -> int:
         files = figures.plot_runs([], out, labels, args.format, runs=aligned)
         print(f'comparison figures: {", ".join(p.name for p in files.values())}; per run in sub-directories -> {out}')
     return 0
+
+
+def _repair(runs: list[str]) -> None:
+    """``--repair``: each truncated bag rewritten complete before it is analysed (one line each)."""
+    from slip_ukf_ros.bag import repair
+
+    for path in runs:
+        bag = ser.locate(path).bag
+        if not repair.needs_repair(bag):
+            print(f'{PROG}: {bag}: complete, nothing to repair', file=sys.stderr)
+            continue
+        fixed, n = repair.repair(bag)
+        print(f'{PROG}: {fixed}: repaired ({n} messages; the old one is {fixed.name}.truncated)', file=sys.stderr)
 
 
 def _dirname(label: str) -> str:
