@@ -154,6 +154,8 @@ def test_torques_saturated_slip_clamped_nonfinite_rejected(rig):
         assert np.all(np.isfinite(tau)) and np.abs(tau).max() <= 2.0
         want = r.expected(POSE, omega, np.clip(slip, 0.0, 0.9), q_r, 0.3, 0.0)  # clamped first
         np.testing.assert_allclose(tau, want, rtol=1e-12, atol=1e-12)
+    r.peer.wait(lambda: any(int(s["values"]["steps"]) >= 100 for s in r.statuses("running")),
+                what="the running status after step 100")  # /diagnostics is a topic of its own
     assert any(s["level"] == 2 for s in r.statuses("non-finite input: zero torques"))
     running = r.statuses("running")[-1]["values"]
     assert int(running["saturated_steps"]) >= 90 and int(running["rejected_nonfinite"]) == 1

@@ -104,7 +104,8 @@ class Rig:
     def estimate(self, k: int, timeout: float = 120.0) -> np.ndarray:
         """Wait for the estimate stamped t_k; the 7-state."""
         stamp = t_ns(k)
-        self.peer.wait(lambda: stamp in self.peer.stamps("/slip_ukf/slip") and self.step_status(k) is not None,
+        parts = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")  # three topics: any order
+        self.peer.wait(lambda: all(stamp in self.peer.stamps(t) for t in parts) and self.step_status(k) is not None,
                        timeout, f"estimate at step {k}")
         i = self.peer.stamps("/slip_ukf/odom").index(stamp)
         j = self.peer.stamps("/slip_ukf/joint_states").index(stamp)
