@@ -46,7 +46,7 @@ NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # p
 DOMAIN_LOCK_DIR = domains.LOCK_DIR
 # s per escalation step (SIGINT → SIGTERM → SIGKILL); > the recorder's 8 s drain, with margin for a loaded machine
 STOP_GRACE = 15.0
-FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
+FOLLOW_TIMEOUT = 90.0  # s for the others to leave after the plant finished: > their RECORDED_TIMEOUT + ACK_TIMEOUT
 EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
 EXIT_FAILED = 1
 LOG_TAIL = 15  # lines of a failed node's log shown on stderr
