@@ -19,18 +19,27 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
-  <exec_depend>python3-pinocchio-pip</exec_depend>
+  <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
+  <!-- mcap-ros2-support installs the `mcap` reader/writer (no rosdep key of its own), which
+       brings zstandard and lz4 (no rosdep keys either): setup.py declares all three for pip. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- launch/suite.launch.py, for ROS 2 installs (slip-ukf-launch needs neither) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <!-- live /tf where tf2_msgs imports (nodes/tf_live.py); optional without it -->
+  <exec_depend>tf2_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-filterpy-pip</test_depend>
 
   <export>

@@ -26,7 +26,7 @@ VENV_BIN = Path(sys.executable).parent
 LOCK_DIR = Path("/tmp/slip_ukf_ros_domains")
 TEST_DOMAINS = range(102, 150)  # the launcher picks in 1-101, test/conftest.py's default is 150-209
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
-SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "slip_ukf_ros", "params", "urdf")
+SOURCES = ("setup.py", "setup.cfg", "package.xml", "LICENSE", "resource", "slip_ukf_ros", "params", "urdf", "launch")
 
 _held: list[IO[str]] = []
 

@@ -254,7 +254,23 @@ class BagWriter(_Base):
         self._writer.write(self._conns[topic], t_ns, data)
 
     def _close_storage(self) -> None:
+        # rosbags' Writer.close() hard-codes ros_distro 'rosbags' into both copies of the
+        # metadata (the MCAP 'rosbag2' record and metadata.yaml): say the distro we run on
+        storage, fix = self._writer.storage, _distro_fix
+        close_storage = storage.close
+        storage.close = lambda version, text: close_storage(version, fix(text))
         self._writer.close()
+        meta = self.path / 'metadata.yaml'
+        tmp = meta.with_suffix('.yaml.tmp')
+        tmp.write_text(fix(meta.read_text('utf8')), 'utf8')
+        tmp.replace(meta)
+
+
+ROS_DISTRO = 'jazzy'  #: ``ros_distro`` of the rosbag2 metadata (rosbags would write 'rosbags')
+
+
+def _distro_fix(metadata_yaml: str) -> str:
+    return metadata_yaml.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
 
 
 class McapFileWriter(_Base):

@@ -1,0 +1,55 @@
+"""The node suite for ROS 2 installs: ``ros2 launch slip_ukf_ros suite.launch.py``.
+
+Starts the same five nodes as ``slip-ukf-launch`` (recorder, estimator, controller, trajectory,
+plant; plant last) with one ROS 2 parameter file, the same file ``slip-ukf-launch`` takes (default
+``share/slip_ukf_ros/params/e8_bullet_low_friction_tuned.yaml``, the ``make demo`` experiment).
+The plant waits until every other node reported ready, steps the run, and the nodes leave when
+it is recorded; the launch ends when the recorder has closed the bag.
+
+Arguments:
+  ``params_file:=PATH``  the experiment (ROS 2 parameter file, sections by node name)
+  ``bag:=DIR``           the recorder's bag directory (must not exist; default
+                         ``rosbag2_<date>-<time>`` in the working directory)
+
+Unlike ``slip-ukf-launch`` this file picks no ``ROS_DOMAIN_ID`` and writes no ``metrics.json``
+(run ``slip-ukf-analyze DIR`` on the bag); export ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and
+a ``ROS_DOMAIN_ID`` of your own first.
+"""
+
+from __future__ import annotations
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+PACKAGE = "slip_ukf_ros"
+NODES = ("recorder", "estimator", "controller", "trajectory", "plant")  # slip_ukf_ros.launch.NODE_ORDER
+DEFAULT_PARAMS = "e8_bullet_low_friction_tuned.yaml"  # slip_ukf_ros.demo.DEFAULT
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Declare the two arguments, the five nodes and the shutdown when the recorder exits."""
+    share = get_package_share_directory(PACKAGE)
+    params = LaunchConfiguration("params_file")
+    bag = LaunchConfiguration("bag")
+    actions: list = [
+        DeclareLaunchArgument("params_file", default_value=os.path.join(share, "params", DEFAULT_PARAMS),
+                              description="ROS 2 parameter file of the experiment"),
+        DeclareLaunchArgument("bag", default_value="",
+                              description="recorder bag directory (must not exist; empty: rosbag2_<date>-<time>)"),
+    ]
+    nodes = {}
+    for name in NODES:
+        extra = [{"out": bag}] if name == "recorder" else []
+        nodes[name] = Node(package=PACKAGE, executable=name, name=name, output="screen",
+                           parameters=[params, *extra])
+        actions.append(nodes[name])
+    actions.append(RegisterEventHandler(OnProcessExit(
+        target_action=nodes["recorder"], on_exit=[EmitEvent(event=Shutdown(reason="bag closed"))])))
+    return LaunchDescription(actions)
