@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.loop import RunLog
@@ -69,4 +70,5 @@ def write_run_mcap(log: RunLog, path: str | Path, config: Config, params: RobotP
                 next_diag += DIAGNOSTICS_PERIOD
                 values = {"nis": float(log.nis[k]), "repairs": log.repairs, "step": k}
                 bag.write("/diagnostics", t_ns, msgs.diagnostics(T, log.t[k], "slip_ukf_sim", 0, "ok", values))
+        viewer.write_viewer(bag, viewer.run_log_track(log), config.shared.get("urdf") or "")  # /tf, paths, URDF
         return bag.message_counts()

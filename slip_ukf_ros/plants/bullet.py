@@ -143,7 +143,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -159,6 +158,7 @@ from slip_ukf_ros.msgs import wire_yaw
 from slip_ukf_ros.plants import inertia
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
+from slip_ukf_ros.resources import default_urdf_path  # noqa: F401 - re-exported (nodes/common.py)
 
 TORSO_JOINT = "torso_lift_joint"
 ARM_JOINT = "arm_swing_joint"
@@ -173,24 +173,6 @@ MAX_WHEEL_SPEED = 500.0  # rad/s: Bullet's joint-velocity clamp (its default 100
 TORSO_FORCE = 2000.0  # N, torso lift position servo
 ARM_TORQUE = 200.0  # N·m, arm swing position servo
 SETTLE_TIME = 0.2  # s of zero-torque physics before t = 0 (contacts and caster springs settle)
-
-
-def default_urdf_path() -> Path:
-    """The packaged TIAGo-like URDF: the source tree's ``urdf/`` or an installed ``share/`` copy."""
-    here = Path(__file__).resolve().parents[2] / "urdf" / "tiago_like.urdf"
-    if here.is_file():
-        return here
-    shares = [Path(sys.prefix) / "share" / "slip_ukf_ros"]
-    try:  # a colcon / ament install tree
-        from ament_index_python.packages import get_package_share_directory
-
-        shares.insert(0, Path(get_package_share_directory("slip_ukf_ros")))
-    except Exception:  # noqa: BLE001 - no ament index, or the package is not in it
-        pass
-    for share in shares:
-        if (share / "urdf" / "tiago_like.urdf").is_file():
-            return share / "urdf" / "tiago_like.urdf"
-    return here
 
 
 def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,136 @@
+"""The time series a viewer's messages are made of (:class:`Track`), from a run's log or from
+the CDR bytes a recorder receives (:class:`TrackBuilder`, without deserialising them).
+
+Units SI, angles in radians, poses (x, y, θ) in ``odom``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Track:
+    """What the viewer messages are made of, one row per step k (N rows).
+
+    ``t`` (N,) s; ``pose`` (N, 3) estimated (x, y, θ) in ``odom``; ``wheel_speed`` (N, 2)
+    estimated ω̂_L, ω̂_R in rad/s; ``pose_true`` (N, 3) or None; ``slip`` / ``slip_var`` (N, 2)
+    slip estimates and their variances, or None.
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    wheel_speed: np.ndarray
+    pose_true: np.ndarray | None = None
+    slip: np.ndarray | None = None
+    slip_var: np.ndarray | None = None
+
+
+
+# --------------------------------------------------------------------------- from recorded CDR
+
+
+class _Cdr:
+    """Cursor over little-endian CDR bytes (alignment relative to the payload after 4 bytes)."""
+
+    def __init__(self, raw: bytes | memoryview):
+        self.buf, self.off = raw, 4
+
+    def _align(self, n: int) -> None:
+        self.off += -(self.off - 4) % n
+
+    def u32(self) -> int:
+        self._align(4)
+        (v,) = struct.unpack_from('<I', self.buf, self.off)
+        self.off += 4
+        return v
+
+    def skip_string(self) -> None:
+        self.off += self.u32()
+
+    def f64s(self, n: int) -> tuple[float, ...]:
+        self._align(8)
+        v = struct.unpack_from(f'<{n}d', self.buf, self.off)
+        self.off += 8 * n
+        return v
+
+    def stamp_ns(self) -> int:
+        sec, nsec = struct.unpack_from('<iI', self.buf, 4)
+        self.off = 12
+        return sec * 1_000_000_000 + nsec
+
+
+def odometry_pose(raw: bytes | memoryview) -> tuple[int, tuple[float, float, float]]:
+    """(stamp ns, (x, y, θ)) of a little-endian CDR nav_msgs/Odometry, without deserialising it."""
+    c = _Cdr(raw)
+    t = c.stamp_ns()
+    c.skip_string()  # header.frame_id
+    c.skip_string()  # child_frame_id
+    x, y, _z, qx, qy, qz, qw = c.f64s(7)
+    return t, (x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+
+
+def joint_state_arrays(raw: bytes | memoryview) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
+    """(stamp ns, position, velocity) of a little-endian CDR sensor_msgs/JointState."""
+    c = _Cdr(raw)
+    t = c.stamp_ns()
+    c.skip_string()
+    for _ in range(c.u32()):
+        c.skip_string()
+    position = c.f64s(c.u32())
+    velocity = c.f64s(c.u32())
+    return t, position, velocity
+
+
+class TrackBuilder:
+    """Collects a :class:`Track` from the recorded CDR messages of a node-suite run.
+
+    :meth:`add` takes the raw bytes of :data:`SOURCES` (others are ignored); rows are the stamps
+    of ``/slip_ukf/odom``, the other topics matched by stamp (NaN where one is missing).
+    Big-endian CDR (no ROS 2 middleware here sends it) is skipped.
+    """
+
+    SOURCES = ('/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/ground_truth/odom')
+
+    def __init__(self) -> None:
+        self.rows: dict[str, dict[int, tuple[float, ...]]] = {s: {} for s in self.SOURCES}
+
+    def add(self, topic: str, raw: bytes | memoryview) -> None:
+        rows = self.rows.get(topic)
+        if rows is None or len(raw) < 12 or raw[1] != 1:
+            return
+        if topic.endswith('/odom'):
+            t, pose = odometry_pose(raw)
+            rows[t] = pose
+        else:
+            t, position, velocity = joint_state_arrays(raw)
+            rows[t] = (*position[:2], *velocity[:2]) if topic == '/slip_ukf/slip' else velocity[:2]
+
+    def track(self) -> Track | None:
+        """The track so far (None before the first estimate)."""
+        stamps = np.array(sorted(self.rows['/slip_ukf/odom']), dtype=np.int64)
+        if stamps.size == 0:
+            return None
+
+        def column(topic: str, width: int) -> np.ndarray:
+            got = self.rows[topic]
+            nan = (math.nan,) * width
+            return np.array([got.get(int(s), nan) if len(got.get(int(s), nan)) == width else nan for s in stamps])
+
+        truth = column('/ground_truth/odom', 3)
+        slip = column('/slip_ukf/slip', 4)
+        return Track(t=stamps * 1e-9, pose=column('/slip_ukf/odom', 3), wheel_speed=column('/slip_ukf/joint_states', 2),
+                     pose_true=truth if np.isfinite(truth).any() else None,
+                     slip=slip[:, :2], slip_var=slip[:, 2:])
+
+
+def run_log_track(log: Any) -> Track:
+    """The :class:`Track` of an in-process run (``core.loop.RunLog``)."""
+    P = np.asarray(log.P)
+    return Track(t=log.t, pose=log.x_hat[:, :3], wheel_speed=log.x_hat[:, 3:5], pose_true=log.pose,
+                 slip=log.x_hat[:, 5:7], slip_var=np.stack([P[:, 5, 5], P[:, 6, 6]], axis=1))
