@@ -23,6 +23,7 @@ import ros_helpers as rh
 import yaml
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.bag.viewer import VIEWER_TOPICS
 from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
 
 DURATION = 10.0
@@ -95,7 +96,7 @@ def test_launch_writes_run_directory(e2_runs):
 
 def test_bag_counts_equal_published(e2_runs):
     m = e2_runs["launch"]["messages"]
-    assert set(m) == set(msgs.TOPICS)
+    assert set(m) == set(msgs.TOPICS) | set(VIEWER_TOPICS)  # + /tf & co. derived by the recorder
     for topic in STEP_TOPICS:
         assert m[topic] == {"published": STEPS + 1, "recorded": STEPS + 1}, topic
     assert m["/reference_path"] == {"published": 1, "recorded": 1}

@@ -51,7 +51,8 @@ class _Cdr:
         return v
 
     def skip_string(self) -> None:
-        self.off += self.u32()
+        n = self.u32()  # (not `self.off += self.u32()`: that adds to the offset before the length)
+        self.off += n
 
     def f64s(self, n: int) -> tuple[float, ...]:
         self._align(8)

@@ -383,20 +383,19 @@ def latched_messages(urdf_text: str, t0_ns: int) -> list[ViewerMessage]:
 def viewer_messages(track: Track, urdf_text: str, live_tf: bool = False) -> list[ViewerMessage]:
     """Every viewer message of a run (see the module docstring), sorted by log time.
 
-    ``live_tf``: ``/tf`` was published live (nodes/tf_live.py carries the estimate's frames), so
-    only ``odom`` → ``base_link_true`` is derived here.
+    ``live_tf``: ``/tf``, ``/tf_static`` and ``/robot_description`` were published live
+    (nodes/tf_live.py: the estimate's frames), so of the frames only ``odom`` → ``base_link_true``
+    is derived here.
     """
     t = np.asarray(track.t, dtype=np.float64)
     if t.size == 0:
         return []
     t_ns = np.round(t * 1e9).astype(np.int64)
     ok = np.all(np.isfinite(track.pose), axis=1)
-    out = latched_messages(urdf_text, int(t_ns[0]))
-    if live_tf:
-        if track.pose_true is not None:
-            out += true_base_messages(track.pose_true, t_ns)
+    if live_tf:  # the estimator published /tf, /tf_static and /robot_description
+        out = true_base_messages(track.pose_true, t_ns) if track.pose_true is not None else []
     else:
-        out += tf_messages(track, urdf_joints(urdf_text), ok, t_ns)
+        out = latched_messages(urdf_text, int(t_ns[0])) + tf_messages(track, urdf_joints(urdf_text), ok, t_ns)
     out += path_messages('/slip_ukf/path', t, track.pose, t_ns)
     if track.pose_true is not None:
         out += path_messages('/ground_truth/path', t, track.pose_true, t_ns)
@@ -428,15 +427,21 @@ def urdf_text(urdf: str = '') -> str:
     return open(urdf or default_urdf_path(), encoding='utf8').read()
 
 
-def write_viewer(bag: Any, track: Track | None, urdf: str = '', live_tf: bool = False) -> dict[str, int]:
-    """Add the viewer topics to an open writer of :mod:`.writer` and write the messages of
-    ``track``; returns {topic: messages written}."""
+def add_topics(bag: Any) -> None:
+    """Add the viewer topics (:data:`VIEWER_TOPICS`, :data:`LATCHED` transient local) to an open
+    writer of :mod:`.writer`."""
     from .writer import qos
 
-    counts = dict.fromkeys(VIEWER_TOPICS, 0)
     for topic, typename in VIEWER_TOPICS.items():
         latched = topic in LATCHED
         bag.add_topic(topic, typename, qos_profiles=[qos(depth=1 if latched else 100, transient_local=latched)])
+
+
+def write_viewer(bag: Any, track: Track | None, urdf: str = '', live_tf: bool = False) -> dict[str, int]:
+    """Add the viewer topics to an open writer of :mod:`.writer` and write the messages of
+    ``track`` (see :func:`viewer_messages`); returns {topic: messages written}."""
+    add_topics(bag)
+    counts = dict.fromkeys(VIEWER_TOPICS, 0)
     if track is None:
         return counts
     for topic, _typename, t_ns, data in viewer_messages(track, urdf_text(urdf), live_tf):

@@ -51,6 +51,7 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.factory import make_ukf, random_streams
+from slip_ukf_ros.nodes import tf_live
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
@@ -105,6 +106,7 @@ class EstimatorNode(SlipNode):
         self.openings_before = 0  # ... and their gate suspensions
         self.nis: list[float] = []
         self.step_times: list[float] = []
+        self.live_tf = tf_live.attach(self)
 
     def new_filter(self) -> Any:
         """The filter as at the start: x0 offset drawn from a fresh second stream of the seed."""
@@ -298,6 +300,7 @@ class EstimatorNode(SlipNode):
         self.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, x[3:5], torso))
         self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
         self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
+        self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
         if gated:
             values["nis_rejected"] = float(ukf.batch.nis_raw[0])

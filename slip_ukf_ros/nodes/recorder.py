@@ -36,8 +36,11 @@ from pathlib import Path
 from typing import Any
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.bag import viewer
+from slip_ukf_ros.bag.track import TrackBuilder
 from slip_ukf_ros.bag.writer import BagWriter, qos
 from slip_ukf_ros.config import ConfigError
+from slip_ukf_ros.nodes import tf_live
 from slip_ukf_ros.nodes.common import (
     DRAIN_TIME,
     READY_PERIOD,
@@ -75,6 +78,8 @@ class RecorderNode(SlipNode):
             self.writer.add_topic(topic, qos_profiles=[qos(depth=1 if topic == "/reference_path" else 1000,
                                                            transient_local=topic == "/reference_path")])
         self.counts = dict.fromkeys(msgs.TOPICS, 0)
+        viewer.add_topics(self.writer)  # /tf & co.: live where tf2_msgs imports, else derived (write_viewer)
+        self.track, self.live_tf = TrackBuilder(), tf_live.record(self, self.on_live)
         self.partner_stamps: dict[str, collections.deque] = {p: collections.deque() for p in NO_HEADER.values()}
         self.pending: dict[str, collections.deque] = {t: collections.deque() for t in NO_HEADER}
         for topic in msgs.TOPICS:
@@ -120,6 +125,7 @@ class RecorderNode(SlipNode):
             return on_headerless
         paired = [(t, self.pending[t]) for t, p in NO_HEADER.items() if p == topic]
         partner_stamps = self.partner_stamps.get(topic)
+        track = self.track.add if topic in TrackBuilder.SOURCES else None
 
         def on_message(raw: bytes) -> None:
             if self.write_error:
@@ -129,6 +135,8 @@ class RecorderNode(SlipNode):
             try:
                 writer.write(topic, t_ns, raw)
                 counts[topic] += 1
+                if track is not None:
+                    track(topic, raw)
                 if partner_stamps is not None:
                     for other, pend in paired:
                         if pend:
@@ -160,6 +168,30 @@ class RecorderNode(SlipNode):
             self.next_status_ns = t_ns + self.status_every_ns
             if t_ns:
                 self.diagnose(t_ns * 1e-9, 0, "running", {"messages": sum(self.counts.values()), "bag": str(self.out)})
+
+    def on_live(self, topic: str, raw: bytes) -> None:
+        """A live /tf, /tf_static or /robot_description message (nodes/tf_live.py): into the bag."""
+        try:
+            self.writer.write(topic, tf_live.tf_stamp_ns(raw, self.last_clock_ns), raw)
+        except OSError as exc:
+            self.on_write_error(exc)
+            return
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def write_viewer(self) -> None:
+        """The viewer topics derived from what was recorded (bag/viewer.py), before the final
+        status, which counts them as published by the recorder."""
+        if self.write_error:
+            return
+        live = self.live_tf and self.counts.get("/tf", 0) > 0
+        try:
+            written = viewer.write_viewer(self.writer, self.track.track(), self.shared.get("urdf") or "", live)
+        except OSError as exc:
+            self.on_write_error(exc)
+            return
+        for topic, n in written.items():
+            self.published[topic] = self.published.get(topic, 0) + n
+            self.counts[topic] = self.counts.get(topic, 0) + n
 
     def on_write_error(self, exc: OSError) -> None:
         """The bag cannot be written (disk full, ...): ERROR status, close what there is, exit 1."""
@@ -208,6 +240,7 @@ class RecorderNode(SlipNode):
             if self.interrupted_at is not None and reason is None and now - self.interrupted_at > INTERRUPT_DRAIN:
                 reason = f"{self.stop_reason}; {remote} publisher(s) still there after {INTERRUPT_DRAIN:g} s"
             if reason is not None:
+                self.write_viewer()
                 self.publish_final(reason)
                 self.state = "final sent"
                 self.final_sent_at = time.monotonic()
