@@ -78,6 +78,19 @@ TOPICS: dict[str, str] = {
     '/ground_truth/joint_states': 'sensor_msgs/msg/JointState',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
+#: topics for viewers (Foxglove, RViz) derived from a run by :mod:`slip_ukf_ros.bag.viewer` (the
+#: recorder and ``slip-ukf-sim`` write them; live ``/tf`` only where tf2_msgs imports): not
+#: subscribed by the nodes, so not in :data:`TOPICS`
+VIEWER_TOPICS: dict[str, str] = {
+    '/tf': 'tf2_msgs/msg/TFMessage',
+    '/tf_static': 'tf2_msgs/msg/TFMessage',
+    '/robot_description': 'std_msgs/msg/String',
+    '/slip_ukf/path': 'nav_msgs/msg/Path',
+    '/ground_truth/path': 'nav_msgs/msg/Path',
+    '/slip_ukf/slip_bounds': 'sensor_msgs/msg/JointState',
+}
+#: viewer topics offered transient local (depth 1): a late viewer still gets them
+VIEWER_LATCHED: tuple[str, ...] = ('/tf_static', '/robot_description')
 
 ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'

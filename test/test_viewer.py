@@ -2,9 +2,10 @@
 
 A ``slip-ukf-sim`` run.mcap and a node-suite bag (``slip-ukf-launch``, the recorder derives the
 viewer topics from what it recorded) are read back with the ``mcap`` reader and the ``mcap_ros2``
-decoder (an implementation independent of rosbags, which wrote them). Tolerances: the run.mcap
-/tf is made from the same floats as /slip_ukf/odom (equal to 1e-12); the recorder's /tf goes through
-yaw = atan2(quaternion) and back (1e-12 on the quaternion, a few ulp of that round trip).
+decoder (an implementation independent of rosbags, which wrote them). The transforms are
+compared for equality with the odometry poses: both are the same floats (slip-ukf-sim: the same
+``msgs.yaw_to_quaternion`` of the same θ; the recorder: the bytes of ``/slip_ukf/odom`` copied),
+not two float computations. Wheel angles (a sum) get 1e-9 rad.
 """
 
 from __future__ import annotations
@@ -59,10 +60,8 @@ def by_child(tf_msgs: list[tuple[int, object]]) -> dict[str, dict[int, object]]:
 
 def assert_pose_equals(tr: object, pose: object) -> None:
     a, b = tr.transform, pose
-    assert abs(a.translation.x - b.position.x) <= TOL and abs(a.translation.y - b.position.y) <= TOL
-    assert a.translation.z == 0.0
-    for f in "xyzw":
-        assert abs(getattr(a.rotation, f) - getattr(b.orientation, f)) <= TOL, f
+    assert (a.translation.x, a.translation.y, a.translation.z) == (b.position.x, b.position.y, b.position.z)
+    assert [getattr(a.rotation, f) for f in "xyzw"] == [getattr(b.orientation, f) for f in "xyzw"]
 
 
 def check_viewer_topics(topics: dict, meta: dict) -> None:
@@ -164,10 +163,10 @@ def test_live_tf_from_the_estimator(suite_run):
 def test_templates_match_rosbags_serialisation():
     """The byte templates give rosbags' own bytes (same floats copied: exact, not a float path)."""
     rng = np.random.default_rng(3)
-    t = np.arange(40) * 0.01 + 1234.5
-    track = viewer.Track(t=t, pose=rng.normal(size=(40, 3)), wheel_speed=rng.normal(size=(40, 2)),
-                         pose_true=rng.normal(size=(40, 3)), slip=rng.normal(size=(40, 2)) * 0.1,
-                         slip_var=rng.random((40, 2)) * 1e-3)
+    t_ns = np.arange(40) * 10_000_000 + 1_234_500_000_000
+    track = viewer.Track(t_ns=t_ns, pose=viewer.planar_pose7(rng.normal(size=(40, 3))),
+                         wheel_speed=rng.normal(size=(40, 2)), pose_true=viewer.planar_pose7(rng.normal(size=(40, 3))),
+                         slip=rng.normal(size=(40, 2)) * 0.1, slip_var=rng.random((40, 2)) * 1e-3)
     T = msgs.rosbags_resolver()
     store = T.typestore
     out = viewer.viewer_messages(track, URDF.read_text())
@@ -180,10 +179,10 @@ def test_templates_match_rosbags_serialisation():
 
 
 def test_non_finite_estimate_gets_no_frame():
-    t = np.arange(10) * 0.1
-    pose = np.zeros((10, 3))
+    pose = viewer.planar_pose7(np.zeros((10, 3)))
     pose[4] = np.nan
-    out = viewer.viewer_messages(viewer.Track(t=t, pose=pose, wheel_speed=np.ones((10, 2))), URDF.read_text())
+    out = viewer.viewer_messages(viewer.Track(t_ns=np.arange(10) * 100_000_000, pose=pose,
+                                              wheel_speed=np.ones((10, 2))), URDF.read_text())
     tf_stamps = [m[2] for m in out if m[0] == "/tf"]
     assert len(tf_stamps) == 9 and msgs.to_ns(0.4) not in tf_stamps
 

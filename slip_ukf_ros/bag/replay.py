@@ -42,7 +42,7 @@ from slip_ukf_ros.cli import UserError, run_cli
 
 PROG = 'slip-ukf-replay'
 BUSY_WAIT_S = 0.002  # the last part of every wait is a busy wait on perf_counter
-LATCHED = ('/reference_path',)
+LATCHED = ('/reference_path', *msgs.VIEWER_LATCHED)
 
 
 @dataclass
@@ -71,7 +71,10 @@ def load_schedule(path: str | Path, topics: list[str] | None = None, clock: bool
 
     bag = locate(path).bag
     types, raw = raw_messages(bag, topics)
-    if topics is not None:
+    if topics is None:  # /tf & co. (bag/viewer.py): a recorder derives them again from the replayed run
+        raw = [r for r in raw if r[0] not in msgs.VIEWER_TOPICS]
+        types = {t: v for t, v in types.items() if t not in msgs.VIEWER_TOPICS}
+    else:
         missing = [t for t in topics if t not in types]
         if missing:
             raise BagError(f'{bag}: no such topics in the bag: {", ".join(missing)}')

@@ -1,7 +1,7 @@
 """The time series a viewer's messages are made of (:class:`Track`), from a run's log or from
 the CDR bytes a recorder receives (:class:`TrackBuilder`, without deserialising them).
 
-Units SI, angles in radians, poses (x, y, θ) in ``odom``.
+Units SI, angles in radians, poses in ``odom``.
 """
 
 from __future__ import annotations
@@ -18,18 +18,28 @@ import numpy as np
 class Track:
     """What the viewer messages are made of, one row per step k (N rows).
 
-    ``t`` (N,) s; ``pose`` (N, 3) estimated (x, y, θ) in ``odom``; ``wheel_speed`` (N, 2)
-    estimated ω̂_L, ω̂_R in rad/s; ``pose_true`` (N, 3) or None; ``slip`` / ``slip_var`` (N, 2)
-    slip estimates and their variances, or None.
+    ``t_ns`` (N,) int stamps, ns (integer, so that a run's log and its recording give the same
+    wheel angles); ``pose`` (N, 7) estimated position (x, y, z) and orientation quaternion
+    (qx, qy, qz, qw) in ``odom``, as ``/slip_ukf/odom`` carries it; ``wheel_speed`` (N, 2)
+    estimated ω̂_L, ω̂_R, rad/s; ``pose_true`` (N, 7) or None; ``slip`` / ``slip_var`` (N, 2)
+    slip estimates and their variances, or None. NaN marks a value missing at a step.
     """
 
-    t: np.ndarray
+    t_ns: np.ndarray
     pose: np.ndarray
     wheel_speed: np.ndarray
     pose_true: np.ndarray | None = None
     slip: np.ndarray | None = None
     slip_var: np.ndarray | None = None
 
+
+def planar_pose7(pose3: np.ndarray) -> np.ndarray:
+    """(N, 7) position and quaternion of planar poses (x, y, θ), as :func:`msgs.odometry` puts them."""
+    from slip_ukf_ros.msgs import yaw_to_quaternion
+
+    pose3 = np.asarray(pose3, dtype=np.float64).reshape(-1, 3)
+    q = np.array([yaw_to_quaternion(float(th)) for th in pose3[:, 2]]).reshape(-1, 4)
+    return np.concatenate([pose3[:, :2], np.zeros((len(pose3), 1)), q], axis=1)
 
 
 # --------------------------------------------------------------------------- from recorded CDR
@@ -66,14 +76,14 @@ class _Cdr:
         return sec * 1_000_000_000 + nsec
 
 
-def odometry_pose(raw: bytes | memoryview) -> tuple[int, tuple[float, float, float]]:
-    """(stamp ns, (x, y, θ)) of a little-endian CDR nav_msgs/Odometry, without deserialising it."""
+def odometry_pose(raw: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, (x, y, z, qx, qy, qz, qw)) of a little-endian CDR nav_msgs/Odometry's pose,
+    without deserialising it."""
     c = _Cdr(raw)
     t = c.stamp_ns()
     c.skip_string()  # header.frame_id
     c.skip_string()  # child_frame_id
-    x, y, _z, qx, qy, qz, qw = c.f64s(7)
-    return t, (x, y, math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    return t, c.f64s(7)
 
 
 def joint_state_arrays(raw: bytes | memoryview) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
@@ -123,15 +133,18 @@ class TrackBuilder:
             nan = (math.nan,) * width
             return np.array([got.get(int(s), nan) if len(got.get(int(s), nan)) == width else nan for s in stamps])
 
-        truth = column('/ground_truth/odom', 3)
+        truth = column('/ground_truth/odom', 7)
         slip = column('/slip_ukf/slip', 4)
-        return Track(t=stamps * 1e-9, pose=column('/slip_ukf/odom', 3), wheel_speed=column('/slip_ukf/joint_states', 2),
+        return Track(t_ns=stamps, pose=column('/slip_ukf/odom', 7), wheel_speed=column('/slip_ukf/joint_states', 2),
                      pose_true=truth if np.isfinite(truth).any() else None,
                      slip=slip[:, :2], slip_var=slip[:, 2:])
 
 
 def run_log_track(log: Any) -> Track:
     """The :class:`Track` of an in-process run (``core.loop.RunLog``)."""
+    from slip_ukf_ros.msgs import to_ns
+
     P = np.asarray(log.P)
-    return Track(t=log.t, pose=log.x_hat[:, :3], wheel_speed=log.x_hat[:, 3:5], pose_true=log.pose,
+    return Track(t_ns=np.array([to_ns(t) for t in log.t], dtype=np.int64), pose=planar_pose7(log.x_hat[:, :3]),
+                 wheel_speed=log.x_hat[:, 3:5], pose_true=planar_pose7(log.pose),
                  slip=log.x_hat[:, 5:7], slip_var=np.stack([P[:, 5, 5], P[:, 6, 6]], axis=1))

@@ -38,21 +38,13 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.bag.track import Track, run_log_track  # noqa: F401 - run_log_track for bag.runlog
+from slip_ukf_ros.bag.track import Track, planar_pose7, run_log_track  # noqa: F401 - run_log_track for bag.runlog
 
 ViewerMessage = tuple[str, str, int, bytes]  # topic, msgtype, log time (ns), CDR bytes
 
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
-VIEWER_TOPICS: dict[str, str] = {
-    '/tf': TF_TYPE,
-    '/tf_static': TF_TYPE,
-    '/robot_description': 'std_msgs/msg/String',
-    '/slip_ukf/path': 'nav_msgs/msg/Path',
-    '/ground_truth/path': 'nav_msgs/msg/Path',
-    '/slip_ukf/slip_bounds': 'sensor_msgs/msg/JointState',
-}
-#: offered transient local (depth 1): a viewer that opens the bag late still gets them
-LATCHED: tuple[str, ...] = ('/tf_static', '/robot_description')
+VIEWER_TOPICS = msgs.VIEWER_TOPICS
+LATCHED = msgs.VIEWER_LATCHED
 TRUE_BASE_FRAME = 'base_link_true'
 PATH_PERIOD = 0.5  # s between path messages (2 Hz)
 PATH_POSE_PERIOD = 0.2  # s between the poses of a path
@@ -119,10 +111,10 @@ def joint_rotation(joint: Joint, angle: np.ndarray) -> np.ndarray:
     return _quat_mul(np.broadcast_to(np.asarray(joint.quat), turn.shape), turn)
 
 
-def wheel_angles(t: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
+def wheel_angles(t_ns: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
     """(N, 2) wheel angles φ_k = Σ_{j<k} ω_j (t_{j+1} − t_j), rad (φ_0 = 0; NaN speeds count 0)."""
     w = np.nan_to_num(np.asarray(wheel_speed, dtype=np.float64).reshape(-1, 2))
-    dt = np.diff(np.asarray(t, dtype=np.float64))
+    dt = np.diff(np.asarray(t_ns, dtype=np.int64)) * 1e-9
     return np.concatenate([np.zeros((1, 2)), np.cumsum(w[:-1] * dt[:, None], axis=0)])
 
 
@@ -296,12 +288,6 @@ def _first_per_period(t: np.ndarray, ok: np.ndarray, period: float) -> np.ndarra
     return mask
 
 
-def _poses7(pose3: np.ndarray) -> np.ndarray:
-    """(N, 7) translation and quaternion (x, y, 0, 0, 0, sin θ/2, cos θ/2) of planar poses."""
-    q = np.array([msgs.yaw_to_quaternion(float(th)) for th in pose3[:, 2]]).reshape(-1, 4)
-    return np.concatenate([pose3[:, :2], np.zeros((len(pose3), 1)), q], axis=1)
-
-
 # --------------------------------------------------------------------------- the messages of a run
 
 
@@ -309,11 +295,11 @@ def tf_messages(track: Track, joints: Sequence[Joint], ok: np.ndarray, t_ns: np.
     """/tf at every step with a finite estimate: base, true base (if known), both wheels."""
     left, right = wheel_joints(joints)
     frames = [(msgs.ODOM_FRAME, msgs.BASE_FRAME)]
-    blocks = [_poses7(track.pose[ok])]
+    blocks = [track.pose[ok]]
     if track.pose_true is not None:
         frames.append((msgs.ODOM_FRAME, TRUE_BASE_FRAME))
-        blocks.append(_poses7(np.nan_to_num(track.pose_true[ok])))
-    phi = wheel_angles(track.t, track.wheel_speed)[ok]
+        blocks.append(np.nan_to_num(track.pose_true[ok]))
+    phi = wheel_angles(track.t_ns, track.wheel_speed)[ok]
     for k, j in enumerate((left, right)):
         frames.append((j.parent, j.child))
         blocks.append(np.concatenate([np.tile(j.xyz, (len(phi), 1)), joint_rotation(j, phi[:, k])], axis=1))
@@ -325,15 +311,15 @@ def tf_messages(track: Track, joints: Sequence[Joint], ok: np.ndarray, t_ns: np.
     return [('/tf', TF_TYPE, int(t), b) for t, b in zip(t_ns[ok], _split(rows), strict=True)]
 
 
-def path_messages(topic: str, t: np.ndarray, pose3: np.ndarray, t_ns: np.ndarray) -> list[ViewerMessage]:
+def path_messages(topic: str, t: np.ndarray, pose7: np.ndarray, t_ns: np.ndarray) -> list[ViewerMessage]:
     """``topic`` every :data:`PATH_PERIOD` and at the last step: the path so far, a pose every
     :data:`PATH_POSE_PERIOD` and the current one (steps with a non-finite pose are left out)."""
-    ok = np.all(np.isfinite(pose3), axis=1)
+    ok = np.all(np.isfinite(pose7), axis=1)
     if not ok.any():
         return []
     empty, elem = _path_templates()
     kept = np.flatnonzero(_first_per_period(t, ok, PATH_POSE_PERIOD))
-    poses = elem.rows(_poses7(pose3[kept]), t_ns[kept])
+    poses = elem.rows(pose7[kept], t_ns[kept])
     size = poses.shape[1]
     blob = poses.tobytes()
     when = _first_per_period(t, ok, PATH_PERIOD)
@@ -343,7 +329,7 @@ def path_messages(topic: str, t: np.ndarray, pose3: np.ndarray, t_ns: np.ndarray
         n = int(np.searchsorted(kept, k, side='right'))  # kept poses up to step k
         body = blob[:n * size]
         if kept[n - 1] != k:
-            body += elem.rows(_poses7(pose3[[k]]), t_ns[[k]]).tobytes()
+            body += elem.rows(pose7[[k]], t_ns[[k]]).tobytes()
             n += 1
         out.append((topic, VIEWER_TOPICS[topic], int(t_ns[k]), _path_bytes(empty, body, n, int(t_ns[k]))))
     return out
@@ -387,10 +373,10 @@ def viewer_messages(track: Track, urdf_text: str, live_tf: bool = False) -> list
     (nodes/tf_live.py: the estimate's frames), so of the frames only ``odom`` → ``base_link_true``
     is derived here.
     """
-    t = np.asarray(track.t, dtype=np.float64)
-    if t.size == 0:
+    t_ns = np.asarray(track.t_ns, dtype=np.int64)
+    if t_ns.size == 0:
         return []
-    t_ns = np.round(t * 1e9).astype(np.int64)
+    t = t_ns * 1e-9
     ok = np.all(np.isfinite(track.pose), axis=1)
     if live_tf:  # the estimator published /tf, /tf_static and /robot_description
         out = true_base_messages(track.pose_true, t_ns) if track.pose_true is not None else []
@@ -407,7 +393,7 @@ def viewer_messages(track: Track, urdf_text: str, live_tf: bool = False) -> list
 def true_base_messages(pose_true: np.ndarray, t_ns: np.ndarray) -> list[ViewerMessage]:
     """/tf with ``odom`` → ``base_link_true`` alone, at every step with a finite true pose."""
     ok = np.all(np.isfinite(pose_true), axis=1)
-    rows = _tf_template([(msgs.ODOM_FRAME, TRUE_BASE_FRAME)]).rows(_poses7(pose_true[ok]), t_ns[ok])
+    rows = _tf_template([(msgs.ODOM_FRAME, TRUE_BASE_FRAME)]).rows(pose_true[ok], t_ns[ok])
     return [('/tf', TF_TYPE, int(t), b) for t, b in zip(t_ns[ok], _split(rows), strict=True)]
 
 

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..msgs import TOPICS, rosbags_resolver
+from ..msgs import TOPICS, VIEWER_LATCHED, VIEWER_TOPICS, rosbags_resolver
 from .reader import BagError, decode_cdr
 
 RAW_TYPES = (bytes, bytearray, memoryview)
@@ -64,7 +64,8 @@ def qos(depth: int = 10, reliable: bool = True, transient_local: bool = False) -
 
 
 #: QoS offered on the latched topics (a late subscriber of a replay still gets the path)
-DEFAULT_QOS: dict[str, Any] = {'/reference_path': lambda: [qos(depth=1, transient_local=True)]}
+DEFAULT_QOS: dict[str, Any] = {
+    t: lambda: [qos(depth=1, transient_local=True)] for t in ('/reference_path', *VIEWER_LATCHED)}
 
 
 def _qos_list(qos_profiles: str | Sequence[Any] | None) -> list[Any]:
@@ -154,7 +155,7 @@ class _Base:
         list or the rosbag2 YAML string (default: transient local for /reference_path)."""
         if not self._open:
             raise RuntimeError(f'{self.path} is not open')
-        typename = typename or TOPICS.get(name)
+        typename = typename or TOPICS.get(name) or VIEWER_TOPICS.get(name)
         if typename is None:
             raise KeyError(f'no type known for topic {name!r}: pass typename')
         if name in self._types:
