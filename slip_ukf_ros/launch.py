@@ -39,6 +39,7 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
+from slip_ukf_ros import progress
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
 
@@ -50,6 +51,7 @@ STOP_GRACE = 15.0
 FOLLOW_TIMEOUT = 15.0  # s for the other nodes to leave after the plant finished
 EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
 EXIT_FAILED = 1
+PROGRESS_FORMAT = "{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]"
 LOG_TAIL = 15  # lines of a failed node's log shown on stderr
 #: Fast DDS writer profile: heartbeats every 50 ms instead of 3 s, so a node's final
 #: ``wait_for_all_acked`` returns in milliseconds instead of seconds
@@ -234,6 +236,7 @@ class Suite:
         self.children: list[Child] = []
         self.interrupted: int | None = None
         self.started_at: float | None = None
+        self.progress: Any = None  # a progress bar of simulated seconds (slip_ukf_ros.progress)
 
     def start(self) -> None:
         from slip_ukf_ros.nodes.common import SCHED_ENV
@@ -261,6 +264,8 @@ class Suite:
             if self.interrupted is not None:
                 return
             now = time.monotonic()
+            if self.progress is not None and not self.progress.disable:
+                self.progress.update(max(0.0, recorded_sim_time(self.child("recorder").log_path) - self.progress.n))
             if self.started_at is None and START_LINE in plant.log_text():
                 self.started_at = now
             rc = plant.returncode
@@ -302,6 +307,20 @@ class Suite:
         stop_children(self.children)
         for c in self.children:
             c.close()
+
+
+def recorded_sim_time(log_path: Path) -> float:
+    """Simulated seconds recorded so far: the recorder's last progress line (0 before it)."""
+    from slip_ukf_ros.nodes.recorder import PROGRESS_PREFIX
+
+    try:
+        with open(log_path, "rb") as fh:
+            fh.seek(max(0, fh.seek(0, os.SEEK_END) - 512))
+            tail = fh.read().decode(errors="replace")
+    except OSError:
+        return 0.0
+    found = [ln for ln in tail.splitlines() if ln.startswith(PROGRESS_PREFIX) and ln.endswith(" s")]
+    return float(found[-1][len(PROGRESS_PREFIX):-2]) if found else 0.0
 
 
 # --------------------------------------------------------------------------- metrics
@@ -495,6 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="realtime (default): every node under SCHED_FIFO when permitted (root or CAP_SYS_NICE), "
         "else normal; normal: leave the scheduler alone",
     )
+    parser.add_argument("--quiet", action="store_true", help=progress.QUIET_HELP)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
@@ -530,7 +550,10 @@ def _main(args: argparse.Namespace) -> int:
         print(f"slip-ukf-launch: ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {out / 'logs'}", flush=True)
         suite.start()
         try:
-            suite.watch()
+            with progress.bar(config.shared["duration"], "slip-ukf-launch", unit="s", quiet=args.quiet,
+                              bar_format=PROGRESS_FORMAT) as bar:
+                suite.progress = bar
+                suite.watch()
         except RunFailedError as exc:
             failure = str(exc)
             print(f"slip-ukf-launch: error: {failure}; stopping the run", file=sys.stderr, flush=True)

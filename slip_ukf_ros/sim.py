@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slip_ukf_ros import progress
 from slip_ukf_ros.cli import prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
 from slip_ukf_ros.core.loop import RunLog, run_closed_loop
@@ -35,15 +36,17 @@ def as_received(y: np.ndarray) -> np.ndarray:
     return out
 
 
-def run_experiment(config: Config) -> tuple[RunLog, dict]:
-    """Run one experiment in-process; return its log and its metrics (CONTRACT metrics.json)."""
+def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
+    """Run one experiment in-process; return its log and its metrics (CONTRACT metrics.json).
+    ``quiet=False``: a progress bar of the steps on stderr (when it is a terminal)."""
     plant_rng, filter_rng = random_streams(config.shared["seed"])
     params = robot_params(config.shared)
     plant = make_plant(config, params, plant_rng)
     try:
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
-        log = run_closed_loop(plant, estimator, control, steps, sensor=as_received)
+        with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
+            log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
     finally:
         plant.close()
     traj = config.node("trajectory")
@@ -77,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--plots", action="store_true", help="also write figures to OUT/plots/")
     parser.add_argument("--overwrite", action="store_true", help="allow writing into an existing run directory")
+    parser.add_argument("--quiet", action="store_true", help=progress.QUIET_HELP)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
@@ -88,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     config = load_config(args.params, args.set)
     out = prepare_out_dir(args.out, args.overwrite)
-    log, metrics = run_experiment(config)
+    log, metrics = run_experiment(config, quiet=args.quiet)
     from slip_ukf_ros.bag.runlog import write_run_mcap
 
     write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared))

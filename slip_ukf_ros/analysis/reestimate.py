@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag.reader import BagError, RunSeries, require_topics
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
@@ -59,6 +59,7 @@ from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 READ_TOPICS = (*ser.MEASUREMENT_TOPICS, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
 #: how much memory the stored covariances of one batch may take (the grid is split beyond it)
 P_STORE_BYTES = 256 * 2**20
+PROGRESS_EVERY = 100  # steps between progress bar updates
 
 
 # --------------------------------------------------------------------------- inputs from a bag
@@ -200,8 +201,9 @@ def _batch_key(config: Config) -> tuple:
             sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
 
 
-def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) -> list[Estimate]:
-    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps."""
+def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, bar: Any = None) -> list[Estimate]:
+    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps
+    (``bar``: a progress bar advanced by the filter-steps done)."""
     cfg0 = configs[0]
     models = _Models(cfg0.shared, inputs.torso)
     filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
@@ -227,6 +229,10 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) ->
         nis[k] = batch.update(y[k])
         X[k] = batch.x
         P[k] = batch.P
+        if bar is not None and (k + 1) % PROGRESS_EVERY == 0:
+            bar.update(PROGRESS_EVERY * N)
+    if bar is not None:
+        bar.update(K % PROGRESS_EVERY * N)
     ok = np.isfinite(truth).all(axis=1)
     for n in range(N):
         nees[ok, n] = mx.nees(X[ok, n].copy(), P[ok, n], truth[ok])
@@ -234,7 +240,8 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) ->
             for n in range(N)]
 
 
-def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None) -> list[Estimate]:
+def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None,
+               bar: Any = None) -> list[Estimate]:
     """Estimates for every config, batching those with equal sigma-point weights and model (in
     chunks of filters whose stored covariances fit :data:`P_STORE_BYTES`). ``keep_P``: keep the
     covariance series in the results (default: only for a single config)."""
@@ -248,7 +255,7 @@ def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = 
         for a in range(0, len(members), chunk):
             part = members[a : a + chunk]
             store = keep_P if keep_P is not None else len(configs) == 1
-            for i, est in zip(part, run_batch(inputs, [configs[i] for i in part], store), strict=True):
+            for i, est in zip(part, run_batch(inputs, [configs[i] for i in part], store, bar), strict=True):
                 out[i] = est
     return out  # type: ignore[return-value]
 
@@ -458,6 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', required=True, help='output directory')
     parser.add_argument('--overwrite', action='store_true', help='allow writing into an existing directory')
     parser.add_argument('--no-mcap', action='store_true', help='do not write reestimated.mcap (single point)')
+    parser.add_argument('--quiet', action='store_true', help=progress.QUIET_HELP)
     parser.add_argument('--debug', action='store_true', help='show tracebacks')
     return parser
 
@@ -481,7 +489,9 @@ def _run(args: argparse.Namespace) -> int:
     inputs, run = load_inputs(loc.bag)
     t_read = time.perf_counter() - tic
     single = len(configs) == 1
-    estimates = reestimate(inputs, configs, keep_P=True if single else None)
+    with progress.bar(inputs.steps * len(configs), 'slip-ukf-reestimate', unit='filter-step', quiet=args.quiet,
+                      unit_scale=True) as bar:
+        estimates = reestimate(inputs, configs, keep_P=True if single else None, bar=bar)
     t_est = time.perf_counter() - tic - t_read
     points = [{'grid': row, **point_metrics(inputs, e)} for row, e in zip(rows, estimates, strict=True)]
     result: dict[str, Any] = {

@@ -56,6 +56,8 @@ FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded
 LINGER_TIMEOUT = 10.0  # s (wall) after the plant's final status for the other publishers to leave
 FOREIGN_DRAIN = 2.0  # s (wall) with no publisher left before a recording without our plant ends
 RECORDED_PERIOD = 0.25  # s (wall) between repeated 'recorded' statuses
+#: log line once per simulated second: ``recorder: t = 12.0 s`` (slip-ukf-launch reads it)
+PROGRESS_PREFIX = "recorder: t = "
 INTERRUPT_DRAIN = 8.0  # s (wall) of recording after SIGINT/SIGTERM while publishers remain
 
 
@@ -168,6 +170,7 @@ class RecorderNode(SlipNode):
             self.next_status_ns = t_ns + self.status_every_ns
             if t_ns:
                 self.diagnose(t_ns * 1e-9, 0, "running", {"messages": sum(self.counts.values()), "bag": str(self.out)})
+                print(f"{PROGRESS_PREFIX}{t_ns * 1e-9:.1f} s", flush=True)  # slip-ukf-launch's progress bar
 
     def on_live(self, topic: str, raw: bytes) -> None:
         """A live /tf, /tf_static or /robot_description message (nodes/tf_live.py): into the bag."""
