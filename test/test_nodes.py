@@ -111,7 +111,7 @@ def test_bag_read_by_anyreader(e2_runs):
     bag = e2_runs["dir"] / "bag"
     counts: dict[str, int] = {}
     with AnyReader([bag]) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == msgs.TOPICS
+        assert {c.topic: c.msgtype for c in reader.connections} == {**msgs.TOPICS, **VIEWER_TOPICS}
         for conn, t_ns, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if conn.topic == "/slip_ukf/odom" and counts[conn.topic] in (1, STEPS + 1):
