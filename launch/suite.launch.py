@@ -22,7 +22,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -33,23 +33,25 @@ NODES = ("recorder", "estimator", "controller", "trajectory", "plant")  # slip_u
 DEFAULT_PARAMS = "e8_bullet_low_friction_tuned.yaml"  # slip_ukf_ros.demo.DEFAULT
 
 
+def _suite(context: object) -> list:
+    """The five nodes with the resolved arguments, and the shutdown once the recorder exited."""
+    params = LaunchConfiguration("params_file").perform(context)
+    bag = LaunchConfiguration("bag").perform(context)
+    nodes = []
+    for name in NODES:
+        extra = [{"out": bag}] if name == "recorder" and bag else []  # (empty: the recorder's default)
+        nodes.append(Node(package=PACKAGE, executable=name, name=name, output="screen", parameters=[params, *extra]))
+    shutdown = OnProcessExit(target_action=nodes[0], on_exit=[EmitEvent(event=Shutdown(reason="bag closed"))])
+    return [*nodes, RegisterEventHandler(shutdown)]
+
+
 def generate_launch_description() -> LaunchDescription:
-    """Declare the two arguments, the five nodes and the shutdown when the recorder exits."""
+    """Declare the two arguments; the nodes are made once they are known (:func:`_suite`)."""
     share = get_package_share_directory(PACKAGE)
-    params = LaunchConfiguration("params_file")
-    bag = LaunchConfiguration("bag")
-    actions: list = [
+    return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "params", DEFAULT_PARAMS),
                               description="ROS 2 parameter file of the experiment"),
         DeclareLaunchArgument("bag", default_value="",
                               description="recorder bag directory (must not exist; empty: rosbag2_<date>-<time>)"),
-    ]
-    nodes = {}
-    for name in NODES:
-        extra = [{"out": bag}] if name == "recorder" else []
-        nodes[name] = Node(package=PACKAGE, executable=name, name=name, output="screen",
-                           parameters=[params, *extra])
-        actions.append(nodes[name])
-    actions.append(RegisterEventHandler(OnProcessExit(
-        target_action=nodes["recorder"], on_exit=[EmitEvent(event=Shutdown(reason="bag closed"))])))
-    return LaunchDescription(actions)
+        OpaqueFunction(function=_suite),
+    ])
