@@ -154,10 +154,43 @@ def test_node_suite_bag_has_viewer_topics(suite_run):
 
 @pytest.mark.skipif(importlib.util.find_spec("tf2_msgs") is None,
                     reason="tf2_msgs does not import (no ROS 2 install; no ros-jazzy wheel has it): no live /tf")
-def test_live_tf_from_the_estimator(suite_run):
-    """Where tf2_msgs imports, the estimator publishes /tf live: counted in its final status."""
-    metrics = json.loads((suite_run / "metrics.json").read_text())
-    assert metrics["messages"]["/tf"]["recorded"] == 2 * (int(DURATION * 100) + 1)  # live + the true frame
+def test_live_tf_of_the_estimate():
+    """Where tf2_msgs imports: nodes/tf_live.py publishes odom → base_link of the estimate and the
+    URDF (transient local), received here by a real subscription over DDS."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    from slip_ukf_ros.nodes import tf_live
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=rh.domain_id())
+    try:
+        node = rclpy.create_node("tf_live_test", context=context)
+        T = msgs.rclpy_resolver()
+        got: dict[str, list] = {"/tf": [], "/robot_description": []}
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(T(viewer.TF_TYPE), "/tf", got["/tf"].append, 10)
+        node.create_subscription(T("std_msgs/msg/String"), "/robot_description", got["/robot_description"].append,
+                                 latched)
+        live = tf_live.LiveTf(node)
+        x = np.array([1.5, -0.5, 0.3, 2.0, 3.0, 0.1, 0.2])
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        for _ in range(3000):  # until received (each spin waits at most 10 ms)
+            if got["/tf"] and got["/robot_description"]:
+                break
+            if node.count_subscribers("/tf") and not live.sent["/tf"]:
+                live.send(0.01, x)
+            executor.spin_once(timeout_sec=0.01)
+        tr = {t.child_frame_id: t for t in got["/tf"][0].transforms}
+        base = tr["base_link"].transform
+        assert (base.translation.x, base.translation.y) == (1.5, -0.5)
+        assert (base.rotation.z, base.rotation.w) == msgs.yaw_to_quaternion(0.3)[2:]
+        assert {"wheel_left_link", "wheel_right_link"} <= set(tr)
+        assert got["/robot_description"][0].data == URDF.read_text()
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 def test_templates_match_rosbags_serialisation():

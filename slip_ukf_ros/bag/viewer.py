@@ -366,35 +366,20 @@ def latched_messages(urdf_text: str, t0_ns: int) -> list[ViewerMessage]:
     ]
 
 
-def viewer_messages(track: Track, urdf_text: str, live_tf: bool = False) -> list[ViewerMessage]:
-    """Every viewer message of a run (see the module docstring), sorted by log time.
-
-    ``live_tf``: ``/tf``, ``/tf_static`` and ``/robot_description`` were published live
-    (nodes/tf_live.py: the estimate's frames), so of the frames only ``odom`` → ``base_link_true``
-    is derived here.
-    """
+def viewer_messages(track: Track, urdf_text: str) -> list[ViewerMessage]:
+    """Every viewer message of a run (see the module docstring), sorted by log time."""
     t_ns = np.asarray(track.t_ns, dtype=np.int64)
     if t_ns.size == 0:
         return []
     t = t_ns * 1e-9
     ok = np.all(np.isfinite(track.pose), axis=1)
-    if live_tf:  # the estimator published /tf, /tf_static and /robot_description
-        out = true_base_messages(track.pose_true, t_ns) if track.pose_true is not None else []
-    else:
-        out = latched_messages(urdf_text, int(t_ns[0])) + tf_messages(track, urdf_joints(urdf_text), ok, t_ns)
+    out = latched_messages(urdf_text, int(t_ns[0])) + tf_messages(track, urdf_joints(urdf_text), ok, t_ns)
     out += path_messages('/slip_ukf/path', t, track.pose, t_ns)
     if track.pose_true is not None:
         out += path_messages('/ground_truth/path', t, track.pose_true, t_ns)
     out += bounds_messages(track, t_ns)
     out.sort(key=lambda m: m[2])  # stable: the latched ones first at t_0
     return out
-
-
-def true_base_messages(pose_true: np.ndarray, t_ns: np.ndarray) -> list[ViewerMessage]:
-    """/tf with ``odom`` → ``base_link_true`` alone, at every step with a finite true pose."""
-    ok = np.all(np.isfinite(pose_true), axis=1)
-    rows = _tf_template([(msgs.ODOM_FRAME, TRUE_BASE_FRAME)]).rows(pose_true[ok], t_ns[ok])
-    return [('/tf', TF_TYPE, int(t), b) for t, b in zip(t_ns[ok], _split(rows), strict=True)]
 
 
 def schemas() -> dict[str, str]:
@@ -423,14 +408,14 @@ def add_topics(bag: Any) -> None:
         bag.add_topic(topic, typename, qos_profiles=[qos(depth=1 if latched else 100, transient_local=latched)])
 
 
-def write_viewer(bag: Any, track: Track | None, urdf: str = '', live_tf: bool = False) -> dict[str, int]:
+def write_viewer(bag: Any, track: Track | None, urdf: str = '') -> dict[str, int]:
     """Add the viewer topics to an open writer of :mod:`.writer` and write the messages of
     ``track`` (see :func:`viewer_messages`); returns {topic: messages written}."""
     add_topics(bag)
     counts = dict.fromkeys(VIEWER_TOPICS, 0)
     if track is None:
         return counts
-    for topic, _typename, t_ns, data in viewer_messages(track, urdf_text(urdf), live_tf):
+    for topic, _typename, t_ns, data in viewer_messages(track, urdf_text(urdf)):
         bag.write(topic, t_ns, data, trusted=True)
         counts[topic] += 1
     return counts

@@ -40,7 +40,6 @@ from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.track import TrackBuilder
 from slip_ukf_ros.bag.writer import BagWriter, qos
 from slip_ukf_ros.config import ConfigError
-from slip_ukf_ros.nodes import tf_live
 from slip_ukf_ros.nodes.common import (
     DRAIN_TIME,
     READY_PERIOD,
@@ -80,8 +79,8 @@ class RecorderNode(SlipNode):
             self.writer.add_topic(topic, qos_profiles=[qos(depth=1 if topic == "/reference_path" else 1000,
                                                            transient_local=topic == "/reference_path")])
         self.counts = dict.fromkeys(msgs.TOPICS, 0)
-        viewer.add_topics(self.writer)  # /tf & co.: live where tf2_msgs imports, else derived (write_viewer)
-        self.track, self.live_tf = TrackBuilder(), tf_live.record(self, self.on_live)
+        viewer.add_topics(self.writer)  # /tf & co., derived from what is recorded (write_viewer)
+        self.track = TrackBuilder()
         self.partner_stamps: dict[str, collections.deque] = {p: collections.deque() for p in NO_HEADER.values()}
         self.pending: dict[str, collections.deque] = {t: collections.deque() for t in NO_HEADER}
         for topic in msgs.TOPICS:
@@ -172,23 +171,13 @@ class RecorderNode(SlipNode):
                 self.diagnose(t_ns * 1e-9, 0, "running", {"messages": sum(self.counts.values()), "bag": str(self.out)})
                 print(f"{PROGRESS_PREFIX}{t_ns * 1e-9:.1f} s", flush=True)  # slip-ukf-launch's progress bar
 
-    def on_live(self, topic: str, raw: bytes) -> None:
-        """A live /tf, /tf_static or /robot_description message (nodes/tf_live.py): into the bag."""
-        try:
-            self.writer.write(topic, tf_live.tf_stamp_ns(raw, self.last_clock_ns), raw)
-        except OSError as exc:
-            self.on_write_error(exc)
-            return
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-
     def write_viewer(self) -> None:
         """The viewer topics derived from what was recorded (bag/viewer.py), before the final
         status, which counts them as published by the recorder."""
         if self.write_error:
             return
-        live = self.live_tf and self.counts.get("/tf", 0) > 0
         try:
-            written = viewer.write_viewer(self.writer, self.track.track(), self.shared.get("urdf") or "", live)
+            written = viewer.write_viewer(self.writer, self.track.track(), self.shared.get("urdf") or "")
         except OSError as exc:
             self.on_write_error(exc)
             return

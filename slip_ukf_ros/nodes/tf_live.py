@@ -1,25 +1,23 @@
 """Live ``/tf``, ``/tf_static`` and ``/robot_description`` where ``tf2_msgs`` imports (a ROS 2 install).
 
-The ``ros-jazzy-*`` wheels have no ``tf2_msgs``: there the nodes publish no ``/tf`` and the
-recorder derives it from what it received (:func:`slip_ukf_ros.bag.viewer.write_viewer`). With
-``tf2_msgs``:
+For viewers watching a run live (RViz, Foxglove on a bridge). The estimator calls :func:`attach`
+once and :meth:`LiveTf.send` after each step: ``/tf`` with ``odom`` → ``base_link`` (the estimated
+pose, as on ``/slip_ukf/odom``) and the wheel links turned by φ = ∫ω̂ dt; ``/tf_static`` (the
+URDF's other joints) and ``/robot_description`` (the URDF, std_msgs/String) once, transient local,
+as robot_state_publisher offers them. The ``ros-jazzy-*`` wheels have no ``tf2_msgs``: there
+:func:`attach` returns None and nothing is published.
 
-- the estimator calls :func:`attach` once and :meth:`LiveTf.send` after each step: ``/tf`` with
-  ``odom`` → ``base_link`` (the estimated pose, as on ``/slip_ukf/odom``) and the wheel links
-  turned by φ = ∫ω̂ dt; ``/tf_static`` (the URDF's other joints) and ``/robot_description``
-  (the URDF, std_msgs/String) once, transient local, as robot_state_publisher offers them.
-  Published counts go into the node's final status like its other topics.
-- the recorder calls :func:`record` to record those three topics too; the derived ``/tf`` then
-  carries only ``odom`` → ``base_link_true`` (no node publishes the truth as a frame).
-
-Frames and units as in :mod:`slip_ukf_ros.bag.viewer`.
+These messages are not part of the run's bookkeeping (not in the node's published counts, which
+readiness and the recorder's confirmations rely on): the bag's ``/tf`` & co. are always the ones
+the recorder derives from what it recorded (:func:`slip_ukf_ros.bag.viewer.write_viewer`), with or
+without ROS 2, so a bag does not depend on where it was made and holds each frame once (also the
+truth's ``base_link_true``, which no node publishes live). Frames and units as in
+:mod:`slip_ukf_ros.bag.viewer`.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import struct
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -53,6 +51,7 @@ class LiveTf:
         urdf_text = viewer.urdf_text(urdf)
         self.wheels = viewer.wheel_joints(viewer.urdf_joints(urdf_text))
         self.pubs = {t: node.create_publisher(self.T(viewer.VIEWER_TOPICS[t]), t, _qos(t)) for t in LIVE_TOPICS}
+        self.sent = dict.fromkeys(LIVE_TOPICS, 0)  # messages published per topic
         self.angle = np.zeros(2)  # wheel angles φ_L, φ_R, rad
         self.t_last: float | None = None
         stamp = msgs.stamp(self.T, 0.0)
@@ -62,7 +61,7 @@ class LiveTf:
 
     def _publish(self, topic: str, msg: Any) -> None:
         self.pubs[topic].publish(msg)
-        self.node.published[topic] = self.node.published.get(topic, 0) + 1
+        self.sent[topic] += 1
 
     def send(self, t: float, x: np.ndarray) -> None:
         """``/tf`` of the estimate ``x`` = (x, y, θ, ω_L, ω_R, ...) at ``t`` s (skipped if not finite)."""
@@ -82,23 +81,3 @@ class LiveTf:
 def attach(node: Any) -> LiveTf | None:
     """The estimator's :class:`LiveTf`, or None where tf2_msgs does not import."""
     return LiveTf(node, node.shared.get('urdf') or '') if available() else None
-
-
-def tf_stamp_ns(raw: bytes, default: int) -> int:
-    """Stamp of a CDR TFMessage's first transform (``default`` for an empty one or a String)."""
-    if len(raw) >= 16 and struct.unpack_from('<I' if raw[1] == 1 else '>I', raw, 4)[0] > 0:
-        sec, nsec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 8)
-        return sec * 1_000_000_000 + nsec
-    return default
-
-
-def record(node: Any, write: Callable[[str, bytes], None]) -> bool:
-    """Subscribe ``node`` (the recorder) to the live topics, raw; ``write(topic, raw)`` each message.
-    False (nothing subscribed) where tf2_msgs does not import."""
-    if not available():
-        return False
-    T = msgs.rclpy_resolver()
-    for topic in LIVE_TOPICS:
-        node.create_subscription(T(viewer.VIEWER_TOPICS[topic]), topic,
-                                 lambda raw, topic=topic: write(topic, raw), _qos(topic), raw=True)
-    return True
