@@ -89,11 +89,13 @@ def requirement_names(lines: list[str]) -> set[str]:
     return names
 
 
-def pip_requirements(extras: tuple[str, ...] = (), files: tuple[str, ...] = (ROS_WHEELS,)) -> set[str]:
+def pip_requirements(files: tuple[str, ...] = (ROS_WHEELS,)) -> set[str]:
+    """Names of setup.py's install_requires and every extra (an optional import is declared in an
+    extra), and of the requirement ``files``."""
     kw = setup_keywords()
     lines = list(kw["install_requires"])
-    for extra in extras:
-        lines += kw["extras_require"][extra]
+    for extra in kw.get("extras_require", {}).values():
+        lines += extra
     for name in files:
         lines += (ROOT / name).read_text().splitlines()
     return requirement_names(lines) | {re.sub(r"\[.*", "", n) for n in requirement_names(lines)} | \
@@ -131,7 +133,7 @@ def test_every_rosdep_key_is_in_rosdistro():
 
 def test_every_package_import_is_declared():
     exec_keys = package_keys(("depend", "exec_depend"))
-    pip = pip_requirements(extras=("cluster",))
+    pip = pip_requirements()
     imports = third_party_imports("slip_ukf_ros", "launch")
     assert {"numpy", "rclpy", "rosbags", "mcap"} <= set(imports)  # the scan sees real imports
     undeclared = sorted(f"{m} ({where})" for m, where in imports.items() if m not in IMPORTS)
@@ -144,7 +146,7 @@ def test_every_package_import_is_declared():
 
 def test_every_test_import_is_declared():
     keys = package_keys(("depend", "exec_depend", "test_depend"))
-    pip = pip_requirements(extras=("test", "cluster"), files=(ROS_WHEELS, "requirements/dev.txt"))
+    pip = pip_requirements(files=(ROS_WHEELS, "requirements/dev.txt"))
     table = {**IMPORTS, **TEST_IMPORTS}
     imports = third_party_imports("test", "benchmarks")
     assert "pytest" in imports
