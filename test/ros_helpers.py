@@ -25,6 +25,7 @@ PARAMS = ROOT / "params"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 VENV_BIN = Path(sys.executable).parent
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+SOURCES = ("setup.py", "setup.cfg", "package.xml", "LICENSE", "resource", "slip_ukf_ros", "params", "urdf", "launch")
 #: --set overrides of every launch a test starts: the lock-step plant counts a step as missed when its
 #: torques take longer than ``step_timeout`` of wall time (2 s by default); a test that asserts
 #: ``missed_steps == 0`` must not fail because the machine was busy, so a miss takes 10 minutes here.
@@ -34,7 +35,7 @@ NO_ACCIDENTAL_TIMEOUTS = ("plant.step_timeout=600",)
 def set_args(*sets: str) -> list[str]:
     """``["--set", s1, "--set", s2, ...]`` for a command line."""
     return [a for s in sets for a in ("--set", s)]
-SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "slip_ukf_ros", "params", "urdf")
+
 
 _held: list[IO[str]] = []
 

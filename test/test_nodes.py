@@ -25,6 +25,7 @@ import yaml
 from tolerance import assert_same_decoded
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.bag.viewer import VIEWER_TOPICS
 from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
 
 DURATION = 10.0
@@ -97,7 +98,7 @@ def test_launch_writes_run_directory(e2_runs):
 
 def test_bag_counts_equal_published(e2_runs):
     m = e2_runs["launch"]["messages"]
-    assert set(m) == set(msgs.TOPICS)
+    assert set(m) == set(msgs.TOPICS) | set(VIEWER_TOPICS)  # + /tf & co. derived by the recorder
     for topic in STEP_TOPICS:
         assert m[topic] == {"published": STEPS + 1, "recorded": STEPS + 1}, topic
     assert m["/reference_path"] == {"published": 1, "recorded": 1}
@@ -112,7 +113,7 @@ def test_bag_read_by_anyreader(e2_runs):
     bag = e2_runs["dir"] / "bag"
     counts: dict[str, int] = {}
     with AnyReader([bag]) as reader:
-        assert {c.topic: c.msgtype for c in reader.connections} == msgs.TOPICS
+        assert {c.topic: c.msgtype for c in reader.connections} == {**msgs.TOPICS, **VIEWER_TOPICS}
         for conn, t_ns, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if conn.topic == "/slip_ukf/odom" and counts[conn.topic] in (1, STEPS + 1):

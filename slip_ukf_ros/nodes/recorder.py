@@ -36,6 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.bag import viewer
+from slip_ukf_ros.bag.track import TrackBuilder
 from slip_ukf_ros.bag.writer import BagWriter, qos
 from slip_ukf_ros.config import ConfigError
 from slip_ukf_ros.nodes.common import (
@@ -53,6 +55,8 @@ FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded
 LINGER_TIMEOUT = 10.0  # s (wall) after the plant's final status for the other publishers to leave
 FOREIGN_DRAIN = 2.0  # s (wall) with no publisher left before a recording without our plant ends
 RECORDED_PERIOD = 0.25  # s (wall) between repeated 'recorded' statuses
+#: log line once per simulated second: ``recorder: t = 12.0 s`` (slip-ukf-launch reads it)
+PROGRESS_PREFIX = "recorder: t = "
 INTERRUPT_DRAIN = 8.0  # s (wall) of recording after SIGINT/SIGTERM while publishers remain
 
 
@@ -75,6 +79,8 @@ class RecorderNode(SlipNode):
             self.writer.add_topic(topic, qos_profiles=[qos(depth=1 if topic == "/reference_path" else 1000,
                                                            transient_local=topic == "/reference_path")])
         self.counts = dict.fromkeys(msgs.TOPICS, 0)
+        viewer.add_topics(self.writer)  # /tf & co., derived from what is recorded (write_viewer)
+        self.track = TrackBuilder()
         self.partner_stamps: dict[str, collections.deque] = {p: collections.deque() for p in NO_HEADER.values()}
         self.pending: dict[str, collections.deque] = {t: collections.deque() for t in NO_HEADER}
         for topic in msgs.TOPICS:
@@ -120,6 +126,7 @@ class RecorderNode(SlipNode):
             return on_headerless
         paired = [(t, self.pending[t]) for t, p in NO_HEADER.items() if p == topic]
         partner_stamps = self.partner_stamps.get(topic)
+        track = self.track.add if topic in TrackBuilder.SOURCES else None
 
         def on_message(raw: bytes) -> None:
             if self.write_error:
@@ -129,6 +136,8 @@ class RecorderNode(SlipNode):
             try:
                 writer.write(topic, t_ns, raw)
                 counts[topic] += 1
+                if track is not None:
+                    track(topic, raw)
                 if partner_stamps is not None:
                     for other, pend in paired:
                         if pend:
@@ -160,6 +169,21 @@ class RecorderNode(SlipNode):
             self.next_status_ns = t_ns + self.status_every_ns
             if t_ns:
                 self.diagnose(t_ns * 1e-9, 0, "running", {"messages": sum(self.counts.values()), "bag": str(self.out)})
+                print(f"{PROGRESS_PREFIX}{t_ns * 1e-9:.1f} s", flush=True)  # slip-ukf-launch's progress bar
+
+    def write_viewer(self) -> None:
+        """The viewer topics derived from what was recorded (bag/viewer.py), before the final
+        status, which counts them as published by the recorder."""
+        if self.write_error:
+            return
+        try:
+            written = viewer.write_viewer(self.writer, self.track.track(), self.shared.get("urdf") or "")
+        except OSError as exc:
+            self.on_write_error(exc)
+            return
+        for topic, n in written.items():
+            self.published[topic] = self.published.get(topic, 0) + n
+            self.counts[topic] = self.counts.get(topic, 0) + n
 
     def on_write_error(self, exc: OSError) -> None:
         """The bag cannot be written (disk full, ...): ERROR status, close what there is, exit 1."""
@@ -208,6 +232,7 @@ class RecorderNode(SlipNode):
             if self.interrupted_at is not None and reason is None and now - self.interrupted_at > INTERRUPT_DRAIN:
                 reason = f"{self.stop_reason}; {remote} publisher(s) still there after {INTERRUPT_DRAIN:g} s"
             if reason is not None:
+                self.write_viewer()
                 self.publish_final(reason)
                 self.state = "final sent"
                 self.final_sent_at = time.monotonic()
