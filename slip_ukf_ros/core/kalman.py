@@ -97,10 +97,18 @@ class BatchedFilter:
     def n_filters(self) -> int:
         return len(self.x)
 
-    def update(self, y: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    def update(
+        self, y: np.ndarray, mask: np.ndarray | None = None, rows: tuple[int, ...] | None = None,
+        gate: float | None = None,
+    ) -> np.ndarray:
         """Correct with measurements ``y`` ``(N, 5)``; filters where ``mask`` is False, or whose NIS
         exceeds ``settings.nis_gate`` (``gated``), are left as predicted. Returns the NIS ``νᵀS⁻¹ν``
         of each filter (NaN where not updated; ``nis_raw`` keeps every value).
+
+        ``rows`` (optional, increasing) names the measured components when ``y`` holds only some
+        of them (``(N, m)``, e.g. the pose rows 0–2 of ``/odom``): H is then those rows of
+        ``[I₅ 0]`` and R the matching block; ``gate`` replaces ``settings.nis_gate`` (a threshold
+        for m rows rather than five). ``rows=None`` is the full update, unchanged.
 
         The measurement model is linear, ``h(x) = Hx`` with ``H = [I₅ 0]``. For sigma points drawn
         from ``(x̄, P̄)`` the unscented transform of a linear map is exact: ``ŷ = Hx̄``,
@@ -108,18 +116,21 @@ class BatchedFilter:
         so the update uses these closed forms. It equals FilterPy's sigma-point update (tested),
         costs no second factorisation, and avoids the cancellation of ``W0 ≈ −10⁶`` at α = 0.001.
         """
-        y = np.asarray(y, dtype=float).reshape(-1, N_MEAS)
-        Pxz = self.P[:, :, :N_MEAS]
-        S = Pxz[:, :N_MEAS, :] + self.R
+        if rows is None:
+            y = np.asarray(y, dtype=float).reshape(-1, N_MEAS)
+            Pxz = self.P[:, :, :N_MEAS]
+            S = Pxz[:, :N_MEAS, :] + self.R
+            nu = residual(y, measurement_model(self.x))
+        else:
+            Pxz, S, nu = self._rows_innovation(y, list(rows))
         SI = np.linalg.inv(S)
         K = Pxz @ SI
-        nu = residual(y, measurement_model(self.x))
         w = SI @ nu[..., None]  # S⁻¹ν: gives both the correction Kν = Pxz S⁻¹ν and the NIS νᵀS⁻¹ν
         x_new = self.x + (Pxz @ w)[..., 0]
         P_new = self.P - K @ np.swapaxes(Pxz, -1, -2)
         nis = (nu[:, None, :] @ w)[:, 0, 0]
         self.nis_raw = nis
-        gate = self.settings.nis_gate
+        gate = self.settings.nis_gate if gate is None else gate
         if gate < np.inf:  # the gate is off by default: this branch is never taken then
             within = nis <= gate  # (a NaN NIS fails the gate too)
             passed = within | self.gate_open
@@ -143,6 +154,18 @@ class BatchedFilter:
         self._clip_slip()
         self.nis = nis
         return nis
+
+    def _rows_innovation(self, y: np.ndarray, rows: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``P̄Hᵀ``, ``S = HP̄Hᵀ + R_rows`` and the innovation ``ν`` (θ wrapped when it is measured)
+        for the measured ``rows`` of ``y`` ``(N, m)``."""
+        y = np.asarray(y, dtype=float).reshape(-1, len(rows))
+        h = measurement_model(self.x)
+        full = np.broadcast_to(h, np.broadcast_shapes(h.shape, (len(y), N_MEAS))).copy()
+        full[:, rows] = y
+        nu = residual(full, h)[:, rows]
+        Pxz = self.P[:, :, rows]
+        S = Pxz[:, rows, :] + self.R[..., rows, :][..., :, rows]
+        return Pxz, S, nu
 
     def _clip_slip(self) -> None:
         bounds = self.settings.slip_bounds

@@ -17,7 +17,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
-from slip_ukf_ros.core.model import RobotParams, model_force
+from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.trajectory import Reference
 from slip_ukf_ros.core.ukf import SlipUKF
 
@@ -45,23 +46,33 @@ class PlantLike(Protocol):
 
 @dataclass
 class EstimatorStep:
-    """The estimator's work at one step: predict with the last torque, update with ``y_k``."""
+    """The estimator's work at one step, through the :class:`~slip_ukf_ros.core.engine.StepEngine`
+    the nodes use: step k is stamped k·δt; the torque pair given with it is in force from step
+    k − 1 on; the engine predicts with it to t_k (none at k = 0) and updates with all of ``y_k``."""
 
     ukf: SlipUKF
     dt: float
-    started: bool = False
     step_times: list[float] = field(default_factory=list)
+    engine: StepEngine | None = None
+    k: int = 0
+
+    @property
+    def started(self) -> bool:
+        return self.k > 0
 
     def __call__(self, y: np.ndarray, axle_prev: np.ndarray, params: RobotParams) -> float:
         """Process measurement ``y`` given the axle torque (N·m) applied since the last one; return NIS."""
         tic = time.perf_counter()
-        self.ukf.params = params
-        if self.started:
-            self.ukf.predict(model_force(params, axle_prev), self.dt)
-        self.started = True
-        nis = self.ukf.update(y)
+        if self.engine is None:
+            self.engine = StepEngine(self.ukf.batch, self.dt)
+        engine = self.engine
+        stamp = self.k * engine.dt_ns
+        if self.k:
+            engine.add_torque(stamp - engine.dt_ns, axle_prev)
+        step = engine.apply(stamp, [Measurement(stamp, ALL_ROWS, y, params)])
+        self.k += 1
         self.step_times.append(time.perf_counter() - tic)
-        return nis
+        return float(step.nis[0])
 
 
 @dataclass
