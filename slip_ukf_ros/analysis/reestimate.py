@@ -7,7 +7,9 @@ The filter sees what the estimator node saw: y_k = (x, y, θ) of ``/odom`` and (
 ``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1} (``/wheel_left/torque``,
 ``/wheel_right/torque``), converted by ``model.model_force`` and applied over [t_{k−1}, t_k]; it
 is built by ``factory.make_ukf`` from the *second* stream of ``factory.random_streams(seed)``,
-and each step is :class:`~slip_ukf_ros.core.loop.EstimatorStep`'s (no prediction at k = 0). So
+and each step is the :class:`~slip_ukf_ros.core.engine.StepEngine`'s, as in the node and
+:class:`~slip_ukf_ros.core.loop.EstimatorStep` (no prediction at k = 0; a gap between two
+measurement steps predicted through in steps of dt with the torque pairs in force). So
 with the parameters the bag was recorded with, the estimates reproduce the recorded ones (tested
 to 1e-9). The model comes from the parameter file; when ``/joint_states`` carries the torso joint
 (PyBullet plant) it follows the torso height as the estimator node does.
@@ -52,7 +54,8 @@ from slip_ukf_ros.bag.reader import BagError, RunSeries, require_topics
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
 from slip_ukf_ros.core import metrics as mx
-from slip_ukf_ros.core.model import RobotParams, model_force
+from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
 #: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
@@ -71,7 +74,8 @@ class Inputs:
     ``y`` (K, 5); ``axle_prev[k]`` (K, 2) the axle torques applied over [t_{k−1}, t_k] (row 0
     unused); ``torso`` (K,) torso height or NaN; ``truth`` (K, 7) true state or NaN;
     ``recorded`` the recorded estimate on the same steps (x (K, 7), P (K, 7, 7), NaN where the bag
-    has none) or None.
+    has none) or None; ``torque_ns`` (M,) and ``torques`` (M, 2) every complete torque pair of
+    the bag (what the step engine is given: the pairs in force over each interval).
     """
 
     stamp_ns: np.ndarray
@@ -82,6 +86,8 @@ class Inputs:
     recorded: tuple[np.ndarray, np.ndarray] | None
     missing_torques: int = 0
     dropped: dict[str, int] = field(default_factory=dict)
+    torque_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    torques: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def steps(self) -> int:
@@ -153,7 +159,8 @@ def estimator_inputs(run: RunSeries) -> Inputs:
         i = ser.match(steps, ser.topic_ns(run, '/slip_ukf/covariance'))
         P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0]]
         recorded = (x_rec, P_rec)
-    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped)
+    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns,
+                  pairs.reshape(-1, 2))
 
 
 def load_inputs(path: str | Path) -> tuple[Inputs, RunSeries]:
@@ -186,7 +193,7 @@ class _Models:
         self.torso = torso
         self._tracker: Any = None
         if self.varying:
-            from slip_ukf_ros.nodes.common import ModelTracker  # Pinocchio; the node's exact cache
+            from slip_ukf_ros.analysis.model_tracker import ModelTracker  # Pinocchio; the node's exact cache
 
             self._tracker = ModelTracker(shared)
 
@@ -218,15 +225,18 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) ->
     P = np.empty((K, N, 7, 7))  # memory bounded by reestimate()'s chunks of filters
     nis = np.empty((K, N))
     nees = np.full((K, N), np.nan)
-    y, axle_prev, truth = inputs.y, inputs.axle_prev, inputs.truth
-    for k in range(K):  # EstimatorStep.__call__, batched
-        if k:
-            params = models.at(k)
-            batch.params = params
-            batch.predict(model_force(params, axle_prev[k]), dt)
-        nis[k] = batch.update(y[k])
-        X[k] = batch.x
-        P[k] = batch.P
+    y, truth = inputs.y, inputs.truth
+    engine = StepEngine(batch, dt)  # the node's and the simulator's engine, batched; bag order is stamp order
+    torque_ns, torques = inputs.torque_ns.tolist(), inputs.torques
+    j = 0
+    for k, stamp in enumerate(inputs.stamp_ns.tolist()):
+        while j < len(torque_ns) and torque_ns[j] < stamp:  # a pair stamped t_k acts after step k
+            engine.add_torque(torque_ns[j], torques[j])
+            j += 1
+        step = engine.apply(stamp, [Measurement(stamp, ALL_ROWS, y[k], models.at(k))])
+        nis[k] = step.nis
+        X[k] = step.x
+        P[k] = step.P
     ok = np.isfinite(truth).all(axis=1)
     for n in range(N):
         nees[ok, n] = mx.nees(X[ok, n].copy(), P[ok, n], truth[ok])

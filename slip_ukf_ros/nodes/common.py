@@ -65,8 +65,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from slip_ukf_ros import config as cfg
 from slip_ukf_ros import msgs
+from slip_ukf_ros.analysis.model_tracker import ModelTracker, body_twist  # noqa: F401 - the nodes' names for them
 from slip_ukf_ros.config import Config, ConfigError
-from slip_ukf_ros.core.model import RobotParams, body_velocity
 
 #: every step topic: reliable, keep-all (nothing dropped, a slow reader slows the writer instead)
 STEP_QOS = QoSProfile(
@@ -208,60 +208,6 @@ def node_config(name: str, values: dict[str, Any]) -> Config:
 
 
 # --------------------------------------------------------------------------- model parameters
-
-
-class ModelTracker:
-    """The model (r, b, m, I) the estimator and controller use at each step.
-
-    In-process the loop takes ``sample.model`` from the plant. Across processes: with no torso
-    joint in ``/joint_states`` (ODE plant) it is :func:`factory.robot_params` of the shared
-    parameters (what the ODE plant itself uses); when ``/joint_states`` carries the torso joint
-    (PyBullet plant) it is recomputed from the URDF with Pinocchio at that torso height, cached
-    exactly as :class:`~slip_ukf_ros.plants.bullet.BulletPlant` caches it (the arm joint, which
-    stays at its zero servo target, is taken as 0).
-    """
-
-    def __init__(self, shared: dict[str, Any], plant_urdf: str = ""):
-        from slip_ukf_ros.factory import robot_params
-
-        self.shared = shared
-        self.base = robot_params(shared)
-        self._urdf = plant_urdf or shared.get("urdf") or ""
-        self._key: float | None = None
-        self._model: RobotParams = self.base
-        try:  # import Pinocchio and parse the URDF now: ~0.25 s that would otherwise stall step 0
-            self.at(0.0)
-        except Exception:  # noqa: BLE001 - no Pinocchio or no URDF: only the ODE model is usable
-            pass
-        self._key, self._model = None, self.base
-
-    def at(self, torso: float | None) -> RobotParams:
-        if torso is None or not math.isfinite(torso):
-            return self.base
-        key = round(float(torso), 5)
-        if key != self._key:
-            from slip_ukf_ros.plants.bullet import TORSO_JOINT, default_urdf_path
-            from slip_ukf_ros.plants.inertia import robot_params_from_urdf
-
-            self._model = robot_params_from_urdf(self._urdf or default_urdf_path(), {TORSO_JOINT: float(torso)})
-            self._key = key
-        return self._model
-
-
-def body_twist(params: RobotParams, x: np.ndarray, P: np.ndarray) -> tuple[tuple[float, float], np.ndarray]:
-    """Estimated body twist ``(v, ω)`` of the 7-state ``x`` and its first-order covariance.
-
-    ``v, ω`` from :func:`core.model.body_velocity`; covariance ``J P J^T`` with ``J`` the
-    Jacobian of ``(v, ω)`` with respect to ``(ω_L, ω_R, i_L, i_R)``.
-    """
-    xi, s = x[3:5], x[5:7]
-    v, w = body_velocity(params, xi, s)
-    r, b = params.r, params.b
-    J = np.array([
-        [0.5 * r * (1 - s[0]), 0.5 * r * (1 - s[1]), -0.5 * r * xi[0], -0.5 * r * xi[1]],
-        [-r / b * (1 - s[0]), r / b * (1 - s[1]), r / b * xi[0], -r / b * xi[1]],
-    ])
-    return (float(v), float(w)), J @ P[3:7, 3:7] @ J.T
 
 
 def percentiles_ms(samples_s: list[float]) -> dict[str, float]:

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.core.model import model_force
+from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.factory import make_ukf, random_streams
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
 
@@ -78,7 +78,7 @@ class EstimatorNode(SlipNode):
 
         self.model = ModelTracker(self.shared)
         self.ukf = self.new_filter()
-        self.started = False  # the filter has had its first step (no prediction before it)
+        self.engine = StepEngine(self.ukf.batch, self.dt)  # the predictions, updates and torques in force
         self.dt_ns = msgs.to_ns(self.dt)
         self.timeout = float(self.section["measurement_timeout"])
         for topic in OUTPUTS:
@@ -97,7 +97,6 @@ class EstimatorNode(SlipNode):
         self.last_ns: int | None = None  # stamp of the last processed step
         self.last_updated = False  # ... and whether it had a measurement
         self.last_torso = math.nan
-        self.last_tau = np.zeros(2)  # the last torque pair used (non-finite values fall back to it)
         self.t_last = 0.0
         self.k = -1
         self.count = dict.fromkeys(COUNTERS, 0)
@@ -119,7 +118,7 @@ class EstimatorNode(SlipNode):
         self.repairs_before += self.ukf.repairs
         self.openings_before += int(self.ukf.batch.gate_openings[0])
         self.ukf = self.new_filter()
-        self.started = False
+        self.engine.reset(self.ukf.batch)
         self.count["resets"] += 1
         self.log.warning(f"filter re-initialised: {reason}")
         self.diagnose(self.sim_time(), level, "reset", {"reason": reason, "resets": self.count["resets"]})
@@ -167,6 +166,8 @@ class EstimatorNode(SlipNode):
             self.count["rejected_torques"] += 1
         pair = self.torques.setdefault(stamp, [None, None])
         pair[side] = value
+        if None not in pair:
+            self.engine.add_torque(stamp, self.usable(pair, stamp))
         self.process()
 
     def on_clock(self, raw: bytes) -> None:
@@ -174,6 +175,7 @@ class EstimatorNode(SlipNode):
         if self.clock_ns is not None and t < self.clock_ns:
             self.meas.clear()
             self.torques.clear()
+            self.engine.clear()
             self.due.clear()
             self.last_ns = None
             self.reinitialise(f"/clock went back from {self.clock_ns * 1e-9:.3f} s to {t * 1e-9:.3f} s")
@@ -190,21 +192,12 @@ class EstimatorNode(SlipNode):
         return response
 
     # ---- the step
-    def pair_at(self, stamp: int, force: bool = True) -> np.ndarray | None:
-        """The torque pair stamped ``stamp`` (None to wait for it unless ``force``; forced: the
-        newest complete pair before it, counted); non-finite values are the last ones used."""
-        pair = self.torques.get(stamp)
-        if pair is None or None in pair:
-            if not force:
-                return None
-            self.count["missing_torques"] += 1
-            done = [s for s, p in self.torques.items() if s <= stamp and None not in p]
-            pair = self.torques[max(done)] if done else [self.last_tau[0], self.last_tau[1]]
+    def usable(self, pair: list[float | None], stamp: int) -> np.ndarray:
+        """A complete torque pair with non-finite values replaced by those in force before it."""
         tau = np.array(pair, dtype=float)
         bad = ~np.isfinite(tau)
         if bad.any():
-            tau[bad] = self.last_tau[bad]
-        self.last_tau = tau
+            tau[bad] = self.engine.torque_at(stamp - 1)[bad]
         return tau
 
     def poll(self) -> None:
@@ -227,29 +220,26 @@ class EstimatorNode(SlipNode):
             stamp = min(complete + expired)
             m = self.meas.get(stamp, {})
             valid = "pose" in m and "omega" in m and not m.get("bad")
-            axles: list[tuple[np.ndarray, float]] = []
-            if self.last_ns is not None and self.started:
+            if self.last_ns is not None and self.engine.started:
                 gap = stamp - self.last_ns
                 n = max(1, round(gap / self.dt_ns))
                 if n > MAX_GAP_STEPS:
                     self.reinitialise(f"{gap * 1e-9:.3f} s without a step")
                 else:
-                    exact = abs(gap - n * self.dt_ns) <= 1000  # stamps k·dt: predict with dt itself
-                    dt = self.dt if exact else gap * 1e-9 / n
-                    stamps = [self.last_ns + (j * self.dt_ns if exact else round(j * gap / n)) for j in range(n)]
                     force = stamp in expired or any(s > stamp for s in self.meas) or (
                         self.clock_ns is not None and self.clock_ns > stamp)
-                    if not force and None in self.torques.get(stamps[0], [None]):
+                    if not force and not self.engine.has_torque(self.last_ns):
                         # the answer to the last estimate published (τ_{k−1} when there is no gap)
                         # is on its way unless time has moved on; torques inside a gap answer no
                         # estimate of ours and are used if they are there (the controller's watchdog)
                         return
-                    axles = [(self.pair_at(s, force=True), dt) for s in stamps]
+                    stamps = [self.last_ns + round(j * gap / n) for j in range(n)]
+                    self.count["missing_torques"] += sum(not self.engine.has_torque(s) for s in stamps)
                     self.count["gap_steps"] += n - 1
             if m and not ("pose" in m and "omega" in m):
                 self.count["rejected_incomplete"] += 1  # half a measurement, the other half never came
             self.meas.pop(stamp, None)
-            self.step(stamp, m if valid else None, axles)
+            self.step(stamp, m if valid else None)
             for s in [s for s in self.meas if s < stamp]:
                 del self.meas[s]
                 self.count["rejected_incomplete"] += 1
@@ -258,26 +248,22 @@ class EstimatorNode(SlipNode):
             for s in [s for s in self.torques if s < stamp - 10 * self.dt_ns]:
                 del self.torques[s]
 
-    def step(self, stamp: int, m: dict[str, Any] | None, axles: list[tuple[np.ndarray, float]]) -> None:
+    def step(self, stamp: int, m: dict[str, Any] | None) -> None:
         tic = time.perf_counter()
         ukf = self.ukf
         repairs = self.repairs
+        group = []
         if m is not None:
             omega, torso = m["omega"]
             self.last_torso = torso
+            group = [Measurement(stamp, ALL_ROWS, np.concatenate([m["pose"], omega]))]
         params = self.model.at(self.last_torso)
         ukf.params = params
-        if self.started:
-            for tau, dt in axles:
-                ukf.predict(model_force(params, tau), dt)
-        self.started = True
-        gated = False
-        if m is not None:
-            nis = ukf.update(np.concatenate([m["pose"], omega]))
-            gated = bool(ukf.batch.gated[0])
-            self.count["gated"] += gated
-        else:
-            nis = math.nan
+        result = self.engine.apply(stamp, group)
+        nis = float(result.nis[0])
+        gated = bool(result.gated[0])
+        self.count["gated"] += gated
+        if m is None:
             self.count["predicted_only"] += 1
         self.step_times.append(time.perf_counter() - tic)
         self.k += 1
@@ -286,7 +272,7 @@ class EstimatorNode(SlipNode):
         t = stamp * 1e-9
         self.t_last = t
         self.nis.append(nis)
-        level = 0 if (m is not None and not gated and len(axles) <= 1 and self.repairs == repairs) else 1
+        level = 0 if (m is not None and not gated and result.predictions <= 1 and self.repairs == repairs) else 1
         x, P = ukf.x, ukf.P
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)

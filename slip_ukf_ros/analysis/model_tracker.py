@@ -1,0 +1,69 @@
+"""The model (r, b, m, I) an estimator or controller uses at each step, and the estimated body
+twist: what the nodes and ``slip-ukf-reestimate`` share, importable without rclpy.
+
+Units SI: r, b in m, m in kg, I in kg·m²; wheel speeds rad/s; the twist (v, ω) in m/s, rad/s in
+the base frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from slip_ukf_ros.core.model import RobotParams, body_velocity
+
+
+class ModelTracker:
+    """The model (r, b, m, I) the estimator and controller use at each step.
+
+    In-process the loop takes ``sample.model`` from the plant. Across processes: with no torso
+    joint in ``/joint_states`` (ODE plant) it is :func:`factory.robot_params` of the shared
+    parameters (what the ODE plant itself uses); when ``/joint_states`` carries the torso joint
+    (PyBullet plant) it is recomputed from the URDF with Pinocchio at that torso height, cached
+    exactly as :class:`~slip_ukf_ros.plants.bullet.BulletPlant` caches it (the arm joint, which
+    stays at its zero servo target, is taken as 0).
+    """
+
+    def __init__(self, shared: dict[str, Any], plant_urdf: str = ""):
+        from slip_ukf_ros.factory import robot_params
+
+        self.shared = shared
+        self.base = robot_params(shared)
+        self._urdf = plant_urdf or shared.get("urdf") or ""
+        self._key: float | None = None
+        self._model: RobotParams = self.base
+        try:  # import Pinocchio and parse the URDF now: ~0.25 s that would otherwise stall step 0
+            self.at(0.0)
+        except Exception:  # noqa: BLE001 - no Pinocchio or no URDF: only the ODE model is usable
+            pass
+        self._key, self._model = None, self.base
+
+    def at(self, torso: float | None) -> RobotParams:
+        if torso is None or not math.isfinite(torso):
+            return self.base
+        key = round(float(torso), 5)
+        if key != self._key:
+            from slip_ukf_ros.plants.bullet import TORSO_JOINT, default_urdf_path
+            from slip_ukf_ros.plants.inertia import robot_params_from_urdf
+
+            self._model = robot_params_from_urdf(self._urdf or default_urdf_path(), {TORSO_JOINT: float(torso)})
+            self._key = key
+        return self._model
+
+
+def body_twist(params: RobotParams, x: np.ndarray, P: np.ndarray) -> tuple[tuple[float, float], np.ndarray]:
+    """Estimated body twist ``(v, ω)`` of the 7-state ``x`` and its first-order covariance.
+
+    ``v, ω`` from :func:`core.model.body_velocity`; covariance ``J P J^T`` with ``J`` the
+    Jacobian of ``(v, ω)`` with respect to ``(ω_L, ω_R, i_L, i_R)``.
+    """
+    xi, s = x[3:5], x[5:7]
+    v, w = body_velocity(params, xi, s)
+    r, b = params.r, params.b
+    J = np.array([
+        [0.5 * r * (1 - s[0]), 0.5 * r * (1 - s[1]), -0.5 * r * xi[0], -0.5 * r * xi[1]],
+        [-r / b * (1 - s[0]), r / b * (1 - s[1]), r / b * xi[0], -r / b * xi[1]],
+    ])
+    return (float(v), float(w)), J @ P[3:7, 3:7] @ J.T
