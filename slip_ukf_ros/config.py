@@ -65,7 +65,11 @@ SHARED_SCHEMA: dict[str, Spec] = {
     "mass": _pos(62.758, "total mass m, kg (default: urdf/tiago_like.urdf by Pinocchio)"),
     "yaw_inertia": _pos(1.6434, "yaw inertia I about the base centre, kg m^2 (default: the URDF, arm forward)"),
     "urdf": Spec("str", "", "URDF to take mass and yaw inertia from (empty: use mass/yaw_inertia)"),
-    "use_sim_time": Spec("bool", True, "ROS: follow /clock (lock-step)"),
+    "use_sim_time": Spec("bool", False, "ROS: follow /clock (slip-ukf-launch sets it true for its nodes)"),
+    "odom_frame_id": Spec("str", "odom", "frame of the odometry poses (header.frame_id of odom, slip_ukf/odom)"),
+    "base_frame_id": Spec("str", "base_link", "frame of the robot base (child_frame_id; TIAGo: base_footprint)"),
+    "left_wheel_joint": Spec("str", "wheel_left_joint", "name of the left wheel joint in joint_states"),
+    "right_wheel_joint": Spec("str", "wheel_right_joint", "name of the right wheel joint in joint_states"),
 }
 
 NODE_SCHEMA: dict[str, dict[str, Spec]] = {
@@ -129,6 +133,9 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "nis_gate_max_rejects": Spec(
             "int", 10, "outlier gate: after this many consecutive rejections the gate is suspended until a "
             "measurement is within it again (a plant change, not an outlier; 0: never)", 0, 1_000_000),
+        "history_length": _f(
+            0.0, "s of steps kept so that a measurement or torque stamped before the filter's time is used by "
+            "rewinding and replaying (0: such input is rejected and counted)", 0.0, 60.0),
         "measurement_timeout": _f(
             0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
             "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),
@@ -284,17 +291,32 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ConfigError(f"{path}: expected a mapping of node sections, got {type(data).__name__}")
     sections: dict[str, dict[str, Any]] = {}
     for section, body in data.items():
-        if section not in NODES and section != SHARED:
+        kind = section_kind(str(section))
+        if kind is None:
             raise ConfigError(
                 f"{path}: unknown section '{section}'{_nearest(str(section), [*NODES, SHARED])}, "
-                f"allowed {', '.join([SHARED, *NODES])}"
+                f"allowed {', '.join([SHARED, *NODES])} (optionally under a namespace: /NS/NAME, /**/NAME)"
             )
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
             body["ros__parameters"], dict
         ):
             raise ConfigError(f"{path}: section '{section}' must contain only a 'ros__parameters' mapping")
-        sections[section] = _flatten(body["ros__parameters"])
+        sections.setdefault(kind, {}).update(_flatten(body["ros__parameters"]))
     return sections
+
+
+def section_kind(section: str) -> str | None:
+    """The node kind (or :data:`SHARED`) a parameter-file section addresses, as rcl matches node
+    names: ``estimator``, ``/estimator``, ``/NS/estimator`` and ``/**/estimator`` are the estimator's;
+    ``/**`` and ``/NS/**`` are everyone's; anything else None."""
+    if section == SHARED:
+        return SHARED
+    last = section.rstrip("/").rsplit("/", 1)[-1]
+    if last in NODES:
+        return last
+    if last == "**" and section.startswith("/"):
+        return SHARED
+    return None
 
 
 def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -137,6 +137,7 @@ def check_room(out: Path, steps: int) -> int:
 def write_param_file(config: Config, path: Path) -> Path:
     """The effective parameters as a ROS 2 parameter file (empty lists left out: rcl cannot type them)."""
     data = config.to_param_file()
+    data["/**"]["ros__parameters"]["use_sim_time"] = True  # the suite runs on the plant's /clock
     for section in data.values():
         params = section["ros__parameters"]
         for key in [k for k, v in params.items() if isinstance(v, list) and not v]:

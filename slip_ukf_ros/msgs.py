@@ -79,6 +79,15 @@ TOPICS: dict[str, str] = {
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
+
+
+def relative(topic: str) -> str:
+    """The name a node creates for a topic of :data:`TOPICS`: relative (``odom``,
+    ``slip_ukf/slip``, ``wheel_left/torque``), so ``__ns`` and remaps move it; in the root namespace
+    it resolves to the key itself (``/odom``), the name recorded in bags."""
+    return topic.lstrip('/')
+
+
 ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
 WHEEL_JOINTS: tuple[str, str] = ('wheel_left_joint', 'wheel_right_joint')
@@ -352,28 +361,31 @@ def diagnostics(
     return T('diagnostic_msgs/msg/DiagnosticArray')(header=header(T, t, ''), status=[status])
 
 
-def measured_joint_states(T: Resolver, t: float, omega2: Any, torso: float | None = None) -> Any:
+def measured_joint_states(
+    T: Resolver, t: float, omega2: Any, torso: float | None = None, joints: Sequence[str] = WHEEL_JOINTS
+) -> Any:
     """/joint_states: wheel speeds in velocity; with a torso joint, position = [nan, nan, z] and
-    velocity = [ω_L, ω_R, nan] (JointState wants one entry per name or none; NaN = not measured)."""
+    velocity = [ω_L, ω_R, nan] (JointState wants one entry per name or none; NaN = not measured).
+    ``joints``: the (left, right) wheel joint names."""
     w = _f64(omega2, 2)
     if torso is None:
-        return joint_state(T, t, WHEEL_JOINTS, velocity=w)
+        return joint_state(T, t, tuple(joints), velocity=w)
     nan = float('nan')
     return joint_state(
-        T, t, (*WHEEL_JOINTS, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan)
+        T, t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan)
     )
 
 
-def slip_estimate(T: Resolver, t: float, i2: Any, var2: Any) -> Any:
+def slip_estimate(T: Resolver, t: float, i2: Any, var2: Any, joints: Sequence[str] = WHEEL_JOINTS) -> Any:
     """/slip_ukf/slip: position = [i_L, i_R], velocity = [σ²_L, σ²_R]."""
-    return joint_state(T, t, WHEEL_JOINTS, position=_f64(i2, 2), velocity=_f64(var2, 2))
+    return joint_state(T, t, tuple(joints), position=_f64(i2, 2), velocity=_f64(var2, 2))
 
 
-def true_slip(T: Resolver, t: float, i2: Any, valid2: Any = (True, True)) -> Any:
+def true_slip(T: Resolver, t: float, i2: Any, valid2: Any = (True, True), joints: Sequence[str] = WHEEL_JOINTS) -> Any:
     """/ground_truth/slip: only the wheels with ``valid2`` True are listed (the mask)."""
     i2 = _f64(i2, 2)
     keep = [k for k in range(2) if bool(np.asarray(valid2).reshape(-1)[k])]
-    return joint_state(T, t, [WHEEL_JOINTS[k] for k in keep], position=i2[keep])
+    return joint_state(T, t, [joints[k] for k in keep], position=i2[keep])
 
 
 # --------------------------------------------------------------------------- readers
@@ -408,12 +420,12 @@ def joint_state_to_dict(msg: Any) -> dict[str, tuple[float, float, float]]:
     return out
 
 
-def wheel_arrays(msg: Any, field: str) -> np.ndarray:
-    """(2,) values of ``field`` ('position'|'velocity'|'effort') for the two wheel joints, NaN
-    where a wheel is not listed or the field is empty."""
+def wheel_arrays(msg: Any, field: str, joints: Sequence[str] = WHEEL_JOINTS) -> np.ndarray:
+    """(2,) values of ``field`` ('position'|'velocity'|'effort') for the two wheel joints
+    (``joints``: left, right names), NaN where a wheel is not listed or the field is empty."""
     d = joint_state_to_dict(msg)
     k = ('position', 'velocity', 'effort').index(field)
-    return np.array([d[n][k] if n in d else np.nan for n in WHEEL_JOINTS])
+    return np.array([d[n][k] if n in d else np.nan for n in joints])
 
 
 def wrench_axle_torque(msg: Any) -> float:

@@ -24,7 +24,9 @@ Run protocol (see the README's node section)
              status of estimator, controller, trajectory and recorder and its own endpoints are
              matched.
     end      the plant publishes its final status once the torques of the last step arrived;
-             every other node does so when it notices that ``/clock`` has no publisher any more.
+             every other node running on sim time (``use_sim_time``: the launcher's lock-step suite,
+             a replay) does so when it notices that ``/clock`` has no publisher any more; on
+             the wall clock (a real robot) losing ``/clock`` ends nothing.
              A final status (message ``final``) carries ``published:<topic>`` = the messages the
              node published on each topic, this final one included. The node then stays until
              the recorder confirms (its status ``recorded``, value ``nodes``) that every one of
@@ -155,14 +157,16 @@ def _typed(spec: cfg.Spec, value: Any) -> Any:
     return value
 
 
-def declare_schema_parameters(node: Node) -> dict[str, Any]:
-    """Declare the node's schema parameters (overrides validated first); return their values.
+def declare_schema_parameters(node: Node, kind: str) -> dict[str, Any]:
+    """Declare the schema parameters of node ``kind`` (overrides validated first); return their values.
 
-    Raises :class:`ConfigError` (one line, naming ``NODE.PARAM``) for an unknown parameter in the
-    node's section or a value outside its allowed range.
+    The schema is that of the node's kind, whatever the node is named at run time (rcl gives it the
+    overrides of every matching section: ``NAME:``, ``/NS/NAME:``, ``/**/NAME:``, ``/**:``).
+    Raises :class:`ConfigError` (one line, naming ``NODE.PARAM`` with the runtime name) for an
+    unknown parameter or a value outside its allowed range.
     """
     name = node.get_name()
-    schema = cfg.schema_for(name)
+    schema = cfg.schema_for(kind)
     overrides: dict[str, Parameter] = node._parameter_overrides  # rclpy: params-file/CLI values
     for key in overrides:
         if key not in schema and key != "use_sim_time" and not key.startswith("qos_overrides."):
@@ -186,7 +190,7 @@ def declare_schema_parameters(node: Node) -> dict[str, Any]:
         node.declare_parameter(pname, default, descriptor_for(pname, spec))
         got = node.get_parameter_or(pname, Parameter(pname, value=None)).value
         values[pname] = value if got is None else _typed(spec, _plain(got))
-    if "use_sim_time" not in overrides:  # the schema's default (true: follow the plant's /clock)
+    if "use_sim_time" not in overrides:  # the schema's default (false, as in ROS; the launcher sets true)
         default = bool(cfg.SHARED_SCHEMA["use_sim_time"].default)
         node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, default)])
     values["use_sim_time"] = bool(node.get_parameter("use_sim_time").value)
@@ -230,11 +234,13 @@ class SlipNode(Node):
 
     def __init__(self) -> None:
         super().__init__(self.NAME)
-        self.params = declare_schema_parameters(self)
+        self.params = declare_schema_parameters(self, self.NAME)
         self.config = node_config(self.NAME, self.params)
         self.shared = self.config.shared
         self.section = self.config.node(self.NAME)
         self.dt = float(self.shared["dt"])
+        self.joints = (str(self.shared["left_wheel_joint"]), str(self.shared["right_wheel_joint"]))
+        self.frames = {"frame": str(self.shared["odom_frame_id"]), "child": str(self.shared["base_frame_id"])}
         self.T = msgs.rosbags_resolver()
         self._ser = self.T.typestore.serialize_cdr
         self._deser = self.T.typestore.deserialize_cdr
@@ -257,6 +263,7 @@ class SlipNode(Node):
         self._plant_seen = False
         self._finish_at: float | None = None
         self.log = self.get_logger()
+        self.clock_topic = self.resolve_topic_name(msgs.relative("/clock"))  # remaps applied
         # recorder and plant read the statuses (the plant only until the run starts)
         self.publisher("/diagnostics", subscribers=2)
 
@@ -264,7 +271,7 @@ class SlipNode(Node):
     def publisher(self, topic: str, subscribers: int = 1) -> Any:
         """Raw publisher of ``topic`` (type from msgs.TOPICS); readiness wants ``subscribers``."""
         self.T.typestore.get_msgdef(msgs.TOPICS[topic])  # generate the serialiser now, not at step 0
-        pub = self.create_publisher(self._rclpy_types(msgs.TOPICS[topic]), topic, qos_for(topic))
+        pub = self.create_publisher(self._rclpy_types(msgs.TOPICS[topic]), msgs.relative(topic), qos_for(topic))
         self._pubs[topic] = pub
         self._want_subscribers[topic] = subscribers
         self.published.setdefault(topic, 0)
@@ -292,7 +299,7 @@ class SlipNode(Node):
         else:
             handler = callback
         sub = self.create_subscription(
-            self._rclpy_types(typename), topic, handler, qos or qos_for(topic), raw=True
+            self._rclpy_types(typename), msgs.relative(topic), handler, qos or qos_for(topic), raw=True
         )
         self._subs[topic] = sub
         self._want_publishers[topic] = publishers
@@ -390,12 +397,12 @@ class SlipNode(Node):
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now
                 self.diagnose(self.sim_time(), 0, "ready", {"node": self.NAME})
-        if self._finish_at is None:
-            if self.count_publishers("/clock") > 0:
+        if self._finish_at is None and self.params["use_sim_time"]:  # lock-step: the plant's /clock ends the run
+            if self.count_publishers(self.clock_topic) > 0:
                 self._plant_seen = True
             elif self._plant_seen:
                 self._finish_at = now + DRAIN_TIME
-        elif now >= self._finish_at:
+        elif self._finish_at is not None and now >= self._finish_at:
             self.finish("plant finished")
 
     def finish(self, reason: str, recorded_timeout: float = RECORDED_TIMEOUT) -> None:
@@ -404,7 +411,7 @@ class SlipNode(Node):
             return
         self.finishing = True
         self.publish_final(reason)
-        if "recorder" in self.get_node_names():
+        if ("recorder", self.get_namespace()) in self.get_node_names_and_namespaces():
             self._recorded_deadline = time.monotonic() + recorded_timeout
             self.subscribe("/diagnostics", self._on_recorded, publishers=0, decode=False)
         else:

@@ -15,10 +15,13 @@ Faults (docs/faults.md), each counted in the ``running`` and ``final`` statuses:
   demand (filtered ξ̇_d) and in any case no torque beyond the limit;
 - an input with NaN/inf, or a non-finite torque out of the law, gives zero torques for that step
   and an ERROR status (``rejected_nonfinite``, ``nonfinite_torques``);
-- watchdog: with no estimate for ``estimate_timeout`` seconds of sim time while ``/clock``
-  advances it sends zero torques stamped with the current sim time (``watchdog_zero_torques``)
-  and an ERROR status (message ``no estimate``), repeated every second of sim time, until
-  estimates return (an OK status ``estimates back``).
+- watchdog, on any clock: with no estimate for ``estimate_timeout`` seconds it sends zero
+  torques stamped with the current time (``watchdog_zero_torques``) and an ERROR status (message
+  ``no estimate``), repeated every second, until estimates return (an OK status ``estimates
+  back``). Where ``/clock`` is published (lock-step, a replay) time is its value and an estimate's
+  age is measured from its stamp, as in ``slip-ukf-sim``; without ``/clock`` (a real robot) time is
+  the node's clock (wall, or ROS time with ``use_sim_time``) and the age is measured from the
+  estimate's arrival, so stamps of another clock never matter; zero torques then go out every dt.
 """
 
 from __future__ import annotations
@@ -32,27 +35,32 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.core.loop import ControllerStep
 from slip_ukf_ros.factory import make_controller
-from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, run
+from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, cdr_stamp_ns, run
 
 
-def _reference(msg: Any) -> tuple[np.ndarray, float, float]:
+def _reference(msg: Any, _joints: tuple[str, str]) -> tuple[np.ndarray, float, float]:
     _, q_r, eta_r, _ = msgs.odometry_to_arrays(msg)
     return q_r, float(eta_r[0]), float(eta_r[1])
 
 
-def _joints(msg: Any) -> tuple[np.ndarray, float]:
-    return msgs.wheel_arrays(msg, "velocity"), msgs.joint_state_to_dict(msg).get(msgs.TORSO_JOINT, (np.nan,))[0]
+def _wheels(msg: Any, joints: tuple[str, str]) -> tuple[np.ndarray, float]:
+    torso = msgs.joint_state_to_dict(msg).get(msgs.TORSO_JOINT, (np.nan,))[0]
+    return msgs.wheel_arrays(msg, "velocity", joints), torso
 
 
-#: what the controller takes from each input message
+def _pose(msg: Any, _joints: tuple[str, str]) -> np.ndarray:
+    return msgs.odometry_to_arrays(msg)[1]
+
+
+#: what the controller takes from each input message (given the wheel joint names)
 READERS = {
-    "/slip_ukf/odom": lambda m: msgs.odometry_to_arrays(m)[1],
-    "/slip_ukf/joint_states": _joints,  # estimated wheel speeds and the torso height the estimator used
-    "/slip_ukf/slip": lambda m: msgs.wheel_arrays(m, "position"),
+    "/slip_ukf/odom": _pose,
+    "/slip_ukf/joint_states": _wheels,  # estimated wheel speeds and the torso height the estimator used
+    "/slip_ukf/slip": lambda m, j: msgs.wheel_arrays(m, "position", j),
     "/reference": _reference,
-    "/joint_states": _joints,  # measured wheel speeds and the torso height (model)
-    "/odom": lambda m: msgs.odometry_to_arrays(m)[1],
-    "/ground_truth/slip": lambda m: np.nan_to_num(msgs.wheel_arrays(m, "position")),  # masked wheel → 0
+    "/joint_states": _wheels,  # measured wheel speeds and the torso height (model)
+    "/odom": _pose,
+    "/ground_truth/slip": lambda m, j: np.nan_to_num(msgs.wheel_arrays(m, "position", j)),  # masked wheel → 0
 }
 
 
@@ -85,6 +93,10 @@ class ControllerNode(SlipNode):
             self.parts.add("/ground_truth/slip")
         for topic in sorted(self.parts):
             self.subscribe(topic, lambda m, topic=topic: self.on_part(topic, m))
+        self.subscribe("/clock", self.on_clock, publishers=0, decode=False)  # the watchdog's time, if any
+        self.clock_ns: int | None = None
+        self.last_rx_ns = 0  # the watchdog's time when the last estimate came
+        self.dt_ns = int(round(self.dt * 1e9))
         self.slots: dict[int, dict[str, Any]] = {}
         self.last_ns: int | None = None
         self.k = -1
@@ -103,6 +115,13 @@ class ControllerNode(SlipNode):
     def sim_time(self) -> float:
         return self.t_last
 
+    def on_clock(self, raw: bytes) -> None:
+        self.clock_ns = cdr_stamp_ns(raw)
+
+    def now_ns(self) -> int:
+        """The watchdog's time: the latest ``/clock`` if there is one, else the node's clock."""
+        return self.clock_ns if self.clock_ns is not None else self.get_clock().now().nanoseconds
+
     def on_part(self, topic: str, msg: Any) -> None:
         self.running = True
         stamp = msgs.stamp_to_ns(msg.header.stamp)
@@ -110,7 +129,7 @@ class ControllerNode(SlipNode):
             self.rejected += 1
             return
         slot = self.slots.setdefault(stamp, {})
-        slot[topic] = READERS[topic](msg)  # read on arrival: only the last part is on the critical path
+        slot[topic] = READERS[topic](msg, self.joints)  # read on arrival: only the last part is on the critical path
         if len(slot) == len(self.parts):
             for old in [s for s in self.slots if s < stamp]:
                 del self.slots[old]
@@ -145,6 +164,7 @@ class ControllerNode(SlipNode):
                 axle = np.zeros(2)
         self.publish_torques(t, axle)
         self.last_ns = stamp
+        self.last_rx_ns = self.now_ns()
         self.t_last = t
         self.k += 1
         self.saturated += saturated
@@ -158,21 +178,24 @@ class ControllerNode(SlipNode):
 
     def on_poll(self, now: float) -> None:
         super().on_poll(now)
-        if self.last_ns is None or self.done or not self.params["use_sim_time"]:
+        if self.last_ns is None or self.done:
             return
-        sim_ns = self.get_clock().now().nanoseconds
-        if sim_ns - self.last_ns > self.estimate_timeout_ns and sim_ns != self._zero_sent_ns:
+        sim_ns = self.now_ns()
+        on_clock = self.clock_ns is not None
+        since = sim_ns - (self.last_ns if on_clock else self.last_rx_ns)
+        again = sim_ns != self._zero_sent_ns if on_clock else sim_ns - self._zero_sent_ns >= self.dt_ns
+        if since > self.estimate_timeout_ns and again:
             self._zero_sent_ns = sim_ns
             self.watchdog += 1
             first = self.timed_out_since is None
             if first:
                 self.timed_out_since = self.last_ns
-                self.log.error(f"no estimate for {(sim_ns - self.last_ns) * 1e-9:.3f} s of sim time: zero torques")
+                self.log.error(f"no estimate for {since * 1e-9:.3f} s: zero torques")
             self.publish_torques(sim_ns * 1e-9, np.zeros(2))
             if first or sim_ns >= self._next_watchdog_status:
                 self._next_watchdog_status = sim_ns + 1_000_000_000
                 self.diagnose(sim_ns * 1e-9, 2, "no estimate", {
-                    "since_s": (sim_ns - self.last_ns) * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9,
+                    "since_s": since * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9,
                     **self.final_values()})
 
     def final_values(self) -> dict[str, Any]:

@@ -137,7 +137,7 @@ class EstimatorNode(SlipNode):
 
     def on_joints(self, msg: Any) -> None:
         joints = msgs.joint_state_to_dict(msg)
-        omega = msgs.wheel_arrays(msg, "velocity")
+        omega = msgs.wheel_arrays(msg, "velocity", self.joints)
         torso = joints[msgs.TORSO_JOINT][0] if msgs.TORSO_JOINT in joints else math.nan
         ok = bool(np.all(np.isfinite(omega))) and (msgs.TORSO_JOINT not in joints or math.isfinite(torso))
         self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "omega", (omega, torso) if ok else None)
@@ -279,10 +279,10 @@ class EstimatorNode(SlipNode):
             x, P, level = self.ukf.x, self.ukf.P, 2
         twist, twist_cov = body_twist(params, x, P)
         T = self.T
-        self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
+        self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov, **self.frames))
         torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
-        self.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, x[3:5], torso))
-        self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
+        self.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, x[3:5], torso, self.joints))
+        self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7], self.joints))
         self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
         if gated:

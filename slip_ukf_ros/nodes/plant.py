@@ -193,8 +193,8 @@ class PlantNode(SlipNode):
             self.release_delayed()
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
         if fault != "drop":
-            odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
-            joints = msgs.measured_joint_states(T, t, y[3:5], torso)
+            odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames)
+            joints = msgs.measured_joint_states(T, t, y[3:5], torso, self.joints)
             if broken is not None:
                 self.break_value(odom, joints, broken)
             if fault == "delay":
@@ -205,10 +205,10 @@ class PlantNode(SlipNode):
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
-        self.send("/ground_truth/odom", msgs.odometry(T, t, s.pose, s.twist))
-        self.send("/ground_truth/slip", msgs.true_slip(T, t, s.slip, s.slip_valid))
+        self.send("/ground_truth/odom", msgs.odometry(T, t, s.pose, s.twist, **self.frames))
+        self.send("/ground_truth/slip", msgs.true_slip(T, t, s.slip, s.slip_valid, self.joints))
         self.send("/ground_truth/joint_states", msgs.joint_state(
-            T, t, msgs.WHEEL_JOINTS, velocity=s.wheel_speed, effort=s.slip_velocity))
+            T, t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
         self.send("/clock", msgs.clock(T, t))
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())

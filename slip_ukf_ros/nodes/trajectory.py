@@ -6,8 +6,11 @@ on whichever comes first of ``/odom`` stamped t_k (read raw: only the header sta
 plant sends it first, so the reference is ready before the estimate reaches the controller) and
 ``/clock`` = t_k (the plant sends it last, every step: a lost measurement does not cost the
 reference). The second of the two is the expected repeat; a stamp older than the newest (a
-measurement delivered late) is rejected and counted. ``/reference_path`` (the whole path,
-transient local) is published once, when every endpoint is matched.
+measurement delivered late) is rejected and counted. The reference starts at the first stamp
+seen: t_k is evaluated as ``t_k − t_first`` (0 in lock-step, where the first step is t = 0; on a
+real robot the stamps are wall-clock times), and ``/reference`` keeps the stamps t_k.
+``/reference_path`` (the whole path, transient local) is published once, when every endpoint
+is matched.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class TrajectoryNode(SlipNode):
         self.subscribe("/odom", self.on_step, decode=False)
         self.subscribe("/clock", self.on_step, decode=False)
         self.last_ns = -1
+        self.first_ns: int | None = None  # the reference's time 0
         self.t_last = 0.0
         self.k = -1
         self.rejected = 0
@@ -59,9 +63,11 @@ class TrajectoryNode(SlipNode):
             self.rejected += stamp < self.last_ns  # equal: the same step seen on the other topic
             return
         self.last_ns = stamp
+        if self.first_ns is None:
+            self.first_ns = stamp
         t = stamp * 1e-9
         self.t_last = t
-        q_r, v_r, w_r = self.reference.at(t)
+        q_r, v_r, w_r = self.reference.at((stamp - self.first_ns) * 1e-9)
         self.send("/reference", msgs.odometry(self.T, t, q_r, (v_r, w_r)))
         self.k += 1
         if self.k % self.status_every == 0 and self.k:
