@@ -136,6 +136,12 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "history_length": _f(
             0.0, "s of steps kept so that a measurement or torque stamped before the filter's time is used by "
             "rewinding and replaying (0: such input is rejected and counted)", 0.0, 60.0),
+        "torque_source": Spec(
+            "str", "wrench", "where the axle torques (N m) come from: wheel_left/torque and wheel_right/torque "
+            "(WrenchStamped torque.y), or the wheels' effort in joint_states", choices=("wrench", "joint_states")),
+        "sensor_timeout": _f(
+            0.0, "ROS: wall s without any measurement after which the estimator publishes predictions (one per "
+            "dt, said in diagnostics) until measurements return (0: off)", 0.0, 60.0),
         "measurement_timeout": _f(
             0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
             "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),

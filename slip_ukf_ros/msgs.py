@@ -150,8 +150,16 @@ def rclpy_resolver() -> _Resolver:
 # --------------------------------------------------------------------------- time
 
 
+class Nanoseconds(int):
+    """A time given as integer nanoseconds, for the builders' ``t`` (seconds otherwise): exact at
+    any epoch, where a float of seconds near a wall-clock time (1.8e9 s) keeps only ~0.2 µs, so an
+    estimate echoes its measurement's stamp to the nanosecond."""
+
+
 def to_ns(t: float) -> int:
-    """Seconds (float) -> integer nanoseconds, rounded to nearest."""
+    """Seconds (float) -> integer nanoseconds, rounded to nearest (a :class:`Nanoseconds` as it is)."""
+    if isinstance(t, Nanoseconds):
+        return int(t)
     return int(round(float(t) * 1e9))
 
 

@@ -162,7 +162,7 @@ class ControllerNode(SlipNode):
                 self.nonfinite_torques += 1
                 self.diagnose(t, 2, "non-finite torque: zero torques", self.final_values())
                 axle = np.zeros(2)
-        self.publish_torques(t, axle)
+        self.publish_torques(msgs.Nanoseconds(stamp), axle)
         self.last_ns = stamp
         self.last_rx_ns = self.now_ns()
         self.t_last = t

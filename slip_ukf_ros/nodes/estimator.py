@@ -49,16 +49,18 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
-from slip_ukf_ros.factory import make_ukf, random_streams
+from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, Step, StepEngine
+from slip_ukf_ros.factory import make_ukf, nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter
 COUNTERS = (
     "rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
-    "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps",
+    "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps", "partial_updates",
+    "sensor_timeouts",
 )
+TORQUE_SOURCES = ("wrench", "joint_states")
 
 
 def _finite_pose(msg: Any) -> bool:
@@ -78,17 +80,28 @@ class EstimatorNode(SlipNode):
 
         self.model = ModelTracker(self.shared)
         self.ukf = self.new_filter()
-        self.engine = StepEngine(self.ukf.batch, self.dt)  # the predictions, updates and torques in force
+        history_ns = msgs.to_ns(self.section["history_length"])
+        gates = {m: nis_gate_threshold(self.section["nis_gate"], m) for m in (2, 3)}
+        # the predictions, updates, torques in force and late input
+        self.engine = StepEngine(self.ukf.batch, self.dt, history_ns, gates)
         self.dt_ns = msgs.to_ns(self.dt)
         self.timeout = float(self.section["measurement_timeout"])
+        self.sensor_timeout = float(self.section["sensor_timeout"])
+        self.torque_source = self.section["torque_source"]
+        self.paired: bool | None = None  # measurements come in halves sharing a stamp (lock-step); None: not known yet
+        self.last_rx = time.monotonic()  # wall time the last measurement came
+        self.rx_stamp = 0  # ... and the newest measurement stamp then
+        self.silent = False  # sensor_timeout passed: predicting only
         for topic in OUTPUTS:
             self.publisher(topic, 2)  # controller, recorder
         self.publisher("/slip_ukf/covariance", 1)
         self.subscribe("/odom", self.on_odom)
         self.subscribe("/joint_states", self.on_joints)
-        self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
-        self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
-        self.subscribe("/clock", self.on_clock, decode=False)
+        if self.torque_source == "wrench":
+            self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
+            self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
+        # lock-step: /clock says a step is due (readiness waits for it); a robot's drivers have none
+        self.subscribe("/clock", self.on_clock, publishers=int(self.torque_source == "wrench"), decode=False)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.meas: dict[int, dict[str, Any]] = {}  # stamp → {'pose': , 'omega': , 'bad': }
         self.torques: dict[int, list[float | None]] = {}
@@ -140,10 +153,25 @@ class EstimatorNode(SlipNode):
         omega = msgs.wheel_arrays(msg, "velocity", self.joints)
         torso = joints[msgs.TORSO_JOINT][0] if msgs.TORSO_JOINT in joints else math.nan
         ok = bool(np.all(np.isfinite(omega))) and (msgs.TORSO_JOINT not in joints or math.isfinite(torso))
-        self.add_measurement(msgs.stamp_to_ns(msg.header.stamp), "omega", (omega, torso) if ok else None)
+        stamp = msgs.stamp_to_ns(msg.header.stamp)
+        if self.torque_source == "joint_states":  # the wheels' effort: axle torque in force from this stamp on
+            effort = msgs.wheel_arrays(msg, "effort", self.joints)
+            if np.all(np.isfinite(effort)):
+                self.engine.add_torque(stamp, effort)
+            else:
+                self.count["rejected_torques"] += 1
+        self.add_measurement(stamp, "omega", (omega, torso) if ok else None)
 
     def add_measurement(self, stamp: int, part: str, value: Any) -> None:
         self.running = True
+        self.last_rx = time.monotonic()
+        self.rx_stamp = max(stamp, self.rx_stamp)
+        if self.paired is False:
+            self.add_async(stamp, part, value)
+            return
+        if self.paired is None and self.learn_pairing(stamp, part):
+            self.add_async(stamp, part, value)
+            return
         if self.last_ns is not None and stamp <= self.last_ns:
             # the step of this stamp was taken already: a repeat, or a measurement that came late
             late = stamp < self.last_ns or not self.last_updated
@@ -159,6 +187,46 @@ class EstimatorNode(SlipNode):
         m[part] = value
         self.process()
 
+    def learn_pairing(self, stamp: int, part: str) -> bool:
+        """While it is not known whether measurements come in halves sharing a stamp: True (and
+        from now on asynchronous) when this half has no partner at its stamp but a half of the
+        other kind waits at another stamp; True as well once a pair was complete (lock-step)."""
+        other = "omega" if part == "pose" else "pose"
+        if other in self.meas.get(stamp, {}):
+            self.paired = True
+            return False
+        if not any(other in m and part not in m for s, m in self.meas.items() if s != stamp):
+            return False
+        self.paired = False
+        self.log.info("measurements are not paired by stamp: each message is a step of its own")
+        held, self.meas = self.meas, {}
+        for s in sorted(held):
+            for k, v in held[s].items():
+                if k in ("pose", "omega"):
+                    self.add_async(s, k, v, process=False)
+        return True
+
+    def add_async(self, stamp: int, part: str, value: Any, process: bool = True) -> None:
+        """A measurement that is a step of its own (asynchronous sensors): its rows only."""
+        if value is None:
+            self.count["rejected_nonfinite"] += 1
+            return
+        if part == "pose":
+            self.engine.add(Measurement(stamp, POSE_ROWS, value))
+        else:
+            omega, torso = value
+            self.engine.add(Measurement(stamp, WHEEL_ROWS, omega, self.model.at(torso)))
+            self.last_torso = torso
+        if process:
+            self.run_engine()
+
+    def run_engine(self) -> None:
+        """Process the engine's queue; publish each step newer than the last one published."""
+        for result in self.engine.process():
+            if self.last_ns is None or result.stamp_ns > self.last_ns:
+                self.count["partial_updates"] += 0 < len(result.rows) < len(ALL_ROWS)
+                self.publish_step(result, time.perf_counter(), self.repairs)
+
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)
         value = msgs.wrench_axle_torque(msg)
@@ -168,7 +236,10 @@ class EstimatorNode(SlipNode):
         pair[side] = value
         if None not in pair:
             self.engine.add_torque(stamp, self.usable(pair, stamp))
-        self.process()
+        if self.paired is False:
+            self.run_engine()  # a late pair rewinds the filter
+        else:
+            self.process()
 
     def on_clock(self, raw: bytes) -> None:
         t = cdr_stamp_ns(raw)
@@ -180,7 +251,8 @@ class EstimatorNode(SlipNode):
             self.last_ns = None
             self.reinitialise(f"/clock went back from {self.clock_ns * 1e-9:.3f} s to {t * 1e-9:.3f} s")
         self.clock_ns = t
-        if self.timeout > 0 and (self.last_ns is None or t > self.last_ns) and t not in self.due:
+        lockstep = self.paired is not False  # asynchronous sensors: their stamps, not /clock, make the steps
+        if lockstep and self.timeout > 0 and (self.last_ns is None or t > self.last_ns) and t not in self.due:
             self.running = True
             self.due[t] = time.monotonic() + self.timeout
         self.process()
@@ -203,7 +275,34 @@ class EstimatorNode(SlipNode):
     def poll(self) -> None:
         if self.due and not self.finishing:
             self.process()
+        if self.sensor_timeout > 0 and self.engine.started and not self.finishing:
+            self.check_sensors()
         super().poll()
+
+    def check_sensors(self) -> None:
+        """``sensor_timeout`` wall seconds without a measurement: publish predictions, stamped on
+        the measurements' clock (the newest stamp plus the wall time since) in whole steps of dt,
+        and say so; measurements end it."""
+        now = time.monotonic()
+        quiet = now - self.last_rx
+        if quiet < self.sensor_timeout:
+            if self.silent:
+                self.silent = False
+                self.diagnose(self.t_last, 0, "measurements back", {"sensor_timeouts": self.count["sensor_timeouts"]})
+            return
+        assert self.last_ns is not None
+        if not self.silent:
+            self.silent = True
+            self.count["sensor_timeouts"] += 1
+            self.log.warning(f"no measurement for {quiet:.2f} s: publishing predictions")
+            self.diagnose(self.t_last, 1, "no measurements: predicting", {
+                "since_s": quiet, "sensor_timeout_s": self.sensor_timeout, **self.figures()})
+        n = (self.rx_stamp + msgs.to_ns(quiet) - self.last_ns) // self.dt_ns
+        if n >= 1:
+            stamp = self.last_ns + n * self.dt_ns
+            self.count["predicted_only"] += 1
+            self.ukf.params = self.model.at(self.last_torso)
+            self.publish_step(self.engine.apply(stamp, []), time.perf_counter(), self.repairs)
 
     def spin_timeout(self) -> float:
         if self.due:
@@ -228,7 +327,7 @@ class EstimatorNode(SlipNode):
                 else:
                     force = stamp in expired or any(s > stamp for s in self.meas) or (
                         self.clock_ns is not None and self.clock_ns > stamp)
-                    if not force and not self.engine.has_torque(self.last_ns):
+                    if not force and self.torque_source == "wrench" and not self.engine.has_torque(self.last_ns):
                         # the answer to the last estimate published (τ_{k−1} when there is no gap)
                         # is on its way unless time has moved on; torques inside a gap answer no
                         # estimate of ours and are used if they are there (the controller's watchdog)
@@ -257,28 +356,33 @@ class EstimatorNode(SlipNode):
             omega, torso = m["omega"]
             self.last_torso = torso
             group = [Measurement(stamp, ALL_ROWS, np.concatenate([m["pose"], omega]))]
-        params = self.model.at(self.last_torso)
-        ukf.params = params
+        ukf.params = self.model.at(self.last_torso)
         result = self.engine.apply(stamp, group)
+        if m is None:
+            self.count["predicted_only"] += 1
+        self.publish_step(result, tic, repairs)
+
+    def publish_step(self, result: Step, tic: float, repairs: int) -> None:
+        """Publish the estimate of one engine step and its status."""
+        ukf, params, stamp = self.ukf, result.params, result.stamp_ns
         nis = float(result.nis[0])
         gated = bool(result.gated[0])
         self.count["gated"] += gated
-        if m is None:
-            self.count["predicted_only"] += 1
         self.step_times.append(time.perf_counter() - tic)
         self.k += 1
         self.last_ns = stamp
-        self.last_updated = m is not None and not gated
+        updated = bool(result.rows) and not gated
+        self.last_updated = updated
         t = stamp * 1e-9
         self.t_last = t
         self.nis.append(nis)
-        level = 0 if (m is not None and not gated and result.predictions <= 1 and self.repairs == repairs) else 1
-        x, P = ukf.x, ukf.P
+        level = 0 if (updated and result.predictions <= 1 and self.repairs == repairs) else 1
+        x, P = result.x[0], result.P[0]
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)
             x, P, level = self.ukf.x, self.ukf.P, 2
         twist, twist_cov = body_twist(params, x, P)
-        T = self.T
+        T, t = self.T, msgs.Nanoseconds(stamp)  # the measurement's stamp, exactly
         self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov, **self.frames))
         torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
         self.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, x[3:5], torso, self.joints))
@@ -292,10 +396,14 @@ class EstimatorNode(SlipNode):
         self.diagnose(t, level, "step", values)
 
     def figures(self) -> dict[str, Any]:
-        rejected = sum(self.count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate",
-                                                "rejected_incomplete"))
+        count = dict(self.count)
+        engine = self.engine.figures()  # late input of the asynchronous path (rewound or rejected)
+        for key in ("rejected_old", "rejected_duplicate"):
+            count[key] += engine.pop(key)
+        rejected = sum(count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate",
+                                           "rejected_incomplete"))
         openings = self.openings_before + int(self.ukf.batch.gate_openings[0])
-        return {"repairs": self.repairs, "rejected": rejected, **self.count, "gate_suspensions": openings}
+        return {"repairs": self.repairs, "rejected": rejected, **count, **engine, "gate_suspensions": openings}
 
     def final_values(self) -> dict[str, Any]:
         times = np.asarray(self.step_times)

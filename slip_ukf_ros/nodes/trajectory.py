@@ -68,7 +68,7 @@ class TrajectoryNode(SlipNode):
         t = stamp * 1e-9
         self.t_last = t
         q_r, v_r, w_r = self.reference.at((stamp - self.first_ns) * 1e-9)
-        self.send("/reference", msgs.odometry(self.T, t, q_r, (v_r, w_r)))
+        self.send("/reference", msgs.odometry(self.T, msgs.Nanoseconds(stamp), q_r, (v_r, w_r)))
         self.k += 1
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 0, "running", self.final_values())
