@@ -162,6 +162,11 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "torque_limit": _pos(1e6, "controller saturation of the axle torque, N m"),
         "xi_d_filter_tau": _f(0.05, "time constant of the filtered derivative of ξ_d, s (0: backward difference)", 0.0),
         "estimate_timeout": _pos(0.5, "ROS: seconds without an estimate before zero torque"),
+        "output": Spec(
+            "str", "wrench", "ROS: what the controller commands: axle torques as wheel_left/torque and "
+            "wheel_right/torque (WrenchStamped), effort_controller/commands (Float64MultiArray [left, right], "
+            "N m) or cmd_vel (TwistStamped: the body twist whose wheel speeds are the slip-compensated ones)",
+            choices=("wrench", "effort", "cmd_vel")),
     },
     "trajectory": {
         "shape": Spec("str", "circle", "reference shape", choices=("line", "circle", "figure8", "waypoints")),

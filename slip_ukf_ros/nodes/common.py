@@ -270,8 +270,9 @@ class SlipNode(Node):
     # ---- endpoints
     def publisher(self, topic: str, subscribers: int = 1) -> Any:
         """Raw publisher of ``topic`` (type from msgs.TOPICS); readiness wants ``subscribers``."""
-        self.T.typestore.get_msgdef(msgs.TOPICS[topic])  # generate the serialiser now, not at step 0
-        pub = self.create_publisher(self._rclpy_types(msgs.TOPICS[topic]), msgs.relative(topic), qos_for(topic))
+        typename = msgs.topic_type(topic)
+        self.T.typestore.get_msgdef(typename)  # generate the serialiser now, not at step 0
+        pub = self.create_publisher(self._rclpy_types(typename), msgs.relative(topic), qos_for(topic))
         self._pubs[topic] = pub
         self._want_subscribers[topic] = subscribers
         self.published.setdefault(topic, 0)
@@ -318,7 +319,7 @@ class SlipNode(Node):
         fail after blocking 100 ms: the message is then offered again (backpressure, counted in
         ``publish_retries``) for up to :data:`PUBLISH_RETRY_TIME` before the error is raised.
         """
-        data = bytes(self._ser(msg, msgs.TOPICS[topic]))
+        data = bytes(self._ser(msg, msgs.topic_type(topic)))
         pub = self._pubs[topic]
         try:
             pub.publish(data)

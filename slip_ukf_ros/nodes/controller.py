@@ -34,6 +34,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.core.loop import ControllerStep
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_controller
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, cdr_stamp_ns, run
 
@@ -84,8 +85,12 @@ class ControllerNode(SlipNode):
         self.reference = WireReference()
         self.ctl = ControllerStep(make_controller(c), self.reference, c["slip_compensation"], c["feedback"])
         self.estimate_timeout_ns = int(c["estimate_timeout"] * 1e9)
-        for topic in msgs.TORQUE_TOPICS:
-            self.publisher(topic, 3)  # plant, estimator, recorder
+        self.output = c["output"]
+        if self.output == "wrench":
+            for topic in msgs.TORQUE_TOPICS:
+                self.publisher(topic, 3)  # plant, estimator, recorder
+        else:  # a robot's controller: readiness does not wait for it
+            self.publisher(msgs.EFFORT_TOPIC if self.output == "effort" else msgs.CMD_VEL_TOPIC, 0)
         self.parts = {"/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference"}
         if c["feedback"] == "measurement":
             self.parts |= {"/odom", "/joint_states"}
@@ -154,15 +159,15 @@ class ControllerNode(SlipNode):
         if not finite_in:
             self.nonfinite_inputs += 1
             self.diagnose(t, 2, "non-finite input: zero torques", self.final_values())
-            axle, saturated = np.zeros(2), False
+            axle, saturated, xi_d = np.zeros(2), False, np.zeros(2)
         else:
             out = self.ctl(t, x_hat, y, slip_true, params)
-            axle, saturated = out.axle, bool(out.saturated)
-            if not np.all(np.isfinite(axle)):
+            axle, saturated, xi_d = out.axle, bool(out.saturated), out.xi_d
+            if not (np.all(np.isfinite(axle)) and np.all(np.isfinite(xi_d))):
                 self.nonfinite_torques += 1
                 self.diagnose(t, 2, "non-finite torque: zero torques", self.final_values())
-                axle = np.zeros(2)
-        self.publish_torques(msgs.Nanoseconds(stamp), axle)
+                axle, xi_d = np.zeros(2), np.zeros(2)
+        self.publish_torques(msgs.Nanoseconds(stamp), axle, xi_d, params)
         self.last_ns = stamp
         self.last_rx_ns = self.now_ns()
         self.t_last = t
@@ -171,10 +176,25 @@ class ControllerNode(SlipNode):
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 0, "running", self.final_values())
 
-    def publish_torques(self, t: float, axle: np.ndarray) -> None:
-        left, right = msgs.wheel_torques(self.T, t, axle)
-        self.send(msgs.TORQUE_TOPICS[0], left)
-        self.send(msgs.TORQUE_TOPICS[1], right)
+    def publish_torques(
+        self, t: float, axle: np.ndarray, xi_d: np.ndarray | None = None, params: RobotParams | None = None
+    ) -> None:
+        """The command of ``controller.output``: axle torques (N·m) as two WrenchStamped or one
+        effort array, or (``cmd_vel``) the no-slip body twist ``v = r(ξ_L + ξ_R)/2``,
+        ``ω = r(ξ_R − ξ_L)/b`` of the slip-compensated desired wheel speeds ``ξ_d`` (rad/s), which
+        a velocity-controlled base (diff_drive_controller) turns back into exactly ``ξ_d``. Zero
+        torques (watchdog, bad input) are a zero twist."""
+        if self.output == "wrench":
+            left, right = msgs.wheel_torques(self.T, t, axle)
+            self.send(msgs.TORQUE_TOPICS[0], left)
+            self.send(msgs.TORQUE_TOPICS[1], right)
+        elif self.output == "effort":
+            self.send(msgs.EFFORT_TOPIC, msgs.effort_commands(self.T, axle))
+        else:
+            xi = np.zeros(2) if xi_d is None else xi_d
+            p = params or self.model.base
+            v, w = p.r * (xi[0] + xi[1]) / 2.0, p.r * (xi[1] - xi[0]) / p.b
+            self.send(msgs.CMD_VEL_TOPIC, msgs.twist_stamped(self.T, t, v, w, self.frames["child"]))
 
     def on_poll(self, now: float) -> None:
         super().on_poll(now)

@@ -1,0 +1,87 @@
+"""Issue 13, ``controller.output``: effort arrays for ros2_control, TwistStamped for diff_drive_controller.
+
+A real ``controller`` process per output, fed the estimate and the reference by a test peer
+(test/faults_peer.py); what it commands is compared with the core controller run in the test
+on the same input: ``effort`` must carry its axle torques, ``cmd_vel`` the no-slip body twist of
+its slip-compensated desired wheel speeds ξ_d (1e-12: the same arithmetic in another process).
+"""
+
+from __future__ import annotations
+
+import faults_peer as fp
+import numpy as np
+import pytest
+import ros_helpers as rh
+from faults_peer import Peer, start_node, stop_node
+from rclpy.qos import QoSProfile
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.core.model import RobotParams
+from slip_ukf_ros.factory import make_controller, robot_params
+from slip_ukf_ros.nodes.common import STEP_QOS
+
+DT = 0.01
+IN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference", "/clock")
+
+
+def _listen(peer: Peer, topic: str) -> None:
+    typename, store = msgs.topic_type(topic), peer.T.typestore
+
+    def on_raw(raw: bytes) -> None:
+        peer.got[topic].append(store.deserialize_cdr(raw, typename))
+
+    qos: QoSProfile = STEP_QOS
+    peer.subs[topic].append(peer.node.create_subscription(peer._types(typename), topic, on_raw, qos, raw=True))
+
+
+def _twist_of(params: RobotParams, xi_d: np.ndarray) -> np.ndarray:
+    """The body twist diff_drive_controller turns into wheel speeds ξ_d (no slip in its model)."""
+    return np.array([params.r * (xi_d[0] + xi_d[1]) / 2, params.r * (xi_d[1] - xi_d[0]) / params.b])
+
+
+@pytest.mark.parametrize("output", ["effort", "cmd_vel"])
+def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
+    domain = fp.domain(0)
+    peer = Peer(domain, name="robot_base")
+    topic = msgs.EFFORT_TOPIC if output == "effort" else msgs.CMD_VEL_TOPIC
+    for t in IN:
+        peer.publisher(t)
+    _listen(peer, topic)
+    log = tmp_path / "controller.log"
+    proc = start_node("controller", domain, log, "-p", f"controller:output:={output}",
+                      "-p", "base_frame_id:=base_footprint")
+    try:
+        peer.wait(lambda: peer.subs[topic][0].get_publisher_count() > 0 and peer.matched(list(IN), []), 30,
+                  "controller endpoints")
+        config = load_config(rh.E2)
+        params = robot_params(config.shared)
+        core = make_controller(config.node("controller"))
+        T = peer.T
+        slip = np.array([0.1, 0.2])
+        for k in range(30):
+            t = k * DT
+            pose = np.array([1.0 + 0.2 * t, 1.0, 0.0])
+            omega = np.array([2.0, 2.1])
+            q_r, v_r, w_r = np.array([1.05 + 0.3 * t, 1.02, 0.0]), 0.3, 0.05
+            peer.send("/reference", msgs.odometry(T, t, q_r, (v_r, w_r)))
+            peer.send("/slip_ukf/odom", msgs.odometry(T, t, pose, (0.0, 0.0)))
+            peer.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, omega))
+            peer.send("/slip_ukf/slip", msgs.slip_estimate(T, t, slip, (0.0, 0.0)))
+            peer.send("/clock", msgs.clock(T, t))
+            peer.wait(lambda n=k + 1: len(peer.got[topic]) >= n, 10, f"{output} command {k}")
+            out = core.compute(params, pose, omega, slip, q_r, v_r, w_r)
+            got = peer.got[topic][k]
+            if output == "effort":
+                np.testing.assert_allclose(np.asarray(got.data), out.axle, rtol=1e-12, atol=1e-12)
+                assert list(got.layout.dim) == []
+            else:
+                assert msgs.stamp_to_ns(got.header.stamp) == msgs.to_ns(t) and got.header.frame_id == "base_footprint"
+                tw = np.array([got.twist.linear.x, got.twist.angular.z])
+                np.testing.assert_allclose(tw, _twist_of(params, out.xi_d), rtol=1e-12, atol=1e-12)
+                # the base's own inverse kinematics of that twist gives back the slip-compensated ξ_d
+                wheels = (tw[0] + np.array([-1.0, 1.0]) * tw[1] * params.b / 2) / params.r
+                np.testing.assert_allclose(wheels, out.xi_d, rtol=1e-12)
+    finally:
+        assert stop_node(proc, log) == 0
+        peer.close()
