@@ -98,6 +98,10 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "arm_swing.times": Spec("floats", [0.0], "arm swing (yaw) profile: times, s (pybullet)", 0.0),
         "arm_swing.values": Spec("floats", [0.0], "arm swing (yaw) profile: angles, rad (pybullet)", -2.75, 2.75),
         "gui": Spec("bool", False, "open the PyBullet GUI"),
+        "interface": Spec(
+            "str", "suite", "ROS: suite (lock-step topics of the node suite) or tiago (a TIAGo's asynchronous, "
+            "wall-clock topics: mobile_base_controller/odom 50 Hz, joint_states 100 Hz with efforts, free-run)",
+            choices=("suite", "tiago")),
         "clock_mode": Spec("str", "lockstep", "ROS: lockstep or freerun", choices=("lockstep", "freerun")),
         "real_time_factor": _pos(1.0, "ROS free-run: simulated seconds per wall second"),
         "step_timeout": _pos(2.0, "ROS lock-step: wall seconds to wait for torques before counting a miss"),

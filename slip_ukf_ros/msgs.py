@@ -80,8 +80,10 @@ TOPICS: dict[str, str] = {
 }
 
 
-#: commands for a robot's own controllers (``controller.output``), not recorded by the suite
+#: a robot's own topics: commands for its controllers (``controller.output``) and what a TIAGo
+#: publishes (``plant.interface: tiago``); not recorded by the suite
 COMMAND_TOPICS: dict[str, str] = {
+    '/mobile_base_controller/odom': 'nav_msgs/msg/Odometry',  # a TIAGo's odometry (plant.interface: tiago)
     '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',  # ros2_control JointGroupEffortController
     '/cmd_vel': 'geometry_msgs/msg/TwistStamped',  # diff_drive_controller (use_stamped_vel / Jazzy default)
 }

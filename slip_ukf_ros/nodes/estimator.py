@@ -58,7 +58,7 @@ MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises
 COUNTERS = (
     "rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
     "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps", "partial_updates",
-    "sensor_timeouts",
+    "sensor_timeouts", "merged_late",
 )
 TORQUE_SOURCES = ("wrench", "joint_states")
 
@@ -226,6 +226,8 @@ class EstimatorNode(SlipNode):
             if self.last_ns is None or result.stamp_ns > self.last_ns:
                 self.count["partial_updates"] += 0 < len(result.rows) < len(ALL_ROWS)
                 self.publish_step(result, time.perf_counter(), self.repairs)
+            elif not result.replayed:
+                self.count["merged_late"] += 1  # came after a newer one: in the estimate by rewinding
 
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)

@@ -17,6 +17,15 @@ It waits (see :mod:`.common`) until every other node reported ready before step 
   (an overrun: the plant itself was late) restarts the schedule from now instead of catching up
   with back-to-back steps; overruns are counted too.
 
+TIAGo-shaped publishing (``interface: tiago``; the real-robot case): free-run on the wall clock,
+no ``/clock``; stamps are the wall-clock time of the run's start plus the step time, odometry on
+``mobile_base_controller/odom`` every second step (50 Hz at dt = 10 ms), ``joint_states`` every
+step 3 ms later with every movable joint of the URDF (wheels: measured velocity, the applied axle
+torque as effort; the torso only with the pybullet backend, which simulates it), each stamp
+jittered by up to ±0.5 ms (the plant's first random stream after the noise, so the noise is
+unchanged); torques are taken as they come (the newest pair is held). Ground truth keeps the
+unjittered step stamps. The plant waits for estimator, controller and trajectory, not a recorder.
+
 Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
 measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
 status (steps, missed steps, wall time, round trip) and exits; the other nodes follow.
@@ -51,6 +60,20 @@ from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
 
+TIAGO_ODOM = "/mobile_base_controller/odom"
+JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
+
+
+def movable_joints(urdf: str, torso: bool) -> list[str]:
+    """Names of the URDF's movable (non-fixed) joints in file order; the torso only if ``torso``."""
+    import xml.etree.ElementTree as ET
+
+    from slip_ukf_ros.plants.bullet import default_urdf_path
+
+    root = ET.parse(urdf or default_urdf_path()).getroot()
+    names = [j.get("name", "") for j in root.iter("joint") if j.get("type") != "fixed"]
+    return [n for n in names if torso or n != msgs.TORSO_JOINT]
+
 
 class PlantNode(SlipNode):
     NAME = "plant"
@@ -58,7 +81,9 @@ class PlantNode(SlipNode):
     def __init__(self) -> None:
         super().__init__()
         p = self.section
-        self.mode = p["clock_mode"]
+        self.interface = p["interface"]
+        self.mode = "freerun" if self.interface == "tiago" else p["clock_mode"]
+        self.stamp0 = 0  # ns added to every stamp (tiago: the wall clock at the start)
         self.rtf = float(p["real_time_factor"])
         self.step_timeout = float(p["step_timeout"])
         self.steps = step_count(self.config)
@@ -69,14 +94,21 @@ class PlantNode(SlipNode):
         self.odom_cov = np.diag(var[:3])
         # subscribers (time sources aside): recorder on /clock, estimator + trajectory + recorder on
         # /odom, estimator + controller + recorder on /joint_states
-        self.publisher("/clock", 1)
-        self.publisher("/odom", 3)
-        self.publisher("/joint_states", 2)
+        if self.interface == "tiago":
+            self.publisher(TIAGO_ODOM, 1)
+            self.publisher("/joint_states", 1)
+            self.jitter_rng = np.random.default_rng(np.random.SeedSequence(self.shared["seed"]).spawn(4)[3])
+            self.urdf_joints = movable_joints(self.shared.get("urdf") or "", self.has_torso)
+        else:
+            self.publisher("/clock", 1)
+            self.publisher("/odom", 3)
+            self.publisher("/joint_states", 2)
         for topic in ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states"):
             self.publisher(topic, 1)
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
         self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
-        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(RUN_NODES))
+        self.wait_for = RUN_NODES if self.interface == "suite" else tuple(n for n in RUN_NODES if n != "recorder")
+        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(self.wait_for))
         self.ready_nodes: set[str] = set()
         self.sample = self.plant.reset()
         self.k = 0
@@ -112,13 +144,13 @@ class PlantNode(SlipNode):
         if self.running:
             return
         for status in msg.status:
-            if status.message == "ready" and status.name in RUN_NODES:
+            if status.message == "ready" and status.name in self.wait_for:
                 self.ready_nodes.add(status.name)
 
     def on_poll(self, now: float) -> None:
         if self.running:
             return
-        missing = [n for n in RUN_NODES if n not in self.ready_nodes]
+        missing = [n for n in self.wait_for if n not in self.ready_nodes]
         if not missing and self.endpoints_matched():
             self.start()
         elif now >= self._next_wait_log:
@@ -130,6 +162,8 @@ class PlantNode(SlipNode):
         self.unsubscribe("/diagnostics")
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
+        if self.interface == "tiago":
+            self.stamp0 = time.time_ns()
         self.period = self.dt / self.rtf
         self.next_deadline = self.wall_t0 + self.period
         self.publish_sample()
@@ -183,6 +217,9 @@ class PlantNode(SlipNode):
         self.delayed = keep
 
     def publish_sample(self) -> None:
+        if self.interface == "tiago":
+            self.publish_tiago()
+            return
         s = self.sample
         t = s.t
         T = self.T
@@ -212,6 +249,35 @@ class PlantNode(SlipNode):
         self.send("/clock", msgs.clock(T, t))
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
+
+    def publish_tiago(self) -> None:
+        """One step as a TIAGo's drivers publish it (see the module notes)."""
+        s, T = self.sample, self.T
+        base = self.stamp0 + self.t_ns
+        jitter = np.round(self.jitter_rng.uniform(-5e5, 5e5, 2)).astype(int)
+        y = s.measurement
+        if self.k % 2 == 0:
+            t = msgs.Nanoseconds(base + int(jitter[0]))
+            self.send(TIAGO_ODOM, msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames))
+        t = msgs.Nanoseconds(base + JOINT_STATES_OFFSET_NS + int(jitter[1]))
+        names, pos, vel, eff = [], [], [], []
+        for name in self.urdf_joints:
+            value = {self.joints[0]: (0.0, y[3], self.held[0]), self.joints[1]: (0.0, y[4], self.held[1]),
+                     msgs.TORSO_JOINT: (float(s.extra.get("torso_height", 0.0)), 0.0, 0.0)}.get(name, (0.0, 0.0, 0.0))
+            names.append(name)
+            pos.append(value[0])
+            vel.append(value[1])
+            eff.append(value[2])
+        self.send("/joint_states", msgs.joint_state(T, t, names, position=pos, velocity=vel, effort=eff))
+        self.sent_at = time.perf_counter()
+        self.got_current = True  # torques are taken as they come: no deadline of their own
+        truth = msgs.Nanoseconds(base)
+        self.send("/ground_truth/odom", msgs.odometry(T, truth, s.pose, s.twist, **self.frames))
+        self.send("/ground_truth/slip", msgs.true_slip(T, truth, s.slip, s.slip_valid, self.joints))
+        self.send("/ground_truth/joint_states", msgs.joint_state(
+            T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
+        if self.k % self.status_every == 0 and self.k:
+            self.diagnose(self.t_ns * 1e-9, 0, "running", self.figures())
 
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)

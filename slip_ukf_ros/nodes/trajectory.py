@@ -36,7 +36,8 @@ class TrajectoryNode(SlipNode):
         self.publisher("/reference", 2)  # controller, recorder
         self.publisher("/reference_path", 1)
         self.subscribe("/odom", self.on_step, decode=False)
-        self.subscribe("/clock", self.on_step, decode=False)
+        # readiness waits for /clock on sim time only (lock-step); a robot's drivers publish none
+        self.subscribe("/clock", self.on_step, publishers=int(self.params["use_sim_time"]), decode=False)
         self.last_ns = -1
         self.first_ns: int | None = None  # the reference's time 0
         self.t_last = 0.0
