@@ -20,8 +20,10 @@ It waits (see :mod:`.common`) until every other node reported ready before step 
 TIAGo-shaped publishing (``interface: tiago``; the real-robot case): free-run on the wall clock,
 no ``/clock``; stamps are the wall-clock time of the run's start plus the step time, odometry on
 ``mobile_base_controller/odom`` every second step (50 Hz at dt = 10 ms), ``joint_states`` every
-step 3 ms later with every movable joint of the URDF (wheels: measured velocity, the applied axle
-torque as effort; the torso only with the pybullet backend, which simulates it), each stamp
+step 3 ms later with every movable joint of the URDF (wheels: measured velocity, the axle torque
+in force at the stamp as effort, i.e. the one applied over [t_k, t_{k+1}]: that message goes out
+when the step is taken, one period after its odometry, as a driver's does once its effort sample is
+there; the torso only with the pybullet backend, which simulates it), each stamp
 jittered by up to ±0.5 ms (the plant's first random stream after the noise, so the noise is
 unchanged); torques are taken as they come (the newest pair is held). Ground truth keeps the
 unjittered step stamps. The plant waits for estimator, controller and trajectory, not a recorder.
@@ -135,6 +137,8 @@ class PlantNode(SlipNode):
         self.fault_rng = fault_stream(self.shared["seed"]) if any(self.faults.values()) else None
         self.fault_counts = dict.fromkeys(("fault_dropped", "fault_delayed", "fault_outliers", "fault_nonfinite"), 0)
         self.delayed: list[tuple[int, Any, Any]] = []  # (release step, /odom, /joint_states)
+        self.applied = np.zeros(2)  # the axle torques of the last step taken
+        self.pending_js: tuple[Any, np.ndarray, float] | None = None  # tiago: joint_states waiting for its effort
         self.status_every = max(1, int(round(1.0 / self.dt)))
         self._next_wait_log = 0.0
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
@@ -256,19 +260,12 @@ class PlantNode(SlipNode):
         base = self.stamp0 + self.t_ns
         jitter = np.round(self.jitter_rng.uniform(-5e5, 5e5, 2)).astype(int)
         y = s.measurement
+        self.flush_joint_states(self.applied)  # the previous step's (older stamp): its torque is known now
         if self.k % 2 == 0:
             t = msgs.Nanoseconds(base + int(jitter[0]))
             self.send(TIAGO_ODOM, msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames))
         t = msgs.Nanoseconds(base + JOINT_STATES_OFFSET_NS + int(jitter[1]))
-        names, pos, vel, eff = [], [], [], []
-        for name in self.urdf_joints:
-            value = {self.joints[0]: (0.0, y[3], self.held[0]), self.joints[1]: (0.0, y[4], self.held[1]),
-                     msgs.TORSO_JOINT: (float(s.extra.get("torso_height", 0.0)), 0.0, 0.0)}.get(name, (0.0, 0.0, 0.0))
-            names.append(name)
-            pos.append(value[0])
-            vel.append(value[1])
-            eff.append(value[2])
-        self.send("/joint_states", msgs.joint_state(T, t, names, position=pos, velocity=vel, effort=eff))
+        self.pending_js = (t, y[3:5].copy(), float(s.extra.get("torso_height", 0.0)))
         self.sent_at = time.perf_counter()
         self.got_current = True  # torques are taken as they come: no deadline of their own
         truth = msgs.Nanoseconds(base)
@@ -278,6 +275,19 @@ class PlantNode(SlipNode):
             T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(self.t_ns * 1e-9, 0, "running", self.figures())
+
+    def flush_joint_states(self, effort: np.ndarray) -> None:
+        """Publish the held joint_states (tiago) with ``effort``, the axle torques of its step."""
+        if self.pending_js is None:
+            return
+        t, omega, torso = self.pending_js
+        self.pending_js = None
+        values = {self.joints[0]: (0.0, omega[0], effort[0]), self.joints[1]: (0.0, omega[1], effort[1]),
+                  msgs.TORSO_JOINT: (torso, 0.0, 0.0)}
+        rows = [values.get(name, (0.0, 0.0, 0.0)) for name in self.urdf_joints]
+        pos, vel, eff = ([float(r[i]) for r in rows] for i in range(3))
+        msg = msgs.joint_state(self.T, t, self.urdf_joints, position=pos, velocity=vel, effort=eff)
+        self.send("/joint_states", msg)
 
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)
@@ -330,6 +340,7 @@ class PlantNode(SlipNode):
             self.blow_up(t_next, f"non-finite {', '.join(bad)}")
             return
         self.sample = sample
+        self.applied = np.array(axle, dtype=float)
         self.k += 1
         self.t_ns = msgs.to_ns(self.sample.t)
         self.publish_sample()
@@ -346,6 +357,8 @@ class PlantNode(SlipNode):
             self.wall_end = time.perf_counter()
             if self.delayed:
                 self.release_delayed(everything=True)
+            if self.interface == "tiago":
+                self.flush_joint_states(self.held)  # the last step's torque is the one held
             self.finish("run complete")
 
     def spin_timeout(self) -> float:
