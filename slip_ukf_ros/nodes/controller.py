@@ -122,6 +122,7 @@ class ControllerNode(SlipNode):
 
     def on_clock(self, raw: bytes) -> None:
         self.clock_ns = cdr_stamp_ns(raw)
+        self.check_watchdog()
 
     def now_ns(self) -> int:
         """The watchdog's time: the latest ``/clock`` if there is one, else the node's clock."""
@@ -198,7 +199,13 @@ class ControllerNode(SlipNode):
 
     def on_poll(self, now: float) -> None:
         super().on_poll(now)
-        if self.last_ns is None or self.done:
+        self.check_watchdog()
+
+    def check_watchdog(self) -> None:
+        """Zero torques once the last estimate is older than ``estimate_timeout`` (on every
+        ``/clock`` value where there is one, so no step time is skipped under load; else on the
+        node's clock every poll, at most once per dt)."""
+        if self.last_ns is None or self.done or self.finishing:
             return
         sim_ns = self.now_ns()
         on_clock = self.clock_ns is not None
@@ -211,7 +218,7 @@ class ControllerNode(SlipNode):
             if first:
                 self.timed_out_since = self.last_ns
                 self.log.error(f"no estimate for {since * 1e-9:.3f} s: zero torques")
-            self.publish_torques(sim_ns * 1e-9, np.zeros(2))
+            self.publish_torques(msgs.Nanoseconds(sim_ns), np.zeros(2))
             if first or sim_ns >= self._next_watchdog_status:
                 self._next_watchdog_status = sim_ns + 1_000_000_000
                 self.diagnose(sim_ns * 1e-9, 2, "no estimate", {
