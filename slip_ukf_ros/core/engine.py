@@ -93,6 +93,10 @@ class _Snapshot:
 def merge_rows(group: Sequence[Measurement]) -> tuple[tuple[int, ...], np.ndarray, int]:
     """Rows and values of measurements sharing a stamp, in row order; the first message of a row
     wins. Returns (rows, values, number of duplicate rows dropped)."""
+    if len(group) == 1 and len(set(group[0].rows)) == len(group[0].rows):  # one message: as it is
+        m = group[0]
+        if list(m.rows) == sorted(m.rows):
+            return tuple(m.rows), np.asarray(m.values, dtype=float), 0
     seen: dict[int, float] = {}
     dropped = 0
     for m in group:
@@ -168,10 +172,10 @@ class StepEngine:
         """Axle torques (N·m, [left, right]) in force from ``stamp_ns`` on (a second pair with the
         same stamp replaces the first). One stamped before the filter's time rewinds the filter
         to it at the next :meth:`process` (or is counted in ``late_torques`` beyond the history)."""
-        tau = np.array(list(axle), dtype=float)
+        tau = np.array(axle, dtype=float)
         i = bisect.bisect_left(self.torque_ns, stamp_ns)
         if i < len(self.torque_ns) and self.torque_ns[i] == stamp_ns:
-            if np.array_equal(self.torque[i], tau):
+            if bool((self.torque[i] == tau).all()):
                 return
             self.torque[i] = tau
         else:
