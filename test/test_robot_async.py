@@ -100,3 +100,30 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
     finally:
         assert stop_node(proc, log) == 0
         peer.close()
+
+
+def test_lockstep_late_measurement_within_history_is_rewound_into_the_estimate(tmp_path) -> None:
+    """Lock-step with ``history_length``: step 11's measurement is predicted through when /clock
+    moves on without it, then arrives after step 12: the filter rewinds, so step 13's estimate is
+    exactly the in-order one with every measurement (where history 0 rejects it, issue 8)."""
+    from test_faults_estimator import Replica, Rig
+
+    r, rep = Rig(tmp_path, history_length=0.5), Replica()
+    try:
+        ys = {k: r.truth(k) for k in range(14)}
+        for k in range(11):
+            r.step(k, ys[k])
+        r.clock(11)  # no measurement: the estimate of t_11 is a prediction
+        r.estimate(11)
+        r.torques(11)
+        r.step(12, ys[12])
+        r.send_measurement(11, ys[11])  # late, within the history
+        x13 = r.step(13, ys[13])
+        for k in range(14):
+            want = rep.step(ys[k])
+        np.testing.assert_allclose(x13, want, rtol=0, atol=1e-9)
+        v = r.values(13)
+        assert v["merged_late"] == 2 and v["rejected_old"] == 0  # its /odom and its /joint_states
+        assert v["predicted_only"] == 1 and v["rewinds"] >= 1
+    finally:
+        r.close()

@@ -172,6 +172,9 @@ class EstimatorNode(SlipNode):
         if self.paired is None and self.learn_pairing(stamp, part):
             self.add_async(stamp, part, value)
             return
+        if self.last_ns is not None and stamp <= self.last_ns and self.engine.history_ns > 0 and value is not None:
+            self.add_async(stamp, part, value)  # late: the engine rewinds to it (or rejects and counts it)
+            return
         if self.last_ns is not None and stamp <= self.last_ns:
             # the step of this stamp was taken already: a repeat, or a measurement that came late
             late = stamp < self.last_ns or not self.last_updated
@@ -218,7 +221,11 @@ class EstimatorNode(SlipNode):
             self.engine.add(Measurement(stamp, WHEEL_ROWS, omega, self.model.at(torso)))
             self.last_torso = torso
         if process:
+            late = self.last_ns is not None and stamp <= self.last_ns
+            refused = self.engine.count["rejected_old"] + self.engine.count["rejected_duplicate"]
             self.run_engine()
+            if late and refused == self.engine.count["rejected_old"] + self.engine.count["rejected_duplicate"]:
+                self.count["merged_late"] += 1  # came after a newer one: in the estimate by rewinding
 
     def run_engine(self) -> None:
         """Process the engine's queue; publish each step newer than the last one published."""
@@ -226,8 +233,7 @@ class EstimatorNode(SlipNode):
             if self.last_ns is None or result.stamp_ns > self.last_ns:
                 self.count["partial_updates"] += 0 < len(result.rows) < len(ALL_ROWS)
                 self.publish_step(result, time.perf_counter(), self.repairs)
-            elif not result.replayed:
-                self.count["merged_late"] += 1  # came after a newer one: in the estimate by rewinding
+
 
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)
