@@ -506,6 +506,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     config = load_config(args.params, args.set)
+    if config.node("plant")["interface"] != "suite":
+        raise UserError(
+            f"plant.interface: {config.node('plant')['interface']!r} is a robot's topics, for nodes started by hand "
+            "(README 'On your robot'); slip-ukf-launch runs the suite: allowed plant.interface: suite")
     out = prepare_out_dir(args.out, args.overwrite).absolute()
     for stale in ("bag", "logs"):
         if (out / stale).exists():

@@ -175,3 +175,11 @@ def test_parameter_file_sections_under_namespaces_and_wildcards_work_in_the_sim(
     assert config.shared["seed"] == 9 and config.node("estimator")["alpha"] == 0.25
     assert config.node("controller")["k1"] == 2.0 and config.node("estimator")["seed"] == 9
     assert config.shared["use_sim_time"] is False  # ROS's default; slip-ukf-launch sets it true
+
+
+def test_launch_refuses_the_tiago_interface_before_anything_runs(tmp_path) -> None:
+    out = rh.run_command([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--set", "plant.interface=tiago",
+                          "--out", str(tmp_path / "run")], rh.ros_env(), timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "plant.interface" in out.stderr and "suite" in out.stderr
+    assert not (tmp_path / "run").exists()
