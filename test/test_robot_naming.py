@@ -11,10 +11,13 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import time
 
 import faults_peer as fp
 import numpy as np
+import pytest
 import ros_helpers as rh
+import yaml
 from faults_peer import Peer, start_node, stop_node
 from test_faults_estimator import DT, Replica, t_ns
 
@@ -183,3 +186,49 @@ def test_launch_refuses_the_tiago_interface_before_anything_runs(tmp_path) -> No
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and "plant.interface" in out.stderr and "suite" in out.stderr
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_two_whole_suites_in_namespaces_run_as_if_alone(tmp_path) -> None:
+    """Plant, estimator, controller, trajectory and recorder twice, in /r1 and /r2 of one graph
+    (seeds 1 and 2, lock-step): each bag holds one message per step on every step topic and its
+    estimate equals ``slip-ukf-sim``'s of its own seed (1e-6 of the series' scale, as for one
+    suite in test_nodes.py); a message of the other robot in a loop would break both."""
+    from slip_ukf_ros.bag.reader import read_series
+    from slip_ukf_ros.launch import write_param_file
+    from slip_ukf_ros.sim import run_experiment
+
+    domain = fp.domain(0)
+    procs, runs = [], {}
+    try:
+        for ns, seed in (("/r1", 1), ("/r2", 2)):
+            config = load_config(rh.E2, ["duration=2.0", f"seed={seed}"])
+            config.nodes["recorder"]["out"] = str(tmp_path / ns[1:] / "bag")
+            (tmp_path / ns[1:]).mkdir()
+            params = write_param_file(config, tmp_path / ns[1:] / "params.yaml")
+            doc = yaml.safe_load(params.read_text())  # a section NAME is rcl's /NAME: /**/NAME in any namespace
+            params.write_text(yaml.safe_dump({k if k == "/**" else f"/**/{k}": v for k, v in doc.items()}))
+            runs[ns] = config
+            for name in ("recorder", "estimator", "controller", "trajectory", "plant"):
+                log = tmp_path / ns[1:] / f"{name}.log"
+                procs.append((start_node(name, domain, log, "-r", f"__ns:={ns}", params=params), log))
+        deadline = time.monotonic() + 240
+        while any(p.poll() is None for p, _ in procs) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        for proc, log in procs:
+            assert proc.poll() == 0, log.read_text()[-3000:]
+    finally:
+        for proc, log in procs:
+            if proc.poll() is None:
+                stop_node(proc, log)
+    steps = 200
+    for ns, config in runs.items():
+        series = read_series(tmp_path / ns[1:] / "bag")
+        for topic in ("/odom", "/joint_states", "/slip_ukf/slip", "/wheel_left/torque", "/reference", "/clock"):
+            assert series.counts[topic] == steps + 1, (ns, topic, series.counts[topic])
+        log, _ = run_experiment(config)
+        ours = series["/slip_ukf/slip"]["i"]
+        scale = float(np.abs(log.x_hat[:, 5:7]).max())
+        np.testing.assert_allclose(ours, log.x_hat[:, 5:7], rtol=0, atol=1e-6 * scale, err_msg=ns)
+    assert not np.allclose(read_series(tmp_path / "r1" / "bag")["/odom"]["pose"],
+                           read_series(tmp_path / "r2" / "bag")["/odom"]["pose"])  # two robots, two noises
