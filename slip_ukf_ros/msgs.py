@@ -80,24 +80,8 @@ TOPICS: dict[str, str] = {
 }
 
 
-#: a robot's own topics: commands for its controllers (``controller.output``) and what a TIAGo
-#: publishes (``plant.interface: tiago``); not recorded by the suite
-COMMAND_TOPICS: dict[str, str] = {
-    '/mobile_base_controller/odom': 'nav_msgs/msg/Odometry',  # a TIAGo's odometry (plant.interface: tiago)
-    '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',  # ros2_control JointGroupEffortController
-    '/cmd_vel': 'geometry_msgs/msg/TwistStamped',  # diff_drive_controller (use_stamped_vel / Jazzy default)
-}
-EFFORT_TOPIC = '/effort_controller/commands'
-CMD_VEL_TOPIC = '/cmd_vel'
-
-
-def topic_type(topic: str) -> str:
-    """The message type of a topic of :data:`TOPICS` or :data:`COMMAND_TOPICS`."""
-    return TOPICS.get(topic) or COMMAND_TOPICS[topic]
-
-
 def relative(topic: str) -> str:
-    """The name a node creates for a topic of :data:`TOPICS`: relative (``odom``,
+    """The name a node creates for a topic: relative (``odom``,
     ``slip_ukf/slip``, ``wheel_left/torque``), so ``__ns`` and remaps move it; in the root namespace
     it resolves to the key itself (``/odom``), the name recorded in bags."""
     return topic.lstrip('/')
@@ -322,21 +306,6 @@ def wheel_torques(T: Resolver, t: float, tau2: Any) -> tuple[Any, Any]:
     """(left, right) WrenchStamped for ``tau2 = (τ_L, τ_R)``, for :data:`TORQUE_TOPICS`."""
     tl, tr = _f64(tau2, 2)
     return wrench(T, t, WHEEL_FRAMES[0], tl), wrench(T, t, WHEEL_FRAMES[1], tr)
-
-
-def effort_commands(T: Resolver, tau2: Any) -> Any:
-    """std_msgs/Float64MultiArray [left, right] axle torques (N·m), empty layout: the command of
-    a ros2_control ``JointGroupEffortController`` whose joints are the (left, right) wheels."""
-    layout = T('std_msgs/msg/MultiArrayLayout')(dim=[], data_offset=0)
-    return T('std_msgs/msg/Float64MultiArray')(layout=layout, data=_f64(tau2, 2))
-
-
-def twist_stamped(T: Resolver, t: float, v: float, w: float, frame: str = BASE_FRAME) -> Any:
-    """geometry_msgs/TwistStamped: linear.x = v (m/s), angular.z = ω (rad/s) in ``frame``."""
-    return T('geometry_msgs/msg/TwistStamped')(
-        header=header(T, t, frame),
-        twist=T('geometry_msgs/msg/Twist')(linear=_vector3(T, x=float(v)), angular=_vector3(T, z=float(w))),
-    )
 
 
 def covariance_array(T: Resolver, P: Any) -> Any:

@@ -15,7 +15,7 @@ import ros_helpers as rh
 from faults_peer import Peer, start_node, stop_node
 from rclpy.qos import QoSProfile
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_controller, robot_params
@@ -26,7 +26,7 @@ IN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference"
 
 
 def _listen(peer: Peer, topic: str) -> None:
-    typename, store = msgs.topic_type(topic), peer.T.typestore
+    typename, store = robot_msgs.topic_type(topic), peer.T.typestore
 
     def on_raw(raw: bytes) -> None:
         peer.got[topic].append(store.deserialize_cdr(raw, typename))
@@ -44,7 +44,7 @@ def _twist_of(params: RobotParams, xi_d: np.ndarray) -> np.ndarray:
 def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
     domain = fp.domain(0)
     peer = Peer(domain, name="robot_base")
-    topic = msgs.EFFORT_TOPIC if output == "effort" else msgs.CMD_VEL_TOPIC
+    topic = robot_msgs.EFFORT_TOPIC if output == "effort" else robot_msgs.CMD_VEL_TOPIC
     for t in IN:
         peer.publisher(t)
     _listen(peer, topic)

@@ -26,7 +26,7 @@ import ros_helpers as rh
 import yaml
 from faults_peer import Peer, stop_node
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.bag.reader import read_series
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.nodes.common import STEP_QOS, UP_LINE, qos_for
@@ -48,7 +48,7 @@ def slip_rmse(t_est: np.ndarray, i_est: np.ndarray, t_true: np.ndarray, i_true: 
 
 
 def _listen(peer: Peer, topic: str) -> None:
-    typename, store = msgs.topic_type(topic), peer.T.typestore
+    typename, store = robot_msgs.topic_type(topic), peer.T.typestore
 
     def on_raw(raw: bytes) -> None:
         peer.got[topic].append(store.deserialize_cdr(raw, typename))

@@ -66,7 +66,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from slip_ukf_ros import config as cfg
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.analysis.model_tracker import ModelTracker, body_twist  # noqa: F401 - the nodes' names for them
 from slip_ukf_ros.config import Config, ConfigError
 
@@ -270,7 +270,7 @@ class SlipNode(Node):
     # ---- endpoints
     def publisher(self, topic: str, subscribers: int = 1) -> Any:
         """Raw publisher of ``topic`` (type from msgs.TOPICS); readiness wants ``subscribers``."""
-        typename = msgs.topic_type(topic)
+        typename = robot_msgs.topic_type(topic)
         self.T.typestore.get_msgdef(typename)  # generate the serialiser now, not at step 0
         pub = self.create_publisher(self._rclpy_types(typename), msgs.relative(topic), qos_for(topic))
         self._pubs[topic] = pub
@@ -319,7 +319,7 @@ class SlipNode(Node):
         fail after blocking 100 ms: the message is then offered again (backpressure, counted in
         ``publish_retries``) for up to :data:`PUBLISH_RETRY_TIME` before the error is raised.
         """
-        data = bytes(self._ser(msg, msgs.topic_type(topic)))
+        data = bytes(self._ser(msg, robot_msgs.topic_type(topic)))
         pub = self._pubs[topic]
         try:
             pub.publish(data)

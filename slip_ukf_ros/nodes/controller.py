@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.core.loop import ControllerStep
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_controller
@@ -90,7 +90,7 @@ class ControllerNode(SlipNode):
             for topic in msgs.TORQUE_TOPICS:
                 self.publisher(topic, 3)  # plant, estimator, recorder
         else:  # a robot's controller: readiness does not wait for it
-            self.publisher(msgs.EFFORT_TOPIC if self.output == "effort" else msgs.CMD_VEL_TOPIC, 0)
+            self.publisher(robot_msgs.EFFORT_TOPIC if self.output == "effort" else robot_msgs.CMD_VEL_TOPIC, 0)
         self.parts = {"/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference"}
         if c["feedback"] == "measurement":
             self.parts |= {"/odom", "/joint_states"}
@@ -190,12 +190,12 @@ class ControllerNode(SlipNode):
             self.send(msgs.TORQUE_TOPICS[0], left)
             self.send(msgs.TORQUE_TOPICS[1], right)
         elif self.output == "effort":
-            self.send(msgs.EFFORT_TOPIC, msgs.effort_commands(self.T, axle))
+            self.send(robot_msgs.EFFORT_TOPIC, robot_msgs.effort_commands(self.T, axle))
         else:
             xi = np.zeros(2) if xi_d is None else xi_d
             p = params or self.model.base
             v, w = p.r * (xi[0] + xi[1]) / 2.0, p.r * (xi[1] - xi[0]) / p.b
-            self.send(msgs.CMD_VEL_TOPIC, msgs.twist_stamped(self.T, t, v, w, self.frames["child"]))
+            self.send(robot_msgs.CMD_VEL_TOPIC, robot_msgs.twist_stamped(self.T, t, v, w, self.frames["child"]))
 
     def on_poll(self, now: float) -> None:
         super().on_poll(now)

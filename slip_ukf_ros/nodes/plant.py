@@ -61,8 +61,8 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+from slip_ukf_ros.robot_msgs import TIAGO_ODOM
 
-TIAGO_ODOM = "/mobile_base_controller/odom"
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
 
 
