@@ -202,7 +202,8 @@ def test_two_whole_suites_in_namespaces_run_as_if_alone(tmp_path) -> None:
     procs, runs = [], {}
     try:
         for ns, seed in (("/r1", 1), ("/r2", 2)):
-            config = load_config(rh.E2, ["duration=2.0", f"seed={seed}"])
+            # step_timeout: ten processes on a loaded machine must not miss a step (lock-step stays exact)
+            config = load_config(rh.E2, ["duration=2.0", f"seed={seed}", "plant.step_timeout=60.0"])
             config.nodes["recorder"]["out"] = str(tmp_path / ns[1:] / "bag")
             (tmp_path / ns[1:]).mkdir()
             params = write_param_file(config, tmp_path / ns[1:] / "params.yaml")
