@@ -127,6 +127,9 @@ class StepEngine:
         self.count = dict.fromkeys(COUNTERS, 0)
         #: the latest measurements rejected as too old (for logs and tests)
         self.rejected: deque[Measurement] = deque(maxlen=REJECTED_KEPT)
+        self.pending: dict[int, list[Measurement]] = {}  # the queue: stamp → measurements
+        self.torque_ns: list[int] = []  # stamps of the torque pairs, increasing
+        self.torque: list[np.ndarray] = []  # ... and the pairs (N·m)
         self.reset(filt)
 
     # ---- state
@@ -135,9 +138,6 @@ class StepEngine:
         queue and the torques are kept."""
         self.filter = filt
         self.stamp_ns: int | None = None
-        self.pending: dict[int, list[Measurement]] = getattr(self, "pending", {})
-        self.torque_ns: list[int] = getattr(self, "torque_ns", [])
-        self.torque: list[np.ndarray] = getattr(self, "torque", [])
         self.history: list[_Snapshot] = []
         self._rewind_to: int | None = None
         self._replaying: set[int] = set()
