@@ -85,3 +85,46 @@ def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
     finally:
         assert stop_node(proc, log) == 0
         peer.close()
+
+
+def test_watchdog_on_the_wall_clock_without_clock_topic(tmp_path) -> None:
+    """A robot has no /clock: estimates stamped with its wall clock stop coming, so after
+    ``estimate_timeout`` (0.2 s, measured on the node's clock from the last estimate's arrival) the
+    controller sends zero torques, about once per dt, with an ERROR status; estimates end it."""
+    import time
+
+    domain = fp.domain(0)
+    peer = Peer(domain, name="robot_base")
+    for t in IN[:4]:
+        peer.publisher(t)
+    for t in (*msgs.TORQUE_TOPICS, "/diagnostics"):
+        peer.subscriber(t, copies=3 if t in msgs.TORQUE_TOPICS else 2)
+    log = tmp_path / "controller.log"
+    proc = start_node("controller", domain, log, "-p", "controller:estimate_timeout:=0.2")
+    try:
+        peer.wait(lambda: peer.matched(list(IN[:4]), list(msgs.TORQUE_TOPICS)), 30, "controller endpoints")
+        T, base = peer.T, float(int(time.time()))
+
+        def send(k: int) -> None:
+            t = msgs.Nanoseconds(int(base * 1e9) + k * 10_000_000)
+            peer.send("/reference", msgs.odometry(T, t, np.array([1.0, 1.0, 0.0]), (0.3, 0.0)))
+            peer.send("/slip_ukf/odom", msgs.odometry(T, t, np.array([1.0, 1.0, 0.0]), (0.0, 0.0)))
+            peer.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, np.array([3.0, 3.0])))
+            peer.send("/slip_ukf/slip", msgs.slip_estimate(T, t, np.zeros(2), (0.0, 0.0)))
+
+        for k in range(5):
+            send(k)
+            peer.wait(lambda n=k + 1: len(peer.got[msgs.TORQUE_TOPICS[0]]) >= n, 10, f"torques {k}")
+        assert all(msgs.wrench_axle_torque(m) != 0.0 for m in peer.got[msgs.TORQUE_TOPICS[0]])
+        peer.wait(lambda: len(peer.got[msgs.TORQUE_TOPICS[0]]) >= 15, 10, "watchdog zero torques")
+        zeros = peer.got[msgs.TORQUE_TOPICS[0]][5:]
+        assert all(msgs.wrench_axle_torque(m) == 0.0 for m in zeros)
+        stamps = [msgs.stamp_to_ns(m.header.stamp) for m in zeros]
+        assert stamps[0] > int(base * 1e9) + 0.2e9 and np.all(np.diff(stamps) >= 10_000_000)  # node clock, ≤ 1/dt
+        errors = peer.statuses("controller", "no estimate")
+        assert errors and errors[0]["level"] == 2
+        send(100)
+        peer.wait(lambda: bool(peer.statuses("controller", "estimates back")), 10, "estimates back")
+    finally:
+        assert stop_node(proc, log) == 0
+        peer.close()
