@@ -214,6 +214,8 @@ class EstimatorNode(SlipNode):
         if value is None:
             self.count["rejected_nonfinite"] += 1
             return
+        if self.engine.stamp_ns is not None and stamp - self.engine.stamp_ns > MAX_GAP_STEPS * self.dt_ns:
+            self.reinitialise(f"{(stamp - self.engine.stamp_ns) * 1e-9:.3f} s without a measurement")
         if part == "pose":
             self.engine.add(Measurement(stamp, POSE_ROWS, value))
         else:
