@@ -25,6 +25,7 @@ ORDER = [
     "bench_nodes.py",
     "bench_replay.py",
     "bench_baselines.py",
+    "bench_engine.py",
 ]
 
 

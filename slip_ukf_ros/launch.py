@@ -125,6 +125,7 @@ def check_room(out: Path, steps: int) -> int:
 def write_param_file(config: Config, path: Path) -> Path:
     """The effective parameters as a ROS 2 parameter file (empty lists left out: rcl cannot type them)."""
     data = config.to_param_file()
+    data["/**"]["ros__parameters"]["use_sim_time"] = True  # the suite runs on the plant's /clock
     for section in data.values():
         params = section["ros__parameters"]
         for key in [k for k, v in params.items() if isinstance(v, list) and not v]:
@@ -511,6 +512,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     config = load_config(args.params, args.set)
+    if config.node("plant")["interface"] != "suite":
+        raise UserError(
+            f"plant.interface: {config.node('plant')['interface']!r} is a robot's topics, for nodes started by hand "
+            "(README 'On your robot'); slip-ukf-launch runs the suite: allowed plant.interface: suite")
     out = prepare_out_dir(args.out, args.overwrite).absolute()
     for stale in ("bag", "logs"):
         if (out / stale).exists():

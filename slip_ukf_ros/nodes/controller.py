@@ -15,10 +15,13 @@ Faults (docs/faults.md), each counted in the ``running`` and ``final`` statuses:
   demand (filtered ξ̇_d) and in any case no torque beyond the limit;
 - an input with NaN/inf, or a non-finite torque out of the law, gives zero torques for that step
   and an ERROR status (``rejected_nonfinite``, ``nonfinite_torques``);
-- watchdog: with no estimate for ``estimate_timeout`` seconds of sim time while ``/clock``
-  advances it sends zero torques stamped with the current sim time (``watchdog_zero_torques``)
-  and an ERROR status (message ``no estimate``), repeated every second of sim time, until
-  estimates return (an OK status ``estimates back``).
+- watchdog, on any clock: with no estimate for ``estimate_timeout`` seconds it sends zero
+  torques stamped with the current time (``watchdog_zero_torques``) and an ERROR status (message
+  ``no estimate``), repeated every second, until estimates return (an OK status ``estimates
+  back``). Where ``/clock`` is published (lock-step, a replay) time is its value and an estimate's
+  age is measured from its stamp, as in ``slip-ukf-sim``; without ``/clock`` (a real robot) time is
+  the node's clock (wall, or ROS time with ``use_sim_time``) and the age is measured from the
+  estimate's arrival, so stamps of another clock never matter; zero torques then go out every dt.
 """
 
 from __future__ import annotations
@@ -29,30 +32,36 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.core.loop import ControllerStep
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_controller
-from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, run
+from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, cdr_stamp_ns, run
 
 
-def _reference(msg: Any) -> tuple[np.ndarray, float, float]:
+def _reference(msg: Any, _joints: tuple[str, str]) -> tuple[np.ndarray, float, float]:
     _, q_r, eta_r, _ = msgs.odometry_to_arrays(msg)
     return q_r, float(eta_r[0]), float(eta_r[1])
 
 
-def _joints(msg: Any) -> tuple[np.ndarray, float]:
-    return msgs.wheel_arrays(msg, "velocity"), msgs.joint_state_to_dict(msg).get(msgs.TORSO_JOINT, (np.nan,))[0]
+def _wheels(msg: Any, joints: tuple[str, str]) -> tuple[np.ndarray, float]:
+    torso = msgs.joint_state_to_dict(msg).get(msgs.TORSO_JOINT, (np.nan,))[0]
+    return msgs.wheel_arrays(msg, "velocity", joints), torso
 
 
-#: what the controller takes from each input message
+def _pose(msg: Any, _joints: tuple[str, str]) -> np.ndarray:
+    return msgs.odometry_to_arrays(msg)[1]
+
+
+#: what the controller takes from each input message (given the wheel joint names)
 READERS = {
-    "/slip_ukf/odom": lambda m: msgs.odometry_to_arrays(m)[1],
-    "/slip_ukf/joint_states": _joints,  # estimated wheel speeds and the torso height the estimator used
-    "/slip_ukf/slip": lambda m: msgs.wheel_arrays(m, "position"),
+    "/slip_ukf/odom": _pose,
+    "/slip_ukf/joint_states": _wheels,  # estimated wheel speeds and the torso height the estimator used
+    "/slip_ukf/slip": lambda m, j: msgs.wheel_arrays(m, "position", j),
     "/reference": _reference,
-    "/joint_states": _joints,  # measured wheel speeds and the torso height (model)
-    "/odom": lambda m: msgs.odometry_to_arrays(m)[1],
-    "/ground_truth/slip": lambda m: np.nan_to_num(msgs.wheel_arrays(m, "position")),  # masked wheel → 0
+    "/joint_states": _wheels,  # measured wheel speeds and the torso height (model)
+    "/odom": _pose,
+    "/ground_truth/slip": lambda m, j: np.nan_to_num(msgs.wheel_arrays(m, "position", j)),  # masked wheel → 0
 }
 
 
@@ -76,8 +85,12 @@ class ControllerNode(SlipNode):
         self.reference = WireReference()
         self.ctl = ControllerStep(make_controller(c), self.reference, c["slip_compensation"], c["feedback"])
         self.estimate_timeout_ns = int(c["estimate_timeout"] * 1e9)
-        for topic in msgs.TORQUE_TOPICS:
-            self.publisher(topic, 3)  # plant, estimator, recorder
+        self.output = c["output"]
+        if self.output == "wrench":
+            for topic in msgs.TORQUE_TOPICS:
+                self.publisher(topic, 3)  # plant, estimator, recorder
+        else:  # a robot's controller: readiness does not wait for it
+            self.publisher(robot_msgs.EFFORT_TOPIC if self.output == "effort" else robot_msgs.CMD_VEL_TOPIC, 0)
         self.parts = {"/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference"}
         if c["feedback"] == "measurement":
             self.parts |= {"/odom", "/joint_states"}
@@ -85,6 +98,10 @@ class ControllerNode(SlipNode):
             self.parts.add("/ground_truth/slip")
         for topic in sorted(self.parts):
             self.subscribe(topic, lambda m, topic=topic: self.on_part(topic, m))
+        self.subscribe("/clock", self.on_clock, publishers=0, decode=False)  # the watchdog's time, if any
+        self.clock_ns: int | None = None
+        self.last_rx_ns = 0  # the watchdog's time when the last estimate came
+        self.dt_ns = int(round(self.dt * 1e9))
         self.slots: dict[int, dict[str, Any]] = {}
         self.last_ns: int | None = None
         self.k = -1
@@ -103,6 +120,14 @@ class ControllerNode(SlipNode):
     def sim_time(self) -> float:
         return self.t_last
 
+    def on_clock(self, raw: bytes) -> None:
+        self.clock_ns = cdr_stamp_ns(raw)
+        self.check_watchdog()
+
+    def now_ns(self) -> int:
+        """The watchdog's time: the latest ``/clock`` if there is one, else the node's clock."""
+        return self.clock_ns if self.clock_ns is not None else self.get_clock().now().nanoseconds
+
     def on_part(self, topic: str, msg: Any) -> None:
         self.running = True
         stamp = msgs.stamp_to_ns(msg.header.stamp)
@@ -110,7 +135,7 @@ class ControllerNode(SlipNode):
             self.rejected += 1
             return
         slot = self.slots.setdefault(stamp, {})
-        slot[topic] = READERS[topic](msg)  # read on arrival: only the last part is on the critical path
+        slot[topic] = READERS[topic](msg, self.joints)  # read on arrival: only the last part is on the critical path
         if len(slot) == len(self.parts):
             for old in [s for s in self.slots if s < stamp]:
                 del self.slots[old]
@@ -135,44 +160,69 @@ class ControllerNode(SlipNode):
         if not finite_in:
             self.nonfinite_inputs += 1
             self.diagnose(t, 2, "non-finite input: zero torques", self.final_values())
-            axle, saturated = np.zeros(2), False
+            axle, saturated, xi_d = np.zeros(2), False, np.zeros(2)
         else:
             out = self.ctl(t, x_hat, y, slip_true, params)
-            axle, saturated = out.axle, bool(out.saturated)
-            if not np.all(np.isfinite(axle)):
+            axle, saturated, xi_d = out.axle, bool(out.saturated), out.xi_d
+            if not (np.all(np.isfinite(axle)) and np.all(np.isfinite(xi_d))):
                 self.nonfinite_torques += 1
                 self.diagnose(t, 2, "non-finite torque: zero torques", self.final_values())
-                axle = np.zeros(2)
-        self.publish_torques(t, axle)
+                axle, xi_d = np.zeros(2), np.zeros(2)
+        self.publish_torques(msgs.Nanoseconds(stamp), axle, xi_d, params)
         self.last_ns = stamp
+        self.last_rx_ns = self.now_ns()
         self.t_last = t
         self.k += 1
         self.saturated += saturated
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 0, "running", self.final_values())
 
-    def publish_torques(self, t: float, axle: np.ndarray) -> None:
-        left, right = msgs.wheel_torques(self.T, t, axle)
-        self.send(msgs.TORQUE_TOPICS[0], left)
-        self.send(msgs.TORQUE_TOPICS[1], right)
+    def publish_torques(
+        self, t: float, axle: np.ndarray, xi_d: np.ndarray | None = None, params: RobotParams | None = None
+    ) -> None:
+        """The command of ``controller.output``: axle torques (N·m) as two WrenchStamped or one
+        effort array, or (``cmd_vel``) the no-slip body twist ``v = r(ξ_L + ξ_R)/2``,
+        ``ω = r(ξ_R − ξ_L)/b`` of the slip-compensated desired wheel speeds ``ξ_d`` (rad/s), which
+        a velocity-controlled base (diff_drive_controller) turns back into exactly ``ξ_d``. Zero
+        torques (watchdog, bad input) are a zero twist."""
+        if self.output == "wrench":
+            left, right = msgs.wheel_torques(self.T, t, axle)
+            self.send(msgs.TORQUE_TOPICS[0], left)
+            self.send(msgs.TORQUE_TOPICS[1], right)
+        elif self.output == "effort":
+            self.send(robot_msgs.EFFORT_TOPIC, robot_msgs.effort_commands(self.T, axle))
+        else:
+            xi = np.zeros(2) if xi_d is None else xi_d
+            p = params or self.model.base
+            v, w = p.r * (xi[0] + xi[1]) / 2.0, p.r * (xi[1] - xi[0]) / p.b
+            self.send(robot_msgs.CMD_VEL_TOPIC, robot_msgs.twist_stamped(self.T, t, v, w, self.frames["child"]))
 
     def on_poll(self, now: float) -> None:
         super().on_poll(now)
-        if self.last_ns is None or self.done or not self.params["use_sim_time"]:
+        self.check_watchdog()
+
+    def check_watchdog(self) -> None:
+        """Zero torques once the last estimate is older than ``estimate_timeout`` (on every
+        ``/clock`` value where there is one, so no step time is skipped under load; else on the
+        node's clock every poll, at most once per dt)."""
+        if self.last_ns is None or self.done or self.finishing:
             return
-        sim_ns = self.get_clock().now().nanoseconds
-        if sim_ns - self.last_ns > self.estimate_timeout_ns and sim_ns != self._zero_sent_ns:
+        sim_ns = self.now_ns()
+        on_clock = self.clock_ns is not None
+        since = sim_ns - (self.last_ns if on_clock else self.last_rx_ns)
+        again = sim_ns != self._zero_sent_ns if on_clock else sim_ns - self._zero_sent_ns >= self.dt_ns
+        if since > self.estimate_timeout_ns and again:
             self._zero_sent_ns = sim_ns
             self.watchdog += 1
             first = self.timed_out_since is None
             if first:
                 self.timed_out_since = self.last_ns
-                self.log.error(f"no estimate for {(sim_ns - self.last_ns) * 1e-9:.3f} s of sim time: zero torques")
-            self.publish_torques(sim_ns * 1e-9, np.zeros(2))
+                self.log.error(f"no estimate for {since * 1e-9:.3f} s: zero torques")
+            self.publish_torques(msgs.Nanoseconds(sim_ns), np.zeros(2))
             if first or sim_ns >= self._next_watchdog_status:
                 self._next_watchdog_status = sim_ns + 1_000_000_000
                 self.diagnose(sim_ns * 1e-9, 2, "no estimate", {
-                    "since_s": (sim_ns - self.last_ns) * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9,
+                    "since_s": since * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9,
                     **self.final_values()})
 
     def final_values(self) -> dict[str, Any]:

@@ -17,6 +17,17 @@ It waits (see :mod:`.common`) until every other node reported ready before step 
   (an overrun: the plant itself was late) restarts the schedule from now instead of catching up
   with back-to-back steps; overruns are counted too.
 
+TIAGo-shaped publishing (``interface: tiago``; the real-robot case): free-run on the wall clock,
+no ``/clock``; stamps are the wall-clock time of the run's start plus the step time, odometry on
+``mobile_base_controller/odom`` every second step (50 Hz at dt = 10 ms), ``joint_states`` every
+step 3 ms later with every movable joint of the URDF (wheels: measured velocity, the axle torque
+in force at the stamp as effort, i.e. the one applied over [t_k, t_{k+1}]: that message goes out
+when the step is taken, one period after its odometry, as a driver's does once its effort sample is
+there; the torso only with the pybullet backend, which simulates it), each stamp
+jittered by up to ±0.5 ms (the plant's first random stream after the noise, so the noise is
+unchanged); torques are taken as they come (the newest pair is held). Ground truth keeps the
+unjittered step stamps. The plant waits for estimator, controller and trajectory, not a recorder.
+
 Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
 measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
 status (steps, missed steps, wall time, round trip) and exits; the other nodes follow.
@@ -50,6 +61,20 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+from slip_ukf_ros.robot_msgs import TIAGO_ODOM
+
+JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
+
+
+def movable_joints(urdf: str, torso: bool) -> list[str]:
+    """Names of the URDF's movable (non-fixed) joints in file order; the torso only if ``torso``."""
+    import xml.etree.ElementTree as ET
+
+    from slip_ukf_ros.plants.bullet import default_urdf_path
+
+    root = ET.parse(urdf or default_urdf_path()).getroot()
+    names = [j.get("name", "") for j in root.iter("joint") if j.get("type") != "fixed"]
+    return [n for n in names if torso or n != msgs.TORSO_JOINT]
 
 
 class PlantNode(SlipNode):
@@ -58,7 +83,9 @@ class PlantNode(SlipNode):
     def __init__(self) -> None:
         super().__init__()
         p = self.section
-        self.mode = p["clock_mode"]
+        self.interface = p["interface"]
+        self.mode = "freerun" if self.interface == "tiago" else p["clock_mode"]
+        self.stamp0 = 0  # ns added to every stamp (tiago: the wall clock at the start)
         self.rtf = float(p["real_time_factor"])
         self.step_timeout = float(p["step_timeout"])
         self.steps = step_count(self.config)
@@ -69,14 +96,21 @@ class PlantNode(SlipNode):
         self.odom_cov = np.diag(var[:3])
         # subscribers (time sources aside): recorder on /clock, estimator + trajectory + recorder on
         # /odom, estimator + controller + recorder on /joint_states
-        self.publisher("/clock", 1)
-        self.publisher("/odom", 3)
-        self.publisher("/joint_states", 2)
+        if self.interface == "tiago":
+            self.publisher(TIAGO_ODOM, 1)
+            self.publisher("/joint_states", 1)
+            self.jitter_rng = np.random.default_rng(np.random.SeedSequence(self.shared["seed"]).spawn(4)[3])
+            self.urdf_joints = movable_joints(self.shared.get("urdf") or "", self.has_torso)
+        else:
+            self.publisher("/clock", 1)
+            self.publisher("/odom", 3)
+            self.publisher("/joint_states", 2)
         for topic in ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states"):
             self.publisher(topic, 1)
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
         self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
-        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(RUN_NODES))
+        self.wait_for = RUN_NODES if self.interface == "suite" else tuple(n for n in RUN_NODES if n != "recorder")
+        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(self.wait_for))
         self.ready_nodes: set[str] = set()
         self.sample = self.plant.reset()
         self.k = 0
@@ -103,6 +137,8 @@ class PlantNode(SlipNode):
         self.fault_rng = fault_stream(self.shared["seed"]) if any(self.faults.values()) else None
         self.fault_counts = dict.fromkeys(("fault_dropped", "fault_delayed", "fault_outliers", "fault_nonfinite"), 0)
         self.delayed: list[tuple[int, Any, Any]] = []  # (release step, /odom, /joint_states)
+        self.applied = np.zeros(2)  # the axle torques of the last step taken
+        self.pending_js: tuple[Any, np.ndarray, float] | None = None  # tiago: joint_states waiting for its effort
         self.status_every = max(1, int(round(1.0 / self.dt)))
         self._next_wait_log = 0.0
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
@@ -112,13 +148,13 @@ class PlantNode(SlipNode):
         if self.running:
             return
         for status in msg.status:
-            if status.message == "ready" and status.name in RUN_NODES:
+            if status.message == "ready" and status.name in self.wait_for:
                 self.ready_nodes.add(status.name)
 
     def on_poll(self, now: float) -> None:
         if self.running:
             return
-        missing = [n for n in RUN_NODES if n not in self.ready_nodes]
+        missing = [n for n in self.wait_for if n not in self.ready_nodes]
         if not missing and self.endpoints_matched():
             self.start()
         elif now >= self._next_wait_log:
@@ -130,6 +166,8 @@ class PlantNode(SlipNode):
         self.unsubscribe("/diagnostics")
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
+        if self.interface == "tiago":
+            self.stamp0 = time.time_ns()
         self.period = self.dt / self.rtf
         self.next_deadline = self.wall_t0 + self.period
         self.publish_sample()
@@ -183,6 +221,9 @@ class PlantNode(SlipNode):
         self.delayed = keep
 
     def publish_sample(self) -> None:
+        if self.interface == "tiago":
+            self.publish_tiago()
+            return
         s = self.sample
         t = s.t
         T = self.T
@@ -193,8 +234,8 @@ class PlantNode(SlipNode):
             self.release_delayed()
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
         if fault != "drop":
-            odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov)
-            joints = msgs.measured_joint_states(T, t, y[3:5], torso)
+            odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames)
+            joints = msgs.measured_joint_states(T, t, y[3:5], torso, self.joints)
             if broken is not None:
                 self.break_value(odom, joints, broken)
             if fault == "delay":
@@ -205,13 +246,48 @@ class PlantNode(SlipNode):
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
-        self.send("/ground_truth/odom", msgs.odometry(T, t, s.pose, s.twist))
-        self.send("/ground_truth/slip", msgs.true_slip(T, t, s.slip, s.slip_valid))
+        self.send("/ground_truth/odom", msgs.odometry(T, t, s.pose, s.twist, **self.frames))
+        self.send("/ground_truth/slip", msgs.true_slip(T, t, s.slip, s.slip_valid, self.joints))
         self.send("/ground_truth/joint_states", msgs.joint_state(
-            T, t, msgs.WHEEL_JOINTS, velocity=s.wheel_speed, effort=s.slip_velocity))
+            T, t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
         self.send("/clock", msgs.clock(T, t))
         if self.k % self.status_every == 0 and self.k:
             self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
+
+    def publish_tiago(self) -> None:
+        """One step as a TIAGo's drivers publish it (see the module notes)."""
+        s, T = self.sample, self.T
+        base = self.stamp0 + self.t_ns
+        jitter = np.round(self.jitter_rng.uniform(-5e5, 5e5, 2)).astype(int)
+        y = s.measurement
+        self.flush_joint_states(self.applied)  # the previous step's (older stamp): its torque is known now
+        if self.k % 2 == 0:
+            t = msgs.Nanoseconds(base + int(jitter[0]))
+            self.send(TIAGO_ODOM, msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames))
+        t = msgs.Nanoseconds(base + JOINT_STATES_OFFSET_NS + int(jitter[1]))
+        self.pending_js = (t, y[3:5].copy(), float(s.extra.get("torso_height", 0.0)))
+        self.sent_at = time.perf_counter()
+        self.got_current = True  # torques are taken as they come: no deadline of their own
+        truth = msgs.Nanoseconds(base)
+        self.send("/ground_truth/odom", msgs.odometry(T, truth, s.pose, s.twist, **self.frames))
+        self.send("/ground_truth/slip", msgs.true_slip(T, truth, s.slip, s.slip_valid, self.joints))
+        self.send("/ground_truth/joint_states", msgs.joint_state(
+            T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
+        if self.k % self.status_every == 0 and self.k:
+            self.diagnose(self.t_ns * 1e-9, 0, "running", self.figures())
+
+    def flush_joint_states(self, effort: np.ndarray) -> None:
+        """Publish the held joint_states (tiago) with ``effort``, the axle torques of its step."""
+        if self.pending_js is None:
+            return
+        t, omega, torso = self.pending_js
+        self.pending_js = None
+        values = {self.joints[0]: (0.0, omega[0], effort[0]), self.joints[1]: (0.0, omega[1], effort[1]),
+                  msgs.TORSO_JOINT: (torso, 0.0, 0.0)}
+        rows = [values.get(name, (0.0, 0.0, 0.0)) for name in self.urdf_joints]
+        pos, vel, eff = ([float(r[i]) for r in rows] for i in range(3))
+        msg = msgs.joint_state(self.T, t, self.urdf_joints, position=pos, velocity=vel, effort=eff)
+        self.send("/joint_states", msg)
 
     def on_torque(self, side: int, msg: Any) -> None:
         stamp = msgs.stamp_to_ns(msg.header.stamp)
@@ -264,6 +340,7 @@ class PlantNode(SlipNode):
             self.blow_up(t_next, f"non-finite {', '.join(bad)}")
             return
         self.sample = sample
+        self.applied = np.array(axle, dtype=float)
         self.k += 1
         self.t_ns = msgs.to_ns(self.sample.t)
         self.publish_sample()
@@ -280,6 +357,8 @@ class PlantNode(SlipNode):
             self.wall_end = time.perf_counter()
             if self.delayed:
                 self.release_delayed(everything=True)
+            if self.interface == "tiago":
+                self.flush_joint_states(self.held)  # the last step's torque is the one held
             self.finish("run complete")
 
     def spin_timeout(self) -> float:
