@@ -93,8 +93,9 @@ def wait_for_text(path: Path, text: str, timeout: float, proc: subprocess.Popen 
     return False
 
 
-def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    """SIGINT, then SIGKILL after ``timeout``; the exit status."""
+def stop(proc: subprocess.Popen, timeout: float = 120.0) -> int:
+    """SIGINT, then SIGKILL after ``timeout`` (a hang guard, not a bound: a node may drain for
+    several seconds, longer on a loaded machine); the exit status."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:
