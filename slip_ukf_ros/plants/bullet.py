@@ -1,142 +1,13 @@
 """PyBullet plant: a TIAGo-like robot with torque-driven wheels and measured true slip.
 
-The report's Gazebo/TIAGo runs (its §4.2, SPEC §6, E8) are replaced by this plant. It loads
-``urdf/tiago_like.urdf`` on a ground plane of its own, drives the two wheels with axle torques and
-measures what a real robot cannot: the true longitudinal slip of each wheel. Numbers quoted below
-were measured on the development machine with this module (PyBullet 3.2.7).
-
-World
------
-- Own physics client per plant (``BulletClient``, DIRECT, GUI on request); ground = a
-  ``GEOM_PLANE`` multibody, no ``pybullet_data``. Gravity 9.81 m/s².
-- Default velocity motors are switched off (``VELOCITY_CONTROL``, force 0, on every movable
-  joint); no linear/angular/joint damping. The wheels get ``TORQUE_CONTROL`` axle torques,
-  clamped to ±``effort_limit`` (6 N·m, the PMB2 value) by the plant, on every physics sub-step.
-- Physics at ``physics_rate`` (default 1 kHz), an integer multiple of the control rate 1/dt
-  (ValueError otherwise). By default one ``stepSimulation`` call runs the ``dt/physics_dt``
-  sub-steps internally (``numSubSteps``): Bullet holds a TORQUE_CONTROL torque until the end of
-  the call, so every sub-step gets it, and the trajectory is bit-identical to sending the torque
-  before each of ``substeps`` single-sub-step calls (tested); it is used only when Bullet's
-  sub-step accumulator provably runs exactly ``substeps`` sub-steps per call (``_substeps_exact``),
-  else the explicit loop is used. Contact forces are the last sub-step's.
-- Torso lift and arm swing follow piecewise-linear profiles with position servos. When both
-  profiles are constant (the usual case) the plant loads a generated URDF in which they are
-  frozen: the torso, head and arm become part of ``base_link`` with their composite inertia from
-  Pinocchio (:func:`rigid_upper_body_urdf`). Same rigid-body system, no servo constraints and
-  four fewer links: a third less physics time; poses of the two models agree to 0.03 mm after
-  3 s of driving with the arm at 0.6 rad and the torso at 0.2 m (tested to 1 mm).
-
-Wheels: spheres, not cylinders
-------------------------------
-The wheel collision shape is a sphere of the wheel radius (0.0985 m). PyBullet's cylinder-plane
-contact jumps between points on the rim's edges (bullet3 issue #2851, "constant desired velocity
-but draw rectangle"); measured here with the same robot (1 N·m on both wheels until 5 m are
-covered, three headings; 10 s at rest): sphere — heading drift ≤ 0.003°, sideways ≤ 0.25 mm,
-≤ 0.55 mm at rest; implicit cylinder (``URDF_USE_IMPLICIT_CYLINDER``) — 520–990° of heading
-change, 12–19 cm at rest; PyBullet's default convex-hull cylinder — 580–650° in 20 s without
-covering 5 m, 10 mm at rest (cylinders measured with 1e5 N/m casters). A sphere touches the plane
-in one point exactly below the axle, which is also what the slip measurement needs. PAL's current
-PMB2 description does the same (``wheel.urdf.xacro``: ``<sphere radius="${radius}"/>``, the
-cylinder commented out).
-
-Casters
--------
-Four fixed spheres (r = 0.025 m), their lowest points on the ground, with zero lateral, spinning
-and rolling friction (they can only push along the ground normal, so they cannot steer or drag
-the robot) and compliant contacts, ``contactStiffness`` 1e6 N/m and ``contactDamping`` 2e4 N·s/m
-per caster (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6): a stand-in for PMB2's wheel suspension.
-At rest the wheels carry the weight (308 N each, casters ≈ 0.1 N); under acceleration the casters
-take the pitch load transfer, as on a real four-point base (≈ 150 N at 3 N·m per wheel, the wheels
-then carry 233 N each), with 0.025° of pitch. Rigid casters make the six-point support statically
-indeterminate and the solver's split of the load arbitrary; soft ones let the base rock on them,
-an unmodelled pitch mode that the planar model of SPEC §2 cannot explain: with 3e4 or 1e5 N/m
-(0.3–0.6° of pitch) the closed loop on E8's settings at μ = 1 had its UKF report slip ≈ 0.22
-on wheels that did not slip at all (true slip < 1e-4) and tracked 10× worse than on the ODE plant;
-with 1e6 N/m it reports 0.004 and tracks as on the ODE plant. Swivel casters were not used: two
-more joints each, and nothing they would add to longitudinal slip.
-
-Friction
---------
-``lateral_friction`` is the wheels' Coulomb coefficient in PyBullet's sense (both tangential
-directions). PyBullet combines two bodies by multiplying their coefficients (combined rolling
-friction: r₀·μ₁ + r₁·μ₀) and clamps the product to 10; Gazebo/ODE takes the minimum. The ground
-has lateral friction 1 and no spinning/rolling friction, so the wheel's values are the
-effective ones in both conventions.
-
-Gazebo's ``mu``/``mu2`` are the coefficients along the first friction direction ``fdir1`` and
-the one perpendicular to it; on PAL's wheels ``fdir1`` lies in the wheel plane, so μ is the
-longitudinal (rolling-direction) and μ2 the sideways (axle-direction) coefficient. Mapping here:
-``mu`` ≥ 0 replaces ``lateral_friction``; ``mu2`` ≥ 0 sets the axle component of
-``anisotropicFriction`` to μ2/μ. Bullet scales each friction direction, in the wheel link's frame,
-by that vector, and the wheel link's y axis is the axle, so the friction cone becomes μ along the
-rolling direction and μ2 sideways (checked: μ = 1, μ2 = 0.1 slides sideways exactly like
-μ = 0.1 under a sideways push, and leaves longitudinal slip unchanged). ``mu2`` is *not* mapped
-to ``spinning_friction``: that is a torsional coefficient in metres (resisting torque =
-coefficient × normal force), a different quantity; moreover PyBullet 3.2.7 shows no measurable
-effect of ``spinning_friction`` on these multibody wheel contacts (turning on the spot is
-identical for 0 … 1). ``rolling_friction`` does act (resisting torque = coefficient × normal
-force; 0.001 already costs 0.3 N·m per wheel). Where this differs from Gazebo: ODE contacts are
-soft (``kp``, ``kd``) and its friction has velocity-dependent creep, so Gazebo shows some slip at
-any traction; Bullet's contact is rigid Coulomb stick–slip, so a wheel does not slip at all
-(|i| < 0.001) until the traction it needs exceeds μ·N, and then slips a lot (3 N·m on both
-wheels from rest, mean slip over 0.3–1 s: μ ≥ 0.10 → 0.000, 0.09 → 0.055, 0.08 → 0.79,
-0.06 → 0.937, 0.04 → 0.974, 0.02 → 0.991, 0.01 → 0.996, 0.005 → 0.998). Gazebo's empty-world
-μ = 100 is clamped to 10 here (no difference: both never slip), and the report's "low friction"
-μ = 2, μ2 = 1 never saturates a 6 N·m wheel on this robot: the traction limit is μ ≈ 0.1–0.2.
-
-Solver
-------
-Sequential impulse (PGS) with 50 iterations and ``solverResidualThreshold`` 1e-8 (PyBullet's
-default 1e-7 stops so early that the robot creeps sideways up to 1.7 mm in 10 s at rest,
-depending on its heading; 1e-8 gives ≤ 0.55 mm for ≈ 15–25 % more physics time, 1e-9 ≤ 0.17 mm
-for ≈ 40–55 %; more than 20 iterations change nothing). ``enableConeFriction`` 0
-(Bullet's two-direction friction pyramid, which the anisotropic scaling acts on). The MLCP Dantzig
-solver was tried and rejected: it ignores the casters' contact compliance (tried with 3e4 N/m),
-and the support loads then chatter from step to step (a wheel between 0 and 311 N, the casters
-between 0 and 620 N). Bullet's default 100 rad/s joint-speed clamp is
-raised to 500 rad/s so that a spinning wheel is not capped (PyBullet 3.2.7 applies the other
-arguments of a ``changeDynamics`` call that carries ``maxJointVelocity`` to the base, so it is set
-in a call of its own).
-
-Measured quantities (one read per control step)
------------------------------------------------
-- ``pose``: x, y of ``base_link`` (the midpoint between the wheel centres, at axle height) and
-  its yaw, unwrapped across steps. ``twist``: v = velocity of the ``base_link`` origin along the
-  heading, ω = world yaw rate. ``wheel_speed``: the wheel joint speeds (what an encoder reads,
-  relative to the base).
-- Slip, per wheel: e = horizontal rolling direction (axle × ẑ), v = velocity of the wheel centre
-  along e (the ground speed of the wheel; the contact point is exactly below the centre),
-  ω = the wheel link's absolute angular velocity about the axle, r = URDF wheel radius.
-  ``slip_velocity`` = v − r·ω: the velocity of the wheel material at the contact point along e,
-  i.e. the true sliding speed (negative when the wheel spins faster than it travels).
-  ``slip`` = (r·ω − v) / max(|r·ω|, |v|), clipped to [−1, 1]: in traction (|rω| ≥ |v|, same sign)
-  it is SPEC §2's i = (rω − v)/(rω) ∈ [0, 1); in braking it is the SAE braking slip
-  (rω − v)/v ∈ (−1, 0]; −1 when wheel and ground move opposite ways; bounded, never NaN or inf.
-  It is masked (``slip_valid`` False, value 0.0) when max(|r·ω|, |v|) < ``SLIP_SPEED_FLOOR`` =
-  0.01 m/s. An encoder measures ω relative to the base, which differs by the base's pitch rate
-  (≤ 0.5 mm/s at a 1 N·m start, none in steady motion); ``extra["encoder_slip_velocity_*"]`` =
-  v − r·(joint speed) is that encoder's view, ``extra["wheel_spin_*"]`` the absolute spin.
-- ``extra``: per-wheel ``normal_force_*``, ``friction_force_*`` (longitudinal, ground on wheel,
-  positive forward) and ``lateral_force_*`` (along the axle, positive to the left) in N from
-  ``getContactPoints``, ``caster_normal_force``, ``wheel_ground_speed_*`` (v), ``wheel_spin_*``,
-  ``encoder_slip_velocity_*``, ``applied_torque_*`` (after the clamp: what the estimator should
-  be told), ``torso_height``, ``arm_swing``, ``base_height``, ``pitch``, ``mass``,
-  ``yaw_inertia``.
-- ``model``: r and b from the URDF; m and the yaw inertia about the base centre from Pinocchio
-  at the current torso/arm positions (:mod:`slip_ukf_ros.plants.inertia`), recomputed only when
-  they move.
-- ``measurement``: (x, y, θ, ω_L, ω_R) + N(0, ``measurement_noise_std``²), θ then passed through
-  :func:`slip_ukf_ros.msgs.wire_yaw` (wrapped to (−π, π] exactly as the ``/odom`` quaternion
-  delivers it), as the ODE plant does.
-
-Speed
------
-``benchmarks/bench_bullet.py``: physics + sensing at 1 kHz / 100 Hz runs at about 23× real time
-in-process on the development machine (2 cores) when nothing else runs: ≈ 355 µs of physics and
-≈ 75–90 µs of sensing per control step. Explicit sub-stepping ≈ 20×, the full articulated model
-with torso/arm servos ≈ 15×. Under load from other processes it drops below 20×. Sensing uses
-scalar arithmetic on PyBullet's tuples and pre-bound calls: small NumPy calls and
-``BulletClient.__getattr__`` cost microseconds each.
+Loads ``urdf/tiago_like.urdf`` on a ground plane of its own, drives the two wheels with axle torques
+(N·m) and measures what a real robot cannot: the true longitudinal slip of each wheel, from the
+wheel centre's ground velocity against r·ω. The wheel–ground traction is ``plant.contact_model``:
+``creep`` (force-dependent slip, :mod:`slip_ukf_ros.plants.contact`) or ``coulomb`` (Bullet's rigid
+friction). Terrain and load (incline, friction patches, tow, payload): :mod:`.terrain`. Frames:
+world = the ground frame (z up, normal to the ground; an incline tilts gravity). The choices and
+what was measured for each (sphere wheels, casters, friction mapping, solver, sensing, speed) are
+in docs/bullet_plant.md.
 """
 
 from __future__ import annotations
@@ -145,7 +16,6 @@ import functools
 import math
 import sys
 import tempfile
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -158,7 +28,9 @@ from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.msgs import wire_yaw
 from slip_ukf_ros.plants import inertia
 from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.plants.frozen_urdf import rigid_upper_body_urdf
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
+from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix, wrap
 
 TORSO_JOINT = "torso_lift_joint"
 ARM_JOINT = "arm_swing_joint"
@@ -215,104 +87,6 @@ def _substeps_exact(dt: float, n: int) -> bool:
     return int(dt / h) == n and dt - n * h >= 0.0
 
 
-def _fmt(values: Sequence[float]) -> str:
-    return " ".join(repr(float(v)) for v in values)
-
-
-def _rpy(R: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (URDF convention R = Rz·Ry·Rx) of a rotation matrix."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    if abs(R[2, 0]) < 1.0 - 1e-12:
-        return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
-    return np.array([math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0])
-
-
-def _origin(element: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation and translation of a URDF ``<origin>`` element (identity when absent)."""
-    if element is None:
-        return np.eye(3), np.zeros(3)
-    xyz = np.array([float(v) for v in element.get("xyz", "0 0 0").split()])
-    r, p, y = (float(v) for v in element.get("rpy", "0 0 0").split())
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    R = np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-    return R, xyz
-
-
-def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> str:
-    """URDF text of the robot with every joint but the two wheel joints frozen at ``q_named``.
-
-    Links without collision geometry (torso, head, arm) are merged into one ``base_link`` whose
-    inertia is their composite inertia from Pinocchio (:func:`inertia.rigid_inertia`) and which
-    carries their visuals, moved to where the links are. Links with collision geometry (the
-    casters) stay separate links, unchanged, on fixed joints at their frozen pose, so that they
-    keep their own contact settings. The wheel joints and links are copied unchanged. PyBullet
-    then simulates no torso/arm joints and no servo constraints: the same rigid-body system as
-    the full model with torso and arm held still, in a third less time.
-    """
-    root = inertia.load(urdf_path).root
-    joints = {j.get("name"): j for j in root.findall("joint")}
-    links = {link.get("name"): link for link in root.findall("link")}
-    wheel_links = set()
-    for name in WHEEL_JOINTS:
-        joint = joints.get(name)
-        if joint is None or joint.find("parent").get("link") != "base_link":
-            raise ValueError(f"{urdf_path}: {name} must exist and have base_link as parent")
-        wheel_links.add(joint.find("child").get("link"))
-    for joint in joints.values():
-        if joint.find("parent").get("link") in wheel_links:
-            raise ValueError(f"{urdf_path}: the wheel links must be leaves, {joint.get('name')} hangs on one")
-    colliders = [
-        name for name, link in links.items()
-        if name not in wheel_links and name != "base_link" and link.find("collision") is not None
-    ]
-    placements = inertia.link_placements(urdf_path, q_named)
-    m, com, inertia_c = inertia.rigid_inertia(urdf_path, q_named, WHEEL_JOINTS, tuple(colliders))
-
-    out = ET.Element("robot", name=root.get("name", "robot") + "_rigid_upper_body")
-    for material in root.findall("material"):
-        out.append(material)
-    base = ET.SubElement(out, "link", name="base_link")
-    inertial = ET.SubElement(base, "inertial")
-    ET.SubElement(inertial, "origin", xyz=_fmt(com), rpy="0 0 0")
-    ET.SubElement(inertial, "mass", value=repr(float(m)))
-    Ic = [[float(v) for v in row] for row in inertia_c]
-    ET.SubElement(
-        inertial, "inertia",
-        ixx=repr(Ic[0][0]), ixy=repr(Ic[0][1]), ixz=repr(Ic[0][2]),
-        iyy=repr(Ic[1][1]), iyz=repr(Ic[1][2]), izz=repr(Ic[2][2]),
-    )
-    for name, link in links.items():
-        if name in wheel_links or name in colliders:
-            continue
-        R_link, p_link = placements[name]
-        for tag in ("visual", "collision"):
-            for element in link.findall(tag):
-                R_el, p_el = _origin(element.find("origin"))
-                copy = ET.SubElement(base, tag)
-                ET.SubElement(copy, "origin", xyz=_fmt(R_link @ p_el + p_link), rpy=_fmt(_rpy(R_link @ R_el)))
-                for child in element:
-                    if child.tag != "origin":
-                        copy.append(child)
-    for name in colliders:
-        R_link, p_link = placements[name]
-        out.append(links[name])
-        joint = ET.SubElement(out, "joint", name=f"{name}_frozen_joint", type="fixed")
-        ET.SubElement(joint, "parent", link="base_link")
-        ET.SubElement(joint, "child", link=name)
-        ET.SubElement(joint, "origin", xyz=_fmt(p_link), rpy=_fmt(_rpy(R_link)))
-    for name in WHEEL_JOINTS:
-        joint = joints[name]
-        out.append(links[joint.find("child").get("link")])
-        out.append(joint)
-    return ET.tostring(out, encoding="unicode")
-
-
 def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
     """Piecewise-linear profile value and slope at ``t`` (held constant outside the breakpoints)."""
     value = float(np.interp(t, times, values))
@@ -322,61 +96,6 @@ def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, flo
     else:
         slope = 0.0
     return value, slope
-
-
-def _quat_matrix(q: Sequence[float]) -> tuple[float, ...]:
-    """Row-major 3×3 rotation matrix of a unit quaternion (x, y, z, w), in double precision.
-
-    PyBullet's own helpers (getMatrixFromQuaternion, multiplyTransforms, ...) compute in single
-    precision (errors ~1e-7): too coarse for the pose of a robot far from the origin.
-    """
-    x, y, z, w = q
-    n = x * x + y * y + z * z + w * w
-    s = 2.0 / n if n > 0.0 else 0.0
-    return (
-        1.0 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w),
-        s * (x * y + z * w), 1.0 - s * (x * x + z * z), s * (y * z - x * w),
-        s * (x * z - y * w), s * (y * z + x * w), 1.0 - s * (x * x + y * y),
-    )
-
-
-def _matrix_quat(m: Sequence[float]) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a row-major 3×3 rotation matrix."""
-    trace = m[0] + m[4] + m[8]
-    if trace > 0.0:
-        s = 0.5 / math.sqrt(trace + 1.0)
-        q = ((m[7] - m[5]) * s, (m[2] - m[6]) * s, (m[3] - m[1]) * s, 0.25 / s)
-    elif m[0] > m[4] and m[0] > m[8]:
-        s = 2.0 * math.sqrt(1.0 + m[0] - m[4] - m[8])
-        q = (0.25 * s, (m[1] + m[3]) / s, (m[2] + m[6]) / s, (m[7] - m[5]) / s)
-    elif m[4] > m[8]:
-        s = 2.0 * math.sqrt(1.0 + m[4] - m[0] - m[8])
-        q = ((m[1] + m[3]) / s, 0.25 * s, (m[5] + m[7]) / s, (m[2] - m[6]) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[8] - m[0] - m[4])
-        q = ((m[2] + m[6]) / s, (m[5] + m[7]) / s, 0.25 * s, (m[3] - m[1]) / s)
-    n = math.sqrt(sum(v * v for v in q))
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def _matmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
-    """Product of two row-major 3×3 matrices (written out: it runs every control step)."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
-    return (
-        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
-        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
-        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
-    )
-
-
-def _wrap(angle: float) -> float:
-    """Scalar :func:`wrap_angle` to (−π, π] (math, not NumPy: it runs every control step)."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a < 0.0:
-        a += 2.0 * math.pi
-    a -= math.pi
-    return math.pi if a == -math.pi else a
 
 
 class BulletPlant:
@@ -621,7 +340,7 @@ class BulletPlant:
         info = c.getDynamicsInfo(rb, -1)
         # base COM frame in base_link: T_com = T_link · (p_i, R_i)
         self._inertial_pos = tuple(float(v) for v in info[3])
-        R_i = _quat_matrix(info[4])
+        R_i = quat_matrix(info[4])
         self._inertial_rot = R_i
         self._inertial_rot_t = (R_i[0], R_i[3], R_i[6], R_i[1], R_i[4], R_i[7], R_i[2], R_i[5], R_i[8])
         self._sensed_joints = [*self.wheels] + [j for j in (self.torso, self.arm) if j is not None]
@@ -719,7 +438,7 @@ class BulletPlant:
     def _link_pose(self) -> tuple[tuple[float, float, float], tuple[float, ...], tuple, tuple]:
         """``base_link`` position and rotation (row-major) and the base COM pose, from PyBullet."""
         com_pos, com_orn = self._p_base_pose()
-        R = _matmul(_quat_matrix(com_orn), self._inertial_rot_t)
+        R = matmul(quat_matrix(com_orn), self._inertial_rot_t)
         px, py, pz = self._inertial_pos
         pos = (
             com_pos[0] - (R[0] * px + R[1] * py + R[2] * pz),
@@ -735,14 +454,14 @@ class BulletPlant:
         x0, y0, th0 = (float(v) for v in self.initial_pose)
         turn = th0 - math.atan2(R[3], R[0])  # about the world vertical: keeps roll and pitch
         ct, st = math.cos(turn), math.sin(turn)
-        R = _matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
+        R = matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
         px, py, pz = self._inertial_pos
         com = [
             x0 + R[0] * px + R[1] * py + R[2] * pz,
             y0 + R[3] * px + R[4] * py + R[5] * pz,
             pos[2] + R[6] * px + R[7] * py + R[8] * pz,
         ]
-        c.resetBasePositionAndOrientation(self.robot, com, _matrix_quat(_matmul(R, self._inertial_rot)))
+        c.resetBasePositionAndOrientation(self.robot, com, matrix_quat(matmul(R, self._inertial_rot)))
         c.resetBaseVelocity(self.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         for w in self.wheels:
             c.resetJointState(self.robot, w, c.getJointState(self.robot, w)[0], 0.0)
@@ -805,9 +524,9 @@ class BulletPlant:
         yaw = math.atan2(m[3], m[0])
         if self._theta is None:
             theta0 = float(self.initial_pose[2])
-            self._theta = theta0 + _wrap(yaw - theta0)
+            self._theta = theta0 + wrap(yaw - theta0)
         else:
-            self._theta += _wrap(yaw - self._theta)
+            self._theta += wrap(yaw - self._theta)
         cy, sy = math.cos(yaw), math.sin(yaw)
         v_body = vx * cy + vy * sy
         omega_body = wz
