@@ -81,13 +81,29 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "measurement_noise_std": Spec(
             "floats", [math.sqrt(1e-5)] * 5, "std of (x, y, θ, ω_L, ω_R) noise (m, m, rad, rad/s, rad/s)", 0.0, length=5
         ),
+        "contact_model": Spec(
+            "str", "creep", "wheel-ground traction (pybullet): creep = force-dependent slip (Gazebo WheelSlip's "
+            "meaning, slip = compliance·F/N capped at μN), coulomb = Bullet's rigid friction",
+            choices=("creep", "coulomb")),
+        "slip_compliance_longitudinal": _pos(
+            0.1, "creep: longitudinal slip ratio per unit F/N (Gazebo slip_compliance_longitudinal; 1/C)"),
+        "slip_compliance_lateral": _f(
+            0.0, "lateral slip ratio per unit F/N (0: Bullet's rigid sideways grip)", 0.0),
+        "ground_incline": _f(0.0, "ground tilt about world y, rad, +x uphill (pybullet)", -1.5, 1.5),
+        "friction_patches": Spec(
+            "floats", [], "friction patches, 6 numbers a patch: x_min, y_min, x_max, y_max (m), mu, "
+            "slip_compliance_longitudinal (pybullet)"),
+        "tow_force": _f(0.0, "towed cart: force opposite to the base's ground velocity, N (pybullet)", 0.0),
+        "payload_mass": _f(0.0, "payload on the torso, kg, unknown to the model (pybullet)", 0.0),
         "lateral_friction": _f(1.0, "wheel-ground lateral (longitudinal) friction, pybullet", 0.0),
-        "spinning_friction": _f(0.0, "wheel-ground spinning friction, pybullet", 0.0),
-        "rolling_friction": _f(0.0, "wheel-ground rolling friction, pybullet", 0.0),
+        "spinning_friction": _f(
+            0.0, "torsional friction at each wheel's contact patch, m (torque = coefficient × N), pybullet", 0.0),
+        "rolling_friction": _f(0.0, "wheel-ground rolling friction, m (torque = coefficient × N), pybullet", 0.0),
         "anisotropic_friction": Spec("floats", [1.0, 1.0, 1.0], "pybullet anisotropic friction scales", 0.0, length=3),
         "mu": _f(-1.0, "Gazebo μ: if ≥ 0 overrides lateral_friction", -1.0),
         "mu2": _f(-1.0, "Gazebo μ2: if ≥ 0 the sideways (axle-direction) friction μ2 (anisotropic μ2/μ)", -1.0),
-        "physics_rate": _pos(1000.0, "physics sub-step rate, Hz (pybullet); a multiple of 1/dt"),
+        "physics_rate": _f(
+            0.0, "physics sub-step rate, Hz (pybullet); a multiple of 1/dt; 0: 500 (creep) or 1000 (coulomb)", 0.0),
         "effort_limit": _pos(6.0, "wheel axle torque limit applied by the plant, N m"),
         "torso_height.times": Spec("floats", [0.0], "torso lift profile: times, s (pybullet)", 0.0),
         "torso_height.values": Spec("floats", [0.0], "torso lift profile: heights, m (pybullet)", 0.0, 0.35),
@@ -358,9 +374,30 @@ def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] 
             values[name] = check_value(f"{where}: {node}.{name}", spec, value)
         nodes[node] = values
     config = Config(shared=shared, nodes=nodes, source=where)
+    check_backend_parameters(where, nodes["plant"]["backend"], sections.get("plant", {}))
     check_consistency(config)
     check_files(config)
     return config
+
+
+PYBULLET_ONLY = (
+    "contact_model", "slip_compliance_longitudinal", "slip_compliance_lateral", "ground_incline", "friction_patches",
+    "tow_force", "payload_mass", "lateral_friction", "spinning_friction", "rolling_friction", "anisotropic_friction",
+    "mu", "mu2", "physics_rate", "torso_height.times", "torso_height.values", "arm_swing.times", "arm_swing.values",
+    "gui",
+)
+ODE_ONLY = ("slip_left.times", "slip_left.values", "slip_right.times", "slip_right.values")
+
+
+def check_backend_parameters(where: str, backend: str, given: dict[str, Any]) -> None:
+    """Refuse plant parameters set in the file (or by --set) that the chosen backend ignores."""
+    foreign = ODE_ONLY if backend == "pybullet" else PYBULLET_ONLY
+    names = [n for n in given if n in foreign]
+    if names:
+        other = "ode" if backend == "pybullet" else "pybullet"
+        raise ConfigError(
+            f"{where}: plant.{names[0]} has no effect on backend {backend} (a {other} parameter"
+            f"{'; also ' + ', '.join(names[1:]) if names[1:] else ''}); remove it or set plant.backend: {other}")
 
 
 def check_files(config: Config) -> None:
@@ -401,11 +438,15 @@ def check_consistency(config: Config) -> None:
     if config.shared["duration"] < dt:
         raise ConfigError(f"{src}: duration {config.shared['duration']} must be at least one step dt = {dt}")
     sub = plant["physics_rate"] * dt
-    if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+    if plant["physics_rate"] and (abs(sub - round(sub)) > 1e-9 or round(sub) < 1):
         raise ConfigError(
             f"{src}: plant.physics_rate {plant['physics_rate']:g} Hz must be an integer multiple of the "
             f"control rate 1/dt = {1 / dt:g} Hz"
         )
+    if len(plant["friction_patches"]) % 6:
+        raise ConfigError(
+            f"{src}: plant.friction_patches: 6 numbers a patch (x_min, y_min, x_max, y_max, mu, "
+            f"slip_compliance_longitudinal), got {len(plant['friction_patches'])}")
     lo, hi = config.node("estimator")["slip_bounds"]
     if lo >= hi:
         raise ConfigError(f"{src}: estimator.slip_bounds must have lo < hi, got [{lo}, {hi}]")

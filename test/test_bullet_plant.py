@@ -20,6 +20,7 @@ G = 9.81
 def make(**kw) -> BulletPlant:
     kw.setdefault("rng", np.random.default_rng(7))
     kw.setdefault("initial_pose", POSE0)
+    kw.setdefault("contact_model", "coulomb")  # the rigid contact; the creep one: test_creep_contact.py
     return BulletPlant(**kw)
 
 
@@ -286,6 +287,7 @@ def test_from_config_reads_the_plant_section() -> None:
         None,
         [
             "plant.backend=pybullet",
+            "plant.contact_model=coulomb",
             "plant.mu=0.5",
             "plant.mu2=0.25",
             "plant.initial_pose=[0.5, -0.2, 1.0]",

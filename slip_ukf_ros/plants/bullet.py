@@ -26,8 +26,9 @@ from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.msgs import wire_yaw
-from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.plants import inertia, terrain
 from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.plants.contact import CREEP_PHYSICS_RATE, CREEP_SOLVER_ITERATIONS, CreepContact, WheelGrip
 from slip_ukf_ros.plants.frozen_urdf import rigid_upper_body_urdf
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
 from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix, wrap
@@ -35,7 +36,8 @@ from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix, wrap
 TORSO_JOINT = "torso_lift_joint"
 ARM_JOINT = "arm_swing_joint"
 
-GRAVITY = 9.81  # m/s²
+GRAVITY = terrain.GRAVITY  # m/s²
+CONTACT_MODELS = ("creep", "coulomb")
 SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
 NUM_SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL_THRESHOLD = 1e-8
@@ -111,7 +113,14 @@ class BulletPlant:
         self,
         *,
         dt: float = 0.01,
-        physics_rate: float = 1000.0,
+        physics_rate: float | None = None,
+        contact_model: str = "creep",
+        slip_compliance_longitudinal: float = 0.1,
+        slip_compliance_lateral: float = 0.0,
+        ground_incline: float = 0.0,
+        friction_patches: Sequence[float] = (),
+        tow_force: float = 0.0,
+        payload_mass: float = 0.0,
         lateral_friction: float = 1.0,
         spinning_friction: float = 0.0,
         rolling_friction: float = 0.0,
@@ -128,7 +137,7 @@ class BulletPlant:
         arm_values: Sequence[float] = (0.0,),
         urdf_path: str | Path | None = None,
         gui: bool = False,
-        num_solver_iterations: int = NUM_SOLVER_ITERATIONS,
+        num_solver_iterations: int | None = None,
         solver_residual_threshold: float = SOLVER_RESIDUAL_THRESHOLD,
         settle_time: float = SETTLE_TIME,
         internal_substeps: bool | None = None,
@@ -136,6 +145,14 @@ class BulletPlant:
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        if contact_model not in CONTACT_MODELS:
+            raise ValueError(f"contact_model must be one of {', '.join(CONTACT_MODELS)}, got {contact_model!r}")
+        self.contact_model = contact_model
+        creep = contact_model == "creep"
+        if physics_rate is None or physics_rate == 0:
+            physics_rate = CREEP_PHYSICS_RATE if creep else 1000.0
+        self._set_terrain(slip_compliance_longitudinal, slip_compliance_lateral, ground_incline,
+                          friction_patches, tow_force, payload_mass, spinning_friction)
         if not (math.isfinite(physics_rate) and physics_rate > 0):
             raise ValueError(f"physics_rate must be a positive rate in Hz, got {physics_rate!r}")
         sub = physics_rate * dt
@@ -150,6 +167,9 @@ class BulletPlant:
         exact = _substeps_exact(self.dt, self.substeps)
         if internal_substeps and not exact:
             raise ValueError(f"dt = {dt!r} s cannot be split into {self.substeps} exact Bullet sub-steps")
+        if internal_substeps and self.substep_forces:
+            raise ValueError("internal_substeps: the creep contact, tow and spin friction need explicit sub-steps")
+        exact = exact and not self.substep_forces
         self.internal_substeps = exact if internal_substeps is None else bool(internal_substeps)
 
         for name, value in (
@@ -169,8 +189,12 @@ class BulletPlant:
             if self.friction <= 0:
                 raise ValueError(f"mu2 = {mu2:g} needs a positive μ (lateral friction), got {self.friction:g}")
             aniso[1] = mu2 / self.friction  # wheel-link y = axle: the sideways direction
+        self.mu2_ratio = aniso[1]  # μ2/μ: kept on friction patches
+        if creep:
+            aniso[0] = aniso[2] = 0.0  # the rolling direction is the creep contact's (contact.py)
+        if self.compliance_lat > 0.0:
+            aniso[1] = 0.0  # sideways creep too: Bullet's friction off in every direction
         self.anisotropic_friction = tuple(aniso)
-        self.spinning_friction = float(spinning_friction)
         self.rolling_friction = float(rolling_friction)
 
         if not (math.isfinite(effort_limit) and effort_limit > 0):
@@ -193,6 +217,8 @@ class BulletPlant:
         if not self.urdf_path.is_file():
             raise ValueError(f"{self.urdf_path}: no such URDF file")
         self.base_params = robot_params_from_urdf(self.urdf_path)  # r, b; ValueError on a bad URDF
+        if num_solver_iterations is None:
+            num_solver_iterations = CREEP_SOLVER_ITERATIONS if creep else NUM_SOLVER_ITERATIONS
         self.num_solver_iterations = int(num_solver_iterations)
         self.solver_residual_threshold = float(solver_residual_threshold)
         self.settle_time = float(settle_time)
@@ -225,6 +251,37 @@ class BulletPlant:
         self._built = False
         self.t = 0.0
 
+    def _set_terrain(
+        self, compliance_long: float, compliance_lat: float, incline: float, patches: Sequence[float],
+        tow: float, payload: float, spinning: float,
+    ) -> None:
+        """Validate and keep the contact, terrain and load settings (see :mod:`.terrain`)."""
+        checks = (
+            ("slip_compliance_longitudinal", compliance_long, compliance_long > 0),
+            ("slip_compliance_lateral", compliance_lat, compliance_lat >= 0),
+            ("ground_incline", incline, abs(incline) < 0.5 * math.pi),
+            ("tow_force", tow, tow >= 0),
+            ("payload_mass", payload, payload >= 0),
+            ("spinning_friction", spinning, spinning >= 0),
+        )
+        for name, value, ok in checks:
+            if not (math.isfinite(value) and ok):
+                raise ValueError(f"{name}: {value!r} is out of range")
+        self.compliance_long, self.compliance_lat = float(compliance_long), float(compliance_lat)
+        self.ground_incline, self.tow_force, self.payload_mass = float(incline), float(tow), float(payload)
+        self.spinning_friction = float(spinning)
+        self.patches = terrain.parse_patches(patches)
+        self.substep_forces = (
+            self.contact_model == "creep" or self.compliance_lat > 0 or self.tow_force > 0 or self.spinning_friction > 0
+        )
+
+    def grip(self, k: int, x: float, y: float) -> WheelGrip:
+        """Friction of wheel ``k`` at the ground point (x, y), m: the patch's, else the plant's."""
+        patch = terrain.patch_at(self.patches, x, y) if self.patches else None
+        if patch is None:
+            return self._grip_default
+        return WheelGrip(patch.mu, patch.mu * self.mu2_ratio, patch.compliance, self.compliance_lat)
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> BulletPlant:
@@ -239,6 +296,13 @@ class BulletPlant:
         return cls(
             dt=dt,
             physics_rate=p["physics_rate"],
+            contact_model=p.get("contact_model", "creep"),
+            slip_compliance_longitudinal=p.get("slip_compliance_longitudinal", 0.1),
+            slip_compliance_lateral=p.get("slip_compliance_lateral", 0.0),
+            ground_incline=p.get("ground_incline", 0.0),
+            friction_patches=p.get("friction_patches", []),
+            tow_force=p.get("tow_force", 0.0),
+            payload_mass=p.get("payload_mass", 0.0),
             lateral_friction=p["lateral_friction"],
             spinning_friction=p["spinning_friction"],
             rolling_friction=p["rolling_friction"],
@@ -261,7 +325,7 @@ class BulletPlant:
         """(Re)create the world: ground, robot, friction, motors. Called by :meth:`reset`."""
         c = self.client
         c.resetSimulation()
-        c.setGravity(0.0, 0.0, -GRAVITY)
+        c.setGravity(*terrain.gravity_vector(self.ground_incline))
         if self.internal_substeps:
             # One stepSimulation call advances dt in `substeps` fixed sub-steps of physics_dt.
             c.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=self.substeps)
@@ -309,7 +373,7 @@ class BulletPlant:
                     rb,
                     link,
                     lateralFriction=self.friction,
-                    spinningFriction=self.spinning_friction,
+                    spinningFriction=0.0,  # Bullet's has no effect on these contacts: contact.py's
                     rollingFriction=self.rolling_friction,
                     anisotropicFriction=list(self.anisotropic_friction),
                 )
@@ -361,6 +425,19 @@ class BulletPlant:
         self._p_contacts = functools.partial(
             pybullet.getContactPoints, bodyA=rb, bodyB=self.ground, physicsClientId=cid
         )
+        self._grip_default = WheelGrip(
+            self.friction, self.friction * self.mu2_ratio, self.compliance_long, self.compliance_lat)
+        self._patch_mu: list[float | None] = [None, None]
+        if self.payload_mass > 0:
+            c.changeDynamics(rb, -1, mass=c.getDynamicsInfo(rb, -1)[0] + self.payload_mass)
+        total = sum(c.getDynamicsInfo(rb, j)[0] for j in range(-1, c.getNumJoints(rb)))
+        params = self.base_params
+        self.contact = CreepContact(
+            cid, rb, self.wheels, params.r, c.getDynamicsInfo(rb, self.wheels[0])[2][1], total, 0.5 * params.b,
+            params.I, self.physics_dt, self.grip, self.spinning_friction, self.contact_model == "creep",
+        )
+        self._p_force = functools.partial(pybullet.applyExternalForce, rb, -1, flags=pybullet.WORLD_FRAME,
+                                          physicsClientId=cid)
         self._built = True
 
     def _command_servos(self, t: float) -> None:
@@ -430,10 +507,42 @@ class BulletPlant:
         if self.internal_substeps:
             self._p_torque(forces=forces)
             self._p_step()
+        elif self.substep_forces:
+            self._update_patch_friction()
+            contact = self.contact
+            for _ in range(self.substeps):
+                contact.apply(forces)
+                if self.tow_force > 0:
+                    (px, py, pz), _ = self._p_base_pose()
+                    (vx, vy, _), _ = self._p_base_vel()
+                    self._p_force(terrain.tow_force(self.tow_force, vx, vy), [px, py, pz])
+                self._p_torque(forces=forces)
+                self._p_step()
+                contact.set_normal_forces(self._wheel_normal_forces())
         else:
             for _ in range(self.substeps):
                 self._p_torque(forces=forces)
                 self._p_step()
+
+    def _wheel_normal_forces(self) -> list[float]:
+        """Normal force (N) on each wheel in the last physics sub-step, from its contact points."""
+        normal = [0.0, 0.0]
+        slot = self._wheel_slot
+        for cp in self._p_contacts():
+            k = slot.get(cp[3])
+            if k is not None:
+                normal[k] += cp[9]
+        return normal
+
+    def _update_patch_friction(self) -> None:
+        """Bullet's (sideways, or coulomb) friction of each wheel follows the patch it stands on."""
+        if not self.patches:
+            return
+        for k, ls in enumerate(self._p_wheel_links()):
+            mu = self.grip(k, ls[4][0], ls[4][1]).mu
+            if mu != self._patch_mu[k]:
+                self._patch_mu[k] = mu
+                pybullet.changeDynamics(self.robot, self.wheels[k], lateralFriction=mu, physicsClientId=self.client_id)
 
     def _link_pose(self) -> tuple[tuple[float, float, float], tuple[float, ...], tuple, tuple]:
         """``base_link`` position and rotation (row-major) and the base COM pose, from PyBullet."""
@@ -583,6 +692,9 @@ class BulletPlant:
             f_long = [n * f for f in f_long]
             f_lat = [n * f for f in f_lat]
             caster_load *= n
+        if self.substep_forces:  # the creep contact's own forces of the last sub-step
+            f_long = [f_long[k] + self.contact.last_force[k] for k in (0, 1)]
+            f_lat = [f_lat[k] + self.contact.last_lateral[k] for k in (0, 1)]
         model = self._model_params(torso, arm)
         theta = self._theta
         pose = np.array([pos[0], pos[1], theta])
@@ -598,6 +710,7 @@ class BulletPlant:
             "lateral_force_left": f_lat[0],
             "lateral_force_right": f_lat[1],
             "caster_normal_force": caster_load,
+            "payload_mass": self.payload_mass,
             "wheel_ground_speed_left": v_ground[0],
             "wheel_ground_speed_right": v_ground[1],
             "wheel_spin_left": spin[0],

@@ -1,0 +1,167 @@
+"""Creep (force-dependent slip) wheel contact for the PyBullet plant, and torsional spin friction.
+
+Gazebo's ``WheelSlip`` meaning: the longitudinal slip ratio is ``slip_compliance_longitudinal``
+times F/N, capped by the friction limit μN: a linear creep curve that saturates. Bullet's own
+friction is removed in the rolling direction (``anisotropicFriction = [0, a, 0]`` on the wheel link,
+whose y axis is the axle) and this module applies the traction itself, at every physics sub-step,
+with ``applyExternalForce`` at the contact point (wheel centre − r·ẑ, WORLD_FRAME), so that the
+reaction torque about the axle comes with it:
+
+    κ = (rω − v) / max(|rω|, |v|, V_FLOOR),   F = clamp(C·N·κ, ±μN),   C = 1 / compliance
+
+(v: wheel-centre ground velocity along the rolling direction e = axle × ẑ, ω: the wheel's absolute
+spin about the axle, N: the wheel's normal force of the previous sub-step). Explicit application is
+unstable (the wheel's rim-equivalent mass J/r² ≈ 0.87 kg), so the force is solved linearly
+implicitly over the sub-step h: with ``G = C·N/den``, ``k_eff = r²/J + 2/M`` (the slip-velocity
+change per unit force: wheel spin plus half the robot's mass) and the slip velocity predicted with
+the wheel-centre acceleration ``a_prev`` of the last sub-step (which the last force F_prev, the
+other wheel, tow, gravity and casters produced),
+``v_s,pred = (rω − v) + h·(r·τ/J − a_prev + (2/M)·F_prev)``, ``F = G·v_s,pred / (1 + h·G·k_eff)``.
+The prototype's ``v_s,pred = (rω − v) + h·r·τ/J`` assumes that only the wheel's own force
+accelerates the robot: at a steady speed against a 60 N tow it gave 28 % less traction per slip
+than C (measured here, ``h·G·2/M`` ≈ 0.38 at 0.5 m/s); with ``a_prev`` the steady state is exactly
+``F = C·N·κ`` whatever else acts, and the step stays as stable (only the small 2/M part of
+``k_eff`` is extrapolated). The same form, with ``G = N/(c_lat·den)`` and ``k = 2/M + (b/2)²/I``, gives the
+lateral creep when ``slip_compliance_lateral`` > 0 (Bullet's sideways friction then off too);
+``slip_compliance_lateral`` = 0 keeps Bullet's rigid sideways grip. The two directions are capped
+independently (μ and μ2), as ODE's friction pyramid does.
+
+Spinning friction (``spinning_friction`` μ_spin, m): a torque about the ground normal at each wheel's
+contact patch resisting the patch's rotation (the wheel link's yaw rate), ``|T| ≤ μ_spin·N``,
+regularised below ``SPIN_FLOOR`` rad/s and solved implicitly the same way with the robot's yaw
+inertia. PyBullet's own ``spinningFriction`` has no measurable effect on multibody wheel contacts.
+Units: SI (N, N·m, m/s, rad/s); all vectors in the world (= ground) frame.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import pybullet
+
+V_FLOOR = 0.05  # m/s: floor of the slip-ratio denominator (below it the creep is a viscous law)
+SPIN_FLOOR = 0.05  # rad/s: spin-friction regularisation (below it the torque is viscous)
+CREEP_PHYSICS_RATE = 500.0  # Hz, the physics rate used by default with the creep contact
+CREEP_SOLVER_ITERATIONS = 20  # PGS iterations with the creep contact (zeroed rows run them all)
+
+
+@dataclass(frozen=True)
+class WheelGrip:
+    """Friction of one wheel where it stands: μ (rolling direction), μ2 (sideways), compliances."""
+
+    mu: float
+    mu2: float
+    compliance_long: float
+    compliance_lat: float
+
+
+def creep_force(v_s_pred: float, scale: float, normal: float, compliance: float,
+                limit: float, h: float, k_eff: float) -> float:
+    """Linearly implicit creep force (N, ground on wheel) along the direction of ``v_s_pred``.
+
+    ``v_s_pred`` is the slip velocity (m/s) predicted at the end of the sub-step without the force,
+    ``scale`` max(|rω|, |v|) in m/s, ``normal`` N ≥ 0, ``limit`` the cap μN (N), ``k_eff`` the
+    slip-velocity change per unit impulse (1/kg).
+    """
+    if normal <= 0.0:
+        return 0.0
+    g = normal / (compliance * max(scale, V_FLOOR))
+    f = g * v_s_pred / (1.0 + h * g * k_eff)
+    return min(limit, max(-limit, f))
+
+
+class CreepContact:
+    """Applies the creep traction (and spin friction) of both wheels before each physics sub-step.
+
+    ``grip(k, x, y)`` returns the :class:`WheelGrip` of wheel k at its contact point (x, y), m.
+    ``longitudinal`` False leaves the rolling direction to Bullet (the coulomb model) and applies
+    only the spin friction (and the lateral creep, if compliant).
+    """
+
+    def __init__(
+        self,
+        client_id: int,
+        robot: int,
+        wheels: Sequence[int],
+        radius: float,
+        wheel_inertia: float,
+        mass: float,
+        half_track: float,
+        yaw_inertia: float,
+        h: float,
+        grip: Callable[[int, float, float], WheelGrip],
+        spinning_friction: float,
+        longitudinal: bool = True,
+    ) -> None:
+        self.r, self.J, self.h = radius, wheel_inertia, h
+        self.k_long = radius * radius / wheel_inertia + 2.0 / mass
+        self.k_lat = 2.0 / mass + half_track * half_track / yaw_inertia
+        self.k_spin = 2.0 / yaw_inertia
+        self.grip = grip
+        self.spin_mu = spinning_friction
+        self.longitudinal = longitudinal
+        self.wheels = list(wheels)
+        self.normal = [0.0, 0.0]
+        self.last_force = [0.0, 0.0]  # longitudinal creep force of the last sub-step, N (ground on wheel)
+        self.last_lateral = [0.0, 0.0]
+        self._v_prev: list[float | None] = [None, None]  # wheel-centre ground speed of the last sub-step
+        self.k_base = 2.0 / mass
+        self._links = functools.partial(
+            pybullet.getLinkStates, robot, self.wheels, computeLinkVelocity=1, physicsClientId=client_id)
+        self._force = functools.partial(pybullet.applyExternalForce, robot, flags=pybullet.WORLD_FRAME,
+                                        physicsClientId=client_id)
+        self._torque = functools.partial(pybullet.applyExternalTorque, robot, flags=pybullet.WORLD_FRAME,
+                                         physicsClientId=client_id)
+
+    def set_normal_forces(self, normal: Sequence[float]) -> None:
+        """Normal forces (N) of the last sub-step, per wheel, from the contact points."""
+        self.normal = [float(normal[0]), float(normal[1])]
+
+    def apply(self, torques: Sequence[float]) -> None:
+        """Compute and apply this sub-step's contact forces for axle torques ``torques`` (N·m)."""
+        r, h = self.r, self.h
+        for k, ls in enumerate(self._links()):
+            n = self.normal[k]
+            if n <= 0.0:
+                self.last_force[k] = self.last_lateral[k] = 0.0
+                self._v_prev[k] = None
+                continue
+            (cx, cy, cz), orn = ls[4], ls[5]
+            x, y, z, w = orn
+            ax, ay = 2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z)  # wheel link y axis = the axle
+            norm = math.hypot(ax, ay) or 1.0
+            ax, ay = ax / norm, ay / norm
+            ex, ey = ay, -ax  # rolling direction e = axle × ẑ
+            vel, ang = ls[6], ls[7]
+            v = vel[0] * ex + vel[1] * ey
+            r_omega = r * (ang[0] * ax + ang[1] * ay)
+            scale = max(abs(r_omega), abs(v))
+            grip = self.grip(k, cx, cy)
+            fx = fy = 0.0
+            if self.longitudinal:
+                v_prev = self._v_prev[k]
+                a_prev = 0.0 if v_prev is None else (v - v_prev) / h
+                self._v_prev[k] = v
+                v_s_pred = (r_omega - v) + h * (r * torques[k] / self.J - a_prev + self.k_base * self.last_force[k])
+                f = creep_force(v_s_pred, scale, n, grip.compliance_long, grip.mu * n, h, self.k_long)
+                fx, fy = f * ex, f * ey
+                self.last_force[k] = f
+            if grip.compliance_lat > 0.0:
+                v_lat = vel[0] * ax + vel[1] * ay
+                f = creep_force(-v_lat, scale, n, grip.compliance_lat, grip.mu2 * n, h, self.k_lat)
+                fx, fy = fx + f * ax, fy + f * ay
+                self.last_lateral[k] = f
+            if fx != 0.0 or fy != 0.0:
+                self._force(self.wheels[k], [fx, fy, 0.0], [cx, cy, cz - r])
+            if self.spin_mu > 0.0:
+                self._torque(self.wheels[k], [0.0, 0.0, self._spin_torque(ang[2], n)])
+
+    def _spin_torque(self, yaw_rate: float, normal: float) -> float:
+        """Torsional friction (N·m about ẑ) at one contact patch turning at ``yaw_rate`` rad/s."""
+        cap = self.spin_mu * normal
+        g = cap / SPIN_FLOOR
+        t = -g * yaw_rate / (1.0 + self.h * g * self.k_spin)
+        return min(cap, max(-cap, t))
