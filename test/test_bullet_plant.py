@@ -115,7 +115,8 @@ def test_slip_follows_its_definition_and_agrees_with_base_kinematics() -> None:
         r_omega = r * np.array([s.extra["wheel_spin_left"], s.extra["wheel_spin_right"]])
         scale = np.maximum(np.abs(r_omega), np.abs(v))
         np.testing.assert_array_equal(s.slip_valid, scale >= SLIP_SPEED_FLOOR)
-        expected = np.where(s.slip_valid, np.clip((r_omega - v) / np.maximum(scale, 1e-300), -1, 1), 0.0)
+        signed = np.where(np.abs(r_omega) >= np.abs(v), r_omega, v)  # SPEC's i in reverse too
+        expected = np.where(s.slip_valid, np.clip((r_omega - v) / np.where(s.slip_valid, signed, 1.0), -1, 1), 0.0)
         np.testing.assert_allclose(s.slip, expected, atol=1e-12)
         np.testing.assert_allclose(s.slip_velocity, v - r_omega, atol=1e-12)
         # the wheels' ground speeds are those of the base: v ∓ ω·b/2 (rigid axle, level ground)
@@ -142,7 +143,8 @@ def test_wheel_locked_while_the_robot_slides_gives_bounded_braking_slip() -> Non
         samples = drive(plant, lambda s: (1.0, 1.0) if s.t < 1.5 else (-6.0, -6.0), 1.8)
     braking = [s for s in samples if s.t > 1.5 and s.slip_valid.all()]
     assert braking and all(np.all(np.isfinite(s.slip)) for s in braking)
-    assert min(s.slip.min() for s in braking) == -1.0  # clipped, not -2 or -inf
+    # opposite signs: |slip| > 1 before clipping (−1 braking, +1 a wheel spinning backwards faster)
+    assert max(np.abs(s.slip).max() for s in braking) == 1.0  # clipped, not ±2 or ±inf
     assert all(np.all(s.slip >= -1.0) and np.all(s.slip <= 1.0) for s in braking)
 
 

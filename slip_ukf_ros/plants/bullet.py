@@ -273,7 +273,7 @@ class BulletPlant:
         self.patches = terrain.parse_patches(patches)
         self.substep_forces = (
             self.contact_model == "creep" or self.compliance_lat > 0 or self.tow_force > 0 or self.spinning_friction > 0
-        )
+        )  # rolling_friction: Bullet's (coulomb) or contact.py's (creep, which steps explicitly anyway)
 
     def grip(self, k: int, x: float, y: float) -> WheelGrip:
         """Friction of wheel ``k`` at the ground point (x, y), m: the patch's, else the plant's."""
@@ -374,7 +374,7 @@ class BulletPlant:
                     link,
                     lateralFriction=self.friction,
                     spinningFriction=0.0,  # Bullet's has no effect on these contacts: contact.py's
-                    rollingFriction=self.rolling_friction,
+                    rollingFriction=0.0 if self.contact_model == "creep" else self.rolling_friction,
                     anisotropicFriction=list(self.anisotropic_friction),
                 )
             else:  # casters (and any other collision shape): frictionless, compliant
@@ -435,6 +435,7 @@ class BulletPlant:
         self.contact = CreepContact(
             cid, rb, self.wheels, params.r, c.getDynamicsInfo(rb, self.wheels[0])[2][1], total, 0.5 * params.b,
             params.I, self.physics_dt, self.grip, self.spinning_friction, self.contact_model == "creep",
+            self.rolling_friction,
         )
         self._p_force = functools.partial(pybullet.applyExternalForce, rb, -1, flags=pybullet.WORLD_FRAME,
                                           physicsClientId=cid)
@@ -664,7 +665,8 @@ class BulletPlant:
             scale = max(abs(r_omega[k]), abs(v_ground[k]))
             if scale >= SLIP_SPEED_FLOOR:
                 valid[k] = True
-                slip[k] = min(1.0, max(-1.0, (r_omega[k] - v_ground[k]) / scale))
+                signed = r_omega[k] if abs(r_omega[k]) >= abs(v_ground[k]) else v_ground[k]
+                slip[k] = min(1.0, max(-1.0, (r_omega[k] - v_ground[k]) / signed))
 
         # Contact forces of the last physics sub-step: normal and friction per wheel, caster total.
         # PyBullet reports impulse / (its time step), which is dt with internal sub-stepping.

@@ -26,6 +26,11 @@ lateral creep when ``slip_compliance_lateral`` > 0 (Bullet's sideways friction t
 ``slip_compliance_lateral`` = 0 keeps Bullet's rigid sideways grip. The two directions are capped
 independently (μ and μ2), as ODE's friction pyramid does.
 
+Rolling resistance (``rolling_friction`` c_rr, m; creep model only): a torque ``c_rr·N`` about the
+axle opposing the wheel's rolling (regularised below V_FLOOR like the creep). Bullet's own rolling
+friction cannot be used once the rolling-direction friction is off: it then brakes the wheel's spin
+against the ground instead (measured: c_rr = 0.005 and 1 N·m locked both wheels, slip −1).
+
 Spinning friction (``spinning_friction`` μ_spin, m): a torque about the ground normal at each wheel's
 contact patch resisting the patch's rotation (the wheel link's yaw rate), ``|T| ≤ μ_spin·N``,
 regularised below ``SPIN_FLOOR`` rad/s and solved implicitly the same way with the robot's yaw
@@ -95,6 +100,7 @@ class CreepContact:
         grip: Callable[[int, float, float], WheelGrip],
         spinning_friction: float,
         longitudinal: bool = True,
+        rolling_friction: float = 0.0,
     ) -> None:
         self.r, self.J, self.h = radius, wheel_inertia, h
         self.k_long = radius * radius / wheel_inertia + 2.0 / mass
@@ -103,6 +109,7 @@ class CreepContact:
         self.grip = grip
         self.spin_mu = spinning_friction
         self.longitudinal = longitudinal
+        self.rolling = rolling_friction if longitudinal else 0.0  # coulomb: Bullet's rolling friction
         self.wheels = list(wheels)
         self.normal = [0.0, 0.0]
         self.last_force = [0.0, 0.0]  # longitudinal creep force of the last sub-step, N (ground on wheel)
@@ -141,11 +148,12 @@ class CreepContact:
             scale = max(abs(r_omega), abs(v))
             grip = self.grip(k, cx, cy)
             fx = fy = 0.0
+            t_roll = -self.rolling * n * max(-1.0, min(1.0, v / V_FLOOR)) if self.rolling else 0.0
             if self.longitudinal:
                 v_prev = self._v_prev[k]
                 a_prev = 0.0 if v_prev is None else (v - v_prev) / h
                 self._v_prev[k] = v
-                v_s_pred = (r_omega - v) + h * (r * torques[k] / self.J - a_prev + self.k_base * self.last_force[k])
+                v_s_pred = (r_omega - v) + h * (r * (torques[k] + t_roll) / self.J - a_prev + self.k_base * self.last_force[k])
                 f = creep_force(v_s_pred, scale, n, grip.compliance_long, grip.mu * n, h, self.k_long)
                 fx, fy = f * ex, f * ey
                 self.last_force[k] = f
@@ -156,8 +164,9 @@ class CreepContact:
                 self.last_lateral[k] = f
             if fx != 0.0 or fy != 0.0:
                 self._force(self.wheels[k], [fx, fy, 0.0], [cx, cy, cz - r])
-            if self.spin_mu > 0.0:
-                self._torque(self.wheels[k], [0.0, 0.0, self._spin_torque(ang[2], n)])
+            if self.spin_mu > 0.0 or t_roll:
+                tz = self._spin_torque(ang[2], n) if self.spin_mu > 0.0 else 0.0
+                self._torque(self.wheels[k], [t_roll * ax, t_roll * ay, tz])
 
     def _spin_torque(self, yaw_rate: float, normal: float) -> float:
         """Torsional friction (N·m about ẑ) at one contact patch turning at ``yaw_rate`` rad/s."""

@@ -1,0 +1,44 @@
+# E9 (beyond the report): circle on a 6° incline, creep contact on a soft floor (C = 1/0.5 = 2,
+# carpet-like). Uphill the wheels need ≈ 0.1·N of traction each and slip ≈ 0.05; downhill they brake.
+# The report's gains and α; the filter tuned to see creep slip (issue 12): wheel-speed process noise 1.
+/**:
+  ros__parameters:
+    dt: 0.01
+    duration: 60.0
+    seed: 1
+    wheel_radius: 0.0985
+    wheel_separation: 0.4044
+    mass: 62.758
+    yaw_inertia: 1.64335
+plant:
+  ros__parameters:
+    backend: pybullet
+    contact_model: creep
+    initial_pose: [0.0, 0.0, 0.0]
+    mu: 1.0
+    slip_compliance_longitudinal: 0.5
+    ground_incline: 0.10471975511965977
+    effort_limit: 6.0
+    measurement_noise_std: [0.01, 0.01, 0.01, 0.01, 0.01]
+estimator:
+  ros__parameters:
+    alpha: 0.001
+    q_diag: [1.0e-7, 1.0e-7, 1.0e-7, 1.0, 1.0, 1.0e-5, 1.0e-5]
+    r_diag: [1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4]
+    x0: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+controller:
+  ros__parameters:
+    k1: 1.0
+    k2: 8.0
+    k3: 2.0
+    k4: 3.0
+    k5: 3.0
+    torque_limit: 6.0
+trajectory:
+  ros__parameters:
+    shape: circle
+    v: 0.5
+    omega: 0.1
+    ramp: bezier2
+    ramp_time: 5.0
+    initial_pose: [0.0, 0.0, 0.0]
