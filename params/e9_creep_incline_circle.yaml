@@ -14,7 +14,7 @@ plant:
   ros__parameters:
     backend: pybullet
     contact_model: creep
-    initial_pose: [0.0, 0.0, 0.0]
+    initial_pose: [0.0, 0.0, 1.5707963267948966]
     mu: 1.0
     slip_compliance_longitudinal: 0.5
     ground_incline: 0.10471975511965977
@@ -23,9 +23,11 @@ plant:
 estimator:
   ros__parameters:
     alpha: 0.001
-    q_diag: [1.0e-7, 1.0e-7, 1.0e-7, 1.0, 1.0, 1.0e-5, 1.0e-5]
+    q_diag: [1.0e-7, 1.0e-7, 1.0e-7, 1.0, 1.0, 1.0e-6, 1.0e-6]
     r_diag: [1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4]
-    x0: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    x0: [0.0, 0.0, 1.5707963267948966, 0.0, 0.0, 0.0, 0.0]
+    p0_diag: [1.0e-4, 1.0e-4, 1.0e-4, 1.0, 1.0, 1.0e-3, 1.0e-3]
+    slip_bounds: [-0.5, 0.95]
 controller:
   ros__parameters:
     k1: 1.0
@@ -34,6 +36,7 @@ controller:
     k4: 3.0
     k5: 3.0
     torque_limit: 6.0
+    oracle_filter_tau: 0.5
 trajectory:
   ros__parameters:
     shape: circle
@@ -41,4 +44,4 @@ trajectory:
     omega: 0.1
     ramp: bezier2
     ramp_time: 5.0
-    initial_pose: [0.0, 0.0, 0.0]
+    initial_pose: [0.0, 0.0, 1.5707963267948966]

@@ -75,6 +75,14 @@ def make_controller(ctl: dict[str, Any]) -> BacksteppingController:
     )
 
 
+def make_controller_step(ctl: dict[str, Any], reference: Reference) -> ControllerStep:
+    """The controller's step (sim and node alike): law, compensation shaping, oracle filter."""
+    return ControllerStep(
+        make_controller(ctl), reference, ctl["slip_compensation"], ctl["feedback"],
+        ctl["compensation_knee"], ctl["oracle_filter_tau"],
+    )
+
+
 def make_reference_from(traj: dict[str, Any]) -> Reference:
     return make_reference(
         traj["shape"],
@@ -106,9 +114,7 @@ def make_steps(
 ) -> tuple[EstimatorStep, ControllerStep]:
     ctl = config.node("controller")
     estimator = EstimatorStep(make_ukf(config.node("estimator"), params, filter_rng), config.shared["dt"])
-    control = ControllerStep(
-        make_controller(ctl), make_reference_from(config.node("trajectory")), ctl["slip_compensation"], ctl["feedback"]
-    )
+    control = make_controller_step(ctl, make_reference_from(config.node("trajectory")))
     return estimator, control
 
 

@@ -83,7 +83,7 @@ class BacksteppingController:
     difference): ``ξ̇_d,k = (ξ_d,k − z_{k−1})/(T_f + dt)``, ``z_k = z_{k−1} + dt·ξ̇_d,k`` with
     ``z = 0`` before the start (the robot is at rest). A jump of ξ_d therefore gives a bounded
     ``ξ̇_d`` instead of a spike of height jump/dt. Slip estimates are clamped to
-    ``[0, slip_clamp]`` before ``1/(1 − i)``; axle torques are saturated at ``torque_limit`` (N·m).
+    ``[−slip_clamp, slip_clamp]`` before ``1/(1 − i)``; axle torques are saturated at ``torque_limit`` (N·m).
     """
 
     def __init__(
@@ -116,7 +116,7 @@ class BacksteppingController:
         w_r: float,
     ) -> ControlOutput:
         """Torques for pose ``q``, wheel speeds ``xi`` and slip estimates ``slip_e`` against ``(q_r, v_r, ω_r)``."""
-        slip_e = np.clip(np.asarray(slip_e, dtype=float), 0.0, self.slip_clamp)
+        slip_e = np.clip(np.asarray(slip_e, dtype=float), -self.slip_clamp, self.slip_clamp)  # braking too
         e = tracking_error(np.asarray(q, dtype=float), np.asarray(q_r, dtype=float))
         v, w = kinematic_law(self.law, e, v_r, w_r, self.gains)
         xi_d = desired_wheel_speeds(params, v, w, slip_e)

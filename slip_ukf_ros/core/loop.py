@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from slip_ukf_ros.core.compensation import OracleFilter, shaped_slip
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
 from slip_ukf_ros.core.model import RobotParams, model_force
 from slip_ukf_ros.core.trajectory import Reference
@@ -72,6 +73,11 @@ class ControllerStep:
     reference: Reference
     compensation: str = "estimate"
     feedback: str = "estimate"
+    compensation_knee: float = 1.0  # core/compensation.py: slip shaped past the knee (≥ 1: unchanged)
+    oracle_filter_tau: float = 0.0  # s, low-pass of the true slip fed to the oracle (0: none)
+
+    def __post_init__(self) -> None:
+        self.oracle = OracleFilter(self.oracle_filter_tau, self.controller.dt)
 
     def __call__(
         self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams
@@ -81,9 +87,11 @@ class ControllerStep:
         if self.compensation == "estimate":
             slip = x_hat[5:7]
         elif self.compensation == "truth":
-            slip = np.zeros(2) if slip_true is None else slip_true
+            slip = self.oracle(np.zeros(2) if slip_true is None else slip_true)
         else:
             slip = np.zeros(2)
+        if self.compensation_knee < 1.0:
+            slip = shaped_slip(slip, self.compensation_knee)
         return self.controller.compute(params, state[:3], state[3:5], slip, q_r, v_r, w_r)
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.core.loop import ControllerStep
-from slip_ukf_ros.factory import make_controller
+from slip_ukf_ros.factory import make_controller_step
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, run
 
 
@@ -74,7 +74,7 @@ class ControllerNode(SlipNode):
         c = self.section
         self.model = ModelTracker(self.shared)
         self.reference = WireReference()
-        self.ctl = ControllerStep(make_controller(c), self.reference, c["slip_compensation"], c["feedback"])
+        self.ctl: ControllerStep = make_controller_step(c, self.reference)
         self.estimate_timeout_ns = int(c["estimate_timeout"] * 1e9)
         for topic in msgs.TORQUE_TOPICS:
             self.publisher(topic, 3)  # plant, estimator, recorder

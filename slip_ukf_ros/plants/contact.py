@@ -153,7 +153,8 @@ class CreepContact:
                 v_prev = self._v_prev[k]
                 a_prev = 0.0 if v_prev is None else (v - v_prev) / h
                 self._v_prev[k] = v
-                v_s_pred = (r_omega - v) + h * (r * (torques[k] + t_roll) / self.J - a_prev + self.k_base * self.last_force[k])
+                wheel_acc = r * (torques[k] + t_roll) / self.J
+                v_s_pred = (r_omega - v) + h * (wheel_acc - a_prev + self.k_base * self.last_force[k])
                 f = creep_force(v_s_pred, scale, n, grip.compliance_long, grip.mu * n, h, self.k_long)
                 fx, fy = f * ex, f * ey
                 self.last_force[k] = f
