@@ -18,6 +18,7 @@
 plant:
   ros__parameters:
     backend: pybullet
+    contact_model: coulomb  # rigid Coulomb, as the E8 rows were measured; E9–E11 and the creep rows: README
     initial_pose: [1.0, 1.0, 0.7853981633974483]
     mu: 100.0
     mu2: 50.0
