@@ -1,5 +1,6 @@
-"""PyBullet plant speed (issue 3): physics + sensing at 1 kHz physics / 100 Hz control, in-process,
-against the 20× real-time target.
+"""PyBullet plant speed (issues 3 and 12): physics + sensing in-process, 100 Hz control, the creep
+contact (500 Hz physics, 20 solver iterations, forces each sub-step) beside the coulomb one (1 kHz,
+internal sub-steps) in one run, against the 30× (creep) and 20× (coulomb) real-time targets.
 
 Runs the plant for ``--seconds`` of simulated time (default 20 s) with constant wheel torques and
 prints the real-time factor (simulated s / wall s), its ratio to the target, and where the time
@@ -20,13 +21,14 @@ import numpy as np
 
 from slip_ukf_ros.plants.bullet import BulletPlant
 
-TARGET_RTF = 20.0
+TARGET_RTF = 20.0  # coulomb plant (issue 3)
+TARGET_RTF_CREEP = 30.0  # creep plant (issue 12)
 TORQUE = (0.6, 0.5)  # N·m: a gentle left curve, no slip
 
 
 def run(seconds: float, **kw) -> dict[str, float]:
     plant = BulletPlant(
-        dt=0.01, physics_rate=1000.0, rng=np.random.default_rng(1), initial_pose=(1.0, 1.0, math.pi / 4), **kw
+        dt=0.01, rng=np.random.default_rng(1), initial_pose=(1.0, 1.0, math.pi / 4), **kw
     )
     try:
         plant.reset()
@@ -68,28 +70,39 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run")
     parser.add_argument("--quick", action="store_true", help="only the default configuration")
     args = parser.parse_args()
-    cases = [("default (frozen torso/arm, internal sub-steps)", {})]
+    coulomb = {"contact_model": "coulomb"}
+    cases = [
+        ("creep contact (default: 500 Hz, 20 iterations)", {}),
+        ("coulomb contact (1 kHz, internal sub-steps)", coulomb),
+    ]
     if not args.quick:
         cases += [
-            ("explicit sub-steps (torque sent before each)", {"internal_substeps": False}),
-            ("full articulated model (torso/arm servos)", {"rigid_upper_body": False}),
+            ("coulomb, explicit sub-steps (torque sent before each)", {**coulomb, "internal_substeps": False}),
+            ("coulomb, full articulated model (torso/arm servos)", {**coulomb, "rigid_upper_body": False}),
+            ("creep, 60 N tow and 5° incline (extra forces each sub-step)",
+             {"tow_force": 60.0, "ground_incline": 0.087}),
         ]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"PyBullet plant, 1 kHz physics / 100 Hz control, {args.seconds:g} s simulated, torques {TORQUE} N·m")
+    print(f"PyBullet plant, 100 Hz control, {args.seconds:g} s simulated, torques {TORQUE} N·m")
     print(f"machine load average (1 min) at start: {load:.2f} on {os.cpu_count()} cores\n")
-    print("| configuration | wall s | real-time factor | vs 20× target | CPU RTF | physics µs/step | sensing µs/step |")
+    print("| configuration | wall s | real-time factor | vs target | CPU RTF | physics µs/step | sensing µs/step |")
     print("|---|---|---|---|---|---|---|")
     results = {}
     for name, kw in cases:
         r = run(args.seconds, **kw)
         results[name] = r
+        target = TARGET_RTF if kw.get("contact_model") == "coulomb" else TARGET_RTF_CREEP
         print(
-            f"| {name} | {r['wall_s']:.2f} | {r['rtf']:.1f}× | {r['rtf'] / TARGET_RTF:.2f} | {r['rtf_cpu']:.1f}× "
+            f"| {name} | {r['wall_s']:.2f} | {r['rtf']:.1f}× | {r['rtf'] / target:.2f} | {r['rtf_cpu']:.1f}× "
             f"| {r['physics_us']:.0f} | {r['sensing_us']:.0f} |"
         )
-    head = results[cases[0][0]]
-    verdict = "meets" if head["rtf"] >= TARGET_RTF else "MISSES"
-    print(f"\nreal-time factor {head['rtf']:.1f}× = {head['rtf'] / TARGET_RTF:.2f} × the 20× target: {verdict} it")
+    creep, rigid = results[cases[0][0]], results[cases[1][0]]
+    for what, r, target in (("creep", creep, TARGET_RTF_CREEP), ("coulomb", rigid, TARGET_RTF)):
+        verdict = "meets" if r["rtf"] >= target else "MISSES"
+        ratio = r["rtf"] / target
+        print(f"\n{what}: real-time factor {r['rtf']:.1f}× = {ratio:.2f} × the {target:g}× target: {verdict} it")
+    print(f"creep / coulomb speed ratio in this run: {creep['rtf'] / rigid['rtf']:.2f} "
+          f"(CPU: {creep['rtf_cpu'] / rigid['rtf_cpu']:.2f})")
     print("(wall-clock numbers depend on what else runs on the machine; the CPU RTF column does less so)")
 
 

@@ -1,5 +1,7 @@
-# E9 (beyond the report): circle on a 6° incline, creep contact on a soft floor (C = 1/0.5 = 2,
-# carpet-like). Uphill the wheels need ≈ 0.1·N of traction each and slip ≈ 0.05; downhill they brake.
+# E9 (beyond the report): circle (v = 0.5 m/s, ω = 0.1 rad/s) on a 2.5° incline, creep contact on soft tread (C = 1/1.0 = 1,
+# carpet-like). Uphill the wheels need ≈ 0.045·N of traction each and slip ≈ 0.045; downhill they brake
+# (slip ≈ −0.045). tan 2.5° = 0.044 < 0.05: the robot can stand on it down to μ = 0.05 (the sweep; on 6°
+# μ = 0.08 and 0.05 slide away, ‖e‖ 148 and 316 m).
 # The report's gains and α; the filter tuned to see creep slip (issue 12): wheel-speed process noise 1.
 /**:
   ros__parameters:
@@ -16,8 +18,8 @@ plant:
     contact_model: creep
     initial_pose: [0.0, 0.0, 1.5707963267948966]
     mu: 1.0
-    slip_compliance_longitudinal: 0.5
-    ground_incline: 0.10471975511965977
+    slip_compliance_longitudinal: 1.0
+    ground_incline: 0.04363323129985824
     effort_limit: 6.0
     measurement_noise_std: [0.01, 0.01, 0.01, 0.01, 0.01]
 estimator:

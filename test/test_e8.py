@@ -17,7 +17,11 @@ def e8() -> dict[str, dict]:
         "e8_bullet_high_friction",
         "e8_bullet_low_friction",
     ]
-    return {n: run_experiment(load_config(PARAMS / f"{n}.yaml", ["duration=30.0"]))[1] for n in names}
+    runs = {n: run_experiment(load_config(PARAMS / f"{n}.yaml", ["duration=30.0"]))[1] for n in names}
+    off = ["duration=30.0", "controller.compensation_knee=1.0"]
+    low = PARAMS / "e8_bullet_low_friction.yaml"
+    runs["e8_bullet_low_friction knee off"] = run_experiment(load_config(low, off))[1]
+    return runs
 
 
 @pytest.mark.parametrize("name", ["e8_bullet_high_friction_tuned", "e8_bullet_low_friction_tuned"])
@@ -35,14 +39,16 @@ def test_low_friction_slips_more_than_high_in_truth_and_estimate(e8) -> None:
         assert low["slip_estimate_mean"][side] > high["slip_estimate_mean"][side]
 
 
-def test_report_settings_lose_the_robot_at_low_friction(e8) -> None:
-    """README, E8: with the report's controller (slip estimates used up to 0.9) the wheels are
-    spun ever faster once the estimate rises on a Coulomb contact, and the robot is lost; the
-    same world with the estimate clamped to 0.5 (the tuned file) tracks."""
-    lost, kept = e8["e8_bullet_low_friction"], e8["e8_bullet_low_friction_tuned"]
+def test_report_settings_lose_the_robot_at_low_friction_only_without_the_shaping(e8) -> None:
+    """README, E8: with the report's controller (slip estimates used up to 0.9, the compensation
+    shaping of core/compensation.py off) the wheels are spun ever faster once the estimate rises on
+    a Coulomb contact, and the robot is lost; with the default shaping (compensation falls past the
+    knee 0.5) the same settings track, and so does the tuned file."""
+    lost, shaped = e8["e8_bullet_low_friction knee off"], e8["e8_bullet_low_friction"]
     assert lost["tracking_error"]["mean"] > 1.0
     assert min(lost["slip_estimate_mean"].values()) > 0.5
-    assert kept["tracking_error"]["mean"] < 0.05
+    assert shaped["tracking_error"]["max"] < 1.0
+    assert e8["e8_bullet_low_friction_tuned"]["tracking_error"]["mean"] < 0.05
 
 
 def test_report_settings_track_at_high_friction(e8) -> None:
