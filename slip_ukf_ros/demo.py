@@ -52,7 +52,8 @@ def _report(series: dict) -> None:
         print(f"  {name:32s} mean {e.mean():.4f}  max {e.max():.4f}  final {e[-1]:.4f}")
 
 
-def _figure(series: dict, path: Path) -> None:
+def _figure(series: dict, path: Path, title: str = "") -> None:
+    """Slip truth vs estimate (first run) above ‖e‖ of every run, saved to ``path``."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10, 6.5))
@@ -70,7 +71,7 @@ def _figure(series: dict, path: Path) -> None:
     ax_e.set_xlabel("t (s)")
     ax_e.legend(fontsize=8)
     ax_e.grid(alpha=0.3)
-    fig.suptitle(path.parent.name)
+    fig.suptitle(title or path.stem)
     fig.savefig(path, dpi=110)
 
 
@@ -95,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         return status
     series = {name: _series(d) for name, d in dirs.items()}
     _report(series)
-    _figure(series, out / "demo.png")
+    _figure(series, out / "demo.png", f"{params.stem}: {out.name}")
     print(f"\nfigures: {first / 'plots'}/ and {out / 'demo.png'}")
     return 0
 
