@@ -394,9 +394,13 @@ ODE_ONLY = ("slip_left.times", "slip_left.values", "slip_right.times", "slip_rig
 
 
 def check_backend_parameters(where: str, backend: str, given: dict[str, Any]) -> None:
-    """Refuse plant parameters set in the file (or by --set) that the chosen backend ignores."""
+    """Refuse plant parameters set in the file (or by --set) that the chosen backend ignores.
+
+    Only values other than the default count: a complete parameter dump (metrics.json's
+    ``params``, what analyze/reestimate write back) carries every parameter at its default."""
     foreign = ODE_ONLY if backend == "pybullet" else PYBULLET_ONLY
-    names = [n for n in given if n in foreign]
+    defaults = NODE_SCHEMA["plant"]
+    names = [n for n, v in given.items() if n in foreign and v != defaults[n].default]
     if names:
         other = "ode" if backend == "pybullet" else "pybullet"
         raise ConfigError(

@@ -122,6 +122,10 @@ def test_plant_parameters_of_the_other_backend_are_refused() -> None:
         load_config(None, ["plant.backend=ode", "plant.tow_force=10"])
     with pytest.raises(ConfigError, match="plant.slip_left.values has no effect on backend pybullet"):
         load_config(None, ["plant.backend=pybullet", "plant.slip_left.values=[0.1]"])
+    # a complete dump (every parameter, foreign ones at their defaults) is accepted
+    dump = load_config(None, ["plant.backend=pybullet"]).node("plant")
+    sets = [f"plant.{k}={v!r}".replace("'", "") for k, v in dump.items() if k.startswith(("slip_", "physics"))]
+    assert load_config(None, ["plant.backend=pybullet", *sets]).node("plant")["slip_left.values"] == [0.0]
     with pytest.raises(ConfigError, match="6 numbers a patch"):
         load_config(None, ["plant.backend=pybullet", "plant.friction_patches=[0, 0, 1, 1, 0.1]"])
 
