@@ -37,6 +37,8 @@ controller:
     k5: 3.0
     torque_limit: 6.0
     oracle_filter_tau: 0.5
+    compensation_knee: 0.5
+    slip_floor: -0.5
 trajectory:
   ros__parameters:
     shape: circle

@@ -35,6 +35,7 @@ controller:
     k4: 3.0
     k5: 3.0
     torque_limit: 6.0
+    compensation_knee: 0.5  # core/compensation.py: cannot run away past the traction peak (ours, not the report's)
 trajectory:
   ros__parameters:
     shape: circle

@@ -162,8 +162,10 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             "str", "estimate", "slip used by the controller", choices=("estimate", "none", "truth")),
         "feedback": Spec("str", "estimate", "state the controller acts on", choices=("estimate", "measurement")),
         "slip_clamp": _f(0.9, "slip estimates clamped to at most this before 1/(1−i)", 0.0, 0.99),
+        "slip_floor": _f(
+            0.0, "slip estimates clamped to at least this (< 0: braking slip compensated too)", -0.99, 0.0),
         "compensation_knee": _f(
-            0.5, "compensated slip = estimate up to this |i|, falling to 0 at twice it (core/compensation.py: "
+            1.0, "compensated slip = estimate up to this |i|, falling to 0 at twice it (core/compensation.py: "
             "cannot run away past the traction peak; ≥ 1: off)", 0.0, 1.0, open_lo=True),
         "oracle_filter_tau": _f(0.0, "time constant of the low-pass of the true slip fed to the oracle, s", 0.0),
         "torque_limit": _pos(1e6, "controller saturation of the axle torque, N m"),

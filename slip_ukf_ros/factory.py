@@ -71,7 +71,8 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
 def make_controller(ctl: dict[str, Any]) -> BacksteppingController:
     gains = Gains(ctl["k1"], ctl["k2"], ctl["k3"], ctl["k4"], ctl["k5"], ctl["zeta"], ctl["a"])
     return BacksteppingController(
-        gains, ctl["law"], ctl["dt"], ctl["slip_clamp"], ctl["torque_limit"], ctl["xi_d_filter_tau"]
+        gains, ctl["law"], ctl["dt"], ctl["slip_clamp"], ctl["torque_limit"], ctl["xi_d_filter_tau"],
+        ctl.get("slip_floor", 0.0),
     )
 
 

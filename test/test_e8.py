@@ -42,8 +42,8 @@ def test_low_friction_slips_more_than_high_in_truth_and_estimate(e8) -> None:
 def test_report_settings_lose_the_robot_at_low_friction_only_without_the_shaping(e8) -> None:
     """README, E8: with the report's controller (slip estimates used up to 0.9, the compensation
     shaping of core/compensation.py off) the wheels are spun ever faster once the estimate rises on
-    a Coulomb contact, and the robot is lost; with the default shaping (compensation falls past the
-    knee 0.5) the same settings track, and so does the tuned file."""
+    a Coulomb contact, and the robot is lost; with the shaping (``compensation_knee: 0.5`` in the file:
+    compensation falls past the knee) the same settings track, and so does the tuned file."""
     lost, shaped = e8["e8_bullet_low_friction knee off"], e8["e8_bullet_low_friction"]
     assert lost["tracking_error"]["mean"] > 1.0
     assert min(lost["slip_estimate_mean"].values()) > 0.5

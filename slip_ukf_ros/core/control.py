@@ -83,7 +83,8 @@ class BacksteppingController:
     difference): ``ξ̇_d,k = (ξ_d,k − z_{k−1})/(T_f + dt)``, ``z_k = z_{k−1} + dt·ξ̇_d,k`` with
     ``z = 0`` before the start (the robot is at rest). A jump of ξ_d therefore gives a bounded
     ``ξ̇_d`` instead of a spike of height jump/dt. Slip estimates are clamped to
-    ``[−slip_clamp, slip_clamp]`` before ``1/(1 − i)``; axle torques are saturated at ``torque_limit`` (N·m).
+    ``[slip_floor, slip_clamp]`` (``slip_floor`` < 0: braking slip too) before ``1/(1 − i)``;
+    axle torques are saturated at ``torque_limit`` (N·m).
     """
 
     def __init__(
@@ -94,11 +95,13 @@ class BacksteppingController:
         slip_clamp: float = 0.9,
         torque_limit: float = np.inf,
         xi_d_filter_tau: float = 0.05,
+        slip_floor: float = 0.0,
     ) -> None:
         if law not in LAWS:
             raise ValueError(f"unknown kinematic law {law!r}, expected one of {', '.join(LAWS)}")
         self.gains, self.law, self.dt = gains, law, dt
         self.slip_clamp, self.torque_limit, self.filter_tau = slip_clamp, torque_limit, xi_d_filter_tau
+        self.slip_floor = slip_floor
         self.reset()
 
     def reset(self) -> None:
@@ -116,7 +119,7 @@ class BacksteppingController:
         w_r: float,
     ) -> ControlOutput:
         """Torques for pose ``q``, wheel speeds ``xi`` and slip estimates ``slip_e`` against ``(q_r, v_r, ω_r)``."""
-        slip_e = np.clip(np.asarray(slip_e, dtype=float), -self.slip_clamp, self.slip_clamp)  # braking too
+        slip_e = np.clip(np.asarray(slip_e, dtype=float), self.slip_floor, self.slip_clamp)
         e = tracking_error(np.asarray(q, dtype=float), np.asarray(q_r, dtype=float))
         v, w = kinematic_law(self.law, e, v_r, w_r, self.gains)
         xi_d = desired_wheel_speeds(params, v, w, slip_e)
