@@ -157,3 +157,30 @@ def test_turning_on_the_spot_needs_torque_rising_with_spinning_friction(model: s
     n = 0.5 * 62.76 * G  # each wheel carries about half the weight (casters ≈ 0 while turning)
     expected = [2.0 * s * n * 0.0985 / 0.4044 for s in spins]
     np.testing.assert_allclose(np.array(torques) - torques[0], expected, rtol=0.15, atol=0.02)
+
+
+def test_lateral_compliance_makes_the_wheels_creep_sideways_in_a_turn() -> None:
+    """slip_compliance_lateral c > 0: sideways slip ratio v_lat/max(|rω|, |v|) = c·F_lat/N (within
+    15 %) in a steady turn; c = 0 keeps Bullet's rigid sideways grip (no sideways creep)."""
+    import pybullet
+
+    def turn(c_lat: float) -> tuple[float, float]:
+        with make(slip_compliance_lateral=c_lat, initial_pose=(0.0, 0.0, 0.0)) as plant:
+            speeds = (4.0, 8.0)  # rad/s: a steady left turn
+            samples = drive(
+                plant, lambda s: tuple(2.0 * (w_d - w) for w_d, w in zip(speeds, s.wheel_speed, strict=True)), 3.0)
+            s = samples[-1]
+            ls = pybullet.getLinkState(plant.robot, plant.wheels[1], computeLinkVelocity=1,
+                                       physicsClientId=plant.client_id)
+            yaw = s.pose[2]
+            axle = (-math.sin(yaw), math.cos(yaw))
+            v_lat = ls[6][0] * axle[0] + ls[6][1] * axle[1]
+            scale = max(abs(0.0985 * s.extra["wheel_spin_right"]), abs(s.extra["wheel_ground_speed_right"]))
+            return v_lat / scale, s.extra["lateral_force_right"] / s.extra["normal_force_right"]
+
+    ratio, fn = turn(0.5)
+    assert abs(fn) > 0.01  # the turn needs sideways force
+    assert -ratio == pytest.approx(0.5 * fn, rel=0.15)  # the wheel creeps against the force
+    rigid_ratio, _ = turn(0.0)
+    # Bullet's rigid grip is not perfectly rigid either (PGS residual): measured 0.0034 against 0.022
+    assert abs(rigid_ratio) < 0.25 * abs(ratio)

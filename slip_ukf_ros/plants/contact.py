@@ -115,6 +115,7 @@ class CreepContact:
         self.last_force = [0.0, 0.0]  # longitudinal creep force of the last sub-step, N (ground on wheel)
         self.last_lateral = [0.0, 0.0]
         self._v_prev: list[float | None] = [None, None]  # wheel-centre ground speed of the last sub-step
+        self._vlat_prev: list[float | None] = [None, None]  # and its sideways speed
         self.k_base = 2.0 / mass
         self._links = functools.partial(
             pybullet.getLinkStates, robot, self.wheels, computeLinkVelocity=1, physicsClientId=client_id)
@@ -134,7 +135,7 @@ class CreepContact:
             n = self.normal[k]
             if n <= 0.0:
                 self.last_force[k] = self.last_lateral[k] = 0.0
-                self._v_prev[k] = None
+                self._v_prev[k] = self._vlat_prev[k] = None
                 continue
             (cx, cy, cz), orn = ls[4], ls[5]
             x, y, z, w = orn
@@ -160,7 +161,11 @@ class CreepContact:
                 self.last_force[k] = f
             if grip.compliance_lat > 0.0:
                 v_lat = vel[0] * ax + vel[1] * ay
-                f = creep_force(-v_lat, scale, n, grip.compliance_lat, grip.mu2 * n, h, self.k_lat)
+                v_prev = self._vlat_prev[k]
+                a_prev = 0.0 if v_prev is None else (v_lat - v_prev) / h
+                self._vlat_prev[k] = v_lat
+                s_pred = -v_lat - h * a_prev + h * self.k_lat * self.last_lateral[k]  # as the longitudinal one
+                f = creep_force(s_pred, scale, n, grip.compliance_lat, grip.mu2 * n, h, self.k_lat)
                 fx, fy = fx + f * ax, fy + f * ay
                 self.last_lateral[k] = f
             if fx != 0.0 or fy != 0.0:
