@@ -25,20 +25,21 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.msgs import wire_yaw
 from slip_ukf_ros.plants import inertia, terrain
 from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOOR re-exported for users
+    ARM_JOINT,
+    SLIP_SPEED_FLOOR,
+    TORSO_JOINT,
+    BulletSensing,
+)
 from slip_ukf_ros.plants.contact import CREEP_PHYSICS_RATE, CREEP_SOLVER_ITERATIONS, CreepContact, WheelGrip
 from slip_ukf_ros.plants.frozen_urdf import rigid_upper_body_urdf
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
-from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix, wrap
-
-TORSO_JOINT = "torso_lift_joint"
-ARM_JOINT = "arm_swing_joint"
+from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix
 
 GRAVITY = terrain.GRAVITY  # m/s²
 CONTACT_MODELS = ("creep", "coulomb")
-SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
 NUM_SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL_THRESHOLD = 1e-8
 CASTER_STIFFNESS = 1.0e6  # N/m per caster contact
@@ -100,7 +101,7 @@ def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, flo
     return value, slope
 
 
-class BulletPlant:
+class BulletPlant(BulletSensing):
     """The TIAGo-like robot in PyBullet, stepped at ``dt`` with wheel axle torques (N·m).
 
     Implements the :class:`slip_ukf_ros.plants.base.Plant` protocol. Every instance owns its own
@@ -525,16 +526,6 @@ class BulletPlant:
                 self._p_torque(forces=forces)
                 self._p_step()
 
-    def _wheel_normal_forces(self) -> list[float]:
-        """Normal force (N) on each wheel in the last physics sub-step, from its contact points."""
-        normal = [0.0, 0.0]
-        slot = self._wheel_slot
-        for cp in self._p_contacts():
-            k = slot.get(cp[3])
-            if k is not None:
-                normal[k] += cp[9]
-        return normal
-
     def _update_patch_friction(self) -> None:
         """Bullet's (sideways, or coulomb) friction of each wheel follows the patch it stands on."""
         if not self.patches:
@@ -544,18 +535,6 @@ class BulletPlant:
             if mu != self._patch_mu[k]:
                 self._patch_mu[k] = mu
                 pybullet.changeDynamics(self.robot, self.wheels[k], lateralFriction=mu, physicsClientId=self.client_id)
-
-    def _link_pose(self) -> tuple[tuple[float, float, float], tuple[float, ...], tuple, tuple]:
-        """``base_link`` position and rotation (row-major) and the base COM pose, from PyBullet."""
-        com_pos, com_orn = self._p_base_pose()
-        R = matmul(quat_matrix(com_orn), self._inertial_rot_t)
-        px, py, pz = self._inertial_pos
-        pos = (
-            com_pos[0] - (R[0] * px + R[1] * py + R[2] * pz),
-            com_pos[1] - (R[3] * px + R[4] * py + R[5] * pz),
-            com_pos[2] - (R[6] * px + R[7] * py + R[8] * pz),
-        )
-        return pos, R, com_pos, com_orn
 
     def _place_at_initial_pose(self) -> None:
         """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ."""
@@ -597,146 +576,3 @@ class BulletPlant:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("BulletPlant is closed")
-
-    # ------------------------------------------------------------------ sensing
-    def _model_params(self, torso: float, arm: float) -> RobotParams:
-        """RobotParams at the current torso/arm position; Pinocchio runs only when they moved.
-
-        Positions are compared on a 10 µm / 10 µrad grid so that servo jitter does not
-        trigger a recomputation; the inertia change over that grid is a few 1e-6 kg·m².
-        """
-        key = (round(torso, 5), round(arm, 5))
-        if key != self._model_key:
-            self._model_key = key
-            q = {TORSO_JOINT: torso, ARM_JOINT: arm}
-            model = inertia.load(self.urdf_path).model
-            m, inertia_zz = inertia.mass_and_yaw_inertia(
-                self.urdf_path, {k: v for k, v in q.items() if model.existJointName(k)}
-            )
-            self._model = RobotParams(r=self.base_params.r, b=self.base_params.b, m=m, I=inertia_zz)
-        return self._model
-
-    def _sense(self) -> PlantSample:
-        """Read the world once (one control step): pose, twist, wheel slip, contact forces, model.
-
-        Written with scalar arithmetic on PyBullet's tuples: NumPy's small-array calls cost more
-        than the physics here (see the module docstring, "Speed").
-        """
-        r = self.base_params.r
-
-        pos, m, com_pos, _ = self._link_pose()  # m: base_link rotation, row-major 3×3
-        (vcx, vcy, _), (wx, wy, wz) = self._p_base_vel()
-        # base_link origin velocity: v_com + ω × (p_link − p_com)
-        dx, dy, dz = pos[0] - com_pos[0], pos[1] - com_pos[1], pos[2] - com_pos[2]
-        vx = vcx + wy * dz - wz * dy
-        vy = vcy + wz * dx - wx * dz
-
-        yaw = math.atan2(m[3], m[0])
-        if self._theta is None:
-            theta0 = float(self.initial_pose[2])
-            self._theta = theta0 + wrap(yaw - theta0)
-        else:
-            self._theta += wrap(yaw - self._theta)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        v_body = vx * cy + vy * sy
-        omega_body = wz
-
-        states = self._p_joints()
-        wheel_l, wheel_r = states[0][1], states[1][1]
-        k = 2
-        if self.torso is not None:
-            torso = states[k][0]
-            k += 1
-        else:
-            torso = float(self.torso_profile[1][0])
-        arm = states[k][0] if self.arm is not None else float(self.arm_profile[1][0])
-
-        # Axle a = base y axis; rolling direction e = a × ẑ (horizontal, forward).
-        ax, ay, az = m[1], m[4], m[7]
-        norm = math.hypot(ax, ay) or 1.0
-        ex, ey = ay / norm, -ax / norm
-        links = self._p_wheel_links()
-        v_ground = [ls[6][0] * ex + ls[6][1] * ey for ls in links]
-        spin = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]  # absolute, about the axle
-        r_omega = (r * spin[0], r * spin[1])
-        slip = [0.0, 0.0]
-        valid = [False, False]
-        for k in (0, 1):
-            scale = max(abs(r_omega[k]), abs(v_ground[k]))
-            if scale >= SLIP_SPEED_FLOOR:
-                valid[k] = True
-                signed = r_omega[k] if abs(r_omega[k]) >= abs(v_ground[k]) else v_ground[k]
-                slip[k] = min(1.0, max(-1.0, (r_omega[k] - v_ground[k]) / signed))
-
-        # Contact forces of the last physics sub-step: normal and friction per wheel, caster total.
-        # PyBullet reports impulse / (its time step), which is dt with internal sub-stepping.
-        normal = [0.0, 0.0]
-        f_long = [0.0, 0.0]
-        f_lat = [0.0, 0.0]
-        caster_load = 0.0
-        slot = self._wheel_slot
-        for cp in self._p_contacts():
-            k = slot.get(cp[3])
-            if k is None:
-                caster_load += cp[9]
-                continue
-            d1, d2 = cp[11], cp[13]
-            fx = cp[10] * d1[0] + cp[12] * d2[0]
-            fy = cp[10] * d1[1] + cp[12] * d2[1]
-            fz = cp[10] * d1[2] + cp[12] * d2[2]
-            normal[k] += cp[9]
-            f_long[k] += fx * ex + fy * ey  # PyBullet's lateral friction: ground on body A (the robot)
-            f_lat[k] += fx * ax + fy * ay + fz * az
-
-        if self.internal_substeps and self.substeps > 1:
-            n = self.substeps
-            normal = [n * f for f in normal]
-            f_long = [n * f for f in f_long]
-            f_lat = [n * f for f in f_lat]
-            caster_load *= n
-        if self.substep_forces:  # the creep contact's own forces of the last sub-step
-            f_long = [f_long[k] + self.contact.last_force[k] for k in (0, 1)]
-            f_lat = [f_lat[k] + self.contact.last_lateral[k] for k in (0, 1)]
-        model = self._model_params(torso, arm)
-        theta = self._theta
-        pose = np.array([pos[0], pos[1], theta])
-        noise = self.rng.standard_normal(5) * self.noise_std
-        measurement = np.array([pos[0], pos[1], theta, wheel_l, wheel_r]) + noise
-        measurement[2] = wire_yaw(float(measurement[2]))  # as /odom delivers it (quaternion round trip)
-
-        extra = {
-            "normal_force_left": normal[0],
-            "normal_force_right": normal[1],
-            "friction_force_left": f_long[0],
-            "friction_force_right": f_long[1],
-            "lateral_force_left": f_lat[0],
-            "lateral_force_right": f_lat[1],
-            "caster_normal_force": caster_load,
-            "payload_mass": self.payload_mass,
-            "wheel_ground_speed_left": v_ground[0],
-            "wheel_ground_speed_right": v_ground[1],
-            "wheel_spin_left": spin[0],
-            "wheel_spin_right": spin[1],
-            "encoder_slip_velocity_left": v_ground[0] - r * wheel_l,
-            "encoder_slip_velocity_right": v_ground[1] - r * wheel_r,
-            "applied_torque_left": self.applied_torque[0],
-            "applied_torque_right": self.applied_torque[1],
-            "torso_height": torso,
-            "arm_swing": arm,
-            "base_height": pos[2],
-            "pitch": math.asin(max(-1.0, min(1.0, -m[6]))),
-            "mass": model.m,
-            "yaw_inertia": model.I,
-        }
-        return PlantSample(
-            t=self.t,
-            measurement=measurement,
-            pose=pose,
-            wheel_speed=np.array([wheel_l, wheel_r]),
-            twist=np.array([v_body, omega_body]),
-            slip=np.array(slip),
-            slip_valid=np.array(valid),
-            slip_velocity=np.array([v_ground[0] - r_omega[0], v_ground[1] - r_omega[1]]),
-            model=model,
-            extra=extra,
-        )

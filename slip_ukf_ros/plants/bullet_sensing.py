@@ -1,0 +1,198 @@
+"""Sensing of the PyBullet plant: one read of the world per control step (a mixin of BulletPlant).
+
+Pose, twist and unwrapped yaw of ``base_link``, the wheels' true slip from their centres' ground
+velocity, contact forces per wheel and the model (m, I from Pinocchio at the torso/arm position).
+Units SI, world = ground frame; what each quantity means: docs/bullet_plant.md, "Measured
+quantities".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from slip_ukf_ros.core.model import RobotParams
+from slip_ukf_ros.msgs import wire_yaw
+from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.plants.rotations import matmul, quat_matrix, wrap
+
+TORSO_JOINT = "torso_lift_joint"
+ARM_JOINT = "arm_swing_joint"
+SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
+
+
+class BulletSensing:
+    """Sensing methods of :class:`slip_ukf_ros.plants.bullet.BulletPlant` (it sets every attribute)."""
+
+    def _wheel_normal_forces(self) -> list[float]:
+        """Normal force (N) on each wheel in the last physics sub-step, from its contact points."""
+        normal = [0.0, 0.0]
+        slot = self._wheel_slot
+        for cp in self._p_contacts():
+            k = slot.get(cp[3])
+            if k is not None:
+                normal[k] += cp[9]
+        return normal
+
+    def _link_pose(self) -> tuple[tuple[float, float, float], tuple[float, ...], tuple, tuple]:
+        """``base_link`` position and rotation (row-major) and the base COM pose, from PyBullet."""
+        com_pos, com_orn = self._p_base_pose()
+        R = matmul(quat_matrix(com_orn), self._inertial_rot_t)
+        px, py, pz = self._inertial_pos
+        pos = (
+            com_pos[0] - (R[0] * px + R[1] * py + R[2] * pz),
+            com_pos[1] - (R[3] * px + R[4] * py + R[5] * pz),
+            com_pos[2] - (R[6] * px + R[7] * py + R[8] * pz),
+        )
+        return pos, R, com_pos, com_orn
+
+    def _model_params(self, torso: float, arm: float) -> RobotParams:
+        """RobotParams at the current torso/arm position; Pinocchio runs only when they moved.
+
+        Positions are compared on a 10 µm / 10 µrad grid so that servo jitter does not
+        trigger a recomputation; the inertia change over that grid is a few 1e-6 kg·m².
+        """
+        key = (round(torso, 5), round(arm, 5))
+        if key != self._model_key:
+            self._model_key = key
+            q = {TORSO_JOINT: torso, ARM_JOINT: arm}
+            model = inertia.load(self.urdf_path).model
+            m, inertia_zz = inertia.mass_and_yaw_inertia(
+                self.urdf_path, {k: v for k, v in q.items() if model.existJointName(k)}
+            )
+            self._model = RobotParams(r=self.base_params.r, b=self.base_params.b, m=m, I=inertia_zz)
+        return self._model
+
+    def _sense(self) -> PlantSample:
+        """Read the world once (one control step): pose, twist, wheel slip, contact forces, model.
+
+        Written with scalar arithmetic on PyBullet's tuples: NumPy's small-array calls cost more
+        than the physics here (docs/bullet_plant.md, "Speed").
+        """
+        r = self.base_params.r
+        pos, m, v_body, omega_body = self._read_base()
+        states = self._p_joints()
+        wheel_l, wheel_r = states[0][1], states[1][1]
+        k = 2
+        if self.torso is not None:
+            torso = states[k][0]
+            k += 1
+        else:
+            torso = float(self.torso_profile[1][0])
+        arm = states[k][0] if self.arm is not None else float(self.arm_profile[1][0])
+        # Axle a = base y axis; rolling direction e = a × ẑ (horizontal, forward).
+        axle = (m[1], m[4], m[7])
+        norm = math.hypot(axle[0], axle[1]) or 1.0
+        e = (axle[1] / norm, -axle[0] / norm)
+        v_ground, spin, slip, valid = self._read_slip(axle, e)
+        normal, f_long, f_lat, caster_load = self._read_contacts(axle, e)
+        model = self._model_params(torso, arm)
+        theta = self._theta
+        noise = self.rng.standard_normal(5) * self.noise_std
+        measurement = np.array([pos[0], pos[1], theta, wheel_l, wheel_r]) + noise
+        measurement[2] = wire_yaw(float(measurement[2]))  # as /odom delivers it (quaternion round trip)
+        extra = {
+            "normal_force_left": normal[0],
+            "normal_force_right": normal[1],
+            "friction_force_left": f_long[0],
+            "friction_force_right": f_long[1],
+            "lateral_force_left": f_lat[0],
+            "lateral_force_right": f_lat[1],
+            "caster_normal_force": caster_load,
+            "payload_mass": self.payload_mass,
+            "wheel_ground_speed_left": v_ground[0],
+            "wheel_ground_speed_right": v_ground[1],
+            "wheel_spin_left": spin[0],
+            "wheel_spin_right": spin[1],
+            "encoder_slip_velocity_left": v_ground[0] - r * wheel_l,
+            "encoder_slip_velocity_right": v_ground[1] - r * wheel_r,
+            "applied_torque_left": self.applied_torque[0],
+            "applied_torque_right": self.applied_torque[1],
+            "torso_height": torso,
+            "arm_swing": arm,
+            "base_height": pos[2],
+            "pitch": math.asin(max(-1.0, min(1.0, -m[6]))),
+            "mass": model.m,
+            "yaw_inertia": model.I,
+        }
+        return PlantSample(
+            t=self.t,
+            measurement=measurement,
+            pose=np.array([pos[0], pos[1], theta]),
+            wheel_speed=np.array([wheel_l, wheel_r]),
+            twist=np.array([v_body, omega_body]),
+            slip=np.array(slip),
+            slip_valid=np.array(valid),
+            slip_velocity=np.array([v_ground[0] - r * spin[0], v_ground[1] - r * spin[1]]),
+            model=model,
+            extra=extra,
+        )
+
+    def _read_base(self) -> tuple[tuple[float, float, float], tuple[float, ...], float, float]:
+        """base_link position, rotation (row-major), forward speed v (m/s) and yaw rate (rad/s);
+        updates the unwrapped yaw ``_theta``."""
+        pos, m, com_pos, _ = self._link_pose()
+        (vcx, vcy, _), (wx, wy, wz) = self._p_base_vel()
+        # base_link origin velocity: v_com + ω × (p_link − p_com)
+        dx, dy, dz = pos[0] - com_pos[0], pos[1] - com_pos[1], pos[2] - com_pos[2]
+        vx = vcx + wy * dz - wz * dy
+        vy = vcy + wz * dx - wx * dz
+        yaw = math.atan2(m[3], m[0])
+        if self._theta is None:
+            theta0 = float(self.initial_pose[2])
+            self._theta = theta0 + wrap(yaw - theta0)
+        else:
+            self._theta += wrap(yaw - self._theta)
+        return pos, m, vx * math.cos(yaw) + vy * math.sin(yaw), wz
+
+    def _read_slip(self, axle: tuple[float, float, float], e: tuple[float, float]) -> tuple[list, list, list, list]:
+        """Per wheel: ground speed v along e (m/s), absolute spin about the axle (rad/s), true slip
+        (docs/bullet_plant.md: (rω − v)/d, d the larger of rω and v with its sign) and its validity."""
+        r = self.base_params.r
+        ax, ay, az = axle
+        links = self._p_wheel_links()
+        v_ground = [ls[6][0] * e[0] + ls[6][1] * e[1] for ls in links]
+        spin = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]  # absolute, about the axle
+        slip = [0.0, 0.0]
+        valid = [False, False]
+        for k in (0, 1):
+            r_omega = r * spin[k]
+            if max(abs(r_omega), abs(v_ground[k])) >= SLIP_SPEED_FLOOR:
+                valid[k] = True
+                signed = r_omega if abs(r_omega) >= abs(v_ground[k]) else v_ground[k]
+                slip[k] = min(1.0, max(-1.0, (r_omega - v_ground[k]) / signed))
+        return v_ground, spin, slip, valid
+
+    def _read_contacts(
+        self, axle: tuple[float, float, float], e: tuple[float, float]
+    ) -> tuple[list, list, list, float]:
+        """Contact forces (N) of the last physics sub-step: normal, longitudinal (along e) and
+        lateral (along the axle) per wheel, ground on wheel, the creep contact's own included;
+        the casters' total normal force."""
+        ax, ay, az = axle
+        normal, f_long, f_lat = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+        caster_load = 0.0
+        slot = self._wheel_slot
+        for cp in self._p_contacts():
+            k = slot.get(cp[3])
+            if k is None:
+                caster_load += cp[9]
+                continue
+            d1, d2 = cp[11], cp[13]
+            fx = cp[10] * d1[0] + cp[12] * d2[0]
+            fy = cp[10] * d1[1] + cp[12] * d2[1]
+            fz = cp[10] * d1[2] + cp[12] * d2[2]
+            normal[k] += cp[9]
+            f_long[k] += fx * e[0] + fy * e[1]  # PyBullet's lateral friction: ground on body A (the robot)
+            f_lat[k] += fx * ax + fy * ay + fz * az
+        if self.internal_substeps and self.substeps > 1:
+            # PyBullet reports impulse / (its time step), which is dt with internal sub-stepping.
+            n = self.substeps
+            normal, f_long, f_lat = [n * f for f in normal], [n * f for f in f_long], [n * f for f in f_lat]
+            caster_load *= n
+        if self.substep_forces:  # the creep contact's own forces of the last sub-step
+            f_long = [f_long[k] + self.contact.last_force[k] for k in (0, 1)]
+            f_lat = [f_lat[k] + self.contact.last_lateral[k] for k in (0, 1)]
+        return normal, f_long, f_lat, caster_load
