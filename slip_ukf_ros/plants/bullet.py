@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,7 +24,7 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.plants import inertia, terrain
+from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOOR re-exported for users
     ARM_JOINT,
@@ -33,8 +32,14 @@ from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOO
     TORSO_JOINT,
     BulletSensing,
 )
-from slip_ukf_ros.plants.contact import CREEP_PHYSICS_RATE, CREEP_SOLVER_ITERATIONS, CreepContact, WheelGrip
-from slip_ukf_ros.plants.frozen_urdf import rigid_upper_body_urdf
+from slip_ukf_ros.plants.contact import (
+    CREEP_PHYSICS_RATE,
+    CREEP_SOLVER_ITERATIONS,
+    CreepContact,
+    WheelGrip,
+    wheel_friction,
+)
+from slip_ukf_ros.plants.frozen_urdf import _interp, _profile, default_urdf_path, frozen_urdf_file
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
 from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix
 
@@ -50,34 +55,6 @@ ARM_TORQUE = 200.0  # N·m, arm swing position servo
 SETTLE_TIME = 0.2  # s of zero-torque physics before t = 0 (contacts and caster springs settle)
 
 
-def default_urdf_path() -> Path:
-    """The packaged TIAGo-like URDF: the source tree's ``urdf/`` or an installed ``share/`` copy."""
-    here = Path(__file__).resolve().parents[2] / "urdf" / "tiago_like.urdf"
-    if here.is_file():
-        return here
-    shares = [Path(sys.prefix) / "share" / "slip_ukf_ros"]
-    try:  # a colcon / ament install tree
-        from ament_index_python.packages import get_package_share_directory
-
-        shares.insert(0, Path(get_package_share_directory("slip_ukf_ros")))
-    except Exception:  # noqa: BLE001 - no ament index, or the package is not in it
-        pass
-    for share in shares:
-        if (share / "urdf" / "tiago_like.urdf").is_file():
-            return share / "urdf" / "tiago_like.urdf"
-    return here
-
-
-def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:
-    t = np.asarray(times, dtype=float).ravel()
-    v = np.asarray(values, dtype=float).ravel()
-    if t.size == 0 or t.size != v.size:
-        raise ValueError(f"{name}: times and values must be non-empty and of equal length, got {t.size} and {v.size}")
-    if np.any(np.diff(t) < 0) or not np.all(np.isfinite(t)) or not np.all(np.isfinite(v)):
-        raise ValueError(f"{name}: times must be finite and non-decreasing, values finite")
-    return t, v
-
-
 def _substeps_exact(dt: float, n: int) -> bool:
     """True if Bullet's fixed-step accumulator runs exactly ``n`` sub-steps per ``dt`` forever.
 
@@ -88,17 +65,6 @@ def _substeps_exact(dt: float, n: int) -> bool:
     """
     h = dt / n
     return int(dt / h) == n and dt - n * h >= 0.0
-
-
-def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
-    """Piecewise-linear profile value and slope at ``t`` (held constant outside the breakpoints)."""
-    value = float(np.interp(t, times, values))
-    k = int(np.searchsorted(times, t, side="right"))
-    if 0 < k < times.size and times[k] > times[k - 1]:
-        slope = float((values[k] - values[k - 1]) / (times[k] - times[k - 1]))
-    else:
-        slope = 0.0
-    return value, slope
 
 
 class BulletPlant(BulletSensing):
@@ -173,30 +139,10 @@ class BulletPlant(BulletSensing):
         exact = exact and not self.substep_forces
         self.internal_substeps = exact if internal_substeps is None else bool(internal_substeps)
 
-        for name, value in (
-            ("lateral_friction", lateral_friction),
-            ("spinning_friction", spinning_friction),
-            ("rolling_friction", rolling_friction),
-        ):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number ≥ 0, got {value!r}")
-        aniso = [float(a) for a in anisotropic_friction]
-        if len(aniso) != 3 or not all(math.isfinite(a) and a >= 0 for a in aniso):
-            raise ValueError(f"anisotropic_friction must be 3 numbers ≥ 0, got {anisotropic_friction!r}")
-        mu = None if mu is None or mu < 0 else float(mu)
-        mu2 = None if mu2 is None or mu2 < 0 else float(mu2)
-        self.friction = float(mu) if mu is not None else float(lateral_friction)
-        if mu2 is not None:
-            if self.friction <= 0:
-                raise ValueError(f"mu2 = {mu2:g} needs a positive μ (lateral friction), got {self.friction:g}")
-            aniso[1] = mu2 / self.friction  # wheel-link y = axle: the sideways direction
-        self.mu2_ratio = aniso[1]  # μ2/μ: kept on friction patches
-        if creep:
-            aniso[0] = aniso[2] = 0.0  # the rolling direction is the creep contact's (contact.py)
-        if self.compliance_lat > 0.0:
-            aniso[1] = 0.0  # sideways creep too: Bullet's friction off in every direction
-        self.anisotropic_friction = tuple(aniso)
-        self.rolling_friction = float(rolling_friction)
+        friction = wheel_friction(lateral_friction, spinning_friction, rolling_friction, anisotropic_friction,
+                                  mu, mu2, creep, self.compliance_lat)
+        self.friction, self.mu2_ratio = friction.mu, friction.mu2_ratio
+        self.anisotropic_friction, self.rolling_friction = friction.anisotropic, friction.rolling
 
         if not (math.isfinite(effort_limit) and effort_limit > 0):
             raise ValueError(f"effort_limit must be a positive torque in N·m, got {effort_limit!r}")
@@ -234,13 +180,8 @@ class BulletPlant(BulletSensing):
         self._tmpdir: tempfile.TemporaryDirectory[str] | None = None
         self._sim_urdf = self.urdf_path
         if self.rigid_upper_body:
-            frozen = {TORSO_JOINT: float(self.torso_profile[1][0]), ARM_JOINT: float(self.arm_profile[1][0])}
-            model = inertia.load(self.urdf_path).model
-            frozen = {k: v for k, v in frozen.items() if model.existJointName(k)}
-            text = rigid_upper_body_urdf(self.urdf_path, frozen)
-            self._tmpdir = tempfile.TemporaryDirectory(prefix="slip_ukf_bullet_")
-            self._sim_urdf = Path(self._tmpdir.name) / "rigid_upper_body.urdf"
-            self._sim_urdf.write_text(text)
+            self._tmpdir, self._sim_urdf = frozen_urdf_file(
+                self.urdf_path, float(self.torso_profile[1][0]), float(self.arm_profile[1][0]))
 
         self.client = bullet_client.BulletClient(pybullet.GUI if self.gui else pybullet.DIRECT)
         self.client_id = self.client._client
@@ -365,6 +306,12 @@ class BulletPlant(BulletSensing):
         self.torso = self.joint_index.get(TORSO_JOINT)
         self.arm = self.joint_index.get(ARM_JOINT)
 
+        self._set_link_dynamics(rb, movable)
+        self._bind(rb)
+
+    def _set_link_dynamics(self, rb: int, movable: list[int]) -> None:
+        """Motors off, no damping; wheel friction (Bullet's part of the contact model); soft casters."""
+        c = self.client
         # Free dynamics: no default velocity motors, no artificial damping.
         c.setJointMotorControlArray(rb, movable, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(movable))
         for link in [-1, *range(c.getNumJoints(rb))]:
@@ -394,6 +341,9 @@ class BulletPlant(BulletSensing):
         # maxJointVelocity to the base instead of the named link (found while writing this).
         c.changeDynamics(rb, -1, maxJointVelocity=MAX_WHEEL_SPEED)
 
+    def _bind(self, rb: int) -> None:
+        """Servos at their start, base inertial frame, contact model and hot-path calls bound once."""
+        c = self.client
         # Torso and arm at their profile start, held by position servos (full model only).
         self._servo_target: dict[int, tuple[float, float]] = {}
         if self.torso is not None:

@@ -180,3 +180,48 @@ class CreepContact:
         g = cap / SPIN_FLOOR
         t = -g * yaw_rate / (1.0 + self.h * g * self.k_spin)
         return min(cap, max(-cap, t))
+
+
+@dataclass(frozen=True)
+class WheelFriction:
+    """Bullet friction settings of the wheel links: μ, μ2/μ, anisotropic scales, rolling (m)."""
+
+    mu: float
+    mu2_ratio: float
+    anisotropic: tuple[float, float, float]
+    rolling: float
+
+
+def wheel_friction(
+    lateral_friction: float, spinning_friction: float, rolling_friction: float, anisotropic_friction: Sequence[float],
+    mu: float | None, mu2: float | None, creep: bool, compliance_lat: float,
+) -> WheelFriction:
+    """Validate the plant's friction parameters and map them to Bullet's wheel-link settings.
+
+    ``mu`` ≥ 0 replaces ``lateral_friction``; ``mu2`` ≥ 0 sets the axle scale to μ2/μ (wheel-link y is
+    the axle); the creep model zeroes the rolling-direction scales (x, z), a lateral compliance the
+    axle one too (docs/bullet_plant.md, "Friction"). ValueError naming the parameter otherwise.
+    """
+    for name, value in (
+        ("lateral_friction", lateral_friction),
+        ("spinning_friction", spinning_friction),
+        ("rolling_friction", rolling_friction),
+    ):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a finite number ≥ 0, got {value!r}")
+    aniso = [float(a) for a in anisotropic_friction]
+    if len(aniso) != 3 or not all(math.isfinite(a) and a >= 0 for a in aniso):
+        raise ValueError(f"anisotropic_friction must be 3 numbers ≥ 0, got {anisotropic_friction!r}")
+    mu = None if mu is None or mu < 0 else float(mu)
+    mu2 = None if mu2 is None or mu2 < 0 else float(mu2)
+    friction = float(mu) if mu is not None else float(lateral_friction)
+    if mu2 is not None:
+        if friction <= 0:
+            raise ValueError(f"mu2 = {mu2:g} needs a positive μ (lateral friction), got {friction:g}")
+        aniso[1] = mu2 / friction  # wheel-link y = axle: the sideways direction
+    mu2_ratio = aniso[1]  # μ2/μ: kept on friction patches
+    if creep:
+        aniso[0] = aniso[2] = 0.0  # the rolling direction is the creep contact's (contact.py)
+    if compliance_lat > 0.0:
+        aniso[1] = 0.0  # sideways creep too: Bullet's friction off in every direction
+    return WheelFriction(friction, mu2_ratio, (aniso[0], aniso[1], aniso[2]), float(rolling_friction))

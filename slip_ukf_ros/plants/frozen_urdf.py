@@ -1,4 +1,5 @@
-"""A URDF with the upper body frozen: torso, head and arm merged into ``base_link`` (Pinocchio inertia).
+"""The robot's URDF: where it is, the torso/arm profiles, and a copy with the upper body frozen
+(torso, head and arm merged into ``base_link`` with Pinocchio's composite inertia).
 
 Used by :class:`slip_ukf_ros.plants.bullet.BulletPlant` when the torso and arm profiles are constant:
 the same rigid-body system as the articulated model with torso and arm held still, in a third less
@@ -8,6 +9,8 @@ physics time (docs/bullet_plant.md). Lengths in m, angles in rad, URDF conventio
 from __future__ import annotations
 
 import math
+import sys
+import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,6 +19,9 @@ import numpy as np
 
 from slip_ukf_ros.plants import inertia
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS
+
+TORSO_JOINT = "torso_lift_joint"
+ARM_JOINT = "arm_swing_joint"
 
 
 def _fmt(values: Sequence[float]) -> str:
@@ -114,3 +120,54 @@ def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> s
         out.append(links[joint.find("child").get("link")])
         out.append(joint)
     return ET.tostring(out, encoding="unicode")
+
+
+def frozen_urdf_file(urdf_path: Path, torso: float, arm: float) -> tuple[tempfile.TemporaryDirectory[str], Path]:
+    """Write :func:`rigid_upper_body_urdf` at torso height ``torso`` (m) and arm swing ``arm`` (rad)
+    to a temporary directory (removed by its ``cleanup()``); return it and the file."""
+    frozen = {TORSO_JOINT: torso, ARM_JOINT: arm}
+    model = inertia.load(urdf_path).model
+    text = rigid_upper_body_urdf(urdf_path, {k: v for k, v in frozen.items() if model.existJointName(k)})
+    tmpdir = tempfile.TemporaryDirectory(prefix="slip_ukf_bullet_")
+    path = Path(tmpdir.name) / "rigid_upper_body.urdf"
+    path.write_text(text)
+    return tmpdir, path
+
+
+def default_urdf_path() -> Path:
+    """The packaged TIAGo-like URDF: the source tree's ``urdf/`` or an installed ``share/`` copy."""
+    here = Path(__file__).resolve().parents[2] / "urdf" / "tiago_like.urdf"
+    if here.is_file():
+        return here
+    shares = [Path(sys.prefix) / "share" / "slip_ukf_ros"]
+    try:  # a colcon / ament install tree
+        from ament_index_python.packages import get_package_share_directory
+
+        shares.insert(0, Path(get_package_share_directory("slip_ukf_ros")))
+    except Exception:  # noqa: BLE001 - no ament index, or the package is not in it
+        pass
+    for share in shares:
+        if (share / "urdf" / "tiago_like.urdf").is_file():
+            return share / "urdf" / "tiago_like.urdf"
+    return here
+
+
+def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(times, dtype=float).ravel()
+    v = np.asarray(values, dtype=float).ravel()
+    if t.size == 0 or t.size != v.size:
+        raise ValueError(f"{name}: times and values must be non-empty and of equal length, got {t.size} and {v.size}")
+    if np.any(np.diff(t) < 0) or not np.all(np.isfinite(t)) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name}: times must be finite and non-decreasing, values finite")
+    return t, v
+
+
+def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+    """Piecewise-linear profile value and slope at ``t`` (held constant outside the breakpoints)."""
+    value = float(np.interp(t, times, values))
+    k = int(np.searchsorted(times, t, side="right"))
+    if 0 < k < times.size and times[k] > times[k - 1]:
+        slope = float((values[k] - values[k - 1]) / (times[k] - times[k - 1]))
+    else:
+        slope = 0.0
+    return value, slope
