@@ -14,6 +14,7 @@
 plant:
   ros__parameters:
     backend: pybullet
+    contact_model: coulomb  # rigid Coulomb, as the E8 rows were measured; E9–E11 and the creep rows: README
     initial_pose: [1.0, 1.0, 0.7853981633974483]
     mu: 100.0
     mu2: 50.0
@@ -34,6 +35,7 @@ controller:
     k4: 3.0
     k5: 3.0
     torque_limit: 6.0
+    compensation_knee: 0.5  # core/compensation.py: cannot run away past the traction peak (ours, not the report's)
 trajectory:
   ros__parameters:
     shape: circle

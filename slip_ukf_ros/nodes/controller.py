@@ -35,7 +35,7 @@ import numpy as np
 from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.core.loop import ControllerStep
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.factory import make_controller
+from slip_ukf_ros.factory import make_controller_step
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, cdr_stamp_ns, run
 
 
@@ -83,7 +83,7 @@ class ControllerNode(SlipNode):
         c = self.section
         self.model = ModelTracker(self.shared)
         self.reference = WireReference()
-        self.ctl = ControllerStep(make_controller(c), self.reference, c["slip_compensation"], c["feedback"])
+        self.ctl: ControllerStep = make_controller_step(c, self.reference)
         self.estimate_timeout_ns = int(c["estimate_timeout"] * 1e9)
         self.output = c["output"]
         if self.output == "wrench":

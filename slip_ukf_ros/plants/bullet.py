@@ -1,142 +1,13 @@
 """PyBullet plant: a TIAGo-like robot with torque-driven wheels and measured true slip.
 
-The report's Gazebo/TIAGo runs (its §4.2, SPEC §6, E8) are replaced by this plant. It loads
-``urdf/tiago_like.urdf`` on a ground plane of its own, drives the two wheels with axle torques and
-measures what a real robot cannot: the true longitudinal slip of each wheel. Numbers quoted below
-were measured on the development machine with this module (PyBullet 3.2.7).
-
-World
------
-- Own physics client per plant (``BulletClient``, DIRECT, GUI on request); ground = a
-  ``GEOM_PLANE`` multibody, no ``pybullet_data``. Gravity 9.81 m/s².
-- Default velocity motors are switched off (``VELOCITY_CONTROL``, force 0, on every movable
-  joint); no linear/angular/joint damping. The wheels get ``TORQUE_CONTROL`` axle torques,
-  clamped to ±``effort_limit`` (6 N·m, the PMB2 value) by the plant, on every physics sub-step.
-- Physics at ``physics_rate`` (default 1 kHz), an integer multiple of the control rate 1/dt
-  (ValueError otherwise). By default one ``stepSimulation`` call runs the ``dt/physics_dt``
-  sub-steps internally (``numSubSteps``): Bullet holds a TORQUE_CONTROL torque until the end of
-  the call, so every sub-step gets it, and the trajectory is bit-identical to sending the torque
-  before each of ``substeps`` single-sub-step calls (tested); it is used only when Bullet's
-  sub-step accumulator provably runs exactly ``substeps`` sub-steps per call (``_substeps_exact``),
-  else the explicit loop is used. Contact forces are the last sub-step's.
-- Torso lift and arm swing follow piecewise-linear profiles with position servos. When both
-  profiles are constant (the usual case) the plant loads a generated URDF in which they are
-  frozen: the torso, head and arm become part of ``base_link`` with their composite inertia from
-  Pinocchio (:func:`rigid_upper_body_urdf`). Same rigid-body system, no servo constraints and
-  four fewer links: a third less physics time; poses of the two models agree to 0.03 mm after
-  3 s of driving with the arm at 0.6 rad and the torso at 0.2 m (tested to 1 mm).
-
-Wheels: spheres, not cylinders
-------------------------------
-The wheel collision shape is a sphere of the wheel radius (0.0985 m). PyBullet's cylinder-plane
-contact jumps between points on the rim's edges (bullet3 issue #2851, "constant desired velocity
-but draw rectangle"); measured here with the same robot (1 N·m on both wheels until 5 m are
-covered, three headings; 10 s at rest): sphere — heading drift ≤ 0.003°, sideways ≤ 0.25 mm,
-≤ 0.55 mm at rest; implicit cylinder (``URDF_USE_IMPLICIT_CYLINDER``) — 520–990° of heading
-change, 12–19 cm at rest; PyBullet's default convex-hull cylinder — 580–650° in 20 s without
-covering 5 m, 10 mm at rest (cylinders measured with 1e5 N/m casters). A sphere touches the plane
-in one point exactly below the axle, which is also what the slip measurement needs. PAL's current
-PMB2 description does the same (``wheel.urdf.xacro``: ``<sphere radius="${radius}"/>``, the
-cylinder commented out).
-
-Casters
--------
-Four fixed spheres (r = 0.025 m), their lowest points on the ground, with zero lateral, spinning
-and rolling friction (they can only push along the ground normal, so they cannot steer or drag
-the robot) and compliant contacts, ``contactStiffness`` 1e6 N/m and ``contactDamping`` 2e4 N·s/m
-per caster (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6): a stand-in for PMB2's wheel suspension.
-At rest the wheels carry the weight (308 N each, casters ≈ 0.1 N); under acceleration the casters
-take the pitch load transfer, as on a real four-point base (≈ 150 N at 3 N·m per wheel, the wheels
-then carry 233 N each), with 0.025° of pitch. Rigid casters make the six-point support statically
-indeterminate and the solver's split of the load arbitrary; soft ones let the base rock on them,
-an unmodelled pitch mode that the planar model of SPEC §2 cannot explain: with 3e4 or 1e5 N/m
-(0.3–0.6° of pitch) the closed loop on E8's settings at μ = 1 had its UKF report slip ≈ 0.22
-on wheels that did not slip at all (true slip < 1e-4) and tracked 10× worse than on the ODE plant;
-with 1e6 N/m it reports 0.004 and tracks as on the ODE plant. Swivel casters were not used: two
-more joints each, and nothing they would add to longitudinal slip.
-
-Friction
---------
-``lateral_friction`` is the wheels' Coulomb coefficient in PyBullet's sense (both tangential
-directions). PyBullet combines two bodies by multiplying their coefficients (combined rolling
-friction: r₀·μ₁ + r₁·μ₀) and clamps the product to 10; Gazebo/ODE takes the minimum. The ground
-has lateral friction 1 and no spinning/rolling friction, so the wheel's values are the
-effective ones in both conventions.
-
-Gazebo's ``mu``/``mu2`` are the coefficients along the first friction direction ``fdir1`` and
-the one perpendicular to it; on PAL's wheels ``fdir1`` lies in the wheel plane, so μ is the
-longitudinal (rolling-direction) and μ2 the sideways (axle-direction) coefficient. Mapping here:
-``mu`` ≥ 0 replaces ``lateral_friction``; ``mu2`` ≥ 0 sets the axle component of
-``anisotropicFriction`` to μ2/μ. Bullet scales each friction direction, in the wheel link's frame,
-by that vector, and the wheel link's y axis is the axle, so the friction cone becomes μ along the
-rolling direction and μ2 sideways (checked: μ = 1, μ2 = 0.1 slides sideways exactly like
-μ = 0.1 under a sideways push, and leaves longitudinal slip unchanged). ``mu2`` is *not* mapped
-to ``spinning_friction``: that is a torsional coefficient in metres (resisting torque =
-coefficient × normal force), a different quantity; moreover PyBullet 3.2.7 shows no measurable
-effect of ``spinning_friction`` on these multibody wheel contacts (turning on the spot is
-identical for 0 … 1). ``rolling_friction`` does act (resisting torque = coefficient × normal
-force; 0.001 already costs 0.3 N·m per wheel). Where this differs from Gazebo: ODE contacts are
-soft (``kp``, ``kd``) and its friction has velocity-dependent creep, so Gazebo shows some slip at
-any traction; Bullet's contact is rigid Coulomb stick–slip, so a wheel does not slip at all
-(|i| < 0.001) until the traction it needs exceeds μ·N, and then slips a lot (3 N·m on both
-wheels from rest, mean slip over 0.3–1 s: μ ≥ 0.10 → 0.000, 0.09 → 0.055, 0.08 → 0.79,
-0.06 → 0.937, 0.04 → 0.974, 0.02 → 0.991, 0.01 → 0.996, 0.005 → 0.998). Gazebo's empty-world
-μ = 100 is clamped to 10 here (no difference: both never slip), and the report's "low friction"
-μ = 2, μ2 = 1 never saturates a 6 N·m wheel on this robot: the traction limit is μ ≈ 0.1–0.2.
-
-Solver
-------
-Sequential impulse (PGS) with 50 iterations and ``solverResidualThreshold`` 1e-8 (PyBullet's
-default 1e-7 stops so early that the robot creeps sideways up to 1.7 mm in 10 s at rest,
-depending on its heading; 1e-8 gives ≤ 0.55 mm for ≈ 15–25 % more physics time, 1e-9 ≤ 0.17 mm
-for ≈ 40–55 %; more than 20 iterations change nothing). ``enableConeFriction`` 0
-(Bullet's two-direction friction pyramid, which the anisotropic scaling acts on). The MLCP Dantzig
-solver was tried and rejected: it ignores the casters' contact compliance (tried with 3e4 N/m),
-and the support loads then chatter from step to step (a wheel between 0 and 311 N, the casters
-between 0 and 620 N). Bullet's default 100 rad/s joint-speed clamp is
-raised to 500 rad/s so that a spinning wheel is not capped (PyBullet 3.2.7 applies the other
-arguments of a ``changeDynamics`` call that carries ``maxJointVelocity`` to the base, so it is set
-in a call of its own).
-
-Measured quantities (one read per control step)
------------------------------------------------
-- ``pose``: x, y of ``base_link`` (the midpoint between the wheel centres, at axle height) and
-  its yaw, unwrapped across steps. ``twist``: v = velocity of the ``base_link`` origin along the
-  heading, ω = world yaw rate. ``wheel_speed``: the wheel joint speeds (what an encoder reads,
-  relative to the base).
-- Slip, per wheel: e = horizontal rolling direction (axle × ẑ), v = velocity of the wheel centre
-  along e (the ground speed of the wheel; the contact point is exactly below the centre),
-  ω = the wheel link's absolute angular velocity about the axle, r = URDF wheel radius.
-  ``slip_velocity`` = v − r·ω: the velocity of the wheel material at the contact point along e,
-  i.e. the true sliding speed (negative when the wheel spins faster than it travels).
-  ``slip`` = (r·ω − v) / max(|r·ω|, |v|), clipped to [−1, 1]: in traction (|rω| ≥ |v|, same sign)
-  it is SPEC §2's i = (rω − v)/(rω) ∈ [0, 1); in braking it is the SAE braking slip
-  (rω − v)/v ∈ (−1, 0]; −1 when wheel and ground move opposite ways; bounded, never NaN or inf.
-  It is masked (``slip_valid`` False, value 0.0) when max(|r·ω|, |v|) < ``SLIP_SPEED_FLOOR`` =
-  0.01 m/s. An encoder measures ω relative to the base, which differs by the base's pitch rate
-  (≤ 0.5 mm/s at a 1 N·m start, none in steady motion); ``extra["encoder_slip_velocity_*"]`` =
-  v − r·(joint speed) is that encoder's view, ``extra["wheel_spin_*"]`` the absolute spin.
-- ``extra``: per-wheel ``normal_force_*``, ``friction_force_*`` (longitudinal, ground on wheel,
-  positive forward) and ``lateral_force_*`` (along the axle, positive to the left) in N from
-  ``getContactPoints``, ``caster_normal_force``, ``wheel_ground_speed_*`` (v), ``wheel_spin_*``,
-  ``encoder_slip_velocity_*``, ``applied_torque_*`` (after the clamp: what the estimator should
-  be told), ``torso_height``, ``arm_swing``, ``base_height``, ``pitch``, ``mass``,
-  ``yaw_inertia``.
-- ``model``: r and b from the URDF; m and the yaw inertia about the base centre from Pinocchio
-  at the current torso/arm positions (:mod:`slip_ukf_ros.plants.inertia`), recomputed only when
-  they move.
-- ``measurement``: (x, y, θ, ω_L, ω_R) + N(0, ``measurement_noise_std``²), θ then passed through
-  :func:`slip_ukf_ros.msgs.wire_yaw` (wrapped to (−π, π] exactly as the ``/odom`` quaternion
-  delivers it), as the ODE plant does.
-
-Speed
------
-``benchmarks/bench_bullet.py``: physics + sensing at 1 kHz / 100 Hz runs at about 23× real time
-in-process on the development machine (2 cores) when nothing else runs: ≈ 355 µs of physics and
-≈ 75–90 µs of sensing per control step. Explicit sub-stepping ≈ 20×, the full articulated model
-with torso/arm servos ≈ 15×. Under load from other processes it drops below 20×. Sensing uses
-scalar arithmetic on PyBullet's tuples and pre-bound calls: small NumPy calls and
-``BulletClient.__getattr__`` cost microseconds each.
+Loads ``urdf/tiago_like.urdf`` on a ground plane of its own, drives the two wheels with axle torques
+(N·m) and measures what a real robot cannot: the true longitudinal slip of each wheel, from the
+wheel centre's ground velocity against r·ω. The wheel–ground traction is ``plant.contact_model``:
+``creep`` (force-dependent slip, :mod:`slip_ukf_ros.plants.contact`) or ``coulomb`` (Bullet's rigid
+friction). Terrain and load (incline, friction patches, tow, payload): :mod:`.terrain`. Frames:
+world = the ground frame (z up, normal to the ground; an incline tilts gravity). The choices and
+what was measured for each (sphere wheels, casters, friction mapping, solver, sensing, speed) are
+in docs/bullet_plant.md.
 """
 
 from __future__ import annotations
@@ -144,7 +15,6 @@ from __future__ import annotations
 import functools
 import math
 import tempfile
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -154,17 +24,28 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.msgs import wire_yaw
-from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOOR re-exported for users
+    ARM_JOINT,
+    SLIP_SPEED_FLOOR,
+    TORSO_JOINT,
+    BulletSensing,
+)
+from slip_ukf_ros.plants.contact import (
+    CREEP_PHYSICS_RATE,
+    CREEP_SOLVER_ITERATIONS,
+    CreepContact,
+    WheelGrip,
+    wheel_friction,
+)
+from slip_ukf_ros.plants.frozen_urdf import _interp, _profile, frozen_urdf_file
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
-from slip_ukf_ros.resources import default_urdf_path  # noqa: F401 - re-exported (nodes/common.py)
+from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix
+from slip_ukf_ros.resources import default_urdf_path  # noqa: F401 - re-exported (nodes, tests)
 
-TORSO_JOINT = "torso_lift_joint"
-ARM_JOINT = "arm_swing_joint"
-
-GRAVITY = 9.81  # m/s²
-SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
+GRAVITY = terrain.GRAVITY  # m/s²
+CONTACT_MODELS = ("creep", "coulomb")
 NUM_SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL_THRESHOLD = 1e-8
 CASTER_STIFFNESS = 1.0e6  # N/m per caster contact
@@ -173,16 +54,6 @@ MAX_WHEEL_SPEED = 500.0  # rad/s: Bullet's joint-velocity clamp (its default 100
 TORSO_FORCE = 2000.0  # N, torso lift position servo
 ARM_TORQUE = 200.0  # N·m, arm swing position servo
 SETTLE_TIME = 0.2  # s of zero-torque physics before t = 0 (contacts and caster springs settle)
-
-
-def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:
-    t = np.asarray(times, dtype=float).ravel()
-    v = np.asarray(values, dtype=float).ravel()
-    if t.size == 0 or t.size != v.size:
-        raise ValueError(f"{name}: times and values must be non-empty and of equal length, got {t.size} and {v.size}")
-    if np.any(np.diff(t) < 0) or not np.all(np.isfinite(t)) or not np.all(np.isfinite(v)):
-        raise ValueError(f"{name}: times must be finite and non-decreasing, values finite")
-    return t, v
 
 
 def _substeps_exact(dt: float, n: int) -> bool:
@@ -197,171 +68,7 @@ def _substeps_exact(dt: float, n: int) -> bool:
     return int(dt / h) == n and dt - n * h >= 0.0
 
 
-def _fmt(values: Sequence[float]) -> str:
-    return " ".join(repr(float(v)) for v in values)
-
-
-def _rpy(R: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw (URDF convention R = Rz·Ry·Rx) of a rotation matrix."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    if abs(R[2, 0]) < 1.0 - 1e-12:
-        return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
-    return np.array([math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0])
-
-
-def _origin(element: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation and translation of a URDF ``<origin>`` element (identity when absent)."""
-    if element is None:
-        return np.eye(3), np.zeros(3)
-    xyz = np.array([float(v) for v in element.get("xyz", "0 0 0").split()])
-    r, p, y = (float(v) for v in element.get("rpy", "0 0 0").split())
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    R = np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-    return R, xyz
-
-
-def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> str:
-    """URDF text of the robot with every joint but the two wheel joints frozen at ``q_named``.
-
-    Links without collision geometry (torso, head, arm) are merged into one ``base_link`` whose
-    inertia is their composite inertia from Pinocchio (:func:`inertia.rigid_inertia`) and which
-    carries their visuals, moved to where the links are. Links with collision geometry (the
-    casters) stay separate links, unchanged, on fixed joints at their frozen pose, so that they
-    keep their own contact settings. The wheel joints and links are copied unchanged. PyBullet
-    then simulates no torso/arm joints and no servo constraints: the same rigid-body system as
-    the full model with torso and arm held still, in a third less time.
-    """
-    root = inertia.load(urdf_path).root
-    joints = {j.get("name"): j for j in root.findall("joint")}
-    links = {link.get("name"): link for link in root.findall("link")}
-    wheel_links = set()
-    for name in WHEEL_JOINTS:
-        joint = joints.get(name)
-        if joint is None or joint.find("parent").get("link") != "base_link":
-            raise ValueError(f"{urdf_path}: {name} must exist and have base_link as parent")
-        wheel_links.add(joint.find("child").get("link"))
-    for joint in joints.values():
-        if joint.find("parent").get("link") in wheel_links:
-            raise ValueError(f"{urdf_path}: the wheel links must be leaves, {joint.get('name')} hangs on one")
-    colliders = [
-        name for name, link in links.items()
-        if name not in wheel_links and name != "base_link" and link.find("collision") is not None
-    ]
-    placements = inertia.link_placements(urdf_path, q_named)
-    m, com, inertia_c = inertia.rigid_inertia(urdf_path, q_named, WHEEL_JOINTS, tuple(colliders))
-
-    out = ET.Element("robot", name=root.get("name", "robot") + "_rigid_upper_body")
-    for material in root.findall("material"):
-        out.append(material)
-    base = ET.SubElement(out, "link", name="base_link")
-    inertial = ET.SubElement(base, "inertial")
-    ET.SubElement(inertial, "origin", xyz=_fmt(com), rpy="0 0 0")
-    ET.SubElement(inertial, "mass", value=repr(float(m)))
-    Ic = [[float(v) for v in row] for row in inertia_c]
-    ET.SubElement(
-        inertial, "inertia",
-        ixx=repr(Ic[0][0]), ixy=repr(Ic[0][1]), ixz=repr(Ic[0][2]),
-        iyy=repr(Ic[1][1]), iyz=repr(Ic[1][2]), izz=repr(Ic[2][2]),
-    )
-    for name, link in links.items():
-        if name in wheel_links or name in colliders:
-            continue
-        R_link, p_link = placements[name]
-        for tag in ("visual", "collision"):
-            for element in link.findall(tag):
-                R_el, p_el = _origin(element.find("origin"))
-                copy = ET.SubElement(base, tag)
-                ET.SubElement(copy, "origin", xyz=_fmt(R_link @ p_el + p_link), rpy=_fmt(_rpy(R_link @ R_el)))
-                for child in element:
-                    if child.tag != "origin":
-                        copy.append(child)
-    for name in colliders:
-        R_link, p_link = placements[name]
-        out.append(links[name])
-        joint = ET.SubElement(out, "joint", name=f"{name}_frozen_joint", type="fixed")
-        ET.SubElement(joint, "parent", link="base_link")
-        ET.SubElement(joint, "child", link=name)
-        ET.SubElement(joint, "origin", xyz=_fmt(p_link), rpy=_fmt(_rpy(R_link)))
-    for name in WHEEL_JOINTS:
-        joint = joints[name]
-        out.append(links[joint.find("child").get("link")])
-        out.append(joint)
-    return ET.tostring(out, encoding="unicode")
-
-
-def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
-    """Piecewise-linear profile value and slope at ``t`` (held constant outside the breakpoints)."""
-    value = float(np.interp(t, times, values))
-    k = int(np.searchsorted(times, t, side="right"))
-    if 0 < k < times.size and times[k] > times[k - 1]:
-        slope = float((values[k] - values[k - 1]) / (times[k] - times[k - 1]))
-    else:
-        slope = 0.0
-    return value, slope
-
-
-def _quat_matrix(q: Sequence[float]) -> tuple[float, ...]:
-    """Row-major 3×3 rotation matrix of a unit quaternion (x, y, z, w), in double precision.
-
-    PyBullet's own helpers (getMatrixFromQuaternion, multiplyTransforms, ...) compute in single
-    precision (errors ~1e-7): too coarse for the pose of a robot far from the origin.
-    """
-    x, y, z, w = q
-    n = x * x + y * y + z * z + w * w
-    s = 2.0 / n if n > 0.0 else 0.0
-    return (
-        1.0 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w),
-        s * (x * y + z * w), 1.0 - s * (x * x + z * z), s * (y * z - x * w),
-        s * (x * z - y * w), s * (y * z + x * w), 1.0 - s * (x * x + y * y),
-    )
-
-
-def _matrix_quat(m: Sequence[float]) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a row-major 3×3 rotation matrix."""
-    trace = m[0] + m[4] + m[8]
-    if trace > 0.0:
-        s = 0.5 / math.sqrt(trace + 1.0)
-        q = ((m[7] - m[5]) * s, (m[2] - m[6]) * s, (m[3] - m[1]) * s, 0.25 / s)
-    elif m[0] > m[4] and m[0] > m[8]:
-        s = 2.0 * math.sqrt(1.0 + m[0] - m[4] - m[8])
-        q = (0.25 * s, (m[1] + m[3]) / s, (m[2] + m[6]) / s, (m[7] - m[5]) / s)
-    elif m[4] > m[8]:
-        s = 2.0 * math.sqrt(1.0 + m[4] - m[0] - m[8])
-        q = ((m[1] + m[3]) / s, 0.25 * s, (m[5] + m[7]) / s, (m[2] - m[6]) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[8] - m[0] - m[4])
-        q = ((m[2] + m[6]) / s, (m[5] + m[7]) / s, 0.25 * s, (m[3] - m[1]) / s)
-    n = math.sqrt(sum(v * v for v in q))
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def _matmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
-    """Product of two row-major 3×3 matrices (written out: it runs every control step)."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
-    return (
-        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
-        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
-        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
-    )
-
-
-def _wrap(angle: float) -> float:
-    """Scalar :func:`wrap_angle` to (−π, π] (math, not NumPy: it runs every control step)."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a < 0.0:
-        a += 2.0 * math.pi
-    a -= math.pi
-    return math.pi if a == -math.pi else a
-
-
-class BulletPlant:
+class BulletPlant(BulletSensing):
     """The TIAGo-like robot in PyBullet, stepped at ``dt`` with wheel axle torques (N·m).
 
     Implements the :class:`slip_ukf_ros.plants.base.Plant` protocol. Every instance owns its own
@@ -374,7 +81,14 @@ class BulletPlant:
         self,
         *,
         dt: float = 0.01,
-        physics_rate: float = 1000.0,
+        physics_rate: float | None = None,
+        contact_model: str = "creep",
+        slip_compliance_longitudinal: float = 0.1,
+        slip_compliance_lateral: float = 0.0,
+        ground_incline: float = 0.0,
+        friction_patches: Sequence[float] = (),
+        tow_force: float = 0.0,
+        payload_mass: float = 0.0,
         lateral_friction: float = 1.0,
         spinning_friction: float = 0.0,
         rolling_friction: float = 0.0,
@@ -391,7 +105,7 @@ class BulletPlant:
         arm_values: Sequence[float] = (0.0,),
         urdf_path: str | Path | None = None,
         gui: bool = False,
-        num_solver_iterations: int = NUM_SOLVER_ITERATIONS,
+        num_solver_iterations: int | None = None,
         solver_residual_threshold: float = SOLVER_RESIDUAL_THRESHOLD,
         settle_time: float = SETTLE_TIME,
         internal_substeps: bool | None = None,
@@ -399,6 +113,14 @@ class BulletPlant:
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        if contact_model not in CONTACT_MODELS:
+            raise ValueError(f"contact_model must be one of {', '.join(CONTACT_MODELS)}, got {contact_model!r}")
+        self.contact_model = contact_model
+        creep = contact_model == "creep"
+        if physics_rate is None or physics_rate == 0:
+            physics_rate = CREEP_PHYSICS_RATE if creep else 1000.0
+        self._set_terrain(slip_compliance_longitudinal, slip_compliance_lateral, ground_incline,
+                          friction_patches, tow_force, payload_mass, spinning_friction)
         if not (math.isfinite(physics_rate) and physics_rate > 0):
             raise ValueError(f"physics_rate must be a positive rate in Hz, got {physics_rate!r}")
         sub = physics_rate * dt
@@ -413,28 +135,15 @@ class BulletPlant:
         exact = _substeps_exact(self.dt, self.substeps)
         if internal_substeps and not exact:
             raise ValueError(f"dt = {dt!r} s cannot be split into {self.substeps} exact Bullet sub-steps")
+        if internal_substeps and self.substep_forces:
+            raise ValueError("internal_substeps: the creep contact, tow and spin friction need explicit sub-steps")
+        exact = exact and not self.substep_forces
         self.internal_substeps = exact if internal_substeps is None else bool(internal_substeps)
 
-        for name, value in (
-            ("lateral_friction", lateral_friction),
-            ("spinning_friction", spinning_friction),
-            ("rolling_friction", rolling_friction),
-        ):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number ≥ 0, got {value!r}")
-        aniso = [float(a) for a in anisotropic_friction]
-        if len(aniso) != 3 or not all(math.isfinite(a) and a >= 0 for a in aniso):
-            raise ValueError(f"anisotropic_friction must be 3 numbers ≥ 0, got {anisotropic_friction!r}")
-        mu = None if mu is None or mu < 0 else float(mu)
-        mu2 = None if mu2 is None or mu2 < 0 else float(mu2)
-        self.friction = float(mu) if mu is not None else float(lateral_friction)
-        if mu2 is not None:
-            if self.friction <= 0:
-                raise ValueError(f"mu2 = {mu2:g} needs a positive μ (lateral friction), got {self.friction:g}")
-            aniso[1] = mu2 / self.friction  # wheel-link y = axle: the sideways direction
-        self.anisotropic_friction = tuple(aniso)
-        self.spinning_friction = float(spinning_friction)
-        self.rolling_friction = float(rolling_friction)
+        friction = wheel_friction(lateral_friction, spinning_friction, rolling_friction, anisotropic_friction,
+                                  mu, mu2, creep, self.compliance_lat)
+        self.friction, self.mu2_ratio = friction.mu, friction.mu2_ratio
+        self.anisotropic_friction, self.rolling_friction = friction.anisotropic, friction.rolling
 
         if not (math.isfinite(effort_limit) and effort_limit > 0):
             raise ValueError(f"effort_limit must be a positive torque in N·m, got {effort_limit!r}")
@@ -456,6 +165,8 @@ class BulletPlant:
         if not self.urdf_path.is_file():
             raise ValueError(f"{self.urdf_path}: no such URDF file")
         self.base_params = robot_params_from_urdf(self.urdf_path)  # r, b; ValueError on a bad URDF
+        if num_solver_iterations is None:
+            num_solver_iterations = CREEP_SOLVER_ITERATIONS if creep else NUM_SOLVER_ITERATIONS
         self.num_solver_iterations = int(num_solver_iterations)
         self.solver_residual_threshold = float(solver_residual_threshold)
         self.settle_time = float(settle_time)
@@ -470,13 +181,8 @@ class BulletPlant:
         self._tmpdir: tempfile.TemporaryDirectory[str] | None = None
         self._sim_urdf = self.urdf_path
         if self.rigid_upper_body:
-            frozen = {TORSO_JOINT: float(self.torso_profile[1][0]), ARM_JOINT: float(self.arm_profile[1][0])}
-            model = inertia.load(self.urdf_path).model
-            frozen = {k: v for k, v in frozen.items() if model.existJointName(k)}
-            text = rigid_upper_body_urdf(self.urdf_path, frozen)
-            self._tmpdir = tempfile.TemporaryDirectory(prefix="slip_ukf_bullet_")
-            self._sim_urdf = Path(self._tmpdir.name) / "rigid_upper_body.urdf"
-            self._sim_urdf.write_text(text)
+            self._tmpdir, self._sim_urdf = frozen_urdf_file(
+                self.urdf_path, float(self.torso_profile[1][0]), float(self.arm_profile[1][0]))
 
         self.client = bullet_client.BulletClient(pybullet.GUI if self.gui else pybullet.DIRECT)
         self.client_id = self.client._client
@@ -487,6 +193,37 @@ class BulletPlant:
         self._closed = False
         self._built = False
         self.t = 0.0
+
+    def _set_terrain(
+        self, compliance_long: float, compliance_lat: float, incline: float, patches: Sequence[float],
+        tow: float, payload: float, spinning: float,
+    ) -> None:
+        """Validate and keep the contact, terrain and load settings (see :mod:`.terrain`)."""
+        checks = (
+            ("slip_compliance_longitudinal", compliance_long, compliance_long > 0),
+            ("slip_compliance_lateral", compliance_lat, compliance_lat >= 0),
+            ("ground_incline", incline, abs(incline) < 0.5 * math.pi),
+            ("tow_force", tow, tow >= 0),
+            ("payload_mass", payload, payload >= 0),
+            ("spinning_friction", spinning, spinning >= 0),
+        )
+        for name, value, ok in checks:
+            if not (math.isfinite(value) and ok):
+                raise ValueError(f"{name}: {value!r} is out of range")
+        self.compliance_long, self.compliance_lat = float(compliance_long), float(compliance_lat)
+        self.ground_incline, self.tow_force, self.payload_mass = float(incline), float(tow), float(payload)
+        self.spinning_friction = float(spinning)
+        self.patches = terrain.parse_patches(patches)
+        self.substep_forces = (
+            self.contact_model == "creep" or self.compliance_lat > 0 or self.tow_force > 0 or self.spinning_friction > 0
+        )  # rolling_friction: Bullet's (coulomb) or contact.py's (creep, which steps explicitly anyway)
+
+    def grip(self, k: int, x: float, y: float) -> WheelGrip:
+        """Friction of wheel ``k`` at the ground point (x, y), m: the patch's, else the plant's."""
+        patch = terrain.patch_at(self.patches, x, y) if self.patches else None
+        if patch is None:
+            return self._grip_default
+        return WheelGrip(patch.mu, patch.mu * self.mu2_ratio, patch.compliance, self.compliance_lat)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -502,6 +239,13 @@ class BulletPlant:
         return cls(
             dt=dt,
             physics_rate=p["physics_rate"],
+            contact_model=p.get("contact_model", "creep"),
+            slip_compliance_longitudinal=p.get("slip_compliance_longitudinal", 0.1),
+            slip_compliance_lateral=p.get("slip_compliance_lateral", 0.0),
+            ground_incline=p.get("ground_incline", 0.0),
+            friction_patches=p.get("friction_patches", []),
+            tow_force=p.get("tow_force", 0.0),
+            payload_mass=p.get("payload_mass", 0.0),
             lateral_friction=p["lateral_friction"],
             spinning_friction=p["spinning_friction"],
             rolling_friction=p["rolling_friction"],
@@ -524,7 +268,7 @@ class BulletPlant:
         """(Re)create the world: ground, robot, friction, motors. Called by :meth:`reset`."""
         c = self.client
         c.resetSimulation()
-        c.setGravity(0.0, 0.0, -GRAVITY)
+        c.setGravity(*terrain.gravity_vector(self.ground_incline))
         if self.internal_substeps:
             # One stepSimulation call advances dt in `substeps` fixed sub-steps of physics_dt.
             c.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=self.substeps)
@@ -563,6 +307,12 @@ class BulletPlant:
         self.torso = self.joint_index.get(TORSO_JOINT)
         self.arm = self.joint_index.get(ARM_JOINT)
 
+        self._set_link_dynamics(rb, movable)
+        self._bind(rb)
+
+    def _set_link_dynamics(self, rb: int, movable: list[int]) -> None:
+        """Motors off, no damping; wheel friction (Bullet's part of the contact model); soft casters."""
+        c = self.client
         # Free dynamics: no default velocity motors, no artificial damping.
         c.setJointMotorControlArray(rb, movable, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(movable))
         for link in [-1, *range(c.getNumJoints(rb))]:
@@ -572,8 +322,8 @@ class BulletPlant:
                     rb,
                     link,
                     lateralFriction=self.friction,
-                    spinningFriction=self.spinning_friction,
-                    rollingFriction=self.rolling_friction,
+                    spinningFriction=0.0,  # Bullet's has no effect on these contacts: contact.py's
+                    rollingFriction=0.0 if self.contact_model == "creep" else self.rolling_friction,
                     anisotropicFriction=list(self.anisotropic_friction),
                 )
             else:  # casters (and any other collision shape): frictionless, compliant
@@ -592,6 +342,9 @@ class BulletPlant:
         # maxJointVelocity to the base instead of the named link (found while writing this).
         c.changeDynamics(rb, -1, maxJointVelocity=MAX_WHEEL_SPEED)
 
+    def _bind(self, rb: int) -> None:
+        """Servos at their start, base inertial frame, contact model and hot-path calls bound once."""
+        c = self.client
         # Torso and arm at their profile start, held by position servos (full model only).
         self._servo_target: dict[int, tuple[float, float]] = {}
         if self.torso is not None:
@@ -603,7 +356,7 @@ class BulletPlant:
         info = c.getDynamicsInfo(rb, -1)
         # base COM frame in base_link: T_com = T_link · (p_i, R_i)
         self._inertial_pos = tuple(float(v) for v in info[3])
-        R_i = _quat_matrix(info[4])
+        R_i = quat_matrix(info[4])
         self._inertial_rot = R_i
         self._inertial_rot_t = (R_i[0], R_i[3], R_i[6], R_i[1], R_i[4], R_i[7], R_i[2], R_i[5], R_i[8])
         self._sensed_joints = [*self.wheels] + [j for j in (self.torso, self.arm) if j is not None]
@@ -624,6 +377,20 @@ class BulletPlant:
         self._p_contacts = functools.partial(
             pybullet.getContactPoints, bodyA=rb, bodyB=self.ground, physicsClientId=cid
         )
+        self._grip_default = WheelGrip(
+            self.friction, self.friction * self.mu2_ratio, self.compliance_long, self.compliance_lat)
+        self._patch_mu: list[float | None] = [None, None]
+        if self.payload_mass > 0:
+            c.changeDynamics(rb, -1, mass=c.getDynamicsInfo(rb, -1)[0] + self.payload_mass)
+        total = sum(c.getDynamicsInfo(rb, j)[0] for j in range(-1, c.getNumJoints(rb)))
+        params = self.base_params
+        self.contact = CreepContact(
+            cid, rb, self.wheels, params.r, c.getDynamicsInfo(rb, self.wheels[0])[2][1], total, 0.5 * params.b,
+            params.I, self.physics_dt, self.grip, self.spinning_friction, self.contact_model == "creep",
+            self.rolling_friction,
+        )
+        self._p_force = functools.partial(pybullet.applyExternalForce, rb, -1, flags=pybullet.WORLD_FRAME,
+                                          physicsClientId=cid)
         self._built = True
 
     def _command_servos(self, t: float) -> None:
@@ -693,22 +460,32 @@ class BulletPlant:
         if self.internal_substeps:
             self._p_torque(forces=forces)
             self._p_step()
+        elif self.substep_forces:
+            self._update_patch_friction()
+            contact = self.contact
+            for _ in range(self.substeps):
+                contact.apply(forces)
+                if self.tow_force > 0:
+                    (px, py, pz), _ = self._p_base_pose()
+                    (vx, vy, _), _ = self._p_base_vel()
+                    self._p_force(terrain.tow_force(self.tow_force, vx, vy), [px, py, pz])
+                self._p_torque(forces=forces)
+                self._p_step()
+                contact.set_normal_forces(self._wheel_normal_forces())
         else:
             for _ in range(self.substeps):
                 self._p_torque(forces=forces)
                 self._p_step()
 
-    def _link_pose(self) -> tuple[tuple[float, float, float], tuple[float, ...], tuple, tuple]:
-        """``base_link`` position and rotation (row-major) and the base COM pose, from PyBullet."""
-        com_pos, com_orn = self._p_base_pose()
-        R = _matmul(_quat_matrix(com_orn), self._inertial_rot_t)
-        px, py, pz = self._inertial_pos
-        pos = (
-            com_pos[0] - (R[0] * px + R[1] * py + R[2] * pz),
-            com_pos[1] - (R[3] * px + R[4] * py + R[5] * pz),
-            com_pos[2] - (R[6] * px + R[7] * py + R[8] * pz),
-        )
-        return pos, R, com_pos, com_orn
+    def _update_patch_friction(self) -> None:
+        """Bullet's (sideways, or coulomb) friction of each wheel follows the patch it stands on."""
+        if not self.patches:
+            return
+        for k, ls in enumerate(self._p_wheel_links()):
+            mu = self.grip(k, ls[4][0], ls[4][1]).mu
+            if mu != self._patch_mu[k]:
+                self._patch_mu[k] = mu
+                pybullet.changeDynamics(self.robot, self.wheels[k], lateralFriction=mu, physicsClientId=self.client_id)
 
     def _place_at_initial_pose(self) -> None:
         """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ."""
@@ -717,14 +494,14 @@ class BulletPlant:
         x0, y0, th0 = (float(v) for v in self.initial_pose)
         turn = th0 - math.atan2(R[3], R[0])  # about the world vertical: keeps roll and pitch
         ct, st = math.cos(turn), math.sin(turn)
-        R = _matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
+        R = matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
         px, py, pz = self._inertial_pos
         com = [
             x0 + R[0] * px + R[1] * py + R[2] * pz,
             y0 + R[3] * px + R[4] * py + R[5] * pz,
             pos[2] + R[6] * px + R[7] * py + R[8] * pz,
         ]
-        c.resetBasePositionAndOrientation(self.robot, com, _matrix_quat(_matmul(R, self._inertial_rot)))
+        c.resetBasePositionAndOrientation(self.robot, com, matrix_quat(matmul(R, self._inertial_rot)))
         c.resetBaseVelocity(self.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         for w in self.wheels:
             c.resetJointState(self.robot, w, c.getJointState(self.robot, w)[0], 0.0)
@@ -750,141 +527,3 @@ class BulletPlant:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("BulletPlant is closed")
-
-    # ------------------------------------------------------------------ sensing
-    def _model_params(self, torso: float, arm: float) -> RobotParams:
-        """RobotParams at the current torso/arm position; Pinocchio runs only when they moved.
-
-        Positions are compared on a 10 µm / 10 µrad grid so that servo jitter does not
-        trigger a recomputation; the inertia change over that grid is a few 1e-6 kg·m².
-        """
-        key = (round(torso, 5), round(arm, 5))
-        if key != self._model_key:
-            self._model_key = key
-            q = {TORSO_JOINT: torso, ARM_JOINT: arm}
-            model = inertia.load(self.urdf_path).model
-            m, inertia_zz = inertia.mass_and_yaw_inertia(
-                self.urdf_path, {k: v for k, v in q.items() if model.existJointName(k)}
-            )
-            self._model = RobotParams(r=self.base_params.r, b=self.base_params.b, m=m, I=inertia_zz)
-        return self._model
-
-    def _sense(self) -> PlantSample:
-        """Read the world once (one control step): pose, twist, wheel slip, contact forces, model.
-
-        Written with scalar arithmetic on PyBullet's tuples: NumPy's small-array calls cost more
-        than the physics here (see the module docstring, "Speed").
-        """
-        r = self.base_params.r
-
-        pos, m, com_pos, _ = self._link_pose()  # m: base_link rotation, row-major 3×3
-        (vcx, vcy, _), (wx, wy, wz) = self._p_base_vel()
-        # base_link origin velocity: v_com + ω × (p_link − p_com)
-        dx, dy, dz = pos[0] - com_pos[0], pos[1] - com_pos[1], pos[2] - com_pos[2]
-        vx = vcx + wy * dz - wz * dy
-        vy = vcy + wz * dx - wx * dz
-
-        yaw = math.atan2(m[3], m[0])
-        if self._theta is None:
-            theta0 = float(self.initial_pose[2])
-            self._theta = theta0 + _wrap(yaw - theta0)
-        else:
-            self._theta += _wrap(yaw - self._theta)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        v_body = vx * cy + vy * sy
-        omega_body = wz
-
-        states = self._p_joints()
-        wheel_l, wheel_r = states[0][1], states[1][1]
-        k = 2
-        if self.torso is not None:
-            torso = states[k][0]
-            k += 1
-        else:
-            torso = float(self.torso_profile[1][0])
-        arm = states[k][0] if self.arm is not None else float(self.arm_profile[1][0])
-
-        # Axle a = base y axis; rolling direction e = a × ẑ (horizontal, forward).
-        ax, ay, az = m[1], m[4], m[7]
-        norm = math.hypot(ax, ay) or 1.0
-        ex, ey = ay / norm, -ax / norm
-        links = self._p_wheel_links()
-        v_ground = [ls[6][0] * ex + ls[6][1] * ey for ls in links]
-        spin = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]  # absolute, about the axle
-        r_omega = (r * spin[0], r * spin[1])
-        slip = [0.0, 0.0]
-        valid = [False, False]
-        for k in (0, 1):
-            scale = max(abs(r_omega[k]), abs(v_ground[k]))
-            if scale >= SLIP_SPEED_FLOOR:
-                valid[k] = True
-                slip[k] = min(1.0, max(-1.0, (r_omega[k] - v_ground[k]) / scale))
-
-        # Contact forces of the last physics sub-step: normal and friction per wheel, caster total.
-        # PyBullet reports impulse / (its time step), which is dt with internal sub-stepping.
-        normal = [0.0, 0.0]
-        f_long = [0.0, 0.0]
-        f_lat = [0.0, 0.0]
-        caster_load = 0.0
-        slot = self._wheel_slot
-        for cp in self._p_contacts():
-            k = slot.get(cp[3])
-            if k is None:
-                caster_load += cp[9]
-                continue
-            d1, d2 = cp[11], cp[13]
-            fx = cp[10] * d1[0] + cp[12] * d2[0]
-            fy = cp[10] * d1[1] + cp[12] * d2[1]
-            fz = cp[10] * d1[2] + cp[12] * d2[2]
-            normal[k] += cp[9]
-            f_long[k] += fx * ex + fy * ey  # PyBullet's lateral friction: ground on body A (the robot)
-            f_lat[k] += fx * ax + fy * ay + fz * az
-
-        if self.internal_substeps and self.substeps > 1:
-            n = self.substeps
-            normal = [n * f for f in normal]
-            f_long = [n * f for f in f_long]
-            f_lat = [n * f for f in f_lat]
-            caster_load *= n
-        model = self._model_params(torso, arm)
-        theta = self._theta
-        pose = np.array([pos[0], pos[1], theta])
-        noise = self.rng.standard_normal(5) * self.noise_std
-        measurement = np.array([pos[0], pos[1], theta, wheel_l, wheel_r]) + noise
-        measurement[2] = wire_yaw(float(measurement[2]))  # as /odom delivers it (quaternion round trip)
-
-        extra = {
-            "normal_force_left": normal[0],
-            "normal_force_right": normal[1],
-            "friction_force_left": f_long[0],
-            "friction_force_right": f_long[1],
-            "lateral_force_left": f_lat[0],
-            "lateral_force_right": f_lat[1],
-            "caster_normal_force": caster_load,
-            "wheel_ground_speed_left": v_ground[0],
-            "wheel_ground_speed_right": v_ground[1],
-            "wheel_spin_left": spin[0],
-            "wheel_spin_right": spin[1],
-            "encoder_slip_velocity_left": v_ground[0] - r * wheel_l,
-            "encoder_slip_velocity_right": v_ground[1] - r * wheel_r,
-            "applied_torque_left": self.applied_torque[0],
-            "applied_torque_right": self.applied_torque[1],
-            "torso_height": torso,
-            "arm_swing": arm,
-            "base_height": pos[2],
-            "pitch": math.asin(max(-1.0, min(1.0, -m[6]))),
-            "mass": model.m,
-            "yaw_inertia": model.I,
-        }
-        return PlantSample(
-            t=self.t,
-            measurement=measurement,
-            pose=pose,
-            wheel_speed=np.array([wheel_l, wheel_r]),
-            twist=np.array([v_body, omega_body]),
-            slip=np.array(slip),
-            slip_valid=np.array(valid),
-            slip_velocity=np.array([v_ground[0] - r_omega[0], v_ground[1] - r_omega[1]]),
-            model=model,
-            extra=extra,
-        )
