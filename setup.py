@@ -14,6 +14,7 @@ COMMANDS = {
     "slip-ukf-replay": "slip_ukf_ros.bag.replay:main",
     "slip-ukf-reestimate": "slip_ukf_ros.analysis.reestimate:main",
     "slip-ukf-sweep": "slip_ukf_ros.sweep:main",
+    "slip-ukf-tune": "slip_ukf_ros.analysis.tune_cli:main",
 }
 
 setup(

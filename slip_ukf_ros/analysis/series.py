@@ -506,10 +506,13 @@ class _LazyStore:
         return getattr(self.store, name)
 
 
-def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunSeries:
+def read_run(path: str | Path, topics: Iterable[str] | None = None,
+             topic_map: dict[str, str] | None = None) -> RunSeries:
     """Numpy series of a bag, as :func:`slip_ukf_ros.bag.reader.read_series` gives them, fast.
 
-    ``topics`` restricts what is decoded (None: all). Topics of :data:`msgs.TOPICS` absent from the
+    ``topics`` restricts what is decoded (None: all; names after ``topic_map``). ``topic_map``
+    {name in the bag: our name} reads a bag whose topics are named otherwise (a bag topic that is
+    the target of a mapping and not mapped itself is ignored). Topics of :data:`msgs.TOPICS` absent from the
     file are present with zero-length arrays and count 0. A truncated file gives one
     :class:`~slip_ukf_ros.bag.reader.TruncatedBagWarning` and ``truncated=True``. Every topic also
     has ``log_ns`` (int64 log time).
@@ -519,13 +522,17 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunSeries
     """
     path = Path(path)
     wanted = None if topics is None else set(topics)
-    found = _index_scan(path, wanted) if reader.is_complete(path) else None
+    remap = dict(topic_map or {})
+    keep = lambda t: t in remap or t not in remap.values()  # noqa: E731
+    source = None if wanted is None else {t for t in set(remap) | wanted if remap.get(t, t) in wanted and keep(t)}
+    found = _index_scan(path, source) if reader.is_complete(path) else None
     if found is not None:
         scan, rows = found
         truncated = False
     else:
-        scan, rows, truncated = _linear_scan(path, wanted)
-    types = {topic: scan.typename(cid) for cid, (topic, _sid) in scan.channels.items()}
+        scan, rows, truncated = _linear_scan(path, source)
+    rows = {remap.get(t, t): r for t, r in rows.items() if keep(t)}
+    types = {remap.get(topic, topic): scan.typename(cid) for cid, (topic, _sid) in scan.channels.items() if keep(topic)}
     store = _LazyStore(scan)
     names = set(msgs.TOPICS) | set(rows)
     if wanted is not None:

@@ -1,0 +1,226 @@
+"""slip-ukf-tune: Q and R fitted to recorded runs by the innovation log-likelihood (issue 15).
+
+Real runs of the ODE plant (slip-ukf-sim, run.mcap) and, once the creep contact is merged, of the
+PyBullet plant; the tuner reads them through the package's MCAP reader and the results are
+checked against the plant's true sensor noise and the true slip. Deterministic (fixed seeds, no
+timing): the same numbers on any machine under any load, up to floating-point rounding, which the
+stated margins exceed by orders of magnitude.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slip_ukf_ros.bag import reader as rd
+from slip_ukf_ros.bag.writer import McapFileWriter
+from slip_ukf_ros.config import NODE_SCHEMA, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / "params"
+KNOWN = PARAMS / "tune_ode_known_noise.yaml"
+E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
+E8 = PARAMS / "e8_bullet_high_friction.yaml"
+BIN = Path(sys.executable).parent
+#: true sensor noise variances of tune_ode_known_noise.yaml (its measurement_noise_std squared)
+KNOWN_VARIANCES = np.array([0.005, 0.005, 0.002, 0.02, 0.02]) ** 2
+
+
+def sim(params: Path, out: Path, *sets: str) -> Path:
+    from slip_ukf_ros.sim import main
+
+    argv = [str(params), "--out", str(out)]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 0
+    return out
+
+
+def tune(run: Path, params: Path, out: Path, *args: str) -> dict:
+    from slip_ukf_ros.analysis.tune_cli import main
+
+    assert main([str(run), str(params), "--out", str(out), "--quiet", *args]) == 0
+    return json.loads((out / "metrics.json").read_text())
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(BIN / "slip-ukf-tune"), *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def band_distance(anis: float, band: list[float]) -> float:
+    """How far an ANIS is outside its band (0 inside)."""
+    return max(band[0] - anis, anis - band[1], 0.0)
+
+
+@pytest.fixture(scope="module")
+def known_run(tmp_path_factory) -> Path:
+    """30 s of the ODE plant with known per-channel sensor noise (filter R 100x too small)."""
+    return sim(KNOWN, tmp_path_factory.mktemp("known") / "run", "duration=30.0")
+
+
+@pytest.fixture(scope="module")
+def known_tuned(known_run, tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("known_tuned") / "tune"
+    return out, tune(known_run, KNOWN, out, "--tune", "estimator.r_diag")
+
+
+# --------------------------------------------------------------------------- R alone, known noise
+
+
+def test_tuning_r_recovers_the_sensor_noise(known_tuned) -> None:
+    out, m = known_tuned
+    r = np.array(m["tuned"]["estimator.r_diag"])
+    start = np.array(m["start"]["estimator.r_diag"])
+    np.testing.assert_allclose(start, KNOWN_VARIANCES / 100, rtol=1e-12)  # the file's R is 100x too small
+    ratio = r / KNOWN_VARIANCES
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
+    assert list(m["tuned"]) == ["estimator.r_diag"]
+    ll = m["log_likelihood"]
+    assert ll["after"]["fit"] > ll["before"]["fit"] and ll["after"]["held_out"] > ll["before"]["held_out"]
+    lo, hi = m["anis_band"]["after"]["held_out"]
+    assert lo <= m["anis"]["after"]["held_out"] <= hi, (m["anis"], m["anis_band"])
+    assert m["anis_in_band"]["after"]["held_out"] and not m["anis_in_band"]["before"]["held_out"]
+    assert m["anis"]["before"]["held_out"] > 50  # R 100x too small: NIS ~ 100x too large
+    s = m["search"]
+    assert s["passes"] >= 2 and s["candidates"] > s["passes"] and s["filter_steps"] > 0 and s["wall_s"] > 0
+    assert (out / "likelihood.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "estimator.r_diag" in (out / "tune.md").read_text()
+
+
+def test_tuned_yaml_is_a_complete_parameter_file(known_tuned, tmp_path) -> None:
+    out, m = known_tuned
+    tuned = load_config(out / "tuned.yaml")
+    orig = load_config(KNOWN)
+    assert tuned.node("estimator")["r_diag"] == pytest.approx(m["tuned"]["estimator.r_diag"], rel=1e-5)
+    assert tuned.node("estimator")["q_diag"] == orig.node("estimator")["q_diag"]
+    for node in ("plant", "controller", "trajectory"):
+        assert tuned.node(node) == orig.node(node)
+    assert tuned.shared == orig.shared
+    run = sim(out / "tuned.yaml", tmp_path / "closed_loop", "duration=1.0")  # slip-ukf-sim takes it
+    assert json.loads((run / "metrics.json").read_text())["steps"] == 100
+
+
+def test_fit_fraction_moves_the_held_out_split(known_run, tmp_path) -> None:
+    m = tune(known_run, KNOWN, tmp_path / "t", "--tune", "r_diag", "--fit-fraction", "0.5", "--max-passes", "3")
+    assert m["fit_steps"] == round(0.5 * m["steps"]) and m["fit_fraction"] == 0.5
+    assert m["search"]["passes"] <= 3
+
+
+# --------------------------------------------------------------------------- Q and R on E2
+
+
+@pytest.fixture(scope="module")
+def e2_tuned(tmp_path_factory) -> dict:
+    """40 s of E2 (both slip onsets, 10 s and 20 s, inside the fit part), Q and R tuned."""
+    base = tmp_path_factory.mktemp("e2")
+    run = sim(E2, base / "run", "duration=40.0")
+    return tune(run, E2, base / "tune")
+
+
+def test_e2_q_and_r_tuned_together(e2_tuned) -> None:
+    m = e2_tuned
+    assert list(m["tuned"]) == ["estimator.q_diag", "estimator.r_diag"]
+    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
+    for side in ("left_after_onset", "right_after_onset"):
+        assert after[side] <= before[side], (side, before, after)
+    for part in ("fit", "held_out"):
+        band = m["anis_band"]["after"][part]
+        assert band_distance(m["anis"]["after"][part], band) < band_distance(m["anis"]["before"][part], band), part
+    assert m["log_likelihood"]["after"]["fit"] > m["log_likelihood"]["before"]["fit"]
+
+
+# --------------------------------------------------------------------------- a bag named otherwise
+
+
+def _copy_bag(src: Path, dst: Path, keep: set[str], rename: dict[str, str] | None = None) -> Path:
+    """A bare MCAP with the ``keep`` topics of ``src`` (renamed by ``rename``), bytes unchanged."""
+    from slip_ukf_ros.msgs import TOPICS
+
+    rename = rename or {}
+    with McapFileWriter(dst) as w:
+        for topic, t_ns, data in rd.iter_raw(src):
+            if topic in keep:
+                name = rename.get(topic, topic)
+                w.add_topic(name, TOPICS[topic])  # a no-op once added
+                w.write(name, t_ns, bytes(data), trusted=True)
+    return dst
+
+
+def test_topic_map_reads_a_bag_with_other_names(known_run, tmp_path) -> None:
+    keep = {"/odom", "/joint_states", "/wheel_left/torque", "/wheel_right/torque", "/ground_truth/slip"}
+    rename = {"/odom": "/robot/odom", "/joint_states": "/robot/joint_states"}
+    other = _copy_bag(known_run / "run.mcap", tmp_path / "other.mcap", keep, rename)
+    args = ("--tune", "estimator.r_diag", "--max-passes", "3")
+    plain = tune(known_run, KNOWN, tmp_path / "plain", *args)
+    mapped = tune(other, KNOWN, tmp_path / "mapped", *args, "--topic-map",
+                  "/robot/odom=/odom,/robot/joint_states=/joint_states")
+    # the same bytes through the same code: the same numbers
+    assert mapped["tuned"] == plain["tuned"] and mapped["steps"] == plain["steps"]
+    assert mapped["topic_map"] == {"/robot/odom": "/odom", "/robot/joint_states": "/joint_states"}
+    r = cli(other, KNOWN, "--out", tmp_path / "unmapped", "--tune", "estimator.r_diag")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "/odom" in r.stderr
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize("keep, missing", [
+    ({"/odom", "/joint_states"}, "/wheel_left/torque"),
+    ({"/wheel_left/torque", "/wheel_right/torque"}, "/odom"),
+])
+def test_bag_without_measurements_or_torques_exits_2(known_run, tmp_path, keep, missing) -> None:
+    bag = _copy_bag(known_run / "run.mcap", tmp_path / "part.mcap", keep)
+    out = tmp_path / "out"
+    r = cli(bag, KNOWN, "--out", out)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and missing in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()  # nothing written before the inputs were known to be good
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--tune", "estimator.alpha"), ("estimator.alpha", "estimator.q_diag", "estimator.r_diag")),
+    (("--tune", "controller.k1,estimator.r_diag"), ("controller.k1", "allowed")),
+    (("--fit-fraction", "0"), ("--fit-fraction", "(0, 1)")),
+    (("--fit-fraction", "1"), ("--fit-fraction", "(0, 1)")),
+    (("--fit-fraction", "1.5"), ("--fit-fraction", "(0, 1)")),
+    (("--fit-fraction", "abc"), ("--fit-fraction", "(0, 1)")),
+    (("--fit-fraction", "0.999"), ("--fit-fraction", "held out")),
+    (("--topic-map", "/a=/nope"), ("/nope", "allowed")),
+    (("--set", "estimator.method=ekf"), ("estimator.method", "ukf")),
+    (("--set", "estimator.q_diagg=[1]"), ("q_diagg",)),
+])
+def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, args, words) -> None:
+    out = tmp_path / "out"
+    r = cli(known_run, KNOWN, "--out", out, *args)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------- the creep plant
+
+
+CREEP = ("plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "plant.tow_force=50.0",
+         "duration=20.0")
+
+
+@pytest.mark.skipif("contact_model" not in NODE_SCHEMA["plant"],
+                    reason="needs the creep contact of the PyBullet plant (config.NODE_SCHEMA['plant'] has no "
+                           "'contact_model' yet: helper 'creep', merged by the lead)")
+def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
+    """PyBullet with force-dependent slip (a 50 N tow, C = 1: steady slip ~0.1): the E8 report
+    settings (Q = 1e-5·I) barely see it; the tuned filter's slip RMSE against the truth is at
+    least 2x smaller (both wheels, re-estimated on the same recorded run)."""
+    run = sim(E8, tmp_path / "run", *CREEP)
+    m = tune(run, E8, tmp_path / "tune", *[x for s in CREEP for x in ("--set", s)])
+    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
+    for side in ("left", "right"):
+        assert after[side] <= 0.5 * before[side], (side, before, after)
