@@ -224,3 +224,36 @@ def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
         assert after[side] <= 0.5 * before[side], (side, before, after)
+
+
+# --------------------------------------------------------------------------- the 100 s cases (slow)
+
+
+@pytest.mark.slow
+def test_known_noise_100s_r_alone(tmp_path) -> None:
+    """The whole 100 s scenario: R recovered within 1.5x per channel, held-out ANIS in its band."""
+    run = sim(KNOWN, tmp_path / "run")
+    m = tune(run, KNOWN, tmp_path / "tune", "--tune", "estimator.r_diag")
+    ratio = np.array(m["tuned"]["estimator.r_diag"]) / KNOWN_VARIANCES
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
+    assert m["anis_in_band"]["after"]["held_out"], (m["anis"], m["anis_band"])
+
+
+@pytest.mark.slow
+def test_e2_100s_q_and_r(tmp_path) -> None:
+    """E2 as the report runs it (100 s): slip RMSE after onset no worse, ANIS closer to its band,
+    re-estimated on the recorded run and closed-loop with the tuned file."""
+    run = sim(E2, tmp_path / "run")
+    m = tune(run, E2, tmp_path / "tune")
+    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
+    for side in ("left_after_onset", "right_after_onset"):
+        assert after[side] <= before[side], (side, before, after)
+    for part in ("fit", "held_out"):
+        band = m["anis_band"]["after"][part]
+        assert band_distance(m["anis"]["after"][part], band) < band_distance(m["anis"]["before"][part], band), part
+    hand = json.loads((run / "metrics.json").read_text())
+    closed = json.loads((sim(tmp_path / "tune" / "tuned.yaml", tmp_path / "tuned") / "metrics.json").read_text())
+    for side in ("left_after_onset", "right_after_onset"):
+        assert closed["slip_rmse"][side] <= hand["slip_rmse"][side], (side, hand["slip_rmse"], closed["slip_rmse"])
+    lo, hi = closed["consistency"]["nis_bounds"]
+    assert band_distance(closed["consistency"]["anis"], [lo, hi]) < band_distance(hand["consistency"]["anis"], [lo, hi])
