@@ -65,6 +65,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=100.0)
     parser.add_argument("--scipy-evals", type=int, default=60)
+    parser.add_argument("--skip-scipy", action="store_true")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         run = record(args.duration, Path(tmp) / "e2")
@@ -74,24 +75,27 @@ def main() -> int:
     config = load_config(E2)
     fit = int(round(0.7 * inputs.steps))
     start = LAYOUT.start(config)
-    ours = tu.Objective(inputs, config, LAYOUT, fit)
-    tic = time.perf_counter()
-    result = tu.search(ours, start, LAYOUT)
-    t_ours = time.perf_counter() - tic
     print(f"E2 {args.duration:g} s: {inputs.steps} steps ({fit} fitted), read {t_read:.2f} s\n")
     print("| search | passes | candidates | best fit ℓ (nats) | gain over the file | wall s |")
     print("|---|---|---|---|---|---|")
-    print(f"| grid + batched Newton (slip-ukf-tune) | {result.passes} | {result.candidates} | {result.value:.1f} | "
-          f"{result.value - result.start_value:.1f} | {t_ours:.1f} |")
+    timings = {}
+    for jobs in (2, 1):
+        with tu.Objective(inputs, config, LAYOUT, fit, jobs=jobs) as ours:
+            tic = time.perf_counter()
+            result = tu.search(ours, start, LAYOUT)
+            timings[jobs] = time.perf_counter() - tic
+        print(f"| grid + batched Newton (slip-ukf-tune --jobs {jobs}) | {result.passes} | {result.candidates} | "
+              f"{result.value:.1f} | {result.value - result.start_value:.1f} | {timings[jobs]:.1f} |", flush=True)
+    t_ours = timings[2]
     grid = ours.history[0]
     g0 = grid[0][int(np.argmax(grid[1]))]  # scipy starts from the coarse grid's best, as ours refines it
-    for method in ("Nelder-Mead", "Powell"):
+    for method in () if args.skip_scipy else ("Nelder-Mead", "Powell"):
         obj = tu.Objective(inputs, config, LAYOUT, fit)
         best, wall, n = scipy_run(obj, g0, method, args.scipy_evals)
         print(f"| coarse grid + scipy {method} ({n} evaluations) | {n} | {n} | {best:.1f} | "
               f"{best - result.start_value:.1f} | {wall:.1f} |")
-    print(f"\ntarget: 12 numbers on a 100 s run <= 30 s on 2 cores: {t_ours:.1f} s "
-          f"({'met' if t_ours <= 30 else 'missed'} in this run)\n")
+    print(f"\ntarget: 12 numbers on a 100 s run <= 30 s on 2 cores: {t_ours:.1f} s with 2 jobs "
+          f"({'met' if t_ours <= 30 else 'missed'} in this run), 1 job / 2 jobs = {timings[1] / t_ours:.2f}\n")
     print("| candidates per pass | s per pass | s per candidate | relative to 1 |")
     print("|---|---|---|---|")
     costs = pass_cost(tu.Objective(inputs, config, LAYOUT, fit), start, [1, 7, 25, 49, 91])

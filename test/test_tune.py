@@ -257,3 +257,13 @@ def test_e2_100s_q_and_r(tmp_path) -> None:
         assert closed["slip_rmse"][side] <= hand["slip_rmse"][side], (side, hand["slip_rmse"], closed["slip_rmse"])
     lo, hi = closed["consistency"]["nis_bounds"]
     assert band_distance(closed["consistency"]["anis"], [lo, hi]) < band_distance(hand["consistency"]["anis"], [lo, hi])
+
+
+def test_jobs_split_a_pass_over_worker_processes(known_run, tmp_path) -> None:
+    """--jobs 2 runs each pass's candidates in two forked workers: the same search, the same values
+    (rtol 1e-9: the batches are split differently; per-filter arithmetic does not depend on it)."""
+    args = ("--tune", "estimator.r_diag", "--max-passes", "3")
+    one = tune(known_run, KNOWN, tmp_path / "one", *args)
+    two = tune(known_run, KNOWN, tmp_path / "two", *args, "--jobs", "2")
+    np.testing.assert_allclose(two["tuned"]["estimator.r_diag"], one["tuned"]["estimator.r_diag"], rtol=1e-9)
+    assert two["search"]["candidates"] == one["search"]["candidates"]

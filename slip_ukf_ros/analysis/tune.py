@@ -166,29 +166,65 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
     return Evaluation(ll, nis, X, batch.repairs.copy())
 
 
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(inputs: Inputs, config: Config, steps: int) -> None:
+    _WORKER.update(inputs=inputs, config=config, steps=steps)
+
+
+def _worker_ll(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    return run_candidates(_WORKER['inputs'], _WORKER['config'], q, r, _WORKER['steps']).ll.sum(axis=0)
+
+
 @dataclass
 class Objective:
     """Fit log-likelihood of candidate vectors (log10 values, :class:`Layout`) on the first
-    ``fit_steps`` steps; counts passes over the data and filter-steps run."""
+    ``fit_steps`` steps; counts passes over the data and filter-steps run. ``jobs`` > 1 splits
+    every pass's candidates over that many forked worker processes (one batch each), so a pass
+    uses both cores of a 2-core machine; call :meth:`close` (or use ``with``) to stop them."""
 
     inputs: Inputs
     config: Config
     layout: Layout
     fit_steps: int
+    jobs: int = 1
     passes: int = 0
     filter_steps: int = 0
     history: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    _pool: Any = None
 
     def __call__(self, theta: np.ndarray) -> np.ndarray:
         """ℓ (nats) of each row of ``theta`` (N, D); −inf where a filter failed."""
         theta = np.clip(np.atleast_2d(np.asarray(theta, dtype=float)), *LOG_BOUNDS)
         q, r = self.layout.diagonals(self.config, theta)
-        ev = run_candidates(self.inputs, self.config, q, r, self.fit_steps)
+        parts = min(self.jobs, len(theta) // 4)  # a few filters per batch at least, else one process
+        if parts > 1:
+            if self._pool is None:
+                import multiprocessing as mp
+
+                self._pool = mp.get_context('fork').Pool(
+                    self.jobs, _worker_init, (self.inputs, self.config, self.fit_steps))
+            chunks = np.array_split(np.arange(len(theta)), parts)
+            value = np.concatenate(self._pool.starmap(_worker_ll, [(q[c], r[c]) for c in chunks]))
+        else:
+            value = run_candidates(self.inputs, self.config, q, r, self.fit_steps).ll.sum(axis=0)
         self.passes += 1
         self.filter_steps += len(theta) * self.fit_steps
-        value = ev.ll.sum(axis=0)
         self.history.append((theta.copy(), value.copy()))
         return value
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> Objective:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 # --------------------------------------------------------------------------- the search

@@ -2,7 +2,7 @@
 
     slip-ukf-tune BAG_OR_DIR PARAMS.yaml [--set NODE.PARAM=V ...]
                   [--tune estimator.q_diag,estimator.r_diag] [--fit-fraction 0.7]
-                  [--topic-map FROM=TO,...] [--quiet] --out DIR
+                  [--topic-map FROM=TO,...] [--jobs N] [--quiet] --out DIR
 
 Maximises the innovation log-likelihood of the first ``--fit-fraction`` of the run's steps
 (:mod:`slip_ukf_ros.analysis.tune`: coarse grid, then batched diagonal-Newton refinement in log
@@ -193,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--topic-map', action='append', default=[], metavar='FROM=TO,...',
                         help='read the bag topic FROM as our topic TO (e.g. /robot/odom=/odom)')
     parser.add_argument('--max-passes', type=int, default=20, help='most passes over the fit data (default 20)')
+    parser.add_argument('--jobs', type=int, default=1, help='worker processes a pass is split over (default 1)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     parser.add_argument('--out', required=True, help='output directory')
     parser.add_argument('--overwrite', action='store_true', help='allow writing into an existing directory')
@@ -218,6 +219,8 @@ def _load(args: argparse.Namespace) -> tuple[Config, tu.Layout, float, dict[str,
     topic_map = parse_topic_map(args.topic_map)
     if args.max_passes < 2:
         raise UserError(f'--max-passes {args.max_passes}: must be an integer >= 2')
+    if args.jobs < 1:
+        raise UserError(f'--jobs {args.jobs}: must be an integer >= 1')
     config = load_config(args.params, args.set)
     method = config.node('estimator').get('method', 'ukf')
     if method != 'ukf':
@@ -235,9 +238,9 @@ def _run(args: argparse.Namespace) -> int:
                         f'{inputs.steps - fit_steps} held out; each part needs at least {MIN_STEPS}')
     out = prepare_out_dir(args.out, args.overwrite)
     t_read = time.perf_counter() - tic
-    objective = tu.Objective(inputs, config, layout, fit_steps)
     start = layout.start(config)
-    result = _search(objective, start, layout, args)
+    with tu.Objective(inputs, config, layout, fit_steps, jobs=args.jobs) as objective:
+        result = _search(objective, start, layout, args)
     t_search = time.perf_counter() - tic - t_read
     before, after = evaluate(inputs, config, layout, np.vstack([start, result.theta]), fit_steps)
     tuned = layout.values(result.theta)
