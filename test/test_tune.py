@@ -208,8 +208,16 @@ def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, args, words) ->
 # --------------------------------------------------------------------------- the creep plant
 
 
-CREEP = ("plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "plant.tow_force=50.0",
-         "duration=20.0")
+def creep_sets() -> list[str]:
+    """The creep contact (C = 1) with a load that makes it slip steadily: a 50 N tow where the
+    plant has ``tow_force``, else a 5° slope (``ground_incline``), else the torques alone."""
+    plant = NODE_SCHEMA["plant"]
+    sets = ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "duration=20.0"]
+    if "tow_force" in plant:
+        sets.append("plant.tow_force=50.0")
+    elif "ground_incline" in plant:
+        sets.append("plant.ground_incline=0.0873")
+    return sets
 
 
 @pytest.mark.skipif("contact_model" not in NODE_SCHEMA["plant"],
@@ -219,8 +227,9 @@ def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     """PyBullet with force-dependent slip (a 50 N tow, C = 1: steady slip ~0.1): the E8 report
     settings (Q = 1e-5·I) barely see it; the tuned filter's slip RMSE against the truth is at
     least 2x smaller (both wheels, re-estimated on the same recorded run)."""
-    run = sim(E8, tmp_path / "run", *CREEP)
-    m = tune(run, E8, tmp_path / "tune", *[x for s in CREEP for x in ("--set", s)])
+    sets = creep_sets()
+    run = sim(E8, tmp_path / "run", *sets)
+    m = tune(run, E8, tmp_path / "tune", *[x for s in sets for x in ("--set", s)])
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
         assert after[side] <= 0.5 * before[side], (side, before, after)
