@@ -194,12 +194,17 @@ def test_bag_without_measurements_or_torques_exits_2(known_run, tmp_path, keep, 
     (("--set", "estimator.method=ekf"), ("estimator.method", "ukf")),
     (("--set", "estimator.q_diagg=[1]"), ("q_diagg",)),
 ])
-def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, args, words) -> None:
+def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, capsys, args, words) -> None:
+    """In-process (the command's main, as the console script calls it; the bag cases above run the
+    real console script): exit status 2, one stderr line naming the argument and what is allowed."""
+    from slip_ukf_ros.analysis.tune_cli import main
+
     out = tmp_path / "out"
-    r = cli(known_run, KNOWN, "--out", out, *args)
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    status = main([str(known_run), str(KNOWN), "--out", str(out), *args])
+    err = capsys.readouterr().err
+    assert status == 2, (status, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
     for w in words:
         assert w in lines[0], (w, lines[0])
     assert not out.exists()
