@@ -281,3 +281,19 @@ def test_jobs_split_a_pass_over_worker_processes(known_run, tmp_path) -> None:
     two = tune(known_run, KNOWN, tmp_path / "two", *args, "--jobs", "2")
     np.testing.assert_allclose(two["tuned"]["estimator.r_diag"], one["tuned"]["estimator.r_diag"], rtol=1e-9)
     assert two["search"]["candidates"] == one["search"]["candidates"]
+
+
+@pytest.mark.slow
+def test_node_suite_bag(tmp_path) -> None:
+    """A slip-ukf-launch bag (rosbag2 directory, separate node processes over DDS): tuned R of the
+    known-noise scenario from 10 s of it, within 1.5x of the plant's noise."""
+    import ros_helpers as rh
+
+    run = tmp_path / "launch"
+    r = subprocess.run([str(BIN / "slip-ukf-launch"), str(KNOWN), "--set", "duration=10.0", "--out", str(run)],
+                       capture_output=True, text=True, timeout=300, env=rh.ros_env(MPLBACKEND="Agg"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    m = tune(run, KNOWN, tmp_path / "tune", "--tune", "estimator.r_diag")
+    assert m["steps"] == 1001 and m["bag"].endswith("bag")
+    ratio = np.array(m["tuned"]["estimator.r_diag"]) / KNOWN_VARIANCES
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
