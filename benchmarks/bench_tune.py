@@ -78,12 +78,12 @@ def main() -> int:
     print(f"E2 {args.duration:g} s: {inputs.steps} steps ({fit} fitted), read {t_read:.2f} s\n")
     print("| search | passes | candidates | best fit ℓ (nats) | gain over the file | wall s |")
     print("|---|---|---|---|---|---|")
-    timings = {}
+    timings, cpu = {}, 0.0
     for jobs in (2, 1):
         with tu.Objective(inputs, config, LAYOUT, fit, jobs=jobs) as ours:
-            tic = time.perf_counter()
+            tic, cpu0 = time.perf_counter(), time.process_time()
             result = tu.search(ours, start, LAYOUT)
-            timings[jobs] = time.perf_counter() - tic
+            timings[jobs], cpu = time.perf_counter() - tic, time.process_time() - cpu0
         print(f"| grid + batched Newton (slip-ukf-tune --jobs {jobs}) | {result.passes} | {result.candidates} | "
               f"{result.value:.1f} | {result.value - result.start_value:.1f} | {timings[jobs]:.1f} |", flush=True)
     t_ours = timings[2]
@@ -95,7 +95,8 @@ def main() -> int:
         print(f"| coarse grid + scipy {method} ({n} evaluations) | {n} | {n} | {best:.1f} | "
               f"{best - result.start_value:.1f} | {wall:.1f} |")
     print(f"\ntarget: 12 numbers on a 100 s run <= 30 s on 2 cores: {t_ours:.1f} s with 2 jobs "
-          f"({'met' if t_ours <= 30 else 'missed'} in this run), 1 job / 2 jobs = {timings[1] / t_ours:.2f}\n")
+          f"({'met' if t_ours <= 30 else 'missed'} in this run), 1 job / 2 jobs = {timings[1] / t_ours:.2f}; "
+          f"CPU time of the 1-job search {cpu:.1f} s (its wall time on an idle core)\n")
     print("| candidates per pass | s per pass | s per candidate | relative to 1 |")
     print("|---|---|---|---|")
     costs = pass_cost(tu.Objective(inputs, config, LAYOUT, fit), start, [1, 7, 25, 49, 91])
