@@ -101,11 +101,16 @@ def evaluate(inputs: Inputs, config: Config, layout: tu.Layout, thetas: np.ndarr
 
 
 def tuned_config_file(config: Config, values: dict[str, list[float]]) -> dict[str, Any]:
-    """The complete parameter file of ``config`` with the tuned estimator diagonals."""
+    """The complete parameter file of ``config`` with the tuned estimator diagonals (empty lists
+    left out, as the launcher writes them: rcl cannot type an empty list)."""
     doc = config.to_param_file()
     est = doc['estimator']['ros__parameters']
     for name, vals in values.items():
         est[name.split('.', 1)[1]] = [float(f'{v:.6g}') for v in vals]
+    for section in doc.values():
+        body = section['ros__parameters']
+        for key in [k for k, v in body.items() if v == []]:
+            del body[key]
     return doc
 
 
@@ -245,7 +250,8 @@ def _run(args: argparse.Namespace) -> int:
     before, after = evaluate(inputs, config, layout, np.vstack([start, result.theta]), fit_steps)
     tuned = layout.values(result.theta)
     doc = tuned_config_file(config, tuned)
-    (out / 'tuned.yaml').write_text('# slip-ukf-tune of ' + str(loc.bag) + '\n' + yaml.safe_dump(doc, sort_keys=False))
+    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    (out / 'tuned.yaml').write_text(f'# slip-ukf-tune of {loc.bag}\n{text}')
     figure_search(objective, result, layout, start, out / 'likelihood.png')
     metrics = {
         'bag': str(loc.bag), 'steps': inputs.steps, 'fit_steps': fit_steps, 'fit_fraction': fraction,
