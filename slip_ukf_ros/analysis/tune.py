@@ -19,20 +19,20 @@ Search (:func:`search`)
     1. Coarse grid: one log10 offset per tuned group (all of ``q_diag`` moved together, all of
        ``r_diag`` together) from the file's values, −4.5 … +4.5 decades in steps of 1.5 (7 or
        49 candidates, one pass).
-    2. Refinement by batched diagonal Newton steps in log space: around the centre c every
-       coordinate is probed at c ± s (2D + 1 candidates, one pass); a parabola through the
-       three values of each axis gives that coordinate's step (−g/h where the parabola is
-       concave, otherwise the better probe), clipped to ±2s. The next pass evaluates the
-       combined step at several lengths (¼, ½, 1, 1.5) *and* the probes around the full step,
-       so a pass usually both line-searches and prepares the next step. The best value ever
-       seen is the centre; s halves when a pass brings no gain and the search ends when s is
-       below ``min_step`` or after ``max_passes``.
-    Why: a pass over the data costs the same for 1 or ~30 filters (numpy call overhead, see
-    ``benchmarks/bench_tune.py``), so a method that evaluates a whole set of points per pass
-    uses the batch; the log-likelihood in log-variances is smooth and, channel by channel,
-    nearly separable (each R_i shapes mostly its own innovation), which axis parabolas exploit.
-    scipy's Nelder–Mead and Powell evaluate one point at a time (one pass each); the benchmark
-    compares them on the same objective.
+    2. Batched axis Newton: every pass probes each coordinate at c ± s (2D + 1 candidates) and
+       tries the points half-way and all the way to where the previous pass's per-axis parabolas
+       (and, separately, its better probes) pointed; the best point is the next centre; s follows
+       twice the model's step and halves when a pass gains nothing.
+    3. Full-quadratic polish (:func:`polish`): 1 + 2D + D(D−1)/2 candidates give the whole
+       Hessian, whose Newton step is evaluated together with the next design. The variances are
+       coupled (x, y, θ share the pose; Q and R of a channel trade off), which axis parabolas
+       cannot see: they stall a few hundredths of a decade from the optimum.
+    The search ends after ``max_passes`` passes, when two passes gained less than ``tol`` nats,
+    or when s falls below ``min_step``.
+    Why batched: a pass over the data costs little more for ~10–30 filters than for one (numpy
+    call overhead, ``benchmarks/bench_tune.py``), so methods that evaluate a set of points per
+    pass use the batch; scipy's Nelder–Mead and Powell evaluate one point per pass (compared in
+    the benchmark and docs/tuning.md).
 """
 
 from __future__ import annotations
