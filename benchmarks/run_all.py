@@ -24,6 +24,7 @@ ORDER = [
     "bench_analysis.py",
     "bench_nodes.py",
     "bench_baselines.py",
+    "bench_tune.py",
 ]
 
 
