@@ -297,3 +297,24 @@ def test_node_suite_bag(tmp_path) -> None:
     assert m["steps"] == 1001 and m["bag"].endswith("bag")
     ratio = np.array(m["tuned"]["estimator.r_diag"]) / KNOWN_VARIANCES
     assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
+
+
+def test_non_finite_measurements_are_predicted_over(known_run) -> None:
+    """Steps whose measurement is NaN/inf (a faulty sensor) are skipped as the estimator node skips
+    them: the likelihood stays finite and the filter continues from its prediction."""
+    from slip_ukf_ros.analysis import tune as tu
+    from slip_ukf_ros.analysis.reestimate import load_inputs
+
+    inputs, _ = load_inputs(known_run)
+    config = load_config(KNOWN)
+    layout = tu.Layout(("estimator.r_diag",))
+    q, r = layout.diagonals(config, np.log10(KNOWN_VARIANCES)[None])
+    clean = tu.run_candidates(inputs, config, q, r, steps=400)
+    inputs.y[200:210, 0] = np.nan
+    inputs.y[300, 4] = np.inf
+    faulty = tu.run_candidates(inputs, config, q, r, steps=400)
+    bad = np.r_[200:210, 300]
+    assert np.all(faulty.ll[bad] == 0.0) and np.all(np.isnan(faulty.nis[bad]))
+    assert np.isfinite(faulty.ll).all() and np.isfinite(faulty.nis[:200]).all()
+    np.testing.assert_array_equal(faulty.ll[:200], clean.ll[:200])  # the same code path up to there
+    assert abs(faulty.ll[320:].sum() - clean.ll[320:].sum()) < 0.01 * abs(clean.ll[320:].sum())

@@ -132,7 +132,8 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
 
     Each step is :class:`~slip_ukf_ros.core.loop.EstimatorStep`'s (no prediction at k = 0), as
     :func:`slip_ukf_ros.analysis.reestimate.run_batch` does it. A candidate whose filter fails
-    (non-finite S) gets ``ll = −inf`` from that step on.
+    (non-finite S) gets ``ll = −inf`` from that step on. Steps whose measurement is not finite are
+    predicted only (``ll`` 0, NIS NaN there), as the estimator node rejects such measurements.
     """
     K = inputs.steps if steps is None else min(int(steps), inputs.steps)
     N = len(q)
@@ -148,13 +149,19 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
     ll = np.empty((K, N))
     nis = np.empty((K, N))
     X = np.empty((K, N, N_STATE)) if keep_x else None
-    y, axle_prev = inputs.y, inputs.axle_prev
+    y, axle_prev = inputs.y, np.nan_to_num(inputs.axle_prev, nan=0.0, posinf=0.0, neginf=0.0)
+    usable = np.isfinite(y).all(axis=1)
     with np.errstate(invalid='ignore', over='ignore', divide='ignore'):
         for k in range(K):
             if k:
                 params = models.at(k)
                 batch.params = params
                 batch.predict(model_force(params, axle_prev[k]), dt)
+            if not usable[k]:  # the estimator node rejects a non-finite measurement: predict only
+                ll[k], nis[k] = 0.0, np.nan
+                if X is not None:
+                    X[k] = batch.x
+                continue
             batch.update(y[k])
             sign, logdet = np.linalg.slogdet(batch.S)
             nis[k] = batch.nis_raw
