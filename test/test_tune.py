@@ -105,12 +105,6 @@ def test_tuned_yaml_is_a_complete_parameter_file(known_tuned, tmp_path) -> None:
     assert json.loads((run / "metrics.json").read_text())["steps"] == 100
 
 
-def test_fit_fraction_moves_the_held_out_split(known_run, tmp_path) -> None:
-    m = tune(known_run, KNOWN, tmp_path / "t", "--tune", "r_diag", "--fit-fraction", "0.5", "--max-passes", "3")
-    assert m["fit_steps"] == round(0.5 * m["steps"]) and m["fit_fraction"] == 0.5
-    assert m["search"]["passes"] <= 3
-
-
 # --------------------------------------------------------------------------- Q and R on E2
 
 
@@ -276,11 +270,13 @@ def test_e2_100s_q_and_r(tmp_path) -> None:
 def test_jobs_split_a_pass_over_worker_processes(known_run, tmp_path) -> None:
     """--jobs 2 runs each pass's candidates in two forked workers: the same search, the same values
     (rtol 1e-9: the batches are split differently; per-filter arithmetic does not depend on it)."""
-    args = ("--tune", "estimator.r_diag", "--max-passes", "3")
+    args = ("--tune", "r_diag", "--max-passes", "3", "--fit-fraction", "0.5")
     one = tune(known_run, KNOWN, tmp_path / "one", *args)
     two = tune(known_run, KNOWN, tmp_path / "two", *args, "--jobs", "2")
     np.testing.assert_allclose(two["tuned"]["estimator.r_diag"], one["tuned"]["estimator.r_diag"], rtol=1e-9)
-    assert two["search"]["candidates"] == one["search"]["candidates"]
+    assert two["search"]["candidates"] == one["search"]["candidates"] and one["search"]["passes"] <= 3
+    # --fit-fraction moves the split between the fitted and the held-out steps
+    assert one["fit_steps"] == round(0.5 * one["steps"]) and one["fit_fraction"] == 0.5
 
 
 @pytest.mark.slow
