@@ -137,7 +137,8 @@ def figure_search(objective: tu.Objective, result: tu.SearchResult, layout: tu.L
     ax1.set_ylabel('fit log-likelihood ℓ, nats')
     ax1.legend(loc='lower right', fontsize=8)
     ax1.set_title('innovation log-likelihood over the search')
-    labels = [f'{n.split(".")[1][0]}{i}' for n in layout.names for i in range(tu.TUNABLE[n])]
+    states = ('x', 'y', 'θ', 'ωL', 'ωR', 'iL', 'iR')
+    labels = [f'{n.split(".")[1][0]} {states[i]}' for n in layout.names for i in range(tu.TUNABLE[n])]
     idx = np.arange(len(labels))
     ax2.bar(idx - 0.2, start, 0.4, label='parameter file')
     ax2.bar(idx + 0.2, result.theta, 0.4, label='tuned')
