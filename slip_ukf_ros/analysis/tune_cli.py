@@ -134,6 +134,7 @@ def figure_search(objective: tu.Objective, result: tu.SearchResult, layout: tu.L
     lo = min(result.start_value, float(np.min(result.trace))) - 0.05 * abs(result.value - result.start_value) - 1
     ax1.set_ylim(lo, result.value + 0.05 * abs(result.value - result.start_value) + 1)
     ax1.set_xlabel('pass over the fit data')
+    ax1.xaxis.get_major_locator().set_params(integer=True)
     ax1.set_ylabel('fit log-likelihood ℓ, nats')
     ax1.legend(loc='lower right', fontsize=8)
     ax1.set_title('innovation log-likelihood over the search')
