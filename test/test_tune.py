@@ -113,7 +113,7 @@ def e2_tuned(tmp_path_factory) -> dict:
     """40 s of E2 (both slip onsets, 10 s and 20 s, inside the fit part), Q and R tuned."""
     base = tmp_path_factory.mktemp("e2")
     run = sim(E2, base / "run", "duration=40.0")
-    return tune(run, E2, base / "tune", "--jobs", "2")  # both cores of a 2-core machine
+    return tune(run, E2, base / "tune")
 
 
 def test_e2_q_and_r_tuned_together(e2_tuned) -> None:
