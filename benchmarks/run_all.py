@@ -26,6 +26,7 @@ ORDER = [
     "bench_replay.py",
     "bench_baselines.py",
     "bench_engine.py",
+    "bench_tune.py",
 ]
 
 
