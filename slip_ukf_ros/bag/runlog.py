@@ -1,29 +1,63 @@
 """Write an in-process run (``core.loop.RunLog``) as ``run.mcap`` with the node suite's topics.
 
-Every step k produces the messages the nodes would publish for t_k (msgs.TOPICS), serialised
-with rosbags' typestore: no running ROS graph is needed, and ``slip-ukf-analyze`` reads the file
-exactly like a bag recorded from the nodes.
+Every step k produces the messages the nodes would publish for t_k (msgs.TOPICS): no running ROS
+graph is needed, and ``slip-ukf-analyze`` reads the file exactly like a bag recorded from the
+nodes.
+
+Two writers make the same file, byte for byte (tested):
+
+- :func:`write_run_mcap` (used): each topic's messages have one fixed CDR layout for the whole run,
+  so they are serialised together from a byte template (:mod:`slip_ukf_ros.bag.cdr_template`), one
+  numpy fill per field; ``/ground_truth/slip``, whose name list carries the mask, gets one template
+  per mask pattern. The ~100 ``/diagnostics`` messages and the one ``/reference_path`` go through
+  rosbags. About 5× faster than the reference (benchmarks/bench_bag.py).
+- :func:`write_run_mcap_reference`: one rosbags dataclass and ``serialize_cdr`` per message, the
+  msgs builders' own code path; kept as the reference the tests hold the fast writer to.
+
+Extra messages (another module's topics, e.g. /tf for a viewer) are passed pre-serialised as
+:class:`ExtraMessage` ``(topic, typename, stamp_ns, data)`` through ``extra=``: their channels are
+registered after the standard ones and each is written after the step messages logged at or
+before its stamp (stable order otherwise).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.bag.cdr_template import Template
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.loop import RunLog
 from slip_ukf_ros.core.model import RobotParams, body_velocity
 
 DIAGNOSTICS_PERIOD = 1.0  # s between /diagnostics messages of the in-process run
+#: topics of one step in the order the nodes publish them (step_messages' order)
+STEP_TOPICS: tuple[str, ...] = (
+    "/clock", "/odom", "/joint_states", "/ground_truth/odom", "/ground_truth/slip",
+    "/ground_truth/joint_states", "/reference", "/slip_ukf/odom", "/slip_ukf/slip",
+    "/slip_ukf/joint_states", "/slip_ukf/covariance", "/wheel_left/torque", "/wheel_right/torque",
+)
+
+
+class ExtraMessage(NamedTuple):
+    """A pre-serialised message to add to run.mcap: CDR ``data`` of ``typename`` at ``stamp_ns``."""
+
+    topic: str
+    typename: str
+    stamp_ns: int
+    data: bytes
 
 
 def step_messages(
     T: msgs.Resolver, log: RunLog, k: int, noise_var: np.ndarray, twist_hat: np.ndarray
 ) -> list[tuple[str, object]]:
-    """(topic, message) pairs of step k, in the order the nodes publish them.
+    """(topic, message) pairs of step k, in the order the nodes publish them (:data:`STEP_TOPICS`).
 
     ``twist_hat`` is the estimated body twist (v̂, ω̂) of step k, from the slip kinematics.
     """
@@ -50,23 +84,189 @@ def step_messages(
     return out
 
 
-def write_run_mcap(log: RunLog, path: str | Path, config: Config, params: RobotParams) -> dict[str, int]:
-    """Write the whole run to one bare MCAP file; return the message count per topic."""
+def _estimated_twist(log: RunLog, params: RobotParams) -> np.ndarray:
+    v, w = body_velocity(params, log.x_hat[:, 3:5], log.x_hat[:, 5:7])
+    return np.stack([v, w], axis=1)
+
+
+def _diagnostics(T: msgs.Resolver, log: RunLog, k: int) -> object:
+    values = {"nis": float(log.nis[k]), "repairs": log.repairs, "step": k}
+    return msgs.diagnostics(T, log.t[k], "slip_ukf_sim", 0, "ok", values)
+
+
+def _diagnostic_rows(t: np.ndarray) -> list[int]:
+    """Steps that also log /diagnostics: the first at or after each DIAGNOSTICS_PERIOD tick."""
+    rows, next_diag = [], 0.0
+    for k, tk in enumerate(t.tolist()):
+        if tk >= next_diag:
+            next_diag += DIAGNOSTICS_PERIOD
+            rows.append(k)
+    return rows
+
+
+def write_run_mcap_reference(log: RunLog, path: str | Path, config: Config, params: RobotParams) -> dict[str, int]:
+    """The whole run as one bare MCAP file, message by message through rosbags (the reference)."""
     T = msgs.rosbags_resolver()
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
-    v, w = body_velocity(params, log.x_hat[:, 3:5], log.x_hat[:, 5:7])
-    twist_hat = np.stack([v, w], axis=1)
+    twist_hat = _estimated_twist(log, params)
+    diag = set(_diagnostic_rows(log.t))
     with McapFileWriter(path) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
         bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(T, log.t[0], log.reference[::100, :3]))
-        next_diag = 0.0
         for k in range(len(log.t)):
             t_ns = msgs.to_ns(log.t[k])
             for topic, msg in step_messages(T, log, k, noise_var, twist_hat[k]):
                 bag.write(topic, t_ns, msg)
-            if log.t[k] >= next_diag:
-                next_diag += DIAGNOSTICS_PERIOD
-                values = {"nis": float(log.nis[k]), "repairs": log.repairs, "step": k}
-                bag.write("/diagnostics", t_ns, msgs.diagnostics(T, log.t[k], "slip_ukf_sim", 0, "ok", values))
+            if k in diag:
+                bag.write("/diagnostics", t_ns, _diagnostics(T, log, k))
+        return bag.message_counts()
+
+
+# --------------------------------------------------------------------------- the fast writer
+
+
+def _fill_pose(tpl: Template, pose3: np.ndarray) -> None:
+    """Odometry pose (x, y, θ) as msgs._pose writes it (quaternion with math.sin/cos of θ/2)."""
+    half = [0.5 * float(a) for a in pose3[:, 2].tolist()]
+    tpl.fill("pose.pose.position.x", pose3[:, 0])
+    tpl.fill("pose.pose.position.y", pose3[:, 1])
+    tpl.fill("pose.pose.orientation.z", [math.sin(a) for a in half])
+    tpl.fill("pose.pose.orientation.w", [math.cos(a) for a in half])
+
+
+def _fill_twist(tpl: Template, twist2: np.ndarray) -> None:
+    tpl.fill("twist.twist.linear.x", twist2[:, 0])
+    tpl.fill("twist.twist.angular.z", twist2[:, 1])
+
+
+def _pose_cov6(P: np.ndarray) -> np.ndarray:
+    """(N, 36) pose covariances as msgs._cov6 makes them from the (x, y, θ) block of P."""
+    cov = np.zeros((len(P), 6, 6))
+    idx = np.asarray(msgs.POSE_COV_INDEX)
+    for k in sorted(set(range(6)) - set(msgs.POSE_COV_INDEX)):
+        cov[:, k, k] = msgs.UNOBSERVED_VARIANCE
+    cov[:, idx[:, None], idx[None, :]] = P[:, :3, :3]
+    return cov.reshape(len(P), 36)
+
+
+def _step_columns(log: RunLog, twist_hat: np.ndarray) -> dict[str, list[tuple[str, np.ndarray]]]:
+    """{topic: [(field path, values per row)]} of every numeric field that changes over the run
+    (poses and stamps are filled separately); fields not listed keep the example's value."""
+    P = log.P
+    diagP = np.diagonal(P, axis1=1, axis2=2)
+    return {
+        "/clock": [],
+        "/odom": [],
+        "/joint_states": [("velocity", log.measurement[:, 3:5])],
+        "/ground_truth/odom": [],
+        "/ground_truth/joint_states": [("velocity", log.wheel_speed), ("effort", log.slip_velocity)],
+        "/reference": [],
+        "/slip_ukf/odom": [("pose.covariance", _pose_cov6(P))],
+        "/slip_ukf/slip": [("position", log.x_hat[:, 5:7]), ("velocity", diagP[:, 5:7])],
+        "/slip_ukf/joint_states": [("velocity", log.x_hat[:, 3:5])],
+        "/slip_ukf/covariance": [("data", P.reshape(len(P), -1))],
+        "/wheel_left/torque": [("wrench.torque.y", log.axle[:, 0])],
+        "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
+    }
+
+
+#: Odometry topics: (pose, twist) source of each row; None = the example's constant twist
+_ODOMETRY = {
+    "/odom": ("measurement", None),
+    "/ground_truth/odom": ("pose", "twist"),
+    "/reference": ("reference", "reference_twist"),
+    "/slip_ukf/odom": ("x_hat", "twist_hat"),
+}
+
+
+def _topic_rows(
+    T: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist_hat: np.ndarray, t_ns: np.ndarray
+) -> dict[str, list[bytes]]:
+    """{topic: CDR bytes of every step's message} for :data:`STEP_TOPICS`."""
+    store = T.typestore
+    example = dict(step_messages(T, log, 0, noise_var, twist_hat[0]))
+    sources = {"measurement": log.measurement, "pose": log.pose, "twist": log.twist,
+               "reference": log.reference, "reference_twist": log.reference[:, 3:5],
+               "x_hat": log.x_hat, "twist_hat": twist_hat}
+    out: dict[str, list[bytes]] = {}
+    for topic, columns in _step_columns(log, twist_hat).items():
+        tpl = Template(store, msgs.TOPICS[topic], example[topic], len(t_ns))
+        if topic != "/slip_ukf/covariance":  # Float64MultiArray has no header
+            tpl.fill_stamp("clock" if topic == "/clock" else "header.stamp", t_ns)
+        if topic in _ODOMETRY:
+            pose_src, twist_src = _ODOMETRY[topic]
+            _fill_pose(tpl, sources[pose_src][:, :3])
+            if twist_src is not None:
+                _fill_twist(tpl, sources[twist_src])
+        for field_path, values in columns:
+            tpl.fill(field_path, values)
+        tpl.check(store, 0, example[topic])
+        out[topic] = tpl.rows_bytes()
+    out["/ground_truth/slip"] = _true_slip_rows(T, log, t_ns)
+    return out
+
+
+def _true_slip_rows(T: msgs.Resolver, log: RunLog, t_ns: np.ndarray) -> list[bytes]:
+    """/ground_truth/slip: one template per mask pattern (the name list is the mask)."""
+    rows: list[bytes] = [b""] * len(t_ns)
+    valid = np.asarray(log.slip_valid, dtype=bool)
+    code = valid[:, 0].astype(int) + 2 * valid[:, 1].astype(int)
+    for c in np.unique(code):
+        (idx,) = np.nonzero(code == c)
+        keep = [j for j in range(2) if valid[idx[0], j]]
+        first = msgs.true_slip(T, float(log.t[idx[0]]), log.slip[idx[0]], valid[idx[0]])
+        tpl = Template(T.typestore, msgs.TOPICS["/ground_truth/slip"], first, len(idx))
+        tpl.fill_stamp("header.stamp", t_ns[idx])
+        if keep:
+            tpl.fill("position", log.slip[idx][:, keep])
+        tpl.check(T.typestore, 0, first)
+        for k, data in zip(idx.tolist(), tpl.rows_bytes(), strict=True):
+            rows[k] = data
+    return rows
+
+
+def _merged_extra(extra: list[ExtraMessage], t_ns: np.ndarray) -> Iterator[tuple[int, list[ExtraMessage]]]:
+    """(step k, extra messages to write after step k), the rest after the last step."""
+    order = sorted(range(len(extra)), key=lambda j: extra[j].stamp_ns)
+    after = np.searchsorted(t_ns, [extra[j].stamp_ns for j in order], side="right") - 1
+    after = np.clip(after, 0, len(t_ns) - 1)
+    groups: dict[int, list[ExtraMessage]] = {}
+    for j, k in zip(order, after.tolist(), strict=True):
+        groups.setdefault(k, []).append(extra[j])
+    return iter(sorted(groups.items()))
+
+
+def write_run_mcap(
+    log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = ()
+) -> dict[str, int]:
+    """Write the whole run to one bare MCAP file; return the message count per topic.
+
+    ``extra``: pre-serialised messages of other topics (see :class:`ExtraMessage`).
+    """
+    T = msgs.rosbags_resolver()
+    noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
+    t_ns = np.rint(np.asarray(log.t, dtype=np.float64) * 1e9).astype(np.int64)  # = msgs.to_ns
+    rows = _topic_rows(T, log, noise_var, _estimated_twist(log, params), t_ns)
+    columns = [rows[topic] for topic in STEP_TOPICS]
+    diag = set(_diagnostic_rows(log.t))
+    extra = list(extra)
+    pending = _merged_extra(extra, t_ns)
+    next_extra = next(pending, None)
+    with McapFileWriter(path) as bag:
+        for topic, typename in msgs.TOPICS.items():
+            bag.add_topic(topic, typename)
+        for m in extra:
+            bag.add_topic(m.topic, m.typename)
+        bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(T, log.t[0], log.reference[::100, :3]))
+        write = bag.write
+        for k, stamp in enumerate(t_ns.tolist()):
+            for topic, data in zip(STEP_TOPICS, columns, strict=True):
+                write(topic, stamp, data[k], trusted=True)
+            if k in diag:
+                write("/diagnostics", stamp, _diagnostics(T, log, k))
+            while next_extra is not None and next_extra[0] == k:
+                for m in next_extra[1]:
+                    write(m.topic, m.stamp_ns, m.data, trusted=True)
+                next_extra = next(pending, None)
         return bag.message_counts()

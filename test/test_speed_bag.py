@@ -1,0 +1,103 @@
+"""run.mcap from byte templates (bag/runlog.py, bag/cdr_template.py) against the reference writer.
+
+The fast writer must produce the reference writer's file byte for byte (same bytes, same
+chunks, same index): both are deterministic functions of the run log, so any difference is a
+serialisation bug. The log of a real short E2 run is used, with the slip mask and NaNs varied
+to reach every template shape (all four /ground_truth/slip name lists).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.bag.cdr_template import Template, cdr_layout
+from slip_ukf_ros.bag.runlog import ExtraMessage, write_run_mcap, write_run_mcap_reference
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.factory import robot_params
+
+E2 = "e2_ode_alpha0001_bezier.yaml"
+
+
+@pytest.fixture(scope="module")
+def run(params_dir):
+    from slip_ukf_ros.sim import run_experiment
+
+    config = load_config(params_dir / E2, ["duration=3.0"])
+    log, _ = run_experiment(config)
+    return log, config, robot_params(config.shared)
+
+
+def test_fast_writer_is_byte_identical_to_reference(run, tmp_path):
+    log, config, params = run
+    ref, new = tmp_path / "ref.mcap", tmp_path / "new.mcap"
+    counts_ref = write_run_mcap_reference(log, ref, config, params)
+    counts_new = write_run_mcap(log, new, config, params)
+    assert counts_new == counts_ref
+    assert counts_new["/clock"] == len(log.t) and counts_new["/diagnostics"] == 4
+    assert new.read_bytes() == ref.read_bytes()
+
+
+def test_every_mask_pattern_and_nan_byte_identical(run, tmp_path):
+    log, config, params = run
+    rng = np.random.default_rng(7)
+    log.slip_valid = rng.random(log.slip_valid.shape) < 0.6
+    assert len({tuple(r) for r in log.slip_valid.tolist()}) == 4
+    log.x_hat = log.x_hat.copy()
+    log.x_hat[5, 5] = np.nan  # a diverged estimate is recorded as it is
+    log.axle = log.axle.copy()
+    log.axle[7, 1] = -0.0
+    ref, new = tmp_path / "ref.mcap", tmp_path / "new.mcap"
+    write_run_mcap_reference(log, ref, config, params)
+    write_run_mcap(log, new, config, params)
+    assert new.read_bytes() == ref.read_bytes()
+
+
+def test_extra_messages_are_appended_in_time_order(run, tmp_path):
+    """Pre-serialised messages of another topic go into the file at their stamp; an
+    independent reader (mcap + mcap_ros2's decoder) reads them back with the run's topics."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    log, config, params = run
+    T = msgs.rosbags_resolver()
+    stamps = [msgs.to_ns(log.t[0]), msgs.to_ns(log.t[150]) + 1, msgs.to_ns(log.t[-1]) + 10]
+    extra = [
+        ExtraMessage("/extra_text", "std_msgs/msg/String", s,
+                     bytes(T.typestore.serialize_cdr(T("std_msgs/msg/String")(data=f"m{j}"), "std_msgs/msg/String")))
+        for j, s in reversed(list(enumerate(stamps)))
+    ]
+    path = tmp_path / "run.mcap"
+    counts = write_run_mcap(log, path, config, params, extra=extra)
+    assert counts["/extra_text"] == 3
+    seen, last_log_time = [], -1
+    with path.open("rb") as f:
+        for _, channel, message, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            log_time_order=False
+        ):
+            assert message.log_time >= last_log_time or channel.topic == "/reference_path"
+            last_log_time = max(last_log_time, message.log_time)
+            if channel.topic == "/extra_text":
+                seen.append((message.log_time, decoded.data))
+    assert seen == [(s, f"m{j}") for j, s in enumerate(stamps)]
+
+
+def test_layout_matches_serialisation():
+    """Offsets of a JointState with strings and sequences, checked against rosbags' bytes."""
+    T = msgs.rosbags_resolver()
+    m = msgs.joint_state(T, 1.5, ["a", "bcdef", "g"], position=[1.0, 2.0, 3.0], effort=[4.0, 5.0, 6.0])
+    slots = cdr_layout(T.typestore, "sensor_msgs/msg/JointState", m)
+    data = bytes(T.typestore.serialize_cdr(m, "sensor_msgs/msg/JointState"))
+    pos, eff = slots["position"], slots["effort"]
+    assert np.frombuffer(data, "<f8", 3, pos.offset).tolist() == [1.0, 2.0, 3.0]
+    assert np.frombuffer(data, "<f8", 3, eff.offset).tolist() == [4.0, 5.0, 6.0]
+    assert "velocity" not in slots  # empty sequence: no slot
+    tpl = Template(T.typestore, "sensor_msgs/msg/JointState", m, 2)
+    tpl.fill("position", [[7.0, 8.0, 9.0], [1.0, 2.0, 3.0]])
+    tpl.fill_stamp("header.stamp", [3_000_000_001, 1_500_000_000])
+    tpl.check(T.typestore, 1, m)
+    back = T.typestore.deserialize_cdr(tpl.row(0), "sensor_msgs/msg/JointState")
+    assert back.position.tolist() == [7.0, 8.0, 9.0] and (back.header.stamp.sec, back.header.stamp.nanosec) == (3, 1)
+    with pytest.raises(AssertionError):
+        tpl.check(T.typestore, 0, m)
