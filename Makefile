@@ -22,6 +22,7 @@ $(STAMP): setup.py requirements/ros.txt requirements/dev.txt package.xml
 	fi
 	$(PY) -m pip install -q -r requirements/dev.txt
 	$(PY) -m pip install -q -e .
+	$(PY) -m slip_ukf_ros.core.jit  # compile the numba kernels once per machine (cached on disk)
 	touch $(STAMP)
 
 demo: setup

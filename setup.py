@@ -29,6 +29,7 @@ setup(
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.24",
+        "numba>=0.60",  # compiled hot paths (core/jit); pins numpy below its next major tested
         "scipy>=1.10",
         "pyyaml>=6",
         "pybullet>=3.2.5",

@@ -9,7 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from slip_ukf_ros.core.kalman import N_STATE, BatchedFilter, FilterSettings, SingleFilter, process_model
+from slip_ukf_ros.core.kalman import (
+    N_STATE,
+    CompiledFilter,
+    FilterSettings,
+    SingleFilter,
+    _contiguous,
+    process_model,
+)
 from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration
 
 
@@ -38,16 +45,28 @@ def process_jacobian(params: RobotParams, x: np.ndarray, tau: np.ndarray, dt: fl
     return F
 
 
-class BatchedSlipEKF(BatchedFilter):
+class BatchedSlipEKF(CompiledFilter):
     """N independent slip EKFs advanced together."""
 
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
+        if self.compiled and self._predict_compiled(tau, dt):
+            return
         tau = np.broadcast_to(np.asarray(tau, dtype=float).reshape(-1, 2), (self.n_filters, 2))
         F = process_jacobian(self.params, self.x, tau, dt)
         self.x = process_model(self.params, self.x, tau, dt)
         P = F @ self.P @ np.swapaxes(F, -1, -2) + self.Q
         self.P = 0.5 * (P + np.swapaxes(P, -1, -2))
+
+    def _predict_compiled(self, tau: np.ndarray, dt: float) -> bool:
+        """:meth:`predict` by the compiled kernel; False (nothing changed) on non-finite numbers."""
+        x_new, P_new, ok = self._kernel("ekf_predict")(
+            _contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2), float(dt),
+            self._model_args(), _contiguous(self.Q))
+        if not ok:
+            return False
+        self.x, self.P = x_new, P_new
+        return True
 
 
 class SlipEKF(SingleFilter):

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration, wrap_angle
+from slip_ukf_ros.core import jit
+from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, body_velocity, wheel_acceleration, wrap_angle
 
 N_STATE = 7
 N_MEAS = 5
@@ -91,6 +92,8 @@ class BatchedFilter:
         self.gate_rejects = np.zeros(n, dtype=int)  # consecutive measurements over the gate
         self.gate_open = np.zeros(n, dtype=bool)  # the gate is suspended (see FilterSettings)
         self.gate_openings = np.zeros(n, dtype=int)  # how often it was
+        #: run the compiled kernels (core/jit) where they cover the call; False: numpy reference
+        self.compiled = jit.enabled()
         self._clip_slip()
 
     @property
@@ -148,6 +151,72 @@ class BatchedFilter:
         bounds = self.settings.slip_bounds
         if bounds is not None:
             self.x[:, SLIP] = np.minimum(np.maximum(self.x[:, SLIP], bounds[0]), bounds[1])
+
+    # --- compiled path (core/jit/filters.py); the numpy code above is the reference
+    def _kernel(self, name: str):
+        """The serial or (from PARALLEL_FROM filters on) parallel compiled kernel ``name``."""
+        kernels = self.__dict__.setdefault("_kernels", {})
+        if name not in kernels:
+            from slip_ukf_ros.core.jit import filters
+
+            par = len(self.x) >= filters.PARALLEL_FROM
+            kernels[name] = getattr(filters, f"{name}_par" if par else name)
+        return kernels[name]
+
+    def _model_args(self) -> np.ndarray:
+        """``(r, b, M̄₀⁻¹ row-major)`` of the current model (m, m, 1/(kg·m²)) as the kernels take it."""
+        p = self.params
+        cached = self.__dict__.get("_model_cache")
+        if cached is None or cached[0] is not p:
+            cached = (p, np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
+            self._model_cache = cached
+        return cached[1]
+
+    def _batch_input(self, a: np.ndarray, width: int) -> np.ndarray:
+        """``a`` as a C-contiguous ``(N, width)`` float array (broadcast over the filters)."""
+        a = np.asarray(a, dtype=float)
+        shape = (len(self.x), width)
+        if a.shape == shape and a.flags.c_contiguous:
+            return a
+        return np.ascontiguousarray(np.broadcast_to(a.reshape(-1, width), shape))
+
+    def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
+        """The update without mask and gate by the compiled kernel; None (nothing changed) where
+        it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
+        bounds = self.settings.slip_bounds
+        lo, hi = (0.0, 0.0) if bounds is None else (float(bounds[0]), float(bounds[1]))
+        x_new, P_new, S, K, nu, nis, ok = self._kernel("update")(
+            _contiguous(self.x), _contiguous(self.P), self._batch_input(y, N_MEAS), _contiguous(self.R),
+            bounds is not None, lo, hi)
+        if not ok:
+            return None
+        self.x, self.P = x_new, P_new
+        self.nis_raw = nis
+        self.S, self.innovation, self.K = S, nu, K
+        self.nis = nis
+        return nis
+
+
+def _all_none(args: tuple, kwargs: dict) -> bool:
+    return all(a is None for a in args) and all(v is None for v in kwargs.values())
+
+
+def _contiguous(a: np.ndarray) -> np.ndarray:
+    """``a`` itself when C-contiguous float64 (the usual case: no call), else a contiguous copy."""
+    return a if a.flags.c_contiguous and a.dtype == np.float64 else np.ascontiguousarray(a, dtype=float)
+
+
+class CompiledFilter(BatchedFilter):
+    """A :class:`BatchedFilter` whose plain update (no mask, no NIS gate, no further options)
+    runs the compiled kernel when ``compiled`` is True; every other call is the numpy update."""
+
+    def update(self, y: np.ndarray, mask: np.ndarray | None = None, *args, **kwargs) -> np.ndarray:
+        if (self.compiled and mask is None and self.settings.nis_gate == np.inf
+                and (not (args or kwargs) or _all_none(args, kwargs))):
+            nis = self._update_compiled(y)
+            if nis is not None:
+                return nis
+        return super().update(y, mask, *args, **kwargs)
 
 
 class SingleFilter:

@@ -32,9 +32,10 @@ import numpy as np
 
 from slip_ukf_ros.core.kalman import (
     N_STATE,
-    BatchedFilter,
+    CompiledFilter,
     FilterSettings,
     SingleFilter,
+    _contiguous,
     measurement_model,
     process_model,
     repair_covariance,
@@ -66,7 +67,7 @@ def weighted_outer(Wc: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.swapaxes(a * Wc[:, None], -1, -2) @ b
 
 
-class BatchedSlipUKF(BatchedFilter):
+class BatchedSlipUKF(CompiledFilter):
     """N independent slip UKFs advanced together. ``x`` is ``(N, 7)``, ``P`` ``(N, 7, 7)``."""
 
     def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
@@ -105,12 +106,25 @@ class BatchedSlipUKF(BatchedFilter):
 
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
+        if self.compiled and self._predict_compiled(tau, dt):
+            return
         tau = np.asarray(tau, dtype=float).reshape(-1, 1, 2)
         sigmas = self.sigma_points(self.x, self.P)
         self.sigmas_f = process_model(self.params, sigmas, tau, dt)
         self.x = sigma_mean(self.sigmas_f, self.Wm)
         d = self.sigmas_f - self.x[:, None, :]
         self.P = weighted_outer(self.Wc, d, d) + self.Q
+
+    def _predict_compiled(self, tau: np.ndarray, dt: float) -> bool:
+        """:meth:`predict` by the compiled kernel; False (nothing changed) where a covariance
+        needs repair, which the numpy path then does and counts."""
+        x_new, P_new, sigmas_f, ok = self._kernel("ukf_predict")(
+            _contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2), float(dt),
+            self._model_args(), float(self.lam), self.Wm, self.Wc, _contiguous(self.Q))
+        if not ok:
+            return False
+        self.sigmas_f, self.x, self.P = sigmas_f, x_new, P_new
+        return True
 
 
 class SlipUKF(SingleFilter):

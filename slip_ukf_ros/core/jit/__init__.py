@@ -1,0 +1,85 @@
+"""Compiled (numba) kernels of the hot paths, and the switch between them and the numpy reference.
+
+The numpy code in ``core/`` stays the reference; the kernels here compute the same numbers in
+another order of floating-point operations (tests: ``test/test_jit*.py`` hold them to it).
+
+- ``SLIP_UKF_JIT=0`` (or numba missing) runs the numpy reference everywhere; anything else, or
+  unset, uses the kernels. :func:`enabled` reads the variable at each call, so objects built
+  after a change follow it.
+- Compiled machine code is cached on disk (``cache=True``), compiled once per machine (``make
+  setup`` runs ``python -m slip_ukf_ros.core.jit``). The cache directory is ``NUMBA_CACHE_DIR``
+  when it is set and writable, else ``$XDG_CACHE_HOME/slip_ukf_ros/numba`` (``~/.cache/…``),
+  else a per-user folder in the temp directory; when none is writable the kernels compile in
+  memory at each start (never an error). :data:`CACHE_DIR` tells which was taken (None: none).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+ENV = "SLIP_UKF_JIT"
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+def _choose_cache_dir() -> Path | None:
+    candidates = []
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        candidates.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+    xdg = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache" if Path.home().name else None)
+    if xdg:
+        candidates.append(Path(xdg) / "slip_ukf_ros" / "numba")
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    candidates.append(Path(tempfile.gettempdir()) / f"slip_ukf_ros-numba-{uid}")
+    for path in candidates:
+        if _writable(path):
+            return path
+    return None
+
+
+def _safe_home_cache() -> Path | None:
+    try:
+        return _choose_cache_dir()
+    except (RuntimeError, KeyError):  # Path.home() without a home: temp only
+        path = Path(tempfile.gettempdir()) / "slip_ukf_ros-numba"
+        return path if _writable(path) else None
+
+
+CACHE_DIR: Path | None = _safe_home_cache()
+if CACHE_DIR is not None:
+    os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)  # numba reads it when first imported
+
+try:
+    import numba
+
+    if CACHE_DIR is not None:
+        numba.config.CACHE_DIR = str(CACHE_DIR)  # numba may have been imported before us
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - numba is a dependency; a broken install runs numpy
+    numba = None
+    HAVE_NUMBA = False
+
+CACHE = CACHE_DIR is not None
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are to be used (numba present, ``SLIP_UKF_JIT`` not 0)."""
+    return HAVE_NUMBA and os.environ.get(ENV, "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def njit(*args, **kwargs):
+    """``numba.njit`` with the cache decided here (fastmath never: IEEE semantics as numpy)."""
+    kwargs.setdefault("cache", CACHE)
+    if not HAVE_NUMBA:  # the kernels are never called then (enabled() is False)
+        return (lambda f: f) if not args or not callable(args[0]) else args[0]
+    return numba.njit(*args, **kwargs)

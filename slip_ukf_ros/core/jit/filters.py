@@ -1,0 +1,288 @@
+"""Compiled predict and update of the slip UKF and EKF (numba), one filter or N of them.
+
+The same mathematics as the numpy reference (``core/kalman.py``, ``core/ukf.py``,
+``core/ekf.py``), written as loops over the 7 states, the 5 measurements and the 15 sigma points;
+products are taken in the reference's order where it is cheap to do so, but sums (matrix
+products, the 5×5 inverse by LU with partial pivoting instead of LAPACK's) round differently:
+the tests hold the two paths to 1e-12 relative over whole runs (α = 0.1 and 1), and to
+FilterPy's own spread at α = 0.001.
+
+Units as in the reference: state ``(x, y, θ, ω_L, ω_R, i_L, i_R)`` (m, m, rad, rad/s, rad/s, 1,
+1), input the model force τ (N), ``dt`` in s. Parameters of the model are passed as the floats
+``m = (r, b, M̄₀⁻¹ row-major)``: wheel radius and track (m), inverse reduced inertia (1/(kg·m²)).
+
+Every batch kernel returns an ``ok`` flag last: False where, for any filter, a Cholesky or LU
+factorisation failed or produced non-finite numbers (or the NIS is NaN). The caller then re-runs the step with the numpy
+reference, which repairs and counts (``repairs``); the kernels never repair themselves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from slip_ukf_ros.core.jit import HAVE_NUMBA, njit
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range
+
+NX, NY, NS = 7, 5, 15
+
+
+@njit
+def cholesky(A: np.ndarray, L: np.ndarray) -> bool:
+    """Lower factor ``L`` of symmetric ``A`` (n×n), zeros above; False if not positive definite
+    or not finite (as ``numpy.linalg.cholesky`` raising, or its result holding NaN/inf)."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    for i in range(n):
+        for j in range(i + 1):
+            if not math.isfinite(L[i, j]):
+                return False
+    return True
+
+
+@njit
+def inverse(A: np.ndarray, out: np.ndarray) -> bool:
+    """``out = A⁻¹`` (n×n) by LU with partial pivoting; False if singular or not finite."""
+    n = A.shape[0]
+    lu = A.copy()
+    perm = np.arange(n)
+    for j in range(n):
+        p = j
+        for i in range(j + 1, n):
+            if abs(lu[i, j]) > abs(lu[p, j]):
+                p = i
+        if not (abs(lu[p, j]) > 0.0 and math.isfinite(lu[p, j])):
+            return False
+        if p != j:
+            for k in range(n):
+                lu[j, k], lu[p, k] = lu[p, k], lu[j, k]
+            perm[j], perm[p] = perm[p], perm[j]
+        for i in range(j + 1, n):
+            lu[i, j] /= lu[j, j]
+            for k in range(j + 1, n):
+                lu[i, k] -= lu[i, j] * lu[j, k]
+    for c in range(n):  # solve A x = e_c: L y = P e_c, then U x = y
+        for i in range(n):
+            s = 1.0 if perm[i] == c else 0.0
+            for k in range(i):
+                s -= lu[i, k] * out[k, c]
+            out[i, c] = s
+        for i in range(n - 1, -1, -1):
+            s = out[i, c]
+            for k in range(i + 1, n):
+                s -= lu[i, k] * out[k, c]
+            out[i, c] = s / lu[i, i]
+    return True
+
+
+@njit
+def process(X: np.ndarray, tau0: float, tau1: float, dt: float, m: np.ndarray, out: np.ndarray) -> None:
+    """First-order process model f of one state ``X`` (7,) into ``out`` (kalman.process_model)."""
+    r, b = m[0], m[1]
+    kl = (1.0 - X[5]) * X[3]
+    kr = (1.0 - X[6]) * X[4]
+    v = kl * (0.5 * r) + kr * (0.5 * r)
+    om = kl * (-r / b) + kr * (r / b)
+    th = X[2]
+    out[0] = X[0] + dt * v * math.cos(th)
+    out[1] = X[1] + dt * v * math.sin(th)
+    out[2] = X[2] + dt * om
+    out[3] = X[3] + dt * ((tau0 * m[2] + tau1 * m[4]) * (r / (1.0 - X[5])))
+    out[4] = X[4] + dt * ((tau0 * m[3] + tau1 * m[5]) * (r / (1.0 - X[6])))
+    out[5] = X[5]
+    out[6] = X[6]
+
+
+@njit
+def ukf_predict_one(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf) -> bool:
+    """One UKF predict (ukf.BatchedSlipUKF.predict) of one filter into ``xo``, ``Po``, ``sigf``."""
+    c = 0.5 * (NX + lam)
+    A = np.empty((NX, NX))
+    L = np.empty((NX, NX))
+    for i in range(NX):
+        for j in range(NX):
+            A[i, j] = c * (P[i, j] + P[j, i])
+    if not cholesky(A, L):
+        return False
+    sig = np.empty(NX)
+    for s in range(NS):
+        for i in range(NX):
+            if s == 0:
+                sig[i] = x[i]
+            elif s <= NX:
+                sig[i] = x[i] + L[i, s - 1]
+            else:
+                sig[i] = x[i] - L[i, s - 1 - NX]
+        process(sig, tau0, tau1, dt, m, sigf[s])
+    for i in range(NX):
+        acc = 0.0
+        for s in range(NS):
+            acc += Wm[s] * (sigf[s, i] - sigf[0, i])
+        xo[i] = sigf[0, i] + acc
+    d = np.empty((NS, NX))
+    for s in range(NS):
+        for i in range(NX):
+            d[s, i] = sigf[s, i] - xo[i]
+    for i in range(NX):
+        for j in range(NX):
+            acc = 0.0
+            for s in range(NS):
+                acc += (d[s, i] * Wc[s]) * d[s, j]
+            Po[i, j] = acc + Q[i, j]
+    return True
+
+
+@njit
+def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
+    """One EKF predict (ekf.BatchedSlipEKF.predict): ``x̄ = f(x)``, ``P̄ = sym(F P Fᵀ + Q)``."""
+    r, b = m[0], m[1]
+    th, wl, wr, il, ir = x[2], x[3], x[4], x[5], x[6]
+    kl, kr = 1.0 - il, 1.0 - ir
+    v = (kl * wl) * (0.5 * r) + (kr * wr) * (0.5 * r)
+    c, s = math.cos(th), math.sin(th)
+    dv = (0.5 * r * kl, 0.5 * r * kr, -0.5 * r * wl, -0.5 * r * wr)
+    dw = (-r / b * kl, r / b * kr, r / b * wl, -r / b * wr)
+    acc0 = (tau0 * m[2] + tau1 * m[4]) * (r / kl)
+    acc1 = (tau0 * m[3] + tau1 * m[5]) * (r / kr)
+    F = np.eye(NX)
+    F[0, 2] = -dt * v * s
+    F[1, 2] = dt * v * c
+    for k in range(4):
+        F[0, 3 + k] = dt * c * dv[k]
+        F[1, 3 + k] = dt * s * dv[k]
+        F[2, 3 + k] = dt * dw[k]
+    F[3, 5] = dt * acc0 / kl
+    F[4, 6] = dt * acc1 / kr
+    process(x, tau0, tau1, dt, m, xo)
+    FP = np.empty((NX, NX))
+    for i in range(NX):
+        for j in range(NX):
+            a = 0.0
+            for k in range(NX):
+                a += F[i, k] * P[k, j]
+            FP[i, j] = a
+    T = np.empty((NX, NX))
+    for i in range(NX):
+        for j in range(NX):
+            a = 0.0
+            for k in range(NX):
+                a += FP[i, k] * F[j, k]
+            T[i, j] = a + Q[i, j]
+    ok = True
+    for i in range(NX):
+        for j in range(NX):
+            Po[i, j] = 0.5 * (T[i, j] + T[j, i])
+            ok = ok and math.isfinite(Po[i, j])
+    return ok
+
+
+@njit
+def update_one(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu) -> float:
+    """Kalman update of the linear measurement model (kalman.BatchedFilter.update, gate off,
+    no mask) into ``xo``, ``Po``, ``S``, ``K``, ``nu``; returns the NIS (NaN where S is singular)."""
+    for i in range(NY):
+        for j in range(NY):
+            S[i, j] = P[i, j] + R[i, j]
+    SI = np.empty((NY, NY))
+    if not inverse(S, SI):
+        return np.nan
+    for i in range(NX):
+        for j in range(NY):
+            a = 0.0
+            for m in range(NY):
+                a += P[i, m] * SI[m, j]
+            K[i, j] = a
+    for m in range(NY):
+        nu[m] = y[m] - x[m]
+    nu[2] = math.pi - ((math.pi - nu[2]) % (2.0 * math.pi))  # model.wrap_angle
+    w = np.empty(NY)
+    nis = 0.0
+    for m in range(NY):
+        a = 0.0
+        for j in range(NY):
+            a += SI[m, j] * nu[j]
+        w[m] = a
+        nis += nu[m] * a
+    for i in range(NX):
+        a = 0.0
+        for m in range(NY):
+            a += P[i, m] * w[m]
+        xo[i] = x[i] + a
+        for j in range(NX):
+            a = 0.0
+            for m in range(NY):
+                a += K[i, m] * P[j, m]
+            Po[i, j] = P[i, j] - a
+    if clip:
+        for i in range(5, 7):
+            v = xo[i]
+            if v < lo:
+                v = lo
+            if v > hi:
+                v = hi
+            xo[i] = v
+    return nis
+
+
+def _ukf_predict(x, P, tau, dt, m, lam, Wm, Wc, Q):
+    n = x.shape[0]
+    xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
+    sigf = np.empty((n, NS, NX))
+    bad = 0
+    for k in prange(n):
+        if not ukf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q, xo[k], Po[k], sigf[k]):
+            bad += 1
+    return xo, Po, sigf, bad == 0
+
+
+def _ekf_predict(x, P, tau, dt, m, Q):
+    n = x.shape[0]
+    xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
+    bad = 0
+    for k in prange(n):
+        if not ekf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q, xo[k], Po[k]):
+            bad += 1
+    return xo, Po, bad == 0
+
+
+def _update(x, P, y, R, clip, lo, hi):
+    n = x.shape[0]
+    xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
+    S, K, nu = np.empty((n, NY, NY)), np.empty((n, NX, NY)), np.empty((n, NY))
+    nis = np.empty(n)
+    bad = 0
+    for k in prange(n):
+        nis[k] = update_one(x[k], P[k], y[k], R, clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
+        if math.isnan(nis[k]):
+            bad += 1
+    return xo, Po, S, K, nu, nis, bad == 0
+
+
+#: serial kernels (small N: no thread start-up) and parallel ones (prange over the filters)
+ukf_predict = njit(_ukf_predict)
+ekf_predict = njit(_ekf_predict)
+update = njit(_update)
+ukf_predict_par = njit(parallel=True)(_ukf_predict)
+ekf_predict_par = njit(parallel=True)(_ekf_predict)
+update_par = njit(parallel=True)(_update)
+#: from this many filters on, the parallel kernels are used
+PARALLEL_FROM = 64
