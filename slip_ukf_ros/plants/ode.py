@@ -12,7 +12,15 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.core.model import RobotParams, body_velocity, model_force, state_derivative, wrap_angle
+from slip_ukf_ros.core import jit
+from slip_ukf_ros.core.model import (
+    RobotParams,
+    _inertia_matrices,
+    body_velocity,
+    model_force,
+    state_derivative,
+    wrap_angle,
+)
 from slip_ukf_ros.core.profiles import PiecewiseLinear
 from slip_ukf_ros.plants.base import PlantSample
 
@@ -46,6 +54,9 @@ class OdePlant:
         self.rng = rng
         self.initial_pose = np.asarray(initial_pose, dtype=float)
         self.effort_limit = effort_limit
+        #: step with the compiled RK4 (core/jit/plant.py); False: the numpy rk4_step reference
+        self.compiled = jit.enabled()
+        self._model: tuple[RobotParams, np.ndarray] | None = None
         self.reset()
 
     @classmethod
@@ -74,7 +85,17 @@ class OdePlant:
 
     def step(self, axle_torque: np.ndarray) -> PlantSample:
         axle = np.clip(np.asarray(axle_torque, dtype=float), -self.effort_limit, self.effort_limit)
-        self.state = rk4_step(self.params, self.state, model_force(self.params, axle), self.slip(self.t), self.dt)
+        tau, slip = model_force(self.params, axle), self.slip(self.t)
+        if self.compiled:
+            from slip_ukf_ros.core.jit.plant import rk4
+
+            if self._model is None or self._model[0] is not self.params:
+                p = self.params
+                self._model = (p, np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
+            self.state = rk4(self.state, float(tau[0]), float(tau[1]), float(slip[0]), float(slip[1]),
+                             float(self.dt), self._model[1])
+        else:
+            self.state = rk4_step(self.params, self.state, tau, slip, self.dt)
         self.k += 1
         self.t = self.k * self.dt
         if not np.all(np.isfinite(self.state)):
