@@ -6,7 +6,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slip_ukf_ros.core.model import RobotParams, axle_torque, model_force, torque_for_acceleration, wrap_angle
+from slip_ukf_ros.core import jit
+from slip_ukf_ros.core.model import (
+    RobotParams,
+    _inertia_matrices,
+    axle_torque,
+    model_force,
+    torque_for_acceleration,
+    wrap_angle,
+)
 
 LAWS = ("report", "linearized", "nonlinear")
 MIN_REF_SPEED = 0.05  # m/s: floor on |v_d| in the gain k2 = (a² − ω_d²)/v_d of the linearized law
@@ -99,6 +107,8 @@ class BacksteppingController:
             raise ValueError(f"unknown kinematic law {law!r}, expected one of {', '.join(LAWS)}")
         self.gains, self.law, self.dt = gains, law, dt
         self.slip_clamp, self.torque_limit, self.filter_tau = slip_clamp, torque_limit, xi_d_filter_tau
+        #: compute with the compiled step (core/jit/control.py); False: the numpy code below
+        self.compiled = jit.enabled()
         self.reset()
 
     def reset(self) -> None:
@@ -117,6 +127,8 @@ class BacksteppingController:
     ) -> ControlOutput:
         """Torques for pose ``q``, wheel speeds ``xi`` and slip estimates ``slip_e`` against ``(q_r, v_r, ω_r)``."""
         slip_e = np.clip(np.asarray(slip_e, dtype=float), 0.0, self.slip_clamp)
+        if self.compiled:
+            return self._compute_compiled(params, q, xi, slip_e, q_r, v_r, w_r)
         e = tracking_error(np.asarray(q, dtype=float), np.asarray(q_r, dtype=float))
         v, w = kinematic_law(self.law, e, v_r, w_r, self.gains)
         xi_d = desired_wheel_speeds(params, v, w, slip_e)
@@ -128,3 +140,24 @@ class BacksteppingController:
         limited = np.clip(axle, -self.torque_limit, self.torque_limit)
         saturated = bool(np.any(limited != axle))
         return ControlOutput(model_force(params, limited), limited, e, np.array([v, w]), xi_d, xi_d_dot, saturated)
+
+    def _compute_compiled(self, params, q, xi, slip_e, q_r, v_r, w_r) -> ControlOutput:
+        """:meth:`compute` after the slip limiting, by the compiled kernel (same outputs)."""
+        from slip_ukf_ros.core.jit.control import control_step
+
+        key = self.__dict__.get("_jit_key")
+        if key is None or key[0] is not params or key[1] is not self.gains:
+            M0 = _inertia_matrices(params)[0]
+            g = self.gains
+            self._jit_args = (np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float),
+                              np.array([params.r, params.b, M0[0, 0], M0[0, 1]]))
+            self._jit_key = (params, self.gains)
+        g_arr, m_arr = self._jit_args
+        out = control_step(np.asarray(q, dtype=float), np.asarray(xi, dtype=float), slip_e,
+                           np.asarray(q_r, dtype=float), float(v_r), float(w_r), LAWS.index(self.law),
+                           g_arr, m_arr, self._z, float(self.dt), float(self.filter_tau), MIN_REF_SPEED)
+        self._z = out[9:11]
+        axle = out[11:13]
+        limited = np.clip(axle, -self.torque_limit, self.torque_limit)
+        saturated = bool(np.any(limited != axle))
+        return ControlOutput(model_force(params, limited), limited, out[0:3], out[3:5], out[5:7], out[7:9], saturated)
