@@ -53,6 +53,7 @@ def test_whole_compiled_loop_matches_reference(monkeypatch):
     log, m = run_experiment(config)
     for name in ("x_hat", "axle", "pose", "P"):
         want, got = getattr(ref_log, name), getattr(log, name)
-        assert np.linalg.norm(got - want) <= 1e-12 * np.linalg.norm(want), (name, np.linalg.norm(got - want) / np.linalg.norm(want))
+        rel = np.linalg.norm(got - want) / np.linalg.norm(want)
+        assert rel <= 1e-12, (name, rel)
     assert m["tracking_error"]["mean"] == pytest.approx(ref_m["tracking_error"]["mean"], rel=1e-12)
     assert m["saturated_steps"] == ref_m["saturated_steps"] and m["repairs"] == ref_m["repairs"]

@@ -23,6 +23,24 @@ def _filter_kernels() -> list[str]:
     return done
 
 
+def _loop_kernels() -> list[str]:
+    from slip_ukf_ros.core.control import LAWS, BacksteppingController, Gains
+    from slip_ukf_ros.core.model import RobotParams
+    from slip_ukf_ros.core.profiles import PiecewiseLinear
+    from slip_ukf_ros.plants.ode import OdePlant
+
+    params = RobotParams(0.1, 0.4, 30.0, 1.5)
+    plant = OdePlant(params, 0.01, PiecewiseLinear((0.0,), (0.0,)), PiecewiseLinear((0.0,), (0.0,)),
+                     np.zeros(5), np.random.default_rng(0), np.zeros(3))
+    plant.compiled = True
+    plant.step(np.ones(2))
+    for law in LAWS:
+        c = BacksteppingController(Gains(), law)
+        c.compiled = True
+        c.compute(params, np.zeros(3), np.zeros(2), np.zeros(2), np.ones(3), 0.5, 0.1)
+    return ["OdePlant", "BacksteppingController"]
+
+
 def compile_all() -> list[str]:
     """Names of what was compiled; every kernel's signature used at run time is covered."""
-    return _filter_kernels()
+    return _filter_kernels() + _loop_kernels()
