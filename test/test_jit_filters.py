@@ -94,7 +94,8 @@ def test_compiled_ekf_matches_reference(e2, alpha):
 
 @pytest.mark.parametrize("cls", [BatchedSlipUKF, BatchedSlipEKF])
 def test_parallel_batch_matches_reference_batch(e2, cls):
-    """N = 80 filters (the prange kernels), different x0, P0 and slip bounds clipping."""
+    """N = 80 filters (the prange kernels), different x0, P0, per-filter Q and R stacks (as
+    re-estimation grids set them) and slip bounds clipping."""
     from slip_ukf_ros.core.jit import filters
 
     log, params, est = e2
@@ -106,6 +107,9 @@ def test_parallel_batch_matches_reference_batch(e2, cls):
     settings = _settings(est, 0.5, slip_bounds=(0.0, 0.3))
     ref, fast = cls(params, settings, x0, P0), cls(params, settings, x0, P0)
     ref.compiled = False
+    scale = np.geomspace(0.1, 10.0, n)[:, None, None]
+    for f in (ref, fast):
+        f.Q, f.R = settings.Q * scale, settings.R * scale[::-1]
     tau = model_force(params, log.axle)
     for k in range(300):
         for f in (ref, fast):

@@ -158,6 +158,6 @@ class BacksteppingController:
                            g_arr, m_arr, self._z, float(self.dt), float(self.filter_tau), MIN_REF_SPEED)
         self._z = out[9:11]
         axle = out[11:13]
-        limited = np.clip(axle, -self.torque_limit, self.torque_limit)
-        saturated = bool(np.any(limited != axle))
+        limited = np.minimum(np.maximum(axle, -self.torque_limit), self.torque_limit)  # = np.clip
+        saturated = bool(limited[0] != axle[0] or limited[1] != axle[1])
         return ControlOutput(model_force(params, limited), limited, out[0:3], out[3:5], out[5:7], out[7:9], saturated)

@@ -62,7 +62,7 @@ class BatchedSlipEKF(CompiledFilter):
         """:meth:`predict` by the compiled kernel; False (nothing changed) on non-finite numbers."""
         x_new, P_new, ok = self._kernel("ekf_predict")(
             _contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2), float(dt),
-            self._model_args(), _contiguous(self.Q))
+            self._model_args(), self._stack(self.Q, N_STATE))
         if not ok:
             return False
         self.x, self.P = x_new, P_new

@@ -180,13 +180,24 @@ class BatchedFilter:
             return a
         return np.ascontiguousarray(np.broadcast_to(a.reshape(-1, width), shape))
 
+    def _stack(self, M: np.ndarray, n: int) -> np.ndarray:
+        """Q or R as the kernels take it: a read-only ``(N, n, n)`` view (stride 0 when shared;
+        always this one array type, so one compiled signature). Cached per matrix object: a view,
+        so changes made in place to Q or R are seen."""
+        cache = self.__dict__.setdefault("_stacks", {})
+        hit = cache.get(n)
+        if hit is None or hit[0] is not M:
+            hit = (M, np.broadcast_to(_contiguous(M).reshape(-1, n, n), (len(self.x), n, n)))
+            cache[n] = hit
+        return hit[1]
+
     def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
         """The update without mask and gate by the compiled kernel; None (nothing changed) where
         it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
         bounds = self.settings.slip_bounds
         lo, hi = (0.0, 0.0) if bounds is None else (float(bounds[0]), float(bounds[1]))
         x_new, P_new, S, K, nu, nis, ok = self._kernel("update")(
-            _contiguous(self.x), _contiguous(self.P), self._batch_input(y, N_MEAS), _contiguous(self.R),
+            _contiguous(self.x), _contiguous(self.P), self._batch_input(y, N_MEAS), self._stack(self.R, N_MEAS),
             bounds is not None, lo, hi)
         if not ok:
             return None

@@ -72,11 +72,13 @@ class ControllerStep:
     reference: Reference
     compensation: str = "estimate"
     feedback: str = "estimate"
+    #: ``(q_r, v_r, ω_r)`` of the last call (the runner logs it without a second look-up)
+    last_reference: tuple[np.ndarray, float, float] | None = None
 
     def __call__(
         self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams
     ) -> ControlOutput:
-        q_r, v_r, w_r = self.reference.at(t)
+        q_r, v_r, w_r = self.last_reference = self.reference.at(t)
         state = x_hat if self.feedback == "estimate" else y
         if self.compensation == "estimate":
             slip = x_hat[5:7]
@@ -156,7 +158,7 @@ def run_closed_loop(
         ukf = estimator.ukf
         out = control(sample.t, ukf.x, sample.measurement, np.where(sample.slip_valid, sample.slip, 0.0), sample.model)
         axle = out.axle
-        q_r, v_r, w_r = control.reference.at(sample.t)
+        q_r, v_r, w_r = control.last_reference
         log.t[k] = sample.t
         log.measurement[k] = sample.measurement
         log.x_hat[k] = ukf.x

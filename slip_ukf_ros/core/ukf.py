@@ -120,7 +120,7 @@ class BatchedSlipUKF(CompiledFilter):
         needs repair, which the numpy path then does and counts."""
         x_new, P_new, sigmas_f, ok = self._kernel("ukf_predict")(
             _contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2), float(dt),
-            self._model_args(), float(self.lam), self.Wm, self.Wc, _contiguous(self.Q))
+            self._model_args(), float(self.lam), self.Wm, self.Wc, self._stack(self.Q, N_STATE))
         if not ok:
             return False
         self.sigmas_f, self.x, self.P = sigmas_f, x_new, P_new

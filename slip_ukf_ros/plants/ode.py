@@ -74,8 +74,13 @@ class OdePlant:
         )
 
     def slip(self, t: float) -> np.ndarray:
-        """True slip ``(i_L, i_R)`` at time ``t``."""
-        return np.array([self.slip_left.value(t), self.slip_right.value(t)])
+        """True slip ``(i_L, i_R)`` at time ``t`` (the last time asked is remembered)."""
+        cached = self.__dict__.get("_slip_at")
+        if cached is not None and cached[0] == t:
+            return cached[1].copy()
+        value = np.array([self.slip_left.value(t), self.slip_right.value(t)])
+        self._slip_at = (t, value)
+        return value.copy()
 
     def reset(self) -> PlantSample:
         self.t = 0.0
@@ -84,7 +89,9 @@ class OdePlant:
         return self._sample()
 
     def step(self, axle_torque: np.ndarray) -> PlantSample:
-        axle = np.clip(np.asarray(axle_torque, dtype=float), -self.effort_limit, self.effort_limit)
+        axle = np.asarray(axle_torque, dtype=float)
+        if self.effort_limit < np.inf:  # (clipping to ±inf changes nothing, NaN included)
+            axle = np.clip(axle, -self.effort_limit, self.effort_limit)
         tau, slip = model_force(self.params, axle), self.slip(self.t)
         if self.compiled:
             from slip_ukf_ros.core.jit.plant import rk4

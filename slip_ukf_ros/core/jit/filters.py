@@ -11,9 +11,11 @@ Units as in the reference: state ``(x, y, θ, ω_L, ω_R, i_L, i_R)`` (m, m, rad
 1), input the model force τ (N), ``dt`` in s. Parameters of the model are passed as the floats
 ``m = (r, b, M̄₀⁻¹ row-major)``: wheel radius and track (m), inverse reduced inertia (1/(kg·m²)).
 
-Every batch kernel returns an ``ok`` flag last: False where, for any filter, a Cholesky or LU
-factorisation failed or produced non-finite numbers (or the NIS is NaN). The caller then re-runs the step with the numpy
-reference, which repairs and counts (``repairs``); the kernels never repair themselves.
+Q and R are given as ``(N, n, n)`` stacks, one per filter (a read-only broadcast view when
+shared; re-estimation grids set them per filter). Every batch kernel returns an ``ok`` flag
+last: False where, for any filter, a Cholesky or LU factorisation failed or produced non-finite
+numbers (or the NIS is NaN). The caller then re-runs the step with the numpy reference, which
+repairs and counts (``repairs``); the kernels never repair themselves.
 """
 
 from __future__ import annotations
@@ -249,7 +251,7 @@ def _ukf_predict(x, P, tau, dt, m, lam, Wm, Wc, Q):
     sigf = np.empty((n, NS, NX))
     bad = 0
     for k in prange(n):
-        if not ukf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q, xo[k], Po[k], sigf[k]):
+        if not ukf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xo[k], Po[k], sigf[k]):
             bad += 1
     return xo, Po, sigf, bad == 0
 
@@ -259,7 +261,7 @@ def _ekf_predict(x, P, tau, dt, m, Q):
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     bad = 0
     for k in prange(n):
-        if not ekf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q, xo[k], Po[k]):
+        if not ekf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xo[k], Po[k]):
             bad += 1
     return xo, Po, bad == 0
 
@@ -271,7 +273,7 @@ def _update(x, P, y, R, clip, lo, hi):
     nis = np.empty(n)
     bad = 0
     for k in prange(n):
-        nis[k] = update_one(x[k], P[k], y[k], R, clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
+        nis[k] = update_one(x[k], P[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
         if math.isnan(nis[k]):
             bad += 1
     return xo, Po, S, K, nu, nis, bad == 0
