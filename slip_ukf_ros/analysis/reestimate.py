@@ -415,31 +415,34 @@ def grid_table(rows: list[dict], points: list[dict]) -> tuple[str, str]:
 
 
 def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config) -> dict[str, int]:
-    """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw."""
+    """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw (the
+    estimator's messages serialised together from byte templates, bag/runlog.estimate_rows)."""
     from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, diagnostics_rows, estimate_rows
     from slip_ukf_ros.bag.writer import McapFileWriter
     from slip_ukf_ros.core.model import body_velocity
 
     T = msgs.rosbags_resolver()
     models = _Models(config.shared, inputs.torso)
-    skip = {'/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/slip_ukf/covariance', '/diagnostics'}
+    stamps = np.asarray(inputs.stamp_ns, dtype=np.int64)
+    t_ns = np.rint((stamps.astype(np.float64) * 1e-9) * 1e9).astype(np.int64)  # msgs.to_ns(stamp * 1e-9)
+    twist = np.empty((len(stamps), 2))
+    for k in range(len(stamps)):
+        twist[k] = body_velocity(models.at(k), est.x[k, 3:5], est.x[k, 5:7])
+    rows = estimate_rows(T, t_ns, est.x, est.P, twist)
+    columns = [rows[topic] for topic in ESTIMATE_TOPICS]
+    columns.append(diagnostics_rows(T, t_ns, 'reestimate', 'step', [
+        {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))
+    topics = (*ESTIMATE_TOPICS, '/diagnostics')
     with McapFileWriter(path) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
-        for topic, t_ns, data in iter_raw(run_path):
-            if topic not in skip and topic in msgs.TOPICS:
-                bag.write(topic, t_ns, data, trusted=True)  # bytes of a bag already checked
-        for k, stamp in enumerate(inputs.stamp_ns.tolist()):
-            t = stamp * 1e-9
-            x, P = est.x[k], est.P[k]
-            params = models.at(k)
-            v, w = body_velocity(params, x[3:5], x[5:7])
-            bag.write('/slip_ukf/odom', stamp, msgs.odometry(T, t, x[:3], (v, w), P[:3, :3]))
-            bag.write('/slip_ukf/joint_states', stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
-            bag.write('/slip_ukf/slip', stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
-            bag.write('/slip_ukf/covariance', stamp, msgs.covariance_array(T, P))
-            bag.write('/diagnostics', stamp, msgs.diagnostics(T, t, 'reestimate', 0, 'step', {
-                'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs}))
+        for topic, stamp, data in iter_raw(run_path):
+            if topic not in topics and topic in msgs.TOPICS:
+                bag.write(topic, stamp, data, trusted=True)  # bytes of a bag already checked
+        for k, stamp in enumerate(stamps.tolist()):
+            for topic, column in zip(topics, columns, strict=True):
+                bag.write(topic, stamp, column[k], trusted=True)
         return bag.message_counts()
 
 

@@ -133,3 +133,64 @@ class Template:
         expected = bytes(typestore.serialize_cdr(msg, self.typename))
         if self.row(k) != expected:
             raise AssertionError(f'{self.typename}: template row {k} differs from serialize_cdr')
+
+
+class _Cdr:
+    """Little-endian CDR body writer for the few variable-length messages serialised by hand."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self.pos = 0
+
+    def _put(self, data: bytes) -> None:
+        self.parts.append(data)
+        self.pos += len(data)
+
+    def align(self, size: int) -> None:
+        pad = (-self.pos) % size
+        if pad:
+            self._put(b'\0' * pad)
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self._put(int(value).to_bytes(4, 'little'))
+
+    def i32(self, value: int) -> None:
+        self.align(4)
+        self._put(int(value).to_bytes(4, 'little', signed=True))
+
+    def u8(self, value: int) -> None:
+        self._put(bytes([value]))
+
+    def string(self, text: str) -> None:
+        data = text.encode()
+        self.u32(len(data) + 1)
+        self._put(data + b'\0')
+
+    def bytes(self) -> bytes:
+        return b'\x00\x01\x00\x00' + b''.join(self.parts)
+
+
+Status = tuple[int, str, str, str, list[tuple[str, str]]]
+
+
+def diagnostic_array_cdr(stamp_ns: int, frame_id: str, statuses: list[Status]) -> bytes:
+    """CDR of a diagnostic_msgs/DiagnosticArray: header (``stamp_ns``, ``frame_id``) and statuses
+    ``(level, name, message, hardware_id, [(key, value), …])``; equal to rosbags' serialize_cdr
+    of the same message (tested, and checked once per run by the writers)."""
+    w = _Cdr()
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    w.i32(sec)
+    w.u32(nanosec)
+    w.string(frame_id)
+    w.u32(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        w.u8(level)
+        w.string(name)
+        w.string(message)
+        w.string(hardware_id)
+        w.u32(len(values))
+        for key, value in values:
+            w.string(key)
+            w.string(value)
+    return w.bytes()

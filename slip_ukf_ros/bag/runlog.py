@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.bag.cdr_template import Template
+from slip_ukf_ros.bag.cdr_template import Template, diagnostic_array_cdr
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.loop import RunLog
@@ -150,59 +150,99 @@ def _pose_cov6(P: np.ndarray) -> np.ndarray:
     return cov.reshape(len(P), 36)
 
 
-def _step_columns(log: RunLog, twist_hat: np.ndarray) -> dict[str, list[tuple[str, np.ndarray]]]:
-    """{topic: [(field path, values per row)]} of every numeric field that changes over the run
-    (poses and stamps are filled separately); fields not listed keep the example's value."""
-    P = log.P
+def template_rows(
+    T: msgs.Resolver,
+    topic: str,
+    example: object,
+    t_ns: np.ndarray,
+    pose: np.ndarray | None = None,
+    twist: np.ndarray | None = None,
+    columns: list[tuple[str, np.ndarray]] = (),
+) -> list[bytes]:
+    """CDR bytes of N messages of ``topic`` shaped like ``example`` (its row-0 message): stamps
+    ``t_ns``, an Odometry's ``pose`` (N, ≥3) and ``twist`` (N, 2), and other numeric ``columns``.
+    Row 0 is checked against rosbags' serialisation of ``example``."""
+    store = T.typestore
+    tpl = Template(store, msgs.TOPICS[topic], example, len(t_ns))
+    if "clock.sec" in tpl.slots:
+        tpl.fill_stamp("clock", t_ns)
+    elif "header.stamp.sec" in tpl.slots:
+        tpl.fill_stamp("header.stamp", t_ns)
+    if pose is not None:
+        _fill_pose(tpl, pose[:, :3])
+    if twist is not None:
+        _fill_twist(tpl, twist)
+    for field_path, values in columns:
+        tpl.fill(field_path, values)
+    tpl.check(store, 0, example)
+    return tpl.rows_bytes()
+
+
+def estimate_columns(x_hat: np.ndarray, P: np.ndarray) -> dict[str, list[tuple[str, np.ndarray]]]:
+    """Numeric fields of the estimator's topics (besides stamps, pose and twist) per step."""
     diagP = np.diagonal(P, axis1=1, axis2=2)
     return {
-        "/clock": [],
-        "/odom": [],
-        "/joint_states": [("velocity", log.measurement[:, 3:5])],
-        "/ground_truth/odom": [],
-        "/ground_truth/joint_states": [("velocity", log.wheel_speed), ("effort", log.slip_velocity)],
-        "/reference": [],
         "/slip_ukf/odom": [("pose.covariance", _pose_cov6(P))],
-        "/slip_ukf/slip": [("position", log.x_hat[:, 5:7]), ("velocity", diagP[:, 5:7])],
-        "/slip_ukf/joint_states": [("velocity", log.x_hat[:, 3:5])],
+        "/slip_ukf/slip": [("position", x_hat[:, 5:7]), ("velocity", diagP[:, 5:7])],
+        "/slip_ukf/joint_states": [("velocity", x_hat[:, 3:5])],
         "/slip_ukf/covariance": [("data", P.reshape(len(P), -1))],
-        "/wheel_left/torque": [("wrench.torque.y", log.axle[:, 0])],
-        "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
     }
 
 
-#: Odometry topics: (pose, twist) source of each row; None = the example's constant twist
-_ODOMETRY = {
-    "/odom": ("measurement", None),
-    "/ground_truth/odom": ("pose", "twist"),
-    "/reference": ("reference", "reference_twist"),
-    "/slip_ukf/odom": ("x_hat", "twist_hat"),
-}
+#: the estimator's topics, in the order an estimator step publishes them
+ESTIMATE_TOPICS: tuple[str, ...] = (
+    "/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance",
+)
+
+
+def estimate_rows(T: msgs.Resolver, t_ns: np.ndarray, x_hat: np.ndarray, P: np.ndarray,
+                  twist_hat: np.ndarray) -> dict[str, list[bytes]]:
+    """CDR bytes of :data:`ESTIMATE_TOPICS` for every step: estimates ``x_hat`` (N, 7), ``P``
+    (N, 7, 7), body twist (v̂, ω̂) ``twist_hat`` (N, 2) at stamps ``t_ns`` (the msgs builders'
+    messages, byte for byte)."""
+    t0 = float(t_ns[0]) * 1e-9
+    example = {
+        "/slip_ukf/odom": msgs.odometry(T, t0, x_hat[0, :3], twist_hat[0], pose_cov3x3=P[0, :3, :3]),
+        "/slip_ukf/joint_states": msgs.joint_state(T, t0, msgs.WHEEL_JOINTS, velocity=x_hat[0, 3:5]),
+        "/slip_ukf/slip": msgs.slip_estimate(T, t0, x_hat[0, 5:7], np.diag(P[0])[5:7]),
+        "/slip_ukf/covariance": msgs.covariance_array(T, P[0]),
+    }
+    columns = estimate_columns(x_hat, P)
+    return {topic: template_rows(T, topic, example[topic], t_ns, *((x_hat, twist_hat) if topic.endswith("odom")
+                                                                   else (None, None)), columns[topic])
+            for topic in ESTIMATE_TOPICS}
+
+
+def diagnostics_rows(T: msgs.Resolver, t_ns: np.ndarray, name: str, message: str,
+                     values: list[dict[str, float | int | str]]) -> list[bytes]:
+    """CDR bytes of one /diagnostics status (level OK) per step, as msgs.diagnostics makes it."""
+    hw = msgs.HARDWARE_ID
+    rows = [diagnostic_array_cdr(t, "", [(0, name, message, hw, [(k, msgs._value_str(v)) for k, v in vals.items()])])
+            for t, vals in zip(t_ns.tolist(), values, strict=True)]
+    if rows:
+        ref = msgs.diagnostics(T, float(t_ns[0]) * 1e-9, name, 0, message, values[0])
+        if bytes(T.typestore.serialize_cdr(ref, msgs.TOPICS["/diagnostics"])) != rows[0]:
+            raise AssertionError("diagnostic_array_cdr differs from serialize_cdr")
+    return rows
 
 
 def _topic_rows(
     T: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist_hat: np.ndarray, t_ns: np.ndarray
 ) -> dict[str, list[bytes]]:
     """{topic: CDR bytes of every step's message} for :data:`STEP_TOPICS`."""
-    store = T.typestore
     example = dict(step_messages(T, log, 0, noise_var, twist_hat[0]))
-    sources = {"measurement": log.measurement, "pose": log.pose, "twist": log.twist,
-               "reference": log.reference, "reference_twist": log.reference[:, 3:5],
-               "x_hat": log.x_hat, "twist_hat": twist_hat}
-    out: dict[str, list[bytes]] = {}
-    for topic, columns in _step_columns(log, twist_hat).items():
-        tpl = Template(store, msgs.TOPICS[topic], example[topic], len(t_ns))
-        if topic != "/slip_ukf/covariance":  # Float64MultiArray has no header
-            tpl.fill_stamp("clock" if topic == "/clock" else "header.stamp", t_ns)
-        if topic in _ODOMETRY:
-            pose_src, twist_src = _ODOMETRY[topic]
-            _fill_pose(tpl, sources[pose_src][:, :3])
-            if twist_src is not None:
-                _fill_twist(tpl, sources[twist_src])
-        for field_path, values in columns:
-            tpl.fill(field_path, values)
-        tpl.check(store, 0, example[topic])
-        out[topic] = tpl.rows_bytes()
+    odometry = {"/odom": (log.measurement, None), "/ground_truth/odom": (log.pose, log.twist),
+                "/reference": (log.reference, log.reference[:, 3:5]), "/slip_ukf/odom": (log.x_hat, twist_hat)}
+    columns = {
+        "/joint_states": [("velocity", log.measurement[:, 3:5])],
+        "/ground_truth/joint_states": [("velocity", log.wheel_speed), ("effort", log.slip_velocity)],
+        "/wheel_left/torque": [("wrench.torque.y", log.axle[:, 0])],
+        "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
+        **estimate_columns(log.x_hat, log.P),
+    }
+    out = {topic: template_rows(T, topic, example[topic], t_ns, *odometry.get(topic, (None, None)),
+                                columns.get(topic, []))
+           for topic in STEP_TOPICS if topic != "/ground_truth/slip"}
     out["/ground_truth/slip"] = _true_slip_rows(T, log, t_ns)
     return out
 
