@@ -1,12 +1,23 @@
-"""Core speed (issue 2): one UKF step against FilterPy on the same model and data, and the whole
-100 s E2 closed loop (10,000 steps of plant, filter and controller), measured in the same run.
+"""Core speed (issues 2 and 14): the compiled filter step against FilterPy and against our numpy
+reference, the E2 loop in-process, the whole ``slip-ukf-sim`` and ``slip-ukf-reestimate``
+commands start to exit, and batched filter throughput, all measured in the same run.
 
-    python benchmarks/bench_core.py [--steps N]
+    python benchmarks/bench_core.py [--steps N] [--repeat R]
+
+Each figure is the best of R repeats (the machine may be shared: the minimum is the least
+disturbed), and every ratio is taken between numbers of this one run. The commands run as
+subprocesses of the installed console scripts, with the numba cache already warm (``make
+setup`` compiles once per machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -19,6 +30,9 @@ from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings, process_model
 from slip_ukf_ros.factory import robot_params
 from slip_ukf_ros.sim import run_experiment
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_scaling import batched_throughput  # noqa: E402
+
 E2 = Path(__file__).resolve().parents[1] / "params" / "e2_ode_alpha0001_bezier.yaml"
 
 
@@ -28,53 +42,99 @@ def _residual_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return d
 
 
-def time_filters(log, params, est: dict, steps: int) -> tuple[float, float]:
-    """Seconds per predict+update for ours and FilterPy's on the first ``steps`` of the log."""
-    settings = UKFSettings(
-        est["alpha"], est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]), None
-    )
+def _time_steps(f, tau: np.ndarray, y: np.ndarray, steps: int, filterpy: bool) -> float:
+    tic = time.perf_counter()
+    for k in range(1, steps + 1):
+        if filterpy:
+            f.predict(tau=tau[k - 1])
+        else:
+            f.predict(tau[k - 1], 0.01)
+        f.update(y[k])
+    return (time.perf_counter() - tic) / steps
+
+
+def time_filters(log, params, est: dict, steps: int, repeat: int) -> dict[str, float]:
+    """Best seconds per predict+update: compiled, numpy reference and FilterPy, interleaved."""
+    settings = UKFSettings(est["alpha"], est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]),
+                           None)
     x0, P0 = np.asarray(est["x0"], dtype=float), np.diag(est["p0_diag"])
     tau = model_force(params, log.axle)
-    ours = SlipUKF(params, settings, x0, P0)
-    tic = time.perf_counter()
-    for k in range(1, steps + 1):
-        ours.predict(tau[k - 1], 0.01)
-        ours.update(log.measurement[k])
-    t_ours = (time.perf_counter() - tic) / steps
-    points = MerweScaledSigmaPoints(7, est["alpha"], est["beta"], est["kappa"])
-    ref = UnscentedKalmanFilter(
-        7,
-        5,
-        0.01,
-        hx=lambda x: x[:5].copy(),
-        fx=lambda x, dt, tau: process_model(params, x, tau, dt),
-        points=points,
-        residual_z=_residual_z,
-    )
-    ref.x, ref.P, ref.Q, ref.R = x0.copy(), P0.copy(), settings.Q, settings.R
-    tic = time.perf_counter()
-    for k in range(1, steps + 1):
-        ref.predict(tau=tau[k - 1])
-        ref.update(log.measurement[k])
-    t_ref = (time.perf_counter() - tic) / steps
-    return t_ours, t_ref
+    best = {"compiled": np.inf, "numpy": np.inf, "filterpy": np.inf}
+    for _ in range(repeat):
+        for name in best:
+            if name == "filterpy":
+                f = UnscentedKalmanFilter(7, 5, 0.01, hx=lambda x: x[:5].copy(),
+                                          fx=lambda x, dt, tau: process_model(params, x, tau, dt),
+                                          points=MerweScaledSigmaPoints(7, est["alpha"], est["beta"], est["kappa"]),
+                                          residual_z=_residual_z)
+                f.x, f.P, f.Q, f.R = x0.copy(), P0.copy(), settings.Q, settings.R
+                n = max(steps // 10, 100)
+            else:
+                f = SlipUKF(params, settings, x0, P0)
+                f.batch.compiled = name == "compiled"
+                n = steps
+            best[name] = min(best[name], _time_steps(f, tau, log.measurement, n, name == "filterpy"))
+    return best
+
+
+def _command(name: str) -> list[str]:
+    exe = Path(sys.executable).with_name(name)
+    return [str(exe)] if exe.exists() else [shutil.which(name) or name]
+
+
+def time_command(argv: list[str], repeat: int, env: dict | None = None) -> float:
+    """Best wall seconds from process start to exit."""
+    best = np.inf
+    for _ in range(repeat):
+        tic = time.perf_counter()
+        subprocess.run(argv, check=True, capture_output=True, env={**os.environ, **(env or {})})
+        best = min(best, time.perf_counter() - tic)
+    return best
+
+
+def commands(tmp: Path, repeat: int) -> dict[str, float]:
+    run = tmp / "run"
+    sim = lambda out: [*_command("slip-ukf-sim"), str(E2), "--out", str(out), "--overwrite"]  # noqa: E731
+    out = {"sim": time_command(sim(run), repeat),
+           "sim_numpy": time_command(sim(tmp / "run_numpy"), 1, {"SLIP_UKF_JIT": "0"})}
+    reest = lambda o: [*_command("slip-ukf-reestimate"), str(run), str(E2), "--out", str(o), "--overwrite"]  # noqa: E731
+    out["reestimate"] = time_command(reest(tmp / "re"), repeat)
+    out["reestimate_numpy"] = time_command(reest(tmp / "re_numpy"), 1, {"SLIP_UKF_JIT": "0"})
+    out["python_start"] = time_command([sys.executable, "-c", "import slip_ukf_ros.sim"], repeat)
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="filter steps to time")
+    parser.add_argument("--repeat", type=int, default=3, help="repeats of each figure (best taken)")
     args = parser.parse_args()
     config = load_config(E2)
-    log, metrics = run_experiment(config)
-    wall = metrics["timing"]["wall_s"]
-    t_ours, t_ref = time_filters(log, robot_params(config.shared), config.node("estimator"), args.steps)
-    print("| measurement | value | target | ratio |")
+    run_experiment(load_config(E2, ["duration=1.0"]))  # load the cached kernels first
+    wall = min(run_experiment(config)[1]["timing"]["wall_s"] for _ in range(args.repeat))
+    log, _ = run_experiment(config)
+    t = time_filters(log, robot_params(config.shared), config.node("estimator"), args.steps, args.repeat)
+    with tempfile.TemporaryDirectory() as tmp:
+        c = commands(Path(tmp), args.repeat)
+    rate = max(batched_throughput(1000, 20) for _ in range(args.repeat))
+    rate_np = batched_throughput(1000, 20, compiled=False)
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
+    print("| figure | value | target | ratio to target |")
     print("|---|---|---|---|")
-    print(f"| UKF step (predict+update), ours | {t_ours * 1e6:.1f} µs | | |")
-    print(f"| UKF step, FilterPy | {t_ref * 1e6:.1f} µs | | |")
-    print(f"| FilterPy / ours | {t_ref / t_ours:.1f}× | ≥ 10× | {t_ref / t_ours / 10:.2f} |")
-    print(f"| E2 100 s closed loop, 10,000 steps | {wall:.2f} s | < 2 s | {2.0 / wall:.2f} |")
-    print(f"| E2 real-time factor | {100.0 / wall:.1f}× | | |")
+    print(f"| UKF step (predict+update), compiled | {t['compiled'] * 1e6:.1f} µs | | |")
+    print(f"| UKF step, numpy reference | {t['numpy'] * 1e6:.1f} µs | | |")
+    print(f"| UKF step, FilterPy | {t['filterpy'] * 1e6:.1f} µs | | |")
+    fp = t["filterpy"] / t["compiled"]
+    ref = t["filterpy"] / t["numpy"]
+    print(f"| FilterPy / compiled | {fp:.1f}× (numpy reference {ref:.1f}×) | ≥ 50× | {fp / 50:.2f} |")
+    print(f"| E2 100 s loop in-process (plant, filter, controller) | {wall:.3f} s = {100 / wall:.0f}× real time | | |")
+    print(f"| whole `slip-ukf-sim` E2 100 s, start to exit | {c['sim']:.2f} s = {100 / c['sim']:.0f}× real time "
+          f"(SLIP_UKF_JIT=0: {c['sim_numpy']:.2f} s) | ≥ 100× | {100 / c['sim'] / 100:.2f} |")
+    print(f"| `slip-ukf-reestimate` of that run, start to exit | {c['reestimate']:.2f} s "
+          f"(SLIP_UKF_JIT=0: {c['reestimate_numpy']:.2f} s) | ≤ 0.5 s | {0.5 / c['reestimate']:.2f} |")
+    print(f"| python start + `import slip_ukf_ros.sim` (in both commands) | {c['python_start']:.2f} s | | |")
+    print(f"| batched UKF, N = 1000, compiled | {rate:,.0f} filter-steps/s (numpy {rate_np:,.0f}) | ≥ 1,000,000 "
+          f"| {rate / 1e6:.2f} |")
 
 
 if __name__ == "__main__":

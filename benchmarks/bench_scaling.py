@@ -20,12 +20,14 @@ from slip_ukf_ros.sim import run_experiment
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 
 
-def batched_throughput(n: int, steps: int) -> float:
-    """Filter-steps per second (predict + update) of N filters advanced together."""
+def batched_throughput(n: int, steps: int, compiled: bool = True) -> float:
+    """Filter-steps per second (predict + update) of N filters advanced together (compiled
+    kernels, or the numpy reference with ``compiled=False``)."""
     params = RobotParams(0.0985, 0.2022, 62.758, 1.6434)
     rng = np.random.default_rng(0)
     x0 = np.tile([1.0, 1.0, 0.78, 3.0, 3.0, 0.1, 0.1], (n, 1)) + 0.01 * rng.standard_normal((n, 7))
     f = BatchedSlipUKF(params, UKFSettings(), x0, np.tile(np.eye(7) * 1e-3, (n, 1, 1)))
+    f.compiled = compiled and f.compiled
     tau, y = rng.normal(0, 5, (n, 2)), x0[:, :5] + 0.001
     f.predict(tau, 0.01)
     f.update(y)
@@ -50,8 +52,8 @@ def main() -> None:
     print("|---|---|---|---|")
     for n in (1, 10, 100, 1000):
         rate = batched_throughput(n, max(20, 2000 // n))
-        target = "≥ 100,000" if n == 1000 else ""
-        ratio = f"{rate / 1e5:.2f}" if n == 1000 else ""
+        target = "≥ 1,000,000" if n == 1000 else ""
+        ratio = f"{rate / 1e6:.2f}" if n == 1000 else ""
         print(f"| batched UKF, N = {n} | {rate:,.0f} filter-steps/s | {target} | {ratio} |")
     rtf_ode, _ = loop_rtf("e2_ode_alpha0001_bezier.yaml", 20.0)
     rtf_bullet, _ = loop_rtf("e8_bullet_low_friction_tuned.yaml", 20.0)

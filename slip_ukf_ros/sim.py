@@ -91,7 +91,7 @@ def _main(args: argparse.Namespace) -> int:
     log, metrics = run_experiment(config)
     from slip_ukf_ros.bag.runlog import write_run_mcap
 
-    write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared))
+    write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared), overwrite=args.overwrite)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if args.plots:
         from slip_ukf_ros.analysis.figures import plot_bag

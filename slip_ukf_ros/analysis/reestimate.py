@@ -414,7 +414,8 @@ def grid_table(rows: list[dict], points: list[dict]) -> tuple[str, str]:
     return buf.getvalue(), '\n'.join(md) + '\n'
 
 
-def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config) -> dict[str, int]:
+def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config,
+                        overwrite: bool = False) -> dict[str, int]:
     """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw (the
     estimator's messages serialised together from byte templates, bag/runlog.estimate_rows)."""
     from slip_ukf_ros.bag.reader import iter_raw
@@ -434,7 +435,7 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     columns.append(diagnostics_rows(T, t_ns, 'reestimate', 'step', [
         {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))
     topics = (*ESTIMATE_TOPICS, '/diagnostics')
-    with McapFileWriter(path) as bag:
+    with McapFileWriter(path, overwrite=overwrite) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
         for topic, stamp, data in iter_raw(run_path):
@@ -507,7 +508,7 @@ def _run(args: argparse.Namespace) -> int:
     (out / 'grid.md').write_text(md_text)
     if single and not args.no_mcap:
         t0 = time.perf_counter()
-        write_estimate_mcap(out / 'reestimated.mcap', loc.bag, inputs, estimates[0], configs[0])
+        write_estimate_mcap(out / 'reestimated.mcap', loc.bag, inputs, estimates[0], configs[0], args.overwrite)
         result['timing']['write_mcap_s'] = time.perf_counter() - t0
     (out / 'metrics.json').write_text(json.dumps(result, indent=2) + '\n')
     print(md_text, end='')

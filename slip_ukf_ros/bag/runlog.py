@@ -278,11 +278,13 @@ def _merged_extra(extra: list[ExtraMessage], t_ns: np.ndarray) -> Iterator[tuple
 
 
 def write_run_mcap(
-    log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = ()
+    log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = (),
+    overwrite: bool = False,
 ) -> dict[str, int]:
     """Write the whole run to one bare MCAP file; return the message count per topic.
 
-    ``extra``: pre-serialised messages of other topics (see :class:`ExtraMessage`).
+    ``extra``: pre-serialised messages of other topics (see :class:`ExtraMessage`);
+    ``overwrite``: replace an existing file.
     """
     T = msgs.rosbags_resolver()
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
@@ -293,7 +295,7 @@ def write_run_mcap(
     extra = list(extra)
     pending = _merged_extra(extra, t_ns)
     next_extra = next(pending, None)
-    with McapFileWriter(path) as bag:
+    with McapFileWriter(path, overwrite=overwrite) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
         for m in extra:
