@@ -101,3 +101,27 @@ def test_layout_matches_serialisation():
     assert back.position.tolist() == [7.0, 8.0, 9.0] and (back.header.stamp.sec, back.header.stamp.nanosec) == (3, 1)
     with pytest.raises(AssertionError):
         tpl.check(T.typestore, 0, m)
+
+
+@pytest.mark.parametrize("compression", ["zstd", ""])
+def test_fast_add_message_is_byte_identical_to_the_mcap_library(run, tmp_path, compression):
+    """McapFileWriter's fast message path against the mcap library's own add_message: the same
+    messages (a run's, all topics) with small chunks (many chunk boundaries) give the same file."""
+    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.writer import McapFileWriter
+
+    log, config, params = run
+    src = tmp_path / "src.mcap"
+    write_run_mcap(log, src, config, params)
+    messages = list(iter_raw(src))
+    files = []
+    for fast in (False, True):
+        path = tmp_path / f"fast{fast}.mcap"
+        with McapFileWriter(path, chunk_size=4096, compression=compression, fast=fast) as bag:
+            assert (bag._add_message == bag._library_add) != fast
+            for topic, typename in msgs.TOPICS.items():
+                bag.add_topic(topic, typename)
+            for topic, t_ns, data in messages:
+                bag.write(topic, t_ns, data, trusted=True)
+        files.append(path.read_bytes())
+    assert len(messages) > 3000 and files[0] == files[1]
