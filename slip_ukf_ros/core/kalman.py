@@ -194,11 +194,13 @@ class BatchedFilter:
     def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
         """The update without mask and gate by the compiled kernel; None (nothing changed) where
         it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
+        plan = self.__dict__.get("_update_plan")
         bounds = self.settings.slip_bounds
-        lo, hi = (0.0, 0.0) if bounds is None else (float(bounds[0]), float(bounds[1]))
-        x_new, P_new, S, K, nu, nis, ok = self._kernel("update")(
-            _contiguous(self.x), _contiguous(self.P), self._batch_input(y, N_MEAS), self._stack(self.R, N_MEAS),
-            bounds is not None, lo, hi)
+        if plan is None or plan[0] is not self.R or plan[1] is not bounds:
+            limits = np.array([0.0, 0.0, 0.0] if bounds is None else [1.0, bounds[0], bounds[1]], dtype=float)
+            plan = self._update_plan = (self.R, bounds, self._kernel("update"), self._stack(self.R, N_MEAS), limits)
+        x_new, P_new, S, K, nu, nis, ok = plan[2](_contiguous(self.x), _contiguous(self.P),
+                                                  self._batch_input(y, N_MEAS), plan[3], plan[4])
         if not ok:
             return None
         self.x, self.P = x_new, P_new

@@ -118,9 +118,12 @@ class BatchedSlipUKF(CompiledFilter):
     def _predict_compiled(self, tau: np.ndarray, dt: float) -> bool:
         """:meth:`predict` by the compiled kernel; False (nothing changed) where a covariance
         needs repair, which the numpy path then does and counts."""
-        x_new, P_new, sigmas_f, ok = self._kernel("ukf_predict")(
-            _contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2), float(dt),
-            self._model_args(), float(self.lam), self.Wm, self.Wc, self._stack(self.Q, N_STATE))
+        plan = self.__dict__.get("_plan")
+        if plan is None or plan[0] is not self.params or plan[1] is not self.Q:
+            consts = np.concatenate([self._model_args(), [self.lam], self.Wm, self.Wc])
+            plan = self._plan = (self.params, self.Q, self._kernel("ukf_predict"), consts, self._stack(self.Q, N_STATE))
+        x_new, P_new, sigmas_f, ok = plan[2](_contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2),
+                                             float(dt), plan[3], plan[4])
         if not ok:
             return False
         self.sigmas_f, self.x, self.P = sigmas_f, x_new, P_new

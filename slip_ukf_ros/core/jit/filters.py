@@ -154,6 +154,18 @@ def ukf_predict_one(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf) -> bo
 
 
 @njit
+def mul_abt(A: np.ndarray, B: np.ndarray, C: np.ndarray, out: np.ndarray, transpose_b: bool) -> None:
+    """``out = A B + C`` (``transpose_b=False``) or ``A Bᵀ + C`` (True), n×n, sums in k order."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            a = 0.0
+            for k in range(n):
+                a += A[i, k] * (B[j, k] if transpose_b else B[k, j])
+            out[i, j] = a + C[i, j]
+
+
+@njit
 def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
     """One EKF predict (ekf.BatchedSlipEKF.predict): ``x̄ = f(x)``, ``P̄ = sym(F P Fᵀ + Q)``."""
     r, b = m[0], m[1]
@@ -176,19 +188,9 @@ def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
     F[4, 6] = dt * acc1 / kr
     process(x, tau0, tau1, dt, m, xo)
     FP = np.empty((NX, NX))
-    for i in range(NX):
-        for j in range(NX):
-            a = 0.0
-            for k in range(NX):
-                a += F[i, k] * P[k, j]
-            FP[i, j] = a
     T = np.empty((NX, NX))
-    for i in range(NX):
-        for j in range(NX):
-            a = 0.0
-            for k in range(NX):
-                a += FP[i, k] * F[j, k]
-            T[i, j] = a + Q[i, j]
+    mul_abt(F, P, np.zeros((NX, NX)), FP, False)  # F P
+    mul_abt(FP, F, Q, T, True)  # (F P) Fᵀ + Q
     ok = True
     for i in range(NX):
         for j in range(NX):
@@ -245,7 +247,9 @@ def update_one(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu) -> float:
     return nis
 
 
-def _ukf_predict(x, P, tau, dt, m, lam, Wm, Wc, Q):
+def _ukf_predict(x, P, tau, dt, consts, Q):
+    """consts = (m (6), λ, Wm (15), Wc (15)): one array, one argument to dispatch."""
+    m, lam, Wm, Wc = consts[0:6], consts[6], consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     sigf = np.empty((n, NS, NX))
@@ -266,7 +270,9 @@ def _ekf_predict(x, P, tau, dt, m, Q):
     return xo, Po, bad == 0
 
 
-def _update(x, P, y, R, clip, lo, hi):
+def _update(x, P, y, R, bounds):
+    """bounds = (clip?, lower, upper) of the slip states: one array, one argument."""
+    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     S, K, nu = np.empty((n, NY, NY)), np.empty((n, NX, NY)), np.empty((n, NY))
