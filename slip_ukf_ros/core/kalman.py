@@ -174,11 +174,10 @@ class BatchedFilter:
 
     def _batch_input(self, a: np.ndarray, width: int) -> np.ndarray:
         """``a`` as a C-contiguous ``(N, width)`` float array (broadcast over the filters)."""
-        a = np.asarray(a, dtype=float)
-        shape = (len(self.x), width)
-        if a.shape == shape and a.flags.c_contiguous:
+        a = np.asarray(a, dtype=float).reshape(-1, width)
+        if len(a) == len(self.x) and a.flags.c_contiguous and a.flags.writeable:
             return a
-        return np.ascontiguousarray(np.broadcast_to(a.reshape(-1, width), shape))
+        return np.array(np.broadcast_to(a, (len(self.x), width)))  # a writable C-contiguous copy
 
     def _stack(self, M: np.ndarray, n: int) -> np.ndarray:
         """Q or R as the kernels take it: a read-only ``(N, n, n)`` view (stride 0 when shared;
