@@ -220,7 +220,25 @@ def _contiguous(a: np.ndarray) -> np.ndarray:
 
 class CompiledFilter(BatchedFilter):
     """A :class:`BatchedFilter` whose plain update (no mask, no NIS gate, no further options)
-    runs the compiled kernel when ``compiled`` is True; every other call is the numpy update."""
+    runs the compiled kernel when ``compiled`` is True; every other call is the numpy update.
+
+    The first filter of each class built in a process loads the kernels (from the disk cache,
+    ~0.3 s; compiling them if the cache is cold) by stepping a throw-away filter, so that cost is
+    paid where the filter is made (a node's start), not at its first measurement."""
+
+    _warmed: set[type] = set()
+
+    def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
+        super().__init__(params, settings, x0, P0)
+        cls = type(self)
+        if self.compiled and cls not in CompiledFilter._warmed:
+            CompiledFilter._warmed.add(cls)
+            try:
+                dummy = cls(params, FilterSettings(), np.zeros((1, N_STATE)), np.eye(N_STATE)[None])
+                dummy.predict(np.zeros(2), 0.01)
+                dummy.update(np.zeros(N_MEAS))
+            except TypeError:  # a subclass with another constructor: it loads at its first step
+                pass
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None, *args, **kwargs) -> np.ndarray:
         if (self.compiled and mask is None and self.settings.nis_gate == np.inf
