@@ -13,13 +13,17 @@ def _filter_kernels() -> list[str]:
 
     params = RobotParams(0.1, 0.4, 30.0, 1.5)
     done = []
-    for n in (1, filters.PARALLEL_FROM):
+    # N = 1; a few filters sharing Q, R (a non-contiguous broadcast: another signature); the
+    # parallel kernels with shared and with per-filter Q, R (re-estimation grids)
+    for n, per_filter in ((1, False), (2, False), (filters.PARALLEL_FROM, False), (filters.PARALLEL_FROM, True)):
         for cls in (BatchedSlipUKF, BatchedSlipEKF):
             f = cls(params, FilterSettings(), np.zeros((n, 7)), np.tile(np.eye(7), (n, 1, 1)))
             f.compiled = True
+            if per_filter:
+                f.Q, f.R = np.tile(f.Q, (n, 1, 1)), np.tile(f.R, (n, 1, 1))
             f.predict(np.ones(2), 0.01)
             f.update(np.zeros(5))
-            done.append(f"{cls.__name__}[{n}]")
+            done.append(f"{cls.__name__}[{n}{', per-filter Q, R' if per_filter else ''}]")
     return done
 
 
