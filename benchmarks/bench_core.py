@@ -116,7 +116,8 @@ def main() -> None:
     t = time_filters(log, robot_params(config.shared), config.node("estimator"), args.steps, args.repeat)
     with tempfile.TemporaryDirectory() as tmp:
         c = commands(Path(tmp), args.repeat)
-    rate = max(batched_throughput(1000, 20) for _ in range(args.repeat))
+    # the fastest of several short runs: on a shared machine one burst of other work halves a run
+    rate = max(batched_throughput(1000, 40) for _ in range(2 * args.repeat + 1))
     rate_np = batched_throughput(1000, 20, compiled=False)
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| figure | value | target | ratio to target |")
