@@ -14,6 +14,7 @@ COMMANDS = {
     "slip-ukf-replay": "slip_ukf_ros.bag.replay:main",
     "slip-ukf-reestimate": "slip_ukf_ros.analysis.reestimate:main",
     "slip-ukf-sweep": "slip_ukf_ros.sweep:main",
+    "slip-ukf-tune": "slip_ukf_ros.analysis.tune_cli:main",
 }
 
 setup(
@@ -22,13 +23,15 @@ setup(
     packages=find_packages(exclude=["test", "benchmarks"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}", ["package.xml", "LICENSE"]),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/params", glob("params/*.yaml")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
     ],
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.24",
+        "numba>=0.60",  # compiled hot paths (core/jit); pins numpy below its next major tested
         "scipy>=1.10",
         "pyyaml>=6",
         "pybullet>=3.2.5",
@@ -36,6 +39,9 @@ setup(
         "rosbags>=0.10.11",
         "mcap>=1.1",
         "mcap-ros2-support>=0.5",
+        "zstandard",
+        "lz4",
+        "ruamel.yaml",
         "matplotlib>=3.7",
         "tqdm>=4.60",
     ],

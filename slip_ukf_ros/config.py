@@ -67,7 +67,11 @@ SHARED_SCHEMA: dict[str, Spec] = {
     "mass": _pos(62.758, "total mass m, kg (default: urdf/tiago_like.urdf by Pinocchio)"),
     "yaw_inertia": _pos(1.6434, "yaw inertia I about the base centre, kg m^2 (default: the URDF, arm forward)"),
     "urdf": Spec("str", "", "URDF to take mass and yaw inertia from (empty: use mass/yaw_inertia)"),
-    "use_sim_time": Spec("bool", True, "ROS: follow /clock (lock-step)"),
+    "use_sim_time": Spec("bool", False, "ROS: follow /clock (slip-ukf-launch sets it true for its nodes)"),
+    "odom_frame_id": Spec("str", "odom", "frame of the odometry poses (header.frame_id of odom, slip_ukf/odom)"),
+    "base_frame_id": Spec("str", "base_link", "frame of the robot base (child_frame_id; TIAGo: base_footprint)"),
+    "left_wheel_joint": Spec("str", "wheel_left_joint", "name of the left wheel joint in joint_states"),
+    "right_wheel_joint": Spec("str", "wheel_right_joint", "name of the right wheel joint in joint_states"),
 }
 
 NODE_SCHEMA: dict[str, dict[str, Spec]] = {
@@ -83,19 +87,39 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "measurement_noise_std": Spec(
             "floats", [math.sqrt(1e-5)] * 5, "std of (x, y, θ, ω_L, ω_R) noise (m, m, rad, rad/s, rad/s)", 0.0, length=5
         ),
+        "contact_model": Spec(
+            "str", "creep", "wheel-ground traction (pybullet): creep = force-dependent slip (Gazebo WheelSlip's "
+            "meaning, slip = compliance·F/N capped at μN), coulomb = Bullet's rigid friction",
+            choices=("creep", "coulomb")),
+        "slip_compliance_longitudinal": _pos(
+            0.1, "creep: longitudinal slip ratio per unit F/N (Gazebo slip_compliance_longitudinal; 1/C)"),
+        "slip_compliance_lateral": _f(
+            0.0, "lateral slip ratio per unit F/N (0: Bullet's rigid sideways grip)", 0.0),
+        "ground_incline": _f(0.0, "ground tilt about world y, rad, +x uphill (pybullet)", -1.5, 1.5),
+        "friction_patches": Spec(
+            "floats", [], "friction patches, 6 numbers a patch: x_min, y_min, x_max, y_max (m), mu, "
+            "slip_compliance_longitudinal (pybullet)"),
+        "tow_force": _f(0.0, "towed cart: force opposite to the base's ground velocity, N (pybullet)", 0.0),
+        "payload_mass": _f(0.0, "payload on the torso, kg, unknown to the model (pybullet)", 0.0),
         "lateral_friction": _f(1.0, "wheel-ground lateral (longitudinal) friction, pybullet", 0.0),
-        "spinning_friction": _f(0.0, "wheel-ground spinning friction, pybullet", 0.0),
-        "rolling_friction": _f(0.0, "wheel-ground rolling friction, pybullet", 0.0),
+        "spinning_friction": _f(
+            0.0, "torsional friction at each wheel's contact patch, m (torque = coefficient × N), pybullet", 0.0),
+        "rolling_friction": _f(0.0, "wheel-ground rolling friction, m (torque = coefficient × N), pybullet", 0.0),
         "anisotropic_friction": Spec("floats", [1.0, 1.0, 1.0], "pybullet anisotropic friction scales", 0.0, length=3),
         "mu": _f(-1.0, "Gazebo μ: if ≥ 0 overrides lateral_friction", -1.0),
         "mu2": _f(-1.0, "Gazebo μ2: if ≥ 0 the sideways (axle-direction) friction μ2 (anisotropic μ2/μ)", -1.0),
-        "physics_rate": _pos(1000.0, "physics sub-step rate, Hz (pybullet); a multiple of 1/dt"),
+        "physics_rate": _f(
+            0.0, "physics sub-step rate, Hz (pybullet); a multiple of 1/dt; 0: 500 (creep) or 1000 (coulomb)", 0.0),
         "effort_limit": _pos(6.0, "wheel axle torque limit applied by the plant, N m"),
         "torso_height.times": Spec("floats", [0.0], "torso lift profile: times, s (pybullet)", 0.0),
         "torso_height.values": Spec("floats", [0.0], "torso lift profile: heights, m (pybullet)", 0.0, 0.35),
         "arm_swing.times": Spec("floats", [0.0], "arm swing (yaw) profile: times, s (pybullet)", 0.0),
         "arm_swing.values": Spec("floats", [0.0], "arm swing (yaw) profile: angles, rad (pybullet)", -2.75, 2.75),
         "gui": Spec("bool", False, "open the PyBullet GUI"),
+        "interface": Spec(
+            "str", "suite", "ROS: suite (lock-step topics of the node suite) or tiago (a TIAGo's asynchronous, "
+            "wall-clock topics: mobile_base_controller/odom 50 Hz, joint_states 100 Hz with efforts, free-run)",
+            choices=("suite", "tiago")),
         "clock_mode": Spec("str", "lockstep", "ROS: lockstep or freerun", choices=("lockstep", "freerun")),
         "real_time_factor": _pos(1.0, "ROS free-run: simulated seconds per wall second"),
         "step_timeout": _pos(2.0, "ROS lock-step: wall seconds to wait for torques before counting a miss"),
@@ -131,6 +155,15 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "nis_gate_max_rejects": Spec(
             "int", 10, "outlier gate: after this many consecutive rejections the gate is suspended until a "
             "measurement is within it again (a plant change, not an outlier; 0: never)", 0, 1_000_000),
+        "history_length": _f(
+            0.0, "s of steps kept so that a measurement or torque stamped before the filter's time is used by "
+            "rewinding and replaying (0: such input is rejected and counted)", 0.0, 60.0),
+        "torque_source": Spec(
+            "str", "wrench", "where the axle torques (N m) come from: wheel_left/torque and wheel_right/torque "
+            "(WrenchStamped torque.y), or the wheels' effort in joint_states", choices=("wrench", "joint_states")),
+        "sensor_timeout": _f(
+            0.0, "ROS: wall s without any measurement after which the estimator publishes predictions (one per "
+            "dt, said in diagnostics) until measurements return (0: off)", 0.0, 60.0),
         "measurement_timeout": _f(
             0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
             "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),
@@ -148,9 +181,20 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             "str", "estimate", "slip used by the controller", choices=("estimate", "none", "truth")),
         "feedback": Spec("str", "estimate", "state the controller acts on", choices=("estimate", "measurement")),
         "slip_clamp": _f(0.9, "slip estimates clamped to at most this before 1/(1−i)", 0.0, 0.99),
+        "slip_floor": _f(
+            0.0, "slip estimates clamped to at least this (< 0: braking slip compensated too)", -0.99, 0.0),
+        "compensation_knee": _f(
+            1.0, "compensated slip = estimate up to this |i|, falling to 0 at twice it (core/compensation.py: "
+            "cannot run away past the traction peak; ≥ 1: off)", 0.0, 1.0, open_lo=True),
+        "oracle_filter_tau": _f(0.0, "time constant of the low-pass of the true slip fed to the oracle, s", 0.0),
         "torque_limit": _pos(1e6, "controller saturation of the axle torque, N m"),
         "xi_d_filter_tau": _f(0.05, "time constant of the filtered derivative of ξ_d, s (0: backward difference)", 0.0),
         "estimate_timeout": _pos(0.5, "ROS: seconds without an estimate before zero torque"),
+        "output": Spec(
+            "str", "wrench", "ROS: what the controller commands: axle torques as wheel_left/torque and "
+            "wheel_right/torque (WrenchStamped), effort_controller/commands (Float64MultiArray [left, right], "
+            "N m) or cmd_vel (TwistStamped: the body twist whose wheel speeds are the slip-compensated ones)",
+            choices=("wrench", "effort", "cmd_vel")),
     },
     "trajectory": {
         "shape": Spec("str", "circle", "reference shape", choices=("line", "circle", "figure8", "waypoints")),
@@ -286,17 +330,32 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
         raise ConfigError(f"{path}: expected a mapping of node sections, got {type(data).__name__}")
     sections: dict[str, dict[str, Any]] = {}
     for section, body in data.items():
-        if section not in NODES and section != SHARED:
+        kind = section_kind(str(section))
+        if kind is None:
             raise ConfigError(
                 f"{path}: unknown section '{section}'{_nearest(str(section), [*NODES, SHARED])}, "
-                f"allowed {', '.join([SHARED, *NODES])}"
+                f"allowed {', '.join([SHARED, *NODES])} (optionally under a namespace: /NS/NAME, /**/NAME)"
             )
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
             body["ros__parameters"], dict
         ):
             raise ConfigError(f"{path}: section '{section}' must contain only a 'ros__parameters' mapping")
-        sections[section] = _flatten(body["ros__parameters"])
+        sections.setdefault(kind, {}).update(_flatten(body["ros__parameters"]))
     return sections
+
+
+def section_kind(section: str) -> str | None:
+    """The node kind (or :data:`SHARED`) a parameter-file section addresses, as rcl matches node
+    names: ``estimator``, ``/estimator``, ``/NS/estimator`` and ``/**/estimator`` are the estimator's;
+    ``/**`` and ``/NS/**`` are everyone's; anything else None."""
+    if section == SHARED:
+        return SHARED
+    last = section.rstrip("/").rsplit("/", 1)[-1]
+    if last in NODES:
+        return last
+    if last == "**" and section.startswith("/"):
+        return SHARED
+    return None
 
 
 def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -360,9 +419,34 @@ def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] 
             values[name] = check_value(f"{where}: {node}.{name}", spec, value)
         nodes[node] = values
     config = Config(shared=shared, nodes=nodes, source=where)
+    check_backend_parameters(where, nodes["plant"]["backend"], sections.get("plant", {}))
     check_consistency(config)
     check_files(config)
     return config
+
+
+PYBULLET_ONLY = (
+    "contact_model", "slip_compliance_longitudinal", "slip_compliance_lateral", "ground_incline", "friction_patches",
+    "tow_force", "payload_mass", "lateral_friction", "spinning_friction", "rolling_friction", "anisotropic_friction",
+    "mu", "mu2", "physics_rate", "torso_height.times", "torso_height.values", "arm_swing.times", "arm_swing.values",
+    "gui",
+)
+ODE_ONLY = ("slip_left.times", "slip_left.values", "slip_right.times", "slip_right.values")
+
+
+def check_backend_parameters(where: str, backend: str, given: dict[str, Any]) -> None:
+    """Refuse plant parameters set in the file (or by --set) that the chosen backend ignores.
+
+    Only values other than the default count: a complete parameter dump (metrics.json's
+    ``params``, what analyze/reestimate write back) carries every parameter at its default."""
+    foreign = ODE_ONLY if backend == "pybullet" else PYBULLET_ONLY
+    defaults = NODE_SCHEMA["plant"]
+    names = [n for n, v in given.items() if n in foreign and v != defaults[n].default]
+    if names:
+        other = "ode" if backend == "pybullet" else "pybullet"
+        raise ConfigError(
+            f"{where}: plant.{names[0]} has no effect on backend {backend} (a {other} parameter"
+            f"{'; also ' + ', '.join(names[1:]) if names[1:] else ''}); remove it or set plant.backend: {other}")
 
 
 def check_files(config: Config) -> None:
@@ -407,11 +491,15 @@ def check_consistency(config: Config) -> None:
                           f"steps of dt = {dt:g} s, more than the cap of {MAX_STEPS} steps "
                           f"(duration <= {MAX_STEPS * dt:g} s)")
     sub = plant["physics_rate"] * dt
-    if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+    if plant["physics_rate"] and (abs(sub - round(sub)) > 1e-9 or round(sub) < 1):
         raise ConfigError(
             f"{src}: plant.physics_rate {plant['physics_rate']:g} Hz must be an integer multiple of the "
             f"control rate 1/dt = {1 / dt:g} Hz"
         )
+    if len(plant["friction_patches"]) % 6:
+        raise ConfigError(
+            f"{src}: plant.friction_patches: 6 numbers a patch (x_min, y_min, x_max, y_max, mu, "
+            f"slip_compliance_longitudinal), got {len(plant['friction_patches'])}")
     lo, hi = config.node("estimator")["slip_bounds"]
     if lo >= hi:
         raise ConfigError(f"{src}: estimator.slip_bounds must have lo < hi, got [{lo}, {hi}]")

@@ -71,7 +71,16 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
 def make_controller(ctl: dict[str, Any]) -> BacksteppingController:
     gains = Gains(ctl["k1"], ctl["k2"], ctl["k3"], ctl["k4"], ctl["k5"], ctl["zeta"], ctl["a"])
     return BacksteppingController(
-        gains, ctl["law"], ctl["dt"], ctl["slip_clamp"], ctl["torque_limit"], ctl["xi_d_filter_tau"]
+        gains, ctl["law"], ctl["dt"], ctl["slip_clamp"], ctl["torque_limit"], ctl["xi_d_filter_tau"],
+        ctl.get("slip_floor", 0.0),
+    )
+
+
+def make_controller_step(ctl: dict[str, Any], reference: Reference) -> ControllerStep:
+    """The controller's step (sim and node alike): law, compensation shaping, oracle filter."""
+    return ControllerStep(
+        make_controller(ctl), reference, ctl["slip_compensation"], ctl["feedback"],
+        ctl["compensation_knee"], ctl["oracle_filter_tau"],
     )
 
 
@@ -106,9 +115,7 @@ def make_steps(
 ) -> tuple[EstimatorStep, ControllerStep]:
     ctl = config.node("controller")
     estimator = EstimatorStep(make_ukf(config.node("estimator"), params, filter_rng), config.shared["dt"])
-    control = ControllerStep(
-        make_controller(ctl), make_reference_from(config.node("trajectory")), ctl["slip_compensation"], ctl["feedback"]
-    )
+    control = make_controller_step(ctl, make_reference_from(config.node("trajectory")))
     return estimator, control
 
 

@@ -25,6 +25,7 @@ PARAMS = ROOT / "params"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 VENV_BIN = Path(sys.executable).parent
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+SOURCES = ("setup.py", "setup.cfg", "package.xml", "LICENSE", "resource", "slip_ukf_ros", "params", "urdf", "launch")
 #: --set overrides of every launch a test starts, so that no wall timeout of a node fires because the
 #: machine was busy: the lock-step plant counts a step as missed when its torques take longer than
 #: ``step_timeout`` (2 s by default: 10 minutes here), and the estimator makes step k a prediction
@@ -42,7 +43,7 @@ UNTIL_STOPPED = "duration=600"
 def set_args(*sets: str) -> list[str]:
     """``["--set", s1, "--set", s2, ...]`` for a command line."""
     return [a for s in sets for a in ("--set", s)]
-SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "slip_ukf_ros", "params", "urdf")
+
 
 _held: list[IO[str]] = []
 
@@ -108,8 +109,9 @@ def wait_for_text(path: Path, text: str, timeout: float, proc: subprocess.Popen 
     return False
 
 
-def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    """SIGINT, then SIGKILL after ``timeout``; the exit status."""
+def stop(proc: subprocess.Popen, timeout: float = 120.0) -> int:
+    """SIGINT, then SIGKILL after ``timeout`` (a hang guard, not a bound: a node may drain for
+    several seconds, longer on a loaded machine); the exit status."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:

@@ -7,7 +7,9 @@ The filter sees what the estimator node saw: y_k = (x, y, θ) of ``/odom`` and (
 ``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1} (``/wheel_left/torque``,
 ``/wheel_right/torque``), converted by ``model.model_force`` and applied over [t_{k−1}, t_k]; it
 is built by ``factory.make_ukf`` from the *second* stream of ``factory.random_streams(seed)``,
-and each step is :class:`~slip_ukf_ros.core.loop.EstimatorStep`'s (no prediction at k = 0). So
+and each step is the :class:`~slip_ukf_ros.core.engine.StepEngine`'s, as in the node and
+:class:`~slip_ukf_ros.core.loop.EstimatorStep` (no prediction at k = 0; a gap between two
+measurement steps predicted through in steps of dt with the torque pairs in force). So
 with the parameters the bag was recorded with, the estimates reproduce the recorded ones (tested
 to 1e-9). The model comes from the parameter file; when ``/joint_states`` carries the torso joint
 (PyBullet plant) it follows the torso height as the estimator node does.
@@ -46,19 +48,21 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag.reader import BagError, RunSeries, require_topics
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
 from slip_ukf_ros.core import metrics as mx
-from slip_ukf_ros.core.model import RobotParams, model_force
+from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
 #: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
 READ_TOPICS = (*ser.MEASUREMENT_TOPICS, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
 #: how much memory the stored covariances of one batch may take (the grid is split beyond it)
 P_STORE_BYTES = 256 * 2**20
+PROGRESS_EVERY = 100  # steps between progress bar updates
 
 
 # --------------------------------------------------------------------------- inputs from a bag
@@ -71,7 +75,8 @@ class Inputs:
     ``y`` (K, 5); ``axle_prev[k]`` (K, 2) the axle torques applied over [t_{k−1}, t_k] (row 0
     unused); ``torso`` (K,) torso height or NaN; ``truth`` (K, 7) true state or NaN;
     ``recorded`` the recorded estimate on the same steps (x (K, 7), P (K, 7, 7), NaN where the bag
-    has none) or None.
+    has none) or None; ``torque_ns`` (M,) and ``torques`` (M, 2) every complete torque pair of
+    the bag (what the step engine is given: the pairs in force over each interval).
     """
 
     stamp_ns: np.ndarray
@@ -82,6 +87,8 @@ class Inputs:
     recorded: tuple[np.ndarray, np.ndarray] | None
     missing_torques: int = 0
     dropped: dict[str, int] = field(default_factory=dict)
+    torque_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    torques: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def steps(self) -> int:
@@ -143,7 +150,8 @@ def estimator_inputs(run: RunSeries) -> Inputs:
         i = ser.match(steps, ser.topic_ns(run, '/slip_ukf/covariance'))
         P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0]]
         recorded = (x_rec, P_rec)
-    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped)
+    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns,
+                  pairs.reshape(-1, 2))
 
 
 def load_inputs(path: str | Path) -> tuple[Inputs, RunSeries]:
@@ -176,7 +184,7 @@ class _Models:
         self.torso = torso
         self._tracker: Any = None
         if self.varying:
-            from slip_ukf_ros.nodes.common import ModelTracker  # Pinocchio; the node's exact cache
+            from slip_ukf_ros.analysis.model_tracker import ModelTracker  # Pinocchio; the node's exact cache
 
             self._tracker = ModelTracker(shared)
 
@@ -190,8 +198,9 @@ def _batch_key(config: Config) -> tuple:
             sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
 
 
-def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) -> list[Estimate]:
-    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps."""
+def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, bar: Any = None) -> list[Estimate]:
+    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps
+    (``bar``: a progress bar advanced by the filter-steps done)."""
     cfg0 = configs[0]
     models = _Models(cfg0.shared, inputs.torso)
     filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
@@ -208,15 +217,22 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) ->
     P = np.empty((K, N, 7, 7))  # memory bounded by reestimate()'s chunks of filters
     nis = np.empty((K, N))
     nees = np.full((K, N), np.nan)
-    y, axle_prev, truth = inputs.y, inputs.axle_prev, inputs.truth
-    for k in range(K):  # EstimatorStep.__call__, batched
-        if k:
-            params = models.at(k)
-            batch.params = params
-            batch.predict(model_force(params, axle_prev[k]), dt)
-        nis[k] = batch.update(y[k])
-        X[k] = batch.x
-        P[k] = batch.P
+    y, truth = inputs.y, inputs.truth
+    engine = StepEngine(batch, dt)  # the node's and the simulator's engine, batched; bag order is stamp order
+    torque_ns, torques = inputs.torque_ns.tolist(), inputs.torques
+    j = 0
+    for k, stamp in enumerate(inputs.stamp_ns.tolist()):
+        while j < len(torque_ns) and torque_ns[j] < stamp:  # a pair stamped t_k acts after step k
+            engine.add_torque(torque_ns[j], torques[j])
+            j += 1
+        step = engine.apply(stamp, [Measurement(stamp, ALL_ROWS, y[k], models.at(k))])
+        nis[k] = step.nis
+        X[k] = step.x
+        P[k] = step.P
+        if bar is not None and (k + 1) % PROGRESS_EVERY == 0:
+            bar.update(PROGRESS_EVERY * N)
+    if bar is not None:
+        bar.update(K % PROGRESS_EVERY * N)
     ok = np.isfinite(truth).all(axis=1)
     for n in range(N):
         nees[ok, n] = mx.nees(X[ok, n].copy(), P[ok, n], truth[ok])
@@ -224,7 +240,8 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True) ->
             for n in range(N)]
 
 
-def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None) -> list[Estimate]:
+def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None,
+               bar: Any = None) -> list[Estimate]:
     """Estimates for every config, batching those with equal sigma-point weights and model (in
     chunks of filters whose stored covariances fit :data:`P_STORE_BYTES`). ``keep_P``: keep the
     covariance series in the results (default: only for a single config)."""
@@ -238,7 +255,7 @@ def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = 
         for a in range(0, len(members), chunk):
             part = members[a : a + chunk]
             store = keep_P if keep_P is not None else len(configs) == 1
-            for i, est in zip(part, run_batch(inputs, [configs[i] for i in part], store), strict=True):
+            for i, est in zip(part, run_batch(inputs, [configs[i] for i in part], store, bar), strict=True):
                 out[i] = est
     return out  # type: ignore[return-value]
 
@@ -404,32 +421,36 @@ def grid_table(rows: list[dict], points: list[dict]) -> tuple[str, str]:
     return buf.getvalue(), '\n'.join(md) + '\n'
 
 
-def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config) -> dict[str, int]:
-    """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw."""
+def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config,
+                        overwrite: bool = False) -> dict[str, int]:
+    """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw (the
+    estimator's messages serialised together from byte templates, bag/runlog.estimate_rows)."""
     from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, diagnostics_rows, estimate_rows
     from slip_ukf_ros.bag.writer import McapFileWriter
     from slip_ukf_ros.core.model import body_velocity
 
     T = msgs.rosbags_resolver()
     models = _Models(config.shared, inputs.torso)
-    skip = {'/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/slip_ukf/covariance', '/diagnostics'}
-    with McapFileWriter(path) as bag:
+    stamps = np.asarray(inputs.stamp_ns, dtype=np.int64)
+    t_ns = np.rint((stamps.astype(np.float64) * 1e-9) * 1e9).astype(np.int64)  # msgs.to_ns(stamp * 1e-9)
+    twist = np.empty((len(stamps), 2))
+    for k in range(len(stamps)):
+        twist[k] = body_velocity(models.at(k), est.x[k, 3:5], est.x[k, 5:7])
+    rows = estimate_rows(T, t_ns, est.x, est.P, twist)
+    columns = [rows[topic] for topic in ESTIMATE_TOPICS]
+    columns.append(diagnostics_rows(T, t_ns, 'reestimate', 'step', [
+        {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))
+    topics = (*ESTIMATE_TOPICS, '/diagnostics')
+    with McapFileWriter(path, overwrite=overwrite) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
-        for topic, t_ns, data in iter_raw(run_path):
-            if topic not in skip and topic in msgs.TOPICS:
-                bag.write(topic, t_ns, data, trusted=True)  # bytes of a bag already checked
-        for k, stamp in enumerate(inputs.stamp_ns.tolist()):
-            t = stamp * 1e-9
-            x, P = est.x[k], est.P[k]
-            params = models.at(k)
-            v, w = body_velocity(params, x[3:5], x[5:7])
-            bag.write('/slip_ukf/odom', stamp, msgs.odometry(T, t, x[:3], (v, w), P[:3, :3]))
-            bag.write('/slip_ukf/joint_states', stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
-            bag.write('/slip_ukf/slip', stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
-            bag.write('/slip_ukf/covariance', stamp, msgs.covariance_array(T, P))
-            bag.write('/diagnostics', stamp, msgs.diagnostics(T, t, 'reestimate', 0, 'step', {
-                'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs}))
+        for topic, stamp, data in iter_raw(run_path):
+            if topic not in topics and topic in msgs.TOPICS:
+                bag.write(topic, stamp, data, trusted=True)  # bytes of a bag already checked
+        for k, stamp in enumerate(stamps.tolist()):
+            for topic, column in zip(topics, columns, strict=True):
+                bag.write(topic, stamp, column[k], trusted=True)
         return bag.message_counts()
 
 
@@ -448,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', required=True, help='output directory')
     parser.add_argument('--overwrite', action='store_true', help='allow writing into an existing directory')
     parser.add_argument('--no-mcap', action='store_true', help='do not write reestimated.mcap (single point)')
+    parser.add_argument('--quiet', action='store_true', help=progress.QUIET_HELP)
     parser.add_argument('--debug', action='store_true', help='show tracebacks')
     return parser
 
@@ -475,7 +497,9 @@ def _run(args: argparse.Namespace) -> int:
     inputs, run = load_inputs(loc.bag)
     t_read = time.perf_counter() - tic
     single = len(configs) == 1
-    estimates = reestimate(inputs, configs, keep_P=True if single else None)
+    with progress.bar(inputs.steps * len(configs), 'slip-ukf-reestimate', unit='filter-step', quiet=args.quiet,
+                      unit_scale=True) as bar:
+        estimates = reestimate(inputs, configs, keep_P=True if single else None, bar=bar)
     t_est = time.perf_counter() - tic - t_read
     points = [{'grid': row, **point_metrics(inputs, e)} for row, e in zip(rows, estimates, strict=True)]
     result: dict[str, Any] = {
@@ -498,7 +522,7 @@ def _run(args: argparse.Namespace) -> int:
     (out / 'grid.md').write_text(md_text)
     if single and not args.no_mcap:
         t0 = time.perf_counter()
-        write_estimate_mcap(out / 'reestimated.mcap', loc.bag, inputs, estimates[0], configs[0])
+        write_estimate_mcap(out / 'reestimated.mcap', loc.bag, inputs, estimates[0], configs[0], args.overwrite)
         result['timing']['write_mcap_s'] = time.perf_counter() - t0
     (out / 'metrics.json').write_text(json.dumps(result, indent=2) + '\n')
     print(md_text, end='')

@@ -16,8 +16,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from slip_ukf_ros.core.compensation import OracleFilter, shaped_slip
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
-from slip_ukf_ros.core.model import RobotParams, model_force
+from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
+from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.trajectory import Reference
 from slip_ukf_ros.core.ukf import SlipUKF
 
@@ -45,23 +47,33 @@ class PlantLike(Protocol):
 
 @dataclass
 class EstimatorStep:
-    """The estimator's work at one step: predict with the last torque, update with ``y_k``."""
+    """The estimator's work at one step, through the :class:`~slip_ukf_ros.core.engine.StepEngine`
+    the nodes use: step k is stamped k·δt; the torque pair given with it is in force from step
+    k − 1 on; the engine predicts with it to t_k (none at k = 0) and updates with all of ``y_k``."""
 
     ukf: SlipUKF
     dt: float
-    started: bool = False
     step_times: list[float] = field(default_factory=list)
+    engine: StepEngine | None = None
+    k: int = 0
+
+    @property
+    def started(self) -> bool:
+        return self.k > 0
 
     def __call__(self, y: np.ndarray, axle_prev: np.ndarray, params: RobotParams) -> float:
         """Process measurement ``y`` given the axle torque (N·m) applied since the last one; return NIS."""
         tic = time.perf_counter()
-        self.ukf.params = params
-        if self.started:
-            self.ukf.predict(model_force(params, axle_prev), self.dt)
-        self.started = True
-        nis = self.ukf.update(y)
+        if self.engine is None:
+            self.engine = StepEngine(self.ukf.batch, self.dt)
+        engine = self.engine
+        stamp = self.k * engine.dt_ns
+        if self.k:
+            engine.add_torque(stamp - engine.dt_ns, axle_prev)
+        step = engine.apply(stamp, [Measurement(stamp, ALL_ROWS, y, params)])
+        self.k += 1
         self.step_times.append(time.perf_counter() - tic)
-        return nis
+        return float(step.nis[0])
 
 
 @dataclass
@@ -72,18 +84,27 @@ class ControllerStep:
     reference: Reference
     compensation: str = "estimate"
     feedback: str = "estimate"
+    #: ``(q_r, v_r, ω_r)`` of the last call (the runner logs it without a second look-up)
+    last_reference: tuple[np.ndarray, float, float] | None = None
+    compensation_knee: float = 1.0  # core/compensation.py: slip shaped past the knee (≥ 1: unchanged)
+    oracle_filter_tau: float = 0.0  # s, low-pass of the true slip fed to the oracle (0: none)
+
+    def __post_init__(self) -> None:
+        self.oracle = OracleFilter(self.oracle_filter_tau, self.controller.dt)
 
     def __call__(
         self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams
     ) -> ControlOutput:
-        q_r, v_r, w_r = self.reference.at(t)
+        q_r, v_r, w_r = self.last_reference = self.reference.at(t)
         state = x_hat if self.feedback == "estimate" else y
         if self.compensation == "estimate":
             slip = x_hat[5:7]
         elif self.compensation == "truth":
-            slip = np.zeros(2) if slip_true is None else slip_true
+            slip = self.oracle(np.zeros(2) if slip_true is None else slip_true)
         else:
             slip = np.zeros(2)
+        if self.compensation_knee < 1.0:
+            slip = shaped_slip(slip, self.compensation_knee)
         return self.controller.compute(params, state[:3], state[3:5], slip, q_r, v_r, w_r)
 
 
@@ -156,7 +177,7 @@ def run_closed_loop(
         ukf = estimator.ukf
         out = control(sample.t, ukf.x, sample.measurement, np.where(sample.slip_valid, sample.slip, 0.0), sample.model)
         axle = out.axle
-        q_r, v_r, w_r = control.reference.at(sample.t)
+        q_r, v_r, w_r = control.last_reference
         log.t[k] = sample.t
         log.measurement[k] = sample.measurement
         log.x_hat[k] = ukf.x
