@@ -188,8 +188,10 @@ def _worker_ll(q: np.ndarray, r: np.ndarray) -> np.ndarray:
 class Objective:
     """Fit log-likelihood of candidate vectors (log10 values, :class:`Layout`) on the first
     ``fit_steps`` steps; counts passes over the data and filter-steps run. ``jobs`` > 1 splits
-    every pass's candidates over that many forked worker processes (one batch each), so a pass
-    uses both cores of a 2-core machine; call :meth:`close` (or use ``with``) to stop them."""
+    every pass's candidates over that many worker processes (one batch each), so a pass
+    uses both cores of a 2-core machine. They are spawned, never forked: a fork after the compiled
+    batched filter's worker threads ran deadlocks the child (seen in the test suite). Call
+    :meth:`close` (or use ``with``) to stop them."""
 
     inputs: Inputs
     config: Config
@@ -210,7 +212,7 @@ class Objective:
             if self._pool is None:
                 import multiprocessing as mp
 
-                self._pool = mp.get_context('fork').Pool(
+                self._pool = mp.get_context('spawn').Pool(
                     self.jobs, _worker_init, (self.inputs, self.config, self.fit_steps))
             chunks = np.array_split(np.arange(len(theta)), parts)
             value = np.concatenate(self._pool.starmap(_worker_ll, [(q[c], r[c]) for c in chunks]))
