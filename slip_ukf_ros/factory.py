@@ -80,7 +80,7 @@ def make_controller_step(ctl: dict[str, Any], reference: Reference) -> Controlle
     """The controller's step (sim and node alike): law, compensation shaping, oracle filter."""
     return ControllerStep(
         make_controller(ctl), reference, ctl["slip_compensation"], ctl["feedback"],
-        ctl["compensation_knee"], ctl["oracle_filter_tau"],
+        compensation_knee=ctl["compensation_knee"], oracle_filter_tau=ctl["oracle_filter_tau"],
     )
 
 

@@ -84,10 +84,10 @@ class ControllerStep:
     reference: Reference
     compensation: str = "estimate"
     feedback: str = "estimate"
-    #: ``(q_r, v_r, ω_r)`` of the last call (the runner logs it without a second look-up)
-    last_reference: tuple[np.ndarray, float, float] | None = None
     compensation_knee: float = 1.0  # core/compensation.py: slip shaped past the knee (≥ 1: unchanged)
     oracle_filter_tau: float = 0.0  # s, low-pass of the true slip fed to the oracle (0: none)
+    #: ``(q_r, v_r, ω_r)`` of the last call (the runner logs it without a second look-up)
+    last_reference: tuple[np.ndarray, float, float] | None = None
 
     def __post_init__(self) -> None:
         self.oracle = OracleFilter(self.oracle_filter_tau, self.controller.dt)
