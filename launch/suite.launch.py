@@ -2,7 +2,7 @@
 
 Starts the same five nodes as ``slip-ukf-launch`` (recorder, estimator, controller, trajectory,
 plant; plant last) with one ROS 2 parameter file, the same file ``slip-ukf-launch`` takes (default
-``share/slip_ukf_ros/params/e8_bullet_low_friction_tuned.yaml``, the ``make demo`` experiment).
+``share/slip_ukf_ros/params/e9_creep_incline_circle.yaml``, the ``make demo`` experiment).
 The plant waits until every other node reported ready, steps the run, and the nodes leave when
 it is recorded; the launch ends when the recorder has closed the bag.
 
@@ -30,7 +30,7 @@ from launch_ros.actions import Node
 
 PACKAGE = "slip_ukf_ros"
 NODES = ("recorder", "estimator", "controller", "trajectory", "plant")  # slip_ukf_ros.launch.NODE_ORDER
-DEFAULT_PARAMS = "e8_bullet_low_friction_tuned.yaml"  # slip_ukf_ros.demo.DEFAULT
+DEFAULT_PARAMS = "e9_creep_incline_circle.yaml"  # slip_ukf_ros.demo.DEFAULT
 
 
 def _suite(context: object) -> list:

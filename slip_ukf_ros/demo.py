@@ -1,7 +1,7 @@
 """``make demo``: a robot whose wheels really slip, the estimate following the slip, and tracking
 with slip compensation beside tracking without.
 
-E9 (``params/e9_creep_incline_circle.yaml``: a circle on a 6° incline, creep contact on a soft floor)
+E9 (``params/e9_creep_incline_circle.yaml``: a circle on a 2.5° incline, creep contact on a soft floor)
 runs through the ROS 2 node suite (plant, estimator, controller, trajectory and recorder as separate
 processes, recorded to MCAP) with the estimated slip compensated; the same file runs in-process
 (``slip-ukf-sim``) without compensation, and on the rigid coulomb plant (same load, no slip) as the
