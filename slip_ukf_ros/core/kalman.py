@@ -67,6 +67,22 @@ class FilterSettings:
     nis_gate_max_rejects: int = 10
 
 
+def _inverse_or_nan(S: np.ndarray) -> np.ndarray:
+    """``S⁻¹`` of each matrix of the stack ``S`` (N, m, m); NaN for one that is singular (a diverged
+    filter: its update then gives a non-finite state, which the callers detect and report) instead
+    of numpy's LinAlgError for the whole batch."""
+    try:
+        return np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        out = np.full_like(S, np.nan)
+        for n, S_n in enumerate(S):
+            try:
+                out[n] = np.linalg.inv(S_n)
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 class BatchedFilter:
     """State, covariance, the linear-measurement update and the slip bounds of N filters.
 
@@ -126,7 +142,7 @@ class BatchedFilter:
             nu = residual(y, measurement_model(self.x))
         else:
             Pxz, S, nu = self._rows_innovation(y, list(rows))
-        SI = np.linalg.inv(S)
+        SI = _inverse_or_nan(S)
         K = Pxz @ SI
         w = SI @ nu[..., None]  # S⁻¹ν: gives both the correction Kν = Pxz S⁻¹ν and the NIS νᵀS⁻¹ν
         x_new = self.x + (Pxz @ w)[..., 0]
