@@ -1,7 +1,6 @@
 """slip-ukf-tune: Q and R fitted to recorded runs by the innovation log-likelihood (issue 15).
 
-Real runs of the ODE plant (slip-ukf-sim, run.mcap) and, once the creep contact is merged, of the
-PyBullet plant; the tuner reads them through the package's MCAP reader and the results are
+Real runs of the ODE plant (slip-ukf-sim, run.mcap) and of the PyBullet plant's creep contact; the tuner reads them through the package's MCAP reader and the results are
 checked against the plant's true sensor noise and the true slip. Deterministic (fixed seeds, no
 timing): the same numbers on any machine under any load, up to floating-point rounding, which the
 stated margins exceed by orders of magnitude.
@@ -19,7 +18,7 @@ import pytest
 
 from slip_ukf_ros.bag import reader as rd
 from slip_ukf_ros.bag.writer import McapFileWriter
-from slip_ukf_ros.config import NODE_SCHEMA, load_config
+from slip_ukf_ros.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"
@@ -208,27 +207,30 @@ def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, capsys, args, w
 
 
 def creep_sets() -> list[str]:
-    """The creep contact (C = 1) with a load that makes it slip steadily: a 50 N tow where the
-    plant has ``tow_force``, else a 5° slope (``ground_incline``), else the torques alone."""
-    plant = NODE_SCHEMA["plant"]
-    sets = ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "duration=20.0"]
-    if "tow_force" in plant:
-        sets.append("plant.tow_force=50.0")
-    elif "ground_incline" in plant:
-        sets.append("plant.ground_incline=0.0873")
-    return sets
+    """The creep contact (C = 1) with a 50 N tow that makes it slip steadily (20 s)."""
+    return ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "duration=20.0",
+            "plant.tow_force=50.0"]
 
 
-@pytest.mark.skipif("contact_model" not in NODE_SCHEMA["plant"],
-                    reason="needs the creep contact of the PyBullet plant (config.NODE_SCHEMA['plant'] has no "
-                           "'contact_model' yet: helper 'creep', merged by the lead)")
 def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
-    """PyBullet with force-dependent slip (a 50 N tow, C = 1: steady slip ~0.1): the E8 report
-    settings (Q = 1e-5·I) barely see it; the tuned filter's slip RMSE against the truth is at
-    least 2x smaller (both wheels, re-estimated on the same recorded run)."""
+    """PyBullet with force-dependent slip (a 50 N tow, C = 1: steady slip ~0.11, the robot tracks
+    the circle with a steady 0.4 m lag, no saturation after start-up): the E8 report settings
+    (Q = 1e-5·I) read slip ~0 (RMSE = the true slip); the tuned filter's slip RMSE against the
+    truth is at least 2x smaller (both wheels, re-estimated on the same recorded run).
+
+    Q is tuned with R held at the sensor's known noise (std 0.01, R = 1e-4·I, the E8 file's R):
+    tuned together on this run, the likelihood trades the pose drift the creep causes into
+    pose process noise and drives R of the wheel speeds to ~1e-12 (docs/tuning.md, "Creep"), a
+    degenerate optimum whose slip estimate stays poor (measured 0.072 against 0.122). 8 passes:
+    the last 12 of 20 gain 0.5 % of ℓ and do not change the slip RMSE beyond 0.001."""
     sets = creep_sets()
     run = sim(E8, tmp_path / "run", *sets)
-    m = tune(run, E8, tmp_path / "tune", *[x for s in sets for x in ("--set", s)])
+    recorded = json.loads((run / "metrics.json").read_text())
+    truth = recorded["steady"]["true_slip_mean"]
+    assert min(truth.values()) > 0.05, truth  # the run really slips, steadily (measured 0.108 / 0.099)
+    assert recorded["tracking_error"]["max"] < 1.0, recorded["tracking_error"]  # and keeps the robot (0.43 m)
+    m = tune(run, E8, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "8",
+             *[x for s in sets for x in ("--set", s)])
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
         assert after[side] <= 0.5 * before[side], (side, before, after)
