@@ -1,9 +1,10 @@
 """slip-ukf-tune: Q and R fitted to recorded runs by the innovation log-likelihood (issue 15).
 
-Real runs of the ODE plant (slip-ukf-sim, run.mcap) and of the PyBullet plant's creep contact; the tuner reads them through the package's MCAP reader and the results are
-checked against the plant's true sensor noise and the true slip. Deterministic (fixed seeds, no
-timing): the same numbers on any machine under any load, up to floating-point rounding, which the
-stated margins exceed by orders of magnitude.
+Real runs of the ODE plant (slip-ukf-sim, run.mcap) and of the PyBullet plant's creep contact; the
+tuner reads them through the package's MCAP reader and the results are checked against the plant's
+true sensor noise and the true slip. Deterministic (fixed seeds, no timing): the same numbers on
+any machine under any load, up to floating-point rounding, which the stated margins exceed by
+orders of magnitude.
 """
 
 from __future__ import annotations
@@ -230,6 +231,31 @@ def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     assert min(truth.values()) > 0.05, truth  # the run really slips, steadily (measured 0.108 / 0.099)
     assert recorded["tracking_error"]["max"] < 1.0, recorded["tracking_error"]  # and keeps the robot (0.43 m)
     m = tune(run, E8, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "8",
+             *[x for s in sets for x in ("--set", s)])
+    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
+    for side in ("left", "right"):
+        assert after[side] <= 0.5 * before[side], (side, before, after)
+
+
+#: the E8 report estimator (Q = 1e-5·I, R = 1e-4·I, P0 = I, slip kept in [0, 0.95]) on another scenario
+E8_REPORT_ESTIMATOR = ["estimator.q_diag=[1e-5,1e-5,1e-5,1e-5,1e-5,1e-5,1e-5]",
+                       "estimator.r_diag=[1e-4,1e-4,1e-4,1e-4,1e-4]", "estimator.p0_diag=[1,1,1,1,1,1,1]",
+                       "estimator.slip_bounds=[0.0,0.95]"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum (q_ω 0.023, "
+                   "q_s 1.5e-5) reads too little slip: RMSE 0.0617/0.0591 -> 0.0545/0.0502 (x0.88/0.85), while "
+                   "Q = (1e-7·3, 0.1·2, 1e-6·2) gives 0.020/0.022 at 1 600 nats less (docs/tuning.md, 'Creep')")
+def test_e11_tow_tuned_filter_reads_the_real_slip(tmp_path) -> None:
+    """E11 recorded as its file runs it (the creep filter in the loop: compensation on, the robot
+    tracks, 25 s), then re-estimated with the E8 report estimator and with Q tuned from it (R at
+    the sensor's noise): the issue's 2x on both wheels. Fails: see the xfail's numbers."""
+    e11 = PARAMS / "e11_creep_towing_circle.yaml"
+    run = sim(e11, tmp_path / "run", "duration=25.0")
+    assert min(json.loads((run / "metrics.json").read_text())["steady"]["true_slip_mean"].values()) > 0.04
+    sets = ["duration=25.0", *E8_REPORT_ESTIMATOR]
+    m = tune(run, e11, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "8",
              *[x for s in sets for x in ("--set", s)])
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
