@@ -222,15 +222,16 @@ def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     Q is tuned with R held at the sensor's known noise (std 0.01, R = 1e-4·I, the E8 file's R):
     tuned together on this run, the likelihood trades the pose drift the creep causes into
     pose process noise and drives R of the wheel speeds to ~1e-12 (docs/tuning.md, "Creep"), a
-    degenerate optimum whose slip estimate stays poor (measured 0.072 against 0.122). 8 passes:
-    the last 12 of 20 gain 0.5 % of ℓ and do not change the slip RMSE beyond 0.001."""
+    degenerate optimum whose slip estimate stays poor (measured 0.072 against 0.122). 10 passes
+    (the default 20 gain 0.005 % more ℓ): the RMSE is 0.095 after 6 passes (pose Q still 1e-5,
+    taking the creep's drift), 0.046 from pass 7 on (pose Q <= 1e-6), 0.0445 at 10 and 12."""
     sets = creep_sets()
     run = sim(E8, tmp_path / "run", *sets)
     recorded = json.loads((run / "metrics.json").read_text())
     truth = recorded["steady"]["true_slip_mean"]
     assert min(truth.values()) > 0.05, truth  # the run really slips, steadily (measured 0.108 / 0.099)
     assert recorded["tracking_error"]["max"] < 1.0, recorded["tracking_error"]  # and keeps the robot (0.43 m)
-    m = tune(run, E8, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "8",
+    m = tune(run, E8, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "10",
              *[x for s in sets for x in ("--set", s)])
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
