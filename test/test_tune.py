@@ -222,17 +222,16 @@ def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     Q is tuned with R held at the sensor's known noise (std 0.01, R = 1e-4·I, the E8 file's R):
     tuned together on this run, the likelihood trades the pose drift the creep causes into
     pose process noise and drives R of the wheel speeds to ~1e-12 (docs/tuning.md, "Creep"), a
-    degenerate optimum whose slip estimate stays poor (measured 0.072 against 0.122). 10 passes
-    (the default 20 gain 0.005 % more ℓ): the RMSE is 0.095 after 6 passes (pose Q still 1e-5,
-    taking the creep's drift), 0.046 from pass 7 on (pose Q <= 1e-6), 0.0445 at 10 and 12."""
+    degenerate optimum whose slip estimate stays poor (measured 0.072 against 0.122). The search
+    as the command runs it (20 passes; measured 0.047 / 0.047; 0.095 after 6 passes, pose Q still
+    1e-5 taking the creep's drift, 0.046 from pass 7 on)."""
     sets = creep_sets()
     run = sim(E8, tmp_path / "run", *sets)
     recorded = json.loads((run / "metrics.json").read_text())
     truth = recorded["steady"]["true_slip_mean"]
     assert min(truth.values()) > 0.05, truth  # the run really slips, steadily (measured 0.108 / 0.099)
     assert recorded["tracking_error"]["max"] < 1.0, recorded["tracking_error"]  # and keeps the robot (0.43 m)
-    m = tune(run, E8, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "10",
-             *[x for s in sets for x in ("--set", s)])
+    m = tune(run, E8, tmp_path / "tune", "--tune", "estimator.q_diag", *[x for s in sets for x in ("--set", s)])
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
         assert after[side] <= 0.5 * before[side], (side, before, after)
@@ -245,8 +244,8 @@ E8_REPORT_ESTIMATOR = ["estimator.q_diag=[1e-5,1e-5,1e-5,1e-5,1e-5,1e-5,1e-5]",
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum (q_ω 0.023, "
-                   "q_s 1.5e-5) reads too little slip: RMSE 0.0617/0.0591 -> 0.0545/0.0502 (x0.88/0.85), while "
+@pytest.mark.xfail(strict=True, reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum (q_ω 0.014/0.018, "
+                   "slip Q 8e-8/2e-10) reads no slip: RMSE 0.0617/0.0591 -> 0.0612/0.0587 (x0.99), while "
                    "Q = (1e-7·3, 0.1·2, 1e-6·2) gives 0.020/0.022 at 1 600 nats less (docs/tuning.md, 'Creep')")
 def test_e11_tow_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     """E11 recorded as its file runs it (the creep filter in the loop: compensation on, the robot
@@ -256,8 +255,7 @@ def test_e11_tow_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     run = sim(e11, tmp_path / "run", "duration=25.0")
     assert min(json.loads((run / "metrics.json").read_text())["steady"]["true_slip_mean"].values()) > 0.04
     sets = ["duration=25.0", *E8_REPORT_ESTIMATOR]
-    m = tune(run, e11, tmp_path / "tune", "--tune", "estimator.q_diag", "--max-passes", "8",
-             *[x for s in sets for x in ("--set", s)])
+    m = tune(run, e11, tmp_path / "tune", "--tune", "estimator.q_diag", *[x for s in sets for x in ("--set", s)])
     before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
     for side in ("left", "right"):
         assert after[side] <= 0.5 * before[side], (side, before, after)
