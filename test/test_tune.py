@@ -208,9 +208,11 @@ def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, capsys, args, w
 
 
 def creep_sets() -> list[str]:
-    """The creep contact (C = 1) with a 50 N tow that makes it slip steadily (20 s)."""
+    """The creep contact (C = 1) with a 50 N tow that makes it slip steadily (20 s), recorded
+    without slip compensation: with it, the report-settings filter's estimate runs away (0.58
+    against a true 0.15, mean ‖e‖ 2.2 m, measured), and a lost robot is no run to tune on."""
     return ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "duration=20.0",
-            "plant.tow_force=50.0"]
+            "plant.tow_force=50.0", "controller.slip_compensation=none"]
 
 
 def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
