@@ -82,6 +82,7 @@ def _check_gated(m: dict) -> None:
     assert plant["fault_outliers"] - 1 <= est["gated"] <= plant["fault_outliers"] + 2 + suspended
 
 
+@pytest.mark.slow  # 30 s of E2 through the node suite (suite budget); make test-slow
 def test_e2_with_10_percent_of_measurements_dropped(tmp_path):
     base = _sim(tmp_path, 30.0)
     m = _launch(tmp_path, 30.0, DROP)
@@ -89,6 +90,7 @@ def test_e2_with_10_percent_of_measurements_dropped(tmp_path):
     _check_dropped(m, 3000)
 
 
+@pytest.mark.slow  # 30 s of E2 through the node suite (suite budget); make test-slow
 def test_e2_with_1_percent_outliers_and_the_nis_gate(tmp_path):
     base = _sim(tmp_path, 30.0)
     m = _launch(tmp_path, 30.0, OUTLIERS)

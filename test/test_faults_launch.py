@@ -54,7 +54,8 @@ def _one_error_line(stderr: str) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
+                         ids=["SIGINT", "SIGTERM"])  # SIGTERM: the same path, in make test-slow (suite budget)
 def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
     out = tmp_path / "run"
     proc = _start(out, rh.UNTIL_STOPPED)
@@ -127,6 +128,7 @@ def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published
     assert counts[msgs.TORQUE_TOPICS[0]] >= steps - 1 and counts[msgs.TORQUE_TOPICS[1]] >= steps - 1
 
 
+@pytest.mark.slow  # two launches (suite budget); make test-slow
 def test_out_is_never_overwritten_without_overwrite(tmp_path):
     out = tmp_path / "run"
     first = fp.launch(rh.E2, out, "duration=0.2")

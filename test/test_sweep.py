@@ -175,6 +175,7 @@ def launch_sweep(tmp_path_factory) -> dict:
             "again": again, "again_s": again_s, "rows": by_mu(read_rows(out))}
 
 
+@pytest.mark.slow  # three node-suite launches (suite budget); make test-slow
 def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(launch_sweep) -> None:
     intr = launch_sweep["interrupted"]
     assert intr["rc"] == 130, intr["stderr"][-2000:]
@@ -193,6 +194,7 @@ def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(launch_sweep) 
     assert intr["left_behind"] == [], "every launch and node of the interrupted runs has exited"
 
 
+@pytest.mark.slow  # shares the launch_sweep fixture (three node-suite launches): make test-slow
 def test_launch_sweep_rerun_skips_finished_runs(launch_sweep) -> None:
     """Nothing to run: only the tables and the figure (every run reused, no run directory touched)."""
     assert f"{len(FAST_MU)}/{len(FAST_MU)} runs finished ({len(FAST_MU)} reused" in launch_sweep["again"].stdout
@@ -269,6 +271,7 @@ def test_ode_nis_average_in_its_95_band_when_the_filter_matches_the_plant(ode_sw
             assert anis < lo, f"E2's Q is conservative on the noise-free ODE plant: {r}"
 
 
+@pytest.mark.slow  # a Dask cluster start (suite budget); make test-slow
 def test_dask_local_cluster_gives_the_same_table(ode_sweep, tmp_path) -> None:
     """The same ``--via sim`` sweep on a Dask ``LocalCluster`` (two worker processes, loopback):
     every column of sweep.csv but the wall time is identical."""
