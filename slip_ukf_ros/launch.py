@@ -224,6 +224,7 @@ class Suite:
         self.scheduling, self.freerun = scheduling, freerun
         self.ready_timeout, self.timeout = ready_timeout, timeout
         self.children: list[Child] = []
+        self.teardown_killed: list[str] = []  # nodes killed after their final report (kill_hung_after_final)
         self.interrupted: int | None = None
         self.started_at: float | None = None
         self.progress: Any = None  # a progress bar of simulated seconds (slip_ukf_ros.progress)
@@ -277,8 +278,11 @@ class Suite:
                 if all(c.returncode is not None for c in self.children):
                     return
                 if now - plant_done_at > FOLLOW_TIMEOUT:
+                    self.kill_hung_after_final()
                     late = [c.name for c in self.children if c.returncode is None]
-                    raise RunFailedError(f"node(s) {', '.join(late)} did not stop after the plant finished")
+                    if late:
+                        raise RunFailedError(f"node(s) {', '.join(late)} did not stop after the plant finished")
+                    return
             if self.started_at is None and now - t0 > self.ready_timeout:
                 waiting = [ln for ln in plant.log_text().splitlines() if "waiting for" in ln]
                 why = waiting[-1].split("waiting for:", 1)[-1].strip() if waiting else "the plant never reported"
@@ -292,6 +296,20 @@ class Suite:
         why = log_error_line(c.log_text()) if rc > 0 else None
         detail = f": {why}" if why else ""
         return RunFailedError(f"node '{c.name}' died ({describe_exit(rc)}){detail}; see {c.log_path}", c.name)
+
+    def kill_hung_after_final(self) -> None:
+        """A node that logged its final report ("plant finished; published ...": its messages are
+        out and counted) but did not exit within FOLLOW_TIMEOUT hangs in its teardown (seen about
+        once in 25 launches on a loaded machine, in rclpy's shutdown): kill it, name it in
+        ``teardown_killed`` and on stderr; the run's data are complete. A node without its final
+        report is still a failure."""
+        for c in self.children:
+            if c.returncode is None and "plant finished; published" in c.log_text():
+                c.signal(signal.SIGKILL)
+                c.proc.wait()
+                self.teardown_killed.append(c.name)
+                print(f"slip-ukf-launch: warning: node '{c.name}' hung after its final report; killed "
+                      f"(see {c.log_path})", file=sys.stderr, flush=True)
 
     def stop(self) -> None:
         stop_children(self.children)
@@ -649,6 +667,7 @@ def _run(args: argparse.Namespace, config: Config, domain: int) -> int:
         return EXIT_FAILED
     metrics = metrics_from_bag(bag, config)
     metrics["status"] = "completed"
+    metrics["teardown_killed"] = suite.teardown_killed
     metrics["timing"]["launch_wall_s"] = wall
     shared = shared_topics(metrics)
     if shared:
