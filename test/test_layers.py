@@ -1,0 +1,232 @@
+"""The package's layering, read from the source (ast), and its room sizes.
+
+Every ``import`` of the package is read, module level and inside functions alike, and mapped to
+the layer of the module it names. A module may import a lower layer, or its own group (a package
+such as ``bag``, or the base modules); never a higher layer nor a sibling group of the same layer.
+The layers (README "Layout" draws them):
+
+    5  app       nodes/, launch, sim, sweep, demo, domains, replay      (processes, CLIs)
+    4  analysis  analysis/                                              (offline: reports, tuning)
+    3  factory   factory                                                (config -> core/plants objects)
+    2  plants    plants/            bag  bag/, msgs, robot_msgs         (physics | wire, readers, writers)
+    1  base      config, resources, cli, progress, slip_ukf_ros         (used by every layer)
+    0  core      core/                                                  (numpy/numba mathematics)
+
+A cycle among modules (with function-level imports too) also fails, naming the circle. Then the
+house rules on size: no module over 500 lines and no function over 80 (decorators and docstring
+included). Finally the process test: a trajectory / estimator / controller node process does not
+import pybullet, and the offline analysis does not import rclpy.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PKG = "slip_ukf_ros"
+ROOT = Path(__file__).resolve().parents[1] / PKG
+MAX_MODULE_LINES = 500
+MAX_FUNCTION_LINES = 80
+
+#: (module prefix, group, layer); the longest matching prefix wins.
+LAYERS: tuple[tuple[str, str, int], ...] = (
+    ("core", "core", 0),
+    ("", "base", 1),  # the package's __init__
+    ("config", "base", 1),
+    ("resources", "base", 1),
+    ("cli", "base", 1),
+    ("progress", "base", 1),
+    ("plants", "plants", 2),
+    ("bag", "bag", 2),
+    ("msgs", "bag", 2),
+    ("robot_msgs", "bag", 2),
+    ("factory", "factory", 3),
+    ("analysis", "analysis", 4),
+    ("nodes", "app", 5),
+    ("launch", "app", 5),
+    ("sim", "app", 5),
+    ("sweep", "app", 5),
+    ("demo", "app", 5),
+    ("domains", "app", 5),
+    ("replay", "app", 5),
+    ("bag.replay", "app", 5),
+)
+
+
+def module_name(path: Path) -> str:
+    """Dotted name of a source file under :data:`ROOT` (``bag/reader.py`` -> ``slip_ukf_ros.bag.reader``)."""
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def all_modules() -> dict[str, Path]:
+    """Every module of the package, by dotted name."""
+    return {module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+
+
+def imports_of(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
+    """(imported module of the package, line) for every import in ``path``, function level included.
+
+    ``from X import y`` names ``X.y`` when that is a module of the package, else ``X``.
+    """
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: list[tuple[str, int]] = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found += [(a.name, node.lineno) for a in node.names if a.name.split(".")[0] == PKG]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.split(".")[0] != PKG:
+                continue
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                found.append((sub if sub in known else target, node.lineno))
+    return found
+
+
+def layer_of(name: str) -> tuple[str, int]:
+    """(group, layer) of a dotted module name, by the longest prefix of :data:`LAYERS`."""
+    rel = name[len(PKG) + 1 :] if name != PKG else ""
+    best = max(
+        (entry for entry in LAYERS if rel == entry[0] or rel.startswith(entry[0] + ".") or entry[0] == ""),
+        key=lambda entry: len(entry[0]),
+    )
+    return best[1], best[2]
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the package modules it imports (function-level imports included)."""
+    modules = all_modules()
+    known = set(modules)
+    return {name: {t for t, _ in imports_of(name, path, known) if t != name} for name, path in modules.items()}
+
+
+def test_no_upward_or_sideways_import():
+    modules = all_modules()
+    known = set(modules)
+    bad = []
+    for name, path in modules.items():
+        src_group, src_layer = layer_of(name)
+        for target, line in imports_of(name, path, known):
+            dst_group, dst_layer = layer_of(target)
+            if dst_group != src_group and dst_layer >= src_layer:
+                rel = path.relative_to(ROOT.parent)
+                bad.append(f"{rel}:{line} {name} ({src_group}, L{src_layer}) -> {target} ({dst_group}, L{dst_layer})")
+    assert not bad, "imports against the layering:\n" + "\n".join(bad)
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_find_cycles_names_a_circle():
+    """The cycle finder itself: a -> b -> c -> a is found, a DAG is not."""
+    assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert find_cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+def test_no_import_cycle():
+    graph = import_graph()
+    cycles = find_cycles(graph)
+    described = []
+    for comp in cycles:
+        members = set(comp)
+        edges = sorted(f"{a} -> {b}" for a in comp for b in graph[a] if b in members)
+        described.append("; ".join(edges))
+    assert not cycles, "import cycles:\n" + "\n".join(described)
+
+
+def test_module_sizes():
+    long = [
+        f"{p.relative_to(ROOT.parent)}: {n} lines"
+        for p in sorted(ROOT.rglob("*.py"))
+        if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES
+    ]
+    assert not long, f"modules over {MAX_MODULE_LINES} lines:\n" + "\n".join(long)
+
+
+def test_function_sizes():
+    long = []
+    for path in sorted(ROOT.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                first = min([node.lineno] + [d.lineno for d in node.decorator_list])
+                n = node.end_lineno - first + 1
+                if n > MAX_FUNCTION_LINES:
+                    long.append(f"{path.relative_to(ROOT.parent)}:{first} {node.name}: {n} lines")
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(long)
+
+
+def test_layer_table_sees_a_violation():
+    """The rule itself: a base module importing plants, or plants importing bag, is refused."""
+    assert layer_of("slip_ukf_ros.config") == ("base", 1)
+    assert layer_of("slip_ukf_ros.bag.replay") == ("app", 5)
+    assert layer_of("slip_ukf_ros.bag.reader") == ("bag", 2)
+    assert layer_of("slip_ukf_ros.core.jit.warm") == ("core", 0)
+    assert layer_of(PKG) == ("base", 1)
+    assert layer_of("slip_ukf_ros.plants.ode")[1] >= layer_of("slip_ukf_ros.config")[1]
+
+
+def loaded_by(module: str) -> dict[str, bool]:
+    """Which heavy libraries a fresh interpreter has loaded after importing ``module``."""
+    code = (
+        f"import json, sys, {module}\n"
+        "print(json.dumps({m: m in sys.modules for m in ('pybullet', 'rclpy', 'matplotlib')}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("node", ["trajectory", "estimator", "controller"])
+def test_node_process_does_not_load_pybullet(node):
+    loaded = loaded_by(f"{PKG}.nodes.{node}")
+    assert loaded["rclpy"], "the check must import the node module for real"
+    assert not loaded["pybullet"], f"the {node} node process imports pybullet"
+
+
+def test_offline_analysis_does_not_load_rclpy():
+    loaded = loaded_by(f"{PKG}.analysis.reestimate")
+    assert not loaded["rclpy"], "offline re-estimation imports rclpy"
+    assert not loaded["pybullet"], "offline re-estimation of an ODE run imports pybullet"
