@@ -15,22 +15,23 @@ message naming the file, the parameter and what is allowed.
 
 from __future__ import annotations
 
-import difflib
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
+from slip_ukf_ros.param_file import (  # noqa: F401 (re-exported: the parameter-file names' old home)
+    NODES,
+    SHARED,
+    ConfigError,
+    _nearest,
+    parse_override,
+    read_param_file,
+    section_kind,
+    yaml_load,
+)
 
-NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
-SHARED = "/**"
 INF = float("inf")
-
-
-class ConfigError(ValueError):
-    """A user mistake in a parameter file or override; the message is one line."""
 
 
 @dataclass(frozen=True)
@@ -213,30 +214,9 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
 }
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that reads YAML 1.2 floats such as ``1e-5`` and ``1.0e6`` as numbers, as ROS 2 does."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+$|^[-+]?\d+\.\d*$|^[-+]?\.\d+$|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"),
-    list("-+0123456789."),
-)
-
-
-def yaml_load(text: str):
-    """Parse YAML text with ROS 2's number rules."""
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
-
-
 def schema_for(node: str) -> dict[str, Spec]:
     """All parameters a node accepts: the shared ones and its own."""
     return {**SHARED_SCHEMA, **NODE_SCHEMA.get(node, {})}
-
-
-def _nearest(name: str, known: list[str]) -> str:
-    match = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
-    return f" (did you mean '{match[0]}'?)" if match else ""
 
 
 def _range_text(spec: Spec) -> str:
@@ -290,85 +270,6 @@ def check_value(where: str, spec: Spec, value: Any) -> Any:
     return _check_scalar(where, spec, value)
 
 
-def parse_override(text: str) -> tuple[str, str, Any]:
-    """Split ``NODE.PARAM=VALUE`` (or ``PARAM=VALUE`` for shared) into (node, param, value)."""
-    if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected NODE.PARAM=VALUE or PARAM=VALUE")
-    key, raw = text.split("=", 1)
-    try:
-        value = yaml_load(raw) if raw.strip() else ""
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"--set {text!r}: value is not valid YAML ({exc.problem})") from None
-    head, _, rest = key.partition(".")
-    if rest and head in NODES:
-        return head, rest, value
-    if rest and head == SHARED:
-        return SHARED, rest, value
-    return SHARED, key, value
-
-
-def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
-    """Read a ROS 2 parameter file into ``{section: {param: value}}`` with nested keys dotted."""
-    path = Path(path)
-    try:
-        data = yaml_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such parameter file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory, expected a parameter file") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a text (UTF-8) file (byte {exc.start}: {exc.reason})") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" at line {mark.line + 1}" if mark else ""
-        raise ConfigError(f"{path}: not valid YAML{line} ({getattr(exc, 'problem', exc)})") from None
-    if data is None or data == {}:
-        raise ConfigError(f"{path}: empty parameter file (expected sections {', '.join([SHARED, *NODES])})")
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping of node sections, got {type(data).__name__}")
-    sections: dict[str, dict[str, Any]] = {}
-    for section, body in data.items():
-        kind = section_kind(str(section))
-        if kind is None:
-            raise ConfigError(
-                f"{path}: unknown section '{section}'{_nearest(str(section), [*NODES, SHARED])}, "
-                f"allowed {', '.join([SHARED, *NODES])} (optionally under a namespace: /NS/NAME, /**/NAME)"
-            )
-        if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
-            body["ros__parameters"], dict
-        ):
-            raise ConfigError(f"{path}: section '{section}' must contain only a 'ros__parameters' mapping")
-        sections.setdefault(kind, {}).update(_flatten(body["ros__parameters"]))
-    return sections
-
-
-def section_kind(section: str) -> str | None:
-    """The node kind (or :data:`SHARED`) a parameter-file section addresses, as rcl matches node
-    names: ``estimator``, ``/estimator``, ``/NS/estimator`` and ``/**/estimator`` are the estimator's;
-    ``/**`` and ``/NS/**`` are everyone's; anything else None."""
-    if section == SHARED:
-        return SHARED
-    last = section.rstrip("/").rsplit("/", 1)[-1]
-    if last in NODES:
-        return last
-    if last == "**" and section.startswith("/"):
-        return SHARED
-    return None
-
-
-def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            flat.update(_flatten(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
-
-
 @dataclass
 class Config:
     """Validated parameters: ``shared`` and one dict per node (shared values merged in)."""
@@ -390,6 +291,13 @@ class Config:
     def to_param_file(self) -> dict[str, Any]:
         """The same parameters as a ROS 2 parameter-file mapping (nested keys kept dotted)."""
         return {sec: {"ros__parameters": vals} for sec, vals in self.as_dict().items()}
+
+
+def steady_start(config: Config) -> float:
+    """Start (s, run time) of the 'steady part' of a run: after the ramp and the first 20 % of the run."""
+    traj = config.node("trajectory")
+    ramp = traj["ramp_time"] if traj["ramp"] != "none" else 0.0
+    return max(ramp, 0.2 * config.shared["duration"])
 
 
 def load_config(path: str | Path | None, overrides: list[str] | tuple[str, ...] = ()) -> Config:

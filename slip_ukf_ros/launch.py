@@ -359,9 +359,9 @@ def _num(values: dict[str, str], key: str, default: float | None = None) -> floa
 def metrics_from_bag(bag: Path, config: Config) -> dict[str, Any]:
     """metrics.json of a recorded run: sim's scoring on the bag's series plus the run figures."""
     from slip_ukf_ros.bag.reader import read_series
+    from slip_ukf_ros.config import steady_start
     from slip_ukf_ros.core.scoring import RunSeries, score
     from slip_ukf_ros.factory import step_count
-    from slip_ukf_ros.sim import steady_start
 
     rs = read_series(bag)
     S = rs.series

@@ -53,11 +53,12 @@ Header stamps are the step time t_k (sim time); the bag's log time is the same i
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from slip_ukf_ros.core.angles import quaternion_yaws, wire_yaw, wrap_angle, yaw_of, yaw_to_quaternion  # noqa: F401
 
 Resolver = Callable[[str], Any]
 
@@ -207,37 +208,9 @@ def _f64(values: Any, n: int | None = None) -> np.ndarray:
     return a
 
 
-def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by ``yaw`` about z."""
-    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
-
-
-def yaw_of(x: float, y: float, z: float, w: float) -> float:
-    """Yaw (rad, in (−π, π]) of the unit quaternion (x, y, z, w): THE one yaw-from-quaternion of
-    the package (nodes, simulator, bag readers, re-estimation all call it), so that every path
-    turns the same four doubles into the same bits (``math.atan2``; numpy's SIMD ``arctan2`` may
-    differ from it by 1 ulp, e.g. on CPUs with AVX-512)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def quaternion_to_yaw(q: Any) -> float:
     """Yaw (rad, in (-π, π]) of a geometry_msgs/Quaternion (:func:`yaw_of`)."""
     return yaw_of(float(q.x), float(q.y), float(q.z), float(q.w))
-
-
-def quaternion_yaws(q: Any) -> np.ndarray:
-    """Yaws (rad) of (N, 4) quaternions (x, y, z, w), each by :func:`yaw_of` (bit for bit)."""
-    rows = np.asarray(q, dtype=np.float64).reshape(-1, 4).tolist()
-    return np.fromiter((yaw_of(*r) for r in rows), dtype=np.float64, count=len(rows))
-
-
-def wire_yaw(yaw: float) -> float:
-    """``yaw`` as it arrives after the quaternion round trip of a pose message (in (−π, π]).
-
-    ``slip-ukf-sim`` feeds its estimator the measured θ through this, so that it sees the same bits
-    as an estimator node that decodes ``/odom`` (and as re-estimation from the recorded bag).
-    """
-    return yaw_of(*yaw_to_quaternion(yaw))
 
 
 def _vector3(T: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:

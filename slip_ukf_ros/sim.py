@@ -15,7 +15,7 @@ import numpy as np
 
 from slip_ukf_ros import progress
 from slip_ukf_ros.cli import prepare_out_dir, run_cli
-from slip_ukf_ros.config import Config, load_config
+from slip_ukf_ros.config import Config, load_config, steady_start  # noqa: F401 (steady_start: re-exported)
 from slip_ukf_ros.core.loop import RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries, score
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
@@ -64,13 +64,6 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
     metrics["trajectory"] = traj["shape"]
     metrics["params"] = config.as_dict()
     return log, metrics
-
-
-def steady_start(config: Config) -> float:
-    """Start of the 'steady part' of a run: after the ramp and the first 20 % of the run."""
-    traj = config.node("trajectory")
-    ramp = traj["ramp_time"] if traj["ramp"] != "none" else 0.0
-    return max(ramp, 0.2 * config.shared["duration"])
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,7 +9,8 @@ The layers (README "Layout" draws them):
     4  analysis  analysis/                                              (offline: reports, tuning)
     3  factory   factory                                                (config -> core/plants objects)
     2  plants    plants/            bag  bag/, msgs, robot_msgs         (physics | wire, readers, writers)
-    1  base      config, resources, cli, progress, slip_ukf_ros         (used by every layer)
+    1  base      config, resources, cli, progress, plants/inertia,      (used by every layer)
+                 slip_ukf_ros (the package __init__)
     0  core      core/                                                  (numpy/numba mathematics)
 
 A cycle among modules (with function-level imports too) also fails, naming the circle. Then the
@@ -42,6 +43,9 @@ LAYERS: tuple[tuple[str, str, int], ...] = (
     ("cli", "base", 1),
     ("progress", "base", 1),
     ("plants", "plants", 2),
+    # The URDF reader (Pinocchio; imports only core/): config validates a run's URDF with it at
+    # load time, so it belongs to the base layer although its file lives in plants/.
+    ("plants.inertia", "base", 1),
     ("bag", "bag", 2),
     ("msgs", "bag", 2),
     ("robot_msgs", "bag", 2),
@@ -209,19 +213,34 @@ def test_layer_table_sees_a_violation():
     assert layer_of("slip_ukf_ros.plants.ode")[1] >= layer_of("slip_ukf_ros.config")[1]
 
 
-def loaded_by(module: str) -> dict[str, bool]:
-    """Which heavy libraries a fresh interpreter has loaded after importing ``module``."""
+def loaded_by(module: str, then: str = "") -> dict[str, bool]:
+    """Which heavy libraries a fresh interpreter has loaded after importing ``module`` and running
+    the statements ``then``."""
     code = (
-        f"import json, sys, {module}\n"
+        f"import json, sys, {module}\n{then}\n"
         "print(json.dumps({m: m in sys.modules for m in ('pybullet', 'rclpy', 'matplotlib')}))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT.parent)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("node", ["trajectory", "estimator", "controller"])
+#: What the node builds at start beyond its module (estimator and controller: the model tracker,
+#: which parses the URDF with Pinocchio at start; trajectory: the reference trajectory).
+NODE_START = {
+    "trajectory": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.factory import make_reference_from\n"
+    "make_reference_from(load_config('params/e8_bullet_high_friction.yaml').node('trajectory'))",
+    "estimator": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.nodes.common import ModelTracker\n"
+    "m = ModelTracker(load_config('params/e8_bullet_high_friction.yaml').shared)\nassert m.at(0.2) is not m.base",
+    "controller": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.nodes.common import ModelTracker\n"
+    "m = ModelTracker(load_config('params/e8_bullet_high_friction.yaml').shared)\nassert m.at(0.1) is not m.base",
+}
+
+
+@pytest.mark.parametrize("node", sorted(NODE_START))
 def test_node_process_does_not_load_pybullet(node):
-    loaded = loaded_by(f"{PKG}.nodes.{node}")
+    """Importing the node module and building what it builds at start, on a PyBullet experiment
+    (params/e8_bullet_high_friction.yaml), leaves pybullet unloaded: only the plant node needs it."""
+    loaded = loaded_by(f"{PKG}.nodes.{node}", NODE_START[node])
     assert loaded["rclpy"], "the check must import the node module for real"
     assert not loaded["pybullet"], f"the {node} node process imports pybullet"
 

@@ -64,7 +64,7 @@ def analyze_run(path: str | Path, reestimate_nis: bool = False, params: str | No
         aligned.nis_source = f're-estimated ({int(np.isfinite(aligned.nis).sum())} of {aligned.steps} steps)'
     steady = None
     if config is not None:
-        from slip_ukf_ros.sim import steady_start
+        from slip_ukf_ros.config import steady_start
 
         steady = steady_start(config)
     m = ser.run_metrics(steady_from=steady, aligned=(aligned, run))

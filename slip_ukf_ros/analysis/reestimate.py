@@ -54,6 +54,7 @@ from slip_ukf_ros.bag.reader import BagError, RunSeries, require_topics
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
 from slip_ukf_ros.core import metrics as mx
+from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
@@ -273,14 +274,10 @@ def reestimate_nis(run: RunSeries, config: Config, steps: np.ndarray) -> np.ndar
 # --------------------------------------------------------------------------- scores
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.mod(a + np.pi, 2 * np.pi) - np.pi
-
-
 def agreement(x: np.ndarray, P: np.ndarray | None, x_ref: np.ndarray, P_ref: np.ndarray | None) -> dict[str, Any]:
     """Largest |difference| of two estimate series (θ modulo 2π) on the steps both have."""
     d = x - x_ref
-    d[:, 2] = _wrap(d[:, 2])
+    d[:, 2] = wrap_angle(d[:, 2])
     ok = np.isfinite(d).all(axis=1)
     out: dict[str, Any] = {'steps': int(ok.sum()),
                            'x': float(np.abs(d[ok]).max()) if ok.any() else None,

@@ -777,7 +777,7 @@ def run_metrics(
             params = run_params(locate(path))
             config = config_from_params(params) if params else None
         if config is not None:
-            from slip_ukf_ros.sim import steady_start
+            from slip_ukf_ros.config import steady_start
 
             steady_from = steady_start(config)
     out = scoring.score(series, steady_from=steady_from)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from slip_ukf_ros.core.angles import wrap_angle
+
 Z_975 = 1.959963984540054  # standard normal 97.5 % quantile
 
 
@@ -75,7 +77,7 @@ def torque_peaks(t: np.ndarray, axle: np.ndarray, startup_window: float = 2.0) -
 def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray, theta_index: int = 2) -> np.ndarray:
     """Normalised estimation error squared per row; NaN where the truth has NaN."""
     d = x_est - x_true
-    d[:, theta_index] = np.mod(d[:, theta_index] + np.pi, 2 * np.pi) - np.pi
+    d[:, theta_index] = wrap_angle(d[:, theta_index])
     ok = np.all(np.isfinite(d), axis=1)
     out = np.full(len(d), np.nan)
     out[ok] = np.einsum("ni,ni->n", d[ok], np.linalg.solve(P[ok], d[ok][..., None])[..., 0])

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slip_ukf_ros.core.angles import wrap_angle  # noqa: F401  (re-exported; its home is core/angles.py)
+
 # Sign of each wheel's contribution to the yaw rate: left −1, right +1.
 _SIDE = np.array([-1.0, 1.0])
 
@@ -163,8 +165,3 @@ def axle_torque(params: RobotParams, tau: np.ndarray) -> np.ndarray:
 def model_force(params: RobotParams, axle: np.ndarray) -> np.ndarray:
     """Inverse of :func:`axle_torque`: the model's generalised force (N) for axle torques (N·m)."""
     return np.asarray(axle, dtype=float) / params.r
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Wrap angles to (−π, π]."""
-    return np.pi - np.remainder(np.pi - angle, 2.0 * np.pi)

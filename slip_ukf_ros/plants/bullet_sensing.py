@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
+from slip_ukf_ros.core.angles import wire_yaw
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.msgs import wire_yaw
 from slip_ukf_ros.plants import inertia
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT

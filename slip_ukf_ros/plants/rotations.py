@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from slip_ukf_ros.core.angles import wrap  # noqa: F401  (re-exported; its home is core/angles.py)
+
 
 def quat_matrix(q: Sequence[float]) -> tuple[float, ...]:
     """Row-major 3×3 rotation matrix of a unit quaternion (x, y, z, w), in double precision.
@@ -54,12 +56,3 @@ def matmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
         a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
         a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
     )
-
-
-def wrap(angle: float) -> float:
-    """Scalar :func:`wrap_angle` to (−π, π] (math, not NumPy: it runs every control step)."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a < 0.0:
-        a += 2.0 * math.pi
-    a -= math.pi
-    return math.pi if a == -math.pi else a
