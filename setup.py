@@ -11,7 +11,7 @@ COMMANDS = {
     "slip-ukf-sim": "slip_ukf_ros.sim:main",
     "slip-ukf-launch": "slip_ukf_ros.launch:main",
     "slip-ukf-analyze": "slip_ukf_ros.analysis.analyze:main",
-    "slip-ukf-replay": "slip_ukf_ros.bag.replay:main",
+    "slip-ukf-replay": "slip_ukf_ros.replay:main",
     "slip-ukf-reestimate": "slip_ukf_ros.analysis.reestimate:main",
     "slip-ukf-sweep": "slip_ukf_ros.sweep:main",
     "slip-ukf-tune": "slip_ukf_ros.analysis.tune_cli:main",

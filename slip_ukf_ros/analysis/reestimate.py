@@ -50,7 +50,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.bag.reader import BagError, RunSeries, require_topics
+from slip_ukf_ros.bag.reader import BagError, BagSeries, require_topics
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
 from slip_ukf_ros.core import metrics as mx
@@ -96,7 +96,7 @@ class Inputs:
         return len(self.stamp_ns)
 
 
-def _column(run: RunSeries, topic: str, key: str, steps: np.ndarray, width: int | None) -> np.ndarray:
+def _column(run: BagSeries, topic: str, key: str, steps: np.ndarray, width: int | None) -> np.ndarray:
     shape = (len(steps),) if width is None else (len(steps), width)
     out = np.full(shape, np.nan)
     if run.counts.get(topic, 0):
@@ -105,7 +105,7 @@ def _column(run: RunSeries, topic: str, key: str, steps: np.ndarray, width: int 
     return out
 
 
-def estimator_inputs(run: RunSeries) -> Inputs:
+def estimator_inputs(run: BagSeries) -> Inputs:
     """Measurement steps = stamps on both /odom and /joint_states; torques paired by stamp.
 
     A missing torque pair of t_{k−1} is replaced by the newest complete pair before it (zeros
@@ -155,7 +155,7 @@ def estimator_inputs(run: RunSeries) -> Inputs:
                   pairs.reshape(-1, 2))
 
 
-def load_inputs(path: str | Path) -> tuple[Inputs, RunSeries]:
+def load_inputs(path: str | Path) -> tuple[Inputs, BagSeries]:
     """Read only the topics re-estimation needs (fast reader) and build :class:`Inputs`."""
     loc = ser.locate(path)
     run = ser.read_run(loc.bag, READ_TOPICS)
@@ -261,7 +261,7 @@ def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = 
     return out  # type: ignore[return-value]
 
 
-def reestimate_nis(run: RunSeries, config: Config, steps: np.ndarray) -> np.ndarray:
+def reestimate_nis(run: BagSeries, config: Config, steps: np.ndarray) -> np.ndarray:
     """Per-step NIS of the estimator with ``config`` re-run on ``run``, at ``steps`` (NaN if absent)."""
     inputs = estimator_inputs(run)
     est = reestimate(inputs, [config], keep_P=False)[0]

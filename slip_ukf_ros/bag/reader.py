@@ -8,7 +8,7 @@
   the MCAP records (faster than either library: see ``benchmarks/bench_bag.py``).
 - A truncated file (writer killed: no footer, no metadata.yaml) is read by the same linear scan up
   to its last complete record/chunk, with one warning.
-- :func:`read_series` turns a run into :class:`RunSeries`: per topic, numpy arrays of header
+- :func:`read_series` turns a run into :class:`BagSeries`: per topic, numpy arrays of header
   stamps (s) and values; :func:`require_topics` raises :class:`BagError` naming missing topics.
 
 Measured on this machine (2 cores, 100 s x 100 Hz, 130k messages, ``benchmarks/bench_bag.py``):
@@ -29,182 +29,27 @@ import logging
 import struct
 import warnings
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .. import msgs
+from .mcap_scan import (  # noqa: F401 (re-exported: their home was this module)
+    MAGIC,
+    BagError,
+    Scan,
+    TruncatedBagWarning,
+    check_type,
+    is_complete,
+    iter_raw,
+    mcap_file,
+    message_counts,
+    scan_records,
+)
 
 log = logging.getLogger(__name__)
-
-MAGIC = b'\x89MCAP0\r\n'
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_FOOTER, _OP_DATA_END = 3, 4, 5, 6, 2, 0x0F
-_U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
-_REC = struct.Struct('<BQ')  # opcode, length
-_MSG = struct.Struct('<HIQQ')  # channel id, sequence, log time, publish time
-_CHUNK = struct.Struct('<QQQI')  # start, end, uncompressed size, crc
-
-
-class BagError(ValueError):
-    """A recording that cannot serve: missing, unreadable or lacking required topics."""
-
-
-class TruncatedBagWarning(UserWarning):
-    """The recording ended early (writer killed); what was complete has been read."""
-
-
-# --------------------------------------------------------------------------- locating files
-
-
-def mcap_file(path: str | Path) -> Path:
-    """The ``.mcap`` file of a bare file or a rosbag2 directory (one storage file expected)."""
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f'{path}: no such file or directory')
-    if path.is_file():
-        return path
-    files = sorted(path.glob('*.mcap'))
-    if len(files) != 1:
-        raise BagError(f'{path}: expected one .mcap file in the bag, found {len(files)}')
-    return files[0]
-
-
-def is_complete(path: str | Path) -> bool:
-    """True when the MCAP file ends with a footer (and a directory has its metadata.yaml)."""
-    path = Path(path)
-    f = mcap_file(path)
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        return False
-    size = f.stat().st_size
-    if size < 8 + 9 + 28 + 8:
-        return False
-    with f.open('rb') as fh:
-        head = fh.read(8)
-        fh.seek(size - 37)
-        tail = fh.read(37)
-    return head == MAGIC and tail[-8:] == MAGIC and tail[0] == _OP_FOOTER
-
-
-# --------------------------------------------------------------------------- linear MCAP scan
-
-
-@dataclass
-class _Scan:
-    """State of one linear scan: schemas {id: (name, encoding, text)}, channels {id: (topic,
-    schema id)}, how far it got and whether it saw the end of the data section."""
-
-    path: Path
-    schemas: dict[int, tuple[str, str, str]] = field(default_factory=dict)
-    channels: dict[int, tuple[str, int]] = field(default_factory=dict)
-    complete: bool = False
-    good_bytes: int = 0
-    size: int = 0
-
-    def typename(self, cid: int) -> str:
-        return self.schemas[self.channels[cid][1]][0]
-
-
-def check_type(path: str | Path, topic: str, typename: str) -> None:
-    """BagError unless a topic of :data:`slip_ukf_ros.msgs.TOPICS` has its own message type (a
-    bag whose ``/odom`` is ``std_msgs/msg/String`` is not a run of ours); other topics pass."""
-    expected = msgs.TOPICS.get(topic)
-    if expected is not None and typename != expected:
-        raise BagError(f'{path}: topic {topic} has message type {typename}, expected {expected}')
-
-
-def _string(buf: memoryview, off: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, off)
-    return bytes(buf[off + 4 : off + 4 + n]).decode(), off + 4 + n
-
-
-def _decompress(data: memoryview, compression: str, size: int) -> bytes | memoryview:
-    if not compression:
-        return data
-    if compression == 'zstd':
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == 'lz4':
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    raise BagError(f'unsupported MCAP chunk compression {compression!r}')
-
-
-def _records(scan: _Scan, buf: memoryview, top: bool) -> Iterator[tuple[int, int, memoryview]]:
-    """(channel id, log time, data) of the message records in ``buf``; schemas and channels are
-    registered on the way. At top level, stops at DataEnd/Footer or at the first incomplete
-    record (``scan.complete`` tells which)."""
-    off, end = (8, len(buf)) if top else (0, len(buf))
-    while off < end:
-        if off + 9 > end:
-            break
-        op, length = _REC.unpack_from(buf, off)
-        body = off + 9
-        nxt = body + length
-        if nxt > end:
-            break
-        if op == _OP_MESSAGE:
-            cid, _seq, t_log, _t_pub = _MSG.unpack_from(buf, body)
-            yield cid, t_log, buf[body + 22 : nxt]
-        elif op == _OP_CHUNK:
-            _s, _e, usize, _crc = _CHUNK.unpack_from(buf, body)
-            comp, p = _string(buf, body + 28)
-            (clen,) = _U64.unpack_from(buf, p)
-            inner = memoryview(_decompress(buf[p + 8 : p + 8 + clen], comp, usize))
-            yield from _records(scan, inner, False)
-        elif op == _OP_SCHEMA:
-            (sid,) = _U16.unpack_from(buf, body)
-            name, p = _string(buf, body + 2)
-            enc, p = _string(buf, p)
-            text, _ = _string(buf, p)
-            scan.schemas[sid] = (name, enc, text)
-        elif op == _OP_CHANNEL:
-            cid, sid = struct.unpack_from('<HH', buf, body)
-            topic, _ = _string(buf, body + 4)
-            check_type(scan.path, topic, scan.schemas[sid][0] if sid in scan.schemas else '')
-            scan.channels[cid] = (topic, sid)
-        elif top and op in (_OP_DATA_END, _OP_FOOTER):
-            scan.complete = True
-            scan.good_bytes = nxt
-            return
-        off = nxt
-        if top:
-            scan.good_bytes = off
-
-
-def _scan(path: str | Path, scan: _Scan | None = None) -> Iterator[tuple[int, int, memoryview]]:
-    f = mcap_file(path)
-    data = f.read_bytes()
-    scan = scan if scan is not None else _Scan(f)
-    scan.size = len(data)
-    if data[:8] != MAGIC:
-        raise BagError(f'{f}: not an MCAP file')
-    yield from _records(scan, memoryview(data), True)
-    if not scan.complete and scan.good_bytes <= len(MAGIC):
-        raise BagError(f'{f}: MCAP magic, then no valid MCAP record (the file is {scan.size} bytes of something else)')
-    if not scan.complete:
-        warnings.warn(
-            f'{f}: truncated recording (writer killed?): read up to byte {scan.good_bytes} of '
-            f'{scan.size}, the last complete record',
-            TruncatedBagWarning,
-            stacklevel=3,
-        )
-
-
-def iter_raw(path: str | Path) -> Iterator[tuple[str, int, memoryview]]:
-    """(topic, log time ns, CDR data) in file order, not deserialised.
-
-    The data is a ``memoryview`` into the file's buffer: ``bytes(data)`` to keep it. Works on
-    complete and truncated files (one warning for the latter).
-    """
-    scan = _Scan(Path(path))
-    channels = scan.channels
-    for cid, t_ns, data in _scan(path, scan):
-        yield channels[cid][0], t_ns, data
-
 
 # --------------------------------------------------------------------------- deserialising
 
@@ -237,7 +82,7 @@ def deserialize_cdr(store: Any, raw: bytes | memoryview, typename: str) -> Any:
 
 
 
-def _typestore_from_schemas(schemas: Iterable[tuple[str, str, str]]) -> Any:
+def typestore_from_schemas(schemas: Iterable[tuple[str, str, str]]) -> Any:
     """A typestore with the embedded definitions (the Jazzy store when none are embedded)."""
     from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
@@ -290,17 +135,17 @@ def open_messages(
             finally:
                 any_reader.close()
             return
-    scan = _Scan(path)
+    scan = Scan(path)
     store: Any = None
     types: dict[int, tuple[str, str] | None] = {}
-    for cid, t_ns, raw in _scan(path, scan):
+    for cid, t_ns, raw in scan_records(path, scan):
         info = types.get(cid, ())
         if info == ():
             topic = scan.channels[cid][0]
             info = types[cid] = (topic, scan.typename(cid)) if wanted is None or topic in wanted \
                 else None
             if info is not None and (store is None or info[1] not in store.types):
-                store = _typestore_from_schemas(scan.schemas.values())
+                store = typestore_from_schemas(scan.schemas.values())
         if info is not None:
             yield info[0], t_ns, deserialize_cdr(store, raw, info[1])
 
@@ -309,7 +154,7 @@ def open_messages(
 
 
 @dataclass
-class RunSeries:
+class BagSeries:
     """Numpy time series of a run: ``series[topic]`` is a dict of arrays; ``counts[topic]`` the
     messages read; ``path`` the source; ``truncated`` whether the file ended early.
 
@@ -522,8 +367,8 @@ _COLLECTORS: dict[str, Any] = {
 
 def read_series(
     path: str | Path, topics: Iterable[str] | None = None, reader: str = 'scan'
-) -> RunSeries:
-    """Numpy time series of a run (see :class:`RunSeries` for the arrays per topic).
+) -> BagSeries:
+    """Numpy time series of a run (see :class:`BagSeries` for the arrays per topic).
 
     Topics of :data:`slip_ukf_ros.msgs.TOPICS` absent from the file are present with zero-length
     arrays and count 0 (so :func:`require_topics` can name them). ``reader`` as in
@@ -563,19 +408,20 @@ def read_series(
         out.setdefault('t', t_log)
         series[topic] = out
         counts[topic] = len(t_log)
-    return RunSeries(path, series, counts, truncated)
+    return BagSeries(path, series, counts, truncated)
 
 
-def require_topics(series: RunSeries, topics: Iterable[str]) -> None:
+def require_topics(series: BagSeries, topics: Iterable[str]) -> None:
     """Raise :class:`BagError` naming every topic of ``topics`` with no message in ``series``."""
     missing = [t for t in topics if series.counts.get(t, 0) == 0]
     if missing:
         raise BagError(f'{series.path}: missing required topics: {", ".join(missing)}')
 
 
-def message_counts(path: str | Path) -> dict[str, int]:
-    """{topic: messages} by a raw scan (complete or truncated files)."""
-    counts: dict[str, int] = {}
-    for topic, _t, _d in iter_raw(path):
-        counts[topic] = counts.get(topic, 0) + 1
-    return counts
+def collector(topic: str) -> Any:
+    """A fresh collector of ``topic``'s messages (``add(msg)``, then ``arrays()``; topics we do not
+    decode collect nothing)."""
+    return _COLLECTORS.get(topic, _LogOnly)()
+
+
+RunSeries = BagSeries  # its name until this session (core.scoring.RunSeries is the scoring view)

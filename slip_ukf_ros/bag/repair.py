@@ -30,11 +30,11 @@ def needs_repair(path: str | Path) -> bool:
 
 def _copy(src: Path, writer: BagWriter | McapFileWriter) -> tuple[int, bool]:
     """Every complete message of ``src`` into ``writer`` (open): (messages, src was truncated)."""
-    scan = reader._Scan(reader.mcap_file(src))
+    scan = reader.Scan(reader.mcap_file(src))
     n = 0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", reader.TruncatedBagWarning)
-        for cid, t_ns, data in reader._scan(src, scan):
+        for cid, t_ns, data in reader.scan_records(src, scan):
             topic = scan.channels[cid][0]
             if topic not in writer.topics():
                 writer.add_topic(topic, scan.typename(cid))
