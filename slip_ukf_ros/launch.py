@@ -24,23 +24,22 @@ a Fast DDS profile (heartbeats every 50 ms) makes the final acknowledgements qui
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import shutil
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
 import yaml
 
-from slip_ukf_ros import domains, progress
+from slip_ukf_ros import domains, processes, progress
+from slip_ukf_ros.analysis import report
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
+from slip_ukf_ros.processes import Child, describe_exit, log_error_line  # noqa: F401 (launch names kept)
 
 NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # plant last
 DOMAIN_LOCK_DIR = domains.LOCK_DIR
@@ -53,15 +52,7 @@ PROGRESS_FORMAT = "{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{rem
 LOG_TAIL = 15  # lines of a failed node's log shown on stderr
 #: Fast DDS writer profile: heartbeats every 50 ms instead of 3 s, so a node's final
 #: ``wait_for_all_acked`` returns in milliseconds instead of seconds
-FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <data_writer profile_name="slip_ukf_ros_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
-    </times>
-  </data_writer>
-</profiles>
-"""
+FASTDDS_PROFILE = processes.heartbeat_profile(0.05)
 EXIT_INTERRUPTED = 130
 BAG_BYTES_PER_STEP = 1500  # measured: E2 (ODE) bag 1.02 MB for 1001 steps; PyBullet adds the torso joint
 ROOM_MARGIN = 1.5  # free space asked for: margin x estimated bag + logs
@@ -98,11 +89,8 @@ def node_environment(
     env["PYTHONUNBUFFERED"] = "1"
     if domain is not None:
         env["ROS_DOMAIN_ID"] = str(domain)
-    if fastdds_profile is not None and not (
-        env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")
-    ):
-        fastdds_profile.write_text(FASTDDS_PROFILE)
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile)
+    if fastdds_profile is not None:
+        processes.install_heartbeat_profile(env, fastdds_profile, 0.05)
     lock = None
     if not env.get("ROS_DOMAIN_ID"):
         domain, lock = acquire_domain_id()
@@ -140,77 +128,9 @@ def write_param_file(config: Config, path: Path) -> Path:
 # --------------------------------------------------------------------------- the children
 
 
-class Child:
-    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_path: Path):
-        self.name = name
-        self.log_path = log_path
-        self._log = log_path.open("wb")
-        self.proc = subprocess.Popen(
-            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-        )
-        self.exited_at: float | None = None
-
-    @property
-    def returncode(self) -> int | None:
-        rc = self.proc.poll()
-        if rc is not None and self.exited_at is None:
-            self.exited_at = time.monotonic()
-        return rc
-
-    def signal(self, sig: int) -> None:
-        if self.proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                self.proc.send_signal(sig)
-
-    def log_text(self) -> str:
-        self._log.flush()
-        try:
-            return self.log_path.read_text(errors="replace")
-        except OSError:
-            return ""
-
-    def close(self) -> None:
-        self._log.close()
-
-
-def log_error_line(text: str) -> str | None:
-    """The last error a node logged (rclpy ``[ERROR]`` line or ``NAME: error:``), without prefixes."""
-    lines = text.splitlines()
-    for line in reversed(lines):
-        if "[ERROR]" in line:
-            return line.split("]: ", 1)[-1].strip()
-    for line in reversed(lines):
-        if ": error: " in line and not line.startswith("["):
-            return line.split(": error: ", 1)[-1].strip()
-    return None
-
-
-def describe_exit(rc: int) -> str:
-    if rc < 0:
-        try:
-            return f"killed by {signal.Signals(-rc).name}"
-        except ValueError:
-            return f"killed by signal {-rc}"
-    return f"exit status {rc}"
-
-
 def stop_children(children: list[Child], grace: float = STOP_GRACE) -> None:
     """SIGINT → SIGTERM → SIGKILL; the recorder last, so it records what the others sent."""
-    first = [c for c in children if c.name != "recorder"]
-    last = [c for c in children if c.name == "recorder"]
-    for group in (first, last):
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            alive = [c for c in group if c.returncode is None]
-            if not alive:
-                break
-            for c in alive:
-                c.signal(sig)
-            deadline = time.monotonic() + grace
-            while time.monotonic() < deadline and any(c.returncode is None for c in alive):
-                time.sleep(0.02)
-    for c in children:
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            c.proc.wait(timeout=grace)
+    processes.stop_children(children, grace)
 
 
 class Suite:
@@ -334,111 +254,18 @@ def recorded_sim_time(log_path: Path) -> float:
 # --------------------------------------------------------------------------- metrics
 
 
-def _ns(t: np.ndarray) -> np.ndarray:
-    return np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
-
-
-def final_statuses(series: Any) -> dict[str, dict[str, str]]:
-    """{node: values of its last 'final' status} from a bag's /diagnostics."""
-    out: dict[str, dict[str, str]] = {}
-    for statuses in series["/diagnostics"]["status"]:
-        for name, s in statuses.items():
-            if s["message"] == "final":
-                out[name] = s["values"]
-    return out
-
-
-def _num(values: dict[str, str], key: str, default: float | None = None) -> float | None:
-    try:
-        x = float(values[key])
-    except (KeyError, ValueError):
-        return default
-    return x if np.isfinite(x) else default
+_num = report.status_number  # the launcher's name for it (fault_figures)
+final_statuses = report.final_statuses
 
 
 def metrics_from_bag(bag: Path, config: Config) -> dict[str, Any]:
-    """metrics.json of a recorded run: sim's scoring on the bag's series plus the run figures."""
-    from slip_ukf_ros.bag.reader import read_series
-    from slip_ukf_ros.config import steady_start
-    from slip_ukf_ros.core.scoring import RunSeries, score
-    from slip_ukf_ros.factory import step_count
+    """metrics.json of a recorded run: the report builder's scores and run figures of the bag
+    (:func:`slip_ukf_ros.analysis.report.node_suite_metrics`), the fault counters, the parameters."""
+    from slip_ukf_ros.analysis.series import scoring_series
+    from slip_ukf_ros.bag.columns import read_run
 
-    rs = read_series(bag)
-    S = rs.series
-    stamps = _ns(S["/ground_truth/odom"]["t"])
-    tables = {
-        "ref": ("/reference", "pose"), "pose": ("/ground_truth/odom", "pose"),
-        "xh_pose": ("/slip_ukf/odom", "pose"), "xh_omega": ("/slip_ukf/joint_states", "omega"),
-        "xh_slip": ("/slip_ukf/slip", "i"), "P": ("/slip_ukf/covariance", "P"),
-        "true_omega": ("/ground_truth/joint_states", "omega"), "true_slip": ("/ground_truth/slip", "i"),
-        "tau_l": ("/wheel_left/torque", "tau"), "tau_r": ("/wheel_right/torque", "tau"),
-    }
-    nis_t, nis_v = [], []  # the estimator's per-step statuses, stamped t_k
-    for t, statuses in zip(S["/diagnostics"]["t"], S["/diagnostics"]["status"], strict=True):
-        s = statuses.get("estimator")
-        if s is not None and s["message"] == "step":
-            nis_t.append(t)
-            nis_v.append(float(s["values"]["nis"]))
-    index = {}
-    common = set(stamps.tolist())
-    for key, (topic, _field) in tables.items():
-        index[key] = {s: k for k, s in enumerate(_ns(S[topic]["t"]).tolist())}
-        common &= set(index[key])
-    nis_index = {s: k for k, s in enumerate(_ns(np.asarray(nis_t)).tolist())}
-    common &= set(nis_index)
-    rows = np.array(sorted(common), dtype=np.int64)
-    if rows.size == 0:
-        raise ValueError(f"{bag}: no step has every topic recorded")
-
-    def col(key: str) -> np.ndarray:
-        topic, field = tables[key]
-        return np.asarray(S[topic][field])[[index[key][s] for s in rows.tolist()]]
-
-    x_hat = np.concatenate([col("xh_pose"), col("xh_omega"), col("xh_slip")], axis=1)
-    pose = col("pose")
-    x_true = np.concatenate([pose, col("true_omega"), col("true_slip")], axis=1)
-    nis = np.asarray(nis_v)[[nis_index[s] for s in rows.tolist()]]
-    axle = np.stack([col("tau_l"), col("tau_r")], axis=1)
-    series = RunSeries(rows * 1e-9, col("ref"), pose, x_hat, col("P"), x_true, nis, axle)
-    metrics = score(series, steady_from=steady_start(config))
-
-    finals = final_statuses(S)
-    plant, est, ctl = finals.get("plant", {}), finals.get("estimator", {}), finals.get("controller", {})
-    wall = _num(plant, "wall_s")
-    duration = config.shared["duration"]
-    metrics["timing"] = {
-        "wall_s": wall,
-        "real_time_factor": duration / wall if wall else None,
-        "ukf_step_us_median": _num(est, "ukf_step_us_median"),
-        "steps_per_s": _num(plant, "steps_per_s"),
-        "round_trip_ms": {k: _num(plant, f"round_trip_ms_{k}") for k in ("median", "p99", "max")},
-        "clock_mode": plant.get("clock_mode", config.node("plant")["clock_mode"]),
-    }
-    metrics["steps"] = int(_num(plant, "steps", step_count(config)))
-    metrics["recorded_steps"] = int(rows.size)
-    missed = _num(plant, "missed_steps")
-    metrics["missed_steps"] = int(missed) if missed is not None else None
-    misses = _num(plant, "deadline_misses")
-    metrics["deadline_misses"] = int(misses) if misses is not None else None
-    repairs = _num(est, "repairs")
-    metrics["repairs"] = int(repairs) if repairs is not None else None
-    sat = _num(ctl, "saturated_steps")
-    metrics["saturated_steps"] = int(sat) if sat is not None else None
-    metrics["backend"] = config.node("plant")["backend"]
-    metrics["trajectory"] = config.node("trajectory")["shape"]
-    published: dict[str, int] = {}
-    for values in finals.values():
-        for key, v in values.items():
-            if key.startswith("published:"):
-                topic = key.split(":", 1)[1]
-                published[topic] = published.get(topic, 0) + int(v)
-    metrics["messages"] = {
-        topic: {"published": published.get(topic), "recorded": rs.counts.get(topic, 0)} for topic in sorted(rs.counts)
-    }
-    metrics["messages_complete"] = bool(finals) and all(
-        m["published"] is not None and m["published"] == m["recorded"] for m in metrics["messages"].values()
-    )
-    metrics["nodes_final"] = sorted(finals)
+    run = read_run(bag)
+    metrics, finals = report.node_suite_metrics(run, scoring_series(run), config)
     metrics["faults"] = fault_figures(finals)
     metrics["params"] = config.as_dict()
     return metrics
@@ -470,24 +297,11 @@ def fault_figures(finals: dict[str, dict[str, str]]) -> dict[str, dict[str, int 
 
 def message_counts(bag: Path) -> dict[str, Any]:
     """Published (final statuses) vs recorded counts of a bag, for runs that did not complete."""
-    from slip_ukf_ros.bag.reader import read_series
+    from slip_ukf_ros.bag.columns import read_run
 
-    rs = read_series(bag)
-    finals = final_statuses(rs.series)
-    published: dict[str, int] = {}
-    for values in finals.values():
-        for key, v in values.items():
-            if key.startswith("published:"):
-                topic = key.split(":", 1)[1]
-                published[topic] = published.get(topic, 0) + int(v)
-    messages = {t: {"published": published.get(t), "recorded": rs.counts.get(t, 0)} for t in sorted(rs.counts)}
-    return {
-        "messages": messages,
-        "messages_complete": bool(finals) and all(
-            m["published"] is not None and m["published"] == m["recorded"] for m in messages.values()),
-        "nodes_final": sorted(finals),
-        "faults": fault_figures(finals),
-    }
+    run = read_run(bag)
+    finals = final_statuses(run.series)
+    return {**report.message_figures(finals, run.counts), "faults": fault_figures(finals)}
 
 
 def published_from_logs(logs: Path) -> dict[str, int]:

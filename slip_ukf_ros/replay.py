@@ -226,17 +226,6 @@ class Replayer:
         self.node.destroy_node()
 
 
-HEARTBEAT_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <data_writer profile_name="slip_ukf_replay_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>{ns}</nanosec></heartbeatPeriod>
-    </times>
-  </data_writer>
-</profiles>
-"""
-
-
 def fast_heartbeat_profile(period_s: float = 0.01) -> Path | None:
     """Fast DDS only: make this process's writers send a heartbeat every ``period_s`` (default of
     Fast DDS: 3 s). Reliable readers acknowledge on heartbeats, so this is what bounds how long
@@ -245,14 +234,15 @@ def fast_heartbeat_profile(period_s: float = 0.01) -> Path | None:
     import os
     import tempfile
 
-    if os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') or os.environ.get('FASTDDS_DEFAULT_PROFILES_FILE'):
+    from slip_ukf_ros import processes
+
+    if processes.has_user_profile(os.environ):
         return None
     if 'fastrtps' not in os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp'):
         return None
     fd, name = tempfile.mkstemp(prefix='slip_ukf_replay_', suffix='.xml')
-    with os.fdopen(fd, 'w') as fh:
-        fh.write(HEARTBEAT_PROFILE.format(ns=int(period_s * 1e9)))
-    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = name
+    os.close(fd)
+    processes.install_heartbeat_profile(os.environ, Path(name), period_s, 'slip_ukf_replay_writer')
     import atexit
 
     atexit.register(lambda: Path(name).unlink(missing_ok=True))

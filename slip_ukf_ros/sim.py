@@ -14,10 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from slip_ukf_ros import progress
+from slip_ukf_ros.analysis import report
+from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start  # noqa: F401 (steady_start: re-exported)
 from slip_ukf_ros.core.loop import RunLog, run_closed_loop
-from slip_ukf_ros.core.scoring import RunSeries, score
+from slip_ukf_ros.core.scoring import RunSeries
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 from slip_ukf_ros.msgs import wire_yaw
 
@@ -49,20 +51,13 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
             log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
     finally:
         plant.close()
-    traj = config.node("trajectory")
-    metrics = score(series_from_log(log), steady_from=steady_start(config))
-    metrics["timing"] = {
-        "wall_s": log.wall_s,
-        "real_time_factor": config.shared["duration"] / log.wall_s if log.wall_s > 0 else None,
-        "ukf_step_us_median": float(np.median(log.ukf_step_s) * 1e6),
-    }
-    metrics["steps"] = steps
-    metrics["missed_steps"] = 0
-    metrics["repairs"] = log.repairs
-    metrics["saturated_steps"] = log.saturated_steps
-    metrics["backend"] = config.node("plant")["backend"]
-    metrics["trajectory"] = traj["shape"]
-    metrics["params"] = config.as_dict()
+    timing = Timing(wall_s=log.wall_s, duration_s=config.shared["duration"],
+                    ukf_step_us_median=float(np.median(log.ukf_step_s) * 1e6))
+    metrics = report.build(
+        series_from_log(log), steady_start(config), timing, config,
+        steps=steps, missed_steps=0, repairs=log.repairs, saturated_steps=log.saturated_steps,
+        backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
+    )
     return log, metrics
 
 

@@ -36,7 +36,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +44,7 @@ from typing import Any
 from slip_ukf_ros import domains
 from slip_ukf_ros.cli import UserError, run_cli
 from slip_ukf_ros.config import ConfigError, load_config, parse_override
+from slip_ukf_ros.processes import stop_processes
 
 VIAS = {"sim": "slip_ukf_ros.sim", "launch": "slip_ukf_ros.launch"}
 STAMP = "sweep_point.json"  # what a run directory was made with: params file digest, overrides, via
@@ -213,18 +213,7 @@ def stop_children(grace: float = STOP_GRACE) -> None:
     with _children_lock:
         _stopping.set()
         procs = list(_children)
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        alive = [p for p in procs if p.poll() is None]
-        if not alive:
-            return
-        for p in alive:
-            try:
-                p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(p.poll() is None for p in alive):
-            time.sleep(0.05)
+    stop_processes(procs, grace, tick=0.05)
 
 
 # --- tables and figure ------------------------------------------------------------------------------

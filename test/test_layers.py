@@ -58,6 +58,7 @@ LAYERS: tuple[tuple[str, str, int], ...] = (
     ("demo", "app", 5),
     ("domains", "app", 5),
     ("replay", "app", 5),
+    ("processes", "app", 5),
     ("bag.replay", "app", 5),
 )
 

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.analysis.report import Timing, build
 from slip_ukf_ros.bag.columns import read_run  # noqa: F401 (re-exported: its home was this module)
 from slip_ukf_ros.bag.mcap_scan import BagError, raw_messages  # noqa: F401 (re-exported likewise)
 from slip_ukf_ros.bag.reader import BagSeries, require_topics
@@ -263,18 +264,14 @@ def run_metrics(
             from slip_ukf_ros.config import steady_start
 
             steady_from = steady_start(config)
-    out = scoring.score(series, steady_from=steady_from)
-    out['steps'] = series.steps
-    out['dropped_steps'] = series.dropped
-    out['nis_source'] = series.nis_source
-    out['messages'] = {t: n for t, n in sorted(run.counts.items()) if n}
-    out['truncated'] = run.truncated
-    out['source'] = str(run.path)
     t = series.t
-    out['duration_s'] = float(t[-1] - t[0]) if len(t) else 0.0
     step_us = _diag_values(run, 'ukf_step_us')
-    if step_us.size:
-        out['timing'] = {'ukf_step_us_median': float(np.median(step_us))}
+    out = build(
+        series, steady_from, Timing.step_only(float(np.median(step_us))) if step_us.size else None,
+        steps=series.steps, dropped_steps=series.dropped, nis_source=series.nis_source,
+        messages={t: n for t, n in sorted(run.counts.items()) if n}, truncated=run.truncated,
+        source=str(run.path), duration_s=float(t[-1] - t[0]) if len(t) else 0.0,
+    )
     return out
 
 

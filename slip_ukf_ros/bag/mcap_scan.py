@@ -263,20 +263,28 @@ def index_scan(path: Path, wanted: set[str] | None) -> tuple[Scan, dict[str, Ind
     big = np.concatenate(chunks) if chunks else np.zeros(0, dtype=np.uint8)
     out: dict[str, IndexedRows] = {}
     for cid, plist in parts.items():
-        recs = np.concatenate([a for a, _ in plist])
-        logs = np.concatenate([b for _, b in plist])
-        order = np.argsort(recs, kind='stable')  # file order
-        recs, logs = recs[order], logs[order]
-        if len(recs) and (recs.max() + 31 > len(big) or np.any(big[recs] != _OP_MESSAGE)):
+        rows = _indexed_rows(big, cid, plist)
+        if rows is None:
             return None
-        head = np.lib.stride_tricks.sliding_window_view(big, 11)[recs]  # opcode, length, channel id
-        reclen = head[:, 1:9].copy().view('<u8').reshape(-1).astype(np.int64)
-        if np.any(head[:, 9:11].copy().view('<u2').reshape(-1) != cid):
-            return None
-        topic = scan.channels[cid][0]
-        out[topic] = IndexedRows(big, recs + 9 + 22, reclen - 22, logs)
+        out[scan.channels[cid][0]] = rows
     scan.complete = True
     return scan, out
+
+
+def _indexed_rows(big: np.ndarray, cid: int, plist: list[tuple[np.ndarray, np.ndarray]]) -> IndexedRows | None:
+    """The message records of channel ``cid`` at the indexed offsets into ``big``, in file order;
+    None unless every offset holds a message record of that channel."""
+    recs = np.concatenate([a for a, _ in plist])
+    logs = np.concatenate([b for _, b in plist])
+    order = np.argsort(recs, kind='stable')  # file order
+    recs, logs = recs[order], logs[order]
+    if len(recs) and (recs.max() + 31 > len(big) or np.any(big[recs] != _OP_MESSAGE)):
+        return None
+    head = np.lib.stride_tricks.sliding_window_view(big, 11)[recs]  # opcode, length, channel id
+    reclen = head[:, 1:9].copy().view('<u8').reshape(-1).astype(np.int64)
+    if np.any(head[:, 9:11].copy().view('<u2').reshape(-1) != cid):
+        return None
+    return IndexedRows(big, recs + 9 + 22, reclen - 22, logs)
 
 
 def raw_messages(path: str | Path, topics: Iterable[str] | None = None
