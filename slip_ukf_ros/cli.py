@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from slip_ukf_ros.config import ConfigError
+from slip_ukf_ros.progress import QUIET_HELP
 
 EXIT_USAGE = 2
 
@@ -44,6 +45,27 @@ def prepare_out_dir(path: str | Path, overwrite: bool) -> Path:
         with contextlib.suppress(OSError):
             probe.unlink()
     return out
+
+
+def add_params_args(parser: argparse.ArgumentParser, help: str = "ROS 2 parameter file (params/*.yaml)") -> None:
+    """The positional parameter file and the repeatable ``--set NODE.PARAM=VALUE`` of every run command."""
+    parser.add_argument("params", help=help)
+    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override one parameter")
+
+
+def add_out_args(parser: argparse.ArgumentParser, help: str = "output directory",
+                 overwrite_help: str = "allow writing into an existing directory") -> None:
+    """``--out DIR`` (required) and ``--overwrite``."""
+    parser.add_argument("--out", required=True, help=help)
+    parser.add_argument("--overwrite", action="store_true", help=overwrite_help)
+
+
+def add_tail_args(parser: argparse.ArgumentParser, quiet_help: str | None = QUIET_HELP) -> argparse.ArgumentParser:
+    """``--quiet`` (unless ``quiet_help`` is None) and ``--debug``; returns ``parser``."""
+    if quiet_help is not None:
+        parser.add_argument("--quiet", action="store_true", help=quiet_help)
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    return parser
 
 
 def run_cli(parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None) -> int:

@@ -35,11 +35,18 @@ from typing import IO, Any
 
 import yaml
 
-from slip_ukf_ros import domains, processes, progress
+from slip_ukf_ros import cli, domains, processes, progress
 from slip_ukf_ros.analysis import report
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
-from slip_ukf_ros.processes import Child, describe_exit, log_error_line  # noqa: F401 (launch names kept)
+from slip_ukf_ros.processes import (  # noqa: F401 (launch names kept)
+    FASTDDS_PROFILE,
+    Child,
+    acquire_domain_id,
+    describe_exit,
+    log_error_line,
+    node_environment,
+)
 
 NODE_ORDER = ("recorder", "estimator", "controller", "trajectory", "plant")  # plant last
 DOMAIN_LOCK_DIR = domains.LOCK_DIR
@@ -50,9 +57,6 @@ EARLY_EXIT_GRACE = 3.0  # s a node may exit 0 before the plant does
 EXIT_FAILED = 1
 PROGRESS_FORMAT = "{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]"
 LOG_TAIL = 15  # lines of a failed node's log shown on stderr
-#: Fast DDS writer profile: heartbeats every 50 ms instead of 3 s, so a node's final
-#: ``wait_for_all_acked`` returns in milliseconds instead of seconds
-FASTDDS_PROFILE = processes.heartbeat_profile(0.05)
 EXIT_INTERRUPTED = 130
 BAG_BYTES_PER_STEP = 1500  # measured: E2 (ODE) bag 1.02 MB for 1001 steps; PyBullet adds the torso joint
 ROOM_MARGIN = 1.5  # free space asked for: margin x estimated bag + logs
@@ -67,35 +71,7 @@ class RunFailedError(Exception):
         self.node = node
 
 
-# --------------------------------------------------------------------------- environment
-
-
-def acquire_domain_id(lock_dir: Path = DOMAIN_LOCK_DIR) -> tuple[int, IO[str]]:
-    """A ROS_DOMAIN_ID of the shared pool (:mod:`slip_ukf_ros.domains`) and its held lock file."""
-    try:
-        return domains.acquire(lock_dir=lock_dir)
-    except domains.DomainError as exc:
-        raise UserError(str(exc)) from None
-
-
-def node_environment(
-    base: dict[str, str] | None = None, fastdds_profile: Path | None = None, domain: int | None = None
-) -> tuple[dict[str, str], IO[str] | None]:
-    """Environment for the children: LOCALHOST discovery and ``domain`` (else the given id, else a
-    free one: its lock is returned); the Fast DDS profile (:data:`FASTDDS_PROFILE`) unless the user
-    has one."""
-    env = dict(os.environ if base is None else base)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env["PYTHONUNBUFFERED"] = "1"
-    if domain is not None:
-        env["ROS_DOMAIN_ID"] = str(domain)
-    if fastdds_profile is not None:
-        processes.install_heartbeat_profile(env, fastdds_profile, 0.05)
-    lock = None
-    if not env.get("ROS_DOMAIN_ID"):
-        domain, lock = acquire_domain_id()
-        env["ROS_DOMAIN_ID"] = str(domain)
-    return env, lock
+# --------------------------------------------------------------------------- run directory
 
 
 def check_room(out: Path, steps: int) -> int:
@@ -363,10 +339,9 @@ def partial_metrics(bag: Path, config: Config, status: str, why: str) -> dict[st
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slip-ukf-launch", description=__doc__.splitlines()[0])
-    parser.add_argument("params", help="ROS 2 parameter file (params/*.yaml)")
-    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override one parameter")
-    parser.add_argument("--out", required=True, help="output directory (bag/, logs/, params.yaml, metrics.json)")
-    parser.add_argument("--overwrite", action="store_true", help="allow reusing an existing run directory")
+    cli.add_params_args(parser)
+    cli.add_out_args(parser, "output directory (bag/, logs/, params.yaml, metrics.json)",
+                     "allow reusing an existing run directory")
     parser.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
                         help="wall seconds for every node to match before the first step (default 60)")
     parser.add_argument("--timeout", type=float, default=None, metavar="S", help="stop the run after S wall seconds")
@@ -375,9 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="realtime (default): every node under SCHED_FIFO when permitted (root or CAP_SYS_NICE), "
         "else normal; normal: leave the scheduler alone",
     )
-    parser.add_argument("--quiet", action="store_true", help=progress.QUIET_HELP)
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    return parser
+    return cli.add_tail_args(parser)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -464,24 +437,35 @@ def _run(args: argparse.Namespace, config: Config, domain: int) -> int:
         if lock is not None:
             lock.close()
     wall = time.perf_counter() - tic
-    bag = out / "bag"
     if suite.interrupted is not None or failure is not None:
-        status = "interrupted" if suite.interrupted is not None else "failed"
-        why = signal.Signals(suite.interrupted).name if suite.interrupted is not None else failure
-        metrics = partial_metrics(bag, config, status, why)
-        fill_published(metrics, out / "logs")
-        metrics.setdefault("timing", {})["launch_wall_s"] = wall
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        counts = "every published message recorded" if metrics.get("messages_complete") else (
-            "bag counts differ from published counts (a node died without its final status)")
-        if suite.interrupted is not None:
-            print(f"slip-ukf-launch: interrupted ({why}); bag in {bag}: {counts}", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        print(f"slip-ukf-launch: run failed; partial bag in {bag}: {counts}", file=sys.stderr)
-        return EXIT_FAILED
+        return _finish_partial(out, config, suite.interrupted, failure, wall)
+    return _finish_completed(out, config, domain, suite.teardown_killed, wall)
+
+
+def _finish_partial(out: Path, config: Config, interrupted: int | None, failure: str | None, wall: float) -> int:
+    """metrics.json and the exit status of an interrupted or failed run."""
+    bag = out / "bag"
+    status = "interrupted" if interrupted is not None else "failed"
+    why = signal.Signals(interrupted).name if interrupted is not None else failure
+    metrics = partial_metrics(bag, config, status, why)
+    fill_published(metrics, out / "logs")
+    metrics.setdefault("timing", {})["launch_wall_s"] = wall
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    counts = "every published message recorded" if metrics.get("messages_complete") else (
+        "bag counts differ from published counts (a node died without its final status)")
+    if interrupted is not None:
+        print(f"slip-ukf-launch: interrupted ({why}); bag in {bag}: {counts}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"slip-ukf-launch: run failed; partial bag in {bag}: {counts}", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def _finish_completed(out: Path, config: Config, domain: int, teardown_killed: list[str], wall: float) -> int:
+    """metrics.json, the summary line and the exit status of a run that completed."""
+    bag = out / "bag"
     metrics = metrics_from_bag(bag, config)
     metrics["status"] = "completed"
-    metrics["teardown_killed"] = suite.teardown_killed
+    metrics["teardown_killed"] = teardown_killed
     metrics["timing"]["launch_wall_s"] = wall
     shared = shared_topics(metrics)
     if shared:

@@ -12,12 +12,16 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import subprocess
 import time
 from collections.abc import Iterable, MutableMapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
+
+from slip_ukf_ros import domains
+from slip_ukf_ros.cli import UserError
 
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
@@ -51,6 +55,39 @@ def install_heartbeat_profile(
     for var in PROFILE_VARIABLES:
         env[var] = str(path)
     return True
+
+
+#: Fast DDS writer profile of the node suite: heartbeats every 50 ms instead of 3 s, so a node's
+#: final ``wait_for_all_acked`` returns in milliseconds instead of seconds
+FASTDDS_PROFILE = heartbeat_profile(0.05)
+
+
+def acquire_domain_id(lock_dir: Path = domains.LOCK_DIR) -> tuple[int, IO[str]]:
+    """A ROS_DOMAIN_ID of the shared pool (:mod:`slip_ukf_ros.domains`) and its held lock file."""
+    try:
+        return domains.acquire(lock_dir=lock_dir)
+    except domains.DomainError as exc:
+        raise UserError(str(exc)) from None
+
+
+def node_environment(
+    base: dict[str, str] | None = None, fastdds_profile: Path | None = None, domain: int | None = None
+) -> tuple[dict[str, str], IO[str] | None]:
+    """Environment for the children: LOCALHOST discovery and ``domain`` (else the given id, else a
+    free one: its lock is returned); the Fast DDS profile (:data:`FASTDDS_PROFILE`) unless the user
+    has one."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    if domain is not None:
+        env["ROS_DOMAIN_ID"] = str(domain)
+    if fastdds_profile is not None:
+        install_heartbeat_profile(env, fastdds_profile, 0.05)
+    lock = None
+    if not env.get("ROS_DOMAIN_ID"):
+        domain, lock = acquire_domain_id()
+        env["ROS_DOMAIN_ID"] = str(domain)
+    return env, lock
 
 
 def stop_processes(procs: Iterable[Any], grace: float, tick: float = 0.02) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from slip_ukf_ros import progress
 from slip_ukf_ros.analysis import report
 from slip_ukf_ros.analysis.report import Timing
-from slip_ukf_ros.cli import prepare_out_dir, run_cli
+from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start  # noqa: F401 (steady_start: re-exported)
 from slip_ukf_ros.core.loop import RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries
@@ -63,14 +63,10 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slip-ukf-sim", description=__doc__.splitlines()[0])
-    parser.add_argument("params", help="ROS 2 parameter file (params/*.yaml)")
-    parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override one parameter")
-    parser.add_argument("--out", required=True, help="output directory")
+    add_params_args(parser)
+    add_out_args(parser, overwrite_help="allow writing into an existing run directory")
     parser.add_argument("--plots", action="store_true", help="also write figures to OUT/plots/")
-    parser.add_argument("--overwrite", action="store_true", help="allow writing into an existing run directory")
-    parser.add_argument("--quiet", action="store_true", help=progress.QUIET_HELP)
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    return parser
+    return add_tail_args(parser)
 
 
 def main(argv: list[str] | None = None) -> int:

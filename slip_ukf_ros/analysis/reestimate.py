@@ -51,7 +51,7 @@ import numpy as np
 from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag.reader import BagError, BagSeries, require_topics
-from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
+from slip_ukf_ros.cli import UserError, add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
@@ -459,16 +459,12 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog='\n'.join(__doc__.splitlines()[2:4]))
     parser.add_argument('bag', help='rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)')
-    parser.add_argument('params', help='ROS 2 parameter file (the estimator section and the model)')
-    parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE', help='override one parameter')
+    add_params_args(parser, 'ROS 2 parameter file (the estimator section and the model)')
     parser.add_argument('--set-grid', action='append', default=[], metavar='NODE.PARAM=V1,V2,...',
                         help='sweep a parameter (repeatable: cartesian product)')
-    parser.add_argument('--out', required=True, help='output directory')
-    parser.add_argument('--overwrite', action='store_true', help='allow writing into an existing directory')
+    add_out_args(parser)
     parser.add_argument('--no-mcap', action='store_true', help='do not write reestimated.mcap (single point)')
-    parser.add_argument('--quiet', action='store_true', help=progress.QUIET_HELP)
-    parser.add_argument('--debug', action='store_true', help='show tracebacks')
-    return parser
+    return add_tail_args(parser)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,7 +30,7 @@ from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
 from slip_ukf_ros.analysis.reestimate import READ_TOPICS, Inputs, estimator_inputs
 from slip_ukf_ros.bag.reader import BagError
-from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
+from slip_ukf_ros.cli import UserError, add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
 from slip_ukf_ros.core import metrics as mx
 
@@ -192,8 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog='\n'.join(__doc__.splitlines()[2:5]))
     parser.add_argument('bag', help='rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)')
-    parser.add_argument('params', help='ROS 2 parameter file (model, estimator start values)')
-    parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE', help='override one parameter')
+    add_params_args(parser, 'ROS 2 parameter file (model, estimator start values)')
     parser.add_argument('--tune', default='estimator.q_diag,estimator.r_diag',
                         help=f'comma-separated parameters to fit, of: {", ".join(tu.TUNABLE)} (default: both)')
     parser.add_argument('--fit-fraction', default='0.7', help='first part of the run fitted on, in (0, 1)')
@@ -201,11 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='read the bag topic FROM as our topic TO (e.g. /robot/odom=/odom)')
     parser.add_argument('--max-passes', type=int, default=20, help='most passes over the fit data (default 20)')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes a pass is split over (default 1)')
-    parser.add_argument('--quiet', action='store_true', help='no progress bar')
-    parser.add_argument('--out', required=True, help='output directory')
-    parser.add_argument('--overwrite', action='store_true', help='allow writing into an existing directory')
-    parser.add_argument('--debug', action='store_true', help='show tracebacks')
-    return parser
+    add_out_args(parser)
+    return add_tail_args(parser, 'no progress bar')
 
 
 def main(argv: list[str] | None = None) -> int:
