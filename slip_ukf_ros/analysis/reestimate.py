@@ -34,11 +34,8 @@ and its 95 % band, ANEES, agreement with the recorded estimate when the bag has 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import itertools
 import json
-import math
 import sys
 import time
 from collections.abc import Sequence
@@ -50,6 +47,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
+from slip_ukf_ros.analysis.tables import COLUMNS, grid_table  # noqa: F401 (re-exported)
 from slip_ukf_ros.bag.reader import BagError, BagSeries, require_topics
 from slip_ukf_ros.cli import UserError, add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
@@ -371,51 +369,6 @@ def grid_configs(params: str | Path, sets: Sequence[str], grid: Sequence[str]) -
 
 
 # --------------------------------------------------------------------------- outputs
-
-
-COLUMNS = (
-    ('slip_rmse_left', lambda m: m['slip_rmse']['left']),
-    ('slip_rmse_right', lambda m: m['slip_rmse']['right']),
-    ('slip_rmse_left_after_onset', lambda m: m['slip_rmse']['left_after_onset']),
-    ('slip_rmse_right_after_onset', lambda m: m['slip_rmse']['right_after_onset']),
-    ('anis', lambda m: m['consistency']['anis']),
-    ('nis_lo', lambda m: m['consistency']['nis_bounds'][0]),
-    ('nis_hi', lambda m: m['consistency']['nis_bounds'][1]),
-    ('anis_in_bounds', lambda m: m['consistency']['anis_in_bounds']),
-    ('nis_in_step_band', lambda m: m['consistency']['nis_fraction_in_step_bounds']),
-    ('anees', lambda m: m['consistency']['anees']),
-    ('nees_lo', lambda m: m['consistency']['nees_bounds'][0]),
-    ('nees_hi', lambda m: m['consistency']['nees_bounds'][1]),
-    ('repairs', lambda m: m['repairs']),
-)
-
-
-def _cell(v: Any) -> str:
-    if v is None:
-        return 'n/a'
-    if isinstance(v, bool):
-        return 'yes' if v else 'no'
-    if isinstance(v, float):
-        return f'{v:.4g}' if math.isfinite(v) else str(v)
-    if isinstance(v, list):
-        return '[' + ' '.join(_cell(x) for x in v) + ']' if len(set(map(str, v))) > 1 else f'{_cell(v[0])}×{len(v)}'
-    return str(v)
-
-
-def grid_table(rows: list[dict], points: list[dict]) -> tuple[str, str]:
-    """(CSV text, markdown text) of the grid: the grid values, then :data:`COLUMNS`."""
-    keys = list(rows[0]) if rows else []
-    head = ['point', *keys, *[c for c, _ in COLUMNS]]
-    pairs = enumerate(zip(rows, points, strict=True))
-    body = [[i, *[r[k] for k in keys], *[f(m) for _, f in COLUMNS]] for i, (r, m) in pairs]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator='\n')
-    w.writerow(head)
-    for row in body:
-        w.writerow(['' if v is None else json.dumps(v) if isinstance(v, list) else v for v in row])
-    md = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
-    md += ['| ' + ' | '.join(_cell(v) for v in row) + ' |' for row in body]
-    return buf.getvalue(), '\n'.join(md) + '\n'
 
 
 def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config,
