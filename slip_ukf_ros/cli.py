@@ -7,7 +7,7 @@ import contextlib
 import os
 import sys
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from slip_ukf_ros.config import ConfigError
@@ -66,6 +66,16 @@ def add_tail_args(parser: argparse.ArgumentParser, quiet_help: str | None = QUIE
         parser.add_argument("--quiet", action="store_true", help=quiet_help)
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
+
+
+@contextlib.contextmanager
+def as_user_errors(*kinds: type[Exception]) -> Iterator[None]:
+    """Re-raise exceptions of ``kinds`` (a bag that cannot serve, a bad tuning spec) as
+    :class:`UserError`: one line naming the problem, exit status 2."""
+    try:
+        yield
+    except kinds as exc:
+        raise UserError(str(exc)) from None
 
 
 def run_cli(parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None) -> int:

@@ -49,7 +49,14 @@ from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis.tables import COLUMNS, grid_table  # noqa: F401 (re-exported)
 from slip_ukf_ros.bag.reader import BagError, BagSeries, require_topics
-from slip_ukf_ros.cli import UserError, add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
+from slip_ukf_ros.cli import (
+    add_out_args,
+    add_params_args,
+    add_tail_args,
+    as_user_errors,
+    prepare_out_dir,
+    run_cli,
+)
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
@@ -153,10 +160,11 @@ def estimator_inputs(run: BagSeries) -> Inputs:
                   pairs.reshape(-1, 2))
 
 
-def load_inputs(path: str | Path) -> tuple[Inputs, BagSeries]:
-    """Read only the topics re-estimation needs (fast reader) and build :class:`Inputs`."""
+def load_inputs(path: str | Path, topic_map: dict[str, str] | None = None) -> tuple[Inputs, BagSeries]:
+    """Read only the topics re-estimation (and tuning) needs, fast reader, bag topics renamed by
+    ``topic_map`` {bag name: ours}, and build :class:`Inputs`."""
     loc = ser.locate(path)
-    run = ser.read_run(loc.bag, READ_TOPICS)
+    run = ser.read_run(loc.bag, READ_TOPICS, topic_map)
     return estimator_inputs(run), run
 
 
@@ -427,9 +435,8 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     created = not Path(args.out).exists()
     try:
-        return _run(args)
-    except BagError as exc:
-        raise UserError(str(exc)) from None
+        with as_user_errors(BagError):
+            return _run(args)
     finally:  # a run that failed before writing anything leaves no empty --out behind
         if created and Path(args.out).is_dir() and not any(Path(args.out).iterdir()):
             Path(args.out).rmdir()

@@ -28,9 +28,17 @@ import yaml
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
-from slip_ukf_ros.analysis.reestimate import READ_TOPICS, Inputs, estimator_inputs
+from slip_ukf_ros.analysis.reestimate import READ_TOPICS, Inputs, load_inputs
 from slip_ukf_ros.bag.reader import BagError
-from slip_ukf_ros.cli import UserError, add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
+from slip_ukf_ros.cli import (
+    UserError,
+    add_out_args,
+    add_params_args,
+    add_tail_args,
+    as_user_errors,
+    prepare_out_dir,
+    run_cli,
+)
 from slip_ukf_ros.config import Config, load_config
 from slip_ukf_ros.core import metrics as mx
 
@@ -209,10 +217,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    try:
+    with as_user_errors(BagError, tu.TuneError):
         return _run(args)
-    except (BagError, tu.TuneError) as exc:
-        raise UserError(str(exc)) from None
 
 
 def _load(args: argparse.Namespace) -> tuple[Config, tu.Layout, float, dict[str, str], ser.RunLocation]:
@@ -234,7 +240,7 @@ def _load(args: argparse.Namespace) -> tuple[Config, tu.Layout, float, dict[str,
 def _run(args: argparse.Namespace) -> int:
     config, layout, fraction, topic_map, loc = _load(args)
     tic = time.perf_counter()
-    inputs = estimator_inputs(ser.read_run(loc.bag, READ_TOPICS, topic_map))
+    inputs, _ = load_inputs(loc.bag, topic_map)
     fit_steps = int(round(fraction * inputs.steps))
     if min(fit_steps, inputs.steps - fit_steps) < MIN_STEPS:
         raise UserError(f'--fit-fraction {fraction}: {inputs.steps} steps leave {fit_steps} to fit and '
