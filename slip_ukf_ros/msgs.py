@@ -1,6 +1,6 @@
 """Topic table and message conventions: the one source of truth for what goes on the wire.
 
-Every builder takes a *resolver* ``T`` first (a callable ``'nav_msgs/msg/Odometry' -> class``) and
+Every builder takes a *resolver* ``resolve`` first (a callable ``'nav_msgs/msg/Odometry' -> class``) and
 constructs messages with keyword arguments for all fields, so the same code makes rosbags
 typestore dataclasses (:func:`rosbags_resolver`, used by the in-process simulator and offline
 tools) and rclpy message objects (:func:`rclpy_resolver`, used by the nodes). Readers use
@@ -176,10 +176,10 @@ def to_ns(t: float) -> int:
     return int(round(float(t) * 1e9))
 
 
-def stamp(T: Resolver, t: float) -> Any:
+def stamp(resolve: Resolver, t: float) -> Any:
     """builtin_interfaces/Time for ``t`` seconds (integer ns rounding; nanosec in [0, 1e9))."""
     sec, nanosec = divmod(to_ns(t), 1_000_000_000)
-    return T('builtin_interfaces/msg/Time')(sec=sec, nanosec=nanosec)
+    return resolve('builtin_interfaces/msg/Time')(sec=sec, nanosec=nanosec)
 
 
 def stamp_to_ns(st: Any) -> int:
@@ -190,12 +190,12 @@ def stamp_to_sec(st: Any) -> float:
     return int(st.sec) + int(st.nanosec) * 1e-9
 
 
-def header(T: Resolver, t: float, frame_id: str = '') -> Any:
-    return T('std_msgs/msg/Header')(stamp=stamp(T, t), frame_id=frame_id)
+def header(resolve: Resolver, t: float, frame_id: str = '') -> Any:
+    return resolve('std_msgs/msg/Header')(stamp=stamp(resolve, t), frame_id=frame_id)
 
 
-def clock(T: Resolver, t: float) -> Any:
-    return T('rosgraph_msgs/msg/Clock')(clock=stamp(T, t))
+def clock(resolve: Resolver, t: float) -> Any:
+    return resolve('rosgraph_msgs/msg/Clock')(clock=stamp(resolve, t))
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -213,16 +213,16 @@ def quaternion_to_yaw(q: Any) -> float:
     return yaw_of(float(q.x), float(q.y), float(q.z), float(q.w))
 
 
-def _vector3(T: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
-    return T('geometry_msgs/msg/Vector3')(x=float(x), y=float(y), z=float(z))
+def _vector3(resolve: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
+    return resolve('geometry_msgs/msg/Vector3')(x=float(x), y=float(y), z=float(z))
 
 
-def _pose(T: Resolver, pose3: Any) -> Any:
+def _pose(resolve: Resolver, pose3: Any) -> Any:
     x, y, yaw = (float(v) for v in _f64(pose3, 3))
     qx, qy, qz, qw = yaw_to_quaternion(yaw)
-    return T('geometry_msgs/msg/Pose')(
-        position=T('geometry_msgs/msg/Point')(x=x, y=y, z=0.0),
-        orientation=T('geometry_msgs/msg/Quaternion')(x=qx, y=qy, z=qz, w=qw),
+    return resolve('geometry_msgs/msg/Pose')(
+        position=resolve('geometry_msgs/msg/Point')(x=x, y=y, z=0.0),
+        orientation=resolve('geometry_msgs/msg/Quaternion')(x=qx, y=qy, z=qz, w=qw),
     )
 
 
@@ -243,7 +243,7 @@ def _cov6(block: Any, index: Sequence[int]) -> np.ndarray:
 
 
 def odometry(
-    T: Resolver,
+    resolve: Resolver,
     t: float,
     pose3: Any,
     twist2: Any = (0.0, 0.0),
@@ -258,21 +258,21 @@ def odometry(
     other diagonal entries of that 6x6 matrix are :data:`UNOBSERVED_VARIANCE`; ``None`` -> all 0.
     """
     v, w = (float(u) for u in _f64(twist2, 2))
-    return T('nav_msgs/msg/Odometry')(
-        header=header(T, t, frame),
+    return resolve('nav_msgs/msg/Odometry')(
+        header=header(resolve, t, frame),
         child_frame_id=child,
-        pose=T('geometry_msgs/msg/PoseWithCovariance')(
-            pose=_pose(T, pose3), covariance=_cov6(pose_cov3x3, POSE_COV_INDEX)
+        pose=resolve('geometry_msgs/msg/PoseWithCovariance')(
+            pose=_pose(resolve, pose3), covariance=_cov6(pose_cov3x3, POSE_COV_INDEX)
         ),
-        twist=T('geometry_msgs/msg/TwistWithCovariance')(
-            twist=T('geometry_msgs/msg/Twist')(linear=_vector3(T, x=v), angular=_vector3(T, z=w)),
+        twist=resolve('geometry_msgs/msg/TwistWithCovariance')(
+            twist=resolve('geometry_msgs/msg/Twist')(linear=_vector3(resolve, x=v), angular=_vector3(resolve, z=w)),
             covariance=_cov6(twist_cov2x2, TWIST_COV_INDEX),
         ),
     )
 
 
 def joint_state(
-    T: Resolver,
+    resolve: Resolver,
     t: float,
     names: Sequence[str],
     position: Any = (),
@@ -287,46 +287,46 @@ def joint_state(
         if a.size not in (0, len(names)):
             raise ValueError(f'JointState.{field}: {a.size} values for {len(names)} names')
         arrays[field] = a
-    return T('sensor_msgs/msg/JointState')(header=header(T, t, ''), name=names, **arrays)
+    return resolve('sensor_msgs/msg/JointState')(header=header(resolve, t, ''), name=names, **arrays)
 
 
-def wrench(T: Resolver, t: float, frame: str, axle_torque: float) -> Any:
+def wrench(resolve: Resolver, t: float, frame: str, axle_torque: float) -> Any:
     """geometry_msgs/WrenchStamped with torque.y = axle torque (N·m), all else 0."""
-    return T('geometry_msgs/msg/WrenchStamped')(
-        header=header(T, t, frame),
-        wrench=T('geometry_msgs/msg/Wrench')(
-            force=_vector3(T), torque=_vector3(T, y=float(axle_torque))
+    return resolve('geometry_msgs/msg/WrenchStamped')(
+        header=header(resolve, t, frame),
+        wrench=resolve('geometry_msgs/msg/Wrench')(
+            force=_vector3(resolve), torque=_vector3(resolve, y=float(axle_torque))
         ),
     )
 
 
-def wheel_torques(T: Resolver, t: float, tau2: Any) -> tuple[Any, Any]:
+def wheel_torques(resolve: Resolver, t: float, tau2: Any) -> tuple[Any, Any]:
     """(left, right) WrenchStamped for ``tau2 = (τ_L, τ_R)``, for :data:`TORQUE_TOPICS`."""
     tl, tr = _f64(tau2, 2)
-    return wrench(T, t, WHEEL_FRAMES[0], tl), wrench(T, t, WHEEL_FRAMES[1], tr)
+    return wrench(resolve, t, WHEEL_FRAMES[0], tl), wrench(resolve, t, WHEEL_FRAMES[1], tr)
 
 
-def covariance_array(T: Resolver, P: Any) -> Any:
+def covariance_array(resolve: Resolver, P: Any) -> Any:
     """std_msgs/Float64MultiArray: square P row-major, layout dims 'row' and 'col'."""
     P = np.asarray(P, dtype=np.float64)
     if P.ndim != 2 or P.shape[0] != P.shape[1]:
         raise ValueError(f'covariance must be square, got shape {P.shape}')
     n = P.shape[0]
-    Dim = T('std_msgs/msg/MultiArrayDimension')
-    layout = T('std_msgs/msg/MultiArrayLayout')(
+    Dim = resolve('std_msgs/msg/MultiArrayDimension')
+    layout = resolve('std_msgs/msg/MultiArrayLayout')(
         dim=[Dim(label='row', size=n, stride=n * n), Dim(label='col', size=n, stride=n)],
         data_offset=0,
     )
-    return T('std_msgs/msg/Float64MultiArray')(layout=layout, data=_f64(P))
+    return resolve('std_msgs/msg/Float64MultiArray')(layout=layout, data=_f64(P))
 
 
-def path(T: Resolver, t: float, poses: Any, frame: str = ODOM_FRAME) -> Any:
+def path(resolve: Resolver, t: float, poses: Any, frame: str = ODOM_FRAME) -> Any:
     """nav_msgs/Path of an (N, 3) array of (x, y, θ), every pose stamped ``t``."""
     P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    PoseStamped = T('geometry_msgs/msg/PoseStamped')
-    return T('nav_msgs/msg/Path')(
-        header=header(T, t, frame),
-        poses=[PoseStamped(header=header(T, t, frame), pose=_pose(T, p)) for p in P],
+    PoseStamped = resolve('geometry_msgs/msg/PoseStamped')
+    return resolve('nav_msgs/msg/Path')(
+        header=header(resolve, t, frame),
+        poses=[PoseStamped(header=header(resolve, t, frame), pose=_pose(resolve, p)) for p in P],
     )
 
 
@@ -341,7 +341,7 @@ def _value_str(v: Any) -> str:
 
 
 def diagnostics(
-    T: Resolver,
+    resolve: Resolver,
     t: float,
     name: str,
     level: int,
@@ -353,8 +353,8 @@ def diagnostics(
     ``level`` is 0 OK, 1 WARN, 2 ERROR, 3 STALE (rclpy wants ``bytes`` for ``byte``, rosbags an
     ``int``: the class constant ``OK`` tells which).
     """
-    Status = T('diagnostic_msgs/msg/DiagnosticStatus')
-    KeyValue = T('diagnostic_msgs/msg/KeyValue')
+    Status = resolve('diagnostic_msgs/msg/DiagnosticStatus')
+    KeyValue = resolve('diagnostic_msgs/msg/KeyValue')
     lvl = bytes([int(level)]) if isinstance(Status.OK, bytes) else int(level)
     status = Status(
         level=lvl,
@@ -363,34 +363,36 @@ def diagnostics(
         hardware_id=HARDWARE_ID,
         values=[KeyValue(key=str(k), value=_value_str(v)) for k, v in (values or {}).items()],
     )
-    return T('diagnostic_msgs/msg/DiagnosticArray')(header=header(T, t, ''), status=[status])
+    return resolve('diagnostic_msgs/msg/DiagnosticArray')(header=header(resolve, t, ''), status=[status])
 
 
 def measured_joint_states(
-    T: Resolver, t: float, omega2: Any, torso: float | None = None, joints: Sequence[str] = WHEEL_JOINTS
+    resolve: Resolver, t: float, omega2: Any, torso: float | None = None, joints: Sequence[str] = WHEEL_JOINTS
 ) -> Any:
     """/joint_states: wheel speeds in velocity; with a torso joint, position = [nan, nan, z] and
     velocity = [ω_L, ω_R, nan] (JointState wants one entry per name or none; NaN = not measured).
     ``joints``: the (left, right) wheel joint names."""
     w = _f64(omega2, 2)
     if torso is None:
-        return joint_state(T, t, tuple(joints), velocity=w)
+        return joint_state(resolve, t, tuple(joints), velocity=w)
     nan = float('nan')
     return joint_state(
-        T, t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan)
+        resolve, t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan)
     )
 
 
-def slip_estimate(T: Resolver, t: float, i2: Any, var2: Any, joints: Sequence[str] = WHEEL_JOINTS) -> Any:
+def slip_estimate(resolve: Resolver, t: float, i2: Any, var2: Any, joints: Sequence[str] = WHEEL_JOINTS) -> Any:
     """/slip_ukf/slip: position = [i_L, i_R], velocity = [σ²_L, σ²_R]."""
-    return joint_state(T, t, tuple(joints), position=_f64(i2, 2), velocity=_f64(var2, 2))
+    return joint_state(resolve, t, tuple(joints), position=_f64(i2, 2), velocity=_f64(var2, 2))
 
 
-def true_slip(T: Resolver, t: float, i2: Any, valid2: Any = (True, True), joints: Sequence[str] = WHEEL_JOINTS) -> Any:
+def true_slip(
+    resolve: Resolver, t: float, i2: Any, valid2: Any = (True, True), joints: Sequence[str] = WHEEL_JOINTS
+) -> Any:
     """/ground_truth/slip: only the wheels with ``valid2`` True are listed (the mask)."""
     i2 = _f64(i2, 2)
     keep = [k for k in range(2) if bool(np.asarray(valid2).reshape(-1)[k])]
-    return joint_state(T, t, [joints[k] for k in keep], position=i2[keep])
+    return joint_state(resolve, t, [joints[k] for k in keep], position=i2[keep])
 
 
 # --------------------------------------------------------------------------- readers

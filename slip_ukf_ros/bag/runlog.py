@@ -56,7 +56,7 @@ class ExtraMessage(NamedTuple):
 
 
 def step_messages(
-    T: msgs.Resolver, log: RunLog, k: int, noise_var: np.ndarray, twist_hat: np.ndarray
+    resolve: msgs.Resolver, log: RunLog, k: int, noise_var: np.ndarray, twist_hat: np.ndarray
 ) -> list[tuple[str, object]]:
     """(topic, message) pairs of step k, in the order the nodes publish them (:data:`STEP_TOPICS`).
 
@@ -65,22 +65,22 @@ def step_messages(
     t = float(log.t[k])
     x, P = log.x_hat[k], log.P[k]
     out: list[tuple[str, object]] = [
-        ("/clock", msgs.clock(T, t)),
-        ("/odom", msgs.odometry(T, t, log.measurement[k, :3], pose_cov3x3=np.diag(noise_var[:3]))),
-        ("/joint_states", msgs.measured_joint_states(T, t, log.measurement[k, 3:5])),
-        ("/ground_truth/odom", msgs.odometry(T, t, log.pose[k], log.twist[k])),
-        ("/ground_truth/slip", msgs.true_slip(T, t, log.slip[k], log.slip_valid[k])),
+        ("/clock", msgs.clock(resolve, t)),
+        ("/odom", msgs.odometry(resolve, t, log.measurement[k, :3], pose_cov3x3=np.diag(noise_var[:3]))),
+        ("/joint_states", msgs.measured_joint_states(resolve, t, log.measurement[k, 3:5])),
+        ("/ground_truth/odom", msgs.odometry(resolve, t, log.pose[k], log.twist[k])),
+        ("/ground_truth/slip", msgs.true_slip(resolve, t, log.slip[k], log.slip_valid[k])),
         (
             "/ground_truth/joint_states",
-            msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=log.wheel_speed[k], effort=log.slip_velocity[k]),
+            msgs.joint_state(resolve, t, msgs.WHEEL_JOINTS, velocity=log.wheel_speed[k], effort=log.slip_velocity[k]),
         ),
-        ("/reference", msgs.odometry(T, t, log.reference[k, :3], log.reference[k, 3:5])),
-        ("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist_hat, pose_cov3x3=P[:3, :3])),
-        ("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7])),
-        ("/slip_ukf/joint_states", msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5])),
-        ("/slip_ukf/covariance", msgs.covariance_array(T, P)),
+        ("/reference", msgs.odometry(resolve, t, log.reference[k, :3], log.reference[k, 3:5])),
+        ("/slip_ukf/odom", msgs.odometry(resolve, t, x[:3], twist_hat, pose_cov3x3=P[:3, :3])),
+        ("/slip_ukf/slip", msgs.slip_estimate(resolve, t, x[5:7], np.diag(P)[5:7])),
+        ("/slip_ukf/joint_states", msgs.joint_state(resolve, t, msgs.WHEEL_JOINTS, velocity=x[3:5])),
+        ("/slip_ukf/covariance", msgs.covariance_array(resolve, P)),
     ]
-    left, right = msgs.wheel_torques(T, t, log.axle[k])
+    left, right = msgs.wheel_torques(resolve, t, log.axle[k])
     out += [("/wheel_left/torque", left), ("/wheel_right/torque", right)]
     return out
 
@@ -90,9 +90,9 @@ def _estimated_twist(log: RunLog, params: RobotParams) -> np.ndarray:
     return np.stack([v, w], axis=1)
 
 
-def _diagnostics(T: msgs.Resolver, log: RunLog, k: int) -> object:
+def _diagnostics(resolve: msgs.Resolver, log: RunLog, k: int) -> object:
     values = {"nis": float(log.nis[k]), "repairs": log.repairs, "step": k}
-    return msgs.diagnostics(T, log.t[k], "slip_ukf_sim", 0, "ok", values)
+    return msgs.diagnostics(resolve, log.t[k], "slip_ukf_sim", 0, "ok", values)
 
 
 def _diagnostic_rows(t: np.ndarray) -> list[int]:
@@ -109,7 +109,7 @@ def write_run_mcap_reference(
     log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = ()
 ) -> dict[str, int]:
     """The whole run as one bare MCAP file, message by message through rosbags (the reference)."""
-    T = msgs.rosbags_resolver()
+    resolve = msgs.rosbags_resolver()
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
     twist_hat = _estimated_twist(log, params)
     diag = set(_diagnostic_rows(log.t))
@@ -117,13 +117,13 @@ def write_run_mcap_reference(
     pending = _extra_by_step(extra, np.array([msgs.to_ns(t) for t in log.t], dtype=np.int64))
     with McapFileWriter(path) as bag:
         _add_topics(bag, extra)
-        bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(T, log.t[0], log.reference[::100, :3]))
+        bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(resolve, log.t[0], log.reference[::100, :3]))
         for k in range(len(log.t)):
             t_ns = msgs.to_ns(log.t[k])
-            for topic, msg in step_messages(T, log, k, noise_var, twist_hat[k]):
+            for topic, msg in step_messages(resolve, log, k, noise_var, twist_hat[k]):
                 bag.write(topic, t_ns, msg)
             if k in diag:
-                bag.write("/diagnostics", t_ns, _diagnostics(T, log, k))
+                bag.write("/diagnostics", t_ns, _diagnostics(resolve, log, k))
             for msg in pending.get(k, ()):
                 bag.write(msg.topic, msg.stamp_ns, msg.data, trusted=True)
         return bag.message_counts()
@@ -157,7 +157,7 @@ def _pose_cov6(P: np.ndarray) -> np.ndarray:
 
 
 def template_rows(
-    T: msgs.Resolver,
+    resolve: msgs.Resolver,
     topic: str,
     example: object,
     t_ns: np.ndarray,
@@ -168,7 +168,7 @@ def template_rows(
     """CDR bytes of N messages of ``topic`` shaped like ``example`` (its row-0 message): stamps
     ``t_ns``, an Odometry's ``pose`` (N, ≥3) and ``twist`` (N, 2), and other numeric ``columns``.
     Row 0 is checked against rosbags' serialisation of ``example``."""
-    store = T.typestore
+    store = resolve.typestore
     tpl = Template(store, msgs.TOPICS[topic], example, len(t_ns))
     if "clock.sec" in tpl.slots:
         tpl.fill_stamp("clock", t_ns)
@@ -201,42 +201,42 @@ ESTIMATE_TOPICS: tuple[str, ...] = (
 )
 
 
-def estimate_rows(T: msgs.Resolver, t_ns: np.ndarray, x_hat: np.ndarray, P: np.ndarray,
+def estimate_rows(resolve: msgs.Resolver, t_ns: np.ndarray, x_hat: np.ndarray, P: np.ndarray,
                   twist_hat: np.ndarray) -> dict[str, list[bytes]]:
     """CDR bytes of :data:`ESTIMATE_TOPICS` for every step: estimates ``x_hat`` (N, 7), ``P``
     (N, 7, 7), body twist (v̂, ω̂) ``twist_hat`` (N, 2) at stamps ``t_ns`` (the msgs builders'
     messages, byte for byte)."""
     t0 = float(t_ns[0]) * 1e-9
     example = {
-        "/slip_ukf/odom": msgs.odometry(T, t0, x_hat[0, :3], twist_hat[0], pose_cov3x3=P[0, :3, :3]),
-        "/slip_ukf/joint_states": msgs.joint_state(T, t0, msgs.WHEEL_JOINTS, velocity=x_hat[0, 3:5]),
-        "/slip_ukf/slip": msgs.slip_estimate(T, t0, x_hat[0, 5:7], np.diag(P[0])[5:7]),
-        "/slip_ukf/covariance": msgs.covariance_array(T, P[0]),
+        "/slip_ukf/odom": msgs.odometry(resolve, t0, x_hat[0, :3], twist_hat[0], pose_cov3x3=P[0, :3, :3]),
+        "/slip_ukf/joint_states": msgs.joint_state(resolve, t0, msgs.WHEEL_JOINTS, velocity=x_hat[0, 3:5]),
+        "/slip_ukf/slip": msgs.slip_estimate(resolve, t0, x_hat[0, 5:7], np.diag(P[0])[5:7]),
+        "/slip_ukf/covariance": msgs.covariance_array(resolve, P[0]),
     }
     columns = estimate_columns(x_hat, P)
-    return {topic: template_rows(T, topic, example[topic], t_ns, *((x_hat, twist_hat) if topic.endswith("odom")
+    return {topic: template_rows(resolve, topic, example[topic], t_ns, *((x_hat, twist_hat) if topic.endswith("odom")
                                                                    else (None, None)), columns[topic])
             for topic in ESTIMATE_TOPICS}
 
 
-def diagnostics_rows(T: msgs.Resolver, t_ns: np.ndarray, name: str, message: str,
+def diagnostics_rows(resolve: msgs.Resolver, t_ns: np.ndarray, name: str, message: str,
                      values: list[dict[str, float | int | str]]) -> list[bytes]:
     """CDR bytes of one /diagnostics status (level OK) per step, as msgs.diagnostics makes it."""
     hw = msgs.HARDWARE_ID
     rows = [diagnostic_array_cdr(t, "", [(0, name, message, hw, [(k, msgs._value_str(v)) for k, v in vals.items()])])
             for t, vals in zip(t_ns.tolist(), values, strict=True)]
     if rows:
-        ref = msgs.diagnostics(T, float(t_ns[0]) * 1e-9, name, 0, message, values[0])
-        if bytes(T.typestore.serialize_cdr(ref, msgs.TOPICS["/diagnostics"])) != rows[0]:
+        ref = msgs.diagnostics(resolve, float(t_ns[0]) * 1e-9, name, 0, message, values[0])
+        if bytes(resolve.typestore.serialize_cdr(ref, msgs.TOPICS["/diagnostics"])) != rows[0]:
             raise AssertionError("diagnostic_array_cdr differs from serialize_cdr")
     return rows
 
 
 def _topic_rows(
-    T: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist_hat: np.ndarray, t_ns: np.ndarray
+    resolve: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist_hat: np.ndarray, t_ns: np.ndarray
 ) -> dict[str, list[bytes]]:
     """{topic: CDR bytes of every step's message} for :data:`STEP_TOPICS`."""
-    example = dict(step_messages(T, log, 0, noise_var, twist_hat[0]))
+    example = dict(step_messages(resolve, log, 0, noise_var, twist_hat[0]))
     odometry = {"/odom": (log.measurement, None), "/ground_truth/odom": (log.pose, log.twist),
                 "/reference": (log.reference, log.reference[:, 3:5]), "/slip_ukf/odom": (log.x_hat, twist_hat)}
     columns = {
@@ -246,14 +246,14 @@ def _topic_rows(
         "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
         **estimate_columns(log.x_hat, log.P),
     }
-    out = {topic: template_rows(T, topic, example[topic], t_ns, *odometry.get(topic, (None, None)),
+    out = {topic: template_rows(resolve, topic, example[topic], t_ns, *odometry.get(topic, (None, None)),
                                 columns.get(topic, []))
            for topic in STEP_TOPICS if topic != "/ground_truth/slip"}
-    out["/ground_truth/slip"] = _true_slip_rows(T, log, t_ns)
+    out["/ground_truth/slip"] = _true_slip_rows(resolve, log, t_ns)
     return out
 
 
-def _true_slip_rows(T: msgs.Resolver, log: RunLog, t_ns: np.ndarray) -> list[bytes]:
+def _true_slip_rows(resolve: msgs.Resolver, log: RunLog, t_ns: np.ndarray) -> list[bytes]:
     """/ground_truth/slip: one template per mask pattern (the name list is the mask)."""
     rows: list[bytes] = [b""] * len(t_ns)
     valid = np.asarray(log.slip_valid, dtype=bool)
@@ -261,12 +261,12 @@ def _true_slip_rows(T: msgs.Resolver, log: RunLog, t_ns: np.ndarray) -> list[byt
     for c in np.unique(code):
         (idx,) = np.nonzero(code == c)
         keep = [j for j in range(2) if valid[idx[0], j]]
-        first = msgs.true_slip(T, float(log.t[idx[0]]), log.slip[idx[0]], valid[idx[0]])
-        tpl = Template(T.typestore, msgs.TOPICS["/ground_truth/slip"], first, len(idx))
+        first = msgs.true_slip(resolve, float(log.t[idx[0]]), log.slip[idx[0]], valid[idx[0]])
+        tpl = Template(resolve.typestore, msgs.TOPICS["/ground_truth/slip"], first, len(idx))
         tpl.fill_stamp("header.stamp", t_ns[idx])
         if keep:
             tpl.fill("position", log.slip[idx][:, keep])
-        tpl.check(T.typestore, 0, first)
+        tpl.check(resolve.typestore, 0, first)
         for k, data in zip(idx.tolist(), tpl.rows_bytes(), strict=True):
             rows[k] = data
     return rows
@@ -307,23 +307,23 @@ def write_run_mcap(
     ``extra``: pre-serialised messages of other topics (see :class:`ExtraMessage`);
     ``overwrite``: replace an existing file.
     """
-    T = msgs.rosbags_resolver()
+    resolve = msgs.rosbags_resolver()
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
     t_ns = np.rint(np.asarray(log.t, dtype=np.float64) * 1e9).astype(np.int64)  # = msgs.to_ns
-    rows = _topic_rows(T, log, noise_var, _estimated_twist(log, params), t_ns)
+    rows = _topic_rows(resolve, log, noise_var, _estimated_twist(log, params), t_ns)
     columns = [rows[topic] for topic in STEP_TOPICS]
     diag = set(_diagnostic_rows(log.t))
     extra = viewer_extra(log, config) + list(extra)
     pending = _extra_by_step(extra, t_ns)
     with McapFileWriter(path, overwrite=overwrite) as bag:
         _add_topics(bag, extra)
-        bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(T, log.t[0], log.reference[::100, :3]))
+        bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(resolve, log.t[0], log.reference[::100, :3]))
         write = bag.write
         for k, stamp in enumerate(t_ns.tolist()):
             for topic, data in zip(STEP_TOPICS, columns, strict=True):
                 write(topic, stamp, data[k], trusted=True)
             if k in diag:
-                write("/diagnostics", stamp, _diagnostics(T, log, k))
+                write("/diagnostics", stamp, _diagnostics(resolve, log, k))
             for m in pending.get(k, ()):
                 write(m.topic, m.stamp_ns, m.data, trusted=True)
         return bag.message_counts()

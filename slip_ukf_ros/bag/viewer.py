@@ -121,26 +121,26 @@ def wheel_angles(t_ns: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- builders (any resolver)
 
 
-def transform_stamped(T: msgs.Resolver, stamp: Any, parent: str, child: str, xyz: Sequence[float],
+def transform_stamped(resolve: msgs.Resolver, stamp: Any, parent: str, child: str, xyz: Sequence[float],
                       quat: Sequence[float]) -> Any:
     """geometry_msgs/TransformStamped ``parent`` → ``child`` (translation m, quaternion x, y, z, w)."""
-    V, Q = T('geometry_msgs/msg/Vector3'), T('geometry_msgs/msg/Quaternion')
-    return T('geometry_msgs/msg/TransformStamped')(
-        header=T('std_msgs/msg/Header')(stamp=stamp, frame_id=parent), child_frame_id=child,
-        transform=T('geometry_msgs/msg/Transform')(
+    V, Q = resolve('geometry_msgs/msg/Vector3'), resolve('geometry_msgs/msg/Quaternion')
+    return resolve('geometry_msgs/msg/TransformStamped')(
+        header=resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=parent), child_frame_id=child,
+        transform=resolve('geometry_msgs/msg/Transform')(
             translation=V(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
             rotation=Q(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3]))))
 
 
-def base_transform(T: msgs.Resolver, stamp: Any, pose3: Sequence[float], child: str = msgs.BASE_FRAME,
+def base_transform(resolve: msgs.Resolver, stamp: Any, pose3: Sequence[float], child: str = msgs.BASE_FRAME,
                    parent: str = msgs.ODOM_FRAME) -> Any:
     """``odom`` → ``child`` for a planar pose (x, y, θ): the pose of an Odometry, z = 0."""
-    return transform_stamped(T, stamp, parent, child, (pose3[0], pose3[1], 0.0), msgs.yaw_to_quaternion(pose3[2]))
+    return transform_stamped(resolve, stamp, parent, child, (pose3[0], pose3[1], 0.0), msgs.yaw_to_quaternion(pose3[2]))
 
 
-def static_transforms(T: msgs.Resolver, stamp: Any, joints: Sequence[Joint], moving: Sequence[str]) -> Any:
+def static_transforms(resolve: msgs.Resolver, stamp: Any, joints: Sequence[Joint], moving: Sequence[str]) -> Any:
     """TFMessage of every joint not in ``moving``, at its origin (joint position 0)."""
-    return T(TF_TYPE)(transforms=[transform_stamped(T, stamp, j.parent, j.child, j.xyz, j.quat)
+    return resolve(TF_TYPE)(transforms=[transform_stamped(resolve, stamp, j.parent, j.child, j.xyz, j.quat)
                                   for j in joints if j.name not in moving])
 
 
@@ -180,10 +180,10 @@ class _Template:
     """
 
     def __init__(self, msgtype: str, n: int, build: Callable[[Sequence[float], Any], Any]):
-        T = msgs.rosbags_resolver()
+        resolve = msgs.rosbags_resolver()
         self.msgtype, self.n, self._build = msgtype, n, build
-        stamp = T('builtin_interfaces/msg/Time')(sec=_STAMP_SENTINEL[0], nanosec=_STAMP_SENTINEL[1])
-        data = bytes(T.typestore.serialize_cdr(build([_sentinel(k) for k in range(n)], stamp), msgtype))
+        stamp = resolve('builtin_interfaces/msg/Time')(sec=_STAMP_SENTINEL[0], nanosec=_STAMP_SENTINEL[1])
+        data = bytes(resolve.typestore.serialize_cdr(build([_sentinel(k) for k in range(n)], stamp), msgtype))
         self.base = np.frombuffer(data, dtype=np.uint8)
         self.float_at = []
         for k in range(n):
@@ -212,10 +212,10 @@ class _Template:
 
     def check(self, values: Sequence[float], t_ns: int) -> None:
         """Raise unless the template gives rosbags' bytes for one message (layout assumption)."""
-        T = msgs.rosbags_resolver()
+        resolve = msgs.rosbags_resolver()
         sec, nsec = divmod(int(t_ns), 1_000_000_000)
-        ref = bytes(T.typestore.serialize_cdr(
-            self._build(list(values), T('builtin_interfaces/msg/Time')(sec=sec, nanosec=nsec)), self.msgtype))
+        ref = bytes(resolve.typestore.serialize_cdr(
+            self._build(list(values), resolve('builtin_interfaces/msg/Time')(sec=sec, nanosec=nsec)), self.msgtype))
         if self.rows(np.asarray([values]), np.asarray([t_ns])).tobytes() != ref:
             raise RuntimeError(f'{self.msgtype} template differs from rosbags serialisation')
 
@@ -228,11 +228,12 @@ def _split(rows: np.ndarray) -> list[bytes]:
 
 def _tf_template(frames: Sequence[tuple[str, str]]) -> _Template:
     """TFMessage of ``frames`` (parent, child) pairs; 7 floats each (x, y, z, qx, qy, qz, qw)."""
-    T = msgs.rosbags_resolver()
+    resolve = msgs.rosbags_resolver()
 
     def build(v: Sequence[float], stamp: Any) -> Any:
-        return T(TF_TYPE)(transforms=[transform_stamped(T, stamp, p, c, v[7 * i:7 * i + 3], v[7 * i + 3:7 * i + 7])
-                                      for i, (p, c) in enumerate(frames)])
+        return resolve(TF_TYPE)(transforms=[
+            transform_stamped(resolve, stamp, p, c, v[7 * i:7 * i + 3], v[7 * i + 3:7 * i + 7])
+            for i, (p, c) in enumerate(frames)])
     return _Template(TF_TYPE, 7 * len(frames), build)
 
 
@@ -242,18 +243,18 @@ def _path_templates() -> tuple[_Template, _Template]:
     A Path of n poses is the empty one with n in its last 4 bytes (the sequence length) followed
     by n elements: checked here against rosbags for 1 and 3 poses (the padding repeats).
     """
-    T = msgs.rosbags_resolver()
-    P, Pose = T('geometry_msgs/msg/Point'), T('geometry_msgs/msg/Pose')
-    Q, PS = T('geometry_msgs/msg/Quaternion'), T('geometry_msgs/msg/PoseStamped')
+    resolve = msgs.rosbags_resolver()
+    P, Pose = resolve('geometry_msgs/msg/Point'), resolve('geometry_msgs/msg/Pose')
+    Q, PS = resolve('geometry_msgs/msg/Quaternion'), resolve('geometry_msgs/msg/PoseStamped')
 
     def element(v: Sequence[float], stamp: Any) -> Any:
-        return PS(header=T('std_msgs/msg/Header')(stamp=stamp, frame_id=msgs.ODOM_FRAME),
+        return PS(header=resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=msgs.ODOM_FRAME),
                   pose=Pose(position=P(x=v[0], y=v[1], z=v[2]), orientation=Q(x=v[3], y=v[4], z=v[5], w=v[6])))
 
     def path(v: Sequence[float], stamp: Any) -> Any:
         poses = [element(v[7 * i:7 * i + 7], stamp) for i in range(len(v) // 7)]
-        return T('nav_msgs/msg/Path')(header=T('std_msgs/msg/Header')(stamp=stamp, frame_id=msgs.ODOM_FRAME),
-                                      poses=poses)
+        header = resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=msgs.ODOM_FRAME)
+        return resolve('nav_msgs/msg/Path')(header=header, poses=poses)
 
     empty, one = _Template('nav_msgs/msg/Path', 0, path), _Template('nav_msgs/msg/Path', 7, path)
     cut = len(empty.base)
@@ -263,8 +264,8 @@ def _path_templates() -> tuple[_Template, _Template]:
     elem.float_at = [at - cut for at in one.float_at]
     elem.stamp_at = [at - cut for at in one.stamp_at if at >= cut]
     v3 = np.arange(21, dtype=np.float64)
-    ref = bytes(T.typestore.serialize_cdr(path(list(v3), T('builtin_interfaces/msg/Time')(sec=3, nanosec=5)),
-                                          'nav_msgs/msg/Path'))
+    t35 = resolve('builtin_interfaces/msg/Time')(sec=3, nanosec=5)
+    ref = bytes(resolve.typestore.serialize_cdr(path(list(v3), t35), 'nav_msgs/msg/Path'))
     mine = _path_bytes(empty, elem.rows(v3.reshape(3, 7), np.full(3, 3_000_000_005)).tobytes(), 3, 3_000_000_005)
     if mine != ref:
         raise RuntimeError('nav_msgs/Path template differs from rosbags serialisation')
@@ -343,9 +344,9 @@ def bounds_messages(track: Track, t_ns: np.ndarray) -> list[ViewerMessage]:
     values = np.stack([i[:, 0] - BOUND_SIGMAS * sd[:, 0], i[:, 0] + BOUND_SIGMAS * sd[:, 0],
                        i[:, 1] - BOUND_SIGMAS * sd[:, 1], i[:, 1] + BOUND_SIGMAS * sd[:, 1]], axis=1)
     ok = np.all(np.isfinite(values), axis=1)
-    T = msgs.rosbags_resolver()
-    template = _Template('sensor_msgs/msg/JointState', 4, lambda v, stamp: T('sensor_msgs/msg/JointState')(
-        header=T('std_msgs/msg/Header')(stamp=stamp, frame_id=''), name=list(BOUND_NAMES),
+    resolve = msgs.rosbags_resolver()
+    template = _Template('sensor_msgs/msg/JointState', 4, lambda v, stamp: resolve('sensor_msgs/msg/JointState')(
+        header=resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=''), name=list(BOUND_NAMES),
         position=np.asarray(v, dtype=np.float64), velocity=np.zeros(0), effort=np.zeros(0)))
     rows = template.rows(values[ok], t_ns[ok])
     return [('/slip_ukf/slip_bounds', VIEWER_TOPICS['/slip_ukf/slip_bounds'], int(t), b)
@@ -354,14 +355,14 @@ def bounds_messages(track: Track, t_ns: np.ndarray) -> list[ViewerMessage]:
 
 def latched_messages(urdf_text: str, t0_ns: int) -> list[ViewerMessage]:
     """/robot_description (the URDF) and /tf_static (its joints but the wheels), stamped t_0."""
-    T = msgs.rosbags_resolver()
-    ser = T.typestore.serialize_cdr
+    resolve = msgs.rosbags_resolver()
+    ser = resolve.typestore.serialize_cdr
     sec, nsec = divmod(int(t0_ns), 1_000_000_000)
-    stamp = T('builtin_interfaces/msg/Time')(sec=sec, nanosec=nsec)
-    static = static_transforms(T, stamp, urdf_joints(urdf_text), msgs.WHEEL_JOINTS)
+    stamp = resolve('builtin_interfaces/msg/Time')(sec=sec, nanosec=nsec)
+    static = static_transforms(resolve, stamp, urdf_joints(urdf_text), msgs.WHEEL_JOINTS)
     return [
         ('/robot_description', VIEWER_TOPICS['/robot_description'], int(t0_ns),
-         bytes(ser(T('std_msgs/msg/String')(data=urdf_text), VIEWER_TOPICS['/robot_description']))),
+         bytes(ser(resolve('std_msgs/msg/String')(data=urdf_text), VIEWER_TOPICS['/robot_description']))),
         ('/tf_static', TF_TYPE, int(t0_ns), bytes(ser(static, TF_TYPE))),
     ]
 
