@@ -77,3 +77,23 @@ def test_joint_states_slip_and_covariance_equal_the_reference(sim_bag):
     assert_same_decoded(fast.series["/slip_ukf/covariance"]["P"], P, "/slip_ukf/covariance")
     tau = np.array([m.wrench.torque.y for _, m in ref[msgs.TORQUE_TOPICS[0]]])
     assert_same_decoded(fast.series[msgs.TORQUE_TOPICS[0]]["tau"], tau, msgs.TORQUE_TOPICS[0])
+
+
+def test_sim_bag_carries_the_estimators_twist_covariance(sim_bag):
+    """The simulator's /slip_ukf/odom has the twist covariance the estimator node sends
+    (core.twist.body_twist of the recorded estimate and P), not zeros; one builder for both.
+    Same formula on other floats (a batched matmul vs the node's one-state one): 1e-12 relative."""
+    from slip_ukf_ros.config import load_config
+    from slip_ukf_ros.core.twist import body_twist
+    from slip_ukf_ros.factory import robot_params
+
+    run = read_run(sim_bag)
+    params = robot_params(load_config(E2).shared)
+    S = run.series
+    x = np.concatenate([S["/slip_ukf/odom"]["pose"], S["/slip_ukf/joint_states"]["omega"],
+                        S["/slip_ukf/slip"]["i"]], axis=1)
+    P = S["/slip_ukf/covariance"]["P"]
+    want = np.array([body_twist(params, xk, Pk)[1] for xk, Pk in zip(x, P, strict=True)])
+    got = S["/slip_ukf/odom"]["twist_cov"]
+    assert np.all(got[:, 0, 0] > 0) and np.all(got[:, 1, 1] > 0)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-300)

@@ -10,9 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
-from slip_ukf_ros.core.model import RobotParams, body_velocity
+from slip_ukf_ros.core.model import RobotParams
+from slip_ukf_ros.core.twist import body_twist  # noqa: F401 (re-exported: its home is core/twist.py)
 
 
 class ModelTracker:
@@ -52,19 +51,3 @@ class ModelTracker:
             self._model = robot_params_from_urdf(self._urdf or default_urdf_path(), {TORSO_JOINT: float(torso)})
             self._key = key
         return self._model
-
-
-def body_twist(params: RobotParams, x: np.ndarray, P: np.ndarray) -> tuple[tuple[float, float], np.ndarray]:
-    """Estimated body twist ``(v, ω)`` of the 7-state ``x`` and its first-order covariance.
-
-    ``v, ω`` from :func:`core.model.body_velocity`; covariance ``J P J^T`` with ``J`` the
-    Jacobian of ``(v, ω)`` with respect to ``(ω_L, ω_R, i_L, i_R)``.
-    """
-    xi, s = x[3:5], x[5:7]
-    v, w = body_velocity(params, xi, s)
-    r, b = params.r, params.b
-    J = np.array([
-        [0.5 * r * (1 - s[0]), 0.5 * r * (1 - s[1]), -0.5 * r * xi[0], -0.5 * r * xi[1]],
-        [-r / b * (1 - s[0]), r / b * (1 - s[1]), r / b * xi[0], -r / b * xi[1]],
-    ])
-    return (float(v), float(w)), J @ P[3:7, 3:7] @ J.T

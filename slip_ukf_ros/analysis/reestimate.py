@@ -386,16 +386,16 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     from slip_ukf_ros.bag.reader import iter_raw
     from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, diagnostics_rows, estimate_rows
     from slip_ukf_ros.bag.writer import McapFileWriter
-    from slip_ukf_ros.core.model import body_velocity
+    from slip_ukf_ros.core.twist import body_twist
 
     resolve = msgs.rosbags_resolver()
     models = _Models(config.shared, inputs.torso)
     stamps = np.asarray(inputs.stamp_ns, dtype=np.int64)
     t_ns = np.rint((stamps.astype(np.float64) * 1e-9) * 1e9).astype(np.int64)  # msgs.to_ns(stamp * 1e-9)
-    twist = np.empty((len(stamps), 2))
-    for k in range(len(stamps)):
-        twist[k] = body_velocity(models.at(k), est.x[k, 3:5], est.x[k, 5:7])
-    rows = estimate_rows(resolve, t_ns, est.x, est.P, twist)
+    twist, twist_cov = np.empty((len(stamps), 2)), np.empty((len(stamps), 2, 2))
+    for k in range(len(stamps)):  # the model of each step (torso height), as the estimator node has it
+        twist[k], twist_cov[k] = body_twist(models.at(k), est.x[k], est.P[k])
+    rows = estimate_rows(resolve, t_ns, est.x, est.P, twist, twist_cov)
     columns = [rows[topic] for topic in ESTIMATE_TOPICS]
     columns.append(diagnostics_rows(resolve, t_ns, 'reestimate', 'step', [
         {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))

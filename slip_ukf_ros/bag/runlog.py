@@ -36,6 +36,7 @@ from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.loop import RunLog
 from slip_ukf_ros.core.model import RobotParams, body_velocity
+from slip_ukf_ros.core.twist import twist_covariances
 
 DIAGNOSTICS_PERIOD = 1.0  # s between /diagnostics messages of the in-process run
 #: topics of one step in the order the nodes publish them (step_messages' order)
@@ -56,11 +57,13 @@ class ExtraMessage(NamedTuple):
 
 
 def step_messages(
-    resolve: msgs.Resolver, log: RunLog, k: int, noise_var: np.ndarray, twist_hat: np.ndarray
+    resolve: msgs.Resolver, log: RunLog, k: int, noise_var: np.ndarray, twist_hat: np.ndarray,
+    twist_cov: np.ndarray | None = None,
 ) -> list[tuple[str, object]]:
     """(topic, message) pairs of step k, in the order the nodes publish them (:data:`STEP_TOPICS`).
 
-    ``twist_hat`` is the estimated body twist (v̂, ω̂) of step k, from the slip kinematics.
+    ``twist_hat`` is the estimated body twist (v̂, ω̂) of step k, from the slip kinematics, and
+    ``twist_cov`` its (2, 2) covariance (:mod:`slip_ukf_ros.core.twist`, as the estimator node sends it).
     """
     t = float(log.t[k])
     x, P = log.x_hat[k], log.P[k]
@@ -75,7 +78,7 @@ def step_messages(
             msgs.joint_state(resolve, t, msgs.WHEEL_JOINTS, velocity=log.wheel_speed[k], effort=log.slip_velocity[k]),
         ),
         ("/reference", msgs.odometry(resolve, t, log.reference[k, :3], log.reference[k, 3:5])),
-        ("/slip_ukf/odom", msgs.odometry(resolve, t, x[:3], twist_hat, pose_cov3x3=P[:3, :3])),
+        ("/slip_ukf/odom", msgs.odometry(resolve, t, x[:3], twist_hat, P[:3, :3], twist_cov)),
         ("/slip_ukf/slip", msgs.slip_estimate(resolve, t, x[5:7], np.diag(P)[5:7])),
         ("/slip_ukf/joint_states", msgs.joint_state(resolve, t, msgs.WHEEL_JOINTS, velocity=x[3:5])),
         ("/slip_ukf/covariance", msgs.covariance_array(resolve, P)),
@@ -85,9 +88,10 @@ def step_messages(
     return out
 
 
-def _estimated_twist(log: RunLog, params: RobotParams) -> np.ndarray:
+def _estimated_twist(log: RunLog, params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) estimated body twists (v̂, ω̂) and their (N, 2, 2) covariances."""
     v, w = body_velocity(params, log.x_hat[:, 3:5], log.x_hat[:, 5:7])
-    return np.stack([v, w], axis=1)
+    return np.stack([v, w], axis=1), twist_covariances(params, log.x_hat, log.P)
 
 
 def _diagnostics(resolve: msgs.Resolver, log: RunLog, k: int) -> object:
@@ -111,7 +115,7 @@ def write_run_mcap_reference(
     """The whole run as one bare MCAP file, message by message through rosbags (the reference)."""
     resolve = msgs.rosbags_resolver()
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
-    twist_hat = _estimated_twist(log, params)
+    twist_hat, twist_cov = _estimated_twist(log, params)
     diag = set(_diagnostic_rows(log.t))
     extra = viewer_extra(log, config) + list(extra)
     pending = _extra_by_step(extra, np.array([msgs.to_ns(t) for t in log.t], dtype=np.int64))
@@ -120,7 +124,7 @@ def write_run_mcap_reference(
         bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(resolve, log.t[0], log.reference[::100, :3]))
         for k in range(len(log.t)):
             t_ns = msgs.to_ns(log.t[k])
-            for topic, msg in step_messages(resolve, log, k, noise_var, twist_hat[k]):
+            for topic, msg in step_messages(resolve, log, k, noise_var, twist_hat[k], twist_cov[k]):
                 bag.write(topic, t_ns, msg)
             if k in diag:
                 bag.write("/diagnostics", t_ns, _diagnostics(resolve, log, k))
@@ -146,14 +150,14 @@ def _fill_twist(tpl: Template, twist2: np.ndarray) -> None:
     tpl.fill("twist.twist.angular.z", twist2[:, 1])
 
 
-def _pose_cov6(P: np.ndarray) -> np.ndarray:
-    """(N, 36) pose covariances as msgs._cov6 makes them from the (x, y, θ) block of P."""
-    cov = np.zeros((len(P), 6, 6))
-    idx = np.asarray(msgs.POSE_COV_INDEX)
-    for k in sorted(set(range(6)) - set(msgs.POSE_COV_INDEX)):
+def _cov6(block: np.ndarray, index: tuple[int, ...]) -> np.ndarray:
+    """(N, 36) covariances as msgs._cov6 makes them from the (N, n, n) ``block`` at ``index``."""
+    cov = np.zeros((len(block), 6, 6))
+    idx = np.asarray(index)
+    for k in sorted(set(range(6)) - set(index)):
         cov[:, k, k] = msgs.UNOBSERVED_VARIANCE
-    cov[:, idx[:, None], idx[None, :]] = P[:, :3, :3]
-    return cov.reshape(len(P), 36)
+    cov[:, idx[:, None], idx[None, :]] = block
+    return cov.reshape(len(block), 36)
 
 
 def template_rows(
@@ -184,11 +188,14 @@ def template_rows(
     return tpl.rows_bytes()
 
 
-def estimate_columns(x_hat: np.ndarray, P: np.ndarray) -> dict[str, list[tuple[str, np.ndarray]]]:
+def estimate_columns(
+    x_hat: np.ndarray, P: np.ndarray, twist_cov: np.ndarray
+) -> dict[str, list[tuple[str, np.ndarray]]]:
     """Numeric fields of the estimator's topics (besides stamps, pose and twist) per step."""
     diagP = np.diagonal(P, axis1=1, axis2=2)
     return {
-        "/slip_ukf/odom": [("pose.covariance", _pose_cov6(P))],
+        "/slip_ukf/odom": [("pose.covariance", _cov6(P[:, :3, :3], tuple(msgs.POSE_COV_INDEX))),
+                           ("twist.covariance", _cov6(twist_cov, tuple(msgs.TWIST_COV_INDEX)))],
         "/slip_ukf/slip": [("position", x_hat[:, 5:7]), ("velocity", diagP[:, 5:7])],
         "/slip_ukf/joint_states": [("velocity", x_hat[:, 3:5])],
         "/slip_ukf/covariance": [("data", P.reshape(len(P), -1))],
@@ -202,18 +209,18 @@ ESTIMATE_TOPICS: tuple[str, ...] = (
 
 
 def estimate_rows(resolve: msgs.Resolver, t_ns: np.ndarray, x_hat: np.ndarray, P: np.ndarray,
-                  twist_hat: np.ndarray) -> dict[str, list[bytes]]:
+                  twist_hat: np.ndarray, twist_cov: np.ndarray) -> dict[str, list[bytes]]:
     """CDR bytes of :data:`ESTIMATE_TOPICS` for every step: estimates ``x_hat`` (N, 7), ``P``
-    (N, 7, 7), body twist (v̂, ω̂) ``twist_hat`` (N, 2) at stamps ``t_ns`` (the msgs builders'
-    messages, byte for byte)."""
+    (N, 7, 7), body twist (v̂, ω̂) ``twist_hat`` (N, 2) and its covariance ``twist_cov`` (N, 2, 2)
+    at stamps ``t_ns`` (the msgs builders' messages, byte for byte)."""
     t0 = float(t_ns[0]) * 1e-9
     example = {
-        "/slip_ukf/odom": msgs.odometry(resolve, t0, x_hat[0, :3], twist_hat[0], pose_cov3x3=P[0, :3, :3]),
+        "/slip_ukf/odom": msgs.odometry(resolve, t0, x_hat[0, :3], twist_hat[0], P[0, :3, :3], twist_cov[0]),
         "/slip_ukf/joint_states": msgs.joint_state(resolve, t0, msgs.WHEEL_JOINTS, velocity=x_hat[0, 3:5]),
         "/slip_ukf/slip": msgs.slip_estimate(resolve, t0, x_hat[0, 5:7], np.diag(P[0])[5:7]),
         "/slip_ukf/covariance": msgs.covariance_array(resolve, P[0]),
     }
-    columns = estimate_columns(x_hat, P)
+    columns = estimate_columns(x_hat, P, twist_cov)
     return {topic: template_rows(resolve, topic, example[topic], t_ns, *((x_hat, twist_hat) if topic.endswith("odom")
                                                                    else (None, None)), columns[topic])
             for topic in ESTIMATE_TOPICS}
@@ -233,10 +240,13 @@ def diagnostics_rows(resolve: msgs.Resolver, t_ns: np.ndarray, name: str, messag
 
 
 def _topic_rows(
-    resolve: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist_hat: np.ndarray, t_ns: np.ndarray
+    resolve: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist: tuple[np.ndarray, np.ndarray],
+    t_ns: np.ndarray,
 ) -> dict[str, list[bytes]]:
-    """{topic: CDR bytes of every step's message} for :data:`STEP_TOPICS`."""
-    example = dict(step_messages(resolve, log, 0, noise_var, twist_hat[0]))
+    """{topic: CDR bytes of every step's message} for :data:`STEP_TOPICS`; ``twist``: the
+    estimated body twists and their covariances (:func:`_estimated_twist`)."""
+    twist_hat, twist_cov = twist
+    example = dict(step_messages(resolve, log, 0, noise_var, twist_hat[0], twist_cov[0]))
     odometry = {"/odom": (log.measurement, None), "/ground_truth/odom": (log.pose, log.twist),
                 "/reference": (log.reference, log.reference[:, 3:5]), "/slip_ukf/odom": (log.x_hat, twist_hat)}
     columns = {
@@ -244,7 +254,7 @@ def _topic_rows(
         "/ground_truth/joint_states": [("velocity", log.wheel_speed), ("effort", log.slip_velocity)],
         "/wheel_left/torque": [("wrench.torque.y", log.axle[:, 0])],
         "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
-        **estimate_columns(log.x_hat, log.P),
+        **estimate_columns(log.x_hat, log.P, twist_cov),
     }
     out = {topic: template_rows(resolve, topic, example[topic], t_ns, *odometry.get(topic, (None, None)),
                                 columns.get(topic, []))
