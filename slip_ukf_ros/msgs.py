@@ -408,12 +408,6 @@ def odometry_to_arrays(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndar
     return stamp_to_sec(msg.header.stamp), pose3, twist2, cov[np.ix_(POSE_COV_INDEX, POSE_COV_INDEX)]
 
 
-def odometry_twist_cov(msg: Any) -> np.ndarray:
-    """(2, 2) covariance of (v, ω) of a nav_msgs/Odometry."""
-    cov = np.asarray(msg.twist.covariance, dtype=np.float64).reshape(6, 6)
-    return cov[np.ix_(TWIST_COV_INDEX, TWIST_COV_INDEX)]
-
-
 def joint_state_to_dict(msg: Any) -> dict[str, tuple[float, float, float]]:
     """{name: (position, velocity, effort)}; a field left empty reads as NaN."""
     names = list(msg.name)

@@ -11,12 +11,7 @@
 - :func:`read_series` turns a run into :class:`BagSeries`: per topic, numpy arrays of header
   stamps (s) and values; :func:`require_topics` raises :class:`BagError` naming missing topics.
 
-Measured on this machine (2 cores, 100 s x 100 Hz, 130k messages, ``benchmarks/bench_bag.py``):
-linear scan raw ~500-650k msg/s; AnyReader raw ~180k msg/s; mcap ``make_reader`` raw ~60k msg/s;
-deserialised: scan + rosbags ~44k msg/s, AnyReader + rosbags ~33-38k msg/s, ``mcap_ros2``
-DecoderFactory ~15k msg/s, rclpy ``deserialize_message`` ~17k msg/s; ``read_series`` ~25-31k
-msg/s (4-5 s for the run). So raw reading uses the scan, deserialising rosbags' generated
-deserialisers.
+Why these readers: the measured speeds of every candidate are in docs/bag_reading.md.
 
 rclpy's ``serialize_message`` pads a JointState with empty float64[] fields with up to 8 trailing
 bytes, which rosbags' ``deserialize_cdr`` rejects; :func:`deserialize_cdr` here accepts them (and
