@@ -22,7 +22,7 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
     """The per-message writer (rosbags dataclasses and serialize_cdr), as it was before."""
     from slip_ukf_ros.bag.reader import iter_raw
     from slip_ukf_ros.bag.writer import McapFileWriter
-    from slip_ukf_ros.core.model import body_velocity
+    from slip_ukf_ros.core.twist import body_twist
 
     T = msgs.rosbags_resolver()
     models = re._Models(config.shared, inputs.torso)
@@ -36,8 +36,8 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
         for k, stamp in enumerate(inputs.stamp_ns.tolist()):
             t = stamp * 1e-9
             x, P = est.x[k], est.P[k]
-            v, w = body_velocity(models.at(k), x[3:5], x[5:7])
-            bag.write('/slip_ukf/odom', stamp, msgs.odometry(T, t, x[:3], (v, w), P[:3, :3]))
+            twist, twist_cov = body_twist(models.at(k), x, P)  # as the estimator node sends them
+            bag.write('/slip_ukf/odom', stamp, msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
             bag.write('/slip_ukf/joint_states', stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
             bag.write('/slip_ukf/slip', stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
             bag.write('/slip_ukf/covariance', stamp, msgs.covariance_array(T, P))
