@@ -22,10 +22,9 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
     """The per-message writer (rosbags dataclasses and serialize_cdr), as it was before."""
     from slip_ukf_ros.bag.reader import iter_raw
     from slip_ukf_ros.bag.writer import McapFileWriter
-    from slip_ukf_ros.core.twist import body_twist
 
     T = msgs.rosbags_resolver()
-    models = re._Models(config.shared, inputs.torso)
+    twists, twist_covs = re.estimated_twists(re._Models(config.shared, inputs.torso), est.x, est.P)
     skip = {'/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/slip_ukf/covariance', '/diagnostics'}
     with McapFileWriter(path) as bag:
         for topic, typename in msgs.TOPICS.items():
@@ -36,8 +35,8 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
         for k, stamp in enumerate(inputs.stamp_ns.tolist()):
             t = stamp * 1e-9
             x, P = est.x[k], est.P[k]
-            twist, twist_cov = body_twist(models.at(k), x, P)  # as the estimator node sends them
-            bag.write('/slip_ukf/odom', stamp, msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov))
+            odom = msgs.odometry(T, t, x[:3], twists[k], P[:3, :3], twist_covs[k])  # as the estimator node sends it
+            bag.write('/slip_ukf/odom', stamp, odom)
             bag.write('/slip_ukf/joint_states', stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
             bag.write('/slip_ukf/slip', stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
             bag.write('/slip_ukf/covariance', stamp, msgs.covariance_array(T, P))

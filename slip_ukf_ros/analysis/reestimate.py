@@ -199,6 +199,21 @@ class _Models:
         return self._tracker.at(float(self.torso[k])) if self.varying else self.base
 
 
+def estimated_twists(models: _Models, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) body twists (v̂, ω̂) of the estimates and their (N, 2, 2) covariances
+    (:mod:`slip_ukf_ros.core.twist`), with each step's model (batched when the model is fixed)."""
+    from slip_ukf_ros.core.model import body_velocity
+    from slip_ukf_ros.core.twist import body_twist, twist_covariances
+
+    if not models.varying:
+        v, w = body_velocity(models.base, x[:, 3:5], x[:, 5:7])
+        return np.stack([v, w], axis=1), twist_covariances(models.base, x, P)
+    twist, cov = np.empty((len(x), 2)), np.empty((len(x), 2, 2))
+    for k in range(len(x)):  # the model of each step (torso height), as the estimator node has it
+        twist[k], cov[k] = body_twist(models.at(k), x[k], P[k])
+    return twist, cov
+
+
 def _batch_key(config: Config) -> tuple:
     est, sh = config.node('estimator'), config.shared
     return (est.get('method', 'ukf'), est['alpha'], est['beta'], est['kappa'], tuple(est['slip_bounds']), sh['dt'],
@@ -386,15 +401,12 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     from slip_ukf_ros.bag.reader import iter_raw
     from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, diagnostics_rows, estimate_rows
     from slip_ukf_ros.bag.writer import McapFileWriter
-    from slip_ukf_ros.core.twist import body_twist
 
     resolve = msgs.rosbags_resolver()
     models = _Models(config.shared, inputs.torso)
     stamps = np.asarray(inputs.stamp_ns, dtype=np.int64)
     t_ns = np.rint((stamps.astype(np.float64) * 1e-9) * 1e9).astype(np.int64)  # msgs.to_ns(stamp * 1e-9)
-    twist, twist_cov = np.empty((len(stamps), 2)), np.empty((len(stamps), 2, 2))
-    for k in range(len(stamps)):  # the model of each step (torso height), as the estimator node has it
-        twist[k], twist_cov[k] = body_twist(models.at(k), est.x[k], est.P[k])
+    twist, twist_cov = estimated_twists(models, est.x, est.P)
     rows = estimate_rows(resolve, t_ns, est.x, est.P, twist, twist_cov)
     columns = [rows[topic] for topic in ESTIMATE_TOPICS]
     columns.append(diagnostics_rows(resolve, t_ns, 'reestimate', 'step', [
