@@ -162,7 +162,8 @@ def test_bag_read_by_mcap_reader_equals_published(e2_runs):
     assert_same_decoded(np.asarray(slips), ours["/slip_ukf/slip"]["i"], "/slip_ukf/slip i")
     assert_same_decoded(np.asarray(taus), ours["/wheel_left/torque"]["tau"], "/wheel_left/torque tau")
     for topic, field in (("/ground_truth/odom", "pose"), ("/slip_ukf/slip", "i"), ("/wheel_left/torque", "tau"),
-                         ("/slip_ukf/covariance", "P"), ("/reference", "pose")):
+                         ("/slip_ukf/covariance", "P"), ("/reference", "pose"),
+                         ("/slip_ukf/odom", "twist_cov")):  # one estimate-message content (issue 17)
         np.testing.assert_array_equal(ours[topic]["t"], ref[topic]["t"])
         scale = float(np.abs(ref[topic][field]).max())  # 1e-6 of the series' scale
         np.testing.assert_allclose(ours[topic][field], ref[topic][field], rtol=0, atol=1e-6 * scale, err_msg=topic)
