@@ -38,7 +38,7 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
-from slip_ukf_ros import domains, progress
+from slip_ukf_ros import domains, msgs, progress
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
 
@@ -339,12 +339,14 @@ def _ns(t: np.ndarray) -> np.ndarray:
 
 
 def final_statuses(series: Any) -> dict[str, dict[str, str]]:
-    """{node: values of its last 'final' status} from a bag's /diagnostics."""
+    """{node: values of its last 'final' status} from a bag's run control topic (older bags: from
+    /diagnostics, where the run protocol was before)."""
     out: dict[str, dict[str, str]] = {}
-    for statuses in series["/diagnostics"]["status"]:
-        for name, s in statuses.items():
-            if s["message"] == "final":
-                out[name] = s["values"]
+    for topic in ("/diagnostics", msgs.RUN_CONTROL):
+        for statuses in series.get(topic, {}).get("status", []):
+            for name, s in statuses.items():
+                if s["message"] == "final":
+                    out[name] = s["values"]
     return out
 
 

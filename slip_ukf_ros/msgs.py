@@ -45,6 +45,9 @@ Conventions (units SI, angles in radians, frames after REP-103/REP-105):
     each wheel in m/s** (r·ω − v_wheel, not a torque); position = ``[]``.
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, every node): one DiagnosticStatus per
     message, hardware_id ``slip_ukf_ros``, values as KeyValue strings (floats with ``repr``).
+``/slip_ukf/run_control`` (diagnostic_msgs/DiagnosticArray, every node): the run protocol
+    (``ready``, ``final`` with the published counts, the recorder's ``recorded``), encoded as on
+    ``/diagnostics``; bags made before it have these statuses on ``/diagnostics``.
 ``/clock`` (rosgraph_msgs/Clock, plant).
 
 Header stamps are the step time t_k (sim time); the bag's log time is the same instant.
@@ -77,7 +80,10 @@ TOPICS: dict[str, str] = {
     '/ground_truth/slip': 'sensor_msgs/msg/JointState',
     '/ground_truth/joint_states': 'sensor_msgs/msg/JointState',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/slip_ukf/run_control': 'diagnostic_msgs/msg/DiagnosticArray',
 }
+#: the run protocol's topic (ready / final / recorded statuses; on /diagnostics in older bags)
+RUN_CONTROL = '/slip_ukf/run_control'
 #: topics for viewers (Foxglove, RViz) derived from a run by :mod:`slip_ukf_ros.bag.viewer` (the
 #: recorder and ``slip-ukf-sim`` write them; live ``/tf`` only where tf2_msgs imports): not
 #: subscribed by the nodes, so not in :data:`TOPICS`

@@ -127,9 +127,10 @@ class Peer:
         return [msgs.stamp_to_ns(m.header.stamp) for m in self.got[topic]]
 
     def statuses(self, name: str, message: str | None = None) -> list[dict[str, Any]]:
-        """Every /diagnostics status of node ``name`` (dicts of msgs.diagnostics_to_dict)."""
+        """Every status of node ``name`` on /diagnostics and on the run control topic (dicts of
+        msgs.diagnostics_to_dict), each topic in arrival order."""
         out = []
-        for m in self.got["/diagnostics"]:
+        for m in [*self.got["/diagnostics"], *self.got[msgs.RUN_CONTROL]]:
             s = msgs.diagnostics_to_dict(m).get(name)
             if s is not None and (message is None or s["message"] == message):
                 out.append(s)

@@ -23,7 +23,7 @@ from slip_ukf_ros.factory import make_controller, robot_params
 
 DT = 0.01
 IN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference", "/clock")
-OUT = (*msgs.TORQUE_TOPICS, "/diagnostics")
+OUT = (*msgs.TORQUE_TOPICS, "/diagnostics", msgs.RUN_CONTROL)
 
 
 def t_ns(k: int) -> int:

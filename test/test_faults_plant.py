@@ -30,13 +30,14 @@ class Rig:
         self.peer = p = Peer(self.domain)
         for topic in msgs.TORQUE_TOPICS:
             p.publisher(topic)
-        p.publisher("/diagnostics", copies=len(RUN_NODES))  # one per node the plant waits for
+        p.publisher(msgs.RUN_CONTROL, copies=len(RUN_NODES))  # one per node the plant waits for
         p.subscriber("/clock")
         p.subscriber("/odom", copies=3)
         p.subscriber("/joint_states", copies=2)
         for topic in GT:
             p.subscriber(topic)
         p.subscriber("/diagnostics", copies=2)
+        p.subscriber(msgs.RUN_CONTROL, copies=2)
         self.log = tmp_path / "plant.log"
         args = [a for k, v in plant.items() for a in ("-p", f"plant:{k}:={v}")]  # node-specific: beats the file
         self.proc = start_node("plant", self.domain, self.log, *args)
@@ -48,10 +49,11 @@ class Rig:
         """Announce the four nodes as ready (once the peer sees the plant's endpoints) until the
         plant publishes step 0."""
         topics = ["/clock", "/odom", "/joint_states", *GT]
-        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, "/diagnostics"], topics), 120, "plant endpoints")
+        matched = lambda: self.peer.matched([*msgs.TORQUE_TOPICS, msgs.RUN_CONTROL], topics)  # noqa: E731
+        self.peer.wait(matched, 120, "plant endpoints")
         while not self.peer.got["/clock"]:
             for copy, name in enumerate(RUN_NODES):
-                self.peer.send("/diagnostics", msgs.diagnostics(self.T, 0.0, name, 0, "ready", {"node": name}), copy)
+                self.peer.send(msgs.RUN_CONTROL, msgs.diagnostics(self.T, 0.0, name, 0, "ready", {"node": name}), copy)
             self.peer.spin(0.1)
             assert self.proc.poll() is None, self.log.read_text()
 

@@ -30,7 +30,7 @@ from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
 
 DURATION = 10.0
 STEPS = int(DURATION / 0.01)
-STEP_TOPICS = [t for t in msgs.TOPICS if t not in ("/reference_path", "/diagnostics")]
+STEP_TOPICS = [t for t in msgs.TOPICS if t not in ("/reference_path", "/diagnostics", msgs.RUN_CONTROL)]
 REL = 1e-6
 
 
@@ -101,6 +101,8 @@ def test_bag_counts_equal_published(e2_runs):
         assert m[topic] == {"published": STEPS + 1, "recorded": STEPS + 1}, topic
     assert m["/reference_path"] == {"published": 1, "recorded": 1}
     assert m["/diagnostics"]["published"] == m["/diagnostics"]["recorded"] > STEPS
+    # ready (repeated until the run starts), final and recorded statuses of the run protocol
+    assert m[msgs.RUN_CONTROL]["published"] == m[msgs.RUN_CONTROL]["recorded"] >= 2 * len(rh.NODES)
     assert e2_runs["launch"]["messages_complete"]
     assert e2_runs["launch"]["nodes_final"] == sorted(rh.NODES)
 

@@ -26,7 +26,8 @@ from slip_ukf_ros.config import load_config
 from slip_ukf_ros.nodes.common import qos_for
 
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
-OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics")
+OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
+       msgs.RUN_CONTROL)
 
 
 class NsPeer(Peer):

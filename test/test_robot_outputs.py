@@ -97,7 +97,7 @@ def test_watchdog_on_the_wall_clock_without_clock_topic(tmp_path) -> None:
     peer = Peer(domain, name="robot_base")
     for t in IN[:4]:
         peer.publisher(t)
-    for t in (*msgs.TORQUE_TOPICS, "/diagnostics"):
+    for t in (*msgs.TORQUE_TOPICS, "/diagnostics", msgs.RUN_CONTROL):
         peer.subscriber(t, copies=3 if t in msgs.TORQUE_TOPICS else 2)
     log = tmp_path / "controller.log"
     proc = start_node("controller", domain, log, "-p", "controller:estimate_timeout:=0.2")

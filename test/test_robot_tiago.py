@@ -36,7 +36,7 @@ SETS = ("duration=12.0", "plant.slip_right.times=[0.0,3.0,3.0,12.0]", "plant.sli
 REMAP = ("-r", "odom:=mobile_base_controller/odom")
 LISTEN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/reference",
           "/reference_path", "/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states",
-          "/diagnostics", *msgs.TORQUE_TOPICS, "/mobile_base_controller/odom", "/joint_states")
+          "/diagnostics", msgs.RUN_CONTROL, *msgs.TORQUE_TOPICS, "/mobile_base_controller/odom", "/joint_states")
 
 
 def slip_rmse(t_est: np.ndarray, i_est: np.ndarray, t_true: np.ndarray, i_true: np.ndarray, t0: float) -> float:

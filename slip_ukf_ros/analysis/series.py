@@ -543,7 +543,7 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None,
         typename = types.get(topic, msgs.TOPICS.get(topic, ''))
         if len(ds) and topic in _DECODERS and typename == msgs.TOPICS[topic]:
             arr = _decode_topic(topic, typename, ds, store)
-        elif len(ds) and topic == '/diagnostics' and typename == msgs.TOPICS[topic]:
+        elif len(ds) and topic in ('/diagnostics', msgs.RUN_CONTROL) and typename == msgs.TOPICS[topic]:
             arr = _decode_diagnostics(ds, store)
         else:  # as reader.read_series does it (also for topics without messages)
             col = reader._COLLECTORS.get(topic, reader._LogOnly)()

@@ -328,7 +328,7 @@ class RunSeries:
     - ``/ground_truth/joint_states``: ``omega`` (N, 2), ``slip_velocity`` (N, 2)
     - ``/clock``: ``t`` = the clock value
     - ``/reference_path``: ``poses`` (M, 3) of the last path message
-    - ``/diagnostics``: ``level`` (N,) (max over the statuses), ``status`` list of dicts (see
+    - ``/diagnostics``, ``/slip_ukf/run_control``: ``level`` (N,) (max over the statuses), ``status`` list of dicts (see
       :func:`slip_ukf_ros.msgs.diagnostics_to_dict`)
     """
 
@@ -517,6 +517,7 @@ _COLLECTORS: dict[str, Any] = {
     '/ground_truth/joint_states': lambda: _Joints({'omega': 'velocity',
                                                    'slip_velocity': 'effort'}),
     '/diagnostics': _Diagnostics,
+    msgs.RUN_CONTROL: _Diagnostics,
 }
 
 

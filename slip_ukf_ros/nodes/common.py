@@ -89,6 +89,7 @@ ACK_TIMEOUT = 5.0  # s (wall) to wait for subscribers to acknowledge at the end
 RECORDED_TIMEOUT = 60.0  # s (wall) to wait for the recorder to confirm a node's messages are in the bag
 INTERRUPT_RECORDED_TIMEOUT = 4.0  # s (wall): the same after SIGINT/SIGTERM (shorter than the launcher's STOP_GRACE)
 RECORDED_MESSAGE = "recorded"  # the recorder's status message naming the nodes fully recorded
+RUN_CONTROL = msgs.RUN_CONTROL  # the run protocol (ready / final / recorded), kept off /diagnostics
 PUBLISH_RETRY_TIME = 30.0  # s (wall) a publish may be retried while a reader is full
 RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
 UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
@@ -264,8 +265,10 @@ class SlipNode(Node):
         self._finish_at: float | None = None
         self.log = self.get_logger()
         self.clock_topic = self.resolve_topic_name(msgs.relative("/clock"))  # remaps applied
-        # recorder and plant read the statuses (the plant only until the run starts)
-        self.publisher("/diagnostics", subscribers=2)
+        # recorder and plant read the run control statuses (the plant only until the run starts);
+        # /diagnostics is for whoever listens (the recorder subscribes; readiness does not wait for it)
+        self.publisher(RUN_CONTROL, subscribers=2)
+        self.publisher("/diagnostics", subscribers=0)
 
     # ---- endpoints
     def publisher(self, topic: str, subscribers: int = 1) -> Any:
@@ -285,7 +288,7 @@ class SlipNode(Node):
         """Raw subscription; ``callback`` gets the rosbags-deserialised message (or the bytes)."""
         typename = msgs.TOPICS[topic]
         self.T.typestore.get_msgdef(typename)  # generate the deserialiser now, not at step 0
-        guard = self.GUARD_INPUTS and topic != "/diagnostics"
+        guard = self.GUARD_INPUTS and topic not in (RUN_CONTROL, "/diagnostics")
         if decode:
             deser = self._deser
 
@@ -339,6 +342,10 @@ class SlipNode(Node):
     def diagnose(self, t: float, level: int, message: str, values: dict[str, Any] | None = None) -> None:
         """One /diagnostics status named after this node, stamped ``t`` (sim time, s)."""
         self.send("/diagnostics", msgs.diagnostics(self.T, t, self.NAME, level, message, values))
+
+    def control(self, message: str, values: dict[str, Any] | None = None) -> None:
+        """One run-control status (``ready``, ``final``, ``recorded``) on :data:`RUN_CONTROL`."""
+        self.send(RUN_CONTROL, msgs.diagnostics(self.T, self.sim_time(), self.NAME, 0, message, values))
 
     def endpoints_matched(self) -> bool:
         for topic, n in self._want_subscribers.items():
@@ -397,7 +404,7 @@ class SlipNode(Node):
                 self.on_ready()
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now
-                self.diagnose(self.sim_time(), 0, "ready", {"node": self.NAME})
+                self.control("ready", {"node": self.NAME})
         if self._finish_at is None and self.params["use_sim_time"]:  # lock-step: the plant's /clock ends the run
             if self.count_publishers(self.clock_topic) > 0:
                 self._plant_seen = True
@@ -414,7 +421,7 @@ class SlipNode(Node):
         self.publish_final(reason)
         if ("recorder", self.get_namespace()) in self.get_node_names_and_namespaces():
             self._recorded_deadline = time.monotonic() + recorded_timeout
-            self.subscribe("/diagnostics", self._on_recorded, publishers=0, decode=False)
+            self.subscribe(RUN_CONTROL, self._on_recorded, publishers=0, decode=False)
         else:
             self.done = True
 
@@ -436,16 +443,16 @@ class SlipNode(Node):
         """The final status (figures and published counts); waits for the DDS acknowledgements."""
         values = {"reason": reason, "publish_retries": self.publish_retries, **self.final_values()}
         counts = dict(self.published)
-        counts["/diagnostics"] += 1  # this final status
+        counts[RUN_CONTROL] += 1  # this final status
         values.update({f"published:{k}": v for k, v in counts.items()})
-        self.diagnose(self.sim_time(), 0, "final", values)
+        self.control("final", values)
         self.wait_acked()
         self.log.info(f"{reason}; published {counts}")
 
     def _on_recorded(self, raw: bytes) -> None:
         if RECORDED_MESSAGE.encode() not in raw:  # cheap filter before decoding
             return
-        for s in self._deser(raw, msgs.TOPICS["/diagnostics"]).status:
+        for s in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status:
             if s.name == "recorder" and s.message == RECORDED_MESSAGE:
                 nodes = next((kv.value for kv in s.values if kv.key == "nodes"), "")
                 if self.NAME in nodes.split(","):
@@ -541,6 +548,9 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
         stop.append(signum)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID`: every thread's stack into the log
     try:
         node = node_cls()
     except (ConfigError, ValueError) as exc:

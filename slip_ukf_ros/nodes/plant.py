@@ -60,7 +60,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
-from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
 from slip_ukf_ros.robot_msgs import TIAGO_ODOM
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
@@ -110,7 +110,7 @@ class PlantNode(SlipNode):
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
         self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
         self.wait_for = RUN_NODES if self.interface == "suite" else tuple(n for n in RUN_NODES if n != "recorder")
-        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(self.wait_for))
+        self.subscribe(RUN_CONTROL, self.on_status, publishers=1 + len(self.wait_for))
         self.ready_nodes: set[str] = set()
         self.sample = self.plant.reset()
         self.k = 0
@@ -163,7 +163,7 @@ class PlantNode(SlipNode):
 
     def start(self) -> None:
         self.running = True
-        self.unsubscribe("/diagnostics")
+        self.unsubscribe(RUN_CONTROL)
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
         if self.interface == "tiago":

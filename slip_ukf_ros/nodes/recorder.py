@@ -9,7 +9,7 @@ the ``/slip_ukf/odom`` message published with it (the i-th of one with the i-th 
 
 Each node publishes a final status with its published counts and waits; once the bag holds all
 of them (its final status and, per topic, as many messages as it says it published) the recorder
-names it in a ``/diagnostics`` status ``recorded`` (value ``nodes``, repeated every 0.25 s) and the
+names it in a ``/slip_ukf/run_control`` status ``recorded`` (value ``nodes``, repeated every 0.25 s) and the
 node leaves. (A DDS reader drops the messages it has not taken yet when their writer leaves, and
 the recorder, which yields the CPU to the control loop, can be thousands of messages behind.)
 The recording ends once the plant's final status is in the bag, every publisher has left and the
@@ -44,6 +44,7 @@ from slip_ukf_ros.nodes.common import (
     DRAIN_TIME,
     READY_PERIOD,
     RECORDED_MESSAGE,
+    RUN_CONTROL,
     RUN_NODES,
     SlipNode,
     cdr_stamp_ns,
@@ -84,7 +85,7 @@ class RecorderNode(SlipNode):
         self.partner_stamps: dict[str, collections.deque] = {p: collections.deque() for p in NO_HEADER.values()}
         self.pending: dict[str, collections.deque] = {t: collections.deque() for t in NO_HEADER}
         for topic in msgs.TOPICS:
-            wanted = 1 + len(RUN_NODES) if topic == "/diagnostics" else 1
+            wanted = 1 + len(RUN_NODES) if topic in ("/diagnostics", RUN_CONTROL) else 1
             self.subscribe(topic, self._callback(topic), publishers=wanted, decode=False)
         self.last_clock_ns = 0
         self.next_status_ns = 0
@@ -150,7 +151,7 @@ class RecorderNode(SlipNode):
                 return
             if topic == "/clock":
                 self.on_clock(t_ns)
-            elif topic == "/diagnostics" and b"final" in raw:  # cheap filter before decoding
+            elif topic == RUN_CONTROL and b"final" in raw:  # cheap filter before decoding
                 self.running = True
                 finals = [s for s in self._deser(raw, msgs.TOPICS[topic]).status if s.message == "final"]
                 for s in finals:
@@ -212,11 +213,11 @@ class RecorderNode(SlipNode):
             self.ready = True
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now
-                self.diagnose(self.sim_time(), 0, "ready", {"node": self.NAME, "bag": str(self.out)})
+                self.control("ready", {"node": self.NAME, "bag": str(self.out)})
         if self.state == "recording":
             self.confirm_recorded(now)
         if self.state == "recording" and self.running:
-            remote = sum(sub.get_publisher_count() for sub in self._subs.values()) - 1  # own /diagnostics
+            remote = sum(sub.get_publisher_count() for sub in self._subs.values()) - 2  # own two status topics
             reason = None
             if remote > 0:
                 self._finish_at = None
@@ -237,7 +238,7 @@ class RecorderNode(SlipNode):
                 self.state = "final sent"
                 self.final_sent_at = time.monotonic()
         elif self.state == "final sent" and now - max(self.final_sent_at, self.last_msg_at) > FINAL_TIMEOUT:
-            self.log.warning("own final status not seen on /diagnostics; closing anyway")
+            self.log.warning(f"own final status not seen on {RUN_CONTROL}; closing anyway")
             self.close_bag()
 
     def confirm_recorded(self, now: float) -> None:
@@ -247,12 +248,12 @@ class RecorderNode(SlipNode):
             if name == self.NAME or name in self.recorded_nodes:
                 continue
             expected = {k.split(":", 1)[1]: int(v) for k, v in values.items() if k.startswith("published:")}
-            if all(self.counts.get(t, 0) >= n for t, n in expected.items() if t != "/diagnostics"):
-                self.recorded_nodes.add(name)  # (its /diagnostics: the final status is the last)
+            if all(self.counts.get(t, 0) >= n for t, n in expected.items() if t != RUN_CONTROL):
+                self.recorded_nodes.add(name)  # (its run control: the final status is the last)
                 changed = True
         if self.recorded_nodes and (changed or now - self._recorded_sent >= RECORDED_PERIOD):
             self._recorded_sent = now
-            self.diagnose(self.sim_time(), 0, RECORDED_MESSAGE, {"nodes": ",".join(sorted(self.recorded_nodes))})
+            self.control(RECORDED_MESSAGE, {"nodes": ",".join(sorted(self.recorded_nodes))})
 
     def final_values(self) -> dict[str, Any]:
         return {f"recorded:{k}": v for k, v in self.counts.items()}
