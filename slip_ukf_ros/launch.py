@@ -350,6 +350,21 @@ def final_statuses(series: Any) -> dict[str, dict[str, str]]:
     return out
 
 
+def bag_nis(series: Any) -> tuple[list[float], list[float]]:
+    """(stamps s, NIS) per estimator step: /slip_ukf/nis, or (older bags) the estimator's per-step
+    /diagnostics statuses."""
+    nis = series.get("/slip_ukf/nis", {})
+    if len(nis.get("t", [])):
+        return list(nis["t"]), [float(v) for v in nis["nis"]]
+    nis_t, nis_v = [], []
+    for t, statuses in zip(series["/diagnostics"]["t"], series["/diagnostics"]["status"], strict=True):
+        s = statuses.get("estimator")
+        if s is not None and s["message"] == "step":
+            nis_t.append(t)
+            nis_v.append(float(s["values"]["nis"]))
+    return nis_t, nis_v
+
+
 def _num(values: dict[str, str], key: str, default: float | None = None) -> float | None:
     try:
         x = float(values[key])
@@ -375,12 +390,7 @@ def metrics_from_bag(bag: Path, config: Config) -> dict[str, Any]:
         "true_omega": ("/ground_truth/joint_states", "omega"), "true_slip": ("/ground_truth/slip", "i"),
         "tau_l": ("/wheel_left/torque", "tau"), "tau_r": ("/wheel_right/torque", "tau"),
     }
-    nis_t, nis_v = [], []  # the estimator's per-step statuses, stamped t_k
-    for t, statuses in zip(S["/diagnostics"]["t"], S["/diagnostics"]["status"], strict=True):
-        s = statuses.get("estimator")
-        if s is not None and s["message"] == "step":
-            nis_t.append(t)
-            nis_v.append(float(s["values"]["nis"]))
+    nis_t, nis_v = bag_nis(S)
     index = {}
     common = set(stamps.tolist())
     for key, (topic, _field) in tables.items():

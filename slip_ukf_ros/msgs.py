@@ -48,6 +48,15 @@ Conventions (units SI, angles in radians, frames after REP-103/REP-105):
 ``/slip_ukf/run_control`` (diagnostic_msgs/DiagnosticArray, every node): the run protocol
     (``ready``, ``final`` with the published counts, the recorder's ``recorded``), encoded as on
     ``/diagnostics``; bags made before it have these statuses on ``/diagnostics``.
+``/slip_ukf/nis`` (geometry_msgs/Vector3Stamped, estimator): one per step, stamped t_k;
+    vector.x = the NIS of the update (NaN on a prediction only), vector.y = the measured rows m
+    (its χ²(m) degrees of freedom; 0 = prediction only), vector.z = 1 when the NIS gate rejected
+    the update (its NIS is then in ``/slip_ukf/step_status``). Bags made before it carry the NIS in the
+    estimator's per-step ``/diagnostics`` statuses.
+``/slip_ukf/step_status`` (diagnostic_msgs/DiagnosticArray, estimator): one status per step
+    (name ``estimator``, message ``step``, stamped t_k: ``step``, ``nis``, ``updated``, the fault
+    counters, ``ukf_step_us``; level WARN on a step with a fault), what older bags carried on
+    ``/diagnostics`` at the step rate.
 ``/clock`` (rosgraph_msgs/Clock, plant).
 
 Header stamps are the step time t_k (sim time); the bag's log time is the same instant.
@@ -81,9 +90,13 @@ TOPICS: dict[str, str] = {
     '/ground_truth/joint_states': 'sensor_msgs/msg/JointState',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/slip_ukf/run_control': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/slip_ukf/nis': 'geometry_msgs/msg/Vector3Stamped',
+    '/slip_ukf/step_status': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 #: the run protocol's topic (ready / final / recorded statuses; on /diagnostics in older bags)
 RUN_CONTROL = '/slip_ukf/run_control'
+#: topics holding DiagnosticArrays
+STATUS_TOPICS = ('/diagnostics', RUN_CONTROL, '/slip_ukf/step_status')
 #: topics for viewers (Foxglove, RViz) derived from a run by :mod:`slip_ukf_ros.bag.viewer` (the
 #: recorder and ``slip-ukf-sim`` write them; live ``/tf`` only where tf2_msgs imports): not
 #: subscribed by the nodes, so not in :data:`TOPICS`
@@ -397,6 +410,12 @@ def diagnostics(
         values=[KeyValue(key=str(k), value=_value_str(v)) for k, v in (values or {}).items()],
     )
     return T('diagnostic_msgs/msg/DiagnosticArray')(header=header(T, t, ''), status=[status])
+
+
+def nis(T: Resolver, t: float, value: float, rows: int, gated: bool) -> Any:
+    """/slip_ukf/nis: geometry_msgs/Vector3Stamped (x NIS, y measured rows, z 1 if gated)."""
+    return T('geometry_msgs/msg/Vector3Stamped')(
+        header=header(T, t, ''), vector=_vector3(T, value, float(rows), 1.0 if gated else 0.0))
 
 
 def measured_joint_states(

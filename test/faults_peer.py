@@ -127,11 +127,13 @@ class Peer:
         return [msgs.stamp_to_ns(m.header.stamp) for m in self.got[topic]]
 
     def statuses(self, name: str, message: str | None = None) -> list[dict[str, Any]]:
-        """Every status of node ``name`` on /diagnostics and on the run control topic (dicts of
-        msgs.diagnostics_to_dict), each topic in arrival order."""
+        """Every status of node ``name`` (named ``slip_ukf/NAME`` on /diagnostics, ``NAME`` on the
+        run control and step status topics; dicts of msgs.diagnostics_to_dict), each topic in
+        arrival order."""
         out = []
-        for m in [*self.got["/diagnostics"], *self.got[msgs.RUN_CONTROL]]:
-            s = msgs.diagnostics_to_dict(m).get(name)
+        for m in [m for topic in msgs.STATUS_TOPICS for m in self.got[topic]]:
+            d = msgs.diagnostics_to_dict(m)
+            s = d.get(name, d.get(f"slip_ukf/{name}"))
             if s is not None and (message is None or s["message"] == message):
                 out.append(s)
         return out

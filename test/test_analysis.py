@@ -188,7 +188,7 @@ def test_reestimate_reproduces_the_recorded_estimates_to_1e9(wire_run) -> None:
 
 def test_node_suite_bag_metrics_and_reestimation(tmp_path) -> None:
     """A slip-ukf-launch bag (rosbag2 directory): the launcher's metrics, NIS of every step from
-    the estimator's diagnostics, and the recorded estimates reproduced to 1e-9 (exactly, here)."""
+    /slip_ukf/nis, and the recorded estimates reproduced to 1e-9 (exactly, here)."""
     run = tmp_path / "launch"
     r = cli("slip-ukf-launch", E2, *rh.set_args("duration=2.0", *rh.NO_ACCIDENTAL_TIMEOUTS), "--out", run,
             env=rh.launcher_env(ros_env()))
@@ -197,7 +197,7 @@ def test_node_suite_bag_metrics_and_reestimation(tmp_path) -> None:
     launched = json.loads((run / "metrics.json").read_text())
     for key in ("tracking_error", "slip_rmse", "torque", "consistency"):
         assert _close(m[key], launched[key]), key
-    assert m["nis_source"] == "diagnostics (estimator): 201 of 201 steps"
+    assert m["nis_source"] == "/slip_ukf/nis: 201 of 201 steps"
     out = tmp_path / "re"
     r = cli("slip-ukf-reestimate", run, run / "params.yaml", "--out", out, "--no-mcap")
     assert r.returncode == 0, r.stderr

@@ -26,7 +26,7 @@ DT = 0.01
 V = 0.2  # m/s along θ0
 POSE0 = np.array([1.0, 1.0, math.pi / 4])
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
-       msgs.RUN_CONTROL)
+       msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
 
 
@@ -118,7 +118,7 @@ class Rig:
 
     def step_status(self, k: int) -> dict | None:
         stamp = t_ns(k)
-        for m in self.peer.got["/diagnostics"]:
+        for m in self.peer.got["/slip_ukf/step_status"]:
             s = msgs.diagnostics_to_dict(m).get("estimator")
             if s is not None and s["message"] == "step" and msgs.stamp_to_ns(m.header.stamp) == stamp:
                 return s

@@ -24,7 +24,7 @@ from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
 DT = 0.01
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
-       msgs.RUN_CONTROL)
+       msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
 JOINTS = ("caster_left_joint", "wheel_right_joint", "arm_1_joint", "wheel_left_joint")  # a robot's order
 
 

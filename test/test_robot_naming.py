@@ -27,7 +27,7 @@ from slip_ukf_ros.nodes.common import qos_for
 
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
-       msgs.RUN_CONTROL)
+       msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
 
 
 class NsPeer(Peer):
@@ -92,7 +92,7 @@ def test_two_robots_in_namespaces_no_message_crosses(tmp_path) -> None:
             peer.wait(lambda p=peer: p.matched(list(IN), list(OUT[:3])), 30, f"{ns} endpoints")
             peer.wait_ready("estimator")
             # exactly one estimator answers in each namespace: its readiness, nobody else's
-            assert {n for m in peer.got["/diagnostics"] for n in msgs.diagnostics_to_dict(m)} == {"estimator"}
+            assert {n for m in peer.got[msgs.RUN_CONTROL] for n in msgs.diagnostics_to_dict(m)} == {"estimator"}
         replicas = {ns: Replica() for ns in peers}
         rng = np.random.default_rng(11)
         for k in range(12):

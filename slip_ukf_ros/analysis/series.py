@@ -20,9 +20,10 @@ Aligning (:func:`scoring_series`)
     and counted per topic (``AlignedRun.dropped``). The true slip is NaN where the plant masked it.
 
 NIS
-    NIS is not on a topic of its own. :func:`scoring_series` takes it from the ``/diagnostics``
-    statuses that carry a ``nis`` value (the estimator node sends one per step; ``slip-ukf-sim``
-    one per second), NaN at the other steps, and says so in ``AlignedRun.nis_source``. The NIS of
+    :func:`scoring_series` takes it from ``/slip_ukf/nis`` (the estimator node, one per step) or,
+    in bags without it, from the ``/diagnostics`` statuses that carry a ``nis`` value (older
+    node-suite bags: one per step; ``slip-ukf-sim``: one per second), NaN at the other steps, and
+    says so in ``AlignedRun.nis_source``. The NIS of
     every step is available by re-running the estimator on the bag
     (:func:`slip_ukf_ros.analysis.reestimate.reestimate_nis`, ``slip-ukf-analyze --reestimate-nis``).
 """
@@ -543,7 +544,7 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None,
         typename = types.get(topic, msgs.TOPICS.get(topic, ''))
         if len(ds) and topic in _DECODERS and typename == msgs.TOPICS[topic]:
             arr = _decode_topic(topic, typename, ds, store)
-        elif len(ds) and topic in ('/diagnostics', msgs.RUN_CONTROL) and typename == msgs.TOPICS[topic]:
+        elif len(ds) and topic in msgs.STATUS_TOPICS and typename == msgs.TOPICS[topic]:
             arr = _decode_diagnostics(ds, store)
         else:  # as reader.read_series does it (also for topics without messages)
             col = reader._COLLECTORS.get(topic, reader._LogOnly)()
@@ -607,6 +608,13 @@ def match(steps: np.ndarray, stamps: np.ndarray) -> np.ndarray:
 def recorded_nis(run: RunSeries, steps: np.ndarray) -> tuple[np.ndarray, str]:
     """NIS at ``steps`` from the /diagnostics statuses carrying a ``nis`` value; NaN elsewhere."""
     nis = np.full(len(steps), np.nan)
+    own = run.series.get('/slip_ukf/nis', {})
+    if len(own.get('stamp_ns', [])):  # the estimator's NIS topic (older bags: its /diagnostics)
+        idx = match(steps, np.asarray(own['stamp_ns'], dtype=np.int64))
+        ok = idx >= 0
+        nis[ok] = np.asarray(own['nis'])[idx[ok]]
+        got = int(np.isfinite(nis).sum())
+        return nis, f'/slip_ukf/nis: {got} of {len(steps)} steps' if got else 'none'
     diag = run.series.get('/diagnostics', {})
     stamps, values, names = [], [], set()
     for st_ns, statuses in zip(diag.get('stamp_ns', []), diag.get('status', []), strict=True):

@@ -328,8 +328,10 @@ class RunSeries:
     - ``/ground_truth/joint_states``: ``omega`` (N, 2), ``slip_velocity`` (N, 2)
     - ``/clock``: ``t`` = the clock value
     - ``/reference_path``: ``poses`` (M, 3) of the last path message
-    - ``/diagnostics``, ``/slip_ukf/run_control``: ``level`` (N,) (max over the statuses), ``status`` list of dicts (see
+    - ``/diagnostics``, ``/slip_ukf/run_control``, ``/slip_ukf/step_status``: ``level`` (N,) (max over
+      the statuses), ``status`` list of dicts (see
       :func:`slip_ukf_ros.msgs.diagnostics_to_dict`)
+    - ``/slip_ukf/nis``: ``nis`` (N,), ``rows`` (N,) measured rows, ``gated`` (N,) bool
     """
 
     path: Path
@@ -480,6 +482,20 @@ class _Diagnostics(_Collector):
                 'status': self.status}
 
 
+class _Nis(_Collector):
+    def __init__(self) -> None:
+        super().__init__()
+        self.rows: list[tuple[float, float, float]] = []
+
+    def add(self, msg: Any) -> None:
+        super().add(msg)
+        self.rows.append((msg.vector.x, msg.vector.y, msg.vector.z))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        a = np.array(self.rows, dtype=np.float64).reshape(-1, 3)
+        return {**super().arrays(), 'nis': a[:, 0], 'rows': a[:, 1].astype(np.int64), 'gated': a[:, 2] > 0}
+
+
 class _Path:
     def __init__(self) -> None:
         self.poses = np.zeros((0, 3))
@@ -518,6 +534,8 @@ _COLLECTORS: dict[str, Any] = {
                                                    'slip_velocity': 'effort'}),
     '/diagnostics': _Diagnostics,
     msgs.RUN_CONTROL: _Diagnostics,
+    '/slip_ukf/step_status': _Diagnostics,
+    '/slip_ukf/nis': _Nis,
 }
 
 

@@ -90,6 +90,7 @@ RECORDED_TIMEOUT = 60.0  # s (wall) to wait for the recorder to confirm a node's
 INTERRUPT_RECORDED_TIMEOUT = 4.0  # s (wall): the same after SIGINT/SIGTERM (shorter than the launcher's STOP_GRACE)
 RECORDED_MESSAGE = "recorded"  # the recorder's status message naming the nodes fully recorded
 RUN_CONTROL = msgs.RUN_CONTROL  # the run protocol (ready / final / recorded), kept off /diagnostics
+SUMMARY_PERIOD_NS = 1_000_000_000  # the /diagnostics summary: once a second of the node's clock (sim time on /clock)
 PUBLISH_RETRY_TIME = 30.0  # s (wall) a publish may be retried while a reader is full
 RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
 UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
@@ -263,6 +264,9 @@ class SlipNode(Node):
         self._next_poll = 0.0
         self._plant_seen = False
         self._finish_at: float | None = None
+        self._summary_due_ns = 0  # node clock (ns) of the next /diagnostics summary
+        self._period_worst: tuple[int, str] = (0, "")  # the worst event status since the last summary
+        self.final_published = False  # nothing but the run protocol after the final status
         self.log = self.get_logger()
         self.clock_topic = self.resolve_topic_name(msgs.relative("/clock"))  # remaps applied
         # recorder and plant read the run control statuses (the plant only until the run starts);
@@ -339,9 +343,39 @@ class SlipNode(Node):
                         raise
         self.published[topic] += 1
 
+    @property
+    def status_name(self) -> str:
+        """The name of this node's /diagnostics statuses: ``slip_ukf/<node name>``."""
+        return f"slip_ukf/{self.get_name()}"
+
     def diagnose(self, t: float, level: int, message: str, values: dict[str, Any] | None = None) -> None:
-        """One /diagnostics status named after this node, stamped ``t`` (sim time, s)."""
-        self.send("/diagnostics", msgs.diagnostics(self.T, t, self.NAME, level, message, values))
+        """An event status on /diagnostics (a fault, a recovery), stamped ``t`` (sim time, s); the
+        next summary reports at least its level."""
+        if level > self._period_worst[0]:
+            self._period_worst = (level, message)
+        self.send("/diagnostics", msgs.diagnostics(self.T, t, self.status_name, level, message, values))
+
+    def summary(self) -> tuple[int, str, dict[str, Any]]:
+        """Level, message and values of this node's condition now, for the 1 Hz summary
+        (subclasses: WARN on a missing input, ERROR on a watchdog stop)."""
+        return 0, "running", self.final_values()
+
+    def publish_summary(self) -> None:
+        """The 1 Hz /diagnostics summary (:data:`SUMMARY_PERIOD_NS` of the node's clock: sim time
+        where /clock runs, else wall time): one status, the worse of :meth:`summary` and the worst
+        event status since the last summary."""
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns < self._summary_due_ns or (now_ns == 0 and self.params["use_sim_time"]):
+            return  # not due, or sim time without a /clock yet
+        first = self._summary_due_ns == 0
+        self._summary_due_ns = (now_ns // SUMMARY_PERIOD_NS + 1) * SUMMARY_PERIOD_NS
+        if first:
+            return  # the first whole second from now is the first summary
+        level, message, values = self.summary()
+        worst, self._period_worst = self._period_worst, (0, "")
+        if worst[0] > level:
+            level, message = worst
+        self.send("/diagnostics", msgs.diagnostics(self.T, now_ns * 1e-9, self.status_name, level, message, values))
 
     def control(self, message: str, values: dict[str, Any] | None = None) -> None:
         """One run-control status (``ready``, ``final``, ``recorded``) on :data:`RUN_CONTROL`."""
@@ -390,6 +424,8 @@ class SlipNode(Node):
         if now < self._next_poll:
             return
         self._next_poll = now + POLL_PERIOD
+        if (self.ready or self.running) and not (self.finishing or self.final_published):
+            self.publish_summary()
         if self.finishing:
             if not self.done and now > self._recorded_deadline:
                 self.log.warning(f"the recorder did not confirm within {RECORDED_TIMEOUT:g} s; leaving")
@@ -445,6 +481,7 @@ class SlipNode(Node):
         counts = dict(self.published)
         counts[RUN_CONTROL] += 1  # this final status
         values.update({f"published:{k}": v for k, v in counts.items()})
+        self.final_published = True
         self.control("final", values)
         self.wait_acked()
         self.log.info(f"{reason}; published {counts}")

@@ -115,7 +115,6 @@ class ControllerNode(SlipNode):
         self.timed_out_since: int | None = None  # sim ns of the last estimate when the watchdog fired
         self._next_watchdog_status = 0
         self._zero_sent_ns = -1
-        self.status_every = max(1, int(round(1.0 / self.dt)))
 
     def sim_time(self) -> float:
         return self.t_last
@@ -174,8 +173,6 @@ class ControllerNode(SlipNode):
         self.t_last = t
         self.k += 1
         self.saturated += saturated
-        if self.k % self.status_every == 0 and self.k:
-            self.diagnose(t, 0, "running", self.final_values())
 
     def publish_torques(
         self, t: float, axle: np.ndarray, xi_d: np.ndarray | None = None, params: RobotParams | None = None
@@ -224,6 +221,23 @@ class ControllerNode(SlipNode):
                 self.diagnose(sim_ns * 1e-9, 2, "no estimate", {
                     "since_s": since * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9,
                     **self.final_values()})
+
+    def summary(self) -> tuple[int, str, dict[str, Any]]:
+        """ERROR while the watchdog holds zero torques; WARN once the newest estimate is older
+        than half ``estimate_timeout`` (sim time on /clock, else the node's clock)."""
+        values = self.final_values()
+        if self.timed_out_since is not None:
+            return 2, "no estimate: zero torques (watchdog)", values
+        if self.last_ns is not None and self.clock_ns is not None:
+            age = self.clock_ns - self.last_ns
+        elif self.last_ns is not None:
+            age = self.get_clock().now().nanoseconds - self.last_rx_ns
+        else:
+            age = 0
+        values["estimate_age_s"] = age * 1e-9
+        if 2 * age > self.estimate_timeout_ns:
+            return 1, "estimate late", values
+        return 0, "running", values
 
     def final_values(self) -> dict[str, Any]:
         return {

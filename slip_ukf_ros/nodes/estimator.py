@@ -33,10 +33,13 @@ Faults and bad input (docs/faults.md); every case is counted in the step status 
 
 Publishes, stamped t_k: ``/slip_ukf/odom`` (pose, body twist and their covariances),
 ``/slip_ukf/joint_states`` (ω̂; and the torso height the model used, for the controller),
-``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance`` (full P), and one ``/diagnostics``
-status per step (message ``step``, stamped t_k; values ``step``, ``nis`` (NaN when not updated),
-``updated``, the counters above, ``ukf_step_us``; level WARN on a step with a fault): the NIS
-series of the run is in the bag.
+``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance`` (full P) and ``/slip_ukf/nis``
+(geometry_msgs/Vector3Stamped: x the NIS, NaN when not updated; y the measured rows; z 1 when
+gated): the NIS series of the run is in the bag; ``/slip_ukf/step_status`` one status per step
+(message ``step``; values ``step``, ``nis``, ``updated``, the counters above, ``ukf_step_us``; level
+WARN on a step with a fault). ``/diagnostics``: the 1 Hz summary (the counters
+above, ``ukf_step_us`` median of the last second; WARN while measurements are missing, ERROR
+after a re-initialisation of a diverged filter) and event statuses (reset, measurements back).
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from slip_ukf_ros.nodes import tf_live
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
+STEP_STATUS = "/slip_ukf/step_status"  # one status per step: the counters, for tests and analysis
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter
 COUNTERS = (
     "rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
@@ -96,6 +100,8 @@ class EstimatorNode(SlipNode):
         for topic in OUTPUTS:
             self.publisher(topic, 2)  # controller, recorder
         self.publisher("/slip_ukf/covariance", 1)
+        self.publisher("/slip_ukf/nis", 1)  # recorder (and viewers)
+        self.publisher(STEP_STATUS, 1)  # recorder
         self.subscribe("/odom", self.on_odom)
         self.subscribe("/joint_states", self.on_joints)
         if self.torque_source == "wrench":
@@ -118,6 +124,7 @@ class EstimatorNode(SlipNode):
         self.openings_before = 0  # ... and their gate suspensions
         self.nis: list[float] = []
         self.step_times: list[float] = []
+        self._summary_at = (0, 0)  # (step times, predicted_only) at the last summary
         self.live_tf = tf_live.attach(self)
 
     def new_filter(self) -> Any:
@@ -384,14 +391,14 @@ class EstimatorNode(SlipNode):
         self.k += 1
         self.last_ns = stamp
         updated = bool(result.rows) and not gated
+        level = 0 if (updated and result.predictions <= 1 and self.repairs == repairs) else 1  # of this step
         self.last_updated = updated
         t = stamp * 1e-9
         self.t_last = t
         self.nis.append(nis)
-        level = 0 if (updated and result.predictions <= 1 and self.repairs == repairs) else 1
         x, P = result.x[0], result.P[0]
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
-            self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)
+            self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)  # ERROR: in the summary too
             x, P, level = self.ukf.x, self.ukf.P, 2
         twist, twist_cov = body_twist(params, x, P)
         T, t = self.T, msgs.Nanoseconds(stamp)  # the measurement's stamp, exactly
@@ -401,12 +408,13 @@ class EstimatorNode(SlipNode):
         self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7], self.joints))
         self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
+        self.send("/slip_ukf/nis", msgs.nis(T, t, nis, len(result.rows), gated))
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
         if gated:
             values["nis_rejected"] = float(ukf.batch.nis_raw[0])
         values.update(self.figures())
         values["ukf_step_us"] = self.step_times[-1] * 1e6
-        self.diagnose(t, level, "step", values)
+        self.send(STEP_STATUS, msgs.diagnostics(T, t, self.NAME, level, "step", values))
 
     def figures(self) -> dict[str, Any]:
         count = dict(self.count)
@@ -417,6 +425,22 @@ class EstimatorNode(SlipNode):
                                            "rejected_incomplete"))
         openings = self.openings_before + int(self.ukf.batch.gate_openings[0])
         return {"repairs": self.repairs, "rejected": rejected, **count, **engine, "gate_suspensions": openings}
+
+    def summary(self) -> tuple[int, str, dict[str, Any]]:
+        """WARN while ``sensor_timeout`` has passed without a measurement or when steps were
+        predicted only (measurement missing past ``measurement_timeout``) since the last summary;
+        a re-initialisation since then is an ERROR (an event status, see :meth:`diagnose`)."""
+        values = self.figures()
+        n_times, n_pred = self._summary_at
+        self._summary_at = (len(self.step_times), self.count["predicted_only"])
+        times = np.asarray(self.step_times[n_times:])
+        values["steps"] = self.k + 1
+        values["ukf_step_us"] = float(np.median(times) * 1e6) if times.size else math.nan
+        if self.silent:
+            return 1, "no measurements: predicting", values
+        if self.count["predicted_only"] > n_pred:
+            return 1, f"measurements missing: {self.count['predicted_only'] - n_pred} step(s) predicted only", values
+        return 0, "running", values
 
     def final_values(self) -> dict[str, Any]:
         times = np.asarray(self.step_times)

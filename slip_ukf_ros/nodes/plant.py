@@ -139,7 +139,7 @@ class PlantNode(SlipNode):
         self.delayed: list[tuple[int, Any, Any]] = []  # (release step, /odom, /joint_states)
         self.applied = np.zeros(2)  # the axle torques of the last step taken
         self.pending_js: tuple[Any, np.ndarray, float] | None = None  # tiago: joint_states waiting for its effort
-        self.status_every = max(1, int(round(1.0 / self.dt)))
+        self._summary_misses = 0  # missed steps + deadline misses at the last summary
         self._next_wait_log = 0.0
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
 
@@ -251,8 +251,6 @@ class PlantNode(SlipNode):
         self.send("/ground_truth/joint_states", msgs.joint_state(
             T, t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
         self.send("/clock", msgs.clock(T, t))
-        if self.k % self.status_every == 0 and self.k:
-            self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
 
     def publish_tiago(self) -> None:
         """One step as a TIAGo's drivers publish it (see the module notes)."""
@@ -273,8 +271,6 @@ class PlantNode(SlipNode):
         self.send("/ground_truth/slip", msgs.true_slip(T, truth, s.slip, s.slip_valid, self.joints))
         self.send("/ground_truth/joint_states", msgs.joint_state(
             T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
-        if self.k % self.status_every == 0 and self.k:
-            self.diagnose(self.t_ns * 1e-9, 0, "running", self.figures())
 
     def flush_joint_states(self, effort: np.ndarray) -> None:
         """Publish the held joint_states (tiago) with ``effort``, the axle torques of its step."""
@@ -422,6 +418,16 @@ class PlantNode(SlipNode):
             "round_trip_ms_p99": rt["p99"],
             "round_trip_ms_max": rt["max"],
         }
+
+    def summary(self) -> tuple[int, str, dict[str, Any]]:
+        """WARN when torques were missing past their timeout since the last summary (lock-step:
+        ``step_timeout``; free-run: the step's deadline)."""
+        values = self.figures()
+        misses = self.missed + self.deadline_misses
+        new, self._summary_misses = misses - self._summary_misses, misses
+        if new:
+            return 1, f"torques missing: {new} step(s) without torques in time", values
+        return 0, "running", values
 
     def final_values(self) -> dict[str, Any]:
         return self.figures()

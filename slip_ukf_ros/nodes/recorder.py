@@ -169,7 +169,6 @@ class RecorderNode(SlipNode):
         if t_ns >= self.next_status_ns:
             self.next_status_ns = t_ns + self.status_every_ns
             if t_ns:
-                self.diagnose(t_ns * 1e-9, 0, "running", {"messages": sum(self.counts.values()), "bag": str(self.out)})
                 print(f"{PROGRESS_PREFIX}{t_ns * 1e-9:.1f} s", flush=True)  # slip-ukf-launch's progress bar
 
     def write_viewer(self) -> None:
@@ -254,6 +253,11 @@ class RecorderNode(SlipNode):
         if self.recorded_nodes and (changed or now - self._recorded_sent >= RECORDED_PERIOD):
             self._recorded_sent = now
             self.control(RECORDED_MESSAGE, {"nodes": ",".join(sorted(self.recorded_nodes))})
+
+    def summary(self) -> tuple[int, str, dict[str, Any]]:
+        if self.write_error:
+            return 2, self.write_error, {"bag": str(self.out)}
+        return 0, "recording", {"messages": sum(self.counts.values()), "bag": str(self.out)}
 
     def final_values(self) -> dict[str, Any]:
         return {f"recorded:{k}": v for k, v in self.counts.items()}

@@ -44,7 +44,6 @@ class TrajectoryNode(SlipNode):
         self.k = -1
         self.rejected = 0
         self.path_sent = False
-        self.status_every = max(1, int(round(1.0 / self.dt)))
 
     def sim_time(self) -> float:
         return self.t_last
@@ -71,8 +70,6 @@ class TrajectoryNode(SlipNode):
         q_r, v_r, w_r = self.reference.at((stamp - self.first_ns) * 1e-9)
         self.send("/reference", msgs.odometry(self.T, msgs.Nanoseconds(stamp), q_r, (v_r, w_r)))
         self.k += 1
-        if self.k % self.status_every == 0 and self.k:
-            self.diagnose(t, 0, "running", self.final_values())
 
     def final_values(self) -> dict[str, Any]:
         return {"steps": self.k + 1, "rejected": self.rejected}

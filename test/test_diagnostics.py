@@ -1,0 +1,156 @@
+"""Diagnostics as ROS users expect them (issue 16 item 3), with real nodes over DDS.
+
+(a) a lock-step run: on ``/diagnostics`` only the 1 Hz summaries (one per node and second of sim
+time, named ``slip_ukf/<node>``, level OK in a clean run) and no run protocol; the protocol
+(ready / final / recorded) on ``/slip_ukf/run_control``; ``/slip_ukf/nis`` has every step and
+equals the NIS that re-estimation computes from the bag; (b) the same bag rewritten in the layout
+bags had before (protocol and per-step NIS on ``/diagnostics``) still gives the same finals and
+metrics; (c) free-run with the estimator SIGSTOPped for a while: the controller's summary goes
+WARN then ERROR (watchdog), the plant's WARN (torques late), and both come back to OK.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+
+import faults_peer as fp
+import numpy as np
+import pytest
+import ros_helpers as rh
+from test_nodes import _node_pids
+
+from slip_ukf_ros import launch, msgs
+from slip_ukf_ros.analysis import series as ser
+from slip_ukf_ros.analysis.reestimate import reestimate_nis
+from slip_ukf_ros.bag.reader import read_series
+from slip_ukf_ros.bag.writer import BagWriter
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.nodes.common import START_LINE
+
+DURATION = 3.0
+NEW_TOPICS = (msgs.RUN_CONTROL, "/slip_ukf/nis", "/slip_ukf/step_status")
+
+
+@pytest.fixture(scope="module")
+def lockstep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("diag") / "run"
+    r = rh.launch(rh.E2, out, f"duration={DURATION}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out
+
+
+def _statuses(bag, topic: str) -> list[tuple[int, str, dict]]:
+    """(stamp ns, status name, status dict) of every status on ``topic``."""
+    s = read_series(bag, [topic])[topic]
+    return [(int(ns), name, st) for ns, d in zip(s["stamp_ns"], s["status"], strict=True) for name, st in d.items()]
+
+
+def test_diagnostics_holds_one_summary_per_node_and_second(lockstep) -> None:
+    got = _statuses(lockstep / "bag", "/diagnostics")
+    names = {f"slip_ukf/{n}" for n in rh.NODES}
+    assert {name for _, name, _ in got} == names
+    assert not {st["message"] for _, _, st in got} & {"ready", "final", "recorded", "step"}
+    for name in names:
+        seconds = [ns // 1_000_000_000 for ns, n, _ in got if n == name]  # stamped when taken (sim time)
+        assert seconds and seconds[0] >= 1 and seconds[-1] <= DURATION, (name, seconds)
+        assert np.all(np.diff(seconds) >= 1), (name, seconds)  # never two in one second of sim time
+        if name != "slip_ukf/recorder":  # in the lock-step loop: no second is skipped (the recorder may lag)
+            assert np.all(np.diff(seconds) == 1), (name, seconds)
+    assert all(st["level"] == 0 and st["hardware_id"] == msgs.HARDWARE_ID for _, _, st in got)
+    est = [st["values"] for _, n, st in got if n == "slip_ukf/estimator"]
+    assert all(v["predicted_only"] == "0" and float(v["ukf_step_us"]) > 0 for v in est)
+
+
+def test_run_protocol_is_on_its_own_topic(lockstep) -> None:
+    got = _statuses(lockstep / "bag", msgs.RUN_CONTROL)
+    by_message = {m: {n for _, n, st in got if st["message"] == m} for m in ("ready", "final", "recorded")}
+    assert by_message["final"] == set(rh.NODES)
+    assert by_message["ready"] == set(rh.NODES) - {"plant"}  # the plant waits for the others' ready
+    assert by_message["recorded"] == {"recorder"}
+    metrics = json.loads((lockstep / "metrics.json").read_text())
+    assert metrics["messages_complete"] and metrics["nodes_final"] == sorted(rh.NODES)
+
+
+def test_nis_topic_equals_reestimated_nis(lockstep) -> None:
+    """The NIS the estimator published, step by step, against the NIS re-estimation computes from
+    the bag's inputs with the run's parameters: the same filter on the same numbers (re-estimation
+    reproduces the recorded estimates to 1e-9, test_analysis), so 1e-9 relative holds here too."""
+    nis = read_series(lockstep / "bag", ["/slip_ukf/nis"])["/slip_ukf/nis"]
+    steps = int(DURATION / 0.01) + 1
+    assert len(nis["nis"]) == steps and np.all(nis["rows"] == 5) and not nis["gated"].any()
+    config = load_config(lockstep / "params.yaml", [])
+    _, run = ser.load_run(lockstep)
+    again = reestimate_nis(run, config, nis["stamp_ns"])
+    assert np.isfinite(again).all() and np.isfinite(nis["nis"]).all()
+    np.testing.assert_allclose(nis["nis"], again, rtol=1e-9, atol=0)
+
+
+def _old_layout(bag, out) -> None:
+    """``bag`` rewritten as bags were before the run control and NIS topics: every status on
+    /diagnostics (the per-step estimator statuses carry the NIS), the new topics gone."""
+    types, raw = ser.raw_messages(bag)
+    with BagWriter(out) as w:
+        for topic in types:
+            if topic not in NEW_TOPICS:
+                w.add_topic(topic, types[topic])
+        for topic, t_ns, data in raw:
+            if topic in (msgs.RUN_CONTROL, "/slip_ukf/step_status"):
+                topic = "/diagnostics"
+            if topic != "/slip_ukf/nis":
+                w.write(topic, t_ns, data, trusted=True)
+
+
+def test_a_bag_of_the_old_layout_still_analyses(lockstep, tmp_path) -> None:
+    old = tmp_path / "old"
+    _old_layout(lockstep / "bag", old)
+    new_series, old_series = read_series(lockstep / "bag"), read_series(old)
+    assert not set(NEW_TOPICS) & {t for t, n in old_series.counts.items() if n}
+    assert launch.final_statuses(old_series.series) == launch.final_statuses(new_series.series)
+    m_new, m_old = ser.run_metrics(lockstep / "bag"), ser.run_metrics(old)
+    assert m_old["nis_source"].startswith("diagnostics (estimator)")
+    for key in ("tracking_error", "slip_rmse", "consistency"):
+        assert m_old[key] == m_new[key], key  # the same numbers read from other places: equal
+
+
+# --------------------------------------------------------------------------- (c) levels
+
+
+def _levels(bag, name: str) -> list[tuple[float, int, str]]:
+    return [(ns * 1e-9, st["level"], st["message"]) for ns, n, st in _statuses(bag, "/diagnostics") if n == name]
+
+
+def test_levels_when_the_estimator_stops_in_free_run(tmp_path) -> None:
+    """SIGSTOP the estimator for 3 s of a free-run (wall-clock paced) run: the controller's
+    watchdog (estimate_timeout 0.5 s) zeroes the torques (ERROR), the plant misses deadlines
+    (WARN); after SIGCONT both summaries are OK again. The stop is measured in the run's sim time
+    (the plant's /clock keeps running in free-run), not asserted against the wall clock."""
+    out = tmp_path / "run"
+    env = fp.env()  # this test's domain (the launcher takes it, as in test_nodes' killed-node test)
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--quiet",
+           *rh.set_args("duration=12", "plant.clock_mode=freerun", "controller.estimate_timeout=0.5")]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
+        domain = int(env["ROS_DOMAIN_ID"])
+        fp.wait_for_sim_time(domain, 3.0, proc)
+        (pid,) = _node_pids("estimator", str(out))
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            fp.wait_for_sim_time(domain, 6.0, proc)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    ctl, plant = _levels(out / "bag", "slip_ukf/controller"), _levels(out / "bag", "slip_ukf/plant")
+    assert all(lvl == 0 for t, lvl, _ in ctl if t <= 3.0), ctl  # before the stop
+    assert any(lvl == 2 and "watchdog" in m for t, lvl, m in ctl if 3.0 < t <= 7.0), ctl
+    assert any(lvl == 1 and "torques missing" in m for t, lvl, m in plant if 3.0 < t <= 7.0), plant
+    assert ctl[-1][1] == 0 and plant[-1][1] == 0, (ctl[-3:], plant[-3:])  # back to OK at the end
+    assert all(lvl != 3 for _, lvl, _ in ctl + plant)  # STALE is not used
+
