@@ -261,7 +261,7 @@ class Suite:
                 self.started_at = now
             rc = plant.returncode
             if rc is not None:
-                if rc != 0:
+                if rc != 0 and not self.timed_out_in_teardown(plant):
                     raise self.died(plant, rc)
                 plant_done_at = plant_done_at or now
             for c in self.children:
@@ -270,7 +270,7 @@ class Suite:
                 rc = c.returncode
                 if rc is None:
                     continue
-                if rc != 0:
+                if rc != 0 and not self.timed_out_in_teardown(c):
                     raise self.died(c, rc)
                 if plant_done_at is None and now - c.exited_at > EARLY_EXIT_GRACE:
                     raise RunFailedError(f"node '{c.name}' left before the run ended; see {c.log_path}", c.name)
@@ -296,6 +296,26 @@ class Suite:
         why = log_error_line(c.log_text()) if rc > 0 else None
         detail = f": {why}" if why else ""
         return RunFailedError(f"node '{c.name}' died ({describe_exit(rc)}){detail}; see {c.log_path}", c.name)
+
+    def timed_out_in_teardown(self, c: Child) -> bool:
+        """A node that exited 1 from its own teardown guard (nodes/common.py ``_teardown``: its
+        loop had ended, the final status was out; its log holds every thread's stack): named in
+        ``teardown_killed`` and on stderr; the run's data are complete."""
+        from slip_ukf_ros.nodes.common import TEARDOWN_LINE
+
+        if c.name in self.teardown_killed:
+            return True
+        text = c.log_text()
+        marker = f"{c.name}: {TEARDOWN_LINE}"
+        if c.returncode != 1 or marker not in text:
+            return False
+        before, after = text.split(marker, 1)
+        if "; published {" not in before or "Timeout (" not in after:  # no final report, or no guard
+            return False
+        self.teardown_killed.append(c.name)
+        print(f"slip-ukf-launch: warning: node '{c.name}' did not finish its teardown; it left by its "
+              f"guard (stacks in {c.log_path})", file=sys.stderr, flush=True)
+        return True
 
     def kill_hung_after_final(self) -> None:
         """A node that logged its final report ("plant finished; published ...": its messages are

@@ -119,38 +119,60 @@ def test_a_bag_of_the_old_layout_still_analyses(lockstep, tmp_path) -> None:
 
 
 def _levels(bag, name: str) -> list[tuple[float, int, str]]:
-    return [(ns * 1e-9, st["level"], st["message"]) for ns, n, st in _statuses(bag, "/diagnostics") if n == name]
+    """(t, level, message) of the summaries of ``name`` (not its event statuses)."""
+    return [(ns * 1e-9, st["level"], st["message"]) for ns, n, st in _statuses(bag, "/diagnostics")
+            if n == name and "period_s" in st["values"]]
+
+
+def _clock_after(domain: int, proc: subprocess.Popen, seconds: float = 0.0) -> float:
+    """The run's /clock (s) once it is at least ``seconds`` (a probe of its own; the run's steps,
+    not the wall clock; 600 s is a hang guard only)."""
+    peer = fp.Peer(domain, "clock_probe")
+    try:
+        peer.subscriber("/clock")
+
+        def reached() -> bool:
+            assert proc.poll() is None, f"the run ended (exit {proc.returncode})"
+            got = peer.got["/clock"]
+            return bool(got) and msgs.stamp_to_ns(got[-1].clock) * 1e-9 >= seconds
+
+        peer.wait(reached, 600, f"/clock at {seconds} s")
+        return msgs.stamp_to_ns(peer.got["/clock"][-1].clock) * 1e-9
+    finally:
+        peer.close()
 
 
 def test_levels_when_the_estimator_stops_in_free_run(tmp_path) -> None:
     """SIGSTOP the estimator for 3 s of a free-run (wall-clock paced) run: the controller's
     watchdog (estimate_timeout 0.5 s) zeroes the torques (ERROR), the plant misses deadlines
-    (WARN); after SIGCONT both summaries are OK again. The stop is measured in the run's sim time
-    (the plant's /clock keeps running in free-run), not asserted against the wall clock."""
+    (WARN); once the estimator has worked off its backlog the controller is OK again (the plant
+    may keep missing deadlines a while: it says so). Every wait is on the run's own /clock (it
+    keeps running in free-run), none is asserted against the wall clock."""
     out = tmp_path / "run"
     env = fp.env()  # this test's domain (the launcher takes it, as in test_nodes' killed-node test)
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--quiet",
-           *rh.set_args("duration=12", "plant.clock_mode=freerun", "controller.estimate_timeout=0.5")]
+           *rh.set_args(rh.UNTIL_STOPPED, "plant.clock_mode=freerun", "controller.estimate_timeout=0.5")]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    domain = int(env["ROS_DOMAIN_ID"])
     try:
         assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
-        domain = int(env["ROS_DOMAIN_ID"])
-        fp.wait_for_sim_time(domain, 3.0, proc)
+        t_stop = _clock_after(domain, proc, 2.0)
         (pid,) = _node_pids("estimator", str(out))
         os.kill(pid, signal.SIGSTOP)
         try:
-            fp.wait_for_sim_time(domain, 6.0, proc)
+            t_cont = _clock_after(domain, proc, t_stop + 3.0)
         finally:
             os.kill(pid, signal.SIGCONT)
+        _clock_after(domain, proc, t_cont + 10.0)
+        proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, stdout + stderr
+    assert proc.returncode == 130, stdout + stderr  # interrupted, the bag complete
     ctl, plant = _levels(out / "bag", "slip_ukf/controller"), _levels(out / "bag", "slip_ukf/plant")
-    assert all(lvl == 0 for t, lvl, _ in ctl if t <= 3.0), ctl  # before the stop
-    assert any(lvl == 2 and "watchdog" in m for t, lvl, m in ctl if 3.0 < t <= 7.0), ctl
-    assert any(lvl == 1 and "torques missing" in m for t, lvl, m in plant if 3.0 < t <= 7.0), plant
-    assert ctl[-1][1] == 0 and plant[-1][1] == 0, (ctl[-3:], plant[-3:])  # back to OK at the end
+    assert all(lvl == 0 for t, lvl, _ in ctl if t < t_stop), ctl  # before the stop
+    assert any(lvl == 2 and "watchdog" in m for t, lvl, m in ctl if t_stop <= t <= t_cont + 1), ctl
+    assert any(lvl == 1 and "torques missing" in m for t, lvl, m in plant if t_stop <= t <= t_cont + 1), plant
+    assert ctl[-1][1] == 0, ctl  # OK again
     assert all(lvl != 3 for _, lvl, _ in ctl + plant)  # STALE is not used
-

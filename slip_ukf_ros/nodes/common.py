@@ -95,6 +95,8 @@ PUBLISH_RETRY_TIME = 30.0  # s (wall) a publish may be retried while a reader is
 RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
 UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
 START_LINE = "all nodes matched, stepping"  # printed by the plant when the run starts
+TEARDOWN_LINE = "teardown"  # printed when the spin loop has ended (the launcher looks for what follows)
+TEARDOWN_GUARD = 20.0  # s (wall) for close / shutdown / destroy before the stacks are dumped and the process exits
 
 _PTYPE = {
     "float": Parameter.Type.DOUBLE,
@@ -233,6 +235,8 @@ class SlipNode(Node):
     NAME = ""
     #: step inputs are ignored once the node is finishing (its final status counts are final)
     GUARD_INPUTS = True
+    #: the node waits, after its final status, for the recorder's ``recorded`` (all but the recorder)
+    CONFIRMED = True
 
     def __init__(self) -> None:
         super().__init__(self.NAME)
@@ -255,6 +259,7 @@ class SlipNode(Node):
         self.done = False
         self.finishing = False
         self._recorded_deadline = math.inf
+        self._recorded_timeout = RECORDED_TIMEOUT
         self.publish_retries = 0
         self.exit_code = 0
         self.stop_reason: str | None = None  # set by a signal or a failure: step inputs are ignored
@@ -273,6 +278,8 @@ class SlipNode(Node):
         # /diagnostics is for whoever listens (the recorder subscribes; readiness does not wait for it)
         self.publisher(RUN_CONTROL, subscribers=2)
         self.publisher("/diagnostics", subscribers=0)
+        if self.CONFIRMED:  # from the start: a subscription made at the end may match too late
+            self.subscribe(RUN_CONTROL, self._on_control, publishers=0, decode=False)
 
     # ---- endpoints
     def publisher(self, topic: str, subscribers: int = 1) -> Any:
@@ -372,6 +379,7 @@ class SlipNode(Node):
         if first:
             return  # the first whole second from now is the first summary
         level, message, values = self.summary()
+        values["period_s"] = SUMMARY_PERIOD_NS * 1e-9  # marks a summary (event statuses have no period)
         worst, self._period_worst = self._period_worst, (0, "")
         if worst[0] > level:
             level, message = worst
@@ -428,7 +436,7 @@ class SlipNode(Node):
             self.publish_summary()
         if self.finishing:
             if not self.done and now > self._recorded_deadline:
-                self.log.warning(f"the recorder did not confirm within {RECORDED_TIMEOUT:g} s; leaving")
+                self.log.warning(f"the recorder did not confirm within {self._recorded_timeout:g} s; leaving")
                 self.done = True
             return
         self.on_poll(now)
@@ -456,8 +464,8 @@ class SlipNode(Node):
         self.finishing = True
         self.publish_final(reason)
         if ("recorder", self.get_namespace()) in self.get_node_names_and_namespaces():
+            self._recorded_timeout = recorded_timeout
             self._recorded_deadline = time.monotonic() + recorded_timeout
-            self.subscribe(RUN_CONTROL, self._on_recorded, publishers=0, decode=False)
         else:
             self.done = True
 
@@ -486,9 +494,16 @@ class SlipNode(Node):
         self.wait_acked()
         self.log.info(f"{reason}; published {counts}")
 
+    def on_run_control(self, raw: bytes) -> None:
+        """A run control status (CDR) before this node finishes (the plant reads ``ready``)."""
+
+    def _on_control(self, raw: bytes) -> None:
+        if not self.finishing:
+            self.on_run_control(raw)
+        elif RECORDED_MESSAGE.encode() in raw:  # cheap filter before decoding
+            self._on_recorded(raw)
+
     def _on_recorded(self, raw: bytes) -> None:
-        if RECORDED_MESSAGE.encode() not in raw:  # cheap filter before decoding
-            return
         for s in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status:
             if s.name == "recorder" and s.message == RECORDED_MESSAGE:
                 nodes = next((kv.value for kv in s.values if kv.key == "nodes"), "")
@@ -563,8 +578,6 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
     module notes); 1 after a failure (an exception, a plant blow-up); 2 for a parameter error or
     an unreadable parameter file (one line on stderr, no traceback).
     """
-    import traceback
-
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
@@ -602,35 +615,62 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
 
     sched = apply_scheduling(os.environ.get(SCHED_ENV))
     print(f"{name}: {UP_LINE} (scheduling: {sched})", flush=True)
+    code = 1
+    try:
+        code = _spin(node, executor, stop)
+    finally:
+        _teardown(node, previous)
+    if args is None:  # a node process (console script or ``python -m``): nothing left to run
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)  # skip the interpreter's finalisation of rclpy/DDS objects (docs/nodes.md)
+    return code
+
+
+def _spin(node: SlipNode, executor: Any, stop: list[int]) -> int:
+    """The event loop until the node is done; SIGINT/SIGTERM (``stop``) end it as the module notes
+    say; an exception in a callback is logged, then the node fails (exit 1)."""
+    import traceback
+
+    name = node.NAME
     handled = 0
     errors = 0
-    try:
-        while not node.done and rclpy.ok():
-            if len(stop) > handled:
-                handled = len(stop)
-                signame = signal.Signals(stop[-1]).name
-                if handled > 1:
-                    print(f"{name}: {signame} again, leaving now", flush=True)
-                    break
-                print(f"{name}: {signame}, shutting down", flush=True)
-                node.interrupt(f"interrupted ({signame})")
-                continue
-            try:
-                executor.spin_once(timeout_sec=node.spin_timeout())
-                node.poll()
-            except Exception as exc:  # noqa: BLE001 - a bug: log it, leave a complete bag, exit 1
-                errors += 1
-                traceback.print_exc()
-                if errors > 1 or node.finishing:
-                    node.exit_code = 1
-                    break
-                node.fail(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-        return node.exit_code
-    finally:
+    while not node.done and rclpy.ok():
+        if len(stop) > handled:
+            handled = len(stop)
+            signame = signal.Signals(stop[-1]).name
+            if handled > 1:
+                print(f"{name}: {signame} again, leaving now", flush=True)
+                break
+            print(f"{name}: {signame}, shutting down", flush=True)
+            node.interrupt(f"interrupted ({signame})")
+            continue
         try:
-            node.close()
-        finally:
-            rclpy.try_shutdown()
-            node.destroy_node()
-            for s, h in previous.items():
-                signal.signal(s, h)
+            executor.spin_once(timeout_sec=node.spin_timeout())
+            node.poll()
+        except Exception as exc:  # noqa: BLE001 - a bug: log it, leave a complete bag, exit 1
+            errors += 1
+            traceback.print_exc()
+            if errors > 1 or node.finishing:
+                node.exit_code = 1
+                break
+            node.fail(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+    return node.exit_code
+
+
+def _teardown(node: SlipNode, previous: dict[int, Any]) -> None:
+    """Close the node's resources, shut rclpy down and destroy the node (its endpoints leave the
+    graph), under a guard: past :data:`TEARDOWN_GUARD` s (wall) every thread's stack goes into
+    the log and the process exits with status 1 (the launcher names it in ``teardown_killed``)."""
+    import faulthandler
+
+    print(f"{node.NAME}: {TEARDOWN_LINE}", flush=True)
+    faulthandler.dump_traceback_later(TEARDOWN_GUARD, exit=True)
+    try:
+        node.close()
+    finally:
+        rclpy.try_shutdown()
+        node.destroy_node()
+        for s, h in previous.items():
+            signal.signal(s, h)
+        faulthandler.cancel_dump_traceback_later()

@@ -110,7 +110,7 @@ class PlantNode(SlipNode):
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
         self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
         self.wait_for = RUN_NODES if self.interface == "suite" else tuple(n for n in RUN_NODES if n != "recorder")
-        self.subscribe(RUN_CONTROL, self.on_status, publishers=1 + len(self.wait_for))
+        self._want_publishers[RUN_CONTROL] = 1 + len(self.wait_for)  # readiness: the nodes' ready statuses
         self.ready_nodes: set[str] = set()
         self.sample = self.plant.reset()
         self.k = 0
@@ -144,10 +144,10 @@ class PlantNode(SlipNode):
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
 
     # ---- readiness
-    def on_status(self, msg: Any) -> None:
-        if self.running:
+    def on_run_control(self, raw: bytes) -> None:
+        if self.running or b"ready" not in raw:
             return
-        for status in msg.status:
+        for status in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status:
             if status.message == "ready" and status.name in self.wait_for:
                 self.ready_nodes.add(status.name)
 
@@ -163,7 +163,6 @@ class PlantNode(SlipNode):
 
     def start(self) -> None:
         self.running = True
-        self.unsubscribe(RUN_CONTROL)
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
         if self.interface == "tiago":

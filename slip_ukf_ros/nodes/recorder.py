@@ -64,6 +64,7 @@ INTERRUPT_DRAIN = 8.0  # s (wall) of recording after SIGINT/SIGTERM while publis
 class RecorderNode(SlipNode):
     NAME = "recorder"
     GUARD_INPUTS = False  # records until the bag is closed
+    CONFIRMED = False  # it confirms the others
 
     def __init__(self) -> None:
         super().__init__()
