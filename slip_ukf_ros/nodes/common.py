@@ -1,49 +1,8 @@
-"""What every node shares: parameters from the schema, raw (CDR) messaging, readiness, shutdown.
+"""What every node shares: parameters from the schema, raw (CDR) messaging, the run protocol on
+``/slip_ukf/run_control``, the 1 Hz ``/diagnostics`` summary, the end of a node process.
 
-Parameters
-    Each node declares every parameter of :func:`slip_ukf_ros.config.schema_for` (its section and
-    the shared ``/**`` ones) with a :class:`ParameterDescriptor` (description, allowed range as
-    ``additional_constraints``, ``FloatingPointRange``/``IntegerRange`` where a bound is finite,
-    read-only). Overrides from ``--params-file`` are checked with :func:`config.check_value`
-    *before* they are declared (so ``times: [0, 20]`` written with integers is accepted as for
-    ``slip-ukf-sim``) and an unknown parameter in the node's section is an error, as in
-    ``slip-ukf-sim``. :func:`node_config` turns the declared values into a validated
-    :class:`~slip_ukf_ros.config.Config` (cross-parameter checks included), so the node builds its
-    core objects with the same :mod:`slip_ukf_ros.factory` calls as the in-process simulator.
-
-Messages
-    Nodes build messages with :mod:`slip_ukf_ros.msgs` using the rosbags resolver, serialise them
-    with the rosbags typestore and publish the CDR bytes; subscriptions are ``raw=True`` and are
-    deserialised with the same typestore. This is 2-3x cheaper than rclpy message objects here
-    (Odometry: 100 µs instead of 250 µs build + publish) and keeps one field mapping.
-
-Run protocol (see the README's node section)
-    ready    a node whose publishers and subscriptions all have their peers matched publishes a
-             ``/diagnostics`` status (name = node name, message ``ready``) every 0.5 s (wall)
-             until its first step input arrives; the plant starts stepping once it has the ready
-             status of estimator, controller, trajectory and recorder and its own endpoints are
-             matched.
-    end      the plant publishes its final status once the torques of the last step arrived;
-             every other node running on sim time (``use_sim_time``: the launcher's lock-step suite,
-             a replay) does so when it notices that ``/clock`` has no publisher any more; on
-             the wall clock (a real robot) losing ``/clock`` ends nothing.
-             A final status (message ``final``) carries ``published:<topic>`` = the messages the
-             node published on each topic, this final one included. The node then stays until
-             the recorder confirms (its status ``recorded``, value ``nodes``) that every one of
-             them is in the bag, and exits 0: a DDS reader drops what it has not yet taken when
-             the writer leaves, and the recorder may be thousands of messages behind the loop.
-             Without a recorder in the graph the node leaves at once.
-    stop     SIGINT/SIGTERM: the node stops taking step inputs, publishes its final status (reason
-             ``interrupted (SIGINT)``) and waits, as at the end, for the recorder to confirm it
-             (at most :data:`INTERRUPT_RECORDED_TIMEOUT`), then exits 0; a second signal leaves at
-             once. An exception in a callback (a bug) is logged with its traceback, the final
-             status (reason ``error: ...``) is published and confirmed the same way, exit 1. So
-             an interrupted or failed run leaves a bag that holds every message published.
-
-Spinning uses :func:`rclpy.experimental.EventsExecutor` with ``spin_once`` in the main thread
-(DESIGN.md: shutting it down from another thread hangs); rclpy's own signal handlers are off and
-SIGINT/SIGTERM set a flag checked between events; shutdown is ``rclpy.try_shutdown()`` first.
-"""
+The notes (parameters, messages, the run protocol, diagnostics levels, spinning and teardown, the
+teardown-hang investigation) are in docs/nodes.md."""
 
 from __future__ import annotations
 
