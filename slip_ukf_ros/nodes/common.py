@@ -6,40 +6,29 @@ teardown-hang investigation) are in docs/nodes.md."""
 
 from __future__ import annotations
 
-import copy
-import difflib
 import math
-import signal
-import struct
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
-from slip_ukf_ros import config as cfg
 from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.analysis.model_tracker import ModelTracker, body_twist  # noqa: F401 - the nodes' names for them
-from slip_ukf_ros.config import Config, ConfigError
-
-#: every step topic: reliable, keep-all (nothing dropped, a slow reader slows the writer instead)
-STEP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
+from slip_ukf_ros.nodes.messaging import LATCHED_QOS, LATCHED_TOPICS, STEP_QOS, cdr_stamp_ns, qos_for  # noqa: F401
+from slip_ukf_ros.nodes.parameters import declare_schema_parameters, descriptor_for, node_config  # noqa: F401
+from slip_ukf_ros.nodes.runner import (  # noqa: F401 - re-exported: the nodes, launcher and tests import them here
+    FIFO_PRIORITY,
+    SCHED_ENV,
+    TEARDOWN_GUARD,
+    TEARDOWN_LINE,
+    UP_LINE,
+    apply_scheduling,
+    run,
 )
-#: /reference_path: latched for late joiners
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-LATCHED_TOPICS = ("/reference_path",)
 
 READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
 POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
@@ -52,129 +41,7 @@ RUN_CONTROL = msgs.RUN_CONTROL  # the run protocol (ready / final / recorded), k
 SUMMARY_PERIOD_NS = 1_000_000_000  # the /diagnostics summary: once a second of the node's clock (sim time on /clock)
 PUBLISH_RETRY_TIME = 30.0  # s (wall) a publish may be retried while a reader is full
 RUN_NODES = ("estimator", "controller", "trajectory", "recorder")  # the plant waits for these
-UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
 START_LINE = "all nodes matched, stepping"  # printed by the plant when the run starts
-TEARDOWN_LINE = "teardown"  # printed when the spin loop has ended (the launcher looks for what follows)
-TEARDOWN_GUARD = 20.0  # s (wall) for close / shutdown / destroy before the stacks are dumped and the process exits
-
-_PTYPE = {
-    "float": Parameter.Type.DOUBLE,
-    "int": Parameter.Type.INTEGER,
-    "bool": Parameter.Type.BOOL,
-    "str": Parameter.Type.STRING,
-    "floats": Parameter.Type.DOUBLE_ARRAY,
-    "ints": Parameter.Type.INTEGER_ARRAY,
-}
-_FMAX = sys.float_info.max
-_IMAX = 2**63 - 1
-
-
-_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
-
-
-def cdr_stamp_ns(raw: bytes) -> int:
-    """Header stamp (or Clock value) of a CDR message whose first field is a Time: ns."""
-    sec, nsec = (_STAMP_LE if raw[1] == 1 else _STAMP_BE).unpack_from(raw, 4)
-    return sec * 1_000_000_000 + nsec
-
-
-def qos_for(topic: str) -> QoSProfile:
-    return LATCHED_QOS if topic in LATCHED_TOPICS else STEP_QOS
-
-
-# --------------------------------------------------------------------------- parameters
-
-
-def descriptor_for(name: str, spec: cfg.Spec) -> ParameterDescriptor:
-    """Descriptor of one schema parameter: description, constraints text, range, read-only."""
-    d = ParameterDescriptor(
-        name=name, type=_PTYPE[spec.kind].value, description=spec.doc, read_only=True,
-        additional_constraints=f"allowed: {cfg._range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
-    )
-    finite = math.isfinite(spec.lo) or math.isfinite(spec.hi)
-    if spec.kind == "float" and finite:
-        d.floating_point_range = [FloatingPointRange(
-            from_value=spec.lo if math.isfinite(spec.lo) else -_FMAX,
-            to_value=spec.hi if math.isfinite(spec.hi) else _FMAX, step=0.0,
-        )]
-    elif spec.kind == "int" and finite:
-        d.integer_range = [IntegerRange(
-            from_value=int(spec.lo) if math.isfinite(spec.lo) else -_IMAX,
-            to_value=int(spec.hi) if math.isfinite(spec.hi) else _IMAX, step=1,
-        )]
-    return d
-
-
-def _plain(value: Any) -> Any:
-    """rclpy parameter value → plain Python (arrays as lists)."""
-    if isinstance(value, (str, bytes, bool, int, float)) or value is None:
-        return value
-    return list(value)
-
-
-def _typed(spec: cfg.Spec, value: Any) -> Any:
-    if spec.kind == "floats":
-        return [float(v) for v in value]
-    if spec.kind == "ints":
-        return [int(v) for v in value]
-    return value
-
-
-def declare_schema_parameters(node: Node, kind: str) -> dict[str, Any]:
-    """Declare the schema parameters of node ``kind`` (overrides validated first); return their values.
-
-    The schema is that of the node's kind, whatever the node is named at run time (rcl gives it the
-    overrides of every matching section: ``NAME:``, ``/NS/NAME:``, ``/**/NAME:``, ``/**:``).
-    Raises :class:`ConfigError` (one line, naming ``NODE.PARAM`` with the runtime name) for an
-    unknown parameter or a value outside its allowed range.
-    """
-    name = node.get_name()
-    schema = cfg.schema_for(kind)
-    overrides: dict[str, Parameter] = node._parameter_overrides  # rclpy: params-file/CLI values
-    for key in overrides:
-        if key not in schema and key != "use_sim_time" and not key.startswith("qos_overrides."):
-            match = difflib.get_close_matches(key, list(schema), n=1, cutoff=0.5)
-            hint = f" (did you mean '{match[0]}'?)" if match else ""
-            raise ConfigError(f"unknown parameter '{name}.{key}'{hint}")
-    values: dict[str, Any] = {}
-    for pname, spec in schema.items():
-        if pname == "use_sim_time":  # declared by rclpy's Node itself
-            continue
-        if pname in overrides:
-            given = overrides[pname]
-            raw = _plain(given.value)
-            if given.type_ == Parameter.Type.NOT_SET and spec.kind in ("floats", "ints"):
-                raw = []  # an empty YAML list has no type in rcl
-            value = _typed(spec, cfg.check_value(f"{name}.{pname}", spec, raw))
-            overrides[pname] = Parameter(pname, _PTYPE[spec.kind], value)
-        else:
-            value = _typed(spec, copy.deepcopy(spec.default))
-        default = _PTYPE[spec.kind] if isinstance(value, list) and not value else value
-        node.declare_parameter(pname, default, descriptor_for(pname, spec))
-        got = node.get_parameter_or(pname, Parameter(pname, value=None)).value
-        values[pname] = value if got is None else _typed(spec, _plain(got))
-    if "use_sim_time" not in overrides:  # the schema's default (false, as in ROS; the launcher sets true)
-        default = bool(cfg.SHARED_SCHEMA["use_sim_time"].default)
-        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, default)])
-    values["use_sim_time"] = bool(node.get_parameter("use_sim_time").value)
-    return values
-
-
-def node_config(name: str, values: dict[str, Any]) -> Config:
-    """A validated :class:`Config` seen from node ``name``: its values, defaults elsewhere."""
-    shared = {k: copy.deepcopy(s.default) for k, s in cfg.SHARED_SCHEMA.items()}
-    own = {}
-    for k, v in values.items():
-        (shared if k in cfg.SHARED_SCHEMA else own)[k] = v
-    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in cfg.NODE_SCHEMA[n].items()}} for n in cfg.NODES}
-    nodes[name].update(own)
-    config = Config(shared=shared, nodes=nodes, source=f"node '{name}' parameters")
-    cfg.check_consistency(config)
-    cfg.check_files(config)
-    return config
-
-
-# --------------------------------------------------------------------------- model parameters
 
 
 def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
@@ -477,159 +344,3 @@ class SlipNode(Node):
 
     def close(self) -> None:
         """Release resources (bag, physics) before the process exits."""
-
-
-# --------------------------------------------------------------------------- scheduling
-
-SCHED_ENV = "SLIP_UKF_SCHED"  # 'fifo' or 'fifo-low', set by slip-ukf-launch --scheduling realtime
-FIFO_PRIORITY = {"fifo": 10, "fifo-low": 5}
-
-
-def apply_scheduling(policy: str | None) -> str:
-    """Scheduling of this process after start-up (imports ran at normal priority); returns it.
-
-    ``fifo`` / ``fifo-low``: every thread (rclpy's and Fast DDS's) SCHED_FIFO at priority 10 / 5
-    (needs root or CAP_SYS_NICE; otherwise left as it is): a message wakes its reader at once and
-    other load on the machine cannot starve the nodes. The launcher gives the recorder the same
-    priority as the loop in lock-step (measured on 2 cores: below the loop it falls thousands of
-    messages behind, its full keep-all queues then block the publishers and steps are missed)
-    and the lower one in free-run (the loop leaves most of the CPU idle, and the recorder's
-    bursts no longer delay a torque: p99 latency 2.7 instead of 5.9 ms). Anything else: unchanged.
-    """
-    import os
-
-    if policy not in FIFO_PRIORITY:
-        return "normal"
-    try:
-        for tid in os.listdir("/proc/self/task"):
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY[policy]))
-    except (OSError, AttributeError):
-        return "normal (no permission for SCHED_FIFO)"
-    return f"SCHED_FIFO {FIFO_PRIORITY[policy]}"
-
-
-# --------------------------------------------------------------------------- main
-
-
-def _params_file_error(args: list[str]) -> str | None:
-    """Our one-line message for a ``--params-file`` we cannot read (before rcl parses it and
-    logs its own multi-line error); sections of other nodes are left to rcl, which ignores them."""
-    ros = args[args.index("--ros-args"):] if "--ros-args" in args else []
-    for path in [ros[k + 1] for k, a in enumerate(ros[:-1]) if a == "--params-file"]:
-        try:
-            cfg.read_param_file(path)
-        except ConfigError as err:
-            if "unknown section" not in str(err):
-                return str(err).splitlines()[0]
-    return None
-
-
-def _init_error(exc: Exception, args: list[str]) -> str:
-    """One line for an rcl initialisation failure (bad ``--ros-args``, unreadable params file)."""
-    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return _params_file_error(args) or text.split(", at /")[0]  # rcl appends the C source locations
-
-
-def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
-    """init / spin / shutdown of one node; returns the process exit status.
-
-    0 after a completed run or SIGINT/SIGTERM (final status published and recorded, see the
-    module notes); 1 after a failure (an exception, a plant blow-up); 2 for a parameter error or
-    an unreadable parameter file (one line on stderr, no traceback).
-    """
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    argv = sys.argv if args is None else args
-    name = node_cls.NAME
-    bad_file = _params_file_error(list(argv))
-    if bad_file is not None:
-        print(f"{name}: error: {bad_file}", file=sys.stderr)
-        return 2
-    try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - rcl reports argument and params-file errors as RCLError
-        print(f"{name}: error: {_init_error(exc, list(argv))}", file=sys.stderr)
-        return 2
-    stop: list[int] = []
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.append(signum)
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    import faulthandler
-
-    faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID`: every thread's stack into the log
-    try:
-        node = node_cls()
-    except (ConfigError, ValueError) as exc:
-        print(f"{name}: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
-        rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
-        return 2
-    executor = EventsExecutor()
-    executor.add_node(node)
-    import os
-
-    sched = apply_scheduling(os.environ.get(SCHED_ENV))
-    print(f"{name}: {UP_LINE} (scheduling: {sched})", flush=True)
-    code = 1
-    try:
-        code = _spin(node, executor, stop)
-    finally:
-        _teardown(node, previous)
-    if args is None:  # a node process (console script or ``python -m``): nothing left to run
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)  # skip the interpreter's finalisation of rclpy/DDS objects (docs/nodes.md)
-    return code
-
-
-def _spin(node: SlipNode, executor: Any, stop: list[int]) -> int:
-    """The event loop until the node is done; SIGINT/SIGTERM (``stop``) end it as the module notes
-    say; an exception in a callback is logged, then the node fails (exit 1)."""
-    import traceback
-
-    name = node.NAME
-    handled = 0
-    errors = 0
-    while not node.done and rclpy.ok():
-        if len(stop) > handled:
-            handled = len(stop)
-            signame = signal.Signals(stop[-1]).name
-            if handled > 1:
-                print(f"{name}: {signame} again, leaving now", flush=True)
-                break
-            print(f"{name}: {signame}, shutting down", flush=True)
-            node.interrupt(f"interrupted ({signame})")
-            continue
-        try:
-            executor.spin_once(timeout_sec=node.spin_timeout())
-            node.poll()
-        except Exception as exc:  # noqa: BLE001 - a bug: log it, leave a complete bag, exit 1
-            errors += 1
-            traceback.print_exc()
-            if errors > 1 or node.finishing:
-                node.exit_code = 1
-                break
-            node.fail(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-    return node.exit_code
-
-
-def _teardown(node: SlipNode, previous: dict[int, Any]) -> None:
-    """Close the node's resources, shut rclpy down and destroy the node (its endpoints leave the
-    graph), under a guard: past :data:`TEARDOWN_GUARD` s (wall) every thread's stack goes into
-    the log and the process exits with status 1 (the launcher names it in ``teardown_killed``)."""
-    import faulthandler
-
-    print(f"{node.NAME}: {TEARDOWN_LINE}", flush=True)
-    faulthandler.dump_traceback_later(TEARDOWN_GUARD, exit=True)
-    try:
-        node.close()
-    finally:
-        rclpy.try_shutdown()
-        node.destroy_node()
-        for s, h in previous.items():
-            signal.signal(s, h)
-        faulthandler.cancel_dump_traceback_later()

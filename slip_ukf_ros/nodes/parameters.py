@@ -1,0 +1,117 @@
+"""Node parameters from the schema of :mod:`slip_ukf_ros.config`: declared with descriptors
+(description, range, read-only), overrides validated before they are declared, and the declared
+values turned into a validated :class:`~slip_ukf_ros.config.Config` (docs/nodes.md "Parameters")."""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import sys
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from slip_ukf_ros import config as cfg
+from slip_ukf_ros.config import Config, ConfigError
+
+_PTYPE = {
+    "float": Parameter.Type.DOUBLE,
+    "int": Parameter.Type.INTEGER,
+    "bool": Parameter.Type.BOOL,
+    "str": Parameter.Type.STRING,
+    "floats": Parameter.Type.DOUBLE_ARRAY,
+    "ints": Parameter.Type.INTEGER_ARRAY,
+}
+_FMAX = sys.float_info.max
+_IMAX = 2**63 - 1
+
+def descriptor_for(name: str, spec: cfg.Spec) -> ParameterDescriptor:
+    """Descriptor of one schema parameter: description, constraints text, range, read-only."""
+    d = ParameterDescriptor(
+        name=name, type=_PTYPE[spec.kind].value, description=spec.doc, read_only=True,
+        additional_constraints=f"allowed: {cfg._range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
+    )
+    finite = math.isfinite(spec.lo) or math.isfinite(spec.hi)
+    if spec.kind == "float" and finite:
+        d.floating_point_range = [FloatingPointRange(
+            from_value=spec.lo if math.isfinite(spec.lo) else -_FMAX,
+            to_value=spec.hi if math.isfinite(spec.hi) else _FMAX, step=0.0,
+        )]
+    elif spec.kind == "int" and finite:
+        d.integer_range = [IntegerRange(
+            from_value=int(spec.lo) if math.isfinite(spec.lo) else -_IMAX,
+            to_value=int(spec.hi) if math.isfinite(spec.hi) else _IMAX, step=1,
+        )]
+    return d
+
+
+def _plain(value: Any) -> Any:
+    """rclpy parameter value → plain Python (arrays as lists)."""
+    if isinstance(value, (str, bytes, bool, int, float)) or value is None:
+        return value
+    return list(value)
+
+
+def _typed(spec: cfg.Spec, value: Any) -> Any:
+    if spec.kind == "floats":
+        return [float(v) for v in value]
+    if spec.kind == "ints":
+        return [int(v) for v in value]
+    return value
+
+
+def declare_schema_parameters(node: Node, kind: str) -> dict[str, Any]:
+    """Declare the schema parameters of node ``kind`` (overrides validated first); return their values.
+
+    The schema is that of the node's kind, whatever the node is named at run time (rcl gives it the
+    overrides of every matching section: ``NAME:``, ``/NS/NAME:``, ``/**/NAME:``, ``/**:``).
+    Raises :class:`ConfigError` (one line, naming ``NODE.PARAM`` with the runtime name) for an
+    unknown parameter or a value outside its allowed range.
+    """
+    name = node.get_name()
+    schema = cfg.schema_for(kind)
+    overrides: dict[str, Parameter] = node._parameter_overrides  # rclpy: params-file/CLI values
+    for key in overrides:
+        if key not in schema and key != "use_sim_time" and not key.startswith("qos_overrides."):
+            match = difflib.get_close_matches(key, list(schema), n=1, cutoff=0.5)
+            hint = f" (did you mean '{match[0]}'?)" if match else ""
+            raise ConfigError(f"unknown parameter '{name}.{key}'{hint}")
+    values: dict[str, Any] = {}
+    for pname, spec in schema.items():
+        if pname == "use_sim_time":  # declared by rclpy's Node itself
+            continue
+        if pname in overrides:
+            given = overrides[pname]
+            raw = _plain(given.value)
+            if given.type_ == Parameter.Type.NOT_SET and spec.kind in ("floats", "ints"):
+                raw = []  # an empty YAML list has no type in rcl
+            value = _typed(spec, cfg.check_value(f"{name}.{pname}", spec, raw))
+            overrides[pname] = Parameter(pname, _PTYPE[spec.kind], value)
+        else:
+            value = _typed(spec, copy.deepcopy(spec.default))
+        default = _PTYPE[spec.kind] if isinstance(value, list) and not value else value
+        node.declare_parameter(pname, default, descriptor_for(pname, spec))
+        got = node.get_parameter_or(pname, Parameter(pname, value=None)).value
+        values[pname] = value if got is None else _typed(spec, _plain(got))
+    if "use_sim_time" not in overrides:  # the schema's default (false, as in ROS; the launcher sets true)
+        default = bool(cfg.SHARED_SCHEMA["use_sim_time"].default)
+        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, default)])
+    values["use_sim_time"] = bool(node.get_parameter("use_sim_time").value)
+    return values
+
+
+def node_config(name: str, values: dict[str, Any]) -> Config:
+    """A validated :class:`Config` seen from node ``name``: its values, defaults elsewhere."""
+    shared = {k: copy.deepcopy(s.default) for k, s in cfg.SHARED_SCHEMA.items()}
+    own = {}
+    for k, v in values.items():
+        (shared if k in cfg.SHARED_SCHEMA else own)[k] = v
+    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in cfg.NODE_SCHEMA[n].items()}} for n in cfg.NODES}
+    nodes[name].update(own)
+    config = Config(shared=shared, nodes=nodes, source=f"node '{name}' parameters")
+    cfg.check_consistency(config)
+    cfg.check_files(config)
+    return config
