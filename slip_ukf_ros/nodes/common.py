@@ -275,7 +275,9 @@ class SlipNode(Node):
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now
                 self.control("ready", {"node": self.NAME})
-        if self._finish_at is None and self.params["use_sim_time"]:  # lock-step: the plant's /clock ends the run
+        # lock-step: the plant's final status (or, a replay, its /clock leaving) ends the run; the
+        # final status comes at once, a publisher leaving the graph may take a DDS lease (seconds)
+        if self._finish_at is None and self.params["use_sim_time"]:
             if self.count_publishers(self.clock_topic) > 0:
                 self._plant_seen = True
             elif self._plant_seen:
@@ -325,6 +327,10 @@ class SlipNode(Node):
 
     def _on_control(self, raw: bytes) -> None:
         if not self.finishing:
+            if b"final" in raw and self._finish_at is None and self.params["use_sim_time"]:
+                if any(s.name == "plant" and s.message == "final"
+                       for s in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status):
+                    self._finish_at = time.monotonic() + DRAIN_TIME  # the plant's last step is out
             self.on_run_control(raw)
         elif RECORDED_MESSAGE.encode() in raw:  # cheap filter before decoding
             self._on_recorded(raw)

@@ -120,10 +120,6 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
         code = _spin(node, executor, stop)
     finally:
         _teardown(node, previous)
-    if args is None:  # a node process (console script or ``python -m``): nothing left to run
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)  # skip the interpreter's finalisation of rclpy/DDS objects (docs/nodes.md)
     return code
 
 
@@ -160,8 +156,9 @@ def _spin(node: SlipNode, executor: Any, stop: list[int]) -> int:
 
 def _teardown(node: SlipNode, previous: dict[int, Any]) -> None:
     """Close the node's resources, shut rclpy down and destroy the node (its endpoints leave the
-    graph), under a guard: past :data:`TEARDOWN_GUARD` s (wall) every thread's stack goes into
-    the log and the process exits with status 1 (the launcher names it in ``teardown_killed``)."""
+    graph), under a guard that stays armed through the interpreter's finalisation (rclpy's and
+    Fast DDS's objects): past :data:`TEARDOWN_GUARD` s (wall) every thread's stack goes into the
+    log and the process exits with status 1 (the launcher names it in ``teardown_killed``)."""
     import faulthandler
 
     print(f"{node.NAME}: {TEARDOWN_LINE}", flush=True)
@@ -173,4 +170,3 @@ def _teardown(node: SlipNode, previous: dict[int, Any]) -> None:
         node.destroy_node()
         for s, h in previous.items():
             signal.signal(s, h)
-        faulthandler.cancel_dump_traceback_later()
