@@ -71,9 +71,11 @@ def load_schedule(path: str | Path, topics: list[str] | None = None, clock: bool
 
     bag = locate(path).bag
     types, raw = raw_messages(bag, topics)
-    if topics is None:  # /tf & co. (bag/viewer.py): a recorder derives them again from the replayed run
-        raw = [r for r in raw if r[0] not in msgs.VIEWER_TOPICS]
-        types = {t: v for t, v in types.items() if t not in msgs.VIEWER_TOPICS}
+    if topics is None:  # /tf & co. (bag/viewer.py): a recorder derives them again from the replayed run;
+        # the run protocol of the recorded run (ready / final / recorded) would end live nodes' runs
+        skip = {*msgs.VIEWER_TOPICS, msgs.RUN_CONTROL}
+        raw = [r for r in raw if r[0] not in skip]
+        types = {t: v for t, v in types.items() if t not in skip}
     else:
         missing = [t for t in topics if t not in types]
         if missing:
