@@ -100,7 +100,10 @@ def test_bag_counts_equal_published(e2_runs):
     for topic in STEP_TOPICS:
         assert m[topic] == {"published": STEPS + 1, "recorded": STEPS + 1}, topic
     assert m["/reference_path"] == {"published": 1, "recorded": 1}
-    assert m["/diagnostics"]["published"] == m["/diagnostics"]["recorded"] > STEPS
+    # the 1 Hz summaries (the per-step statuses are on /slip_ukf/step_status, a step topic): each of
+    # the four loop nodes at every whole second of sim time from 1 to at least DURATION - 1
+    assert m["/diagnostics"]["published"] == m["/diagnostics"]["recorded"] >= 4 * (DURATION - 1)
+    assert m["/diagnostics"]["published"] < STEPS
     # ready (repeated until the run starts), final and recorded statuses of the run protocol
     assert m[msgs.RUN_CONTROL]["published"] == m[msgs.RUN_CONTROL]["recorded"] >= 2 * len(rh.NODES)
     assert e2_runs["launch"]["messages_complete"]
