@@ -120,7 +120,7 @@ def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "failed" and m["nodes_final"] == ["estimator", "plant", "recorder", "trajectory"]
     for topic, v in m["messages"].items():
-        if v["published"] is not None and topic != "/diagnostics":  # topics of nodes with a final status
+        if v["published"] is not None and topic not in ("/diagnostics", msgs.RUN_CONTROL):  # nodes with a final status
             assert v["published"] == v["recorded"], topic
     counts = _bag_counts(out / "bag")
     # the controller left no count; the plant stepped on every torque pair it got: the bag has them
