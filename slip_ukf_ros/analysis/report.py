@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.reader import BagSeries
 from slip_ukf_ros.config import Config, steady_start
 from slip_ukf_ros.core.scoring import RunSeries, score
@@ -83,12 +84,14 @@ def status_int(values: dict[str, str], key: str) -> int | None:
 
 
 def final_statuses(series: Any) -> dict[str, dict[str, str]]:
-    """{node: values of its last 'final' status} from a bag's /diagnostics."""
+    """{node: values of its last 'final' status} from a bag's run control topic (older bags: from
+    /diagnostics, where the run protocol was before)."""
     out: dict[str, dict[str, str]] = {}
-    for statuses in series["/diagnostics"]["status"]:
-        for name, s in statuses.items():
-            if s["message"] == "final":
-                out[name] = s["values"]
+    for topic in ("/diagnostics", msgs.RUN_CONTROL):
+        for statuses in series.get(topic, {}).get("status", []):
+            for name, s in statuses.items():
+                if s["message"] == "final":
+                    out[name] = s["values"]
     return out
 
 

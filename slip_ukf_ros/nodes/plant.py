@@ -60,7 +60,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
-from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
+from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
 from slip_ukf_ros.robot_msgs import TIAGO_ODOM
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
@@ -110,7 +110,7 @@ class PlantNode(SlipNode):
         self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
         self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
         self.wait_for = RUN_NODES if self.interface == "suite" else tuple(n for n in RUN_NODES if n != "recorder")
-        self.subscribe("/diagnostics", self.on_status, publishers=1 + len(self.wait_for))
+        self._want_publishers[RUN_CONTROL] = 1 + len(self.wait_for)  # readiness: the nodes' ready statuses
         self.ready_nodes: set[str] = set()
         self.sample = self.plant.reset()
         self.k = 0
@@ -139,15 +139,15 @@ class PlantNode(SlipNode):
         self.delayed: list[tuple[int, Any, Any]] = []  # (release step, /odom, /joint_states)
         self.applied = np.zeros(2)  # the axle torques of the last step taken
         self.pending_js: tuple[Any, np.ndarray, float] | None = None  # tiago: joint_states waiting for its effort
-        self.status_every = max(1, int(round(1.0 / self.dt)))
+        self._summary_misses = 0  # missed steps + deadline misses at the last summary
         self._next_wait_log = 0.0
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
 
     # ---- readiness
-    def on_status(self, msg: Any) -> None:
-        if self.running:
+    def on_run_control(self, raw: bytes) -> None:
+        if self.running or b"ready" not in raw:
             return
-        for status in msg.status:
+        for status in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status:
             if status.message == "ready" and status.name in self.wait_for:
                 self.ready_nodes.add(status.name)
 
@@ -163,7 +163,6 @@ class PlantNode(SlipNode):
 
     def start(self) -> None:
         self.running = True
-        self.unsubscribe("/diagnostics")
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
         if self.interface == "tiago":
@@ -251,8 +250,6 @@ class PlantNode(SlipNode):
         self.send("/ground_truth/joint_states", msgs.joint_state(
             T, t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
         self.send("/clock", msgs.clock(T, t))
-        if self.k % self.status_every == 0 and self.k:
-            self.diagnose(t, 1 if self.missed or self.deadline_misses else 0, "running", self.figures())
 
     def publish_tiago(self) -> None:
         """One step as a TIAGo's drivers publish it (see the module notes)."""
@@ -273,8 +270,6 @@ class PlantNode(SlipNode):
         self.send("/ground_truth/slip", msgs.true_slip(T, truth, s.slip, s.slip_valid, self.joints))
         self.send("/ground_truth/joint_states", msgs.joint_state(
             T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
-        if self.k % self.status_every == 0 and self.k:
-            self.diagnose(self.t_ns * 1e-9, 0, "running", self.figures())
 
     def flush_joint_states(self, effort: np.ndarray) -> None:
         """Publish the held joint_states (tiago) with ``effort``, the axle torques of its step."""
@@ -422,6 +417,16 @@ class PlantNode(SlipNode):
             "round_trip_ms_p99": rt["p99"],
             "round_trip_ms_max": rt["max"],
         }
+
+    def summary(self) -> tuple[int, str, dict[str, Any]]:
+        """WARN when torques were missing past their timeout since the last summary (lock-step:
+        ``step_timeout``; free-run: the step's deadline)."""
+        values = self.figures()
+        misses = self.missed + self.deadline_misses
+        new, self._summary_misses = misses - self._summary_misses, misses
+        if new:
+            return 1, f"torques missing: {new} step(s) without torques in time", values
+        return 0, "running", values
 
     def final_values(self) -> dict[str, Any]:
         return self.figures()
