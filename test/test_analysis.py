@@ -391,7 +391,8 @@ def test_replay_keeps_the_recorded_timing_on_clock(sim_run, procs, tmp_path) -> 
 def _decoded(path: Path, skip_status: str | None = None) -> dict[str, list]:
     out: dict[str, list] = {}
     for topic, t_ns, m in rd.open_messages(path):
-        if topic in ("/diagnostics", msgs.RUN_CONTROL) and skip_status and any(s.name == skip_status for s in m.status):
+        if topic in msgs.STATUS_TOPICS and skip_status and any(
+                s.name in (skip_status, f"slip_ukf/{skip_status}") for s in m.status):  # its summaries too
             continue
         out.setdefault(topic, []).append((t_ns, _plain(m)))
     return out
