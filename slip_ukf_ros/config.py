@@ -159,8 +159,11 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             0.0, "s of steps kept so that a measurement or torque stamped before the filter's time is used by "
             "rewinding and replaying (0: such input is rejected and counted)", 0.0, 60.0),
         "torque_source": Spec(
-            "str", "wrench", "where the axle torques (N m) come from: wheel_left/torque and wheel_right/torque "
-            "(WrenchStamped torque.y), or the wheels' effort in joint_states", choices=("wrench", "joint_states")),
+            "str", "auto", "where the axle torques (N m) come from: applied = the plant's slip_ukf/applied_torque "
+            "(JointState effort: what it integrated, the held pair on a late step), wrench = the commands "
+            "wheel_left/torque and wheel_right/torque (WrenchStamped torque.y), joint_states = the wheels' effort "
+            "there; auto = applied where a plant publishes it (seen at the first measurement), else wrench",
+            choices=("auto", "applied", "wrench", "joint_states")),
         "sensor_timeout": _f(
             0.0, "ROS: wall s without any measurement after which the estimator publishes predictions (one per "
             "dt, said in diagnostics) until measurements return (0: off)", 0.0, 60.0),

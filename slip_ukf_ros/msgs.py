@@ -67,6 +67,7 @@ TOPICS: dict[str, str] = {
     '/joint_states': 'sensor_msgs/msg/JointState',
     '/wheel_left/torque': 'geometry_msgs/msg/WrenchStamped',
     '/wheel_right/torque': 'geometry_msgs/msg/WrenchStamped',
+    '/slip_ukf/applied_torque': 'sensor_msgs/msg/JointState',  # the plant's: robot_msgs.applied_torque
     '/reference': 'nav_msgs/msg/Odometry',
     '/reference_path': 'nav_msgs/msg/Path',
     '/slip_ukf/odom': 'nav_msgs/msg/Odometry',

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from slip_ukf_ros.msgs import BASE_FRAME, TOPICS, Resolver, _f64, _vector3, header
+from slip_ukf_ros.msgs import BASE_FRAME, TOPICS, WHEEL_JOINTS, Resolver, _f64, _vector3, header, joint_state
 
 COMMAND_TOPICS: dict[str, str] = {
     '/mobile_base_controller/odom': 'nav_msgs/msg/Odometry',  # a TIAGo's odometry (plant.interface: tiago)
@@ -37,3 +37,14 @@ def twist_stamped(T: Resolver, t: float, v: float, w: float, frame: str = BASE_F
         header=header(T, t, frame),
         twist=T('geometry_msgs/msg/Twist')(linear=_vector3(T, x=float(v)), angular=_vector3(T, z=float(w))),
     )
+
+
+#: the plant's axle torques actually integrated over [t_k, t_{k+1}], stamped t_k (:func:`applied_torque`)
+APPLIED_TORQUE_TOPIC = '/slip_ukf/applied_torque'
+
+
+def applied_torque(T: Resolver, t: float, tau2: Any, joints: tuple[str, str] = WHEEL_JOINTS) -> Any:
+    """sensor_msgs/JointState of the two wheel ``joints``: effort = the axle torques (N·m) the plant
+    held over [t, t + dt] (the commanded pair, or the held one on a late step; clamped to the
+    plant's effort limit); position and velocity empty. Plotted as ``.effort[0]`` / ``.effort[1]``."""
+    return joint_state(T, t, joints, effort=_f64(tau2, 2))

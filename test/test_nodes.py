@@ -30,7 +30,8 @@ from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
 
 DURATION = 10.0
 STEPS = int(DURATION / 0.01)
-STEP_TOPICS = [t for t in msgs.TOPICS if t not in ("/reference_path", "/diagnostics")]
+APPLIED = "/slip_ukf/applied_torque"  # one per plant step taken: STEPS (the torque of t_K is never applied)
+STEP_TOPICS = [t for t in msgs.TOPICS if t not in ("/reference_path", "/diagnostics", APPLIED)]
 REL = 1e-6
 
 
@@ -99,6 +100,7 @@ def test_bag_counts_equal_published(e2_runs):
     assert set(m) == set(msgs.TOPICS) | set(VIEWER_TOPICS)  # + /tf & co. derived by the recorder
     for topic in STEP_TOPICS:
         assert m[topic] == {"published": STEPS + 1, "recorded": STEPS + 1}, topic
+    assert m[APPLIED] == {"published": STEPS, "recorded": STEPS}
     assert m["/reference_path"] == {"published": 1, "recorded": 1}
     assert m["/diagnostics"]["published"] == m["/diagnostics"]["recorded"] > STEPS
     assert e2_runs["launch"]["messages_complete"]
@@ -119,6 +121,7 @@ def test_bag_read_by_anyreader(e2_runs):
                 assert msgs.stamp_to_ns(msg.header.stamp) == t_ns  # log time = header stamp
     for topic in STEP_TOPICS:
         assert counts[topic] == STEPS + 1, topic
+    assert counts[APPLIED] == STEPS
     assert counts["/reference_path"] == 1
 
 

@@ -4,7 +4,9 @@
                         [--set-grid estimator.PARAM=V1,V2,... ...] --out DIR
 
 The filter sees what the estimator node saw: y_k = (x, y, θ) of ``/odom`` and (ω_L, ω_R) of
-``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1} (``/wheel_left/torque``,
+``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1}: those the plant applied
+(``/slip_ukf/applied_torque``) where the bag has them and ``estimator.torque_source`` is ``auto``
+or ``applied`` (as the node used them), else the commands (``/wheel_left/torque``,
 ``/wheel_right/torque``), converted by ``model.model_force`` and applied over [t_{k−1}, t_k]; it
 is built by ``factory.make_ukf`` from the *second* stream of ``factory.random_streams(seed)``,
 and each step is the :class:`~slip_ukf_ros.core.engine.StepEngine`'s, as in the node and
@@ -57,9 +59,10 @@ from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
+from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 
 #: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
-READ_TOPICS = (*ser.MEASUREMENT_TOPICS, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
+READ_TOPICS = (*ser.MEASUREMENT_TOPICS, APPLIED_TORQUE_TOPIC, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
 #: how much memory the stored covariances of one batch may take (the grid is split beyond it)
 P_STORE_BYTES = 256 * 2**20
 PROGRESS_EVERY = 100  # steps between progress bar updates
@@ -76,7 +79,8 @@ class Inputs:
     unused); ``torso`` (K,) torso height or NaN; ``truth`` (K, 7) true state or NaN;
     ``recorded`` the recorded estimate on the same steps (x (K, 7), P (K, 7, 7), NaN where the bag
     has none) or None; ``torque_ns`` (M,) and ``torques`` (M, 2) every complete torque pair of
-    the bag (what the step engine is given: the pairs in force over each interval).
+    the bag (what the step engine is given: the pairs in force over each interval), from
+    ``torque_topic`` (the plant's applied torques, or the controller's commands).
     """
 
     stamp_ns: np.ndarray
@@ -89,6 +93,7 @@ class Inputs:
     dropped: dict[str, int] = field(default_factory=dict)
     torque_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     torques: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    torque_topic: str = msgs.TORQUE_TOPICS[0]
 
     @property
     def steps(self) -> int:
@@ -104,8 +109,24 @@ def _column(run: RunSeries, topic: str, key: str, steps: np.ndarray, width: int 
     return out
 
 
-def estimator_inputs(run: RunSeries) -> Inputs:
-    """Measurement steps = stamps on both /odom and /joint_states; torques paired by stamp.
+def torque_pairs(run: RunSeries, applied: bool = True) -> tuple[np.ndarray, np.ndarray, str]:
+    """(stamps (M,), axle torque pairs (M, 2) N·m, topic): the plant's applied torques when
+    ``applied`` and the bag has them, else the complete command pairs (both wheels stamped alike)."""
+    if applied and run.counts.get(APPLIED_TORQUE_TOPIC, 0):
+        ser_ns = ser.topic_ns(run, APPLIED_TORQUE_TOPIC)
+        order = np.argsort(ser_ns, kind='stable')
+        return ser_ns[order], np.asarray(run.series[APPLIED_TORQUE_TOPIC]['tau'], dtype=float)[order], \
+            APPLIED_TORQUE_TOPIC
+    left_ns, right_ns = ser.topic_ns(run, msgs.TORQUE_TOPICS[0]), ser.topic_ns(run, msgs.TORQUE_TOPICS[1])
+    pair_ns = np.intersect1d(left_ns, right_ns)
+    pairs = np.stack([run.series[msgs.TORQUE_TOPICS[0]]['tau'][ser.match(pair_ns, left_ns)],
+                      run.series[msgs.TORQUE_TOPICS[1]]['tau'][ser.match(pair_ns, right_ns)]], axis=1)
+    return pair_ns, pairs.reshape(-1, 2), msgs.TORQUE_TOPICS[0]
+
+
+def estimator_inputs(run: RunSeries, applied: bool = True) -> Inputs:
+    """Measurement steps = stamps on both /odom and /joint_states; torques paired by stamp
+    (:func:`torque_pairs`: the applied ones if ``applied`` and recorded).
 
     A missing torque pair of t_{k−1} is replaced by the newest complete pair before it (zeros
     if none), as the estimator node does, and counted in ``missing_torques``.
@@ -126,11 +147,7 @@ def estimator_inputs(run: RunSeries) -> Inputs:
         q = _column(run, '/odom', 'orientation', steps, 4)
         y[:, 2] = msgs.quaternion_yaws(q)  # as the node decodes it, bit for bit (1 ulp → ~1e-9)
     torso = _column(run, '/joint_states', 'torso', steps, None)
-    # complete torque pairs, sorted by stamp
-    left_ns, right_ns = ser.topic_ns(run, msgs.TORQUE_TOPICS[0]), ser.topic_ns(run, msgs.TORQUE_TOPICS[1])
-    pair_ns = np.intersect1d(left_ns, right_ns)
-    pairs = np.stack([run.series[msgs.TORQUE_TOPICS[0]]['tau'][ser.match(pair_ns, left_ns)],
-                      run.series[msgs.TORQUE_TOPICS[1]]['tau'][ser.match(pair_ns, right_ns)]], axis=1)
+    pair_ns, pairs, torque_topic = torque_pairs(run, applied)  # sorted by stamp
     prev = steps[:-1]
     j = np.searchsorted(pair_ns, prev, side='right') - 1
     exact = (j >= 0) & (pair_ns[np.maximum(j, 0)] == prev) if len(pair_ns) else np.zeros(len(prev), bool)
@@ -151,14 +168,19 @@ def estimator_inputs(run: RunSeries) -> Inputs:
         P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0]]
         recorded = (x_rec, P_rec)
     return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns,
-                  pairs.reshape(-1, 2))
+                  pairs, torque_topic)
 
 
-def load_inputs(path: str | Path) -> tuple[Inputs, RunSeries]:
+def uses_applied(config: Config) -> bool:
+    """Whether the estimator of ``config`` predicts with the plant's applied torques where recorded."""
+    return config.node('estimator')['torque_source'] in ('auto', 'applied')
+
+
+def load_inputs(path: str | Path, applied: bool = True) -> tuple[Inputs, RunSeries]:
     """Read only the topics re-estimation needs (fast reader) and build :class:`Inputs`."""
     loc = ser.locate(path)
     run = ser.read_run(loc.bag, READ_TOPICS)
-    return estimator_inputs(run), run
+    return estimator_inputs(run, applied), run
 
 
 # --------------------------------------------------------------------------- the filters
@@ -262,7 +284,7 @@ def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = 
 
 def reestimate_nis(run: RunSeries, config: Config, steps: np.ndarray) -> np.ndarray:
     """Per-step NIS of the estimator with ``config`` re-run on ``run``, at ``steps`` (NaN if absent)."""
-    inputs = estimator_inputs(run)
+    inputs = estimator_inputs(run, uses_applied(config))
     est = reestimate(inputs, [config], keep_P=False)[0]
     i = ser.match(steps, inputs.stamp_ns)
     out = np.full(len(steps), np.nan)
@@ -494,7 +516,7 @@ def _run(args: argparse.Namespace) -> int:
     loc = ser.locate(args.bag)
     out = prepare_out_dir(args.out, args.overwrite)
     tic = time.perf_counter()
-    inputs, run = load_inputs(loc.bag)
+    inputs, run = load_inputs(loc.bag, uses_applied(configs[0]))
     t_read = time.perf_counter() - tic
     single = len(configs) == 1
     with progress.bar(inputs.steps * len(configs), 'slip-ukf-reestimate', unit='filter-step', quiet=args.quiet,
@@ -507,6 +529,7 @@ def _run(args: argparse.Namespace) -> int:
         'steps': inputs.steps,
         'dropped_steps': inputs.dropped,
         'missing_torques': inputs.missing_torques,
+        'torque_topic': inputs.torque_topic,
         'truncated': run.truncated,
         'grid': [a for a in rows[0]] if rows and rows[0] else [],
         'batches': len({_batch_key(c) for c in configs}),

@@ -231,6 +231,7 @@ _DECODERS: dict[str, Any] = {
     '/joint_states': _joints({'omega': ('velocity', _W), 'torso': ('position', (msgs.TORSO_JOINT,))}),
     '/wheel_left/torque': _decode_wrench,
     '/wheel_right/torque': _decode_wrench,
+    '/slip_ukf/applied_torque': _joints({'tau': ('effort', _W)}),  # the plant's (robot_msgs.applied_torque)
     '/slip_ukf/slip': _joints({'i': ('position', _W), 'var': ('velocity', _W)}),
     '/slip_ukf/joint_states': _joints({'omega': ('velocity', _W)}),
     '/slip_ukf/covariance': _decode_covariance,

@@ -320,6 +320,7 @@ class RunSeries:
       (x, y, θ), ``twist`` (N, 2) (v, ω), ``pose_cov`` (N, 3, 3), ``twist_cov`` (N, 2, 2)
     - ``/joint_states``: ``omega`` (N, 2) measured wheel speeds, ``torso`` (N,) (NaN if absent)
     - ``/wheel_left/torque``, ``/wheel_right/torque``: ``tau`` (N,)
+    - ``/slip_ukf/applied_torque``: ``tau`` (N, 2) the axle torques the plant integrated (effort)
     - ``/slip_ukf/slip``: ``i`` (N, 2), ``var`` (N, 2)
     - ``/slip_ukf/joint_states``: ``omega`` (N, 2)
     - ``/slip_ukf/covariance``: ``P`` (N, 7, 7) (no header: ``t`` is the log time)
@@ -509,6 +510,7 @@ _COLLECTORS: dict[str, Any] = {
                                      extra={'torso': (msgs.TORSO_JOINT, 'position')}),
     '/wheel_left/torque': _Wrench,
     '/wheel_right/torque': _Wrench,
+    '/slip_ukf/applied_torque': lambda: _Joints({'tau': 'effort'}),  # the plant's (robot_msgs.applied_torque)
     '/reference_path': _Path,
     '/slip_ukf/slip': lambda: _Joints({'i': 'position', 'var': 'velocity'}),
     '/slip_ukf/joint_states': lambda: _Joints({'omega': 'velocity'}),

@@ -22,6 +22,11 @@ Faults (docs/faults.md), each counted in the ``running`` and ``final`` statuses:
   age is measured from its stamp, as in ``slip-ukf-sim``; without ``/clock`` (a real robot) time is
   the node's clock (wall, or ROS time with ``use_sim_time``) and the age is measured from the
   estimate's arrival, so stamps of another clock never matter; zero torques then go out every dt.
+- each stamp is answered once: a torque pair for a stamp at or before the newest one already
+  answered (an estimate step, or on ``/clock`` a watchdog zero) is never sent; such an estimate
+  (the backlog of a stalled estimator) is counted in ``stale_estimates``. While the watchdog is
+  on, only a *fresh* estimate ends it — stamped within ``estimate_timeout`` of the newest stamp
+  seen (``/clock``, the reference, the measurements): a stale one is counted and not answered.
 """
 
 from __future__ import annotations
@@ -103,7 +108,10 @@ class ControllerNode(SlipNode):
         self.last_rx_ns = 0  # the watchdog's time when the last estimate came
         self.dt_ns = int(round(self.dt * 1e9))
         self.slots: dict[int, dict[str, Any]] = {}
-        self.last_ns: int | None = None
+        self.last_ns: int | None = None  # the last estimate stamp answered
+        self.answered_ns = -1  # the newest stamp a torque pair went out for (estimates; zeros on /clock)
+        self.newest_ns = -1  # the newest stamp seen (/clock, reference, measurements, estimates)
+        self.stale = 0
         self.k = -1
         self.t_last = 0.0
         self.saturated = 0
@@ -122,6 +130,7 @@ class ControllerNode(SlipNode):
 
     def on_clock(self, raw: bytes) -> None:
         self.clock_ns = cdr_stamp_ns(raw)
+        self.newest_ns = max(self.newest_ns, self.clock_ns)
         self.check_watchdog()
 
     def now_ns(self) -> int:
@@ -131,8 +140,12 @@ class ControllerNode(SlipNode):
     def on_part(self, topic: str, msg: Any) -> None:
         self.running = True
         stamp = msgs.stamp_to_ns(msg.header.stamp)
+        self.newest_ns = max(self.newest_ns, stamp)
         if self.last_ns is not None and stamp <= self.last_ns:
             self.rejected += 1
+            return
+        if stamp <= self.answered_ns:
+            self.stale += topic == "/slip_ukf/odom"  # answered by the watchdog already: never again
             return
         slot = self.slots.setdefault(stamp, {})
         slot[topic] = READERS[topic](msg, self.joints)  # read on arrival: only the last part is on the critical path
@@ -140,7 +153,11 @@ class ControllerNode(SlipNode):
             for old in [s for s in self.slots if s < stamp]:
                 del self.slots[old]
                 self.dropped += 1  # an older step never completed
-            self.step(stamp, self.slots.pop(stamp))
+            parts = self.slots.pop(stamp)
+            if self.timed_out_since is not None and stamp < self.newest_ns - self.estimate_timeout_ns:
+                self.stale += 1  # not "back": a stale estimate arriving (a stalled estimator's backlog)
+                return
+            self.step(stamp, parts)
 
     def step(self, stamp: int, m: dict[str, Any]) -> None:
         t = stamp * 1e-9
@@ -170,6 +187,7 @@ class ControllerNode(SlipNode):
                 axle, xi_d = np.zeros(2), np.zeros(2)
         self.publish_torques(msgs.Nanoseconds(stamp), axle, xi_d, params)
         self.last_ns = stamp
+        self.answered_ns = max(self.answered_ns, stamp)
         self.last_rx_ns = self.now_ns()
         self.t_last = t
         self.k += 1
@@ -210,7 +228,7 @@ class ControllerNode(SlipNode):
         sim_ns = self.now_ns()
         on_clock = self.clock_ns is not None
         since = sim_ns - (self.last_ns if on_clock else self.last_rx_ns)
-        again = sim_ns != self._zero_sent_ns if on_clock else sim_ns - self._zero_sent_ns >= self.dt_ns
+        again = sim_ns > self.answered_ns if on_clock else sim_ns - self._zero_sent_ns >= self.dt_ns
         if since > self.estimate_timeout_ns and again:
             self._zero_sent_ns = sim_ns
             self.watchdog += 1
@@ -219,6 +237,10 @@ class ControllerNode(SlipNode):
                 self.timed_out_since = self.last_ns
                 self.log.error(f"no estimate for {since * 1e-9:.3f} s: zero torques")
             self.publish_torques(msgs.Nanoseconds(sim_ns), np.zeros(2))
+            if on_clock:  # the step clock: this stamp is answered (another clock's stamps never compare)
+                self.answered_ns = max(self.answered_ns, sim_ns)
+                for old in [s for s in self.slots if s <= sim_ns]:
+                    del self.slots[old]
             if first or sim_ns >= self._next_watchdog_status:
                 self._next_watchdog_status = sim_ns + 1_000_000_000
                 self.diagnose(sim_ns * 1e-9, 2, "no estimate", {
@@ -231,6 +253,7 @@ class ControllerNode(SlipNode):
             "saturated_steps": self.saturated,
             "dropped": self.dropped,
             "rejected": self.rejected,
+            "stale_estimates": self.stale,
             "watchdog_zero_torques": self.watchdog,
             "rejected_nonfinite": self.nonfinite_inputs,
             "nonfinite_torques": self.nonfinite_torques,

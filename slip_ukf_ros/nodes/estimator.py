@@ -53,6 +53,7 @@ from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measuremen
 from slip_ukf_ros.factory import make_ukf, nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import tf_live
 from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
+from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter
@@ -61,7 +62,7 @@ COUNTERS = (
     "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps", "partial_updates",
     "sensor_timeouts", "merged_late",
 )
-TORQUE_SOURCES = ("wrench", "joint_states")
+TORQUE_SOURCES = ("auto", "applied", "wrench", "joint_states")
 
 
 def _finite_pose(msg: Any) -> bool:
@@ -88,7 +89,7 @@ class EstimatorNode(SlipNode):
         self.dt_ns = msgs.to_ns(self.dt)
         self.timeout = float(self.section["measurement_timeout"])
         self.sensor_timeout = float(self.section["sensor_timeout"])
-        self.torque_source = self.section["torque_source"]
+        self.torque_source = self.section["torque_source"]  # auto: resolved at the first measurement
         self.paired: bool | None = None  # measurements come in halves sharing a stamp (lock-step); None: not known yet
         self.last_rx = time.monotonic()  # wall time the last measurement came
         self.rx_stamp = 0  # ... and the newest measurement stamp then
@@ -98,14 +99,17 @@ class EstimatorNode(SlipNode):
         self.publisher("/slip_ukf/covariance", 1)
         self.subscribe("/odom", self.on_odom)
         self.subscribe("/joint_states", self.on_joints)
-        if self.torque_source == "wrench":
+        if self.torque_source != "joint_states":  # applied: kept for readiness (the controller waits for 3)
             self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m))
             self.subscribe(msgs.TORQUE_TOPICS[1], lambda m: self.on_torque(1, m))
+        if self.torque_source in ("auto", "applied"):
+            self.subscribe(APPLIED_TORQUE_TOPIC, self.on_applied, publishers=int(self.torque_source == "applied"))
         # lock-step: /clock says a step is due (readiness waits for it); a robot's drivers have none
-        self.subscribe("/clock", self.on_clock, publishers=int(self.torque_source == "wrench"), decode=False)
+        self.subscribe("/clock", self.on_clock, publishers=int(self.torque_source != "joint_states"), decode=False)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.meas: dict[int, dict[str, Any]] = {}  # stamp → {'pose': , 'omega': , 'bad': }
         self.torques: dict[int, list[float | None]] = {}
+        self.applied_ns = -1  # the newest applied torque stamp received
         self.due: dict[int, float] = {}  # stamp seen on /clock → wall time to predict without y
         self.clock_ns: int | None = None
         self.last_ns: int | None = None  # stamp of the last processed step
@@ -164,7 +168,20 @@ class EstimatorNode(SlipNode):
                 self.count["rejected_torques"] += 1
         self.add_measurement(stamp, "omega", (omega, torso) if ok else None)
 
+    def resolve_source(self) -> None:
+        """``auto``: ``applied`` if a plant publishes its applied torques (created before its
+        measurements, so matched by now), else ``wrench`` (a robot: the commands); said once."""
+        if self.torque_source != "auto":
+            return
+        applied = self._subs[APPLIED_TORQUE_TOPIC].get_publisher_count() > 0
+        self.torque_source = "applied" if applied else "wrench"
+        self.log.info(f"torque source: {self.torque_source} ("
+                      f"{APPLIED_TORQUE_TOPIC if applied else 'no applied torque published: the commands'})")
+        if not applied:
+            self.unsubscribe(APPLIED_TORQUE_TOPIC)
+
     def add_measurement(self, stamp: int, part: str, value: Any) -> None:
+        self.resolve_source()
         self.running = True
         self.last_rx = time.monotonic()
         self.rx_stamp = max(stamp, self.rx_stamp)
@@ -239,7 +256,26 @@ class EstimatorNode(SlipNode):
                 self.publish_step(result, time.perf_counter(), self.repairs)
 
 
+    def on_applied(self, msg: Any) -> None:
+        """The plant's axle torques integrated over [t_k, t_{k+1}], stamped t_k: the prediction's input."""
+        self.resolve_source()
+        if self.torque_source != "applied":
+            return
+        stamp = msgs.stamp_to_ns(msg.header.stamp)
+        tau = msgs.wheel_arrays(msg, "effort", self.joints)
+        if not np.all(np.isfinite(tau)):
+            self.count["rejected_torques"] += 1
+            tau = np.where(np.isfinite(tau), tau, self.engine.torque_at(stamp - 1))
+        self.engine.add_torque(stamp, tau)
+        self.applied_ns = max(self.applied_ns, stamp)
+        if self.paired is False:
+            self.run_engine()
+        else:
+            self.process()
+
     def on_torque(self, side: int, msg: Any) -> None:
+        if self.torque_source == "applied":
+            return  # the plant's applied pair is used instead of the command
         stamp = msgs.stamp_to_ns(msg.header.stamp)
         value = msgs.wrench_axle_torque(msg)
         if not math.isfinite(value):
@@ -258,6 +294,7 @@ class EstimatorNode(SlipNode):
         if self.clock_ns is not None and t < self.clock_ns:
             self.meas.clear()
             self.torques.clear()
+            self.applied_ns = -1
             self.engine.clear()
             self.due.clear()
             self.last_ns = None
@@ -337,12 +374,7 @@ class EstimatorNode(SlipNode):
                 if n > MAX_GAP_STEPS:
                     self.reinitialise(f"{gap * 1e-9:.3f} s without a step")
                 else:
-                    force = stamp in expired or any(s > stamp for s in self.meas) or (
-                        self.clock_ns is not None and self.clock_ns > stamp)
-                    if not force and self.torque_source == "wrench" and not self.engine.has_torque(self.last_ns):
-                        # the answer to the last estimate published (τ_{k−1} when there is no gap)
-                        # is on its way unless time has moved on; torques inside a gap answer no
-                        # estimate of ours and are used if they are there (the controller's watchdog)
+                    if not self.torques_ready(stamp, gap, n, stamp in expired):
                         return
                     stamps = [self.last_ns + round(j * gap / n) for j in range(n)]
                     self.count["missing_torques"] += sum(not self.engine.has_torque(s) for s in stamps)
@@ -358,6 +390,20 @@ class EstimatorNode(SlipNode):
                 del self.due[s]
             for s in [s for s in self.torques if s < stamp - 10 * self.dt_ns]:
                 del self.torques[s]
+
+    def torques_ready(self, stamp: int, gap: int, n: int, expired: bool) -> bool:
+        """Whether the step to ``stamp`` (``n`` predictions over ``gap`` ns from the last one) may
+        be taken now. ``applied``: once the plant's pair of the last prediction's stamp is in (the
+        plant sends each one before the next measurement, in order: it always comes); only an
+        expired ``measurement_timeout`` goes on without it. ``wrench``: the answer to the last
+        estimate published (τ_{k−1} when there is no gap) is on its way unless time has moved on;
+        torques inside a gap answer no estimate of ours and are used if they are there."""
+        if expired or self.torque_source == "joint_states":
+            return True
+        if self.torque_source == "applied":
+            return self.applied_ns >= self.last_ns + round((n - 1) * gap / n)
+        later = any(s > stamp for s in self.meas) or (self.clock_ns is not None and self.clock_ns > stamp)
+        return later or self.engine.has_torque(self.last_ns)
 
     def step(self, stamp: int, m: dict[str, Any] | None) -> None:
         tic = time.perf_counter()

@@ -61,7 +61,7 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
-from slip_ukf_ros.robot_msgs import TIAGO_ODOM
+from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, applied_torque
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
 
@@ -95,7 +95,9 @@ class PlantNode(SlipNode):
         var = np.asarray(p["measurement_noise_std"], dtype=float) ** 2
         self.odom_cov = np.diag(var[:3])
         # subscribers (time sources aside): recorder on /clock, estimator + trajectory + recorder on
-        # /odom, estimator + controller + recorder on /joint_states
+        # /odom, estimator + controller + recorder on /joint_states. The applied torque is created
+        # first: an estimator that matched /odom has seen it (estimator.torque_source: auto)
+        self.publisher(APPLIED_TORQUE_TOPIC, 0)
         if self.interface == "tiago":
             self.publisher(TIAGO_ODOM, 1)
             self.publisher("/joint_states", 1)
@@ -341,9 +343,16 @@ class PlantNode(SlipNode):
             return
         self.sample = sample
         self.applied = np.array(axle, dtype=float)
+        self.publish_applied()
         self.k += 1
         self.t_ns = msgs.to_ns(self.sample.t)
         self.publish_sample()
+
+    def publish_applied(self) -> None:
+        """The axle torques just integrated over [t_k, t_{k+1}], stamped t_k (tiago: its truth stamp),
+        before the measurement of t_{k+1}: what the estimator predicts with."""
+        stamp = msgs.Nanoseconds(self.stamp0 + self.t_ns)
+        self.send(APPLIED_TORQUE_TOPIC, applied_torque(self.T, stamp, self.applied, self.joints))
 
     def blow_up(self, t: float, what: str) -> None:
         """Physics blow-up: nothing of it is published; ERROR status, final status, exit 1."""
