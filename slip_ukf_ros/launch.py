@@ -452,7 +452,7 @@ FAULT_KEYS = {
                   "gate_suspensions", "predicted_only", "gap_steps", "missing_torques", "rejected_torques", "repairs",
                   "resets"),
     "controller": ("saturated_steps", "rejected_nonfinite", "nonfinite_torques", "watchdog_zero_torques", "dropped",
-                   "rejected"),
+                   "rejected", "stale_estimates"),
     "trajectory": ("rejected",),
 }
 

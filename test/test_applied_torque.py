@@ -1,0 +1,149 @@
+"""Issue 18: the torque the plant actually applied, and a controller that answers each stamp once.
+
+A real ``slip-ukf-launch`` run (E2, ODE plant, real processes over DDS) whose estimator is stopped
+with SIGSTOP for 3 s and continued, in lock-step (``plant.step_timeout`` 0.5 s: the plant moves on
+with the held pair) and in free-run (the plant goes on in real time; the controller's watchdog sends
+zero torques; the estimator's backlog arrives late). Then:
+
+- the bag's ``/slip_ukf/applied_torque`` is what the plant integrated: the ODE plant re-integrated
+  in this process from those torques reproduces the recorded ground truth of every step (1e-9: the
+  same code path in another process; the truth goes through a quaternion and back, ~1e-16), and it
+  differs from the commands on the held steps (what the bag alone used to say);
+- ``slip-ukf-reestimate`` on the bag reproduces the node's recorded estimates to 1e-9;
+- the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
+  stall), and in free-run no stamp inside the watchdog window got a non-zero pair.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import faults_peer as fp
+import numpy as np
+import pytest
+import ros_helpers as rh
+from test_faults_launch import _pids
+
+from slip_ukf_ros import msgs
+from slip_ukf_ros.analysis import series as ser
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.factory import make_plant, random_streams, robot_params
+from slip_ukf_ros.nodes.common import START_LINE
+from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
+
+STALL_S = 3.0  # wall seconds the estimator is stopped (the issue's probe)
+STOP_AT_S = 0.5  # sim time reached before the stop
+MODES = {
+    # lock-step: 600 s (stopped by SIGINT once past the stall) so the run cannot end before the stop
+    "lockstep": ("plant.step_timeout=0.5", rh.UNTIL_STOPPED),
+    "freerun": ("plant.clock_mode=freerun", "duration=6"),
+}
+TRUTH_TOL = 1e-9  # m, rad, rad/s: one code path, two processes; the yaw through a quaternion (~1e-16)
+REESTIMATE_TOL = 1e-9  # the brief's bound: the node and re-estimation run the same engine on the same inputs
+
+
+def _stalled_run(out, mode: str) -> dict:
+    sets = MODES[mode]
+    domain = fp.domain()
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
+           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets)]
+    proc = subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
+        fp.wait_for_sim_time(domain, STOP_AT_S, proc)
+        pids = _pids("estimator", str(out))
+        assert len(pids) == 1, pids
+        os.kill(pids[0], signal.SIGSTOP)
+        time.sleep(STALL_S)  # the fault injected: a stall of the estimator, not a bound on anything
+        os.kill(pids[0], signal.SIGCONT)
+        if mode == "lockstep":
+            fp.wait_for_sim_time(domain, STOP_AT_S + 1.0, proc)  # well past the stall (≤ 6 missed steps)
+            proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == (130 if mode == "lockstep" else 0), (stdout, stderr)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["messages_complete"], metrics["messages"]
+    return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag")}
+
+
+@pytest.fixture(scope="module", params=list(MODES))
+def stalled(request, tmp_path_factory):
+    return _stalled_run(tmp_path_factory.mktemp(request.param) / "run", request.param)
+
+
+def _pairs(run, topic_l: str, topic_r: str) -> tuple[np.ndarray, np.ndarray]:
+    sl, sr = ser.topic_ns(run, topic_l), ser.topic_ns(run, topic_r)
+    assert np.array_equal(np.sort(sl), np.sort(sr)), "left and right torques stamped differently"
+    ol, orr = np.argsort(sl, kind="stable"), np.argsort(sr, kind="stable")
+    tau = np.stack([run.series[topic_l]["tau"][ol], run.series[topic_r]["tau"][orr]], axis=1)
+    return sl[ol], tau
+
+
+def test_applied_torques_are_what_the_plant_integrated(stalled):
+    run = stalled["run"]
+    plant = stalled["metrics"]["faults"]["plant"]
+    if stalled["mode"] == "lockstep":
+        assert plant["missed_steps"] >= 1, plant  # the stall made the plant move on with the held pair
+    applied_ns = ser.topic_ns(run, APPLIED_TORQUE_TOPIC)
+    applied = np.asarray(run.series[APPLIED_TORQUE_TOPIC]["tau"])
+    K = len(applied_ns)
+    dt_ns = msgs.to_ns(0.01)
+    assert K > 100 and np.array_equal(applied_ns, np.arange(K) * dt_ns)  # one per step taken, stamped t_k
+    truth_ns = ser.topic_ns(run, "/ground_truth/odom")
+    assert np.array_equal(truth_ns[: K + 1], np.arange(K + 1) * dt_ns)
+    pose = run.series["/ground_truth/odom"]["pose"]
+    twist = run.series["/ground_truth/odom"]["twist"]
+    omega = run.series["/ground_truth/joint_states"]["omega"]
+
+    config = load_config(rh.E2, list(stalled["sets"]))
+    model = make_plant(config, robot_params(config.shared), random_streams(config.shared["seed"])[0])
+    s = model.reset()
+    worst = 0.0
+    for k in range(K):
+        s = model.step(applied[k])
+        got = np.concatenate([pose[k + 1], twist[k + 1], omega[k + 1]])
+        want = np.concatenate([s.pose, s.twist, s.wheel_speed])
+        d = got - want
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi  # the model's yaw is unwrapped, the message's is not
+        worst = max(worst, float(np.abs(d).max()))
+    assert worst <= TRUTH_TOL, worst
+
+    cmd_ns, commanded = _pairs(run, *msgs.TORQUE_TOPICS)
+    i = np.searchsorted(cmd_ns, applied_ns)
+    found = (i < len(cmd_ns)) & (cmd_ns[np.minimum(i, len(cmd_ns) - 1)] == applied_ns)
+    differs = ~found | (np.abs(commanded[np.minimum(i, len(cmd_ns) - 1)] - applied).max(axis=1) > 1e-12)
+    assert differs.any()  # held steps: the command of t_k (late, or none) is not what was applied
+    misses = plant["missed_steps"] + stalled["metrics"]["deadline_misses"]
+    assert differs.sum() <= misses, (int(differs.sum()), misses)  # nowhere else
+
+
+def test_reestimation_reproduces_the_node(stalled, tmp_path):
+    out = stalled["out"]
+    r = rh.run_command([str(rh.VENV_BIN / "slip-ukf-reestimate"), str(out / "bag"), str(out / "params.yaml"),
+                        "--out", str(tmp_path / "re"), "--no-mcap", "--quiet"], rh.ros_env())
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "re" / "metrics.json").read_text())
+    assert m["torque_topic"] == APPLIED_TORQUE_TOPIC
+    agree = m["recorded_max_abs_diff"]
+    assert agree["steps"] >= 100, agree
+    assert agree["x"] <= REESTIMATE_TOL, agree
+
+
+def test_controller_answers_each_stamp_once(stalled):
+    run = stalled["run"]
+    for topic in msgs.TORQUE_TOPICS:
+        stamps = ser.topic_ns(run, topic)
+        _, counts = np.unique(stamps, return_counts=True)
+        assert (counts == 1).all(), f"{topic}: {int((counts > 1).sum())} stamps answered more than once"
+    ctl = stalled["metrics"]["faults"]["controller"]
+    if stalled["mode"] == "freerun":  # 3 s without estimates > estimate_timeout (0.5 s): the watchdog
+        assert ctl["watchdog_zero_torques"] >= 1, ctl
+        assert ctl["stale_estimates"] >= 1, ctl  # the backlog's estimates of stamps answered by it: not sent
