@@ -511,9 +511,40 @@ def published_from_logs(logs: Path) -> dict[str, int]:
     return total
 
 
+def finals_from_logs(logs: Path) -> dict[str, dict[str, Any]]:
+    """{node: final status values} from the last ``final values {...}`` line of each node's log
+    (JSON, written with its final status: there also when the recorder is gone)."""
+    import re
+
+    finals: dict[str, dict[str, Any]] = {}
+    for log in sorted(logs.glob("*.log")):
+        found = re.findall(r"\bfinal values (\{.*\})\s*$", log.read_text(errors="replace"), re.MULTILINE)
+        if found:
+            try:
+                finals[log.stem] = {k: v if isinstance(v, str) else repr(v) for k, v in json.loads(found[-1]).items()}
+            except (ValueError, AttributeError):
+                continue
+    return finals
+
+
+def fill_faults(metrics: dict[str, Any], logs: Path) -> None:
+    """Fault counters missing from the bag (no final status of that node in it) taken from the
+    nodes' logs (:func:`finals_from_logs`); ``faults_source`` names the nodes they came from."""
+    faults = metrics.get("faults") if isinstance(metrics.get("faults"), dict) else {}
+    missing = [n for n in FAULT_KEYS if all(v is None for k, v in faults.get(n, {None: None}).items() if k != "reason")]
+    logged = {n: v for n, v in finals_from_logs(logs).items() if n in missing}
+    if not logged:
+        return
+    faults.update({n: c for n, c in fault_figures(logged).items() if n in logged})
+    metrics["faults"] = faults
+    metrics["faults_source"] = f"node logs for {', '.join(sorted(logged))} (no final status in the bag)"
+
+
 def fill_published(metrics: dict[str, Any], logs: Path) -> None:
     """Published counts missing from the bag (recorder dead: no final statuses in it) taken from
-    the nodes' logs (:func:`published_from_logs`); ``published_source`` says where they came from."""
+    the nodes' logs (:func:`published_from_logs`); ``published_source`` says where they came from.
+    The fault counters likewise (:func:`fill_faults`)."""
+    fill_faults(metrics, logs)
     messages = metrics.get("messages")
     if isinstance(messages, dict) and all(m.get("published") is not None for m in messages.values()):
         return

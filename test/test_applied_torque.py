@@ -147,3 +147,15 @@ def test_controller_answers_each_stamp_once(stalled):
     if stalled["mode"] == "freerun":  # 3 s without estimates > estimate_timeout (0.5 s): the watchdog
         assert ctl["watchdog_zero_torques"] >= 1, ctl
         assert ctl["stale_estimates"] >= 1, ctl  # the backlog's estimates of stamps answered by it: not sent
+
+
+def test_fault_counters_from_the_node_logs_equal_the_bags(stalled):
+    """Without the final statuses in the bag (a recorder killed: test_recorder_killed.py) metrics.json
+    takes the fault counters from the nodes' own logs: the same numbers as their final statuses."""
+    from slip_ukf_ros.launch import FAULT_KEYS, fill_faults
+
+    recorded = stalled["metrics"]["faults"]
+    bare = {"faults": {n: dict.fromkeys(keys) for n, keys in FAULT_KEYS.items()}}
+    fill_faults(bare, stalled["out"] / "logs")
+    assert bare["faults"] == recorded
+    assert bare["faults_source"].startswith("node logs for controller, estimator, plant, trajectory")

@@ -57,6 +57,8 @@ def test_the_run_stops_naming_the_recorder_and_counts_come_from_the_nodes(killed
     assert "node 'recorder' died (killed by SIGKILL)" in killed_run["stderr"]
     m = json.loads((killed_run["out"] / "metrics.json").read_text())
     assert m["status"] == "failed" and m["published_source"].startswith("node logs")
+    assert m["faults_source"].startswith("node logs for controller, estimator, plant, trajectory")
+    assert m["faults"]["plant"]["missed_steps"] is not None and m["faults"]["estimator"]["resets"] is not None
     published = {t: v["published"] for t, v in m["messages"].items()}
     for topic in ("/clock", "/odom", "/slip_ukf/slip", *msgs.TORQUE_TOPICS):
         assert published[topic] >= 500, (topic, published[topic])  # the nodes went on after the kill

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import json
 import math
 import signal
 import struct
@@ -441,6 +442,7 @@ class SlipNode(Node):
         self.diagnose(self.sim_time(), 0, "final", values)
         self.wait_acked()
         self.log.info(f"{reason}; published {counts}")
+        self.log.info(f"final values {json.dumps(values, default=str)}")  # for metrics.json without a recorder
 
     def _on_recorded(self, raw: bytes) -> None:
         if RECORDED_MESSAGE.encode() not in raw:  # cheap filter before decoding
