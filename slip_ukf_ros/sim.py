@@ -7,6 +7,7 @@ same topics as the node suite records) and, with ``--plots``, figures in ``DIR/p
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import sys
 from pathlib import Path
@@ -95,7 +96,10 @@ def _main(args: argparse.Namespace) -> int:
     log, metrics = run_experiment(config, quiet=args.quiet)
     from slip_ukf_ros.bag.runlog import write_run_mcap
 
-    write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared), overwrite=args.overwrite)
+    try:
+        write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared), overwrite=args.overwrite)
+    except OSError as exc:
+        raise disk_full(exc, out, metrics) from None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if args.plots:
         from slip_ukf_ros.analysis.figures import plot_bag
@@ -107,6 +111,28 @@ def _main(args: argparse.Namespace) -> int:
         f"slip RMSE L {_fmt(sr['left'])} R {_fmt(sr['right'])}  wall {log.wall_s:.2f} s  -> {out}"
     )
     return 0
+
+
+#: a write refused for want of space (a full disk, a quota, the file size limit)
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def disk_full(exc: OSError, out: Path, metrics: dict) -> OSError:
+    """The error to report when writing ``out/run.mcap`` failed: one line naming the file, how much
+    of it is on disk and how to read it. What was written stays: the MCAP chunks before the
+    failure are complete (our readers read them, ``slip-ukf-analyze OUT --repair`` rewrites the
+    file for other readers); metrics.json is written too, if there is room, saying so."""
+    bag = out / "run.mcap"
+    if exc.errno not in NO_SPACE:
+        return exc if exc.filename else OSError(exc.errno, exc.strerror or str(exc), str(bag))
+    size = bag.stat().st_size if bag.exists() else 0
+    note = f"incomplete: {exc.strerror} after {size} bytes"
+    try:
+        (out / "metrics.json").write_text(json.dumps({**metrics, "run_mcap": note}, indent=2) + "\n")
+    except OSError:
+        pass  # no room for it either: the bag's chunks are what is left
+    return OSError(exc.errno, f"{exc.strerror} after {size} bytes; the steps written are readable "
+                   f"(slip-ukf-analyze {out} --repair for other readers)", str(bag))
 
 
 def _fmt(x: float | None) -> str:

@@ -9,7 +9,9 @@ zero torques; the estimator's backlog arrives late). Then:
   in this process from those torques reproduces the recorded ground truth of every step (1e-9: the
   same code path in another process; the truth goes through a quaternion and back, ~1e-16), and it
   differs from the commands on the held steps (what the bag alone used to say);
-- ``slip-ukf-reestimate`` on the bag reproduces the node's recorded estimates to 1e-9;
+  (free-run in the default suite, lock-step in ``make test-slow``: ~35 s each on a loaded machine)
+- re-estimation on the bag reproduces the node's recorded estimates to 1e-9 (with the commands
+  instead: 0.027 in slip in lock-step, 0.13 in free-run, measured);
 - the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
   stall), and in free-run no stamp inside the watchdog window got a non-zero pair.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -29,6 +32,7 @@ import ros_helpers as rh
 from test_faults_launch import _pids
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.factory import make_plant, random_streams, robot_params
@@ -38,12 +42,22 @@ from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 STALL_S = 3.0  # wall seconds the estimator is stopped (the issue's probe)
 STOP_AT_S = 0.5  # sim time reached before the stop
 MODES = {
-    # lock-step: 600 s (stopped by SIGINT once past the stall) so the run cannot end before the stop
+    # 600 s, stopped by SIGINT once past the stall (so the run cannot end before or during it)
     "lockstep": ("plant.step_timeout=0.5", rh.UNTIL_STOPPED),
-    "freerun": ("plant.clock_mode=freerun", "duration=6"),
+    "freerun": ("plant.clock_mode=freerun", rh.UNTIL_STOPPED),
 }
 TRUTH_TOL = 1e-9  # m, rad, rad/s: one code path, two processes; the yaw through a quaternion (~1e-16)
 REESTIMATE_TOL = 1e-9  # the brief's bound: the node and re-estimation run the same engine on the same inputs
+
+
+def _wait_sim_time(probe: fp.Peer, target_ns: int, proc: subprocess.Popen) -> None:
+    """Spin ``probe`` until the run's /clock reached ``target_ns`` (ns)."""
+    def reached() -> bool:
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before the stall was over"
+        got = probe.got["/clock"]
+        return bool(got) and msgs.stamp_to_ns(got[-1].clock) >= target_ns
+
+    probe.wait(reached, 600, f"/clock at {target_ns * 1e-9} s")
 
 
 def _stalled_run(out, mode: str) -> dict:
@@ -52,29 +66,41 @@ def _stalled_run(out, mode: str) -> dict:
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
            *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets)]
     proc = subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    probe = None
     try:
-        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
-        fp.wait_for_sim_time(domain, STOP_AT_S, proc)
+        plant_log = out / "logs" / "plant.log"
+        assert rh.wait_for_text(plant_log, START_LINE, 600, proc), "the run did not start"
+        probe = fp.Peer(domain, "stall_probe")  # after the start: the launcher looks for foreign nodes first
+        probe.subscriber("/clock")
+        _wait_sim_time(probe, msgs.to_ns(STOP_AT_S), proc)
         pids = _pids("estimator", str(out))
         assert len(pids) == 1, pids
         os.kill(pids[0], signal.SIGSTOP)
         time.sleep(STALL_S)  # the fault injected: a stall of the estimator, not a bound on anything
         os.kill(pids[0], signal.SIGCONT)
-        if mode == "lockstep":
-            fp.wait_for_sim_time(domain, STOP_AT_S + 1.0, proc)  # well past the stall (≤ 6 missed steps)
-            proc.send_signal(signal.SIGINT)
+        if mode == "lockstep":  # 0.5 s of sim time past the last step the plant missed, then stop
+            missed = [float(t) for t in re.findall(r"\(t = ([0-9.]+) s\): no torques within", plant_log.read_text())]
+            assert missed, "the stall made the plant miss no step"
+            _wait_sim_time(probe, msgs.to_ns(max(missed) + 0.5), proc)
+        else:  # until a fresh estimate ended the controller's watchdog, then stop
+            assert rh.wait_for_text(out / "logs" / "controller.log", "estimates back", 600, proc)
+        proc.send_signal(signal.SIGINT)
+        probe.close()
+        probe = None
         stdout, stderr = proc.communicate(timeout=600)
     finally:
+        if probe is not None:
+            probe.close()
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == (130 if mode == "lockstep" else 0), (stdout, stderr)
+    assert proc.returncode == 130, (stdout, stderr)  # stopped by SIGINT, as it should be
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["messages_complete"], metrics["messages"]
     return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag")}
 
 
-@pytest.fixture(scope="module", params=list(MODES))
+@pytest.fixture(scope="module", params=["freerun", pytest.param("lockstep", marks=pytest.mark.slow)])
 def stalled(request, tmp_path_factory):
     return _stalled_run(tmp_path_factory.mktemp(request.param) / "run", request.param)
 
@@ -125,16 +151,17 @@ def test_applied_torques_are_what_the_plant_integrated(stalled):
     assert differs.sum() <= misses, (int(differs.sum()), misses)  # nowhere else
 
 
-def test_reestimation_reproduces_the_node(stalled, tmp_path):
-    out = stalled["out"]
-    r = rh.run_command([str(rh.VENV_BIN / "slip-ukf-reestimate"), str(out / "bag"), str(out / "params.yaml"),
-                        "--out", str(tmp_path / "re"), "--no-mcap", "--quiet"], rh.ros_env())
-    assert r.returncode == 0, r.stderr
-    m = json.loads((tmp_path / "re" / "metrics.json").read_text())
-    assert m["torque_topic"] == APPLIED_TORQUE_TOPIC
-    agree = m["recorded_max_abs_diff"]
+def test_reestimation_reproduces_the_node(stalled):
+    """What ``slip-ukf-reestimate BAG params.yaml`` does (in this process: the same functions)."""
+    configs, _ = rees.grid_configs(stalled["out"] / "params.yaml", [], [])
+    inputs, _ = rees.load_inputs(stalled["out"] / "bag", rees.uses_applied(configs[0]))
+    assert inputs.torque_topic == APPLIED_TORQUE_TOPIC
+    est = rees.reestimate(inputs, configs)[0]
+    agree = rees.agreement(est.x, est.P, *inputs.recorded)
     assert agree["steps"] >= 100, agree
     assert agree["x"] <= REESTIMATE_TOL, agree
+    commanded = rees.reestimate(rees.load_inputs(stalled["out"] / "bag", applied=False)[0], configs)[0]
+    assert rees.agreement(commanded.x, None, *inputs.recorded)["slip"] > 1e-3  # the commands alone: not the node
 
 
 def test_controller_answers_each_stamp_once(stalled):
