@@ -1,8 +1,12 @@
 """``estimator`` node: the slip UKF of :mod:`slip_ukf_ros.core.ukf` behind ROS 2 topics.
 
 Step k: ``/odom`` and ``/joint_states`` stamped t_k give y_k = (x, y, θ, ω_L, ω_R); the
-torques stamped t_{k−1} (``/wheel_left/torque``, ``/wheel_right/torque``) are the ones applied over
-[t_{k−1}, t_k]. Messages are paired by header stamp only. The step is what the in-process
+torques stamped t_{k−1} are the ones applied over [t_{k−1}, t_k]: ``estimator.torque_source``
+``applied`` takes the plant's ``/slip_ukf/applied_torque`` (what it integrated: the held pair on a
+late step; step k waits for it), ``wrench`` the commands (``/wheel_left/torque``,
+``/wheel_right/torque``), ``joint_states`` the wheels' effort; ``auto`` (default) is ``applied``
+when a publisher of the applied topic is matched at the first measurement, else ``wrench``.
+Messages are paired by header stamp only. The step is what the in-process
 :class:`~slip_ukf_ros.core.loop.EstimatorStep` does (predict with τ_{k−1} except at k = 0, update
 with y_k), with the filter built by :func:`factory.make_ukf` from the *second* random stream of
 :func:`factory.random_streams` (the plant draws its noise from the first), so the numbers equal

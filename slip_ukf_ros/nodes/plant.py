@@ -28,6 +28,12 @@ jittered by up to ±0.5 ms (the plant's first random stream after the noise, so 
 unchanged); torques are taken as they come (the newest pair is held). Ground truth keeps the
 unjittered step stamps. The plant waits for estimator, controller and trajectory, not a recorder.
 
+Either way, once step k is integrated it publishes ``/slip_ukf/applied_torque`` stamped t_k
+(JointState ``effort`` of the two wheel joints, N·m): the pair actually held over [t_k, t_{k+1}]
+— the command of t_k, or on a late step the held pair, after the NaN/limit handling below — just
+before the measurement of t_{k+1}, so the estimator (``torque_source: auto``/``applied``) and
+re-estimation predict with what the plant did, not with a late command. One per step taken.
+
 Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
 measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
 status (steps, missed steps, wall time, round trip) and exits; the other nodes follow.
