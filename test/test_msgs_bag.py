@@ -139,7 +139,8 @@ def runs(tmp_path_factory):
 
 def test_topic_table_is_complete():
     assert msgs.TOPICS['/slip_ukf/covariance'] == 'std_msgs/msg/Float64MultiArray'
-    assert len(msgs.TOPICS) == 15
+    assert len(msgs.TOPICS) == 16
+    assert msgs.TOPICS['/slip_ukf/applied_torque'] == 'sensor_msgs/msg/JointState'  # the plant's (issue 18)
     for typename in msgs.TOPICS.values():
         assert RB(typename).__msgtype__ == typename
         assert RC(typename).__name__ == typename.rsplit('/', 1)[1]
