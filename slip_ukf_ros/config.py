@@ -74,6 +74,7 @@ SHARED_SCHEMA: dict[str, Spec] = {
     "right_wheel_joint": Spec("str", "wheel_right_joint", "name of the right wheel joint in joint_states"),
 }
 
+TORQUE_SOURCES = ("auto", "applied", "wrench", "joint_states")  # estimator.torque_source
 NODE_SCHEMA: dict[str, dict[str, Spec]] = {
     "plant": {
         "backend": Spec("str", "ode", "plant backend", choices=("ode", "pybullet")),
@@ -158,12 +159,9 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "history_length": _f(
             0.0, "s of steps kept so that a measurement or torque stamped before the filter's time is used by "
             "rewinding and replaying (0: such input is rejected and counted)", 0.0, 60.0),
-        "torque_source": Spec(
-            "str", "auto", "where the axle torques (N m) come from: applied = the plant's slip_ukf/applied_torque "
-            "(JointState effort: what it integrated, the held pair on a late step), wrench = the commands "
-            "wheel_left/torque and wheel_right/torque (WrenchStamped torque.y), joint_states = the wheels' effort "
-            "there; auto = applied where a plant publishes it (seen at the first measurement), else wrench",
-            choices=("auto", "applied", "wrench", "joint_states")),
+        "torque_source": Spec("str", "auto", "axle torques (N m): applied = the plant's slip_ukf/applied_torque (what "
+                              "it integrated), wrench = the commands, joint_states = the wheels' effort; auto = "
+                              "applied where a plant publishes it, else wrench", choices=TORQUE_SOURCES),
         "sensor_timeout": _f(
             0.0, "ROS: wall s without any measurement after which the estimator publishes predictions (one per "
             "dt, said in diagnostics) until measurements return (0: off)", 0.0, 60.0),

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
+from slip_ukf_ros.config import TORQUE_SOURCES  # noqa: F401 - the choices of estimator.torque_source
 from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, Step, StepEngine
 from slip_ukf_ros.factory import make_ukf, nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import tf_live
@@ -66,7 +67,6 @@ COUNTERS = (
     "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps", "partial_updates",
     "sensor_timeouts", "merged_late",
 )
-TORQUE_SOURCES = ("auto", "applied", "wrench", "joint_states")
 
 
 def _finite_pose(msg: Any) -> bool:
