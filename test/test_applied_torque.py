@@ -1,7 +1,7 @@
 """Issue 18: the torque the plant actually applied, and a controller that answers each stamp once.
 
 A real ``slip-ukf-launch`` run (E2, ODE plant, real processes over DDS) whose estimator is stopped
-with SIGSTOP for 3 s and continued, in lock-step (``plant.step_timeout`` 0.5 s: the plant moves on
+with SIGSTOP for 3 s and continued, in lock-step (``plant.step_timeout`` 0.05 s: the plant moves on
 with the held pair) and in free-run (the plant goes on in real time; the controller's watchdog sends
 zero torques; the estimator's backlog arrives late). Then:
 
@@ -42,8 +42,9 @@ from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 STALL_S = 3.0  # wall seconds the estimator is stopped (the issue's probe)
 STOP_AT_S = 0.5  # sim time reached before the stop
 MODES = {
-    # 600 s, stopped by SIGINT once past the stall (so the run cannot end before or during it)
-    "lockstep": ("plant.step_timeout=0.5", rh.UNTIL_STOPPED),
+    # 600 s, stopped by SIGINT once past the stall (so the run cannot end before or during it);
+    # lock-step: steps missed after 0.05 s, so the 3 s stall is > 0.2 s of sim time: the watchdog fires
+    "lockstep": ("plant.step_timeout=0.05", "controller.estimate_timeout=0.2", rh.UNTIL_STOPPED),
     "freerun": ("plant.clock_mode=freerun", rh.UNTIL_STOPPED),
 }
 TRUTH_TOL = 1e-9  # m, rad, rad/s: one code path, two processes; the yaw through a quaternion (~1e-16)
@@ -58,6 +59,11 @@ def _wait_sim_time(probe: fp.Peer, target_ns: int, proc: subprocess.Popen) -> No
         return bool(got) and msgs.stamp_to_ns(got[-1].clock) >= target_ns
 
     probe.wait(reached, 600, f"/clock at {target_ns * 1e-9} s")
+
+
+def _back_at(out) -> float:
+    """Sim time (s) of the controller's first 'estimates back' (its log)."""
+    return float(re.findall(r"estimates back at t = ([0-9.]+) s", (out / "logs" / "controller.log").read_text())[0])
 
 
 def _stalled_run(out, mode: str) -> dict:
@@ -78,12 +84,9 @@ def _stalled_run(out, mode: str) -> dict:
         os.kill(pids[0], signal.SIGSTOP)
         time.sleep(STALL_S)  # the fault injected: a stall of the estimator, not a bound on anything
         os.kill(pids[0], signal.SIGCONT)
-        if mode == "lockstep":  # 0.5 s of sim time past the last step the plant missed, then stop
-            missed = [float(t) for t in re.findall(r"\(t = ([0-9.]+) s\): no torques within", plant_log.read_text())]
-            assert missed, "the stall made the plant miss no step"
-            _wait_sim_time(probe, msgs.to_ns(max(missed) + 0.5), proc)
-        else:  # until a fresh estimate ended the controller's watchdog, then stop
-            assert rh.wait_for_text(out / "logs" / "controller.log", "estimates back", 600, proc)
+        # until a fresh estimate ended the controller's watchdog (the run goes on with it), then stop
+        assert rh.wait_for_text(out / "logs" / "controller.log", "estimates back", 600, proc), "no estimate back"
+        _wait_sim_time(probe, msgs.to_ns(_back_at(out) + 0.2), proc)
         proc.send_signal(signal.SIGINT)
         probe.close()
         probe = None
@@ -171,9 +174,8 @@ def test_controller_answers_each_stamp_once(stalled):
         _, counts = np.unique(stamps, return_counts=True)
         assert (counts == 1).all(), f"{topic}: {int((counts > 1).sum())} stamps answered more than once"
     ctl = stalled["metrics"]["faults"]["controller"]
-    if stalled["mode"] == "freerun":  # 3 s without estimates > estimate_timeout (0.5 s): the watchdog
-        assert ctl["watchdog_zero_torques"] >= 1, ctl
-        assert ctl["stale_estimates"] >= 1, ctl  # the backlog's estimates of stamps answered by it: not sent
+    assert ctl["watchdog_zero_torques"] >= 1, ctl  # the stall was longer than estimate_timeout in sim time
+    assert ctl["stale_estimates"] >= 1, ctl  # the backlog's estimates of stamps answered by it: not sent
 
 
 def test_fault_counters_from_the_node_logs_equal_the_bags(stalled):

@@ -26,7 +26,9 @@ Faults (docs/faults.md), each counted in the ``running`` and ``final`` statuses:
   answered (an estimate step, or on ``/clock`` a watchdog zero) is never sent; such an estimate
   (the backlog of a stalled estimator) is counted in ``stale_estimates``. While the watchdog is
   on, only a *fresh* estimate ends it — stamped within ``estimate_timeout`` of the newest stamp
-  seen (``/clock``, the reference, the measurements): a stale one is counted and not answered.
+  seen (``/clock``, the reference, the measurements): a stale one is counted and not answered; a
+  fresh one for a stamp the watchdog answered ends it without being sent (in lock-step the
+  plant took that step on the zeros: the estimate of the next stamp answers it).
 """
 
 from __future__ import annotations
@@ -144,9 +146,6 @@ class ControllerNode(SlipNode):
         if self.last_ns is not None and stamp <= self.last_ns:
             self.rejected += 1
             return
-        if stamp <= self.answered_ns:
-            self.stale += topic == "/slip_ukf/odom"  # answered by the watchdog already: never again
-            return
         slot = self.slots.setdefault(stamp, {})
         slot[topic] = READERS[topic](msg, self.joints)  # read on arrival: only the last part is on the critical path
         if len(slot) == len(self.parts):
@@ -154,10 +153,22 @@ class ControllerNode(SlipNode):
                 del self.slots[old]
                 self.dropped += 1  # an older step never completed
             parts = self.slots.pop(stamp)
-            if self.timed_out_since is not None and stamp < self.newest_ns - self.estimate_timeout_ns:
-                self.stale += 1  # not "back": a stale estimate arriving (a stalled estimator's backlog)
+            fresh = stamp >= self.newest_ns - self.estimate_timeout_ns
+            if stamp <= self.answered_ns or (self.timed_out_since is not None and not fresh):
+                self.stale += 1  # answered by the watchdog already, or a stalled estimator's stale backlog
+                if fresh:
+                    self.back(stamp)  # not sent again, but the estimator is back: it answers the next stamp
                 return
             self.step(stamp, parts)
+
+    def back(self, stamp: int) -> None:
+        """A fresh estimate stamped ``stamp`` came: the watchdog's clock restarts from it."""
+        if self.timed_out_since is not None:
+            self.log.info(f"estimates back at t = {stamp * 1e-9:.3f} s")
+            self.diagnose(stamp * 1e-9, 0, "estimates back", {"after_s": (stamp - self.timed_out_since) * 1e-9})
+            self.timed_out_since = None
+        self.last_ns = stamp
+        self.last_rx_ns = self.now_ns()
 
     def step(self, stamp: int, m: dict[str, Any]) -> None:
         t = stamp * 1e-9
@@ -169,9 +180,7 @@ class ControllerNode(SlipNode):
         slip_true = m.get("/ground_truth/slip")
         q_r, v_r, w_r = m["/reference"]
         if self.timed_out_since is not None:
-            self.log.info(f"estimates back at t = {t:.3f} s")
-            self.diagnose(t, 0, "estimates back", {"after_s": (stamp - self.timed_out_since) * 1e-9})
-            self.timed_out_since = None
+            self.back(stamp)
         finite_in = np.all(np.isfinite(x_hat)) and np.all(np.isfinite(y)) and np.all(np.isfinite(q_r)) and (
             math.isfinite(v_r) and math.isfinite(w_r)) and (slip_true is None or np.all(np.isfinite(slip_true)))
         if not finite_in:
@@ -239,8 +248,6 @@ class ControllerNode(SlipNode):
             self.publish_torques(msgs.Nanoseconds(sim_ns), np.zeros(2))
             if on_clock:  # the step clock: this stamp is answered (another clock's stamps never compare)
                 self.answered_ns = max(self.answered_ns, sim_ns)
-                for old in [s for s in self.slots if s <= sim_ns]:
-                    del self.slots[old]
             if first or sim_ns >= self._next_watchdog_status:
                 self._next_watchdog_status = sim_ns + 1_000_000_000
                 self.diagnose(sim_ns * 1e-9, 2, "no estimate", {
