@@ -4,7 +4,9 @@
                         [--set-grid estimator.PARAM=V1,V2,... ...] --out DIR
 
 The filter sees what the estimator node saw: y_k = (x, y, θ) of ``/odom`` and (ω_L, ω_R) of
-``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1} (``/wheel_left/torque``,
+``/joint_states`` stamped t_k, and the axle torques stamped t_{k−1}: those the plant applied
+(``/slip_ukf/applied_torque``) where the bag has them and ``estimator.torque_source`` is ``auto``
+or ``applied`` (as the node used them), else the commands (``/wheel_left/torque``,
 ``/wheel_right/torque``), converted by ``model.model_force`` and applied over [t_{k−1}, t_k]; it
 is built by ``factory.make_ukf`` from the *second* stream of ``factory.random_streams(seed)``,
 and each step is the :class:`~slip_ukf_ros.core.engine.StepEngine`'s, as in the node and
@@ -39,7 +41,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,8 +49,16 @@ import numpy as np
 
 from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
+from slip_ukf_ros.analysis.inputs import (  # noqa: F401 (re-exported: tune, tests)
+    READ_TOPICS,
+    Inputs,
+    estimator_inputs,
+    load_inputs,
+    torque_pairs,
+    uses_applied,
+)
 from slip_ukf_ros.analysis.tables import COLUMNS, grid_table  # noqa: F401 (re-exported)
-from slip_ukf_ros.bag.reader import BagError, BagSeries, require_topics
+from slip_ukf_ros.bag.reader import BagError, BagSeries
 from slip_ukf_ros.cli import (
     add_out_args,
     add_params_args,
@@ -64,108 +74,9 @@ from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
-#: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
-READ_TOPICS = (*ser.MEASUREMENT_TOPICS, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
 #: how much memory the stored covariances of one batch may take (the grid is split beyond it)
 P_STORE_BYTES = 256 * 2**20
 PROGRESS_EVERY = 100  # steps between progress bar updates
-
-
-# --------------------------------------------------------------------------- inputs from a bag
-
-
-@dataclass
-class Inputs:
-    """The estimator's input streams on the measurement steps (K of them).
-
-    ``y`` (K, 5); ``axle_prev[k]`` (K, 2) the axle torques applied over [t_{k−1}, t_k] (row 0
-    unused); ``torso`` (K,) torso height or NaN; ``truth`` (K, 7) true state or NaN;
-    ``recorded`` the recorded estimate on the same steps (x (K, 7), P (K, 7, 7), NaN where the bag
-    has none) or None; ``torque_ns`` (M,) and ``torques`` (M, 2) every complete torque pair of
-    the bag (what the step engine is given: the pairs in force over each interval).
-    """
-
-    stamp_ns: np.ndarray
-    y: np.ndarray
-    axle_prev: np.ndarray
-    torso: np.ndarray
-    truth: np.ndarray
-    recorded: tuple[np.ndarray, np.ndarray] | None
-    missing_torques: int = 0
-    dropped: dict[str, int] = field(default_factory=dict)
-    torque_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    torques: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-
-    @property
-    def steps(self) -> int:
-        return len(self.stamp_ns)
-
-
-def _column(run: BagSeries, topic: str, key: str, steps: np.ndarray, width: int | None) -> np.ndarray:
-    shape = (len(steps),) if width is None else (len(steps), width)
-    out = np.full(shape, np.nan)
-    if run.counts.get(topic, 0):
-        i = ser.match(steps, ser.topic_ns(run, topic))
-        out[i >= 0] = np.asarray(run.series[topic][key])[i[i >= 0]]
-    return out
-
-
-def estimator_inputs(run: BagSeries) -> Inputs:
-    """Measurement steps = stamps on both /odom and /joint_states; torques paired by stamp.
-
-    A missing torque pair of t_{k−1} is replaced by the newest complete pair before it (zeros
-    if none), as the estimator node does, and counted in ``missing_torques``.
-    """
-    require_topics(run, ser.MEASUREMENT_TOPICS)
-    odom_ns, js_ns = ser.topic_ns(run, '/odom'), ser.topic_ns(run, '/joint_states')
-    steps = np.intersect1d(odom_ns, js_ns)
-    dropped = {}
-    for topic, st in (('/odom', odom_ns), ('/joint_states', js_ns)):
-        n = len(np.setdiff1d(st, steps))
-        if n:
-            dropped[f'only on {topic}'] = n
-    if len(steps) == 0:
-        raise BagError(f'{run.path}: no step has both /odom and /joint_states')
-    y = np.concatenate([_column(run, '/odom', 'pose', steps, 3), _column(run, '/joint_states', 'omega', steps, 2)],
-                       axis=1)
-    if 'orientation' in run.series['/odom']:  # θ exactly as the estimator node decodes it
-        q = _column(run, '/odom', 'orientation', steps, 4)
-        y[:, 2] = msgs.quaternion_yaws(q)  # as the node decodes it, bit for bit (1 ulp → ~1e-9)
-    torso = _column(run, '/joint_states', 'torso', steps, None)
-    # complete torque pairs, sorted by stamp
-    left_ns, right_ns = ser.topic_ns(run, msgs.TORQUE_TOPICS[0]), ser.topic_ns(run, msgs.TORQUE_TOPICS[1])
-    pair_ns = np.intersect1d(left_ns, right_ns)
-    pairs = np.stack([run.series[msgs.TORQUE_TOPICS[0]]['tau'][ser.match(pair_ns, left_ns)],
-                      run.series[msgs.TORQUE_TOPICS[1]]['tau'][ser.match(pair_ns, right_ns)]], axis=1)
-    prev = steps[:-1]
-    j = np.searchsorted(pair_ns, prev, side='right') - 1
-    exact = (j >= 0) & (pair_ns[np.maximum(j, 0)] == prev) if len(pair_ns) else np.zeros(len(prev), bool)
-    axle_prev = np.zeros((len(steps), 2))
-    axle_prev[1:] = np.where((j >= 0)[:, None], pairs[np.maximum(j, 0)] if len(pairs) else 0.0, 0.0)
-    truth = np.concatenate([
-        _column(run, '/ground_truth/odom', 'pose', steps, 3),
-        _column(run, '/ground_truth/joint_states', 'omega', steps, 2),
-        _column(run, '/ground_truth/slip', 'i', steps, 2),
-    ], axis=1)
-    recorded = None
-    if all(run.counts.get(t, 0) for t in ser.ESTIMATE_TOPICS):
-        x_rec = np.concatenate([_column(run, '/slip_ukf/odom', 'pose', steps, 3),
-                                _column(run, '/slip_ukf/joint_states', 'omega', steps, 2),
-                                _column(run, '/slip_ukf/slip', 'i', steps, 2)], axis=1)
-        P_rec = np.full((len(steps), 7, 7), np.nan)
-        i = ser.match(steps, ser.topic_ns(run, '/slip_ukf/covariance'))
-        P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0]]
-        recorded = (x_rec, P_rec)
-    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns,
-                  pairs.reshape(-1, 2))
-
-
-def load_inputs(path: str | Path, topic_map: dict[str, str] | None = None) -> tuple[Inputs, BagSeries]:
-    """Read only the topics re-estimation (and tuning) needs, fast reader, bag topics renamed by
-    ``topic_map`` {bag name: ours}, and build :class:`Inputs`."""
-    loc = ser.locate(path)
-    run = ser.read_run(loc.bag, READ_TOPICS, topic_map)
-    return estimator_inputs(run), run
 
 
 # --------------------------------------------------------------------------- the filters
@@ -284,7 +195,7 @@ def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = 
 
 def reestimate_nis(run: BagSeries, config: Config, steps: np.ndarray) -> np.ndarray:
     """Per-step NIS of the estimator with ``config`` re-run on ``run``, at ``steps`` (NaN if absent)."""
-    inputs = estimator_inputs(run)
+    inputs = estimator_inputs(run, uses_applied(config))
     est = reestimate(inputs, [config], keep_P=False)[0]
     i = ser.match(steps, inputs.stamp_ns)
     out = np.full(len(steps), np.nan)
@@ -459,7 +370,7 @@ def _run(args: argparse.Namespace) -> int:
     loc = ser.locate(args.bag)
     out = prepare_out_dir(args.out, args.overwrite)
     tic = time.perf_counter()
-    inputs, run = load_inputs(loc.bag)
+    inputs, run = load_inputs(loc.bag, applied=uses_applied(configs[0]))
     t_read = time.perf_counter() - tic
     single = len(configs) == 1
     with progress.bar(inputs.steps * len(configs), 'slip-ukf-reestimate', unit='filter-step', quiet=args.quiet,
@@ -472,6 +383,7 @@ def _run(args: argparse.Namespace) -> int:
         'steps': inputs.steps,
         'dropped_steps': inputs.dropped,
         'missing_torques': inputs.missing_torques,
+        'torque_topic': inputs.torque_topic,
         'truncated': run.truncated,
         'grid': [a for a in rows[0]] if rows and rows[0] else [],
         'batches': len({_batch_key(c) for c in configs}),

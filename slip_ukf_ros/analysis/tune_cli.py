@@ -28,7 +28,7 @@ import yaml
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
-from slip_ukf_ros.analysis.reestimate import READ_TOPICS, Inputs, load_inputs
+from slip_ukf_ros.analysis.reestimate import READ_TOPICS, Inputs, load_inputs, uses_applied
 from slip_ukf_ros.bag.reader import BagError
 from slip_ukf_ros.cli import (
     UserError,
@@ -240,7 +240,7 @@ def _load(args: argparse.Namespace) -> tuple[Config, tu.Layout, float, dict[str,
 def _run(args: argparse.Namespace) -> int:
     config, layout, fraction, topic_map, loc = _load(args)
     tic = time.perf_counter()
-    inputs, _ = load_inputs(loc.bag, topic_map)
+    inputs, _ = load_inputs(loc.bag, topic_map, applied=uses_applied(config))
     fit_steps = int(round(fraction * inputs.steps))
     if min(fit_steps, inputs.steps - fit_steps) < MIN_STEPS:
         raise UserError(f'--fit-fraction {fraction}: {inputs.steps} steps leave {fit_steps} to fit and '

@@ -220,6 +220,7 @@ _DECODERS: dict[str, Any] = {
     '/slip_ukf/joint_states': _joints({'omega': ('velocity', _W)}),
     '/slip_ukf/covariance': _decode_covariance,
     '/ground_truth/slip': _joints({'i': ('position', _W)}),
+    '/slip_ukf/applied_torque': _joints({'tau': ('effort', _W)}),  # the plant's (robot_msgs.applied_torque)
     '/ground_truth/joint_states': _joints({'omega': ('velocity', _W), 'slip_velocity': ('effort', _W)}),
 }
 _STAMPED = {t for t in _DECODERS if t != '/slip_ukf/covariance'}

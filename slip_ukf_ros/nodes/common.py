@@ -6,6 +6,7 @@ teardown-hang investigation) are in docs/nodes.md."""
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -321,6 +322,7 @@ class SlipNode(Node):
         self.control("final", values)
         self.wait_acked()
         self.log.info(f"{reason}; published {counts}")
+        self.log.info(f"final values {json.dumps(values, default=str)}")  # for metrics.json without a recorder
 
     def on_run_control(self, raw: bytes) -> None:
         """A run control status (CDR) before this node finishes (the plant reads ``ready``)."""

@@ -28,6 +28,12 @@ jittered by up to ±0.5 ms (the plant's first random stream after the noise, so 
 unchanged); torques are taken as they come (the newest pair is held). Ground truth keeps the
 unjittered step stamps. The plant waits for estimator, controller and trajectory, not a recorder.
 
+Either way, once step k is integrated it publishes ``/slip_ukf/applied_torque`` stamped t_k
+(JointState ``effort`` of the two wheel joints, N·m): the pair actually held over [t_k, t_{k+1}]
+— the command of t_k, or on a late step the held pair, after the NaN/limit handling below — just
+before the measurement of t_{k+1}, so the estimator (``torque_source: auto``/``applied``) and
+re-estimation predict with what the plant did, not with a late command. One per step taken.
+
 Either way the round trip (wall time from publishing y_k to having both torques stamped t_k) is
 measured. After the last step (K = round(duration/dt)) it waits for τ_K, publishes its final
 status (steps, missed steps, wall time, round trip) and exits; the other nodes follow.
@@ -61,7 +67,7 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
-from slip_ukf_ros.robot_msgs import TIAGO_ODOM
+from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, applied_torque
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
 
@@ -95,7 +101,9 @@ class PlantNode(SlipNode):
         var = np.asarray(p["measurement_noise_std"], dtype=float) ** 2
         self.odom_cov = np.diag(var[:3])
         # subscribers (time sources aside): recorder on /clock, estimator + trajectory + recorder on
-        # /odom, estimator + controller + recorder on /joint_states
+        # /odom, estimator + controller + recorder on /joint_states. The applied torque is created
+        # first: an estimator that matched /odom has seen it (estimator.torque_source: auto)
+        self.publisher(APPLIED_TORQUE_TOPIC, 0)
         if self.interface == "tiago":
             self.publisher(TIAGO_ODOM, 1)
             self.publisher("/joint_states", 1)
@@ -336,9 +344,16 @@ class PlantNode(SlipNode):
             return
         self.sample = sample
         self.applied = np.array(axle, dtype=float)
+        self.publish_applied()
         self.k += 1
         self.t_ns = msgs.to_ns(self.sample.t)
         self.publish_sample()
+
+    def publish_applied(self) -> None:
+        """The axle torques just integrated over [t_k, t_{k+1}], stamped t_k (tiago: its truth stamp),
+        before the measurement of t_{k+1}: what the estimator predicts with."""
+        stamp = msgs.Nanoseconds(self.stamp0 + self.t_ns)
+        self.send(APPLIED_TORQUE_TOPIC, applied_torque(self.T, stamp, self.applied, self.joints))
 
     def blow_up(self, t: float, what: str) -> None:
         """Physics blow-up: nothing of it is published; ERROR status, final status, exit 1."""
