@@ -157,7 +157,7 @@ def test_applied_torques_are_what_the_plant_integrated(stalled):
 def test_reestimation_reproduces_the_node(stalled):
     """What ``slip-ukf-reestimate BAG params.yaml`` does (in this process: the same functions)."""
     configs, _ = rees.grid_configs(stalled["out"] / "params.yaml", [], [])
-    inputs, _ = rees.load_inputs(stalled["out"] / "bag", rees.uses_applied(configs[0]))
+    inputs, _ = rees.load_inputs(stalled["out"] / "bag", applied=rees.uses_applied(configs[0]))
     assert inputs.torque_topic == APPLIED_TORQUE_TOPIC
     est = rees.reestimate(inputs, configs)[0]
     agree = rees.agreement(est.x, est.P, *inputs.recorded)
