@@ -14,7 +14,6 @@ from slip_ukf_ros.core.kalman import (
     CompiledFilter,
     FilterSettings,
     SingleFilter,
-    _contiguous,
     process_model,
 )
 from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration
@@ -48,25 +47,20 @@ def process_jacobian(params: RobotParams, x: np.ndarray, tau: np.ndarray, dt: fl
 class BatchedSlipEKF(CompiledFilter):
     """N independent slip EKFs advanced together."""
 
-    def predict(self, tau: np.ndarray, dt: float) -> None:
-        """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
-        if self.compiled and self._predict_compiled(tau, dt):
-            return
+    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
+        """The reference predict: every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)``."""
         tau = np.broadcast_to(np.asarray(tau, dtype=float).reshape(-1, 2), (self.n_filters, 2))
         F = process_jacobian(self.params, self.x, tau, dt)
         self.x = process_model(self.params, self.x, tau, dt)
         P = F @ self.P @ np.swapaxes(F, -1, -2) + self.Q
         self.P = 0.5 * (P + np.swapaxes(P, -1, -2))
 
-    def _predict_compiled(self, tau: np.ndarray, dt: float) -> bool:
-        """:meth:`predict` by the compiled kernel; False (nothing changed) on non-finite numbers."""
-        x_new, P_new, ok = self._kernel("ekf_predict")(
-            _contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2), float(dt),
-            self._model_args(), self._stack(self.Q, N_STATE))
-        if not ok:
-            return False
-        self.x, self.P = x_new, P_new
-        return True
+    def _predict_plan(self) -> tuple:
+        plan = self.__dict__.get("_plan")
+        if plan is None or plan[4] is not self.params or plan[5] is not self.Q:
+            plan = self._plan = (self._kernel("ekf_predict"), self._kernel("ekf_step"), self._model_args(),
+                                 self._stack(self.Q, N_STATE), self.params, self.Q)
+        return plan
 
 
 class SlipEKF(SingleFilter):

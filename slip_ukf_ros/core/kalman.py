@@ -198,7 +198,7 @@ class BatchedFilter:
         if name not in kernels:
             from slip_ukf_ros.core.jit import filters
 
-            par = len(self.x) >= filters.PARALLEL_FROM
+            par = self.n_filters >= filters.PARALLEL_FROM
             kernels[name] = getattr(filters, f"{name}_par" if par else name)
         return kernels[name]
 
@@ -214,9 +214,10 @@ class BatchedFilter:
     def _batch_input(self, a: np.ndarray, width: int) -> np.ndarray:
         """``a`` as a C-contiguous ``(N, width)`` float array (broadcast over the filters)."""
         a = np.asarray(a, dtype=float).reshape(-1, width)
-        if len(a) == len(self.x) and a.flags.c_contiguous and a.flags.writeable:
+        n = self.n_filters
+        if len(a) == n and a.flags.c_contiguous and a.flags.writeable:
             return a
-        return np.array(np.broadcast_to(a, (len(self.x), width)))  # a writable C-contiguous copy
+        return np.array(np.broadcast_to(a, (n, width)))  # a writable C-contiguous copy
 
     def _stack(self, M: np.ndarray, n: int) -> np.ndarray:
         """Q or R as the kernels take it: a read-only ``(N, n, n)`` view (stride 0 when shared;
@@ -225,18 +226,23 @@ class BatchedFilter:
         cache = self.__dict__.setdefault("_stacks", {})
         hit = cache.get(n)
         if hit is None or hit[0] is not M:
-            hit = (M, np.broadcast_to(_contiguous(M).reshape(-1, n, n), (len(self.x), n, n)))
+            hit = (M, np.broadcast_to(_contiguous(M).reshape(-1, n, n), (self.n_filters, n, n)))
             cache[n] = hit
         return hit[1]
 
-    def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
-        """The update without mask and gate by the compiled kernel; None (nothing changed) where
-        it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
+    def _update_plan_now(self) -> tuple:
+        """``(R, slip bounds, update kernel, R stack, (clip?, lower, upper))`` in force (cached)."""
         plan = self.__dict__.get("_update_plan")
         bounds = self.settings.slip_bounds
         if plan is None or plan[0] is not self.R or plan[1] is not bounds:
             limits = np.array([0.0, 0.0, 0.0] if bounds is None else [1.0, bounds[0], bounds[1]], dtype=float)
             plan = self._update_plan = (self.R, bounds, self._kernel("update"), self._stack(self.R, N_MEAS), limits)
+        return plan
+
+    def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
+        """The update without mask and gate by the compiled kernel; None (nothing changed) where
+        it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
+        plan = self._update_plan_now()
         x_new, P_new, S, K, nu, nis, ok = plan[2](_contiguous(self.x), _contiguous(self.P),
                                                   self._batch_input(y, N_MEAS), plan[3], plan[4])
         if not ok:
@@ -257,15 +263,52 @@ def _contiguous(a: np.ndarray) -> np.ndarray:
     return a if a.flags.c_contiguous and a.dtype == np.float64 else np.ascontiguousarray(a, dtype=float)
 
 
+def _deferred(name: str, doc: str) -> property:
+    """An attribute that a deferred predict changes: reading or setting it runs that predict first."""
+    key = "_" + name
+
+    def get(self):
+        if self._pending is not None:
+            self._flush()
+        try:
+            return self.__dict__[key]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def put(self, value) -> None:
+        if self._pending is not None:
+            self._flush()
+        self.__dict__[key] = value
+
+    return property(get, put, doc=doc)
+
+
 class CompiledFilter(BatchedFilter):
-    """A :class:`BatchedFilter` whose plain update (no mask, no NIS gate, no further options)
-    runs the compiled kernel when ``compiled`` is True; every other call is the numpy update.
+    """A :class:`BatchedFilter` on the compiled kernels when ``compiled`` is True.
+
+    - ``predict`` is *deferred*: it records ``(τ, dt)`` and the model, Q in force, and the next
+      plain update (no mask, no NIS gate, no further options) runs predict and update in one
+      compiled call (``{ukf,ekf}_step``: the same arithmetic as the two kernels one after the
+      other, so the numbers do not change). Anything else that needs the predicted state first
+      (reading or setting ``x``, ``P``, ``repairs``, ``sigmas_f``, a second predict, any other
+      update) runs the deferred predict on its own, as before: the result is always that of the
+      eager sequence. Subclasses give ``_predict_numpy``, ``_predict_plan`` and ``_run_predict``.
+    - Where a kernel cannot decide (a covariance to repair, a singular S, NaN) nothing is
+      changed and the numpy reference runs the step, repairing and counting.
+
+    After a fused step ``S``, ``K`` and ``innovation`` are buffers of the filter written in place at
+    each fused step (copy them to keep them); ``x``, ``P`` and the NIS returned are new arrays.
 
     The first filter of each class built in a process loads the kernels (from the disk cache,
     ~0.3 s; compiling them if the cache is cold) by stepping a throw-away filter, so that cost is
     paid where the filter is made (a node's start), not at its first measurement."""
 
     _warmed: set[type] = set()
+    _pending: tuple | None = None  # (τ (N, 2), dt, plan) of a deferred predict
+    x = _deferred("x", "state (N, 7): x, y (m), θ (rad), ω_L, ω_R (rad/s), i_L, i_R (1)")
+    P = _deferred("P", "covariance of the state (N, 7, 7), units of x squared")
+    repairs = _deferred("repairs", "covariance repairs per filter (N,)")
+    sigmas_f = _deferred("sigmas_f", "propagated sigma points of the last UKF predict (N, 15, 7)")
 
     def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
         super().__init__(params, settings, x0, P0)
@@ -274,15 +317,98 @@ class CompiledFilter(BatchedFilter):
             CompiledFilter._warmed.add(cls)
             try:
                 dummy = cls(params, FilterSettings(), np.zeros((1, N_STATE)), np.eye(N_STATE)[None])
-                dummy.predict(np.zeros(2), 0.01)
-                dummy.update(np.zeros(N_MEAS))
             except TypeError:  # a subclass with another constructor: it loads at its first step
-                pass
+                return
+            dummy.update(np.zeros(N_MEAS))  # the update kernel (first step: no predict)
+            dummy.predict(np.zeros(2), 0.01)
+            dummy.update(np.zeros(N_MEAS))  # the fused step
+            dummy.predict(np.zeros(2), 0.01)
+            dummy._flush()  # the predict kernel alone
+
+    @property
+    def n_filters(self) -> int:
+        return len(self.__dict__["_x"])  # (not through x: that would run a deferred predict)
+
+    # ---- what the subclasses provide
+    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
+        raise NotImplementedError
+
+    def _predict_plan(self) -> tuple:
+        """``(predict kernel, step kernel, model constants, Q stack)`` of the model and Q in force."""
+        raise NotImplementedError
+
+    # ---- predict, deferred
+    def predict(self, tau: np.ndarray, dt: float) -> None:
+        """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
+        if not self.compiled:
+            self._predict_numpy(tau, dt)
+            return
+        if self._pending is not None:
+            self._flush()
+        tau = np.array(tau, dtype=np.float64, ndmin=2)  # a copy: the caller may reuse its array
+        n = len(self.__dict__["_x"])
+        if tau.shape != (n, 2):
+            tau = np.array(np.broadcast_to(tau.reshape(-1, 2), (n, 2)))
+        self._pending = (tau, float(dt), self._predict_plan())
+
+    def _state_args(self) -> tuple[np.ndarray, np.ndarray]:
+        """``x``, ``P`` as the kernels take them (C-contiguous float64; those a kernel made are)."""
+        d = self.__dict__
+        x, P = d["_x"], d["_P"]
+        if x is not d.get("_x_made"):
+            x = _contiguous(x)
+        if P is not d.get("_P_made"):
+            P = _contiguous(P)
+        return x, P
+
+    def _set_state(self, x: np.ndarray, P: np.ndarray) -> None:
+        d = self.__dict__
+        d["_x"] = d["_x_made"] = x
+        d["_P"] = d["_P_made"] = P
+
+    def _flush(self) -> None:
+        """Run the deferred predict on its own (compiled; the numpy reference where it declines)."""
+        tau, dt, plan = self._pending
+        self._pending = None
+        out = plan[0](*self._state_args(), tau, dt, plan[2], plan[3])
+        if not out[-1]:
+            self._predict_numpy(tau, dt)
+            return
+        self._set_state(out[0], out[1])
+        if len(out) == 4:
+            self.__dict__["_sigmas_f"] = out[2]
+
+    def _step(self, y: np.ndarray) -> np.ndarray | None:
+        """The deferred predict and a plain update in one compiled call; None (nothing changed,
+        the predict still pending) where the kernel cannot decide. ``sigmas_f`` is left to the
+        predict alone (the step does not return it: it is dropped)."""
+        tau, dt, plan = self._pending
+        upd = self._update_plan_now()
+        y = np.array(y, dtype=np.float64, ndmin=2)
+        if y.shape != tau.shape[:1] + (N_MEAS,):
+            y = self._batch_input(y, N_MEAS)
+        d = self.__dict__
+        out = d.get("_step_out")
+        if out is None or len(out[0]) != len(y):
+            n = len(y)
+            out = (np.empty((n, N_MEAS, N_MEAS)), np.empty((n, N_STATE, N_MEAS)), np.empty((n, N_MEAS)))
+            d["_step_out"] = out
+        x_new, P_new, nis, ok = plan[1](*self._state_args(), tau, dt, plan[2], plan[3], y, upd[3], upd[4], *out)
+        if not ok:
+            return None
+        self._pending = None
+        self._set_state(x_new, P_new)
+        d.pop("_sigmas_f", None)
+        d["S"], d["K"], d["innovation"] = out
+        d["nis_raw"] = d["nis"] = nis
+        return nis
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None, *args, **kwargs) -> np.ndarray:
         if (self.compiled and mask is None and self.settings.nis_gate == np.inf
                 and (not (args or kwargs) or _all_none(args, kwargs))):
-            nis = self._update_compiled(y)
+            nis = self._step(y) if self._pending is not None else None
+            if nis is None:
+                nis = self._update_compiled(y)  # (runs a pending predict first, through x)
             if nis is not None:
                 return nis
         return super().update(y, mask, *args, **kwargs)
@@ -321,10 +447,10 @@ class SingleFilter:
         self.batch.params = value
 
     def predict(self, tau: np.ndarray, dt: float) -> None:
-        self.batch.predict(np.asarray(tau)[None], dt)
+        self.batch.predict(tau, dt)  # (2,) is broadcast over the one filter by the batch
 
     def update(self, y: np.ndarray) -> float:
-        return float(self.batch.update(np.asarray(y)[None])[0])
+        return float(self.batch.update(np.asarray(y).reshape(1, N_MEAS))[0])
 
 
 def repair_covariance(P: np.ndarray, floor: float = 1e-12) -> np.ndarray:

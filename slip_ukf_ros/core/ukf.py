@@ -35,7 +35,6 @@ from slip_ukf_ros.core.kalman import (
     CompiledFilter,
     FilterSettings,
     SingleFilter,
-    _contiguous,
     measurement_model,
     process_model,
     repair_covariance,
@@ -104,10 +103,8 @@ class BatchedSlipUKF(CompiledFilter):
         x = x[:, None, :]
         return np.concatenate([x, x + L_T, x - L_T], axis=1)
 
-    def predict(self, tau: np.ndarray, dt: float) -> None:
-        """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
-        if self.compiled and self._predict_compiled(tau, dt):
-            return
+    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
+        """The reference predict: every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)``."""
         tau = np.asarray(tau, dtype=float).reshape(-1, 1, 2)
         sigmas = self.sigma_points(self.x, self.P)
         self.sigmas_f = process_model(self.params, sigmas, tau, dt)
@@ -115,19 +112,13 @@ class BatchedSlipUKF(CompiledFilter):
         d = self.sigmas_f - self.x[:, None, :]
         self.P = weighted_outer(self.Wc, d, d) + self.Q
 
-    def _predict_compiled(self, tau: np.ndarray, dt: float) -> bool:
-        """:meth:`predict` by the compiled kernel; False (nothing changed) where a covariance
-        needs repair, which the numpy path then does and counts."""
+    def _predict_plan(self) -> tuple:
         plan = self.__dict__.get("_plan")
-        if plan is None or plan[0] is not self.params or plan[1] is not self.Q:
+        if plan is None or plan[4] is not self.params or plan[5] is not self.Q:
             consts = np.concatenate([self._model_args(), [self.lam], self.Wm, self.Wc])
-            plan = self._plan = (self.params, self.Q, self._kernel("ukf_predict"), consts, self._stack(self.Q, N_STATE))
-        x_new, P_new, sigmas_f, ok = plan[2](_contiguous(self.x), _contiguous(self.P), self._batch_input(tau, 2),
-                                             float(dt), plan[3], plan[4])
-        if not ok:
-            return False
-        self.sigmas_f, self.x, self.P = sigmas_f, x_new, P_new
-        return True
+            plan = self._plan = (self._kernel("ukf_predict"), self._kernel("ukf_step"), consts,
+                                 self._stack(self.Q, N_STATE), self.params, self.Q)
+        return plan
 
 
 class SlipUKF(SingleFilter):

@@ -99,14 +99,20 @@ def inverse(A: np.ndarray, out: np.ndarray) -> bool:
 @njit
 def process(X: np.ndarray, tau0: float, tau1: float, dt: float, m: np.ndarray, out: np.ndarray) -> None:
     """First-order process model f of one state ``X`` (7,) into ``out`` (kalman.process_model)."""
+    process_cs(X, math.cos(X[2]), math.sin(X[2]), tau0, tau1, dt, m, out)
+
+
+@njit
+def process_cs(X, cos_th, sin_th, tau0, tau1, dt, m, out) -> None:
+    """:func:`process` given ``cos θ``, ``sin θ`` of ``X`` (sigma points sharing the centre's θ
+    reuse its values: the same numbers, fewer calls)."""
     r, b = m[0], m[1]
     kl = (1.0 - X[5]) * X[3]
     kr = (1.0 - X[6]) * X[4]
     v = kl * (0.5 * r) + kr * (0.5 * r)
     om = kl * (-r / b) + kr * (r / b)
-    th = X[2]
-    out[0] = X[0] + dt * v * math.cos(th)
-    out[1] = X[1] + dt * v * math.sin(th)
+    out[0] = X[0] + dt * v * cos_th
+    out[1] = X[1] + dt * v * sin_th
     out[2] = X[2] + dt * om
     out[3] = X[3] + dt * ((tau0 * m[2] + tau1 * m[4]) * (r / (1.0 - X[5])))
     out[4] = X[4] + dt * ((tau0 * m[3] + tau1 * m[5]) * (r / (1.0 - X[6])))
@@ -126,6 +132,7 @@ def ukf_predict_one(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf) -> bo
     if not cholesky(A, L):
         return False
     sig = np.empty(NX)
+    c0, s0 = math.cos(x[2]), math.sin(x[2])
     for s in range(NS):
         for i in range(NX):
             if s == 0:
@@ -134,7 +141,10 @@ def ukf_predict_one(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf) -> bo
                 sig[i] = x[i] + L[i, s - 1]
             else:
                 sig[i] = x[i] - L[i, s - 1 - NX]
-        process(sig, tau0, tau1, dt, m, sigf[s])
+        if sig[2] == x[2]:  # (columns 3–6 of the lower factor L have no θ row)
+            process_cs(sig, c0, s0, tau0, tau1, dt, m, sigf[s])
+        else:
+            process(sig, tau0, tau1, dt, m, sigf[s])
     for i in range(NX):
         acc = 0.0
         for s in range(NS):
@@ -285,12 +295,56 @@ def _update(x, P, y, R, bounds):
     return xo, Po, S, K, nu, nis, bad == 0
 
 
+def _ukf_step(x, P, tau, dt, consts, Q, y, R, bounds, S, K, nu):
+    """One UKF predict then update (``_ukf_predict`` then ``_update``, the very same arithmetic)
+    in one call: no Python between the two. ``S``, ``K``, ``nu`` (N, 5, 5), (N, 7, 5), (N, 5) are
+    written in place (each array returned costs a boxing, ~0.4 µs); ``x``, ``P`` and the NIS are
+    new arrays, as the callers may keep them; ``sigmas_f`` is not returned."""
+    m, lam, Wm, Wc = consts[0:6], consts[6], consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
+    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
+    n = x.shape[0]
+    xp, Pp, sigf = np.empty((n, NX)), np.empty((n, NX, NX)), np.empty((n, NS, NX))
+    xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
+    nis = np.empty(n)
+    bad = 0
+    for k in prange(n):
+        if ukf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xp[k], Pp[k], sigf[k]):
+            nis[k] = update_one(xp[k], Pp[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
+        else:
+            nis[k] = np.nan
+        if math.isnan(nis[k]):
+            bad += 1
+    return xo, Po, nis, bad == 0
+
+
+def _ekf_step(x, P, tau, dt, m, Q, y, R, bounds, S, K, nu):
+    """One EKF predict then update (``_ekf_predict`` then ``_update``) in one call (as ``_ukf_step``)."""
+    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
+    n = x.shape[0]
+    xp, Pp = np.empty((n, NX)), np.empty((n, NX, NX))
+    xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
+    nis = np.empty(n)
+    bad = 0
+    for k in prange(n):
+        if ekf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xp[k], Pp[k]):
+            nis[k] = update_one(xp[k], Pp[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
+        else:
+            nis[k] = np.nan
+        if math.isnan(nis[k]):
+            bad += 1
+    return xo, Po, nis, bad == 0
+
+
 #: serial kernels (small N: no thread start-up) and parallel ones (prange over the filters)
 ukf_predict = njit(_ukf_predict)
 ekf_predict = njit(_ekf_predict)
 update = njit(_update)
+ukf_step = njit(_ukf_step)
+ekf_step = njit(_ekf_step)
 ukf_predict_par = njit(parallel=True)(_ukf_predict)
 ekf_predict_par = njit(parallel=True)(_ekf_predict)
 update_par = njit(parallel=True)(_update)
+ukf_step_par = njit(parallel=True)(_ukf_step)
+ekf_step_par = njit(parallel=True)(_ekf_step)
 #: from this many filters on, the parallel kernels are used
 PARALLEL_FROM = 64

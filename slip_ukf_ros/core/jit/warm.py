@@ -21,28 +21,29 @@ def _filter_kernels() -> list[str]:
             f.compiled = True
             if per_filter:
                 f.Q, f.R = np.tile(f.Q, (n, 1, 1)), np.tile(f.R, (n, 1, 1))
+            f.update(np.zeros(5))  # the update alone (a first step)
             f.predict(np.ones(2), 0.01)
-            f.update(np.zeros(5))
+            f.update(np.zeros(5))  # predict and update fused
+            f.predict(np.ones(2), 0.01)
+            f.x  # noqa: B018 - reading the state runs the deferred predict alone
             done.append(f"{cls.__name__}[{n}{', per-filter Q, R' if per_filter else ''}]")
     return done
 
 
 def _loop_kernels() -> list[str]:
+    """The plant's RK4 with the argument types plants/ode.py passes (no import of plants/:
+    core/ sits below it), and the controller through BacksteppingController."""
     from slip_ukf_ros.core.control import LAWS, BacksteppingController, Gains
+    from slip_ukf_ros.core.jit.plant import rk4
     from slip_ukf_ros.core.model import RobotParams
-    from slip_ukf_ros.core.profiles import PiecewiseLinear
-    from slip_ukf_ros.plants.ode import OdePlant
 
     params = RobotParams(0.1, 0.4, 30.0, 1.5)
-    plant = OdePlant(params, 0.01, PiecewiseLinear((0.0,), (0.0,)), PiecewiseLinear((0.0,), (0.0,)),
-                     np.zeros(5), np.random.default_rng(0), np.zeros(3))
-    plant.compiled = True
-    plant.step(np.ones(2))
+    rk4(np.zeros(5), 1.0, 1.0, 0.0, 0.0, 0.01, np.ones(6))  # (state, τ, slip, dt, model constants)
     for law in LAWS:
         c = BacksteppingController(Gains(), law)
         c.compiled = True
         c.compute(params, np.zeros(3), np.zeros(2), np.zeros(2), np.ones(3), 0.5, 0.1)
-    return ["OdePlant", "BacksteppingController"]
+    return ["rk4 (OdePlant)", "BacksteppingController"]
 
 
 def compile_all() -> list[str]:
