@@ -205,3 +205,33 @@ def test_nothing_writable_still_runs(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["True", "True", "True", "True"]
+
+
+@pytest.mark.parametrize("cls", [SlipUKF, SlipEKF])
+def test_fused_step_equals_predict_then_update(e2, cls, monkeypatch):
+    """predict() is deferred and runs fused with the next update() (one compiled call); reading
+    the state in between runs the predict kernel alone. Both orders compute the same arithmetic in
+    two compiled functions (no fastmath: LLVM does not reassociate), so they are held to 1e-14
+    relative (measured: 0). The fused path never calls the predict alone; states handed out
+    before a step are not changed by it (new arrays each step)."""
+    log, params, est = e2
+    x0, P0 = np.asarray(est["x0"]), np.diag(est["p0_diag"])
+    fused, split = cls(params, _settings(est, 0.5), x0, P0), cls(params, _settings(est, 0.5), x0, P0)
+    flushes = []
+    original = type(fused.batch)._flush
+    monkeypatch.setattr(type(fused.batch), "_flush", lambda self: (flushes.append(self), original(self))[1])
+    tau = model_force(params, log.axle)
+    kept = []
+    for k in range(300):
+        for f in (fused, split):
+            if k:
+                f.predict(tau[k - 1], 0.01)
+            if f is split and k:
+                split.batch.x  # noqa: B018 - runs the deferred predict alone
+            f.update(log.measurement[k])
+        kept.append((fused.batch.x, fused.x.copy()))
+        np.testing.assert_allclose(fused.x, split.x, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(fused.P, split.P, rtol=1e-14, atol=1e-300)
+    assert [f for f in flushes if f is fused.batch] == []
+    assert sum(f is split.batch for f in flushes) == 299
+    assert all(np.array_equal(a[0], b) for a, b in kept)
