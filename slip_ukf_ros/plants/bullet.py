@@ -24,7 +24,7 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.plants import terrain
+from slip_ukf_ros.plants import bullet_world, terrain
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOOR re-exported for users
     ARM_JOINT,
@@ -32,6 +32,7 @@ from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOO
     TORSO_JOINT,
     BulletSensing,
 )
+from slip_ukf_ros.plants.bullet_world import CASTER_DAMPING, CASTER_STIFFNESS, MAX_WHEEL_SPEED  # noqa: F401
 from slip_ukf_ros.plants.contact import (
     CREEP_PHYSICS_RATE,
     CREEP_SOLVER_ITERATIONS,
@@ -41,31 +42,16 @@ from slip_ukf_ros.plants.contact import (
 )
 from slip_ukf_ros.plants.frozen_urdf import _interp, _profile, frozen_urdf_file
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
-from slip_ukf_ros.plants.rotations import matmul, matrix_quat, quat_matrix
+from slip_ukf_ros.plants.rotations import quat_matrix
 from slip_ukf_ros.resources import default_urdf_path  # noqa: F401 - re-exported (nodes, tests)
 
 GRAVITY = terrain.GRAVITY  # m/s²
 CONTACT_MODELS = ("creep", "coulomb")
 NUM_SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL_THRESHOLD = 1e-8
-CASTER_STIFFNESS = 1.0e6  # N/m per caster contact
-CASTER_DAMPING = 2.0e4  # N·s/m per caster contact (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6)
-MAX_WHEEL_SPEED = 500.0  # rad/s: Bullet's joint-velocity clamp (its default 100 rad/s would cap spin)
 TORSO_FORCE = 2000.0  # N, torso lift position servo
 ARM_TORQUE = 200.0  # N·m, arm swing position servo
 SETTLE_TIME = 0.2  # s of zero-torque physics before t = 0 (contacts and caster springs settle)
-
-
-def _substeps_exact(dt: float, n: int) -> bool:
-    """True if Bullet's fixed-step accumulator runs exactly ``n`` sub-steps per ``dt`` forever.
-
-    ``stepSimulation(dt, n, dt/n)`` adds dt to a time accumulator and runs
-    ``int(acc / (dt/n))`` sub-steps, subtracting their duration. In IEEE doubles (PyBullet's
-    btScalar) that is exactly n every call when ``int(dt / h) == n`` and ``dt − n·h ≥ 0`` with
-    ``h = dt/n``: the accumulator then never falls below zero. Otherwise stepping is explicit.
-    """
-    h = dt / n
-    return int(dt / h) == n and dt - n * h >= 0.0
 
 
 class BulletPlant(BulletSensing):
@@ -113,14 +99,41 @@ class BulletPlant(BulletSensing):
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        self._set_contact(dt, physics_rate, contact_model, internal_substeps,
+                          (slip_compliance_longitudinal, slip_compliance_lateral, ground_incline, friction_patches,
+                           tow_force, payload_mass, spinning_friction))
+        friction = wheel_friction(lateral_friction, spinning_friction, rolling_friction, anisotropic_friction,
+                                  mu, mu2, contact_model == "creep", self.compliance_lat)
+        self.friction, self.mu2_ratio = friction.mu, friction.mu2_ratio
+        self.anisotropic_friction, self.rolling_friction = friction.anisotropic, friction.rolling
+        self._set_sensing(effort_limit, measurement_noise_std, rng, initial_pose)
+        self._set_body(torso_times, torso_values, arm_times, arm_values, urdf_path, rigid_upper_body)
+        if num_solver_iterations is None:
+            num_solver_iterations = CREEP_SOLVER_ITERATIONS if contact_model == "creep" else NUM_SOLVER_ITERATIONS
+        self.num_solver_iterations = int(num_solver_iterations)
+        self.solver_residual_threshold = float(solver_residual_threshold)
+        self.settle_time = float(settle_time)
+        self.gui = bool(gui)
+        self.client = bullet_client.BulletClient(pybullet.GUI if self.gui else pybullet.DIRECT)
+        self.client_id = self.client._client
+        self.robot = -1
+        self.ground = -1
+        self.joint_index: dict[str, int] = {}
+        self.wheels: list[int] = []
+        self._closed = False
+        self._built = False
+        self.t = 0.0
+
+    def _set_contact(self, dt: float, physics_rate: float | None, contact_model: str,
+                     internal_substeps: bool | None, terrain_args: tuple) -> None:
+        """Contact model, terrain and load (:meth:`_set_terrain`), physics rate and sub-stepping."""
         if contact_model not in CONTACT_MODELS:
             raise ValueError(f"contact_model must be one of {', '.join(CONTACT_MODELS)}, got {contact_model!r}")
         self.contact_model = contact_model
         creep = contact_model == "creep"
         if physics_rate is None or physics_rate == 0:
             physics_rate = CREEP_PHYSICS_RATE if creep else 1000.0
-        self._set_terrain(slip_compliance_longitudinal, slip_compliance_lateral, ground_incline,
-                          friction_patches, tow_force, payload_mass, spinning_friction)
+        self._set_terrain(*terrain_args)
         if not (math.isfinite(physics_rate) and physics_rate > 0):
             raise ValueError(f"physics_rate must be a positive rate in Hz, got {physics_rate!r}")
         sub = physics_rate * dt
@@ -132,7 +145,7 @@ class BulletPlant(BulletSensing):
         self.physics_rate = float(physics_rate)
         self.substeps = int(round(sub))
         self.physics_dt = self.dt / self.substeps
-        exact = _substeps_exact(self.dt, self.substeps)
+        exact = bullet_world.substeps_exact(self.dt, self.substeps)
         if internal_substeps and not exact:
             raise ValueError(f"dt = {dt!r} s cannot be split into {self.substeps} exact Bullet sub-steps")
         if internal_substeps and self.substep_forces:
@@ -140,11 +153,9 @@ class BulletPlant(BulletSensing):
         exact = exact and not self.substep_forces
         self.internal_substeps = exact if internal_substeps is None else bool(internal_substeps)
 
-        friction = wheel_friction(lateral_friction, spinning_friction, rolling_friction, anisotropic_friction,
-                                  mu, mu2, creep, self.compliance_lat)
-        self.friction, self.mu2_ratio = friction.mu, friction.mu2_ratio
-        self.anisotropic_friction, self.rolling_friction = friction.anisotropic, friction.rolling
-
+    def _set_sensing(self, effort_limit: float, measurement_noise_std: Sequence[float],
+                     rng: np.random.Generator | None, initial_pose: Sequence[float]) -> None:
+        """Torque limit (N·m), measurement noise (σ of x, y, θ, ω_L, ω_R), noise generator, start pose."""
         if not (math.isfinite(effort_limit) and effort_limit > 0):
             raise ValueError(f"effort_limit must be a positive torque in N·m, got {effort_limit!r}")
         self.effort_limit = float(effort_limit)
@@ -157,6 +168,10 @@ class BulletPlant(BulletSensing):
         if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
             raise ValueError(f"initial_pose must be 3 finite numbers (x, y, θ), got {initial_pose!r}")
         self.initial_pose = pose0
+
+    def _set_body(self, torso_times: Sequence[float], torso_values: Sequence[float], arm_times: Sequence[float],
+                  arm_values: Sequence[float], urdf_path: str | Path | None, rigid_upper_body: bool | None) -> None:
+        """Torso (m) and arm (rad) profiles, the URDF, and the frozen upper body when they stay still."""
         self.torso_profile = _profile(torso_times, torso_values, "torso_height")
         if np.any(self.torso_profile[1] < 0) or np.any(self.torso_profile[1] > 0.35):
             raise ValueError(f"torso_height.values must lie in [0, 0.35] m, got {list(torso_values)}")
@@ -165,13 +180,6 @@ class BulletPlant(BulletSensing):
         if not self.urdf_path.is_file():
             raise ValueError(f"{self.urdf_path}: no such URDF file")
         self.base_params = robot_params_from_urdf(self.urdf_path)  # r, b; ValueError on a bad URDF
-        if num_solver_iterations is None:
-            num_solver_iterations = CREEP_SOLVER_ITERATIONS if creep else NUM_SOLVER_ITERATIONS
-        self.num_solver_iterations = int(num_solver_iterations)
-        self.solver_residual_threshold = float(solver_residual_threshold)
-        self.settle_time = float(settle_time)
-        self.gui = bool(gui)
-
         still = bool(np.all(self.torso_profile[1] == self.torso_profile[1][0])) and bool(
             np.all(self.arm_profile[1] == self.arm_profile[1][0])
         )
@@ -183,16 +191,6 @@ class BulletPlant(BulletSensing):
         if self.rigid_upper_body:
             self._tmpdir, self._sim_urdf = frozen_urdf_file(
                 self.urdf_path, float(self.torso_profile[1][0]), float(self.arm_profile[1][0]))
-
-        self.client = bullet_client.BulletClient(pybullet.GUI if self.gui else pybullet.DIRECT)
-        self.client_id = self.client._client
-        self.robot = -1
-        self.ground = -1
-        self.joint_index: dict[str, int] = {}
-        self.wheels: list[int] = []
-        self._closed = False
-        self._built = False
-        self.t = 0.0
 
     def _set_terrain(
         self, compliance_long: float, compliance_lat: float, incline: float, patches: Sequence[float],
@@ -307,40 +305,8 @@ class BulletPlant(BulletSensing):
         self.torso = self.joint_index.get(TORSO_JOINT)
         self.arm = self.joint_index.get(ARM_JOINT)
 
-        self._set_link_dynamics(rb, movable)
+        bullet_world.set_link_dynamics(self, rb, movable)
         self._bind(rb)
-
-    def _set_link_dynamics(self, rb: int, movable: list[int]) -> None:
-        """Motors off, no damping; wheel friction (Bullet's part of the contact model); soft casters."""
-        c = self.client
-        # Free dynamics: no default velocity motors, no artificial damping.
-        c.setJointMotorControlArray(rb, movable, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(movable))
-        for link in [-1, *range(c.getNumJoints(rb))]:
-            c.changeDynamics(rb, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, restitution=0.0)
-            if link in self.wheels:
-                c.changeDynamics(
-                    rb,
-                    link,
-                    lateralFriction=self.friction,
-                    spinningFriction=0.0,  # Bullet's has no effect on these contacts: contact.py's
-                    rollingFriction=0.0 if self.contact_model == "creep" else self.rolling_friction,
-                    anisotropicFriction=list(self.anisotropic_friction),
-                )
-            else:  # casters (and any other collision shape): frictionless, compliant
-                c.changeDynamics(
-                    rb,
-                    link,
-                    lateralFriction=0.0,
-                    spinningFriction=0.0,
-                    rollingFriction=0.0,
-                    contactStiffness=CASTER_STIFFNESS,
-                    contactDamping=CASTER_DAMPING,
-                )
-
-        # Bullet clamps joint speeds of a multibody (default 100 rad/s). Set on its own call:
-        # PyBullet 3.2.7 applies the other arguments of a changeDynamics call that carries
-        # maxJointVelocity to the base instead of the named link (found while writing this).
-        c.changeDynamics(rb, -1, maxJointVelocity=MAX_WHEEL_SPEED)
 
     def _bind(self, rb: int) -> None:
         """Servos at their start, base inertial frame, contact model and hot-path calls bound once."""
@@ -422,7 +388,7 @@ class BulletPlant(BulletSensing):
         self._build()
         for _ in range(int(round(self.settle_time / self.dt))):
             self._advance([0.0, 0.0])
-        self._place_at_initial_pose()
+        bullet_world.place_at_initial_pose(self)
         self.t = 0.0
         self._theta: float | None = None
         self._model_key: tuple[float, float] | None = None
@@ -486,25 +452,6 @@ class BulletPlant(BulletSensing):
             if mu != self._patch_mu[k]:
                 self._patch_mu[k] = mu
                 pybullet.changeDynamics(self.robot, self.wheels[k], lateralFriction=mu, physicsClientId=self.client_id)
-
-    def _place_at_initial_pose(self) -> None:
-        """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ."""
-        c = self.client
-        pos, R, _, _ = self._link_pose()
-        x0, y0, th0 = (float(v) for v in self.initial_pose)
-        turn = th0 - math.atan2(R[3], R[0])  # about the world vertical: keeps roll and pitch
-        ct, st = math.cos(turn), math.sin(turn)
-        R = matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
-        px, py, pz = self._inertial_pos
-        com = [
-            x0 + R[0] * px + R[1] * py + R[2] * pz,
-            y0 + R[3] * px + R[4] * py + R[5] * pz,
-            pos[2] + R[6] * px + R[7] * py + R[8] * pz,
-        ]
-        c.resetBasePositionAndOrientation(self.robot, com, matrix_quat(matmul(R, self._inertial_rot)))
-        c.resetBaseVelocity(self.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-        for w in self.wheels:
-            c.resetJointState(self.robot, w, c.getJointState(self.robot, w)[0], 0.0)
 
     def close(self) -> None:
         """Disconnect the physics client and remove the generated URDF (idempotent)."""
