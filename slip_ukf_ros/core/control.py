@@ -11,7 +11,6 @@ from slip_ukf_ros.core.model import (
     RobotParams,
     _inertia_matrices,
     axle_torque,
-    model_force,
     torque_for_acceleration,
     wrap_angle,
 )
@@ -73,9 +72,9 @@ def desired_wheel_speeds(params: RobotParams, v: float, w: float, slip_e: np.nda
 
 @dataclass
 class ControlOutput:
-    """One controller step: model force ``tau`` (N), ``axle`` torque (N·m), and intermediates."""
+    """One controller step: ``axle`` torque (N·m, limited), tracking error ``e`` (m, m, rad),
+    ``eta = (v, ω)`` (m/s, rad/s), ``xi_d`` (rad/s), ``xi_d_dot`` (rad/s²), and whether it saturated."""
 
-    tau: np.ndarray
     axle: np.ndarray
     e: np.ndarray
     eta: np.ndarray
@@ -142,7 +141,7 @@ class BacksteppingController:
         axle = axle_torque(params, tau)
         limited = np.clip(axle, -self.torque_limit, self.torque_limit)
         saturated = bool(np.any(limited != axle))
-        return ControlOutput(model_force(params, limited), limited, e, np.array([v, w]), xi_d, xi_d_dot, saturated)
+        return ControlOutput(limited, e, np.array([v, w]), xi_d, xi_d_dot, saturated)
 
     def _compute_compiled(self, params, q, xi, slip_e, q_r, v_r, w_r) -> ControlOutput:
         """:meth:`compute` after the slip limiting, by the compiled kernel (same outputs)."""
@@ -163,4 +162,4 @@ class BacksteppingController:
         axle = out[11:13]
         limited = np.minimum(np.maximum(axle, -self.torque_limit), self.torque_limit)  # = np.clip
         saturated = bool(limited[0] != axle[0] or limited[1] != axle[1])
-        return ControlOutput(model_force(params, limited), limited, out[0:3], out[3:5], out[5:7], out[7:9], saturated)
+        return ControlOutput(limited, out[0:3], out[3:5], out[5:7], out[7:9], saturated)

@@ -3,8 +3,9 @@
 Timing of step k (period δt, DESIGN.md "Data flow"): the plant reports ``y_k`` at ``t_k``; the
 filter predicts with the torque applied over ``[t_{k−1}, t_k]`` (no prediction at k = 0) and
 updates with ``y_k``; the controller computes ``τ_k`` from the estimate and the reference at
-``t_k``; the plant applies ``τ_k`` over ``[t_k, t_{k+1}]``. The ROS nodes run the same
-:class:`EstimatorStep` and :class:`ControllerStep`, so both give identical numbers.
+``t_k``; the plant applies ``τ_k`` over ``[t_k, t_{k+1}]``. The estimator node runs the same
+:class:`~slip_ukf_ros.core.engine.StepEngine` that :class:`EstimatorStep` wraps, the controller
+node the same :class:`ControllerStep`, so both give the same numbers (tests hold them to 1e-6).
 """
 
 from __future__ import annotations
@@ -18,24 +19,11 @@ import numpy as np
 
 from slip_ukf_ros.core.compensation import OracleFilter, shaped_slip
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
+from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.trajectory import Reference
 from slip_ukf_ros.core.ukf import SlipUKF
-
-COMPENSATIONS = ("estimate", "none", "truth")
-FEEDBACKS = ("estimate", "measurement")
-
-
-class SampleLike(Protocol):
-    t: float
-    measurement: np.ndarray
-    pose: np.ndarray
-    wheel_speed: np.ndarray
-    twist: np.ndarray
-    slip: np.ndarray
-    slip_valid: np.ndarray
-    model: RobotParams
 
 
 class PlantLike(Protocol):
@@ -51,7 +39,7 @@ class EstimatorStep:
     the nodes use: step k is stamped k·δt; the torque pair given with it is in force from step
     k − 1 on; the engine predicts with it to t_k (none at k = 0) and updates with all of ``y_k``."""
 
-    ukf: SlipUKF
+    filter: SlipUKF | SlipEKF
     dt: float
     step_times: list[float] = field(default_factory=list)
     engine: StepEngine | None = None
@@ -61,11 +49,16 @@ class EstimatorStep:
     def started(self) -> bool:
         return self.k > 0
 
+    @property
+    def ukf(self) -> SlipUKF | SlipEKF:
+        """The old name of :attr:`filter` (it may hold an EKF); kept for callers of this session."""
+        return self.filter
+
     def __call__(self, y: np.ndarray, axle_prev: np.ndarray, params: RobotParams) -> float:
         """Process measurement ``y`` given the axle torque (N·m) applied since the last one; return NIS."""
         tic = time.perf_counter()
         if self.engine is None:
-            self.engine = StepEngine(self.ukf.batch, self.dt)
+            self.engine = StepEngine(self.filter.batch, self.dt)
         engine = self.engine
         stamp = self.k * engine.dt_ns
         if self.k:
@@ -174,14 +167,14 @@ def run_closed_loop(
     axle = np.zeros(2)
     for k in range(steps + 1):
         nis = estimator(sample.measurement if sensor is None else sensor(sample.measurement), axle, sample.model)
-        ukf = estimator.ukf
-        out = control(sample.t, ukf.x, sample.measurement, np.where(sample.slip_valid, sample.slip, 0.0), sample.model)
+        filt = estimator.filter
+        out = control(sample.t, filt.x, sample.measurement, np.where(sample.slip_valid, sample.slip, 0.0), sample.model)
         axle = out.axle
         q_r, v_r, w_r = control.last_reference
         log.t[k] = sample.t
         log.measurement[k] = sample.measurement
-        log.x_hat[k] = ukf.x
-        log.P[k] = ukf.P
+        log.x_hat[k] = filt.x
+        log.P[k] = filt.P
         log.nis[k] = nis
         log.reference[k, :3], log.reference[k, 3], log.reference[k, 4] = q_r, v_r, w_r
         log.error[k] = out.e
@@ -193,6 +186,6 @@ def run_closed_loop(
         if k < steps:
             sample = plant.step(axle)
     log.wall_s = time.perf_counter() - tic
-    log.repairs = estimator.ukf.repairs
+    log.repairs = estimator.filter.repairs
     log.ukf_step_s = np.asarray(estimator.step_times)
     return log

@@ -98,13 +98,6 @@ def B_bar(params: RobotParams, theta: np.ndarray, slip: np.ndarray) -> np.ndarra
     return np.einsum("...ji,...jk->...ik", S_matrix(params, theta, slip), B_matrix(params, theta))
 
 
-def solve2(A: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``A x = rhs`` for stacks of 2×2 systems by Cramer's rule (shape ``(..., 2)``)."""
-    a, b_, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
-    det = a * d - b_ * c
-    return np.stack([(d * rhs[..., 0] - b_ * rhs[..., 1]) / det, (a * rhs[..., 1] - c * rhs[..., 0]) / det], axis=-1)
-
-
 def _wheel_inertia_terms(params: RobotParams) -> tuple[float, float]:
     """Entries of ``M̄`` at zero slip, ``M̄₀ = [[A, C], [C, A]]``: ``A, C = m r²/4 ± I r²/b²``.
 

@@ -48,13 +48,3 @@ class PiecewiseLinear:
         frac = np.where(inside & (span > 0), (t - times[k0]) / np.where(span > 0, span, 1.0), 0.0)
         out = values[k0] + frac * (values[k1] - values[k0])
         return np.where(k < 0, values[0], out)
-
-
-def report_slip_left() -> PiecewiseLinear:
-    """The report's left-wheel slip profile, eq. (8), for a 100 s run."""
-    return PiecewiseLinear((0.0, 20.0, 20.0, 60.0, 90.0, 100.0), (0.0, 0.0, 0.2, 0.2, 0.0, 0.0))
-
-
-def report_slip_right() -> PiecewiseLinear:
-    """The report's right-wheel slip profile, eq. (9), for a 100 s run."""
-    return PiecewiseLinear((0.0, 10.0, 10.0, 50.0, 60.0, 100.0), (0.0, 0.0, 0.3, 0.3, 0.0, 0.0))
