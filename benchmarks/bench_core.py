@@ -42,13 +42,17 @@ def _residual_z(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return d
 
 
-def _time_steps(f, tau: np.ndarray, y: np.ndarray, steps: int, filterpy: bool) -> float:
+def _time_steps(f, tau: np.ndarray, y: np.ndarray, steps: int, filterpy: bool, split: bool = False) -> float:
+    """Seconds per predict+update; ``split`` reads the state between the two (the deferred predict
+    then runs alone: two compiled calls a step instead of the fused one)."""
     tic = time.perf_counter()
     for k in range(1, steps + 1):
         if filterpy:
             f.predict(tau=tau[k - 1])
         else:
             f.predict(tau[k - 1], 0.01)
+            if split:
+                f.batch.x  # noqa: B018
         f.update(y[k])
     return (time.perf_counter() - tic) / steps
 
@@ -59,7 +63,7 @@ def time_filters(log, params, est: dict, steps: int, repeat: int) -> dict[str, f
                            None)
     x0, P0 = np.asarray(est["x0"], dtype=float), np.diag(est["p0_diag"])
     tau = model_force(params, log.axle)
-    best = {"compiled": np.inf, "numpy": np.inf, "filterpy": np.inf}
+    best = {"compiled": np.inf, "split": np.inf, "numpy": np.inf, "filterpy": np.inf}
     for _ in range(repeat):
         for name in best:
             if name == "filterpy":
@@ -71,9 +75,9 @@ def time_filters(log, params, est: dict, steps: int, repeat: int) -> dict[str, f
                 n = max(steps // 10, 100)
             else:
                 f = SlipUKF(params, settings, x0, P0)
-                f.batch.compiled = name == "compiled"
+                f.batch.compiled = name != "numpy"
                 n = steps
-            best[name] = min(best[name], _time_steps(f, tau, log.measurement, n, name == "filterpy"))
+            best[name] = min(best[name], _time_steps(f, tau, log.measurement, n, name == "filterpy", name == "split"))
     return best
 
 
@@ -122,7 +126,8 @@ def main() -> None:
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| figure | value | target | ratio to target |")
     print("|---|---|---|---|")
-    print(f"| UKF step (predict+update), compiled | {t['compiled'] * 1e6:.1f} µs | | |")
+    print(f"| UKF step (predict+update), compiled, fused in one call | {t['compiled'] * 1e6:.1f} µs | | |")
+    print(f"| UKF step, compiled, predict and update as two calls | {t['split'] * 1e6:.1f} µs | | |")
     print(f"| UKF step, numpy reference | {t['numpy'] * 1e6:.1f} µs | | |")
     print(f"| UKF step, FilterPy | {t['filterpy'] * 1e6:.1f} µs | | |")
     fp = t["filterpy"] / t["compiled"]

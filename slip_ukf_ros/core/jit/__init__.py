@@ -15,6 +15,7 @@ another order of floating-point operations (tests: ``test/test_jit*.py`` hold th
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import tempfile
 from pathlib import Path
@@ -59,17 +60,25 @@ CACHE_DIR: Path | None = _safe_home_cache()
 if CACHE_DIR is not None:
     os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)  # numba reads it when first imported
 
-try:
-    import numba
-
-    if CACHE_DIR is not None:
-        numba.config.CACHE_DIR = str(CACHE_DIR)  # numba may have been imported before us
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is a dependency; a broken install runs numpy
-    numba = None
-    HAVE_NUMBA = False
+#: numba is installed. It is imported only when a kernel module is (``_numba``): importing it
+#: costs ~0.3 s and a process that never steps a filter, plant or controller (the trajectory
+#: node, the recorder, a pure bag reader) does not pay it.
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+numba = None
 
 CACHE = CACHE_DIR is not None
+
+
+def _numba():
+    """The numba module, imported at the first call with the cache directory chosen here."""
+    global numba
+    if numba is None:
+        import numba as module
+
+        if CACHE_DIR is not None:
+            module.config.CACHE_DIR = str(CACHE_DIR)  # numba may have been imported before us
+        numba = module
+    return numba
 
 
 def enabled() -> bool:
@@ -82,4 +91,4 @@ def njit(*args, **kwargs):
     kwargs.setdefault("cache", CACHE)
     if not HAVE_NUMBA:  # the kernels are never called then (enabled() is False)
         return (lambda f: f) if not args or not callable(args[0]) else args[0]
-    return numba.njit(*args, **kwargs)
+    return _numba().njit(*args, **kwargs)
