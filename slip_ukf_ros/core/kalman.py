@@ -193,13 +193,14 @@ class BatchedFilter:
 
     # --- compiled path (core/jit/filters.py); the numpy code above is the reference
     def _kernel(self, name: str):
-        """The serial or (from PARALLEL_FROM filters on) parallel compiled kernel ``name``."""
+        """The serial or (from PARALLEL_FROM filters on) parallel compiled kernel ``name``; None
+        where there is no parallel one (the fused steps)."""
         kernels = self.__dict__.setdefault("_kernels", {})
         if name not in kernels:
             from slip_ukf_ros.core.jit import filters
 
             par = self.n_filters >= filters.PARALLEL_FROM
-            kernels[name] = getattr(filters, f"{name}_par" if par else name)
+            kernels[name] = getattr(filters, f"{name}_par" if par else name, None)
         return kernels[name]
 
     def _model_args(self) -> np.ndarray:
@@ -289,7 +290,8 @@ class CompiledFilter(BatchedFilter):
     - ``predict`` is *deferred*: it records ``(τ, dt)`` and the model, Q in force, and the next
       plain update (no mask, no NIS gate, no further options) runs predict and update in one
       compiled call (``{ukf,ekf}_step``: the same arithmetic as the two kernels one after the
-      other, so the numbers do not change). Anything else that needs the predicted state first
+      other, so the numbers do not change); from ``PARALLEL_FROM`` filters on the two parallel
+      kernels run one after the other. Anything else that needs the predicted state first
       (reading or setting ``x``, ``P``, ``repairs``, ``sigmas_f``, a second predict, any other
       update) runs the deferred predict on its own, as before: the result is always that of the
       eager sequence. Subclasses give ``_predict_numpy``, ``_predict_plan`` and ``_run_predict``.
@@ -406,7 +408,7 @@ class CompiledFilter(BatchedFilter):
     def update(self, y: np.ndarray, mask: np.ndarray | None = None, *args, **kwargs) -> np.ndarray:
         if (self.compiled and mask is None and self.settings.nis_gate == np.inf
                 and (not (args or kwargs) or _all_none(args, kwargs))):
-            nis = self._step(y) if self._pending is not None else None
+            nis = self._step(y) if self._pending is not None and self._pending[2][1] is not None else None
             if nis is None:
                 nis = self._update_compiled(y)  # (runs a pending predict first, through x)
             if nis is not None:

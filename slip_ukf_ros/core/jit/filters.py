@@ -344,7 +344,7 @@ ekf_step = njit(_ekf_step)
 ukf_predict_par = njit(parallel=True)(_ukf_predict)
 ekf_predict_par = njit(parallel=True)(_ekf_predict)
 update_par = njit(parallel=True)(_update)
-ukf_step_par = njit(parallel=True)(_ukf_step)
-ekf_step_par = njit(parallel=True)(_ekf_step)
-#: from this many filters on, the parallel kernels are used
+#: from this many filters on, the parallel kernels are used (predict and update apart there: the
+#: Python between them is nothing against N filters' work, and a parallel fused kernel would
+#: add ~10 s to the one-time compile)
 PARALLEL_FROM = 64
