@@ -23,6 +23,7 @@ ORDER = [
     "bench_bag.py",
     "bench_analysis.py",
     "bench_nodes.py",
+    "profile_nodes.py",
     "bench_replay.py",
     "bench_baselines.py",
     "bench_engine.py",
