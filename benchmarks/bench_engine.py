@@ -11,6 +11,7 @@ order, and shuffled by up to 3 messages with a 0.1 s history (rewind and replay)
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -21,6 +22,9 @@ from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measuremen
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import BatchedSlipUKF
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+from test_engine import feed_into, shuffled  # noqa: E402 - the tests' feeder and shuffle, one place
 
 E2 = Path(__file__).resolve().parents[1] / "params" / "e2_ode_alpha0001_bezier.yaml"
 MS = 1_000_000
@@ -65,24 +69,18 @@ def engine(n: int, steps: int) -> float:
 def asynchronous(steps: int, shuffle: bool) -> float:
     """Seconds per message (pose every second step, wheels 3 ms later every step, torques)."""
     y, tau = _inputs(steps)
-    events = []
+    events: list[tuple[int, str, object]] = []
     for k in range(steps):
         t = k * 10 * MS
-        events.append(("torque", t + 4 * MS, tau[k]))
+        events.append((t + 4 * MS, "torque", tau[k]))
         if k % 2 == 0:
-            events.append(("m", t, Measurement(t, POSE_ROWS, y[k, :3])))
-        events.append(("m", t + 3 * MS, Measurement(t + 3 * MS, WHEEL_ROWS, y[k, 3:])))
+            events.append((t, "pose", Measurement(t, POSE_ROWS, y[k, :3])))
+        events.append((t + 3 * MS, "wheels", Measurement(t + 3 * MS, WHEEL_ROWS, y[k, 3:])))
     if shuffle:
-        keys = np.arange(len(events)) + np.random.default_rng(1).uniform(0, 3.999, len(events))
-        events = [events[i] for i in np.argsort(keys, kind="stable")]
+        events = shuffled(events, 3, seed=1)
     e = StepEngine(_batch(1), 0.01, history_ns=100 * MS)
     tic = time.perf_counter()
-    for kind, stamp, payload in events:
-        if kind == "torque":
-            e.add_torque(stamp, payload)
-        else:
-            e.add(payload)
-        e.process()
+    feed_into(e, events)
     return (time.perf_counter() - tic) / len(events)
 
 

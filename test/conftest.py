@@ -28,9 +28,40 @@ atexit.register(_SESSION_LOCK.close)
 os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN)
 
 
+#: test modules that read the session's shared node-suite run (:func:`e2_suite_run`): with
+#: pytest-xdist (``make test``: ``-n 2 --dist loadgroup``) they run in one worker, so it runs once
+E2_SUITE_MODULES = ("test_nodes", "test_viewer", "test_analysis", "test_viewer_progress")
+#: modules that take longest (measured, issue 11): handed out first, so no worker is left with a
+#: long module at the end while the other idles; the rest keep their order
+LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_ukf")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Each module one xdist group (its module-scoped fixtures are computed once, in one worker),
+    the modules of the shared node-suite run one group, the longest groups first."""
+    def group(item) -> str:
+        module = item.path.stem
+        return "e2_suite" if module in E2_SUITE_MODULES else module
+
+    rank = {name: k for k, name in enumerate(("e2_suite", *LONGEST_FIRST))}
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(group(item)))
+    items.sort(key=lambda item: rank.get(group(item), len(rank)))  # stable: collection order otherwise
+
+
 @pytest.fixture(scope="session")
 def params_dir() -> Path:
     return PARAMS
+
+
+@pytest.fixture(scope="session")
+def e2_suite_run(tmp_path_factory) -> dict:
+    """E2 shortened to ``ros_helpers.E2_SUITE_DURATION`` in-process and through the node suite, once
+    per session (one launch feeds test_nodes, test_viewer and test_analysis):
+    :func:`ros_helpers.e2_sim_and_launch`'s dict. Read it; write nothing into its directories."""
+    import ros_helpers as rh
+
+    return rh.e2_sim_and_launch(tmp_path_factory.mktemp("e2_suite"))
 
 
 @pytest.fixture(autouse=True)
@@ -42,3 +73,37 @@ def _release_ros_domains():
     helpers = sys.modules.get("ros_helpers")
     if helpers is not None:
         helpers.release_domains()
+
+
+# ---------------------------------------------------------------------------- CPU cost per test
+# SLIP_UKF_TEST_CPU=FILE: write each test's CPU seconds (this process + every child process it waited
+# for, and their children: user + system) to FILE, most expensive first. CPU time, unlike wall time,
+# hardly depends on how loaded the machine is: the measure of what a test costs (issue 11's budget).
+_CPU_FILE = os.environ.get("SLIP_UKF_TEST_CPU", "")
+_cpu_costs: dict[str, float] = {}
+
+
+def _cpu_seconds() -> float:
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not _CPU_FILE:
+        yield
+        return
+    before = _cpu_seconds()
+    yield
+    _cpu_costs[item.nodeid] = _cpu_seconds() - before
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _CPU_FILE and _cpu_costs:
+        rows = sorted(_cpu_costs.items(), key=lambda kv: -kv[1])
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+        path = Path(f"{_CPU_FILE}.{worker}" if worker else _CPU_FILE)
+        total = sum(_cpu_costs.values())
+        path.write_text("".join(f"{s:8.2f} {nodeid}\n" for nodeid, s in rows) + f"{total:8.2f} total\n")

@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import shutil
 import signal
@@ -18,7 +20,10 @@ import time
 from pathlib import Path
 from typing import IO
 
+import pytest
+
 from slip_ukf_ros import domains
+from slip_ukf_ros.nodes.common import START_LINE
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"
@@ -38,6 +43,11 @@ NO_ACCIDENTAL_TIMEOUTS = ("plant.step_timeout=600", "estimator.measurement_timeo
 #: sim time: long enough that the run cannot end first however slowly the test process gets to
 #: watch it (on a loaded machine the lock-step nodes, under SCHED_FIFO, can run far ahead of it)
 UNTIL_STOPPED = "duration=600"
+
+
+#: simulated seconds of the E2 run that the session's shared node-suite run (conftest.py's
+#: ``e2_suite_run``) lasts: test_nodes, test_viewer and test_analysis read the same bag
+E2_SUITE_DURATION = 5.0
 
 
 def set_args(*sets: str) -> list[str]:
@@ -90,11 +100,93 @@ def launch(params: Path, out: Path, *sets: str, timeout: float = 600.0, env: dic
     return run_command(cmd, env or launcher_env(), timeout)
 
 
-def sim(params: Path, out: Path, *sets: str, timeout: float = 600.0) -> subprocess.CompletedProcess:
-    cmd = [str(VENV_BIN / "slip-ukf-sim"), str(params), "--out", str(out)]
-    for s in sets:
-        cmd += ["--set", s]
-    return run_command(cmd, ros_env(), timeout)
+def sim(params: Path, out: Path, *sets: str, timeout: float = 600.0, env: dict[str, str] | None = None):
+    """``slip-ukf-sim params --set ... --out out``; the CompletedProcess."""
+    cmd = [str(VENV_BIN / "slip-ukf-sim"), str(params), "--out", str(out), *set_args(*sets)]
+    return run_command(cmd, env or ros_env(), timeout)
+
+
+def logs(out: Path) -> str:
+    """The tails of a launch's node logs (for a failure message)."""
+    paths = sorted((out / "logs").glob("*.log"))
+    return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-2000:]}" for p in paths)
+
+
+def launch_and_sim(params: Path, base: Path, *sets: str) -> tuple[dict, dict]:
+    """The same file and overrides through the node suite (``base/launch``) and in-process
+    (``base/sim``): both metrics.json documents (launch, sim)."""
+    run = launch(params, base / "launch", *sets)
+    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{logs(base / 'launch')}"
+    ref = sim(params, base / "sim", *sets)
+    assert ref.returncode == 0, ref.stderr
+    return (json.loads((base / "launch" / "metrics.json").read_text()),
+            json.loads((base / "sim" / "metrics.json").read_text()))
+
+
+def assert_suite_reproduces_sim(got: dict, ref: dict, rel: float = 1e-6) -> None:
+    """The node suite's metrics equal the in-process run's to ``rel`` (what the robot did and what
+    the filter read; the in-process run feeds its estimator what /odom carries)."""
+    assert got["missed_steps"] == 0 and got["messages_complete"]
+    assert got["steps"] == ref["steps"]
+    assert got["tracking_error"]["mean"] == pytest.approx(ref["tracking_error"]["mean"], rel=rel)
+    for side in ("left", "right"):
+        for key in ("slip_estimate_mean", "true_slip_mean"):
+            assert got[key][side] == pytest.approx(ref[key][side], rel=rel, abs=1e-9), (key, side)
+
+
+def e2_sim_and_launch(base: Path, duration: float = E2_SUITE_DURATION) -> dict:
+    """The E2 file shortened to ``duration``, once in-process (``slip-ukf-sim``, ``base/sim``) and
+    once through the node suite (``slip-ukf-launch``, ``base/launch``): both metrics.json documents
+    ("sim", "launch"), the two directories ("sim_dir", "dir") and the launcher's output."""
+    sim_out, launch_out = base / "sim", base / "launch"
+    ref = sim(E2, sim_out, f"duration={duration}")
+    assert ref.returncode == 0, ref.stderr
+    run = launch(E2, launch_out, f"duration={duration}")
+    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{logs(launch_out)}"
+    return {
+        "sim": json.loads((sim_out / "metrics.json").read_text()),
+        "launch": json.loads((launch_out / "metrics.json").read_text()),
+        "sim_dir": sim_out, "dir": launch_out, "stdout": run.stdout, "sim_stderr": ref.stderr,
+    }
+
+
+def start_launch(params: Path, out: Path, *sets: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+    """``slip-ukf-launch`` in the background (with :data:`NO_ACCIDENTAL_TIMEOUTS` first), its pipes
+    captured; ``env`` (default :func:`ros_env`) gives it its ROS_DOMAIN_ID."""
+    cmd = [str(VENV_BIN / "slip-ukf-launch"), str(params), "--out", str(out), *set_args(*NO_ACCIDENTAL_TIMEOUTS, *sets)]
+    return subprocess.Popen(cmd, env=env or ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def node_pids(name: str, marker: str) -> list[int]:
+    """Process ids of the node ``name`` (``python -m slip_ukf_ros.nodes.NAME``) whose command line
+    holds ``marker`` (a run's output path)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                cmd = [c.decode(errors="replace") for c in (entry / "cmdline").read_bytes().split(b"\0")]
+                if f"slip_ukf_ros.nodes.{name}" in cmd and any(marker in c for c in cmd):
+                    pids.append(int(entry.name))
+    return pids
+
+
+def kill_node_mid_run(proc: subprocess.Popen, out: Path, name: str, domain: int, sim_time: float) -> tuple[str, str]:
+    """SIGKILL the node ``name`` of the launch ``proc`` (output ``out``, on ``domain``) once its run
+    has published /clock ≥ ``sim_time`` (counted in steps, however long that took); then wait for
+    the launcher: its (stdout, stderr). The launcher is killed if the test fails on the way."""
+    import faults_peer as fp  # it imports this module
+
+    try:
+        assert wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
+        fp.wait_for_sim_time(domain, sim_time, proc)
+        pids = node_pids(name, str(out))
+        assert len(pids) == 1, pids
+        os.kill(pids[0], signal.SIGKILL)
+        return proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def wait_for_text(path: Path, text: str, timeout: float, proc: subprocess.Popen | None = None) -> bool:

@@ -186,24 +186,23 @@ def test_reestimate_reproduces_the_recorded_estimates_to_1e9(wire_run) -> None:
     assert diff["x"] <= 1e-9 and diff["P"] <= 1e-9
 
 
-def test_node_suite_bag_metrics_and_reestimation(tmp_path) -> None:
-    """A slip-ukf-launch bag (rosbag2 directory): the launcher's metrics, NIS of every step from
-    the estimator's diagnostics, and the recorded estimates reproduced to 1e-9 (exactly, here)."""
-    run = tmp_path / "launch"
-    r = cli("slip-ukf-launch", E2, *rh.set_args("duration=2.0", *rh.NO_ACCIDENTAL_TIMEOUTS), "--out", run,
-            env=rh.launcher_env(ros_env()))
-    assert r.returncode == 0, r.stdout + r.stderr
+def test_node_suite_bag_metrics_and_reestimation(e2_suite_run, tmp_path) -> None:
+    """A slip-ukf-launch bag (rosbag2 directory; the session's shared E2 run, conftest.py): the
+    launcher's metrics, NIS of every step from the estimator's diagnostics, and the recorded
+    estimates reproduced to 1e-9 (exactly, here)."""
+    run = e2_suite_run["dir"]
+    steps = round(rh.E2_SUITE_DURATION / 0.01) + 1
     m = ser.run_metrics(run)
     launched = json.loads((run / "metrics.json").read_text())
     for key in ("tracking_error", "slip_rmse", "torque", "consistency"):
         assert _close(m[key], launched[key]), key
-    assert m["nis_source"] == "diagnostics (estimator): 201 of 201 steps"
+    assert m["nis_source"] == f"diagnostics (estimator): {steps} of {steps} steps"
     out = tmp_path / "re"
     r = cli("slip-ukf-reestimate", run, run / "params.yaml", "--out", out, "--no-mcap")
     assert r.returncode == 0, r.stderr
     diff = json.loads((out / "metrics.json").read_text())["recorded_max_abs_diff"]
     print(f"node-suite bag re-estimated: x {diff['x']:.3g}, P {diff['P']:.3g} over {diff['steps']} steps")
-    assert diff["steps"] == 201 and diff["x"] <= 1e-9 and diff["P"] <= 1e-9
+    assert diff["steps"] == steps and diff["x"] <= 1e-9 and diff["P"] <= 1e-9
 
 
 def test_reestimate_cli_on_a_sim_run(sim_run, tmp_path) -> None:

@@ -60,9 +60,9 @@ def shuffled(events: list, reach: int, seed: int) -> list:
     return [events[i] for i in np.argsort(keys, kind="stable")]
 
 
-def feed(events: list, history_s: float, slip_bounds: str | None = None) -> StepEngine:
-    ukf, _ = new_filter(slip_bounds)
-    engine = StepEngine(ukf.batch, DT, history_ns=int(history_s * 1e9))
+def feed_into(engine: StepEngine, events: list[tuple[int, str, object]]) -> StepEngine:
+    """Each (stamp ns, kind, payload) event into ``engine`` as a node hands it over: a torque pair
+    ('torque') or a Measurement (any other kind), then processed (benchmarks/bench_engine.py too)."""
     for stamp, kind, payload in events:
         if kind == "torque":
             engine.add_torque(stamp, payload)
@@ -70,6 +70,11 @@ def feed(events: list, history_s: float, slip_bounds: str | None = None) -> Step
             engine.add(payload)
         engine.process()
     return engine
+
+
+def feed(events: list, history_s: float, slip_bounds: str | None = None) -> StepEngine:
+    ukf, _ = new_filter(slip_bounds)
+    return feed_into(StepEngine(ukf.batch, DT, history_ns=int(history_s * 1e9)), events)
 
 
 def assert_same(a: StepEngine, b: StepEngine) -> None:

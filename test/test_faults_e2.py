@@ -99,7 +99,9 @@ def test_e2_with_1_percent_outliers_and_the_nis_gate(tmp_path):
 
 
 def test_every_fault_kind_is_counted_where_it_lands(tmp_path):
-    m = _launch(tmp_path, 10.0, ALL)
+    """5 s (500 steps): each fault kind lands at least once (fixed seed) and the accounting is exact
+    at any length, so the run needs no more."""
+    m = _launch(tmp_path, 5.0, ALL)
     p, e, c, t = (m["faults"][n] for n in ("plant", "estimator", "controller", "trajectory"))
     assert m["status"] == "completed" and m["messages_complete"] and m["missed_steps"] == 0
     assert min(p["fault_dropped"], p["fault_delayed"], p["fault_outliers"], p["fault_nonfinite"]) > 0
@@ -110,7 +112,7 @@ def test_every_fault_kind_is_counted_where_it_lands(tmp_path):
     assert t["rejected"] == p["fault_delayed"]  # the late /odom
     assert 0 < e["gated"] <= p["fault_outliers"] + 2 + 10 * e["gate_suspensions"]
     assert c["rejected_nonfinite"] == 0 and c["watchdog_zero_torques"] == 0 and e["repairs"] == 0
-    assert m["messages"]["/odom"]["published"] == 1001 - p["fault_dropped"]
+    assert m["messages"]["/odom"]["published"] == 501 - p["fault_dropped"]
 
 
 @pytest.mark.slow

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import signal
 import subprocess
 from pathlib import Path
@@ -24,9 +23,7 @@ from slip_ukf_ros.nodes.common import START_LINE
 
 
 def _start(out: Path, *sets: str) -> subprocess.Popen:
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
-           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets)]
-    return subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return rh.start_launch(rh.E2, out, *sets, env=fp.env())
 
 
 def _bag_counts(bag: Path) -> dict[str, int]:
@@ -96,27 +93,14 @@ def test_plant_blow_up_stops_the_run_with_an_error_and_a_complete_bag(tmp_path):
     assert np.all(np.isfinite(series["/odom"]["pose"]))
 
 
-def _pids(name: str, marker: str) -> list[int]:
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            with contextlib.suppress(OSError):
-                cmd = [c.decode(errors="replace") for c in (entry / "cmdline").read_bytes().split(b"\0")]
-                if f"slip_ukf_ros.nodes.{name}" in cmd and any(marker in c for c in cmd):
-                    pids.append(int(entry.name))
-    return pids
-
-
 def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published(tmp_path):
+    """Issue 8 and issue 4 (d): a node killed mid-run ends the run naming it, no node of the run is
+    left, and the bag (closed by the recorder) has what the others published."""
     out = tmp_path / "run"
     proc = _start(out, rh.UNTIL_STOPPED)
-    assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
-    fp.wait_for_sim_time(fp.domain(), 1.5, proc)
-    pids = _pids("controller", str(out))
-    assert len(pids) == 1
-    os.kill(pids[0], signal.SIGKILL)
-    stdout, stderr = _finish(proc)
+    stdout, stderr = rh.kill_node_mid_run(proc, out, "controller", fp.domain(), 1.5)
     assert proc.returncode == 1 and "node 'controller' died (killed by SIGKILL)" in stderr, stderr
+    assert not any(rh.node_pids(name, str(out)) for name in rh.NODES)  # the launcher stopped the others
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "failed" and m["nodes_final"] == ["estimator", "plant", "recorder", "trajectory"]
     for topic, v in m["messages"].items():

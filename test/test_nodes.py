@@ -1,23 +1,19 @@
 """The ROS 2 node suite with real processes and real DDS (issue 4).
 
-(a) ``slip-ukf-launch`` reproduces ``slip-ukf-sim`` on the E2 file (10 s); (b) the bag holds every
+(a) ``slip-ukf-launch`` reproduces ``slip-ukf-sim`` on the E2 file (5 s); (b) the bag holds every
 topic with the expected counts, for rosbags' AnyReader and the ``mcap`` reader alike, and its
 series equal what the nodes published; (c) each node starts alone, resolved the way ``ros2 run``
 does it from a colcon install, and stops cleanly on SIGINT; (d) a node killed mid-run ends the
-run with a message naming it and a readable bag; (e) E8 low friction on PyBullet runs with no
-missed step. Every process has ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and its own domain.
+run with a message naming it and a readable bag (test_faults_launch.py); (e) E8 low friction on
+PyBullet runs with no missed step. Every process has ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and its own domain.
 """
 
 from __future__ import annotations
 
-import json
 import os
-import signal
 import subprocess
 import time
-from pathlib import Path
 
-import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
@@ -28,7 +24,7 @@ from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.viewer import VIEWER_TOPICS
 from slip_ukf_ros.nodes.common import START_LINE, UP_LINE
 
-DURATION = 10.0
+DURATION = rh.E2_SUITE_DURATION  # s (no slip in E2 before 10 s: what is compared needs no length)
 STEPS = int(DURATION / 0.01)
 STEP_TOPICS = [t for t in msgs.TOPICS if t not in ("/reference_path", "/diagnostics")]
 REL = 1e-6
@@ -39,24 +35,10 @@ def rel_diff(a: float, b: float) -> float:
 
 
 @pytest.fixture(scope="module")
-def e2_runs(tmp_path_factory):
-    """The E2 file shortened to 10 s, once in-process and once through the node suite."""
-    base = tmp_path_factory.mktemp("e2")
-    sim_out, launch_out = base / "sim", base / "launch"
-    sim = rh.sim(rh.E2, sim_out, f"duration={DURATION}")
-    assert sim.returncode == 0, sim.stderr
-    run = rh.launch(rh.E2, launch_out, f"duration={DURATION}")
-    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{_logs(launch_out)}"
-    return {
-        "sim": json.loads((sim_out / "metrics.json").read_text()),
-        "launch": json.loads((launch_out / "metrics.json").read_text()),
-        "sim_dir": sim_out, "dir": launch_out, "stdout": run.stdout,
-    }
-
-
-def _logs(out: Path) -> str:
-    logs = sorted((out / "logs").glob("*.log"))
-    return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-2000:]}" for p in logs)
+def e2_runs(e2_suite_run):
+    """The E2 file shortened to DURATION, once in-process and once through the node suite (the
+    session's shared run, conftest.py)."""
+    return e2_suite_run
 
 
 # --------------------------------------------------------------------------- (a)
@@ -203,47 +185,8 @@ def test_each_node_starts_alone_and_stops_on_sigint(tmp_path_factory):
 
 
 # --------------------------------------------------------------------------- (d)
-
-
-def _node_pids(name: str, marker: str) -> list[int]:
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        text = [c.decode(errors="replace") for c in cmd]
-        if f"slip_ukf_ros.nodes.{name}" in text and any(marker in c for c in text):
-            pids.append(int(entry.name))
-    return pids
-
-
-def test_killed_node_ends_run_naming_it(tmp_path):
-    out = tmp_path / "run"
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--set", rh.UNTIL_STOPPED]
-    env = rh.ros_env()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
-        fp.wait_for_sim_time(int(env["ROS_DOMAIN_ID"]), 0.5, proc)  # 50 steps in, however long it took
-        pids = _node_pids("estimator", str(out))
-        assert len(pids) == 1, pids
-        os.kill(pids[0], signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode not in (0, 2), (proc.returncode, stdout, stderr)
-    assert "node 'estimator' died" in stderr and "SIGKILL" in stderr, stderr
-    assert not _node_pids("plant", str(out)) and not _node_pids("recorder", str(out))
-
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([out / "bag"]) as reader:  # closed cleanly by the recorder
-        n = sum(1 for _ in reader.messages(connections=[c for c in reader.connections if c.topic == "/odom"]))
-    assert n >= 50  # /odom of every step up to t = 0.5 s at least
+# A node killed mid-run: test_faults_launch.py::test_killed_child_leaves_a_readable_bag_with_everything_...
+# (one launch serves issues 4 and 8: the run ends naming the node, no node is left, the bag reads).
 
 
 # --------------------------------------------------------------------------- (e)
@@ -265,24 +208,11 @@ E8 = {
 
 def test_e8_low_friction_pybullet_through_nodes(tmp_path):
     pytest.importorskip("pybullet")
-    params = rh.PARAMS / "e8_bullet_low_friction_tuned.yaml"
-    sets = ["duration=4.0"]
-    run = rh.launch(params, tmp_path / "launch", *sets)
-    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{_logs(tmp_path / 'launch')}"
-    sim = rh.sim(params, tmp_path / "sim", *sets)
-    assert sim.returncode == 0, sim.stderr
-    got = json.loads((tmp_path / "launch" / "metrics.json").read_text())
-    ref = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    got, ref = rh.launch_and_sim(rh.PARAMS / "e8_bullet_low_friction_tuned.yaml", tmp_path, "duration=4.0")
     assert got["backend"] == "pybullet"
-    assert got["missed_steps"] == 0
-    assert got["steps"] == ref["steps"]
-    assert got["messages_complete"]
     # The in-process run feeds its estimator what /odom carries: the suite repeats it (measured
     # ≈ 4e-9 relative; the model parameters reach the nodes through the URDF, not the plant).
-    assert got["tracking_error"]["mean"] == pytest.approx(ref["tracking_error"]["mean"], rel=1e-6)
-    for side in ("left", "right"):
-        assert got["slip_estimate_mean"][side] == pytest.approx(ref["slip_estimate_mean"][side], rel=1e-6, abs=1e-9)
-        assert got["true_slip_mean"][side] == pytest.approx(ref["true_slip_mean"][side], rel=1e-6, abs=1e-9)
+    rh.assert_suite_reproduces_sim(got, ref)
 
 
 # --------------------------------------------------------------------------- user errors

@@ -10,19 +10,14 @@ final statuses until their own timeout (measured 6.6 min for the module on a loa
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import warnings
 
 import faults_peer as fp
 import pytest
 import ros_helpers as rh
-from test_faults_launch import _pids
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import reader as rd
-from slip_ukf_ros.nodes.common import START_LINE
 
 pytestmark = pytest.mark.slow
 
@@ -30,21 +25,9 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def killed_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("killed") / "run"
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
-           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, rh.UNTIL_STOPPED)]
     domain = fp.domain()
-    proc = subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
-        fp.wait_for_sim_time(domain, 5.0, proc)  # 500 steps: several MCAP chunks on disk
-        pids = _pids("recorder", str(out))
-        assert len(pids) == 1, pids
-        os.kill(pids[0], signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    proc = rh.start_launch(rh.E2, out, rh.UNTIL_STOPPED, env=fp.env())
+    stdout, stderr = rh.kill_node_mid_run(proc, out, "recorder", domain, 5.0)  # 500 steps: several MCAP chunks
     bag = out / "bag"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", rd.TruncatedBagWarning)

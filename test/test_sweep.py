@@ -127,16 +127,30 @@ def _wait(proc: subprocess.Popen, predicate, what: str) -> None:
         time.sleep(0.05)
 
 
-@pytest.fixture(scope="module")
-def launch_sweep(tmp_path_factory) -> dict:
-    """Three friction levels, 10 s runs, ``--via launch --jobs 2``: SIGINT once the first run has
-    finished and a later one has just taken its first step (so that a launch is certainly running,
-    1000 lock-step steps from its end), then the same command again (completes the rest), then once
-    more (skips all). Wall times are printed, not asserted (issue 11)."""
-    out = tmp_path_factory.mktemp("launch_sweep")
-    args = [TUNED, *rh.set_args("duration=10", *rh.NO_ACCIDENTAL_TIMEOUTS),
+def launch_sweep_args(out: Path) -> list[str | Path]:
+    """Three friction levels, 10 s runs, ``--via launch --jobs 2``."""
+    return [TUNED, *rh.set_args("duration=10", *rh.NO_ACCIDENTAL_TIMEOUTS),
             "--set-grid", "plant.mu=" + ",".join(FAST_MU),
             "--zip", "plant.mu2=" + half(FAST_MU), "--via", "launch", "--jobs", "2", "--out", out]
+
+
+@pytest.fixture(scope="module")
+def launch_sweep(tmp_path_factory) -> dict:
+    """The three-level sweep through the node suite, run once to its end (the default suite's;
+    interrupting and resuming it is :func:`interrupted_sweep`'s, in make test-slow)."""
+    out = tmp_path_factory.mktemp("launch_sweep")
+    run_sweep(*launch_sweep_args(out))
+    return {"out": out, "rows": by_mu(read_rows(out))}
+
+
+@pytest.fixture(scope="module")
+def interrupted_sweep(tmp_path_factory) -> dict:
+    """:func:`launch_sweep_args`: SIGINT once the first run has finished and a later one has just
+    taken its first step (so that a launch is certainly running, 1000 lock-step steps from its end),
+    then the same command again (completes the rest), then once more (skips all). Wall times are
+    printed, not asserted (issue 11)."""
+    out = tmp_path_factory.mktemp("interrupted_sweep")
+    args = launch_sweep_args(out)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     tic = time.monotonic()
     proc = subprocess.Popen(sweep_cmd(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
@@ -175,8 +189,9 @@ def launch_sweep(tmp_path_factory) -> dict:
             "again": again, "again_s": again_s, "rows": by_mu(read_rows(out))}
 
 
-@pytest.mark.slow  # three node-suite launches (suite budget); make test-slow
-def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(launch_sweep) -> None:
+@pytest.mark.slow  # four node-suite launches (suite budget); make test-slow
+def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(interrupted_sweep) -> None:
+    launch_sweep = interrupted_sweep
     intr = launch_sweep["interrupted"]
     assert intr["rc"] == 130, intr["stderr"][-2000:]
     assert "interrupted" in intr["stderr"]
@@ -194,9 +209,10 @@ def test_launch_sweep_interrupted_keeps_finished_runs_and_resumes(launch_sweep) 
     assert intr["left_behind"] == [], "every launch and node of the interrupted runs has exited"
 
 
-@pytest.mark.slow  # shares the launch_sweep fixture (three node-suite launches): make test-slow
-def test_launch_sweep_rerun_skips_finished_runs(launch_sweep) -> None:
+@pytest.mark.slow  # shares the interrupted_sweep fixture (four node-suite launches): make test-slow
+def test_launch_sweep_rerun_skips_finished_runs(interrupted_sweep) -> None:
     """Nothing to run: only the tables and the figure (every run reused, no run directory touched)."""
+    launch_sweep = interrupted_sweep
     assert f"{len(FAST_MU)}/{len(FAST_MU)} runs finished ({len(FAST_MU)} reused" in launch_sweep["again"].stdout
     assert (launch_sweep["out"] / "sweep.csv").read_bytes() == launch_sweep["csv_after_resume"]
     assert completed(launch_sweep["out"]) == launch_sweep["done_after_resume"]

@@ -57,6 +57,17 @@ def band_distance(anis: float, band: list[float]) -> float:
     return max(band[0] - anis, anis - band[1], 0.0)
 
 
+def assert_e2_tuning_improves(m: dict) -> None:
+    """E2 tuned (metrics.json of slip-ukf-tune): the slip RMSE after each onset no worse, and the
+    ANIS closer to its 95 % band on the fitted and on the held-out steps."""
+    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
+    for side in ("left_after_onset", "right_after_onset"):
+        assert after[side] <= before[side], (side, before, after)
+    for part in ("fit", "held_out"):
+        band = m["anis_band"]["after"][part]
+        assert band_distance(m["anis"]["after"][part], band) < band_distance(m["anis"]["before"][part], band), part
+
+
 @pytest.fixture(scope="module")
 def known_run(tmp_path_factory) -> Path:
     """30 s of the ODE plant with known per-channel sensor noise (filter R 100x too small)."""
@@ -119,12 +130,7 @@ def e2_tuned(tmp_path_factory) -> dict:
 def test_e2_q_and_r_tuned_together(e2_tuned) -> None:
     m = e2_tuned
     assert list(m["tuned"]) == ["estimator.q_diag", "estimator.r_diag"]
-    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
-    for side in ("left_after_onset", "right_after_onset"):
-        assert after[side] <= before[side], (side, before, after)
-    for part in ("fit", "held_out"):
-        band = m["anis_band"]["after"][part]
-        assert band_distance(m["anis"]["after"][part], band) < band_distance(m["anis"]["before"][part], band), part
+    assert_e2_tuning_improves(m)
     assert m["log_likelihood"]["after"]["fit"] > m["log_likelihood"]["before"]["fit"]
 
 
@@ -282,12 +288,7 @@ def test_e2_100s_q_and_r(tmp_path) -> None:
     re-estimated on the recorded run and closed-loop with the tuned file."""
     run = sim(E2, tmp_path / "run")
     m = tune(run, E2, tmp_path / "tune")
-    before, after = m["slip_rmse"]["before"], m["slip_rmse"]["after"]
-    for side in ("left_after_onset", "right_after_onset"):
-        assert after[side] <= before[side], (side, before, after)
-    for part in ("fit", "held_out"):
-        band = m["anis_band"]["after"][part]
-        assert band_distance(m["anis"]["after"][part], band) < band_distance(m["anis"]["before"][part], band), part
+    assert_e2_tuning_improves(m)
     hand = json.loads((run / "metrics.json").read_text())
     closed = json.loads((sim(tmp_path / "tune" / "tuned.yaml", tmp_path / "tuned") / "metrics.json").read_text())
     for side in ("left_after_onset", "right_after_onset"):

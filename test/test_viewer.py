@@ -14,7 +14,6 @@ import glob
 import importlib.util
 import json
 import math
-import subprocess
 from collections import defaultdict
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import viewer
 
 URDF = rh.ROOT / "urdf" / "tiago_like.urdf"
-DURATION = 3.0  # s of run: 301 steps
+DURATION = rh.E2_SUITE_DURATION  # s of run (the session's shared node-suite run, conftest.py)
 TOL = 1e-12
 
 
@@ -89,7 +88,7 @@ def check_viewer_topics(topics: dict, meta: dict) -> None:
         dphi = np.angle(np.exp(1j * np.diff(phi)))
         expect = np.array([omega[t][side] for t in stamps[:-1]]) * 0.01
         assert np.max(np.abs(dphi - expect)) < 1e-9, name
-        assert np.ptp(np.unwrap(phi)) > 1.0  # it did turn (v ≈ 0.3 m/s, r ≈ 0.1 m for 3 s)
+        assert np.ptp(np.unwrap(phi)) > 1.0  # it did turn (v ≈ 0.3 m/s, r ≈ 0.1 m for 5 s)
     # /tf_static: the URDF's fixed joints; /robot_description: the URDF; both transient local
     static = {tr.child_frame_id: tr.header.frame_id for tr in topics["/tf_static"][0][1].transforms}
     assert static["caster_front_left_link"] == "base_link" and static["head_link"] == "torso_lift_link"
@@ -128,12 +127,9 @@ def sim_bag(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def suite_run(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("launch") / "e2"
-    run = subprocess.run([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--set", f"duration={DURATION}",
-                          "--out", str(out)], env=rh.ros_env(), capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    return out
+def suite_run(e2_suite_run) -> Path:
+    """The session's E2 node-suite run (conftest.py): its run directory."""
+    return e2_suite_run["dir"]
 
 
 def test_run_mcap_has_viewer_topics(sim_bag):

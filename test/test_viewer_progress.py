@@ -55,16 +55,15 @@ def sim_dir(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("progress")
 
 
-def test_sim_progress_on_a_terminal_only(sim_dir):
+def test_sim_progress_on_a_terminal_only(sim_dir, e2_suite_run):
     rc, out, err = run_on_pty([cmd("slip-ukf-sim"), str(rh.E2), "--set", DURATION, "--out", "a"], sim_dir)
     assert rc == 0, out + err
     assert "slip-ukf-sim" in err and "300/300" in err and "100%" in err, err
     assert "\r" not in out and out.startswith("steps 300"), out
     rc, out, err = run_on_pty([cmd("slip-ukf-sim"), str(rh.E2), "--set", DURATION, "--out", "b", "--quiet"], sim_dir)
     assert rc == 0 and err == "", err
-    piped = subprocess.run([cmd("slip-ukf-sim"), str(rh.E2), "--set", DURATION, "--out", "c"], cwd=sim_dir,
-                           capture_output=True, text=True, env=rh.ros_env(), timeout=300)
-    assert piped.returncode == 0 and piped.stderr == "", piped.stderr
+    # stderr a pipe: the session's shared E2 run (conftest.py) ran slip-ukf-sim so, without --quiet
+    assert e2_suite_run["sim_stderr"] == "", e2_suite_run["sim_stderr"]
 
 
 def test_reestimate_progress(sim_dir):
