@@ -151,13 +151,23 @@ def _copy_bag(src: Path, dst: Path, keep: set[str], rename: dict[str, str] | Non
     return dst
 
 
-def test_topic_map_reads_a_bag_with_other_names(known_run, tmp_path) -> None:
+#: a short search of R on the known-noise run (three passes, half the steps fitted)
+SHORT_R_SEARCH = ("--tune", "estimator.r_diag", "--max-passes", "3", "--fit-fraction", "0.5")
+
+
+@pytest.fixture(scope="module")
+def short_r_search(known_run, tmp_path_factory) -> dict:
+    """:data:`SHORT_R_SEARCH` on the known-noise run, one process: the reference of the --topic-map
+    and --jobs tests."""
+    return tune(known_run, KNOWN, tmp_path_factory.mktemp("short_r") / "tune", *SHORT_R_SEARCH)
+
+
+def test_topic_map_reads_a_bag_with_other_names(known_run, short_r_search, tmp_path) -> None:
     keep = {"/odom", "/joint_states", "/wheel_left/torque", "/wheel_right/torque", "/ground_truth/slip"}
     rename = {"/odom": "/robot/odom", "/joint_states": "/robot/joint_states"}
     other = _copy_bag(known_run / "run.mcap", tmp_path / "other.mcap", keep, rename)
-    args = ("--tune", "estimator.r_diag", "--max-passes", "3")
-    plain = tune(known_run, KNOWN, tmp_path / "plain", *args)
-    mapped = tune(other, KNOWN, tmp_path / "mapped", *args, "--topic-map",
+    plain = short_r_search
+    mapped = tune(other, KNOWN, tmp_path / "mapped", *SHORT_R_SEARCH, "--topic-map",
                   "/robot/odom=/odom,/robot/joint_states=/joint_states")
     # the same bytes through the same code: the same numbers
     assert mapped["tuned"] == plain["tuned"] and mapped["steps"] == plain["steps"]
@@ -297,12 +307,12 @@ def test_e2_100s_q_and_r(tmp_path) -> None:
     assert band_distance(closed["consistency"]["anis"], [lo, hi]) < band_distance(hand["consistency"]["anis"], [lo, hi])
 
 
-def test_jobs_split_a_pass_over_worker_processes(known_run, tmp_path) -> None:
-    """--jobs 2 runs each pass's candidates in two forked workers: the same search, the same values
-    (rtol 1e-9: the batches are split differently; per-filter arithmetic does not depend on it)."""
-    args = ("--tune", "r_diag", "--max-passes", "3", "--fit-fraction", "0.5")
-    one = tune(known_run, KNOWN, tmp_path / "one", *args)
-    two = tune(known_run, KNOWN, tmp_path / "two", *args, "--jobs", "2")
+def test_jobs_split_a_pass_over_worker_processes(known_run, short_r_search, tmp_path) -> None:
+    """--jobs 2 runs each pass's candidates in two worker processes: the same search, the same values
+    (rtol 1e-9: the batches are split differently; per-filter arithmetic does not depend on it).
+    The short name ``r_diag`` names the same parameter as ``estimator.r_diag``."""
+    one = short_r_search
+    two = tune(known_run, KNOWN, tmp_path / "two", "--tune", "r_diag", *SHORT_R_SEARCH[2:], "--jobs", "2")
     np.testing.assert_allclose(two["tuned"]["estimator.r_diag"], one["tuned"]["estimator.r_diag"], rtol=1e-9)
     assert two["search"]["candidates"] == one["search"]["candidates"] and one["search"]["passes"] <= 3
     # --fit-fraction moves the split between the fitted and the held-out steps
