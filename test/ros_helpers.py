@@ -10,12 +10,17 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
+import pty
 import shutil
 import signal
+import struct
 import subprocess
 import sys
+import termios
+import threading
 import time
 from pathlib import Path
 from typing import IO
@@ -134,19 +139,56 @@ def assert_suite_reproduces_sim(got: dict, ref: dict, rel: float = 1e-6) -> None
             assert got[key][side] == pytest.approx(ref[key][side], rel=rel, abs=1e-9), (key, side)
 
 
+def run_on_pty(args: list[str], cwd: Path, env: dict[str, str] | None = None,
+               timeout: float = 600.0) -> tuple[int, str, str]:
+    """Run ``args`` with its stderr a 120-column pseudo-terminal (stdout a pipe): (exit status,
+    stdout, what the command wrote to its terminal). ``env`` defaults to :func:`ros_env`."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
+    proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave,
+                            env=env or ros_env(), cwd=cwd)
+    os.close(slave)
+    chunks: list[bytes] = []
+
+    def drain() -> None:
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: the terminal's last writer closed it
+                return
+            if not data:
+                return
+            chunks.append(data)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        reader.join(30)
+        os.close(master)
+    return proc.returncode, out.decode(), b"".join(chunks).decode(errors="replace")
+
+
 def e2_sim_and_launch(base: Path, duration: float = E2_SUITE_DURATION) -> dict:
-    """The E2 file shortened to ``duration``, once in-process (``slip-ukf-sim``, ``base/sim``) and
-    once through the node suite (``slip-ukf-launch``, ``base/launch``): both metrics.json documents
-    ("sim", "launch"), the two directories ("sim_dir", "dir") and the launcher's output."""
+    """The E2 file shortened to ``duration``, once in-process (``slip-ukf-sim``, stderr a pipe,
+    ``base/sim``) and once through the node suite (``slip-ukf-launch``, stderr a terminal,
+    ``base/launch``): both metrics.json documents ("sim", "launch"), the two directories ("sim_dir",
+    "dir"), the launcher's stdout and terminal ("stdout", "terminal"), the sim's stderr."""
     sim_out, launch_out = base / "sim", base / "launch"
     ref = sim(E2, sim_out, f"duration={duration}")
     assert ref.returncode == 0, ref.stderr
-    run = launch(E2, launch_out, f"duration={duration}")
-    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{logs(launch_out)}"
+    cmd = [str(VENV_BIN / "slip-ukf-launch"), str(E2), "--out", str(launch_out),
+           *set_args(*NO_ACCIDENTAL_TIMEOUTS, f"duration={duration}")]
+    rc, stdout, terminal = run_on_pty(cmd, base, launcher_env())
+    assert rc == 0, f"{stdout}\n{terminal}\n{logs(launch_out)}"
     return {
         "sim": json.loads((sim_out / "metrics.json").read_text()),
         "launch": json.loads((launch_out / "metrics.json").read_text()),
-        "sim_dir": sim_out, "dir": launch_out, "stdout": run.stdout, "sim_stderr": ref.stderr,
+        "sim_dir": sim_out, "dir": launch_out, "stdout": stdout, "terminal": terminal, "sim_stderr": ref.stderr,
     }
 
 
