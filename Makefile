@@ -28,11 +28,16 @@ $(STAMP): setup.py requirements/ros.txt requirements/dev.txt package.xml
 demo: setup
 	$(PY) -m slip_ukf_ros.demo
 
+# PYTEST_WORKERS=2: two pytest-xdist workers, one group per module (test/conftest.py: module fixtures
+# run once, longest groups first). Serial by default until measured on an idle machine (docs/test_suite.md).
+PYTEST_WORKERS ?= 0
+XDIST := $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadgroup --no-loadscope-reorder)
+
 test: setup
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" $(XDIST)
 
 test-slow: setup
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m slow $(XDIST)
 
 bench: setup
 	$(PY) benchmarks/run_all.py
