@@ -108,7 +108,7 @@ class Peer:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
-    def wait(self, predicate: Callable[[], bool], timeout: float = 120.0, what: str = "") -> None:
+    def wait(self, predicate: Callable[[], bool], timeout: float = rh.HANG_GUARD, what: str = "") -> None:
         end = time.monotonic() + timeout
         while not predicate():
             if time.monotonic() > end:
@@ -119,7 +119,7 @@ class Peer:
         return all(p.get_subscription_count() > 0 for t in pub_topics for p in self.pubs[t]) and all(
             s.get_publisher_count() > 0 for t in sub_topics for s in self.subs[t])
 
-    def wait_ready(self, name: str, timeout: float = 120.0) -> None:
+    def wait_ready(self, name: str, timeout: float = rh.HANG_GUARD) -> None:
         """Until node ``name`` reports ``ready`` (its endpoints matched, from its side too)."""
         self.wait(lambda: bool(self.statuses(name, "ready")), timeout, f"{name} ready")
 

@@ -50,6 +50,11 @@ NO_ACCIDENTAL_TIMEOUTS = ("plant.step_timeout=600", "estimator.measurement_timeo
 UNTIL_STOPPED = "duration=600"
 
 
+#: s a test waits for something that must happen (a node up, a message, an exit) before it calls
+#: it a hang: generous, so that it never fires because the machine is loaded (measured here: a
+#: node's start-up alone took > 120 s at load average 25 with two CPU hogs)
+HANG_GUARD = 600.0
+
 #: simulated seconds of the E2 run that the session's shared node-suite run (conftest.py's
 #: ``e2_suite_run``) lasts: test_nodes, test_viewer and test_analysis read the same bag
 E2_SUITE_DURATION = 5.0
@@ -243,7 +248,7 @@ def wait_for_text(path: Path, text: str, timeout: float, proc: subprocess.Popen 
     return False
 
 
-def stop(proc: subprocess.Popen, timeout: float = 120.0) -> int:
+def stop(proc: subprocess.Popen, timeout: float = HANG_GUARD) -> int:
     """SIGINT, then SIGKILL after ``timeout`` (a hang guard, not a bound: a node may drain for
     several seconds, longer on a loaded machine); the exit status."""
     if proc.poll() is None:

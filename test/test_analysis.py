@@ -65,7 +65,7 @@ class Procs:
         self.procs.append((p, log))
         return p, log
 
-    def wait_text(self, log: Path, text: str, timeout: float = 120.0) -> None:
+    def wait_text(self, log: Path, text: str, timeout: float = rh.HANG_GUARD) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if text in log.read_text():

@@ -41,7 +41,7 @@ class Rig:
         self.log = tmp_path / "controller.log"
         args = [a for k, v in controller.items() for a in ("-p", f"controller:{k}:={v}")]
         self.proc = start_node("controller", self.domain, self.log, *args)
-        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:2])), 120, "controller endpoints")
+        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:2])), rh.HANG_GUARD, "controller endpoints")
         self.peer.wait_ready("controller")
         config = load_config(rh.E2, [f"controller.{k}={v}" for k, v in controller.items()])
         self.params = robot_params(config.shared)
@@ -62,7 +62,7 @@ class Rig:
     def clock(self, k: int) -> None:
         self.peer.send("/clock", msgs.clock(self.T, k * DT))
 
-    def torques(self, k: int, timeout: float = 120.0) -> np.ndarray:
+    def torques(self, k: int, timeout: float = rh.HANG_GUARD) -> np.ndarray:
         stamp = t_ns(k)
         self.peer.wait(lambda: all(stamp in self.peer.stamps(t) for t in msgs.TORQUE_TOPICS), timeout, f"torques {k}")
         return np.array([msgs.wrench_axle_torque(self.peer.got[t][self.peer.stamps(t).index(stamp)])

@@ -71,7 +71,7 @@ class Rig:
         self.log = tmp_path / "estimator.log"
         args = [a for k, v in estimator.items() for a in ("-p", f"estimator:{k}:={v}")]
         self.proc = start_node("estimator", self.domain, self.log, *args)
-        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:3])), 120, "estimator endpoints")
+        self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:3])), rh.HANG_GUARD, "estimator endpoints")
         self.peer.wait_ready("estimator")  # matched from the node's side too: nothing sent is late
         self.rng = np.random.default_rng(7)
         self.T = self.peer.T
@@ -101,7 +101,7 @@ class Rig:
         self.peer.send(msgs.TORQUE_TOPICS[0], left)
         self.peer.send(msgs.TORQUE_TOPICS[1], right)
 
-    def estimate(self, k: int, timeout: float = 120.0) -> np.ndarray:
+    def estimate(self, k: int, timeout: float = rh.HANG_GUARD) -> np.ndarray:
         """Wait for the estimate stamped t_k; the 7-state."""
         stamp = t_ns(k)
         parts = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")  # three topics: any order
@@ -322,9 +322,9 @@ def _reset(r: Rig) -> None:
     from std_srvs.srv import Trigger
 
     client = r.peer.node.create_client(Trigger, "/estimator/reset")
-    assert client.wait_for_service(timeout_sec=120)
+    assert client.wait_for_service(timeout_sec=rh.HANG_GUARD)
     future = client.call_async(Trigger.Request())
-    r.peer.wait(future.done, 120, "the reset service")
+    r.peer.wait(future.done, rh.HANG_GUARD, "the reset service")
     assert future.result().success, future.result().message
 
 

@@ -48,7 +48,8 @@ class Rig:
         """Announce the four nodes as ready (once the peer sees the plant's endpoints) until the
         plant publishes step 0."""
         topics = ["/clock", "/odom", "/joint_states", *GT]
-        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, "/diagnostics"], topics), 120, "plant endpoints")
+        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, "/diagnostics"], topics), rh.HANG_GUARD,
+                       "plant endpoints")
         while not self.peer.got["/clock"]:
             for copy, name in enumerate(RUN_NODES):
                 self.peer.send("/diagnostics", msgs.diagnostics(self.T, 0.0, name, 0, "ready", {"node": name}), copy)
@@ -62,7 +63,8 @@ class Rig:
         """Answer each /clock t_k with the torques ``torque_at(k)`` (k = 0 … steps)."""
         for k in range(steps + 1):
             stamp = msgs.to_ns(k * DT)
-            self.peer.wait(lambda s=stamp: s in self.clock_stamps() or self.proc.poll() is not None, 120, f"step {k}")
+            self.peer.wait(lambda s=stamp: s in self.clock_stamps() or self.proc.poll() is not None, rh.HANG_GUARD,
+                           f"step {k}")
             if self.proc.poll() is not None:
                 return
             left, right = msgs.wheel_torques(self.T, k * DT, np.asarray(torque_at(k), dtype=float))

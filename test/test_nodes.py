@@ -219,7 +219,7 @@ def test_e8_low_friction_pybullet_through_nodes(tmp_path):
 
 
 def test_launch_rejects_bad_parameter_before_starting(tmp_path):
-    run = rh.launch(rh.E2, tmp_path / "out", "plant.backend=gazebo", timeout=60)
+    run = rh.launch(rh.E2, tmp_path / "out", "plant.backend=gazebo", timeout=rh.HANG_GUARD)
     assert run.returncode == 2
     lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "plant.backend" in lines[0], run.stderr

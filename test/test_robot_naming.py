@@ -159,7 +159,7 @@ def test_renamed_estimator_reads_its_section_and_answers_parameter_services(tmp_
 def test_unknown_parameter_exits_2_naming_it(tmp_path) -> None:
     cmd = [sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "-r", "__node:=slip_estimator",
            "--params-file", str(rh.E2), "-p", "histroy_length:=1.0"]
-    out = subprocess.run(cmd, env=rh.ros_env(), capture_output=True, text=True, timeout=60, cwd=rh.ROOT)
+    out = subprocess.run(cmd, env=rh.ros_env(), capture_output=True, text=True, timeout=rh.HANG_GUARD, cwd=rh.ROOT)
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in out.stderr
@@ -182,7 +182,7 @@ def test_parameter_file_sections_under_namespaces_and_wildcards_work_in_the_sim(
 
 def test_launch_refuses_the_tiago_interface_before_anything_runs(tmp_path) -> None:
     out = rh.run_command([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--set", "plant.interface=tiago",
-                          "--out", str(tmp_path / "run")], rh.ros_env(), timeout=60)
+                          "--out", str(tmp_path / "run")], rh.ros_env(), timeout=rh.HANG_GUARD)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and "plant.interface" in out.stderr and "suite" in out.stderr
     assert not (tmp_path / "run").exists()

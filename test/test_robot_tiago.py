@@ -92,7 +92,7 @@ def test_estimator_on_a_tiago_shaped_plant(tmp_path) -> None:
         for name, args in (("estimator", REMAP), ("controller", ()), ("trajectory", REMAP), ("plant", ())):
             procs[name] = (_start(name, domain, tmp_path / f"{name}.log", params, *args), tmp_path / f"{name}.log")
         plant = procs["plant"][0]
-        peer.wait(lambda: plant.poll() is not None, 120, "the plant's end")  # spinning: nothing is lost
+        peer.wait(lambda: plant.poll() is not None, rh.HANG_GUARD, "the plant's end")  # spinning: nothing is lost
         assert plant.returncode == 0, procs["plant"][1].read_text()
         for name in ("estimator", "controller", "trajectory"):  # a robot's run ends by SIGINT
             proc, log = procs.pop(name)

@@ -49,7 +49,7 @@ def tune(run: Path, params: Path, out: Path, *args: str) -> dict:
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(BIN / "slip-ukf-tune"), *map(str, args)], capture_output=True, text=True, timeout=120)
+    return subprocess.run([str(BIN / "slip-ukf-tune"), *map(str, args)], capture_output=True, text=True, timeout=600)
 
 
 def band_distance(anis: float, band: list[float]) -> float:
