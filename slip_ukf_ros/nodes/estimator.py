@@ -13,27 +13,9 @@ with y_k), with the filter built by :func:`factory.make_ukf` from the *second* r
 ``slip-ukf-sim``'s. If the torques of t_{k−1} never come (the plant timed out and moved on, seen
 as something later arriving first) the newest torque pair up to t_{k−1} is used and counted.
 
-Faults and bad input (docs/faults.md); every case is counted in the step status and the final one:
-- a measurement with NaN/inf (or a missing wheel) in any field is rejected (``rejected_nonfinite``);
-  the step is then a prediction only;
-- a stamp older than the last step (``rejected_old``) or a second message of the same kind for a
-  stamp (``rejected_duplicate``) is rejected; a step whose other half never came is dropped
-  (``rejected_incomplete``);
-- ``/clock`` tells the node that time t_k has come: if no usable measurement stamped t_k is there
-  ``estimator.measurement_timeout`` wall seconds later, the estimate of t_k is published as a
-  prediction (``predicted_only``), so the controller and the lock-step loop go on without it. A gap
-  of n steps between two processed stamps is predicted through with n predictions of dt, each with
-  the torque pair of its own stamp (or the newest before it); a gap of more than
-  :data:`MAX_GAP_STEPS` re-initialises the filter instead;
-- the NIS gate (``estimator.nis_gate``, a probability, 0 = off) skips updates whose NIS exceeds the
-  χ²(5) quantile (``gated``); after ``nis_gate_max_rejects`` rejections in a row the gate is
-  suspended until a measurement is within it again (``gate_suspensions``);
-- a non-finite torque is replaced by the last one used for that wheel (``rejected_torques``), as
-  the plant does;
-- covariance repairs of the core are reported (``repairs``); a non-finite filter state (never seen)
-  re-initialises the filter with an ERROR status; ``/clock`` going backwards re-initialises it too;
-- the ``~/reset`` service (std_srvs/Trigger) re-initialises the filter (``resets``); the next
-  measurement is then used as at k = 0.
+Faults and bad input (rejected, gated, predicted-only measurements; gaps; torque faults; repairs
+and re-initialisations; the ``~/reset`` service): the estimator rows of docs/faults.md, each case
+counted in the step status and the final one.
 
 Publishes, stamped t_k: ``/slip_ukf/odom`` (pose, body twist and their covariances),
 ``/slip_ukf/joint_states`` (ω̂; and the torso height the model used, for the controller),
