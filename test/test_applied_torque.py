@@ -29,7 +29,6 @@ import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
-from test_faults_launch import _pids
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import reestimate as rees
@@ -79,7 +78,7 @@ def _stalled_run(out, mode: str) -> dict:
         probe = fp.Peer(domain, "stall_probe")  # after the start: the launcher looks for foreign nodes first
         probe.subscriber("/clock")
         _wait_sim_time(probe, msgs.to_ns(STOP_AT_S), proc)
-        pids = _pids("estimator", str(out))
+        pids = rh.node_pids("estimator", str(out))
         assert len(pids) == 1, pids
         os.kill(pids[0], signal.SIGSTOP)
         time.sleep(STALL_S)  # the fault injected: a stall of the estimator, not a bound on anything

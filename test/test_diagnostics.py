@@ -20,7 +20,6 @@ import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
-from test_nodes import _node_pids
 
 from slip_ukf_ros import launch, msgs
 from slip_ukf_ros.analysis import series as ser
@@ -157,7 +156,7 @@ def test_levels_when_the_estimator_stops_in_free_run(tmp_path) -> None:
     try:
         assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
         t_stop = _clock_after(domain, proc, 2.0)
-        (pid,) = _node_pids("estimator", str(out))
+        (pid,) = rh.node_pids("estimator", str(out))
         os.kill(pid, signal.SIGSTOP)
         try:
             t_cont = _clock_after(domain, proc, t_stop + 3.0)
