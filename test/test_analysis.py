@@ -149,7 +149,9 @@ def test_run_metrics_equal_the_simulators(sim_run) -> None:
         assert _close(m[key], sim[key]), key  # θ through the quaternion: ulps
     assert m["consistency"]["anees"] == pytest.approx(sim["consistency"]["anees"], rel=1e-6)
     assert m["steps"] == 501 and m["dropped_steps"] == {}
-    assert "slip_ukf_sim" in m["nis_source"]
+    # run.mcap carries /slip_ukf/nis at every step as the node suite does: the bag's NIS average is the simulator's
+    assert m["nis_source"] == "/slip_ukf/nis: 501 of 501 steps"
+    assert m["consistency"]["anis"] == pytest.approx(sim["consistency"]["anis"], rel=1e-9)
 
 
 def _close(a, b, rel: float = 1e-9) -> bool:
@@ -282,7 +284,8 @@ def test_figures_are_images_of_the_bags_data(sim_run, tmp_path) -> None:
     _, d = fig.figure_wheel_speeds(s)
     np.testing.assert_array_equal(d["measured"], run.series["/joint_states"]["omega"])
     _, d = fig.figure_nis(s)
-    assert len(d["nis"]) == 6 and d["band"][0] < 5 < d["band"][1]  # one NIS a second from the sim
+    np.testing.assert_array_equal(d["nis"], run.series["/slip_ukf/nis"]["nis"])  # every step's NIS
+    assert d["band"][0] < 5 < d["band"][1]
     for fmt, magic in (("svg", b"<?xml"), ("pdf", b"%PDF")):
         assert fig.plot_bag(sim_run, tmp_path / fmt, fmt=fmt)["slip"].read_bytes()[:5].startswith(magic)
 

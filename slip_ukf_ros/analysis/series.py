@@ -10,10 +10,10 @@ Aligning (:func:`scoring_series`)
     and counted per topic (``AlignedRun.dropped``). The true slip is NaN where the plant masked it.
 
 NIS
-    :func:`scoring_series` takes it from ``/slip_ukf/nis`` (the estimator node, one per step) or,
-    in bags without it, from the ``/diagnostics`` statuses that carry a ``nis`` value (older
-    node-suite bags: one per step; ``slip-ukf-sim``: one per second), NaN at the other steps, and
-    says so in ``AlignedRun.nis_source``. The NIS of
+    :func:`scoring_series` takes it from ``/slip_ukf/nis`` (one per step: the estimator node and
+    ``slip-ukf-sim``'s run.mcap) or, in older bags without it, from the ``/diagnostics`` statuses
+    that carry a ``nis`` value (node suite: one per step; ``slip-ukf-sim``: one per second), NaN
+    at the other steps, and says so in ``AlignedRun.nis_source``. The NIS of
     every step is available by re-running the estimator on the bag
     (:func:`slip_ukf_ros.analysis.reestimate.reestimate_nis`, ``slip-ukf-analyze --reestimate-nis``).
 """

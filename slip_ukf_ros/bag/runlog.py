@@ -34,6 +34,7 @@ from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.cdr_template import Template, diagnostic_array_cdr
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
+from slip_ukf_ros.core.kalman import N_MEAS
 from slip_ukf_ros.core.loop import RunLog
 from slip_ukf_ros.core.model import RobotParams, body_velocity
 from slip_ukf_ros.core.twist import twist_covariances
@@ -43,7 +44,7 @@ DIAGNOSTICS_PERIOD = 1.0  # s between /diagnostics messages of the in-process ru
 STEP_TOPICS: tuple[str, ...] = (
     "/clock", "/odom", "/joint_states", "/ground_truth/odom", "/ground_truth/slip",
     "/ground_truth/joint_states", "/reference", "/slip_ukf/odom", "/slip_ukf/slip",
-    "/slip_ukf/joint_states", "/slip_ukf/covariance", "/wheel_left/torque", "/wheel_right/torque",
+    "/slip_ukf/joint_states", "/slip_ukf/covariance", "/slip_ukf/nis", "/wheel_left/torque", "/wheel_right/torque",
 )
 
 
@@ -82,6 +83,7 @@ def step_messages(
         ("/slip_ukf/slip", msgs.slip_estimate(resolve, t, x[5:7], np.diag(P)[5:7])),
         ("/slip_ukf/joint_states", msgs.joint_state(resolve, t, msgs.WHEEL_JOINTS, velocity=x[3:5])),
         ("/slip_ukf/covariance", msgs.covariance_array(resolve, P)),
+        ("/slip_ukf/nis", msgs.nis(resolve, t, float(log.nis[k]), N_MEAS, False)),  # every row, no gate
     ]
     left, right = msgs.wheel_torques(resolve, t, log.axle[k])
     out += [("/wheel_left/torque", left), ("/wheel_right/torque", right)]
@@ -255,6 +257,7 @@ def _topic_rows(
         "/wheel_left/torque": [("wrench.torque.y", log.axle[:, 0])],
         "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
         **estimate_columns(log.x_hat, log.P, twist_cov),
+        "/slip_ukf/nis": [("vector.x", np.asarray(log.nis, dtype=float))],  # y = N_MEAS rows, z = 0: as row 0
     }
     out = {topic: template_rows(resolve, topic, example[topic], t_ns, *odometry.get(topic, (None, None)),
                                 columns.get(topic, []))

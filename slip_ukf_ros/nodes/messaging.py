@@ -7,6 +7,8 @@ import struct
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from slip_ukf_ros.msgs import RUN_CONTROL
+
 #: every step topic: reliable, keep-all (nothing dropped, a slow reader slows the writer instead)
 STEP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
@@ -18,6 +20,13 @@ LATCHED_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 LATCHED_TOPICS = ("/reference_path",)
+#: the run protocol (ready / final / recorded): reliable, keep-all and transient local, so a reader
+#: that matches late (the recorder, under load) still gets every status published before: a bag's
+#: recorded count then equals the published one (seen: a 'ready' sent before the recorder matched)
+CONTROL_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 _STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
 
@@ -29,4 +38,7 @@ def cdr_stamp_ns(raw: bytes) -> int:
 
 
 def qos_for(topic: str) -> QoSProfile:
+    """The QoS of one of the suite's topics (absolute name)."""
+    if topic == RUN_CONTROL:
+        return CONTROL_QOS
     return LATCHED_QOS if topic in LATCHED_TOPICS else STEP_QOS
