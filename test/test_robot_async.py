@@ -88,9 +88,12 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
                 np.testing.assert_allclose(_estimate(peer, s), expected[s], rtol=0, atol=1e-9)
         assert peer.stamps("/slip_ukf/slip") == sent  # one estimate per message, in order
         assert peer.got["/slip_ukf/odom"][-1].child_frame_id == "base_link"  # the estimator's own frames
-        # silence: after sensor_timeout (0.3 s) predictions in steps of dt, a WARN status saying so
-        peer.wait(lambda: len(peer.stamps("/slip_ukf/slip")) >= len(sent) + 5, 10, "predictions")
-        warned = peer.statuses("estimator", "no measurements: predicting")
+        # silence: after sensor_timeout (0.3 s) predictions in steps of dt, a WARN status saying so.
+        # Only the silence after the last message counts: under load the wall-clock gap between the
+        # node's start and the first message can pass 0.3 s too (a WARN then, and no estimate).
+        before = len(peer.statuses("estimator", "no measurements: predicting"))
+        peer.wait(lambda: len(peer.stamps("/slip_ukf/slip")) >= len(sent) + 5, rh.HANG_GUARD, "predictions")
+        warned = peer.statuses("estimator", "no measurements: predicting")[before:]
         assert len(warned) == 1 and warned[0]["level"] == 1
         extra = np.diff([sent[-1], *peer.stamps("/slip_ukf/slip")[len(sent):]])
         assert np.all(extra > 0) and np.all(extra % msgs.to_ns(DT) == 0)
