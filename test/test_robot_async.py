@@ -91,10 +91,11 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
         # silence: after sensor_timeout (0.3 s) predictions in steps of dt, a WARN status saying so.
         # Only the silence after the last message counts: under load the wall-clock gap between the
         # node's start and the first message can pass 0.3 s too (a WARN then, and no estimate).
-        before = len(peer.statuses("estimator", "no measurements: predicting"))
+        before = len(peer.statuses("estimator", "no measurements: predicting"))  # event + 1 Hz summaries
         peer.wait(lambda: len(peer.stamps("/slip_ukf/slip")) >= len(sent) + 5, rh.HANG_GUARD, "predictions")
         warned = peer.statuses("estimator", "no measurements: predicting")[before:]
-        assert len(warned) == 1 and warned[0]["level"] == 1
+        events = [s for s in warned if "period_s" not in s["values"]]  # not the 1 Hz summaries (WARN too)
+        assert len(events) == 1 and all(s["level"] == 1 for s in warned)
         extra = np.diff([sent[-1], *peer.stamps("/slip_ukf/slip")[len(sent):]])
         assert np.all(extra > 0) and np.all(extra % msgs.to_ns(DT) == 0)
         peer.wait(lambda: len(peer.statuses("estimator", "step")) >= len(sent) + 5, 10, "their statuses")
