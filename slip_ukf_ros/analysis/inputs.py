@@ -24,7 +24,6 @@ from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 READ_TOPICS = (*ser.MEASUREMENT_TOPICS, APPLIED_TORQUE_TOPIC, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)
 
 
-
 @dataclass
 class Inputs:
     """The estimator's input streams on the measurement steps (K of them).
