@@ -40,7 +40,6 @@ from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
 from slip_ukf_ros.launch_metrics import (  # noqa: F401 (the launcher's names for them)
     FAULT_KEYS,
-    _num,
     fault_figures,
     fill_faults,
     fill_published,

@@ -13,7 +13,6 @@ from typing import Any
 from slip_ukf_ros.analysis import report
 from slip_ukf_ros.config import Config
 
-_num = report.status_number  # the launcher's name for it (fault_figures)
 final_statuses = report.final_statuses
 
 
@@ -48,7 +47,7 @@ def fault_figures(finals: dict[str, dict[str, str]]) -> dict[str, dict[str, int 
     out: dict[str, dict[str, int | None]] = {}
     for node, keys in FAULT_KEYS.items():
         values = finals.get(node, {})
-        out[node] = {k: (int(v) if (v := _num(values, k)) is not None else None) for k in keys}
+        out[node] = {k: report.status_int(values, k) for k in keys}
         if node in finals:
             out[node]["reason"] = values.get("reason")
     return out
