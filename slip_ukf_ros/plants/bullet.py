@@ -305,7 +305,11 @@ class BulletPlant(BulletSensing):
         self.torso = self.joint_index.get(TORSO_JOINT)
         self.arm = self.joint_index.get(ARM_JOINT)
 
-        bullet_world.set_link_dynamics(self, rb, movable)
+        rolling = 0.0 if self.contact_model == "creep" else self.rolling_friction
+        bullet_world.set_link_dynamics(
+            self.client, rb, movable, self.wheels, friction=self.friction, rolling_friction=rolling,
+            anisotropic_friction=self.anisotropic_friction,
+        )
         self._bind(rb)
 
     def _bind(self, rb: int) -> None:
@@ -388,7 +392,11 @@ class BulletPlant(BulletSensing):
         self._build()
         for _ in range(int(round(self.settle_time / self.dt))):
             self._advance([0.0, 0.0])
-        bullet_world.place_at_initial_pose(self)
+        pos, R, _, _ = self._link_pose()
+        bullet_world.place_at_initial_pose(
+            self.client, self.robot, self.wheels, (pos, R), initial_pose=self.initial_pose,
+            inertial_pos=self._inertial_pos, inertial_rot=self._inertial_rot,
+        )
         self.t = 0.0
         self._theta: float | None = None
         self._model_key: tuple[float, float] | None = None

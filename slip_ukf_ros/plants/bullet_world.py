@@ -6,14 +6,12 @@ settled robot at its initial pose. Units SI; world = the ground frame (z up).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Any
 
 import pybullet
 
 from slip_ukf_ros.plants.rotations import matmul, matrix_quat
-
-if TYPE_CHECKING:
-    from slip_ukf_ros.plants.bullet import BulletPlant
 
 CASTER_STIFFNESS = 1.0e6  # N/m per caster contact
 CASTER_DAMPING = 2.0e4  # N·s/m per caster contact (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6)
@@ -32,21 +30,26 @@ def substeps_exact(dt: float, n: int) -> bool:
     return int(dt / h) == n and dt - n * h >= 0.0
 
 
-def set_link_dynamics(plant: BulletPlant, rb: int, movable: list[int]) -> None:
-    """Motors off, no damping; wheel friction (Bullet's part of the contact model); soft casters."""
-    c = plant.client
+def set_link_dynamics(
+    c: Any, rb: int, movable: list[int], wheels: Sequence[int], *, friction: float, rolling_friction: float,
+    anisotropic_friction: Sequence[float],
+) -> None:
+    """Motors off, no damping; wheel friction (Bullet's part of the contact model); soft casters.
+
+    ``c`` is the plant's PyBullet client, ``rb`` its robot body; ``friction`` and ``rolling_friction``
+    (Bullet's rolling-resistance coefficient) apply to the ``wheels`` links only."""
     # Free dynamics: no default velocity motors, no artificial damping.
     c.setJointMotorControlArray(rb, movable, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(movable))
     for link in [-1, *range(c.getNumJoints(rb))]:
         c.changeDynamics(rb, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, restitution=0.0)
-        if link in plant.wheels:
+        if link in wheels:
             c.changeDynamics(
                 rb,
                 link,
-                lateralFriction=plant.friction,
+                lateralFriction=friction,
                 spinningFriction=0.0,  # Bullet's has no effect on these contacts: contact.py's
-                rollingFriction=0.0 if plant.contact_model == "creep" else plant.rolling_friction,
-                anisotropicFriction=list(plant.anisotropic_friction),
+                rollingFriction=rolling_friction,
+                anisotropicFriction=list(anisotropic_friction),
             )
         else:  # casters (and any other collision shape): frictionless, compliant
             c.changeDynamics(
@@ -65,21 +68,26 @@ def set_link_dynamics(plant: BulletPlant, rb: int, movable: list[int]) -> None:
     c.changeDynamics(rb, -1, maxJointVelocity=MAX_WHEEL_SPEED)
 
 
-def place_at_initial_pose(plant: BulletPlant) -> None:
-    """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ."""
-    c = plant.client
-    pos, R, _, _ = plant._link_pose()
-    x0, y0, th0 = (float(v) for v in plant.initial_pose)
+def place_at_initial_pose(
+    c: Any, robot: int, wheels: Sequence[int], link_pose: tuple[Sequence[float], Sequence[float]], *,
+    initial_pose: Sequence[float], inertial_pos: Sequence[float], inertial_rot: Sequence[float],
+) -> None:
+    """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ (m, rad, world).
+
+    ``link_pose`` is ``base_link``'s settled position and row-major rotation; ``inertial_pos`` and
+    ``inertial_rot`` the base COM frame in ``base_link`` (PyBullet places bodies by their COM)."""
+    pos, R = link_pose
+    x0, y0, th0 = (float(v) for v in initial_pose)
     turn = th0 - math.atan2(R[3], R[0])  # about the world vertical: keeps roll and pitch
     ct, st = math.cos(turn), math.sin(turn)
     R = matmul((ct, -st, 0.0, st, ct, 0.0, 0.0, 0.0, 1.0), R)
-    px, py, pz = plant._inertial_pos
+    px, py, pz = inertial_pos
     com = [
         x0 + R[0] * px + R[1] * py + R[2] * pz,
         y0 + R[3] * px + R[4] * py + R[5] * pz,
         pos[2] + R[6] * px + R[7] * py + R[8] * pz,
     ]
-    c.resetBasePositionAndOrientation(plant.robot, com, matrix_quat(matmul(R, plant._inertial_rot)))
-    c.resetBaseVelocity(plant.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-    for w in plant.wheels:
-        c.resetJointState(plant.robot, w, c.getJointState(plant.robot, w)[0], 0.0)
+    c.resetBasePositionAndOrientation(robot, com, matrix_quat(matmul(R, inertial_rot)))
+    c.resetBaseVelocity(robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    for w in wheels:
+        c.resetJointState(robot, w, c.getJointState(robot, w)[0], 0.0)
