@@ -99,7 +99,8 @@ def test_quick_start_runs_in_a_fresh_clone(clone):
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-4000:]
     assert run.stdout.strip().splitlines()[-1].startswith(str(clone))  # the clone's package ran
     runs = clone / "runs"
-    assert list(runs.glob("demo-*/metrics.json")) and list(runs.glob("demo-*/plots/*.png"))
+    assert list(runs.glob("demo-*/0_launch/metrics.json")) and list(runs.glob("demo-*/0_launch/plots/*.png"))
+    assert list(runs.glob("demo-*/demo.png"))  # the side-by-side figure of the three runs
     for d in ("e1", "e2", "e2_suite", "e2_alpha05"):
         assert (runs / d / "metrics.json").is_file(), d
     assert (runs / "e2_suite" / "bag" / "metadata.yaml").is_file()
