@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 import pybullet
-from pybullet_utils import bullet_client
 
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
@@ -114,7 +113,7 @@ class BulletPlant(BulletSensing):
         self.solver_residual_threshold = float(solver_residual_threshold)
         self.settle_time = float(settle_time)
         self.gui = bool(gui)
-        self.client = bullet_client.BulletClient(pybullet.GUI if self.gui else pybullet.DIRECT)
+        self.client = bullet_world.connect(self.gui)
         self.client_id = self.client._client
         self.robot = -1
         self.ground = -1

@@ -5,17 +5,38 @@ settled robot at its initial pose. Units SI; world = the ground frame (z up).
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import sys
 from collections.abc import Sequence
 from typing import Any
 
 import pybullet
+from pybullet_utils import bullet_client
 
 from slip_ukf_ros.plants.rotations import matmul, matrix_quat
 
 CASTER_STIFFNESS = 1.0e6  # N/m per caster contact
 CASTER_DAMPING = 2.0e4  # N·s/m per caster contact (pitch mode ≈ 10 Hz, damping ratio ≈ 0.6)
 MAX_WHEEL_SPEED = 500.0  # rad/s: Bullet's joint-velocity clamp (its default 100 rad/s would cap spin)
+
+
+def connect(gui: bool) -> Any:
+    """A new PyBullet client (GUI or DIRECT) without the ``argv[0]=`` line PyBullet's C code prints
+    on stdout at every connect: a plant's stdout is the user's (``slip-ukf-sim``, ``make demo``)."""
+    if gui:
+        return bullet_client.BulletClient(pybullet.GUI)
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        return bullet_client.BulletClient(pybullet.DIRECT)
+    finally:
+        ctypes.CDLL(None).fflush(None)  # C stdio's buffer goes to /dev/null, not to the restored fd
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def substeps_exact(dt: float, n: int) -> bool:
