@@ -78,6 +78,10 @@ class SlipNode(Node):
         self._ser = self.T.typestore.serialize_cdr
         self._deser = self.T.typestore.deserialize_cdr
         self._rclpy_types = msgs.rclpy_resolver()
+        from slip_ukf_ros.nodes import wire  # (not in the import block above: it is being reworked)
+
+        self.wire = wire.Encoder(self.T)  # the step messages' bytes without rosbags dataclasses
+        self._decoder = wire.decoder
         self.published: dict[str, int] = {}
         self._pubs: dict[str, Any] = {}
         self._want_subscribers: dict[str, int] = {}
@@ -128,12 +132,12 @@ class SlipNode(Node):
         self.T.typestore.get_msgdef(typename)  # generate the deserialiser now, not at step 0
         guard = self.GUARD_INPUTS and topic not in (RUN_CONTROL, "/diagnostics")
         if decode:
-            deser = self._deser
+            deser = self._decoder(self.T.typestore, typename)
 
             def handler(raw: bytes) -> None:
                 if guard and self.finishing:
                     return  # the final status is out: nothing more is stepped or published
-                callback(deser(raw, typename))
+                callback(deser(raw))
         elif guard:
             def handler(raw: bytes) -> None:
                 if not self.finishing:
@@ -154,13 +158,13 @@ class SlipNode(Node):
             self.destroy_subscription(sub)
 
     def send(self, topic: str, msg: Any) -> None:
-        """Serialise a rosbags-typed message and publish the CDR bytes; count it.
+        """Publish CDR bytes (:class:`wire.Encoder`'s) or a rosbags-typed message serialised; count it.
 
         A keep-all reader that is far behind (10,000 unread samples in Fast DDS) makes ``publish``
         fail after blocking 100 ms: the message is then offered again (backpressure, counted in
         ``publish_retries``) for up to :data:`PUBLISH_RETRY_TIME` before the error is raised.
         """
-        data = bytes(self._ser(msg, robot_msgs.topic_type(topic)))
+        data = msg if isinstance(msg, bytes) else bytes(self._ser(msg, robot_msgs.topic_type(topic)))
         pub = self._pubs[topic]
         try:
             pub.publish(data)

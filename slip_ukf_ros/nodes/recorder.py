@@ -50,6 +50,7 @@ from slip_ukf_ros.nodes.common import (
     cdr_stamp_ns,
     run,
 )
+from slip_ukf_ros.nodes.wire import cdr_end
 
 NO_HEADER = {"/slip_ukf/covariance": "/slip_ukf/odom"}  # header-less topic → its stamped partner
 FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded
@@ -59,6 +60,18 @@ RECORDED_PERIOD = 0.25  # s (wall) between repeated 'recorded' statuses
 #: log line once per simulated second: ``recorder: t = 12.0 s`` (slip-ukf-launch reads it)
 PROGRESS_PREFIX = "recorder: t = "
 INTERRUPT_DRAIN = 8.0  # s (wall) of recording after SIGINT/SIGTERM while publishers remain
+
+
+def write(writer: BagWriter, topic: str, typename: str, t_ns: int, raw: bytes) -> None:
+    """``raw`` into the bag as ``writer.write`` puts it: cut at the message's end when more than 3
+    bytes follow it (rclpy's padding), else as it is; the end is found by walking the lengths
+    (:func:`wire.cdr_end`, ~5 µs) instead of decoding the message (25–300 µs), and where it is
+    not (another type, big endian, bytes too short) the writer decodes and checks as before."""
+    end = cdr_end(raw, typename)
+    if end is None:
+        writer.write(topic, t_ns, raw)
+    else:
+        writer.write(topic, t_ns, raw if end >= len(raw) - 3 else memoryview(raw)[:end], trusted=True)
 
 
 class RecorderNode(SlipNode):
@@ -118,7 +131,7 @@ class RecorderNode(SlipNode):
                 self.last_msg_at = time.monotonic()
                 if stamps:
                     try:
-                        writer.write(topic, stamps.popleft(), raw)
+                        write(writer, topic, msgs.TOPICS[topic], stamps.popleft(), raw)
                     except OSError as exc:
                         self.on_write_error(exc)
                         return
@@ -129,6 +142,7 @@ class RecorderNode(SlipNode):
         paired = [(t, self.pending[t]) for t, p in NO_HEADER.items() if p == topic]
         partner_stamps = self.partner_stamps.get(topic)
         track = self.track.add if topic in TrackBuilder.SOURCES else None
+        typename = msgs.TOPICS[topic]
 
         def on_message(raw: bytes) -> None:
             if self.write_error:
@@ -136,7 +150,7 @@ class RecorderNode(SlipNode):
             self.last_msg_at = time.monotonic()
             t_ns = cdr_stamp_ns(raw)
             try:
-                writer.write(topic, t_ns, raw)
+                write(writer, topic, typename, t_ns, raw)
                 counts[topic] += 1
                 if track is not None:
                     track(topic, raw)

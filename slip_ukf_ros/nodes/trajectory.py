@@ -68,7 +68,7 @@ class TrajectoryNode(SlipNode):
         t = stamp * 1e-9
         self.t_last = t
         q_r, v_r, w_r = self.reference.at((stamp - self.first_ns) * 1e-9)
-        self.send("/reference", msgs.odometry(self.T, msgs.Nanoseconds(stamp), q_r, (v_r, w_r)))
+        self.send("/reference", self.wire.odometry(msgs.Nanoseconds(stamp), q_r, (v_r, w_r)))
         self.k += 1
 
     def final_values(self) -> dict[str, Any]:
