@@ -33,6 +33,7 @@ Faults (docs/faults.md), each counted in the ``running`` and ``final`` statuses:
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from typing import Any
@@ -125,6 +126,13 @@ class ControllerNode(SlipNode):
         self.timed_out_since: int | None = None  # sim ns of the last estimate when the watchdog fired
         self._next_watchdog_status = 0
         self._zero_sent_ns = -1
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Load the compiled control step now (~1 s under load), not at the run's step 0: a copy
+        of the step (its derivative filter is state) answers zero inputs once."""
+        truth = np.zeros(2) if self.section["slip_compensation"] == "truth" else None
+        copy.deepcopy(self.ctl)(0.0, np.zeros(7), np.zeros(5), truth, self.model.base)
 
     def sim_time(self) -> float:
         return self.t_last
@@ -210,7 +218,7 @@ class ControllerNode(SlipNode):
         a velocity-controlled base (diff_drive_controller) turns back into exactly ``ξ_d``. Zero
         torques (watchdog, bad input) are a zero twist."""
         if self.output == "wrench":
-            left, right = msgs.wheel_torques(self.T, t, axle)
+            left, right = self.wire.wheel_torques(t, axle)
             self.send(msgs.TORQUE_TOPICS[0], left)
             self.send(msgs.TORQUE_TOPICS[1], right)
         elif self.output == "effort":

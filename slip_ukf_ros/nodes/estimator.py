@@ -163,15 +163,18 @@ class EstimatorNode(SlipNode):
 
     def resolve_source(self) -> None:
         """``auto``: ``applied`` if a plant publishes its applied torques (created before its
-        measurements, so matched by now), else ``wrench`` (a robot: the commands); said once."""
-        if self.torque_source != "auto":
-            return
-        applied = self._subs[APPLIED_TORQUE_TOPIC].get_publisher_count() > 0
-        self.torque_source = "applied" if applied else "wrench"
-        self.log.info(f"torque source: {self.torque_source} ("
-                      f"{APPLIED_TORQUE_TOPIC if applied else 'no applied torque published: the commands'})")
-        if not applied:
-            self.unsubscribe(APPLIED_TORQUE_TOPIC)
+        measurements, so matched by now), else ``wrench`` (a robot: the commands); said once.
+        ``applied``: the command subscriptions, kept for readiness only, go (two deliveries a step less)."""
+        if self.torque_source == "auto":
+            applied = self._subs[APPLIED_TORQUE_TOPIC].get_publisher_count() > 0
+            self.torque_source = "applied" if applied else "wrench"
+            self.log.info(f"torque source: {self.torque_source} ("
+                          f"{APPLIED_TORQUE_TOPIC if applied else 'no applied torque published: the commands'})")
+            if not applied:
+                self.unsubscribe(APPLIED_TORQUE_TOPIC)
+        if self.torque_source == "applied" and msgs.TORQUE_TOPICS[0] in self._subs:
+            for topic in msgs.TORQUE_TOPICS:
+                self.unsubscribe(topic)
 
     def add_measurement(self, stamp: int, part: str, value: Any) -> None:
         self.resolve_source()
@@ -433,20 +436,20 @@ class EstimatorNode(SlipNode):
             self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)  # ERROR: in the summary too
             x, P, level = self.ukf.x, self.ukf.P, 2
         twist, twist_cov = body_twist(params, x, P)
-        T, t = self.T, msgs.Nanoseconds(stamp)  # the measurement's stamp, exactly
-        self.send("/slip_ukf/odom", msgs.odometry(T, t, x[:3], twist, P[:3, :3], twist_cov, **self.frames))
+        W, t = self.wire, msgs.Nanoseconds(stamp)  # the measurement's stamp, exactly
+        self.send("/slip_ukf/odom", W.odometry(t, x[:3], twist, P[:3, :3], twist_cov, **self.frames))
         torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
-        self.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, x[3:5], torso, self.joints))
-        self.send("/slip_ukf/slip", msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7], self.joints))
-        self.send("/slip_ukf/covariance", msgs.covariance_array(T, P))
+        self.send("/slip_ukf/joint_states", W.measured_joint_states(t, x[3:5], torso, self.joints))
+        self.send("/slip_ukf/slip", W.joint_state(t, self.joints, position=x[5:7], velocity=np.diag(P)[5:7]))
+        self.send("/slip_ukf/covariance", W.covariance_array(P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
-        self.send("/slip_ukf/nis", msgs.nis(T, t, nis, len(result.rows), gated))
+        self.send("/slip_ukf/nis", W.nis(t, nis, len(result.rows), gated))
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
         if gated:
             values["nis_rejected"] = float(ukf.batch.nis_raw[0])
         values.update(self.figures())
         values["ukf_step_us"] = self.step_times[-1] * 1e6
-        self.send(STEP_STATUS, msgs.diagnostics(T, t, self.NAME, level, "step", values))
+        self.send(STEP_STATUS, W.diagnostics(t, self.NAME, level, "step", values))
 
     def figures(self) -> dict[str, Any]:
         count = dict(self.count)

@@ -57,6 +57,7 @@ Bad commands and faults (docs/faults.md), counted in the ``running`` and ``final
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -67,7 +68,7 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, run
-from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, applied_torque
+from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
 
@@ -150,6 +151,8 @@ class PlantNode(SlipNode):
         self._summary_misses = 0  # missed steps + deadline misses at the last summary
         self._next_wait_log = 0.0
         percentiles_ms([0.0])  # numpy's first percentile costs ~14 ms: not at step 100
+        if p["backend"] == "ode":  # load the compiled RK4 step now (~1.5 s under load), not at step 0: on a copy
+            copy.deepcopy(self.plant).step(np.zeros(2))
 
     # ---- readiness
     def on_run_control(self, raw: bytes) -> None:
@@ -233,7 +236,7 @@ class PlantNode(SlipNode):
             return
         s = self.sample
         t = s.t
-        T = self.T
+        T, W = self.T, self.wire
         y = s.measurement
         fault, broken = None, None
         if self.fault_rng is not None:
@@ -241,9 +244,12 @@ class PlantNode(SlipNode):
             self.release_delayed()
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
         if fault != "drop":
-            odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames)
-            joints = msgs.measured_joint_states(T, t, y[3:5], torso, self.joints)
-            if broken is not None:
+            if broken is None:
+                odom = W.odometry(t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames)
+                joints = W.measured_joint_states(t, y[3:5], torso, self.joints)
+            else:  # a message field broken by hand: rosbags dataclasses
+                odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames)
+                joints = msgs.measured_joint_states(T, t, y[3:5], torso, self.joints)
                 self.break_value(odom, joints, broken)
             if fault == "delay":
                 self.delayed.append((self.k + int(self.section["fault_delay_steps"]), odom, joints))
@@ -253,11 +259,11 @@ class PlantNode(SlipNode):
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
-        self.send("/ground_truth/odom", msgs.odometry(T, t, s.pose, s.twist, **self.frames))
-        self.send("/ground_truth/slip", msgs.true_slip(T, t, s.slip, s.slip_valid, self.joints))
-        self.send("/ground_truth/joint_states", msgs.joint_state(
-            T, t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
-        self.send("/clock", msgs.clock(T, t))
+        self.send("/ground_truth/odom", W.odometry(t, s.pose, s.twist, **self.frames))
+        self.send("/ground_truth/slip", W.true_slip(t, s.slip, s.slip_valid, self.joints))
+        self.send("/ground_truth/joint_states", W.joint_state(
+            t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
+        self.send("/clock", W.clock(t))
 
     def publish_tiago(self) -> None:
         """One step as a TIAGo's drivers publish it (see the module notes)."""
@@ -351,9 +357,9 @@ class PlantNode(SlipNode):
 
     def publish_applied(self) -> None:
         """The axle torques just integrated over [t_k, t_{k+1}], stamped t_k (tiago: its truth stamp),
-        before the measurement of t_{k+1}: what the estimator predicts with."""
+        before the measurement of t_{k+1}: what the estimator predicts with (robot_msgs.applied_torque)."""
         stamp = msgs.Nanoseconds(self.stamp0 + self.t_ns)
-        self.send(APPLIED_TORQUE_TOPIC, applied_torque(self.T, stamp, self.applied, self.joints))
+        self.send(APPLIED_TORQUE_TOPIC, self.wire.joint_state(stamp, self.joints, effort=self.applied))
 
     def blow_up(self, t: float, what: str) -> None:
         """Physics blow-up: nothing of it is published; ERROR status, final status, exit 1."""
