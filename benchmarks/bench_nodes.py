@@ -11,6 +11,7 @@ Targets: lock-step ≥ 5x real time with PyBullet and 0 missed steps; free-run 0
 and p99 < 5 ms.
 
     python benchmarks/bench_nodes.py [--duration 20] [--freerun-duration 60] [--scheduling realtime|normal]
+        [--skip-freerun] [--skip-bullet] [--repeat N]
 """
 
 from __future__ import annotations
@@ -85,6 +86,8 @@ def main() -> None:
     parser.add_argument("--scheduling", choices=("realtime", "normal"), default="realtime",
                         help="slip-ukf-launch --scheduling (default realtime: SCHED_FIFO when permitted)")
     parser.add_argument("--skip-freerun", action="store_true")
+    parser.add_argument("--skip-bullet", action="store_true", help="no PyBullet lock-step run (ODE lock-step only)")
+    parser.add_argument("--repeat", type=int, default=1, help="ODE lock-step runs (back to back, same load)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_nodes_") as tmp:
         tmp = Path(tmp)
@@ -93,10 +96,13 @@ def main() -> None:
             e8 = tmp / "e8.yaml"
             e8.write_text(yaml.safe_dump(E8_FALLBACK))
         print(f"node suite benchmark (scheduling {args.scheduling}, {os.cpu_count()} cores)")
-        m = launch(e8, tmp / "lock_bullet", [f"duration={args.duration}"], args.scheduling)
-        report(f"lock-step, PyBullet plant ({e8.name}), dt 0.01 s, {args.duration:g} s", m, False)
-        m = launch(E2, tmp / "lock_ode", [f"duration={args.duration}"], args.scheduling)
-        report(f"lock-step, ODE plant ({E2.name}), dt 0.01 s, {args.duration:g} s", m, False)
+        if not args.skip_bullet:
+            m = launch(e8, tmp / "lock_bullet", [f"duration={args.duration}"], args.scheduling)
+            report(f"lock-step, PyBullet plant ({e8.name}), dt 0.01 s, {args.duration:g} s", m, False)
+        for n in range(args.repeat):
+            m = launch(E2, tmp / f"lock_ode{n}", [f"duration={args.duration}"], args.scheduling)
+            report(f"lock-step, ODE plant ({E2.name}), dt 0.01 s, {args.duration:g} s; "
+                   f"load average {os.getloadavg()[0]:.1f}", m, False)
         if not args.skip_freerun:
             sets = [f"duration={args.freerun_duration}", "plant.clock_mode=freerun", "plant.real_time_factor=1.0"]
             m = launch(e8, tmp / "free_bullet", sets, args.scheduling)
