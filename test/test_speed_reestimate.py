@@ -70,3 +70,112 @@ def test_diagnostic_cdr_equals_rosbags(values):
         got = diagnostic_array_cdr(msgs.to_ns(12.345), "", [
             (level, "node", "message", msgs.HARDWARE_ID, [(k, msgs._value_str(v)) for k, v in values.items()])])
         assert got == want
+
+
+# --------------------------------------------------------------------------- the compiled series
+
+RTOL = 1e-12  # relative, worst step, as the compiled filters are held to their reference
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A real 3 s E2 run (slip-ukf-sim) read back as re-estimation's inputs."""
+    from slip_ukf_ros.sim import main
+
+    run_dir = tmp_path_factory.mktemp("series") / "run"
+    assert main([str(E2), "--set", "duration=3.0", "--out", str(run_dir), "--quiet"]) == 0
+    inputs, _ = re.load_inputs(run_dir / "run.mcap")
+    return inputs
+
+
+def _batch(configs, inputs):
+    """A fresh batch of ``configs`` as run_batch builds it, and its models."""
+    from slip_ukf_ros.factory import make_ukf, random_streams
+
+    models = re._Models(configs[0].shared, inputs.torso)
+    filters = [make_ukf(c.node("estimator"), models.at(0), random_streams(c.shared["seed"])[1]) for c in configs]
+    batch = type(filters[0].batch)(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
+                                   np.stack([f.P for f in filters]))
+    Qs, Rs = np.stack([f.batch.Q for f in filters]), np.stack([f.batch.R for f in filters])
+    if len(filters) > 1:
+        batch.Q, batch.R = Qs, Rs
+    return batch, models
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> float:
+    """Worst step's Frobenius difference over the reference's norm (per step and filter)."""
+    axes = tuple(range(2, a.ndim))
+    den = np.maximum(np.sqrt((b ** 2).sum(axis=axes)), 1e-300)
+    return float((np.sqrt(((a - b) ** 2).sum(axis=axes)) / den).max())
+
+
+def _both(configs, inputs):
+    fast = re._compiled_series(*_batch(configs, inputs), inputs, float(configs[0].shared["dt"]))
+    ref = re._engine_series(*_batch(configs, inputs), inputs, float(configs[0].shared["dt"]), None)
+    return fast, ref
+
+
+@pytest.mark.parametrize("sets", [[], ["estimator.alpha=0.1"], ["estimator.alpha=1.0"], ["estimator.method=ekf"]])
+def test_compiled_series_equals_the_engine(recorded, sets):
+    configs = [load_config(E2, ["duration=3.0", *sets])]
+    fast, ref = _both(configs, recorded)
+    assert fast is not None
+    for a, b in zip(fast[:2], ref[:2], strict=True):
+        assert a.shape == b.shape and _relative(a, b) <= RTOL
+    assert np.allclose(fast[2], ref[2], rtol=RTOL, atol=0.0)
+
+
+@pytest.mark.parametrize("n", [3, 64])
+def test_compiled_series_of_a_grid_equals_the_engine(recorded, n):
+    """Per-filter Q, R and seeds (a grid), serial kernel and (64 filters) the parallel one."""
+    configs = [load_config(E2, ["duration=3.0", f"seed={s}", f"estimator.q_diag={[1e-6 * (1 + s)] * 7}"])
+               for s in range(n)]
+    fast, ref = _both(configs, recorded)
+    assert fast is not None and fast[0].shape == (recorded.steps, n, 7)
+    for a, b in zip(fast[:2], ref[:2], strict=True):
+        assert _relative(a, b) <= RTOL
+    assert np.allclose(fast[2], ref[2], rtol=RTOL, atol=0.0)
+
+
+def test_compiled_series_predicts_through_a_gap(recorded):
+    """Dropped steps and their torques: several predictions of dt under the torque in force
+    before an update (as the engine's sub-steps)."""
+    import dataclasses
+
+    keep = np.ones(recorded.steps, dtype=bool)
+    keep[[5, 6, 7, 40]] = False
+    held = ~np.isin(recorded.torque_ns, recorded.stamp_ns[~keep])
+    inputs = dataclasses.replace(recorded, stamp_ns=recorded.stamp_ns[keep], y=recorded.y[keep],
+                                 axle_prev=recorded.axle_prev[keep], torso=recorded.torso[keep],
+                                 truth=recorded.truth[keep], recorded=None, torque_ns=recorded.torque_ns[held],
+                                 torques=recorded.torques[held])
+    from slip_ukf_ros.core.jit.series import schedule
+
+    plan = schedule(inputs.stamp_ns, inputs.torque_ns, inputs.torques, 0.01, 0.1)
+    assert plan is not None and plan[1].max() == 4  # the gap of 5, 6, 7: four predictions
+    configs = [load_config(E2, ["duration=3.0"])]
+    fast, ref = _both(configs, inputs)
+    assert fast is not None
+    for a, b in zip(fast[:2], ref[:2], strict=True):
+        assert _relative(a, b) <= RTOL
+
+
+def test_series_declines_what_it_does_not_cover(recorded):
+    """A torque stamped between two steps (the engine splits the interval), a measurement the
+    kernel cannot take (NaN: the reference handles it), a varying model: None, the engine runs."""
+    import dataclasses
+
+    from slip_ukf_ros.core.jit.series import schedule
+
+    mid = recorded.torque_ns.copy()
+    mid[10] += 3_000_000
+    assert schedule(recorded.stamp_ns, mid, recorded.torques, 0.01, 0.1) is None
+    config = load_config(E2, ["duration=3.0"])
+    y = recorded.y.copy()
+    y[20, 1] = np.nan
+    batch, models = _batch([config], recorded)
+    x0 = batch.x.copy()
+    assert re._compiled_series(batch, models, dataclasses.replace(recorded, y=y), 0.01) is None
+    assert np.array_equal(batch.x, x0)  # unchanged: the engine starts from the same state
+    models.varying = True
+    assert re._compiled_series(*_batch([config], recorded)[:1], models, recorded, 0.01) is None

@@ -131,26 +131,27 @@ def _batch_key(config: Config) -> tuple:
             sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
 
 
-def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, bar: Any = None) -> list[Estimate]:
-    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps
-    (``bar``: a progress bar advanced by the filter-steps done)."""
-    cfg0 = configs[0]
-    models = _Models(cfg0.shared, inputs.torso)
-    filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
-    batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
-    batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
-                    np.stack([f.P for f in filters]))
-    Qs = np.stack([f.batch.Q for f in filters])
-    Rs = np.stack([f.batch.R for f in filters])
-    if len(filters) > 1 and not (np.all(Qs == Qs[0]) and np.all(Rs == Rs[0])):
-        batch.Q, batch.R = Qs, Rs  # (N, n, n): broadcast by the batch's arithmetic
-    dt = float(cfg0.shared['dt'])
-    K, N = inputs.steps, len(configs)
+def _compiled_series(batch: Any, models: _Models, inputs: Inputs, dt: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """x (K, N, 7), P (K, N, 7, 7), NIS (K, N) of the series by :func:`core.jit.series.run_series`
+    where it covers it (compiled filters, no NIS gate, a fixed model, no torque stamped between two
+    steps, no step a kernel declines), else None: the engine runs it."""
+    if not (getattr(batch, 'compiled', False) and batch.settings.nis_gate == np.inf) or models.varying:
+        return None
+    from slip_ukf_ros.core.jit import series
+
+    plan = series.schedule(inputs.stamp_ns, inputs.torque_ns, inputs.torques, dt, models.base.r)
+    return None if plan is None else series.run_series(batch, inputs.y, *plan)
+
+
+def _engine_series(batch: Any, models: _Models, inputs: Inputs, dt: float, bar: Any
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same series step by step through the :class:`StepEngine` (the reference)."""
+    K, N = inputs.steps, batch.n_filters
     X = np.empty((K, N, 7))
     P = np.empty((K, N, 7, 7))  # memory bounded by reestimate()'s chunks of filters
     nis = np.empty((K, N))
-    nees = np.full((K, N), np.nan)
-    y, truth = inputs.y, inputs.truth
+    y = inputs.y
     engine = StepEngine(batch, dt)  # the node's and the simulator's engine, batched; bag order is stamp order
     torque_ns, torques = inputs.torque_ns.tolist(), inputs.torques
     j = 0
@@ -166,6 +167,33 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
             bar.update(PROGRESS_EVERY * N)
     if bar is not None:
         bar.update(K % PROGRESS_EVERY * N)
+    return X, P, nis
+
+
+def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, bar: Any = None) -> list[Estimate]:
+    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps
+    (``bar``: a progress bar advanced by the filter-steps done)."""
+    cfg0 = configs[0]
+    models = _Models(cfg0.shared, inputs.torso)
+    filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
+    batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
+    batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
+                    np.stack([f.P for f in filters]))
+    Qs = np.stack([f.batch.Q for f in filters])
+    Rs = np.stack([f.batch.R for f in filters])
+    if len(filters) > 1 and not (np.all(Qs == Qs[0]) and np.all(Rs == Rs[0])):
+        batch.Q, batch.R = Qs, Rs  # (N, n, n): broadcast by the batch's arithmetic
+    dt = float(cfg0.shared['dt'])
+    K, N = inputs.steps, len(configs)
+    fast = _compiled_series(batch, models, inputs, dt)
+    if fast is not None:  # the whole series in one compiled call (core/jit/series.py)
+        X, P, nis = fast
+        if bar is not None:
+            bar.update(K * N)
+    else:
+        X, P, nis = _engine_series(batch, models, inputs, dt, bar)
+    truth = inputs.truth
+    nees = np.full((K, N), np.nan)
     ok = np.isfinite(truth).all(axis=1)
     for n in range(N):
         nees[ok, n] = mx.nees(X[ok, n].copy(), P[ok, n], truth[ok])
@@ -323,15 +351,18 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     columns.append(diagnostics_rows(resolve, t_ns, 'reestimate', 'step', [
         {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))
     topics = (*ESTIMATE_TOPICS, '/diagnostics')
+    copied = [m for m in iter_raw(run_path) if m[0] not in topics and m[0] in msgs.TOPICS]  # bytes already checked
+    names = list(msgs.TOPICS)
+    slot = {t: i for i, t in enumerate(names)}
+    new: list[Any] = [b''] * (len(columns) * len(stamps))
+    for j, column in enumerate(columns):  # step by step, each step's messages in the topics' order
+        new[j::len(columns)] = column
+    which = [slot[m[0]] for m in copied] + [slot[t] for t in topics] * len(stamps)
+    times = [m[1] for m in copied] + np.repeat(stamps, len(topics)).tolist()
     with McapFileWriter(path, overwrite=overwrite) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
-        for topic, stamp, data in iter_raw(run_path):
-            if topic not in topics and topic in msgs.TOPICS:
-                bag.write(topic, stamp, data, trusted=True)  # bytes of a bag already checked
-        for k, stamp in enumerate(stamps.tolist()):
-            for topic, column in zip(topics, columns, strict=True):
-                bag.write(topic, stamp, column[k], trusted=True)
+        bag.write_many(names, which, times, [m[2] for m in copied] + new)
         return bag.message_counts()
 
 

@@ -28,12 +28,14 @@ on its first write (``/reference_path`` offered transient local).
 from __future__ import annotations
 
 import shutil
-import struct
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..msgs import TOPICS, VIEWER_LATCHED, VIEWER_TOPICS, rosbags_resolver
+from .mcap_fast import fast_add, fast_add_many
 from .reader import BagError, decode_cdr
 
 RAW_TYPES = (bytes, bytearray, memoryview)
@@ -209,6 +211,12 @@ class _Base:
         self._write(topic, int(t_ns), data)
         self._counts[topic] += 1
 
+    def write_many(self, topics: Sequence[str], which: Any, stamps: Any, datas: Sequence[Any]) -> None:
+        """Write raw CDR messages in this order, as ``write(topics[which[j]], stamps[j], datas[j],
+        trusted=True)`` for each j would (the same file; a writer may do it faster)."""
+        for j, t_ns, data in zip(list(which), list(stamps), datas, strict=True):
+            self.write(topics[j], t_ns, data, trusted=True)
+
     def message_counts(self) -> dict[str, int]:
         """{topic: messages written}, topics with no message included."""
         return dict(self._counts)
@@ -275,67 +283,12 @@ def _distro_fix(metadata_yaml: str) -> str:
     return metadata_yaml.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
 
 
-_MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # MCAP Message record: opcode, length, then its fields
-
-
-def _fast_add(writer: Any) -> Any:
-    """A faster ``writer.add_message`` for a chunked mcap ``Writer``, or None where this mcap
-    version's internals differ from what it was written for.
-
-    It does what ``Writer.add_message`` + ``ChunkBuilder.add_message`` do (statistics, the chunk's
-    time range and message index, the Message record, the chunk-size check) without building a
-    ``Message`` object and with one ``struct.pack`` per record: ~3× less time per message. The
-    file is byte-identical to the library's own path (test/test_speed_bag.py).
-    """
-    stats = getattr(writer, '_Writer__statistics', None)
-    cb = getattr(writer, '_Writer__chunk_builder', None)
-    chunk_size = getattr(writer, '_Writer__chunk_size', None)
-    finalize = getattr(writer, '_Writer__finalize_chunk', None)
-    if stats is None or cb is None or chunk_size is None or finalize is None:
-        return None
-    rw = getattr(cb, 'record_writer', None)
-    if rw is None or not hasattr(rw, '_buffer') or not hasattr(cb, 'message_indices'):
-        return None
-    from mcap.records import MessageIndex
-
-    pack = _MESSAGE_HEADER.pack
-    counts = stats.channel_message_counts
-
-    def add(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        if stats.message_count == 0:
-            stats.message_start_time = log_time
-        elif log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
-        counts[channel_id] += 1
-        stats.message_count += 1
-        if cb.num_messages == 0:
-            cb.message_start_time = log_time
-        elif log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
-        buf = rw._buffer
-        index = cb.message_indices.get(channel_id)
-        if not index:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
-        index.records.append((log_time, buf.tell()))
-        cb.num_messages += 1
-        buf.write(pack(5, 22 + len(data), channel_id, sequence, log_time, publish_time))
-        buf.write(data)
-        if buf.tell() > chunk_size:
-            finalize()
-
-    return add
-
-
 class McapFileWriter(_Base):
     """One bare indexed ``.mcap`` file (profile ros2, ros2msg schemas, cdr) via the mcap library.
 
     ``chunk_size`` bounds what a killed writer loses (the reader recovers every complete chunk);
     ``compression`` is 'zstd' (default: about 11x smaller here, reads as fast), 'lz4' or ''.
-    ``fast`` adds messages through :func:`_fast_add` (same bytes; False: the library's own
+    ``fast`` adds messages through :func:`~slip_ukf_ros.bag.mcap_fast.fast_add` (same bytes; False: the library's own
     ``add_message``, kept as the reference the tests compare with).
     """
 
@@ -372,7 +325,7 @@ class McapFileWriter(_Base):
         self._writer = Writer(self._file, chunk_size=self.chunk_size,
                               compression=comp[self.compression])
         self._writer.start(profile='ros2', library=f'slip_ukf_ros-{__version__}')
-        self._add_message = (_fast_add(self._writer) if self.fast else None) or self._library_add
+        self._add_message = (fast_add(self._writer) if self.fast else None) or self._library_add
 
     def _library_add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
         self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
@@ -393,6 +346,24 @@ class McapFileWriter(_Base):
 
     def _write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:
         self._add_message(self._channels[topic], t_ns, bytes(data), t_ns, self._counts[topic])
+
+    def write_many(self, topics: Sequence[str], which: Any, stamps: Any, datas: Sequence[Any]) -> None:
+        """As :meth:`_Base.write_many`, through :func:`.mcap_fast.fast_add_many` (the same bytes; tested)."""
+        add_many = fast_add_many(self._writer) if self.fast else None
+        if add_many is None:
+            super().write_many(topics, which, stamps, datas)
+            return
+        for topic in (t for t in topics if t not in self._types):
+            self.add_topic(topic)
+        which = np.asarray(which, dtype=np.int64)
+        seqs = np.empty(len(which), dtype=np.int64)
+        for u, topic in enumerate(topics):  # each topic's sequence numbers go on from its count
+            mine = which == u
+            k = int(mine.sum())
+            seqs[mine] = np.arange(self._counts[topic], self._counts[topic] + k)
+            self._counts[topic] += k
+        cids = np.array([self._channels[t] for t in topics], dtype=np.int64)[which]
+        add_many(cids, stamps, datas, seqs)
 
     def _close_storage(self) -> None:
         try:

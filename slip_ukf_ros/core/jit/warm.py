@@ -26,8 +26,17 @@ def _filter_kernels() -> list[str]:
             f.update(np.zeros(5))  # predict and update fused
             f.predict(np.ones(2), 0.01)
             f.x  # noqa: B018 - reading the state runs the deferred predict alone
+            _series(f)
             done.append(f"{cls.__name__}[{n}{', per-filter Q, R' if per_filter else ''}]")
     return done
+
+
+def _series(f) -> None:
+    """The whole-series kernel (core/jit/series.py) on the filter's own Q, R (shared or per filter)."""
+    from slip_ukf_ros.core.jit.series import run_series, schedule
+
+    plan = schedule(np.array([0, 10_000_000]), np.array([0]), np.ones((1, 2)), 0.01, 0.1)
+    run_series(f, np.zeros((2, 5)), *plan)
 
 
 def _loop_kernels() -> list[str]:

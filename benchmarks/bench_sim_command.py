@@ -1,0 +1,94 @@
+"""The whole ``slip-ukf-sim`` command, start to exit: E2, ODE plant, 100 s (issue 14: ≥ 100× real time).
+
+Prints the best of ``--repeat`` wall times of the command as a subprocess (python start, imports,
+the loop, run.mcap, metrics.json), its real-time factor (simulated s / wall s) and ratio to the
+target, and in one fresh interpreter the CPU seconds of each phase: imports
+(``slip_ukf_ros.sim``), the closed loop with the report (``sim.run_experiment``: the compiled
+kernels loaded from the numba cache on first use), writing run.mcap (``runlog.write_run_mcap``).
+CPU seconds (``time.process_time``) next to wall, so that the breakdown means something on a
+loaded machine; the load average is printed with the numbers; nothing is asserted.
+
+    .venv/bin/python benchmarks/bench_sim_command.py [--repeat 3] [--duration 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
+TARGET_RTF = 100.0
+
+PHASES = """
+import time
+c0, w0 = time.process_time(), time.perf_counter()
+from pathlib import Path
+from slip_ukf_ros import sim
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.factory import robot_params
+c1 = time.process_time()
+config = load_config(PARAMS, SETS)
+log, metrics = sim.run_experiment(config)
+c2 = time.process_time()
+from slip_ukf_ros.bag.runlog import write_run_mcap
+write_run_mcap(log, Path(OUT), config, robot_params(config.shared))
+c3 = time.process_time()
+print(c1 - c0, c2 - c1, c3 - c2, time.perf_counter() - w0)
+"""
+
+
+def command_s(argv: list[str], repeat: int) -> float:
+    """Best wall seconds of a command from start to exit."""
+    best = float("inf")
+    for _ in range(repeat):
+        tic = time.perf_counter()
+        subprocess.run(argv, check=True, capture_output=True)
+        best = min(best, time.perf_counter() - tic)
+    return best
+
+
+def phases(sets: list[str], tmp: Path, repeat: int) -> list[float]:
+    """Best CPU seconds of imports, loop, write and the wall total, each in a fresh interpreter."""
+    best = [float("inf")] * 4
+    for k in range(repeat):
+        code = f"PARAMS = {str(E2)!r}\nSETS = {sets!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
+        text = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+        best = [min(b, float(v)) for b, v in zip(best, text.split(), strict=True)]
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3, help="repeats of each figure (best taken)")
+    parser.add_argument("--duration", type=float, default=100.0, help="simulated seconds")
+    args = parser.parse_args()
+    sets = [f"duration={args.duration}"]
+    sim = str(Path(sys.executable).parent / "slip-ukf-sim")
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        argv = [sim, str(E2), "--out", str(tmp / "run"), "--overwrite", "--quiet"]
+        whole = command_s([*argv, *[a for s in sets for a in ("--set", s)]], args.repeat)
+        start = command_s([sys.executable, "-c", "import slip_ukf_ros.sim"], args.repeat)
+        imp, loop, write, wall = phases(sets, tmp, args.repeat)
+    rtf = args.duration / whole
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
+    print("| figure | value | target | ratio to target |")
+    print("|---|---|---|---|")
+    print(f"| `slip-ukf-sim` E2 ODE {args.duration:g} s, start to exit | {whole:.2f} s = {rtf:.0f}× real time "
+          f"| ≥ {TARGET_RTF:.0f}× | {rtf / TARGET_RTF:.2f} |")
+    print(f"| python start + `import slip_ukf_ros.sim` | {start:.2f} s | | |")
+    total = imp + loop + write
+    for name, cpu in (("imports", imp), ("closed loop + report (run_experiment)", loop),
+                      ("write run.mcap", write)):
+        print(f"| phase: {name} | {cpu:.3f} CPU s ({cpu / total:.0%}) | | |")
+    print(f"| phases in one process | {total:.3f} CPU s, {wall:.3f} s wall | | |")
+
+
+if __name__ == "__main__":
+    main()
