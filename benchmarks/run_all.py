@@ -21,6 +21,8 @@ ORDER = [
     "bench_scaling.py",
     "bench_bullet.py",
     "bench_bag.py",
+    "bench_reestimate.py",
+    "bench_sim_command.py",
     "bench_analysis.py",
     "bench_nodes.py",
     "profile_nodes.py",

@@ -125,3 +125,39 @@ def test_fast_add_message_is_byte_identical_to_the_mcap_library(run, tmp_path, c
                 bag.write(topic, t_ns, data, trusted=True)
         files.append(path.read_bytes())
     assert len(messages) > 3000 and files[0] == files[1]
+
+
+@pytest.mark.parametrize("compression", ["zstd", ""])
+@pytest.mark.parametrize("chunk_size", [700, 4096, 512 * 1024])
+def test_write_many_is_byte_identical_to_the_mcap_library(run, tmp_path, compression, chunk_size):
+    """McapFileWriter.write_many (mcap_fast.fast_add_many) against the library's add_message one
+    message at a time: a run's messages in three calls (the split falls inside chunks, sequence
+    numbers go on), chunks smaller than one message (700 B: a chunk per message), many and few
+    chunk boundaries; the same file. raw_in_file_order (through the index) gives iter_raw's
+    messages in iter_raw's order."""
+    from slip_ukf_ros.bag.mcap_scan import raw_in_file_order
+    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.writer import McapFileWriter
+
+    log, config, params = run
+    src = tmp_path / "src.mcap"
+    write_run_mcap(log, src, config, params)
+    messages = [(t, s, bytes(d)) for t, s, d in iter_raw(src)]
+    topics, which, stamps, datas = raw_in_file_order(src, lambda t: True)
+    assert [(topics[w], s, bytes(d)) for w, s, d in zip(which, stamps, datas, strict=True)] == messages
+    files = []
+    for fast in (False, True):
+        path = tmp_path / f"many{fast}.mcap"
+        with McapFileWriter(path, chunk_size=chunk_size, compression=compression, fast=fast) as bag:
+            for topic in [*msgs.TOPICS, *topics]:  # viewer topics too, in one order for both
+                bag.add_topic(topic)
+            if fast:
+                cuts = [0, 1, len(datas) // 3, len(datas)]
+                for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+                    bag.write_many(topics, which[a:b], stamps[a:b], datas[a:b])
+            else:
+                for topic, t_ns, data in messages:
+                    bag.write(topic, t_ns, data, trusted=True)  # the library's add_message (fast=False)
+            counts = bag.message_counts()
+        files.append((path.read_bytes(), counts))
+    assert len(messages) > 3000 and files[0] == files[1]

@@ -337,7 +337,7 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
                         overwrite: bool = False) -> dict[str, int]:
     """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw (the
     estimator's messages serialised together from byte templates, bag/runlog.estimate_rows)."""
-    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.mcap_scan import raw_in_file_order
     from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, diagnostics_rows, estimate_rows
     from slip_ukf_ros.bag.writer import McapFileWriter
 
@@ -351,18 +351,18 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     columns.append(diagnostics_rows(resolve, t_ns, 'reestimate', 'step', [
         {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))
     topics = (*ESTIMATE_TOPICS, '/diagnostics')
-    copied = [m for m in iter_raw(run_path) if m[0] not in topics and m[0] in msgs.TOPICS]  # bytes already checked
-    names = list(msgs.TOPICS)
-    slot = {t: i for i, t in enumerate(names)}
+    # the bag's other topics first, as recorded (bytes of a bag already checked), then step by step
+    # the new messages, each step's in the topics' order
+    names, which, times, datas = raw_in_file_order(run_path, lambda t: t not in topics and t in msgs.TOPICS)
     new: list[Any] = [b''] * (len(columns) * len(stamps))
-    for j, column in enumerate(columns):  # step by step, each step's messages in the topics' order
+    for j, column in enumerate(columns):
         new[j::len(columns)] = column
-    which = [slot[m[0]] for m in copied] + [slot[t] for t in topics] * len(stamps)
-    times = [m[1] for m in copied] + np.repeat(stamps, len(topics)).tolist()
+    names = [*names, *topics]
+    which = np.concatenate([which, np.tile(np.arange(len(names) - len(topics), len(names)), len(stamps))])
     with McapFileWriter(path, overwrite=overwrite) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
-        bag.write_many(names, which, times, [m[2] for m in copied] + new)
+        bag.write_many(names, which, np.concatenate([times, np.repeat(stamps, len(topics))]), datas + new)
         return bag.message_counts()
 
 

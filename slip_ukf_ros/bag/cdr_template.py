@@ -12,6 +12,7 @@ this for one row against rosbags every time a template is made, and the tests fo
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -135,40 +136,23 @@ class Template:
             raise AssertionError(f'{self.typename}: template row {k} differs from serialize_cdr')
 
 
-class _Cdr:
-    """Little-endian CDR body writer for the few variable-length messages serialised by hand."""
+_STAMP = struct.Struct('<iI')  # builtin_interfaces/Time: sec, nanosec
+_PAD = (b'', b'\0', b'\0\0', b'\0\0\0')
 
-    def __init__(self) -> None:
-        self.parts: list[bytes] = []
-        self.pos = 0
 
-    def _put(self, data: bytes) -> None:
-        self.parts.append(data)
-        self.pos += len(data)
+def _u32(out: bytearray, value: int) -> None:
+    """Append a CDR uint32 to ``out`` (encapsulation header included: the body starts at 4)."""
+    out += _PAD[-len(out) % 4]
+    out += value.to_bytes(4, 'little')
 
-    def align(self, size: int) -> None:
-        pad = (-self.pos) % size
-        if pad:
-            self._put(b'\0' * pad)
 
-    def u32(self, value: int) -> None:
-        self.align(4)
-        self._put(int(value).to_bytes(4, 'little'))
-
-    def i32(self, value: int) -> None:
-        self.align(4)
-        self._put(int(value).to_bytes(4, 'little', signed=True))
-
-    def u8(self, value: int) -> None:
-        self._put(bytes([value]))
-
-    def string(self, text: str) -> None:
-        data = text.encode()
-        self.u32(len(data) + 1)
-        self._put(data + b'\0')
-
-    def bytes(self) -> bytes:
-        return b'\x00\x01\x00\x00' + b''.join(self.parts)
+def _string(out: bytearray, text: str) -> None:
+    """Append a CDR string (uint32 length with the terminating NUL, the UTF-8 bytes, NUL)."""
+    data = text.encode()
+    out += _PAD[-len(out) % 4]
+    out += (len(data) + 1).to_bytes(4, 'little')
+    out += data
+    out += b'\0'
 
 
 Status = tuple[int, str, str, str, list[tuple[str, str]]]
@@ -177,20 +161,19 @@ Status = tuple[int, str, str, str, list[tuple[str, str]]]
 def diagnostic_array_cdr(stamp_ns: int, frame_id: str, statuses: list[Status]) -> bytes:
     """CDR of a diagnostic_msgs/DiagnosticArray: header (``stamp_ns``, ``frame_id``) and statuses
     ``(level, name, message, hardware_id, [(key, value), …])``; equal to rosbags' serialize_cdr
-    of the same message (tested, and checked once per run by the writers)."""
-    w = _Cdr()
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    w.i32(sec)
-    w.u32(nanosec)
-    w.string(frame_id)
-    w.u32(len(statuses))
+    of the same message (tested, and checked once per run by the writers). Alignment is relative
+    to the body, which starts after the 4-byte encapsulation header: a multiple of 4 either way."""
+    out = bytearray(b'\x00\x01\x00\x00')
+    out += _STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
+    _string(out, frame_id)
+    _u32(out, len(statuses))
     for level, name, message, hardware_id, values in statuses:
-        w.u8(level)
-        w.string(name)
-        w.string(message)
-        w.string(hardware_id)
-        w.u32(len(values))
+        out.append(level)
+        _string(out, name)
+        _string(out, message)
+        _string(out, hardware_id)
+        _u32(out, len(values))
         for key, value in values:
-            w.string(key)
-            w.string(value)
-    return w.bytes()
+            _string(out, key)
+            _string(out, value)
+    return bytes(out)

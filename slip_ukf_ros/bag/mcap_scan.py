@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import struct
 import warnings
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -303,6 +303,33 @@ def raw_messages(path: str | Path, topics: Iterable[str] | None = None
         if topic is not None:
             out.append((topic, t_ns, bytes(data)))
     return {topic: scan.typename(cid) for cid, (topic, _sid) in scan.channels.items()}, out
+
+
+def raw_in_file_order(path: str | Path, keep: Callable[[str], bool]) -> tuple[list[str], np.ndarray, np.ndarray, list]:
+    """``(topics, which, log ns, data)`` of the messages of the topics ``keep`` accepts, in file
+    order: message j is of ``topics[which[j]]``, its CDR ``data[j]`` a memoryview into the
+    decompressed chunks. Through the message index (:func:`index_scan`) where the file has one,
+    else by the linear scan (:func:`iter_raw`); the same messages either way."""
+    found = index_scan(mcap_file(path), None)
+    if found is None:
+        rows = [m for m in iter_raw(path) if keep(m[0])]
+        topics = list(dict.fromkeys(m[0] for m in rows))
+        slot = {t: i for i, t in enumerate(topics)}
+        return topics, np.array([slot[m[0]] for m in rows], dtype=np.int64), \
+            np.array([m[1] for m in rows], dtype=np.int64), [m[2] for m in rows]
+    _, by_topic = found
+    topics = [t for t in by_topic if keep(t)]
+    if not topics:
+        return [], np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), []
+    parts = [by_topic[t] for t in topics]
+    starts = np.concatenate([r.starts for r in parts])
+    order = np.argsort(starts, kind='stable')  # file order: offsets into the chunks laid end to end
+    which = np.concatenate([np.full(len(r.starts), i, dtype=np.int64) for i, r in enumerate(parts)])[order]
+    lengths = np.concatenate([r.lengths for r in parts])[order]
+    log_ns = np.concatenate([r.log_ns for r in parts])[order]
+    big = memoryview(parts[0].big)
+    return topics, which, log_ns, [big[a:b] for a, b in zip(starts[order].tolist(), (starts[order] + lengths).tolist(),
+                                                             strict=True)]
 
 
 def message_counts(path: str | Path) -> dict[str, int]:

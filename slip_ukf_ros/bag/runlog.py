@@ -328,15 +328,23 @@ def write_run_mcap(
     diag = set(_diagnostic_rows(log.t))
     extra = viewer_extra(log, config) + list(extra)
     pending = _extra_by_step(extra, t_ns)
+    n = len(STEP_TOPICS)
+    datas: list[bytes] = [b""] * (n * len(t_ns))
+    for j, column in enumerate(columns):  # step by step, each step's messages in STEP_TOPICS' order
+        datas[j::n] = column
+    which, times = np.tile(np.arange(n), len(t_ns)), np.repeat(t_ns, n)
     with McapFileWriter(path, overwrite=overwrite) as bag:
         _add_topics(bag, extra)
         bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(resolve, log.t[0], log.reference[::100, :3]))
-        write = bag.write
-        for k, stamp in enumerate(t_ns.tolist()):
-            for topic, data in zip(STEP_TOPICS, columns, strict=True):
-                write(topic, stamp, data[k], trusted=True)
+        start = 0
+        for k in [*sorted(diag | set(pending)), len(t_ns) - 1]:  # the steps followed by other messages
+            if k < start:
+                continue
+            bag.write_many(STEP_TOPICS, which[start * n:(k + 1) * n], times[start * n:(k + 1) * n],
+                           datas[start * n:(k + 1) * n])
+            start = k + 1
             if k in diag:
-                write("/diagnostics", stamp, _diagnostics(resolve, log, k))
+                bag.write("/diagnostics", int(t_ns[k]), _diagnostics(resolve, log, k))
             for m in pending.get(k, ()):
-                write(m.topic, m.stamp_ns, m.data, trusted=True)
+                bag.write(m.topic, m.stamp_ns, m.data, trusted=True)
         return bag.message_counts()
