@@ -311,6 +311,36 @@ def _add_topics(bag: McapFileWriter, extra: list[ExtraMessage]) -> None:
         bag.add_topic(m.topic, m.typename)
 
 
+def _sequence(columns: list[list[bytes]], t_ns: np.ndarray, diag: list[int], pending: dict[int, list[ExtraMessage]],
+              resolve: msgs.Resolver, log: RunLog) -> tuple[list[str], np.ndarray, np.ndarray, list[bytes]]:
+    """The step messages (``columns`` per :data:`STEP_TOPICS`), then after step k its /diagnostics
+    (steps ``diag``) and its extra messages, in the order of the message-by-message writer, as
+    ``McapFileWriter.write_many`` takes them: (topics, topic index, stamps, CDR bytes)."""
+    n, K = len(STEP_TOPICS), len(t_ns)
+    names = [*STEP_TOPICS, "/diagnostics", *dict.fromkeys(m.topic for ms in pending.values() for m in ms)]
+    slot = {t: i for i, t in enumerate(names)}
+    datas: list[bytes] = [b""] * (n * K)
+    for j, column in enumerate(columns):  # step by step, each step's messages in STEP_TOPICS' order
+        datas[j::n] = column
+    store, typename = resolve.typestore, msgs.TOPICS["/diagnostics"]
+    after = list(diag)  # (after step, rank after it, topic, stamp, data) of the inserted messages
+    rank, which, times = [0] * len(diag), [n] * len(diag), [int(t_ns[k]) for k in diag]
+    datas += [bytes(store.serialize_cdr(_diagnostics(resolve, log, k), typename)) for k in diag]
+    for k, ms in pending.items():
+        for i, m in enumerate(ms):
+            after.append(k)
+            rank.append(1 + i)
+            which.append(slot[m.topic])
+            times.append(m.stamp_ns)
+            datas.append(m.data)
+    order = np.lexsort((np.concatenate([np.tile(np.arange(n), K), np.zeros(len(after), dtype=np.int64)]),
+                        np.concatenate([np.full(n * K, -1), rank]),
+                        np.concatenate([np.repeat(np.arange(K), n), after])))
+    which_all = np.concatenate([np.tile(np.arange(n), K), np.asarray(which, dtype=np.int64)])[order]
+    times_all = np.concatenate([np.repeat(t_ns, n), np.asarray(times, dtype=np.int64)])[order]
+    return names, which_all, times_all, [datas[i] for i in order.tolist()]
+
+
 def write_run_mcap(
     log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = (),
     overwrite: bool = False,
@@ -325,26 +355,12 @@ def write_run_mcap(
     t_ns = np.rint(np.asarray(log.t, dtype=np.float64) * 1e9).astype(np.int64)  # = msgs.to_ns
     rows = _topic_rows(resolve, log, noise_var, _estimated_twist(log, params), t_ns)
     columns = [rows[topic] for topic in STEP_TOPICS]
-    diag = set(_diagnostic_rows(log.t))
+    diag = _diagnostic_rows(log.t)
     extra = viewer_extra(log, config) + list(extra)
     pending = _extra_by_step(extra, t_ns)
-    n = len(STEP_TOPICS)
-    datas: list[bytes] = [b""] * (n * len(t_ns))
-    for j, column in enumerate(columns):  # step by step, each step's messages in STEP_TOPICS' order
-        datas[j::n] = column
-    which, times = np.tile(np.arange(n), len(t_ns)), np.repeat(t_ns, n)
+    names, which, times, datas = _sequence(columns, t_ns, diag, pending, resolve, log)
     with McapFileWriter(path, overwrite=overwrite) as bag:
         _add_topics(bag, extra)
         bag.write("/reference_path", msgs.to_ns(log.t[0]), msgs.path(resolve, log.t[0], log.reference[::100, :3]))
-        start = 0
-        for k in [*sorted(diag | set(pending)), len(t_ns) - 1]:  # the steps followed by other messages
-            if k < start:
-                continue
-            bag.write_many(STEP_TOPICS, which[start * n:(k + 1) * n], times[start * n:(k + 1) * n],
-                           datas[start * n:(k + 1) * n])
-            start = k + 1
-            if k in diag:
-                bag.write("/diagnostics", int(t_ns[k]), _diagnostics(resolve, log, k))
-            for m in pending.get(k, ()):
-                bag.write(m.topic, m.stamp_ns, m.data, trusted=True)
+        bag.write_many(names, which, times, datas)
         return bag.message_counts()
