@@ -54,16 +54,21 @@ def command_s(argv: list[str], repeat: int) -> float:
     return best
 
 
+def best_fields(codes: list[str]) -> list[float]:
+    """Each program of ``codes`` in a fresh interpreter; the smallest of each number it prints."""
+    best: list[float] = []
+    for code in codes:
+        text = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+        values = [float(v) for v in text.split()]
+        best = [min(b, v) for b, v in zip(best, values, strict=True)] if best else values
+    return best
+
+
 def phases(run: Path, tmp: Path, repeat: int) -> list[float]:
     """Best CPU seconds of each phase (imports, read, estimate, write) and the wall total, each
     in a fresh interpreter."""
-    best = [float("inf")] * 5
-    for k in range(repeat):
-        out = tmp / f"phases{k}.mcap"
-        code = f"RUN = {str(run)!r}\nOUT = {str(out)!r}\n" + PHASES
-        text = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
-        best = [min(b, float(v)) for b, v in zip(best, text.split(), strict=True)]
-    return best
+    return best_fields([f"RUN = {str(run)!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
+                        for k in range(repeat)])
 
 
 def main() -> None:

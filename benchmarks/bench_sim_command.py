@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from bench_reestimate import best_fields, command_s  # this folder: sys.path[0] when run
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
@@ -43,24 +43,10 @@ print(c1 - c0, c2 - c1, c3 - c2, time.perf_counter() - w0)
 """
 
 
-def command_s(argv: list[str], repeat: int) -> float:
-    """Best wall seconds of a command from start to exit."""
-    best = float("inf")
-    for _ in range(repeat):
-        tic = time.perf_counter()
-        subprocess.run(argv, check=True, capture_output=True)
-        best = min(best, time.perf_counter() - tic)
-    return best
-
-
 def phases(sets: list[str], tmp: Path, repeat: int) -> list[float]:
     """Best CPU seconds of imports, loop, write and the wall total, each in a fresh interpreter."""
-    best = [float("inf")] * 4
-    for k in range(repeat):
-        code = f"PARAMS = {str(E2)!r}\nSETS = {sets!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
-        text = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
-        best = [min(b, float(v)) for b, v in zip(best, text.split(), strict=True)]
-    return best
+    return best_fields([f"PARAMS = {str(E2)!r}\nSETS = {sets!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
+                        for k in range(repeat)])
 
 
 def main() -> None:
