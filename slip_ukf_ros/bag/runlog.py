@@ -317,7 +317,7 @@ def _sequence(columns: list[list[bytes]], t_ns: np.ndarray, diag: list[int], pen
     (steps ``diag``) and its extra messages, in the order of the message-by-message writer, as
     ``McapFileWriter.write_many`` takes them: (topics, topic index, stamps, CDR bytes)."""
     n, K = len(STEP_TOPICS), len(t_ns)
-    names = [*STEP_TOPICS, "/diagnostics", *dict.fromkeys(m.topic for ms in pending.values() for m in ms)]
+    names = list(dict.fromkeys([*STEP_TOPICS, "/diagnostics", *(m.topic for ms in pending.values() for m in ms)]))
     slot = {t: i for i, t in enumerate(names)}
     datas: list[bytes] = [b""] * (n * K)
     for j, column in enumerate(columns):  # step by step, each step's messages in STEP_TOPICS' order

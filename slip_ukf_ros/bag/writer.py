@@ -353,9 +353,11 @@ class McapFileWriter(_Base):
         if add_many is None:
             super().write_many(topics, which, stamps, datas)
             return
+        unique = list(dict.fromkeys(topics))  # a topic named twice: one count, one sequence
+        which = np.array([unique.index(t) for t in topics], dtype=np.int64)[np.asarray(which, dtype=np.int64)]
+        topics = unique
         for topic in (t for t in topics if t not in self._types):
             self.add_topic(topic)
-        which = np.asarray(which, dtype=np.int64)
         seqs = np.empty(len(which), dtype=np.int64)
         for u, topic in enumerate(topics):  # each topic's sequence numbers go on from its count
             mine = which == u
