@@ -22,8 +22,9 @@ _MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # MCAP Message record: opcode, lengt
 
 
 def _internals(writer: Any) -> tuple | None:
-    """``(statistics, chunk builder, its record buffer, chunk size, finalize)`` of a chunked mcap
-    ``Writer``, or None where this mcap version's internals differ from what they were written for."""
+    """``(statistics, chunk builder, its record buffer, chunk size, finalize, the MessageIndex
+    type to use)`` of a chunked mcap ``Writer``, or None where this mcap version's internals differ
+    from what they were written for."""
     stats = getattr(writer, '_Writer__statistics', None)
     cb = getattr(writer, '_Writer__chunk_builder', None)
     chunk_size = getattr(writer, '_Writer__chunk_size', None)
@@ -31,7 +32,7 @@ def _internals(writer: Any) -> tuple | None:
     rw = getattr(cb, 'record_writer', None)
     if None in (stats, chunk_size, finalize, rw) or not hasattr(rw, '_buffer') or not hasattr(cb, 'message_indices'):
         return None
-    return stats, cb, rw, chunk_size, finalize
+    return stats, cb, rw, chunk_size, finalize, message_index_type()
 
 
 def fast_add(writer: Any) -> Any:
@@ -45,8 +46,7 @@ def fast_add(writer: Any) -> Any:
     parts = _internals(writer)
     if parts is None:
         return None
-    stats, cb, rw, chunk_size, finalize = parts
-    index_type = message_index_type()
+    stats, cb, rw, chunk_size, finalize, index_type = parts
     pack = _MESSAGE_HEADER.pack
     counts = stats.channel_message_counts
 
@@ -88,8 +88,7 @@ def fast_add_many(writer: Any) -> Any:
     parts = _internals(writer)
     if parts is None:
         return None
-    stats, cb, rw, chunk_size, finalize = parts
-    index_type = message_index_type()
+    stats, cb, rw, chunk_size, finalize, index_type = parts
     pack = _MESSAGE_HEADER.pack
 
     def add_many(cids: Any, times: Any, datas: Sequence[bytes], seqs: Any) -> None:
