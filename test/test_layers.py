@@ -14,8 +14,8 @@ The layers (README "Layout" draws them):
                  slip_ukf_ros (the package __init__)
     0  core      core/                                                  (numpy/numba mathematics)
 
-A cycle among modules (with function-level imports too; ``if TYPE_CHECKING:`` imports are
-annotations that never run and are left out of it) also fails, naming the circle. Then the
+A cycle among modules (function-level and ``if TYPE_CHECKING:`` imports included) also fails,
+naming the circle. Then the
 house rules on size: no module over 500 lines and no function over 80 (decorators and docstring
 included). Finally the process test: a trajectory / estimator / controller node process does not
 import pybullet, and the offline analysis does not import rclpy.
@@ -79,28 +79,18 @@ def all_modules() -> dict[str, Path]:
     return {module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
 
 
-def _type_checking_nodes(tree: ast.AST) -> set[int]:
-    """ids of the import statements inside ``if TYPE_CHECKING:`` blocks (annotations only)."""
-    inside: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
-            inside |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
-    return inside
-
-
-def imports_of(name: str, path: Path, known: set[str], typing_only: bool = True) -> list[tuple[str, int]]:
-    """(imported module of the package, line) for every import in ``path``, function level included;
-    without the ``if TYPE_CHECKING:`` ones when ``typing_only`` is False.
+def imports_of(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
+    """(imported module of the package, line) for every import in ``path``, function level and
+    ``if TYPE_CHECKING:`` blocks included (a back-reference for annotations is a cycle too: the
+    runner and the plant's world builder name what they need with a ``Protocol`` or explicit
+    arguments instead).
 
     ``from X import y`` names ``X.y`` when that is a module of the package, else ``X``.
     """
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: list[tuple[str, int]] = []
     tree = ast.parse(path.read_text(), str(path))
-    skip = set() if typing_only else _type_checking_nodes(tree)
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.Import):
             found += [(a.name, node.lineno) for a in node.names if a.name.split(".")[0] == PKG]
         elif isinstance(node, ast.ImportFrom):
@@ -128,12 +118,10 @@ def layer_of(name: str) -> tuple[str, int]:
 
 
 def import_graph() -> dict[str, set[str]]:
-    """Module -> the package modules it imports when it runs (function-level imports included; an
-    ``if TYPE_CHECKING:`` import is an annotation, never executed, so it cannot close a cycle — it
-    still has to respect the layering, which :func:`test_no_upward_or_sideways_import` checks)."""
+    """Module -> the package modules it imports (function-level and ``TYPE_CHECKING`` imports included)."""
     modules = all_modules()
     known = set(modules)
-    return {name: {t for t, _ in imports_of(name, path, known, typing_only=False) if t != name}
+    return {name: {t for t, _ in imports_of(name, path, known) if t != name}
             for name, path in modules.items()}
 
 
@@ -184,15 +172,6 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
         if v not in index:
             visit(v)
     return cycles
-
-
-def test_type_checking_imports_are_annotations_only():
-    """An import under ``if TYPE_CHECKING:`` is left out of the run-time graph, others are not."""
-    src = "from typing import TYPE_CHECKING\nimport slip_ukf_ros.a\nif TYPE_CHECKING:\n    import slip_ukf_ros.b\n"
-    tree = ast.parse(src)
-    skipped = _type_checking_nodes(tree)
-    names = [n.names[0].name for n in ast.walk(tree) if isinstance(n, ast.Import) and id(n) not in skipped]
-    assert names == ["slip_ukf_ros.a"]
 
 
 def test_find_cycles_names_a_circle():

@@ -6,15 +6,36 @@ from __future__ import annotations
 
 import signal
 import sys
-from typing import TYPE_CHECKING, Any
+from typing import Any, ClassVar, Protocol
 
 import rclpy
 
 from slip_ukf_ros import config as cfg
 from slip_ukf_ros.config import ConfigError
 
-if TYPE_CHECKING:
-    from slip_ukf_ros.nodes.common import SlipNode
+
+class SlipNode(Protocol):
+    """What :func:`run` needs of a node: ``nodes/common.py``'s ``SlipNode`` (an rclpy ``Node``) is the
+    one implementation. ``done`` ends the spin loop; ``finishing`` is set once the final status is
+    on its way; ``exit_code`` is the process's exit status."""
+
+    NAME: ClassVar[str]
+    done: bool
+    finishing: bool
+    exit_code: int
+
+    def spin_timeout(self) -> float: ...  # s (wall) for the next ``spin_once``
+
+    def poll(self) -> None: ...
+
+    def interrupt(self, reason: str) -> None: ...
+
+    def fail(self, message: str, values: dict[str, Any] | None = None) -> None: ...
+
+    def close(self) -> None: ...
+
+    def destroy_node(self) -> None: ...
+
 
 UP_LINE = "up: waiting for peers"  # printed once a node spins (tests and the launcher wait for it)
 TEARDOWN_LINE = "teardown"  # printed when the spin loop has ended (the launcher looks for what follows)
