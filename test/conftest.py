@@ -31,6 +31,8 @@ os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN)
 #: test modules that read the session's shared node-suite run (:func:`e2_suite_run`): with
 #: pytest-xdist (``make test``: ``-n 2 --dist loadgroup``) they run in one worker, so it runs once
 E2_SUITE_MODULES = ("test_nodes", "test_viewer", "test_analysis", "test_viewer_progress")
+#: the modules that read the session's free-run launch with the estimator stopped (:func:`freerun_stall`)
+FREERUN_STALL_MODULES = ("test_applied_torque", "test_diagnostics")
 #: modules that take longest (measured, issue 11): handed out first, so no worker is left with a
 #: long module at the end while the other idles; the rest keep their order
 LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_ukf")
@@ -41,7 +43,9 @@ def pytest_collection_modifyitems(config, items):
     the modules of the shared node-suite run one group, the longest groups first."""
     def group(item) -> str:
         module = item.path.stem
-        return "e2_suite" if module in E2_SUITE_MODULES else module
+        if module in E2_SUITE_MODULES:
+            return "e2_suite"
+        return "freerun_stall" if module in FREERUN_STALL_MODULES else module
 
     rank = {name: k for k, name in enumerate(("e2_suite", *LONGEST_FIRST))}
     for item in items:
@@ -62,6 +66,16 @@ def e2_suite_run(tmp_path_factory) -> dict:
     import ros_helpers as rh
 
     return rh.e2_sim_and_launch(tmp_path_factory.mktemp("e2_suite"))
+
+
+@pytest.fixture(scope="session")
+def freerun_stall(tmp_path_factory) -> dict:
+    """One free-run E2 launch whose estimator is SIGSTOPped for 3 s of its clock, once per session
+    (test_applied_torque's free-run case and test_diagnostics' levels read it):
+    :func:`faults_peer.estimator_stall_run`'s dict. Read it; write nothing into its directory."""
+    import faults_peer as fp
+
+    return fp.estimator_stall_run(tmp_path_factory.mktemp("freerun_stall") / "run", "freerun")
 
 
 @pytest.fixture(autouse=True)

@@ -9,7 +9,10 @@ the input it wants (NaN, stale stamps, gaps, torques out of range) and read what
 
 from __future__ import annotations
 
+import json
 import os
+import re
+import signal
 import subprocess
 import sys
 import time
@@ -23,7 +26,7 @@ import ros_helpers as rh
 from rclpy.executors import SingleThreadedExecutor
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.nodes.common import STEP_QOS, UP_LINE, qos_for
+from slip_ukf_ros.nodes.common import START_LINE, STEP_QOS, UP_LINE, qos_for
 
 _DOMAIN: list[int] = []
 _LOCKS: list[object] = []
@@ -181,3 +184,84 @@ def wait_for_sim_time(domain: int, seconds: float, proc: subprocess.Popen | None
         peer.wait(reached, timeout, f"/clock at {seconds} s")
     finally:
         peer.close()
+
+
+#: ``estimator_stall_run`` modes: the launch's --set values and the stall, in sim seconds. Lock-step:
+#: steps missed after 0.05 s (wall), so the plant still moves on while the estimator is stopped:
+#: 0.6 s of sim time is about the 3 s (wall) stall the issue probed, > estimate_timeout 0.2: the
+#: watchdog fires. Free-run: wall-clock paced, 3 s of sim time ≈ 3 s of wall time, > 0.5 s.
+STALL_MODES = {
+    "lockstep": (("plant.step_timeout=0.05", "controller.estimate_timeout=0.2"), 0.6),
+    "freerun": (("plant.clock_mode=freerun", "controller.estimate_timeout=0.5"), 3.0),
+}
+STALL_AT_S = 2.0  # sim time reached before the stop (two clean 1 Hz summaries before it)
+
+
+def _controller_ok_after(peer: Peer, t_s: float) -> bool:
+    """Whether two 1 Hz summaries of the controller stamped after ``t_s`` (s) both said OK."""
+    levels = [msgs.stamp_to_ns(m.header.stamp) * 1e-9 for m in peer.got["/diagnostics"]
+              if (s := msgs.diagnostics_to_dict(m).get("slip_ukf/controller")) is not None
+              and "period_s" in s["values"] and s["level"] == 0]
+    return sum(t > t_s for t in levels) >= 2
+
+
+def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
+    """One ``slip-ukf-launch`` E2 run (real processes over DDS) whose estimator is stopped with
+    SIGSTOP once the run's /clock reached :data:`STALL_AT_S`, continued once the clock moved on by
+    the mode's stall (:data:`STALL_MODES`), and stopped with SIGINT once the controller's log said
+    'estimates back' and two of its summaries after that said OK. Every wait is on the run's own
+    /clock or its logs, none is a bound on the wall clock (600 s hang guards). Shared by
+    test_applied_torque and test_diagnostics (conftest.py's ``freerun_stall``). The dict: ``out``,
+    ``mode``, ``sets``, ``metrics`` (metrics.json), ``run`` (the bag's series), ``t_stop`` and
+    ``t_cont`` (the /clock, s, when the estimator was stopped and continued)."""
+    from slip_ukf_ros.analysis import series as ser
+
+    sets, stall_s = STALL_MODES[mode]
+    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
+           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets, rh.UNTIL_STOPPED)]
+    proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    probe = None
+    try:
+        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, rh.HANG_GUARD, proc), "the run did not start"
+        probe = Peer(domain(), "stall_probe")  # after the start: the launcher looks for foreign nodes first
+        probe.subscriber("/clock")
+        probe.subscriber("/diagnostics")
+
+        def clock() -> float:
+            got = probe.got["/clock"]
+            return msgs.stamp_to_ns(got[-1].clock) * 1e-9 if got else -1.0
+
+        def clock_at(seconds: float) -> Callable[[], bool]:
+            def reached() -> bool:
+                assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before t = {seconds} s"
+                return clock() >= seconds
+            return reached
+
+        probe.wait(clock_at(STALL_AT_S), what=f"/clock at {STALL_AT_S} s")
+        t_stop = clock()
+        (pid,) = rh.node_pids("estimator", str(out))
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            probe.wait(clock_at(t_stop + stall_s), what=f"/clock at {t_stop + stall_s} s")
+            t_cont = clock()
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        ctl_log = out / "logs" / "controller.log"
+        assert rh.wait_for_text(ctl_log, "estimates back", rh.HANG_GUARD, proc), "no estimate back"
+        back = float(re.findall(r"estimates back at t = ([0-9.]+) s", ctl_log.read_text())[0])
+        probe.wait(lambda: clock_at(back)() and _controller_ok_after(probe, back), what="the controller OK again")
+        proc.send_signal(signal.SIGINT)
+        probe.close()
+        probe = None
+        stdout, stderr = proc.communicate(timeout=rh.HANG_GUARD)
+    finally:
+        if probe is not None:
+            probe.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, (stdout, stderr)  # stopped by SIGINT, the bag complete
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["messages_complete"], metrics["messages"]
+    return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag"),
+            "t_stop": t_stop, "t_cont": t_cont, "back": back}

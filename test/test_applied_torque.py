@@ -1,15 +1,16 @@
 """Issue 18: the torque the plant actually applied, and a controller that answers each stamp once.
 
 A real ``slip-ukf-launch`` run (E2, ODE plant, real processes over DDS) whose estimator is stopped
-with SIGSTOP for 3 s and continued, in lock-step (``plant.step_timeout`` 0.05 s: the plant moves on
-with the held pair) and in free-run (the plant goes on in real time; the controller's watchdog sends
-zero torques; the estimator's backlog arrives late). Then:
+with SIGSTOP and continued (``faults_peer.estimator_stall_run``), in lock-step for 0.6 s of sim time
+(``plant.step_timeout`` 0.05 s: the plant moves on with the held pair; ~3 s of wall time) and in
+free-run for 3 s of sim time (the plant goes on in real time; the controller's watchdog sends zero
+torques; the estimator's backlog arrives late; the session's run, shared with test_diagnostics). Then:
 
 - the bag's ``/slip_ukf/applied_torque`` is what the plant integrated: the ODE plant re-integrated
   in this process from those torques reproduces the recorded ground truth of every step (1e-9: the
   same code path in another process; the truth goes through a quaternion and back, ~1e-16), and it
   differs from the commands on the held steps (what the bag alone used to say);
-  (free-run in the default suite, lock-step in ``make test-slow``: ~35 s each on a loaded machine)
+  (free-run in the default suite, lock-step in ``make test-slow``)
 - re-estimation on the bag reproduces the node's recorded estimates to 1e-9 (with the commands
   instead: 0.027 in slip in lock-step, 0.13 in free-run, measured);
 - the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
@@ -17,13 +18,6 @@ zero torques; the estimator's backlog arrives late). Then:
 """
 
 from __future__ import annotations
-
-import json
-import os
-import re
-import signal
-import subprocess
-import time
 
 import faults_peer as fp
 import numpy as np
@@ -35,76 +29,18 @@ from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.factory import make_plant, random_streams, robot_params
-from slip_ukf_ros.nodes.common import START_LINE
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 
-STALL_S = 3.0  # wall seconds the estimator is stopped (the issue's probe)
-STOP_AT_S = 0.5  # sim time reached before the stop
-MODES = {
-    # 600 s, stopped by SIGINT once past the stall (so the run cannot end before or during it);
-    # lock-step: steps missed after 0.05 s, so the 3 s stall is > 0.2 s of sim time: the watchdog fires
-    "lockstep": ("plant.step_timeout=0.05", "controller.estimate_timeout=0.2", rh.UNTIL_STOPPED),
-    "freerun": ("plant.clock_mode=freerun", rh.UNTIL_STOPPED),
-}
 TRUTH_TOL = 1e-9  # m, rad, rad/s: one code path, two processes; the yaw through a quaternion (~1e-16)
 REESTIMATE_TOL = 1e-9  # the brief's bound: the node and re-estimation run the same engine on the same inputs
 
 
-def _wait_sim_time(probe: fp.Peer, target_ns: int, proc: subprocess.Popen) -> None:
-    """Spin ``probe`` until the run's /clock reached ``target_ns`` (ns)."""
-    def reached() -> bool:
-        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before the stall was over"
-        got = probe.got["/clock"]
-        return bool(got) and msgs.stamp_to_ns(got[-1].clock) >= target_ns
-
-    probe.wait(reached, 600, f"/clock at {target_ns * 1e-9} s")
-
-
-def _back_at(out) -> float:
-    """Sim time (s) of the controller's first 'estimates back' (its log)."""
-    return float(re.findall(r"estimates back at t = ([0-9.]+) s", (out / "logs" / "controller.log").read_text())[0])
-
-
-def _stalled_run(out, mode: str) -> dict:
-    sets = MODES[mode]
-    domain = fp.domain()
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
-           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets)]
-    proc = subprocess.Popen(cmd, env=fp.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    probe = None
-    try:
-        plant_log = out / "logs" / "plant.log"
-        assert rh.wait_for_text(plant_log, START_LINE, 600, proc), "the run did not start"
-        probe = fp.Peer(domain, "stall_probe")  # after the start: the launcher looks for foreign nodes first
-        probe.subscriber("/clock")
-        _wait_sim_time(probe, msgs.to_ns(STOP_AT_S), proc)
-        pids = rh.node_pids("estimator", str(out))
-        assert len(pids) == 1, pids
-        os.kill(pids[0], signal.SIGSTOP)
-        time.sleep(STALL_S)  # the fault injected: a stall of the estimator, not a bound on anything
-        os.kill(pids[0], signal.SIGCONT)
-        # until a fresh estimate ended the controller's watchdog (the run goes on with it), then stop
-        assert rh.wait_for_text(out / "logs" / "controller.log", "estimates back", 600, proc), "no estimate back"
-        _wait_sim_time(probe, msgs.to_ns(_back_at(out) + 0.2), proc)
-        proc.send_signal(signal.SIGINT)
-        probe.close()
-        probe = None
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if probe is not None:
-            probe.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, (stdout, stderr)  # stopped by SIGINT, as it should be
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["messages_complete"], metrics["messages"]
-    return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag")}
-
-
 @pytest.fixture(scope="module", params=["freerun", pytest.param("lockstep", marks=pytest.mark.slow)])
 def stalled(request, tmp_path_factory):
-    return _stalled_run(tmp_path_factory.mktemp(request.param) / "run", request.param)
+    """The free-run case is the session's shared run (conftest.py: ``freerun_stall``)."""
+    if request.param == "freerun":
+        return request.getfixturevalue("freerun_stall")
+    return fp.estimator_stall_run(tmp_path_factory.mktemp(request.param) / "run", request.param)
 
 
 def _pairs(run, topic_l: str, topic_r: str) -> tuple[np.ndarray, np.ndarray]:

@@ -12,11 +12,7 @@ WARN then ERROR (watchdog), the plant's WARN (torques late), and both come back 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 
-import faults_peer as fp
 import numpy as np
 import pytest
 import ros_helpers as rh
@@ -27,7 +23,6 @@ from slip_ukf_ros.analysis.reestimate import reestimate_nis
 from slip_ukf_ros.bag.reader import read_series
 from slip_ukf_ros.bag.writer import BagWriter
 from slip_ukf_ros.config import load_config
-from slip_ukf_ros.nodes.common import START_LINE
 
 DURATION = 3.0
 NEW_TOPICS = (msgs.RUN_CONTROL, "/slip_ukf/nis", "/slip_ukf/step_status")
@@ -123,53 +118,16 @@ def _levels(bag, name: str) -> list[tuple[float, int, str]]:
             if n == name and "period_s" in st["values"]]
 
 
-def _clock_after(domain: int, proc: subprocess.Popen, seconds: float = 0.0) -> float:
-    """The run's /clock (s) once it is at least ``seconds`` (a probe of its own; the run's steps,
-    not the wall clock; 600 s is a hang guard only)."""
-    peer = fp.Peer(domain, "clock_probe")
-    try:
-        peer.subscriber("/clock")
-
-        def reached() -> bool:
-            assert proc.poll() is None, f"the run ended (exit {proc.returncode})"
-            got = peer.got["/clock"]
-            return bool(got) and msgs.stamp_to_ns(got[-1].clock) * 1e-9 >= seconds
-
-        peer.wait(reached, 600, f"/clock at {seconds} s")
-        return msgs.stamp_to_ns(peer.got["/clock"][-1].clock) * 1e-9
-    finally:
-        peer.close()
-
-
-def test_levels_when_the_estimator_stops_in_free_run(tmp_path) -> None:
-    """SIGSTOP the estimator for 3 s of a free-run (wall-clock paced) run: the controller's
-    watchdog (estimate_timeout 0.5 s) zeroes the torques (ERROR), the plant misses deadlines
-    (WARN); once the estimator has worked off its backlog the controller is OK again (the plant
-    may keep missing deadlines a while: it says so). Every wait is on the run's own /clock (it
-    keeps running in free-run), none is asserted against the wall clock."""
-    out = tmp_path / "run"
-    env = fp.env()  # this test's domain (the launcher takes it, as in test_nodes' killed-node test)
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out), "--quiet",
-           *rh.set_args(rh.UNTIL_STOPPED, "plant.clock_mode=freerun", "controller.estimate_timeout=0.5")]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    domain = int(env["ROS_DOMAIN_ID"])
-    try:
-        assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, 600, proc), "the run did not start"
-        t_stop = _clock_after(domain, proc, 2.0)
-        (pid,) = rh.node_pids("estimator", str(out))
-        os.kill(pid, signal.SIGSTOP)
-        try:
-            t_cont = _clock_after(domain, proc, t_stop + 3.0)
-        finally:
-            os.kill(pid, signal.SIGCONT)
-        _clock_after(domain, proc, t_cont + 10.0)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, stdout + stderr  # interrupted, the bag complete
+def test_levels_when_the_estimator_stops_in_free_run(freerun_stall) -> None:
+    """The estimator SIGSTOPped for 3 s of a free-run (wall-clock paced) run's clock (conftest.py's
+    ``freerun_stall``, shared with test_applied_torque): the controller's watchdog (estimate_timeout
+    0.5 s) zeroes the torques (ERROR), the plant misses deadlines (WARN); once the estimator has
+    worked off its backlog the controller is OK again (the run is stopped after two OK summaries
+    of the controller; the plant may keep missing deadlines a while: it says so). Every wait is on
+    the run's own /clock or logs, none is asserted against the wall clock."""
+    out, t_stop, t_cont = freerun_stall["out"], freerun_stall["t_stop"], freerun_stall["t_cont"]
     ctl, plant = _levels(out / "bag", "slip_ukf/controller"), _levels(out / "bag", "slip_ukf/plant")
+    assert any(t < t_stop for t, _, _ in ctl), ctl  # summaries before the stop
     assert all(lvl == 0 for t, lvl, _ in ctl if t < t_stop), ctl  # before the stop
     assert any(lvl == 2 and "watchdog" in m for t, lvl, m in ctl if t_stop <= t <= t_cont + 1), ctl
     assert any(lvl == 1 and "torques missing" in m for t, lvl, m in plant if t_stop <= t <= t_cont + 1), plant
