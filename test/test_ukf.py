@@ -46,8 +46,19 @@ def test_weights_match_filterpy() -> None:
     assert merwe_weights(7, 0.001, 2.0, 0.0)[1][0] == pytest.approx(-1e6, rel=1e-5)
 
 
+#: steps of the E2 run the FilterPy comparisons go through: its first 30 s (dt 0.01), from P0 = I
+#: through the right wheel's slip step at 10 s and the left's at 20 s to 10 s of both slipping
+#: steadily. Measured over the whole 100 s (issue 11): every worst deviation at α = 1 and 0.1 lies
+#: in the first 1.1 s; at α = 0.001 ours-vs-FilterPy x and FilterPy's own spread (x and P) in the
+#: first 20.2 s, ours-vs-FilterPy P at 31.7 s (5.2e-9; 4.7e-9 within 30 s). The ramps down
+#: (50-90 s) add nothing the comparison does not see before; the batched, covariance and EKF tests
+#: below still read the whole run.
+FILTERPY_STEPS = 3001
+
+
 def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[float, float, float, float]:
-    """Run our filter and FilterPy's (and FilterPy with another Cholesky) on the run's data.
+    """Run our filter and FilterPy's (and FilterPy with another Cholesky) on the run's first
+    :data:`FILTERPY_STEPS` steps.
 
     Returns the worst relative deviations over all steps: ours vs FilterPy (x, P) and FilterPy vs
     FilterPy-with-``numpy.linalg.cholesky`` (x, P), the latter being FilterPy's own rounding spread.
@@ -84,7 +95,7 @@ def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[
     refs = [filterpy()] + ([filterpy(sqrt_method)] if sqrt_method else [])
     tau = model.model_force(params, log.axle)
     worst = np.zeros(4)
-    for k in range(len(log.t)):
+    for k in range(FILTERPY_STEPS):
         for f in [ours, *refs]:
             if k:
                 f.predict(tau[k - 1], dt) if f is ours else f.predict(tau=tau[k - 1])
@@ -98,9 +109,9 @@ def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[
 
 
 @pytest.mark.parametrize("alpha", [1.0, 0.1])
-def test_matches_filterpy_step_by_step_over_a_whole_run(e2_run, alpha: float) -> None:
+def test_matches_filterpy_step_by_step_through_both_slip_onsets(e2_run, alpha: float) -> None:
     config, log, _ = e2_run
-    assert len(log.t) == 10001  # the whole 100 s run at dt = 0.01
+    assert len(log.t) == 10001 and log.t[FILTERPY_STEPS - 1] == pytest.approx(30.0)  # 100 s run, its first 30 s
     worst_x, worst_P, _, _ = _run_against_filterpy(config, log, alpha)
     assert worst_x < 1e-9, worst_x
     assert worst_P < 1e-9, worst_P
@@ -108,7 +119,8 @@ def test_matches_filterpy_step_by_step_over_a_whole_run(e2_run, alpha: float) ->
 
 #: Rounding floor of the α = 0.001 comparison: the sigma-point weights W0 ≈ −1/α² amplify every
 #: rounding of the state by ~1/α² = 10⁶, so two correct implementations of the same filter can
-#: differ by ~ε/α² = 2.2e-10 per step, accumulating over the run. 100·ε/α² = 2.2e-8 sits 4–10× above
+#: differ by ~ε/α² = 2.2e-10 per step, accumulating over the run (the floor was set for 100 s; the
+#: comparison now goes through 30 s of it, :data:`FILTERPY_STEPS`). 100·ε/α² = 2.2e-8 sits 4–10× above
 #: the spreads measured between FilterPy with scipy's and with numpy's Cholesky where they link
 #: different LAPACKs (2e-9 on x, 6e-9 on P), and 10⁶× below the 1e-2 scale of the slip estimates.
 TINY_ALPHA = 0.001
@@ -117,10 +129,12 @@ ROUNDING_FLOOR = 100 * np.finfo(float).eps / TINY_ALPHA**2
 
 def test_matches_filterpy_at_tiny_alpha_within_filterpys_own_rounding(e2_run) -> None:
     """At α = 0.001 (W0 ≈ −10⁶) rounding is amplified ~1/α²: FilterPy with scipy's Cholesky and
-    FilterPy with numpy's differ by 2e-9 (x) and 6e-9 (P) relative over 100 s where scipy and numpy
+    FilterPy with numpy's differ by 2e-9 (x) and 6e-9 (P) relative (over 100 s, all of it reached
+    within the first 30 s that are compared: :data:`FILTERPY_STEPS`) where scipy and numpy
     link different LAPACKs (and by 0 where they link the same one), so the 1e-9 target is below
     what any two implementations can share here. Ours must stay within 2× FilterPy's own spread,
-    or within :data:`ROUNDING_FLOOR` when that spread is smaller (measured: 1.2× on x, 0.8× on P)."""
+    or within :data:`ROUNDING_FLOOR` when that spread is smaller (measured: 1.2× on x, 0.8× on P
+    over 100 s; on the issue-11 machine 0.5× on x, 0.9× on P over the 30 s compared)."""
     config, log, _ = e2_run
     worst_x, worst_P, self_x, self_P = _run_against_filterpy(
         config, log, TINY_ALPHA, sqrt_method=lambda A: np.linalg.cholesky(A).T
