@@ -11,6 +11,7 @@ PyBullet runs with no missed step. Every process has ``ROS_AUTOMATIC_DISCOVERY_R
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import time
 
@@ -180,10 +181,12 @@ def test_each_node_starts_alone_and_stops_on_sigint(tmp_path_factory):
         for name, (proc, log) in procs.items():
             assert rh.wait_for_text(log, UP_LINE, 600, proc), f"{name} did not come up:\n{log.read_text()}"
         time.sleep(0.5)  # a little time to do something wrong (start a run alone); asserts nothing about speed
+        for name, (_, log) in procs.items():
+            assert START_LINE not in log.read_text(), name
+        for proc, _ in procs.values():  # SIGINT to all at once: their drains overlap
+            proc.send_signal(signal.SIGINT)
         for name, (proc, log) in procs.items():
-            text = log.read_text()
-            assert START_LINE not in text
-            rc = rh.stop(proc)
+            rc = proc.wait(timeout=rh.HANG_GUARD)
             assert rc == 0, f"{name} exited {rc}:\n{log.read_text()}"
             assert "Traceback" not in log.read_text(), log.read_text()
     finally:
