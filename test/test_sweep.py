@@ -34,6 +34,10 @@ from slip_ukf_ros.nodes.common import START_LINE
 TUNED = PARAMS / "e8_bullet_low_friction_tuned.yaml"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 FAST_MU = ["2.0", "0.25", "0.15"]  # no slip (the report's "reduced" μ), onset, our low-friction world
+#: the default suite's uninterrupted launch sweep: the two ends of FAST_MU, one round of --jobs 2
+#: (the trend, no slip at high μ, slip at low, the steady estimate at both; the onset level and the
+#: interrupted sweep's three are make test-slow's, with the full sweep's six levels)
+LAUNCH_MU = [FAST_MU[0], FAST_MU[-1]]
 FULL_MU = ["100", "2", "0.3", "0.25", "0.2", "0.15"]  # the report's two μ, then ours down to 0.15
 PLATEAU = 1e-4  # no-slip levels are the same run up to contact-solver noise (measured ≤ 3e-5)
 SLIPPING = 1e-3  # whole-run true slip above this: below the traction limit, must rise strictly
@@ -127,19 +131,19 @@ def _wait(proc: subprocess.Popen, predicate, what: str) -> None:
         time.sleep(0.05)
 
 
-def launch_sweep_args(out: Path) -> list[str | Path]:
-    """Three friction levels, 10 s runs, ``--via launch --jobs 2``."""
+def launch_sweep_args(out: Path, levels: list[str] = FAST_MU) -> list[str | Path]:
+    """Friction ``levels`` (μ; μ2 = μ/2 zipped), 10 s runs, ``--via launch --jobs 2``."""
     return [TUNED, *rh.set_args("duration=10", *rh.NO_ACCIDENTAL_TIMEOUTS),
-            "--set-grid", "plant.mu=" + ",".join(FAST_MU),
-            "--zip", "plant.mu2=" + half(FAST_MU), "--via", "launch", "--jobs", "2", "--out", out]
+            "--set-grid", "plant.mu=" + ",".join(levels),
+            "--zip", "plant.mu2=" + half(levels), "--via", "launch", "--jobs", "2", "--out", out]
 
 
 @pytest.fixture(scope="module")
 def launch_sweep(tmp_path_factory) -> dict:
-    """The three-level sweep through the node suite, run once to its end (the default suite's;
-    interrupting and resuming it is :func:`interrupted_sweep`'s, in make test-slow)."""
+    """The :data:`LAUNCH_MU` sweep through the node suite, run once to its end (the default suite's;
+    interrupting and resuming the three-level one is :func:`interrupted_sweep`'s, in make test-slow)."""
     out = tmp_path_factory.mktemp("launch_sweep")
-    run_sweep(*launch_sweep_args(out))
+    run_sweep(*launch_sweep_args(out, LAUNCH_MU))
     return {"out": out, "rows": by_mu(read_rows(out))}
 
 
@@ -222,11 +226,11 @@ def test_launch_sweep_outputs_one_row_per_level(launch_sweep) -> None:
     out, rows = launch_sweep["out"], launch_sweep["rows"]
     for name in ("sweep.csv", "sweep.md", "sweep.png"):
         assert (out / name).stat().st_size > 0
-    assert sorted(r["plant.mu"] for r in rows) == sorted(FAST_MU)
-    assert [r["plant.mu2"] for r in rows] == half(FAST_MU).split(",")  # zipped, not a second axis
+    assert sorted(r["plant.mu"] for r in rows) == sorted(LAUNCH_MU)
+    assert [r["plant.mu2"] for r in rows] == half(LAUNCH_MU).split(",")  # zipped, not a second axis
     md = (out / "sweep.md").read_text().splitlines()
-    assert len(md) == 2 + len(FAST_MU) and "ANIS [95 % band]" in md[0]
-    assert len(list((out / "runs").iterdir())) == len(FAST_MU)
+    assert len(md) == 2 + len(LAUNCH_MU) and "ANIS [95 % band]" in md[0]
+    assert len(list((out / "runs").iterdir())) == len(LAUNCH_MU)
 
 
 def test_launch_sweep_every_step_taken_and_nis_reported(launch_sweep) -> None:
@@ -241,10 +245,17 @@ def test_launch_sweep_every_step_taken_and_nis_reported(launch_sweep) -> None:
 
 
 def test_launch_sweep_less_grip_more_slip_and_worse_tracking(launch_sweep) -> None:
-    """μ = 2, 0.25, 0.15, 10 s circle through the node suite (measured: true whole-run slip 0.000 /
-    0.014 / 0.035, estimate 0.008 / 0.040 / 0.060, mean ‖e‖ 0.036 / 0.051 / 0.062 m; steady part:
-    true 0.000, estimate 0.008 at every level)."""
+    """μ = 2 and 0.15 (:data:`LAUNCH_MU`), 10 s circle through the node suite (measured with 0.25
+    between them: true whole-run slip 0.000 / 0.014 / 0.035, estimate 0.008 / 0.040 / 0.060, mean
+    ‖e‖ 0.036 / 0.051 / 0.062 m; steady part: true 0.000, estimate 0.008 at every level). The
+    three-level trend: :func:`test_launch_sweep_of_three_levels_less_grip_more_slip` (make test-slow)."""
     assert_friction_trends(launch_sweep["rows"], "circle, 10 s, launch")
+
+
+@pytest.mark.slow  # the interrupted and resumed sweep's rows (FAST_MU): make test-slow
+def test_launch_sweep_of_three_levels_less_grip_more_slip(interrupted_sweep) -> None:
+    """The default suite's trend (:data:`LAUNCH_MU`) with the onset level μ = 0.25 between its ends."""
+    assert_friction_trends(interrupted_sweep["rows"], "circle, 10 s, launch, three levels")
 
 
 # --- the NIS average on the ODE plant, and Dask ------------------------------------------------------
