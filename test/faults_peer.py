@@ -153,7 +153,7 @@ def start_node(name: str, domain: int, log: Path, *ros_args: str, params: Path =
     slot = _DOMAIN.index(domain) if domain in _DOMAIN else 0
     proc = subprocess.Popen(cmd, env=env(slot) if domain in _DOMAIN else rh.ros_env(domain), stdout=log.open("w"),
                             stderr=subprocess.STDOUT, cwd=rh.ROOT)
-    if not rh.wait_for_text(log, UP_LINE, 60, proc):
+    if not rh.wait_for_text(log, UP_LINE, rh.HANG_GUARD, proc):
         proc.kill()
         raise AssertionError(f"{name} did not come up:\n{log.read_text()}")
     return proc

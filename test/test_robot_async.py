@@ -23,6 +23,10 @@ from slip_ukf_ros.core.engine import POSE_ROWS, WHEEL_ROWS, Measurement, StepEng
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
 DT = 0.01
+#: s (wall) without a measurement before the estimator predicts: long enough that the test process,
+#: waiting for each estimate before it sends the next message, never leaves such a gap by accident
+#: on a loaded machine (0.3 s did, issue 11: predictions between two sent messages)
+SENSOR_TIMEOUT_S = 2.0
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
        msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
 JOINTS = ("caster_left_joint", "wheel_right_joint", "arm_1_joint", "wheel_left_joint")  # a robot's order
@@ -47,9 +51,9 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
         peer.subscriber(topic, copies=1 if topic == "/slip_ukf/covariance" else 2)
     log = tmp_path / "estimator.log"
     proc = start_node("estimator", domain, log, "-p", "estimator:torque_source:=joint_states",
-                      "-p", "estimator:sensor_timeout:=0.3", "-p", "estimator:history_length:=0.1")
+                      "-p", f"estimator:sensor_timeout:={SENSOR_TIMEOUT_S}", "-p", "estimator:history_length:=0.1")
     try:
-        peer.wait(lambda: peer.matched(["/odom", "/joint_states"], list(OUT[:3])), 30, "estimator endpoints")
+        peer.wait(lambda: peer.matched(["/odom", "/joint_states"], list(OUT[:3])), rh.HANG_GUARD, "estimator endpoints")
         peer.wait_ready("estimator")
         config = load_config(rh.E2)
         ukf = make_ukf(config.node("estimator"), robot_params(config.shared), random_streams(config.shared["seed"])[1])
@@ -84,13 +88,13 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
                 continue  # the first message waits for the second: are they halves of one stamp?
             for s in sent:
                 peer.wait(lambda s=s: s in peer.stamps("/slip_ukf/slip") and s in peer.stamps("/slip_ukf/odom")
-                          and s in peer.stamps("/slip_ukf/joint_states"), 10, f"estimate of message {k}")
+                          and s in peer.stamps("/slip_ukf/joint_states"), rh.HANG_GUARD, f"estimate of message {k}")
                 np.testing.assert_allclose(_estimate(peer, s), expected[s], rtol=0, atol=1e-9)
         assert peer.stamps("/slip_ukf/slip") == sent  # one estimate per message, in order
         assert peer.got["/slip_ukf/odom"][-1].child_frame_id == "base_link"  # the estimator's own frames
-        # silence: after sensor_timeout (0.3 s) predictions in steps of dt, a WARN status saying so.
+        # silence: after sensor_timeout (SENSOR_TIMEOUT_S) predictions in steps of dt, a WARN status saying so.
         # Only the silence after the last message counts: under load the wall-clock gap between the
-        # node's start and the first message can pass 0.3 s too (a WARN then, and no estimate).
+        # node's start and the first message can pass the timeout too (a WARN then, and no estimate).
         before = len(peer.statuses("estimator", "no measurements: predicting"))  # event + 1 Hz summaries
         peer.wait(lambda: len(peer.stamps("/slip_ukf/slip")) >= len(sent) + 5, rh.HANG_GUARD, "predictions")
         warned = peer.statuses("estimator", "no measurements: predicting")[before:]
@@ -98,7 +102,7 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
         assert len(events) == 1 and all(s["level"] == 1 for s in warned)
         extra = np.diff([sent[-1], *peer.stamps("/slip_ukf/slip")[len(sent):]])
         assert np.all(extra > 0) and np.all(extra % msgs.to_ns(DT) == 0)
-        peer.wait(lambda: len(peer.statuses("estimator", "step")) >= len(sent) + 5, 10, "their statuses")
+        peer.wait(lambda: len(peer.statuses("estimator", "step")) >= len(sent) + 5, rh.HANG_GUARD, "their statuses")
         last = peer.statuses("estimator", "step")[len(sent) + 4]["values"]
         assert last["updated"] == "0" and int(last["predicted_only"]) >= 5 and last["rejected_old"] == "0"
         assert int(last["partial_updates"]) == 40

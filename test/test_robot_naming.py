@@ -89,7 +89,7 @@ def test_two_robots_in_namespaces_no_message_crosses(tmp_path) -> None:
             log = tmp_path / f"estimator{ns.replace('/', '_')}.log"
             procs[ns] = (start_node("estimator", domain, log, "-r", f"__ns:={ns}"), log)
         for ns, peer in peers.items():
-            peer.wait(lambda p=peer: p.matched(list(IN), list(OUT[:3])), 30, f"{ns} endpoints")
+            peer.wait(lambda p=peer: p.matched(list(IN), list(OUT[:3])), rh.HANG_GUARD, f"{ns} endpoints")
             peer.wait_ready("estimator")
             # exactly one estimator answers in each namespace: its readiness, nobody else's
             assert {n for m in peer.got[msgs.RUN_CONTROL] for n in msgs.diagnostics_to_dict(m)} == {"estimator"}
@@ -125,9 +125,9 @@ def _param_services(peer: Peer, node: str, names: list[str]):
     for srv, suffix, req in ((GetParameters, "get_parameters", GetParameters.Request(names=names)),
                              (DescribeParameters, "describe_parameters", DescribeParameters.Request(names=names))):
         client = peer.node.create_client(srv, f"/{node}/{suffix}")
-        peer.wait(lambda c=client: c.service_is_ready(), 30, f"{suffix} service")
+        peer.wait(lambda c=client: c.service_is_ready(), rh.HANG_GUARD, f"{suffix} service")
         future = client.call_async(req)
-        peer.wait(future.done, 10, f"{suffix} answer")
+        peer.wait(future.done, rh.HANG_GUARD, f"{suffix} answer")
         out.append(future.result())
     return out
 
@@ -214,7 +214,7 @@ def test_two_whole_suites_in_namespaces_run_as_if_alone(tmp_path) -> None:
             for name in ("recorder", "estimator", "controller", "trajectory", "plant"):
                 log = tmp_path / ns[1:] / f"{name}.log"
                 procs.append((start_node(name, domain, log, "-r", f"__ns:={ns}", params=params), log))
-        deadline = time.monotonic() + 240
+        deadline = time.monotonic() + rh.HANG_GUARD  # a hang guard: the runs end by themselves
         while any(p.poll() is None for p, _ in procs) and time.monotonic() < deadline:
             time.sleep(0.2)
         for proc, log in procs:

@@ -22,6 +22,8 @@ from slip_ukf_ros.factory import make_controller, robot_params
 from slip_ukf_ros.nodes.common import STEP_QOS
 
 DT = 0.01
+#: s (wall) the controller waits for an estimate before its watchdog (test_watchdog_on_the_wall_clock_...)
+WATCHDOG_S = 2.0
 IN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference", "/clock")
 
 
@@ -52,7 +54,7 @@ def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
     proc = start_node("controller", domain, log, "-p", f"controller:output:={output}",
                       "-p", "base_frame_id:=base_footprint")
     try:
-        peer.wait(lambda: peer.subs[topic][0].get_publisher_count() > 0 and peer.matched(list(IN), []), 30,
+        peer.wait(lambda: peer.subs[topic][0].get_publisher_count() > 0 and peer.matched(list(IN), []), rh.HANG_GUARD,
                   "controller endpoints")
         config = load_config(rh.E2)
         params = robot_params(config.shared)
@@ -69,7 +71,7 @@ def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
             peer.send("/slip_ukf/joint_states", msgs.measured_joint_states(T, t, omega))
             peer.send("/slip_ukf/slip", msgs.slip_estimate(T, t, slip, (0.0, 0.0)))
             peer.send("/clock", msgs.clock(T, t))
-            peer.wait(lambda n=k + 1: len(peer.got[topic]) >= n, 10, f"{output} command {k}")
+            peer.wait(lambda n=k + 1: len(peer.got[topic]) >= n, rh.HANG_GUARD, f"{output} command {k}")
             out = core.compute(params, pose, omega, slip, q_r, v_r, w_r)
             got = peer.got[topic][k]
             if output == "effort":
@@ -89,8 +91,10 @@ def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
 
 def test_watchdog_on_the_wall_clock_without_clock_topic(tmp_path) -> None:
     """A robot has no /clock: estimates stamped with its wall clock stop coming, so after
-    ``estimate_timeout`` (0.2 s, measured on the node's clock from the last estimate's arrival) the
-    controller sends zero torques, about once per dt, with an ERROR status; estimates end it."""
+    ``estimate_timeout`` (:data:`WATCHDOG_S`, measured on the node's clock from the last estimate's
+    arrival) the controller sends zero torques, about once per dt, with an ERROR status; estimates
+    end it. The timeout is a wall one: 2 s, so that the test process taking its time between two
+    estimates on a loaded machine does not fire it before the silence (0.2 s did, issue 11)."""
     import time
 
     domain = fp.domain(0)
@@ -100,9 +104,9 @@ def test_watchdog_on_the_wall_clock_without_clock_topic(tmp_path) -> None:
     for t in (*msgs.TORQUE_TOPICS, "/diagnostics", msgs.RUN_CONTROL):
         peer.subscriber(t, copies=3 if t in msgs.TORQUE_TOPICS else 2)
     log = tmp_path / "controller.log"
-    proc = start_node("controller", domain, log, "-p", "controller:estimate_timeout:=0.2")
+    proc = start_node("controller", domain, log, "-p", f"controller:estimate_timeout:={WATCHDOG_S}")
     try:
-        peer.wait(lambda: peer.matched(list(IN[:4]), list(msgs.TORQUE_TOPICS)), 30, "controller endpoints")
+        peer.wait(lambda: peer.matched(list(IN[:4]), list(msgs.TORQUE_TOPICS)), rh.HANG_GUARD, "controller endpoints")
         T, base = peer.T, float(int(time.time()))
 
         def send(k: int) -> None:
@@ -114,17 +118,18 @@ def test_watchdog_on_the_wall_clock_without_clock_topic(tmp_path) -> None:
 
         for k in range(5):
             send(k)
-            peer.wait(lambda n=k + 1: len(peer.got[msgs.TORQUE_TOPICS[0]]) >= n, 10, f"torques {k}")
+            peer.wait(lambda n=k + 1: len(peer.got[msgs.TORQUE_TOPICS[0]]) >= n, rh.HANG_GUARD, f"torques {k}")
         assert all(msgs.wrench_axle_torque(m) != 0.0 for m in peer.got[msgs.TORQUE_TOPICS[0]])
-        peer.wait(lambda: len(peer.got[msgs.TORQUE_TOPICS[0]]) >= 15, 10, "watchdog zero torques")
+        peer.wait(lambda: len(peer.got[msgs.TORQUE_TOPICS[0]]) >= 15, rh.HANG_GUARD, "watchdog zero torques")
         zeros = peer.got[msgs.TORQUE_TOPICS[0]][5:]
         assert all(msgs.wrench_axle_torque(m) == 0.0 for m in zeros)
         stamps = [msgs.stamp_to_ns(m.header.stamp) for m in zeros]
-        assert stamps[0] > int(base * 1e9) + 0.2e9 and np.all(np.diff(stamps) >= 10_000_000)  # node clock, ≤ 1/dt
+        assert stamps[0] > int(base * 1e9) + msgs.to_ns(WATCHDOG_S)  # the node's clock
+        assert np.all(np.diff(stamps) >= 10_000_000)  # at most one per dt
         errors = peer.statuses("controller", "no estimate")
         assert errors and errors[0]["level"] == 2
         send(100)
-        peer.wait(lambda: bool(peer.statuses("controller", "estimates back")), 10, "estimates back")
+        peer.wait(lambda: bool(peer.statuses("controller", "estimates back")), rh.HANG_GUARD, "estimates back")
     finally:
         assert stop_node(proc, log) == 0
         peer.close()

@@ -62,7 +62,7 @@ def _listen(peer: Peer, topic: str) -> None:
 def _start(name: str, domain: int, log, params, *args: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", f"slip_ukf_ros.nodes.{name}", "--ros-args", "--params-file", str(params), *args]
     proc = subprocess.Popen(cmd, env=fp.env(0), stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=rh.ROOT)
-    assert rh.wait_for_text(log, UP_LINE, 60, proc), log.read_text()
+    assert rh.wait_for_text(log, UP_LINE, rh.HANG_GUARD, proc), log.read_text()
     return proc
 
 
@@ -97,7 +97,7 @@ def test_estimator_on_a_tiago_shaped_plant(tmp_path) -> None:
         for name in ("estimator", "controller", "trajectory"):  # a robot's run ends by SIGINT
             proc, log = procs.pop(name)
             proc.send_signal(signal.SIGINT)
-            peer.wait(lambda p=proc: p.poll() is not None, 30, f"{name} to exit")
+            peer.wait(lambda p=proc: p.poll() is not None, rh.HANG_GUARD, f"{name} to exit")
             assert proc.returncode == 0 and "Traceback" not in log.read_text(), log.read_text()
     finally:
         for proc, log in procs.values():
