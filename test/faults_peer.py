@@ -213,7 +213,8 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     /clock or its logs, none is a bound on the wall clock (600 s hang guards). Shared by
     test_applied_torque and test_diagnostics (conftest.py's ``freerun_stall``). The dict: ``out``,
     ``mode``, ``sets``, ``metrics`` (metrics.json), ``run`` (the bag's series), ``t_stop`` and
-    ``t_cont`` (the /clock, s, when the estimator was stopped and continued)."""
+    ``t_cont`` (the /clock, s, when the estimator was stopped and continued), ``back`` (the sim
+    time of the controller's 'estimates back', s)."""
     from slip_ukf_ros.analysis import series as ser
 
     sets, stall_s = STALL_MODES[mode]
