@@ -28,9 +28,9 @@ $(STAMP): setup.py requirements/ros.txt requirements/dev.txt package.xml
 demo: setup
 	$(PY) -m slip_ukf_ros.demo
 
-# PYTEST_WORKERS=2: two pytest-xdist workers, one group per module (test/conftest.py: module fixtures
-# run once, longest groups first). Serial by default until measured on an idle machine (docs/test_suite.md).
-PYTEST_WORKERS ?= 0
+# Two pytest-xdist workers by default, one group per module (test/conftest.py: module fixtures run once,
+# longest groups first); PYTEST_WORKERS=0 runs serially (docs/test_suite.md).
+PYTEST_WORKERS ?= 2
 XDIST := $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadgroup --no-loadscope-reorder)
 
 test: setup

@@ -33,14 +33,16 @@ os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN)
 E2_SUITE_MODULES = ("test_nodes", "test_viewer", "test_analysis", "test_viewer_progress")
 #: the modules that read the session's free-run launch with the estimator stopped (:func:`freerun_stall`)
 FREERUN_STALL_MODULES = ("test_applied_torque", "test_diagnostics")
-#: modules that take longest (measured, issue 11): handed out first, so no worker is left with a
-#: long module at the end while the other idles; the rest keep their order
-LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_ukf")
+#: groups that take longest after the shared run's (CPU s measured in a two-worker pass, session 4:
+#: e2_suite 123, test_tune 128, test_sweep 75, test_faults_launch 71, test_creep_scenarios 56,
+#: freerun_stall 41; the next, test_faults_estimator, 34): handed out first, so no worker is left
+#: with a long group at the end while the other idles; the rest keep their order
+LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_creep_scenarios", "freerun_stall")
 
 
 def pytest_collection_modifyitems(config, items):
     """Each module one xdist group (its module-scoped fixtures are computed once, in one worker),
-    the modules of the shared node-suite run one group, the longest groups first."""
+    the modules of a shared session run one group, the longest groups first."""
     def group(item) -> str:
         module = item.path.stem
         if module in E2_SUITE_MODULES:
