@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from slip_ukf_ros.analysis import reestimate as rees  # noqa: E402
 from slip_ukf_ros.analysis import series as ser  # noqa: E402
-from slip_ukf_ros.bag.reader import iter_raw  # noqa: E402
+from slip_ukf_ros.bag.mcap_scan import iter_raw
 from slip_ukf_ros.config import load_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -25,8 +25,10 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from slip_ukf_ros.config import load_config
-from slip_ukf_ros.core.model import model_force, wrap_angle
-from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings, process_model
+from slip_ukf_ros.core.angles import wrap_angle
+from slip_ukf_ros.core.kalman import process_model
+from slip_ukf_ros.core.model import model_force
+from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings
 from slip_ukf_ros.factory import robot_params
 from slip_ukf_ros.sim import run_experiment
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
-from slip_ukf_ros.analysis.reestimate import READ_TOPICS, estimator_inputs
+from slip_ukf_ros.analysis.inputs import READ_TOPICS, estimator_inputs
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.sim import main as sim_main
 

@@ -10,7 +10,7 @@ import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from slip_ukf_ros.config import ConfigError
+from slip_ukf_ros.param_file import ConfigError
 from slip_ukf_ros.progress import QUIET_HELP
 
 EXIT_USAGE = 2

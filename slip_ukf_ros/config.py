@@ -20,15 +20,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from slip_ukf_ros.param_file import (  # noqa: F401 (re-exported: the parameter-file names' old home)
+from slip_ukf_ros.param_file import (
     NODES,
     SHARED,
     ConfigError,
     _nearest,
     parse_override,
     read_param_file,
-    section_kind,
-    yaml_load,
 )
 
 INF = float("inf")

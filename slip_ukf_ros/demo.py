@@ -29,7 +29,8 @@ RUNS = {  # name: (how, extra --set overrides)
 
 def _series(out: Path):
     """The run's aligned series (bag of a launch, run.mcap of a sim)."""
-    from slip_ukf_ros.analysis.series import read_run, scoring_series
+    from slip_ukf_ros.analysis.series import scoring_series
+    from slip_ukf_ros.bag.columns import read_run
 
     mcaps = sorted((out / "bag").glob("*.mcap")) if (out / "bag").is_dir() else [out / "run.mcap"]
     return scoring_series(read_run(mcaps[0]))

@@ -38,22 +38,13 @@ import yaml
 from slip_ukf_ros import cli, domains, processes, progress
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
-from slip_ukf_ros.launch_metrics import (  # noqa: F401 (the launcher's names for them)
-    FAULT_KEYS,
-    fault_figures,
-    fill_faults,
+from slip_ukf_ros.launch_metrics import (
     fill_published,
-    final_statuses,
-    finals_from_logs,
-    message_counts,
     metrics_from_bag,
     partial_metrics,
-    published_from_logs,
 )
-from slip_ukf_ros.processes import (  # noqa: F401 (launch names kept)
-    FASTDDS_PROFILE,
+from slip_ukf_ros.processes import (
     Child,
-    acquire_domain_id,
     describe_exit,
     log_error_line,
     node_environment,
@@ -137,7 +128,7 @@ class Suite:
         self.progress: Any = None  # a progress bar of simulated seconds (slip_ukf_ros.progress)
 
     def start(self) -> None:
-        from slip_ukf_ros.nodes.common import SCHED_ENV
+        from slip_ukf_ros.nodes.runner import SCHED_ENV
 
         logs = self.out / "logs"
         logs.mkdir(exist_ok=True)
@@ -208,7 +199,7 @@ class Suite:
         """A node that exited 1 from its own teardown guard (nodes/common.py ``_teardown``: its
         loop had ended, the final status was out; its log holds every thread's stack): named in
         ``teardown_killed`` and on stderr; the run's data are complete."""
-        from slip_ukf_ros.nodes.common import TEARDOWN_LINE
+        from slip_ukf_ros.nodes.runner import TEARDOWN_LINE
 
         if c.name in self.teardown_killed:
             return True

@@ -70,7 +70,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.core.angles import quaternion_yaws, wire_yaw, wrap_angle, yaw_of, yaw_to_quaternion  # noqa: F401
+from slip_ukf_ros.core.angles import yaw_of, yaw_to_quaternion
 
 Resolver = Callable[[str], Any]
 

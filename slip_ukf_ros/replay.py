@@ -66,8 +66,8 @@ class Schedule:
 
 def load_schedule(path: str | Path, topics: list[str] | None = None, clock: bool = True) -> Schedule:
     """Read the bag's selected topics; group them by log time; add the generated clocks."""
-    from slip_ukf_ros.analysis.series import locate, raw_messages
-    from slip_ukf_ros.bag.reader import BagError
+    from slip_ukf_ros.analysis.series import locate
+    from slip_ukf_ros.bag.mcap_scan import BagError, raw_messages
 
     bag = locate(path).bag
     types, raw = raw_messages(bag, topics)
@@ -315,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from slip_ukf_ros.bag.reader import BagError
+    from slip_ukf_ros.bag.mcap_scan import BagError
 
     try:
         schedule = load_schedule(args.bag, args.topics, clock=not args.no_clock)

@@ -18,11 +18,11 @@ from slip_ukf_ros import progress
 from slip_ukf_ros.analysis import report
 from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
-from slip_ukf_ros.config import Config, load_config, steady_start  # noqa: F401 (steady_start: re-exported)
+from slip_ukf_ros.config import Config, load_config, steady_start
+from slip_ukf_ros.core.angles import wire_yaw
 from slip_ukf_ros.core.loop import RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
-from slip_ukf_ros.msgs import wire_yaw
 
 
 def series_from_log(log: RunLog) -> RunSeries:

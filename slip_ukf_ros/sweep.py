@@ -41,9 +41,10 @@ from pathlib import Path
 from typing import Any
 
 from slip_ukf_ros import domains
-from slip_ukf_ros.analysis.tables import plot_sweep, summary_row, write_tables  # noqa: F401 (re-exported)
+from slip_ukf_ros.analysis.tables import plot_sweep, summary_row, write_tables
 from slip_ukf_ros.cli import UserError, run_cli
-from slip_ukf_ros.config import ConfigError, load_config, parse_override
+from slip_ukf_ros.config import load_config
+from slip_ukf_ros.param_file import ConfigError, parse_override
 from slip_ukf_ros.processes import stop_processes
 
 VIAS = {"sim": "slip_ukf_ros.sim", "launch": "slip_ukf_ros.launch"}

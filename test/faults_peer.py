@@ -26,7 +26,9 @@ import ros_helpers as rh
 from rclpy.executors import SingleThreadedExecutor
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.nodes.common import START_LINE, STEP_QOS, UP_LINE, qos_for
+from slip_ukf_ros.nodes.common import START_LINE
+from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
+from slip_ukf_ros.nodes.runner import UP_LINE
 
 _DOMAIN: list[int] = []
 _LOCKS: list[object] = []
@@ -50,7 +52,7 @@ def env(slot: int = 0) -> dict[str, str]:
     every 50 ms, so a node's final acknowledgement wait at SIGINT takes milliseconds, not 3 s)."""
     import tempfile
 
-    from slip_ukf_ros.launch import FASTDDS_PROFILE
+    from slip_ukf_ros.processes import FASTDDS_PROFILE
 
     profile = Path(tempfile.gettempdir()) / f"slip_ukf_ros_faults_fastdds_{os.getpid()}.xml"
     if not profile.exists():

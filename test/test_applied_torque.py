@@ -116,7 +116,7 @@ def test_controller_answers_each_stamp_once(stalled):
 def test_fault_counters_from_the_node_logs_equal_the_bags(stalled):
     """Without the final statuses in the bag (a recorder killed: test_recorder_killed.py) metrics.json
     takes the fault counters from the nodes' own logs: the same numbers as their final statuses."""
-    from slip_ukf_ros.launch import FAULT_KEYS, fill_faults
+    from slip_ukf_ros.launch_metrics import FAULT_KEYS, fill_faults
 
     recorded = stalled["metrics"]["faults"]
     bare = {"faults": {n: dict.fromkeys(keys) for n, keys in FAULT_KEYS.items()}}

@@ -163,7 +163,8 @@ def test_debug_shows_the_traceback(files):
 
 
 def test_every_new_parameter_is_off_by_default_and_validated():
-    from slip_ukf_ros.config import NODE_SCHEMA, ConfigError, load_config
+    from slip_ukf_ros.config import NODE_SCHEMA, load_config
+    from slip_ukf_ros.param_file import ConfigError
 
     config = load_config(rh.E2)
     plant, est = config.node("plant"), config.node("estimator")

@@ -62,7 +62,6 @@ LAYERS: tuple[tuple[str, str, int], ...] = (
     ("domains", "app", 5),
     ("replay", "app", 5),
     ("processes", "app", 5),
-    ("bag.replay", "app", 5),
 )
 
 
@@ -215,7 +214,7 @@ def test_function_sizes():
 def test_layer_table_sees_a_violation():
     """The rule itself: a base module importing plants, or plants importing bag, is refused."""
     assert layer_of("slip_ukf_ros.config") == ("base", 1)
-    assert layer_of("slip_ukf_ros.bag.replay") == ("app", 5)
+    assert layer_of("slip_ukf_ros.replay") == ("app", 5)
     assert layer_of("slip_ukf_ros.bag.reader") == ("bag", 2)
     assert layer_of("slip_ukf_ros.core.jit.warm") == ("core", 0)
     assert layer_of(PKG) == ("base", 1)
@@ -238,9 +237,11 @@ def loaded_by(module: str, then: str = "") -> dict[str, bool]:
 NODE_START = {
     "trajectory": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.factory import make_reference_from\n"
     "make_reference_from(load_config('params/e8_bullet_high_friction.yaml').node('trajectory'))",
-    "estimator": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.nodes.common import ModelTracker\n"
+    "estimator": "from slip_ukf_ros.config import load_config\n"
+    "from slip_ukf_ros.analysis.model_tracker import ModelTracker\n"
     "m = ModelTracker(load_config('params/e8_bullet_high_friction.yaml').shared)\nassert m.at(0.2) is not m.base",
-    "controller": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.nodes.common import ModelTracker\n"
+    "controller": "from slip_ukf_ros.config import load_config\n"
+    "from slip_ukf_ros.analysis.model_tracker import ModelTracker\n"
     "m = ModelTracker(load_config('params/e8_bullet_high_friction.yaml').shared)\nassert m.at(0.1) is not m.base",
 }
 

@@ -23,7 +23,7 @@ from test_faults_estimator import DT, Replica, t_ns
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.config import load_config
-from slip_ukf_ros.nodes.common import qos_for
+from slip_ukf_ros.nodes.messaging import qos_for
 
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",

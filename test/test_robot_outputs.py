@@ -19,7 +19,7 @@ from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_controller, robot_params
-from slip_ukf_ros.nodes.common import STEP_QOS
+from slip_ukf_ros.nodes.messaging import STEP_QOS
 
 DT = 0.01
 #: s (wall) the controller waits for an estimate before its watchdog (test_watchdog_on_the_wall_clock_...)

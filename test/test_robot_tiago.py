@@ -29,7 +29,8 @@ from faults_peer import Peer, stop_node
 from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.bag.reader import read_series
 from slip_ukf_ros.config import load_config
-from slip_ukf_ros.nodes.common import STEP_QOS, UP_LINE, qos_for
+from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
+from slip_ukf_ros.nodes.runner import UP_LINE
 
 SETS = ("duration=12.0", "plant.slip_right.times=[0.0,3.0,3.0,12.0]", "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
         "plant.slip_left.times=[0.0,5.0,5.0,12.0]", "plant.slip_left.values=[0.0,0.0,0.2,0.2]")

@@ -107,7 +107,7 @@ def test_layout_matches_serialisation():
 def test_fast_add_message_is_byte_identical_to_the_mcap_library(run, tmp_path, compression):
     """McapFileWriter's fast message path against the mcap library's own add_message: the same
     messages (a run's, all topics) with small chunks (many chunk boundaries) give the same file."""
-    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.mcap_scan import iter_raw
     from slip_ukf_ros.bag.writer import McapFileWriter
 
     log, config, params = run
@@ -135,8 +135,7 @@ def test_write_many_is_byte_identical_to_the_mcap_library(run, tmp_path, compres
     numbers go on), chunks smaller than one message (700 B: a chunk per message), many and few
     chunk boundaries; the same file. raw_in_file_order (through the index) gives iter_raw's
     messages in iter_raw's order."""
-    from slip_ukf_ros.bag.mcap_scan import raw_in_file_order
-    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.mcap_scan import iter_raw, raw_in_file_order
     from slip_ukf_ros.bag.writer import McapFileWriter
 
     log, config, params = run

@@ -20,7 +20,7 @@ E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 
 def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, config) -> dict[str, int]:
     """The per-message writer (rosbags dataclasses and serialize_cdr), as it was before."""
-    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.mcap_scan import iter_raw
     from slip_ukf_ros.bag.writer import McapFileWriter
 
     T = msgs.rosbags_resolver()

@@ -339,7 +339,7 @@ def test_non_finite_measurements_are_predicted_over(known_run) -> None:
     """Steps whose measurement is NaN/inf (a faulty sensor) are skipped as the estimator node skips
     them: the likelihood stays finite and the filter continues from its prediction."""
     from slip_ukf_ros.analysis import tune as tu
-    from slip_ukf_ros.analysis.reestimate import load_inputs
+    from slip_ukf_ros.analysis.inputs import load_inputs
 
     inputs, _ = load_inputs(known_run)
     config = load_config(KNOWN)

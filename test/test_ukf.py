@@ -9,8 +9,10 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.core import model
-from slip_ukf_ros.core.model import RobotParams, wrap_angle
-from slip_ukf_ros.core.ukf import BatchedSlipUKF, SlipUKF, UKFSettings, merwe_weights, process_model
+from slip_ukf_ros.core.angles import wrap_angle
+from slip_ukf_ros.core.kalman import process_model
+from slip_ukf_ros.core.model import RobotParams
+from slip_ukf_ros.core.ukf import BatchedSlipUKF, SlipUKF, UKFSettings, merwe_weights
 from slip_ukf_ros.sim import run_experiment
 
 

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.bag.reader import BagError, TruncatedBagWarning
+from slip_ukf_ros.bag.mcap_scan import BagError, TruncatedBagWarning
 from slip_ukf_ros.cli import UserError, run_cli
 
 PROG = 'slip-ukf-analyze'

@@ -16,7 +16,8 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.bag.reader import BagError, BagSeries, require_topics
+from slip_ukf_ros.bag.mcap_scan import BagError
+from slip_ukf_ros.bag.reader import BagSeries, require_topics
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 

@@ -11,7 +11,6 @@ import math
 from typing import Any
 
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.core.twist import body_twist  # noqa: F401 (re-exported: its home is core/twist.py)
 
 
 class ModelTracker:

@@ -49,16 +49,15 @@ import numpy as np
 
 from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.analysis.inputs import (  # noqa: F401 (re-exported: tune, tests)
-    READ_TOPICS,
+from slip_ukf_ros.analysis.inputs import (
     Inputs,
     estimator_inputs,
     load_inputs,
-    torque_pairs,
     uses_applied,
 )
-from slip_ukf_ros.analysis.tables import COLUMNS, grid_table  # noqa: F401 (re-exported)
-from slip_ukf_ros.bag.reader import BagError, BagSeries
+from slip_ukf_ros.analysis.tables import grid_table
+from slip_ukf_ros.bag.mcap_scan import BagError
+from slip_ukf_ros.bag.reader import BagSeries
 from slip_ukf_ros.cli import (
     add_out_args,
     add_params_args,
@@ -67,12 +66,13 @@ from slip_ukf_ros.cli import (
     prepare_out_dir,
     run_cli,
 )
-from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, ConfigError, load_config, parse_override
+from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
+from slip_ukf_ros.param_file import ConfigError, parse_override
 
 #: how much memory the stored covariances of one batch may take (the grid is split beyond it)
 P_STORE_BYTES = 256 * 2**20
@@ -289,7 +289,7 @@ def _spec(node: str, name: str):
 
 def _override(node: str, name: str, raw: str) -> str:
     """The ``--set`` text for one grid value; a number given to a fixed-length list fills it."""
-    from slip_ukf_ros.config import yaml_load
+    from slip_ukf_ros.param_file import yaml_load
 
     spec = _spec(node, name)
     value = yaml_load(raw) if raw.strip() else ''
@@ -302,7 +302,7 @@ def _override(node: str, name: str, raw: str) -> str:
 
 def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[str], list[Any]]]:
     """``NODE.PARAM=V1,V2`` texts → [(label, [--set texts], [values])]."""
-    from slip_ukf_ros.config import yaml_load
+    from slip_ukf_ros.param_file import yaml_load
 
     axes = []
     for text in specs:

@@ -30,8 +30,8 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis.report import Timing, build
-from slip_ukf_ros.bag.columns import read_run  # noqa: F401 (re-exported: its home was this module)
-from slip_ukf_ros.bag.mcap_scan import BagError, raw_messages  # noqa: F401 (re-exported likewise)
+from slip_ukf_ros.bag.columns import read_run
+from slip_ukf_ros.bag.mcap_scan import BagError
 from slip_ukf_ros.bag.reader import BagSeries, require_topics
 from slip_ukf_ros.core import scoring
 

@@ -43,7 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.analysis.reestimate import Inputs, _Models
+from slip_ukf_ros.analysis.inputs import Inputs
+from slip_ukf_ros.analysis.reestimate import _Models
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.kalman import N_MEAS, N_STATE
 from slip_ukf_ros.core.model import model_force

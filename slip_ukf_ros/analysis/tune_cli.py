@@ -28,8 +28,8 @@ import yaml
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
-from slip_ukf_ros.analysis.reestimate import READ_TOPICS, Inputs, load_inputs, uses_applied
-from slip_ukf_ros.bag.reader import BagError
+from slip_ukf_ros.analysis.inputs import READ_TOPICS, Inputs, load_inputs, uses_applied
+from slip_ukf_ros.bag.mcap_scan import BagError
 from slip_ukf_ros.cli import (
     UserError,
     add_out_args,

@@ -31,16 +31,12 @@ from typing import Any
 import numpy as np
 
 from .. import msgs
-from .mcap_scan import (  # noqa: F401 (re-exported: their home was this module)
-    MAGIC,
+from .mcap_scan import (
     BagError,
     Scan,
     TruncatedBagWarning,
     check_type,
     is_complete,
-    iter_raw,
-    mcap_file,
-    message_counts,
     scan_records,
 )
 
@@ -440,4 +436,3 @@ def collector(topic: str) -> Any:
     return _COLLECTORS.get(topic, _LogOnly)()
 
 
-RunSeries = BagSeries  # its name until this session (core.scoring.RunSeries is the scoring view)

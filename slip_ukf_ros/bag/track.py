@@ -35,7 +35,7 @@ class Track:
 
 def planar_pose7(pose3: np.ndarray) -> np.ndarray:
     """(N, 7) position and quaternion of planar poses (x, y, θ), as :func:`msgs.odometry` puts them."""
-    from slip_ukf_ros.msgs import yaw_to_quaternion
+    from slip_ukf_ros.core.angles import yaw_to_quaternion
 
     pose3 = np.asarray(pose3, dtype=np.float64).reshape(-1, 3)
     q = np.array([yaw_to_quaternion(float(th)) for th in pose3[:, 2]]).reshape(-1, 4)

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.bag.track import Track, planar_pose7, run_log_track  # noqa: F401 - run_log_track for bag.runlog
+from slip_ukf_ros.bag.track import Track
 
 ViewerMessage = tuple[str, str, int, bytes]  # topic, msgtype, log time (ns), CDR bytes
 

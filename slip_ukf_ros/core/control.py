@@ -7,13 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from slip_ukf_ros.core import jit
-from slip_ukf_ros.core.model import (
-    RobotParams,
-    _inertia_matrices,
-    axle_torque,
-    torque_for_acceleration,
-    wrap_angle,
-)
+from slip_ukf_ros.core.angles import wrap_angle
+from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, axle_torque, torque_for_acceleration
 
 LAWS = ("report", "linearized", "nonlinear")
 MIN_REF_SPEED = 0.05  # m/s: floor on |v_d| in the gain k2 = (a² − ω_d²)/v_d of the linearized law

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slip_ukf_ros.core import jit
-from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, body_velocity, wheel_acceleration, wrap_angle
+from slip_ukf_ros.core.angles import wrap_angle
+from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, body_velocity, wheel_acceleration
 
 N_STATE = 7
 N_MEAS = 5

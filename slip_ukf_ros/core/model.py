@@ -21,8 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slip_ukf_ros.core.angles import wrap_angle  # noqa: F401  (re-exported; its home is core/angles.py)
-
 # Sign of each wheel's contribution to the yaw rate: left −1, right +1.
 _SIDE = np.array([-1.0, 1.0])
 

@@ -18,18 +18,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from slip_ukf_ros import msgs, robot_msgs
-from slip_ukf_ros.analysis.model_tracker import ModelTracker, body_twist  # noqa: F401 - the nodes' names for them
-from slip_ukf_ros.nodes.messaging import LATCHED_QOS, LATCHED_TOPICS, STEP_QOS, cdr_stamp_ns, qos_for  # noqa: F401
-from slip_ukf_ros.nodes.parameters import declare_schema_parameters, descriptor_for, node_config  # noqa: F401
-from slip_ukf_ros.nodes.runner import (  # noqa: F401 - re-exported: the nodes, launcher and tests import them here
-    FIFO_PRIORITY,
-    SCHED_ENV,
-    TEARDOWN_GUARD,
-    TEARDOWN_LINE,
-    UP_LINE,
-    apply_scheduling,
-    run,
-)
+from slip_ukf_ros.nodes.messaging import qos_for
+from slip_ukf_ros.nodes.parameters import declare_schema_parameters, node_config
 
 READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
 POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks

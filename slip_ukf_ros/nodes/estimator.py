@@ -38,11 +38,14 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs
-from slip_ukf_ros.config import TORQUE_SOURCES  # noqa: F401 - the choices of estimator.torque_source
+from slip_ukf_ros.analysis.model_tracker import ModelTracker
 from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, Step, StepEngine
+from slip_ukf_ros.core.twist import body_twist
 from slip_ukf_ros.factory import make_ukf, nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import tf_live
-from slip_ukf_ros.nodes.common import ModelTracker, SlipNode, body_twist, cdr_stamp_ns, run
+from slip_ukf_ros.nodes.common import SlipNode
+from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
+from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")

@@ -15,7 +15,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from slip_ukf_ros import config as cfg
-from slip_ukf_ros.config import Config, ConfigError
+from slip_ukf_ros.config import Config
+from slip_ukf_ros.param_file import ConfigError
 
 _PTYPE = {
     "float": Parameter.Type.DOUBLE,

@@ -39,18 +39,11 @@ from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.track import TrackBuilder
 from slip_ukf_ros.bag.writer import BagWriter, qos
-from slip_ukf_ros.config import ConfigError
-from slip_ukf_ros.nodes.common import (
-    DRAIN_TIME,
-    READY_PERIOD,
-    RECORDED_MESSAGE,
-    RUN_CONTROL,
-    RUN_NODES,
-    SlipNode,
-    cdr_stamp_ns,
-    run,
-)
+from slip_ukf_ros.nodes.common import DRAIN_TIME, READY_PERIOD, RECORDED_MESSAGE, RUN_CONTROL, RUN_NODES, SlipNode
+from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
+from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.nodes.wire import cdr_end
+from slip_ukf_ros.param_file import ConfigError
 
 NO_HEADER = {"/slip_ukf/covariance": "/slip_ukf/odom"}  # header-less topic → its stamped partner
 FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded

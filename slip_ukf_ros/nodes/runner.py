@@ -11,10 +11,10 @@ from typing import Any, ClassVar, Protocol
 import rclpy
 
 from slip_ukf_ros import config as cfg
-from slip_ukf_ros.config import ConfigError
+from slip_ukf_ros.param_file import ConfigError
 
 
-class SlipNode(Protocol):
+class RunnableNode(Protocol):
     """What :func:`run` needs of a node: ``nodes/common.py``'s ``SlipNode`` (an rclpy ``Node``) is the
     one implementation. ``done`` ends the spin loop; ``finishing`` is set once the final status is
     on its way; ``exit_code`` is the process's exit status."""
@@ -92,7 +92,7 @@ def _init_error(exc: Exception, args: list[str]) -> str:
     return _params_file_error(args) or text.split(", at /")[0]  # rcl appends the C source locations
 
 
-def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
+def run(node_cls: type[RunnableNode], args: list[str] | None = None) -> int:
     """init / spin / shutdown of one node; returns the process exit status.
 
     0 after a completed run or SIGINT/SIGTERM (final status published and recorded, see the
@@ -144,7 +144,7 @@ def run(node_cls: type[SlipNode], args: list[str] | None = None) -> int:
     return code
 
 
-def _spin(node: SlipNode, executor: Any, stop: list[int]) -> int:
+def _spin(node: RunnableNode, executor: Any, stop: list[int]) -> int:
     """The event loop until the node is done; SIGINT/SIGTERM (``stop``) end it as the module notes
     say; an exception in a callback is logged, then the node fails (exit 1)."""
     import traceback
@@ -175,7 +175,7 @@ def _spin(node: SlipNode, executor: Any, stop: list[int]) -> int:
     return node.exit_code
 
 
-def _teardown(node: SlipNode, previous: dict[int, Any]) -> None:
+def _teardown(node: RunnableNode, previous: dict[int, Any]) -> None:
     """Close the node's resources, shut rclpy down and destroy the node (its endpoints leave the
     graph), under a guard that stays armed through the interpreter's finalisation (rclpy's and
     Fast DDS's objects): past :data:`TEARDOWN_GUARD` s (wall) every thread's stack goes into the

@@ -25,13 +25,7 @@ import pybullet
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
 from slip_ukf_ros.plants.base import PlantSample
-from slip_ukf_ros.plants.bullet_sensing import (  # noqa: F401 - SLIP_SPEED_FLOOR re-exported for users
-    ARM_JOINT,
-    SLIP_SPEED_FLOOR,
-    TORSO_JOINT,
-    BulletSensing,
-)
-from slip_ukf_ros.plants.bullet_world import CASTER_DAMPING, CASTER_STIFFNESS, MAX_WHEEL_SPEED  # noqa: F401
+from slip_ukf_ros.plants.bullet_sensing import BulletSensing
 from slip_ukf_ros.plants.contact import (
     CREEP_PHYSICS_RATE,
     CREEP_SOLVER_ITERATIONS,
@@ -39,10 +33,10 @@ from slip_ukf_ros.plants.contact import (
     WheelGrip,
     wheel_friction,
 )
-from slip_ukf_ros.plants.frozen_urdf import _interp, _profile, frozen_urdf_file
+from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _profile, frozen_urdf_file
 from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
 from slip_ukf_ros.plants.rotations import quat_matrix
-from slip_ukf_ros.resources import default_urdf_path  # noqa: F401 - re-exported (nodes, tests)
+from slip_ukf_ros.resources import default_urdf_path
 
 GRAVITY = terrain.GRAVITY  # m/s²
 CONTACT_MODELS = ("creep", "coulomb")

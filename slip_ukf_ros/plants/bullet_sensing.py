@@ -12,12 +12,12 @@ import math
 
 import numpy as np
 
-from slip_ukf_ros.core.angles import wire_yaw
+from slip_ukf_ros.core.angles import wire_yaw, wrap
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import inertia
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT
-from slip_ukf_ros.plants.rotations import matmul, quat_matrix, wrap
+from slip_ukf_ros.plants.rotations import matmul, quat_matrix
 
 SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
 

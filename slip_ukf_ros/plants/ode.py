@@ -13,14 +13,8 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.core import jit
-from slip_ukf_ros.core.model import (
-    RobotParams,
-    _inertia_matrices,
-    body_velocity,
-    model_force,
-    state_derivative,
-    wrap_angle,
-)
+from slip_ukf_ros.core.angles import wrap_angle
+from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, body_velocity, model_force, state_derivative
 from slip_ukf_ros.core.profiles import PiecewiseLinear
 from slip_ukf_ros.plants.base import PlantSample
 

@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from slip_ukf_ros.core.angles import wrap  # noqa: F401  (re-exported; its home is core/angles.py)
-
 
 def quat_matrix(q: Sequence[float]) -> tuple[float, ...]:
     """Row-major 3×3 rotation matrix of a unit quaternion (x, y, z, w), in double precision.

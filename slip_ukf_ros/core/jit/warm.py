@@ -8,8 +8,9 @@ import numpy as np
 def _filter_kernels() -> list[str]:
     from slip_ukf_ros.core.ekf import BatchedSlipEKF
     from slip_ukf_ros.core.jit import filters
+    from slip_ukf_ros.core.kalman import FilterSettings
     from slip_ukf_ros.core.model import RobotParams
-    from slip_ukf_ros.core.ukf import BatchedSlipUKF, FilterSettings
+    from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
     params = RobotParams(0.1, 0.4, 30.0, 1.5)
     done = []
