@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from slip_ukf_ros.analysis import reestimate as rees  # noqa: E402
 from slip_ukf_ros.analysis import series as ser  # noqa: E402
+from slip_ukf_ros.analysis.inputs import READ_TOPICS
 from slip_ukf_ros.bag.mcap_scan import iter_raw
 from slip_ukf_ros.config import load_config  # noqa: E402
 
@@ -82,8 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     n_all = sum(1 for _ in iter_raw(bag))
     t_raw, _ = best(lambda: sum(1 for _ in iter_raw(bag)), args.repeat)
     t_all, run = best(lambda: ser.read_run(bag), args.repeat)
-    n_some = sum(run.counts.get(t, 0) for t in rees.READ_TOPICS)
-    t_some, _ = best(lambda: ser.read_run(bag, rees.READ_TOPICS), args.repeat)
+    n_some = sum(run.counts.get(t, 0) for t in READ_TOPICS)
+    t_some, _ = best(lambda: ser.read_run(bag, READ_TOPICS), args.repeat)
     for what, n, t in (('read_run, every topic decoded', n_all, t_all),
                        ('read_run, the re-estimation topics', n_some, t_some),
                        ('iter_raw, raw scan (reference)', n_all, t_raw)):

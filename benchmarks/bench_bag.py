@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from slip_ukf_ros import msgs  # noqa: E402
+from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd  # noqa: E402
 from slip_ukf_ros.bag.writer import BagWriter, McapFileWriter  # noqa: E402
 
@@ -89,7 +90,7 @@ def count_mcap(path: Path, decoded: bool) -> int:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    with rd.mcap_file(path).open('rb') as f:
+    with mcap_scan.mcap_file(path).open('rb') as f:
         if not decoded:
             return sum(1 for _ in make_reader(f).iter_messages())
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -97,7 +98,7 @@ def count_mcap(path: Path, decoded: bool) -> int:
 
 
 def bench(path: Path, n: int) -> None:
-    timed('iter_raw (linear MCAP scan)', n, lambda: sum(1 for _ in rd.iter_raw(path)), TARGET)
+    timed('iter_raw (linear MCAP scan)', n, lambda: sum(1 for _ in mcap_scan.iter_raw(path)), TARGET)
     timed('rosbags AnyReader raw', n, lambda: count_anyreader_raw(path), TARGET)
     timed('mcap make_reader raw', n, lambda: count_mcap(path, False), TARGET)
     for backend in ('rosbags', 'scan'):
@@ -127,7 +128,7 @@ def main() -> None:
                   f'{size / 1e6:.1f} MB')
             bench(writer.path, n)
         # what the recorder does: raw CDR bytes in (each checked by a decode and trimmed)
-        raw = [(topic, t_ns, bytes(data)) for topic, t_ns, data in rd.iter_raw(base / 'bag')]
+        raw = [(topic, t_ns, bytes(data)) for topic, t_ns, data in mcap_scan.iter_raw(base / 'bag')]
         t0 = time.perf_counter()
         with BagWriter(base / 'bag_raw', overwrite=True) as w:
             for topic, t_ns, data in raw:

@@ -28,9 +28,11 @@ from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import figures as fig
 from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
+from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import load_config
+from slip_ukf_ros.core import angles
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
@@ -113,7 +115,7 @@ def wire_run(tmp_path_factory) -> tuple[Path, object]:
     class WireEstimatorStep(EstimatorStep):
         def __call__(self, y, axle_prev, params):
             y = np.array(y, dtype=float)
-            y[2] = msgs.wire_yaw(y[2])
+            y[2] = angles.wire_yaw(y[2])
             return super().__call__(y, axle_prev, params)
 
     config = load_config(E2, [DURATION])
@@ -165,7 +167,7 @@ def _close(a, b, rel: float = 1e-9) -> bool:
 def test_steps_missing_on_a_topic_are_dropped_and_counted(sim_run, tmp_path) -> None:
     out = tmp_path / "holes.mcap"
     with McapFileWriter(out) as w:
-        for topic, t_ns, data in rd.iter_raw(sim_run / "run.mcap"):
+        for topic, t_ns, data in mcap_scan.iter_raw(sim_run / "run.mcap"):
             if topic == "/ground_truth/odom" and t_ns in (10_000_000, 20_000_000, 30_000_000):
                 continue
             if topic not in w.topics():
@@ -312,7 +314,7 @@ def test_missing_topics_exit_2_naming_them(sim_run, tmp_path) -> None:
     out = tmp_path / "odom_only.mcap"
     with McapFileWriter(out) as w:
         w.add_topic("/odom")
-        for topic, t_ns, data in rd.iter_raw(sim_run / "run.mcap"):
+        for topic, t_ns, data in mcap_scan.iter_raw(sim_run / "run.mcap"):
             if topic == "/odom":
                 w.write(topic, t_ns, bytes(data))
     r = cli("slip-ukf-analyze", out)

@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import launch, msgs
+from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis.reestimate import reestimate_nis
+from slip_ukf_ros.analysis.report import final_statuses
+from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag.reader import read_series
 from slip_ukf_ros.bag.writer import BagWriter
 from slip_ukf_ros.config import load_config
@@ -85,7 +87,7 @@ def test_nis_topic_equals_reestimated_nis(lockstep) -> None:
 def _old_layout(bag, out) -> None:
     """``bag`` rewritten as bags were before the run control and NIS topics: every status on
     /diagnostics (the per-step estimator statuses carry the NIS), the new topics gone."""
-    types, raw = ser.raw_messages(bag)
+    types, raw = mcap_scan.raw_messages(bag)
     with BagWriter(out) as w:
         for topic in types:
             if topic not in NEW_TOPICS:
@@ -102,7 +104,7 @@ def test_a_bag_of_the_old_layout_still_analyses(lockstep, tmp_path) -> None:
     _old_layout(lockstep / "bag", old)
     new_series, old_series = read_series(lockstep / "bag"), read_series(old)
     assert not set(NEW_TOPICS) & {t for t, n in old_series.counts.items() if n}
-    assert launch.final_statuses(old_series.series) == launch.final_statuses(new_series.series)
+    assert final_statuses(old_series.series) == final_statuses(new_series.series)
     m_new, m_old = ser.run_metrics(lockstep / "bag"), ser.run_metrics(old)
     assert m_old["nis_source"].startswith("diagnostics (estimator)")
     for key in ("tracking_error", "slip_rmse", "consistency"):

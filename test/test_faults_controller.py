@@ -18,6 +18,7 @@ from faults_peer import Peer, start_node, stop_node
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.config import load_config
+from slip_ukf_ros.core import angles
 from slip_ukf_ros.core.control import tracking_error
 from slip_ukf_ros.factory import make_controller, robot_params
 
@@ -71,9 +72,9 @@ class Rig:
     def expected(self, pose, omega, slip, q_r, v_r: float, w_r: float) -> np.ndarray:
         """The core controller on what the node decodes (θ after the quaternion round trip)."""
         wire = np.array(pose, dtype=float)
-        wire[2] = msgs.wire_yaw(float(wire[2]))
+        wire[2] = angles.wire_yaw(float(wire[2]))
         ref = np.array(q_r, dtype=float)
-        ref[2] = msgs.wire_yaw(float(ref[2]))
+        ref[2] = angles.wire_yaw(float(ref[2]))
         omega, slip = np.asarray(omega, float), np.asarray(slip, float)
         return self.core.compute(self.params, wire, omega, slip, ref, v_r, w_r).axle
 

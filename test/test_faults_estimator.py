@@ -19,6 +19,7 @@ from faults_peer import Peer, start_node, stop_node
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.config import load_config
+from slip_ukf_ros.core import angles
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
@@ -54,7 +55,7 @@ class Replica:
         self.started = True
         if y is not None:
             y = np.array(y, dtype=float)
-            y[2] = msgs.wire_yaw(float(y[2]))
+            y[2] = angles.wire_yaw(float(y[2]))
             self.ukf.update(y)
         return self.ukf.x.copy()
 
@@ -281,7 +282,7 @@ def test_covariance_repaired_and_counted_filter_recovers(rig):
         keep = [0, 1, 3, 4, 5, 6]  # θ is published wrapped (a quaternion): compared apart
         np.testing.assert_allclose(x[keep], ref[keep], rtol=1e-12, atol=1e-9)  # the same arithmetic
         if abs(ref[2]) < 1e6:
-            assert abs(msgs.wire_yaw(float(ref[2])) - x[2]) < 1e-9
+            assert abs(angles.wire_yaw(float(ref[2])) - x[2]) < 1e-9
         assert np.all(np.isfinite(x))
     assert r.values(39)["repairs"] >= 1 and r.values(39)["repairs"] == rep.ukf.repairs
     assert np.abs(r.estimate(39)[:2] - r.truth(39)[:2]).max() < 0.05  # recovered

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slip_ukf_ros.core import model
+from slip_ukf_ros.core import angles, model
 from slip_ukf_ros.core.model import RobotParams
 
 P = RobotParams(r=0.0985, b=0.2022, m=62.5, I=2.06)
@@ -80,7 +80,7 @@ def test_slip_reduces_ground_speed() -> None:
 
 def test_wrap_angle_range() -> None:
     a = np.array([-np.pi, np.pi, 3 * np.pi, -3 * np.pi + 1e-9, 0.0, 7.0])
-    w = model.wrap_angle(a)
+    w = angles.wrap_angle(a)
     assert np.all(w > -np.pi) and np.all(w <= np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
 

@@ -20,6 +20,7 @@ import pytest
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 from slip_ukf_ros import msgs  # noqa: E402
+from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd  # noqa: E402
 from slip_ukf_ros.bag.writer import BagWriter, McapFileWriter  # noqa: E402
 
@@ -256,7 +257,7 @@ def test_rclpy_raw_bytes_in_bag_read_by_anyreader_and_mcap(tmp_path):
         got = {topic: plain(msg) for topic, _t, msg in rd.open_messages(tmp_path / 'bag', reader=reader)}
         assert got == expected, reader
 
-    with rd.mcap_file(tmp_path / 'bag').open('rb') as f:
+    with mcap_scan.mcap_file(tmp_path / 'bag').open('rb') as f:
         mr = make_reader(f, decoder_factories=[DecoderFactory()])
         header = mr.get_header()
         assert header.profile == 'ros2'
@@ -288,7 +289,7 @@ def test_bag_layout_and_counts(runs):
             assert all(c.msgdef.data for c in r.connections)  # definitions embedded
             assert r.topics['/reference_path'].connections[0].ext.offered_qos_profiles[0] \
                 .durability.name == 'TRANSIENT_LOCAL'
-        assert rd.message_counts(path) == counts
+        assert mcap_scan.message_counts(path) == counts
         series = rd.read_series(path)
         assert {t: n for t, n in series.counts.items() if n} == counts and not series.truncated
 
@@ -322,7 +323,7 @@ def test_read_series_values(runs):
 
 def test_iter_raw_matches_deserialised(runs):
     bag, _bare, counts, _plain = runs
-    raw = list(rd.iter_raw(bag))
+    raw = list(mcap_scan.iter_raw(bag))
     decoded = list(rd.open_messages(bag, reader="rosbags"))
     assert len(raw) == len(decoded) == sum(counts.values())
     assert [(t, n) for t, n, _ in raw] == [(t, n) for t, n, _ in decoded]
@@ -333,7 +334,7 @@ def test_iter_raw_matches_deserialised(runs):
 def _truncated_copy(src: Path, dst: Path, fraction: float, keep_metadata: bool) -> Path:
     """What a killed writer leaves: the MCAP file cut short (and, for a directory, no
     metadata.yaml unless ``keep_metadata``)."""
-    f = rd.mcap_file(src)
+    f = mcap_scan.mcap_file(src)
     data = f.read_bytes()
     data = data[: int(len(data) * fraction)]
     if src.is_dir():
@@ -368,7 +369,7 @@ def test_truncated_reads_partially_with_one_warning(runs, tmp_path, which, fract
     assert np.allclose(s['/odom']['t'], np.arange(n) * 0.01)
     assert np.allclose(s['/slip_ukf/covariance']['P'][:, 3, 3], np.arange(s.counts['/slip_ukf/covariance']))
     with pytest.warns(rd.TruncatedBagWarning):
-        assert sum(1 for _ in rd.iter_raw(cut)) == sum(s.counts.values())
+        assert sum(1 for _ in mcap_scan.iter_raw(cut)) == sum(s.counts.values())
 
 
 def test_killed_writer_leaves_a_readable_bag(tmp_path):

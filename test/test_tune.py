@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slip_ukf_ros.bag import reader as rd
+from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import load_config
 
@@ -143,7 +143,7 @@ def _copy_bag(src: Path, dst: Path, keep: set[str], rename: dict[str, str] | Non
 
     rename = rename or {}
     with McapFileWriter(dst) as w:
-        for topic, t_ns, data in rd.iter_raw(src):
+        for topic, t_ns, data in mcap_scan.iter_raw(src):
             if topic in keep:
                 name = rename.get(topic, topic)
                 w.add_topic(name, TOPICS[topic])  # a no-op once added

@@ -24,6 +24,7 @@ import yaml
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import viewer
+from slip_ukf_ros.bag.track import planar_pose7
 
 URDF = rh.ROOT / "urdf" / "tiago_like.urdf"
 DURATION = rh.E2_SUITE_DURATION  # s of run (the session's shared node-suite run, conftest.py)
@@ -193,8 +194,8 @@ def test_templates_match_rosbags_serialisation():
     """The byte templates give rosbags' own bytes (same floats copied: exact, not a float path)."""
     rng = np.random.default_rng(3)
     t_ns = np.arange(40) * 10_000_000 + 1_234_500_000_000
-    track = viewer.Track(t_ns=t_ns, pose=viewer.planar_pose7(rng.normal(size=(40, 3))),
-                         wheel_speed=rng.normal(size=(40, 2)), pose_true=viewer.planar_pose7(rng.normal(size=(40, 3))),
+    track = viewer.Track(t_ns=t_ns, pose=planar_pose7(rng.normal(size=(40, 3))),
+                         wheel_speed=rng.normal(size=(40, 2)), pose_true=planar_pose7(rng.normal(size=(40, 3))),
                          slip=rng.normal(size=(40, 2)) * 0.1, slip_var=rng.random((40, 2)) * 1e-3)
     T = msgs.rosbags_resolver()
     store = T.typestore
@@ -208,7 +209,7 @@ def test_templates_match_rosbags_serialisation():
 
 
 def test_non_finite_estimate_gets_no_frame():
-    pose = viewer.planar_pose7(np.zeros((10, 3)))
+    pose = planar_pose7(np.zeros((10, 3)))
     pose[4] = np.nan
     out = viewer.viewer_messages(viewer.Track(t_ns=np.arange(10) * 100_000_000, pose=pose,
                                               wheel_speed=np.ones((10, 2))), URDF.read_text())

@@ -19,6 +19,7 @@ from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag.mcap_scan import BagError
 from slip_ukf_ros.bag.reader import BagSeries, require_topics
 from slip_ukf_ros.config import Config
+from slip_ukf_ros.core import angles
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 
 #: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
@@ -99,7 +100,7 @@ def estimator_inputs(run: BagSeries, applied: bool = True) -> Inputs:
                        axis=1)
     if 'orientation' in run.series['/odom']:  # θ exactly as the estimator node decodes it
         q = _column(run, '/odom', 'orientation', steps, 4)
-        y[:, 2] = msgs.quaternion_yaws(q)  # as the node decodes it, bit for bit (1 ulp → ~1e-9)
+        y[:, 2] = angles.quaternion_yaws(q)  # as the node decodes it, bit for bit (1 ulp → ~1e-9)
     torso = _column(run, '/joint_states', 'torso', steps, None)
     pair_ns, pairs, torque_topic = torque_pairs(run, applied)  # sorted by stamp
     prev = steps[:-1]

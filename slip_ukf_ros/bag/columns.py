@@ -35,6 +35,7 @@ from slip_ukf_ros.bag.mcap_scan import (
     scan_records,
 )
 from slip_ukf_ros.bag.reader import BagSeries
+from slip_ukf_ros.core import angles
 
 _U32 = struct.Struct('<I')
 _I32U32 = struct.Struct('<iI')
@@ -166,7 +167,7 @@ def _joint_cols(A: np.ndarray, lay: dict[str, Any], fld: str, names: Iterable[st
 
 def _decode_odometry(A: np.ndarray, lay: dict[str, Any]) -> dict[str, np.ndarray]:
     F = _f64_cols(A, lay['f'], 85)
-    yaw = msgs.quaternion_yaws(F[:, 3:7])
+    yaw = angles.quaternion_yaws(F[:, 3:7])
     i, j = msgs.POSE_COV_INDEX, msgs.TWIST_COV_INDEX
     pc = F[:, 7:43].reshape(-1, 6, 6)
     tc = F[:, 49:85].reshape(-1, 6, 6)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .. import msgs
+from ..core.angles import quaternion_yaws
 from .mcap_scan import (
     BagError,
     Scan,
@@ -229,7 +230,7 @@ class _Odometry(_Collector):
     def arrays(self) -> dict[str, np.ndarray]:
         out = super().arrays()
         A = np.array(self.rows, dtype=np.float64).reshape(-1, 8)
-        yaw = msgs.quaternion_yaws(A[:, 2:6])
+        yaw = quaternion_yaws(A[:, 2:6])
         out['pose'] = np.column_stack([A[:, 0], A[:, 1], yaw])
         out['twist'] = A[:, 6:8].copy()
         i, j = msgs.POSE_COV_INDEX, msgs.TWIST_COV_INDEX

@@ -16,7 +16,7 @@ import shutil
 import warnings
 from pathlib import Path
 
-from slip_ukf_ros.bag import reader
+from slip_ukf_ros.bag import mcap_scan, reader
 from slip_ukf_ros.bag.writer import BagWriter, McapFileWriter
 
 
@@ -30,7 +30,7 @@ def needs_repair(path: str | Path) -> bool:
 
 def _copy(src: Path, writer: BagWriter | McapFileWriter) -> tuple[int, bool]:
     """Every complete message of ``src`` into ``writer`` (open): (messages, src was truncated)."""
-    scan = reader.Scan(reader.mcap_file(src))
+    scan = reader.Scan(mcap_scan.mcap_file(src))
     n = 0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", reader.TruncatedBagWarning)
@@ -47,7 +47,7 @@ def repair(path: str | Path) -> tuple[Path, int]:
     """Rewrite the bag at ``path`` complete (see the module text); (repaired path, messages).
     :class:`~slip_ukf_ros.bag.reader.BagError` if it is not a bag or has nothing readable."""
     p = Path(path)
-    reader.mcap_file(p)  # a BagError for what is no bag at all
+    mcap_scan.mcap_file(p)  # a BagError for what is no bag at all
     new = p.with_name(p.name + ".repairing")
     old = p.with_name(p.name + ".truncated")
     if old.exists():

@@ -32,6 +32,7 @@ import numpy as np
 from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.cdr_template import Template, diagnostic_array_cdr
+from slip_ukf_ros.bag.track import run_log_track
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.kalman import N_MEAS
@@ -288,7 +289,7 @@ def _true_slip_rows(resolve: msgs.Resolver, log: RunLog, t_ns: np.ndarray) -> li
 def viewer_extra(log: RunLog, config: Config) -> list[ExtraMessage]:
     """The viewer topics of the run (:mod:`slip_ukf_ros.bag.viewer`: /tf, /tf_static, paths, URDF)."""
     urdf = viewer.urdf_text(config.shared.get("urdf") or "")
-    return [ExtraMessage(*m) for m in viewer.viewer_messages(viewer.run_log_track(log), urdf)]
+    return [ExtraMessage(*m) for m in viewer.viewer_messages(run_log_track(log), urdf)]
 
 
 def _extra_by_step(extra: list[ExtraMessage], t_ns: np.ndarray) -> dict[int, list[ExtraMessage]]:
