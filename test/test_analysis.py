@@ -328,7 +328,7 @@ def test_missing_topics_exit_2_naming_them(sim_run, tmp_path) -> None:
 
 KILLED_WRITER = textwrap.dedent("""
     import sys, time
-    from slip_ukf_ros.bag.reader import iter_raw
+    from slip_ukf_ros.bag.mcap_scan import iter_raw
     from slip_ukf_ros.bag.writer import BagWriter
     msgs = [(t, n, bytes(d)) for t, n, d in iter_raw(sys.argv[1])]
     with BagWriter(sys.argv[2], compression='') as w:
