@@ -44,6 +44,15 @@ WHEEL_ROWS: tuple[int, ...] = (3, 4)
 ALL_ROWS: tuple[int, ...] = tuple(range(N_MEAS))
 #: an interval within this many ns of a multiple of dt is predicted with dt itself
 DT_TOLERANCE_NS = 1000
+
+
+def substeps(length_ns: int, dt_ns: int, dt: float) -> tuple[int, float]:
+    """How an interval of ``length_ns`` (> 0) is predicted: ``m`` sub-steps of ``h`` s each, at most
+    dt (``dt_ns`` ns) apiece; ``h`` is exactly ``dt`` where the interval is m·dt within
+    :data:`DT_TOLERANCE_NS`, else length / m. The one rule of the engine and ``core/jit/series``."""
+    m = max(1, math.ceil((length_ns - DT_TOLERANCE_NS) / dt_ns))
+    h = dt if abs(length_ns - m * dt_ns) <= DT_TOLERANCE_NS else length_ns * 1e-9 / m
+    return m, h
 #: filter attributes a snapshot saves (state, covariance, the gate's and the repairs' memory)
 STATE_FIELDS = ("x", "P", "repairs", "gate_rejects", "gate_open", "gate_openings")
 REJECTED_KEPT = 100
@@ -308,8 +317,7 @@ class StepEngine:
             length = hi - lo
             if length <= 0:
                 continue
-            m = max(1, math.ceil((length - DT_TOLERANCE_NS) / self.dt_ns))
-            h = self.dt if abs(length - m * self.dt_ns) <= DT_TOLERANCE_NS else length * 1e-9 / m
+            m, h = substeps(length, self.dt_ns, self.dt)
             tau = model_force(f.params, self.torque_at(lo))
             for _ in range(m):
                 f.predict(tau, h)

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from slip_ukf_ros.core.engine import DT_TOLERANCE_NS
+from slip_ukf_ros.core.engine import substeps
 from slip_ukf_ros.core.jit import njit
 from slip_ukf_ros.core.jit.filters import NS, NX, NY, ekf_predict_one, prange, ukf_predict_one, update_one
 
@@ -41,8 +41,9 @@ def schedule(stamp_ns: np.ndarray, torque_ns: np.ndarray, torques: np.ndarray, d
     dt = float(dt)
     dt_ns = int(round(dt * 1e9))
     length = b - a
-    count = np.maximum(1, np.ceil((length - DT_TOLERANCE_NS) / dt_ns)).astype(np.int64)
-    h = np.where(np.abs(length - count * dt_ns) <= DT_TOLERANCE_NS, dt, length * 1e-9 / count)
+    plan = [substeps(int(n), dt_ns, dt) for n in length]  # the engine's rule, one interval at a time
+    count = np.array([m for m, _ in plan], dtype=np.int64)
+    h = np.array([step for _, step in plan], dtype=float)
     axle = np.zeros((len(a), 2))
     ok = i > 0
     axle[ok] = np.asarray(torques, dtype=float).reshape(-1, 2)[i[ok] - 1]
