@@ -12,16 +12,15 @@ export PYTHONDONTWRITEBYTECODE := 1
 setup: $(STAMP)
 
 # The ros-jazzy-* wheels only where no ROS 2 is installed (CONTRACT.md: never forced onto ROS).
-$(STAMP): setup.py requirements/ros.txt requirements/dev.txt package.xml
+# requirements/install.py: uv when it can be had (same packages as pip, in parallel), else pip.
+$(STAMP): setup.py requirements/ros.txt requirements/dev.txt requirements/install.py package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
 	if [ -f /opt/ros/jazzy/setup.bash ]; then \
 	  echo "ROS 2 Jazzy found in /opt/ros/jazzy: not installing the ros-jazzy-* wheels"; \
+	  $(PY) requirements/install.py -r requirements/dev.txt -e .; \
 	else \
-	  $(PY) -m pip install -q -r requirements/ros.txt; \
+	  $(PY) requirements/install.py -r requirements/ros.txt -r requirements/dev.txt -e .; \
 	fi
-	$(PY) -m pip install -q -r requirements/dev.txt
-	$(PY) -m pip install -q -e .
 	$(PY) -m slip_ukf_ros.core.jit  # compile the numba kernels once per machine (cached on disk)
 	touch $(STAMP)
 
