@@ -115,6 +115,9 @@ class BulletPlant(BulletSensing):
         self.wheels: list[int] = []
         self._closed = False
         self._built = False
+        # The world as read after the last sub-step of _advance (wheel link states, contact
+        # points), None when it must be read afresh: anything else that moves the world clears it.
+        self._after_step: tuple[Sequence[tuple], Sequence[tuple]] | None = None
         self.t = 0.0
 
     def _set_contact(self, dt: float, physics_rate: float | None, contact_model: str,
@@ -258,6 +261,7 @@ class BulletPlant(BulletSensing):
     def _build(self) -> None:
         """(Re)create the world: ground, robot, friction, motors. Called by :meth:`reset`."""
         c = self.client
+        self._after_step = None
         c.resetSimulation()
         c.setGravity(*terrain.gravity_vector(self.ground_incline))
         if self.internal_substeps:
@@ -325,21 +329,21 @@ class BulletPlant(BulletSensing):
         self._sensed_joints = [*self.wheels] + [j for j in (self.torso, self.arm) if j is not None]
         self._wheel_slot = {self.wheels[0]: 0, self.wheels[1]: 1}
 
-        # Hot-path calls bound once (BulletClient.__getattr__ costs a few µs per call).
+        # Hot-path calls bound once (BulletClient.__getattr__ costs a few µs per call), with
+        # positional arguments where PyBullet takes them (keywords cost ~0.3 µs a call more).
         cid = self.client_id
-        self._p_step = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
-        self._p_torque = functools.partial(
+        partial = functools.partial
+        self._p_step = partial(pybullet.stepSimulation, cid)
+        self._p_torque = partial(
             pybullet.setJointMotorControlArray, rb, list(self.wheels), pybullet.TORQUE_CONTROL, physicsClientId=cid
         )
-        self._p_base_pose = functools.partial(pybullet.getBasePositionAndOrientation, rb, physicsClientId=cid)
-        self._p_base_vel = functools.partial(pybullet.getBaseVelocity, rb, physicsClientId=cid)
-        self._p_joints = functools.partial(pybullet.getJointStates, rb, self._sensed_joints, physicsClientId=cid)
-        self._p_wheel_links = functools.partial(
-            pybullet.getLinkStates, rb, list(self.wheels), computeLinkVelocity=1, physicsClientId=cid
-        )
-        self._p_contacts = functools.partial(
-            pybullet.getContactPoints, bodyA=rb, bodyB=self.ground, physicsClientId=cid
-        )
+        self._p_base_pose = partial(pybullet.getBasePositionAndOrientation, rb, cid)
+        self._p_base_vel = partial(pybullet.getBaseVelocity, rb, cid)
+        self._p_joints = partial(pybullet.getJointStates, rb, self._sensed_joints, cid)
+        # computeLinkVelocity=1, computeForwardKinematics=0 (the link frames of the last step)
+        self._p_wheel_links = partial(pybullet.getLinkStates, rb, list(self.wheels), 1, 0, cid)
+        # linkIndexA = linkIndexB = -2: every link (PyBullet's default)
+        self._p_contacts = partial(pybullet.getContactPoints, rb, self.ground, -2, -2, cid)
         self._grip_default = WheelGrip(
             self.friction, self.friction * self.mu2_ratio, self.compliance_long, self.compliance_lat)
         self._patch_mu: list[float | None] = [None, None]
@@ -349,8 +353,8 @@ class BulletPlant(BulletSensing):
         params = self.base_params
         self.contact = CreepContact(
             cid, rb, self.wheels, params.r, c.getDynamicsInfo(rb, self.wheels[0])[2][1], total, 0.5 * params.b,
-            params.I, self.physics_dt, self.grip, self.spinning_friction, self.contact_model == "creep",
-            self.rolling_friction,
+            params.I, self.physics_dt, self.grip if self.patches else self._grip_default, self.spinning_friction,
+            self.contact_model == "creep", self.rolling_friction,
         )
         self._p_force = functools.partial(pybullet.applyExternalForce, rb, -1, flags=pybullet.WORLD_FRAME,
                                           physicsClientId=cid)
@@ -390,6 +394,7 @@ class BulletPlant(BulletSensing):
             self.client, self.robot, self.wheels, (pos, R), initial_pose=self.initial_pose,
             inertial_pos=self._inertial_pos, inertial_rot=self._inertial_rot,
         )
+        self._after_step = None  # moved: read afresh
         self.t = 0.0
         self._theta: float | None = None
         self._model_key: tuple[float, float] | None = None
@@ -403,7 +408,10 @@ class BulletPlant(BulletSensing):
         if not self._built:
             raise RuntimeError("BulletPlant.step() before reset()")
         try:
-            tau_l, tau_r = (float(v) for v in np.asarray(axle_torque, dtype=float).ravel())
+            if type(axle_torque) is np.ndarray and axle_torque.shape == (2,) and axle_torque.dtype == np.float64:
+                tau_l, tau_r = axle_torque.tolist()  # what the loops pass: the same floats, faster
+            else:
+                tau_l, tau_r = (float(v) for v in np.asarray(axle_torque, dtype=float).ravel())
         except (TypeError, ValueError):
             raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}") from None
         if not (math.isfinite(tau_l) and math.isfinite(tau_r)):
@@ -422,33 +430,48 @@ class BulletPlant(BulletSensing):
         Bullet keeps a TORQUE_CONTROL torque until the end of a stepSimulation call and then
         clears it. With internal sub-stepping one call runs all ``substeps`` sub-steps under the
         torque; otherwise the torque is sent again before each single-sub-step call. Both give
-        bit-identical trajectories (test_bullet_plant checks it).
+        bit-identical trajectories (test_bullet_plant checks it). With forces of our own each
+        sub-step (creep, tow, spin) the world is read once after each step (wheel link states,
+        contact points) and that read serves the next sub-step's contact forces, the friction
+        patches and the sensing of the control step (:attr:`_after_step`).
         """
         if self.internal_substeps:
+            self._after_step = None
             self._p_torque(forces=forces)
             self._p_step()
         elif self.substep_forces:
-            self._update_patch_friction()
-            contact = self.contact
+            links = self._wheel_links()
+            self._after_step = None
+            self._update_patch_friction(links)
+            apply, torque, step = self.contact.apply, self._p_torque, self._p_step
+            read_links, read_contacts = self._p_wheel_links, self._p_contacts
+            tow = self.tow_force > 0
             for _ in range(self.substeps):
-                contact.apply(forces)
-                if self.tow_force > 0:
-                    (px, py, pz), _ = self._p_base_pose()
-                    (vx, vy, _), _ = self._p_base_vel()
-                    self._p_force(terrain.tow_force(self.tow_force, vx, vy), [px, py, pz])
-                self._p_torque(forces=forces)
-                self._p_step()
-                contact.set_normal_forces(self._wheel_normal_forces())
+                apply(forces, links)
+                if tow:
+                    self._apply_tow()
+                torque(forces=forces)
+                step()
+                links, contacts = read_links(), read_contacts()
+                self.contact.normal = self._wheel_normal_forces(contacts)
+            self._after_step = (links, contacts)
         else:
+            self._after_step = None
             for _ in range(self.substeps):
                 self._p_torque(forces=forces)
                 self._p_step()
 
-    def _update_patch_friction(self) -> None:
+    def _apply_tow(self) -> None:
+        """The tow force (:func:`terrain.tow_force`, N) at the base COM, for the next sub-step."""
+        (px, py, pz), _ = self._p_base_pose()
+        (vx, vy, _), _ = self._p_base_vel()
+        self._p_force(terrain.tow_force(self.tow_force, vx, vy), [px, py, pz])
+
+    def _update_patch_friction(self, links: Sequence[tuple]) -> None:
         """Bullet's (sideways, or coulomb) friction of each wheel follows the patch it stands on."""
         if not self.patches:
             return
-        for k, ls in enumerate(self._p_wheel_links()):
+        for k, ls in enumerate(links):
             mu = self.grip(k, ls[4][0], ls[4][1]).mu
             if mu != self._patch_mu[k]:
                 self._patch_mu[k] = mu

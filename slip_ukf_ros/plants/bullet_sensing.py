@@ -9,6 +9,7 @@ quantities".
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -25,11 +26,22 @@ SLIP_SPEED_FLOOR = 0.01  # m/s: below max(|rω|, |v|) the slip ratio is masked
 class BulletSensing:
     """Sensing methods of :class:`slip_ukf_ros.plants.bullet.BulletPlant` (it sets every attribute)."""
 
-    def _wheel_normal_forces(self) -> list[float]:
+    def _wheel_links(self) -> Sequence[tuple]:
+        """The wheels' link states (``getLinkStates`` with velocities): those read after the last
+        sub-step of ``_advance`` if it left them (:attr:`_after_step`), else read now."""
+        after = self._after_step
+        return after[0] if after is not None else self._p_wheel_links()
+
+    def _contact_points(self) -> Sequence[tuple]:
+        """The robot's contact points with the ground, like :meth:`_wheel_links`."""
+        after = self._after_step
+        return after[1] if after is not None else self._p_contacts()
+
+    def _wheel_normal_forces(self, contacts: Sequence[tuple]) -> list[float]:
         """Normal force (N) on each wheel in the last physics sub-step, from its contact points."""
         normal = [0.0, 0.0]
         slot = self._wheel_slot
-        for cp in self._p_contacts():
+        for cp in contacts:
             k = slot.get(cp[3])
             if k is not None:
                 normal[k] += cp[9]
@@ -51,8 +63,11 @@ class BulletSensing:
         """RobotParams at the current torso/arm position; Pinocchio runs only when they moved.
 
         Positions are compared on a 10 µm / 10 µrad grid so that servo jitter does not
-        trigger a recomputation; the inertia change over that grid is a few 1e-6 kg·m².
+        trigger a recomputation; the inertia change over that grid is a few 1e-6 kg·m². With the
+        upper body frozen into the base (no torso or arm joint) the model never changes.
         """
+        if self.torso is None and self.arm is None and self._model_key is not None:
+            return self._model
         key = (round(torso, 5), round(arm, 5))
         if key != self._model_key:
             self._model_key = key
@@ -67,8 +82,9 @@ class BulletSensing:
     def _sense(self) -> PlantSample:
         """Read the world once (one control step): pose, twist, wheel slip, contact forces, model.
 
-        Written with scalar arithmetic on PyBullet's tuples: NumPy's small-array calls cost more
-        than the physics here (docs/bullet_plant.md, "Speed").
+        Written with scalar arithmetic on PyBullet's tuples and one NumPy array for the sample's
+        vectors (views of it): NumPy's small-array calls cost more than the physics here
+        (docs/bullet_plant.md, "Speed").
         """
         r = self.base_params.r
         pos, m, v_body, omega_body = self._read_base()
@@ -89,8 +105,12 @@ class BulletSensing:
         normal, f_long, f_lat, caster_load = self._read_contacts(axle, e)
         model = self._model_params(torso, arm)
         theta = self._theta
-        noise = self.rng.standard_normal(5) * self.noise_std
-        measurement = np.array([pos[0], pos[1], theta, wheel_l, wheel_r]) + noise
+        sv_l, sv_r = v_ground[0] - r * spin[0], v_ground[1] - r * spin[1]
+        # pose (3), wheel speeds (2), twist (2), slip (2), slip velocity (2): views of one array
+        v = np.array((pos[0], pos[1], theta, wheel_l, wheel_r, v_body, omega_body, slip[0], slip[1], sv_l, sv_r))
+        measurement = self.rng.standard_normal(5)
+        measurement *= self.noise_std
+        measurement += v[:5]  # (x, y, θ, ω_L, ω_R) + noise
         measurement[2] = wire_yaw(float(measurement[2]))  # as /odom delivers it (quaternion round trip)
         extra = {
             "normal_force_left": normal[0],
@@ -117,16 +137,8 @@ class BulletSensing:
             "yaw_inertia": model.I,
         }
         return PlantSample(
-            t=self.t,
-            measurement=measurement,
-            pose=np.array([pos[0], pos[1], theta]),
-            wheel_speed=np.array([wheel_l, wheel_r]),
-            twist=np.array([v_body, omega_body]),
-            slip=np.array(slip),
-            slip_valid=np.array(valid),
-            slip_velocity=np.array([v_ground[0] - r * spin[0], v_ground[1] - r * spin[1]]),
-            model=model,
-            extra=extra,
+            t=self.t, measurement=measurement, pose=v[0:3], wheel_speed=v[3:5], twist=v[5:7], slip=v[7:9],
+            slip_valid=np.array(valid), slip_velocity=v[9:11], model=model, extra=extra,
         )
 
     def _read_base(self) -> tuple[tuple[float, float, float], tuple[float, ...], float, float]:
@@ -151,7 +163,7 @@ class BulletSensing:
         (docs/bullet_plant.md: (rω − v)/d, d the larger of rω and v with its sign) and its validity."""
         r = self.base_params.r
         ax, ay, az = axle
-        links = self._p_wheel_links()
+        links = self._wheel_links()
         v_ground = [ls[6][0] * e[0] + ls[6][1] * e[1] for ls in links]
         spin = [ls[7][0] * ax + ls[7][1] * ay + ls[7][2] * az for ls in links]  # absolute, about the axle
         slip = [0.0, 0.0]
@@ -174,7 +186,7 @@ class BulletSensing:
         normal, f_long, f_lat = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
         caster_load = 0.0
         slot = self._wheel_slot
-        for cp in self._p_contacts():
+        for cp in self._contact_points():
             k = slot.get(cp[3])
             if k is None:
                 caster_load += cp[9]

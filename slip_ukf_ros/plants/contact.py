@@ -73,17 +73,23 @@ def creep_force(v_s_pred: float, scale: float, normal: float, compliance: float,
     """
     if normal <= 0.0:
         return 0.0
-    g = normal / (compliance * max(scale, V_FLOOR))
+    # max and min written out (the same results, NaN included): builtins cost ~0.1 µs a call here
+    g = normal / (compliance * (V_FLOOR if V_FLOOR > scale else scale))
     f = g * v_s_pred / (1.0 + h * g * k_eff)
-    return min(limit, max(-limit, f))
+    f = f if f > -limit else -limit
+    return f if f < limit else limit
 
 
 class CreepContact:
     """Applies the creep traction (and spin friction) of both wheels before each physics sub-step.
 
-    ``grip(k, x, y)`` returns the :class:`WheelGrip` of wheel k at its contact point (x, y), m.
+    ``grip`` is either one :class:`WheelGrip` for both wheels everywhere, or ``grip(k, x, y)``
+    returning that of wheel k at its contact point (x, y), m (friction patches).
     ``longitudinal`` False leaves the rolling direction to Bullet (the coulomb model) and applies
-    only the spin friction (and the lateral creep, if compliant).
+    only the spin friction (and the lateral creep, if compliant). The caller reads the world:
+    :meth:`apply`'s ``links``, and ``normal``, the wheels' normal forces (N) of the last sub-step
+    from its contact points; one read per sub-step serves the contact, the friction patches and
+    the plant's sensing.
     """
 
     def __init__(
@@ -97,7 +103,7 @@ class CreepContact:
         half_track: float,
         yaw_inertia: float,
         h: float,
-        grip: Callable[[int, float, float], WheelGrip],
+        grip: WheelGrip | Callable[[int, float, float], WheelGrip],
         spinning_friction: float,
         longitudinal: bool = True,
         rolling_friction: float = 0.0,
@@ -111,68 +117,71 @@ class CreepContact:
         self.longitudinal = longitudinal
         self.rolling = rolling_friction if longitudinal else 0.0  # coulomb: Bullet's rolling friction
         self.wheels = list(wheels)
-        self.normal = [0.0, 0.0]
+        self.normal = [0.0, 0.0]  # N, per wheel, of the last sub-step (set by the caller)
         self.last_force = [0.0, 0.0]  # longitudinal creep force of the last sub-step, N (ground on wheel)
         self.last_lateral = [0.0, 0.0]
         self._v_prev: list[float | None] = [None, None]  # wheel-centre ground speed of the last sub-step
         self._vlat_prev: list[float | None] = [None, None]  # and its sideways speed
         self.k_base = 2.0 / mass
-        self._links = functools.partial(
-            pybullet.getLinkStates, robot, self.wheels, computeLinkVelocity=1, physicsClientId=client_id)
-        self._force = functools.partial(pybullet.applyExternalForce, robot, flags=pybullet.WORLD_FRAME,
-                                        physicsClientId=client_id)
-        self._torque = functools.partial(pybullet.applyExternalTorque, robot, flags=pybullet.WORLD_FRAME,
-                                         physicsClientId=client_id)
+        self._force = functools.partial(pybullet.applyExternalForce, robot)  # (link, force, position, ...
+        self._torque = functools.partial(pybullet.applyExternalTorque, robot)  # (link, torque, ...
+        self._frame = (pybullet.WORLD_FRAME, client_id)  # ... flags, client): positional, cheaper than keywords
 
-    def set_normal_forces(self, normal: Sequence[float]) -> None:
-        """Normal forces (N) of the last sub-step, per wheel, from the contact points."""
-        self.normal = [float(normal[0]), float(normal[1])]
+    def apply(self, torques: Sequence[float], links: Sequence[tuple]) -> None:
+        """Compute and apply this sub-step's contact forces for axle torques ``torques`` (N·m).
 
-    def apply(self, torques: Sequence[float]) -> None:
-        """Compute and apply this sub-step's contact forces for axle torques ``torques`` (N·m)."""
-        r, h = self.r, self.h
-        for k, ls in enumerate(self._links()):
-            n = self.normal[k]
+        ``links``: PyBullet's ``getLinkStates(robot, wheels, computeLinkVelocity=1)`` of the world
+        as it is now (read after the last sub-step; reading does not change the world). Scalar
+        code with the attributes bound to locals: it runs twice per physics sub-step.
+        """
+        r, h, normal, last_force, v_prev = self.r, self.h, self.normal, self.last_force, self._v_prev
+        grip = self.grip if isinstance(self.grip, WheelGrip) else None
+        for k in (0, 1):
+            n = normal[k]
             if n <= 0.0:
-                self.last_force[k] = self.last_lateral[k] = 0.0
-                self._v_prev[k] = self._vlat_prev[k] = None
+                last_force[k] = self.last_lateral[k] = 0.0
+                v_prev[k] = self._vlat_prev[k] = None
                 continue
-            (cx, cy, cz), orn = ls[4], ls[5]
-            x, y, z, w = orn
+            _, _, _, _, (cx, cy, cz), (x, y, z, w), (vx, vy, _), (wx, wy, wz) = links[k]
             ax, ay = 2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z)  # wheel link y axis = the axle
             norm = math.hypot(ax, ay) or 1.0
             ax, ay = ax / norm, ay / norm
             ex, ey = ay, -ax  # rolling direction e = axle × ẑ
-            vel, ang = ls[6], ls[7]
-            v = vel[0] * ex + vel[1] * ey
-            r_omega = r * (ang[0] * ax + ang[1] * ay)
-            scale = max(abs(r_omega), abs(v))
-            grip = self.grip(k, cx, cy)
+            v = vx * ex + vy * ey
+            r_omega = r * (wx * ax + wy * ay)
+            scale, s_v = abs(r_omega), abs(v)
+            scale = s_v if s_v > scale else scale  # max(|rω|, |v|)
+            g = grip or self.grip(k, cx, cy)
             fx = fy = 0.0
             t_roll = -self.rolling * n * max(-1.0, min(1.0, v / V_FLOOR)) if self.rolling else 0.0
             if self.longitudinal:
-                v_prev = self._v_prev[k]
-                a_prev = 0.0 if v_prev is None else (v - v_prev) / h
-                self._v_prev[k] = v
+                vp = v_prev[k]
+                a_prev = 0.0 if vp is None else (v - vp) / h
+                v_prev[k] = v
                 wheel_acc = r * (torques[k] + t_roll) / self.J
-                v_s_pred = (r_omega - v) + h * (wheel_acc - a_prev + self.k_base * self.last_force[k])
-                f = creep_force(v_s_pred, scale, n, grip.compliance_long, grip.mu * n, h, self.k_long)
+                v_s_pred = (r_omega - v) + h * (wheel_acc - a_prev + self.k_base * last_force[k])
+                f = creep_force(v_s_pred, scale, n, g.compliance_long, g.mu * n, h, self.k_long)
                 fx, fy = f * ex, f * ey
-                self.last_force[k] = f
-            if grip.compliance_lat > 0.0:
-                v_lat = vel[0] * ax + vel[1] * ay
-                v_prev = self._vlat_prev[k]
-                a_prev = 0.0 if v_prev is None else (v_lat - v_prev) / h
-                self._vlat_prev[k] = v_lat
-                s_pred = -v_lat - h * a_prev + h * self.k_lat * self.last_lateral[k]  # as the longitudinal one
-                f = creep_force(s_pred, scale, n, grip.compliance_lat, grip.mu2 * n, h, self.k_lat)
-                fx, fy = fx + f * ax, fy + f * ay
-                self.last_lateral[k] = f
+                last_force[k] = f
+            if g.compliance_lat > 0.0:
+                fx, fy = self._lateral(k, vx * ax + vy * ay, scale, n, g, fx, fy, ax, ay)
             if fx != 0.0 or fy != 0.0:
-                self._force(self.wheels[k], [fx, fy, 0.0], [cx, cy, cz - r])
-            if self.spin_mu > 0.0 or t_roll:
-                tz = self._spin_torque(ang[2], n) if self.spin_mu > 0.0 else 0.0
-                self._torque(self.wheels[k], [t_roll * ax, t_roll * ay, tz])
+                self._force(self.wheels[k], (fx, fy, 0.0), (cx, cy, cz - r), *self._frame)
+            if t_roll or self.spin_mu > 0.0:
+                tz = self._spin_torque(wz, n) if self.spin_mu > 0.0 else 0.0
+                self._torque(self.wheels[k], (t_roll * ax, t_roll * ay, tz), *self._frame)
+
+    def _lateral(self, k: int, v_lat: float, scale: float, n: float, g: WheelGrip,
+                 fx: float, fy: float, ax: float, ay: float) -> tuple[float, float]:
+        """Add wheel k's sideways creep force (N, along the axle (ax, ay)) to (fx, fy) (world)."""
+        h = self.h
+        v_prev = self._vlat_prev[k]
+        a_prev = 0.0 if v_prev is None else (v_lat - v_prev) / h
+        self._vlat_prev[k] = v_lat
+        s_pred = -v_lat - h * a_prev + h * self.k_lat * self.last_lateral[k]  # as the longitudinal one
+        f = creep_force(s_pred, scale, n, g.compliance_lat, g.mu2 * n, h, self.k_lat)
+        self.last_lateral[k] = f
+        return fx + f * ax, fy + f * ay
 
     def _spin_torque(self, yaw_rate: float, normal: float) -> float:
         """Torsional friction (N·m about ẑ) at one contact patch turning at ``yaw_rate`` rad/s."""
