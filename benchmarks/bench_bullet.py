@@ -5,7 +5,9 @@ internal sub-steps) in one run, against the 30× (creep) and 20× (coulomb) real
 Runs the plant for ``--seconds`` of simulated time (default 20 s) with constant wheel torques and
 prints the real-time factor (simulated s / wall s), its ratio to the target, and where the time
 goes (physics vs sensing, CPU time). Also times the full articulated model (torso and arm servos)
-and explicit per-sub-step stepping for comparison.
+and explicit per-sub-step stepping for comparison. Then the profile of the default (creep) control
+step: every PyBullet call it makes, how often and how long (thread CPU time), and what is left,
+the Python around them (docs/performance.md §3).
 
     python benchmarks/bench_bullet.py [--seconds 20] [--quick]
 """
@@ -13,11 +15,13 @@ and explicit per-sub-step stepping for comparison.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import time
 
 import numpy as np
+import pybullet
 
 from slip_ukf_ros.plants.bullet import BulletPlant
 
@@ -65,6 +69,72 @@ def run(seconds: float, **kw) -> dict[str, float]:
         plant.close()
 
 
+def counting(entry: list[float], fn: functools.partial):
+    """``fn`` that adds each call and its thread CPU time to ``entry = [count, seconds]``."""
+    clock = time.thread_time
+
+    def call(*args, **kwargs):
+        t0 = clock()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            entry[0] += 1
+            entry[1] += clock() - t0
+    return call
+
+
+def count_calls(plant: BulletPlant, calls: dict[str, list[float]]) -> None:
+    """Wrap the PyBullet calls the plant has bound (``functools.partial`` of a pybullet function, on
+    the plant and its contact model) with :func:`counting` (``calls[name] = [count, seconds]``).
+    Calls the plant makes through its client are not counted: the default creep step makes none."""
+    for owner in (plant, plant.contact):
+        for attr, fn in list(vars(owner).items()):
+            if isinstance(fn, functools.partial) and getattr(pybullet, fn.func.__name__, None) is fn.func:
+                setattr(owner, attr, counting(calls.setdefault(fn.func.__name__, [0, 0.0]), fn))
+
+
+def profile(seconds: float) -> None:
+    """The default creep control step (``Plant.step``): PyBullet calls per step and their thread CPU
+    time (a plant whose calls are wrapped), and the Python around them: the time of the same steps
+    of an unwrapped plant, run in alternate blocks with it, less the calls' time."""
+    blocks = max(1, int(round(seconds / 0.01)) // 20)
+    kw = {"dt": 0.01, "initial_pose": (1.0, 1.0, math.pi / 4)}
+    calls: dict[str, list[float]] = {}
+    total = 0.0
+    with BulletPlant(rng=np.random.default_rng(1), **kw) as plain, \
+            BulletPlant(rng=np.random.default_rng(1), **kw) as wrapped:
+        plain.reset(), wrapped.reset()
+        count_calls(wrapped, calls)
+        for _ in range(blocks):
+            t0 = time.thread_time()
+            for _ in range(20):
+                plain.step(TORQUE)
+            total += time.thread_time() - t0
+            for _ in range(20):
+                wrapped.step(TORQUE)
+        steps = 20 * blocks
+        counts = {n: (c / steps, t / steps) for n, (c, t) in calls.items() if c}
+        noop: list[float] = [0, 0.0]  # what a call's own time includes of the wrapper
+        probe = counting(noop, functools.partial(pybullet.getAPIVersion, physicsClientId=plain.client_id))
+        for _ in range(10000):
+            probe()
+    inner = noop[1] / noop[0]
+    total /= steps
+    rows = sorted(((n, c, t - c * inner) for n, (c, t) in counts.items()), key=lambda r: -r[2])
+    spent = sum(t for _, _, t in rows)
+    print(f"\nprofile of one creep control step ({steps} steps, thread CPU time, load {os.getloadavg()[0]:.2f}): "
+          f"{total * 1e6:.0f} µs in all\n")
+    print("| PyBullet call | calls per step | µs per step | µs per call |")
+    print("|---|---|---|---|")
+    for name, n, t in rows:
+        print(f"| {name} | {n:.2f} | {t * 1e6:.1f} | {t / n * 1e6:.2f} |")
+    print(f"| all | {sum(n for _, n, _ in rows):.2f} | {spent * 1e6:.1f} | |")
+    step_s = next((t for n, _, t in rows if n == "stepSimulation"), 0.0)
+    print(f"\nstepSimulation {step_s * 1e6:.0f} µs = {step_s / total:.0%} of the step; the other PyBullet calls "
+          f"{(spent - step_s) * 1e6:.0f} µs = {(spent - step_s) / total:.0%}; the Python around them "
+          f"{(total - spent) * 1e6:.0f} µs = {(total - spent) / total:.0%}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per run")
@@ -104,6 +174,7 @@ def main() -> None:
     print(f"creep / coulomb speed ratio in this run: {creep['rtf'] / rigid['rtf']:.2f} "
           f"(CPU: {creep['rtf_cpu'] / rigid['rtf_cpu']:.2f})")
     print("(wall-clock numbers depend on what else runs on the machine; the CPU RTF column does less so)")
+    profile(min(args.seconds, 10.0))
 
 
 if __name__ == "__main__":
