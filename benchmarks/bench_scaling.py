@@ -44,6 +44,28 @@ def loop_rtf(name: str, duration: float) -> tuple[float, float]:
     return m["timing"]["real_time_factor"], m["timing"]["wall_s"] / duration
 
 
+def bullet_loop(name: str, duration: float) -> tuple[float, float]:
+    """(real-time factor, share of the loop's wall time spent in ``BulletPlant.step``: physics and
+    sensing) of the in-process loop with the PyBullet plant; the rest is filter, controller, log."""
+    from slip_ukf_ros.plants.bullet import BulletPlant
+
+    step, spent = BulletPlant.step, [0.0]
+
+    def timed(self: BulletPlant, axle_torque: np.ndarray):
+        t0 = time.perf_counter()
+        try:
+            return step(self, axle_torque)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
+    BulletPlant.step = timed
+    try:
+        rtf, wall_per_s = loop_rtf(name, duration)
+    finally:
+        BulletPlant.step = step
+    return rtf, spent[0] / (wall_per_s * duration)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lengths", type=float, nargs="+", default=[10.0, 100.0, 1000.0])
@@ -56,9 +78,10 @@ def main() -> None:
         ratio = f"{rate / 1e6:.2f}" if n == 1000 else ""
         print(f"| batched UKF, N = {n} | {rate:,.0f} filter-steps/s | {target} | {ratio} |")
     rtf_ode, _ = loop_rtf("e2_ode_alpha0001_bezier.yaml", 20.0)
-    rtf_bullet, _ = loop_rtf("e8_bullet_low_friction_tuned.yaml", 20.0)
+    rtf_bullet, plant_share = bullet_loop("e8_bullet_low_friction_tuned.yaml", 20.0)
     print(f"| in-process loop, ODE plant | {rtf_ode:.1f}× real time | ≥ 100× | {rtf_ode / 100:.2f} |")
     print(f"| in-process loop, PyBullet plant | {rtf_bullet:.1f}× real time | ≥ 20× | {rtf_bullet / 20:.2f} |")
+    print(f"| ... of its wall time in the plant's step (physics + sensing) | {plant_share:.0%} | | |")
     per = [loop_rtf("e2_ode_alpha0001_bezier.yaml", length)[1] for length in args.lengths]
     for length, cost in zip(args.lengths, per, strict=True):
         print(f"| ODE loop, {length:g} s run | {cost * 1e3:.1f} ms wall per simulated s | flat | {per[0] / cost:.2f} |")
