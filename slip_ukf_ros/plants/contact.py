@@ -132,7 +132,7 @@ class CreepContact:
 
         ``links``: PyBullet's ``getLinkStates(robot, wheels, computeLinkVelocity=1)`` of the world
         as it is now (read after the last sub-step; reading does not change the world). Scalar
-        code with the attributes bound to locals: it runs twice per physics sub-step.
+        code with the attributes bound to locals: it runs at every physics sub-step.
         """
         r, h, normal, last_force, v_prev = self.r, self.h, self.normal, self.last_force, self._v_prev
         grip = self.grip if isinstance(self.grip, WheelGrip) else None
