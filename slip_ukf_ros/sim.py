@@ -20,7 +20,8 @@ from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start
 from slip_ukf_ros.core.angles import wire_yaw
-from slip_ukf_ros.core.loop import RunLog, run_closed_loop
+from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
+from slip_ukf_ros.core.model import _inertia_matrices
 from slip_ukf_ros.core.scoring import RunSeries
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
@@ -49,7 +50,11 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
         with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
-            log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
+            log = fused_loop(plant, estimator, control, steps)
+            if log is None:
+                log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
+            else:
+                bar.update(steps)
     finally:
         plant.close()
     timing = Timing(wall_s=log.wall_s, duration_s=config.shared["duration"],
@@ -60,6 +65,30 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
         backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
     )
     return log, metrics
+
+
+def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: int) -> RunLog | None:
+    """The run in one compiled call (core/jit/closed_loop.py) where it covers it exactly: the ODE
+    plant on its compiled RK4, the compiled filter and controller; None otherwise (PyBullet,
+    ``SLIP_UKF_JIT=0``, the NIS gate, a kernel that declined a step): run the per-step loop."""
+    from slip_ukf_ros.core import jit
+
+    if not jit.enabled():
+        return None
+    from slip_ukf_ros.plants.ode import OdePlant
+
+    if type(plant) is not OdePlant or not plant.compiled:
+        return None
+    from slip_ukf_ros.core.jit import closed_loop
+
+    if not closed_loop.covers(estimator, control):
+        return None
+    p = plant.params
+    inputs = closed_loop.OdeInputs(
+        p, plant.dt, np.concatenate([plant.initial_pose, np.zeros(2)]), plant.noise_std, plant.rng,
+        plant.slip_left, plant.slip_right, plant.effort_limit,
+        np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
+    return closed_loop.run_fused(inputs, estimator, control, steps)
 
 
 def build_parser() -> argparse.ArgumentParser:

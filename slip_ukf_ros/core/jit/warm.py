@@ -56,6 +56,27 @@ def _loop_kernels() -> list[str]:
     return ["rk4 (OdePlant)", "BacksteppingController"]
 
 
+def _fused_kernel() -> list[str]:
+    """The fused closed loop of ``slip-ukf-sim`` (core/jit/closed_loop.py) through ``run_fused``,
+    so with the argument types it passes (one signature for the UKF and the EKF)."""
+    from slip_ukf_ros.core.control import BacksteppingController, Gains
+    from slip_ukf_ros.core.jit.closed_loop import OdeInputs, run_fused
+    from slip_ukf_ros.core.kalman import FilterSettings
+    from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep
+    from slip_ukf_ros.core.model import RobotParams
+    from slip_ukf_ros.core.profiles import PiecewiseLinear
+    from slip_ukf_ros.core.trajectory import make_reference
+    from slip_ukf_ros.core.ukf import SlipUKF
+
+    params = RobotParams(0.1, 0.4, 30.0, 1.5)
+    still = PiecewiseLinear((0.0,), (0.0,))
+    plant = OdeInputs(params, 0.01, np.zeros(5), np.zeros(5), np.random.default_rng(0), still, still, np.inf,
+                      np.ones(6))
+    control = ControllerStep(BacksteppingController(Gains()), make_reference("line", 0.1, 0.0, 1.0, np.zeros(3)))
+    run_fused(plant, EstimatorStep(SlipUKF(params, FilterSettings(), np.zeros(7), np.eye(7)), 0.01), control, 2)
+    return ["closed loop (slip-ukf-sim)"]
+
+
 def compile_all() -> list[str]:
     """Names of what was compiled; every kernel's signature used at run time is covered."""
-    return _filter_kernels() + _loop_kernels()
+    return _filter_kernels() + _loop_kernels() + _fused_kernel()
