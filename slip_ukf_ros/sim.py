@@ -19,10 +19,14 @@ from slip_ukf_ros.analysis import report
 from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start
+from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wire_yaw
+from slip_ukf_ros.core.ekf import BatchedSlipEKF
+from slip_ukf_ros.core.kalman import CompiledFilter
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
 from slip_ukf_ros.core.model import _inertia_matrices
 from slip_ukf_ros.core.scoring import RunSeries
+from slip_ukf_ros.core.ukf import BatchedSlipUKF
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
 
@@ -47,6 +51,10 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
     params = robot_params(config.shared)
     plant = make_plant(config, params, plant_rng)
     try:
+        if _fusable(plant):
+            # the fused loop needs none of the per-step kernels the first filter of a class loads
+            # (~0.3 s); a fall-back to the per-step loop loads them at its first step instead
+            CompiledFilter._warmed.update((BatchedSlipUKF, BatchedSlipEKF))
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
         with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
@@ -71,13 +79,7 @@ def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: 
     """The run in one compiled call (core/jit/closed_loop.py) where it covers it exactly: the ODE
     plant on its compiled RK4, the compiled filter and controller; None otherwise (PyBullet,
     ``SLIP_UKF_JIT=0``, the NIS gate, a kernel that declined a step): run the per-step loop."""
-    from slip_ukf_ros.core import jit
-
-    if not jit.enabled():
-        return None
-    from slip_ukf_ros.plants.ode import OdePlant
-
-    if type(plant) is not OdePlant or not plant.compiled:
+    if not _fusable(plant):
         return None
     from slip_ukf_ros.core.jit import closed_loop
 
@@ -89,6 +91,13 @@ def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: 
         plant.slip_left, plant.slip_right, plant.effort_limit,
         np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
     return closed_loop.run_fused(inputs, estimator, control, steps)
+
+
+def _fusable(plant) -> bool:
+    """``plant`` is the ODE plant on its compiled RK4 and the kernels are on."""
+    from slip_ukf_ros.plants.ode import OdePlant
+
+    return jit.enabled() and type(plant) is OdePlant and plant.compiled
 
 
 def build_parser() -> argparse.ArgumentParser:

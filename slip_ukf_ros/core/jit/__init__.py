@@ -77,8 +77,31 @@ def _numba():
 
         if CACHE_DIR is not None:
             module.config.CACHE_DIR = str(CACHE_DIR)  # numba may have been imported before us
+        _import_arraymath_without_scipy_linalg()
         numba = module
     return numba
+
+
+def _import_arraymath_without_scipy_linalg() -> None:
+    """Import ``numba.np.arraymath`` (numba imports it at the first kernel load of a process) with
+    ``scipy.linalg`` unimportable, unless something imported it already.
+
+    At import that module calls ``numba.np.linalg.ensure_blas()``, which imports ``scipy.linalg``
+    (0.3–0.6 s here, numpy's f2py and scipy's array-API layer with it) only to set the flag
+    ``_HAVE_BLAS``. No kernel here calls BLAS or LAPACK; the flag only picks the inner product of
+    ``np.correlate``/``np.convolve`` in kernels (a plain loop instead of BLAS, the same sums).
+    ``scipy.linalg`` stays importable for everything else: the block lasts for this one import.
+    """
+    import sys
+
+    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
+        return
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # import of it: ImportError
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        if sys.modules.get("scipy.linalg", 0) is None:
+            del sys.modules["scipy.linalg"]
 
 
 def enabled() -> bool:
