@@ -21,12 +21,10 @@ from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepa
 from slip_ukf_ros.config import Config, load_config, steady_start
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wire_yaw
-from slip_ukf_ros.core.ekf import BatchedSlipEKF
-from slip_ukf_ros.core.kalman import CompiledFilter
+from slip_ukf_ros.core.jit import warm
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
 from slip_ukf_ros.core.model import _inertia_matrices
 from slip_ukf_ros.core.scoring import RunSeries
-from slip_ukf_ros.core.ukf import BatchedSlipUKF
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
 
@@ -52,9 +50,7 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
     plant = make_plant(config, params, plant_rng)
     try:
         if _fusable(plant):
-            # the fused loop needs none of the per-step kernels the first filter of a class loads
-            # (~0.3 s); a fall-back to the per-step loop loads them at its first step instead
-            CompiledFilter._warmed.update((BatchedSlipUKF, BatchedSlipEKF))
+            warm.defer_filter_warmup()  # the fused loop needs none of the per-step filter kernels
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
         with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:

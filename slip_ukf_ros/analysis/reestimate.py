@@ -67,9 +67,11 @@ from slip_ukf_ros.cli import (
     run_cli,
 )
 from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
+from slip_ukf_ros.core import jit
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
+from slip_ukf_ros.core.jit import warm
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 from slip_ukf_ros.param_file import ConfigError, parse_override
@@ -175,6 +177,8 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
     (``bar``: a progress bar advanced by the filter-steps done)."""
     cfg0 = configs[0]
     models = _Models(cfg0.shared, inputs.torso)
+    if jit.enabled() and not models.varying:
+        warm.defer_filter_warmup()  # the series kernel steps them (_compiled_series), not the per-step ones
     filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
     batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
     batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),

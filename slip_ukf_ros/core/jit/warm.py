@@ -5,6 +5,18 @@ from __future__ import annotations
 import numpy as np
 
 
+def defer_filter_warmup() -> None:
+    """For a command that steps its filters through whole-run kernels (core/jit/series.py,
+    core/jit/closed_loop.py): building a filter then does not load the per-step filter kernels
+    (``CompiledFilter`` loads them with its first filter of a class, ~0.3 s at start-up); a fall-back
+    to the per-step path loads them at its first step instead."""
+    from slip_ukf_ros.core.ekf import BatchedSlipEKF
+    from slip_ukf_ros.core.kalman import CompiledFilter
+    from slip_ukf_ros.core.ukf import BatchedSlipUKF
+
+    CompiledFilter._warmed.update((BatchedSlipUKF, BatchedSlipEKF))
+
+
 def _filter_kernels() -> list[str]:
     from slip_ukf_ros.core.ekf import BatchedSlipEKF
     from slip_ukf_ros.core.jit import filters
