@@ -342,7 +342,7 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw (the
     estimator's messages serialised together from byte templates, bag/runlog.estimate_rows)."""
     from slip_ukf_ros.bag.mcap_scan import raw_in_file_order
-    from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, diagnostics_rows, estimate_rows
+    from slip_ukf_ros.bag.runlog import ESTIMATE_TOPICS, estimate_rows
     from slip_ukf_ros.bag.writer import McapFileWriter
 
     resolve = msgs.rosbags_resolver()
@@ -352,8 +352,7 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     twist, twist_cov = estimated_twists(models, est.x, est.P)
     rows = estimate_rows(resolve, t_ns, est.x, est.P, twist, twist_cov)
     columns = [rows[topic] for topic in ESTIMATE_TOPICS]
-    columns.append(diagnostics_rows(resolve, t_ns, 'reestimate', 'step', [
-        {'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs} for k in range(len(stamps))]))
+    columns.append(_status_rows(resolve, t_ns, est))
     topics = (*ESTIMATE_TOPICS, '/diagnostics')
     # the bag's other topics first, as recorded (bytes of a bag already checked), then step by step
     # the new messages, each step's in the topics' order
@@ -368,6 +367,23 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
             bag.add_topic(topic, typename)
         bag.write_many(names, which, np.concatenate([times, np.repeat(stamps, len(topics))]), datas + new)
         return bag.message_counts()
+
+
+def _status_rows(resolve: msgs.Resolver, t_ns: np.ndarray, est: Estimate) -> list[bytes]:
+    """One /diagnostics status per step (``step``, ``nis``, ``repairs``) filled together
+    (bag/status_rows.py); the first row checked against rosbags' serialize_cdr as
+    runlog.diagnostics_rows checks its own."""
+    from slip_ukf_ros.bag.runlog import diagnostics_rows
+    from slip_ukf_ros.bag.status_rows import status_rows
+
+    nis = est.nis.tolist()
+    values = {'step': list(map(msgs._value_str, range(len(t_ns)))), 'nis': list(map(msgs._value_str, nis)),
+              'repairs': [msgs._value_str(est.repairs)] * len(t_ns)}
+    rows = status_rows(t_ns, 'reestimate', 'step', msgs.HARDWARE_ID, values)
+    if rows and diagnostics_rows(resolve, t_ns[:1], 'reestimate', 'step',
+                                 [{'step': 0, 'nis': nis[0], 'repairs': est.repairs}])[0] != rows[0]:
+        raise AssertionError('status_rows differs from serialize_cdr')
+    return rows
 
 
 # --------------------------------------------------------------------------- command line
