@@ -81,19 +81,41 @@ def _qos_list(qos_profiles: str | Sequence[Any] | None) -> list[Any]:
     return list(qos_profiles)
 
 
+#: offered_qos_profiles of the latched topics (``qos(depth=1, transient_local=True)``) as
+#: :func:`_qos_yaml` dumps it (test/test_writer_qos.py compares): a run.mcap then needs neither
+#: ``rosbags.rosbag2`` nor ruamel (~0.08 CPU s of imports)
+LATCHED_QOS_YAML = (
+    '- avoid_ros_namespace_conventions: false\n  deadline:\n    nsec: 854775807\n    sec: 9223372036\n'
+    '  depth: 1\n  durability: transient_local\n  history: keep_last\n  lifespan:\n    nsec: 854775807\n'
+    '    sec: 9223372036\n  liveliness: automatic\n  liveliness_lease_duration:\n    nsec: 854775807\n'
+    '    sec: 9223372036\n  reliability: reliable')
+_QOS_TEXT: dict[tuple, str] = {}
+
+
 def _qos_yaml(qos_list: list[Any]) -> str:
-    """offered_qos_profiles as rosbags' Writer puts it into the MCAP channel metadata (v9)."""
+    """offered_qos_profiles as rosbags' Writer puts it into the MCAP channel metadata (v9);
+    remembered per QoS list, the latched topics' known beforehand."""
+    if not qos_list:
+        return ''
+    if not _QOS_TEXT:
+        _QOS_TEXT[(qos(depth=1, transient_local=True),)] = LATCHED_QOS_YAML
+    known = _QOS_TEXT.get(tuple(qos_list))
+    if known is None:
+        known = _QOS_TEXT[tuple(qos_list)] = _dump_qos(qos_list)
+    return known
+
+
+def _dump_qos(qos_list: list[Any]) -> str:
+    """:func:`_qos_yaml` by rosbags' ``dump_qos_v9`` and ruamel's safe dumper."""
     from io import StringIO
 
     from rosbags.rosbag2.metadata import dump_qos_v9
     from ruamel.yaml import YAML
 
-    if not qos_list:
-        return ''
     stream = StringIO()
     yaml = YAML(typ='safe')
     yaml.default_flow_style = False
-    yaml.dump(dump_qos_v9(qos_list), stream)
+    yaml.dump(dump_qos_v9(list(qos_list)), stream)
     return stream.getvalue().strip()
 
 

@@ -207,14 +207,14 @@ def run_fused(plant: OdeInputs, estimator, control, steps: int):
     ``slip-ukf-sim`` (θ through the quaternion round trip) in one compiled call, when
     :func:`covers` holds; returns its :class:`~slip_ukf_ros.core.loop.RunLog` or None where a
     kernel declined (the plant's Generator is then as before: run the per-step loop). The step
-    objects are read, not advanced. ``ukf_step_s`` holds one figure: the mean wall time of a
-    whole closed-loop step (the filter's own step is not timed apart inside the kernel)."""
+    objects are read, not advanced. ``wall_s`` is the compiled loop's (the kernel loaded first);
+    ``ukf_step_s`` holds one figure: the mean wall time of a whole closed-loop step, plant and
+    controller included (the filter's own step is not timed apart inside the kernel)."""
     from slip_ukf_ros.core.control import LAWS, MIN_REF_SPEED
     from slip_ukf_ros.core.engine import substeps
     from slip_ukf_ros.core.loop import RunLog
     from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
-    tic = time.perf_counter()
     batch, ctl = estimator.filter.batch, control.controller
     batch.params = plant.params  # what the engine sets from the plant's sample
     _, _, consts, Q, *_ = batch._predict_plan()
@@ -237,13 +237,17 @@ def run_fused(plant: OdeInputs, estimator, control, steps: int):
     noise = plant.rng.standard_normal((rows, 5))
     log = RunLog.allocate(rows)
     states = np.empty((rows, 5))
-    done, saturated = _loop(
+    inputs = [
         isinstance(batch, BatchedSlipUKF), np.ascontiguousarray(batch.x[0]), np.ascontiguousarray(batch.P[0]),
         consts, np.ascontiguousarray(Q[0]), np.ascontiguousarray(R[0]), bounds, count, h,
         np.asarray(plant.state0, dtype=float), plant.constants, np.asarray(plant.noise_std, dtype=float), noise,
         slip, np.array([plant.dt, plant.effort_limit, p.r], dtype=float), LAWS.index(ctl.law),
         COMPENSATION.get(control.compensation, NO_COMPENSATION), 0 if control.feedback == "estimate" else 1,
-        gains, cm, cf, q_r, v_r, w_r, log.measurement, log.x_hat, log.P, log.nis, log.error, log.axle, states)
+        gains, cm, cf, q_r, v_r, w_r]
+    outputs = (log.measurement, log.x_hat, log.P, log.nis, log.error, log.axle, states)
+    _loop(*inputs[:12], noise[:1], *inputs[13:], *outputs)  # step 0 alone: loads the kernel (~0.3 s)
+    tic = time.perf_counter()  # wall_s: the loop itself, as the per-step loop's
+    done, saturated = _loop(*inputs, *outputs)
     if done < rows:
         plant.rng.bit_generator.state = saved
         return None
