@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from slip_ukf_ros import sim
 from slip_ukf_ros.config import load_config
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.kalman import process_model
@@ -118,6 +119,9 @@ def main() -> None:
     config = load_config(E2)
     run_experiment(load_config(E2, ["duration=1.0"]))  # load the cached kernels first
     wall = min(run_experiment(config)[1]["timing"]["wall_s"] for _ in range(args.repeat))
+    fused, sim.fused_loop = sim.fused_loop, lambda *a: None  # the per-step loop, for the ratio
+    wall_steps = min(run_experiment(config)[1]["timing"]["wall_s"] for _ in range(args.repeat))
+    sim.fused_loop = fused
     log, _ = run_experiment(config)
     t = time_filters(log, robot_params(config.shared), config.node("estimator"), args.steps, args.repeat)
     with tempfile.TemporaryDirectory() as tmp:
@@ -135,7 +139,10 @@ def main() -> None:
     fp = t["filterpy"] / t["compiled"]
     ref = t["filterpy"] / t["numpy"]
     print(f"| FilterPy / compiled | {fp:.1f}× (numpy reference {ref:.1f}×) | ≥ 50× | {fp / 50:.2f} |")
-    print(f"| E2 100 s loop in-process (plant, filter, controller) | {wall:.3f} s = {100 / wall:.0f}× real time | | |")
+    print(f"| E2 100 s loop in-process (plant, filter, controller), fused in one compiled call | {wall:.3f} s "
+          f"= {100 / wall:.0f}× real time | | |")
+    print(f"| the same loop step by step (compiled steps; fused off) | {wall_steps:.3f} s = {100 / wall_steps:.0f}× "
+          f"real time (fused {wall_steps / wall:.0f}× faster) | | |")
     print(f"| whole `slip-ukf-sim` E2 100 s, start to exit | {c['sim']:.2f} s = {100 / c['sim']:.0f}× real time "
           f"(SLIP_UKF_JIT=0: {c['sim_numpy']:.2f} s) | ≥ 100× | {100 / c['sim'] / 100:.2f} |")
     print(f"| `slip-ukf-reestimate` of that run, start to exit | {c['reestimate']:.2f} s "

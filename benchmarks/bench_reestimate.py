@@ -3,11 +3,11 @@
 Prints, for one recorded 100 s E2 run (``slip-ukf-sim``, 10 001 steps, ~130k messages):
 the whole command start to exit (with and without ``--no-mcap``), and in one process the CPU
 seconds of each phase — imports, reading the bag (``reestimate.load_inputs``: the fast column
-reader), the filter (``reestimate.reestimate``: compiled kernels loaded from the numba cache on
-first use), writing ``reestimated.mcap`` (90k recorded messages copied raw plus 50k new ones from
-byte templates). Best of ``--repeat``; CPU seconds (``time.process_time``) as well as wall, so
-that the breakdown means something on a loaded machine; the ratios to the target are printed,
-nothing is asserted.
+reader), importing numba with the kernel modules, the filter (``reestimate.reestimate``: the
+series kernel loaded from the numba cache, then run), writing ``reestimated.mcap`` (90k
+recorded messages copied raw plus 50k new ones from byte templates). Best of ``--repeat``;
+CPU seconds (``time.process_time``) as well as wall, so that the breakdown means something on
+a loaded machine; the ratios to the target are printed, nothing is asserted.
 
     .venv/bin/python benchmarks/bench_reestimate.py [--repeat 3]
 """
@@ -36,11 +36,13 @@ c1, w1 = time.process_time(), time.perf_counter()
 config = load_config({str(E2)!r})
 inputs, run = rees.load_inputs(RUN)
 c2, w2 = time.process_time(), time.perf_counter()
+import slip_ukf_ros.core.jit.series  # numba and the kernel modules (no kernel loaded yet)
+c2b = time.process_time()
 est = rees.reestimate(inputs, [config], keep_P=True)
 c3, w3 = time.process_time(), time.perf_counter()
 rees.write_estimate_mcap(Path(OUT), Path(RUN), inputs, est[0], config)
 c4, w4 = time.process_time(), time.perf_counter()
-print(c1 - c0, c2 - c1, c3 - c2, c4 - c3, w4 - w0)
+print(c1 - c0, c2 - c1, c2b - c2, c3 - c2b, c4 - c3, w4 - w0)
 """
 
 
@@ -65,7 +67,7 @@ def best_fields(codes: list[str]) -> list[float]:
 
 
 def phases(run: Path, tmp: Path, repeat: int) -> list[float]:
-    """Best CPU seconds of each phase (imports, read, estimate, write) and the wall total, each
+    """Best CPU seconds of each phase (imports, read, numba import, estimate, write) and the wall total, each
     in a fresh interpreter."""
     return best_fields([f"RUN = {str(run)!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
                         for k in range(repeat)])
@@ -85,7 +87,7 @@ def main() -> None:
         whole = command_s([*base, "--out", str(tmp / "re")], args.repeat)
         no_mcap = command_s([*base, "--out", str(tmp / "re2"), "--no-mcap"], args.repeat)
         start = command_s([sys.executable, "-c", "import slip_ukf_ros.analysis.reestimate"], args.repeat)
-        imp, read, est, write, wall = phases(run, tmp, args.repeat)
+        imp, read, numba, est, write, wall = phases(run, tmp, args.repeat)
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| figure | value | target | ratio to target |")
     print("|---|---|---|---|")
@@ -93,8 +95,10 @@ def main() -> None:
           f"| {TARGET_S / whole:.2f} |")
     print(f"| the same with `--no-mcap` | {no_mcap:.2f} s | | {TARGET_S / no_mcap:.2f} |")
     print(f"| python start + `import slip_ukf_ros.analysis.reestimate` | {start:.2f} s | | |")
-    total = imp + read + est + write
-    for name, cpu in (("imports", imp), ("read the bag (load_inputs)", read), ("filter (reestimate)", est),
+    total = imp + read + numba + est + write
+    for name, cpu in (("imports", imp), ("read the bag (load_inputs)", read),
+                      ("import numba and the kernel modules", numba),
+                      ("filter (reestimate: first kernel load, the series)", est),
                       ("write reestimated.mcap", write)):
         print(f"| phase: {name} | {cpu:.3f} CPU s ({cpu / total:.0%}) | | |")
     print(f"| phases in one process | {total:.3f} CPU s, {wall:.3f} s wall | | |")
