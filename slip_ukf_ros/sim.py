@@ -23,7 +23,6 @@ from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wire_yaw
 from slip_ukf_ros.core.jit import warm
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
-from slip_ukf_ros.core.model import _inertia_matrices
 from slip_ukf_ros.core.scoring import RunSeries
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
@@ -79,11 +78,9 @@ def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: 
 
     if not closed_loop.covers(estimator, control):
         return None
-    p = plant.params
     inputs = closed_loop.OdeInputs(
-        p, plant.dt, np.concatenate([plant.initial_pose, np.zeros(2)]), plant.noise_std, plant.rng,
-        plant.slip_left, plant.slip_right, plant.effort_limit,
-        np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
+        plant.params, plant.dt, np.concatenate([plant.initial_pose, np.zeros(2)]), plant.noise_std, plant.rng,
+        plant.slip_left, plant.slip_right, plant.effort_limit)
     return closed_loop.run_fused(inputs, estimator, control, steps)
 
 

@@ -174,8 +174,9 @@ def reference_table(reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 @dataclass
 class OdeInputs:
     """What the fused loop needs of the ODE plant: model, period ``dt`` (s), initial state (5,),
-    noise standard deviations (5,), the Generator it draws from, the slip profiles, the effort
-    limit (N·m) and its model constants ``(r, b, M̄₀⁻¹)`` as core/jit/plant.rk4 takes them."""
+    noise standard deviations (5,), the Generator it draws from, the slip profiles and the effort
+    limit (N·m). Its model constants for core/jit/plant.rk4, ``(r, b, M̄₀⁻¹)``, are the filter's
+    (``_model_args`` of the same model)."""
 
     params: object
     dt: float
@@ -185,7 +186,6 @@ class OdeInputs:
     slip_left: object
     slip_right: object
     effort_limit: float
-    constants: np.ndarray
 
 
 def covers(estimator, control) -> bool:
@@ -216,7 +216,7 @@ def run_fused(plant: OdeInputs, estimator, control, steps: int):
     from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
     batch, ctl = estimator.filter.batch, control.controller
-    batch.params = plant.params  # what the engine sets from the plant's sample
+    batch.params = plant.params  # what the engine sets from the plant's sample (and the RK4's model)
     _, _, consts, Q, *_ = batch._predict_plan()
     _, _, _, R, bounds = batch._update_plan_now()
     dt_ns = int(round(float(estimator.dt) * 1e9))
@@ -237,17 +237,15 @@ def run_fused(plant: OdeInputs, estimator, control, steps: int):
     noise = plant.rng.standard_normal((rows, 5))
     log = RunLog.allocate(rows)
     states = np.empty((rows, 5))
-    inputs = [
-        isinstance(batch, BatchedSlipUKF), np.ascontiguousarray(batch.x[0]), np.ascontiguousarray(batch.P[0]),
-        consts, np.ascontiguousarray(Q[0]), np.ascontiguousarray(R[0]), bounds, count, h,
-        np.asarray(plant.state0, dtype=float), plant.constants, np.asarray(plant.noise_std, dtype=float), noise,
-        slip, np.array([plant.dt, plant.effort_limit, p.r], dtype=float), LAWS.index(ctl.law),
-        COMPENSATION.get(control.compensation, NO_COMPENSATION), 0 if control.feedback == "estimate" else 1,
-        gains, cm, cf, q_r, v_r, w_r]
-    outputs = (log.measurement, log.x_hat, log.P, log.nis, log.error, log.axle, states)
-    _loop(*inputs[:12], noise[:1], *inputs[13:], *outputs)  # step 0 alone: loads the kernel (~0.3 s)
+    head = (isinstance(batch, BatchedSlipUKF), np.ascontiguousarray(batch.x[0]), np.ascontiguousarray(batch.P[0]),
+            consts, np.ascontiguousarray(Q[0]), np.ascontiguousarray(R[0]), bounds, count, h,
+            np.asarray(plant.state0, dtype=float), batch._model_args(), np.asarray(plant.noise_std, dtype=float))
+    tail = (slip, np.array([plant.dt, plant.effort_limit, p.r], dtype=float), LAWS.index(ctl.law),
+            COMPENSATION.get(control.compensation, NO_COMPENSATION), 0 if control.feedback == "estimate" else 1,
+            gains, cm, cf, q_r, v_r, w_r, log.measurement, log.x_hat, log.P, log.nis, log.error, log.axle, states)
+    _loop(*head, noise[:1], *tail)  # step 0 alone: loads the kernel (~0.3 s)
     tic = time.perf_counter()  # wall_s: the loop itself, as the per-step loop's
-    done, saturated = _loop(*inputs, *outputs)
+    done, saturated = _loop(*head, noise, *tail)
     if done < rows:
         plant.rng.bit_generator.state = saved
         return None

@@ -82,8 +82,7 @@ def _fused_kernel() -> list[str]:
 
     params = RobotParams(0.1, 0.4, 30.0, 1.5)
     still = PiecewiseLinear((0.0,), (0.0,))
-    plant = OdeInputs(params, 0.01, np.zeros(5), np.zeros(5), np.random.default_rng(0), still, still, np.inf,
-                      np.ones(6))
+    plant = OdeInputs(params, 0.01, np.zeros(5), np.zeros(5), np.random.default_rng(0), still, still, np.inf)
     control = ControllerStep(BacksteppingController(Gains()), make_reference("line", 0.1, 0.0, 1.0, np.zeros(3)))
     run_fused(plant, EstimatorStep(SlipUKF(params, FilterSettings(), np.zeros(7), np.eye(7)), 0.01), control, 2)
     return ["closed loop (slip-ukf-sim)"]
