@@ -19,8 +19,10 @@ from slip_ukf_ros.analysis import report
 from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start
+from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wire_yaw
-from slip_ukf_ros.core.loop import RunLog, run_closed_loop
+from slip_ukf_ros.core.jit import warm
+from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
@@ -46,10 +48,14 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
     params = robot_params(config.shared)
     plant = make_plant(config, params, plant_rng)
     try:
+        if _fusable(plant):
+            warm.defer_filter_warmup()  # the fused loop needs none of the per-step filter kernels
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
-        with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
-            log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
+        log = fused_loop(plant, estimator, control, steps)  # (no progress bar: it takes ~0.1 s)
+        if log is None:
+            with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
+                log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
     finally:
         plant.close()
     timing = Timing(wall_s=log.wall_s, duration_s=config.shared["duration"],
@@ -60,6 +66,29 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
         backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
     )
     return log, metrics
+
+
+def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: int) -> RunLog | None:
+    """The run in one compiled call (core/jit/closed_loop.py) where it covers it exactly: the ODE
+    plant on its compiled RK4, the compiled filter and controller; None otherwise (PyBullet,
+    ``SLIP_UKF_JIT=0``, the NIS gate, a kernel that declined a step): run the per-step loop."""
+    if not _fusable(plant):
+        return None
+    from slip_ukf_ros.core.jit import closed_loop
+
+    if not closed_loop.covers(estimator, control):
+        return None
+    inputs = closed_loop.OdeInputs(
+        plant.params, plant.dt, np.concatenate([plant.initial_pose, np.zeros(2)]), plant.noise_std, plant.rng,
+        plant.slip_left, plant.slip_right, plant.effort_limit)
+    return closed_loop.run_fused(inputs, estimator, control, steps)
+
+
+def _fusable(plant) -> bool:
+    """``plant`` is the ODE plant on its compiled RK4 and the kernels are on."""
+    from slip_ukf_ros.plants.ode import OdePlant
+
+    return jit.enabled() and type(plant) is OdePlant and plant.compiled
 
 
 def build_parser() -> argparse.ArgumentParser:
