@@ -20,6 +20,8 @@ from rclpy.qos import QoSProfile
 from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.nodes.messaging import qos_for
 from slip_ukf_ros.nodes.parameters import declare_schema_parameters, node_config
+from slip_ukf_ros.nodes.runner import settle_heap
+from slip_ukf_ros.nodes.trace import PUBLISHED, open_trace
 
 READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
 POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
@@ -94,6 +96,7 @@ class SlipNode(Node):
         self._period_worst: tuple[int, str] = (0, "")  # the worst event status since the last summary
         self.final_published = False  # nothing but the run protocol after the final status
         self.log = self.get_logger()
+        self.trace = open_trace(self.NAME)  # None unless SLIP_UKF_TRACE_DIR is set
         self.clock_topic = self.resolve_topic_name(msgs.relative("/clock"))  # remaps applied
         # recorder and plant read the run control statuses (the plant only until the run starts);
         # /diagnostics is for whoever listens (the recorder subscribes; readiness does not wait for it)
@@ -134,6 +137,8 @@ class SlipNode(Node):
                     callback(raw)
         else:
             handler = callback
+        if self.trace is not None:
+            handler = self.trace.wrap(topic, handler)
         sub = self.create_subscription(
             self._rclpy_types(typename), msgs.relative(topic), handler, qos or qos_for(topic), raw=True
         )
@@ -156,6 +161,8 @@ class SlipNode(Node):
         """
         data = msg if isinstance(msg, bytes) else bytes(self._ser(msg, robot_msgs.topic_type(topic)))
         pub = self._pubs[topic]
+        if self.trace is not None:
+            self.trace.message(PUBLISHED, topic, data)
         try:
             pub.publish(data)
         except RuntimeError:
@@ -240,6 +247,13 @@ class SlipNode(Node):
     def on_ready(self) -> None:
         """Called once when every endpoint is matched."""
 
+    def settle(self) -> None:
+        """Once, when the node is about to take part in the run (ready; the plant: before step 0):
+        one log line, so that rclpy's logger pays its first-call cost now (30-80 ms: its caller
+        lookup reads source files), not at a step; then :func:`settle_heap`."""
+        self.log.info("endpoints matched: ready")
+        settle_heap()
+
     def final_values(self) -> dict[str, Any]:
         """Node-specific figures for the final status."""
         return {}
@@ -266,6 +280,7 @@ class SlipNode(Node):
         if not self.running and self.endpoints_matched():
             if not self.ready:
                 self.ready = True
+                self.settle()
                 self.on_ready()
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now

@@ -174,6 +174,7 @@ class PlantNode(SlipNode):
             self.log.info(f"waiting for: {', '.join(missing + self.unmatched()) or 'nothing'}")
 
     def start(self) -> None:
+        self.settle()
         self.running = True
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
@@ -393,16 +394,23 @@ class PlantNode(SlipNode):
                     self.next_deadline += self.period
                     if now > self.next_deadline - 0.5 * self.period:
                         self.overruns += 1
+                        if self.trace is not None:
+                            self.trace.event("overrun", self.t_ns)
                         self.next_deadline = now + self.period
+                    miss = None
                     if not self.got_current:
                         self.deadline_misses += 1
-                        if self.deadline_misses <= 10:
-                            self.log.warning(f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
-                                             f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement")
+                        if self.trace is not None:
+                            self.trace.event("deadline_miss", self.t_ns)
+                        if self.deadline_misses <= 10:  # logged after the step (a log line costs ~1 ms)
+                            miss = (f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
+                                    f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement")
                     if self.k >= self.steps:
                         self.end()
                     else:
                         self.advance(self.held)
+                    if miss is not None:
+                        self.log.warning(miss)
             elif now >= self.sent_at + self.step_timeout and not self.got_current:
                 self.missed += 1
                 self.log.warning(

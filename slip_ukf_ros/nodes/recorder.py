@@ -217,7 +217,9 @@ class RecorderNode(SlipNode):
 
     def on_poll(self, now: float) -> None:
         if not self.running and self.endpoints_matched():
-            self.ready = True
+            if not self.ready:
+                self.ready = True
+                self.settle()
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now
                 self.control("ready", {"node": self.NAME, "bag": str(self.out)})

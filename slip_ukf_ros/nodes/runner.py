@@ -4,6 +4,7 @@ process")."""
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 from typing import Any, ClassVar, Protocol
@@ -68,6 +69,19 @@ def apply_scheduling(policy: str | None) -> str:
     except (OSError, AttributeError):
         return "normal (no permission for SCHED_FIFO)"
     return f"SCHED_FIFO {FIFO_PRIORITY[policy]}"
+
+
+# --------------------------------------------------------------------------- the heap
+
+
+def settle_heap() -> None:
+    """Collect once, then freeze every surviving object (modules, compiled kernels, the node's
+    tables) into the collector's permanent generation, so that a full collection during the run
+    walks only what the run allocated. Called before the spin loop and again when the node is
+    ready (docs/performance.md §6: unfrozen, the gen-2 collections of a free-run took 95-180 ms
+    in the estimator and controller and 29 ms in the trajectory, each a burst of deadline misses)."""
+    gc.collect()
+    gc.freeze()
 
 
 # --------------------------------------------------------------------------- main
@@ -135,6 +149,7 @@ def run(node_cls: type[RunnableNode], args: list[str] | None = None) -> int:
     import os
 
     sched = apply_scheduling(os.environ.get(SCHED_ENV))
+    settle_heap()
     print(f"{name}: {UP_LINE} (scheduling: {sched})", flush=True)
     code = 1
     try:
