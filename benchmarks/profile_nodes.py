@@ -8,6 +8,14 @@ and writes ``<dir>/<module>-<pid>.prof`` at exit (a node that ends on its own, a
 run). The launcher process itself is profiled too.
 
     python benchmarks/profile_nodes.py [--duration 20] [--top 8] [--keep DIR]
+
+``--trace`` instead runs the launch with ``SLIP_UKF_TRACE_DIR`` (slip_ukf_ros/nodes/trace.py: every
+message received and published, every garbage collection, the plant's deadline misses, on one
+monotonic clock) and prints where each step's time goes hop by hop, every deadline miss with its
+hops and wall time, and the collections longer than 2 ms; ``--freerun`` for the free-run PyBullet
+run of bench_nodes.py (E8, 100 Hz, real time).
+
+    python benchmarks/profile_nodes.py --trace [--freerun] [--duration 30]
 """
 
 from __future__ import annotations
@@ -24,6 +32,20 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
+E8 = ROOT / "params" / "e8_bullet_low_friction.yaml"
+NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+#: the hops of a step: (label, (node, rx|tx, topic) where it starts, where it ends)
+HOPS = (
+    ("plant /odom -> estimator rx", ("plant", "tx", "/odom"), ("estimator", "rx", "/odom")),
+    ("estimator rx -> /slip_ukf/slip tx", ("estimator", "rx", "/odom"), ("estimator", "tx", "/slip_ukf/slip")),
+    ("plant /odom -> trajectory rx", ("plant", "tx", "/odom"), ("trajectory", "rx", "/odom")),
+    ("trajectory rx -> /reference tx", ("trajectory", "rx", "/odom"), ("trajectory", "tx", "/reference")),
+    ("/slip_ukf/slip tx -> controller rx", ("estimator", "tx", "/slip_ukf/slip"),
+     ("controller", "rx", "/slip_ukf/slip")),
+    ("controller rx -> torque tx", ("controller", "rx", "/slip_ukf/slip"), ("controller", "tx", "/wheel_right/torque")),
+    ("torque tx -> plant rx", ("controller", "tx", "/wheel_right/torque"), ("plant", "rx", "/wheel_right/torque")),
+    ("measurement -> torque (round trip)", ("plant", "tx", "/odom"), ("plant", "rx", "/wheel_right/torque")),
+)
 
 SITECUSTOMIZE = '''
 import atexit, cProfile, os, sys
@@ -89,12 +111,85 @@ def summarise(path: Path, top: int) -> list[str]:
     return lines
 
 
+def first_times(rows: list, kind: str, topic: str) -> dict[int, int]:
+    """stamp (ns) -> the first trace time (ns) of ``kind`` on ``topic`` with that stamp."""
+    out: dict[int, int] = {}
+    for t, k, tp, stamp in rows:
+        if k == kind and tp == topic and stamp not in out:
+            out[stamp] = t
+    return out
+
+
+def trace_report(folder: Path) -> list[str]:
+    """The hop table, the deadline misses and the long collections of one traced run (ms)."""
+    import numpy as np
+
+    rows = {n: json.loads((folder / f"{n}.json").read_text()) for n in NODES}
+    index = {key: first_times(rows[key[0]], key[1], key[2]) for _, a, b in HOPS for key in (a, b)}
+    start = index[HOPS[0][1]]
+    stamps = sorted(start)
+    t0 = start[stamps[0]]
+    table = np.array([[(index[b][s] - index[a][s]) / 1e6 if s in index[a] and s in index[b] else np.nan
+                       for _, a, b in HOPS] for s in stamps])
+    lines = ["hop (ms over every step)                median     p99     max"]
+    for j, (label, _, _) in enumerate(HOPS):
+        col = table[:, j]
+        lines.append(f"  {label:36s} {np.nanmedian(col):7.3f} {np.nanpercentile(col, 99):7.3f} {np.nanmax(col):7.2f}")
+    misses = [s for _, k, tp, s in rows["plant"] if k == "ev" and tp == "deadline_miss"]
+    lines.append(f"deadline misses {len(misses)} (wall s since step 0; the hops above, ms):")
+    for s in misses:
+        i = stamps.index(s)
+        hops = " ".join(f"{x:6.2f}" for x in table[i])
+        lines.append(f"  t {s / 1e9:7.2f} s, wall {(start[s] - t0) / 1e9:7.3f} s: {hops}")
+    lines.append("collections longer than 2 ms from step 0 on (wall s since step 0, ms, generation):")
+    for name in NODES:
+        begun = None
+        for t, k, tp, _ in rows[name]:
+            if k == "gc0":
+                begun = (t, tp)
+            elif k == "gc1" and begun is not None:
+                if t - begun[0] > 2e6 and begun[0] >= t0:
+                    lines.append(f"  {name:10s} {(begun[0] - t0) / 1e9:8.3f} {(t - begun[0]) / 1e6:7.2f} {begun[1]}")
+                begun = None
+    return lines
+
+
+def run_traced(args: argparse.Namespace) -> None:
+    """``--trace``: one traced launch, then :func:`trace_report`."""
+    with tempfile.TemporaryDirectory(prefix="trace_nodes_") as tmp:
+        tmp = Path(tmp)
+        (tmp / "trace").mkdir()
+        sets = [f"duration={args.duration}"]
+        if args.freerun:
+            sets += ["plant.clock_mode=freerun", "plant.real_time_factor=1.0"]
+        cmd = [sys.executable, "-m", "slip_ukf_ros.launch", str(E8 if args.freerun else E2), "--out", str(tmp / "run")]
+        for item in sets:
+            cmd += ["--set", item]
+        env = {**os.environ, "SLIP_UKF_TRACE_DIR": str(tmp / "trace")}
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        run = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if run.returncode != 0:
+            raise SystemExit(f"slip-ukf-launch failed ({run.returncode}):\n{run.stdout}\n{run.stderr[-3000:]}")
+        m = json.loads((tmp / "run" / "metrics.json").read_text())
+        t = m["timing"]
+        print(f"traced {'free-run PyBullet (E8)' if args.freerun else 'lock-step ODE (E2)'}, {args.duration:g} s: "
+              f"real-time factor {t['real_time_factor']:.2f}, deadline misses {m.get('deadline_misses')}, "
+              f"round trip median {t['round_trip_ms']['median']:.2f} ms, p99 {t['round_trip_ms']['p99']:.2f} ms; "
+              f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        print("\n".join(trace_report(tmp / "trace")))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
     parser.add_argument("--top", type=int, default=8, help="own functions listed per node")
     parser.add_argument("--keep", type=Path, default=None, help="keep the .prof files in this folder")
+    parser.add_argument("--trace", action="store_true", help="a traced run instead of cProfile (see above)")
+    parser.add_argument("--freerun", action="store_true", help="with --trace: the free-run PyBullet run")
     args = parser.parse_args()
+    if args.trace:
+        run_traced(args)
+        return
     with tempfile.TemporaryDirectory(prefix="profile_nodes_") as tmp:
         tmp = Path(tmp)
         hook, prof = tmp / "hook", args.keep or tmp / "prof"

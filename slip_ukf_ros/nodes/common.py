@@ -13,12 +13,14 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.time import Time
 
 from slip_ukf_ros import msgs, robot_msgs
-from slip_ukf_ros.nodes.messaging import qos_for
+from slip_ukf_ros.nodes.messaging import cdr_stamp_ns, qos_for
 from slip_ukf_ros.nodes.parameters import declare_schema_parameters, node_config
 from slip_ukf_ros.nodes.runner import settle_heap
 from slip_ukf_ros.nodes.trace import PUBLISHED, open_trace
@@ -75,6 +77,7 @@ class SlipNode(Node):
         self.wire = wire.Encoder(self.T)  # the step messages' bytes without rosbags dataclasses
         self._decoder = wire.decoder
         self.published: dict[str, int] = {}
+        self._feeds_clock = False  # this node publishes /clock and sets its own sim time from it
         self._pubs: dict[str, Any] = {}
         self._want_subscribers: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
@@ -112,6 +115,8 @@ class SlipNode(Node):
         self.T.typestore.get_msgdef(typename)  # generate the serialiser now, not at step 0
         pub = self.create_publisher(self._rclpy_types(typename), msgs.relative(topic), qos_for(topic))
         self._pubs[topic] = pub
+        if topic == "/clock":
+            self._feeds_clock = self.own_clock()
         self._want_subscribers[topic] = subscribers
         self.published.setdefault(topic, 0)
         return pub
@@ -137,6 +142,12 @@ class SlipNode(Node):
                     callback(raw)
         else:
             handler = callback
+        if topic == "/clock" and self.own_clock():
+            guarded = handler
+
+            def handler(raw: bytes) -> None:
+                self.set_sim_time(raw)
+                guarded(raw)
         if self.trace is not None:
             handler = self.trace.wrap(topic, handler)
         sub = self.create_subscription(
@@ -145,6 +156,24 @@ class SlipNode(Node):
         self._subs[topic] = sub
         self._want_publishers[topic] = publishers
         return sub
+
+    def own_clock(self) -> bool:
+        """Whether this node's sim time may come from its own ``/clock`` traffic (a subscription
+        or the plant's publisher): with ``use_sim_time`` and ``/clock`` resolving to the root topic,
+        which is the one rclpy's TimeSource reads. Then that TimeSource subscription goes (one
+        delivery a step less per node, docs/performance.md §6) and :meth:`set_sim_time` takes its
+        place; elsewhere (a namespace, a remap) the TimeSource stays as it is."""
+        if not self.params["use_sim_time"] or self.clock_topic != "/clock":
+            return False
+        source = self._time_source
+        if source._clock_sub is not None:
+            self.destroy_subscription(source._clock_sub)
+            source._clock_sub = None
+        return True
+
+    def set_sim_time(self, raw: bytes) -> None:
+        """The node's ROS time := the stamp of a CDR ``rosgraph_msgs/Clock`` (what TimeSource does)."""
+        self.get_clock().set_ros_time_override(Time(nanoseconds=cdr_stamp_ns(raw), clock_type=ClockType.ROS_TIME))
 
     def unsubscribe(self, topic: str) -> None:
         sub = self._subs.pop(topic, None)
@@ -163,6 +192,8 @@ class SlipNode(Node):
         pub = self._pubs[topic]
         if self.trace is not None:
             self.trace.message(PUBLISHED, topic, data)
+        if self._feeds_clock and topic == "/clock":
+            self.set_sim_time(data)
         try:
             pub.publish(data)
         except RuntimeError:
