@@ -40,10 +40,11 @@ class Trace:
         self.rows.append((time.perf_counter_ns(), kind, f"gen{info.get('generation', -1)}", 0))
 
     def message(self, kind: str, topic: str, raw: bytes) -> None:
-        """One message received or published: its header stamp (ns; -1 if it has none)."""
+        """One message received or published with its header stamp (ns): the first field read as a
+        Time, so meaningless for a type without one (the covariance array); -1 if too short."""
         try:
             stamp = cdr_stamp_ns(raw)
-        except Exception:  # noqa: BLE001 - a message without a leading Time (e.g. a covariance array)
+        except Exception:  # noqa: BLE001 - fewer than 12 bytes
             stamp = -1
         self.rows.append((time.perf_counter_ns(), kind, topic, stamp))
 
