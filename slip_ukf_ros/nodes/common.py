@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -45,6 +46,14 @@ def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
         return {"median": math.nan, "p99": math.nan, "max": math.nan}
     a = np.asarray(samples_s) * 1e3
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+def yield_cpu() -> None:
+    """Give this CPU to a process of the same SCHED_FIFO priority that is waiting for one (the
+    reader just woken by the messages of the step's critical path) before publishing what only
+    the recorder reads; a no-op when nobody waits. On 2 cores the estimator, trajectory, recorder
+    and controller otherwise queue behind the publisher (docs/performance.md §6)."""
+    os.sched_yield()
 
 
 # --------------------------------------------------------------------------- the node base

@@ -43,7 +43,7 @@ from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measuremen
 from slip_ukf_ros.core.twist import body_twist
 from slip_ukf_ros.factory import make_ukf, nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import tf_live
-from slip_ukf_ros.nodes.common import SlipNode
+from slip_ukf_ros.nodes.common import SlipNode, yield_cpu
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
@@ -254,7 +254,6 @@ class EstimatorNode(SlipNode):
                 self.count["partial_updates"] += 0 < len(result.rows) < len(ALL_ROWS)
                 self.publish_step(result, time.perf_counter(), self.repairs)
 
-
     def on_applied(self, msg: Any) -> None:
         """The plant's axle torques integrated over [t_k, t_{k+1}], stamped t_k: the prediction's input."""
         self.resolve_source()
@@ -444,6 +443,7 @@ class EstimatorNode(SlipNode):
         torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
         self.send("/slip_ukf/joint_states", W.measured_joint_states(t, x[3:5], torso, self.joints))
         self.send("/slip_ukf/slip", W.joint_state(t, self.joints, position=x[5:7], velocity=np.diag(P)[5:7]))
+        yield_cpu()  # the controller has what it needs
         self.send("/slip_ukf/covariance", W.covariance_array(P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
         self.send("/slip_ukf/nis", W.nis(t, nis, len(result.rows), gated))

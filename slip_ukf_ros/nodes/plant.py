@@ -67,7 +67,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
-from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms
+from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, yield_cpu
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM
 
@@ -261,6 +261,7 @@ class PlantNode(SlipNode):
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
+        yield_cpu()  # estimator and trajectory first, then the ground truth and /clock
         self.send("/ground_truth/odom", W.odometry(t, s.pose, s.twist, **self.frames))
         self.send("/ground_truth/slip", W.true_slip(t, s.slip, s.slip_valid, self.joints))
         self.send("/ground_truth/joint_states", W.joint_state(
