@@ -7,8 +7,10 @@ real DDS, recorded to MCAP), with the figures the plant measures itself.
 - free-run at 100 Hz (real_time_factor 1) for 60 s: deadline misses and the p99 latency from
   measurement to torque command.
 
-Targets: lock-step ≥ 5x real time with PyBullet and 0 missed steps; free-run 0 deadline misses
-and p99 < 5 ms.
+Targets (issue 14): lock-step ODE E2 ≥ 6x real time (the PyBullet lock-step is printed against the
+same figure) and 0 missed steps; free-run 0 deadline
+misses and p99 ≤ 5 ms. Every run prints the load average at its end (2 shared cores: only ratios
+within one run count).
 
     python benchmarks/bench_nodes.py [--duration 20] [--freerun-duration 60] [--scheduling realtime|normal]
         [--skip-freerun] [--skip-bullet] [--repeat N]
@@ -39,7 +41,7 @@ E8_FALLBACK = {  # the report's E8 low-friction setting, if params/ has no E8 fi
     "trajectory": {"ros__parameters": {"shape": "circle", "v": 0.8, "omega": 0.2, "ramp": "none",
                                        "initial_pose": [0.0, 0.0, 0.0]}},
 }
-TARGET_RTF = 5.0
+TARGET_RTF = 6.0
 TARGET_P99_MS = 5.0
 
 
@@ -98,7 +100,8 @@ def main() -> None:
         print(f"node suite benchmark (scheduling {args.scheduling}, {os.cpu_count()} cores)")
         if not args.skip_bullet:
             m = launch(e8, tmp / "lock_bullet", [f"duration={args.duration}"], args.scheduling)
-            report(f"lock-step, PyBullet plant ({e8.name}), dt 0.01 s, {args.duration:g} s", m, False)
+            report(f"lock-step, PyBullet plant ({e8.name}), dt 0.01 s, {args.duration:g} s; "
+                   f"load average {os.getloadavg()[0]:.1f}", m, False)
         for n in range(args.repeat):
             m = launch(E2, tmp / f"lock_ode{n}", [f"duration={args.duration}"], args.scheduling)
             report(f"lock-step, ODE plant ({E2.name}), dt 0.01 s, {args.duration:g} s; "
@@ -106,7 +109,8 @@ def main() -> None:
         if not args.skip_freerun:
             sets = [f"duration={args.freerun_duration}", "plant.clock_mode=freerun", "plant.real_time_factor=1.0"]
             m = launch(e8, tmp / "free_bullet", sets, args.scheduling)
-            report(f"free-run 100 Hz, PyBullet plant, {args.freerun_duration:g} s", m, True)
+            report(f"free-run 100 Hz, PyBullet plant, {args.freerun_duration:g} s; "
+                   f"load average {os.getloadavg()[0]:.1f}", m, True)
 
 
 if __name__ == "__main__":
