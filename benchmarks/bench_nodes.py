@@ -7,10 +7,9 @@ real DDS, recorded to MCAP), with the figures the plant measures itself.
 - free-run at 100 Hz (real_time_factor 1) for 60 s: deadline misses and the p99 latency from
   measurement to torque command.
 
-Targets (issue 14): lock-step ODE E2 ≥ 6x real time (the PyBullet lock-step is printed against the
-same figure) and 0 missed steps; free-run 0 deadline
-misses and p99 ≤ 5 ms. Every run prints the load average at its end (2 shared cores: only ratios
-within one run count).
+Targets (issue 14): lock-step ODE E2 ≥ 6x real time (the PyBullet lock-step is printed against
+the same figure) and 0 missed steps; free-run 0 deadline misses and p99 ≤ 5 ms. Every run prints
+the load average at its end (2 shared cores: only ratios within one run count).
 
     python benchmarks/bench_nodes.py [--duration 20] [--freerun-duration 60] [--scheduling realtime|normal]
         [--skip-freerun] [--skip-bullet] [--repeat N]
