@@ -12,7 +12,8 @@ run). The launcher process itself is profiled too.
 ``--trace`` instead runs the launch with ``SLIP_UKF_TRACE_DIR`` (slip_ukf_ros/nodes/trace.py: every
 message received and published, every garbage collection, the plant's deadline misses, on one
 monotonic clock) and prints where each step's time goes hop by hop, every deadline miss with its
-hops and wall time, and the collections longer than 2 ms; ``--freerun`` for the free-run PyBullet
+hops and wall time, the collections longer than 2 ms and the moments when every process was silent
+for more than 20 ms (the kernel's RT throttling, the VM descheduled); ``--freerun`` for the free-run PyBullet
 run of bench_nodes.py (E8, 100 Hz, real time).
 
     python benchmarks/profile_nodes.py --trace [--freerun] [--duration 30]
@@ -29,6 +30,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from slip_ukf_ros.nodes.trace import EVENT, GC_START, GC_STOP
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
@@ -135,7 +138,7 @@ def trace_report(folder: Path) -> list[str]:
     for j, (label, _, _) in enumerate(HOPS):
         col = table[:, j]
         lines.append(f"  {label:36s} {np.nanmedian(col):7.3f} {np.nanpercentile(col, 99):7.3f} {np.nanmax(col):7.2f}")
-    misses = [s for _, k, tp, s in rows["plant"] if k == "ev" and tp == "deadline_miss"]
+    misses = [s for _, k, tp, s in rows["plant"] if k == EVENT and tp == "deadline_miss"]
     lines.append(f"deadline misses {len(misses)} (wall s since step 0; the hops above, ms):")
     for s in misses:
         i = stamps.index(s)
@@ -145,12 +148,17 @@ def trace_report(folder: Path) -> list[str]:
     for name in NODES:
         begun = None
         for t, k, tp, _ in rows[name]:
-            if k == "gc0":
+            if k == GC_START:
                 begun = (t, tp)
-            elif k == "gc1" and begun is not None:
+            elif k == GC_STOP and begun is not None:
                 if t - begun[0] > 2e6 and begun[0] >= t0:
                     lines.append(f"  {name:10s} {(begun[0] - t0) / 1e9:8.3f} {(t - begun[0]) / 1e6:7.2f} {begun[1]}")
                 begun = None
+    end = max(start.values())
+    times = sorted(t for name in NODES for t, *_ in rows[name] if t0 <= t <= end)
+    gaps = [f"{(a - t0) / 1e9:.3f} s: {(b - a) / 1e6:.1f} ms"
+            for a, b in zip(times[:-1], times[1:], strict=True) if b - a > 20e6]
+    lines.append(f"every process silent > 20 ms (RT throttling, the VM descheduled): {', '.join(gaps) or 'never'}")
     return lines
 
 
