@@ -8,18 +8,23 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.time import Time
 
 from slip_ukf_ros import msgs, robot_msgs
-from slip_ukf_ros.nodes.messaging import qos_for
+from slip_ukf_ros.nodes.messaging import cdr_stamp_ns, qos_for
 from slip_ukf_ros.nodes.parameters import declare_schema_parameters, node_config
+from slip_ukf_ros.nodes.runner import settle_heap
+from slip_ukf_ros.nodes.trace import PUBLISHED, open_trace
 
 READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
 POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
@@ -41,6 +46,14 @@ def percentiles_ms(samples_s: list[float]) -> dict[str, float]:
         return {"median": math.nan, "p99": math.nan, "max": math.nan}
     a = np.asarray(samples_s) * 1e3
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+def yield_cpu() -> None:
+    """Give this CPU to a process of the same SCHED_FIFO priority that is waiting for one (the
+    reader just woken by the messages of the step's critical path) before publishing what only
+    the recorder reads; a no-op when nobody waits. On 2 cores the estimator, trajectory, recorder
+    and controller otherwise queue behind the publisher (docs/performance.md §6)."""
+    os.sched_yield()
 
 
 # --------------------------------------------------------------------------- the node base
@@ -73,6 +86,7 @@ class SlipNode(Node):
         self.wire = wire.Encoder(self.T)  # the step messages' bytes without rosbags dataclasses
         self._decoder = wire.decoder
         self.published: dict[str, int] = {}
+        self._feeds_clock = False  # this node publishes /clock and sets its own sim time from it
         self._pubs: dict[str, Any] = {}
         self._want_subscribers: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
@@ -94,6 +108,7 @@ class SlipNode(Node):
         self._period_worst: tuple[int, str] = (0, "")  # the worst event status since the last summary
         self.final_published = False  # nothing but the run protocol after the final status
         self.log = self.get_logger()
+        self.trace = open_trace(self.NAME)  # None unless SLIP_UKF_TRACE_DIR is set
         self.clock_topic = self.resolve_topic_name(msgs.relative("/clock"))  # remaps applied
         # recorder and plant read the run control statuses (the plant only until the run starts);
         # /diagnostics is for whoever listens (the recorder subscribes; readiness does not wait for it)
@@ -109,6 +124,8 @@ class SlipNode(Node):
         self.T.typestore.get_msgdef(typename)  # generate the serialiser now, not at step 0
         pub = self.create_publisher(self._rclpy_types(typename), msgs.relative(topic), qos_for(topic))
         self._pubs[topic] = pub
+        if topic == "/clock":
+            self._feeds_clock = self.own_clock()
         self._want_subscribers[topic] = subscribers
         self.published.setdefault(topic, 0)
         return pub
@@ -134,12 +151,38 @@ class SlipNode(Node):
                     callback(raw)
         else:
             handler = callback
+        if topic == "/clock" and self.own_clock():
+            guarded = handler
+
+            def handler(raw: bytes) -> None:
+                self.set_sim_time(raw)
+                guarded(raw)
+        if self.trace is not None:
+            handler = self.trace.wrap(topic, handler)
         sub = self.create_subscription(
             self._rclpy_types(typename), msgs.relative(topic), handler, qos or qos_for(topic), raw=True
         )
         self._subs[topic] = sub
         self._want_publishers[topic] = publishers
         return sub
+
+    def own_clock(self) -> bool:
+        """Whether this node's sim time may come from its own ``/clock`` traffic (a subscription
+        or the plant's publisher): with ``use_sim_time`` and ``/clock`` resolving to the root topic,
+        which is the one rclpy's TimeSource reads. Then that TimeSource subscription goes (one
+        delivery a step less per node, docs/performance.md §6) and :meth:`set_sim_time` takes its
+        place; elsewhere (a namespace, a remap) the TimeSource stays as it is."""
+        if not self.params["use_sim_time"] or self.clock_topic != "/clock":
+            return False
+        source = self._time_source
+        if source._clock_sub is not None:
+            self.destroy_subscription(source._clock_sub)
+            source._clock_sub = None
+        return True
+
+    def set_sim_time(self, raw: bytes) -> None:
+        """The node's ROS time := the stamp of a CDR ``rosgraph_msgs/Clock`` (what TimeSource does)."""
+        self.get_clock().set_ros_time_override(Time(nanoseconds=cdr_stamp_ns(raw), clock_type=ClockType.ROS_TIME))
 
     def unsubscribe(self, topic: str) -> None:
         sub = self._subs.pop(topic, None)
@@ -156,6 +199,10 @@ class SlipNode(Node):
         """
         data = msg if isinstance(msg, bytes) else bytes(self._ser(msg, robot_msgs.topic_type(topic)))
         pub = self._pubs[topic]
+        if self.trace is not None:
+            self.trace.message(PUBLISHED, topic, data)
+        if self._feeds_clock and topic == "/clock":
+            self.set_sim_time(data)
         try:
             pub.publish(data)
         except RuntimeError:
@@ -240,6 +287,13 @@ class SlipNode(Node):
     def on_ready(self) -> None:
         """Called once when every endpoint is matched."""
 
+    def settle(self) -> None:
+        """Once, when the node is about to take part in the run (ready; the plant: before step 0):
+        one log line, so that rclpy's logger pays its first-call cost now (30-80 ms: its caller
+        lookup reads source files), not at a step; then :func:`settle_heap`."""
+        self.log.info("endpoints matched: ready")
+        settle_heap()
+
     def final_values(self) -> dict[str, Any]:
         """Node-specific figures for the final status."""
         return {}
@@ -266,6 +320,7 @@ class SlipNode(Node):
         if not self.running and self.endpoints_matched():
             if not self.ready:
                 self.ready = True
+                self.settle()
                 self.on_ready()
             if now - self._ready_sent >= READY_PERIOD:
                 self._ready_sent = now

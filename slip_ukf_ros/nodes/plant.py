@@ -67,7 +67,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
-from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms
+from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, yield_cpu
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM
 
@@ -174,6 +174,7 @@ class PlantNode(SlipNode):
             self.log.info(f"waiting for: {', '.join(missing + self.unmatched()) or 'nothing'}")
 
     def start(self) -> None:
+        self.settle()
         self.running = True
         print(f"plant: {START_LINE} ({self.mode}, {self.steps} steps of {self.dt} s)", flush=True)
         self.wall_t0 = time.perf_counter()
@@ -260,6 +261,7 @@ class PlantNode(SlipNode):
         self.sent_at = time.perf_counter()
         self.sent_times[self.t_ns] = self.sent_at
         self.got_current = False
+        yield_cpu()  # estimator and trajectory first, then the ground truth and /clock
         self.send("/ground_truth/odom", W.odometry(t, s.pose, s.twist, **self.frames))
         self.send("/ground_truth/slip", W.true_slip(t, s.slip, s.slip_valid, self.joints))
         self.send("/ground_truth/joint_states", W.joint_state(
@@ -393,16 +395,23 @@ class PlantNode(SlipNode):
                     self.next_deadline += self.period
                     if now > self.next_deadline - 0.5 * self.period:
                         self.overruns += 1
+                        if self.trace is not None:
+                            self.trace.event("overrun", self.t_ns)
                         self.next_deadline = now + self.period
+                    miss = None
                     if not self.got_current:
                         self.deadline_misses += 1
-                        if self.deadline_misses <= 10:
-                            self.log.warning(f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
-                                             f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement")
+                        if self.trace is not None:
+                            self.trace.event("deadline_miss", self.t_ns)
+                        if self.deadline_misses <= 10:  # logged after the step (a log line costs ~1 ms)
+                            miss = (f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
+                                    f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement")
                     if self.k >= self.steps:
                         self.end()
                     else:
                         self.advance(self.held)
+                    if miss is not None:
+                        self.log.warning(miss)
             elif now >= self.sent_at + self.step_timeout and not self.got_current:
                 self.missed += 1
                 self.log.warning(
