@@ -194,8 +194,7 @@ class BatchedFilter:
 
     # --- compiled path (core/jit/filters.py); the numpy code above is the reference
     def _kernel(self, name: str):
-        """The serial or (from PARALLEL_FROM filters on) parallel compiled kernel ``name``; None
-        where there is no parallel one (the fused steps)."""
+        """The serial or (from PARALLEL_FROM filters on) parallel compiled kernel ``name``."""
         kernels = self.__dict__.setdefault("_kernels", {})
         if name not in kernels:
             from slip_ukf_ros.core.jit import filters
@@ -291,8 +290,8 @@ class CompiledFilter(BatchedFilter):
     - ``predict`` is *deferred*: it records ``(τ, dt)`` and the model, Q in force, and the next
       plain update (no mask, no NIS gate, no further options) runs predict and update in one
       compiled call (``{ukf,ekf}_step``: the same arithmetic as the two kernels one after the
-      other, so the numbers do not change); from ``PARALLEL_FROM`` filters on the two parallel
-      kernels run one after the other. Anything else that needs the predicted state first
+      other, so the numbers do not change), serial below ``PARALLEL_FROM`` filters and parallel
+      from there on. Anything else that needs the predicted state first
       (reading or setting ``x``, ``P``, ``repairs``, ``sigmas_f``, a second predict, any other
       update) runs the deferred predict on its own, as before: the result is always that of the
       eager sequence. Subclasses give ``_predict_numpy``, ``_predict_plan`` and ``_run_predict``.

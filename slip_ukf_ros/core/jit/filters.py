@@ -62,11 +62,14 @@ def cholesky(A: np.ndarray, L: np.ndarray) -> bool:
 
 
 @njit
-def inverse(A: np.ndarray, out: np.ndarray) -> bool:
-    """``out = A⁻¹`` (n×n) by LU with partial pivoting; False if singular or not finite."""
+def inverse(A: np.ndarray, out: np.ndarray, lu: np.ndarray, perm: np.ndarray) -> bool:
+    """``out = A⁻¹`` (n×n) by LU with partial pivoting; False if singular or not finite. Work
+    arrays given: ``lu`` (n×n), ``perm`` (n,) int64."""
     n = A.shape[0]
-    lu = A.copy()
-    perm = np.arange(n)
+    for i in range(n):
+        perm[i] = i
+        for j in range(n):
+            lu[i, j] = A[i, j]
     for j in range(n):
         p = j
         for i in range(j + 1, n):
@@ -121,17 +124,27 @@ def process_cs(X, cos_th, sin_th, tau0, tau1, dt, m, out) -> None:
 
 
 @njit
+def ukf_work() -> tuple:
+    """Work arrays of :func:`ukf_predict_into`: ``A``, ``L`` (7×7), ``sig`` (7,), ``d``, ``e`` (15×7)."""
+    return np.empty((NX, NX)), np.empty((NX, NX)), np.empty(NX), np.empty((NS, NX)), np.empty((NS, NX))
+
+
+@njit
 def ukf_predict_one(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf) -> bool:
     """One UKF predict (ukf.BatchedSlipUKF.predict) of one filter into ``xo``, ``Po``, ``sigf``."""
+    A, L, sig, d, e = ukf_work()
+    return ukf_predict_into(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf, A, L, sig, d, e)
+
+
+@njit
+def ukf_predict_into(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf, A, L, sig, d, e) -> bool:
+    """:func:`ukf_predict_one` with its work arrays given (:func:`ukf_work`): no allocation."""
     c = 0.5 * (NX + lam)
-    A = np.empty((NX, NX))
-    L = np.empty((NX, NX))
     for i in range(NX):
-        for j in range(NX):
+        for j in range(i + 1):  # (cholesky reads the lower triangle only)
             A[i, j] = c * (P[i, j] + P[j, i])
     if not cholesky(A, L):
         return False
-    sig = np.empty(NX)
     c0, s0 = math.cos(x[2]), math.sin(x[2])
     for s in range(NS):
         for i in range(NX):
@@ -150,15 +163,15 @@ def ukf_predict_one(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf) -> bo
         for s in range(NS):
             acc += Wm[s] * (sigf[s, i] - sigf[0, i])
         xo[i] = sigf[0, i] + acc
-    d = np.empty((NS, NX))
     for s in range(NS):
         for i in range(NX):
             d[s, i] = sigf[s, i] - xo[i]
+            e[s, i] = d[s, i] * Wc[s]
     for i in range(NX):
         for j in range(NX):
             acc = 0.0
             for s in range(NS):
-                acc += (d[s, i] * Wc[s]) * d[s, j]
+                acc += e[s, i] * d[s, j]
             Po[i, j] = acc + Q[i, j]
     return True
 
@@ -176,8 +189,22 @@ def mul_abt(A: np.ndarray, B: np.ndarray, C: np.ndarray, out: np.ndarray, transp
 
 
 @njit
+def ekf_work() -> tuple:
+    """Work arrays of :func:`ekf_predict_into`: ``F`` (I₇: the entries set are the same at each
+    call, the others stay), ``FP``, ``T`` and a zero ``Z`` (7×7)."""
+    return np.eye(NX), np.empty((NX, NX)), np.empty((NX, NX)), np.zeros((NX, NX))
+
+
+@njit
 def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
     """One EKF predict (ekf.BatchedSlipEKF.predict): ``x̄ = f(x)``, ``P̄ = sym(F P Fᵀ + Q)``."""
+    F, FP, T, Z = ekf_work()
+    return ekf_predict_into(x, P, tau0, tau1, dt, m, Q, xo, Po, F, FP, T, Z)
+
+
+@njit
+def ekf_predict_into(x, P, tau0, tau1, dt, m, Q, xo, Po, F, FP, T, Z) -> bool:
+    """:func:`ekf_predict_one` with its work arrays given (:func:`ekf_work`): no allocation."""
     r, b = m[0], m[1]
     th, wl, wr, il, ir = x[2], x[3], x[4], x[5], x[6]
     kl, kr = 1.0 - il, 1.0 - ir
@@ -187,7 +214,6 @@ def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
     dw = (-r / b * kl, r / b * kr, r / b * wl, -r / b * wr)
     acc0 = (tau0 * m[2] + tau1 * m[4]) * (r / kl)
     acc1 = (tau0 * m[3] + tau1 * m[5]) * (r / kr)
-    F = np.eye(NX)
     F[0, 2] = -dt * v * s
     F[1, 2] = dt * v * c
     for k in range(4):
@@ -197,9 +223,7 @@ def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
     F[3, 5] = dt * acc0 / kl
     F[4, 6] = dt * acc1 / kr
     process(x, tau0, tau1, dt, m, xo)
-    FP = np.empty((NX, NX))
-    T = np.empty((NX, NX))
-    mul_abt(F, P, np.zeros((NX, NX)), FP, False)  # F P
+    mul_abt(F, P, Z, FP, False)  # F P
     mul_abt(FP, F, Q, T, True)  # (F P) Fᵀ + Q
     ok = True
     for i in range(NX):
@@ -210,14 +234,26 @@ def ekf_predict_one(x, P, tau0, tau1, dt, m, Q, xo, Po) -> bool:
 
 
 @njit
+def update_work() -> tuple:
+    """Work arrays of :func:`update_into`: ``SI``, ``lu`` (5×5), ``perm`` (5,) int64, ``w`` (5,)."""
+    return np.empty((NY, NY)), np.empty((NY, NY)), np.empty(NY, dtype=np.int64), np.empty(NY)
+
+
+@njit
 def update_one(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu) -> float:
     """Kalman update of the linear measurement model (kalman.BatchedFilter.update, gate off,
     no mask) into ``xo``, ``Po``, ``S``, ``K``, ``nu``; returns the NIS (NaN where S is singular)."""
+    SI, lu, perm, w = update_work()
+    return update_into(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu, SI, lu, perm, w)
+
+
+@njit
+def update_into(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu, SI, lu, perm, w) -> float:
+    """:func:`update_one` with its work arrays given (:func:`update_work`): no allocation."""
     for i in range(NY):
         for j in range(NY):
             S[i, j] = P[i, j] + R[i, j]
-    SI = np.empty((NY, NY))
-    if not inverse(S, SI):
+    if not inverse(S, SI, lu, perm):
         return np.nan
     for i in range(NX):
         for j in range(NY):
@@ -228,7 +264,6 @@ def update_one(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu) -> float:
     for m in range(NY):
         nu[m] = y[m] - x[m]
     nu[2] = math.pi - ((math.pi - nu[2]) % (2.0 * math.pi))  # model.wrap_angle
-    w = np.empty(NY)
     nis = 0.0
     for m in range(NY):
         a = 0.0
@@ -257,26 +292,47 @@ def update_one(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu) -> float:
     return nis
 
 
+#: filters per block: the batch kernels loop over blocks (prange), each making its work arrays once
+BLOCK = 32
+
+
+@njit
+def chunks(n: int) -> int:
+    """How many blocks of about :data:`BLOCK` filters the N filters are cut into (≥ 1)."""
+    return max(1, (n + BLOCK - 1) // BLOCK)
+
+
 def _ukf_predict(x, P, tau, dt, consts, Q):
     """consts = (m (6), λ, Wm (15), Wc (15)): one array, one argument to dispatch."""
     m, lam, Wm, Wc = consts[0:6], consts[6], consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     sigf = np.empty((n, NS, NX))
+    nc = chunks(n)
     bad = 0
-    for k in prange(n):
-        if not ukf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xo[k], Po[k], sigf[k]):
-            bad += 1
+    for c in prange(nc):
+        A, L, sig, d, e = ukf_work()
+        b = 0
+        for k in range(c * n // nc, (c + 1) * n // nc):
+            if not ukf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xo[k], Po[k],
+                                    sigf[k], A, L, sig, d, e):
+                b += 1
+        bad += b
     return xo, Po, sigf, bad == 0
 
 
 def _ekf_predict(x, P, tau, dt, m, Q):
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
+    nc = chunks(n)
     bad = 0
-    for k in prange(n):
-        if not ekf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xo[k], Po[k]):
-            bad += 1
+    for c in prange(nc):
+        F, FP, T, Z = ekf_work()
+        b = 0
+        for k in range(c * n // nc, (c + 1) * n // nc):
+            if not ekf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xo[k], Po[k], F, FP, T, Z):
+                b += 1
+        bad += b
     return xo, Po, bad == 0
 
 
@@ -287,11 +343,17 @@ def _update(x, P, y, R, bounds):
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     S, K, nu = np.empty((n, NY, NY)), np.empty((n, NX, NY)), np.empty((n, NY))
     nis = np.empty(n)
+    nc = chunks(n)
     bad = 0
-    for k in prange(n):
-        nis[k] = update_one(x[k], P[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
-        if math.isnan(nis[k]):
-            bad += 1
+    for c in prange(nc):
+        SI, lu, perm, w = update_work()
+        b = 0
+        for k in range(c * n // nc, (c + 1) * n // nc):
+            nis[k] = update_into(x[k], P[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k],
+                                 SI, lu, perm, w)
+            if math.isnan(nis[k]):
+                b += 1
+        bad += b
     return xo, Po, S, K, nu, nis, bad == 0
 
 
@@ -299,21 +361,30 @@ def _ukf_step(x, P, tau, dt, consts, Q, y, R, bounds, S, K, nu):
     """One UKF predict then update (``_ukf_predict`` then ``_update``, the very same arithmetic)
     in one call: no Python between the two. ``S``, ``K``, ``nu`` (N, 5, 5), (N, 7, 5), (N, 5) are
     written in place (each array returned costs a boxing, ~0.4 µs); ``x``, ``P`` and the NIS are
-    new arrays, as the callers may keep them; ``sigmas_f`` is not returned."""
+    new arrays, as the callers may keep them; ``sigmas_f`` is not returned (the predicted
+    ``x̄``, ``P̄`` and sigma points are per-block work arrays)."""
     m, lam, Wm, Wc = consts[0:6], consts[6], consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
     clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
     n = x.shape[0]
-    xp, Pp, sigf = np.empty((n, NX)), np.empty((n, NX, NX)), np.empty((n, NS, NX))
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     nis = np.empty(n)
+    nc = chunks(n)
     bad = 0
-    for k in prange(n):
-        if ukf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xp[k], Pp[k], sigf[k]):
-            nis[k] = update_one(xp[k], Pp[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
-        else:
-            nis[k] = np.nan
-        if math.isnan(nis[k]):
-            bad += 1
+    for c in prange(nc):
+        xp, Pp, sigf = np.empty(NX), np.empty((NX, NX)), np.empty((NS, NX))
+        A, L, sig, d, e = ukf_work()
+        SI, lu, perm, w = update_work()
+        b = 0
+        for k in range(c * n // nc, (c + 1) * n // nc):
+            if ukf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xp, Pp, sigf,
+                                A, L, sig, d, e):
+                nis[k] = update_into(xp, Pp, y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k],
+                                     SI, lu, perm, w)
+            else:
+                nis[k] = np.nan
+            if math.isnan(nis[k]):
+                b += 1
+        bad += b
     return xo, Po, nis, bad == 0
 
 
@@ -321,21 +392,28 @@ def _ekf_step(x, P, tau, dt, m, Q, y, R, bounds, S, K, nu):
     """One EKF predict then update (``_ekf_predict`` then ``_update``) in one call (as ``_ukf_step``)."""
     clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
     n = x.shape[0]
-    xp, Pp = np.empty((n, NX)), np.empty((n, NX, NX))
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     nis = np.empty(n)
+    nc = chunks(n)
     bad = 0
-    for k in prange(n):
-        if ekf_predict_one(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xp[k], Pp[k]):
-            nis[k] = update_one(xp[k], Pp[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k])
-        else:
-            nis[k] = np.nan
-        if math.isnan(nis[k]):
-            bad += 1
+    for c in prange(nc):
+        xp, Pp = np.empty(NX), np.empty((NX, NX))
+        F, FP, T, Z = ekf_work()
+        SI, lu, perm, w = update_work()
+        b = 0
+        for k in range(c * n // nc, (c + 1) * n // nc):
+            if ekf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xp, Pp, F, FP, T, Z):
+                nis[k] = update_into(xp, Pp, y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k],
+                                     SI, lu, perm, w)
+            else:
+                nis[k] = np.nan
+            if math.isnan(nis[k]):
+                b += 1
+        bad += b
     return xo, Po, nis, bad == 0
 
 
-#: serial kernels (small N: no thread start-up) and parallel ones (prange over the filters)
+#: serial kernels (small N: no thread start-up) and parallel ones (prange over blocks of filters)
 ukf_predict = njit(_ukf_predict)
 ekf_predict = njit(_ekf_predict)
 update = njit(_update)
@@ -344,7 +422,7 @@ ekf_step = njit(_ekf_step)
 ukf_predict_par = njit(parallel=True)(_ukf_predict)
 ekf_predict_par = njit(parallel=True)(_ekf_predict)
 update_par = njit(parallel=True)(_update)
-#: from this many filters on, the parallel kernels are used (predict and update apart there: the
-#: Python between them is nothing against N filters' work, and a parallel fused kernel would
-#: add ~10 s to the one-time compile)
+ukf_step_par = njit(parallel=True)(_ukf_step)
+ekf_step_par = njit(parallel=True)(_ekf_step)
+#: from this many filters on, the parallel kernels are used
 PARALLEL_FROM = 64
