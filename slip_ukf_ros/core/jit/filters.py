@@ -102,23 +102,31 @@ def inverse(A: np.ndarray, out: np.ndarray, lu: np.ndarray, perm: np.ndarray) ->
 @njit
 def process(X: np.ndarray, tau0: float, tau1: float, dt: float, m: np.ndarray, out: np.ndarray) -> None:
     """First-order process model f of one state ``X`` (7,) into ``out`` (kalman.process_model)."""
-    process_cs(X, math.cos(X[2]), math.sin(X[2]), tau0, tau1, dt, m, out)
+    process_cs(X, math.cos(X[2]), math.sin(X[2]), dt, input_terms(tau0, tau1, m), out)
 
 
 @njit
-def process_cs(X, cos_th, sin_th, tau0, tau1, dt, m, out) -> None:
-    """:func:`process` given ``cos θ``, ``sin θ`` of ``X`` (sigma points sharing the centre's θ
-    reuse its values: the same numbers, fewer calls)."""
+def input_terms(tau0: float, tau1: float, m: np.ndarray) -> tuple:
+    """What :func:`process_cs` needs of the model and input, the same for every state:
+    ``(r, r/2, r/b, (M̄₀⁻¹τ)_L, (M̄₀⁻¹τ)_R)``."""
     r, b = m[0], m[1]
+    return r, 0.5 * r, r / b, tau0 * m[2] + tau1 * m[4], tau0 * m[3] + tau1 * m[5]
+
+
+@njit
+def process_cs(X, cos_th, sin_th, dt, u, out) -> None:
+    """:func:`process` given ``cos θ``, ``sin θ`` of ``X`` (sigma points sharing the centre's θ
+    reuse its values: the same numbers, fewer calls) and ``u = input_terms(τ, m)``."""
+    r, hr, rb, g0, g1 = u
     kl = (1.0 - X[5]) * X[3]
     kr = (1.0 - X[6]) * X[4]
-    v = kl * (0.5 * r) + kr * (0.5 * r)
-    om = kl * (-r / b) + kr * (r / b)
+    v = kl * hr + kr * hr
+    om = kl * -rb + kr * rb  # (−r/b = −(r/b) exactly)
     out[0] = X[0] + dt * v * cos_th
     out[1] = X[1] + dt * v * sin_th
     out[2] = X[2] + dt * om
-    out[3] = X[3] + dt * ((tau0 * m[2] + tau1 * m[4]) * (r / (1.0 - X[5])))
-    out[4] = X[4] + dt * ((tau0 * m[3] + tau1 * m[5]) * (r / (1.0 - X[6])))
+    out[3] = X[3] + dt * (g0 * (r / (1.0 - X[5])))
+    out[4] = X[4] + dt * (g1 * (r / (1.0 - X[6])))
     out[5] = X[5]
     out[6] = X[6]
 
@@ -146,6 +154,7 @@ def ukf_predict_into(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf, A, L
     if not cholesky(A, L):
         return False
     c0, s0 = math.cos(x[2]), math.sin(x[2])
+    u = input_terms(tau0, tau1, m)
     for s in range(NS):
         for i in range(NX):
             if s == 0:
@@ -155,9 +164,9 @@ def ukf_predict_into(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf, A, L
             else:
                 sig[i] = x[i] - L[i, s - 1 - NX]
         if sig[2] == x[2]:  # (columns 3–6 of the lower factor L have no θ row)
-            process_cs(sig, c0, s0, tau0, tau1, dt, m, sigf[s])
+            process_cs(sig, c0, s0, dt, u, sigf[s])
         else:
-            process(sig, tau0, tau1, dt, m, sigf[s])
+            process_cs(sig, math.cos(sig[2]), math.sin(sig[2]), dt, u, sigf[s])
     for i in range(NX):
         acc = 0.0
         for s in range(NS):
@@ -167,12 +176,19 @@ def ukf_predict_into(x, P, tau0, tau1, dt, m, lam, Wm, Wc, Q, xo, Po, sigf, A, L
         for i in range(NX):
             d[s, i] = sigf[s, i] - xo[i]
             e[s, i] = d[s, i] * Wc[s]
-    for i in range(NX):
-        for j in range(NX):
-            acc = 0.0
-            for s in range(NS):
-                acc += e[s, i] * d[s, j]
-            Po[i, j] = acc + Q[i, j]
+    for i in range(NX):  # Po[i, j] = Σ_s e[s, i] d[s, j] (s in order), then + Q: 7 sums in registers
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = 0.0
+        for s in range(NS):
+            a = e[s, i]
+            a0 += a * d[s, 0]
+            a1 += a * d[s, 1]
+            a2 += a * d[s, 2]
+            a3 += a * d[s, 3]
+            a4 += a * d[s, 4]
+            a5 += a * d[s, 5]
+            a6 += a * d[s, 6]
+        Po[i, 0], Po[i, 1], Po[i, 2], Po[i, 3] = a0 + Q[i, 0], a1 + Q[i, 1], a2 + Q[i, 2], a3 + Q[i, 3]
+        Po[i, 4], Po[i, 5], Po[i, 6] = a4 + Q[i, 4], a5 + Q[i, 5], a6 + Q[i, 6]
     return True
 
 
@@ -255,12 +271,13 @@ def update_into(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu, SI, lu, perm, w) -> 
             S[i, j] = P[i, j] + R[i, j]
     if not inverse(S, SI, lu, perm):
         return np.nan
-    for i in range(NX):
+    for i in range(NX):  # K = P Hᵀ S⁻¹, sums over m in order: j innermost
         for j in range(NY):
-            a = 0.0
-            for m in range(NY):
-                a += P[i, m] * SI[m, j]
-            K[i, j] = a
+            K[i, j] = 0.0
+        for m in range(NY):
+            a = P[i, m]
+            for j in range(NY):
+                K[i, j] += a * SI[m, j]
     for m in range(NY):
         nu[m] = y[m] - x[m]
     nu[2] = math.pi - ((math.pi - nu[2]) % (2.0 * math.pi))  # model.wrap_angle
@@ -276,11 +293,18 @@ def update_into(x, P, y, R, clip, lo, hi, xo, Po, S, K, nu, SI, lu, perm, w) -> 
         for m in range(NY):
             a += P[i, m] * w[m]
         xo[i] = x[i] + a
-        for j in range(NX):
-            a = 0.0
-            for m in range(NY):
-                a += K[i, m] * P[j, m]
-            Po[i, j] = P[i, j] - a
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = 0.0  # Po[i, j] = P[i, j] − Σ_m K[i, m] P[j, m] (m in order)
+        for m in range(NY):
+            a = K[i, m]
+            a0 += a * P[0, m]
+            a1 += a * P[1, m]
+            a2 += a * P[2, m]
+            a3 += a * P[3, m]
+            a4 += a * P[4, m]
+            a5 += a * P[5, m]
+            a6 += a * P[6, m]
+        Po[i, 0], Po[i, 1], Po[i, 2], Po[i, 3] = P[i, 0] - a0, P[i, 1] - a1, P[i, 2] - a2, P[i, 3] - a3
+        Po[i, 4], Po[i, 5], Po[i, 6] = P[i, 4] - a4, P[i, 5] - a5, P[i, 6] - a6
     if clip:
         for i in range(5, 7):
             v = xo[i]
