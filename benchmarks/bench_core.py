@@ -124,6 +124,7 @@ def main() -> None:
         c = commands(Path(tmp), args.repeat)
     # the fastest of several short runs: on a shared machine one burst of other work halves a run
     rate = max(batched_throughput(1000, 40) for _ in range(2 * args.repeat + 1))
+    rate_split = max(batched_throughput(1000, 40, split=True) for _ in range(2 * args.repeat + 1))
     rate_np = batched_throughput(1000, 20, compiled=False)
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| figure | value | target | ratio to target |")
@@ -141,8 +142,8 @@ def main() -> None:
     print(f"| `slip-ukf-reestimate` of that run, start to exit | {c['reestimate']:.2f} s "
           f"(SLIP_UKF_JIT=0: {c['reestimate_numpy']:.2f} s) | ≤ 0.5 s | {0.5 / c['reestimate']:.2f} |")
     print(f"| python start + `import slip_ukf_ros.sim` (in both commands) | {c['python_start']:.2f} s | | |")
-    print(f"| batched UKF, N = 1000, compiled | {rate:,.0f} filter-steps/s (numpy {rate_np:,.0f}) | ≥ 1,000,000 "
-          f"| {rate / 1e6:.2f} |")
+    print(f"| batched UKF, N = 1000, compiled | {rate:,.0f} filter-steps/s (predict and update as two calls "
+          f"{rate_split:,.0f}; numpy {rate_np:,.0f}) | ≥ 1,000,000 | {rate / 1e6:.2f} |")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ and time per simulated second against run length (must stay flat: no growth from
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -20,9 +21,11 @@ from slip_ukf_ros.sim import run_experiment
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 
 
-def batched_throughput(n: int, steps: int, compiled: bool = True) -> float:
+def batched_throughput(n: int, steps: int, compiled: bool = True, split: bool = False) -> float:
     """Filter-steps per second (predict + update) of N filters advanced together (compiled
-    kernels, or the numpy reference with ``compiled=False``)."""
+    kernels, or the numpy reference with ``compiled=False``). ``split`` reads the state between
+    predict and update: the deferred predict then runs alone, two compiled calls a step instead
+    of the fused one (from PARALLEL_FROM filters on, two parallel kernels: session 4's path)."""
     params = RobotParams(0.0985, 0.2022, 62.758, 1.6434)
     rng = np.random.default_rng(0)
     x0 = np.tile([1.0, 1.0, 0.78, 3.0, 3.0, 0.1, 0.1], (n, 1)) + 0.01 * rng.standard_normal((n, 7))
@@ -34,6 +37,8 @@ def batched_throughput(n: int, steps: int, compiled: bool = True) -> float:
     tic = time.perf_counter()
     for _ in range(steps):
         f.predict(tau, 0.01)
+        if split:
+            f.x  # noqa: B018
         f.update(y)
     return n * steps / (time.perf_counter() - tic)
 
@@ -55,6 +60,13 @@ def main() -> None:
         target = "≥ 1,000,000" if n == 1000 else ""
         ratio = f"{rate / 1e6:.2f}" if n == 1000 else ""
         print(f"| batched UKF, N = {n} | {rate:,.0f} filter-steps/s | {target} | {ratio} |")
+    # fused against split at N = 1000, interleaved, best of 5 each (a shared machine disturbs runs)
+    fused, split = np.zeros(5), np.zeros(5)
+    for i in range(5):
+        fused[i], split[i] = batched_throughput(1000, 40), batched_throughput(1000, 40, split=True)
+    print(f"| batched UKF, N = 1000, best of 5 fused / split (predict, update: two calls) | {fused.max():,.0f} / "
+          f"{split.max():,.0f} filter-steps/s | | {fused.max() / split.max():.2f} |")
+    print(f"| load average after the batched rows | {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores | | |")
     rtf_ode, _ = loop_rtf("e2_ode_alpha0001_bezier.yaml", 20.0)
     rtf_bullet, _ = loop_rtf("e8_bullet_low_friction_tuned.yaml", 20.0)
     print(f"| in-process loop, ODE plant | {rtf_ode:.1f}× real time | ≥ 100× | {rtf_ode / 100:.2f} |")

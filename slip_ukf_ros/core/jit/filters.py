@@ -16,6 +16,13 @@ shared; re-estimation grids set them per filter). Every batch kernel returns an 
 last: False where, for any filter, a Cholesky or LU factorisation failed or produced non-finite
 numbers (or the NIS is NaN). The caller then re-runs the step with the numpy reference, which
 repairs and counts (``repairs``); the kernels never repair themselves.
+
+Allocation: the per-filter bodies ``*_into`` allocate nothing; their work arrays come from
+``*_work``. The batch kernels loop (``prange`` in the ``*_par`` ones) over blocks of
+:data:`BLOCK` filters, each block making its work arrays once; ``*_one`` are the bodies with
+work arrays of their own (for callers that loop themselves, core/jit/series.py). The loops are
+ordered for speed without changing any sum's order: session 4's kernels and these gave identical
+bits on the batches compared (UKF at α = 0.001 and 1, EKF).
 """
 
 from __future__ import annotations
