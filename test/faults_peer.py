@@ -222,6 +222,11 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     sets, stall_s = STALL_MODES[mode]
     cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
            *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets, rh.UNTIL_STOPPED)]
+    if mode == "lockstep":
+        # a lock-step suite at SCHED_FIFO keeps both cores busy, and this process's probe (normal
+        # scheduling) was starved: its reliable /clock reader stopped draining until the plant's
+        # publish failed (session 5). The stall's behaviour does not depend on the class.
+        cmd += ["--scheduling", "normal"]
     proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     probe = None
     try:
