@@ -17,7 +17,10 @@ def defer_filter_warmup() -> None:
     CompiledFilter._warmed.update((BatchedSlipUKF, BatchedSlipEKF))
 
 
-def _filter_kernels() -> list[str]:
+def _batches():
+    """``(name, batch)`` for every batch shape whose kernels run: N = 1; a few filters sharing Q, R
+    (a non-contiguous broadcast: another signature); the parallel kernels with shared and with
+    per-filter Q, R (re-estimation grids); each for the UKF and the EKF, compiled, not yet stepped."""
     from slip_ukf_ros.core.ekf import BatchedSlipEKF
     from slip_ukf_ros.core.jit import filters
     from slip_ukf_ros.core.kalman import FilterSettings
@@ -25,23 +28,38 @@ def _filter_kernels() -> list[str]:
     from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
     params = RobotParams(0.1, 0.4, 30.0, 1.5)
-    done = []
-    # N = 1; a few filters sharing Q, R (a non-contiguous broadcast: another signature); the
-    # parallel kernels with shared and with per-filter Q, R (re-estimation grids)
     for n, per_filter in ((1, False), (2, False), (filters.PARALLEL_FROM, False), (filters.PARALLEL_FROM, True)):
         for cls in (BatchedSlipUKF, BatchedSlipEKF):
             f = cls(params, FilterSettings(), np.zeros((n, 7)), np.tile(np.eye(7), (n, 1, 1)))
             f.compiled = True
             if per_filter:
                 f.Q, f.R = np.tile(f.Q, (n, 1, 1)), np.tile(f.R, (n, 1, 1))
-            f.update(np.zeros(5))  # the update alone (a first step)
-            f.predict(np.ones(2), 0.01)
-            f.update(np.zeros(5))  # predict and update fused
-            f.predict(np.ones(2), 0.01)
-            f.x  # noqa: B018 - reading the state runs the deferred predict alone
-            _series(f)
-            done.append(f"{cls.__name__}[{n}{', per-filter Q, R' if per_filter else ''}]")
+            yield f"{cls.__name__}[{n}{', per-filter Q, R' if per_filter else ''}]", f
+
+
+def _step_kernels() -> list[str]:
+    """The per-step filter kernels (predict, update, the fused step) of every batch shape."""
+    done = []
+    for name, f in _batches():
+        f.update(np.zeros(5))  # the update alone (a first step)
+        f.predict(np.ones(2), 0.01)
+        f.update(np.zeros(5))  # predict and update fused
+        f.predict(np.ones(2), 0.01)
+        f.x  # noqa: B018 - reading the state runs the deferred predict alone
+        done.append(name)
     return done
+
+
+def _whole_run_kernels() -> list[str]:
+    """The kernels that run a whole series or loop in one call (re-estimation series of every batch
+    shape, the fused closed loop) and the plant's and controller's step; no per-step filter kernel
+    (their warm-up deferred), so this group and :func:`_step_kernels` compile apart."""
+    defer_filter_warmup()
+    done = []
+    for name, f in _batches():
+        _series(f)
+        done.append(f"series of {name}")
+    return done + _loop_kernels() + _fused_kernel()
 
 
 def _series(f) -> None:
@@ -88,6 +106,44 @@ def _fused_kernel() -> list[str]:
     return ["closed loop (slip-ukf-sim)"]
 
 
+#: two groups that share only callees (each about half of the 49 s serial compile here)
+GROUPS = (_step_kernels, _whole_run_kernels)
+
+
 def compile_all() -> list[str]:
     """Names of what was compiled; every kernel's signature used at run time is covered."""
-    return _filter_kernels() + _loop_kernels() + _fused_kernel()
+    return [name for group in GROUPS for name in group()]
+
+
+def compile_group(index: int, lock: str) -> list[str]:
+    """``GROUPS[index]`` in a process of its own, numba's cache updates serialised by ``lock``
+    (:func:`lock_cache_saves`); what ``python -m slip_ukf_ros.core.jit`` runs in each worker."""
+    if not lock_cache_saves(lock):
+        raise RuntimeError("numba's cache index cannot be locked here: compile serially")
+    return GROUPS[index]()
+
+
+def lock_cache_saves(lock: str) -> bool:
+    """Make numba's cache writes safe for processes compiling at once: an ``flock`` on the file
+    ``lock`` around ``IndexDataCacheFile.save``, whose read-modify-write of a function's index is not
+    atomic (two processes saving different signatures of one function at once could leave one key
+    pointing at the other's machine code). False, nothing changed, without flock or that method."""
+    from slip_ukf_ros.core import jit
+
+    try:
+        import fcntl
+
+        jit._numba()
+        from numba.core import caching
+
+        save = caching.IndexDataCacheFile.save
+    except (ImportError, AttributeError):
+        return False
+
+    def locked_save(self, key, data) -> None:
+        with open(lock, "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)  # released when the file closes
+            save(self, key, data)
+
+    caching.IndexDataCacheFile.save = locked_save
+    return True
