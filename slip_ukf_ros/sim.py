@@ -52,7 +52,10 @@ def run_experiment(config: Config, quiet: bool = True) -> tuple[RunLog, dict]:
             warm.defer_filter_warmup()  # the fused loop needs none of the per-step filter kernels
         estimator, control = make_steps(config, params, filter_rng)
         steps = step_count(config)
-        log = fused_loop(plant, estimator, control, steps)  # (no progress bar: it takes ~0.1 s)
+        log = fused_loop(plant, estimator, control, steps)
+        if log is not None and not quiet and sys.stderr.isatty():
+            with progress.bar(steps, "slip-ukf-sim") as bar:  # one compiled call (~0.1 s): at 100 % at once
+                bar.update(steps)
         if log is None:
             with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
                 log = run_closed_loop(progress.CountedPlant(plant, bar), estimator, control, steps, sensor=as_received)
