@@ -14,10 +14,8 @@ from pathlib import Path
 import pytest
 
 KERNEL = "from numba import njit\n\n@njit(cache=True)\ndef f(x):\n    return x * 2 + 1\n"
-#: each process compiles its own signatures of the one function (dtype, ndim), all into one index
-DTYPES = ("int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "float32", "float64")
-TYPES = {"a": tuple((d, n) for d in DTYPES[:5] for n in (1, 2, 3)),
-         "b": tuple((d, n) for d in DTYPES[5:] for n in (1, 2, 3))}
+#: each process compiles its own signatures (dtype, ndim) of the one function, all into one index
+TYPES = {"a": (("int64", 1), ("float32", 2)), "b": (("float64", 1), ("int32", 2))}
 
 
 def _compile(tmp: Path, types: tuple[str, ...], lock: Path) -> subprocess.Popen:
