@@ -11,6 +11,7 @@ another order of floating-point operations (tests: ``test/test_jit*.py`` hold th
   when it is set and writable, else ``$XDG_CACHE_HOME/slip_ukf_ros/numba`` (``~/.cache/…``),
   else a per-user folder in the temp directory; when none is writable the kernels compile in
   memory at each start (never an error). :data:`CACHE_DIR` tells which was taken (None: none).
+- ``OMP_WAIT_POLICY`` defaults to ``PASSIVE`` (below): idle OpenMP threads do not spin.
 """
 
 from __future__ import annotations
@@ -59,6 +60,14 @@ def _safe_home_cache() -> Path | None:
 CACHE_DIR: Path | None = _safe_home_cache()
 if CACHE_DIR is not None:
     os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)  # numba reads it when first imported
+
+#: The parallel kernels' OpenMP threads sleep when a parallel region ends instead of spinning
+#: (a user's own ``OMP_WAIT_POLICY`` is kept). GNU OpenMP's default spin kept a core busy between
+#: the steps of a batch: 200 steps of 100 filters with 5 ms of other work between them used
+#: 1.10 CPU s in 1.06 s wall, 0.07–0.11 CPU s passive. Back-to-back steps pay a wake-up: N = 1000
+#: 0.83–0.94M against 0.85–0.90M filter-steps/s spinning (alternating runs, idle), N = 100
+#: 0.47–0.59M against 0.75–0.77M (session 5; docs/performance.md, batched filters).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: numba is installed. It is imported only when a kernel module is (``_numba``): importing it
 #: costs ~0.3 s and a process that never steps a filter, plant or controller (the trajectory
