@@ -31,6 +31,7 @@ def _compile(tmp: Path, types: tuple[str, ...], lock: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": str(tmp / "cache")})
 
 
+@pytest.mark.slow  # (the lock itself: test_a_cache_save_waits_for_the_lock, default suite)
 def test_two_processes_saving_one_function_keep_every_signature_right(tmp_path):
     (tmp_path / "kernel.py").write_text(KERNEL)
     procs = [_compile(tmp_path, types, tmp_path / "compile.lock") for types in TYPES.values()]
