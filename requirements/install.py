@@ -68,7 +68,9 @@ def with_uv(requirements: list[str]) -> bool:
     if subprocess.run(pip("install", "-q", "uv"), check=False).returncode != 0:
         print("install.py: uv could not be installed: installing with pip", file=sys.stderr)
         return False
-    command = [sys.executable, "-m", "uv", "pip", "install", "-q", "--python", sys.executable]
+    # --compile-bytecode: as pip does (uv does not by default); without the .pyc files every process
+    # compiled numba's, numpy's and rclpy's sources again at import (PYTHONDONTWRITEBYTECODE=1 here)
+    command = [sys.executable, "-m", "uv", "pip", "install", "-q", "--compile-bytecode", "--python", sys.executable]
     if subprocess.run(command + uv_options(pip_config()) + requirements, check=False).returncode != 0:
         print("install.py: uv failed (its message above): installing with pip", file=sys.stderr)
         return False
