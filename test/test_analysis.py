@@ -435,8 +435,6 @@ def test_replay_then_record_gives_the_same_messages_in_the_same_order(sim_run, p
     assert merged == merged_b
 
 
-@pytest.mark.slow  # suite budget (session 5): re-estimation reproducing the node is also held by
-# test_applied_torque::test_reestimation_reproduces_the_node and test_node_suite_bag_metrics_and_reestimation
 def test_live_and_offline_reestimation_agree(sim_run, procs, tmp_path) -> None:
     env = ros_env()
     doc = yaml.safe_load(E2.read_text())

@@ -26,9 +26,7 @@ VARIANTS = {
 }
 
 
-#: E11 (tow + circle) runs in make test-slow (suite budget, session 5); E9 (the demo's) and E10 here
-@pytest.fixture(scope="module", params=[pytest.param(n, marks=pytest.mark.slow) if n == "e11_creep_towing_circle"
-                                        else n for n in SCENARIOS])
+@pytest.fixture(scope="module", params=list(SCENARIOS))
 def scenario(request) -> tuple[str, dict]:
     name = request.param
     runs = {v: run_experiment(load_config(PARAMS / f"{name}.yaml", sets)) for v, sets in VARIANTS.items()}
