@@ -51,10 +51,7 @@ def _one_error_line(stderr: str) -> str:
     return lines[0]
 
 
-# both in make test-slow (suite budget, session 5); the default suite still ends a launch with SIGINT
-# and reads its bag: conftest.py's freerun_stall run (test_applied_torque, test_diagnostics)
-@pytest.mark.parametrize("sig", [pytest.param(signal.SIGINT, marks=pytest.mark.slow),
-                                 pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
                          ids=["SIGINT", "SIGTERM"])  # SIGTERM: the same path, in make test-slow (suite budget)
 def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
     out = tmp_path / "run"
