@@ -39,13 +39,13 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis.model_tracker import ModelTracker
-from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, Step, StepEngine
-from slip_ukf_ros.core.torques import resolve_source
-from slip_ukf_ros.core.twist import body_twist
+from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.factory import nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import estimator_inputs, tf_live
-from slip_ukf_ros.nodes.common import SlipNode, yield_cpu
+from slip_ukf_ros.nodes.common import SlipNode
 from slip_ukf_ros.nodes.estimator_guard import GuardedInputs
+from slip_ukf_ros.nodes.estimator_outputs import STEP_STATUS, EstimatorOutputs
+from slip_ukf_ros.nodes.estimator_torques import TorqueInputs
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.nodes.summaries import Cadence, RunningMean, StepTimes
@@ -53,7 +53,6 @@ from slip_ukf_ros.nodes.validation import InputChecks
 from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
-STEP_STATUS = "/slip_ukf/step_status"  # one status per step: the counters, for tests and analysis
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter
 COUNTERS = (
     "rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
@@ -68,7 +67,7 @@ def _finite_pose(msg: Any) -> bool:
                                            p.orientation.y, p.orientation.z, p.orientation.w))
 
 
-class EstimatorNode(GuardedInputs, SlipNode):
+class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
     NAME = "estimator"
 
     def __init__(self) -> None:
@@ -173,20 +172,6 @@ class EstimatorNode(GuardedInputs, SlipNode):
                 self.count["rejected_torques"] += 1
         self.add_measurement(stamp, "omega", (omega, torso) if ok else None)
 
-    def resolve_source(self) -> None:
-        """``auto`` by core/torques.py: ``applied`` if a plant publishes its applied torques (created before its
-        measurements: matched by now), else ``wrench``; said once. ``applied``: the command subscriptions go."""
-        if self.torque_source == "auto":
-            applied = self._subs[APPLIED_TORQUE_TOPIC].get_publisher_count() > 0
-            self.torque_source = resolve_source("auto", applied)  # the simulator's rule too
-            self.log.info(f"torque source: {self.torque_source} ("
-                          f"{APPLIED_TORQUE_TOPIC if applied else 'no applied torque published: the commands'})")
-            if not applied:
-                self.unsubscribe(APPLIED_TORQUE_TOPIC)
-        if self.torque_source == "applied" and msgs.TORQUE_TOPICS[0] in self._subs:
-            for topic in msgs.TORQUE_TOPICS:
-                self.unsubscribe(topic)
-
     def add_measurement(self, stamp: int, part: str, value: Any, counted: bool = False) -> None:
         self.resolve_source()
         self.running = True
@@ -262,43 +247,6 @@ class EstimatorNode(GuardedInputs, SlipNode):
                 self.count["partial_updates"] += 0 < len(result.rows) < len(ALL_ROWS)
                 self.publish_step(result, time.perf_counter(), self.repairs)
 
-    def on_applied(self, msg: Any) -> None:
-        """The plant's axle torques integrated over [t_k, t_{k+1}], stamped t_k: the prediction's input."""
-        self.resolve_source()
-        if self.torque_source != "applied":
-            return
-        stamp = msgs.stamp_to_ns(msg.header.stamp)
-        if self.checks.future(APPLIED_TORQUE_TOPIC, stamp, self.clock_ns):
-            return
-        tau = msgs.wheel_arrays(msg, "effort", self.joints)
-        if not np.all(np.isfinite(tau)):
-            self.count["rejected_torques"] += 1
-            tau = np.where(np.isfinite(tau), tau, self.engine.torque_at(stamp - 1))
-        self.engine.add_torque(stamp, tau)
-        self.applied_ns = max(self.applied_ns, stamp)
-        if self.paired is False:
-            self.run_engine()
-        else:
-            self.process()
-
-    def on_torque(self, side: int, msg: Any) -> None:
-        if self.torque_source == "applied":
-            return  # the plant's applied pair is used instead of the command
-        stamp = msgs.stamp_to_ns(msg.header.stamp)
-        if self.checks.future(msgs.TORQUE_TOPICS[side], stamp, self.clock_ns):
-            return
-        value = msgs.wrench_axle_torque(msg)
-        if not math.isfinite(value):
-            self.count["rejected_torques"] += 1
-        pair = self.torques.setdefault(stamp, [None, None])
-        pair[side] = value
-        if None not in pair:
-            self.engine.add_torque(stamp, self.usable(pair, stamp))
-        if self.paired is False:
-            self.run_engine()  # a late pair rewinds the filter
-        else:
-            self.process()
-
     def on_clock(self, raw: bytes) -> None:
         t = cdr_stamp_ns(raw)
         if self.clock_ns is not None and t < self.clock_ns:
@@ -311,14 +259,6 @@ class EstimatorNode(GuardedInputs, SlipNode):
         self.process()
 
     # ---- the step
-    def usable(self, pair: list[float | None], stamp: int) -> np.ndarray:
-        """A complete torque pair with non-finite values replaced by those in force before it."""
-        tau = np.array(pair, dtype=float)
-        bad = ~np.isfinite(tau)
-        if bad.any():
-            tau[bad] = self.engine.torque_at(stamp - 1)[bad]
-        return tau
-
     def poll(self) -> None:
         if self.due and not self.finishing:
             self.process()
@@ -389,20 +329,6 @@ class EstimatorNode(GuardedInputs, SlipNode):
             for s in [s for s in self.torques if s < stamp - 10 * self.dt_ns]:
                 del self.torques[s]
 
-    def torques_ready(self, stamp: int, gap: int, n: int, expired: bool) -> bool:
-        """Whether the step to ``stamp`` (``n`` predictions over ``gap`` ns from the last one) may
-        be taken now. ``applied``: once the plant's pair of the last prediction's stamp is in (the
-        plant sends each one before the next measurement, in order: it always comes); only an
-        expired ``measurement_timeout`` goes on without it. ``wrench``: the answer to the last
-        estimate published (τ_{k−1} when there is no gap) is on its way unless time has moved on;
-        torques inside a gap answer no estimate of ours and are used if they are there."""
-        if expired or self.torque_source == "joint_states":
-            return True
-        if self.torque_source == "applied":
-            return self.applied_ns >= self.last_ns + round((n - 1) * gap / n)
-        later = any(s > stamp for s in self.meas) or (self.clock_ns is not None and self.clock_ns > stamp)
-        return later or self.engine.has_torque(self.last_ns)
-
     def step(self, stamp: int, m: dict[str, Any] | None) -> None:
         tic = time.perf_counter()
         ukf = self.ukf
@@ -417,79 +343,6 @@ class EstimatorNode(GuardedInputs, SlipNode):
         if m is None:
             self.count["predicted_only"] += 1
         self.publish_step(result, tic, repairs)
-
-    def publish_step(self, result: Step, tic: float, repairs: int) -> None:
-        """Publish the estimate of one engine step and its status."""
-        ukf, params, stamp = self.ukf, result.params, result.stamp_ns
-        nis = float(result.nis[0])
-        gated = bool(result.gated[0])
-        self.count["gated"] += gated
-        self.step_times.append(time.perf_counter() - tic)
-        gap = self.cadence.gap(stamp)
-        self.k += 1
-        self.last_ns = stamp
-        updated = bool(result.rows) and not gated
-        level = 0 if (updated and not gap and self.repairs == repairs) else 1  # sub-steps are no gap
-        self.last_updated = updated
-        t = stamp * 1e-9
-        self.t_last = t
-        self.nis.append(nis)
-        x, P = result.x[0], result.P[0]
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
-            self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)  # ERROR: in the summary too
-            x, P, level = self.ukf.x, self.ukf.P, 2
-        twist, twist_cov = body_twist(params, x, P)
-        W, t = self.wire, msgs.Nanoseconds(stamp)  # the measurement's stamp, exactly
-        self.send("/slip_ukf/odom", W.odometry(t, x[:3], twist, P[:3, :3], twist_cov, **self.frames))
-        torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
-        self.send("/slip_ukf/joint_states", W.measured_joint_states(t, x[3:5], torso, self.joints))
-        self.send("/slip_ukf/slip", W.joint_state(t, self.joints, position=x[5:7], velocity=np.diag(P)[5:7]))
-        yield_cpu()  # the controller has what it needs
-        self.send("/slip_ukf/covariance", W.covariance_array(P))
-        self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
-        self.send("/slip_ukf/nis", W.nis(t, nis, len(result.rows), gated))
-        values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
-        if gated:
-            values["nis_rejected"] = float(ukf.batch.nis_raw[0])
-        values.update(self.figures())
-        values["ukf_step_us"] = self.step_times.last * 1e6
-        self.send(STEP_STATUS, W.diagnostics(t, self.NAME, level, "step", values))
-
-    def figures(self) -> dict[str, Any]:
-        count = dict(self.count)
-        engine = self.engine.figures()  # late input of the asynchronous path (rewound or rejected)
-        for key in ("rejected_old", "rejected_duplicate"):
-            count[key] += engine.pop(key)
-        rejected = sum(count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate",
-                                           "rejected_incomplete")) + self.checks.rejections.rejected
-        count.update(self.checks.figures())
-        openings = self.openings_before + int(self.ukf.batch.gate_openings[0])
-        return {"repairs": self.repairs, "rejected": rejected, **count, **engine, "gate_suspensions": openings}
-
-    def summary(self) -> tuple[int, str, dict[str, Any]]:
-        """WARN while ``sensor_timeout`` has passed without a measurement or when steps were
-        predicted only (measurement missing past ``measurement_timeout``) since the last summary;
-        a re-initialisation since then is an ERROR (an event status, see :meth:`diagnose`)."""
-        values = self.figures()
-        n_times, n_pred = self._summary_at
-        self._summary_at = (len(self.step_times), self.count["predicted_only"])
-        times = self.step_times.since(n_times)
-        values["steps"] = self.k + 1
-        values["ukf_step_us"] = float(np.median(times) * 1e6) if times.size else math.nan
-        if self.silent:
-            return 1, "no measurements: predicting", values
-        if self.count["predicted_only"] > n_pred:
-            return 1, f"measurements missing: {self.count['predicted_only'] - n_pred} step(s) predicted only", values
-        return 0, "running", values
-
-    def final_values(self) -> dict[str, Any]:
-        return {
-            "steps": self.k + 1,
-            **self.figures(),
-            "ukf_step_us_median": self.step_times.median() * 1e6,
-            "anis": self.nis.mean(),
-        }
-
 
 def main(args: list[str] | None = None) -> int:
     return run(EstimatorNode, args)
