@@ -22,6 +22,7 @@ from typing import Any
 
 from slip_ukf_ros.config_backends import check_backend_parameters
 from slip_ukf_ros.config_fusion import check_estimator_inputs, fusion_schema
+from slip_ukf_ros.config_health import health_schema
 from slip_ukf_ros.param_file import (
     NODES,
     SHARED,
@@ -229,6 +230,7 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             0.0, "ROS: wall s without any measurement after which the estimator publishes predictions (one per "
             "dt, said in diagnostics) until measurements return (0: off)", 0.0, 60.0),
         **fusion_schema(Spec, _f, _pos),
+        **health_schema(Spec, _f, _pos),
         "measurement_timeout": _f(
             0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
             "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),

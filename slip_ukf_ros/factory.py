@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.config import Config
+from slip_ukf_ros.core import adaptive
 from slip_ukf_ros.core.control import BacksteppingController, Gains
 from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep
@@ -110,6 +111,7 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
         slip_bounds=tuple(est["slip_bounds"]),
         nis_gate=nis_gate_threshold(est.get("nis_gate", 0.0)),
         nis_gate_max_rejects=int(est.get("nis_gate_max_rejects", 10)),
+        adaptive=adaptive.settings_from(est),
     )
     x0 = np.asarray(est["x0"]) + np.asarray(est["x0_noise_std"]) * rng.standard_normal(7)
     kind = SlipEKF if est.get("method", "ukf") == "ekf" else SlipUKF

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import fusion_sim, progress
-from slip_ukf_ros.analysis import report
+from slip_ukf_ros.analysis import report, run_health
 from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start
@@ -68,6 +68,7 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
         steps=steps, missed_steps=0, repairs=log.repairs, saturated_steps=log.saturated_steps,
         backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
     )
+    metrics.update(run_health.sim_figures(log, config))  # nis_check, traction
     return log, metrics
 
 
@@ -137,6 +138,8 @@ def _main(args: argparse.Namespace) -> int:
     config = load_config(args.params, args.set)
     out = prepare_out_dir(args.out, args.overwrite)
     log, metrics = run_experiment(config, quiet=args.quiet)
+    metrics.update(run_health.sim_figures(log, config, str(out / "run.mcap"), str(args.params)))
+    run_health.warn(metrics, "slip-ukf-sim")
     from slip_ukf_ros.bag.runlog import write_run_mcap
 
     try:

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros import msgs, progress
+from slip_ukf_ros.analysis import run_health
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis.inputs import (
     Inputs,
@@ -129,7 +130,10 @@ def estimated_twists(models: _Models, x: np.ndarray, P: np.ndarray) -> tuple[np.
 
 def _batch_key(config: Config) -> tuple:
     est, sh = config.node('estimator'), config.shared
-    return (est.get('method', 'ukf'), est['alpha'], est['beta'], est['kappa'], tuple(est['slip_bounds']), sh['dt'],
+    adaptive = (est.get('adaptive', 'none'), est.get('adaptive_window'), est.get('adaptive_floor'),
+                tuple(est.get('adaptive_q_states', ())))  # one batch adapts or not, with one setting
+    return (est.get('method', 'ukf'), *adaptive, est['alpha'], est['beta'], est['kappa'], tuple(est['slip_bounds']),
+            sh['dt'],
             sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
 
 
@@ -138,7 +142,8 @@ def _compiled_series(batch: Any, models: _Models, inputs: Inputs, dt: float
     """x (K, N, 7), P (K, N, 7, 7), NIS (K, N) of the series by :func:`core.jit.series.run_series`
     where it covers it (compiled filters, no NIS gate, a fixed model, no torque stamped between two
     steps, no step a kernel declines), else None: the engine runs it."""
-    if not (getattr(batch, 'compiled', False) and batch.settings.nis_gate == np.inf) or models.varying:
+    if not (getattr(batch, 'compiled', False) and batch.settings.nis_gate == np.inf) or models.varying \
+            or batch.settings.adaptive is not None:  # estimator.adaptive: the engine's step adapts Q, R
         return None
     from slip_ukf_ros.core.jit import series
 
@@ -440,6 +445,11 @@ def _run(args: argparse.Namespace) -> int:
         estimates = reestimate(inputs, configs, keep_P=True if single else None, bar=bar)
     t_est = time.perf_counter() - tic - t_read
     points = [{'grid': row, **point_metrics(inputs, e)} for row, e in zip(rows, estimates, strict=True)]
+    hint = run_health.tune_hint(str(loc.bag), str(args.params))
+    for point, config, e in zip(points, configs, estimates, strict=True):  # the running NIS check
+        point['nis_check'] = run_health.nis_check(config.node('estimator'), inputs.stamp_ns * 1e-9, e.nis,
+                                                  len(ALL_ROWS), hint)
+        run_health.warn(point, 'slip-ukf-reestimate' + (f" {point['grid']}" if point['grid'] else ''))
     result: dict[str, Any] = {
         'bag': str(loc.bag),
         'steps': inputs.steps,

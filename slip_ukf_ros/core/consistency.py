@@ -20,6 +20,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from slip_ukf_ros.core.metrics import chi2_quantile
 
 OK, LOW, HIGH = "ok", "low", "high"
@@ -65,6 +67,7 @@ class NisMonitor:
         self.z = _quantile_z(probability)
         self.min_updates = min_updates
         self.tune_hint = tune_hint
+        self.suggest_adaptive = True  # name estimator.adaptive as a fix (False: the filter adapts already)
         self._entries: deque[tuple[int, float, int]] = deque()
         self._sum = 0.0
         self._dof = 0
@@ -114,8 +117,58 @@ class NisMonitor:
         band = f"NIS/dof {per_dof:.3g} outside [{lo:.3g}, {hi:.3g}]"
         if status == HIGH:
             return (f"filter inconsistent: {band}: innovations larger than Q and R allow (R or Q too small, "
-                    f"or a force the model lacks: load, slope, contact); fix: {self.tune_hint}, "
-                    "or estimator.adaptive: innovation")
+                    f"or a force the model lacks: load, slope, contact); fix: {self.tune_hint}"
+                    + (", or estimator.adaptive: innovation" if self.suggest_adaptive else ""))
         if status == LOW:
             return f"filter over-cautious: {band}: R or Q too large; fix: {self.tune_hint}"
         return f"NIS/dof {per_dof:.3g} inside [{lo:.3g}, {hi:.3g}]"
+
+
+def monitor_from(est: dict, tune_hint: str | None = None) -> NisMonitor:
+    """The :class:`NisMonitor` of an ``estimator`` section (``nis_check_window``,
+    ``nis_check_probability``, ``nis_check_min_updates``)."""
+    kw = {} if tune_hint is None else {"tune_hint": tune_hint}
+    monitor = NisMonitor(float(est.get("nis_check_window", 5.0)), float(est.get("nis_check_probability", 0.99)),
+                         int(est.get("nis_check_min_updates", 20)), **kw)
+    monitor.suggest_adaptive = est.get("adaptive", "none") == "none"
+    return monitor
+
+
+def scan(monitor: NisMonitor, t: np.ndarray, nis: np.ndarray, dof: np.ndarray | int) -> dict:
+    """Run ``monitor`` over a whole NIS series (times ``t`` s, NIS, rows per update) as the node
+    runs it step by step; returns the figures of metrics.json's ``nis_check``: the first time the
+    verdict left ``ok`` (s, None if never) and its status then, the fraction of the steps with a
+    verdict that were out of the band, the transitions into high/low, the final verdict."""
+    dof = np.broadcast_to(np.asarray(dof, dtype=int), np.shape(t))
+    first: tuple[float, Verdict] | None = None
+    judged = out = 0
+    verdict = monitor.verdict()
+    for tk, value, m in zip(np.asarray(t, dtype=float).tolist(), np.asarray(nis, dtype=float).tolist(),
+                            dof.tolist(), strict=True):
+        monitor.add(int(round(tk * 1e9)), value, int(m))
+        verdict = monitor.verdict()
+        if math.isfinite(verdict.nis_per_dof):
+            judged += 1
+            out += verdict.status != OK
+        if first is None and verdict.status != OK:
+            first = (tk, verdict)
+    lo, hi = verdict.band_per_dof
+    return {
+        "window_s": monitor.window_ns * 1e-9, "first_inconsistent_s": None if first is None else first[0],
+        "first_status": None if first is None else first[1].status,
+        "first_message": None if first is None else first[1].message,
+        "fraction_out": out / judged if judged else None, "windows_high": monitor.windows_high,
+        "windows_low": monitor.windows_low, "final_status": verdict.status,
+        "final_nis_per_dof": None if not math.isfinite(verdict.nis_per_dof) else verdict.nis_per_dof,
+        "final_band_per_dof": None if not math.isfinite(lo) else [lo, hi],
+    }
+
+
+def stderr_line(figures: dict, where: str) -> str | None:
+    """The one line a command prints when its run was inconsistent at some point (None if never)."""
+    if figures.get("first_inconsistent_s") is None:
+        return None
+    frac = figures["fraction_out"]
+    share = "" if frac is None else f", {100 * frac:.0f} % of the run out of band"
+    return (f"{where}: NIS check at t = {figures['first_inconsistent_s']:.2f} s: {figures['first_message']}"
+            f" (final {figures['final_status']}{share})")

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from slip_ukf_ros.core.adaptive import InnovationAdaptive
 from slip_ukf_ros.core.kalman import N_MEAS, BatchedFilter
 from slip_ukf_ros.core.model import RobotParams, model_force
 
@@ -158,6 +159,9 @@ class StepEngine:
         """Start again with filter ``filt`` (not started: its first step has no prediction); the
         queue and the torques are kept."""
         self.filter = filt
+        adaptive = getattr(filt.settings, "adaptive", None)  # estimator.adaptive (core/adaptive.py)
+        self.adaptive = None if adaptive is None else InnovationAdaptive(adaptive, filt.Q, filt.R)
+        self.fields = STATE_FIELDS + (("Q", "R") if self.adaptive is not None else ())
         self.stamp_ns: int | None = None
         self.history: list[_Snapshot] = []
         self._rewind_to: int | None = None
@@ -178,7 +182,7 @@ class StepEngine:
 
     def _snapshot(self, stamp_ns: int | None, group: list[Measurement]) -> _Snapshot:
         f = self.filter
-        state = {k: np.array(getattr(f, k), copy=True) for k in STATE_FIELDS if hasattr(f, k)}
+        state = {k: np.array(getattr(f, k), copy=True) for k in self.fields if hasattr(f, k)}
         return _Snapshot(stamp_ns, state, f.params, group)
 
     def _restore(self, snap: _Snapshot) -> None:
@@ -307,6 +311,9 @@ class StepEngine:
         else:
             nis = f.update(values, rows=rows, gate=self.gates.get(len(rows)))
             gated = np.array(f.gated, copy=True)
+        fused = any(m.cov is not None for m in group)
+        if self.adaptive is not None and rows and self.stamp_ns is not None and not fused:  # core/adaptive.py
+            self.adaptive(f, rows, nis, (stamp_ns - self.stamp_ns) * 1e-9, predictions)
         self.stamp_ns = stamp_ns
         self._last_group = list(group)
         replayed = stamp_ns in self._replaying
@@ -318,7 +325,7 @@ class StepEngine:
             self._trim()
         self._prune_torques()
         step = Step(stamp_ns, rows, nis, gated, f.x.copy(), f.P.copy(), f.params, predictions, replayed)
-        if any(m.cov is not None for m in group):
+        if fused:
             step.parts = parts
         return step
 

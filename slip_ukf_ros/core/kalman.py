@@ -68,6 +68,8 @@ class FilterSettings:
     #: outlier gate: an update whose NIS exceeds this threshold is skipped (inf: no gate)
     nis_gate: float = np.inf
     nis_gate_max_rejects: int = 10
+    #: ``estimator.adaptive: innovation``: a core.adaptive.AdaptiveSettings (None: Q and R fixed)
+    adaptive: object = None
 
 
 def _inverse_or_nan(S: np.ndarray) -> np.ndarray:

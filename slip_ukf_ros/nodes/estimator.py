@@ -44,6 +44,7 @@ from slip_ukf_ros.factory import nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import estimator_inputs, tf_live
 from slip_ukf_ros.nodes.common import SlipNode
 from slip_ukf_ros.nodes.estimator_guard import GuardedInputs
+from slip_ukf_ros.nodes.estimator_health import EstimatorHealth
 from slip_ukf_ros.nodes.estimator_outputs import STEP_STATUS, EstimatorOutputs
 from slip_ukf_ros.nodes.estimator_torques import TorqueInputs
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
@@ -119,6 +120,7 @@ class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
         self.repairs_before = 0  # repairs of filters replaced by a reset
         self.openings_before = 0  # ... and their gate suspensions
         self.nis, self.step_times, self.cadence = RunningMean(), StepTimes(), Cadence()  # nodes/summaries.py
+        self.health = EstimatorHealth(self.section, self.log)  # the running NIS check
         self._summary_at = (0, 0)  # (step times, predicted_only) at the last summary
         self.live_tf = tf_live.attach(self)
         self.fusion = estimator_inputs.attach(self)  # declared odom0/imu0/pose0: fused (None: none; see there)
@@ -137,6 +139,7 @@ class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
         self.openings_before += int(self.ukf.batch.gate_openings[0])
         self.ukf = self.new_filter()
         self.engine.reset(self.ukf.batch)
+        self.health.clear()
         self.count["resets"] += 1
         self.log.warning(f"filter re-initialised: {reason}")
         self.diagnose(self.sim_time(), level, "reset", {"reason": reason, "resets": self.count["resets"]})

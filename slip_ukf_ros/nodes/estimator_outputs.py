@@ -3,7 +3,8 @@
 Each engine step publishes, stamped with its measurement's stamp: ``/slip_ukf/odom``,
 ``/slip_ukf/joint_states``, ``/slip_ukf/slip``, ``/slip_ukf/covariance``, ``/slip_ukf/nis`` and
 one ``/slip_ukf/step_status``; the 1 Hz summary and the final values are built here from the
-node's counters (their meaning: the estimator rows of docs/faults.md).
+node's counters (their meaning: the estimator rows of docs/faults.md) and its running NIS check
+(nodes/estimator_health.py: WARN while the filter is inconsistent).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class EstimatorOutputs:
         t = stamp * 1e-9
         self.t_last = t
         self.nis.append(nis)
+        self.health.add(result)  # the running NIS check (nodes/estimator_health.py)
         x, P = result.x[0], result.P[0]
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)  # ERROR: in the summary too
@@ -87,11 +89,13 @@ class EstimatorOutputs:
         times = self.step_times.since(n_times)
         values["steps"] = self.k + 1
         values["ukf_step_us"] = float(np.median(times) * 1e6) if times.size else math.nan
+        values.update(self.health.figures())
         if self.silent:
             return 1, "no measurements: predicting", values
         if self.count["predicted_only"] > n_pred:
             return 1, f"measurements missing: {self.count['predicted_only'] - n_pred} step(s) predicted only", values
-        return 0, "running", values
+        inconsistent = self.health.warning()
+        return (0, "running", values) if inconsistent is None else (1, inconsistent, values)
 
     def final_values(self) -> dict[str, Any]:
         return {
@@ -99,4 +103,5 @@ class EstimatorOutputs:
             **self.figures(),
             "ukf_step_us_median": self.step_times.median() * 1e6,
             "anis": self.nis.mean(),
+            **self.health.figures(),
         }

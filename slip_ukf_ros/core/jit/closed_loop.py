@@ -211,7 +211,8 @@ def covers(estimator, control) -> bool:
 
     batch = estimator.filter.batch
     return (type(batch) in (BatchedSlipUKF, BatchedSlipEKF) and batch.compiled and batch.n_filters == 1
-            and batch.settings.nis_gate == np.inf and estimator.k == 0 and estimator.engine is None
+            and batch.settings.nis_gate == np.inf and batch.settings.adaptive is None
+            and estimator.k == 0 and estimator.engine is None
             and control.controller.compiled and control.controller.law in LAWS
             and not control.controller._z.any() and control.oracle.state is None)
 
