@@ -27,7 +27,7 @@ wheel speeds, whose torque-to-acceleration model is the uncertain part), the oth
 file's: the pose kinematics are exact given wheel speeds and slip, and the slips' random walk says
 how fast slip may change; innovations that model error causes (a wheel's inertia, a load) would
 otherwise be read as pose noise or slip changing, and the slip would lose its evidence
-(docs/theory.md §9 has the measurements).
+(docs/theory.md §10 has the measurements).
 """
 
 from __future__ import annotations
