@@ -139,33 +139,14 @@ class Evaluation:
         return (float(nis[ok].mean()) if ok.any() else None), band
 
 
-def step_log_likelihood(nis: np.ndarray, logdet: np.ndarray, m: int, t_dof: float = 0.0) -> np.ndarray:
-    """ℓ of one step's innovation (nats) from its NIS ``νᵀS⁻¹ν`` and ``log det S`` (m rows).
-
-    ``t_dof`` 0: Gaussian, ``−½(NIS + log det S)`` (the constant ``−(m/2)·log 2π`` left out). ``t_dof``
-    = ν > 2: multivariate Student-t with ν degrees of freedom and *covariance* S (scale matrix
-    ``Σ = S·(ν − 2)/ν``), ``−½ log det Σ − ((ν + m)/2)·log(1 + NIS/(ν − 2))`` plus its normalising
-    constant: a step whose NIS is far out (the transient after a slip step, an outlier) costs
-    about ``((ν + m)/2)·log NIS`` instead of ``NIS/2``, so a few such steps no longer decide R.
-    """
-    if t_dof <= 0.0:
-        return -0.5 * (nis + logdet)
-    from math import lgamma, log, pi
-
-    nu = float(t_dof)
-    const = lgamma((nu + m) / 2) - lgamma(nu / 2) - 0.5 * m * log((nu - 2) * pi) + 0.5 * m * log(2 * pi)
-    return const - 0.5 * logdet - 0.5 * (nu + m) * np.log1p(nis / (nu - 2))
-
-
 def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray, steps: int | None = None,
-                   keep_x: bool = False, t_dof: float = 0.0) -> Evaluation:
+                   keep_x: bool = False) -> Evaluation:
     """Run N filters (diagonals ``q`` (N, 7), ``r`` (N, 5)) over the first ``steps`` steps.
 
     Each step is :class:`~slip_ukf_ros.core.loop.EstimatorStep`'s (no prediction at k = 0), as
     :func:`slip_ukf_ros.analysis.reestimate.run_batch` does it. A candidate whose filter fails
     (non-finite S) gets ``ll = −inf`` from that step on. Steps whose measurement is not finite are
     predicted only (``ll`` 0, NIS NaN there), as the estimator node rejects such measurements.
-    ``t_dof``: the likelihood of each step (:func:`step_log_likelihood`; 0: Gaussian).
     """
     K = inputs.steps if steps is None else min(int(steps), inputs.steps)
     N = len(q)
@@ -197,7 +178,7 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
             batch.update(y[k])
             sign, logdet = np.linalg.slogdet(batch.S)
             nis[k] = batch.nis_raw
-            ll[k] = np.where(sign > 0, step_log_likelihood(batch.nis_raw, logdet, N_MEAS, t_dof), -np.inf)
+            ll[k] = np.where(sign > 0, -0.5 * (batch.nis_raw + logdet), -np.inf)
             if X is not None:
                 X[k] = batch.x
     ll[~np.isfinite(ll)] = -np.inf
@@ -208,13 +189,12 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(inputs: Inputs, config: Config, steps: int, t_dof: float = 0.0) -> None:
-    _WORKER.update(inputs=inputs, config=config, steps=steps, t_dof=t_dof)
+def _worker_init(inputs: Inputs, config: Config, steps: int) -> None:
+    _WORKER.update(inputs=inputs, config=config, steps=steps)
 
 
 def _worker_ll(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    w = _WORKER
-    return run_candidates(w['inputs'], w['config'], q, r, w['steps'], t_dof=w['t_dof']).ll.sum(axis=0)
+    return run_candidates(_WORKER['inputs'], _WORKER['config'], q, r, _WORKER['steps']).ll.sum(axis=0)
 
 
 @dataclass
@@ -231,7 +211,6 @@ class Objective:
     layout: Layout
     fit_steps: int
     jobs: int = 1
-    t_dof: float = 0.0  # the steps' likelihood: 0 Gaussian, ν > 2 Student-t (step_log_likelihood)
     passes: int = 0
     filter_steps: int = 0
     history: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
@@ -247,11 +226,11 @@ class Objective:
                 import multiprocessing as mp
 
                 self._pool = mp.get_context('spawn').Pool(
-                    self.jobs, _worker_init, (self.inputs, self.config, self.fit_steps, self.t_dof))
+                    self.jobs, _worker_init, (self.inputs, self.config, self.fit_steps))
             chunks = np.array_split(np.arange(len(theta)), parts)
             value = np.concatenate(self._pool.starmap(_worker_ll, [(q[c], r[c]) for c in chunks]))
         else:
-            value = run_candidates(self.inputs, self.config, q, r, self.fit_steps, t_dof=self.t_dof).ll.sum(axis=0)
+            value = run_candidates(self.inputs, self.config, q, r, self.fit_steps).ll.sum(axis=0)
         self.passes += 1
         self.filter_steps += len(theta) * self.fit_steps
         self.history.append((theta.copy(), value.copy()))

@@ -77,13 +77,11 @@ def parse_topic_map(texts: list[str]) -> dict[str, str]:
 # --------------------------------------------------------------------------- evaluation
 
 
-def evaluate(inputs: Inputs, config: Config, layout: tu.Layout, thetas: np.ndarray, fit_steps: int,
-             t_dof: float = 0.0) -> list[dict]:
-    """Fit and held-out ℓ (the search's likelihood, ``t_dof``), ANIS with its 95 % band, slip RMSE
-    against the truth (when the bag has it) and filter repairs of each candidate in ``thetas``
-    (rows of log10 values), whole run."""
+def evaluate(inputs: Inputs, config: Config, layout: tu.Layout, thetas: np.ndarray, fit_steps: int) -> list[dict]:
+    """Fit and held-out ℓ, ANIS with its 95 % band, slip RMSE against the truth (when the bag has
+    it) and filter repairs of each candidate in ``thetas`` (rows of log10 values), whole run."""
     q, r = layout.diagonals(config, thetas)
-    ev = tu.run_candidates(inputs, config, q, r, keep_x=True, t_dof=t_dof)
+    ev = tu.run_candidates(inputs, config, q, r, keep_x=True)
     truth = inputs.truth[:, 5:7]
     valid = np.isfinite(truth)
     out = []
@@ -203,10 +201,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help='read the bag topic FROM as our topic TO (e.g. /robot/odom=/odom)')
     parser.add_argument('--max-passes', type=int, default=20, help='most passes over the fit data (default 20)')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes a pass is split over (default 1)')
-    parser.add_argument('--likelihood', default='gaussian', choices=('gaussian', 'student-t'),
-                        help='each step\'s innovation likelihood: gaussian, or student-t (robust to the '
-                        'transients after slip steps; --t-dof)')
-    parser.add_argument('--t-dof', type=float, default=4.0, help='student-t degrees of freedom, > 2 (default 4)')
     add_out_args(parser)
     return add_tail_args(parser, 'no progress bar')
 
@@ -229,8 +223,6 @@ def _load(args: argparse.Namespace) -> tuple[Config, tu.Layout, float, dict[str,
         raise UserError(f'--max-passes {args.max_passes}: must be an integer >= 2')
     if args.jobs < 1:
         raise UserError(f'--jobs {args.jobs}: must be an integer >= 1')
-    if not args.t_dof > 2.0 or not np.isfinite(args.t_dof):
-        raise UserError(f'--t-dof {args.t_dof:g}: must be a number > 2 (the innovations\' covariance exists)')
     config = load_config(args.params, args.set)
     method = config.node('estimator').get('method', 'ukf')
     if method != 'ukf':
@@ -249,11 +241,10 @@ def _run(args: argparse.Namespace) -> int:
     out = prepare_out_dir(args.out, args.overwrite)
     t_read = time.perf_counter() - tic
     start = layout.start(config)
-    t_dof = args.t_dof if args.likelihood == 'student-t' else 0.0
-    with tu.Objective(inputs, config, layout, fit_steps, jobs=args.jobs, t_dof=t_dof) as objective:
+    with tu.Objective(inputs, config, layout, fit_steps, jobs=args.jobs) as objective:
         result = _search(objective, start, layout, args)
     t_search = time.perf_counter() - tic - t_read
-    before, after = evaluate(inputs, config, layout, np.vstack([start, result.theta]), fit_steps, t_dof)
+    before, after = evaluate(inputs, config, layout, np.vstack([start, result.theta]), fit_steps)
     tuned = layout.values(result.theta)
     doc = tuned_config_file(config, tuned)
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
@@ -269,7 +260,6 @@ def _run(args: argparse.Namespace) -> int:
         'slip_rmse': {'before': before['slip_rmse'], 'after': after['slip_rmse']},
         'before': before, 'after': after,
         'search': {'method': 'coarse grid + batched diagonal Newton (log10 space)', 'passes': result.passes,
-                   'likelihood': args.likelihood, 't_dof': t_dof or None,
                    'candidates': result.candidates, 'filter_steps': objective.filter_steps, 'wall_s': t_search,
                    'read_s': t_read, 'trace': result.trace},
         'params': doc_to_params(doc),

@@ -1,0 +1,31 @@
+"""The tuner on a run with slip steps and R 100× too small (slow: the tuner on 100 s runs).
+
+E2 as the report runs it (ODE, slip steps of 0.2 and 0.3, Q = R = 1e-5·I, the plant's noise
+1e-5), its filter's R set 100× too small (1e-7) and Q as shipped: tuned together, Q and R come out
+with every R row within 1.5× of the plant's noise (measured 0.98–1.02×) and the held-out ANIS
+inside its 95 % band (4.92 in [4.89, 5.11]); the search needs 31 passes, more than the default 20
+(which stop at 4.74, just below the band). R alone with this Q gives 0.57× (the pose's Q of 1e-5
+absorbs it: docs/tuning.md). The default suite's representative is test_tune.py's known-noise
+case (R alone, slip steps at 10 and 20 s, R within 1.5×, held-out ANIS in band).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_tune import E2, sim, tune
+
+pytestmark = pytest.mark.slow
+
+PLANT_NOISE = 1e-5  # E2's measurement_noise_std squared, every channel
+
+
+def test_e2_r_100x_too_small_q_and_r_tuned_together(tmp_path):
+    run = sim(E2, tmp_path / "run")
+    m = tune(run, E2, tmp_path / "tune", "--set", "estimator.r_diag=[1e-7,1e-7,1e-7,1e-7,1e-7]",
+             "--max-passes", "40")
+    np.testing.assert_allclose(m["start"]["estimator.r_diag"], [1e-7] * 5)
+    ratio = np.array(m["tuned"]["estimator.r_diag"]) / PLANT_NOISE
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
+    assert m["anis_in_band"]["after"]["held_out"], (m["anis"], m["anis_band"])
+    assert not m["anis_in_band"]["before"]["held_out"]
