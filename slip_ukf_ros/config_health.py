@@ -18,7 +18,8 @@ def health_schema(Spec: Callable, _f: Callable, _pos: Callable) -> dict[str, Any
                                     "leaves it on about 1 − p of its windows)", 0.5, 1.0, open_hi=True),
         "nis_check_min_updates": Spec("int", 20, "NIS check: updates in the window before a verdict", 1, 1_000_000),
         "adaptive": Spec("str", "none", "noise covariances: none = the file's Q and R; innovation = adapted "
-                         "from the innovations (Mohamed & Schwarz, docs/theory.md §10)", choices=("none", "innovation")),
+                         "from the innovations (Mohamed & Schwarz, docs/theory.md §10)",
+                         choices=("none", "innovation")),
         "adaptive_window": _pos(2.0, "adaptive: time constant of the innovations' fading-memory window, s", 3600.0),
         "adaptive_floor": _f(0.01, "adaptive: each adapted variance stays at least this fraction of the file's",
                              0.0, 1.0, open_lo=True),

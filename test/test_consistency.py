@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from slip_ukf_ros.config import load_config
-from slip_ukf_ros.core.consistency import HIGH, LOW, OK, NisMonitor
+from slip_ukf_ros.core.consistency import HIGH, LOW, OK, NisMonitor, stderr_line
 from slip_ukf_ros.sim import run_experiment
 
 PARAMS = Path(__file__).resolve().parents[1] / "params"
@@ -72,10 +72,11 @@ def test_a_real_filter_with_r_too_small_is_flagged():
     """The tuning scenario on the ODE plant, in-process, before its first slip step: R matched to
     the noise the plant adds passes; the file's R (100× too small) is flagged high."""
     matched = "estimator.r_diag=[2.5e-5, 2.5e-5, 4.0e-6, 4.0e-4, 4.0e-4]"
-    verdicts = {}
+    verdicts, checks = {}, {}
     for name, sets in (("matched", [matched]), ("small", [])):
         config = load_config(PARAMS / "tune_ode_known_noise.yaml", ["duration=9.0", *sets])
-        log, _ = run_experiment(config)
+        log, metrics = run_experiment(config)
+        checks[name] = metrics["nis_check"]  # the simulator's own scan of the same series
         monitor = NisMonitor(window_s=5.0)
         for t, nis in zip(log.t, log.nis, strict=True):
             monitor.add(int(round(t * 1e9)), float(nis), 5)
@@ -83,3 +84,7 @@ def test_a_real_filter_with_r_too_small_is_flagged():
     assert verdicts["matched"].status == OK, verdicts["matched"].message
     assert verdicts["small"].status == HIGH
     assert verdicts["small"].nis_per_dof > 10.0
+    assert checks["small"]["final_nis_per_dof"] == pytest.approx(verdicts["small"].nis_per_dof, rel=1e-12)
+    assert checks["matched"]["first_high_s"] is None and stderr_line(checks["matched"], "slip-ukf-sim") is None
+    line = stderr_line(checks["small"], "slip-ukf-sim")
+    assert checks["small"]["first_high_s"] < 1.0 and "slip-ukf-tune" in line and "\n" not in line

@@ -5,15 +5,18 @@ E2 as the report runs it (ODE, slip steps of 0.2 and 0.3, Q = R = 1e-5·I, the p
 with every R row within 1.5× of the plant's noise (measured 0.98–1.02×) and the held-out ANIS
 inside its 95 % band (4.92 in [4.89, 5.11]); the search needs 31 passes, more than the default 20
 (which stop at 4.74, just below the band). R alone with this Q gives 0.57× (the pose's Q of 1e-5
-absorbs it: docs/tuning.md). The default suite's representative is test_tune.py's known-noise
-case (R alone, slip steps at 10 and 20 s, R within 1.5×, held-out ANIS in band).
+absorbs it: docs/tuning.md). And the run the slip steps really fool: the known-noise file with
+Q = 1e-9·I, whose slips cannot follow a step (R alone: θ 362×, ω_R 4450× too large); Q and R
+together: every row within 3 % (measured 0.97–1.02×), held-out ANIS 5.02 in its band, 34 passes.
+The default suite's representative is test_tune.py's known-noise case (R alone, slip steps at 10
+and 20 s, R within 1.5×, held-out ANIS in band).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_tune import E2, sim, tune
+from test_tune import E2, KNOWN, KNOWN_VARIANCES, sim, tune
 
 pytestmark = pytest.mark.slow
 
@@ -29,3 +32,12 @@ def test_e2_r_100x_too_small_q_and_r_tuned_together(tmp_path):
     assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
     assert m["anis_in_band"]["after"]["held_out"], (m["anis"], m["anis_band"])
     assert not m["anis_in_band"]["before"]["held_out"]
+
+
+def test_slips_that_cannot_follow_the_steps_q_and_r_tuned_together(tmp_path):
+    run = sim(KNOWN, tmp_path / "run")
+    m = tune(run, KNOWN, tmp_path / "tune", "--set", "estimator.q_diag=[1e-9,1e-9,1e-9,1e-9,1e-9,1e-9,1e-9]",
+             "--max-passes", "40")
+    ratio = np.array(m["tuned"]["estimator.r_diag"]) / KNOWN_VARIANCES
+    assert np.all((ratio > 1 / 1.5) & (ratio < 1.5)), ratio
+    assert m["anis_in_band"]["after"]["held_out"], (m["anis"], m["anis_band"])

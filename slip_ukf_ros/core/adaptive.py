@@ -2,7 +2,7 @@
 
 After each update the filter's noise covariances are moved towards what its own innovations say
 they are (A. H. Mohamed and K. P. Schwarz, "Adaptive Kalman filtering for INS/GPS", Journal of
-Geodesy 73:193–203, 1999, §3, with the residual form of R and the fading-memory window of
+Geodesy 73:193–203, 1999, with the residual form of R and the fading-memory window of
 S. Akhlaghi, N. Zhou and Z. Huang, "Adaptive adjustment of noise covariance in Kalman filter for
 dynamic state estimation", IEEE PES General Meeting 2017):
 
@@ -19,15 +19,15 @@ the new term (Δt the time since the previous update), so its state is Q and R t
 in memory, and the engine's rewind (core/engine.py) restores it with the filter's state.
 
 Safeguards: only updates that were made (not gated, finite NIS) adapt; nothing adapts at the
-first step (no prediction: the innovation is the initial error, not noise); every diagonal
-element is kept at or above its floor (``floor`` × the file's diagonal; raising a diagonal element
-of a positive semi-definite matrix keeps it positive semi-definite, and with positive floors the
-result is positive definite); only the rows and columns of Q of ``q_states`` adapt (default the
-wheel speeds, whose torque-to-acceleration model is the uncertain part), the others keep the
-file's: the pose kinematics are exact given wheel speeds and slip, and the slips' random walk says
-how fast slip may change; innovations that model error causes (a wheel's inertia, a load) would
-otherwise be read as pose noise or slip changing, and the slip would lose its evidence
-(docs/theory.md §10 has the measurements).
+first step (no prediction: the innovation is the initial error, not noise); Q and R stay positive
+definite (each update is ``a`` × the previous, positive definite, plus ``1 − a`` × a positive
+semi-definite term) and every diagonal element is kept at or above its floor (``floor`` × the
+file's diagonal; raising diagonal elements keeps a matrix positive definite); only the rows and
+columns of Q of ``q_states`` adapt (default the wheel speeds, whose torque-to-acceleration model is
+the uncertain part), the others keep the file's: the pose kinematics are exact given wheel speeds
+and slip, and the slips' random walk says how fast slip may change; innovations that model error
+causes (a wheel's inertia, a load) would otherwise be read as pose noise or slip changing, and the
+slip would lose its evidence (docs/theory.md §10 has the measurements).
 """
 
 from __future__ import annotations

@@ -137,10 +137,12 @@ def monitor_from(est: dict, tune_hint: str | None = None) -> NisMonitor:
 def scan(monitor: NisMonitor, t: np.ndarray, nis: np.ndarray, dof: np.ndarray | int) -> dict:
     """Run ``monitor`` over a whole NIS series (times ``t`` s, NIS, rows per update) as the node
     runs it step by step; returns the figures of metrics.json's ``nis_check``: the first time the
-    verdict left ``ok`` (s, None if never) and its status then, the fraction of the steps with a
-    verdict that were out of the band, the transitions into high/low, the final verdict."""
+    verdict left ``ok`` (s, None if never) with its status and message, the first time it was
+    ``high`` (overconfident: what the node WARNs about) with its message, the fraction of the steps
+    with a verdict that were out of the band, the transitions into high/low, the final verdict."""
     dof = np.broadcast_to(np.asarray(dof, dtype=int), np.shape(t))
     first: tuple[float, Verdict] | None = None
+    high: tuple[float, Verdict] | None = None
     judged = out = 0
     verdict = monitor.verdict()
     for tk, value, m in zip(np.asarray(t, dtype=float).tolist(), np.asarray(nis, dtype=float).tolist(),
@@ -152,11 +154,15 @@ def scan(monitor: NisMonitor, t: np.ndarray, nis: np.ndarray, dof: np.ndarray | 
             out += verdict.status != OK
         if first is None and verdict.status != OK:
             first = (tk, verdict)
+        if high is None and verdict.status == HIGH:
+            high = (tk, verdict)
     lo, hi = verdict.band_per_dof
     return {
         "window_s": monitor.window_ns * 1e-9, "first_inconsistent_s": None if first is None else first[0],
         "first_status": None if first is None else first[1].status,
         "first_message": None if first is None else first[1].message,
+        "first_high_s": None if high is None else high[0],
+        "first_high_message": None if high is None else high[1].message,
         "fraction_out": out / judged if judged else None, "windows_high": monitor.windows_high,
         "windows_low": monitor.windows_low, "final_status": verdict.status,
         "final_nis_per_dof": None if not math.isfinite(verdict.nis_per_dof) else verdict.nis_per_dof,
@@ -165,10 +171,11 @@ def scan(monitor: NisMonitor, t: np.ndarray, nis: np.ndarray, dof: np.ndarray | 
 
 
 def stderr_line(figures: dict, where: str) -> str | None:
-    """The one line a command prints when its run was inconsistent at some point (None if never)."""
-    if figures.get("first_inconsistent_s") is None:
+    """The one line a command prints when its filter was overconfident at some point (its NIS check
+    high, as the node WARNs); None otherwise (an over-cautious run is in metrics.json only)."""
+    if figures.get("first_high_s") is None:
         return None
     frac = figures["fraction_out"]
     share = "" if frac is None else f", {100 * frac:.0f} % of the run out of band"
-    return (f"{where}: NIS check at t = {figures['first_inconsistent_s']:.2f} s: {figures['first_message']}"
+    return (f"{where}: NIS check at t = {figures['first_high_s']:.2f} s: {figures['first_high_message']}"
             f" (final {figures['final_status']}{share})")
