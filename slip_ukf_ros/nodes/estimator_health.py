@@ -4,9 +4,9 @@ entering that state, naming the likely cause and the ``slip-ukf-tune`` command t
 
 Below the band (over-cautious: Q or R larger than the innovations say) the summary stays OK with
 ``nis_check: low`` among its values and one info line is logged: such a filter's covariance
-over-covers its error, so its estimate is honest if slow; the report's own settings (E1–E3,
-E5–E7) and the creep files (E9–E11) are of this kind (NIS/dof 0.53–0.57 against a band of
-[0.93, 1.07] for 5 s windows). Above the band the covariance claims more than the filter knows —
+over-covers its error, so its estimate is honest if slow; the report's own settings (E1–E3, E6,
+E7: NIS/dof 0.53; E5: 0.02) and the creep files (E9–E11: 0.56–0.57) are of this kind, against a
+band of [0.93, 1.07] for 5 s windows. Above the band the covariance claims more than the filter knows —
 the report's E8 filter on PyBullet reads slip 0.5 against 0.03 with NIS/dof in the thousands.
 
 Every published step adds its NIS with its degrees of freedom (the rows it measured; a gated or
