@@ -165,3 +165,32 @@ def test_e8_table(contact, mu):
         assert got["traction"]["traction_limited"], got
     if not got["traction"]["traction_limited"]:
         assert got["final"] <= 0.3, got
+
+
+def test_a_late_measurement_rewinds_the_adapted_noise_too():
+    """The engine's rewind (a pose that comes after a newer wheel reading) restores Q and R with
+    the state, so the late-arrival sequence ends where the in-order one does."""
+    params = RobotParams(r=0.0985, b=0.4044, m=62.758, I=1.64335)
+    settings = FilterSettings(Q=np.eye(7) * 1e-5, R=np.eye(5) * 1e-4, adaptive=AdaptiveSettings(window_s=0.5))
+    rng = np.random.default_rng(7)
+    stamps = [k * 10_000_000 for k in range(60)]
+    pose = [rng.normal([0.01 * k, 0.0, 0.0], 0.01) for k in range(60)]
+    wheels = [rng.normal([1.0, 1.2], 0.05) for _ in range(60)]
+    torques = [rng.normal(1.0, 0.5, 2) for _ in range(60)]
+    results = []
+    for late in (None, 40):
+        ukf = SlipUKF(params, settings, np.zeros(7), np.eye(7) * 0.01)
+        engine = StepEngine(ukf.batch, 0.01, history_ns=200_000_000)
+        for k, stamp in enumerate(stamps):
+            engine.add_torque(stamp, torques[k])
+            engine.add(Measurement(stamp, (3, 4), wheels[k]))
+            if k != late:
+                engine.add(Measurement(stamp, (0, 1, 2), pose[k]))
+            if late is not None and k == late + 3:
+                engine.add(Measurement(stamps[late], (0, 1, 2), pose[late]))  # three steps late
+            engine.process()
+        assert engine.count["rewinds"] == (0 if late is None else 1)
+        results.append((np.array(ukf.batch.x), np.array(ukf.batch.Q), np.array(ukf.batch.R)))
+    for a, b in zip(*results, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+    assert not np.allclose(results[0][1].reshape(-1, 7, 7)[0], np.eye(7) * 1e-5)  # Q did adapt
