@@ -2,6 +2,10 @@
 
 Writes ``DIR/metrics.json``, the time series as ``DIR/run.mcap`` (standard ROS 2 messages, the
 same topics as the node suite records) and, with ``--plots``, figures in ``DIR/plots/``.
+A run that diverges (:mod:`slip_ukf_ros.core.divergence`: a non-finite or runaway state, estimate,
+torque or tracking error) stops there: metrics.json (``status: diverged``, ``reason``,
+``divergence``) and run.mcap hold the run up to it, one line on stderr says where and why, and the
+exit status is :data:`EXIT_DIVERGED` (3).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from slip_ukf_ros.analysis import report
 from slip_ukf_ros.analysis.report import Timing
 from slip_ukf_ros.cli import add_out_args, add_params_args, add_tail_args, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config, steady_start
-from slip_ukf_ros.core import jit
+from slip_ukf_ros.core import divergence, jit
 from slip_ukf_ros.core.jit import warm
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries
@@ -54,21 +58,33 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
         if log is not None and not quiet and sys.stderr.isatty():
             with progress.bar(steps, "slip-ukf-sim") as bar:  # one compiled call (~0.1 s): at 100 % at once
                 bar.update(steps)
+        guard = divergence.Guard(plant, estimator)  # stops the per-step loop where the run diverges
         if log is None:
             with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
-                counted = progress.CountedPlant(plant if plant_wrapper is None else plant_wrapper(plant), bar)
+                counted = progress.CountedPlant(guard if plant_wrapper is None else plant_wrapper(guard), bar)
                 log = run_closed_loop(counted, estimator, control, steps, wire=True)
     finally:
         plant.close()
+    log, diverged = divergence.settle(log, guard.divergence)
     log.readings = sensor_readings(config, params, log, plant)
-    timing = Timing(wall_s=log.wall_s, duration_s=config.shared["duration"],
+    simulated = config.shared["duration"] if diverged is None else float(log.t[-1])  # s
+    timing = Timing(wall_s=log.wall_s, duration_s=simulated,
                     ukf_step_us_median=float(np.median(log.ukf_step_s) * 1e6))
     metrics = report.build(
         series_from_log(log), steady_start(config), timing, config,
         steps=steps, missed_steps=0, repairs=log.repairs, saturated_steps=log.saturated_steps,
         backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
+        **outcome(diverged),
     )
     return log, metrics
+
+
+def outcome(diverged: divergence.Divergence | None) -> dict[str, Any]:
+    """metrics.json ``status`` (``completed`` or ``diverged``, as ``slip-ukf-launch`` names its
+    outcomes) and, for a diverged run, ``reason`` and ``divergence`` (step, t in s, reason)."""
+    if diverged is None:
+        return {"status": "completed"}
+    return {"status": "diverged", "reason": diverged.line(), "divergence": diverged.as_dict()}
 
 
 def sensor_readings(config: Config, params, log: RunLog, plant: Any) -> list | None:
@@ -121,6 +137,10 @@ def applied_messages(log: RunLog) -> list:
     return [ExtraMessage(APPLIED_TORQUE_TOPIC, typename, int(t), data) for t, data in zip(t_ns, rows, strict=True)]
 
 
+#: exit status of a run that diverged (0: completed, 1: failed, 2: a user mistake)
+EXIT_DIVERGED = 3
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slip-ukf-sim", description=__doc__.splitlines()[0])
     add_params_args(parser)
@@ -150,6 +170,9 @@ def _main(args: argparse.Namespace) -> int:
 
         plot_bag(out / "run.mcap", out / "plots", title=Path(args.params).stem)
     te, sr = metrics["tracking_error"], metrics["slip_rmse"]
+    if metrics["status"] == "diverged":
+        print(f"slip-ukf-sim: {metrics['reason']}; the run up to it is in {out}", file=sys.stderr)
+        return EXIT_DIVERGED
     print(
         f"steps {metrics['steps']}  |e| mean {te['mean']:.4f} max {te['max']:.4f} final {te['final']:.4f}  "
         f"slip RMSE L {_fmt(sr['left'])} R {_fmt(sr['right'])}  wall {log.wall_s:.2f} s  -> {out}"

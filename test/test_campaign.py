@@ -1,5 +1,6 @@
 """``slip-ukf-campaign``: the same table on the local pool and on a real Dask cluster of two workers,
-a draw that raises, a draw that times out, SIGKILL and resume, kept bags, the reproduce command.
+a draw that diverges, a draw that raises, a draw that times out, SIGKILL and resume, kept bags,
+the reproduce command.
 
 The campaigns are small (a few draws of a few seconds of simulated time); the throughput of the
 shipped campaigns is benchmarks/bench_campaign.py's.
@@ -22,23 +23,26 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.campaign import cli
+from slip_ukf_ros.campaign import cli, engine
 from slip_ukf_ros.campaign.spec import load_spec
-from slip_ukf_ros.campaign.worker import DrawTask, run_draw
+from slip_ukf_ros.campaign.tables import table_rows, write_parquet, write_summary
+from slip_ukf_ros.campaign.worker import DrawTask
 from slip_ukf_ros.config import load_config
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 E9 = PARAMS / "e9_creep_incline_circle.yaml"
 #: columns that are wall-clock figures or name the process, not results of the draw
 NOT_RESULTS = ("wall_s", "worker", "timing.wall_s", "timing.real_time_factor", "timing.ukf_step_us_median")
-#: k1 = k3 = 1e300: the ODE plant's state is non-finite at its first step (FloatingPointError)
+#: k4 = k5 = 1e300 with the torque limits at 1e300 (grid point 1): the run diverges at its first
+#: step (the plant's position 4e292 m), the other grid point is E2's gains and limit
 ODE_SPEC = f"""
 base: {E2}
 draws: 3
 seed: 11
 set: {{duration: 4.0}}
 parameters:
-  controller.k1: {{grid: [1.0, 1.0e300], zip: {{controller.k3: [1.0, 1.0e300]}}}}
+  controller.k4: {{grid: [10.0, 1.0e300],
+                  zip: {{controller.k5: [10.0, 1.0e300], plant.effort_limit: [1.0e6, 1.0e300]}}}}
   "plant.slip_left.values[2,3]": {{uniform: [0.0, 0.4]}}
   "plant.measurement_noise_std[3,4]": {{log_uniform: [1.0e-3, 1.0e-2]}}
   trajectory.shape: {{choice: [circle, figure8]}}
@@ -126,30 +130,80 @@ def test_dask_cluster_of_two_workers_gives_the_same_table(specs, local, tmp_path
         assert {r["worker"] for r in remote}.isdisjoint({r["worker"] for r in rows(local[name])})
 
 
-@pytest.mark.xfail(strict=True, reason="the k1 = k3 = 1e300 draw no longer raises: the plant's torque rule keeps the "
-                   "previous torque when the command is non-finite, and controller.torque_limit defaults to the effort "
-                   "limit, so the ODE state stays finite (measured: |e| mean 0.0085 m over 2 s); a raising draw needs "
-                   "another trigger")
-def test_a_draw_that_raises_is_a_row_with_its_error_and_parameters(local) -> None:
+def test_a_diverged_draw_is_a_row_with_where_and_why(local) -> None:
+    """The k4 = k5 = 1e300 draws run away at their first step: rows ``diverged`` with the reason
+    and the time, their drawn parameters, figures of the run up to the divergence (finite), left
+    out of the quantiles; the other draws complete."""
     table = rows(local["ode"])
     assert len(table) == 6 and [r["draw"] for r in table] == list(range(6))
     failed = [r for r in table if r["status"] != "ok"]
-    assert [r["draw"] for r in failed] == [3, 4, 5]  # the k1 = 1e300 grid point
+    assert [r["draw"] for r in failed] == [3, 4, 5]  # the k4 = 1e300 grid point
     for r in failed:
-        assert r["status"] == "error" and r["error"].startswith("FloatingPointError: ODE plant state became non-finite")
-        assert r["controller.k1"] == r["controller.k3"] == 1e300 and r["trajectory.shape"] in ("circle", "figure8")
-        assert r["tracking_error.mean"] is None
+        assert r["status"] == "diverged", r
+        assert r["error"].startswith("diverged at t = 0.010 s (step 1): true position ran away"), r["error"]
+        assert r["divergence.step"] == 1 and r["divergence.t"] == pytest.approx(0.01)
+        assert r["controller.k4"] == r["controller.k5"] == r["plant.effort_limit"] == 1e300
+        assert r["trajectory.shape"] in ("circle", "figure8")
+        assert math.isfinite(r["tracking_error.max"])  # rows 0 … k − 1 only: no inf scored
     for r in table:
         if r["status"] == "ok":
             assert r["error"] is None and r["tracking_error.mean"] < 0.5 and r["steps"] == 400
+            assert r["divergence.step"] is None
     # repeat r draws the same random values at every grid point (paired comparisons)
     for r in range(3):
         assert table[r]["plant.slip_left.values[2,3]"] == table[r + 3]["plant.slip_left.values[2,3]"]
         assert table[r]["seed"] == table[r + 3]["seed"]
     summary = json.loads((local["ode"] / "summary.json").read_text())
-    assert summary["ok"] == 3 and summary["error"] == 3 and summary["success_rate"] == 0.5
+    assert summary["ok"] == 3 and summary["diverged"] == 3 and summary["error"] == 0
+    assert summary["success_rate"] == 0.5 and summary["quantiles"]["tracking_error.max"]["n"] == 3
     assert [w["draw"] for w in summary["worst"][:3]] == [3, 4, 5]
+    assert "3 diverged" in (local["ode"] / "summary.md").read_text()
     assert (local["ode"] / "figures.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+#: grid point 1: k1 = −1, out of the schema's range (0, inf]; grid point 2: 1000 s through the
+#: per-step loop (the NIS gate on), some 10 s of wall time, with a timeout of 2 s
+FAILING_SPEC = f"""
+base: {E2}
+draws: 1
+seed: 4
+timeout: 2
+parameters:
+  controller.k1: {{grid: [1.0, -1.0, 1.0, 1.0], zip: {{duration: [2.0, 2.0, 1000.0, 3.0],
+                                                    estimator.nis_gate: [0.0, 0.0, 0.999999, 0.0]}}}}
+  "plant.slip_left.values[2,3]": {{uniform: [0.0, 0.4]}}
+"""
+
+
+def test_a_draw_that_raises_or_times_out_is_a_row_with_its_error(tmp_path, capsys) -> None:
+    """The command refuses a campaign with a draw out of its parameter's range before anything runs;
+    run anyway on the engine's pool of two worker processes (the command's code, validation left
+    out), that draw raises in its worker (ConfigError) and the 1000 s draw is stopped at its
+    timeout: rows with their errors and drawn parameters, and the two other draws complete."""
+    spec_path = write(tmp_path, "failing.yaml", FAILING_SPEC)
+    assert cli.main([str(spec_path), "--out", str(tmp_path / "refused")]) == 2
+    assert "draw 1" in capsys.readouterr().err and not (tmp_path / "refused").exists()
+    spec = load_spec(spec_path, validate=False)
+    results: dict[int, dict] = {}
+    engine.run_local([DrawTask.of(spec, k) for k in range(spec.total)], 2,
+                     lambda row: results.setdefault(row["draw"], row))
+    write_parquet(table_rows(spec, results), tmp_path / "draws.parquet")
+    write_summary(spec, table_rows(spec, results), spec.rank_by, tmp_path)
+    table = rows(tmp_path)
+    assert [r["status"] for r in table] == ["ok", "error", "timeout", "ok"], [r["error"] for r in table]
+    raised, stopped = table[1], table[2]
+    assert raised["error"].startswith("ConfigError: ") and "controller.k1: -1.0 is out of range" in raised["error"]
+    assert raised["controller.k1"] == -1.0 and 0.0 <= raised["plant.slip_left.values[2,3]"] <= 0.4
+    assert stopped["error"].startswith("stopped at t = ") and "timeout 2 s" in stopped["error"]
+    assert stopped["duration"] == 1000.0 and stopped["estimator.nis_gate"] == 0.999999
+    t_stop = float(stopped["error"].split()[4])
+    assert 0.0 < t_stop < 1000.0
+    for r in (raised, stopped):
+        assert r["tracking_error.mean"] is None and r["draw"] in (1, 2)
+    assert [r["steps"] for r in (table[0], table[3])] == [200, 300]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (summary["ok"], summary["error"], summary["timeout"]) == (2, 1, 1)
+    assert [w["draw"] for w in summary["worst"][:2]] == [1, 2]
 
 
 def test_pybullet_draws_run_with_their_drawn_parameters(local) -> None:
@@ -192,15 +246,6 @@ def test_drawn_configuration_is_what_the_set_overrides_give(specs) -> None:
         draw = spec.draw(k)
         assert spec.config(draw, base).as_dict() == load_config(spec.base, draw.overrides).as_dict()
     assert load_spec(specs["ode"]).draw(4) == spec.draw(4)
-
-
-def test_a_draw_past_its_timeout_is_stopped_and_recorded() -> None:
-    """A 600 s PyBullet run with a 0.5 s timeout (it would need 1200× real time) is stopped at a
-    plant step after the deadline: status timeout, the simulated time it reached in the error."""
-    task = DrawTask(0, str(E9), (), (("duration", 600.0),), 0.5)
-    row = run_draw(task)
-    assert row["status"] == "timeout" and "stopped at t = " in row["error"], row
-    assert "tracking_error.mean" not in row and row["draw"] == 0
 
 
 def test_sigkill_halfway_then_resume_does_every_draw_exactly_once(tmp_path) -> None:

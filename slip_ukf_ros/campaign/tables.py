@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.campaign.spec import DEFAULT_RANK_BY, CampaignSpec, Draw
+from slip_ukf_ros.campaign.worker import STATUSES
 
 FIXED_COLUMNS = ("draw",)
 STATUS_COLUMNS = ("status", "error", "wall_s", "worker")
@@ -92,7 +93,7 @@ def summary(spec: CampaignSpec, rows: list[dict[str, Any]], rank_by: str, out: P
     if rank_by not in figures:
         rank_by = DEFAULT_RANK_BY
     worst = sorted(rows, key=lambda r: (r["status"] == "ok", -_finite(r.get(rank_by))))[:WORST]
-    counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "error", "timeout")}
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     return {
         "draws": spec.total, "done": len(rows), **counts,
         "success_rate": counts["ok"] / len(rows) if rows else None,
@@ -112,8 +113,9 @@ def _finite(x: Any) -> float:
 def summary_markdown(s: dict[str, Any], wall_s: float | None) -> str:
     """summary.md of :func:`summary`'s result."""
     rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.1f} %"
-    lines = ["# Campaign summary\n", f"{s['done']}/{s['draws']} draws done: {s['ok']} ok, {s['error']} error, "
-             f"{s['timeout']} timeout (success rate {rate})" + (f"; {wall_s:.1f} s wall" if wall_s else "") + ".\n",
+    took = f"; {wall_s:.1f} s wall" if wall_s else ""
+    lines = ["# Campaign summary\n", f"{s['done']}/{s['draws']} draws done: {s['ok']} ok, {s['diverged']} diverged, "
+             f"{s['error']} error, {s['timeout']} timeout (success rate {rate}){took}.\n",
              "| figure | n | mean | min | 5 % | 25 % | median | 75 % | 95 % | max |", "|---" * 10 + "|"]
     for c, q in s["quantiles"].items():
         vals = [q["mean"], *(q[f"q{round(p * 100):02d}"] for p in QUANTILES)]

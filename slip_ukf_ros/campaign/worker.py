@@ -4,12 +4,16 @@ A worker (a process of the local pool, or a Dask worker) calls :func:`init_worke
 imports the simulator and runs a few steps of the base experiment, which loads every compiled
 kernel the draws use. :func:`run_draw` then runs one draw through
 :func:`slip_ukf_ros.sim.run_experiment` (no bag unless asked) and returns its row: the draw's
-index, ``status`` (``ok``, ``error``, ``timeout``), ``error`` (one line), ``wall_s`` (s, the whole
-draw: configuration, run and scoring) and every figure of metrics.json flattened to dotted
-columns (``tracking_error.mean``, ``consistency.nis_bounds[0]``; ``timing.*`` are the loop's
-wall-clock figures; ``params`` left out: the drawn parameters are columns of their own).
-A draw that raises becomes a row with its error; one that runs past its timeout is stopped at its
-next plant step (the per-step loop; the ODE plant's one compiled call is checked when it returns).
+index, ``status`` (``ok``, ``diverged``, ``error``, ``timeout``), ``error`` (one line), ``wall_s``
+(s, the whole draw: configuration, run and scoring) and every figure of metrics.json flattened to
+dotted columns (``tracking_error.mean``, ``consistency.nis_bounds[0]``; ``timing.*`` are the loop's
+wall-clock figures; ``params``, ``status`` and ``reason`` left out: the drawn parameters are
+columns of their own, the outcome is ``status`` and ``error``).
+A run that diverges (:mod:`slip_ukf_ros.core.divergence`) is stopped there by the simulator: its
+row is ``diverged``, ``error`` says where and why, ``divergence.t`` and ``divergence.step`` where,
+and its figures are those of the run up to it. A draw that raises becomes a row with its error;
+one that runs past its timeout is stopped at its next plant step (the per-step loop; the ODE
+plant's one compiled call is checked when it returns).
 """
 
 from __future__ import annotations
@@ -24,9 +28,9 @@ from typing import Any
 
 from slip_ukf_ros.campaign.spec import BaseFile, CampaignSpec
 
-STATUSES = ("ok", "error", "timeout")
+STATUSES = ("ok", "diverged", "error", "timeout")
 #: metrics.json entries that are not figures of the draw (see the module docstring)
-NOT_FIGURES = ("params",)
+NOT_FIGURES = ("params", "status", "reason")
 WARMUP_S = 0.05  # s of the base experiment the initializer runs (loads the kernels)
 
 _initialised: set[str] = set()  # the base files this process has warmed up with
@@ -98,6 +102,8 @@ def run_draw(task: DrawTask) -> dict[str, Any]:
             raise DrawTimeoutError(f"the draw took {took:.1f} s, more than the timeout {task.timeout:g} s")
         if task.bag_dir:
             write_bag(task, config, log, metrics)
+        if metrics.get("status") == "diverged":
+            row.update(status="diverged", error=metrics["reason"])
         row.update(flatten({k: v for k, v in metrics.items() if k not in NOT_FIGURES}))
     except DrawTimeoutError as exc:
         row.update(status="timeout", error=str(exc))

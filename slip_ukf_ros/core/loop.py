@@ -27,6 +27,7 @@ import numpy as np
 from slip_ukf_ros.core.angles import wire_yaw
 from slip_ukf_ros.core.compensation import OracleFilter, shaped_slip
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
+from slip_ukf_ros.core.divergence import StopRun, truncated
 from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import RobotParams
@@ -206,7 +207,8 @@ def run_closed_loop(
     applied one, which this plant always reports). ``sensor`` maps the plant's measurement to what
     the estimator receives (default: unchanged); ``wire`` hands the estimator and the controller
     every number as the node suite's messages carry it (:func:`received_pose`, :func:`stamp_time`;
-    ``sensor`` is then not used). The log keeps the plant's measurement.
+    ``sensor`` is then not used). The log keeps the plant's measurement. A plant whose ``step``
+    raises :class:`~slip_ukf_ros.core.divergence.StopRun` ends the run: the log keeps rows 0 … k.
     """
     log = RunLog.allocate(steps + 1)
     limit = float(getattr(plant, "effort_limit", math.inf))
@@ -232,7 +234,11 @@ def run_closed_loop(
         if k < steps:
             applied = plant_torque(out.axle, held, limit)[0]
             log.applied[k] = held = applied
-            sample = plant.step(applied)
+            try:
+                sample = plant.step(applied)
+            except StopRun:  # the plant's new state diverged (core/divergence.py): the run ends at step k
+                truncated(log, k + 1)
+                break
             filter_axle = applied if uses_applied else out.axle
     log.wall_s = time.perf_counter() - tic
     log.repairs = estimator.filter.repairs
