@@ -82,6 +82,20 @@ def _verdict(values: np.ndarray, columns: tuple[int, ...] | None, what: str, uni
     return None
 
 
+def _fine(values: np.ndarray, columns: tuple[int, ...], more: np.ndarray | None = None) -> bool:
+    """The fast per-step test of :func:`_verdict` (about a µs): every value of ``values`` (and of
+    ``more``) finite, those of ``columns`` within :data:`RUNAWAY` (a sum of finite values that
+    overflows counts as not finite: a runaway too)."""
+    row = values.tolist()
+    total = sum(row) + (more.sum() if more is not None else 0.0)
+    if total - total != 0.0:  # inf or NaN
+        return False
+    for c in columns:
+        if not -RUNAWAY <= row[c] <= RUNAWAY:
+            return False
+    return True
+
+
 def first_bad_row(log: Any) -> tuple[int, str] | None:
     """(first row k of ``log`` that diverges, why), or None when every row is fine."""
     rows = len(log.t)
@@ -141,19 +155,19 @@ class Guard:
         self.k += 1
         t = self.k * float(self._plant.dt)
         filt = getattr(self._estimator, "filter", None)
-        if filt is not None:
-            reason = _verdict(filt.x, (0, 1, 3, 4), "estimate x̂", "m, rad/s") or _verdict(filt.P, None, "P", "")
-            if reason is not None:
-                self.k -= 1
-                self._stop(t - float(self._plant.dt), reason)
+        if filt is not None and not _fine(filt.x, (0, 1, 3, 4), filt.P):
+            self.k -= 1
+            self._stop(t - float(self._plant.dt), _verdict(filt.x, (0, 1, 3, 4), "estimate x̂", "m, rad/s")
+                       or _verdict(filt.P, None, "estimate covariance P", "") or "estimate")
         try:
             sample = self._plant.step(*args, **kwargs)
         except FloatingPointError as exc:
             self._stop(t, f"the plant raised: {' '.join(str(exc).split())}")
-        for name, columns, what, unit in SAMPLED:
-            reason = _verdict(getattr(sample, name), columns, what, unit)
-            if reason is not None:
-                self._stop(float(getattr(sample, "t", t)), reason)
+        if not (_fine(sample.pose, (0, 1)) and _fine(sample.twist, (0, 1)) and _fine(sample.wheel_speed, (0, 1))):
+            for name, columns, what, unit in SAMPLED:
+                reason = _verdict(getattr(sample, name), columns, what, unit)
+                if reason is not None:
+                    self._stop(float(getattr(sample, "t", t)), reason)
         return sample
 
     def _stop(self, t: float, reason: str) -> None:
