@@ -8,6 +8,7 @@ run exactly and changing the filter's initialisation does not change the noise t
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import numpy as np
@@ -133,17 +134,20 @@ def make_controller_step(ctl: dict[str, Any], reference: Reference) -> Controlle
 
 
 def make_reference_from(traj: dict[str, Any]) -> Reference:
-    return make_reference(
-        traj["shape"],
-        traj["v"],
-        traj["omega"],
-        traj["duration"],
-        np.asarray(traj["initial_pose"]),
-        traj["ramp"],
-        traj["ramp_time"],
-        traj["period"],
-        np.asarray(traj["waypoints"]),
-    )
+    """The reference of a ``trajectory`` section; the same section's is tabulated once per process
+    (a campaign's draws share it) and shared read-only."""
+    return _reference(traj["shape"], traj["v"], traj["omega"], traj["duration"], tuple(traj["initial_pose"]),
+                      traj["ramp"], traj["ramp_time"], traj["period"], tuple(np.ravel(traj["waypoints"]).tolist()))
+
+
+@functools.lru_cache(maxsize=8)
+def _reference(shape: str, v: float, omega: float, duration: float, initial_pose: tuple, ramp: str,
+               ramp_time: float, period: float, waypoints: tuple) -> Reference:
+    ref = make_reference(shape, v, omega, duration, np.asarray(initial_pose), ramp, ramp_time, period,
+                         np.asarray(waypoints))
+    for table in (ref.t, ref.pose, ref.v, ref.omega):
+        table.flags.writeable = False
+    return ref
 
 
 class ModelOverrides:

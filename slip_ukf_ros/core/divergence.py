@@ -102,10 +102,15 @@ def first_bad_row(log: Any) -> tuple[int, str] | None:
     first: tuple[int, str] | None = None
     for name, columns, what, unit in LOGGED:
         a = np.asarray(getattr(log, name), dtype=float).reshape(rows, -1)
-        bad = ~np.all(np.isfinite(a), axis=1)
-        if columns is not None:
-            with np.errstate(invalid="ignore"):
-                bad |= np.any(np.abs(a[:, list(columns)]) > RUNAWAY, axis=1)
+        cols = a[:, list(columns)] if columns is not None else None
+        total = float(a.sum())
+        if total - total == 0.0 and (cols is None or not cols.size or float(np.abs(cols).max()) <= RUNAWAY):
+            continue  # the whole series is fine (the common case: one pass over it)
+        sums = a.sum(axis=1)
+        with np.errstate(invalid="ignore"):
+            bad = sums - sums != 0.0  # NaN or inf in the row
+            if cols is not None:
+                bad |= np.any(np.abs(cols) > RUNAWAY, axis=1)
         hits = np.flatnonzero(bad)
         if hits.size and (first is None or hits[0] < first[0]):
             first = (int(hits[0]), _verdict(a[hits[0]], columns, what, unit) or what)
