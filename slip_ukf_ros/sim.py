@@ -44,7 +44,9 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
                    ) -> tuple[RunLog, dict]:
     """Run one experiment in-process; return its log and its metrics (CONTRACT metrics.json).
     ``quiet=False``: a progress bar of the steps on stderr (when it is a terminal).
-    ``plant_wrapper``: wraps the plant of the per-step loop (a campaign's per-draw deadline)."""
+    ``plant_wrapper``: wraps the plant of the per-step loop (a campaign's per-draw deadline).
+    A run that diverges (core/divergence.py) ends there; its figures are those of the steps before
+    (none finite: null), numpy's overflow warnings on the way are left to that verdict."""
     plant_rng, filter_rng = random_streams(config.shared["seed"])
     params = robot_params(config.shared)
     plant = make_plant(config, params, plant_rng)
@@ -60,7 +62,7 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
                 bar.update(steps)
         guard = divergence.Guard(plant, estimator)  # stops the per-step loop where the run diverges
         if log is None:
-            with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar:
+            with progress.bar(steps, "slip-ukf-sim", quiet=quiet) as bar, np.errstate(over="ignore", invalid="ignore"):
                 counted = progress.CountedPlant(guard if plant_wrapper is None else plant_wrapper(guard), bar)
                 log = run_closed_loop(counted, estimator, control, steps, wire=True)
     finally:
@@ -76,7 +78,7 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
         backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
         **outcome(diverged),
     )
-    return log, metrics
+    return log, metrics if diverged is None else divergence.nulled(metrics)
 
 
 def outcome(diverged: divergence.Divergence | None) -> dict[str, Any]:

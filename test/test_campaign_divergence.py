@@ -88,3 +88,13 @@ def test_the_per_step_loop_stops_where_the_estimate_diverges() -> None:
     assert "estimate x̂ not finite" in metrics["reason"]
     assert len(steps) == 2 and len(log.t) == 1  # stepped to t = 0.01 s, stopped before the next step
     assert metrics["timing"]["real_time_factor"] is not None
+
+
+def test_a_run_diverged_at_its_first_step_publishes_no_nan() -> None:
+    """Gains k1 = k3 = 1e300 (the torque limits as E2's): the first command is NaN, the plant holds
+    zero torque; the run diverges at step 0 and its metrics.json has null where nothing is finite."""
+    log, metrics = run_experiment(load_config(E2, ["duration=1.0", "controller.k1=1e300", "controller.k3=1e300"]))
+    assert metrics["status"] == "diverged" and metrics["divergence"]["step"] == 0
+    assert "commanded axle torque not finite" in metrics["reason"] and len(log.t) == 1
+    assert metrics["torque"]["peak"] is None
+    json.dumps({k: v for k, v in metrics.items() if k != "params"}, allow_nan=False)  # no NaN, no inf

@@ -138,6 +138,21 @@ def settle(log: Any, stopped: Divergence | None) -> tuple[Any, Divergence | None
     return truncated(log, max(k, 1)), found
 
 
+def nulled(metrics: dict[str, Any], keep: tuple[str, ...] = ("params", "model")) -> dict[str, Any]:
+    """``metrics`` with every non-finite number replaced by None (JSON null), ``keep``'s entries
+    as they are: a run that diverged at its first step has figures of nothing finite."""
+    def clean(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        return x
+
+    return {k: v if k in keep else clean(v) for k, v in metrics.items()}
+
+
 class Guard:
     """A plant whose ``step`` raises :class:`StopRun` (recording :attr:`divergence`) when the new
     state diverges or the plant raises ``FloatingPointError``, or, before stepping, when the
