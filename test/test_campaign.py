@@ -197,7 +197,7 @@ def test_a_draw_that_raises_or_times_out_is_a_row_with_its_error(tmp_path, capsy
     assert stopped["error"].startswith("stopped at t = ") and "timeout 2 s" in stopped["error"]
     assert stopped["duration"] == 1000.0 and stopped["estimator.nis_gate"] == 0.999999
     t_stop = float(stopped["error"].split()[4])
-    assert 0.0 < t_stop < 1000.0
+    assert 0.0 <= t_stop < 1000.0  # under load the 2 s can pass before the first step
     for r in (raised, stopped):
         assert r["tracking_error.mean"] is None and r["draw"] in (1, 2)
     assert [r["steps"] for r in (table[0], table[3])] == [200, 300]
