@@ -22,6 +22,7 @@ from typing import Any
 
 from slip_ukf_ros.config_backends import check_backend_parameters
 from slip_ukf_ros.config_fusion import check_estimator_inputs, fusion_schema
+from slip_ukf_ros.config_load import check_load, load_schema
 from slip_ukf_ros.param_file import (
     NODES,
     SHARED,
@@ -229,6 +230,7 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             0.0, "ROS: wall s without any measurement after which the estimator publishes predictions (one per "
             "dt, said in diagnostics) until measurements return (0: off)", 0.0, 60.0),
         **fusion_schema(Spec, _f, _pos),
+        **load_schema(Spec),
         "measurement_timeout": _f(
             0.01, "ROS: wall s after /clock reached t_k with no usable measurement before the estimate of t_k "
             "is published as a prediction (0: wait for the next measurement)", 0.0, 10.0),
@@ -252,6 +254,7 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
         "compensation_knee": _f(
             1.0, "compensated slip = estimate up to this |i|, falling to 0 at twice it (core/compensation.py: "
             "cannot run away past the traction peak; ≥ 1: off)", 0.0, 1.0, open_lo=True),
+        "load_compensation": Spec("bool", False, "feed the estimated load (estimator.model: load) forward as torque"),
         "oracle_filter_tau": _f(0.0, "time constant of the low-pass of the true slip fed to the oracle, s", 0.0),
         "torque_limit": _f(
             0.0, "controller saturation of the axle torque, N m; 0: the plant's effort_limit in a run of the "
@@ -480,6 +483,7 @@ def check_consistency(config: Config) -> None:
     if lo >= hi:
         raise ConfigError(f"{src}: estimator.slip_bounds must have lo < hi, got [{lo}, {hi}]")
     check_estimator_inputs(config)
+    check_load(config)
     waypoints = config.node("trajectory")["waypoints"]
     if config.node("trajectory")["shape"] == "waypoints" and (len(waypoints) < 4 or len(waypoints) % 2):
         raise ConfigError(

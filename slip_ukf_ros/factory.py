@@ -15,6 +15,8 @@ import numpy as np
 from slip_ukf_ros.config import Config
 from slip_ukf_ros.core.control import BacksteppingController, Gains
 from slip_ukf_ros.core.ekf import SlipEKF
+from slip_ukf_ros.core.load_filter import LoadUKF, make_load_ukf
+from slip_ukf_ros.core.load_model import is_load_model
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.trajectory import Reference, make_reference
@@ -98,7 +100,7 @@ def wheel_effort_limit(urdf_path: str, joints: tuple[str, str]) -> float | None:
     return min(efforts) if len(efforts) == 2 and min(efforts) > 0 else None
 
 
-def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> SlipUKF | SlipEKF:
+def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> SlipUKF | SlipEKF | LoadUKF:
     """The slip filter (``estimator.method``: UKF, or the EKF baseline) of the ``estimator``
     section; ``x0`` gets its random offset from ``rng``."""
     settings = UKFSettings(
@@ -112,6 +114,8 @@ def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator)
         nis_gate_max_rejects=int(est.get("nis_gate_max_rejects", 10)),
     )
     x0 = np.asarray(est["x0"]) + np.asarray(est["x0_noise_std"]) * rng.standard_normal(7)
+    if is_load_model(est):  # the 7 states and the load (core/load_filter.py)
+        return make_load_ukf(params, settings, x0, np.diag(est["p0_diag"]), est, est["dt"])
     kind = SlipEKF if est.get("method", "ukf") == "ekf" else SlipUKF
     return kind(params, settings, x0, np.diag(est["p0_diag"]))
 
@@ -129,6 +133,7 @@ def make_controller_step(ctl: dict[str, Any], reference: Reference) -> Controlle
     return ControllerStep(
         make_controller(ctl), reference, ctl["slip_compensation"], ctl["feedback"],
         compensation_knee=ctl["compensation_knee"], oracle_filter_tau=ctl["oracle_filter_tau"],
+        load_compensation=bool(ctl.get("load_compensation", False)),
     )
 
 

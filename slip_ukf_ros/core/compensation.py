@@ -23,6 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from slip_ukf_ros.core.load_model import load_force
+from slip_ukf_ros.core.model import RobotParams, axle_torque
+
 
 def shaped_slip(slip: np.ndarray, knee: float) -> np.ndarray:
     """Slip (dimensionless, per wheel) to compensate: ``i`` for ``|i| ≤ knee``, ``sign(i)(2·knee − |i|)``
@@ -49,3 +52,10 @@ class OracleFilter:
             self.state = np.zeros_like(s)
         self.state = self.state + self.dt / (self.tau + self.dt) * (s - self.state)
         return self.state
+
+
+def load_feedforward(params: RobotParams, load: np.ndarray) -> np.ndarray:
+    """Axle torques (N·m, left and right) that cancel an estimated load (F in N along the heading,
+    M in N·m about z; core/load_model.py): ``−r·τ_load``, added to the backstepping torque
+    (``controller.load_compensation``; docs/theory.md §3.3)."""
+    return -axle_torque(params, load_force(params, np.asarray(load, dtype=float)))

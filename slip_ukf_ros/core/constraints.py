@@ -80,7 +80,7 @@ def truncated_second_moment(a: float, b: float) -> float:
 
 
 def project_one(x: np.ndarray, P: np.ndarray, lo: float, hi: float) -> None:
-    """Impose ``lo ≤ x[5], x[6] ≤ hi`` on one state ``x`` (7,) and covariance ``P`` (7×7), in place
+    """Impose ``lo ≤ x[5], x[6] ≤ hi`` on one state ``x`` (n,) and covariance ``P`` (n×n), in place
     (module docstring). NaN slips are left as they are (the callers detect a diverged filter)."""
     for _ in range(2):
         for j in (5, 6):
@@ -100,11 +100,12 @@ def project_one(x: np.ndarray, P: np.ndarray, lo: float, hi: float) -> None:
             gain = (bound - mu) / var
             shrink = (1.0 - keep) / var
             col = P[j].copy()  # P_{j·} = P_{·j}ᵀ before the change
-            for i in range(7):
+            n = len(x)  # 7, or with further states (load, fusion) that move with the slip too
+            for i in range(n):
                 x[i] = x[i] + col[i] * gain
-            for i in range(7):  # P − P_{·j} P_{j·} (1 − m₂)/σ²
+            for i in range(n):  # P − P_{·j} P_{j·} (1 − m₂)/σ²
                 pij = col[i] * shrink
-                for k in range(7):
+                for k in range(n):
                     P[i, k] = P[i, k] - pij * col[k]
             x[j] = bound
     for j in (5, 6):

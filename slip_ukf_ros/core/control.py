@@ -8,6 +8,7 @@ import numpy as np
 
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wrap_angle
+from slip_ukf_ros.core.compensation import load_feedforward
 from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, axle_torque, torque_for_acceleration
 
 LAWS = ("report", "linearized", "nonlinear")
@@ -121,11 +122,15 @@ class BacksteppingController:
         q_r: np.ndarray,
         v_r: float,
         w_r: float,
+        load: np.ndarray | None = None,
     ) -> ControlOutput:
-        """Torques for pose ``q``, wheel speeds ``xi`` and slip estimates ``slip_e`` against ``(q_r, v_r, ω_r)``."""
+        """Torques for pose ``q``, wheel speeds ``xi`` and slip estimates ``slip_e`` against ``(q_r, v_r, ω_r)``;
+        ``load`` (F in N, M in N·m; None: none) is fed forward
+        (:func:`~slip_ukf_ros.core.compensation.load_feedforward`)."""
         slip_e = np.clip(np.asarray(slip_e, dtype=float), self.slip_floor, self.slip_clamp)
+        extra = None if load is None else load_feedforward(params, load)
         if self.compiled:
-            return self._compute_compiled(params, q, xi, slip_e, q_r, v_r, w_r)
+            return self._compute_compiled(params, q, xi, slip_e, q_r, v_r, w_r, extra)
         e = tracking_error(np.asarray(q, dtype=float), np.asarray(q_r, dtype=float))
         v, w = kinematic_law(self.law, e, v_r, w_r, self.gains)
         xi_d = desired_wheel_speeds(params, v, w, slip_e)
@@ -133,13 +138,14 @@ class BacksteppingController:
         self._z = self._z + self.dt * xi_d_dot
         u = xi_d_dot - np.array([self.gains.k4, self.gains.k5]) * (np.asarray(xi, dtype=float) - xi_d)
         tau = torque_for_acceleration(params, q[2], slip_e, u)
-        axle = axle_torque(params, tau)
+        axle = axle_torque(params, tau) if extra is None else axle_torque(params, tau) + extra
         limited = np.clip(axle, -self.torque_limit, self.torque_limit)
         saturated = bool(np.any(limited != axle))
         return ControlOutput(limited, e, np.array([v, w]), xi_d, xi_d_dot, saturated)
 
-    def _compute_compiled(self, params, q, xi, slip_e, q_r, v_r, w_r) -> ControlOutput:
-        """:meth:`compute` after the slip limiting, by the compiled kernel (same outputs)."""
+    def _compute_compiled(self, params, q, xi, slip_e, q_r, v_r, w_r, extra=None) -> ControlOutput:
+        """:meth:`compute` after the slip limiting, by the compiled kernel (same outputs); ``extra``:
+        axle torques (N·m) added before the limit (the load feed-forward)."""
         from slip_ukf_ros.core.jit.control import control_step
 
         key = self.__dict__.get("_jit_key")
@@ -154,7 +160,7 @@ class BacksteppingController:
                            np.asarray(q_r, dtype=float), float(v_r), float(w_r), LAWS.index(self.law),
                            g_arr, m_arr, self._z, float(self.dt), float(self.filter_tau), MIN_REF_SPEED)
         self._z = out[9:11]
-        axle = out[11:13]
+        axle = out[11:13] if extra is None else out[11:13] + extra
         limited = np.minimum(np.maximum(axle, -self.torque_limit), self.torque_limit)  # = np.clip
         saturated = bool(limited[0] != axle[0] or limited[1] != axle[1])
         return ControlOutput(limited, out[0:3], out[3:5], out[5:7], out[7:9], saturated)

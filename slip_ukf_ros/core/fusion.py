@@ -65,7 +65,7 @@ class FusionUKF(SigmaPointFilter):
         return len(self.x)
 
     def _process(self, X: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
-        return process(self.params, X, tau, dt, self.slip_in_dynamics)
+        return process(self.params, X, tau, dt, self.slip_in_dynamics, self.layout.load_states)
 
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""

@@ -16,6 +16,7 @@ inputs say (:mod:`slip_ukf_ros.core.fusion_inputs`): ``imu`` → ``imu0``, ``enc
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import time
@@ -30,6 +31,7 @@ from slip_ukf_ros.core.fusion import FusionUKF
 from slip_ukf_ros.core.fusion_inputs import InputSpec, layout_for, to_measurement
 from slip_ukf_ros.core.fusion_model import WHEEL_ROWS
 from slip_ukf_ros.core.kalman import FilterSettings, SingleFilter
+from slip_ukf_ros.core.load_model import is_load_model, load_noise
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
 
@@ -54,7 +56,7 @@ def build_filter(est: dict[str, Any], params: RobotParams, inputs: list[InputSpe
                  dt: float, prior: FusionPrior) -> FusionUKF:
     """The fusion UKF for the declared ``inputs``: the seven states' Q, P0 from the ``estimator``
     section, the extra states' from ``prior`` (random walks as variance per ``dt``)."""
-    layout = layout_for(inputs)
+    layout = dataclasses.replace(layout_for(inputs), load=is_load_model(est))
     q = list(est["q_diag"])
     p0 = list(est["p0_diag"])
     x = list(x0)
@@ -66,6 +68,9 @@ def build_filter(est: dict[str, Any], params: RobotParams, inputs: list[InputSpe
         q.extend(w**2 * dt for w in prior.offset_walk)
         p0.extend(s**2 for s in prior.offset_std)
         x.extend([0.0, 0.0, 0.0])
+    if layout.load:  # the load (F, M) last (core/load_model.py)
+        q_load, p_load = load_noise(est, dt)
+        q, p0, x = q + list(q_load), p0 + list(p_load), x + [0.0, 0.0]
     settings = FilterSettings(alpha=est["alpha"], beta=est["beta"], kappa=est["kappa"], Q=np.diag(q),
                               R=np.diag(est["r_diag"]), slip_bounds=tuple(est["slip_bounds"]))
     return FusionUKF(params, settings, layout, np.array(x)[None], np.diag(p0)[None])

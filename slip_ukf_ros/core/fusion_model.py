@@ -31,6 +31,7 @@ import numpy as np
 
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.kalman import process_model
+from slip_ukf_ros.core.load_model import LOAD_NAMES, N_LOAD, load_force
 from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration
 
 BASE_STATES = 7
@@ -50,11 +51,12 @@ class FusionLayout:
 
     gyro_bias: bool = False
     map_offset: bool = False
+    load: bool = False  # the load (F, M) after the others (core/load_model.py; estimator.model: load)
 
     @property
     def n(self) -> int:
         """Number of states."""
-        return BASE_STATES + int(self.gyro_bias) + 3 * int(self.map_offset)
+        return BASE_STATES + int(self.gyro_bias) + 3 * int(self.map_offset) + N_LOAD * int(self.load)
 
     @property
     def bias(self) -> int | None:
@@ -70,9 +72,14 @@ class FusionLayout:
         return slice(start, start + 3)
 
     @property
+    def load_states(self) -> slice | None:
+        """Indices of the load (F, M) (None: no load states)."""
+        return slice(self.n - N_LOAD, self.n) if self.load else None
+
+    @property
     def names(self) -> tuple[str, ...]:
         extra = (("b_g",) if self.gyro_bias else ()) + (("map_dx", "map_dy", "map_dtheta") if self.map_offset else ())
-        return BASE_NAMES + extra
+        return BASE_NAMES + extra + (LOAD_NAMES if self.load else ())
 
     @property
     def angle_states(self) -> tuple[int, ...]:
@@ -90,12 +97,16 @@ class FusionLayout:
         return rows
 
 
-def process(params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float, slip_in_dynamics: bool) -> np.ndarray:
+def process(params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float, slip_in_dynamics: bool,
+            load: slice | None = None) -> np.ndarray:
     """The process model of the 7-state filter (:func:`~slip_ukf_ros.core.kalman.process_model`)
     on the extended state (the extra states are random walks: unchanged). ``slip_in_dynamics``
     False: the wheels accelerate as at zero slip, ``ξ̇ = r M̄₀⁻¹ τ``, so the torque-to-wheel
     acceleration relation (which a slope, rolling resistance or a payload change as much as slip
-    does) says nothing about slip; slip is then seen only through the kinematics (gyro, pose)."""
+    does) says nothing about slip; slip is then seen only through the kinematics (gyro, pose).
+    ``load``: the indices of the load states, whose force adds to the motors' (core/load_model.py)."""
+    if load is not None:
+        tau = tau + load_force(params, X[..., load])
     out = process_model(params, X, tau, dt)
     if not slip_in_dynamics:
         out[..., 3:5] = X[..., 3:5] + dt * wheel_acceleration(params, X[..., 2], np.zeros(2), tau)

@@ -132,8 +132,9 @@ class BatchedFilter:
         self.settings = settings
         self.x = np.array(x0, dtype=float, ndmin=2)
         self.P = np.array(P0, dtype=float, ndmin=3)
-        if self.x.shape[1:] != (N_STATE,) or self.P.shape[1:] != (N_STATE, N_STATE) or len(self.P) != len(self.x):
-            raise ValueError(f"x0 must be (N, 7) and P0 (N, 7, 7), got {self.x.shape} and {self.P.shape}")
+        n = getattr(self, "n_state", N_STATE)  # 7; a filter with further states (core/load_model.py) says
+        if self.x.shape[1:] != (n,) or self.P.shape[1:] != (n, n) or len(self.P) != len(self.x):
+            raise ValueError(f"x0 must be (N, {n}) and P0 (N, {n}, {n}), got {self.x.shape} and {self.P.shape}")
         self.Q = np.asarray(settings.Q, dtype=float)
         self.R = np.asarray(settings.R, dtype=float)
         n = len(self.x)

@@ -29,6 +29,7 @@ from slip_ukf_ros.core.compensation import OracleFilter, shaped_slip
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
 from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
+from slip_ukf_ros.core.load_filter import load_estimate
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.torques import filter_uses_applied, plant_torque
 from slip_ukf_ros.core.trajectory import Reference
@@ -109,6 +110,7 @@ class ControllerStep:
     feedback: str = "estimate"
     compensation_knee: float = 1.0  # core/compensation.py: slip shaped past the knee (≥ 1: unchanged)
     oracle_filter_tau: float = 0.0  # s, low-pass of the true slip fed to the oracle (0: none)
+    load_compensation: bool = False  # feed the load estimate handed to __call__ forward (core/compensation.py)
     #: ``(q_r, v_r, ω_r)`` of the last call (the runner logs it without a second look-up)
     last_reference: tuple[np.ndarray, float, float] | None = None
 
@@ -117,10 +119,11 @@ class ControllerStep:
 
     def __call__(
         self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams,
-        reference: tuple[np.ndarray, float, float] | None = None,
+        reference: tuple[np.ndarray, float, float] | None = None, load: np.ndarray | None = None,
     ) -> ControlOutput:
         """τ_k at time ``t`` (s) against ``self.reference.at(t)``, or ``reference`` = (q_r, v_r, ω_r)
-        where the caller has it (as received on ``/reference``)."""
+        where the caller has it (as received on ``/reference``); ``load`` (F in N, M in N·m) is fed
+        forward when ``load_compensation`` is on."""
         q_r, v_r, w_r = self.last_reference = self.reference.at(t) if reference is None else reference
         state = x_hat if self.feedback == "estimate" else y
         if self.compensation == "estimate":
@@ -131,7 +134,8 @@ class ControllerStep:
             slip = np.zeros(2)
         if self.compensation_knee < 1.0:
             slip = shaped_slip(slip, self.compensation_knee)
-        return self.controller.compute(params, state[:3], state[3:5], slip, q_r, v_r, w_r)
+        load = load if self.load_compensation else None
+        return self.controller.compute(params, state[:3], state[3:5], slip, q_r, v_r, w_r, load)
 
 
 @dataclass
@@ -220,13 +224,14 @@ def run_closed_loop(
         nis = estimator(y_in, filter_axle, sample.model)
         filt = estimator.filter
         truth = np.where(sample.slip_valid, sample.slip, 0.0)
+        load = load_estimate(filt) if control.load_compensation else None
         if wire:
             t = stamp_time(sample.t)
             reference = control.reference.at(t)  # logged as the trajectory computes it (the writer wires it)
             q_r, v_r, w_r = reference
-            out = control(t, received_pose(filt.x), y_in, truth, sample.model, (received_pose(q_r), v_r, w_r))
+            out = control(t, received_pose(filt.x), y_in, truth, sample.model, (received_pose(q_r), v_r, w_r), load)
         else:
-            out = control(sample.t, filt.x, y, truth, sample.model)
+            out = control(sample.t, filt.x, y, truth, sample.model, load=load)
             reference = control.last_reference
         _log_step(log, k, sample, filt, nis, out, reference, estimator)
         if k < steps:
