@@ -60,7 +60,8 @@ def test_the_wheel_loop_with_the_feedforward_decays_at_random_states(compiled: b
             assert float(e @ e_dot) == pytest.approx(-float(e @ (K * e)), rel=1e-9, abs=1e-9)
         without = BacksteppingController(g, dt=0.01, slip_floor=-0.5)
         plain = without.compute(PARAMS_TIAGO, q, xi, slip, q_r, 0.5, 0.1)
-        with_ = BacksteppingController(g, dt=0.01, slip_floor=-0.5).compute(PARAMS_TIAGO, q, xi, slip, q_r, 0.5, 0.1, est)
+        fed = BacksteppingController(g, dt=0.01, slip_floor=-0.5)
+        with_ = fed.compute(PARAMS_TIAGO, q, xi, slip, q_r, 0.5, 0.1, est)
         np.testing.assert_allclose(with_.axle - plain.axle, -PARAMS_TIAGO.r * load_force(PARAMS_TIAGO, est),
                                    rtol=1e-9, atol=1e-12)
 
@@ -134,3 +135,42 @@ def test_e2_with_the_best_shipped_settings_tracks_within_15_mm() -> None:
     assert best["tracking_error"]["mean"] <= 0.015, best["tracking_error"]
     sr = best["slip_rmse"]
     assert max(sr["left_after_onset"], sr["right_after_onset"]) <= 0.0174, sr  # no worse than E2's
+
+
+def test_the_fusion_filter_moves_its_load_states_by_the_same_equation() -> None:
+    """The fusion layout's load states (core/fusion_model.py) enter its process model as the 9-state
+    filter's do (core/load_filter.py): one equation, :func:`load_force`."""
+    from slip_ukf_ros.core.fusion_model import FusionLayout, process
+    from slip_ukf_ros.core.load_filter import load_process
+
+    layout = FusionLayout(gyro_bias=True, map_offset=True, load=True)
+    assert layout.n == 13 and layout.load_states == slice(11, 13)
+    assert layout.names[-2:] == ("load_force", "load_moment") and layout.offset == slice(8, 11)
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((4, 13))
+    X[:, 5:7] = rng.uniform(0.0, 0.5, (4, 2))
+    X[:, 11] *= 50.0
+    tau = rng.standard_normal((4, 2)) * 20.0
+    fused = process(PARAMS_TIAGO, X, tau, 0.01, True, layout.load_states)
+    nine = load_process(PARAMS_TIAGO, np.concatenate([X[:, :7], X[:, 11:]], axis=1), tau, 0.01)
+    np.testing.assert_allclose(fused[:, :7], nine[:, :7], rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(fused[:, 7:], X[:, 7:])  # random walks
+    assert not np.allclose(fused[:, 3:5], process(PARAMS_TIAGO, X, tau, 0.01, True)[:, 3:5])
+
+
+def test_reestimation_with_the_load_model_reproduces_the_run(tmp_path) -> None:
+    """``slip-ukf-reestimate`` with the load model on a ``slip-ukf-sim`` run of it: the same slip
+    estimate (the engine, the filter and the torques are the run's)."""
+    import json
+
+    from slip_ukf_ros.analysis.reestimate import main as reestimate_main
+    from slip_ukf_ros.sim import main as sim_main
+
+    params = str(PARAMS / "e11_creep_towing_circle_load.yaml")
+    assert sim_main([params, "--set", "duration=3.0", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    assert reestimate_main([str(tmp_path / "run" / "run.mcap"), params, "--set", "duration=3.0",
+                            "--out", str(tmp_path / "again")]) == 0
+    ran = json.loads((tmp_path / "run" / "metrics.json").read_text())["slip_rmse"]
+    again = json.loads((tmp_path / "again" / "metrics.json").read_text())["slip_rmse"]
+    for key in ("left", "right"):
+        assert again[key] == pytest.approx(ran[key], rel=1e-6)

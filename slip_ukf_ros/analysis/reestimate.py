@@ -129,7 +129,8 @@ def estimated_twists(models: _Models, x: np.ndarray, P: np.ndarray) -> tuple[np.
 
 def _batch_key(config: Config) -> tuple:
     est, sh = config.node('estimator'), config.shared
-    return (est.get('method', 'ukf'), est['alpha'], est['beta'], est['kappa'], tuple(est['slip_bounds']), sh['dt'],
+    return (est.get('method', 'ukf'), est.get('model', 'report'), est['alpha'], est['beta'], est['kappa'],
+            tuple(est['slip_bounds']), sh['dt'],
             sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
 
 
@@ -163,8 +164,8 @@ def _engine_series(batch: Any, models: _Models, inputs: Inputs, dt: float, bar: 
             j += 1
         step = engine.apply(stamp, [Measurement(stamp, ALL_ROWS, y[k], models.at(k))])
         nis[k] = step.nis
-        X[k] = step.x
-        P[k] = step.P
+        X[k] = step.x[:, :7]  # the seven slip states (a load filter's F, M are not scored)
+        P[k] = step.P[:, :7, :7]
         if bar is not None and (k + 1) % PROGRESS_EVERY == 0:
             bar.update(PROGRESS_EVERY * N)
     if bar is not None:
@@ -181,8 +182,8 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
         warm.defer_filter_warmup()  # the series kernel steps them (_compiled_series), not the per-step ones
     filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
     batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
-    batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
-                    np.stack([f.P for f in filters]))
+    batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.batch.x[0] for f in filters]),
+                    np.stack([f.batch.P[0] for f in filters]))  # every state (the load's too: core/load_filter.py)
     Qs = np.stack([f.batch.Q for f in filters])
     Rs = np.stack([f.batch.R for f in filters])
     if len(filters) > 1 and not (np.all(Qs == Qs[0]) and np.all(Rs == Rs[0])):
