@@ -21,7 +21,7 @@ def load_schema(Spec: Callable) -> dict[str, Any]:
         "model": Spec("str", "report", "filter model: report (= slip: the 7 states of SPEC §4) or load (the 7 "
                       "states and an unknown load, a force along the heading F and a yaw moment M, as random "
                       "walks; docs/theory.md §4.2)", choices=MODELS),
-        "load_random_walk": Spec("floats", [10.0, 1.0], "model load: random walk of (F, M), N/√s and N m/√s "
+        "load_random_walk": Spec("floats", [30.0, 1.0], "model load: random walk of (F, M), N/√s and N m/√s "
                                  "(Q per step = walk² · dt)", 0.0, length=2),
         "load_std0": Spec("floats", [50.0, 5.0], "model load: prior std of (F, M), N and N m (mean 0)",
                           0.0, length=2, open_lo=True),
