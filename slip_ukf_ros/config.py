@@ -255,6 +255,7 @@ NODE_SCHEMA: dict[str, dict[str, Spec]] = {
             1.0, "compensated slip = estimate up to this |i|, falling to 0 at twice it (core/compensation.py: "
             "cannot run away past the traction peak; ≥ 1: off)", 0.0, 1.0, open_lo=True),
         "load_compensation": Spec("bool", False, "feed the estimated load (estimator.model: load) forward as torque"),
+        "load_filter_tau": _f(0.1, "time constant of the low-pass of the load estimate fed forward, s (0: none)", 0.0),
         "oracle_filter_tau": _f(0.0, "time constant of the low-pass of the true slip fed to the oracle, s", 0.0),
         "torque_limit": _f(
             0.0, "controller saturation of the axle torque, N m; 0: the plant's effort_limit in a run of the "

@@ -133,7 +133,7 @@ def make_controller_step(ctl: dict[str, Any], reference: Reference) -> Controlle
     return ControllerStep(
         make_controller(ctl), reference, ctl["slip_compensation"], ctl["feedback"],
         compensation_knee=ctl["compensation_knee"], oracle_filter_tau=ctl["oracle_filter_tau"],
-        load_compensation=bool(ctl.get("load_compensation", False)),
+        load_compensation=bool(ctl.get("load_compensation", False)), load_filter_tau=ctl.get("load_filter_tau", 0.1),
     )
 
 

@@ -78,7 +78,17 @@ def test_the_fused_filter_estimates_the_tow_and_removes_most_of_its_lag(s2_tow) 
 
 @pytest.mark.xfail(strict=True, reason="S2's pose is a 5 Hz localization 0.15 s late: measured mean / max ‖e‖ "
                    "0.074 / 0.127 m on E11 (the controller tracks its estimated pose to 0.013 m; the estimate is "
-                   "0.071 m from the truth), 0.031 / 0.088 m on E9")
+                   "0.071 m from the truth), 0.032 / 0.089 m on E9")
 def test_the_fused_filter_with_the_load_tracks_within_3_cm(s2_tow) -> None:
     te = s2_tow[0]["tracking_error"]
     assert te["mean"] <= 0.03 and te["max"] <= 0.08, te
+
+
+@pytest.mark.parametrize("mu", [0.3, 0.08, 0.05])
+def test_e9_with_the_load_holds_down_to_the_friction_the_slope_needs(mu: float) -> None:
+    """E9's incline (tan 2.5° = 0.044) on lower μ: at 0.05 holding the base downhill takes nearly all
+    of μN; the low-pass of the feed-forward (controller.load_filter_tau, theory §3.3) keeps the
+    contact's slide from feeding itself (without it: mean ‖e‖ 10.5 m at μ = 0.05)."""
+    te = run_experiment(load_config(PARAMS / "e9_creep_incline_circle_load.yaml", [f"plant.mu={mu}"]))[1][
+        "tracking_error"]
+    assert te["mean"] <= 0.03 and te["max"] <= 0.08, (mu, te)

@@ -38,7 +38,8 @@ def shaped_slip(slip: np.ndarray, knee: float) -> np.ndarray:
 
 @dataclass
 class OracleFilter:
-    """First-order low-pass of the true slip fed to the oracle: time constant ``tau`` s (0: none)."""
+    """First-order low-pass, time constant ``tau`` s (0: none), from zero: of the true slip fed to the
+    oracle, and of the load estimate fed forward (``controller.load_filter_tau``)."""
 
     tau: float
     dt: float

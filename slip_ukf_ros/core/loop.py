@@ -111,11 +111,13 @@ class ControllerStep:
     compensation_knee: float = 1.0  # core/compensation.py: slip shaped past the knee (≥ 1: unchanged)
     oracle_filter_tau: float = 0.0  # s, low-pass of the true slip fed to the oracle (0: none)
     load_compensation: bool = False  # feed the load estimate handed to __call__ forward (core/compensation.py)
+    load_filter_tau: float = 0.1  # s, low-pass of the load estimate before it is fed forward (0: none)
     #: ``(q_r, v_r, ω_r)`` of the last call (the runner logs it without a second look-up)
     last_reference: tuple[np.ndarray, float, float] | None = None
 
     def __post_init__(self) -> None:
         self.oracle = OracleFilter(self.oracle_filter_tau, self.controller.dt)
+        self.load_filter = OracleFilter(self.load_filter_tau, self.controller.dt)  # (the same first-order low-pass)
 
     def __call__(
         self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams,
@@ -134,7 +136,7 @@ class ControllerStep:
             slip = np.zeros(2)
         if self.compensation_knee < 1.0:
             slip = shaped_slip(slip, self.compensation_knee)
-        load = load if self.load_compensation else None
+        load = self.load_filter(load) if self.load_compensation and load is not None else None
         return self.controller.compute(params, state[:3], state[3:5], slip, q_r, v_r, w_r, load)
 
 
