@@ -3,7 +3,8 @@
 
 python docs/load_figure.py [OUT.png]   # default docs/figures/load_e9_e11.png; in-process, seed 1
 
-Each panel is one scenario; ‖e‖ is the distance of the true base position from the reference's.
+Each panel is one scenario: the distance of the true base position from the reference's (the
+position part of ‖e‖).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def main(argv: list[str]) -> int:
             t, e = error_norm(file)
             ax.plot(t, e, color=color, lw=1.0, label=f"{label}: mean {e.mean():.3f} m, max {e.max():.3f} m")
         ax.set_title(name, fontsize=9)
-        ax.set_ylabel("‖e‖ (m)")
+        ax.set_ylabel("position error (m)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     ax.set_xlabel("t (s)")

@@ -70,7 +70,7 @@ def test_the_fused_filter_estimates_the_tow_and_removes_most_of_its_lag(s2_tow) 
     import numpy as np
 
     metrics, seen, today = s2_tow
-    miss = np.array(seen)[300:, 0] + 80.0  # F̂ against the 80 N tow, from 3 s on (measured: mean 0.01, RMS 1.0 N)
+    miss = np.array(seen)[300:, 0] + 80.0  # F̂ against the 80 N tow, from 3 s on (measured: mean 0.01, RMS 1.1 N)
     assert abs(miss.mean()) <= 1.0 and np.sqrt(np.mean(miss**2)) <= 2.0, (miss.mean(), miss.min(), miss.max())
     assert metrics["tracking_error"]["mean"] <= 0.25 * today["tracking_error"]["mean"], (
         metrics["tracking_error"], today["tracking_error"])
