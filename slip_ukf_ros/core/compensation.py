@@ -23,6 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from slip_ukf_ros.core.load_model import load_force
+from slip_ukf_ros.core.model import RobotParams, axle_torque
+
 
 def shaped_slip(slip: np.ndarray, knee: float) -> np.ndarray:
     """Slip (dimensionless, per wheel) to compensate: ``i`` for ``|i| ≤ knee``, ``sign(i)(2·knee − |i|)``
@@ -35,7 +38,8 @@ def shaped_slip(slip: np.ndarray, knee: float) -> np.ndarray:
 
 @dataclass
 class OracleFilter:
-    """First-order low-pass of the true slip fed to the oracle: time constant ``tau`` s (0: none)."""
+    """First-order low-pass, time constant ``tau`` s (0: none), from zero: of the true slip fed to the
+    oracle, and of the load estimate fed forward (``controller.load_filter_tau``)."""
 
     tau: float
     dt: float
@@ -49,3 +53,10 @@ class OracleFilter:
             self.state = np.zeros_like(s)
         self.state = self.state + self.dt / (self.tau + self.dt) * (s - self.state)
         return self.state
+
+
+def load_feedforward(params: RobotParams, load: np.ndarray) -> np.ndarray:
+    """Axle torques (N·m, left and right) that cancel an estimated load (F in N along the heading,
+    M in N·m about z; core/load_model.py): ``−r·τ_load``, added to the backstepping torque
+    (``controller.load_compensation``; docs/theory.md §3.3)."""
+    return -axle_torque(params, load_force(params, np.asarray(load, dtype=float)))
