@@ -28,12 +28,13 @@ from slip_ukf_ros.core.scoring import RunSeries
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
 
-def series_from_log(log: RunLog) -> RunSeries:
-    """The scoring view of an in-process log."""
+def series_from_log(log: RunLog, estimator: Any = None) -> RunSeries:
+    """The scoring view of an in-process log; a fused ``estimator`` brings every update's NIS."""
     slip_true = np.where(log.slip_valid, log.slip, np.nan)
     x_true = np.concatenate([log.pose, log.wheel_speed, slip_true], axis=1)
     dof = log.nis_dof if len(log.nis_dof) == len(log.t) else None
-    return RunSeries(log.t, log.reference[:, :3], log.pose, log.x_hat, log.P, x_true, log.nis, log.axle, dof)
+    updates = estimator.update_nis() if hasattr(estimator, "update_nis") else None
+    return RunSeries(log.t, log.reference[:, :3], log.pose, log.x_hat, log.P, x_true, log.nis, log.axle, dof, updates)
 
 
 def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[Any], Any] | None = None,
@@ -64,7 +65,7 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
     timing = Timing(wall_s=log.wall_s, duration_s=config.shared["duration"],
                     ukf_step_us_median=float(np.median(log.ukf_step_s) * 1e6))
     metrics = report.build(
-        series_from_log(log), steady_start(config), timing, config,
+        series_from_log(log, estimator), steady_start(config), timing, config,
         steps=steps, missed_steps=0, repairs=log.repairs, saturated_steps=log.saturated_steps,
         backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
     )
@@ -76,7 +77,7 @@ def sensor_readings(config: Config, params, log: RunLog, plant: Any) -> list | N
     made (the fused-input path wraps it), else rebuilt from an ODE log; None with no sensor on."""
     from slip_ukf_ros.plants.sensors import run_readings
 
-    stepped = getattr(plant, "plant", plant)  # a ReadingPlant (fused inputs) around the SensedPlant
+    stepped = getattr(plant, "sensed", plant)  # a ReadingPlant (fused inputs) around the SensedPlant
     return run_readings(log, config.node("plant"), params, config.shared["seed"], stepped=stepped)
 
 

@@ -304,3 +304,115 @@ def ros2_run_path(package: str, executable: str, env: dict[str, str]) -> Path:
     code = f"from ament_index_python.packages import get_package_prefix; print(get_package_prefix({package!r}))"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return Path(out.stdout.strip()) / "lib" / package / executable
+
+
+# ---- the TIAGo-shaped rig (test_robot_tiago, test_sensors_tiago, test_fusion_nodes)
+#: what a TIAGo's estimator, controller and trajectory take: the estimator and the trajectory read
+#: the base's odometry topic
+TIAGO_REMAP = ("-r", "odom:=mobile_base_controller/odom")
+
+
+def tiago_param_file(path: Path, sets: tuple[str, ...], plant: dict | None = None,
+                     estimator: dict | None = None) -> tuple[Path, object]:
+    """E2 with ``sets`` as a TIAGo-shaped run's parameter file at ``path``: ``plant.interface:
+    tiago`` (its drivers' topics, stamps and wall clock), ``use_sim_time`` false, the estimator's
+    torques from the efforts; ``plant``, ``estimator``: further parameters. Returns (path, config)."""
+    import yaml
+
+    from slip_ukf_ros.config import load_config
+
+    config = load_config(E2, list(sets))
+    doc = config.to_param_file()
+    doc["/**"]["ros__parameters"]["use_sim_time"] = False
+    doc["plant"]["ros__parameters"].update(interface="tiago", **(plant or {}))
+    doc["estimator"]["ros__parameters"].update(torque_source="joint_states", history_length=0.05,
+                                               **(estimator or {}))
+    for section in doc.values():
+        for key in [k for k, v in section["ros__parameters"].items() if isinstance(v, list) and not v]:
+            del section["ros__parameters"][key]
+    path.write_text(yaml.safe_dump(doc))
+    return path, config
+
+
+def _estimator_done(peer, sent: int | None) -> int | None:
+    """The ``steps`` of the estimator's latest 1 Hz summary once it says the run's measurements
+    are stepped, else None: with ``sent`` (the fused estimator), it took that many messages and
+    none is queued (``*_received``, ``queued``) or ten summaries in a row (ten seconds of its own
+    running) said the same; without, two summaries in a row counted the same steps."""
+    summaries = [s["values"] for s in peer.statuses("estimator") if "steps" in s["values"]]  # running or predicting
+    if len(summaries) < 2:
+        return None
+    last = summaries[-1]
+    if sent is None:
+        return int(last["steps"]) if last["steps"] == summaries[-2]["steps"] else None
+    received = [sum(int(v) for k, v in s.items() if k.endswith("_received")) for s in summaries if "queued" in s]
+    if received and received[-1] >= sent and int(last.get("queued", 1)) == 0:
+        return int(last["steps"])
+    return int(last["steps"]) if len(received) >= 10 and len(set(received[-10:])) == 1 else None
+
+
+def run_tiago_rig(tmp_path: Path, params: Path, listen: tuple[str, ...], estimator_args: tuple[str, ...] = (),
+                  drain: tuple[str, ...] = (), trajectory_args: tuple[str, ...] = TIAGO_REMAP):
+    """Estimator, controller, trajectory and a TIAGo-shaped plant as the README's robot recipe
+    starts them (real processes over DDS, SIGINT at the end as on a robot); a test peer takes
+    ``listen`` (two subscriptions each: readiness counts a recorder too). The peer keeps each
+    message's bytes and decodes them after the run (a Python callback that decodes falls behind a
+    200 Hz IMU, and a keep-all reader that falls behind slows its writers), except the status
+    topics, decoded as they come. ``trajectory_args``: the trajectory's remapping (it answers each
+    stamp of the topic it takes as ``odom``; the controller pairs that reference with the estimate of
+    the same stamp). Before the estimator is stopped, it has stepped the run's
+    measurements (:func:`_estimator_done`; ``drain``: the plant topics whose messages the fused
+    estimator must have taken) and the peer has taken each of its steps' outputs. Returns the
+    peer (``got``: decoded messages per topic) and the final values of the plant and the estimator."""
+    import faults_peer as fp
+
+    from slip_ukf_ros import msgs as m
+    from slip_ukf_ros import robot_msgs
+    from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
+
+    peer = fp.Peer(fp.domain(0), name="listener")
+    store = peer.T.typestore
+    raw: dict[str, list[bytes]] = {t: [] for t in listen}
+    for topic in dict.fromkeys((*listen, "/diagnostics", m.RUN_CONTROL)):
+        typename = robot_msgs.topic_type(topic)
+        live = topic in ("/diagnostics", m.RUN_CONTROL)
+
+        def keep(data: bytes, t: str = topic, name: str = typename, now: bool = live) -> None:
+            peer.got[t].append(store.deserialize_cdr(data, name)) if now else raw[t].append(data)
+
+        qos = qos_for(topic) if topic in m.TOPICS else STEP_QOS
+        for k in range(2):
+            cb = keep if k == 0 else (lambda _r: None)
+            peer.subs[topic].append(peer.node.create_subscription(peer._types(typename), topic, cb, qos, raw=True))
+    procs = {}
+    try:
+        for name, args in (("estimator", (*TIAGO_REMAP, *estimator_args)), ("controller", ()),
+                           ("trajectory", trajectory_args), ("plant", ())):
+            log = tmp_path / f"{name}.log"
+            procs[name] = (fp.start_node(name, peer.domain, log, *args, params=params), log)
+        plant = procs["plant"][0]
+        peer.wait(lambda: plant.poll() is not None, HANG_GUARD, "the plant's end")
+        assert plant.returncode == 0, procs["plant"][1].read_text()
+        final = peer.statuses("plant", "final")[-1]["values"]
+        sent = sum(int(final[f"published:{t}"]) for t in drain) if drain else None
+        steps: list[int] = []
+        peer.wait(lambda: steps.append(_estimator_done(peer, sent) or 0) or steps[-1] > 0, HANG_GUARD,
+                  "the estimator's last step")
+        outputs = [t for t in ("/slip_ukf/slip", "/slip_ukf/step_status") if t in raw]
+        # a reader drops what it has not taken when its writer leaves: take every step first
+        peer.wait(lambda: all(len(raw[t]) >= steps[-1] for t in outputs), HANG_GUARD, "the estimator's outputs")
+        for name in ("estimator", "controller", "trajectory"):
+            proc, log = procs.pop(name)
+            proc.send_signal(signal.SIGINT)
+            peer.wait(lambda p=proc: p.poll() is not None, HANG_GUARD, f"{name} to exit")
+            assert proc.returncode == 0 and "Traceback" not in log.read_text(), log.read_text()
+    finally:
+        for proc, log in procs.values():
+            if proc.poll() is None:
+                fp.stop_node(proc, log)
+        peer.close()
+    for topic, items in raw.items():
+        typename = robot_msgs.topic_type(topic)
+        peer.got[topic].extend(store.deserialize_cdr(data, typename) for data in items)
+    finals = {name: peer.statuses(name, "final")[-1]["values"] for name in ("plant", "estimator")}
+    return peer, finals

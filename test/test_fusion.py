@@ -31,9 +31,11 @@ from slip_ukf_ros.core.kalman import FilterSettings
 from slip_ukf_ros.core.loop import run_closed_loop
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
+from slip_ukf_ros.core.scoring import score
 from slip_ukf_ros.core.ukf import SlipUKF
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params
 from slip_ukf_ros.param_file import ConfigError
+from slip_ukf_ros.sim import series_from_log
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 P = RobotParams(0.0985, 0.4044, 62.758, 1.64335)
@@ -224,6 +226,10 @@ def test_s2_on_the_ode_plant_follows_both_slips_and_gates_a_jump() -> None:
     for rows, values in nis_dof.items():  # NIS per update, with its own rows' degrees of freedom: not
         # over-confident (measured: 1.05, 0.38, 1.31 for 2, 1, 3 rows: E2's generous Q, under-confident)
         assert 0.2 * len(rows) < np.mean(values) < 2.0 * len(rows), (rows, np.mean(values))
+    # the run's consistency counts every update once (each control step's newest alone under-counted)
+    counts = score(series_from_log(log, step))["consistency"]["nis_dof_counts"]
+    # 100 Hz gyro and wheels, the 5 Hz poses but the gated ones (late, each merged into a replayed step)
+    assert counts == {"1": 2001, "2": 2001, "3": 100 - len(gated)}, counts
 
 
 def test_stall_flag_needs_its_window() -> None:

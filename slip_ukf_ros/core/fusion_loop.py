@@ -39,6 +39,47 @@ _KIND_INPUT = {"imu": ("imu0", ""), "encoder_odom": ("odom0", ""), "loc_pose": (
                "mocap_pose": ("pose0", "odom")}
 
 
+def _updates(step: Step) -> list[tuple[tuple[int, ...], float]]:
+    """``(rows, NIS)`` of every update one engine step made: each reading of a fused step
+    (``Step.parts``), else the step's own update (NaN: gated or masked)."""
+    parts = step.parts or ([(step.rows, step.nis, step.gated)] if step.rows else [])
+    return [(tuple(rows), float(nis[0])) for rows, nis, _gated in parts]
+
+
+def step_nis(step: Step) -> tuple[float, int]:
+    """The NIS of one step as ``/slip_ukf/nis`` carries it: the sum over its updates that count
+    (finite) and their rows; each is χ²(rows) for a consistent filter, so the sum is χ²(Σ rows).
+    A step none of whose updates counts: its own NIS (NaN) and rows."""
+    counted = [(rows, nis) for rows, nis in _updates(step) if np.isfinite(nis)]
+    if not counted:
+        return float(step.nis[0]), len(step.rows)
+    return float(sum(nis for _, nis in counted)), sum(len(rows) for rows, _ in counted)
+
+
+@dataclass
+class UpdateLedger:
+    """Every update of a run once, keyed by stamp and rows: a rewind replays updates already made
+    (their NIS is not counted again) and may bring a late reading's update inside a replayed step
+    (it is counted then). ``keep_ns``: forget keys that far behind the newest (a node; None: keep all)."""
+
+    keep_ns: int | None = None
+    seen: set[tuple[int, tuple[int, ...]]] = field(default_factory=set)
+    newest_ns: int = 0
+
+    def new(self, step: Step) -> list[tuple[float, int]]:
+        """``(NIS, rows)`` of the step's updates not seen before (NaN: gated or masked)."""
+        out = []
+        for rows, nis in _updates(step):
+            key = (step.stamp_ns, rows)
+            if key not in self.seen:
+                self.seen.add(key)
+                out.append((nis, len(rows)))
+        self.newest_ns = max(self.newest_ns, step.stamp_ns)
+        if self.keep_ns is not None and len(self.seen) > 10_000:
+            self.seen = {k for k in self.seen if k[0] >= self.newest_ns - self.keep_ns}
+        return out
+
+
 @dataclass
 class FusionPrior:
     """Prior and random walks of the extra states: gyro bias (rad/s; rad/s/√s) and map → odom
@@ -105,6 +146,10 @@ class FusionEstimatorStep:
     rows: int = 0
     #: whether the gate rejected the last step's newest reading
     gated: bool = False
+    #: every update's ``(NIS, rows)`` once (:class:`UpdateLedger`): the run's consistency
+    #: (``RunSeries.update_nis``)
+    updates: list[tuple[float, int]] = field(default_factory=list)
+    _ledger: UpdateLedger = field(default_factory=UpdateLedger)
     _queue: list = field(default_factory=list)
     _seq: Any = field(default_factory=itertools.count)
 
@@ -133,8 +178,14 @@ class FusionEstimatorStep:
             m = Measurement(m.stamp_ns, m.rows, m.values, m.params, m.cov, self._gates[spec.name])
         return m
 
+    def update_nis(self) -> tuple[np.ndarray, np.ndarray]:
+        """NIS and rows of every update of the run (:attr:`updates`) as arrays."""
+        nis = np.array([n for n, _ in self.updates], dtype=float)
+        return nis, np.array([m for _, m in self.updates], dtype=int)
+
     def __call__(self, y: np.ndarray, axle_prev: np.ndarray, params: RobotParams) -> float:
-        """Fuse what has arrived by t_k, predict to t_k; return the NIS of the newest update."""
+        """Fuse what has arrived by t_k, predict to t_k; return the NIS of the newest update (every
+        update's: :attr:`updates`)."""
         tic = time.perf_counter()
         engine = self.engine
         assert engine is not None
@@ -149,6 +200,8 @@ class FusionEstimatorStep:
         if engine.stamp_ns is None or engine.stamp_ns < stamp:
             out.append(engine.apply(stamp, []))
         self.steps.extend(out)
+        for step in out:
+            self.updates.extend(u for u in self._ledger.new(step) if np.isfinite(u[0]))
         self.k += 1
         self.step_times.append(time.perf_counter() - tic)
         updated = [s for s in out if not np.isnan(s.nis[0])]
@@ -160,12 +213,19 @@ class FusionEstimatorStep:
 class ReadingPlant:
     """A plant whose samples' sensor readings go to a :class:`FusionEstimatorStep` as they are made.
 
-    ``source(sample)`` gives the readings of one sample (the plant's sensors)."""
+    ``source(sample)`` gives the readings of one sample (the plant's sensors); :attr:`sensed` is
+    the plant stepped (a :class:`~slip_ukf_ros.plants.sensors.SensedPlant` in ``slip-ukf-sim``:
+    its readings go to run.mcap)."""
 
     def __init__(self, plant: Any, estimator: FusionEstimatorStep,
                  source: Callable[[Any], list[SensorReading]]) -> None:
         self.plant, self.estimator, self.source = plant, estimator, source
         self.dt = plant.dt
+
+    @property
+    def sensed(self) -> Any:
+        """The plant whose samples (and sensor readings) this one hands on."""
+        return self.plant
 
     def reset(self) -> Any:
         sample = self.plant.reset()

@@ -17,6 +17,8 @@ class RunSeries:
     ``x_true`` is the true 7-state (pose, wheel speeds, slip) with NaN where the slip is masked;
     its slip is the estimator's i = (rω − v)/(rω) (core/slip.py), as every plant reports it.
     ``nis_dof`` the rows each step's update measured (None: all five at every step).
+    ``update_nis``: (NIS, rows) of every update where a step makes several (the fused estimator:
+    each reading its own update); None: ``nis`` and ``nis_dof``, one per step.
     """
 
     t: np.ndarray
@@ -28,6 +30,7 @@ class RunSeries:
     nis: np.ndarray
     axle: np.ndarray
     nis_dof: np.ndarray | None = None
+    update_nis: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def score(series: RunSeries, startup_window: float = 2.0, steady_from: float | None = None) -> dict:
@@ -41,9 +44,8 @@ def score(series: RunSeries, startup_window: float = 2.0, steady_from: float | N
     out = {"tracking_error": metrics.error_norm_stats(e)}
     out.update(metrics.slip_scores(series.x_hat[:, 5:7], np.nan_to_num(slip_true), valid))
     out["torque"] = metrics.torque_peaks(series.t, series.axle, startup_window)
-    out["consistency"] = metrics.consistency(
-        metrics.nees(series.x_hat, series.P, series.x_true), series.nis, nis_dof=series.nis_dof
-    )
+    nis, dof = series.update_nis or (series.nis, series.nis_dof)
+    out["consistency"] = metrics.consistency(metrics.nees(series.x_hat, series.P, series.x_true), nis, nis_dof=dof)
     if steady_from is not None:
         steady = series.t >= steady_from
         out["steady"] = {

@@ -8,13 +8,17 @@ node is today's 7-state estimator. With them:
   pose topic, is not fused: declare a ``pose0`` for a pose), and the engine keeps at least
   :data:`MIN_HISTORY_S` of history so that a message older than the newest step (a late
   ``amcl_pose``, an IMU sample overtaken by ``joint_states``) rewinds and replays the filter;
-- each declared topic is subscribed reliable, keep-last 1000 (a best-effort reader lost 3 of 4
-  IMU messages under load); a driver that publishes best-effort (many IMU drivers) needs the
+- each declared topic is subscribed reliable, keep-all (as ``joint_states``: a keep-last reader
+  that falls behind drops what it has not taken; a best-effort reader lost 3 of 4 IMU messages
+  under load); a driver that publishes best-effort (many IMU drivers) needs the
   parameter ``qos_overrides./base_imu.subscription.reliability: best_effort`` (rclpy's QoS
   overrides, declared for these subscriptions); its messages become measurements
   (:func:`~slip_ukf_ros.core.fusion_inputs.to_measurement`: the components declared, the
   message's covariance or the override, the documented floor for an all-zero one, the input's
   NIS gate);
+- messages are stepped in stamp order across topics (nodes/estimator_order.py): a message older
+  than the newest step is in the estimate by rewinding (``merged_late``), every other message
+  gets its own estimate;
 - ``slip_ukf/stall`` (diagnostic_msgs/DiagnosticArray, on every change) says which wheel is stalled
   and whether the base is immobilized (core/fusion_outputs.py); the 1 Hz diagnostics carry those
   flags, the slip combinations the inputs observe and each input's counts.
@@ -22,6 +26,7 @@ node is today's 7-state estimator. With them:
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -36,6 +41,7 @@ from slip_ukf_ros.core.fusion_outputs import ImmobilizationDetector, SlipObserva
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.factory import make_ukf
 from slip_ukf_ros.fusion_sim import make_fusion_step
+from slip_ukf_ros.nodes.estimator_order import StampOrder
 
 MIN_HISTORY_S = 1.0
 STALL_TOPIC = "/slip_ukf/stall"
@@ -43,7 +49,7 @@ _DIAG = "diagnostic_msgs/msg/DiagnosticArray"
 _KIND = {"odom0": "encoder_odom", "imu0": "imu", "pose0": "loc_pose"}
 _TYPE = {"odom0": "nav_msgs/msg/Odometry", "imu0": "sensor_msgs/msg/Imu",
          "pose0": "geometry_msgs/msg/PoseWithCovarianceStamped"}
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
 
@@ -78,6 +84,7 @@ class FusedInputs:
         node._pubs[STALL_TOPIC] = pub
         node.published.setdefault(STALL_TOPIC, 0)
         self._flags: dict[str, bool] | None = None
+        self.order = StampOrder(node)
 
     def _subscribe(self, spec: InputSpec) -> None:
         node = self.node
@@ -89,6 +96,8 @@ class FusedInputs:
                 self.on_message(spec, deser(raw))
 
         topic = spec.topic if spec.topic.startswith("/") else "/" + spec.topic
+        if node.trace is not None:  # SLIP_UKF_TRACE_DIR (nodes/trace.py): arrivals on the node's clock
+            handler = node.trace.wrap(topic, handler)
         node.create_subscription(node._rclpy_types(_TYPE[spec.name]), msgs.relative(topic), handler, INPUT_QOS,
                                  raw=True, qos_overriding_options=QoSOverridingOptions.with_default_policies())
 
@@ -97,6 +106,7 @@ class FusedInputs:
         node = self.node
         node.resolve_source()
         node.running = True
+        node.last_rx = time.monotonic()  # sensor_timeout: any input counts (a late pose's stamp does not)
         reading = robot_msgs.reading_from_message(_KIND[spec.name], msg)
         m = to_measurement(spec, reading, node.ukf.params)
         if m is None:
@@ -105,7 +115,9 @@ class FusedInputs:
         if np.isfinite(spec.rejection_threshold):
             m = Measurement(m.stamp_ns, m.rows, m.values, None, m.cov, spec.rejection_threshold**2)
         node.engine.add(m)
-        node.run_engine()
+        if spec.name != "pose0":
+            node.rx_stamp = max(m.stamp_ns, node.rx_stamp)
+        self.order.queued(spec.name, m.stamp_ns)
 
     def on_step(self, result: Step) -> None:
         """After each published step: the stall flags (``slip_ukf/stall`` when they change) and the
@@ -132,6 +144,7 @@ class FusedInputs:
                     "immobilized": int(flags["base"]), "immobilized_events": self.stall.raised})
         for spec in self.inputs:
             out.update({f"{spec.name}_{k}": v for k, v in spec.counts.items()})
+        out.update(self.order.figures())
         return out
 
 
@@ -158,5 +171,21 @@ def attach(node: Any) -> FusedInputs | None:
         level, text, values = summary()
         return level, text, {**values, **fused.figures()}
 
-    node.publish_step, node.summary = publish_step_and_stall, summary_with_fusion  # the node's two hooks
+    add_async, poll, spin_timeout, check_sensors = node.add_async, node.poll, node.spin_timeout, node.check_sensors
+
+    def add_async_in_order(stamp: int, part: str, value: Any, process: bool = True, counted: bool = False) -> None:
+        add_async(stamp, part, value, process=False, counted=counted)  # queued: StampOrder steps it
+        if value is not None:
+            fused.order.queued("joint_states" if part == "omega" else part, stamp)
+
+    def poll_in_order() -> None:
+        fused.order.poll()
+        poll()
+
+    final_values = node.final_values
+    node.final_values = lambda: {**final_values(), **fused.figures()}
+    node.publish_step, node.summary = publish_step_and_stall, summary_with_fusion  # the node's hooks
+    node.add_async, node.poll = add_async_in_order, poll_in_order
+    node.check_sensors = lambda: check_sensors() if node.silent or fused.order.silent() else None
+    node.spin_timeout = lambda: fused.order.spin_timeout(spin_timeout())
     return fused

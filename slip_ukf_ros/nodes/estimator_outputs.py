@@ -16,6 +16,7 @@ import numpy as np
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.core.engine import Step
+from slip_ukf_ros.core.fusion_loop import step_nis
 from slip_ukf_ros.core.twist import body_twist
 from slip_ukf_ros.nodes.common import yield_cpu
 
@@ -58,7 +59,7 @@ class EstimatorOutputs:
         yield_cpu()  # the controller has what it needs
         self.send("/slip_ukf/covariance", W.covariance_array(P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
-        self.send("/slip_ukf/nis", W.nis(t, nis, len(result.rows), gated))
+        self.send("/slip_ukf/nis", W.nis(t, *step_nis(result), gated))  # every update of the step
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
         if gated:
             values["nis_rejected"] = float(ukf.batch.nis_raw[0])
