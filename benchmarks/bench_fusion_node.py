@@ -7,7 +7,8 @@ publishes, at their wall-clock times, the messages of an in-process E9 S2 run
 (``params/e9_creep_incline_circle_s2.yaml``, the PyBullet creep plant): ``joint_states`` at 100 Hz
 (measured wheel speeds, the applied torques as efforts, 3 ms after the step as a TIAGo's),
 ``base_imu`` at 200 Hz and ``amcl_pose`` at 5 Hz, 0.15 s after its stamp, each stamped on the
-wall clock. Two readers per output stand in for the controller and a recorder.
+wall clock. Two best-effort readers per output stand in for the controller and a recorder (a reliable reader
+in this busy process held the node's keep-all writers back).
 
 - latency: the estimator's own trace (``SLIP_UKF_TRACE_DIR``, nodes/trace.py: CLOCK_MONOTONIC
   at the handler's entry and at each publish): for each input message, from its arrival to the
@@ -47,6 +48,7 @@ OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_
            "/slip_ukf/step_status")
 INPUTS = ("/joint_states", "/base_imu", "/amcl_pose")
 JS_OFFSET_NS = 3_000_000
+READY_LINE = "endpoints matched: ready"
 
 
 def messages(duration: float) -> tuple[list[tuple[int, int, str, bytes]], dict]:
@@ -110,14 +112,17 @@ def latencies(trace: list, sent_stamps: set[int]) -> np.ndarray:
 def run(duration: float, folder: Path) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from slip_ukf_ros import domains, msgs, robot_msgs
     from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
-    from slip_ukf_ros.nodes.runner import UP_LINE
     from slip_ukf_ros.processes import FASTDDS_PROFILE
 
     stream, doc = messages(duration)
     doc["/**"]["ros__parameters"]["use_sim_time"] = False
+    for section in doc.values():  # an empty list has no ROS type
+        for key in [k for k, v in section["ros__parameters"].items() if isinstance(v, list) and not v]:
+            del section["ros__parameters"][key]
     params = folder / "s2.yaml"
     params.write_text(yaml.safe_dump(doc))
     domain, lock = domains.acquire()
@@ -136,19 +141,17 @@ def run(duration: float, folder: Path) -> dict:
     executor.add_node(node)
     types = msgs.rclpy_resolver()
     pubs = {t: node.create_publisher(types(robot_msgs.topic_type(t)), t, STEP_QOS) for t in INPUTS}
-    got: dict[str, int] = dict.fromkeys(OUTPUTS, 0)
-    subs = [node.create_subscription(types(robot_msgs.topic_type(t)), t,
-                                     (lambda _r, t=t: got.__setitem__(t, got[t] + 1)) if k == 0 else (lambda _r: None),
-                                     qos_for(t) if t in msgs.TOPICS else STEP_QOS, raw=True)
-            for t in OUTPUTS for k in range(2)]
+    # readiness wants a controller and a recorder on the outputs: best-effort stand-ins, so that this
+    # busy process never holds the node's reliable writers back
+    lossy = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    subs = [node.create_subscription(types(robot_msgs.topic_type(t)), t, lambda _r: None,
+                                     lossy if t != msgs.RUN_CONTROL else qos_for(t), raw=True)
+            for t in (*OUTPUTS, msgs.RUN_CONTROL) for _ in range(2)]
     try:
-        while UP_LINE not in log.read_text():
+        while READY_LINE not in log.read_text():  # its endpoints matched: it takes messages from now on
             executor.spin_once(timeout_sec=0.05)
             if proc.poll() is not None:
                 raise RuntimeError(log.read_text())
-        time.sleep(2.0)  # discovery settles
-        for _ in range(40):
-            executor.spin_once(timeout_sec=0.05)
         wall0, stamp0 = time.monotonic(), time.time_ns()
         cpu0 = cpu_s(proc.pid)
         sent_stamps = set()
@@ -176,7 +179,11 @@ def run(duration: float, folder: Path) -> dict:
     trace = json.loads((folder / "estimator.json").read_text())
     lat = latencies(trace, sent_stamps)
     counts = {t: sum(1 for _, _, topic, _ in stream if topic == t) for t in INPUTS}
-    return {"duration_s": duration, "messages": counts, "estimates_received": got["/slip_ukf/slip"],
+    final = [line for line in log.read_text().splitlines() if "final values" in line]
+    values = json.loads(final[-1].split("final values ", 1)[1]) if final else {}
+    taken = {k: values.get(k) for k in ("joint_states_received", "imu0_received", "pose0_received", "steps",
+                                         "merged_late", "replayed")}
+    return {"duration_s": duration, "messages": counts, "estimator": taken,
             "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
             "latency_ms_max": float(lat.max()), "latencies": int(lat.size), "cpu_percent_of_one_core": 100 * cpu / wall,
             "load_average_1min": os.getloadavg()[0], "targets": {"p99_ms": 2.0, "cpu_percent": 15.0}}

@@ -20,15 +20,16 @@ def measured(exp: str, sensors: str) -> dict[str, float]:
 
 def test_s1_on_e10_sees_the_slip_difference_and_corrects_the_odometry() -> None:
     f = measured("e10", "s1")
-    assert f["diff_rmse"] <= 0.3 * f["diff_mean_abs"], f  # measured 0.0056 against 0.077
+    assert f["diff_rmse"] <= 0.3 * f["diff_mean_abs"], f  # measured 0.0042 against 0.085
     assert f["heading_err"] <= f["heading_err_encoder"] / 5, f  # 0.005 rad against 3.07 rad
     assert f["pos_err"] <= f["pos_err_encoder"] / 2, f  # 0.69 m against 19.3 m
     assert f["coverage_min"] >= 0.9, f
 
 
-_E9_S2 = pytest.mark.xfail(reason="measured on E9: S2 slip RMSE 0.0192 = 2.8 × S3's 0.0068, mean ‖e‖ 0.115 "
-                           "= +18 % of 0.097 (5 Hz, 0.05 m localization against a slip sum that turns "
-                           "with the incline every 63 s)", strict=False)
+_E9_S2 = pytest.mark.xfail(reason="measured on E9: S2 slip RMSE 0.0193 = 2.84 × S3's 0.0068, mean ‖e‖ 0.115 "
+                           "= +18 % of 0.097 (seed 2: 3.05 ×, +21 %): a 5 Hz, 0.05 m localization against a "
+                           "slip sum that turns with the incline every 63 s; its pose updates are consistent "
+                           "(ANIS 3.15 for 3 rows) and a 10 × slip random walk is worse on both seeds", strict=False)
 
 
 @pytest.mark.slow
@@ -39,7 +40,8 @@ def test_s2_is_within_the_bound_of_s3(exp: str) -> None:
     assert abs(s2["e_mean"] - s3["e_mean"]) <= 0.1 * s3["e_mean"], (s2, s3)
 
 
-_E11_S1 = pytest.mark.xfail(reason="measured on E11 S1: 89.6 % (the unobserved slip sum's band)", strict=False)
+_E11_S1 = pytest.mark.xfail(reason="measured on E11 S1: 89.6 % (the unobserved slip sum's band, the prior's "
+                            "random walk)", strict=False)
 
 
 @pytest.mark.slow
