@@ -14,7 +14,10 @@ in this busy process held the node's keep-all writers back).
   at the handler's entry and at each publish): for each input message, from its arrival to the
   first ``/slip_ukf/slip`` published after it whose stamp is at or past the message's (a late
   ``amcl_pose`` is in the next estimate, by rewinding);
-- CPU: the node's utime + stime (``/proc/PID/stat``) over the feeding, divided by its wall time.
+- CPU: the node's utime + stime (``/proc/PID/stat``) over the feeding, divided by its wall time,
+  and per message taken; on a loaded machine the node may get less than it needs and fall
+  behind, so ``cpu_percent_at_the_stream_rate`` (CPU per message × the stream's 305 messages/s)
+  is what it would take to keep up.
 
 Targets (issue 24): p99 ≤ 2 ms and ≤ 15 % of one core. Not a test: the figures depend on the
 machine and its load (printed with the load average).
@@ -183,7 +186,10 @@ def run(duration: float, folder: Path) -> dict:
     values = json.loads(final[-1].split("final values ", 1)[1]) if final else {}
     taken = {k: values.get(k) for k in ("joint_states_received", "imu0_received", "pose0_received", "steps",
                                          "merged_late", "replayed")}
+    taken_n = sum(int(taken[k] or 0) for k in ("joint_states_received", "imu0_received", "pose0_received"))
+    cpu_us = 1e6 * cpu / max(taken_n, 1)
     return {"duration_s": duration, "messages": counts, "estimator": taken,
+            "cpu_us_per_message": cpu_us, "cpu_percent_at_the_stream_rate": cpu_us * len(stream) / duration / 1e4,
             "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
             "latency_ms_max": float(lat.max()), "latencies": int(lat.size), "cpu_percent_of_one_core": 100 * cpu / wall,
             "load_average_1min": os.getloadavg()[0], "targets": {"p99_ms": 2.0, "cpu_percent": 15.0}}

@@ -14,6 +14,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -34,6 +35,7 @@ from slip_ukf_ros.core.readings import SensorReading
 from slip_ukf_ros.core.scoring import score
 from slip_ukf_ros.core.ukf import SlipUKF
 from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params
+from slip_ukf_ros.nodes.estimator_order import StampOrder
 from slip_ukf_ros.param_file import ConfigError
 from slip_ukf_ros.sim import series_from_log
 
@@ -249,3 +251,55 @@ def test_reestimation_refuses_fused_inputs_and_unobservable_ones() -> None:
         grid_configs(E2, ["estimator.odom0=wheel_odom", "estimator.odom0_config="
                           + str([False] * 6 + [True] + [False] * 4 + [True] + [False] * 3).lower()], [])
     assert len(grid_configs(E2, [], [])[0]) == 1
+
+
+class _Publishing:
+    """The estimator node's side of :class:`StampOrder`: its engine, and what it published."""
+
+    finishing, repairs = False, 0
+
+    def __init__(self, engine: StepEngine) -> None:
+        self.engine, self.last_ns, self.published = engine, None, []
+        self.count = {"partial_updates": 0, "merged_late": 0}
+        self.wire = SimpleNamespace(nis=lambda *args: b"")
+
+    def publish_step(self, result, _tic, _repairs) -> None:
+        self.published.append(result.stamp_ns)
+        self.last_ns = result.stamp_ns
+
+    def send(self, _topic, _data) -> None:
+        pass
+
+
+def test_a_backlog_is_stepped_in_stamp_order_across_topics() -> None:
+    """A backlog handed over one message per topic per round (rclpy's executor): the gyro (stamps
+    every 5 ms) falls behind the wheels (every 10 ms). Stepping each message at once rewinds the
+    filter for nearly every gyro sample; StampOrder steps up to the slower stream's newest stamp
+    while messages come, the rest when none does: no rewind, every message an estimate, in order,
+    and the in-order filter's result."""
+    rng = np.random.default_rng(2)
+    wheels = [Measurement(k * 10_000_000, (3, 4), np.array([5.0, 5.2]) + 0.01 * rng.standard_normal(2))
+              for k in range(100)]
+    gyro = [Measurement(k * 5_000_000, (5,), np.array([0.05]), cov=np.eye(1) * 2.5e-5) for k in range(200)]
+    rounds = [(stream, m) for pair in zip(gyro[:100], wheels, strict=True) for stream, m in
+              zip(("imu0", "joint_states"), pair, strict=True)] + [("imu0", m) for m in gyro[100:]]
+    eager, _ = _s2_engine(1.0)
+    for _, m in rounds:
+        eager.add(m)
+        eager.process()
+    engine, f = _s2_engine(1.0)
+    node = _Publishing(engine)
+    order = StampOrder(node)
+    for stream, m in rounds:
+        engine.add(m)
+        order.queued(stream, m.stamp_ns)
+        order.poll()  # the executor handed a message over: up to the frontier
+    order.poll()  # none came: the rest
+    ordered, f_ord = _s2_engine(0.0)
+    for m in sorted((m for _, m in rounds), key=lambda m: m.stamp_ns):  # (a stamp's readings as they came)
+        ordered.add(m)
+    ordered.process()
+    assert eager.count["rewinds"] > 90, eager.count
+    assert engine.count["rewinds"] == 0 and not order.waiting, engine.count
+    assert node.published == sorted({m.stamp_ns for m in gyro + wheels}), len(node.published)
+    np.testing.assert_allclose(f.x, f_ord.x, rtol=1e-9, atol=1e-12)

@@ -3,9 +3,11 @@
 - encoder odometry and joint_states only: the estimator node exits 2 naming the reason;
 - (slow) S2 on a TIAGo-shaped plant (``plant.interface: tiago`` with its sensors: encoder
   odometry on ``mobile_base_controller/odom``, ``base_imu`` at 200 Hz, ``amcl_pose`` in ``map`` at
-  5 Hz 0.15 s late, joint_states with efforts, the wall clock, asynchronous): the README's S2
-  command gives an estimate for every measurement and meets S2's bound against the lock-step
-  suite's S3 (today's pose sensor at 100 Hz) on the same scenario.
+  5 Hz 0.15 s late, joint_states with efforts, the wall clock, asynchronous;
+  :func:`ros_helpers.run_tiago_rig`): the README's S2 command gives an estimate for every
+  measurement (its own, or a late pose's merged by rewinding, counted), none rejected, and meets
+  S2's slip bound against the lock-step suite's S3 (today's pose sensor at 100 Hz) on the same
+  scenario (measured: 3602 + 60 for 3662 messages, slip RMSE 0.0448 against 0.0335, 1.34 ×).
 """
 
 from __future__ import annotations

@@ -78,8 +78,8 @@ class StampOrder:
             return
         pending = sum(len(group) for group in self.node.engine.pending.values())
         if busy and pending < DRAIN_LIMIT:
-            if self.newest:
-                self.run(min(self.newest.values()))
+            if self.newest:  # (strictly before: another stream's message may share that stamp)
+                self.run(min(self.newest.values()) - 1)
             return
         self.run(None)
 
