@@ -59,7 +59,8 @@ class EstimatorOutputs:
         yield_cpu()  # the controller has what it needs
         self.send("/slip_ukf/covariance", W.covariance_array(P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)
-        self.send("/slip_ukf/nis", W.nis(t, *step_nis(result), gated))  # every update of the step
+        nis_rows = step_nis(result) if result.parts else (nis, len(result.rows))  # fused: every update of the step
+        self.send("/slip_ukf/nis", W.nis(t, *nis_rows, gated))
         values: dict[str, Any] = {"step": self.k, "nis": nis, "updated": int(self.last_updated)}
         if gated:
             values["nis_rejected"] = float(ukf.batch.nis_raw[0])
