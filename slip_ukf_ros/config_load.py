@@ -39,14 +39,3 @@ def check_load(config: Any) -> None:
     if load and est["method"] != "ukf":
         raise ConfigError(f"{src}: estimator.model: load needs estimator.method: ukf (got {est['method']})")
 
-
-def check_load_in_node_suite(config: Any) -> None:
-    """``slip-ukf-launch``: the node suite carries no load states (the estimator node publishes the
-    seven, the controller node receives no load estimate): ``estimator.model: load`` and
-    ``controller.load_compensation: true`` are refused there rather than run half-way."""
-    if config.node("controller")["load_compensation"]:
-        raise ConfigError(f"{config.source}: controller.load_compensation: true runs in slip-ukf-sim only (the node "
-                          "suite's controller does not receive the load estimate); allowed here: false")
-    if config.node("estimator")["model"] == "load":
-        raise ConfigError(f"{config.source}: estimator.model: load runs in slip-ukf-sim only (the node suite "
-                          "publishes and records the 7-state filter); allowed here: report, slip")

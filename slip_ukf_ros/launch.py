@@ -38,7 +38,6 @@ import yaml
 from slip_ukf_ros import cli, domains, processes, progress
 from slip_ukf_ros.cli import UserError, prepare_out_dir, run_cli
 from slip_ukf_ros.config import Config, load_config
-from slip_ukf_ros.config_load import check_load_in_node_suite
 from slip_ukf_ros.launch_metrics import (
     fill_published,
     metrics_from_bag,
@@ -293,7 +292,6 @@ def shared_topics(metrics: dict[str, Any]) -> list[str]:
 
 def _main(args: argparse.Namespace) -> int:
     config = load_config(args.params, args.set)
-    check_load_in_node_suite(config)
     if config.node("plant")["interface"] != "suite":
         raise UserError(
             f"plant.interface: {config.node('plant')['interface']!r} is a robot's topics, for nodes started by hand "

@@ -36,12 +36,31 @@ COMMAND_TOPICS: dict[str, str] = {
 EFFORT_TOPIC = '/effort_controller/commands'
 CMD_VEL_TOPIC = '/cmd_vel'
 TIAGO_ODOM = '/mobile_base_controller/odom'
+#: the estimator's load estimate (``estimator.model: load`` only): F along the heading (force.x, N)
+#: and M about z (torque.z, N·m) in the base frame, stamped with the step's stamp
+LOAD_TOPIC = '/slip_ukf/load'
+LOAD_TOPICS: dict[str, str] = {LOAD_TOPIC: 'geometry_msgs/msg/WrenchStamped'}
 
 
 def topic_type(topic: str) -> str:
     """The message type of a topic of :data:`~slip_ukf_ros.msgs.TOPICS`, :data:`COMMAND_TOPICS` or
-    :data:`SENSOR_TOPIC_TYPES`."""
-    return TOPICS.get(topic) or COMMAND_TOPICS.get(topic) or SENSOR_TOPIC_TYPES[topic]
+    :data:`SENSOR_TOPIC_TYPES` (or :data:`LOAD_TOPIC`)."""
+    return TOPICS.get(topic) or COMMAND_TOPICS.get(topic) or LOAD_TOPICS.get(topic) or SENSOR_TOPIC_TYPES[topic]
+
+
+def load_wrench(T: Resolver, t: float, load: Any, frame: str = BASE_FRAME) -> Any:
+    """geometry_msgs/WrenchStamped of a load estimate ``(F, M)``: force.x = F (N, along the
+    heading), torque.z = M (N·m, about z), all else 0, in ``frame`` (the base frame)."""
+    F, M = (float(v) for v in _f64(load, 2))
+    return T('geometry_msgs/msg/WrenchStamped')(
+        header=header(T, t, frame),
+        wrench=T('geometry_msgs/msg/Wrench')(force=_vector3(T, x=F), torque=_vector3(T, z=M)),
+    )
+
+
+def load_from_wrench(msg: Any) -> np.ndarray:
+    """(F in N, M in N·m) of a :func:`load_wrench` message."""
+    return np.array([msg.wrench.force.x, msg.wrench.torque.z], dtype=float)
 
 
 def effort_commands(T: Resolver, tau2: Any) -> Any:

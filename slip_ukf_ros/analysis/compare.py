@@ -74,8 +74,12 @@ def _stamps(run: Any, topic: str) -> np.ndarray:
 
 def _per_step(a: np.ndarray, b: np.ndarray, field: str) -> tuple[np.ndarray, np.ndarray]:
     """(|a − b|, max(|a|, |b|)) per step, the largest over a step's components; θ modulo 2π;
-    NaN against NaN is no difference, NaN against a number an infinite one."""
+    NaN against NaN is no difference, NaN against a number an infinite one; covariances of
+    different sizes on their common leading block."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim == b.ndim == 3 and a.shape[1:] != b.shape[1:]:  # a load filter's 9 × 9 P against a 7 × 7 one
+        n = min(a.shape[1], b.shape[1])
+        a, b = a[:, :n, :n], b[:, :n, :n]  # the states both carry
     d = a - b
     if field == 'pose' and d.ndim == 2 and d.shape[1] == 3:
         d[:, 2] = np.remainder(d[:, 2] + np.pi, 2.0 * np.pi) - np.pi

@@ -121,7 +121,7 @@ def estimator_inputs(run: BagSeries, applied: bool = True) -> Inputs:
                                 _column(run, '/slip_ukf/slip', 'i', steps, 2)], axis=1)
         P_rec = np.full((len(steps), 7, 7), np.nan)
         i = ser.match(steps, ser.topic_ns(run, '/slip_ukf/covariance'))
-        P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0]]
+        P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0], :7, :7]  # (the load's rows: 7, 8)
         recorded = (x_rec, P_rec)
     return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns,
                   pairs, torque_topic)

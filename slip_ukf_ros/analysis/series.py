@@ -180,7 +180,8 @@ def scoring_series(run: BagSeries, required: Iterable[str] = SCORING_TOPICS) -> 
         meas[i >= 0, 3:5] = np.asarray(S['/joint_states']['omega'])[i[i >= 0]]
     nis, nis_source = recorded_nis(run, steps)
     return AlignedRun(nis_dof=_update_rows(run, meas),
-        t=steps * 1e-9, reference_pose=ref, pose=pose, x_hat=x_hat, P=col('/slip_ukf/covariance', 'P'),
+        t=steps * 1e-9, reference_pose=ref, pose=pose, x_hat=x_hat,
+        P=col('/slip_ukf/covariance', 'P')[:, :7, :7],  # the seven states (a load filter's P is 9 × 9)
         x_true=x_true, nis=nis, axle=axle, stamp_ns=steps, measurement=meas, dropped=dropped,
         nis_source=nis_source, source=str(run.path), truncated=run.truncated,
     )

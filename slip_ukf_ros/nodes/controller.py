@@ -1,7 +1,9 @@
 """``controller`` node: the backstepping torque controller of :mod:`slip_ukf_ros.core.control`.
 
 Step k: the estimate stamped t_k (``/slip_ukf/odom`` pose, ``/slip_ukf/joint_states`` ω̂,
-``/slip_ukf/slip`` î) and ``/reference`` stamped t_k (q_r, v_r, ω_r), paired by header stamp; the
+``/slip_ukf/slip`` î; with ``load_compensation``, ``/slip_ukf/load`` F and M, low-passed by
+``load_filter_tau`` and fed forward as in ``slip-ukf-sim``) and ``/reference`` stamped t_k (q_r,
+v_r, ω_r), paired by header stamp; the
 torso height for the model comes with the estimate (``/slip_ukf/joint_states``, the height the estimator used), so a
 measurement the plant lost does not hold the controller up; ``/odom`` and ``/joint_states``
 stamped t_k with ``feedback: measurement``; ``/ground_truth/slip`` when ``slip_compensation`` is
@@ -68,7 +70,7 @@ def _pose(msg: Any, _joints: tuple[str, str]) -> np.ndarray:
 
 POSE_TOPICS = ("/slip_ukf/odom", "/reference", "/odom")  # their orientation is checked (nodes/validation.py)
 JOINT_TOPICS = ("/slip_ukf/joint_states", "/slip_ukf/slip", "/joint_states", "/ground_truth/slip")
-ESTIMATE_TOPICS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
+ESTIMATE_TOPICS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", robot_msgs.LOAD_TOPIC)
 MAX_SLOTS = 1000  # incomplete steps kept (an input that stopped must not make the others pile up)
 #: what the controller takes from each input message (given the wheel joint names)
 READERS = {
@@ -79,6 +81,7 @@ READERS = {
     "/joint_states": _wheels,  # measured wheel speeds and the torso height (model)
     "/odom": _pose,
     "/ground_truth/slip": lambda m, j: np.nan_to_num(msgs.wheel_arrays(m, "position", j)),  # masked wheel → 0
+    robot_msgs.LOAD_TOPIC: lambda m, _j: robot_msgs.load_from_wrench(m),  # (F, M) estimated (estimator.model: load)
 }
 
 
@@ -113,6 +116,8 @@ class ControllerNode(SlipNode):
             self.parts |= {"/odom", "/joint_states"}
         if c["slip_compensation"] == "truth":
             self.parts.add("/ground_truth/slip")
+        if c["load_compensation"]:  # the estimator's load (F, M), fed forward by the ControllerStep
+            self.parts.add(robot_msgs.LOAD_TOPIC)
         self.checks = InputChecks(self, c)  # bad stamps, quaternions, joint names, second writers
         self.limiter = ReferenceLimiter(c["reference_jump_speed"], c["reference_jump_yaw_rate"])
         for topic in sorted(self.parts):
@@ -144,7 +149,8 @@ class ControllerNode(SlipNode):
         """Load the compiled control step now (~1 s under load), not at the run's step 0: a copy
         of the step (its derivative filter is state) answers zero inputs once."""
         truth = np.zeros(2) if self.section["slip_compensation"] == "truth" else None
-        copy.deepcopy(self.ctl)(0.0, np.zeros(7), np.zeros(5), truth, self.model.base)
+        load = np.zeros(2) if self.section["load_compensation"] else None
+        copy.deepcopy(self.ctl)(0.0, np.zeros(7), np.zeros(5), truth, self.model.base, load=load)
 
     def sim_time(self) -> float:
         return self.t_last
@@ -237,17 +243,19 @@ class ControllerNode(SlipNode):
         params = self.model.at(torso)
         y = np.concatenate([m["/odom"], m["/joint_states"][0]]) if "/odom" in m else x_hat[:5]
         slip_true = m.get("/ground_truth/slip")
+        load = m.get(robot_msgs.LOAD_TOPIC)  # None without load_compensation
         q_r = self.reference.sample[0]
         if self.timed_out_since is not None:
             self.back(stamp)
         finite_in = np.all(np.isfinite(x_hat)) and np.all(np.isfinite(y)) and np.all(np.isfinite(q_r)) and (
-            math.isfinite(v_r) and math.isfinite(w_r)) and (slip_true is None or np.all(np.isfinite(slip_true)))
+            math.isfinite(v_r) and math.isfinite(w_r)) and (slip_true is None or np.all(np.isfinite(slip_true))) and (
+            load is None or np.all(np.isfinite(load)))
         if not finite_in:
             self.nonfinite_inputs += 1
             self.diagnose(t, 2, "non-finite input: zero torques", self.final_values())
             axle, saturated, xi_d = np.zeros(2), False, np.zeros(2)
         else:
-            out = self.ctl(t, x_hat, y, slip_true, params)
+            out = self.ctl(t, x_hat, y, slip_true, params, load=load)
             axle, saturated, xi_d = out.axle, bool(out.saturated), out.xi_d
             if not (np.all(np.isfinite(axle)) and np.all(np.isfinite(xi_d))):
                 self.nonfinite_torques += 1

@@ -19,7 +19,8 @@ counted in the step status and the final one.
 
 Publishes, stamped t_k: ``/slip_ukf/odom`` (pose, body twist and their covariances),
 ``/slip_ukf/joint_states`` (ω̂; and the torso height the model used, for the controller),
-``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance`` (full P) and ``/slip_ukf/nis``
+``/slip_ukf/slip`` (î and variances), ``/slip_ukf/covariance`` (full P: 9 × 9 with the load
+states, which go to ``/slip_ukf/load``) and ``/slip_ukf/nis``
 (geometry_msgs/Vector3Stamped: x the NIS, NaN when not updated; y the measured rows; z 1 when
 gated): the NIS series of the run is in the bag; ``/slip_ukf/step_status`` one status per step
 (message ``step``; values ``step``, ``nis``, ``updated``, the counters above, ``ukf_step_us``; level
@@ -94,6 +95,7 @@ class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
         self.publisher("/slip_ukf/covariance", 1)
         self.publisher("/slip_ukf/nis", 1)  # recorder (and viewers)
         self.publisher(STEP_STATUS, 1)  # recorder
+        self.load_where = self.load_output()  # estimator.model: load: /slip_ukf/load (nodes/estimator_outputs.py)
         self.checks = InputChecks(self, self.section, history_ns)  # bad stamps, quaternions, names, writers
         if not estimator_inputs.is_fused(self.ukf):  # fused inputs: a pose only as a declared pose0
             self.subscribe("/odom", self.on_odom, checked=True)

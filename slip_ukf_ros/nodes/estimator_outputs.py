@@ -2,7 +2,9 @@
 
 Each engine step publishes, stamped with its measurement's stamp: ``/slip_ukf/odom``,
 ``/slip_ukf/joint_states``, ``/slip_ukf/slip``, ``/slip_ukf/covariance``, ``/slip_ukf/nis`` and
-one ``/slip_ukf/step_status``; the 1 Hz summary and the final values are built here from the
+one ``/slip_ukf/step_status``; with the load states (``estimator.model: load``) also
+``/slip_ukf/load`` (:data:`~slip_ukf_ros.robot_msgs.LOAD_TOPIC`: F and M, their variances in
+``/slip_ukf/covariance``, which then is the full 9 × 9 P, the load's rows last); the 1 Hz summary and the final values are built here from the
 node's counters (their meaning: the estimator rows of docs/faults.md) and its running NIS check
 (nodes/estimator_health.py: WARN while the filter is inconsistent).
 """
@@ -15,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.core.engine import Step
+from slip_ukf_ros.core.load_filter import load_slice
 from slip_ukf_ros.core.twist import body_twist
 from slip_ukf_ros.nodes.common import yield_cpu
 
@@ -27,8 +30,17 @@ class EstimatorOutputs:
     """Publishing an estimate and summarising the run (attributes are the estimator node's)."""
 
     NAME: str
+    load_where: slice | None
     count: dict[str, int]
     engine: Any
+
+    def load_output(self) -> slice | None:
+        """Where the filter keeps the load (F, M), and its topic's publisher (recorder, and the
+        controller with ``load_compensation``); None (no topic) for a filter without load states."""
+        where = load_slice(self.ukf.batch)
+        if where is not None:
+            self.publisher(robot_msgs.LOAD_TOPIC, 1)
+        return where
 
     def publish_step(self, result: Step, tic: float, repairs: int) -> None:
         """Publish the estimate of one engine step and its status."""
@@ -50,13 +62,16 @@ class EstimatorOutputs:
         x, P = result.x[0], result.P[0]
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             self.reinitialise(f"non-finite filter state at t = {t:.3f} s", level=2)  # ERROR: in the summary too
-            x, P, level = self.ukf.x, self.ukf.P, 2
+            fresh = self.ukf.batch if self.load_where is not None else None  # (the load UKF's x is the seven)
+            x, P, level = (fresh.x[0], fresh.P[0], 2) if fresh is not None else (self.ukf.x, self.ukf.P, 2)
         twist, twist_cov = body_twist(params, x, P)
         W, t = self.wire, msgs.Nanoseconds(stamp)  # the measurement's stamp, exactly
         self.send("/slip_ukf/odom", W.odometry(t, x[:3], twist, P[:3, :3], twist_cov, **self.frames))
         torso = self.last_torso if math.isfinite(self.last_torso) else None  # as /joint_states carries it
         self.send("/slip_ukf/joint_states", W.measured_joint_states(t, x[3:5], torso, self.joints))
         self.send("/slip_ukf/slip", W.joint_state(t, self.joints, position=x[5:7], velocity=np.diag(P)[5:7]))
+        if self.load_where is not None:  # estimator.model: load (F, M) in the base frame
+            self.send(robot_msgs.LOAD_TOPIC, robot_msgs.load_wrench(self.T, t, x[self.load_where], self.frames["child"]))
         yield_cpu()  # the controller has what it needs
         self.send("/slip_ukf/covariance", W.covariance_array(P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)

@@ -16,7 +16,6 @@ from rclpy.parameter import Parameter
 
 from slip_ukf_ros import config as cfg
 from slip_ukf_ros.config import Config
-from slip_ukf_ros.config_load import check_load_in_node_suite
 from slip_ukf_ros.param_file import ConfigError
 
 _PTYPE = {
@@ -119,7 +118,8 @@ def node_config(name: str, values: dict[str, Any]) -> Config:
     if nodes["controller"]["torque_limit"] == 0.0:  # the default, a node on its own: the URDF's wheel effort limit
         nodes["controller"]["torque_limit"] = default_torque_limit(shared)
     config = Config(shared=shared, nodes=nodes, source=f"node '{name}' parameters")
-    check_load_in_node_suite(config)  # (before the cross-checks: a node sees the other sections' defaults)
+    if name == "controller" and nodes["controller"]["load_compensation"]:  # (the others' defaults: report)
+        nodes["estimator"]["model"] = "load"  # the estimator it listens to publishes the load
     cfg.check_consistency(config)
     cfg.check_files(config)
     return config

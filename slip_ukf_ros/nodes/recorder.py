@@ -1,5 +1,6 @@
 """``recorder`` node: every topic of :data:`slip_ukf_ros.msgs.TOPICS` into a rosbag2 MCAP bag,
-and the base's sensor topics the plant publishes (:data:`RECORDED_SENSOR_TOPICS`).
+and the base's sensor topics the plant publishes (:data:`RECORDED_SENSOR_TOPICS`) and the load
+estimate (``/slip_ukf/load``, ``estimator.model: load``), each added with its first message.
 
 Subscriptions are serialized (``raw=True``): the CDR bytes go unchanged into
 :class:`slip_ukf_ros.bag.writer.BagWriter` (rosbag2 directory, ``metadata.yaml`` + one ``.mcap``
@@ -99,7 +100,7 @@ class RecorderNode(SlipNode):
         for topic in msgs.TOPICS:
             wanted = 1 + len(RUN_NODES) if topic in ("/diagnostics", RUN_CONTROL) else 1
             self.subscribe(topic, self._callback(topic), publishers=wanted, decode=False)
-        for topic in RECORDED_SENSOR_TOPICS:  # the base's sensors, when the plant publishes them
+        for topic in (*RECORDED_SENSOR_TOPICS, robot_msgs.LOAD_TOPIC):  # the base's sensors, the load estimate: when published
             self.subscribe(topic, self._sensor_callback(topic), publishers=0, decode=False)
         self.last_clock_ns = 0
         self.next_status_ns = 0
