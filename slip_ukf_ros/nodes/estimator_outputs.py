@@ -4,9 +4,10 @@ Each engine step publishes, stamped with its measurement's stamp: ``/slip_ukf/od
 ``/slip_ukf/joint_states``, ``/slip_ukf/slip``, ``/slip_ukf/covariance``, ``/slip_ukf/nis`` and
 one ``/slip_ukf/step_status``; with the load states (``estimator.model: load``) also
 ``/slip_ukf/load`` (:data:`~slip_ukf_ros.robot_msgs.LOAD_TOPIC`: F and M, their variances in
-``/slip_ukf/covariance``, which then is the full 9 × 9 P, the load's rows last); the 1 Hz summary and the final values are built here from the
-node's counters (their meaning: the estimator rows of docs/faults.md) and its running NIS check
-(nodes/estimator_health.py: WARN while the filter is inconsistent).
+``/slip_ukf/covariance``, which then is the full 9 × 9 P, the load's rows last). The 1 Hz
+summary and the final values are built here from the node's counters (their meaning: the
+estimator rows of docs/faults.md) and its running NIS check (nodes/estimator_health.py: WARN
+while the filter is inconsistent).
 """
 
 from __future__ import annotations
@@ -71,7 +72,8 @@ class EstimatorOutputs:
         self.send("/slip_ukf/joint_states", W.measured_joint_states(t, x[3:5], torso, self.joints))
         self.send("/slip_ukf/slip", W.joint_state(t, self.joints, position=x[5:7], velocity=np.diag(P)[5:7]))
         if self.load_where is not None:  # estimator.model: load (F, M) in the base frame
-            self.send(robot_msgs.LOAD_TOPIC, robot_msgs.load_wrench(self.T, t, x[self.load_where], self.frames["child"]))
+            wrench = robot_msgs.load_wrench(self.T, t, x[self.load_where], self.frames["child"])
+            self.send(robot_msgs.LOAD_TOPIC, wrench)
         yield_cpu()  # the controller has what it needs
         self.send("/slip_ukf/covariance", W.covariance_array(P))
         self.live_tf and self.live_tf.send(t, x)  # /tf where tf2_msgs imports (nodes/tf_live.py)

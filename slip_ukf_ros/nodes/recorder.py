@@ -100,7 +100,7 @@ class RecorderNode(SlipNode):
         for topic in msgs.TOPICS:
             wanted = 1 + len(RUN_NODES) if topic in ("/diagnostics", RUN_CONTROL) else 1
             self.subscribe(topic, self._callback(topic), publishers=wanted, decode=False)
-        for topic in (*RECORDED_SENSOR_TOPICS, robot_msgs.LOAD_TOPIC):  # the base's sensors, the load estimate: when published
+        for topic in (*RECORDED_SENSOR_TOPICS, robot_msgs.LOAD_TOPIC):  # base sensors, load estimate: if published
             self.subscribe(topic, self._sensor_callback(topic), publishers=0, decode=False)
         self.last_clock_ns = 0
         self.next_status_ns = 0
