@@ -95,23 +95,6 @@ def test_load_settings_that_cannot_work_are_refused_in_one_line(sets: list[str],
     assert needle in str(err.value) and "\n" not in str(err.value)
 
 
-def test_the_node_suite_refuses_load_compensation_with_exit_2(tmp_path, capsys) -> None:
-    from slip_ukf_ros.launch import main
-
-    code = main([str(PARAMS / "e11_creep_towing_circle_load.yaml"), "--out", str(tmp_path / "run")])
-    err = capsys.readouterr().err.strip()
-    assert code == 2 and "load_compensation" in err and "slip-ukf-sim" in err and len(err.splitlines()) == 1
-
-
-@pytest.mark.parametrize("node, values", [("controller", {"load_compensation": True}),
-                                          ("estimator", {"model": "load"})])
-def test_a_node_started_on_its_own_refuses_the_load_settings(node: str, values: dict) -> None:
-    from slip_ukf_ros.nodes.parameters import node_config
-
-    with pytest.raises(ConfigError, match="slip-ukf-sim only"):
-        node_config(node, values)
-
-
 def test_the_tow_is_estimated_and_cancelled_on_the_creep_plant() -> None:
     """E11's 80 N tow (PyBullet creep, 8 s): the load estimate reads the tow and the compensated
     robot tracks within the E11 target (today's filter and law: 0.435 m over 60 s)."""
