@@ -86,6 +86,7 @@ class Peer:
         self.pubs: dict[str, list[Any]] = defaultdict(list)
         self.subs: dict[str, list[Any]] = defaultdict(list)
         self.got: dict[str, list[Any]] = defaultdict(list)  # topic → decoded messages, in arrival order
+        self.watched: list[tuple[subprocess.Popen, Path]] = []  # node processes whose exit ends a wait
 
     # ---- endpoints
     def publisher(self, topic: str, copies: int = 1) -> None:
@@ -113,9 +114,24 @@ class Peer:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
+    def watch(self, proc: subprocess.Popen, log: Path) -> None:
+        """Every later :meth:`wait` fails at once, with the node's log, if ``proc`` has exited (a
+        node that failed publishes nothing more: waiting for it would last the whole guard)."""
+        self.watched.append((proc, log))
+
     def wait(self, predicate: Callable[[], bool], timeout: float = rh.HANG_GUARD, what: str = "") -> None:
+        """Spin until ``predicate()``; fails when a watched node exits first, or past ``timeout``
+        (a hang guard only)."""
         end = time.monotonic() + timeout
         while not predicate():
+            for proc, log in self.watched:
+                if proc.poll() is not None:
+                    self.spin(0.1)  # what the node sent before it left
+                    if predicate():
+                        return
+                    tail = "\n".join(log.read_text(errors="replace").splitlines()[-40:])
+                    raise AssertionError(f"waiting for {what or predicate}: the node exited with status "
+                                         f"{proc.returncode}; the end of {log.name}:\n{tail}")
             if time.monotonic() > end:
                 raise AssertionError(f"timed out waiting for {what or predicate}")
             self.executor.spin_once(timeout_sec=0.01)

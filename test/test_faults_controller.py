@@ -42,6 +42,7 @@ class Rig:
         self.log = tmp_path / "controller.log"
         args = [a for k, v in controller.items() for a in ("-p", f"controller:{k}:={v}")]
         self.proc = start_node("controller", self.domain, self.log, *args)
+        self.peer.watch(self.proc, self.log)  # a wait fails at once if the node exits (with its log)
         self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:2])), rh.HANG_GUARD, "controller endpoints")
         self.peer.wait_ready("controller")
         config = load_config(rh.E2, [f"controller.{k}={v}" for k, v in controller.items()])

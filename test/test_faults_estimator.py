@@ -73,6 +73,7 @@ class Rig:
         self.log = tmp_path / "estimator.log"
         args = [a for k, v in estimator.items() for a in ("-p", f"estimator:{k}:={v}")]
         self.proc = start_node("estimator", self.domain, self.log, *args)
+        self.peer.watch(self.proc, self.log)  # a wait fails at once if the node exits (with its log)
         self.peer.wait(lambda: self.peer.matched(list(IN), list(OUT[:3])), rh.HANG_GUARD, "estimator endpoints")
         self.peer.wait_ready("estimator")  # matched from the node's side too: nothing sent is late
         self.rng = np.random.default_rng(7)
@@ -269,9 +270,6 @@ def test_gap_without_clock_is_predicted_through_in_steps_of_dt(rig):
     assert r.values(26)["updated"] == 1 and r.step_status(26)["level"] == 1  # WARN: a gap
 
 
-@pytest.mark.skip(reason="known regression of the merged tree, to fix first: the node publishes no estimate for the "
-                  "step whose pose is 1e20 m (the wait hangs for the whole guard), while the same filter in-process "
-                  "updates and recovers; passed on each branch alone")
 def test_covariance_repaired_and_counted_filter_recovers(rig):
     """A finite but absurd measurement (x = 1e20 m) wrecks P: repaired (eigenvalue clipping) and
     counted; one at 1e200 makes the state non-finite: re-initialised (ERROR), never published."""

@@ -261,15 +261,10 @@ class BatchedFilter:
 
     def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
         """The update without mask and gate by the compiled kernel; None (nothing changed) where
-        it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles.
-        A compiled scalar division by zero raises (numba's Python error model) where numpy's gives
-        inf: on a wrecked covariance that, too, is left to the reference."""
+        it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
         plan = self._update_plan_now()
-        try:
-            x_new, P_new, S, K, nu, nis, ok = plan[2](_contiguous(self.x), _contiguous(self.P),
-                                                      self._batch_input(y, N_MEAS), plan[3], plan[4])
-        except ZeroDivisionError:
-            return None
+        x_new, P_new, S, K, nu, nis, ok = plan[2](_contiguous(self.x), _contiguous(self.P),
+                                                  self._batch_input(y, N_MEAS), plan[3], plan[4])
         if not ok:
             return None
         self.x, self.P = x_new, P_new
