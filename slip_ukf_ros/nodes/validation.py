@@ -86,6 +86,9 @@ class TimeGuard:
     else that stamp plus the wall time since it came. A stamp more than ``threshold`` ahead of now
     (and of the newest stamp) is *future*, one more than ``max(threshold, history)`` behind the
     newest stamp is *past*, a zero stamp once the stream is past 0 is *zero*: all are rejected.
+    Without /clock, ``floor`` (the other inputs' now, :class:`TimeGuards`) is a time too: a stamp
+    ahead of this stream but not of it, or behind this stream but not behind it, is on the
+    node's time and taken.
     Such stamps that agree among themselves (each within ``threshold`` of the newest of them) and
     span ``confirm`` of their own time, with no stamp on the old time accepted in between, are the
     clock that jumped: the guard re-anchors on it (:meth:`check` returns ``"jump"``) and the node
@@ -105,27 +108,38 @@ class TimeGuard:
         self.candidate: _Candidate | None = None
         self.jump_ns = 0  # the last jump followed: its first stamp minus the newest on the old time
         self.fresh = False  # the last stamp checked started a new candidate
+        self.pre: int | None = None  # the newest stamp before another topic's jump moved this one
 
-    def offset(self, stamp: int, clock_ns: int | None) -> int:
-        """ns ``stamp`` is ahead of the stream's now (> 0) or behind its newest stamp (< 0); 0 inside."""
+    def now(self) -> int | None:
+        """The stream's time without /clock: the newest stamp plus the wall time since (ns)."""
+        return None if self.newest is None else self.newest + int((time.monotonic() - self.wall) * 1e9)
+
+    def offset(self, stamp: int, clock_ns: int | None, floor: int | None = None) -> int:
+        """ns ``stamp`` is ahead of the stream's now (> 0) or behind its newest stamp (< 0); 0 inside.
+        ``floor``: the time of the node's other inputs (a stamp is ahead of none of them)."""
         if self.newest is None:
             return 0
-        now = clock_ns if clock_ns is not None else self.newest + int((time.monotonic() - self.wall) * 1e9)
-        ahead = stamp - max(now, self.newest)
+        now = clock_ns if clock_ns is not None else self.now()
+        ahead = stamp - max(now, self.newest, self.newest if floor is None else floor)
         if ahead > self.threshold:
             return ahead
         behind = stamp - self.newest
-        return behind if behind < -self.back else 0
+        return behind if behind < -self.back and (floor is None or stamp < floor - self.back) else 0
 
-    def check(self, stamp: int, clock_ns: int | None = None) -> str:
-        """``"ok"`` (accepted), ``"future"``, ``"past"``, ``"zero"`` (rejected) or ``"jump"``
-        (accepted: the first stamp of the new time, ``jump_ns`` from the old)."""
+    def check(self, stamp: int, clock_ns: int | None = None, floor: int | None = None) -> str:
+        """``"ok"`` (accepted), ``"future"``, ``"past"``, ``"zero"`` (rejected), ``"jump"``
+        (accepted: the first stamp of the new time, ``jump_ns`` from the old) or ``"rejoin"``
+        (accepted: this stream was moved by another topic's jump, but its stamps go on from where
+        they were: its clock did not jump, it lagged; it takes its own time back, no jump)."""
         if stamp == 0 and self.newest:  # a driver that does not stamp: never a time
             self.fresh = False
             return "zero"
-        off = self.offset(stamp, clock_ns)
+        off = self.offset(stamp, clock_ns, floor)
         if off == 0:
+            if self.newest is not None and stamp < self.newest - self.back:
+                self.newest = None  # behind this stream's newest, on the other inputs' time: taken as it is
             self.accept(stamp)
+            self.pre = None
             return "ok"
         c = self.candidate
         self.fresh = c is None or not c.newest - self.threshold <= stamp <= c.newest + self.threshold
@@ -135,11 +149,22 @@ class TimeGuard:
             c.newest = max(c.newest, stamp)
         if c.newest - c.first >= self.confirm:
             assert self.newest is not None
+            rejoin = self.pre is not None and abs(c.first - self.pre) <= self.back
             self.jump_ns = c.first - self.newest
-            self.newest = None
+            self.newest, self.pre = None, None
             self.accept(stamp)
-            return "jump"
+            return "rejoin" if rejoin else "jump"
         return "future" if off > 0 else "past"
+
+    def follow(self, old_ns: int, jump_ns: int) -> None:
+        """Another topic followed a jump of ``jump_ns`` from its newest stamp ``old_ns``: move this
+        stream's time by as much if it was on the old time (nearer ``old_ns`` than the new one),
+        remembering where it was (:meth:`check`'s ``"rejoin"``); leave it if it is on the new time."""
+        if self.newest is None or abs(self.newest - old_ns) >= abs(self.newest - (old_ns + jump_ns)):
+            return
+        self.pre = self.newest
+        self.newest = max(0, self.newest + jump_ns)
+        self.candidate = None
 
     def accept(self, stamp: int) -> None:
         self.newest = stamp if self.newest is None else max(self.newest, stamp)
@@ -151,7 +176,10 @@ class TimeGuards:
     """One :class:`TimeGuard` per input topic: a topic that lags behind another (a stalled
     estimator's backlog, a sensor at a lower rate) is no time jump. A jump followed on one topic
     moves the others' time by as much, so that the other drivers' stamps on the new clock are
-    taken at once (an NTP step is one jump, not one per topic)."""
+    taken at once (an NTP step is one jump, not one per topic). Only streams still on the old time
+    are moved; one moved whose own stamps then go on from where they were (it lagged: a backlog on
+    the old clock) takes its own time back without a jump, so two streams a jump apart never
+    throw each other back and forth."""
 
     def __init__(self, threshold_ns: int, confirm_ns: int, history_ns: int = 0) -> None:
         self.threshold, self.confirm, self.history = int(threshold_ns), int(confirm_ns), int(history_ns)
@@ -166,15 +194,21 @@ class TimeGuards:
         return g
 
     def check(self, topic: str, stamp: int, clock_ns: int | None = None) -> str:
+        """:meth:`TimeGuard.check` on ``topic``'s guard; without /clock a stamp is ahead only of
+        the newest time of every input (a stream that paused, say while a second writer was
+        rejected, comes back on the others' time: no jump)."""
         g = self.guard(topic)
-        kind = g.check(stamp, clock_ns)
+        old = g.newest
+        floor = None if clock_ns is not None else max(
+            (t for t in (o.now() for o in self.guards.values() if o is not g) if t is not None), default=None)
+        kind = g.check(stamp, clock_ns, floor)
         self.fresh = g.fresh
         if kind == "jump":
             self.jump_ns = g.jump_ns
+            assert old is not None
             for other in self.guards.values():
-                if other is not g and other.newest is not None:
-                    other.newest = max(0, other.newest + g.jump_ns)
-                    other.candidate = None
+                if other is not g:
+                    other.follow(old, g.jump_ns)
         return kind
 
     def newest(self, topic: str) -> int | None:
@@ -316,7 +350,11 @@ class InputChecks:
         """``"ok"``, ``"jump"`` (the first stamp of a new time: the caller starts again) or
         ``"rejected"`` (counted; a time jump's first stamp is an ERROR status)."""
         kind = self.time.check(topic, stamp, clock_ns)
-        self.admitted = kind in ("ok", "jump")
+        self.admitted = kind in ("ok", "jump", "rejoin")
+        if kind == "rejoin":
+            self.rejections.log(f"{topic}: its stamps go on from before the other inputs' time jump: "
+                                "it lagged, its own time taken back")
+            return "ok"
         if kind == "ok":
             return kind
         if kind == "jump":

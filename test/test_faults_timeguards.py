@@ -1,0 +1,61 @@
+"""The time guards of several inputs of one node (nodes/validation.py ``TimeGuards``), in process.
+
+What the hour-long chaos run (benchmarks/bench_soak.py) found: two inputs a clock step apart
+threw each other back and forth for good (the controller's /reference stepped back while the
+estimates, a backlog on the old clock, went on; each confirmed jump moved the other stream, whose
+own stamps then looked like a jump back), and an input that paused while a second writer was
+rejected came back "in the future" of its own stale time and restarted the estimator. Stamps
+here come microseconds of wall time apart, so the guards' "now" is their newest stamps.
+"""
+
+from __future__ import annotations
+
+from slip_ukf_ros.nodes.validation import TimeGuards
+
+MS = 1_000_000
+STEP = 10 * MS
+BACK = 1_005 * MS
+
+
+def guards() -> TimeGuards:
+    return TimeGuards(500 * MS, 100 * MS)  # the defaults: time_jump_threshold 0.5 s, confirm 0.1 s
+
+
+def test_a_lagging_input_after_a_clock_step_is_no_second_jump_and_no_ping_pong():
+    g = guards()
+    for k in range(100):
+        assert g.check("/reference", k * STEP) == g.check("/slip_ukf/odom", k * STEP) == "ok"
+    ref, est = [], []
+    for k in range(100, 400):
+        ref.append(g.check("/reference", k * STEP - BACK))  # its driver's clock stepped back 1.005 s
+        lagging = k < 160  # the estimates: 0.6 s more on the old clock (its backlog), then the new one
+        est.append(g.check("/slip_ukf/odom", k * STEP if lagging else k * STEP - BACK))
+    assert ref[:10] == ["past"] * 10 and ref[10] == "jump" and set(ref[11:]) == {"ok"}
+    assert "rejoin" in est[:60]  # moved by the reference's jump, its own stamps went on: taken back
+    assert est.count("jump") <= 1 and ref.count("jump") == 1  # once each at most: no back and forth
+    assert set(est[-200:]) == {"ok"} and set(ref[-200:]) == {"ok"}
+
+
+def test_an_input_that_paused_comes_back_on_the_others_time_without_a_jump():
+    g = guards()
+    for k in range(100):
+        g.check("/odom", k * STEP)
+        g.check("/joint_states", k * STEP)
+    kinds = [g.check("/joint_states", k * STEP) for k in range(100, 220)]  # /odom rejected meanwhile
+    assert set(kinds) == {"ok"}
+    assert g.check("/odom", 220 * STEP) == "ok"  # 1.2 s after its newest, on the other input's time
+    assert g.check("/odom", 220 * STEP + 3_600_000 * MS) == "future"  # an outlier an hour ahead: still
+    assert g.check("/odom", 221 * STEP) == "ok"
+
+
+def test_a_clock_step_of_every_input_is_one_jump_that_moves_the_others():
+    g = guards()
+    for k in range(100):
+        g.check("/odom", k * STEP)
+        g.check("/joint_states", k * STEP)
+    odom, joints = [], []
+    for k in range(100, 150):
+        odom.append(g.check("/odom", k * STEP - BACK))
+        joints.append(g.check("/joint_states", k * STEP - BACK))
+    assert odom[:10] == ["past"] * 10 and odom[10] == "jump" and set(odom[11:]) == {"ok"}
+    assert joints[:10] == ["past"] * 10 and set(joints[10:]) == {"ok"}  # moved by /odom's jump: taken at once
