@@ -151,33 +151,38 @@ def test_compare_names_where_the_torque_rule_parts(short, tmp_path, capsys):
 
 # --------------------------------------------------------------------------- make test-slow
 
-SLOW_CASES = {
-    # the report's E2 profile over 100 s; 6 N·m (the schema's default) clamps 2 torques at 10.13 s
-    "E2 100 s, clamped": (rh.E2, ("plant.effort_limit=6.0",)),
-    "E8 step start, 30 s": (rh.PARAMS / "e8_bullet_low_friction.yaml", ("duration=30",)),
+SLOW_CASES = {  # (params, sets, what limits the torque: "plant" clamps it, the "controller" saturates, None)
+    # the report's E2 profile over 100 s; the plant's 6 N·m clamps 2 torques at 10.13 s (the
+    # controller's limit 1e6: with its default, the plant's effort limit, it would clamp first)
+    "E2 100 s, clamped": (rh.E2, ("plant.effort_limit=6.0", "controller.torque_limit=1e6"), "plant"),
+    # the file's torque_limit 6 N·m = effort_limit: the controller saturates, the plant never clamps
+    "E8 step start, 30 s": (rh.PARAMS / "e8_bullet_low_friction.yaml", ("duration=30",), "controller"),
     "E8 step start, plant clamps": (rh.PARAMS / "e8_bullet_low_friction.yaml",
-                                    ("duration=30", "controller.torque_limit=1e6")),
-    "E9 creep, 60 s": (rh.PARAMS / "e9_creep_incline_circle.yaml", ()),
+                                    ("duration=30", "controller.torque_limit=1e6"), "plant"),
+    "E9 creep, 60 s": (rh.PARAMS / "e9_creep_incline_circle.yaml", (), None),
     # the short file through the other branches of the filter and the controller: the NIS gate
     # (the per-step loop), the slip bounds and the knee; the low-passed oracle, measurement feedback
     "short, NIS gate, bounds, knee": (rh.E2, (*SHORT, "estimator.nis_gate=0.01", "estimator.slip_bounds=[0.0,0.25]",
-                                              "controller.compensation_knee=0.2")),
+                                              "controller.compensation_knee=0.2"), "plant"),
     "short, oracle, measurement feedback": (rh.E2, (*SHORT, "controller.slip_compensation=truth",
                                                     "controller.oracle_filter_tau=0.2",
-                                                    "controller.feedback=measurement")),
+                                                    "controller.feedback=measurement"), "plant"),
     # the filter on the commands: the node reads them from the WrenchStamped, the simulator from the controller
-    "short, torque_source wrench": (rh.E2, (*SHORT, "estimator.torque_source=wrench")),
+    "short, torque_source wrench": (rh.E2, (*SHORT, "estimator.torque_source=wrench"), "plant"),
 }
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", SLOW_CASES)
 def test_long_runs_are_one_experiment(case, tmp_path):
-    params, sets = SLOW_CASES[case]
+    params, sets, limited_by = SLOW_CASES[case]
     both = run_both(params, tmp_path, *sets)
     assert_one_experiment(both["launch"], both["sim"])
-    if "clamp" in case or "short" in case:
-        assert len(clamped_stamps(both["launch_dir"])) >= 1
+    clamped = len(clamped_stamps(both["launch_dir"]))
+    if limited_by == "plant":
+        assert clamped >= 1
+    elif limited_by == "controller":
+        assert both["sim"]["saturated_steps"] >= 1 and clamped == 0, (both["sim"]["saturated_steps"], clamped)
     result = compare.compare_runs(both["sim_dir"], both["launch_dir"], STEP_TOL)
     assert result.first is None and result.same_steps, compare.report(result)
     agree = reestimation_agreement(both["launch_dir"], applied="wrench" not in case)
