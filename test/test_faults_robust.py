@@ -79,8 +79,9 @@ def wait_event(r: Rig, level: int, needle: str) -> tuple[int, dict]:
 def test_an_hour_ahead_stamp_is_rejected_and_a_clock_stepped_back_is_followed(rig):
     """One measurement stamped +1 h is rejected (counted, an ERROR status naming the jump) and
     the next good measurements are estimated as if it had not come; a clock that steps back
-    1.005 s and stays there is followed: the filter starts again on the new time within
-    ``time_jump_confirm`` (0.1 s of its stamps), far inside 1 s, and is right again."""
+    1.005 s and stays there is followed: the filter is re-anchored on the new time within
+    ``time_jump_confirm`` (0.1 s of its stamps), far inside 1 s, its state kept (the robot moved
+    on, only its clock jumped): the first measurement there is an update without a prediction."""
     r, rep = rig(), Replica()
     for k in range(30):
         y = r.truth(k)
@@ -102,15 +103,14 @@ def test_an_hour_ahead_stamp_is_rejected_and_a_clock_stepped_back_is_followed(ri
     after = sorted(s for s in r.peer.stamps("/slip_ukf/slip") if t_ns(150) - BACK_NS <= s < t_ns(150) and s % t_ns(1))
     assert after[0] - (t_ns(150) - BACK_NS) <= 1_000_000_000  # resumed within 1 s of the new time
     assert after == [t_ns(k) - BACK_NS for k in range(160, 190)]  # after time_jump_confirm: 0.1 s
-    rep.reset()  # a new filter from the first stamp on the new time
-    for k in range(160, 190):
-        ref = rep.step(sent[k])
+    for k in range(160, 190):  # the same filter, its time re-anchored: no prediction into the first stamp
+        ref = rep.step(sent[k], predictions=0 if k == 160 else 1)
     _close(x, ref)
     (_, status), = events(r, 2, "clock jumped back by 0.995 s")
     assert "re-anchored" in status["message"]
     assert events(r, 2, "past stamp 0.995 s behind the stream")
     v = last_values(r)
-    assert v["time_jumps"] == 1 and v["rejected_past_stamp"] == 20 and v["resets"] == 1
+    assert v["time_jumps"] == 1 and v["rejected_past_stamp"] == 20 and v["resets"] == 0
 
 
 def test_reset_service_works_after_an_hour_ahead_stamp_was_followed(rig):
@@ -130,7 +130,7 @@ def test_reset_service_works_after_an_hour_ahead_stamp_was_followed(rig):
     for k in range(40, 60):
         y = r.truth(k)
         _close(robot_step(r, t_ns(k), y), rep.step(y))  # a first step again: update only
-    assert last_values(r)["resets"] >= 2
+    assert last_values(r)["resets"] == 1  # the service's (the stream an hour ahead re-anchored the filter)
 
 
 def test_zero_stamps_for_a_second_warn_and_the_filter_predicts_through(rig):
