@@ -111,15 +111,16 @@ def test_a_diverged_covariance_projects_without_dividing_by_zero() -> None:
 def test_a_mean_far_beyond_a_bound_keeps_the_bounds_width() -> None:
     """What a 1e20 m pose makes of the filter: a slip mean ~7e20 beyond the lower bound with a
     modest σ (0.29), the bounds 3.3 σ apart. The standardised bounds a and b round to one float
-    there, so the width is passed, not taken as b − a (which was 0: the truncated normal's Z
+    there, so the width is passed apart, not taken as b − a (which was 0: the truncated normal's Z
     cancelled to 0, and the compiled kernel raised ZeroDivisionError in the estimator node). m₂ is
     then the far-tail value 2/a², and the compiled projection equals the reference."""
     from slip_ukf_ros.core.constraints import truncated_second_moment
 
     var, mu = 0.08397630671411146, -7.063498910859936e20  # the node's slip i_L after the 1e20 m pose
     a, w = (0.0 - mu) / np.sqrt(var), 0.95 / np.sqrt(var)
-    assert a + w == a  # b rounds to a: b − a would be 0, not the width
-    assert truncated_second_moment(a, w) == pytest.approx(2.0 / a**2, rel=1e-9)
+    b = (0.95 - mu) / np.sqrt(var)
+    assert b - a == 0.0  # a and b round to one float: b − a is not the width
+    assert truncated_second_moment(a, b, w) == pytest.approx(2.0 / a**2, rel=1e-9)
     x, P = np.zeros((1, 7)), np.eye(7)[None] * 0.05
     x[0, 5], P[0, 5, 5] = mu, var
     P[0, 0, 5] = P[0, 5, 0] = 0.01  # a correlated state moves with the projected slip
@@ -129,7 +130,7 @@ def test_a_mean_far_beyond_a_bound_keeps_the_bounds_width() -> None:
         from slip_ukf_ros.core.jit.constraints import project_slip as project_one
         from slip_ukf_ros.core.jit.constraints import truncated_second_moment as compiled_moment
 
-        assert compiled_moment(a, w) == pytest.approx(2.0 / a**2, rel=1e-9)
+        assert compiled_moment(a, b, w) == pytest.approx(2.0 / a**2, rel=1e-9)
         gx, gP = x[0].copy(), P[0].copy()
         project_one(gx, gP, 0.0, 0.95)
         np.testing.assert_allclose(gx, xt[0], rtol=1e-12)

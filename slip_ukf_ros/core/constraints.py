@@ -61,14 +61,17 @@ def mills(a: float) -> float:
     return 1.0 / (a + _cf(a, 1))
 
 
-def truncated_second_moment(a: float, w: float) -> float:
-    """``E[(z − a)²]`` for a standard normal z truncated to ``[a, a + w]``, a ≥ 0, w > 0 (may be
-    inf); in [0, 1]. Written without cancellation where the far bound does not matter. The width
-    ``w`` is given, not taken as ``b − a``: with the mean ~10²⁰ σ beyond a bound (a 1e20 m pose
-    fed to the filter), a and b round to the same float and ``b − a`` is 0, not the bounds' width."""
+def truncated_second_moment(a: float, b: float, width: float) -> float:
+    """``E[(z − a)²]`` for a standard normal z truncated to ``[a, b]``, 0 ≤ a < b (b may be inf),
+    ``width`` = b − a computed apart (the bounds' distance in σ); in [0, 1]. Written without
+    cancellation where the far bound does not matter. With the mean ~10²⁰ σ beyond a bound (a
+    1e20 m pose fed to the filter) a and b round to one float and ``b − a`` is 0, not the width:
+    the width given is used there (everywhere else ``b − a``, as it always was)."""
+    w = b - a
+    if not w > 0.5 * width:  # the width lost to rounding: a and b of 1e20 or so
+        w = width
     if w < _NARROW:  # the bounds a sliver of σ apart (a diverged P): the density is flat over [a, b]
         return min(1.0, w * w / 3.0)
-    b = a + w
     rho = math.exp(-0.5 * w * (a + b)) if math.isfinite(b) else 0.0  # φ(b)/φ(a)
     if rho == 0.0 and a >= _CF_FROM:
         r = _cf(a, 2)  # E[(z − a)²] = 1 + a² − a/M(a) = r/(a + r) exactly, no cancellation
@@ -94,8 +97,11 @@ def project_one(x: np.ndarray, P: np.ndarray, lo: float, hi: float) -> None:
                 x[j] = min(max(mu, lo), hi)
                 continue
             sd = math.sqrt(var)
-            bound, a = (lo, (lo - mu) / sd) if mu < lo else (hi, (mu - hi) / sd)
-            keep = truncated_second_moment(a, (hi - lo) / sd)
+            if mu < lo:
+                bound, a, b = lo, (lo - mu) / sd, (hi - mu) / sd
+            else:
+                bound, a, b = hi, (mu - hi) / sd, (mu - lo) / sd
+            keep = truncated_second_moment(a, b, (hi - lo) / sd)
             gain = (bound - mu) / var
             shrink = (1.0 - keep) / var
             col = P[j].copy()  # P_{j·} = P_{·j}ᵀ before the change
