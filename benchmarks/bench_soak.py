@@ -123,6 +123,9 @@ def _loop(robot, plan: list[tuple[float, str]], sim_s: float, domain: int, procs
     tic = time.perf_counter()
     for k in range(steps):
         if k in starts:
+            # a fault starts on no backlog: a second /odom writer would have the steps before it rejected
+            if k and quiet[k - 1]:
+                robot.pace(lambda j=k - 1: robot.answered(j))
             active, until = starts[k], k + max(1, int(round(FAULT_S[starts[k]] / DT)))
             if active in CLOCK_STEP_NS:
                 robot.jump_clock(active)
@@ -136,8 +139,8 @@ def _loop(robot, plan: list[tuple[float, str]], sim_s: float, domain: int, procs
         for _ in range(4):
             robot.spin_some()
         j = k - PACE_STEPS  # flow control: the nodes keep up with the robot, within 0.1 s of stamps
-        if j >= 0 and quiet[j] and not robot.answered(j):
-            robot.wait_for(lambda j=j: robot.answered(j), f"the answers to step {j}")
+        if j >= 0 and quiet[j]:
+            robot.pace(lambda j=j: robot.answered(j))
         robot.control(k, sample)
         sample = robot.plant.step(robot.tau)
         if (k + 1) % RSS_EVERY == 0 or k + 1 == steps:
@@ -148,7 +151,7 @@ def _loop(robot, plan: list[tuple[float, str]], sim_s: float, domain: int, procs
     last = int(stamps[-1])
     robot.wait_for(lambda: last in robot.got.slip and last in robot.got.torque, "the answers to the last step")
     robot.peer.spin(0.5)
-    return {"stamps": stamps, "rss_mb": rss, "wall_s": time.perf_counter() - tic}
+    return {"stamps": stamps, "rss_mb": rss, "wall_s": time.perf_counter() - tic, "pace_timeouts": robot.pace_timeouts}
 
 
 def _score(robot, plan: list[tuple[float, str]], sim_s: float, stamps: np.ndarray) -> dict:

@@ -23,6 +23,7 @@ message sent 10 times: 4000 messages/s), a dropout (nothing sent), the reference
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 
 import numpy as np
@@ -39,6 +40,7 @@ CLOCK_STEP_NS = {"clock_back": -1_000_000_000, "clock_forward": 5_000_000_000}
 SLIP_TRUE = (0.15, 0.05)
 FLOOD_COPIES = 10
 REF_JUMP_M = 10.0
+PACE_LIMIT_S = 5.0  # wall s the robot waits for the nodes' answers before it goes on (liveness only)
 KEEP_STEPS = 3000  # steps whose stamps the robot remembers (to tell which step an answer is of)
 
 
@@ -120,6 +122,7 @@ class Robot:
         self.tau = np.zeros(2)
         self.prev_stamp: int | None = None
         self._sent: deque[int] = deque()
+        self.pace_timeouts = 0
 
     # ---- what the nodes publish
     def _subscribe(self) -> None:
@@ -235,6 +238,17 @@ class Robot:
         """Spin until ``predicate()`` (fails at once if a watched node exits; ``timeout`` a hang guard)."""
         if not predicate():
             self.peer.wait(predicate, timeout, what)
+
+    def pace(self, predicate, limit_s: float = PACE_LIMIT_S) -> bool:
+        """Spin until ``predicate()``, at most ``limit_s`` wall seconds (then go on: the nodes'
+        input does not depend on when it is sent, only the lag does); False if it ran out."""
+        end = time.monotonic() + limit_s
+        while not predicate():
+            if time.monotonic() > end:
+                self.pace_timeouts += 1
+                return False
+            self.peer.executor.spin_once(timeout_sec=0.01)
+        return True
 
     def spin_some(self) -> None:
         self.peer.executor.spin_once(timeout_sec=0.0)
