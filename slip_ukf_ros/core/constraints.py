@@ -61,10 +61,15 @@ def mills(a: float) -> float:
     return 1.0 / (a + _cf(a, 1))
 
 
-def truncated_second_moment(a: float, b: float) -> float:
-    """``E[(z − a)²]`` for a standard normal z truncated to ``[a, b]``, 0 ≤ a < b (b may be inf);
-    in [0, 1]. Written without cancellation where the far bound does not matter."""
+def truncated_second_moment(a: float, b: float, width: float) -> float:
+    """``E[(z − a)²]`` for a standard normal z truncated to ``[a, b]``, 0 ≤ a < b (b may be inf),
+    ``width`` = b − a computed apart (the bounds' distance in σ); in [0, 1]. Written without
+    cancellation where the far bound does not matter. With the mean ~10²⁰ σ beyond a bound (a
+    1e20 m pose fed to the filter) a and b round to one float and ``b − a`` is 0, not the width:
+    the width given is used there (everywhere else ``b − a``, as it always was)."""
     w = b - a
+    if not w > 0.5 * width:  # the width lost to rounding: a and b of 1e20 or so
+        w = width
     if w < _NARROW:  # the bounds a sliver of σ apart (a diverged P): the density is flat over [a, b]
         return min(1.0, w * w / 3.0)
     rho = math.exp(-0.5 * w * (a + b)) if math.isfinite(b) else 0.0  # φ(b)/φ(a)
@@ -96,7 +101,7 @@ def project_one(x: np.ndarray, P: np.ndarray, lo: float, hi: float) -> None:
                 bound, a, b = lo, (lo - mu) / sd, (hi - mu) / sd
             else:
                 bound, a, b = hi, (mu - hi) / sd, (mu - lo) / sd
-            keep = truncated_second_moment(a, b)
+            keep = truncated_second_moment(a, b, (hi - lo) / sd)
             gain = (bound - mu) / var
             shrink = (1.0 - keep) / var
             col = P[j].copy()  # P_{j·} = P_{·j}ᵀ before the change
