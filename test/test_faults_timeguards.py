@@ -59,3 +59,22 @@ def test_a_clock_step_of_every_input_is_one_jump_that_moves_the_others():
         joints.append(g.check("/joint_states", k * STEP - BACK))
     assert odom[:10] == ["past"] * 10 and odom[10] == "jump" and set(odom[11:]) == {"ok"}
     assert joints[:10] == ["past"] * 10 and set(joints[10:]) == {"ok"}  # moved by /odom's jump: taken at once
+
+
+def test_a_backlog_taken_before_the_newest_clock_is_on_time_but_an_outlier_is_not():
+    """The executor does not order callbacks across topics: after a 2 s stall a backlog of applied
+    torques may be taken before the /clock that moved on. Their stamps are ahead of the /clock
+    known by at most the stall's wall time: on time. A stamp an hour ahead stays rejected."""
+    wall = [0.0]
+    g = TimeGuards(500 * MS, 100 * MS, wall=lambda: wall[0])
+    for k in range(100):  # lock-step: /clock and the torques move together
+        wall[0] = k * 0.01
+        assert g.check("/slip_ukf/applied_torque", k * STEP, clock_ns=k * STEP) == "ok"
+    clock = 99 * STEP
+    wall[0] += 2.0  # the node stalled; /clock's newest value is still queued
+    backlog = [g.future_offset(k * STEP, clock) for k in range(100, 290)]  # up to 1.9 s ahead of it
+    assert backlog == [0] * len(backlog)
+    assert g.future_offset(clock + 3_600_000 * MS, clock) > 0
+    g.reset()  # forgets the clock's wall time with the streams
+    assert g.check("/slip_ukf/applied_torque", 0, clock_ns=0) == "ok"
+    assert g.future_offset(2_000 * MS, 0) > 0  # 2 s ahead of a clock just seen: rejected

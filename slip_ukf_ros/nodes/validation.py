@@ -181,11 +181,27 @@ class TimeGuards:
     the old clock) takes its own time back without a jump, so two streams a jump apart never
     throw each other back and forth."""
 
-    def __init__(self, threshold_ns: int, confirm_ns: int, history_ns: int = 0) -> None:
+    def __init__(self, threshold_ns: int, confirm_ns: int, history_ns: int = 0,
+                 wall: Callable[[], float] = time.monotonic) -> None:
         self.threshold, self.confirm, self.history = int(threshold_ns), int(confirm_ns), int(history_ns)
         self.guards: dict[str, TimeGuard] = {}
         self.jump_ns = 0
         self.fresh = False
+        self.wall = wall  # s, monotonic
+        self._clock: tuple[int, float] | None = None  # the last /clock value passed in, and the wall time it came
+
+    def clock_now(self, clock_ns: int | None) -> int | None:
+        """/clock's time (ns) now: ``clock_ns`` plus the wall time since that value first came. The
+        executor does not order callbacks across topics: after a stall, a backlog of other inputs
+        may be taken before the newest /clock is, and their stamps are then ahead of the /clock
+        known, by at most the wall time of the stall. Without /clock: None."""
+        if clock_ns is None:
+            return None
+        now = self.wall()
+        if self._clock is None or self._clock[0] != clock_ns:
+            self._clock = (clock_ns, now)
+            return clock_ns
+        return clock_ns + int((now - self._clock[1]) * 1e9)
 
     def guard(self, topic: str) -> TimeGuard:
         g = self.guards.get(topic)
@@ -199,6 +215,7 @@ class TimeGuards:
         rejected, comes back on the others' time: no jump)."""
         g = self.guard(topic)
         old = g.newest
+        clock_ns = self.clock_now(clock_ns)
         floor = None if clock_ns is not None else max(
             (t for t in (o.now() for o in self.guards.values() if o is not g) if t is not None), default=None)
         kind = g.check(stamp, clock_ns, floor)
@@ -216,11 +233,13 @@ class TimeGuards:
 
     def future_offset(self, stamp: int, clock_ns: int | None) -> int:
         """ns ``stamp`` is ahead of every input's time (> 0 only beyond the threshold)."""
+        clock_ns = self.clock_now(clock_ns)
         offsets = [g.offset(stamp, clock_ns) for g in self.guards.values() if g.newest is not None]
         return min(offsets) if offsets and min(offsets) > 0 else 0
 
     def reset(self) -> None:
         self.guards.clear()
+        self._clock = None
 
 
 class PublisherWatch:
