@@ -1,4 +1,4 @@
-"""The fused estimator node on S2 (issue 24's benchmark): p99 latency from a message's arrival to
+"""The fused estimator node on S2: p99 latency from a message's arrival to
 its slip estimate, and the node's CPU as a % of one core.
 
 The estimator node runs alone with the README's S2 arguments (``imu0: base_imu``, ``pose0:
@@ -19,7 +19,7 @@ in this busy process held the node's keep-all writers back).
   behind, so ``cpu_percent_at_the_stream_rate`` (CPU per message × the stream's 305 messages/s)
   is what it would take to keep up.
 
-Targets (issue 24): p99 ≤ 2 ms and ≤ 15 % of one core. Not a test: the figures depend on the
+Targets: p99 ≤ 2 ms and ≤ 15 % of one core. Not a test: the figures depend on the
 machine and its load (printed with the load average).
 
     python benchmarks/bench_fusion_node.py [--duration 20] [--keep DIR]
