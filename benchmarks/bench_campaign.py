@@ -36,6 +36,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import bench_bullet  # this folder: the PyBullet call counter
 import pybullet
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -195,17 +196,7 @@ def bullet_floor(duration: float) -> None:
     calls: dict[str, list[float]] = {}
 
     def counting(name: str, fn: functools.partial) -> Callable:
-        entry = calls.setdefault(name, [0, 0.0])
-        clock = time.thread_time
-
-        def call(*args: Any, **kwargs: Any) -> Any:
-            t0 = clock()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                entry[0] += 1
-                entry[1] += clock() - t0
-        return call
+        return bench_bullet.counting(calls.setdefault(name, [0, 0.0]), fn)  # count and thread CPU time
 
     (task,) = _tasks(E9, 1, duration)
     with bullet_calls_wrapped(counting):
