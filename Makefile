@@ -25,7 +25,7 @@ $(STAMP): setup.py requirements/ros.txt requirements/dev.txt requirements/instal
 	touch $(STAMP)
 
 demo: setup
-	$(PY) -m slip_ukf_ros.demo
+	$(PY) -m slip_ukf_ros.app.demo
 
 # Two pytest-xdist workers by default, one group per module (test/conftest.py: module fixtures run once,
 # longest groups first); PYTEST_WORKERS=0 runs serially (docs/test_suite.md).

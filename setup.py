@@ -8,14 +8,14 @@ from setuptools import find_packages, setup
 PACKAGE = "slip_ukf_ros"
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
 COMMANDS = {
-    "slip-ukf-sim": "slip_ukf_ros.sim:main",
-    "slip-ukf-launch": "slip_ukf_ros.launch:main",
+    "slip-ukf-sim": "slip_ukf_ros.app.sim:main",
+    "slip-ukf-launch": "slip_ukf_ros.app.launch:main",
     "slip-ukf-analyze": "slip_ukf_ros.analysis.analyze:main",
-    "slip-ukf-replay": "slip_ukf_ros.replay:main",
+    "slip-ukf-replay": "slip_ukf_ros.app.replay:main",
     "slip-ukf-reestimate": "slip_ukf_ros.analysis.reestimate:main",
-    "slip-ukf-sweep": "slip_ukf_ros.sweep:main",
+    "slip-ukf-sweep": "slip_ukf_ros.app.sweep:main",
     "slip-ukf-tune": "slip_ukf_ros.analysis.tune_cli:main",
-    "slip-ukf-campaign": "slip_ukf_ros.campaign.cli:main",
+    "slip-ukf-campaign": "slip_ukf_ros.app.campaign.cli:main",
 }
 
 setup(

@@ -26,7 +26,7 @@ from slip_ukf_ros.analysis import reestimate as rees  # noqa: E402
 from slip_ukf_ros.analysis import series as ser  # noqa: E402
 from slip_ukf_ros.analysis.inputs import READ_TOPICS
 from slip_ukf_ros.bag.mcap_scan import iter_raw
-from slip_ukf_ros.config import load_config  # noqa: E402
+from slip_ukf_ros.base.config import load_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / 'params' / 'e2_ode_alpha0001_bezier.yaml'
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     tmp = None
     if args.bag is None:
-        from slip_ukf_ros.sim import main as sim
+        from slip_ukf_ros.app.sim import main as sim
 
         tmp = tempfile.TemporaryDirectory(prefix='bench_analysis_')
         args.bag = str(Path(tmp.name) / 'e2')

@@ -19,10 +19,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from slip_ukf_ros import msgs  # noqa: E402
 from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd  # noqa: E402
 from slip_ukf_ros.bag.writer import BagWriter, McapFileWriter  # noqa: E402
+from slip_ukf_ros.wire import msgs  # noqa: E402
 
 TARGET = 200_000.0
 

@@ -29,8 +29,8 @@ METHODS = {
 
 
 def run(job: tuple[str, str, list[str]]) -> tuple[str, str, dict]:
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
 
     scenario, method, overrides = job
     _, m = run_experiment(load_config(PARAMS / SCENARIOS[scenario], overrides))

@@ -52,8 +52,8 @@ def load() -> float:
 
 def baseline_s(spec_path: Path, draws: int) -> float:
     """Mean wall s of one draw, run one after another in this (warmed-up) process."""
-    from slip_ukf_ros.campaign.spec import load_spec
-    from slip_ukf_ros.campaign.worker import DrawTask, init_worker, run_draw
+    from slip_ukf_ros.app.campaign.spec import load_spec
+    from slip_ukf_ros.app.campaign.worker import DrawTask, init_worker, run_draw
 
     spec = load_spec(spec_path, validate=False)
     init_worker(DrawTask.of(spec, 0))
@@ -67,7 +67,7 @@ def run_campaign(spec: Path, draws: int, workers: int, out: Path) -> dict:
     """The command's wall and CPU seconds and its rows (from the journal)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     load0, tic = load(), time.perf_counter()
-    cmd = [sys.executable, "-m", "slip_ukf_ros.campaign.cli", str(spec), "--out", str(out), "--workers",
+    cmd = [sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", str(spec), "--out", str(out), "--workers",
            str(workers), "--limit", str(draws), "--quiet"]
     subprocess.run(cmd, check=True, capture_output=True)
     wall = time.perf_counter() - tic
@@ -110,7 +110,7 @@ PARTS = (
                                                                  "linalg"))),
     ("divergence scan", lambda f, n: f.endswith("core/divergence.py")),
     ("filter, controller, per-step loop", lambda f, n: "/core/" in f or "jit" in f),
-    ("configuration, draw, row", lambda f, n: any(x in f for x in ("slip_ukf_ros/campaign/", "slip_ukf_ros/config",
+    ("configuration, draw, row", lambda f, n: any(x in f for x in ("slip_ukf_ros/app/campaign/", "slip_ukf_ros/config",
                                                                    "param_file", "factory"))),
 )
 
@@ -138,8 +138,8 @@ def bullet_calls_wrapped(wrap: Callable[[str, functools.partial], Callable]) -> 
 
 
 def _tasks(spec_path: Path, draws: int, duration: float | None) -> list:
-    from slip_ukf_ros.campaign.spec import load_spec
-    from slip_ukf_ros.campaign.worker import DrawTask, init_worker
+    from slip_ukf_ros.app.campaign.spec import load_spec
+    from slip_ukf_ros.app.campaign.worker import DrawTask, init_worker
 
     spec = load_spec(spec_path, validate=False)
     tasks = [DrawTask.of(spec, k) for k in range(draws)]
@@ -164,7 +164,7 @@ def draw_profile(spec_path: Path, draws: int, duration: float | None = None) -> 
     import cProfile
     import pstats
 
-    from slip_ukf_ros.campaign.worker import run_draw
+    from slip_ukf_ros.app.campaign.worker import run_draw
 
     tasks = _tasks(spec_path, draws, duration)
     cpu0 = time.process_time()
@@ -191,7 +191,7 @@ def bullet_floor(duration: float) -> None:
     """One E9 draw of ``duration`` s, not profiled: its thread CPU time a control step, that of
     Bullet's ``stepSimulation`` and of the other PyBullet calls (each call timed), and the real-time
     factor the PyBullet calls alone would allow (every line of our Python free)."""
-    from slip_ukf_ros.campaign.worker import run_draw
+    from slip_ukf_ros.app.campaign.worker import run_draw
 
     calls: dict[str, list[float]] = {}
 

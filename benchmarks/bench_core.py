@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from slip_ukf_ros import sim
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app import sim
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import robot_params
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.kalman import process_model
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings
-from slip_ukf_ros.factory import robot_params
-from slip_ukf_ros.sim import run_experiment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_scaling import batched_throughput  # noqa: E402
@@ -107,7 +107,7 @@ def commands(tmp: Path, repeat: int) -> dict[str, float]:
     reest = lambda o: [*_command("slip-ukf-reestimate"), str(run), str(E2), "--out", str(o), "--overwrite"]  # noqa: E731
     out["reestimate"] = time_command(reest(tmp / "re"), repeat)
     out["reestimate_numpy"] = time_command(reest(tmp / "re_numpy"), 1, {"SLIP_UKF_JIT": "0"})
-    out["python_start"] = time_command([sys.executable, "-c", "import slip_ukf_ros.sim"], repeat)
+    out["python_start"] = time_command([sys.executable, "-c", "import slip_ukf_ros.app.sim"], repeat)
     return out
 
 
@@ -148,7 +148,7 @@ def main() -> None:
           f"(SLIP_UKF_JIT=0: {c['sim_numpy']:.2f} s) | ≥ 100× | {100 / c['sim'] / 100:.2f} |")
     print(f"| `slip-ukf-reestimate` of that run, start to exit | {c['reestimate']:.2f} s "
           f"(SLIP_UKF_JIT=0: {c['reestimate_numpy']:.2f} s) | ≤ 0.5 s | {0.5 / c['reestimate']:.2f} |")
-    print(f"| python start + `import slip_ukf_ros.sim` (in both commands) | {c['python_start']:.2f} s | | |")
+    print(f"| python start + `import slip_ukf_ros.app.sim` (in both commands) | {c['python_start']:.2f} s | | |")
     print(f"| batched UKF, N = 1000, compiled | {rate:,.0f} filter-steps/s (predict and update as two calls "
           f"{rate_split:,.0f}; numpy {rate_np:,.0f}) | ≥ 1,000,000 | {rate / 1e6:.2f} |")
 

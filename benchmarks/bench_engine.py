@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_ukf, random_streams, robot_params
 from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import BatchedSlipUKF
-from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 from test_engine import feed_into, shuffled  # noqa: E402 - the tests' feeder and shuffle, one place

@@ -56,9 +56,9 @@ READY_LINE = "endpoints matched: ready"
 
 def messages(duration: float) -> tuple[list[tuple[int, int, str, bytes]], dict]:
     """``(arrival_ns, stamp_ns, topic, cdr)`` of an in-process E9 S2 run, by arrival, and its config."""
-    from slip_ukf_ros import msgs, robot_msgs
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
+    from slip_ukf_ros.wire import msgs, robot_msgs
 
     config = load_config(S2, [f"duration={duration}"])
     log, _ = run_experiment(config)
@@ -117,9 +117,10 @@ def run(duration: float, folder: Path) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from slip_ukf_ros import domains, msgs, robot_msgs
+    from slip_ukf_ros.app import domains
+    from slip_ukf_ros.app.processes import FASTDDS_PROFILE
     from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
-    from slip_ukf_ros.processes import FASTDDS_PROFILE
+    from slip_ukf_ros.wire import msgs, robot_msgs
 
     stream, doc = messages(duration)
     doc["/**"]["ros__parameters"]["use_sim_time"] = False

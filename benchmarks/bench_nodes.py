@@ -45,7 +45,7 @@ TARGET_P99_MS = 5.0
 
 
 def launch(params: Path, out: Path, sets: list[str], scheduling: str) -> dict:
-    cmd = [sys.executable, "-m", "slip_ukf_ros.launch", str(params), "--out", str(out), "--scheduling", scheduling]
+    cmd = [sys.executable, "-m", "slip_ukf_ros.app.launch", str(params), "--out", str(out), "--scheduling", scheduling]
     for s in sets:
         cmd += ["--set", s]
     env = dict(os.environ)

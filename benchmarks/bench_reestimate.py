@@ -31,7 +31,7 @@ import time
 c0, w0 = time.process_time(), time.perf_counter()
 from pathlib import Path
 from slip_ukf_ros.analysis import reestimate as rees
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
 c1, w1 = time.process_time(), time.perf_counter()
 config = load_config({str(E2)!r})
 inputs, run = rees.load_inputs(RUN)

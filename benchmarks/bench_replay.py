@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from slip_ukf_ros import domains  # noqa: E402
+from slip_ukf_ros.app import domains  # noqa: E402
 from slip_ukf_ros.bag import reader as rd  # noqa: E402
 
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"

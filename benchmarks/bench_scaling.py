@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.ukf import BatchedSlipUKF, UKFSettings
-from slip_ukf_ros.sim import run_experiment
 
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 

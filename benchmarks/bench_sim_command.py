@@ -3,7 +3,7 @@
 Prints the best of ``--repeat`` wall times of the command as a subprocess (python start, imports,
 the loop, run.mcap, metrics.json), its real-time factor (simulated s / wall s) and ratio to the
 target, and in one fresh interpreter the CPU seconds of each phase: imports
-(``slip_ukf_ros.sim``), importing numba with the kernel modules, the closed loop with the report
+(``slip_ukf_ros.app.sim``), importing numba with the kernel modules, the closed loop with the report
 (``sim.run_experiment``: the fused kernel loaded from the numba cache, then run), writing run.mcap
 (``runlog.write_run_mcap``), and the loop's own wall time (``wall_s`` of metrics.json).
 CPU seconds (``time.process_time``) next to wall, so that the breakdown means something on a
@@ -30,9 +30,9 @@ PHASES = """
 import time
 c0, w0 = time.process_time(), time.perf_counter()
 from pathlib import Path
-from slip_ukf_ros import sim
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.factory import robot_params
+from slip_ukf_ros.app import sim
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import robot_params
 c1 = time.process_time()
 import slip_ukf_ros.core.jit.closed_loop  # numba and the kernel modules (no kernel loaded yet)
 c2 = time.process_time()
@@ -64,7 +64,7 @@ def main() -> None:
         tmp = Path(tmp_name)
         argv = [sim, str(E2), "--out", str(tmp / "run"), "--overwrite", "--quiet"]
         whole = command_s([*argv, *[a for s in sets for a in ("--set", s)]], args.repeat)
-        start = command_s([sys.executable, "-c", "import slip_ukf_ros.sim"], args.repeat)
+        start = command_s([sys.executable, "-c", "import slip_ukf_ros.app.sim"], args.repeat)
         imp, numba, loop, write, wall, inner = phases(sets, tmp, args.repeat)
     rtf = args.duration / whole
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
@@ -72,7 +72,7 @@ def main() -> None:
     print("|---|---|---|---|")
     print(f"| `slip-ukf-sim` E2 ODE {args.duration:g} s, start to exit | {whole:.2f} s = {rtf:.0f}× real time "
           f"| ≥ {TARGET_RTF:.0f}× | {rtf / TARGET_RTF:.2f} |")
-    print(f"| python start + `import slip_ukf_ros.sim` | {start:.2f} s | | |")
+    print(f"| python start + `import slip_ukf_ros.app.sim` | {start:.2f} s | | |")
     total = imp + numba + loop + write
     for name, cpu in (("imports", imp), ("import numba and the kernel modules", numba),
                       ("closed loop + report (run_experiment: first kernel load, fused loop)", loop),

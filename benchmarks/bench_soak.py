@@ -49,8 +49,8 @@ def memory(steps: int) -> dict:
     import rclpy
     import ros_helpers as rh
 
-    from slip_ukf_ros import msgs
     from slip_ukf_ros.nodes.estimator import EstimatorNode
+    from slip_ukf_ros.wire import msgs
 
     rclpy.init(args=["--ros-args", "--params-file", str(rh.E2), "-r", "__node:=estimator"],
                domain_id=rh.domain_id())

@@ -19,8 +19,8 @@ import numpy as np
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
 from slip_ukf_ros.analysis.inputs import READ_TOPICS, estimator_inputs
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.sim import main as sim_main
+from slip_ukf_ros.app.sim import main as sim_main
+from slip_ukf_ros.base.config import load_config
 
 E2 = Path(__file__).resolve().parents[1] / "params" / "e2_ode_alpha0001_bezier.yaml"
 LAYOUT = tu.Layout(("estimator.q_diag", "estimator.r_diag"))

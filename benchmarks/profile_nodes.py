@@ -170,7 +170,8 @@ def run_traced(args: argparse.Namespace) -> None:
         sets = [f"duration={args.duration}"]
         if args.freerun:
             sets += ["plant.clock_mode=freerun", "plant.real_time_factor=1.0"]
-        cmd = [sys.executable, "-m", "slip_ukf_ros.launch", str(E8 if args.freerun else E2), "--out", str(tmp / "run")]
+        params = str(E8 if args.freerun else E2)
+        cmd = [sys.executable, "-m", "slip_ukf_ros.app.launch", params, "--out", str(tmp / "run")]
         for item in sets:
             cmd += ["--set", item]
         env = {**os.environ, "SLIP_UKF_TRACE_DIR": str(tmp / "trace")}
@@ -208,7 +209,7 @@ def main() -> None:
                "PYTHONPATH": os.pathsep.join([str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         out = tmp / "run"
-        cmd = [sys.executable, "-m", "slip_ukf_ros.launch", str(E2), "--out", str(out), "--set",
+        cmd = [sys.executable, "-m", "slip_ukf_ros.app.launch", str(E2), "--out", str(out), "--set",
                f"duration={args.duration}"]
         tic = time.perf_counter()
         run = subprocess.run(cmd, env=env, capture_output=True, text=True)

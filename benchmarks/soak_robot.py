@@ -91,12 +91,12 @@ class Robot:
         import ros_helpers as rh
         from faults_peer import Peer
 
-        from slip_ukf_ros import msgs, robot_msgs
-        from slip_ukf_ros.config import load_config
+        from slip_ukf_ros.base.config import load_config
+        from slip_ukf_ros.compose.factory import make_controller_step, make_reference_from, robot_params
         from slip_ukf_ros.core.profiles import PiecewiseLinear
-        from slip_ukf_ros.factory import make_controller_step, make_reference_from, robot_params
         from slip_ukf_ros.nodes.parameters import default_torque_limit
         from slip_ukf_ros.plants.ode import OdePlant
+        from slip_ukf_ros.wire import msgs, robot_msgs
 
         config = load_config(rh.E2)
         self.msgs, self.robot_msgs, self.T = msgs, robot_msgs, msgs.rosbags_resolver()

@@ -26,8 +26,8 @@ def pair(d: dict, a: str, b: str) -> str:
 
 
 def run(row: tuple[str, str, list[str]]) -> str:
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
 
     name, stem, sets = row
     _, m = run_experiment(load_config(f"params/{stem}.yaml", sets))

@@ -14,8 +14,8 @@ PARAMS = Path(__file__).resolve().parents[1] / "params"
 
 
 def run(path: Path) -> tuple[str, dict]:
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
 
     _, metrics = run_experiment(load_config(path))
     metrics.pop("params")

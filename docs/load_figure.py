@@ -20,8 +20,8 @@ SCENARIOS = ("e9_creep_incline_circle", "e10_creep_patch_line", "e11_creep_towin
 
 def error_norm(name: str) -> tuple[np.ndarray, np.ndarray]:
     """Time (s) and ‖e‖ (m) of one in-process run of ``params/NAME.yaml``."""
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
 
     log, _ = run_experiment(load_config(ROOT / "params" / f"{name}.yaml"))
     return log.t, np.hypot(*(log.pose[:, :2] - log.reference[:, :2]).T)

@@ -69,8 +69,8 @@ def after_onset(slip: np.ndarray, valid: np.ndarray, estimate: np.ndarray) -> di
 
 def run(job: tuple[str, str, str, list[str], tuple[int, ...]]) -> tuple[str, str, dict]:
     """One row: the file with its overrides, compensated and not."""
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
 
     scenario, plant, stem, sets, wheels = job
     log, metrics = run_experiment(load_config(PARAMS / f"{stem}.yaml", sets))

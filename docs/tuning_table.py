@@ -14,8 +14,8 @@ import json
 from pathlib import Path
 
 from slip_ukf_ros.analysis.tune_cli import main as tune_main
-from slip_ukf_ros.config import NODE_SCHEMA
-from slip_ukf_ros.sim import main as sim_main
+from slip_ukf_ros.app.sim import main as sim_main
+from slip_ukf_ros.base.config import NODE_SCHEMA
 
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 CREEP = ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "plant.tow_force=50.0"]

@@ -21,16 +21,17 @@ from __future__ import annotations
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from launch import LaunchDescription
+
 PACKAGE = "slip_ukf_ros"
-NODES = ("recorder", "estimator", "controller", "trajectory", "plant")  # slip_ukf_ros.launch.NODE_ORDER
-DEFAULT_PARAMS = "e9_creep_incline_circle.yaml"  # slip_ukf_ros.demo.DEFAULT
+NODES = ("recorder", "estimator", "controller", "trajectory", "plant")  # slip_ukf_ros.app.launch.NODE_ORDER
+DEFAULT_PARAMS = "e9_creep_incline_circle.yaml"  # slip_ukf_ros.app.demo.DEFAULT
 
 
 def _suite(context: object) -> list:

@@ -1,5 +1,5 @@
 """Shared test set-up: ROS 2 discovery stays on this host in every process the tests start, and
-every ROS_DOMAIN_ID the suite uses comes from :mod:`slip_ukf_ros.domains` (the launcher's allocator).
+every ROS_DOMAIN_ID the suite uses comes from :mod:`slip_ukf_ros.app.domains` (the launcher's allocator).
 
 A user's own ``ROS_DOMAIN_ID`` is kept out of the suite: it is remembered as
 ``SLIP_UKF_USER_DOMAIN`` (never handed out by the allocator, here or in the launches and sweeps the
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from slip_ukf_ros import domains
+from slip_ukf_ros.app import domains
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"

@@ -1,7 +1,7 @@
 """A stand-in for the rest of the node suite, for the fault tests (test_faults_*.py).
 
 :class:`Peer` is one rclpy node in the test process (its own context and domain) that publishes
-and subscribes any topic of :data:`slip_ukf_ros.msgs.TOPICS` the way the nodes do (CDR bytes of
+and subscribes any topic of :data:`slip_ukf_ros.wire.msgs.TOPICS` the way the nodes do (CDR bytes of
 the rosbags-built messages, reliable keep-all), so a test can feed one real node process exactly
 the input it wants (NaN, stale stamps, gaps, torques out of range) and read what it publishes.
 :func:`start_node` starts a node process (``python -m slip_ukf_ros.nodes.NAME``) in that domain.
@@ -25,10 +25,10 @@ import rclpy
 import ros_helpers as rh
 from rclpy.executors import SingleThreadedExecutor
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import START_LINE
 from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
 from slip_ukf_ros.nodes.runner import UP_LINE
+from slip_ukf_ros.wire import msgs
 
 _DOMAIN: list[int] = []
 _LOCKS: list[object] = []
@@ -52,7 +52,7 @@ def env(slot: int = 0) -> dict[str, str]:
     every 50 ms, so a node's final acknowledgement wait at SIGINT takes milliseconds, not 3 s)."""
     import tempfile
 
-    from slip_ukf_ros.processes import FASTDDS_PROFILE
+    from slip_ukf_ros.app.processes import FASTDDS_PROFILE
 
     profile = Path(tempfile.gettempdir()) / f"slip_ukf_ros_faults_fastdds_{os.getpid()}.xml"
     if not profile.exists():

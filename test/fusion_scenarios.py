@@ -24,8 +24,8 @@ SCENARIOS = {"e9": ("e9_creep_incline_circle", (0, 1)), "e10": ("e10_creep_patch
 
 def run(exp: str, sensors: str, sets: tuple[str, ...] = ()):
     """``(log, metrics, config)`` of one in-process run."""
-    from slip_ukf_ros.config import load_config
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
+    from slip_ukf_ros.base.config import load_config
 
     config = load_config(PARAMS / f"{SCENARIOS[exp][0]}_{sensors}.yaml", list(sets))
     log, metrics = run_experiment(config)
@@ -39,7 +39,7 @@ def onset_index(log, wheels: tuple[int, ...]) -> int:
 
 def encoder_odometry_end(log, config) -> np.ndarray:
     """diff_drive_controller's pose at the end from the logged measured wheel speeds."""
-    from slip_ukf_ros.factory import robot_params
+    from slip_ukf_ros.compose.factory import robot_params
     from slip_ukf_ros.plants.sensors_odometry import EncoderOdometry
 
     params = robot_params(config.shared)

@@ -1,7 +1,7 @@
 """Helpers for the tests that start real ROS 2 processes (test_nodes.py, test_colcon.py).
 
 - every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` of its
-  own from the allocator ``slip-ukf-launch`` uses (:mod:`slip_ukf_ros.domains`: the pool
+  own from the allocator ``slip-ukf-launch`` uses (:mod:`slip_ukf_ros.app.domains`: the pool
   ``SLIP_UKF_DOMAIN_RANGE``, lock files in ``/tmp/slip_ukf_ros_domains/``, never the user's own
   ``ROS_DOMAIN_ID``), so parallel test runs and launches never see each other;
 - :func:`colcon_install` builds the package once per test session into a temporary workspace.
@@ -27,7 +27,7 @@ from typing import IO
 
 import pytest
 
-from slip_ukf_ros import domains
+from slip_ukf_ros.app import domains
 from slip_ukf_ros.nodes.common import START_LINE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -319,7 +319,7 @@ def tiago_param_file(path: Path, sets: tuple[str, ...], plant: dict | None = Non
     torques from the efforts; ``plant``, ``estimator``: further parameters. Returns (path, config)."""
     import yaml
 
-    from slip_ukf_ros.config import load_config
+    from slip_ukf_ros.base.config import load_config
 
     config = load_config(E2, list(sets))
     doc = config.to_param_file()
@@ -366,9 +366,9 @@ def run_tiago_rig(tmp_path: Path, params: Path, listen: tuple[str, ...], estimat
     peer (``got``: decoded messages per topic) and the final values of the plant and the estimator."""
     import faults_peer as fp
 
-    from slip_ukf_ros import msgs as m
-    from slip_ukf_ros import robot_msgs
     from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
+    from slip_ukf_ros.wire import msgs as m
+    from slip_ukf_ros.wire import robot_msgs
 
     peer = fp.Peer(fp.domain(0), name="listener")
     store = peer.T.typestore

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core.adaptive import AdaptiveSettings, InnovationAdaptive
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.kalman import FilterSettings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.ukf import SlipUKF
-from slip_ukf_ros.sim import run_experiment
 
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 KNOWN = PARAMS / "tune_ode_known_noise.yaml"
@@ -116,7 +116,7 @@ def test_safeguards_hold_on_wild_measurements():
 def test_reestimation_reproduces_the_simulators_adaptive_run(tmp_path):
     """The same numbers in the simulator and in re-estimation from its run.mcap (one engine)."""
     from slip_ukf_ros.analysis.reestimate import main as reestimate_main
-    from slip_ukf_ros.sim import main as sim_main
+    from slip_ukf_ros.app.sim import main as sim_main
 
     sets = ["--set", "duration=6.0", "--set", "estimator.adaptive=innovation"]
     assert sim_main([str(KNOWN), "--out", str(tmp_path / "run"), *sets]) == 0

@@ -24,15 +24,15 @@ import ros_helpers as rh
 import yaml
 from tolerance import assert_same_decoded
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import figures as fig
 from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd
 from slip_ukf_ros.bag.writer import McapFileWriter
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core import angles
+from slip_ukf_ros.wire import msgs
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
@@ -97,7 +97,7 @@ def procs(tmp_path):
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory) -> Path:
     """``slip-ukf-sim`` E2, 5 s: the run directory (run.mcap, metrics.json)."""
-    from slip_ukf_ros.sim import main
+    from slip_ukf_ros.app.sim import main
 
     out = tmp_path_factory.mktemp("sim") / "e2"
     assert main([str(E2), "--set", DURATION, "--out", str(out)]) == 0
@@ -109,8 +109,8 @@ def wire_run(tmp_path_factory) -> tuple[Path, object]:
     """An in-process E2 run whose estimator sees θ exactly as it is on the wire (decoded from the
     /odom quaternion, as the estimator node sees it), written as run.mcap: (path, config)."""
     from slip_ukf_ros.bag.runlog import write_run_mcap
+    from slip_ukf_ros.compose.factory import make_plant, make_steps, random_streams, robot_params, step_count
     from slip_ukf_ros.core.loop import EstimatorStep, run_closed_loop
-    from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
     class WireEstimatorStep(EstimatorStep):
         def __call__(self, y, axle_prev, params):

@@ -24,12 +24,12 @@ import numpy as np
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.factory import make_plant, random_streams, robot_params
-from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params
+from slip_ukf_ros.wire import msgs
+from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
 
 TRUTH_TOL = 1e-9  # m, rad, rad/s: one code path, two processes; the yaw through a quaternion (~1e-16)
 REESTIMATE_TOL = 1e-9  # the brief's bound: the node and re-estimation run the same engine on the same inputs
@@ -116,7 +116,7 @@ def test_controller_answers_each_stamp_once(stalled):
 def test_fault_counters_from_the_node_logs_equal_the_bags(stalled):
     """Without the final statuses in the bag (a recorder killed: test_recorder_killed.py) metrics.json
     takes the fault counters from the nodes' own logs: the same numbers as their final statuses."""
-    from slip_ukf_ros.launch_metrics import FAULT_KEYS, fill_faults
+    from slip_ukf_ros.app.launch_metrics import FAULT_KEYS, fill_faults
 
     recorded = stalled["metrics"]["faults"]
     bare = {"faults": {n: dict.fromkeys(keys) for n, keys in FAULT_KEYS.items()}}

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from tolerance import assert_same_decoded
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.columns import read_run
 from slip_ukf_ros.core.angles import yaw_of
+from slip_ukf_ros.wire import msgs
 
 ROOT = Path(__file__).resolve().parents[1]
 E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
@@ -23,7 +23,7 @@ E2 = ROOT / "params" / "e2_ode_alpha0001_bezier.yaml"
 
 @pytest.fixture(scope="module")
 def sim_bag(tmp_path_factory) -> Path:
-    from slip_ukf_ros.sim import main
+    from slip_ukf_ros.app.sim import main
 
     out = tmp_path_factory.mktemp("columns") / "e2"
     assert main([str(E2), "--set", "duration=3.0", "--out", str(out), "--quiet"]) == 0
@@ -83,9 +83,9 @@ def test_sim_bag_carries_the_estimators_twist_covariance(sim_bag):
     """The simulator's /slip_ukf/odom has the twist covariance the estimator node sends
     (core.twist.body_twist of the recorded estimate and P), not zeros; one builder for both.
     Same formula on other floats (a batched matmul vs the node's one-state one): 1e-12 relative."""
-    from slip_ukf_ros.config import load_config
+    from slip_ukf_ros.base.config import load_config
+    from slip_ukf_ros.compose.factory import robot_params
     from slip_ukf_ros.core.twist import body_twist
-    from slip_ukf_ros.factory import robot_params
 
     run = read_run(sim_bag)
     params = robot_params(load_config(E2).shared)

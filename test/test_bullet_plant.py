@@ -9,11 +9,11 @@ import numpy as np
 import pybullet
 import pytest
 
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.base import inertia
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.plants.bullet import BulletPlant
 from slip_ukf_ros.plants.bullet_sensing import SLIP_SPEED_FLOOR
-from slip_ukf_ros.resources import default_urdf_path
 
 POSE0 = (1.0, 1.0, math.pi / 4)  # the report's start pose
 G = 9.81

@@ -23,11 +23,11 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.campaign import cli, engine
-from slip_ukf_ros.campaign.spec import load_spec
-from slip_ukf_ros.campaign.tables import table_rows, write_parquet, write_summary
-from slip_ukf_ros.campaign.worker import DrawTask
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.campaign import cli, engine
+from slip_ukf_ros.app.campaign.spec import load_spec
+from slip_ukf_ros.app.campaign.tables import table_rows, write_parquet, write_summary
+from slip_ukf_ros.app.campaign.worker import DrawTask
+from slip_ukf_ros.base.config import load_config
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 E9 = PARAMS / "e9_creep_incline_circle.yaml"
@@ -65,7 +65,7 @@ def write(tmp: Path, name: str, text: str) -> Path:
 
 
 def campaign(*args: str | Path, check: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "slip_ukf_ros.campaign.cli", *map(str, args), "--quiet"]
+    cmd = [sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", *map(str, args), "--quiet"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if check:
         assert proc.returncode == 0, proc.stderr[-3000:]
@@ -74,7 +74,7 @@ def campaign(*args: str | Path, check: bool = True, timeout: float = 900) -> sub
 
 def campaigns(*arglists: list[str | Path]) -> None:
     """Several campaigns at once (each command to its end, exit 0)."""
-    procs = [subprocess.Popen([sys.executable, "-m", "slip_ukf_ros.campaign.cli", *map(str, args), "--quiet"],
+    procs = [subprocess.Popen([sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", *map(str, args), "--quiet"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for args in arglists]
     for proc in procs:
         _, err = proc.communicate(timeout=900)
@@ -224,7 +224,8 @@ def test_worst_draw_command_reproduces_its_row_and_its_kept_bag(local, tmp_path)
     argv = shlex.split(worst["command"])
     assert argv[0] == "slip-ukf-sim"
     argv[argv.index("--out") + 1] = str(tmp_path / "again")
-    subprocess.run([sys.executable, "-m", "slip_ukf_ros.sim", *argv[1:], "--quiet"], check=True, capture_output=True)
+    cmd = [sys.executable, "-m", "slip_ukf_ros.app.sim", *argv[1:], "--quiet"]
+    subprocess.run(cmd, check=True, capture_output=True)
     again = json.loads((tmp_path / "again" / "metrics.json").read_text())
     assert again["tracking_error"]["mean"] == row["tracking_error.mean"]
     assert again["slip_rmse"]["left"] == row["slip_rmse.left"]
@@ -261,7 +262,8 @@ def test_sigkill_halfway_then_resume_does_every_draw_exactly_once(tmp_path) -> N
           "plant.slip_right.values[2,3]": {{uniform: [0.0, 0.3]}}
         """)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "slip_ukf_ros.campaign.cli", str(spec), "--out", str(out), "--workers", "2", "--quiet"]
+    cmd = [sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", str(spec), "--out", str(out)]
+    cmd += ["--workers", "2", "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     journal = out / "journal.jsonl"
     deadline = time.monotonic() + 600  # a hang guard, not a bound

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import EXIT_DIVERGED, run_experiment
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core import divergence
-from slip_ukf_ros.sim import EXIT_DIVERGED, run_experiment
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 E9 = PARAMS / "e9_creep_incline_circle.yaml"
@@ -29,7 +29,7 @@ def test_sim_stops_a_diverged_run_with_one_line_and_exit_3(tmp_path) -> None:
 
     out = tmp_path / "run"
     sets = [x for s in ["duration=4.0", *BLOW_UP] for x in ("--set", s)]
-    proc = subprocess.run([sys.executable, "-m", "slip_ukf_ros.sim", str(E2), *sets, "--out", str(out), "--quiet"],
+    proc = subprocess.run([sys.executable, "-m", "slip_ukf_ros.app.sim", str(E2), *sets, "--out", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == EXIT_DIVERGED == 3, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.startswith("slip-ukf-sim")]

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core.consistency import HIGH, LOW, OK, NisMonitor, stderr_line
-from slip_ukf_ros.sim import run_experiment
 
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 STEP_NS = 10_000_000  # 100 Hz

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.param_file import ConfigError
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.base.param_file import ConfigError
 from slip_ukf_ros.plants.bullet import BulletPlant
 
 G = 9.81

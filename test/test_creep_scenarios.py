@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.sim import run_experiment
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 
 SCENARIOS = {
     "e9_creep_incline_circle": (0, 1),  # both wheels slip (uphill traction, downhill braking)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.sim import run_experiment
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 
 LEVELS = [1.0, 0.3, 0.15, 0.08, 0.05]
 pytestmark = pytest.mark.slow

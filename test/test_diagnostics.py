@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis.reestimate import reestimate_nis
 from slip_ukf_ros.analysis.report import final_statuses
 from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag.reader import read_series
 from slip_ukf_ros.bag.writer import BagWriter
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.wire import msgs
 
 DURATION = 3.0
 NEW_TOPICS = (msgs.RUN_CONTROL, "/slip_ukf/nis", "/slip_ukf/step_status")

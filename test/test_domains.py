@@ -10,7 +10,7 @@ import sys
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import domains
+from slip_ukf_ros.app import domains
 
 
 def test_range_specifications() -> None:

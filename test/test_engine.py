@@ -14,11 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_ukf, random_streams, robot_params
 from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.kalman import process_model
 from slip_ukf_ros.core.model import model_force
-from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
 
 DT = 0.01
 MS = 1_000_000  # ns

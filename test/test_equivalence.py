@@ -31,7 +31,7 @@ import ros_helpers as rh
 from slip_ukf_ros.analysis import compare
 from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
 
 REL = 1e-6  # metrics, launch vs sim
 STEP_TOL = 1e-9  # every step topic, launch vs sim (the same arithmetic in two processes)
@@ -130,8 +130,8 @@ def test_reestimation_of_the_sims_run_reproduces_the_sim(short):
 def test_compare_names_where_the_torque_rule_parts(short, tmp_path, capsys):
     """The simulator with the commands as the filter's torque: ``--compare`` against the launch
     finds the first parting in the estimate one step after the first clamp."""
-    from slip_ukf_ros import sim
     from slip_ukf_ros.analysis import analyze
+    from slip_ukf_ros.app import sim
 
     wrench = tmp_path / "wrench"
     assert sim.main([str(rh.E2), "--out", str(wrench), *rh.set_args(*SHORT, "estimator.torque_source=wrench")]) == 0

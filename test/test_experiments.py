@@ -11,9 +11,9 @@ import pytest
 from conftest import PARAMS
 from rosbags.highlevel import AnyReader
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core.control import tracking_error
-from slip_ukf_ros.sim import run_experiment
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ def test_theta_crossing_pi_keeps_estimates_and_errors_continuous() -> None:
 
 def run_sim(tmp_path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "slip_ukf_ros.sim", *args], capture_output=True, text=True, cwd=tmp_path, timeout=600
+        [sys.executable, "-m", "slip_ukf_ros.app.sim", *args], capture_output=True, text=True, cwd=tmp_path, timeout=600
     )
 
 

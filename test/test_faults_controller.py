@@ -16,11 +16,11 @@ import pytest
 import ros_helpers as rh
 from faults_peer import Peer, start_node, stop_node
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_controller, robot_params
 from slip_ukf_ros.core import angles
 from slip_ukf_ros.core.control import tracking_error
-from slip_ukf_ros.factory import make_controller, robot_params
+from slip_ukf_ros.wire import msgs
 
 DT = 0.01
 IN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/reference", "/clock")

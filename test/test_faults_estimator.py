@@ -17,11 +17,11 @@ import pytest
 import ros_helpers as rh
 from faults_peer import Peer, start_node, stop_node
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_ukf, random_streams, robot_params
 from slip_ukf_ros.core import angles
 from slip_ukf_ros.core.model import model_force
-from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
+from slip_ukf_ros.wire import msgs
 
 DT = 0.01
 V = 0.2  # m/s along θ0

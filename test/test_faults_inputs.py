@@ -47,8 +47,8 @@ def files(tmp_path_factory) -> dict[str, Path]:
 
 def _foreign_bag(path: Path) -> None:
     """A bag whose /odom is std_msgs/msg/String (with a /clock beside it)."""
-    from slip_ukf_ros import msgs
     from slip_ukf_ros.bag.writer import McapFileWriter
+    from slip_ukf_ros.wire import msgs
 
     T = msgs.rosbags_resolver()
     with McapFileWriter(path) as w:
@@ -163,8 +163,8 @@ def test_debug_shows_the_traceback(files):
 
 
 def test_every_new_parameter_is_off_by_default_and_validated():
-    from slip_ukf_ros.config import NODE_SCHEMA, load_config
-    from slip_ukf_ros.param_file import ConfigError
+    from slip_ukf_ros.base.config import NODE_SCHEMA, load_config
+    from slip_ukf_ros.base.param_file import ConfigError
 
     config = load_config(rh.E2)
     plant, est = config.node("plant"), config.node("estimator")

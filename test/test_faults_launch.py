@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import START_LINE
+from slip_ukf_ros.wire import msgs
 
 
 def _start(out: Path, *sets: str) -> subprocess.Popen:
@@ -187,8 +187,8 @@ def test_room_check_names_what_is_free_and_needed(tmp_path, monkeypatch):
     """The free-space check on its own (the tmpfs test above needs mount permission)."""
     from collections import namedtuple
 
-    from slip_ukf_ros import launch
-    from slip_ukf_ros.cli import UserError
+    from slip_ukf_ros.app import launch
+    from slip_ukf_ros.base.cli import UserError
 
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(launch.shutil, "disk_usage", lambda _p: usage(10 * 2**20, 9 * 2**20, 2**20))

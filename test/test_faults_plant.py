@@ -15,10 +15,10 @@ import numpy as np
 import ros_helpers as rh
 from faults_peer import Peer, start_node
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.factory import make_plant, random_streams, robot_params
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params
 from slip_ukf_ros.nodes.common import RUN_NODES
+from slip_ukf_ros.wire import msgs
 
 DT = 0.01
 GT = ("/ground_truth/odom", "/ground_truth/slip", "/ground_truth/joint_states")

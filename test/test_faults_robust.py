@@ -17,7 +17,7 @@ import test_faults_estimator
 from faults_peer import Peer
 from test_faults_estimator import DT, Replica, Rig, _close, _number, t_ns
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros.wire import msgs
 
 rig = test_faults_estimator.rig  # the fixture: one estimator process per call
 HOUR_NS = 3_600_000_000_000

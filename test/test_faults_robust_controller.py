@@ -13,7 +13,7 @@ import ros_helpers as rh
 import test_faults_controller
 from test_faults_controller import DT, POSE, Rig, t_ns
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros.wire import msgs
 
 rig = test_faults_controller.rig  # the fixture: one controller process per call
 HOUR_NS = 3_600_000_000_000

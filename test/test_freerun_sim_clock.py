@@ -16,8 +16,8 @@ import faults_peer as fp
 from faults_peer import Peer, start_node, stop_node
 from rclpy.qos import ReliabilityPolicy
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.messaging import qos_for
+from slip_ukf_ros.wire import msgs
 
 SIM_TIME = ("-p", "use_sim_time:=true")
 STEPS = 40  # /clock values 0.1, 0.2, ... 4.0 s

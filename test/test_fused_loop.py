@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros import sim
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app import sim
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_plant, make_steps, random_streams, robot_params, step_count
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.loop import run_closed_loop
 from slip_ukf_ros.core.profiles import PiecewiseLinear
-from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 
 pytestmark = pytest.mark.skipif(not jit.HAVE_NUMBA, reason="numba not installed")
 

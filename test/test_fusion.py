@@ -21,7 +21,10 @@ import pytest
 from conftest import PARAMS
 from fusion_synth import Synth
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import series_from_log
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.base.param_file import ConfigError
+from slip_ukf_ros.compose.factory import make_plant, make_steps, random_streams, robot_params
 from slip_ukf_ros.core.engine import Measurement, StepEngine
 from slip_ukf_ros.core.fusion import FusionUKF
 from slip_ukf_ros.core.fusion_inputs import COVARIANCE_FLOOR, InputSpec, inputs_from_config, to_measurement
@@ -34,10 +37,7 @@ from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
 from slip_ukf_ros.core.scoring import score
 from slip_ukf_ros.core.ukf import SlipUKF
-from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params
 from slip_ukf_ros.nodes.estimator_order import StampOrder
-from slip_ukf_ros.param_file import ConfigError
-from slip_ukf_ros.sim import series_from_log
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 P = RobotParams(0.0985, 0.4044, 62.758, 1.64335)

@@ -22,7 +22,7 @@ import pytest
 import ros_helpers as rh
 from test_robot_tiago import LISTEN, SETS, lockstep_slip_rmse, series, slip_rmse
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros.wire import msgs
 
 IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
 POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"

@@ -16,8 +16,8 @@ import pytest
 import ros_helpers as rh
 from test_faults_estimator import Replica, Rig, _close
 
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.factory import robot_params
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import robot_params
 
 URDF = str(rh.ROOT / "urdf" / "tiago_like.urdf")
 OVERRIDES = ("wheel_radius=0.09", "wheel_separation=0.3")
@@ -35,7 +35,7 @@ def test_the_model_takes_the_overrides_and_the_urdf_for_the_rest():
 
 
 def test_simulator_predictions_and_metrics_follow_the_overrides():
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
 
     log_urdf, m_urdf = run_experiment(_config())
     log_worn, m_worn = run_experiment(_config(*OVERRIDES))

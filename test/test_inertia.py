@@ -1,4 +1,4 @@
-"""Mass and yaw inertia of the TIAGo-like URDF: Pinocchio (plants/inertia.py) against PyBullet and
+"""Mass and yaw inertia of the TIAGo-like URDF: Pinocchio (base/inertia.py) against PyBullet and
 against an independent parallel-axis computation from the URDF's own numbers."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
+from slip_ukf_ros.base import inertia
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.plants import inertia
 
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "tiago_like.urdf"
 

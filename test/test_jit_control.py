@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.control import LAWS, BacksteppingController, Gains
 from slip_ukf_ros.core.model import RobotParams
@@ -44,7 +44,7 @@ def test_whole_compiled_loop_matches_reference(monkeypatch):
     """E2 at α = 1, 20 s: filter, plant and controller compiled against all numpy
     (SLIP_UKF_JIT=0), 1e-12 relative on the logged arrays (Frobenius norm over the run) and the
     metrics. (At E2's own α = 0.001 the two differ by ~1e-9, FilterPy's own spread there.)"""
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
 
     config = load_config(PARAMS / "e2_ode_alpha0001_bezier.yaml", ["duration=20.0", "estimator.alpha=1.0"])
     monkeypatch.setenv(jit.ENV, "0")

@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import robot_params
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.ekf import BatchedSlipEKF, SlipEKF
 from slip_ukf_ros.core.kalman import FilterSettings
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import BatchedSlipUKF, SlipUKF
-from slip_ukf_ros.factory import robot_params
 
 pytestmark = pytest.mark.skipif(not jit.HAVE_NUMBA, reason="numba not installed")
 
@@ -30,7 +30,7 @@ pytestmark = pytest.mark.skipif(not jit.HAVE_NUMBA, reason="numba not installed"
 @pytest.fixture(scope="module")
 def e2():
     """30 s of E2 closed-loop data: (log, params, estimator section)."""
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
 
     config = load_config(PARAMS / "e2_ode_alpha0001_bezier.yaml", ["duration=30.0"])
     log, _ = run_experiment(config)

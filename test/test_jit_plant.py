@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params
 from slip_ukf_ros.core import jit
-from slip_ukf_ros.factory import make_plant, random_streams, robot_params
 
 pytestmark = pytest.mark.skipif(not jit.HAVE_NUMBA, reason="numba not installed")
 

@@ -1,24 +1,22 @@
 """The package's layering, read from the source (ast), and its room sizes.
 
+Every module lives in a folder named by its layer; the package root holds only ``__init__``.
 Every ``import`` of the package is read, module level and inside functions alike, and mapped to
-the layer of the module it names. A module may import a lower layer, or its own group (a package
-such as ``bag``, or the base modules); never a higher layer nor a sibling group of the same layer.
-The layers (README "Layout" draws them):
+the layer of the folder it names. A module may import a lower layer, or its own group; never a
+higher layer nor a sibling group of the same layer. The layers (README "Layout" draws them):
 
-    5  app       nodes/, launch, launch_metrics, sim, sweep, demo,   (processes, CLIs)
-                 domains, replay, processes, campaign/
-    4  analysis  analysis/                                              (offline: reports, tuning)
-    3  factory   factory                                                (config -> core/plants objects)
-    2  plants    plants/            bag  bag/, msgs, robot_msgs         (physics | wire, readers, writers)
-    1  base      config, resources, cli, progress, plants/inertia,      (used by every layer)
-                 slip_ukf_ros (the package __init__)
-    0  core      core/                                                  (numpy/numba mathematics)
+    6  app       nodes/ (one rclpy node per part), app/ (the commands, launcher, campaigns)
+    5  analysis  analysis/   (offline: reports, re-estimation, tuning)
+    4  compose   compose/    (parameters -> core/plants objects; the model tracker)
+    3  plants    plants/     bag  bag/   (physics | MCAP readers and writers)
+    2  wire      wire/       (the topic table, message builders, CDR bytes)
+    1  base      base/, the package __init__   (settings schema, parameter files, resources)
+    0  core      core/       (numpy/numba mathematics)
 
 A cycle among modules (function-level and ``if TYPE_CHECKING:`` imports included) also fails,
-naming the circle. Then the
-house rules on size: no module over 500 lines and no function over 80 (decorators and docstring
-included). Finally the process test: a trajectory / estimator / controller node process does not
-import pybullet, and the offline analysis does not import rclpy.
+naming the circle. Then the house rules on size: no module over 500 lines and no function over 80
+(decorators and docstring included). Finally the process test: a trajectory / estimator /
+controller node process does not import pybullet, and the offline analysis does not import rclpy.
 """
 
 from __future__ import annotations
@@ -36,48 +34,31 @@ ROOT = Path(__file__).resolve().parents[1] / PKG
 MAX_MODULE_LINES = 500
 MAX_FUNCTION_LINES = 80
 
-#: (module prefix, group, layer); the longest matching prefix wins.
-LAYERS: tuple[tuple[str, str, int], ...] = (
-    ("core", "core", 0),
-    ("", "base", 1),  # the package's __init__
-    ("config", "base", 1),
-    ("resources", "base", 1),
-    ("cli", "base", 1),
-    ("progress", "base", 1),
-    ("plants", "plants", 2),
-    # The URDF reader (Pinocchio; imports only core/): config validates a run's URDF with it at
-    # load time, so it belongs to the base layer although its file lives in plants/.
-    ("plants.inertia", "base", 1),
-    ("bag", "bag", 2),
-    ("msgs", "bag", 2),
-    ("robot_msgs", "bag", 2),
-    ("factory", "factory", 3),
-    ("fusion_sim", "factory", 3),  # the fusion estimator built from the parameters (sim and the estimator node)
-    ("analysis", "analysis", 4),
-    ("nodes", "app", 5),
-    ("launch", "app", 5),
-    ("launch_metrics", "app", 5),
-    ("sim", "app", 5),
-    ("sweep", "app", 5),
-    ("campaign", "app", 5),
-    ("demo", "app", 5),
-    ("domains", "app", 5),
-    ("replay", "app", 5),
-    ("processes", "app", 5),
-)
+#: top-level folder -> (group, layer). A folder not listed here is not a layer and fails.
+FOLDERS: dict[str, tuple[str, int]] = {
+    "core": ("core", 0),
+    "base": ("base", 1),
+    "wire": ("wire", 2),
+    "plants": ("plants", 3),
+    "bag": ("bag", 3),
+    "compose": ("compose", 4),
+    "analysis": ("analysis", 5),
+    "nodes": ("app", 6),
+    "app": ("app", 6),
+}
 
 
-def module_name(path: Path) -> str:
-    """Dotted name of a source file under :data:`ROOT` (``bag/reader.py`` -> ``slip_ukf_ros.bag.reader``)."""
-    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+def module_name(path: Path, root: Path = ROOT) -> str:
+    """Dotted name of a source file under ``root`` (``bag/reader.py`` -> ``slip_ukf_ros.bag.reader``)."""
+    parts = path.relative_to(root.parent).with_suffix("").parts
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
 
 
-def all_modules() -> dict[str, Path]:
-    """Every module of the package, by dotted name."""
-    return {module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+def all_modules(root: Path = ROOT) -> dict[str, Path]:
+    """Every module of the package tree at ``root``, by dotted name."""
+    return {module_name(p, root): p for p in sorted(root.rglob("*.py"))}
 
 
 def imports_of(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
@@ -109,13 +90,41 @@ def imports_of(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
 
 
 def layer_of(name: str) -> tuple[str, int]:
-    """(group, layer) of a dotted module name, by the longest prefix of :data:`LAYERS`."""
-    rel = name[len(PKG) + 1 :] if name != PKG else ""
-    best = max(
-        (entry for entry in LAYERS if rel == entry[0] or rel.startswith(entry[0] + ".") or entry[0] == ""),
-        key=lambda entry: len(entry[0]),
-    )
-    return best[1], best[2]
+    """(group, layer) of a dotted module name, from its top-level folder (the package itself: base).
+
+    Raises ``KeyError`` for a module outside every layer folder (at the package root, or in a
+    folder that is not a layer)."""
+    parts = name.split(".")
+    if parts == [PKG]:
+        return FOLDERS["base"]
+    if len(parts) < 3 and parts[-1] not in FOLDERS:
+        raise KeyError(f"{name} sits at the package root: only __init__ may (put it in a layer folder)")
+    if parts[1] not in FOLDERS:
+        raise KeyError(f"{name} is in folder {parts[1]!r}, which is not a layer ({', '.join(FOLDERS)})")
+    return FOLDERS[parts[1]]
+
+
+def layering_violations(root: Path) -> list[str]:
+    """Every module outside the layer folders and every import against the layering, in the
+    package tree at ``root`` (one line each)."""
+    modules = all_modules(root)
+    known = set(modules)
+    bad = []
+    for name, path in modules.items():
+        rel = path.relative_to(root.parent)
+        try:
+            src_group, src_layer = layer_of(name)
+        except KeyError as e:
+            bad.append(f"{rel}: {e.args[0]}")
+            continue
+        for target, line in imports_of(name, path, known):
+            try:
+                dst_group, dst_layer = layer_of(target)
+            except KeyError:
+                continue  # reported as its own module
+            if dst_group != src_group and dst_layer >= src_layer:
+                bad.append(f"{rel}:{line} {name} ({src_group}, L{src_layer}) -> {target} ({dst_group}, L{dst_layer})")
+    return bad
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -127,17 +136,8 @@ def import_graph() -> dict[str, set[str]]:
 
 
 def test_no_upward_or_sideways_import():
-    modules = all_modules()
-    known = set(modules)
-    bad = []
-    for name, path in modules.items():
-        src_group, src_layer = layer_of(name)
-        for target, line in imports_of(name, path, known):
-            dst_group, dst_layer = layer_of(target)
-            if dst_group != src_group and dst_layer >= src_layer:
-                rel = path.relative_to(ROOT.parent)
-                bad.append(f"{rel}:{line} {name} ({src_group}, L{src_layer}) -> {target} ({dst_group}, L{dst_layer})")
-    assert not bad, "imports against the layering:\n" + "\n".join(bad)
+    bad = layering_violations(ROOT)
+    assert not bad, "modules against the layering:\n" + "\n".join(bad)
 
 
 def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -213,14 +213,46 @@ def test_function_sizes():
     assert not long, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(long)
 
 
-def test_layer_table_sees_a_violation():
-    """The rule itself: a base module importing plants, or plants importing bag, is refused."""
-    assert layer_of("slip_ukf_ros.config") == ("base", 1)
-    assert layer_of("slip_ukf_ros.replay") == ("app", 5)
-    assert layer_of("slip_ukf_ros.bag.reader") == ("bag", 2)
-    assert layer_of("slip_ukf_ros.core.jit.warm") == ("core", 0)
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    """A package tree named like ours under ``tmp_path`` with the given modules (path -> source)."""
+    root = tmp_path / PKG
+    for rel, text in {"__init__.py": "", **files}.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+    return root
+
+
+def test_layering_rule_sees_a_violation(tmp_path):
+    """The rule itself: a core module importing base, plants importing bag, a module at the package
+    root and one in a folder that is not a layer are each refused; a downward import is not."""
+    root = _tree(
+        tmp_path,
+        {
+            "core/__init__.py": "",
+            "core/maths.py": "from slip_ukf_ros.base import settings\n",
+            "base/__init__.py": "",
+            "base/settings.py": "from slip_ukf_ros.core import maths\n",
+            "plants/__init__.py": "",
+            "plants/ode.py": "from slip_ukf_ros.bag import reader\n",
+            "bag/__init__.py": "",
+            "bag/reader.py": "from slip_ukf_ros.wire import msgs\n",
+            "wire/__init__.py": "",
+            "wire/msgs.py": "import slip_ukf_ros.core.maths\n",
+            "sim.py": "",
+            "misc/__init__.py": "",
+            "misc/tool.py": "",
+        },
+    )
+    bad = layering_violations(root)
+    text = "\n".join(bad)
+    assert "core/maths.py:1 slip_ukf_ros.core.maths (core, L0) -> slip_ukf_ros.base.settings (base, L1)" in text
+    assert "plants/ode.py:1 slip_ukf_ros.plants.ode (plants, L3) -> slip_ukf_ros.bag.reader (bag, L3)" in text
+    assert "slip_ukf_ros/sim.py: slip_ukf_ros.sim sits at the package root" in text
+    assert "slip_ukf_ros/misc/tool.py: slip_ukf_ros.misc.tool is in folder 'misc'" in text
+    assert not any("base/settings.py" in b or "bag/reader.py" in b or "wire/msgs.py" in b for b in bad), text
     assert layer_of(PKG) == ("base", 1)
-    assert layer_of("slip_ukf_ros.plants.ode")[1] >= layer_of("slip_ukf_ros.config")[1]
+    assert layer_of("slip_ukf_ros.core.jit.warm") == ("core", 0)
+    assert layer_of("slip_ukf_ros.nodes.estimator") == layer_of("slip_ukf_ros.app.sim") == ("app", 6)
 
 
 def loaded_by(module: str, then: str = "") -> dict[str, bool]:
@@ -237,13 +269,14 @@ def loaded_by(module: str, then: str = "") -> dict[str, bool]:
 #: What the node builds at start beyond its module (estimator and controller: the model tracker,
 #: which parses the URDF with Pinocchio at start; trajectory: the reference trajectory).
 NODE_START = {
-    "trajectory": "from slip_ukf_ros.config import load_config\nfrom slip_ukf_ros.factory import make_reference_from\n"
+    "trajectory": "from slip_ukf_ros.base.config import load_config\n"
+    "from slip_ukf_ros.compose.factory import make_reference_from\n"
     "make_reference_from(load_config('params/e8_bullet_high_friction.yaml').node('trajectory'))",
-    "estimator": "from slip_ukf_ros.config import load_config\n"
-    "from slip_ukf_ros.analysis.model_tracker import ModelTracker\n"
+    "estimator": "from slip_ukf_ros.base.config import load_config\n"
+    "from slip_ukf_ros.compose.model_tracker import ModelTracker\n"
     "m = ModelTracker(load_config('params/e8_bullet_high_friction.yaml').shared)\nassert m.at(0.2) is not m.base",
-    "controller": "from slip_ukf_ros.config import load_config\n"
-    "from slip_ukf_ros.analysis.model_tracker import ModelTracker\n"
+    "controller": "from slip_ukf_ros.base.config import load_config\n"
+    "from slip_ukf_ros.compose.model_tracker import ModelTracker\n"
     "m = ModelTracker(load_config('params/e8_bullet_high_friction.yaml').shared)\nassert m.at(0.1) is not m.base",
 }
 

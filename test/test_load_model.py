@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.base.param_file import ConfigError
 from slip_ukf_ros.core.constraints import project_one
 from slip_ukf_ros.core.control import BacksteppingController, Gains
 from slip_ukf_ros.core.load_model import load_force
 from slip_ukf_ros.core.model import RobotParams, S_matrix, _inertia_matrices, model_force, wheel_acceleration
-from slip_ukf_ros.param_file import ConfigError
-from slip_ukf_ros.sim import run_experiment
 
 PARAMS_TIAGO = RobotParams(r=0.0985, b=0.4044, m=62.758, I=1.64335)
 
@@ -156,7 +156,7 @@ def test_reestimation_with_the_load_model_reproduces_the_run(tmp_path) -> None:
     import json
 
     from slip_ukf_ros.analysis.reestimate import main as reestimate_main
-    from slip_ukf_ros.sim import main as sim_main
+    from slip_ukf_ros.app.sim import main as sim_main
 
     params = str(PARAMS / "e11_creep_towing_circle_load.yaml")
     assert sim_main([params, "--set", "duration=3.0", "--out", str(tmp_path / "run"), "--quiet"]) == 0

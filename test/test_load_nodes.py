@@ -31,9 +31,9 @@ import ros_helpers as rh
 
 from slip_ukf_ros.analysis import compare
 from slip_ukf_ros.analysis import reestimate as rees
-from slip_ukf_ros.config import ConfigError
+from slip_ukf_ros.base.config import ConfigError
 from slip_ukf_ros.nodes.parameters import node_config
-from slip_ukf_ros.robot_msgs import LOAD_TOPIC
+from slip_ukf_ros.wire.robot_msgs import LOAD_TOPIC
 
 E11_LOAD = rh.PARAMS / "e11_creep_towing_circle_load.yaml"
 SHORT = ("duration=3.0",)

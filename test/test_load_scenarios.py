@@ -8,8 +8,8 @@ from __future__ import annotations
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.sim import run_experiment
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 
 pytestmark = pytest.mark.slow
 

@@ -19,10 +19,10 @@ import pytest
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-from slip_ukf_ros import msgs  # noqa: E402
 from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd  # noqa: E402
 from slip_ukf_ros.bag.writer import BagWriter, McapFileWriter  # noqa: E402
+from slip_ukf_ros.wire import msgs  # noqa: E402
 
 rclpy_serialization = pytest.importorskip('rclpy.serialization')
 

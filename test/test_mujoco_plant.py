@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.plants import inertia
+from slip_ukf_ros.base import inertia
+from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.plants.mujoco_friction import wheel_contact
-from slip_ukf_ros.resources import default_urdf_path
 
 mujoco = pytest.importorskip("mujoco")
 from slip_ukf_ros.plants.mujoco import MujocoPlant  # noqa: E402
@@ -155,7 +155,7 @@ REFUSED = [
 
 @pytest.mark.parametrize(("stem", "sets", "message"), REFUSED)
 def test_what_mujoco_cannot_honour_is_refused_with_exit_2(tmp_path, stem: str, sets: list[str], message: str) -> None:
-    args = [sys.executable, "-m", "slip_ukf_ros.sim", str(PARAMS / f"{stem}.yaml"), "--out", str(tmp_path / "r")]
+    args = [sys.executable, "-m", "slip_ukf_ros.app.sim", str(PARAMS / f"{stem}.yaml"), "--out", str(tmp_path / "r")]
     for s in sets:
         args += ["--set", s]
     run = subprocess.run(args, capture_output=True, text=True, timeout=300)
@@ -166,7 +166,7 @@ def test_what_mujoco_cannot_honour_is_refused_with_exit_2(tmp_path, stem: str, s
 
 def test_a_machine_without_mujoco_is_told_how_to_get_it(tmp_path) -> None:
     code = ("import sys; sys.modules['mujoco'] = None\n"  # as if the package were not installed
-            "from slip_ukf_ros.sim import main\n"
+            "from slip_ukf_ros.app.sim import main\n"
             f"sys.exit(main([{str(PARAMS / 'e9_mujoco_incline_circle.yaml')!r}, '--out', {str(tmp_path / 'r')!r}]))")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 2, run.stderr
@@ -183,8 +183,8 @@ def test_only_the_mujoco_backend_imports_mujoco() -> None:
     unloaded; building the MuJoCo plant loads it."""
     code = (
         "import json, sys\n"
-        "from slip_ukf_ros.config import load_config\n"
-        "from slip_ukf_ros.factory import make_plant, random_streams, robot_params\n"
+        "from slip_ukf_ros.base.config import load_config\n"
+        "from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params\n"
         "import slip_ukf_ros.nodes.estimator, slip_ukf_ros.nodes.controller, slip_ukf_ros.nodes.plant\n"
         f"c = load_config({str(PARAMS / 'e9_creep_incline_circle.yaml')!r})\n"
         "make_plant(c, robot_params(c.shared), random_streams(1)[0]).close()\n"

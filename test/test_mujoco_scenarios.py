@@ -17,8 +17,8 @@ import yaml
 from conftest import PARAMS
 
 from slip_ukf_ros.analysis import reestimate as rees
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.sim import run_experiment
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 
 pytest.importorskip("mujoco")
 
@@ -121,7 +121,7 @@ def test_node_suite_reproduces_sim_on_mujoco_e9_60s(tmp_path) -> None:
 
 
 def test_the_sweep_runs_on_mujoco(tmp_path) -> None:
-    args = [sys.executable, "-m", "slip_ukf_ros.sweep", str(PARAMS / "e9_mujoco_incline_circle.yaml"),
+    args = [sys.executable, "-m", "slip_ukf_ros.app.sweep", str(PARAMS / "e9_mujoco_incline_circle.yaml"),
             "--set-grid", "plant.mu=1,0.05", "--set", "duration=3", "--via", "sim", "--no-progress",
             "--out", str(tmp_path / "sweep")]
     run = subprocess.run(args, capture_output=True, text=True, timeout=600, env=rh.ros_env())

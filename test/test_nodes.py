@@ -21,10 +21,10 @@ import ros_helpers as rh
 import yaml
 from tolerance import assert_same_decoded
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.viewer import VIEWER_TOPICS
 from slip_ukf_ros.nodes.common import START_LINE
 from slip_ukf_ros.nodes.runner import UP_LINE
+from slip_ukf_ros.wire import msgs
 
 DURATION = rh.E2_SUITE_DURATION  # s (no slip in E2 before 10 s: what is compared needs no length)
 STEPS = int(DURATION / 0.01)

@@ -178,7 +178,7 @@ def launch_tree() -> dict[str, object]:
 
 
 def test_launch_file_names_only_what_exists():
-    from slip_ukf_ros import demo, launch
+    from slip_ukf_ros.app import demo, launch
 
     c = launch_tree()
     assert c["PACKAGE"] == ET.parse(ROOT / "package.xml").getroot().find("name").text

@@ -16,8 +16,8 @@ import faults_peer as fp
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import reader as rd
+from slip_ukf_ros.wire import msgs
 
 pytestmark = pytest.mark.slow
 

@@ -17,10 +17,10 @@ import numpy as np
 import ros_helpers as rh
 from faults_peer import Peer, start_node, stop_node
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_ukf, random_streams, robot_params
 from slip_ukf_ros.core.engine import POSE_ROWS, WHEEL_ROWS, Measurement, StepEngine
-from slip_ukf_ros.factory import make_ukf, random_streams, robot_params
+from slip_ukf_ros.wire import msgs
 
 DT = 0.01
 #: s (wall) without a measurement before the estimator predicts: long enough that the test process,

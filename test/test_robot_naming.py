@@ -21,9 +21,9 @@ import yaml
 from faults_peer import Peer, start_node, stop_node
 from test_faults_estimator import DT, Replica, t_ns
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.nodes.messaging import qos_for
+from slip_ukf_ros.wire import msgs
 
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
@@ -195,9 +195,9 @@ def test_two_whole_suites_in_namespaces_run_as_if_alone(tmp_path) -> None:
     (seeds 1 and 2, lock-step): each bag holds one message per step on every step topic and its
     estimate equals ``slip-ukf-sim``'s of its own seed (1e-6 of the series' scale, as for one
     suite in test_nodes.py); a message of the other robot in a loop would break both."""
+    from slip_ukf_ros.app.launch import write_param_file
+    from slip_ukf_ros.app.sim import run_experiment
     from slip_ukf_ros.bag.reader import read_series
-    from slip_ukf_ros.launch import write_param_file
-    from slip_ukf_ros.sim import run_experiment
 
     domain = fp.domain(0)
     procs, runs = [], {}

@@ -15,11 +15,11 @@ import ros_helpers as rh
 from faults_peer import Peer, start_node, stop_node
 from rclpy.qos import QoSProfile
 
-from slip_ukf_ros import msgs, robot_msgs
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_controller, robot_params
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.factory import make_controller, robot_params
 from slip_ukf_ros.nodes.messaging import STEP_QOS
+from slip_ukf_ros.wire import msgs, robot_msgs
 
 DT = 0.01
 #: s (wall) the controller waits for an estimate before its watchdog (test_watchdog_on_the_wall_clock_...)

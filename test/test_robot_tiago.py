@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 import ros_helpers as rh
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.reader import read_series
+from slip_ukf_ros.wire import msgs
 
 SETS = ("duration=12.0", "plant.slip_right.times=[0.0,3.0,3.0,12.0]", "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
         "plant.slip_left.times=[0.0,5.0,5.0,12.0]", "plant.slip_left.values=[0.0,0.0,0.2,0.2]")

@@ -18,9 +18,9 @@ import math
 import numpy as np
 import pytest
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params
 from slip_ukf_ros.core.readings import SensorReading
-from slip_ukf_ros.factory import make_plant, random_streams, robot_params
 from slip_ukf_ros.plants.sensors import SensorSuite, sensor_stream
 from slip_ukf_ros.plants.sensors_imu import G0, ImuModel, ImuSpec
 

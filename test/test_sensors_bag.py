@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
+from slip_ukf_ros.app.sim import run_experiment
 from slip_ukf_ros.bag.runlog import write_run_mcap
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import make_plant, make_steps, random_streams, robot_params, step_count
 from slip_ukf_ros.core.loop import received_pose, run_closed_loop
-from slip_ukf_ros.factory import make_plant, make_steps, random_streams, robot_params, step_count
 from slip_ukf_ros.plants.sensors import SensedPlant, SensorSuite, readings_from_log, run_readings
-from slip_ukf_ros.sim import run_experiment
 
 SENSORS = ["plant.encoder_odom_rate=50", "plant.imu_rate=200", "plant.localization_rate=5",
            "plant.slip_right.times=[0, 1]", "plant.slip_right.values=[0, 0.2]"]

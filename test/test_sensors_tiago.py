@@ -11,8 +11,8 @@ import ros_helpers as rh
 from test_robot_tiago import LISTEN
 from test_sensors import wheel_integral
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.factory import robot_params
+from slip_ukf_ros.compose.factory import robot_params
+from slip_ukf_ros.wire import msgs
 
 SETS = ("duration=3.0", "plant.encoder_odom_rate=50", "plant.imu_rate=200", "plant.localization_rate=5",
         "plant.slip_right.times=[0, 1]", "plant.slip_right.values=[0, 0.2]")

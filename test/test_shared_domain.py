@@ -13,7 +13,7 @@ import faults_peer as fp
 import ros_helpers as rh
 from faults_peer import Peer
 
-from slip_ukf_ros.launch import shared_topics
+from slip_ukf_ros.app.launch import shared_topics
 
 
 def _launch(out, env) -> subprocess.Popen:

@@ -15,8 +15,8 @@ import warnings
 import numpy as np
 import ros_helpers as rh
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import reader as rd
+from slip_ukf_ros.wire import msgs
 
 LIMIT = 250_000  # bytes a file of the run may have: ~250 of the 500 steps
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core import metrics
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.profiles import PiecewiseLinear
@@ -87,7 +87,7 @@ def test_kappa_converts_at_one_place() -> None:
 def test_a_braking_only_run_registers_its_onset_and_is_scored() -> None:
     """ODE closed loop whose left wheel only brakes (i = −0.15 from 10 s): the onset is found at
     10 s and the slip RMSE after it is that of the estimate against the braking truth."""
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
 
     sets = ["duration=30.0", "plant.slip_left.times=[0.0, 10.0, 10.0, 30.0]",
             "plant.slip_left.values=[0.0, 0.0, -0.15, -0.15]",

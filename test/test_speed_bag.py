@@ -1,4 +1,4 @@
-"""run.mcap from byte templates (bag/runlog.py, bag/cdr_template.py) against the reference writer.
+"""run.mcap from byte templates (bag/runlog.py, wire/cdr_template.py) against the reference writer.
 
 The fast writer must produce the reference writer's file byte for byte (same bytes, same
 chunks, same index): both are deterministic functions of the run log, so any difference is a
@@ -11,18 +11,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.bag.cdr_template import Template, cdr_layout
 from slip_ukf_ros.bag.runlog import ExtraMessage, write_run_mcap, write_run_mcap_reference
-from slip_ukf_ros.config import load_config
-from slip_ukf_ros.factory import robot_params
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.compose.factory import robot_params
+from slip_ukf_ros.wire import msgs
+from slip_ukf_ros.wire.cdr_template import Template, cdr_layout
 
 E2 = "e2_ode_alpha0001_bezier.yaml"
 
 
 @pytest.fixture(scope="module")
 def run(params_dir):
-    from slip_ukf_ros.sim import run_experiment
+    from slip_ukf_ros.app.sim import run_experiment
 
     config = load_config(params_dir / E2, ["duration=3.0"])
     log, _ = run_experiment(config)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from conftest import PARAMS
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import reestimate as re
-from slip_ukf_ros.bag.cdr_template import diagnostic_array_cdr
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
+from slip_ukf_ros.wire import msgs
+from slip_ukf_ros.wire.cdr_template import diagnostic_array_cdr
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 
@@ -46,7 +46,7 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
 
 
 def test_estimate_file_is_byte_identical_to_reference(tmp_path):
-    from slip_ukf_ros.sim import main
+    from slip_ukf_ros.app.sim import main
 
     run_dir = tmp_path / "run"
     assert main([str(E2), "--set", "duration=3.0", "--out", str(run_dir)]) == 0
@@ -80,7 +80,7 @@ RTOL = 1e-12  # relative, worst step, as the compiled filters are held to their 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """A real 3 s E2 run (slip-ukf-sim) read back as re-estimation's inputs."""
-    from slip_ukf_ros.sim import main
+    from slip_ukf_ros.app.sim import main
 
     run_dir = tmp_path_factory.mktemp("series") / "run"
     assert main([str(E2), "--set", "duration=3.0", "--out", str(run_dir), "--quiet"]) == 0
@@ -90,7 +90,7 @@ def recorded(tmp_path_factory):
 
 def _batch(configs, inputs):
     """A fresh batch of ``configs`` as run_batch builds it, and its models."""
-    from slip_ukf_ros.factory import make_ukf, random_streams
+    from slip_ukf_ros.compose.factory import make_ukf, random_streams
 
     models = re._Models(configs[0].shared, inputs.torso)
     filters = [make_ukf(c.node("estimator"), models.at(0), random_streams(c.shared["seed"])[1]) for c in configs]

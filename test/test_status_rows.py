@@ -1,13 +1,13 @@
-"""bag/status_rows.py: the per-step /diagnostics statuses filled together from templates, against
+"""wire/status_rows.py: the per-step /diagnostics statuses filled together from templates, against
 cdr_template.diagnostic_array_cdr row by row (which test_speed_reestimate holds to rosbags)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.bag.cdr_template import diagnostic_array_cdr
-from slip_ukf_ros.bag.status_rows import status_rows
+from slip_ukf_ros.wire import msgs
+from slip_ukf_ros.wire.cdr_template import diagnostic_array_cdr
+from slip_ukf_ros.wire.status_rows import status_rows
 
 
 def test_every_row_equals_diagnostic_array_cdr():

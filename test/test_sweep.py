@@ -48,7 +48,7 @@ def half(values: list[str]) -> str:
 
 
 def sweep_cmd(*args: str | Path) -> list[str]:
-    return [sys.executable, "-m", "slip_ukf_ros.sweep", *map(str, args), "--no-progress"]
+    return [sys.executable, "-m", "slip_ukf_ros.app.sweep", *map(str, args), "--no-progress"]
 
 
 def run_sweep(*args: str | Path, timeout: float = 1800) -> subprocess.CompletedProcess:

@@ -16,9 +16,9 @@ import faults_peer as fp
 import ros_helpers as rh
 from faults_peer import Peer, start_node
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import INTERRUPT_RECORDED_TIMEOUT
 from slip_ukf_ros.nodes.runner import TEARDOWN_LINE, UP_LINE
+from slip_ukf_ros.wire import msgs
 
 
 def _sigint_run(tmp_path, attempt: int) -> tuple[int, str, list]:

@@ -19,7 +19,7 @@ import pytest
 
 from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag.writer import McapFileWriter
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.base.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"
@@ -32,7 +32,7 @@ KNOWN_VARIANCES = np.array([0.005, 0.005, 0.002, 0.02, 0.02]) ** 2
 
 
 def sim(params: Path, out: Path, *sets: str) -> Path:
-    from slip_ukf_ros.sim import main
+    from slip_ukf_ros.app.sim import main
 
     argv = [str(params), "--out", str(out)]
     for s in sets:
@@ -139,7 +139,7 @@ def test_e2_q_and_r_tuned_together(e2_tuned) -> None:
 
 def _copy_bag(src: Path, dst: Path, keep: set[str], rename: dict[str, str] | None = None) -> Path:
     """A bare MCAP with the ``keep`` topics of ``src`` (renamed by ``rename``), bytes unchanged."""
-    from slip_ukf_ros.msgs import TOPICS
+    from slip_ukf_ros.wire.msgs import TOPICS
 
     rename = rename or {}
     with McapFileWriter(dst) as w:

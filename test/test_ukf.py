@@ -7,13 +7,13 @@ import pytest
 from conftest import PARAMS
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from slip_ukf_ros.config import load_config
+from slip_ukf_ros.app.sim import run_experiment
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.core import model
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.kalman import process_model
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.ukf import BatchedSlipUKF, SlipUKF, UKFSettings, merwe_weights
-from slip_ukf_ros.sim import run_experiment
 
 
 @pytest.fixture(scope="module")

@@ -22,9 +22,9 @@ import pytest
 import ros_helpers as rh
 import yaml
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.track import planar_pose7
+from slip_ukf_ros.wire import msgs
 
 URDF = rh.ROOT / "urdf" / "tiago_like.urdf"
 DURATION = rh.E2_SUITE_DURATION  # s of run (the session's shared node-suite run, conftest.py)
@@ -120,7 +120,7 @@ def check_viewer_topics(topics: dict, meta: dict) -> None:
 
 @pytest.fixture(scope="module")
 def sim_bag(tmp_path_factory) -> Path:
-    from slip_ukf_ros.sim import main
+    from slip_ukf_ros.app.sim import main
 
     out = tmp_path_factory.mktemp("sim") / "e2"
     assert main([str(rh.E2), "--set", f"duration={DURATION}", "--out", str(out)]) == 0

@@ -4,7 +4,7 @@ Bit-equality is asserted only where the same code ran on the same bytes. Two ind
 one recording (rosbags vs the ``mcap`` reader, the column scan vs record-by-record deserialisation),
 or two numeric paths (numpy vs libm, SIMD vs scalar loops), are compared with :data:`DECODER_ULPS`
 units in the last place, relative: a decoded double is a byte copy, and the only arithmetic on the
-way (θ from the quaternion, :func:`slip_ukf_ros.msgs.yaw_of`) is one expression whose libm/SIMD
+way (θ from the quaternion, :func:`slip_ukf_ros.wire.msgs.yaw_of`) is one expression whose libm/SIMD
 variants differ by at most 1 ulp (numpy's AVX-512 ``arctan2`` vs ``math.atan2``); 4 ulp leaves room
 for one such step on either side and is still 10⁵ times below any physical effect in these runs.
 """

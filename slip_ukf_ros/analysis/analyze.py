@@ -40,7 +40,7 @@ import numpy as np
 
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag.mcap_scan import BagError, TruncatedBagWarning
-from slip_ukf_ros.cli import UserError, run_cli
+from slip_ukf_ros.base.cli import UserError, run_cli
 
 PROG = 'slip-ukf-analyze'
 
@@ -55,7 +55,7 @@ def analyze_run(path: str | Path, reestimate_nis: bool = False, params: str | No
     aligned, run = ser.load_run(loc.bag)
     config = None
     if params is not None:
-        from slip_ukf_ros.config import load_config
+        from slip_ukf_ros.base.config import load_config
 
         config = load_config(params, sets or [])
     else:
@@ -70,7 +70,7 @@ def analyze_run(path: str | Path, reestimate_nis: bool = False, params: str | No
         aligned.nis_source = f're-estimated ({int(np.isfinite(aligned.nis).sum())} of {aligned.steps} steps)'
     steady = None
     if config is not None:
-        from slip_ukf_ros.config import steady_start
+        from slip_ukf_ros.base.config import steady_start
 
         steady = steady_start(config)
     m = ser.run_metrics(steady_from=steady, aligned=(aligned, run))

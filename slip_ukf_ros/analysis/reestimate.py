@@ -47,7 +47,6 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs, progress
 from slip_ukf_ros.analysis import run_health
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis.inputs import (
@@ -59,7 +58,8 @@ from slip_ukf_ros.analysis.inputs import (
 from slip_ukf_ros.analysis.tables import grid_table
 from slip_ukf_ros.bag.mcap_scan import BagError
 from slip_ukf_ros.bag.reader import BagSeries
-from slip_ukf_ros.cli import (
+from slip_ukf_ros.base import progress
+from slip_ukf_ros.base.cli import (
     add_out_args,
     add_params_args,
     add_tail_args,
@@ -67,15 +67,16 @@ from slip_ukf_ros.cli import (
     prepare_out_dir,
     run_cli,
 )
-from slip_ukf_ros.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
+from slip_ukf_ros.base.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
+from slip_ukf_ros.base.param_file import ConfigError, parse_override
+from slip_ukf_ros.compose.factory import make_ukf, model_used, random_streams, robot_params
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.jit import warm
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.factory import make_ukf, model_used, random_streams, robot_params
-from slip_ukf_ros.param_file import ConfigError, parse_override
+from slip_ukf_ros.wire import msgs
 
 #: how much memory the stored covariances of one batch may take (the grid is split beyond it)
 P_STORE_BYTES = 256 * 2**20
@@ -105,7 +106,7 @@ class _Models:
         self.torso = torso
         self._tracker: Any = None
         if self.varying:
-            from slip_ukf_ros.analysis.model_tracker import ModelTracker  # Pinocchio; the node's exact cache
+            from slip_ukf_ros.compose.model_tracker import ModelTracker  # Pinocchio; the node's exact cache
 
             self._tracker = ModelTracker(shared)
 
@@ -298,7 +299,7 @@ def _spec(node: str, name: str):
 
 def _override(node: str, name: str, raw: str) -> str:
     """The ``--set`` text for one grid value; a number given to a fixed-length list fills it."""
-    from slip_ukf_ros.param_file import yaml_load
+    from slip_ukf_ros.base.param_file import yaml_load
 
     spec = _spec(node, name)
     value = yaml_load(raw) if raw.strip() else ''
@@ -311,7 +312,7 @@ def _override(node: str, name: str, raw: str) -> str:
 
 def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[str], list[Any]]]:
     """``NODE.PARAM=V1,V2`` texts → [(label, [--set texts], [values])]."""
-    from slip_ukf_ros.param_file import yaml_load
+    from slip_ukf_ros.base.param_file import yaml_load
 
     axes = []
     for text in specs:
@@ -387,10 +388,10 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
 
 def _status_rows(resolve: msgs.Resolver, t_ns: np.ndarray, est: Estimate) -> list[bytes]:
     """One /diagnostics status per step (``step``, ``nis``, ``repairs``) filled together
-    (bag/status_rows.py); the first row checked against rosbags' serialize_cdr as
+    (wire/status_rows.py); the first row checked against rosbags' serialize_cdr as
     runlog.diagnostics_rows checks its own."""
     from slip_ukf_ros.bag.runlog import diagnostics_rows
-    from slip_ukf_ros.bag.status_rows import status_rows
+    from slip_ukf_ros.wire.status_rows import status_rows
 
     nis = est.nis.tolist()
     values = {'step': list(map(msgs._value_str, range(len(t_ns)))), 'nis': list(map(msgs._value_str, nis)),

@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.reader import BagSeries
-from slip_ukf_ros.config import Config, steady_start
+from slip_ukf_ros.base.config import Config, steady_start
 from slip_ukf_ros.core.scoring import RunSeries, score
+from slip_ukf_ros.wire import msgs
 
 
 @dataclass
@@ -68,7 +68,7 @@ def build(
 
 def model_record(config: Config) -> dict[str, Any]:
     """metrics.json ``model``: the r, b, m, I the model used and where each came from."""
-    from slip_ukf_ros.factory import model_used, robot_params
+    from slip_ukf_ros.compose.factory import model_used, robot_params
 
     return model_used(robot_params(config.shared), config.shared)
 
@@ -127,7 +127,7 @@ def node_suite_metrics(
     """(metrics.json without ``faults`` and ``params``, the nodes' final statuses) of a node-suite
     bag: ``run`` as :func:`slip_ukf_ros.bag.columns.read_run` reads it, ``aligned`` its
     :func:`slip_ukf_ros.analysis.series.scoring_series`."""
-    from slip_ukf_ros.factory import step_count
+    from slip_ukf_ros.compose.factory import step_count
 
     finals = final_statuses(run.series)
     plant, est, ctl = finals.get("plant", {}), finals.get("estimator", {}), finals.get("controller", {})

@@ -28,12 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis.report import Timing, build
 from slip_ukf_ros.bag.columns import read_run
 from slip_ukf_ros.bag.mcap_scan import BagError
 from slip_ukf_ros.bag.reader import BagSeries, require_topics
 from slip_ukf_ros.core import scoring
+from slip_ukf_ros.wire import msgs
 
 #: topics the scoring needs (a step missing on one of them is dropped)
 ESTIMATE_TOPICS = ('/slip_ukf/slip', '/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/covariance')
@@ -234,13 +234,13 @@ def run_params(loc: RunLocation) -> dict[str, Any] | None:
 
 
 def config_from_params(params: dict[str, Any]):
-    """:class:`slip_ukf_ros.config.Config` of a metrics.json ``params`` mapping (as written by
+    """:class:`slip_ukf_ros.base.config.Config` of a metrics.json ``params`` mapping (as written by
     ``Config.as_dict``), validated again through :func:`config.load_config`."""
     import tempfile
 
     import yaml
 
-    from slip_ukf_ros.config import load_config
+    from slip_ukf_ros.base.config import load_config
 
     doc = {sec: {'ros__parameters': vals} for sec, vals in params.items()}
     with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as fh:
@@ -280,7 +280,7 @@ def run_metrics(
             params = run_params(locate(path))
             config = config_from_params(params) if params else None
         if config is not None:
-            from slip_ukf_ros.config import steady_start
+            from slip_ukf_ros.base.config import steady_start
 
             steady_from = steady_start(config)
     t = series.t

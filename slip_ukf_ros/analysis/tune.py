@@ -45,12 +45,12 @@ import numpy as np
 
 from slip_ukf_ros.analysis.inputs import Inputs
 from slip_ukf_ros.analysis.reestimate import _Models
-from slip_ukf_ros.config import Config
+from slip_ukf_ros.base.config import Config
+from slip_ukf_ros.compose.factory import make_ukf, random_streams
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.kalman import N_MEAS, N_STATE
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import BatchedSlipUKF
-from slip_ukf_ros.factory import make_ukf, random_streams
 
 #: the parameters ``--tune`` accepts: name → number of diagonal entries
 TUNABLE = {'estimator.q_diag': N_STATE, 'estimator.r_diag': N_MEAS}

@@ -25,12 +25,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.analysis import tune as tu
 from slip_ukf_ros.analysis.inputs import READ_TOPICS, Inputs, load_inputs, uses_applied
 from slip_ukf_ros.bag.mcap_scan import BagError
-from slip_ukf_ros.cli import (
+from slip_ukf_ros.base.cli import (
     UserError,
     add_out_args,
     add_params_args,
@@ -39,8 +38,9 @@ from slip_ukf_ros.cli import (
     prepare_out_dir,
     run_cli,
 )
-from slip_ukf_ros.config import Config, load_config
+from slip_ukf_ros.base.config import Config, load_config
 from slip_ukf_ros.core import metrics as mx
+from slip_ukf_ros.wire import msgs
 
 #: fewest steps the fit part and the held-out part may have
 MIN_STEPS = 20

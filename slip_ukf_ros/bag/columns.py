@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag import reader
 from slip_ukf_ros.bag.mcap_scan import (
     BagError,
@@ -36,6 +35,7 @@ from slip_ukf_ros.bag.mcap_scan import (
 )
 from slip_ukf_ros.bag.reader import BagSeries
 from slip_ukf_ros.core import angles
+from slip_ukf_ros.wire import msgs
 
 _U32 = struct.Struct('<I')
 _I32U32 = struct.Struct('<iI')

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros.wire import msgs
 
 MAGIC = b'\x89MCAP0\r\n'
 _OP_MESSAGE_INDEX = 0x07
@@ -96,7 +96,7 @@ class Scan:
 
 
 def check_type(path: str | Path, topic: str, typename: str) -> None:
-    """BagError unless a topic of :data:`slip_ukf_ros.msgs.TOPICS` has its own message type (a
+    """BagError unless a topic of :data:`slip_ukf_ros.wire.msgs.TOPICS` has its own message type (a
     bag whose ``/odom`` is ``std_msgs/msg/String`` is not a run of ours); other topics pass."""
     expected = msgs.TOPICS.get(topic)
     if expected is not None and typename != expected:

@@ -1,7 +1,7 @@
 """Read a recorded run (rosbag2 directory or bare ``.mcap``) into messages or numpy series.
 
 - :func:`open_messages` yields ``(topic, t_ns, msg)`` with messages deserialised by the rosbags
-  typestore (attribute access as on rclpy messages, so :mod:`slip_ukf_ros.msgs` readers apply).
+  typestore (attribute access as on rclpy messages, so :mod:`slip_ukf_ros.wire.msgs` readers apply).
   A complete file is read with rosbags' ``AnyReader`` (it opens a rosbag2 directory and a bare
   ``.mcap`` alike, checks the embedded type hashes and merges by log time).
 - :func:`iter_raw` yields ``(topic, t_ns, cdr_bytes)`` without deserialising, by a linear scan of
@@ -30,9 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import msgs
-from ..core.angles import quaternion_yaws
-from .mcap_scan import (
+from slip_ukf_ros.bag.mcap_scan import (
     BagError,
     Scan,
     TruncatedBagWarning,
@@ -40,6 +38,8 @@ from .mcap_scan import (
     is_complete,
     scan_records,
 )
+from slip_ukf_ros.core.angles import quaternion_yaws
+from slip_ukf_ros.wire import msgs
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +168,7 @@ class BagSeries:
     - ``/reference_path``: ``poses`` (M, 3) of the last path message
     - ``/diagnostics``, ``/slip_ukf/run_control``, ``/slip_ukf/step_status``: ``level`` (N,) (max over
       the statuses), ``status`` list of dicts (see
-      :func:`slip_ukf_ros.msgs.diagnostics_to_dict`)
+      :func:`slip_ukf_ros.wire.msgs.diagnostics_to_dict`)
     - ``/slip_ukf/nis``: ``nis`` (N,), ``rows`` (N,) measured rows, ``gated`` (N,) bool
     """
 
@@ -383,7 +383,7 @@ def read_series(
 ) -> BagSeries:
     """Numpy time series of a run (see :class:`BagSeries` for the arrays per topic).
 
-    Topics of :data:`slip_ukf_ros.msgs.TOPICS` absent from the file are present with zero-length
+    Topics of :data:`slip_ukf_ros.wire.msgs.TOPICS` absent from the file are present with zero-length
     arrays and count 0 (so :func:`require_topics` can name them). ``reader`` as in
     :func:`open_messages` (default the faster scan). A truncated file gives one
     :class:`TruncatedBagWarning` and ``truncated=True``.

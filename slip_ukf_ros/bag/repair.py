@@ -4,7 +4,7 @@ A killed recorder leaves a rosbag2 directory without ``metadata.yaml`` and an ``
 its summary and end magic: our readers read it to its last complete record (with a warning), but
 rosbags' ``AnyReader`` and the ``mcap`` package's seeking reader cannot open it. The repair
 rewrites every complete message (same topics, types, log times and CDR bytes; topics of
-:data:`slip_ukf_ros.msgs.TOPICS` with their usual QoS) into a fresh, complete rosbag2 directory
+:data:`slip_ukf_ros.wire.msgs.TOPICS` with their usual QoS) into a fresh, complete rosbag2 directory
 (:class:`~slip_ukf_ros.bag.writer.BagWriter`, zstd chunks) in the place of the old one, which is
 kept beside it as ``<bag>.truncated`` (nothing is lost). A bare ``.mcap`` is repaired the same way
 into a complete bare ``.mcap`` (the old file kept as ``<file>.truncated``).

@@ -7,7 +7,7 @@ nodes.
 Two writers make the same file, byte for byte (tested):
 
 - :func:`write_run_mcap` (used): each topic's messages have one fixed CDR layout for the whole run,
-  so they are serialised together from a byte template (:mod:`slip_ukf_ros.bag.cdr_template`), one
+  so they are serialised together from a byte template (:mod:`slip_ukf_ros.wire.cdr_template`), one
   numpy fill per field; ``/ground_truth/slip``, whose name list carries the mask, gets one template
   per mask pattern. The ~100 ``/diagnostics`` messages and the one ``/reference_path`` go through
   rosbags. About 5× faster than the reference (benchmarks/bench_bag.py).
@@ -32,16 +32,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.bag import viewer
-from slip_ukf_ros.bag.cdr_template import Template, diagnostic_array_cdr
 from slip_ukf_ros.bag.track import run_log_track
 from slip_ukf_ros.bag.writer import McapFileWriter
-from slip_ukf_ros.config import Config
+from slip_ukf_ros.base.config import Config
 from slip_ukf_ros.core.kalman import N_MEAS
 from slip_ukf_ros.core.loop import RunLog
 from slip_ukf_ros.core.model import RobotParams, body_velocity
 from slip_ukf_ros.core.twist import twist_covariances
+from slip_ukf_ros.wire import msgs, robot_msgs
+from slip_ukf_ros.wire.cdr_template import Template, diagnostic_array_cdr
 
 DIAGNOSTICS_PERIOD = 1.0  # s between /diagnostics messages of the in-process run
 #: topics of one step in the order the nodes publish them (step_messages' order)

@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.bag.track import Track
+from slip_ukf_ros.wire import msgs
 
 ViewerMessage = tuple[str, str, int, bytes]  # topic, msgtype, log time (ns), CDR bytes
 
@@ -394,7 +394,7 @@ def schemas() -> dict[str, str]:
 
 def urdf_text(urdf: str = '') -> str:
     """The URDF to publish: the file ``urdf`` (the shared ``urdf`` parameter) or the packaged one."""
-    from slip_ukf_ros.resources import default_urdf_path
+    from slip_ukf_ros.base.resources import default_urdf_path
 
     return open(urdf or default_urdf_path(), encoding='utf8').read()
 
@@ -402,7 +402,7 @@ def urdf_text(urdf: str = '') -> str:
 def add_topics(bag: Any) -> None:
     """Add the viewer topics (:data:`VIEWER_TOPICS`, :data:`LATCHED` transient local) to an open
     writer of :mod:`.writer`."""
-    from .writer import qos
+    from slip_ukf_ros.bag.writer import qos
 
     for topic, typename in VIEWER_TOPICS.items():
         latched = topic in LATCHED

@@ -21,7 +21,7 @@ to check it).
 ``typestore.serialize_cdr``), raw CDR ``bytes``/``memoryview`` (what rclpy ``raw=True``
 subscriptions deliver) or an rclpy message (serialised with ``rclpy.serialization``; rclpy is
 imported only then). Raw and rclpy-serialised bytes are decoded once as a check and cut at the
-message's end (see :meth:`_Base.serialize`). A topic of :data:`slip_ukf_ros.msgs.TOPICS` is added
+message's end (see :meth:`_Base.serialize`). A topic of :data:`slip_ukf_ros.wire.msgs.TOPICS` is added
 on its first write (``/reference_path`` offered transient local).
 """
 
@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from ..msgs import TOPICS, VIEWER_LATCHED, VIEWER_TOPICS, rosbags_resolver
-from .mcap_fast import fast_add, fast_add_many
-from .reader import BagError, decode_cdr
+from slip_ukf_ros.bag.mcap_fast import fast_add, fast_add_many
+from slip_ukf_ros.bag.reader import BagError, decode_cdr
+from slip_ukf_ros.wire.msgs import TOPICS, VIEWER_LATCHED, VIEWER_TOPICS, rosbags_resolver
 
 RAW_TYPES = (bytes, bytearray, memoryview)
 
@@ -339,7 +339,7 @@ class McapFileWriter(_Base):
     def _open_storage(self) -> None:
         from mcap.writer import CompressionType, Writer
 
-        from .. import __version__
+        from slip_ukf_ros import __version__
 
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -42,16 +42,16 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs, robot_msgs
-from slip_ukf_ros.analysis.model_tracker import ModelTracker
+from slip_ukf_ros.compose.factory import make_controller_step
+from slip_ukf_ros.compose.model_tracker import ModelTracker
 from slip_ukf_ros.core.loop import ControllerStep
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.reference_limit import ReferenceLimiter
-from slip_ukf_ros.factory import make_controller_step
 from slip_ukf_ros.nodes.common import SlipNode
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.nodes.validation import InputChecks
+from slip_ukf_ros.wire import msgs, robot_msgs
 
 
 def _reference(msg: Any, _joints: tuple[str, str]) -> tuple[np.ndarray, float, float]:

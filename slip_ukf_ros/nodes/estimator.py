@@ -38,10 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.analysis.model_tracker import ModelTracker
+from slip_ukf_ros.compose.factory import nis_gate_threshold, random_streams
+from slip_ukf_ros.compose.model_tracker import ModelTracker
 from slip_ukf_ros.core.engine import ALL_ROWS, POSE_ROWS, WHEEL_ROWS, Measurement, StepEngine
-from slip_ukf_ros.factory import nis_gate_threshold, random_streams
 from slip_ukf_ros.nodes import estimator_inputs, tf_live
 from slip_ukf_ros.nodes.common import SlipNode
 from slip_ukf_ros.nodes.estimator_guard import GuardedInputs
@@ -52,7 +51,8 @@ from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.nodes.summaries import Cadence, RunningMean, StepTimes
 from slip_ukf_ros.nodes.validation import InputChecks
-from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import msgs
+from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter

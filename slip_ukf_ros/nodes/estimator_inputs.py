@@ -33,15 +33,15 @@ import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
-from slip_ukf_ros import msgs, robot_msgs
+from slip_ukf_ros.compose.factory import make_ukf
+from slip_ukf_ros.compose.fusion_sim import make_fusion_step
 from slip_ukf_ros.core.engine import Measurement, Step
 from slip_ukf_ros.core.fusion_inputs import InputSpec, inputs_from_config, to_measurement
 from slip_ukf_ros.core.fusion_loop import FusionView
 from slip_ukf_ros.core.fusion_outputs import ImmobilizationDetector, SlipObservability
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.factory import make_ukf
-from slip_ukf_ros.fusion_sim import make_fusion_step
 from slip_ukf_ros.nodes.estimator_order import StampOrder
+from slip_ukf_ros.wire import msgs, robot_msgs
 
 MIN_HISTORY_S = 1.0
 STALL_TOPIC = "/slip_ukf/stall"
@@ -54,7 +54,7 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=R
 
 
 def new_filter(config: Any, section: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> Any:
-    """The node's filter: today's (:func:`~slip_ukf_ros.factory.make_ukf`) without declared inputs,
+    """The node's filter: today's (:func:`~slip_ukf_ros.compose.factory.make_ukf`) without declared inputs,
     else the fusion UKF, its seven states started as the 7-state filter's (the same stream)."""
     ukf = make_ukf(section, params, rng)
     inputs = inputs_from_config(section)

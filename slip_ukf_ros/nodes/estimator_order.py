@@ -27,9 +27,9 @@ import time
 from collections import Counter
 from typing import Any
 
-from slip_ukf_ros import msgs
 from slip_ukf_ros.core.engine import ALL_ROWS
 from slip_ukf_ros.core.fusion_loop import UpdateLedger
+from slip_ukf_ros.wire import msgs
 
 #: while a backlog drains, at most this many queued measurements wait for the slowest fast stream
 DRAIN_LIMIT = 500

@@ -3,7 +3,7 @@
 Each engine step publishes, stamped with its measurement's stamp: ``/slip_ukf/odom``,
 ``/slip_ukf/joint_states``, ``/slip_ukf/slip``, ``/slip_ukf/covariance``, ``/slip_ukf/nis`` and
 one ``/slip_ukf/step_status``; with the load states (``estimator.model: load``) also
-``/slip_ukf/load`` (:data:`~slip_ukf_ros.robot_msgs.LOAD_TOPIC`: F and M, their variances in
+``/slip_ukf/load`` (:data:`~slip_ukf_ros.wire.robot_msgs.LOAD_TOPIC`: F and M, their variances in
 ``/slip_ukf/covariance``, which then is the full 9 × 9 P, the load's rows last). The 1 Hz
 summary and the final values are built here from the node's counters (their meaning: the
 estimator rows of docs/faults.md) and its running NIS check (nodes/estimator_health.py: WARN
@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.core.engine import Step
 from slip_ukf_ros.core.fusion_loop import step_nis
 from slip_ukf_ros.core.load_filter import load_slice
 from slip_ukf_ros.core.twist import body_twist
 from slip_ukf_ros.nodes.common import yield_cpu
+from slip_ukf_ros.wire import msgs, robot_msgs
 
 STEP_STATUS = "/slip_ukf/step_status"  # one status per step: the counters, for tests and analysis
 

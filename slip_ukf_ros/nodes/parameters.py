@@ -1,6 +1,6 @@
-"""Node parameters from the schema of :mod:`slip_ukf_ros.config`: declared with descriptors
+"""Node parameters from the schema of :mod:`slip_ukf_ros.base.config`: declared with descriptors
 (description, range, read-only), overrides validated before they are declared, and the declared
-values turned into a validated :class:`~slip_ukf_ros.config.Config` (docs/nodes.md "Parameters")."""
+values turned into a validated :class:`~slip_ukf_ros.base.config.Config` (docs/nodes.md "Parameters")."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from slip_ukf_ros import config as cfg
-from slip_ukf_ros.config import Config
-from slip_ukf_ros.param_file import ConfigError
+from slip_ukf_ros.base import config as cfg
+from slip_ukf_ros.base.config import Config
+from slip_ukf_ros.base.param_file import ConfigError
 
 _PTYPE = {
     "float": Parameter.Type.DOUBLE,
@@ -129,8 +129,8 @@ def default_torque_limit(shared: dict[str, Any]) -> float:
     """``controller.torque_limit`` 0 in a node started on its own (no plant section to read):
     the smaller wheel joint ``<limit effort>`` of the URDF (``urdf``, else the packaged one),
     else ``plant.effort_limit``'s default (N m). The launcher writes the resolved value instead."""
-    from slip_ukf_ros.factory import wheel_effort_limit
-    from slip_ukf_ros.resources import default_urdf_path
+    from slip_ukf_ros.base.resources import default_urdf_path
+    from slip_ukf_ros.compose.factory import wheel_effort_limit
 
     joints = (str(shared["left_wheel_joint"]), str(shared["right_wheel_joint"]))
     limit = wheel_effort_limit(str(shared.get("urdf") or default_urdf_path()), joints)

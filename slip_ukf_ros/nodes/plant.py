@@ -70,13 +70,13 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
+from slip_ukf_ros.compose.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.core.torques import wheel_torque
-from slip_ukf_ros.factory import fault_stream, make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, yield_cpu
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.plants.sensors import SensorSuite
-from slip_ukf_ros.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, reading_message, sensor_topics
+from slip_ukf_ros.wire import msgs
+from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, reading_message, sensor_topics
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
 
@@ -85,7 +85,7 @@ def movable_joints(urdf: str, torso: bool) -> list[str]:
     """Names of the URDF's movable (non-fixed) joints in file order; the torso only if ``torso``."""
     import xml.etree.ElementTree as ET
 
-    from slip_ukf_ros.resources import default_urdf_path
+    from slip_ukf_ros.base.resources import default_urdf_path
 
     root = ET.parse(urdf or default_urdf_path()).getroot()
     names = [j.get("name", "") for j in root.iter("joint") if j.get("type") != "fixed"]

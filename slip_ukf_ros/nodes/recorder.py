@@ -1,4 +1,4 @@
-"""``recorder`` node: every topic of :data:`slip_ukf_ros.msgs.TOPICS` into a rosbag2 MCAP bag,
+"""``recorder`` node: every topic of :data:`slip_ukf_ros.wire.msgs.TOPICS` into a rosbag2 MCAP bag,
 and the base's sensor topics the plant publishes (:data:`RECORDED_SENSOR_TOPICS`) and the load
 estimate (``/slip_ukf/load``, ``estimator.model: load``), each added with its first message.
 
@@ -37,15 +37,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.track import TrackBuilder
 from slip_ukf_ros.bag.writer import BagWriter, qos
+from slip_ukf_ros.base.param_file import ConfigError
 from slip_ukf_ros.nodes.common import DRAIN_TIME, READY_PERIOD, RECORDED_MESSAGE, RUN_CONTROL, RUN_NODES, SlipNode
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
-from slip_ukf_ros.nodes.wire import cdr_end
-from slip_ukf_ros.param_file import ConfigError
+from slip_ukf_ros.wire import msgs, robot_msgs
+from slip_ukf_ros.wire.step_cdr import cdr_end
 
 NO_HEADER = {"/slip_ukf/covariance": "/slip_ukf/odom"}  # header-less topic → its stamped partner
 #: the base's sensor topics recorded when published (the suite's names; a TIAGo's IMU and AMCL pose)

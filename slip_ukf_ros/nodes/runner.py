@@ -11,8 +11,8 @@ from typing import Any, ClassVar, Protocol
 
 import rclpy
 
-from slip_ukf_ros import config as cfg
-from slip_ukf_ros.param_file import ConfigError
+from slip_ukf_ros.base import config as cfg
+from slip_ukf_ros.base.param_file import ConfigError
 
 
 class RunnableNode(Protocol):

@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros import msgs
-from slip_ukf_ros.factory import make_reference_from, step_count
+from slip_ukf_ros.compose.factory import make_reference_from, step_count
 from slip_ukf_ros.nodes.common import SlipNode
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
+from slip_ukf_ros.wire import msgs
 
 PATH_POSES = 1000  # at most this many poses in /reference_path
 

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 import pybullet
 
+from slip_ukf_ros.base.inertia import WHEEL_JOINTS, robot_params_from_urdf
+from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
@@ -34,9 +36,7 @@ from slip_ukf_ros.plants.contact import (
     wheel_friction,
 )
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _profile, frozen_urdf_file
-from slip_ukf_ros.plants.inertia import WHEEL_JOINTS, robot_params_from_urdf
 from slip_ukf_ros.plants.rotations import quat_matrix
-from slip_ukf_ros.resources import default_urdf_path
 
 GRAVITY = terrain.GRAVITY  # m/s²
 CONTACT_MODELS = ("creep", "coulomb")
@@ -222,7 +222,7 @@ class BulletPlant(BulletSensing, ClosablePlant):
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> BulletPlant:
-        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.config.load_config`.
+        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`.
 
         Reads ``physics_rate``, ``lateral_friction``, ``spinning_friction``, ``rolling_friction``,
         ``anisotropic_friction``, ``mu``, ``mu2`` (−1: unset), ``effort_limit``,

@@ -14,10 +14,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from slip_ukf_ros.base import inertia
 from slip_ukf_ros.core.angles import wire_yaw, wrap
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.slip import SLIP_SPEED_FLOOR, true_slip
-from slip_ukf_ros.plants import inertia, terrain
+from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT
 from slip_ukf_ros.plants.rotations import matmul, quat_matrix

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slip_ukf_ros.plants import inertia
-from slip_ukf_ros.plants.inertia import WHEEL_JOINTS
+from slip_ukf_ros.base import inertia
+from slip_ukf_ros.base.inertia import WHEEL_JOINTS
 
 TORSO_JOINT = "torso_lift_joint"
 ARM_JOINT = "arm_swing_joint"

@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from slip_ukf_ros.base.inertia import robot_params_from_urdf
+from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _profile, rigid_upper_body_urdf
-from slip_ukf_ros.plants.inertia import robot_params_from_urdf
 from slip_ukf_ros.plants.mujoco_friction import DEFAULT_SOLIMP, DEFAULT_SOLREF, wheel_contact
 from slip_ukf_ros.plants.mujoco_model import build_world, mujoco
 from slip_ukf_ros.plants.mujoco_sensing import MujocoSensing
-from slip_ukf_ros.resources import default_urdf_path
 
 PHYSICS_RATE = 500.0  # Hz, the default physics step rate (2 ms)
 SETTLE_TIME = 0.2  # s of zero-torque physics before t = 0 (contacts settle)
@@ -118,7 +118,7 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         """The URDF to simulate: the file, or with torso and arm frozen where their profiles are constant."""
         if not self.rigid_upper_body:
             return self.urdf_path.read_text()
-        from slip_ukf_ros.plants import inertia
+        from slip_ukf_ros.base import inertia
 
         names = inertia.load(self.urdf_path).model
         q = {TORSO_JOINT: float(self.torso_profile[1][0]), ARM_JOINT: float(self.arm_profile[1][0])}
@@ -126,7 +126,7 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
 
     @classmethod
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> MujocoPlant:
-        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.config.load_config`."""
+        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`."""
         p = plant_section
         return cls(
             dt=dt, physics_rate=p.get("physics_rate", 0.0), ground_incline=p.get("ground_incline", 0.0),

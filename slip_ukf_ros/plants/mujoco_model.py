@@ -22,9 +22,9 @@ except ImportError as exc:  # pragma: no cover - exercised on machines without t
         "plant.backend mujoco needs the mujoco package: pip install 'mujoco==4.2.0' "
         "(or pip install -e '.[mujoco]'; make setup installs it)") from exc
 
+from slip_ukf_ros.base.inertia import WHEEL_JOINTS
 from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT
-from slip_ukf_ros.plants.inertia import WHEEL_JOINTS
 from slip_ukf_ros.plants.mujoco_friction import CASTER_SOLIMP, CASTER_SOLREF, WheelContact
 
 FLOOR = "floor"

@@ -16,9 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from slip_ukf_ros.base import inertia
 from slip_ukf_ros.core.angles import wire_yaw, wrap
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.plants import inertia
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.bullet_sensing import BulletSensing
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT

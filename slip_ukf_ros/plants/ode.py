@@ -80,7 +80,7 @@ class OdePlant:
 
     @classmethod
     def from_config(cls, plant: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> OdePlant:
-        """Build from the merged ``plant`` section of a :class:`~slip_ukf_ros.config.Config`."""
+        """Build from the merged ``plant`` section of a :class:`~slip_ukf_ros.base.config.Config`."""
         return cls(
             params,
             plant["dt"],
