@@ -26,9 +26,9 @@ def test_old_path_is_the_module_at_its_new_home(old):
 
 
 def test_old_package_path_does_not_load_a_submodule_twice():
-    from slip_ukf_ros.app.campaign import engine
-
     import slip_ukf_ros.campaign.engine as old
+
+    from slip_ukf_ros.app.campaign import engine
 
     assert old is engine
     assert sys.modules["slip_ukf_ros.campaign.engine"] is sys.modules["slip_ukf_ros.app.campaign.engine"]
