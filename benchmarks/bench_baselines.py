@@ -1,4 +1,4 @@
-"""Estimation baselines (issue 7): no compensation (i_e = 0), our UKF, an EKF of the same model and
+"""Estimation baselines: no compensation (i_e = 0), our UKF, an EKF of the same model and
 the truth oracle, on the same scenarios and seeds; tracking error and slip RMSE per method.
 
     python benchmarks/bench_baselines.py [--scenarios e2 own e8_high e8_low] [--duration S]

@@ -1,4 +1,4 @@
-"""PyBullet plant speed (issues 3 and 12): physics + sensing in-process, 100 Hz control, the creep
+"""PyBullet plant speed: physics + sensing in-process, 100 Hz control, the creep
 contact (500 Hz physics, 20 solver iterations, forces each sub-step) beside the coulomb one (1 kHz,
 internal sub-steps) in one run, against the 30× (creep) and 20× (coulomb) real-time targets.
 
@@ -25,8 +25,8 @@ import pybullet
 
 from slip_ukf_ros.plants.bullet import BulletPlant
 
-TARGET_RTF = 20.0  # coulomb plant (issue 3)
-TARGET_RTF_CREEP = 30.0  # creep plant (issue 12)
+TARGET_RTF = 20.0  # coulomb plant
+TARGET_RTF_CREEP = 30.0  # creep plant
 TORQUE = (0.6, 0.5)  # N·m: a gentle left curve, no slip
 
 

@@ -1,4 +1,4 @@
-"""Core speed (issues 2 and 14): the compiled filter step against FilterPy and against our numpy
+"""Core speed: the compiled filter step against FilterPy and against our numpy
 reference, the E2 loop in-process, the whole ``slip-ukf-sim`` and ``slip-ukf-reestimate``
 commands start to exit, and batched filter throughput, all measured in the same run.
 

@@ -1,4 +1,4 @@
-"""The step engine's cost (issue 13): core/engine.StepEngine against calling predict + update
+"""The step engine's cost: core/engine.StepEngine against calling predict + update
 directly, on the same filter and inputs, measured in the same run (ratios compare across machines).
 
 Rows: lock-step steps (one five-row update per step, what the simulator and re-estimation do) for

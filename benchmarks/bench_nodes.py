@@ -1,4 +1,4 @@
-"""Node-suite speed (issue 4): lock-step and free-run through ``slip-ukf-launch`` (five processes,
+"""Node-suite speed: lock-step and free-run through ``slip-ukf-launch`` (five processes,
 real DDS, recorded to MCAP), with the figures the plant measures itself.
 
 - lock-step at dt = 0.01 s with the PyBullet plant (E8 low friction) and the ODE plant (E2):
@@ -7,7 +7,7 @@ real DDS, recorded to MCAP), with the figures the plant measures itself.
 - free-run at 100 Hz (real_time_factor 1) for 60 s: deadline misses and the p99 latency from
   measurement to torque command.
 
-Targets (issue 14): lock-step ODE E2 ≥ 6x real time (the PyBullet lock-step is printed against
+Targets (README, Speed): lock-step ODE E2 ≥ 6x real time (the PyBullet lock-step is printed against
 the same figure) and 0 missed steps; free-run 0 deadline misses and p99 ≤ 5 ms. Every run prints
 the load average at its end (2 shared cores: only ratios within one run count).
 

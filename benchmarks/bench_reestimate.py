@@ -1,4 +1,4 @@
-"""Where ``slip-ukf-reestimate`` of a 100 s E2 run spends its time (issue 14's ≤ 0.5 s target).
+"""Where ``slip-ukf-reestimate`` of a 100 s E2 run spends its time (target ≤ 0.5 s, start to exit).
 
 Prints, for one recorded 100 s E2 run (``slip-ukf-sim``, 10 001 steps, ~130k messages):
 the whole command start to exit (with and without ``--no-mcap``), and in one process the CPU

@@ -5,8 +5,8 @@ Records a 5 s E2 run with ``slip-ukf-sim``, replays its ``/clock`` in real time 
 (``clock_probe.py``) on a domain of its own, and prints the inter-arrival error (arrival interval
 minus recorded interval) median / p99 / max in ms and the drift over the run. The figures the
 replay aims at on an idle machine: median ≤ 0.2 ms, p99 ≤ 1 ms, drift ≤ 5 ms; printed as ratios to
-those, not asserted (a loaded machine moves them: issue 11 measured p99 1.37 ms on a busy 2-core
-machine).
+those, not asserted (a loaded machine moves them: p99 was 1.37 ms on a busy 2-core machine,
+2026-12-15).
 
     python benchmarks/bench_replay.py [--duration 5] [--repeat 3]
 """

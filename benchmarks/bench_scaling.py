@@ -1,4 +1,4 @@
-"""How cost grows (issue 7): batched UKF throughput against N, in-process loop real-time factors,
+"""How cost grows: batched UKF throughput against N, in-process loop real-time factors,
 and time per simulated second against run length (must stay flat: no growth from history).
 
     python benchmarks/bench_scaling.py [--lengths 10 100 1000]
@@ -25,7 +25,7 @@ def batched_throughput(n: int, steps: int, compiled: bool = True, split: bool = 
     """Filter-steps per second (predict + update) of N filters advanced together (compiled
     kernels, or the numpy reference with ``compiled=False``). ``split`` reads the state between
     predict and update: the deferred predict then runs alone, two compiled calls a step instead
-    of the fused one (from PARALLEL_FROM filters on, two parallel kernels: session 4's path)."""
+    of the fused one (from PARALLEL_FROM filters on, two parallel kernels)."""
     params = RobotParams(0.0985, 0.2022, 62.758, 1.6434)
     rng = np.random.default_rng(0)
     x0 = np.tile([1.0, 1.0, 0.78, 3.0, 3.0, 0.1, 0.1], (n, 1)) + 0.01 * rng.standard_normal((n, 7))

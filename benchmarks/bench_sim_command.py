@@ -1,4 +1,4 @@
-"""The whole ``slip-ukf-sim`` command, start to exit: E2, ODE plant, 100 s (issue 14: ≥ 100× real time).
+"""The whole ``slip-ukf-sim`` command, start to exit: E2, ODE plant, 100 s (target ≥ 100× real time).
 
 Prints the best of ``--repeat`` wall times of the command as a subprocess (python start, imports,
 the loop, run.mcap, metrics.json), its real-time factor (simulated s / wall s) and ratio to the

@@ -1,4 +1,4 @@
-"""Tuning Q and R (issue 15): the 12 diagonal entries fitted on a 100 s E2 run (target <= 30 s on
+"""Tuning Q and R: the 12 diagonal entries fitted on a 100 s E2 run (target <= 30 s on
 2 cores), the cost of one pass against the number of candidates, and scipy.optimize's
 Nelder-Mead and Powell on the same objective (one candidate per pass, as they evaluate).
 

@@ -1,4 +1,4 @@
-"""Where the node suite's lock-step time goes (issue 14): cProfile every node process of one
+"""Where the node suite's lock-step time goes: cProfile every node process of one
 ``slip-ukf-launch`` run (ODE plant, E2, 20 s by default) and print, per node, the CPU time, the
 share spent waiting/inside rclpy (DDS, executor, serialisation) and the top functions of our own.
 

@@ -28,13 +28,13 @@ atexit.register(_SESSION_LOCK.close)
 os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN)
 
 
-#: test modules that read the session's shared node-suite run (:func:`e2_suite_run`): with
+#: test modules that read the suite's shared node-suite run (:func:`e2_suite_run`): with
 #: pytest-xdist (``make test``: ``-n 2 --dist loadgroup``) they run in one worker, so it runs once
 E2_SUITE_MODULES = ("test_nodes", "test_viewer", "test_analysis", "test_viewer_progress")
-#: the modules that read the session's free-run launch with the estimator stopped (:func:`freerun_stall`)
+#: the modules that read the suite's shared free-run launch with the estimator stopped (:func:`freerun_stall`)
 FREERUN_STALL_MODULES = ("test_applied_torque", "test_diagnostics")
-#: groups that take longest after the shared run's (CPU s measured in a two-worker pass, session 4:
-#: e2_suite 123, test_tune 128, test_sweep 75, test_faults_launch 71, test_creep_scenarios 56,
+#: groups that take longest after the shared run's (CPU s measured in a two-worker pass, 2-core VM
+#: under load, 2026-12-19: e2_suite 123, test_tune 128, test_sweep 75, test_faults_launch 71, test_creep_scenarios 56,
 #: freerun_stall 41; the next, test_faults_estimator, 34): handed out first, so no worker is left
 #: with a long group at the end while the other idles; the rest keep their order
 LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_creep_scenarios", "freerun_stall")
@@ -42,7 +42,7 @@ LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_creep_sc
 
 def pytest_collection_modifyitems(config, items):
     """Each module one xdist group (its module-scoped fixtures are computed once, in one worker),
-    the modules of a shared session run one group, the longest groups first."""
+    the modules of a shared run one group, the longest groups first."""
     def group(item) -> str:
         module = item.path.stem
         if module in E2_SUITE_MODULES:
@@ -94,7 +94,7 @@ def _release_ros_domains():
 # ---------------------------------------------------------------------------- CPU cost per test
 # SLIP_UKF_TEST_CPU=FILE: write each test's CPU seconds (this process + every child process it waited
 # for, and their children: user + system) to FILE, most expensive first. CPU time, unlike wall time,
-# hardly depends on how loaded the machine is: the measure of what a test costs (issue 11's budget).
+# hardly depends on how loaded the machine is: the measure of what a test costs (docs/test_suite.md).
 _CPU_FILE = os.environ.get("SLIP_UKF_TEST_CPU", "")
 _cpu_costs: dict[str, float] = {}
 

@@ -241,7 +241,7 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     if mode == "lockstep":
         # a lock-step suite at SCHED_FIFO keeps both cores busy, and this process's probe (normal
         # scheduling) was starved: its reliable /clock reader stopped draining until the plant's
-        # publish failed (session 5). The stall's behaviour does not depend on the class.
+        # publish failed. The stall's behaviour does not depend on the class.
         cmd += ["--scheduling", "normal"]
     proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     probe = None

@@ -4,7 +4,7 @@
   own from the allocator ``slip-ukf-launch`` uses (:mod:`slip_ukf_ros.app.domains`: the pool
   ``SLIP_UKF_DOMAIN_RANGE``, lock files in ``/tmp/slip_ukf_ros_domains/``, never the user's own
   ``ROS_DOMAIN_ID``), so parallel test runs and launches never see each other;
-- :func:`colcon_install` builds the package once per test session into a temporary workspace.
+- :func:`colcon_install` builds the package once per test run into a temporary workspace.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ UNTIL_STOPPED = "duration=600"
 #: node's start-up alone took > 120 s at load average 25 with two CPU hogs)
 HANG_GUARD = 600.0
 
-#: simulated seconds of the E2 run that the session's shared node-suite run (conftest.py's
+#: simulated seconds of the E2 run that the suite's shared node-suite run (conftest.py's
 #: ``e2_suite_run``) lasts: test_nodes, test_viewer and test_analysis read the same bag
 E2_SUITE_DURATION = 5.0
 
@@ -265,7 +265,7 @@ _colcon: dict[str, Path] = {}
 
 
 def colcon_install(base: Path) -> Path:
-    """Build the package with colcon once per session (sources copied to ``base/ws/src``);
+    """Build the package with colcon once per test run (sources copied to ``base/ws/src``);
     returns the install prefix of the package (``.../install/slip_ukf_ros``)."""
     if "prefix" in _colcon:
         return _colcon["prefix"]

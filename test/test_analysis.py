@@ -1,4 +1,4 @@
-"""Analysis, figures, replay and re-estimation of recorded runs (issue 5).
+"""Analysis, figures, replay and re-estimation of recorded runs.
 
 Runs on a 5 s E2 run (501 steps). The ROS tests start real processes (estimator node, recorder
 node, slip-ukf-replay, a probe subscriber), each test in a ROS_DOMAIN_ID of its own (181-230,
@@ -191,7 +191,7 @@ def test_reestimate_reproduces_the_recorded_estimates_to_1e9(wire_run) -> None:
 
 
 def test_node_suite_bag_metrics_and_reestimation(e2_suite_run, tmp_path) -> None:
-    """A slip-ukf-launch bag (rosbag2 directory; the session's shared E2 run, conftest.py): the
+    """A slip-ukf-launch bag (rosbag2 directory; the suite's shared E2 run, conftest.py): the
     launcher's metrics, NIS of every step from /slip_ukf/nis, and the recorded estimates
     reproduced to 1e-9 (exactly, here)."""
     run = e2_suite_run["dir"]
@@ -377,7 +377,7 @@ CLOCK_PROBE = ROOT / "benchmarks" / "clock_probe.py"  # also used by benchmarks/
 
 def test_replay_keeps_the_recorded_timing_on_clock(sim_run, procs, tmp_path) -> None:
     """Every recorded /clock stamp arrives, once, in the recorded order, from a real-time replay.
-    How evenly they arrive is a speed figure: benchmarks/bench_replay.py prints it (issue 11)."""
+    How evenly they arrive is a speed figure: benchmarks/bench_replay.py prints it."""
     env = ros_env()
     out = tmp_path / "arrivals.json"
     probe, log = procs.start("probe", [sys.executable, str(CLOCK_PROBE), "501", str(out)], env)

@@ -1,10 +1,10 @@
-"""Issue 18: the torque the plant actually applied, and a controller that answers each stamp once.
+"""The torque the plant actually applied, and a controller that answers each stamp once.
 
 A real ``slip-ukf-launch`` run (E2, ODE plant, real processes over DDS) whose estimator is stopped
 with SIGSTOP and continued (``faults_peer.estimator_stall_run``), in lock-step for 0.6 s of sim time
 (``plant.step_timeout`` 0.05 s: the plant moves on with the held pair; ~3 s of wall time) and in
 free-run for 3 s of sim time (the plant goes on in real time; the controller's watchdog sends zero
-torques; the estimator's backlog arrives late; the session's run, shared with test_diagnostics). Then:
+torques; the estimator's backlog arrives late; the suite's shared run, with test_diagnostics). Then:
 
 - the bag's ``/slip_ukf/applied_torque`` is what the plant integrated: the ODE plant re-integrated
   in this process from those torques reproduces the recorded ground truth of every step (1e-9: the
@@ -37,7 +37,7 @@ REESTIMATE_TOL = 1e-9  # the brief's bound: the node and re-estimation run the s
 
 @pytest.fixture(scope="module", params=["freerun", pytest.param("lockstep", marks=pytest.mark.slow)])
 def stalled(request, tmp_path_factory):
-    """The free-run case is the session's shared run (conftest.py: ``freerun_stall``)."""
+    """The free-run case is the suite's shared run (conftest.py: ``freerun_stall``)."""
     if request.param == "freerun":
         return request.getfixturevalue("freerun_stall")
     return fp.estimator_stall_run(tmp_path_factory.mktemp(request.param) / "run", request.param)

@@ -1,6 +1,6 @@
-"""The PyBullet plant reads the world once per physics sub-step (issue 14): that one read serves the
-next sub-step's creep forces, the friction patches and the control step's sensing. Held here to the
-plant as it stepped before, every read made where it is used, on the real engine."""
+"""The PyBullet plant reads the world once per physics sub-step: that one read serves the
+next sub-step's creep forces, the friction patches and the control step's sensing. Held here to a
+reference step that makes every read where it is used, on the real engine."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def torques(k: int) -> tuple[float, float]:
 
 
 def reference_step(plant: BulletPlant, tau: tuple[float, float]) -> PlantSample:
-    """``plant.step(tau)`` with every world read made where it is used (as before issue 14's cut).
+    """``plant.step(tau)`` with every world read made where it is used (the reference).
 
     The same PyBullet calls that change the world, in the same order and with the same arguments;
     only the reads (link states, contact points) come at other moments and more often.

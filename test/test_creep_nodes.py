@@ -1,4 +1,4 @@
-"""The node suite on the creep plant (issue 12): ``slip-ukf-launch`` reproduces ``slip-ukf-sim`` on
+"""The node suite on the creep plant: ``slip-ukf-launch`` reproduces ``slip-ukf-sim`` on
 E11 (towing, creep contact, payload-free), 4 s, to 1e-6 relative."""
 
 from __future__ import annotations

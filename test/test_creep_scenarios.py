@@ -1,4 +1,4 @@
-"""E9–E11 (issue 12) in-process on the creep plant: real steady slip, the estimate following it, and
+"""E9–E11 in-process on the creep plant: real steady slip, the estimate following it, and
 compensation removing the slip-caused tracking error (against the same load on the coulomb plant).
 
 Slip signs: E10 brakes down a ramp (negative slip) and E9's circle climbs and descends its incline,

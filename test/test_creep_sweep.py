@@ -1,4 +1,4 @@
-"""Friction sweeps on the creep plant (issue 12), in-process, slow-marked (``make test-slow``):
+"""Friction sweeps on the creep plant, in-process, slow-marked (``make test-slow``):
 E9 at μ = 1 … 0.05 (slip truth and estimate against μ, tracking), and the report's own E8 settings
 on either contact model at the same levels (no level loses the robot)."""
 

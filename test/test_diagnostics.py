@@ -1,4 +1,4 @@
-"""Diagnostics as ROS users expect them (issue 16 item 3), with real nodes over DDS.
+"""Diagnostics as ROS users expect them, with real nodes over DDS.
 
 (a) a lock-step run: on ``/diagnostics`` only the 1 Hz summaries (one per node and second of sim
 time, named ``slip_ukf/<node>``, level OK in a clean run) and no run protocol; the protocol

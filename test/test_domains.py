@@ -1,4 +1,4 @@
-"""The one ROS_DOMAIN_ID allocator (issue 11): a shared pool configurable by SLIP_UKF_DOMAIN_RANGE,
+"""The one ROS_DOMAIN_ID allocator: a shared pool configurable by SLIP_UKF_DOMAIN_RANGE,
 exclusive across processes, never the user's own domain; a bad range stops the launcher with exit
 2 and one line before anything starts."""
 

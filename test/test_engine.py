@@ -1,4 +1,4 @@
-"""Issue 13, the estimator step engine (core/engine.py) on asynchronous, shuffled and late input.
+"""The estimator step engine (core/engine.py) on asynchronous, shuffled and late input.
 
 The stream is what a real base gives: pose at 50 Hz, wheel speeds at 100 Hz 3 ms after the
 pose, torques at 100 Hz 1 ms after that, all measured on a robot driving a gentle arc with slip

@@ -1,4 +1,4 @@
-"""Issue 8, controller node: no estimate → zero torque and an ERROR until estimates return;
+"""Controller node faults: no estimate → zero torque and an ERROR until estimates return;
 torques saturated; slip clamped before 1/(1 − i); non-finite input → zero torque; a jumping
 reference is followed without torques beyond the limit.
 
@@ -111,7 +111,7 @@ def test_no_estimate_zero_torque_and_error_until_estimates_return(rig):
     """The watchdog counts sim time (/clock) but looks at it from a wall-clock poll (every 20 ms):
     the test drives the clock itself, one /clock at a time, waiting for the node's answer before the
     next, so that the node sees every instant and the steps with zero torques are the same however
-    loaded the machine is (issue 11): exactly the steps more than 0.05 s after the last estimate."""
+    loaded the machine is: exactly the steps more than 0.05 s after the last estimate."""
     r = rig(estimate_timeout=0.05)
     omega, slip = np.array([3.0, 3.0]), np.zeros(2)
 

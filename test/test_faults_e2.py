@@ -1,4 +1,4 @@
-"""Issue 8, fault injection through the node suite: E2 still meets its slip bound.
+"""Fault injection through the node suite: E2 still meets its slip bound.
 
 E2 (``params/e2_ode_alpha0001_bezier.yaml``) with the plant's fault injection: 10 % of the
 measurements dropped, or 1 % outliers (1 m / 1 rad / 1 rad/s std) with the NIS gate on

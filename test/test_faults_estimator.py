@@ -1,4 +1,4 @@
-"""Issue 8, estimator node: bad input is rejected and counted, the filter keeps going.
+"""Estimator node faults: bad input is rejected and counted, the filter keeps going.
 
 Each test starts one real ``estimator`` process and feeds it, over real DDS, the measurements,
 torques and ``/clock`` of a robot driving straight at 0.2 m/s without slip (see :class:`Rig`);
@@ -135,7 +135,7 @@ class Rig:
         /clock t_k goes out only once the step is taken: a /clock ahead of its measurement starts
         the node's ``measurement_timeout`` (10 ms of wall time), which a loaded machine can let
         expire before y_k is delivered, turning the step into a prediction. Sent after the
-        estimate, it cannot: the counts do not depend on the machine's load (issue 11)."""
+        estimate, it cannot: the counts do not depend on the machine's load."""
         y = self.truth(k) if y is None else y
         self.send_measurement(k, y)
         return self.finish(k, tau)

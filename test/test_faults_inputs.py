@@ -1,4 +1,4 @@
-"""Issue 8, user mistakes: a malformed parameter file, URDF or bag, an unknown or out-of-range
+"""User mistakes: a malformed parameter file, URDF or bag, an unknown or out-of-range
 parameter give exit status 2 and one line naming the file (or parameter) and the problem, for
 every console command and for the nodes themselves; no traceback unless ``--debug``.
 """
@@ -105,7 +105,7 @@ CASES = {
     "replay-bag": (["slip-ukf-replay", "{mcap}"], "{mcap}", "not an MCAP file"),
     "replay-magic": (["slip-ukf-replay", "{magic}"], "{magic}", "MCAP magic, then no valid MCAP record"),
     "replay-bagdir": (["slip-ukf-replay", "{bagdir}"], "{bagdir}", "expected one .mcap file"),
-    # issue 18: limits a user can understand, empty files, foreign message types
+    # limits a user can understand, empty files, foreign message types
     "sim-inf": (["slip-ukf-sim", E2, "--set", "duration=.inf", "--out", "{out}/n"],
                 "duration inf s", "cap of 10000000 steps"),
     "launch-huge": (["slip-ukf-launch", E2, "--set", "duration=1e308", "--out", "{out}/o"],

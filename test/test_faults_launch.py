@@ -1,4 +1,4 @@
-"""Issue 8, launcher and recorder: SIGINT, SIGTERM and a crashed child leave a readable bag with
+"""Launcher and recorder faults: SIGINT, SIGTERM and a crashed child leave a readable bag with
 every message published until then; an unwritable or full output directory fails at start with
 one clear line; ``--out`` never overwrites an earlier run unless ``--overwrite``.
 
@@ -94,7 +94,7 @@ def test_plant_blow_up_stops_the_run_with_an_error_and_a_complete_bag(tmp_path):
 
 
 def test_killed_child_leaves_a_readable_bag_with_everything_the_others_published(tmp_path):
-    """Issue 8 and issue 4 (d): a node killed mid-run ends the run naming it, no node of the run is
+    """A node killed mid-run ends the run naming it, no node of the run is
     left, and the bag (closed by the recorder) has what the others published."""
     out = tmp_path / "run"
     proc = _start(out, rh.UNTIL_STOPPED)

@@ -1,4 +1,4 @@
-"""Issue 8, plant node: a NaN/inf torque is ignored and counted, a torque beyond the effort limit
+"""Plant node faults: a NaN/inf torque is ignored and counted, a torque beyond the effort limit
 is clamped and counted, a physics blow-up stops the run with an error and is never published.
 
 One real ``plant`` process (ODE backend) per test; the test plays the four other nodes (ready

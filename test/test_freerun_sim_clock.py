@@ -1,4 +1,4 @@
-"""Issue 14 (free-run and lock-step speed): a node's sim time comes from its own ``/clock``
+"""Free-run and lock-step speed: a node's sim time comes from its own ``/clock``
 subscription, not from a second one of rclpy's TimeSource (docs/performance.md §6).
 
 Real ``trajectory`` processes over real DDS, fed ``/clock`` by a test peer:

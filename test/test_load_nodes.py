@@ -14,7 +14,7 @@ real processes over DDS) and ``slip-ukf-sim``; then:
   with the load's variances in its last rows;
 - re-estimating the bag reproduces the node's recorded seven states and their covariance to 1e-9
   (measured: 0);
-- a 7-state run's bag has no load topic and a 7 × 7 covariance (the session's E2 suite run).
+- a 7-state run's bag has no load topic and a 7 × 7 covariance (the suite's shared E2 run).
 
 ``make test-slow``: the same file with ``controller.load_compensation: false`` parts from the
 compensated run (measured mean ‖e‖ 0.0356 against 0.0243 m over 3 s), so the agreement above is the

@@ -1,4 +1,4 @@
-"""The nodes' fast wire (wire/step_cdr.py) against the msgs builders and rosbags (issue 14).
+"""The nodes' fast wire (wire/step_cdr.py) against the msgs builders and rosbags.
 
 Every encoder gives, byte for byte, what ``serialize_cdr`` of the builder's message gives, for
 many random messages of each shape (the template of a shape is made from its first message, so

@@ -141,8 +141,8 @@ def runs(tmp_path_factory):
 def test_topic_table_is_complete():
     assert msgs.TOPICS['/slip_ukf/covariance'] == 'std_msgs/msg/Float64MultiArray'
     assert len(msgs.TOPICS) == 19
-    assert msgs.TOPICS['/slip_ukf/applied_torque'] == 'sensor_msgs/msg/JointState'  # the plant's (issue 18)
-    assert msgs.TOPICS['/slip_ukf/nis'] == 'geometry_msgs/msg/Vector3Stamped'  # issue 16: NIS on its own topic
+    assert msgs.TOPICS['/slip_ukf/applied_torque'] == 'sensor_msgs/msg/JointState'  # the plant's
+    assert msgs.TOPICS['/slip_ukf/nis'] == 'geometry_msgs/msg/Vector3Stamped'  # NIS on its own topic
     assert msgs.TOPICS[msgs.RUN_CONTROL] == 'diagnostic_msgs/msg/DiagnosticArray'  # run control off /diagnostics
     for typename in msgs.TOPICS.values():
         assert RB(typename).__msgtype__ == typename

@@ -1,4 +1,4 @@
-"""The ROS 2 node suite with real processes and real DDS (issue 4).
+"""The ROS 2 node suite with real processes and real DDS.
 
 (a) ``slip-ukf-launch`` reproduces ``slip-ukf-sim`` on the E2 file (5 s); (b) the bag holds every
 topic with the expected counts, for rosbags' AnyReader and the ``mcap`` reader alike, and its
@@ -40,7 +40,7 @@ def rel_diff(a: float, b: float) -> float:
 @pytest.fixture(scope="module")
 def e2_runs(e2_suite_run):
     """The E2 file shortened to DURATION, once in-process and once through the node suite (the
-    session's shared run, conftest.py)."""
+    suite's shared run, conftest.py)."""
     return e2_suite_run
 
 
@@ -155,7 +155,7 @@ def test_bag_read_by_mcap_reader_equals_published(e2_runs):
     assert_same_decoded(np.asarray(taus), ours["/wheel_left/torque"]["tau"], "/wheel_left/torque tau")
     for topic, field in (("/ground_truth/odom", "pose"), ("/slip_ukf/slip", "i"), ("/wheel_left/torque", "tau"),
                          ("/slip_ukf/covariance", "P"), ("/reference", "pose"),
-                         ("/slip_ukf/odom", "twist_cov")):  # one estimate-message content (issue 17)
+                         ("/slip_ukf/odom", "twist_cov")):  # one estimate-message content
         np.testing.assert_array_equal(ours[topic]["t"], ref[topic]["t"])
         scale = float(np.abs(ref[topic][field]).max())  # 1e-6 of the series' scale
         np.testing.assert_allclose(ours[topic][field], ref[topic][field], rtol=0, atol=1e-6 * scale, err_msg=topic)
@@ -199,7 +199,7 @@ def test_each_node_starts_alone_and_stops_on_sigint(tmp_path_factory):
 
 # --------------------------------------------------------------------------- (d)
 # A node killed mid-run: test_faults_launch.py::test_killed_child_leaves_a_readable_bag_with_everything_...
-# (one launch serves issues 4 and 8: the run ends naming the node, no node is left, the bag reads).
+# (one launch checks both: the run ends naming the node, no node is left, the bag reads).
 
 
 # --------------------------------------------------------------------------- (e)

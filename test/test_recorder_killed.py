@@ -1,4 +1,4 @@
-"""Issue 18: a recorder killed with SIGKILL mid-run. The launcher stops the run naming it; our
+"""A recorder killed with SIGKILL mid-run. The launcher stops the run naming it; our
 readers read the bag to its last complete chunk; ``slip-ukf-analyze --repair`` rewrites it complete
 so that rosbags' AnyReader and the ``mcap`` reader open it and read every message that was on disk
 before the kill; metrics.json has the published counts from the nodes' own final reports.

@@ -1,4 +1,4 @@
-"""Issue 13, real inputs: the estimator node on asynchronous, wall-clock-stamped robot topics.
+"""Real inputs: the estimator node on asynchronous, wall-clock-stamped robot topics.
 
 One real ``estimator`` process (``torque_source: joint_states``, ``sensor_timeout``) fed by a test
 peer playing a robot's drivers: odometry at 50 Hz, joint states 3 ms later at 100 Hz with the
@@ -25,7 +25,7 @@ from slip_ukf_ros.wire import msgs
 DT = 0.01
 #: s (wall) without a measurement before the estimator predicts: long enough that the test process,
 #: waiting for each estimate before it sends the next message, never leaves such a gap by accident
-#: on a loaded machine (0.3 s did, issue 11: predictions between two sent messages)
+#: on a loaded machine (0.3 s did: predictions between two sent messages)
 SENSOR_TIMEOUT_S = 2.0
 OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
        msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
@@ -114,7 +114,7 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
 def test_lockstep_late_measurement_within_history_is_rewound_into_the_estimate(tmp_path) -> None:
     """Lock-step with ``history_length``: step 11's measurement is predicted through when /clock
     moves on without it, then arrives after step 12: the filter rewinds, so step 13's estimate is
-    exactly the in-order one with every measurement (where history 0 rejects it, issue 8)."""
+    exactly the in-order one with every measurement (where history 0 rejects it, test_faults_estimator)."""
     from test_faults_estimator import Replica, Rig
 
     r, rep = Rig(tmp_path, history_length=0.5), Replica()

@@ -1,4 +1,4 @@
-"""Issue 13, ROS 2 naming: relative topics, parameters keyed on the node's kind, frames.
+"""ROS 2 naming: relative topics, parameters keyed on the node's kind, frames.
 
 Real ``estimator`` processes over real DDS, fed by test peers (test/faults_peer.py's
 :class:`Peer` with a namespace prefix); their estimates are compared with the core filter run in

@@ -1,4 +1,4 @@
-"""Issue 13, ``controller.output``: effort arrays for ros2_control, TwistStamped for diff_drive_controller.
+"""``controller.output``: effort arrays for ros2_control, TwistStamped for diff_drive_controller.
 
 A real ``controller`` process per output, fed the estimate and the reference by a test peer
 (test/faults_peer.py); what it commands is compared with the core controller run in the test
@@ -95,7 +95,7 @@ def test_watchdog_on_the_wall_clock_without_clock_topic(tmp_path) -> None:
     ``estimate_timeout`` (:data:`WATCHDOG_S`, measured on the node's clock from the last estimate's
     arrival) the controller sends zero torques, about once per dt, with an ERROR status; estimates
     end it. The timeout is a wall one: 2 s, so that the test process taking its time between two
-    estimates on a loaded machine does not fire it before the silence (0.2 s did, issue 11)."""
+    estimates on a loaded machine does not fire it before the silence (0.2 s did)."""
     import time
 
     domain = fp.domain(0)

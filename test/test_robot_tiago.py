@@ -1,4 +1,4 @@
-"""Issue 13, the real-robot case: the node suite pointed at a TIAGo-shaped plant.
+"""The real-robot case: the node suite pointed at a TIAGo-shaped plant.
 
 ``plant.interface: tiago`` publishes as a TIAGo's drivers do (odometry on
 ``mobile_base_controller/odom`` at 50 Hz, ``joint_states`` with every movable joint at 100 Hz 3 ms

@@ -1,4 +1,4 @@
-"""Issue 18: the launcher refuses to share a ROS domain. An explicit ROS_DOMAIN_ID is held like one
+"""The launcher refuses to share a ROS domain. An explicit ROS_DOMAIN_ID is held like one
 of the pool (one run per domain), checked for ROS 2 nodes that are not the run's before anything
 starts (exit 1, one line naming the domain, nothing written), and a run whose bag holds more
 messages than it published fails. Real launches, real DDS."""

@@ -1,4 +1,4 @@
-"""Issue 18: ``slip-ukf-sim`` on a full disk names the file and leaves what was written readable.
+"""``slip-ukf-sim`` on a full disk names the file and leaves what was written readable.
 
 A full disk is made with the file size limit of the child process (``RLIMIT_FSIZE`` = 250 kB: no
 root, no loop device needed; Python ignores SIGXFSZ, so the write fails with EFBIG exactly where a

@@ -1,4 +1,4 @@
-"""``slip-ukf-sweep``: the friction sweep (issue 6) through the real node suite on PyBullet, the NIS
+"""``slip-ukf-sweep``: the friction sweep through the real node suite on PyBullet, the NIS
 check on the ODE plant, Dask, interruption and re-runs.
 
 Physics of the PyBullet plant that these tests respect (README, "The PyBullet plant and E8"): the
@@ -86,7 +86,7 @@ def by_mu(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 
 
 def assert_friction_trends(rows: list[dict[str, str]], what: str) -> None:
-    """Issue 6, "must hold", on rows ordered from high to low μ: whole-run true and estimated slip
+    """The friction sweep's trends, on rows ordered from high to low μ: whole-run true and estimated slip
     rise as friction falls (equal within PLATEAU on the no-slip plateau, strictly where the true slip
     exceeds SLIPPING), the tracking error does not fall, and over the steady part the estimate is
     within 0.05 of the true mean at every level."""
@@ -152,7 +152,7 @@ def interrupted_sweep(tmp_path_factory) -> dict:
     """:func:`launch_sweep_args`: SIGINT once the first run has finished and a later one has just
     taken its first step (so that a launch is certainly running, 1000 lock-step steps from its end),
     then the same command again (completes the rest), then once more (skips all). Wall times are
-    printed, not asserted (issue 11)."""
+    printed, not asserted (docs/testing.md)."""
     out = tmp_path_factory.mktemp("interrupted_sweep")
     args = launch_sweep_args(out)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
@@ -396,6 +396,7 @@ def test_full_sweep_compensation_does_not_help_on_coulomb_contact(full_sweep, sh
 @pytest.mark.xfail(strict=True, reason="physically out of reach on PyBullet's Coulomb contact: without compensation "
                    "the error at μ = 0.15 is 0.56× that with the estimate, not ≥ 2× (README, Friction sweep)")
 def test_full_sweep_no_compensation_doubles_the_error(full_sweep) -> None:
-    """Issue 6's target as written; kept (strict xfail) so that a plant where it holds is noticed."""
+    """The sweep's compensation target (README, Friction sweep), kept as a strict xfail so that a plant
+    where it holds is noticed."""
     e = _compensation(full_sweep, "circle")
     assert e["none"] >= 2 * e["estimate"], e

@@ -1,4 +1,4 @@
-"""A node leaves even when the recorder never confirms its messages (the teardown hang, issue 16).
+"""A node leaves even when the recorder never confirms its messages (the teardown hang, docs/nodes.md).
 
 One real ``trajectory`` process and a peer in the test process that is *named* ``recorder`` (so
 the node waits for its ``recorded`` status after the final one) but never confirms anything. On

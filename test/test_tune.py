@@ -1,4 +1,4 @@
-"""slip-ukf-tune: Q and R fitted to recorded runs by the innovation log-likelihood (issue 15).
+"""slip-ukf-tune: Q and R fitted to recorded runs by the innovation log-likelihood.
 
 Real runs of the ODE plant (slip-ukf-sim, run.mcap) and of the PyBullet plant's creep contact; the
 tuner reads them through the package's MCAP reader and the results are checked against the plant's

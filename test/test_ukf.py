@@ -50,7 +50,7 @@ def test_weights_match_filterpy() -> None:
 
 #: steps of the E2 run the FilterPy comparisons go through: its first 30 s (dt 0.01), from P0 = I
 #: through the right wheel's slip step at 10 s and the left's at 20 s to 10 s of both slipping
-#: steadily. Measured over the whole 100 s (issue 11): every worst deviation at α = 1 and 0.1 lies
+#: steadily. Measured over the whole 100 s: every worst deviation at α = 1 and 0.1 lies
 #: in the first 1.1 s; at α = 0.001 ours-vs-FilterPy x and FilterPy's own spread (x and P) in the
 #: first 20.2 s, ours-vs-FilterPy P at 31.7 s (5.2e-9; 4.7e-9 within 30 s). The ramps down
 #: (50-90 s) add nothing the comparison does not see before; the batched, covariance and EKF tests

@@ -27,7 +27,7 @@ from slip_ukf_ros.bag.track import planar_pose7
 from slip_ukf_ros.wire import msgs
 
 URDF = rh.ROOT / "urdf" / "tiago_like.urdf"
-DURATION = rh.E2_SUITE_DURATION  # s of run (the session's shared node-suite run, conftest.py)
+DURATION = rh.E2_SUITE_DURATION  # s of run (the suite's shared node-suite run, conftest.py)
 TOL = 1e-12
 
 
@@ -65,7 +65,7 @@ def assert_pose_equals(tr: object, pose: object) -> None:
 
 
 def check_viewer_topics(topics: dict, meta: dict) -> None:
-    """What issue 16 asks of either kind of bag."""
+    """What a viewer needs of either kind of bag (docs/viewer.md)."""
     odom = {stamp(m.header.stamp): m for _t, m in topics["/slip_ukf/odom"]}
     truth = {stamp(m.header.stamp): m for _t, m in topics["/ground_truth/odom"]}
     assert len(odom) == int(DURATION * 100) + 1
@@ -129,7 +129,7 @@ def sim_bag(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def suite_run(e2_suite_run) -> Path:
-    """The session's E2 node-suite run (conftest.py): its run directory."""
+    """The suite's shared E2 node-suite run (conftest.py): its run directory."""
     return e2_suite_run["dir"]
 
 

@@ -28,7 +28,7 @@ def test_sim_progress_on_a_terminal_only(sim_dir, e2_suite_run):
     assert "\r" not in out and out.startswith("steps 300"), out
     rc, out, err = rh.run_on_pty([cmd("slip-ukf-sim"), str(rh.E2), "--set", DURATION, "--out", "b", "--quiet"], sim_dir)
     assert rc == 0 and err == "", err
-    # stderr a pipe: the session's shared E2 run (conftest.py) ran slip-ukf-sim so, without --quiet
+    # stderr a pipe: the suite's shared E2 run (conftest.py) ran slip-ukf-sim so, without --quiet
     assert e2_suite_run["sim_stderr"] == "", e2_suite_run["sim_stderr"]
 
 
@@ -44,7 +44,7 @@ def test_reestimate_progress(sim_dir):
 
 
 def test_launch_progress_in_simulated_seconds(e2_suite_run):
-    """The session's shared node-suite run (conftest.py) ran slip-ukf-launch with its stderr a terminal."""
+    """The suite's shared node-suite run (conftest.py) ran slip-ukf-launch with its stderr a terminal."""
     out, err = e2_suite_run["stdout"], e2_suite_run["terminal"]
     seconds = f"{rh.E2_SUITE_DURATION:.1f}"
     assert "slip-ukf-launch" in err and f"{seconds}/{seconds} s simulated" in err, err

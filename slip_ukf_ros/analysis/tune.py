@@ -1,4 +1,4 @@
-"""Fitting the slip UKF's noise covariances Q and R to a recorded run (issue 15).
+"""Fitting the slip UKF's noise covariances Q and R to a recorded run.
 
 Objective
     The innovation log-likelihood of the run's measurements under a filter setting,

@@ -1,4 +1,4 @@
-"""``slip-ukf-tune``: fit the slip UKF's Q and R diagonals to a recorded run (issue 15).
+"""``slip-ukf-tune``: fit the slip UKF's Q and R diagonals to a recorded run.
 
     slip-ukf-tune BAG_OR_DIR PARAMS.yaml [--set NODE.PARAM=V ...]
                   [--tune estimator.q_diag,estimator.r_diag] [--fit-fraction 0.7]

@@ -1,4 +1,4 @@
-"""Slip compensation that cannot run away past the traction peak (issue 12); pure numpy.
+"""Slip compensation that cannot run away past the traction peak; pure numpy.
 
 The controller compensates a slip ``i`` by asking for the wheel speed ``ω_d/(1 − i)`` (report
 eq. 3). On a contact whose traction saturates (Coulomb, or creep past its peak at slip

@@ -81,7 +81,7 @@ class EstimatorStep:
 
     @property
     def ukf(self) -> SlipUKF | SlipEKF:
-        """The old name of :attr:`filter` (it may hold an EKF); kept for callers of this session."""
+        """Another name of :attr:`filter` (it may hold an EKF), for callers that read ``ukf``."""
         return self.filter
 
     def __call__(self, y: np.ndarray, axle_prev: np.ndarray, params: RobotParams) -> float:

@@ -1,8 +1,8 @@
-"""The nodes' step messages as CDR bytes without rosbags dataclasses (issue 14: the lock-step speed).
+"""The nodes' step messages as CDR bytes without rosbags dataclasses (the lock-step speed).
 
 Building a message with the :mod:`slip_ukf_ros.wire.msgs` builders and ``serialize_cdr`` costs
 50–400 µs in Python (an Odometry ~250 µs), deserialising one 25–50 µs: at 16 messages a step
-that was most of the nodes' own time per step. Here:
+that would be most of the nodes' own time per step. Here:
 
 - :class:`Encoder`: a message *shape* (type, strings, array lengths) is serialised once by the
   builder and rosbags; its bytes are then the template of every later message of that shape,

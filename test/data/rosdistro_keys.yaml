@@ -15,7 +15,7 @@ keys:
   pinocchio: "jazzy/distribution.yaml: repository pinocchio"
   python3-filterpy-pip: "rosdep/python.yaml:4132"
   python3-matplotlib: "rosdep/python.yaml:5437"
-  python3-numba: "rosdep/python.yaml:5920"  # helper speed adds numba to package.xml
+  python3-numba: "rosdep/python.yaml:5920"  # package.xml: exec_depend python3-numba
   python3-numpy: "rosdep/python.yaml:5923"
   python3-pybullet-pip: "rosdep/python.yaml:6691"
   python3-pytest: "rosdep/python.yaml:7446"

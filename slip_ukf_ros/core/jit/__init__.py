@@ -66,7 +66,7 @@ if CACHE_DIR is not None:
 #: the steps of a batch: 200 steps of 100 filters with 5 ms of other work between them used
 #: 1.10 CPU s in 1.06 s wall, 0.07–0.11 CPU s passive. Back-to-back steps pay a wake-up: N = 1000
 #: 0.83–0.94M against 0.85–0.90M filter-steps/s spinning (alternating runs, idle), N = 100
-#: 0.47–0.59M against 0.75–0.77M (session 5; docs/performance.md, batched filters).
+#: 0.47–0.59M against 0.75–0.77M (2-core VM, 2026-12-19; docs/performance.md, batched filters).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: numba is installed. It is imported only when a kernel module is (``_numba``): importing it

@@ -1,7 +1,7 @@
 """``python -m slip_ukf_ros.core.jit``: compile every kernel once into the on-disk cache.
 
 ``make setup`` runs it, so the first ``slip-ukf-sim`` or test of a machine does not pay the
-compile (49 s of CPU here, session 5). With two cores or more the two groups of
+compile (49 s of CPU on the 2-core development VM, 2026-12-19). With two cores or more the two groups of
 :data:`warm.GROUPS` compile in two processes at once (numba's cache writes locked:
 :func:`warm.lock_cache_saves`), else, or where that cannot be done, one after the other. Prints
 the cache directory and the time taken.
