@@ -21,9 +21,8 @@ Allocation: the per-filter bodies ``*_into`` allocate nothing; their work arrays
 ``*_work``. The batch kernels loop (``prange`` in the ``*_par`` ones) over blocks of
 :data:`BLOCK` filters, each block making its work arrays once; ``*_one`` are the bodies with
 work arrays of their own (for callers that loop themselves, core/jit/series.py). The loops are
-ordered for speed without changing any sum's order: the kernels with the plain loop order
-(2026-12-19, in git) and these gave identical bits on the batches compared (UKF at α = 0.001
-and 1, EKF).
+ordered for speed without changing any sum's order: the kernels of d2c9956 (plain loop order)
+and these gave identical bits on the batches compared (UKF at α = 0.001 and 1, EKF).
 """
 
 from __future__ import annotations
