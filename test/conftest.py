@@ -3,7 +3,7 @@ every ROS_DOMAIN_ID the suite uses comes from :mod:`slip_ukf_ros.app.domains` (t
 
 A user's own ``ROS_DOMAIN_ID`` is kept out of the suite: it is remembered as
 ``SLIP_UKF_USER_DOMAIN`` (never handed out by the allocator, here or in the launches and sweeps the
-tests start) and this process gets a domain of the pool instead, held for the whole session.
+tests start) and this process gets a domain of the pool instead, held for the whole test run.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def params_dir() -> Path:
 @pytest.fixture(scope="session")
 def e2_suite_run(tmp_path_factory) -> dict:
     """E2 shortened to ``ros_helpers.E2_SUITE_DURATION`` in-process and through the node suite, once
-    per session (one launch feeds test_nodes, test_viewer and test_analysis):
+    per test run (one launch feeds test_nodes, test_viewer and test_analysis):
     :func:`ros_helpers.e2_sim_and_launch`'s dict. Read it; write nothing into its directories."""
     import ros_helpers as rh
 
@@ -72,7 +72,7 @@ def e2_suite_run(tmp_path_factory) -> dict:
 
 @pytest.fixture(scope="session")
 def freerun_stall(tmp_path_factory) -> dict:
-    """One free-run E2 launch whose estimator is SIGSTOPped for 3 s of its clock, once per session
+    """One free-run E2 launch whose estimator is SIGSTOPped for 3 s of its clock, once per test run
     (test_applied_torque's free-run case and test_diagnostics' levels read it):
     :func:`faults_peer.estimator_stall_run`'s dict. Read it; write nothing into its directory."""
     import faults_peer as fp
