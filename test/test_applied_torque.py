@@ -28,8 +28,7 @@ from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, msgs
 
 TRUTH_TOL = 1e-9  # m, rad, rad/s: one code path, two processes; the yaw through a quaternion (~1e-16)
 REESTIMATE_TOL = 1e-9  # the brief's bound: the node and re-estimation run the same engine on the same inputs

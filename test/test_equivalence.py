@@ -31,7 +31,7 @@ import ros_helpers as rh
 from slip_ukf_ros.analysis import compare
 from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC
 
 REL = 1e-6  # metrics, launch vs sim
 STEP_TOL = 1e-9  # every step topic, launch vs sim (the same arithmetic in two processes)

@@ -33,7 +33,7 @@ from slip_ukf_ros.analysis import compare
 from slip_ukf_ros.analysis import reestimate as rees
 from slip_ukf_ros.base.config import ConfigError
 from slip_ukf_ros.nodes.parameters import node_config
-from slip_ukf_ros.wire.robot_msgs import LOAD_TOPIC
+from slip_ukf_ros.wire import LOAD_TOPIC
 
 E11_LOAD = rh.PARAMS / "e11_creep_towing_circle_load.yaml"
 SHORT = ("duration=3.0",)

@@ -1,4 +1,4 @@
-"""The nodes' fast wire (wire/step_cdr.py) against the msgs builders and rosbags (issue 14).
+"""The nodes' fast wire (wire.Encoder, wire.decoder, wire.cdr_end) against the msgs builders and rosbags.
 
 Every encoder gives, byte for byte, what ``serialize_cdr`` of the builder's message gives, for
 many random messages of each shape (the template of a shape is made from its first message, so
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from slip_ukf_ros.wire import msgs, step_cdr
+from slip_ukf_ros.wire import Encoder, cdr_end, decoder, msgs
 
 T = msgs.rosbags_resolver()
 SER = T.typestore.serialize_cdr
@@ -65,7 +65,7 @@ def _cases(rng: np.random.Generator):
            msgs.diagnostics(T, t, "estimator", level, "step", values), "diagnostic_msgs/msg/DiagnosticArray")
 
 
-ENC = step_cdr.Encoder(T)
+ENC = Encoder(T)
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -86,7 +86,7 @@ def test_decoders_read_what_the_msgs_readers_read(seed: int) -> None:
     for name, fast, _, typename in _cases(rng):
         if typename not in ("nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped"):
             continue
-        ours, ref = step_cdr.decoder(T.typestore, typename)(fast), deser(fast, typename)
+        ours, ref = decoder(T.typestore, typename)(fast), deser(fast, typename)
         assert msgs.stamp_to_ns(ours.header.stamp) == msgs.stamp_to_ns(ref.header.stamp), name
         assert ours.header.frame_id == ref.header.frame_id, name
         if typename == "nav_msgs/msg/Odometry":
@@ -106,7 +106,7 @@ def test_decoders_read_what_the_msgs_readers_read(seed: int) -> None:
 
 
 def test_a_wrong_template_value_is_refused() -> None:
-    enc = step_cdr.Encoder(T)
+    enc = Encoder(T)
     with pytest.raises(AssertionError):
         enc.encode("rosgraph_msgs/msg/Clock", ("clock",), (1, 2), lambda: msgs.clock(T, 3.0))
 
@@ -118,7 +118,7 @@ def test_cdr_end_is_the_end_rosbags_decodes_to(seed: int) -> None:
     rng = np.random.default_rng(200 + seed)
     for name, fast, _, typename in _cases(rng):
         for raw in (fast, fast + b"\0" * int(rng.integers(1, 9))):  # with rclpy's trailing padding too
-            assert step_cdr.cdr_end(raw, typename) == decode_cdr(T.typestore, raw, typename)[1], name
-        assert step_cdr.cdr_end(fast[:-1], typename) in (None, len(fast) - 1), name  # cut: not past the bytes
-    assert step_cdr.cdr_end(b"\0\1\0\0", "rosgraph_msgs/msg/Clock") is None
-    assert step_cdr.cdr_end(ENC.clock(1.0), "nav_msgs/msg/Path") is None
+            assert cdr_end(raw, typename) == decode_cdr(T.typestore, raw, typename)[1], name
+        assert cdr_end(fast[:-1], typename) in (None, len(fast) - 1), name  # cut: not past the bytes
+    assert cdr_end(b"\0\1\0\0", "rosgraph_msgs/msg/Clock") is None
+    assert cdr_end(ENC.clock(1.0), "nav_msgs/msg/Path") is None

@@ -14,8 +14,7 @@ import pytest
 from slip_ukf_ros.bag.runlog import ExtraMessage, write_run_mcap, write_run_mcap_reference
 from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.compose.factory import robot_params
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.cdr_template import Template, cdr_layout
+from slip_ukf_ros.wire import Template, cdr_layout, msgs
 
 E2 = "e2_ode_alpha0001_bezier.yaml"
 

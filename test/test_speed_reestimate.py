@@ -12,8 +12,7 @@ from conftest import PARAMS
 
 from slip_ukf_ros.analysis import reestimate as re
 from slip_ukf_ros.base.config import load_config
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.cdr_template import diagnostic_array_cdr
+from slip_ukf_ros.wire import diagnostic_array_cdr, msgs
 
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 
@@ -68,7 +67,7 @@ def test_diagnostic_cdr_equals_rosbags(values):
         m = msgs.diagnostics(T, 12.345, "node", level, "message", values)
         want = bytes(T.typestore.serialize_cdr(m, "diagnostic_msgs/msg/DiagnosticArray"))
         got = diagnostic_array_cdr(msgs.to_ns(12.345), "", [
-            (level, "node", "message", msgs.HARDWARE_ID, [(k, msgs._value_str(v)) for k, v in values.items()])])
+            (level, "node", "message", msgs.HARDWARE_ID, [(k, msgs.value_str(v)) for k, v in values.items()])])
         assert got == want
 
 

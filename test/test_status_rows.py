@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.cdr_template import diagnostic_array_cdr
-from slip_ukf_ros.wire.status_rows import status_rows
+from slip_ukf_ros.wire import diagnostic_array_cdr, msgs, status_rows
 
 
 def test_every_row_equals_diagnostic_array_cdr():
@@ -18,7 +16,7 @@ def test_every_row_equals_diagnostic_array_cdr():
     t_ns = np.sort(rng.integers(0, 5_000_000_000_000, K))
     nis = rng.chisquare(5, K) * 10.0 ** rng.integers(-12, 12, K)
     nis[[3, 40, 41]] = np.nan, np.inf, 0.0
-    values = {"step": [msgs._value_str(k * 7) for k in range(K)], "nis": [msgs._value_str(v) for v in nis.tolist()],
+    values = {"step": [msgs.value_str(k * 7) for k in range(K)], "nis": [msgs.value_str(v) for v in nis.tolist()],
               "note": ["" if k % 3 else "é" * (k % 5) for k in range(K)]}
     rows = status_rows(t_ns, "reestimate", "step", msgs.HARDWARE_ID, values)
     assert len(rows) == K

@@ -139,7 +139,7 @@ def test_e2_q_and_r_tuned_together(e2_tuned) -> None:
 
 def _copy_bag(src: Path, dst: Path, keep: set[str], rename: dict[str, str] | None = None) -> Path:
     """A bare MCAP with the ``keep`` topics of ``src`` (renamed by ``rename``), bytes unchanged."""
-    from slip_ukf_ros.wire.msgs import TOPICS
+    from slip_ukf_ros.wire import TOPICS
 
     rename = rename or {}
     with McapFileWriter(dst) as w:

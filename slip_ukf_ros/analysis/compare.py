@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.analysis import series as ser
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC
 
 #: the topics compared, in the order of a step (measurement, estimate, reference, command, plant)
 STEP_TOPICS = (

@@ -20,8 +20,7 @@ from slip_ukf_ros.bag.reader import BagSeries, require_topics
 from slip_ukf_ros.base.config import Config
 from slip_ukf_ros.core import angles
 from slip_ukf_ros.core.torques import filter_uses_applied
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, msgs
 
 #: topics re-estimation reads: the measurements and torques, the truth and the recorded estimate
 READ_TOPICS = (*ser.MEASUREMENT_TOPICS, APPLIED_TORQUE_TOPIC, *ser.TRUTH_TOPICS, *ser.ESTIMATE_TOPICS)

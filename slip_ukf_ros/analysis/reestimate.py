@@ -391,11 +391,11 @@ def _status_rows(resolve: msgs.Resolver, t_ns: np.ndarray, est: Estimate) -> lis
     (wire/status_rows.py); the first row checked against rosbags' serialize_cdr as
     runlog.diagnostics_rows checks its own."""
     from slip_ukf_ros.bag.runlog import diagnostics_rows
-    from slip_ukf_ros.wire.status_rows import status_rows
+    from slip_ukf_ros.wire import status_rows
 
     nis = est.nis.tolist()
-    values = {'step': list(map(msgs._value_str, range(len(t_ns)))), 'nis': list(map(msgs._value_str, nis)),
-              'repairs': [msgs._value_str(est.repairs)] * len(t_ns)}
+    values = {'step': list(map(msgs.value_str, range(len(t_ns)))), 'nis': list(map(msgs.value_str, nis)),
+              'repairs': [msgs.value_str(est.repairs)] * len(t_ns)}
     rows = status_rows(t_ns, 'reestimate', 'step', msgs.HARDWARE_ID, values)
     if rows and diagnostics_rows(resolve, t_ns[:1], 'reestimate', 'step',
                                  [{'step': 0, 'nis': nis[0], 'repairs': est.repairs}])[0] != rows[0]:

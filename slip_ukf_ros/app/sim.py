@@ -129,8 +129,7 @@ def applied_messages(log: RunLog) -> list:
     k < K, as the plant node publishes them): run.mcap's extra messages, so that re-estimation
     and ``slip-ukf-analyze --compare`` read the same torques as from a launch's bag."""
     from slip_ukf_ros.bag.runlog import ExtraMessage, template_rows
-    from slip_ukf_ros.wire import msgs
-    from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC, applied_torque
+    from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, applied_torque, msgs
 
     if len(log.t) < 2:
         return []

@@ -1,158 +1,260 @@
-"""The mcap library's ``Writer.add_message`` at the speed of the bytes, the same file (tested).
+"""A chunked, indexed MCAP file written from the mcap library's public records, at the speed of the bytes.
 
-:func:`fast_add` adds one message as ``Writer.add_message`` + ``ChunkBuilder.add_message`` do,
-without a ``Message`` object; :func:`fast_add_many` adds many with numpy (chunk boundaries, time
-ranges, message indices, statistics) and one joined write per chunk; the chunks' message index
-records are serialised with one ``tobytes`` (:func:`message_index_type`) instead of two
-``struct.pack`` per message. Both reach into the library's private state and return None where
-this mcap version's internals differ from what they were written for (the caller then uses the
-library's own ``add_message``); test/test_speed_bag.py compares the files byte for byte.
+:class:`McapStreamWriter` writes the file ``mcap.writer.Writer`` writes with its defaults
+(chunked, every index, schemas and channels repeated in the summary, statistics, summary
+offsets, CRCs of the chunks and the summary): the same records in the same order, so the same
+bytes (test/test_speed_bag.py compares the files byte for byte). The records are the library's
+documented ``mcap.records`` classes serialised into ``mcap.data_stream.RecordBuilder``; only the
+Message records and their chunk's message index are written here without a record object:
+:meth:`McapStreamWriter.add_message` with one ``struct.pack`` per message (~3x less time than
+``Writer.add_message``), :meth:`McapStreamWriter.add_many` for many at once with numpy (chunk
+boundaries, time ranges, message indices, statistics) and one joined write per chunk. Nothing
+of the library's private state is used, so no mcap release can break it silently.
 """
 
 from __future__ import annotations
 
+import io
 import struct
+import zlib
+from collections import defaultdict
 from collections.abc import Sequence
-from functools import lru_cache
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    MessageIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 
-_MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # MCAP Message record: opcode, length, then its fields
+#: the 8 magic bytes that open and close an MCAP file (spec: "\x89MCAP0\r\n")
+MAGIC = b'\x89MCAP0\r\n'
+_MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # Message record: opcode, length, channel, sequence, log, publish
+_FOOTER_HEAD = struct.Struct('<BQQQ')  # Footer record up to its CRC: opcode, length, two offsets
+COMPRESSIONS = ('zstd', 'lz4', '')
 
 
-def _internals(writer: Any) -> tuple | None:
-    """``(statistics, chunk builder, its record buffer, chunk size, finalize, the MessageIndex
-    type to use)`` of a chunked mcap ``Writer``, or None where this mcap version's internals differ
-    from what they were written for."""
-    stats = getattr(writer, '_Writer__statistics', None)
-    cb = getattr(writer, '_Writer__chunk_builder', None)
-    chunk_size = getattr(writer, '_Writer__chunk_size', None)
-    finalize = getattr(writer, '_Writer__finalize_chunk', None)
-    rw = getattr(cb, 'record_writer', None)
-    if None in (stats, chunk_size, finalize, rw) or not hasattr(rw, '_buffer') or not hasattr(cb, 'message_indices'):
-        return None
-    return stats, cb, rw, chunk_size, finalize, message_index_type()
+class FastMessageIndex(MessageIndex):
+    """``mcap.records.MessageIndex`` whose ``write`` serialises its (log time, offset) pairs with
+    one ``tobytes``: the bytes of the library's two ``write8`` per record."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(np.array(self.records, dtype='<u8').reshape(-1, 2).tobytes())
+        stream.finish_record()
 
 
-def fast_add(writer: Any) -> Any:
-    """A faster ``writer.add_message`` for a chunked mcap ``Writer``, or None (see :func:`_internals`).
+def _compressor(compression: str) -> Any:
+    """``bytes -> bytes`` of a chunk compression ('zstd', 'lz4' or '' for none), as the library's
+    writer compresses (zstandard's and lz4.frame's defaults)."""
+    if compression == 'zstd':
+        import zstandard
 
-    It does what ``Writer.add_message`` + ``ChunkBuilder.add_message`` do (statistics, the chunk's
-    time range and message index, the Message record, the chunk-size check) without building a
-    ``Message`` object and with one ``struct.pack`` per record: ~3× less time per message. The
-    file is byte-identical to the library's own path (test/test_speed_bag.py).
+        return zstandard.compress
+    if compression == 'lz4':
+        import lz4.frame
+
+        return lz4.frame.compress
+    if compression == '':
+        return bytes
+    raise ValueError(f"compression must be one of 'zstd', 'lz4', '', not {compression!r}")
+
+
+def _record_bytes(record: McapRecord) -> bytes:
+    builder = RecordBuilder()
+    record.write(builder)
+    return builder.end()
+
+
+class McapStreamWriter:
+    """Writes one chunked MCAP file into ``stream`` (a binary file opened for writing; its
+    position is the file's offset): ``start``, ``register_schema``, ``register_channel``,
+    ``add_message`` / ``add_many``, ``finish``, with ``mcap.writer.Writer``'s arguments.
+
+    ``chunk_size`` (bytes): a chunk is closed once its uncompressed records exceed it;
+    ``compression``: 'zstd', 'lz4' or ''.
     """
-    parts = _internals(writer)
-    if parts is None:
-        return None
-    stats, cb, rw, chunk_size, finalize, index_type = parts
-    pack = _MESSAGE_HEADER.pack
-    counts = stats.channel_message_counts
 
-    def add(channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        if stats.message_count == 0:
-            stats.message_start_time = log_time
-        elif log_time < stats.message_start_time:
+    def __init__(self, stream: BinaryIO, chunk_size: int = 1024 * 1024, compression: str = 'zstd'):
+        self.stream = stream
+        self.chunk_size = int(chunk_size)
+        self.compression = compression
+        self._compress = _compressor(compression)
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.stats = Statistics(attachment_count=0, channel_count=0, channel_message_counts=defaultdict(int),
+                                chunk_count=0, message_count=0, metadata_count=0, message_start_time=0,
+                                message_end_time=0, schema_count=0)
+        self.chunk_indexes: list[ChunkIndex] = []
+        self._chunk = io.BytesIO()  # the open chunk's uncompressed records
+        self._indices: dict[int, FastMessageIndex] = {}  # the open chunk's message index per channel
+        self._chunk_messages = 0
+        self._chunk_start = self._chunk_end = 0  # the open chunk's log time range (ns)
+
+    # ---- records around the messages
+    def start(self, profile: str = '', library: str = '') -> None:
+        self.stream.write(MAGIC + _record_bytes(Header(profile=profile, library=library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """A new schema's id (1, 2, ...), its record into the open chunk."""
+        schema = self.schemas[len(self.schemas) + 1] = Schema(
+            id=len(self.schemas) + 1, name=name, encoding=encoding, data=data)
+        self.stats.schema_count += 1
+        self._chunk_record(schema)
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        """A new channel's id (1, 2, ...), its record into the open chunk."""
+        channel = self.channels[len(self.channels) + 1] = Channel(
+            id=len(self.channels) + 1, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+            metadata=dict(metadata or {}))
+        self.stats.channel_count += 1
+        self._chunk_record(channel)
+        return channel.id
+
+    def _chunk_record(self, record: McapRecord) -> None:
+        self._chunk.write(_record_bytes(record))
+        if self._chunk.tell() > self.chunk_size:
+            self._finish_chunk()
+
+    # ---- messages
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        """One Message record into the open chunk (times in ns), as ``Writer.add_message``."""
+        stats, buf = self.stats, self._chunk
+        if stats.message_count == 0 or log_time < stats.message_start_time:
             stats.message_start_time = log_time
         if log_time > stats.message_end_time:
             stats.message_end_time = log_time
-        counts[channel_id] += 1
+        stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
-        if cb.num_messages == 0:
-            cb.message_start_time = log_time
-        elif log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
-        buf = rw._buffer
-        index = cb.message_indices.get(channel_id)
-        if not index:
-            index = cb.message_indices[channel_id] = index_type(channel_id=channel_id, records=[])
+        if self._chunk_messages == 0 or log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if log_time > self._chunk_end:
+            self._chunk_end = log_time
+        index = self._indices.get(channel_id)
+        if index is None:
+            index = self._indices[channel_id] = FastMessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, buf.tell()))
-        cb.num_messages += 1
-        buf.write(pack(5, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        self._chunk_messages += 1
+        buf.write(_MESSAGE_HEADER.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
         buf.write(data)
-        if buf.tell() > chunk_size:
-            finalize()
+        if buf.tell() > self.chunk_size:
+            self._finish_chunk()
 
-    return add
-
-
-def fast_add_many(writer: Any) -> Any:
-    """Many messages at once, the same bytes as :func:`fast_add` called for each in turn (tested):
-    ``add_many(channel_ids (n,), log_times (n,) ns, data [n bytes], sequences (n,))``, publish
-    time = log time. The chunk boundaries, the chunks' time ranges and message indices and the
-    statistics are computed with numpy, one chunk's records joined into one write: the Python
-    work per message is one ``struct.pack``. None where :func:`_internals` is."""
-    parts = _internals(writer)
-    if parts is None:
-        return None
-    stats, cb, rw, chunk_size, finalize, index_type = parts
-    pack = _MESSAGE_HEADER.pack
-
-    def add_many(cids: Any, times: Any, datas: Sequence[bytes], seqs: Any) -> None:
+    def add_many(self, cids: Any, times: Any, datas: Sequence[bytes], seqs: Any) -> None:
+        """Many messages, the same bytes as :meth:`add_message` called for each in turn (tested):
+        channel ids ``(n,)``, log times ``(n,)`` ns (publish time = log time), ``n`` CDR payloads,
+        sequence numbers ``(n,)``. The Python work per message is one ``struct.pack``."""
         cids, times = np.asarray(cids, dtype=np.int64), np.asarray(times, dtype=np.int64)
         n = len(cids)
         if n == 0:
             return
         lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
         ends = np.cumsum(lengths + 31)  # record end offsets, all records laid end to end
-        headers = list(map(pack, [5] * n, (lengths + 22).tolist(), cids.tolist(), np.asarray(seqs).tolist(),
-                           times.tolist(), times.tolist()))
+        headers = list(map(_MESSAGE_HEADER.pack, [Opcode.MESSAGE] * n, (lengths + 22).tolist(), cids.tolist(),
+                           np.asarray(seqs).tolist(), times.tolist(), times.tolist()))
         start = 0
         while start < n:
-            base = rw._buffer.tell() - (int(ends[start - 1]) if start else 0)  # chunk offset of record 0
-            stop = int(np.searchsorted(ends, chunk_size - base, side='right')) + 1  # through the one that overflows
+            before = int(ends[start - 1]) if start else 0
+            base = self._chunk.tell() - before  # chunk offset of record 0
+            # through the record that overflows the chunk
+            stop = int(np.searchsorted(ends, self.chunk_size - base, side='right')) + 1
             stop = min(max(stop, start + 1), n)
-            _add_chunk_part(stats, cb, rw, index_type, cids[start:stop], times[start:stop],
-                            base + np.concatenate([[ends[start - 1] if start else 0], ends[start:stop - 1]]),
-                            headers[start:stop], datas[start:stop])
-            if rw._buffer.tell() > chunk_size:
-                finalize()
+            offsets = base + np.concatenate([[before], ends[start:stop - 1]])
+            self._add_chunk_part(cids[start:stop], times[start:stop], offsets, headers[start:stop], datas[start:stop])
+            if self._chunk.tell() > self.chunk_size:
+                self._finish_chunk()
             start = stop
 
-    return add_many
+    def _add_chunk_part(self, cids: Any, times: Any, offsets: Any, headers: list[bytes],
+                        datas: Sequence[bytes]) -> None:
+        """Messages into the open chunk: statistics, time range, message index, the records."""
+        stats = self.stats
+        t_min, t_max = int(times.min()), int(times.max())
+        stats.message_start_time = t_min if stats.message_count == 0 else min(stats.message_start_time, t_min)
+        stats.message_end_time = max(stats.message_end_time, t_max)
+        stats.message_count += len(cids)
+        self._chunk_start = t_min if self._chunk_messages == 0 else min(self._chunk_start, t_min)
+        self._chunk_end = max(self._chunk_end, t_max)
+        self._chunk_messages += len(cids)
+        _, first = np.unique(cids, return_index=True)
+        for cid in cids[np.sort(first)].tolist():  # channels in the order of their first message
+            mine = cids == cid
+            stats.channel_message_counts[cid] += int(mine.sum())
+            index = self._indices.get(cid)
+            if index is None:
+                index = self._indices[cid] = FastMessageIndex(channel_id=cid, records=[])
+            index.records.extend(zip(times[mine].tolist(), offsets[mine].tolist(), strict=True))
+        joined = [b''] * (2 * len(headers))
+        joined[::2], joined[1::2] = headers, datas
+        self._chunk.write(b''.join(joined))
 
+    # ---- chunks and the summary
+    def _finish_chunk(self) -> None:
+        """The open chunk (if it has a message), its message indexes and its chunk index."""
+        if self._chunk_messages == 0:
+            return
+        self.stats.chunk_count += 1
+        data = self._chunk.getvalue()
+        packed = self._compress(data)
+        chunk = Chunk(compression=self.compression, data=packed, message_start_time=self._chunk_start,
+                      message_end_time=self._chunk_end, uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        chunk_start = self.stream.tell()
+        chunk_bytes = _record_bytes(chunk)
+        self.stream.write(chunk_bytes)
+        index = ChunkIndex(message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+                           chunk_start_offset=chunk_start, chunk_length=len(chunk_bytes), message_index_offsets={},
+                           message_index_length=0, compression=self.compression, compressed_size=len(packed),
+                           uncompressed_size=len(data))
+        indexes = RecordBuilder()
+        for cid, message_index in self._indices.items():
+            index.message_index_offsets[cid] = chunk_start + len(chunk_bytes) + indexes.count
+            message_index.write(indexes)
+        index.message_index_length = indexes.count
+        self.stream.write(indexes.end())
+        self.chunk_indexes.append(index)
+        self._chunk = io.BytesIO()
+        self._indices = {}
+        self._chunk_messages = 0
+        self._chunk_start = self._chunk_end = 0
 
-def _add_chunk_part(stats: Any, cb: Any, rw: Any, index_type: type, cids: Any, times: Any, offsets: Any,
-                    headers: list[bytes], datas: Sequence[bytes]) -> None:
-    """Messages into the open chunk: statistics, time range, message index, the records."""
-    t_min, t_max = int(times.min()), int(times.max())
-    stats.message_start_time = t_min if stats.message_count == 0 else min(stats.message_start_time, t_min)
-    stats.message_end_time = max(stats.message_end_time, t_max)
-    stats.message_count += len(cids)
-    cb.message_start_time = t_min if cb.num_messages == 0 else min(cb.message_start_time, t_min)
-    cb.message_end_time = max(cb.message_end_time, t_max)
-    cb.num_messages += len(cids)
-    _, first = np.unique(cids, return_index=True)
-    for cid in cids[np.sort(first)].tolist():  # channels in the order of their first message
-        mine = cids == cid
-        stats.channel_message_counts[cid] += int(mine.sum())
-        index = cb.message_indices.get(cid)
-        if not index:
-            index = cb.message_indices[cid] = index_type(channel_id=cid, records=[])
-        index.records.extend(zip(times[mine].tolist(), offsets[mine].tolist(), strict=True))
-    joined = [b''] * (2 * len(headers))
-    joined[::2], joined[1::2] = headers, datas
-    rw._buffer.write(b''.join(joined))
-
-
-
-
-@lru_cache(maxsize=1)
-def message_index_type() -> type:
-    """``mcap.records.MessageIndex`` whose ``write`` serialises its (log time, offset) pairs with
-    one ``tobytes``: the bytes of the library's two ``write8`` per record."""
-    from mcap.opcode import Opcode
-    from mcap.records import MessageIndex
-
-    class FastMessageIndex(MessageIndex):
-        def write(self, stream: Any) -> None:
-            stream.start_record(Opcode.MESSAGE_INDEX)
-            stream.write2(self.channel_id)
-            stream.write4(len(self.records) * 16)
-            stream.write(np.array(self.records, dtype='<u8').reshape(-1, 2).tobytes())
-            stream.finish_record()
-
-    return FastMessageIndex
+    def finish(self) -> None:
+        """The last chunk, DataEnd, the summary (schemas, channels, statistics, chunk indexes, the
+        empty attachment and metadata index groups, their summary offsets), the footer and the
+        closing magic. The stream stays open."""
+        self._finish_chunk()
+        self.stream.write(_record_bytes(DataEnd(data_section_crc=0)))
+        summary_start = self.stream.tell()
+        summary = RecordBuilder()
+        offsets = []
+        groups = ((Opcode.SCHEMA, self.schemas.values()), (Opcode.CHANNEL, self.channels.values()),
+                  (Opcode.STATISTICS, [self.stats]), (Opcode.CHUNK_INDEX, self.chunk_indexes),
+                  (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX, []))
+        for opcode, records in groups:
+            group_start = summary.count
+            for record in records:
+                record.write(summary)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
+                                         group_length=summary.count - group_start))
+        offset_start = summary_start + summary.count
+        for offset in offsets:
+            offset.write(summary)
+        data = summary.end()
+        crc = zlib.crc32(_FOOTER_HEAD.pack(Opcode.FOOTER, 20, summary_start, offset_start), zlib.crc32(data))
+        self.stream.write(data)
+        self.stream.write(_record_bytes(Footer(summary_start=summary_start, summary_offset_start=offset_start,
+                                               summary_crc=crc)) + MAGIC)

@@ -7,7 +7,7 @@ nodes.
 Two writers make the same file, byte for byte (tested):
 
 - :func:`write_run_mcap` (used): each topic's messages have one fixed CDR layout for the whole run,
-  so they are serialised together from a byte template (:mod:`slip_ukf_ros.wire.cdr_template`), one
+  so they are serialised together from a byte template (:class:`slip_ukf_ros.wire.Template`), one
   numpy fill per field; ``/ground_truth/slip``, whose name list carries the mask, gets one template
   per mask pattern. The ~100 ``/diagnostics`` messages and the one ``/reference_path`` go through
   rosbags. About 5× faster than the reference (benchmarks/bench_bag.py).
@@ -40,8 +40,7 @@ from slip_ukf_ros.core.kalman import N_MEAS
 from slip_ukf_ros.core.loop import RunLog
 from slip_ukf_ros.core.model import RobotParams, body_velocity
 from slip_ukf_ros.core.twist import twist_covariances
-from slip_ukf_ros.wire import msgs, robot_msgs
-from slip_ukf_ros.wire.cdr_template import Template, diagnostic_array_cdr
+from slip_ukf_ros.wire import Template, diagnostic_array_cdr, msgs, robot_msgs
 
 DIAGNOSTICS_PERIOD = 1.0  # s between /diagnostics messages of the in-process run
 #: topics of one step in the order the nodes publish them (step_messages' order)
@@ -167,7 +166,7 @@ def write_run_mcap_reference(
 
 
 def _fill_pose(tpl: Template, pose3: np.ndarray) -> None:
-    """Odometry pose (x, y, θ) as msgs._pose writes it (quaternion with math.sin/cos of θ/2)."""
+    """Odometry pose (x, y, θ) as msgs.planar_pose writes it (quaternion with math.sin/cos of θ/2)."""
     half = [0.5 * float(a) for a in pose3[:, 2].tolist()]
     tpl.fill("pose.pose.position.x", pose3[:, 0])
     tpl.fill("pose.pose.position.y", pose3[:, 1])
@@ -181,7 +180,7 @@ def _fill_twist(tpl: Template, twist2: np.ndarray) -> None:
 
 
 def _cov6(block: np.ndarray, index: tuple[int, ...]) -> np.ndarray:
-    """(N, 36) covariances as msgs._cov6 makes them from the (N, n, n) ``block`` at ``index``."""
+    """(N, 36) covariances as msgs.cov6 makes them from the (N, n, n) ``block`` at ``index``."""
     cov = np.zeros((len(block), 6, 6))
     idx = np.asarray(index)
     for k in sorted(set(range(6)) - set(index)):
@@ -260,7 +259,7 @@ def diagnostics_rows(resolve: msgs.Resolver, t_ns: np.ndarray, name: str, messag
                      values: list[dict[str, float | int | str]]) -> list[bytes]:
     """CDR bytes of one /diagnostics status (level OK) per step, as msgs.diagnostics makes it."""
     hw = msgs.HARDWARE_ID
-    rows = [diagnostic_array_cdr(t, "", [(0, name, message, hw, [(k, msgs._value_str(v)) for k, v in vals.items()])])
+    rows = [diagnostic_array_cdr(t, "", [(0, name, message, hw, [(k, msgs.value_str(v)) for k, v in vals.items()])])
             for t, vals in zip(t_ns.tolist(), values, strict=True)]
     if rows:
         ref = msgs.diagnostics(resolve, float(t_ns[0]) * 1e-9, name, 0, message, values[0])

@@ -142,7 +142,7 @@ class TrackBuilder:
 
 def run_log_track(log: Any) -> Track:
     """The :class:`Track` of an in-process run (``core.loop.RunLog``)."""
-    from slip_ukf_ros.wire.msgs import to_ns
+    from slip_ukf_ros.wire import to_ns
 
     P = np.asarray(log.P)
     return Track(t_ns=np.array([to_ns(t) for t in log.t], dtype=np.int64), pose=planar_pose7(log.x_hat[:, :3]),

@@ -21,7 +21,7 @@ to check it).
 ``typestore.serialize_cdr``), raw CDR ``bytes``/``memoryview`` (what rclpy ``raw=True``
 subscriptions deliver) or an rclpy message (serialised with ``rclpy.serialization``; rclpy is
 imported only then). Raw and rclpy-serialised bytes are decoded once as a check and cut at the
-message's end (see :meth:`_Base.serialize`). A topic of :data:`slip_ukf_ros.wire.msgs.TOPICS` is added
+message's end (see :meth:`_Base.serialize`). A topic of :data:`slip_ukf_ros.wire.TOPICS` is added
 on its first write (``/reference_path`` offered transient local).
 """
 
@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.bag.mcap_fast import fast_add, fast_add_many
+from slip_ukf_ros.bag.mcap_fast import McapStreamWriter
 from slip_ukf_ros.bag.reader import BagError, decode_cdr
-from slip_ukf_ros.wire.msgs import TOPICS, VIEWER_LATCHED, VIEWER_TOPICS, rosbags_resolver
+from slip_ukf_ros.wire import TOPICS, VIEWER_LATCHED, VIEWER_TOPICS, rosbags_resolver
 
 RAW_TYPES = (bytes, bytearray, memoryview)
 
@@ -310,8 +310,9 @@ class McapFileWriter(_Base):
 
     ``chunk_size`` bounds what a killed writer loses (the reader recovers every complete chunk);
     ``compression`` is 'zstd' (default: about 11x smaller here, reads as fast), 'lz4' or ''.
-    ``fast`` adds messages through :func:`~slip_ukf_ros.bag.mcap_fast.fast_add` (same bytes; False: the library's own
-    ``add_message``, kept as the reference the tests compare with).
+    ``fast`` writes the file with :class:`~slip_ukf_ros.bag.mcap_fast.McapStreamWriter` (the same bytes,
+    messages ~3x faster; False: the library's ``mcap.writer.Writer``, kept as the reference the tests
+    compare with).
     """
 
     def __init__(
@@ -344,10 +345,12 @@ class McapFileWriter(_Base):
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open('xb')
-        self._writer = Writer(self._file, chunk_size=self.chunk_size,
-                              compression=comp[self.compression])
+        if self.fast:
+            self._writer = McapStreamWriter(self._file, chunk_size=self.chunk_size, compression=self.compression)
+        else:
+            self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp[self.compression])
         self._writer.start(profile='ros2', library=f'slip_ukf_ros-{__version__}')
-        self._add_message = (fast_add(self._writer) if self.fast else None) or self._library_add
+        self._add_message = self._writer.add_message if self.fast else self._library_add
 
     def _library_add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
         self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
@@ -370,9 +373,8 @@ class McapFileWriter(_Base):
         self._add_message(self._channels[topic], t_ns, bytes(data), t_ns, self._counts[topic])
 
     def write_many(self, topics: Sequence[str], which: Any, stamps: Any, datas: Sequence[Any]) -> None:
-        """As :meth:`_Base.write_many`, through :func:`.mcap_fast.fast_add_many` (the same bytes; tested)."""
-        add_many = fast_add_many(self._writer) if self.fast else None
-        if add_many is None:
+        """As :meth:`_Base.write_many`, through :meth:`.McapStreamWriter.add_many` (the same bytes; tested)."""
+        if not self.fast:
             super().write_many(topics, which, stamps, datas)
             return
         unique = list(dict.fromkeys(topics))  # a topic named twice: one count, one sequence
@@ -387,7 +389,7 @@ class McapFileWriter(_Base):
             seqs[mine] = np.arange(self._counts[topic], self._counts[topic] + k)
             self._counts[topic] += k
         cids = np.array([self._channels[t] for t in topics], dtype=np.int64)[which]
-        add_many(cids, stamps, datas, seqs)
+        self._writer.add_many(cids, stamps, datas, seqs)
 
     def _close_storage(self) -> None:
         try:

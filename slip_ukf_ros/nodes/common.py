@@ -24,7 +24,7 @@ from slip_ukf_ros.nodes.messaging import cdr_stamp_ns, qos_for
 from slip_ukf_ros.nodes.parameters import declare_schema_parameters, node_config
 from slip_ukf_ros.nodes.runner import settle_heap
 from slip_ukf_ros.nodes.trace import PUBLISHED, open_trace
-from slip_ukf_ros.wire import msgs, robot_msgs, step_cdr
+from slip_ukf_ros.wire import Encoder, decoder, msgs, robot_msgs
 
 READY_PERIOD = 0.5  # s (wall) between repeated 'ready' announcements
 POLL_PERIOD = 0.02  # s (wall) between graph/readiness checks
@@ -92,8 +92,8 @@ class SlipNode(Node):
         self._deser = self.T.typestore.deserialize_cdr
         self._rclpy_types = msgs.rclpy_resolver()
 
-        self.wire = step_cdr.Encoder(self.T)  # the step messages' bytes without rosbags dataclasses
-        self._decoder = step_cdr.decoder
+        self.wire = Encoder(self.T)  # the step messages' bytes without rosbags dataclasses
+        self._decoder = decoder
         self.published: dict[str, int] = {}
         self._feeds_clock = False  # this node publishes /clock and sets its own sim time from it
         self._pubs: dict[str, Any] = {}
@@ -204,7 +204,7 @@ class SlipNode(Node):
             self.destroy_subscription(sub)
 
     def send(self, topic: str, msg: Any) -> None:
-        """Publish CDR bytes (a :class:`~slip_ukf_ros.wire.step_cdr.Encoder`'s) or a rosbags message; count it.
+        """Publish CDR bytes (a :class:`~slip_ukf_ros.wire.Encoder`'s) or a rosbags message; count it.
 
         A keep-all reader that is far behind (10,000 unread samples in Fast DDS) makes ``publish``
         fail after blocking 100 ms: the message is then offered again (backpressure, counted in

@@ -51,8 +51,7 @@ from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.nodes.summaries import Cadence, RunningMean, StepTimes
 from slip_ukf_ros.nodes.validation import InputChecks
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, msgs
 
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter

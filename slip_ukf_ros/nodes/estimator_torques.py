@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.core.torques import resolve_source
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, msgs
 
 
 class TorqueInputs:

@@ -7,7 +7,7 @@ import struct
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from slip_ukf_ros.wire.msgs import RUN_CONTROL
+from slip_ukf_ros.wire import RUN_CONTROL
 
 #: every step topic: reliable, keep-all (nothing dropped, a slow reader slows the writer instead)
 STEP_QOS = QoSProfile(

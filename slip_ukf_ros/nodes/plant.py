@@ -75,8 +75,7 @@ from slip_ukf_ros.core.torques import wheel_torque
 from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, yield_cpu
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.plants.sensors import SensorSuite
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.robot_msgs import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, reading_message, sensor_topics
+from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, TIAGO_ODOM, msgs, reading_message, sensor_topics
 
 JOINT_STATES_OFFSET_NS = 3_000_000  # joint_states stamped 3 ms after the odometry of a step (tiago)
 

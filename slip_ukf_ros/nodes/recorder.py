@@ -44,8 +44,7 @@ from slip_ukf_ros.base.param_file import ConfigError
 from slip_ukf_ros.nodes.common import DRAIN_TIME, READY_PERIOD, RECORDED_MESSAGE, RUN_CONTROL, RUN_NODES, SlipNode
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns
 from slip_ukf_ros.nodes.runner import run
-from slip_ukf_ros.wire import msgs, robot_msgs
-from slip_ukf_ros.wire.step_cdr import cdr_end
+from slip_ukf_ros.wire import cdr_end, msgs, robot_msgs
 
 NO_HEADER = {"/slip_ukf/covariance": "/slip_ukf/odom"}  # header-less topic → its stamped partner
 #: the base's sensor topics recorded when published (the suite's names; a TIAGo's IMU and AMCL pose)

@@ -24,7 +24,7 @@ PRIMITIVES: dict[str, str] = {
     'int16': '<i2', 'uint16': '<u2', 'int32': '<i4', 'uint32': '<u4', 'float32': '<f4',
     'int64': '<i8', 'uint64': '<u8', 'float64': '<f8',
 }
-HEADER = 4  # CDR encapsulation header bytes before the body
+ENCAPSULATION_BYTES = 4  # CDR encapsulation header bytes before the body
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ class _Walker:
                     dtype = PRIMITIVES[erest[0]]
                     size = np.dtype(dtype).itemsize
                     self.pos = _align(self.pos, size)
-                    self.slots[path] = Slot(HEADER + self.pos, dtype, count)
+                    self.slots[path] = Slot(ENCAPSULATION_BYTES + self.pos, dtype, count)
                     self.pos += size * count
             else:
                 for k, item in enumerate(value):
@@ -85,7 +85,7 @@ class _Walker:
         dtype = PRIMITIVES[prim]
         size = np.dtype(dtype).itemsize
         self.pos = _align(self.pos, size)
-        self.slots[path] = Slot(HEADER + self.pos, dtype)
+        self.slots[path] = Slot(ENCAPSULATION_BYTES + self.pos, dtype)
         self.pos += size
 
 
@@ -136,44 +136,54 @@ class Template:
             raise AssertionError(f'{self.typename}: template row {k} differs from serialize_cdr')
 
 
-_STAMP = struct.Struct('<iI')  # builtin_interfaces/Time: sec, nanosec
+#: builtin_interfaces/Time in CDR: int32 sec, uint32 nanosec
+STAMP = struct.Struct('<iI')
 _PAD = (b'', b'\0', b'\0\0', b'\0\0\0')
 
 
-def _u32(out: bytearray, value: int) -> None:
+def put_u32(out: bytearray, value: int) -> None:
     """Append a CDR uint32 to ``out`` (encapsulation header included: the body starts at 4)."""
     out += _PAD[-len(out) % 4]
     out += value.to_bytes(4, 'little')
 
 
-def _string(out: bytearray, text: str) -> None:
-    """Append a CDR string (uint32 length with the terminating NUL, the UTF-8 bytes, NUL)."""
+def put_string(out: bytearray, text: str) -> int:
+    """Append a CDR string (uint32 length with the terminating NUL, the UTF-8 bytes, NUL);
+    returns the offset of its first byte of text in ``out``."""
     data = text.encode()
     out += _PAD[-len(out) % 4]
     out += (len(data) + 1).to_bytes(4, 'little')
+    start = len(out)
     out += data
     out += b'\0'
+    return start
 
 
-Status = tuple[int, str, str, str, list[tuple[str, str]]]
+#: one DiagnosticStatus: (level, name, message, hardware_id, [(key, value), …])
+StatusRow = tuple[int, str, str, str, list[tuple[str, str]]]
 
 
-def diagnostic_array_cdr(stamp_ns: int, frame_id: str, statuses: list[Status]) -> bytes:
+def diagnostic_array_cdr(stamp_ns: int, frame_id: str, statuses: list[StatusRow],
+                         value_offsets: list[int] | None = None) -> bytes:
     """CDR of a diagnostic_msgs/DiagnosticArray: header (``stamp_ns``, ``frame_id``) and statuses
     ``(level, name, message, hardware_id, [(key, value), …])``; equal to rosbags' serialize_cdr
     of the same message (tested, and checked once per run by the writers). Alignment is relative
-    to the body, which starts after the 4-byte encapsulation header: a multiple of 4 either way."""
+    to the body, which starts after the 4-byte encapsulation header: a multiple of 4 either way.
+    ``value_offsets``, if given, gets the byte offset of every value string's text, in order (a
+    template's fields: :func:`slip_ukf_ros.wire.status_rows.status_rows`)."""
     out = bytearray(b'\x00\x01\x00\x00')
-    out += _STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
-    _string(out, frame_id)
-    _u32(out, len(statuses))
+    out += STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
+    put_string(out, frame_id)
+    put_u32(out, len(statuses))
     for level, name, message, hardware_id, values in statuses:
         out.append(level)
-        _string(out, name)
-        _string(out, message)
-        _string(out, hardware_id)
-        _u32(out, len(values))
+        put_string(out, name)
+        put_string(out, message)
+        put_string(out, hardware_id)
+        put_u32(out, len(values))
         for key, value in values:
-            _string(out, key)
-            _string(out, value)
+            put_string(out, key)
+            start = put_string(out, value)
+            if value_offsets is not None:
+                value_offsets.append(start)
     return bytes(out)

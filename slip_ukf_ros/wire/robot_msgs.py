@@ -1,8 +1,8 @@
-"""A robot's own topics, beside the suite's (:data:`slip_ukf_ros.wire.msgs.TOPICS`, which the recorder
+"""A robot's own topics, beside the suite's (:data:`slip_ukf_ros.wire.topics.TOPICS`, which the recorder
 records): the commands of ``controller.output`` for a robot's controllers, the odometry topic
 of a TIAGo (``plant.interface: tiago``), and the base's sensors (:data:`SENSOR_TOPICS`: encoder
 odometry, IMU, localization pose; the recorder records those the plant publishes). Builders as in
-:mod:`slip_ukf_ros.wire.msgs` (resolver first), and the way back from a message to a sensor reading.
+:mod:`slip_ukf_ros.wire.builders` (resolver first), and the way back from a message to a sensor reading.
 """
 
 from __future__ import annotations
@@ -12,21 +12,9 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.core.readings import SensorReading
-from slip_ukf_ros.wire.msgs import (
-    BASE_FRAME,
-    ODOM_FRAME,
-    TOPICS,
-    WHEEL_JOINTS,
-    Nanoseconds,
-    Resolver,
-    _f64,
-    _pose,
-    _vector3,
-    header,
-    joint_state,
-    quaternion_to_yaw,
-    stamp_to_ns,
-)
+from slip_ukf_ros.wire.builders import Nanoseconds, Resolver, f64, header, joint_state, planar_pose, vector3
+from slip_ukf_ros.wire.readers import quaternion_to_yaw, stamp_to_ns
+from slip_ukf_ros.wire.topics import BASE_FRAME, ODOM_FRAME, TOPICS, WHEEL_JOINTS
 
 COMMAND_TOPICS: dict[str, str] = {
     '/mobile_base_controller/odom': 'nav_msgs/msg/Odometry',  # a TIAGo's odometry (plant.interface: tiago)
@@ -43,7 +31,7 @@ LOAD_TOPICS: dict[str, str] = {LOAD_TOPIC: 'geometry_msgs/msg/WrenchStamped'}
 
 
 def topic_type(topic: str) -> str:
-    """The message type of a topic of :data:`~slip_ukf_ros.wire.msgs.TOPICS`, :data:`COMMAND_TOPICS` or
+    """The message type of a topic of :data:`~slip_ukf_ros.wire.topics.TOPICS`, :data:`COMMAND_TOPICS` or
     :data:`SENSOR_TOPIC_TYPES` (or :data:`LOAD_TOPIC`)."""
     return TOPICS.get(topic) or COMMAND_TOPICS.get(topic) or LOAD_TOPICS.get(topic) or SENSOR_TOPIC_TYPES[topic]
 
@@ -51,10 +39,10 @@ def topic_type(topic: str) -> str:
 def load_wrench(T: Resolver, t: float, load: Any, frame: str = BASE_FRAME) -> Any:
     """geometry_msgs/WrenchStamped of a load estimate ``(F, M)``: force.x = F (N, along the
     heading), torque.z = M (N·m, about z), all else 0, in ``frame`` (the base frame)."""
-    F, M = (float(v) for v in _f64(load, 2))
+    F, M = (float(v) for v in f64(load, 2))
     return T('geometry_msgs/msg/WrenchStamped')(
         header=header(T, t, frame),
-        wrench=T('geometry_msgs/msg/Wrench')(force=_vector3(T, x=F), torque=_vector3(T, z=M)),
+        wrench=T('geometry_msgs/msg/Wrench')(force=vector3(T, x=F), torque=vector3(T, z=M)),
     )
 
 
@@ -67,14 +55,14 @@ def effort_commands(T: Resolver, tau2: Any) -> Any:
     """std_msgs/Float64MultiArray [left, right] axle torques (N·m), empty layout: the command of
     a ros2_control ``JointGroupEffortController`` whose joints are the (left, right) wheels."""
     layout = T('std_msgs/msg/MultiArrayLayout')(dim=[], data_offset=0)
-    return T('std_msgs/msg/Float64MultiArray')(layout=layout, data=_f64(tau2, 2))
+    return T('std_msgs/msg/Float64MultiArray')(layout=layout, data=f64(tau2, 2))
 
 
 def twist_stamped(T: Resolver, t: float, v: float, w: float, frame: str = BASE_FRAME) -> Any:
     """geometry_msgs/TwistStamped: linear.x = v (m/s), angular.z = ω (rad/s) in ``frame``."""
     return T('geometry_msgs/msg/TwistStamped')(
         header=header(T, t, frame),
-        twist=T('geometry_msgs/msg/Twist')(linear=_vector3(T, x=float(v)), angular=_vector3(T, z=float(w))),
+        twist=T('geometry_msgs/msg/Twist')(linear=vector3(T, x=float(v)), angular=vector3(T, z=float(w))),
     )
 
 
@@ -86,7 +74,7 @@ def applied_torque(T: Resolver, t: float, tau2: Any, joints: tuple[str, str] = W
     """sensor_msgs/JointState of the two wheel ``joints``: effort = the axle torques (N·m) the plant
     held over [t, t + dt] (the commanded pair, or the held one on a late step; clamped to the
     plant's effort limit); position and velocity empty. Plotted as ``.effort[0]`` / ``.effort[1]``."""
-    return joint_state(T, t, joints, effort=_f64(tau2, 2))
+    return joint_state(T, t, joints, effort=f64(tau2, 2))
 
 
 # --------------------------------------------------------------------------- the base's sensors
@@ -136,9 +124,9 @@ def encoder_odometry(T: Resolver, reading: Any, offset_ns: int = 0, frame: str =
         header=header(T, _stamp_t(reading, offset_ns), frame),
         child_frame_id=child,
         pose=T('geometry_msgs/msg/PoseWithCovariance')(
-            pose=_pose(T, (x, y, heading)), covariance=_mat(reading.covariance, 6)),
+            pose=planar_pose(T, (x, y, heading)), covariance=_mat(reading.covariance, 6)),
         twist=T('geometry_msgs/msg/TwistWithCovariance')(
-            twist=T('geometry_msgs/msg/Twist')(linear=_vector3(T, x=v), angular=_vector3(T, z=w)),
+            twist=T('geometry_msgs/msg/Twist')(linear=vector3(T, x=v), angular=vector3(T, z=w)),
             covariance=_mat(reading.extra, 6)),
     )
 
@@ -154,9 +142,9 @@ def imu(T: Resolver, reading: Any, offset_ns: int = 0, frame: str = BASE_FRAME) 
         header=header(T, _stamp_t(reading, offset_ns), frame),
         orientation=T('geometry_msgs/msg/Quaternion')(x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=no_orientation,
-        angular_velocity=_vector3(T, gx, gy, gz),
+        angular_velocity=vector3(T, gx, gy, gz),
         angular_velocity_covariance=_mat(reading.covariance, 3),
-        linear_acceleration=_vector3(T, ax, ay, az),
+        linear_acceleration=vector3(T, ax, ay, az),
         linear_acceleration_covariance=_mat(reading.extra, 3),
     )
 
@@ -166,7 +154,7 @@ def pose_with_covariance(T: Resolver, reading: Any, offset_ns: int = 0, frame: s
     return T('geometry_msgs/msg/PoseWithCovarianceStamped')(
         header=header(T, _stamp_t(reading, offset_ns), frame),
         pose=T('geometry_msgs/msg/PoseWithCovariance')(
-            pose=_pose(T, reading.values), covariance=_mat(reading.covariance, 6)),
+            pose=planar_pose(T, reading.values), covariance=_mat(reading.covariance, 6)),
     )
 
 

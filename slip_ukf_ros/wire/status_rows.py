@@ -4,8 +4,8 @@ A DiagnosticArray with one status whose key/value strings change from step to st
 layout for every step whose value strings have the same lengths: such steps are filled together
 from one template row with numpy (the stamp, then each value's bytes at its offset), one group
 per combination of lengths (a few dozen for 10k steps). The bytes are those of
-:func:`~slip_ukf_ros.wire.cdr_template.diagnostic_array_cdr` (checked on the first row of every
-group here; test/test_status_rows.py compares every row), so of rosbags' ``serialize_cdr``.
+:func:`~slip_ukf_ros.wire.cdr_template.diagnostic_array_cdr` (which writes each group's first row,
+the template; test/test_status_rows.py compares every row), so of rosbags' ``serialize_cdr``.
 """
 
 from __future__ import annotations
@@ -14,26 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from slip_ukf_ros.wire.cdr_template import _STAMP, _string, _u32, diagnostic_array_cdr
-
-
-def _template(stamp_ns: int, name: str, message: str, hardware_id: str, pairs: Sequence[tuple[str, bytes]]
-              ) -> tuple[bytes, list[int]]:
-    """One row (level OK, empty frame id) and the offsets of its value strings' bytes."""
-    out = bytearray(b'\x00\x01\x00\x00')
-    out += _STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
-    _string(out, '')
-    _u32(out, 1)
-    out.append(0)
-    for text in (name, message, hardware_id):
-        _string(out, text)
-    _u32(out, len(pairs))
-    offsets = []
-    for key, value in pairs:
-        _string(out, key)
-        offsets.append(len(out) + (-len(out) % 4) + 4)  # after the padding and the uint32 length
-        _string(out, value.decode())
-    return bytes(out), offsets
+from slip_ukf_ros.wire.cdr_template import diagnostic_array_cdr
 
 
 def status_rows(t_ns: np.ndarray, name: str, message: str, hardware_id: str,
@@ -54,10 +35,9 @@ def status_rows(t_ns: np.ndarray, name: str, message: str, hardware_id: str,
         (idx,) = np.nonzero(group == g)
         k0 = int(idx[0])
         pairs = [(key, enc[j][k0]) for j, key in enumerate(keys)]
-        first, offsets = _template(int(t_ns[k0]), name, message, hardware_id, pairs)
-        if first != diagnostic_array_cdr(int(t_ns[k0]), '', [(0, name, message, hardware_id,
-                                                              [(k, v.decode()) for k, v in pairs])]):
-            raise AssertionError('status_rows: template differs from diagnostic_array_cdr')
+        offsets: list[int] = []  # where each value's text sits in the row
+        first = diagnostic_array_cdr(int(t_ns[k0]), '', [(0, name, message, hardware_id,
+                                                          [(k, v.decode()) for k, v in pairs])], offsets)
         table = np.tile(np.frombuffer(first, dtype=np.uint8), (len(idx), 1))
         table[:, 4:12] = stamp[idx].view(np.uint8)
         for j, off in enumerate(offsets):

@@ -1,6 +1,6 @@
-"""The nodes' step messages as CDR bytes without rosbags dataclasses (issue 14: the lock-step speed).
+"""The nodes' step messages as CDR bytes without rosbags dataclasses (the lock-step speed).
 
-Building a message with the :mod:`slip_ukf_ros.wire.msgs` builders and ``serialize_cdr`` costs
+Building a message with the :mod:`slip_ukf_ros.wire.builders` and ``serialize_cdr`` costs
 50–400 µs in Python (an Odometry ~250 µs), deserialising one 25–50 µs: at 16 messages a step
 that was most of the nodes' own time per step. Here:
 
@@ -12,11 +12,12 @@ that was most of the nodes' own time per step. Here:
   ``serialize_cdr`` of the builder's message gives, only sooner.
 - :func:`decode`: Odometry, JointState and WrenchStamped read straight from little-endian CDR
   into light objects with the same attribute paths as the messages (``msg.header.stamp.sec``,
-  ``msg.pose.pose.position.x``, ``msg.name``, ``msg.velocity``, ...), so the :mod:`msgs` readers
-  work on them unchanged; other types, and big-endian bytes, go through rosbags.
+  ``msg.pose.pose.position.x``, ``msg.name``, ``msg.velocity``, ...), so the readers of
+  :mod:`slip_ukf_ros.wire.readers` work on them unchanged; other types, and big-endian bytes, go
+  through rosbags.
 
-Stamps are integer nanoseconds or seconds (float) as in :mod:`msgs` (``msgs.to_ns``); units and
-frames are those of the builders.
+Stamps are integer nanoseconds or seconds (float) as for the builders
+(:func:`~slip_ukf_ros.wire.builders.stamp_parts`); units and frames are those of the builders.
 """
 
 from __future__ import annotations
@@ -28,14 +29,24 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.cdr_template import cdr_layout
+from slip_ukf_ros.core.angles import yaw_to_quaternion
+from slip_ukf_ros.wire import builders
+from slip_ukf_ros.wire.builders import cov6, stamp_parts, to_ns, value_str
+from slip_ukf_ros.wire.cdr_template import STAMP, cdr_layout, diagnostic_array_cdr
+from slip_ukf_ros.wire.topics import (
+    BASE_FRAME,
+    HARDWARE_ID,
+    ODOM_FRAME,
+    POSE_COV_INDEX,
+    TORSO_JOINT,
+    TWIST_COV_INDEX,
+    WHEEL_FRAMES,
+)
 
 #: numpy dtype of a CDR number -> struct code
 _CODES = {"u1": "B", "i1": "b", "<i2": "h", "<u2": "H", "<i4": "i", "<u4": "I", "<f4": "f",
           "<i8": "q", "<u8": "Q", "<f8": "d"}
 _SIZES = {"B": 1, "b": 1, "h": 2, "H": 2, "i": 4, "I": 4, "f": 4, "q": 8, "Q": 8, "d": 8}
-_ZERO_COV = (0.0,) * 36
 
 
 class Shape:
@@ -95,113 +106,76 @@ class Encoder:
 
     # ---- the builders of msgs, same arguments
     def odometry(self, t: float, pose3: Any, twist2: Any = (0.0, 0.0), pose_cov3x3: Any = None,
-                 twist_cov2x2: Any = None, frame: str = msgs.ODOM_FRAME, child: str = msgs.BASE_FRAME) -> bytes:
-        """:func:`msgs.odometry` (pose (x, y, θ) in m, rad; twist (v, ω) in m/s, rad/s)."""
+                 twist_cov2x2: Any = None, frame: str = ODOM_FRAME, child: str = BASE_FRAME) -> bytes:
+        """:func:`builders.odometry` (pose (x, y, θ) in m, rad; twist (v, ω) in m/s, rad/s)."""
         x, y, yaw = np.ascontiguousarray(pose3, dtype=np.float64).reshape(3).tolist()
         v, w = np.ascontiguousarray(twist2, dtype=np.float64).reshape(2).tolist()
-        pc = _ZERO_COV if pose_cov3x3 is None else _cov6(pose_cov3x3, msgs.POSE_COV_INDEX)
-        tc = _ZERO_COV if twist_cov2x2 is None else _cov6(twist_cov2x2, msgs.TWIST_COV_INDEX)
-        values = (*_stamp(t), x, y, 0.0, *msgs.yaw_to_quaternion(yaw), *pc, v, 0.0, 0.0, 0.0, 0.0, w, *tc)
-        return self.encode("nav_msgs/msg/Odometry", ("odom", frame, child), values, lambda: msgs.odometry(
+        pc = cov6(pose_cov3x3, POSE_COV_INDEX)
+        tc = cov6(twist_cov2x2, TWIST_COV_INDEX)
+        values = (*stamp_parts(t), x, y, 0.0, *yaw_to_quaternion(yaw), *pc, v, 0.0, 0.0, 0.0, 0.0, w, *tc)
+        return self.encode("nav_msgs/msg/Odometry", ("odom", frame, child), values, lambda: builders.odometry(
             self.T, t, pose3, twist2, pose_cov3x3, twist_cov2x2, frame, child))
 
     def joint_state(self, t: float, names: Sequence[str], position: Any = (), velocity: Any = (),
                     effort: Any = ()) -> bytes:
-        """:func:`msgs.joint_state` (one value per name or none in each field)."""
+        """:func:`builders.joint_state` (one value per name or none in each field)."""
         names = tuple(str(n) for n in names)
         cols = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1).tolist() for a in (position, velocity, effort)]
         key = ("js", names, *(len(c) for c in cols))
-        return self.encode("sensor_msgs/msg/JointState", key, (*_stamp(t), *cols[0], *cols[1], *cols[2]),
-                           lambda: msgs.joint_state(self.T, t, names, position, velocity, effort))
+        return self.encode("sensor_msgs/msg/JointState", key, (*stamp_parts(t), *cols[0], *cols[1], *cols[2]),
+                           lambda: builders.joint_state(self.T, t, names, position, velocity, effort))
 
     def measured_joint_states(self, t: float, omega2: Any, torso: float | None, joints: Sequence[str]) -> bytes:
-        """:func:`msgs.measured_joint_states` (wheel speeds rad/s; the torso height m, if any)."""
+        """:func:`builders.measured_joint_states` (wheel speeds rad/s; the torso height m, if any)."""
         if torso is None:
             return self.joint_state(t, joints, velocity=omega2)
         w = np.ascontiguousarray(omega2, dtype=np.float64).reshape(2)
         nan = float("nan")
-        return self.joint_state(t, (*joints, msgs.TORSO_JOINT), position=(nan, nan, float(torso)),
+        return self.joint_state(t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)),
                                 velocity=(*w, nan))
 
     def true_slip(self, t: float, i2: Any, valid2: Any, joints: Sequence[str]) -> bytes:
-        """:func:`msgs.true_slip`: only the wheels with a defined slip ratio are listed."""
+        """:func:`builders.true_slip`: only the wheels with a defined slip ratio are listed."""
         i2 = np.ascontiguousarray(i2, dtype=np.float64).reshape(2)
         keep = [k for k in range(2) if bool(np.asarray(valid2).reshape(-1)[k])]
         return self.joint_state(t, [joints[k] for k in keep], position=i2[keep])
 
     def clock(self, t: float) -> bytes:
-        return self.encode("rosgraph_msgs/msg/Clock", ("clock",), _stamp(t), lambda: msgs.clock(self.T, t))
+        return self.encode("rosgraph_msgs/msg/Clock", ("clock",), stamp_parts(t), lambda: builders.clock(self.T, t))
 
     def wrench(self, t: float, frame: str, axle_torque: float) -> bytes:
-        """:func:`msgs.wrench`: torque.y = the axle torque (N·m)."""
-        values = (*_stamp(t), 0.0, 0.0, 0.0, 0.0, float(axle_torque), 0.0)
+        """:func:`builders.wrench`: torque.y = the axle torque (N·m)."""
+        values = (*stamp_parts(t), 0.0, 0.0, 0.0, 0.0, float(axle_torque), 0.0)
         return self.encode("geometry_msgs/msg/WrenchStamped", ("wrench", frame), values,
-                           lambda: msgs.wrench(self.T, t, frame, axle_torque))
+                           lambda: builders.wrench(self.T, t, frame, axle_torque))
 
     def wheel_torques(self, t: float, tau2: Any) -> tuple[bytes, bytes]:
         tl, tr = np.ascontiguousarray(tau2, dtype=np.float64).reshape(2).tolist()
-        return self.wrench(t, msgs.WHEEL_FRAMES[0], tl), self.wrench(t, msgs.WHEEL_FRAMES[1], tr)
+        return self.wrench(t, WHEEL_FRAMES[0], tl), self.wrench(t, WHEEL_FRAMES[1], tr)
 
     def covariance_array(self, P: Any) -> bytes:
-        """:func:`msgs.covariance_array` of a square ``P``."""
+        """:func:`builders.covariance_array` of a square ``P``."""
         P = np.asarray(P, dtype=np.float64)
         return self.encode("std_msgs/msg/Float64MultiArray", ("cov", P.shape), P.reshape(-1).tolist(),
-                           lambda: msgs.covariance_array(self.T, P), fixed=("layout",))
+                           lambda: builders.covariance_array(self.T, P), fixed=("layout",))
 
     def nis(self, t: float, value: float, rows: int, gated: bool) -> bytes:
-        values = (*_stamp(t), float(value), float(rows), 1.0 if gated else 0.0)
+        values = (*stamp_parts(t), float(value), float(rows), 1.0 if gated else 0.0)
         return self.encode("geometry_msgs/msg/Vector3Stamped", ("nis",), values,
-                           lambda: msgs.nis(self.T, t, value, rows, gated))
+                           lambda: builders.nis(self.T, t, value, rows, gated))
 
     def diagnostics(self, t: float, name: str, level: int, message: str, values: dict[str, Any] | None = None) -> bytes:
-        """:func:`msgs.diagnostics` (one status) by the hand CDR writer of bag/cdr_template; its
-        first message is compared with rosbags' bytes (as the bag writers do once per run)."""
-        sec, nanosec = divmod(msgs.to_ns(t), 1_000_000_000)
-        out = bytearray(_DIAG_HEAD.pack(0x100, sec, nanosec, 1, 1))
-        out += bytes([int(level)])
-        for text in (name, message, msgs.HARDWARE_ID):
-            _put_string(out, text)
-        items = (values or {}).items()
-        out += b"\0" * (-len(out) % 4) + _U32.pack(len(items))
-        for k, v in items:
-            _put_string(out, str(k))
-            _put_string(out, msgs._value_str(v))
-        data = bytes(out)
+        """:func:`builders.diagnostics` (one status) by :func:`~slip_ukf_ros.wire.cdr_template.diagnostic_array_cdr`;
+        its first message is compared with rosbags' bytes (as the bag writers do once per run)."""
+        pairs = [(str(k), value_str(v)) for k, v in (values or {}).items()]
+        data = diagnostic_array_cdr(to_ns(t), '', [(int(level), name, message, HARDWARE_ID, pairs)])
         if not self.diagnostics_checked:
-            reference = self.store.serialize_cdr(msgs.diagnostics(self.T, t, name, level, message, values),
+            reference = self.store.serialize_cdr(builders.diagnostics(self.T, t, name, level, message, values),
                                                  "diagnostic_msgs/msg/DiagnosticArray")
             if bytes(reference) != data:
                 raise AssertionError(f"diagnostics {name} {message}: the fast encoding differs from serialize_cdr")
             self.diagnostics_checked = True
         return data
-
-
-def _stamp(t: float) -> tuple[int, int]:
-    return divmod(msgs.to_ns(t), 1_000_000_000)
-
-
-def _cov6(block: Any, index: Sequence[int]) -> list[float]:
-    """:func:`msgs._cov6` as a list: ``block`` at ``index`` of a 6x6 row-major matrix, the other
-    diagonal entries :data:`msgs.UNOBSERVED_VARIANCE` (the same numbers, without numpy's indexing)."""
-    rows = np.asarray(block, dtype=np.float64).reshape(len(index), len(index)).tolist()
-    cov = [0.0] * 36
-    for k in range(6):
-        if k not in index:
-            cov[7 * k] = msgs.UNOBSERVED_VARIANCE
-    for i, a in enumerate(index):
-        for j, b in enumerate(index):
-            cov[6 * a + b] = rows[i][j]
-    return cov
-
-
-_U32 = struct.Struct("<I")
-_DIAG_HEAD = struct.Struct("<IiIIxxxxI")  # encapsulation, stamp, frame_id "" (length 1, NUL, pad), 1 status
-
-
-def _put_string(out: bytearray, text: str) -> None:
-    """A CDR string at the end of ``out`` (4-aligned length with the NUL, the bytes, the NUL)."""
-    data = text.encode()
-    out += b"\0" * (-len(out) % 4) + _U32.pack(len(data) + 1) + data + b"\0"
 
 
 # --------------------------------------------------------------------------- decoding
@@ -240,7 +214,7 @@ class _Reader:
         return v
 
     def header(self) -> SimpleNamespace:
-        sec, nanosec = struct.unpack_from("<iI", self.raw, 4)
+        sec, nanosec = STAMP.unpack_from(self.raw, 4)
         return SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id=self.string())
 
 
