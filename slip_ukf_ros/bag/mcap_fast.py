@@ -41,6 +41,7 @@ from mcap.records import (
 #: the 8 magic bytes that open and close an MCAP file (spec: "\x89MCAP0\r\n")
 MAGIC = b'\x89MCAP0\r\n'
 _MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # Message record: opcode, length, channel, sequence, log, publish
+_MESSAGE = int(Opcode.MESSAGE)
 _FOOTER_HEAD = struct.Struct('<BQQQ')  # Footer record up to its CRC: opcode, length, two offsets
 COMPRESSIONS = ('zstd', 'lz4', '')
 
@@ -98,6 +99,7 @@ class McapStreamWriter:
         self.stats = Statistics(attachment_count=0, channel_count=0, channel_message_counts=defaultdict(int),
                                 chunk_count=0, message_count=0, metadata_count=0, message_start_time=0,
                                 message_end_time=0, schema_count=0)
+        self._counts = self.stats.channel_message_counts  # messages per channel id
         self.chunk_indexes: list[ChunkIndex] = []
         self._chunk = io.BytesIO()  # the open chunk's uncompressed records
         self._indices: dict[int, FastMessageIndex] = {}  # the open chunk's message index per channel
@@ -139,7 +141,7 @@ class McapStreamWriter:
             stats.message_start_time = log_time
         if log_time > stats.message_end_time:
             stats.message_end_time = log_time
-        stats.channel_message_counts[channel_id] += 1
+        self._counts[channel_id] += 1
         stats.message_count += 1
         if self._chunk_messages == 0 or log_time < self._chunk_start:
             self._chunk_start = log_time
@@ -150,7 +152,7 @@ class McapStreamWriter:
             index = self._indices[channel_id] = FastMessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, buf.tell()))
         self._chunk_messages += 1
-        buf.write(_MESSAGE_HEADER.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        buf.write(_MESSAGE_HEADER.pack(_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
         buf.write(data)
         if buf.tell() > self.chunk_size:
             self._finish_chunk()
@@ -165,7 +167,7 @@ class McapStreamWriter:
             return
         lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
         ends = np.cumsum(lengths + 31)  # record end offsets, all records laid end to end
-        headers = list(map(_MESSAGE_HEADER.pack, [Opcode.MESSAGE] * n, (lengths + 22).tolist(), cids.tolist(),
+        headers = list(map(_MESSAGE_HEADER.pack, [_MESSAGE] * n, (lengths + 22).tolist(), cids.tolist(),
                            np.asarray(seqs).tolist(), times.tolist(), times.tolist()))
         start = 0
         while start < n:
@@ -194,7 +196,7 @@ class McapStreamWriter:
         _, first = np.unique(cids, return_index=True)
         for cid in cids[np.sort(first)].tolist():  # channels in the order of their first message
             mine = cids == cid
-            stats.channel_message_counts[cid] += int(mine.sum())
+            self._counts[cid] += int(mine.sum())
             index = self._indices.get(cid)
             if index is None:
                 index = self._indices[cid] = FastMessageIndex(channel_id=cid, records=[])

@@ -30,18 +30,9 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.core.angles import yaw_to_quaternion
-from slip_ukf_ros.wire import builders
+from slip_ukf_ros.wire import builders, topics
 from slip_ukf_ros.wire.builders import cov6, stamp_parts, to_ns, value_str
 from slip_ukf_ros.wire.cdr_template import STAMP, cdr_layout, diagnostic_array_cdr
-from slip_ukf_ros.wire.topics import (
-    BASE_FRAME,
-    HARDWARE_ID,
-    ODOM_FRAME,
-    POSE_COV_INDEX,
-    TORSO_JOINT,
-    TWIST_COV_INDEX,
-    WHEEL_FRAMES,
-)
 
 #: numpy dtype of a CDR number -> struct code
 _CODES = {"u1": "B", "i1": "b", "<i2": "h", "<u2": "H", "<i4": "i", "<u4": "I", "<f4": "f",
@@ -106,12 +97,12 @@ class Encoder:
 
     # ---- the builders of msgs, same arguments
     def odometry(self, t: float, pose3: Any, twist2: Any = (0.0, 0.0), pose_cov3x3: Any = None,
-                 twist_cov2x2: Any = None, frame: str = ODOM_FRAME, child: str = BASE_FRAME) -> bytes:
+                 twist_cov2x2: Any = None, frame: str = topics.ODOM_FRAME, child: str = topics.BASE_FRAME) -> bytes:
         """:func:`builders.odometry` (pose (x, y, θ) in m, rad; twist (v, ω) in m/s, rad/s)."""
         x, y, yaw = np.ascontiguousarray(pose3, dtype=np.float64).reshape(3).tolist()
         v, w = np.ascontiguousarray(twist2, dtype=np.float64).reshape(2).tolist()
-        pc = cov6(pose_cov3x3, POSE_COV_INDEX)
-        tc = cov6(twist_cov2x2, TWIST_COV_INDEX)
+        pc = cov6(pose_cov3x3, topics.POSE_COV_INDEX)
+        tc = cov6(twist_cov2x2, topics.TWIST_COV_INDEX)
         values = (*stamp_parts(t), x, y, 0.0, *yaw_to_quaternion(yaw), *pc, v, 0.0, 0.0, 0.0, 0.0, w, *tc)
         return self.encode("nav_msgs/msg/Odometry", ("odom", frame, child), values, lambda: builders.odometry(
             self.T, t, pose3, twist2, pose_cov3x3, twist_cov2x2, frame, child))
@@ -131,7 +122,7 @@ class Encoder:
             return self.joint_state(t, joints, velocity=omega2)
         w = np.ascontiguousarray(omega2, dtype=np.float64).reshape(2)
         nan = float("nan")
-        return self.joint_state(t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)),
+        return self.joint_state(t, (*joints, topics.TORSO_JOINT), position=(nan, nan, float(torso)),
                                 velocity=(*w, nan))
 
     def true_slip(self, t: float, i2: Any, valid2: Any, joints: Sequence[str]) -> bytes:
@@ -151,7 +142,7 @@ class Encoder:
 
     def wheel_torques(self, t: float, tau2: Any) -> tuple[bytes, bytes]:
         tl, tr = np.ascontiguousarray(tau2, dtype=np.float64).reshape(2).tolist()
-        return self.wrench(t, WHEEL_FRAMES[0], tl), self.wrench(t, WHEEL_FRAMES[1], tr)
+        return self.wrench(t, topics.WHEEL_FRAMES[0], tl), self.wrench(t, topics.WHEEL_FRAMES[1], tr)
 
     def covariance_array(self, P: Any) -> bytes:
         """:func:`builders.covariance_array` of a square ``P``."""
@@ -168,7 +159,7 @@ class Encoder:
         """:func:`builders.diagnostics` (one status) by :func:`~slip_ukf_ros.wire.cdr_template.diagnostic_array_cdr`;
         its first message is compared with rosbags' bytes (as the bag writers do once per run)."""
         pairs = [(str(k), value_str(v)) for k, v in (values or {}).items()]
-        data = diagnostic_array_cdr(to_ns(t), '', [(int(level), name, message, HARDWARE_ID, pairs)])
+        data = diagnostic_array_cdr(to_ns(t), '', [(int(level), name, message, topics.HARDWARE_ID, pairs)])
         if not self.diagnostics_checked:
             reference = self.store.serialize_cdr(builders.diagnostics(self.T, t, name, level, message, values),
                                                  "diagnostic_msgs/msg/DiagnosticArray")
