@@ -129,7 +129,7 @@ def test_fast_add_message_is_byte_identical_to_the_mcap_library(run, tmp_path, c
 @pytest.mark.parametrize("compression", ["zstd", ""])
 @pytest.mark.parametrize("chunk_size", [700, 4096, 512 * 1024])
 def test_write_many_is_byte_identical_to_the_mcap_library(run, tmp_path, compression, chunk_size):
-    """McapFileWriter.write_many (mcap_fast.fast_add_many) against the library's add_message one
+    """McapFileWriter.write_many (mcap_fast.McapStreamWriter.add_many) against the library's add_message one
     message at a time: a run's messages in three calls (the split falls inside chunks, sequence
     numbers go on), chunks smaller than one message (700 B: a chunk per message), many and few
     chunk boundaries; the same file. raw_in_file_order (through the index) gives iter_raw's

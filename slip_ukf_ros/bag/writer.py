@@ -13,9 +13,10 @@ to check it).
   rosbag2 directory ``path/`` with ``metadata.yaml`` and ``path/<name>.mcap`` (the launcher's
   ``DIR/bag/``). rosbags writes the index, statistics and metadata.yaml only on close.
 - :class:`McapFileWriter` writes one bare, indexed ``.mcap`` file (the simulator's
-  ``DIR/run.mcap``) with the ``mcap`` library's writer, because rosbags' writer can only make a
-  directory. rosbags' ``AnyReader([Path('run.mcap')])`` opens a bare ``.mcap`` file (its rosbag2
-  ``Reader`` dispatches on the ``.mcap`` suffix), so one reader serves both.
+  ``DIR/run.mcap``) from the ``mcap`` library's records (:mod:`slip_ukf_ros.bag.mcap_fast`: the
+  bytes of the library's ``Writer``), because rosbags' writer can only make a directory.
+  rosbags' ``AnyReader([Path('run.mcap')])`` opens a bare ``.mcap`` file (its rosbag2 ``Reader``
+  dispatches on the ``.mcap`` suffix), so one reader serves both.
 
 ``write(topic, t_ns, msg)`` takes a rosbags typestore message (serialised with
 ``typestore.serialize_cdr``), raw CDR ``bytes``/``memoryview`` (what rclpy ``raw=True``
