@@ -173,3 +173,17 @@ def test_mcap_stream_writer_names_a_bad_compression():
 
     with pytest.raises(ValueError, match="compression must be one of 'zstd', 'lz4', '', not 'gzip'"):
         McapStreamWriter(io.BytesIO(), compression='gzip')
+
+
+@pytest.mark.parametrize('names', [['a'], ['abcd'], ['abcde', 'f'], ['wheel_left_joint', 'wheel_right_joint']])
+def test_the_recorders_track_reads_joint_states_at_any_alignment(names):
+    """bag/track.py reads JointStates with wire.CdrReader: an empty position sequence has no element
+    alignment, so joint names of any length give the velocities (and stamps) rosbags reads."""
+    from slip_ukf_ros.bag.track import joint_state_arrays
+
+    T = wire.rosbags_resolver()
+    velocity = [0.5 + k for k in range(len(names))]
+    for position in ([], [0.25] * len(names)):
+        raw = bytes(T.typestore.serialize_cdr(wire.joint_state(T, wire.Nanoseconds(7_000_000_011), names, position,
+                                                               velocity), 'sensor_msgs/msg/JointState'))
+        assert joint_state_arrays(raw) == (7_000_000_011, tuple(position), tuple(velocity))

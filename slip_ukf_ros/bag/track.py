@@ -7,11 +7,12 @@ Units SI, angles in radians, poses in ``odom``.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from slip_ukf_ros.wire import CdrReader
 
 
 @dataclass
@@ -45,57 +46,22 @@ def planar_pose7(pose3: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- from recorded CDR
 
 
-class _Cdr:
-    """Cursor over little-endian CDR bytes (alignment relative to the payload after 4 bytes)."""
-
-    def __init__(self, raw: bytes | memoryview):
-        self.buf, self.off = raw, 4
-
-    def _align(self, n: int) -> None:
-        self.off += -(self.off - 4) % n
-
-    def u32(self) -> int:
-        self._align(4)
-        (v,) = struct.unpack_from('<I', self.buf, self.off)
-        self.off += 4
-        return v
-
-    def skip_string(self) -> None:
-        n = self.u32()  # (not `self.off += self.u32()`: that adds to the offset before the length)
-        self.off += n
-
-    def f64s(self, n: int) -> tuple[float, ...]:
-        self._align(8)
-        v = struct.unpack_from(f'<{n}d', self.buf, self.off)
-        self.off += 8 * n
-        return v
-
-    def stamp_ns(self) -> int:
-        sec, nsec = struct.unpack_from('<iI', self.buf, 4)
-        self.off = 12
-        return sec * 1_000_000_000 + nsec
-
-
 def odometry_pose(raw: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
     """(stamp ns, (x, y, z, qx, qy, qz, qw)) of a little-endian CDR nav_msgs/Odometry's pose,
     without deserialising it."""
-    c = _Cdr(raw)
-    t = c.stamp_ns()
-    c.skip_string()  # header.frame_id
-    c.skip_string()  # child_frame_id
-    return t, c.f64s(7)
+    c = CdrReader(raw)
+    c.skip(2)  # header.frame_id, child_frame_id
+    return c.stamp_ns(), c.f64s(7)
 
 
 def joint_state_arrays(raw: bytes | memoryview) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
     """(stamp ns, position, velocity) of a little-endian CDR sensor_msgs/JointState."""
-    c = _Cdr(raw)
-    t = c.stamp_ns()
-    c.skip_string()
-    for _ in range(c.u32()):
-        c.skip_string()
+    c = CdrReader(raw)
+    c.skip(1)  # header.frame_id
+    c.skip(c.u32())  # the names
     position = c.f64s(c.u32())
     velocity = c.f64s(c.u32())
-    return t, position, velocity
+    return c.stamp_ns(), position, velocity
 
 
 class TrackBuilder:

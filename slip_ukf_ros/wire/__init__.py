@@ -8,7 +8,7 @@
 - CDR bytes: fixed-layout templates filled with numpy (:class:`Template`, :func:`cdr_layout`), the
   hand writer of DiagnosticArrays (:func:`diagnostic_array_cdr`) and the per-step statuses of a
   whole run (:func:`status_rows`), the nodes' step messages (:class:`Encoder`, :func:`decoder`,
-  :func:`cdr_end`). Every fast path is checked against rosbags' ``serialize_cdr``.
+  :func:`cdr_end`, :class:`CdrReader`). Every fast path is checked against rosbags' ``serialize_cdr``.
 
 Import the names from here (``from slip_ukf_ros.wire import TOPICS, Encoder``) or use the two
 namespaces ``msgs`` (topics, builders, readers: ``msgs.odometry``) and ``robot_msgs``; the
@@ -58,7 +58,7 @@ from slip_ukf_ros.wire.robot_msgs import (
     twist_stamped,
 )
 from slip_ukf_ros.wire.status_rows import status_rows
-from slip_ukf_ros.wire.step_cdr import Encoder, Shape, cdr_end, decoder
+from slip_ukf_ros.wire.step_cdr import CdrReader, Encoder, Shape, cdr_end, decoder
 
 __all__ = [
     'msgs', 'robot_msgs',
@@ -71,5 +71,5 @@ __all__ = [
     'ENCAPSULATION_BYTES', 'PRIMITIVES', 'STAMP', 'Slot', 'StatusRow', 'Template', 'cdr_layout',
     'diagnostic_array_cdr', 'put_string', 'put_u32',
     'status_rows',
-    'Encoder', 'Shape', 'cdr_end', 'decoder',
+    'CdrReader', 'Encoder', 'Shape', 'cdr_end', 'decoder',
 ]

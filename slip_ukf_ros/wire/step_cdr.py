@@ -172,11 +172,17 @@ class Encoder:
 # --------------------------------------------------------------------------- decoding
 
 
-class _Reader:
-    """Cursor over little-endian CDR bytes (alignment relative to the body after 4 bytes)."""
+class CdrReader:
+    """Cursor over the little-endian CDR bytes of a stamped message (alignment relative to the body
+    after the 4-byte encapsulation header), starting after the header's stamp."""
 
-    def __init__(self, raw: bytes):
+    def __init__(self, raw: bytes | memoryview):
         self.raw, self.off = raw, 12  # after the encapsulation header and the header's stamp
+
+    def stamp_ns(self) -> int:
+        """The header's stamp in integer nanoseconds."""
+        sec, nanosec = STAMP.unpack_from(self.raw, 4)
+        return sec * 1_000_000_000 + nanosec
 
     def u32(self) -> int:
         self.off += -(self.off - 4) % 4
@@ -213,7 +219,7 @@ def _xyz(v: Sequence[float]) -> SimpleNamespace:
     return SimpleNamespace(x=v[0], y=v[1], z=v[2])
 
 
-def _odometry(r: _Reader) -> SimpleNamespace:
+def _odometry(r: CdrReader) -> SimpleNamespace:
     header, child = r.header(), r.string()
     v = r.f64s(85)  # position 3, orientation 4, covariance 36, linear 3, angular 3, covariance 36
     pose = SimpleNamespace(position=_xyz(v[0:3]), orientation=SimpleNamespace(x=v[3], y=v[4], z=v[5], w=v[6]))
@@ -223,14 +229,14 @@ def _odometry(r: _Reader) -> SimpleNamespace:
                            twist=SimpleNamespace(twist=twist, covariance=np.array(v[49:85])))
 
 
-def _joint_state(r: _Reader) -> SimpleNamespace:
+def _joint_state(r: CdrReader) -> SimpleNamespace:
     header = r.header()
     names = [r.string() for _ in range(r.u32())]
     cols = [np.array(r.f64s(r.u32())) for _ in range(3)]
     return SimpleNamespace(header=header, name=names, position=cols[0], velocity=cols[1], effort=cols[2])
 
 
-def _wrench(r: _Reader) -> SimpleNamespace:
+def _wrench(r: CdrReader) -> SimpleNamespace:
     header = r.header()
     v = r.f64s(6)
     return SimpleNamespace(header=header, wrench=SimpleNamespace(force=_xyz(v[0:3]), torque=_xyz(v[3:6])))
@@ -249,26 +255,26 @@ def decoder(typestore: Any, typename: str) -> Callable[[bytes], Any]:
         return lambda raw: deser(raw, typename)
 
     def decode(raw: bytes) -> Any:
-        return fast(_Reader(raw)) if raw[1] == 1 else deser(raw, typename)
+        return fast(CdrReader(raw)) if raw[1] == 1 else deser(raw, typename)
     return decode
 
 
 # --------------------------------------------------------------------------- message ends (recorder)
 
 
-def _end_header(r: _Reader, f64s: int = 0) -> int:
+def _end_header(r: CdrReader, f64s: int = 0) -> int:
     r.skip(1)
     r.f64s(f64s)
     return r.off
 
 
-def _end_odometry(r: _Reader) -> int:
+def _end_odometry(r: CdrReader) -> int:
     r.skip(2)
     r.f64s(85)
     return r.off
 
 
-def _end_joint_state(r: _Reader) -> int:
+def _end_joint_state(r: CdrReader) -> int:
     r.skip(1)
     r.skip(r.u32())
     for _ in range(3):
@@ -276,7 +282,7 @@ def _end_joint_state(r: _Reader) -> int:
     return r.off
 
 
-def _end_float64_multi_array(r: _Reader) -> int:
+def _end_float64_multi_array(r: CdrReader) -> int:
     r.off = 4
     for _ in range(r.u32()):
         r.skip(1)
@@ -286,7 +292,7 @@ def _end_float64_multi_array(r: _Reader) -> int:
     return r.off
 
 
-def _end_diagnostic_array(r: _Reader) -> int:
+def _end_diagnostic_array(r: CdrReader) -> int:
     r.skip(1)
     for _ in range(r.u32()):
         r.off += 1  # level (byte)
@@ -295,7 +301,7 @@ def _end_diagnostic_array(r: _Reader) -> int:
     return r.off
 
 
-_ENDS: dict[str, Callable[[_Reader], int]] = {
+_ENDS: dict[str, Callable[[CdrReader], int]] = {
     "nav_msgs/msg/Odometry": _end_odometry, "sensor_msgs/msg/JointState": _end_joint_state,
     "geometry_msgs/msg/WrenchStamped": lambda r: _end_header(r, 6),
     "geometry_msgs/msg/Vector3Stamped": lambda r: _end_header(r, 3),
@@ -312,7 +318,7 @@ def cdr_end(raw: bytes, typename: str) -> int | None:
     if walk is None or len(raw) < 12 or raw[1] != 1:
         return None
     try:
-        end = walk(_Reader(raw))
+        end = walk(CdrReader(raw))
     except struct.error:
         return None
     return end if end <= len(raw) else None
