@@ -14,8 +14,7 @@ import pytest
 from slip_ukf_ros.bag.runlog import ExtraMessage, write_run_mcap, write_run_mcap_reference
 from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.compose.factory import robot_params
-from slip_ukf_ros.wire import msgs
-from slip_ukf_ros.wire.cdr_template import Template, cdr_layout
+from slip_ukf_ros.wire import Template, cdr_layout, msgs
 
 E2 = "e2_ode_alpha0001_bezier.yaml"
 
@@ -130,7 +129,7 @@ def test_fast_add_message_is_byte_identical_to_the_mcap_library(run, tmp_path, c
 @pytest.mark.parametrize("compression", ["zstd", ""])
 @pytest.mark.parametrize("chunk_size", [700, 4096, 512 * 1024])
 def test_write_many_is_byte_identical_to_the_mcap_library(run, tmp_path, compression, chunk_size):
-    """McapFileWriter.write_many (mcap_fast.fast_add_many) against the library's add_message one
+    """McapFileWriter.write_many (mcap_fast.McapStreamWriter.add_many) against the library's add_message one
     message at a time: a run's messages in three calls (the split falls inside chunks, sequence
     numbers go on), chunks smaller than one message (700 B: a chunk per message), many and few
     chunk boundaries; the same file. raw_in_file_order (through the index) gives iter_raw's
