@@ -69,7 +69,8 @@ from slip_ukf_ros.base.cli import (
 )
 from slip_ukf_ros.base.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
 from slip_ukf_ros.base.param_file import ConfigError, parse_override
-from slip_ukf_ros.compose.factory import make_ukf, model_used, random_streams, robot_params
+from slip_ukf_ros.base.settings import section_settings, values_of
+from slip_ukf_ros.compose.factory import GEOMETRY, make_ukf, model_used, random_streams, robot_params
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
@@ -129,13 +130,17 @@ def estimated_twists(models: _Models, x: np.ndarray, P: np.ndarray) -> tuple[np.
     return twist, cov
 
 
-def _batch_key(config: Config) -> tuple:
-    est, sh = config.node('estimator'), config.shared
-    adaptive = (est.get('adaptive', 'none'), est.get('adaptive_window'), est.get('adaptive_floor'),
-                tuple(est.get('adaptive_q_states', ())))  # one batch adapts or not, with one setting
-    return (est.get('method', 'ukf'), est.get('model', 'report'), *adaptive, est['alpha'], est['beta'], est['kappa'],
-            tuple(est['slip_bounds']), sh['dt'],
-            sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
+#: estimator settings a batch carries per filter (its Q, R, initial state and covariance): the others
+#: must agree within a batch (a parameter added to the schema is batch-wide until listed here)
+PER_FILTER = ('q_diag', 'r_diag', 'p0_diag', 'x0', 'x0_noise_std')
+
+
+def batch_key(config: Config) -> tuple:
+    """The settings every filter of one batch shares: the estimator's fields (typed record,
+    :mod:`slip_ukf_ros.base.settings`) but :data:`PER_FILTER`, the step and the model geometry."""
+    sh = section_settings('shared', config.shared)
+    model = tuple(getattr(sh, k) for k in (*GEOMETRY, 'urdf'))
+    return (*values_of(section_settings('estimator', config.node('estimator')), PER_FILTER), sh.dt, *model)
 
 
 def _compiled_series(batch: Any, models: _Models, inputs: Inputs, dt: float
@@ -179,7 +184,7 @@ def _engine_series(batch: Any, models: _Models, inputs: Inputs, dt: float, bar: 
 
 
 def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, bar: Any = None) -> list[Estimate]:
-    """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps
+    """All ``configs`` (same :func:`batch_key`) as one batched filter over the K steps
     (``bar``: a progress bar advanced by the filter-steps done)."""
     cfg0 = configs[0]
     models = _Models(cfg0.shared, inputs.torso)
@@ -218,7 +223,7 @@ def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = 
     covariance series in the results (default: only for a single config)."""
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(configs):
-        groups.setdefault(_batch_key(c), []).append(i)
+        groups.setdefault(batch_key(c), []).append(i)
     out: list[Estimate | None] = [None] * len(configs)
     per_filter = inputs.steps * 49 * 8
     chunk = max(1, P_STORE_BYTES // max(per_filter, 1))
@@ -459,7 +464,7 @@ def _run(args: argparse.Namespace) -> int:
         'torque_topic': inputs.torque_topic,
         'truncated': run.truncated,
         'grid': [a for a in rows[0]] if rows and rows[0] else [],
-        'batches': len({_batch_key(c) for c in configs}),
+        'batches': len({batch_key(c) for c in configs}),
         'timing': {'read_s': t_read, 'estimate_s': t_est, 'total_s': t_read + t_est, 'filters': len(configs),
                    'filter_steps_per_s': inputs.steps * len(configs) / t_est if t_est > 0 else None},
         'points': points,

@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from slip_ukf_ros.base.config_backends import check_backend_parameters
-from slip_ukf_ros.base.config_fusion import check_estimator_inputs, fusion_schema
+from slip_ukf_ros.base.config_fusion import check_estimator_inputs, check_simulated_sensors, fusion_schema
 from slip_ukf_ros.base.config_health import health_schema
 from slip_ukf_ros.base.config_load import check_load, load_schema
+from slip_ukf_ros.base.config_terrain import friction_patch_problem
 from slip_ukf_ros.base.param_file import (
     NODES,
     SHARED,
@@ -424,6 +425,7 @@ def config_from_sections(sections: dict[str, dict[str, Any]], where: str) -> Con
     config = Config(shared=shared, nodes=nodes, source=where)
     check_backend_parameters(where, nodes["plant"]["backend"], sections.get("plant", {}), NODE_SCHEMA["plant"])
     check_consistency(config)
+    check_simulated_sensors(config)  # a file describes a run of the suite: its plant makes the readings
     check_files(config)
     return config
 
@@ -478,10 +480,8 @@ def check_consistency(config: Config) -> None:
     if len(plant["localization_jump"]) not in (0, 5):
         raise ConfigError(f"{src}: plant.localization_jump: [] or 5 numbers (t_start, duration, dx, dy, dyaw), "
                           f"got {len(plant['localization_jump'])}")
-    if len(plant["friction_patches"]) % 6:
-        raise ConfigError(
-            f"{src}: plant.friction_patches: 6 numbers a patch (x_min, y_min, x_max, y_max, mu, "
-            f"slip_compliance_longitudinal), got {len(plant['friction_patches'])}")
+    if problem := friction_patch_problem(plant["friction_patches"]):
+        raise ConfigError(f"{src}: plant.{problem}")
     lo, hi = config.node("estimator")["slip_bounds"]
     if lo >= hi:
         raise ConfigError(f"{src}: estimator.slip_bounds must have lo < hi, got [{lo}, {hi}]")

@@ -68,3 +68,26 @@ def check_estimator_inputs(config: Any) -> None:
         raise ConfigError(f"{config.source}: {exc}") from None
     if inputs and not est["allow_unobservable"] and (why := observability_problem(inputs)):
         raise ConfigError(f"{config.source}: {why}")
+
+
+#: the plant sensor a declared input needs (input → plant parameter whose rate switches it on)
+NEEDS = {"imu0": "imu_rate", "odom0": "encoder_odom_rate"}
+
+
+def check_simulated_sensors(config: Any) -> None:
+    """In a run of the suite (``slip-ukf-sim``, ``-launch``, a campaign: a parameter file read by
+    :func:`~slip_ukf_ros.base.config.load_config`) the simulated plant makes each declared input's
+    readings: a declared input whose plant sensor is off (rate 0) is a :class:`ConfigError`. A node
+    started on its own (its plant section the defaults) is not checked: its inputs are a robot's."""
+    from slip_ukf_ros.core.fusion_inputs import InputError, inputs_from_config
+
+    plant = config.node("plant")
+    try:
+        inputs = inputs_from_config(config.node("estimator"))
+    except InputError as exc:
+        raise ConfigError(f"{config.source}: {exc}") from None
+    for spec in inputs:
+        need = "localization_rate" if spec.name == "pose0" and spec.frame == "map" else NEEDS.get(spec.name)
+        if need and not plant[need] > 0:
+            raise ConfigError(f"{config.source}: estimator.{spec.name} is declared but plant.{need} is 0 "
+                              f"(the simulated plant makes no such reading)")

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.base.config import Config
+from slip_ukf_ros.base.settings import section_settings
 from slip_ukf_ros.core import adaptive
 from slip_ukf_ros.core.control import BacksteppingController, Gains
 from slip_ukf_ros.core.ekf import SlipEKF
@@ -54,7 +55,7 @@ def geometry_overrides(shared: dict[str, Any]) -> dict[str, float]:
     """With ``urdf`` set: the model parameters given beside it (a value other than the schema's
     default), as RobotParams fields; they win over the URDF's (worn tyres, a misprinted track).
     A value set to exactly its default is not told apart from one not given: the URDF's is used."""
-    if not shared.get("urdf"):
+    if not section_settings("shared", shared).urdf:
         return {}
     from slip_ukf_ros.base.config import SHARED_SCHEMA
 
@@ -69,7 +70,7 @@ def with_overrides(params: RobotParams, overrides: dict[str, float]) -> RobotPar
 def robot_params(shared: dict[str, Any]) -> RobotParams:
     """Model parameters: from the URDF (Pinocchio) when ``urdf`` is set, with the geometry given
     beside it winning (:func:`geometry_overrides`); else from the file."""
-    if shared.get("urdf"):
+    if section_settings("shared", shared).urdf:
         from slip_ukf_ros.base.inertia import robot_params_from_urdf
 
         return with_overrides(robot_params_from_urdf(shared["urdf"]), geometry_overrides(shared))
@@ -80,7 +81,7 @@ def model_used(params: RobotParams, shared: dict[str, Any]) -> dict[str, Any]:
     """What the model actually used (metrics.json ``model``): r, b (m), m (kg), I (kg m²) and
     where each came from (``urdf``, ``override`` or ``params``)."""
     given = geometry_overrides(shared)
-    urdf = bool(shared.get("urdf"))
+    urdf = bool(section_settings("shared", shared).urdf)
     source = {f: "override" if f in given else ("urdf" if urdf else "params") for f in GEOMETRY.values()}
     return {"wheel_radius": params.r, "wheel_separation": params.b, "mass": params.m, "yaw_inertia": params.I,
             "source": {k: source[f] for k, f in GEOMETRY.items()}}
@@ -105,38 +106,42 @@ def wheel_effort_limit(urdf_path: str, joints: tuple[str, str]) -> float | None:
 def make_ukf(est: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> SlipUKF | SlipEKF | LoadUKF:
     """The slip filter (``estimator.method``: UKF, or the EKF baseline) of the ``estimator``
     section; ``x0`` gets its random offset from ``rng``."""
+    e = section_settings("estimator", est)
     settings = UKFSettings(
-        alpha=est["alpha"],
-        beta=est["beta"],
-        kappa=est["kappa"],
-        Q=np.diag(est["q_diag"]),
-        R=np.diag(est["r_diag"]),
-        slip_bounds=tuple(est["slip_bounds"]),
-        nis_gate=nis_gate_threshold(est.get("nis_gate", 0.0)),
-        nis_gate_max_rejects=int(est.get("nis_gate_max_rejects", 10)),
+        alpha=e.ukf.alpha,
+        beta=e.ukf.beta,
+        kappa=e.ukf.kappa,
+        Q=np.diag(e.q_diag),
+        R=np.diag(e.r_diag),
+        slip_bounds=tuple(e.slip_bounds),
+        nis_gate=nis_gate_threshold(e.nis_gate),
+        nis_gate_max_rejects=int(e.nis_gate_max_rejects),
         adaptive=adaptive.settings_from(est),
     )
-    x0 = np.asarray(est["x0"]) + np.asarray(est["x0_noise_std"]) * rng.standard_normal(7)
+    x0 = np.asarray(e.x0) + np.asarray(e.x0_noise_std) * rng.standard_normal(7)
     if is_load_model(est):  # the 7 states and the load (core/load_filter.py)
-        return make_load_ukf(params, settings, x0, np.diag(est["p0_diag"]), est, est["dt"])
-    kind = SlipEKF if est.get("method", "ukf") == "ekf" else SlipUKF
-    return kind(params, settings, x0, np.diag(est["p0_diag"]))
+        return make_load_ukf(params, settings, x0, np.diag(e.p0_diag), est, section_settings("shared", est).dt)
+    kind = SlipEKF if e.method == "ekf" else SlipUKF
+    return kind(params, settings, x0, np.diag(e.p0_diag))
 
 
 def make_controller(ctl: dict[str, Any]) -> BacksteppingController:
-    gains = Gains(ctl["k1"], ctl["k2"], ctl["k3"], ctl["k4"], ctl["k5"], ctl["zeta"], ctl["a"])
+    """The backstepping law of a (merged) ``controller`` section."""
+    c = section_settings("controller", ctl)
+    gains = Gains(c.k1, c.k2, c.k3, c.k4, c.k5, c.zeta, c.a)
     return BacksteppingController(
-        gains, ctl["law"], ctl["dt"], ctl["slip_clamp"], ctl["torque_limit"], ctl["xi_d_filter_tau"],
-        ctl.get("slip_floor", 0.0),
+        gains, c.law, section_settings("shared", ctl).dt, c.slip_clamp, c.torque_limit, c.xi_d_filter_tau,
+        c.slip_floor,
     )
 
 
 def make_controller_step(ctl: dict[str, Any], reference: Reference) -> ControllerStep:
     """The controller's step (sim and node alike): law, compensation shaping, oracle filter."""
+    c = section_settings("controller", ctl)
     return ControllerStep(
-        make_controller(ctl), reference, ctl["slip_compensation"], ctl["feedback"],
-        compensation_knee=ctl["compensation_knee"], oracle_filter_tau=ctl["oracle_filter_tau"],
-        load_compensation=bool(ctl.get("load_compensation", False)), load_filter_tau=ctl.get("load_filter_tau", 0.1),
+        make_controller(ctl), reference, c.slip_compensation, c.feedback,
+        compensation_knee=c.compensation_knee, oracle_filter_tau=c.oracle_filter_tau,
+        load_compensation=bool(c.load_compensation), load_filter_tau=c.load_filter_tau,
     )
 
 

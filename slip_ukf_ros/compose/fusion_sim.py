@@ -16,20 +16,19 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.base.config import Config
-from slip_ukf_ros.base.param_file import ConfigError
+from slip_ukf_ros.base.config_fusion import check_simulated_sensors
+from slip_ukf_ros.base.settings import section_settings
 from slip_ukf_ros.core.fusion_inputs import InputSpec, inputs_from_config
 from slip_ukf_ros.core.fusion_loop import FusionEstimatorStep, FusionPrior, FusionView, ReadingPlant, build_filter
 from slip_ukf_ros.core.loop import EstimatorStep
 from slip_ukf_ros.core.model import RobotParams
 
-#: the plant sensor a declared input needs (kind of reading, plant parameter that switches it on)
-NEEDS = {"imu0": "imu_rate", "odom0": "encoder_odom_rate"}
-
 
 def prior_from(est: dict[str, Any]) -> FusionPrior:
     """The extra states' prior and random walks of an ``estimator`` section."""
-    return FusionPrior(est["gyro_bias_std0"], est["gyro_bias_random_walk"], tuple(est["map_offset_std0"]),
-                       tuple(est["map_offset_random_walk"]))
+    f = section_settings("estimator", est).fusion
+    return FusionPrior(f.gyro_bias_std0, f.gyro_bias_random_walk, tuple(f.map_offset_std0),
+                       tuple(f.map_offset_random_walk))
 
 
 def make_fusion_step(config: Config, params: RobotParams, x0: np.ndarray,
@@ -38,18 +37,10 @@ def make_fusion_step(config: Config, params: RobotParams, x0: np.ndarray,
     est = config.node("estimator")
     dt = config.shared["dt"]
     filt = build_filter(est, params, inputs, x0, dt, prior_from(est))
-    filt.slip_in_dynamics = bool(est["slip_in_dynamics"])
-    return FusionEstimatorStep(FusionView(filt), dt, inputs, history_s=float(est["history_length"]),
-                               torque_source=est["torque_source"])
-
-
-def _check_sensors(config: Config, inputs: list[InputSpec]) -> None:
-    plant = config.node("plant")
-    for spec in inputs:
-        need = "localization_rate" if spec.name == "pose0" and spec.frame == "map" else NEEDS.get(spec.name)
-        if need and not plant[need] > 0:
-            raise ConfigError(f"{config.source}: estimator.{spec.name} is declared but plant.{need} is 0 "
-                              f"(the in-process plant makes no such reading)")
+    e = section_settings("estimator", est)
+    filt.slip_in_dynamics = bool(e.fusion.slip_in_dynamics)
+    return FusionEstimatorStep(FusionView(filt), dt, inputs, history_s=float(e.history_length),
+                               torque_source=e.torque_source)
 
 
 def fuse(config: Config, params: RobotParams, plant: Any, estimator: EstimatorStep) -> tuple[Any, Any]:
@@ -58,7 +49,7 @@ def fuse(config: Config, params: RobotParams, plant: Any, estimator: EstimatorSt
     inputs = inputs_from_config(config.node("estimator"))
     if not inputs:
         return plant, estimator
-    _check_sensors(config, inputs)
+    check_simulated_sensors(config)  # (done at load for a parameter file)
     from slip_ukf_ros.plants.sensors import SensedPlant, SensorSuite
 
     sensed = SensedPlant(plant, SensorSuite(config.node("plant"), params, config.shared["seed"]))

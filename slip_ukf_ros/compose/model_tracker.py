@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from slip_ukf_ros.base.settings import section_settings
 from slip_ukf_ros.core.model import RobotParams
 
 
@@ -29,7 +30,7 @@ class ModelTracker:
 
         self.shared = shared
         self.base = robot_params(shared)
-        self._urdf = plant_urdf or shared.get("urdf") or ""
+        self._urdf = plant_urdf or section_settings("shared", shared).urdf
         self._key: float | None = None
         self._model: RobotParams = self.base
         try:  # import Pinocchio and parse the URDF now: ~0.25 s that would otherwise stall step 0

@@ -43,8 +43,9 @@ def load_force(params: RobotParams, load: np.ndarray) -> np.ndarray:
 
 
 def is_load_model(est: dict[str, Any]) -> bool:
-    """``estimator.model`` asks for the load states."""
-    return est.get("model", "report") == "load"
+    """``estimator.model`` asks for the load states. A section without ``model`` (a partial one
+    built by hand) is not the load model: the schema's default is not (test/test_settings.py)."""
+    return est.get("model") == "load"
 
 
 def load_noise(est: dict[str, Any], dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 from slip_ukf_ros.base import config as cfg
 from slip_ukf_ros.base.config import Config
 from slip_ukf_ros.base.param_file import ConfigError
+from slip_ukf_ros.base.settings import section_settings
 
 _PTYPE = {
     "float": Parameter.Type.DOUBLE,
@@ -132,6 +133,6 @@ def default_torque_limit(shared: dict[str, Any]) -> float:
     from slip_ukf_ros.base.resources import default_urdf_path
     from slip_ukf_ros.compose.factory import wheel_effort_limit
 
-    joints = (str(shared["left_wheel_joint"]), str(shared["right_wheel_joint"]))
-    limit = wheel_effort_limit(str(shared.get("urdf") or default_urdf_path()), joints)
+    sh = section_settings("shared", shared)
+    limit = wheel_effort_limit(str(sh.urdf or default_urdf_path()), (sh.left_wheel_joint, sh.right_wheel_joint))
     return limit if limit is not None else float(cfg.NODE_SCHEMA["plant"]["effort_limit"].default)

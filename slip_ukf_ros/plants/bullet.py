@@ -22,8 +22,10 @@ from typing import Any
 import numpy as np
 import pybullet
 
+from slip_ukf_ros.base.config import NODE_SCHEMA
 from slip_ukf_ros.base.inertia import WHEEL_JOINTS, robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
+from slip_ukf_ros.base.settings import PlantSettings, section_settings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
@@ -39,12 +41,16 @@ from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _pr
 from slip_ukf_ros.plants.rotations import quat_matrix
 
 GRAVITY = terrain.GRAVITY  # m/s²
-CONTACT_MODELS = ("creep", "coulomb")
+CONTACT_MODELS = NODE_SCHEMA["plant"]["contact_model"].choices  # ("creep", "coulomb")
 NUM_SOLVER_ITERATIONS = 50
 SOLVER_RESIDUAL_THRESHOLD = 1e-8
 TORSO_FORCE = 2000.0  # N, torso lift position servo
 ARM_TORQUE = 200.0  # N·m, arm swing position servo
 SETTLE_TIME = 0.2  # s of zero-torque physics before t = 0 (contacts and caster springs settle)
+
+
+#: the plant parameters' schema defaults: the constructor's defaults where they are the same parameter
+SCHEMA_DEFAULT = PlantSettings()
 
 
 class BulletPlant(BulletSensing, ClosablePlant):
@@ -61,21 +67,21 @@ class BulletPlant(BulletSensing, ClosablePlant):
         *,
         dt: float = 0.01,
         physics_rate: float | None = None,
-        contact_model: str = "creep",
-        slip_compliance_longitudinal: float = 0.1,
-        slip_compliance_lateral: float = 0.0,
+        contact_model: str = SCHEMA_DEFAULT.contact_model,
+        slip_compliance_longitudinal: float = SCHEMA_DEFAULT.slip_compliance_longitudinal,
+        slip_compliance_lateral: float = SCHEMA_DEFAULT.slip_compliance_lateral,
         ground_incline: float = 0.0,
         friction_patches: Sequence[float] = (),
         tow_force: float = 0.0,
         payload_mass: float = 0.0,
-        lateral_friction: float = 1.0,
+        lateral_friction: float = SCHEMA_DEFAULT.lateral_friction,
         spinning_friction: float = 0.0,
         rolling_friction: float = 0.0,
-        anisotropic_friction: Sequence[float] = (1.0, 1.0, 1.0),
+        anisotropic_friction: Sequence[float] = SCHEMA_DEFAULT.anisotropic_friction,
         mu: float | None = None,
         mu2: float | None = None,
-        effort_limit: float = 6.0,
-        measurement_noise_std: Sequence[float] = (math.sqrt(1e-5),) * 5,
+        effort_limit: float = SCHEMA_DEFAULT.effort_limit,
+        measurement_noise_std: Sequence[float] = SCHEMA_DEFAULT.measurement_noise_std,
         rng: np.random.Generator | None = None,
         initial_pose: Sequence[float] = (0.0, 0.0, 0.0),
         torso_times: Sequence[float] = (0.0,),
@@ -222,40 +228,36 @@ class BulletPlant(BulletSensing, ClosablePlant):
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> BulletPlant:
-        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`.
-
-        Reads ``physics_rate``, ``lateral_friction``, ``spinning_friction``, ``rolling_friction``,
-        ``anisotropic_friction``, ``mu``, ``mu2`` (−1: unset), ``effort_limit``,
-        ``measurement_noise_std``, ``initial_pose``, ``torso_height.times``/``.values``, ``gui`` and
-        the shared ``urdf`` (empty: the packaged URDF); ``arm_swing.times``/``.values`` if present.
-        """
-        p = plant_section
+        """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`,
+        read as its typed record (:mod:`slip_ukf_ros.base.settings`: what the section lacks takes the
+        schema's default) with the shared ``urdf`` (empty: the packaged URDF)."""
+        p, urdf = section_settings("plant", plant_section), section_settings("shared", plant_section).urdf
         return cls(
             dt=dt,
-            physics_rate=p["physics_rate"],
-            contact_model=p.get("contact_model", "creep"),
-            slip_compliance_longitudinal=p.get("slip_compliance_longitudinal", 0.1),
-            slip_compliance_lateral=p.get("slip_compliance_lateral", 0.0),
-            ground_incline=p.get("ground_incline", 0.0),
-            friction_patches=p.get("friction_patches", []),
-            tow_force=p.get("tow_force", 0.0),
-            payload_mass=p.get("payload_mass", 0.0),
-            lateral_friction=p["lateral_friction"],
-            spinning_friction=p["spinning_friction"],
-            rolling_friction=p["rolling_friction"],
-            anisotropic_friction=p["anisotropic_friction"],
-            mu=p.get("mu", -1.0),
-            mu2=p.get("mu2", -1.0),
-            effort_limit=p["effort_limit"],
-            measurement_noise_std=p["measurement_noise_std"],
+            physics_rate=p.physics_rate,
+            contact_model=p.contact_model,
+            slip_compliance_longitudinal=p.slip_compliance_longitudinal,
+            slip_compliance_lateral=p.slip_compliance_lateral,
+            ground_incline=p.ground_incline,
+            friction_patches=p.friction_patches,
+            tow_force=p.tow_force,
+            payload_mass=p.payload_mass,
+            lateral_friction=p.lateral_friction,
+            spinning_friction=p.spinning_friction,
+            rolling_friction=p.rolling_friction,
+            anisotropic_friction=p.anisotropic_friction,
+            mu=p.mu,
+            mu2=p.mu2,
+            effort_limit=p.effort_limit,
+            measurement_noise_std=p.measurement_noise_std,
             rng=rng,
-            initial_pose=p["initial_pose"],
-            torso_times=p["torso_height.times"],
-            torso_values=p["torso_height.values"],
-            arm_times=p.get("arm_swing.times", [0.0]),
-            arm_values=p.get("arm_swing.values", [0.0]),
-            urdf_path=p.get("urdf") or None,
-            gui=p.get("gui", False),
+            initial_pose=p.initial_pose,
+            torso_times=p.torso_height_times,
+            torso_values=p.torso_height_values,
+            arm_times=p.arm_swing_times,
+            arm_values=p.arm_swing_values,
+            urdf_path=urdf or None,
+            gui=p.gui,
         )
 
     def _build(self) -> None:

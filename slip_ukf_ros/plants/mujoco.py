@@ -24,6 +24,7 @@ import numpy as np
 
 from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
+from slip_ukf_ros.base.settings import section_settings
 from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _profile, rigid_upper_body_urdf
@@ -127,19 +128,19 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
     @classmethod
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> MujocoPlant:
         """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`."""
-        p = plant_section
+        p, urdf = section_settings("plant", plant_section), section_settings("shared", plant_section).urdf
         return cls(
-            dt=dt, physics_rate=p.get("physics_rate", 0.0), ground_incline=p.get("ground_incline", 0.0),
-            friction_patches=p.get("friction_patches", []), tow_force=p.get("tow_force", 0.0),
-            payload_mass=p.get("payload_mass", 0.0), lateral_friction=p["lateral_friction"],
-            spinning_friction=p["spinning_friction"], rolling_friction=p["rolling_friction"],
-            mu=p.get("mu", -1.0), mu2=p.get("mu2", -1.0), solref=p.get("mujoco_solref", DEFAULT_SOLREF),
-            solimp=p.get("mujoco_solimp", DEFAULT_SOLIMP), solref_friction=p.get("mujoco_solref_friction", (0.0, 0.0)),
-            cone=p.get("mujoco_cone", "elliptic"), effort_limit=p["effort_limit"],
-            measurement_noise_std=p["measurement_noise_std"], rng=rng, initial_pose=p["initial_pose"],
-            torso_times=p["torso_height.times"], torso_values=p["torso_height.values"],
-            arm_times=p.get("arm_swing.times", [0.0]), arm_values=p.get("arm_swing.values", [0.0]),
-            urdf_path=p.get("urdf") or None,
+            dt=dt, physics_rate=p.physics_rate, ground_incline=p.ground_incline,
+            friction_patches=p.friction_patches, tow_force=p.tow_force,
+            payload_mass=p.payload_mass, lateral_friction=p.lateral_friction,
+            spinning_friction=p.spinning_friction, rolling_friction=p.rolling_friction,
+            mu=p.mu, mu2=p.mu2, solref=p.mujoco.mujoco_solref,
+            solimp=p.mujoco.mujoco_solimp, solref_friction=p.mujoco.mujoco_solref_friction,
+            cone=p.mujoco.mujoco_cone, effort_limit=p.effort_limit,
+            measurement_noise_std=p.measurement_noise_std, rng=rng, initial_pose=p.initial_pose,
+            torso_times=p.torso_height_times, torso_values=p.torso_height_values,
+            arm_times=p.arm_swing_times, arm_values=p.arm_swing_values,
+            urdf_path=urdf or None,
         )
 
     # ------------------------------------------------------------------ Plant protocol

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from slip_ukf_ros.base.settings import section_settings
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.model import (
@@ -81,15 +82,17 @@ class OdePlant:
     @classmethod
     def from_config(cls, plant: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> OdePlant:
         """Build from the merged ``plant`` section of a :class:`~slip_ukf_ros.base.config.Config`."""
+        p = section_settings("plant", plant)
+        slip = p.ode  # the prescribed slip profiles
         return cls(
             params,
-            plant["dt"],
-            PiecewiseLinear(tuple(plant["slip_left.times"]), tuple(plant["slip_left.values"])),
-            PiecewiseLinear(tuple(plant["slip_right.times"]), tuple(plant["slip_right.values"])),
-            np.asarray(plant["measurement_noise_std"]),
+            section_settings("shared", plant).dt,
+            PiecewiseLinear(slip.slip_left_times, slip.slip_left_values),
+            PiecewiseLinear(slip.slip_right_times, slip.slip_right_values),
+            np.asarray(p.measurement_noise_std),
             rng,
-            np.asarray(plant["initial_pose"]),
-            plant["effort_limit"],
+            np.asarray(p.initial_pose),
+            p.effort_limit,
         )
 
     def slip(self, t: float) -> np.ndarray:

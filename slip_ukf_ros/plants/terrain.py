@@ -17,6 +17,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from slip_ukf_ros.base.config_terrain import friction_patch_problem
+
 GRAVITY = 9.81  # m/s²
 TOW_SPEED_FLOOR = 0.05  # m/s: below it the tow force scales with the speed
 
@@ -38,24 +40,10 @@ class Patch:
 
 def parse_patches(flat: Sequence[float]) -> tuple[Patch, ...]:
     """``friction_patches`` (6 numbers a patch) as patches; ValueError naming what is wrong."""
+    if problem := friction_patch_problem(flat):
+        raise ValueError(problem)
     values = [float(v) for v in flat]
-    if len(values) % 6:
-        raise ValueError(
-            f"friction_patches: 6 numbers a patch (x_min, y_min, x_max, y_max, mu, slip_compliance_longitudinal), "
-            f"got {len(values)}")
-    patches = []
-    for k in range(0, len(values), 6):
-        p = Patch(*values[k:k + 6])
-        if not all(math.isfinite(v) for v in values[k:k + 6]):
-            raise ValueError(f"friction_patches: patch {k // 6} has a non-finite number")
-        if p.x_max < p.x_min or p.y_max < p.y_min:
-            raise ValueError(
-                f"friction_patches: patch {k // 6} needs x_min ≤ x_max and y_min ≤ y_max, got {values[k:k + 4]}")
-        if p.mu < 0 or p.compliance <= 0:
-            raise ValueError(f"friction_patches: patch {k // 6} needs mu ≥ 0 and slip compliance > 0, "
-                             f"got {p.mu:g} and {p.compliance:g}")
-        patches.append(p)
-    return tuple(patches)
+    return tuple(Patch(*values[k:k + 6]) for k in range(0, len(values), 6))
 
 
 def patch_at(patches: Sequence[Patch], x: float, y: float) -> Patch | None:
