@@ -24,6 +24,7 @@ Config changed after loading is seen as it is.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from collections.abc import Mapping
 from typing import Any
 
@@ -172,3 +173,11 @@ def values_of(record: Any, skip: tuple[str, ...] = ()) -> tuple[Any, ...]:
         value = getattr(record, name)
         out.append(values_of(value, skip) if dataclasses.is_dataclass(value) else value)
     return tuple(out)
+
+
+def same_named(target: Any, record: Any) -> dict[str, Any]:
+    """The fields of ``record`` that ``target`` (a class or function) takes as keyword arguments of
+    the same name: ``target(**same_named(target, record), ...)`` passes a schema parameter on
+    without writing its name a second time."""
+    fields = set(names_of(record))
+    return {n: getattr(record, n) for n in inspect.signature(target).parameters if n in fields}

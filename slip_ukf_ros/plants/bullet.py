@@ -25,7 +25,7 @@ import pybullet
 from slip_ukf_ros.base.config import NODE_SCHEMA
 from slip_ukf_ros.base.inertia import WHEEL_JOINTS, robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
-from slip_ukf_ros.base.settings import PlantSettings, section_settings
+from slip_ukf_ros.base.settings import PlantSettings, same_named, section_settings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
@@ -232,33 +232,9 @@ class BulletPlant(BulletSensing, ClosablePlant):
         read as its typed record (:mod:`slip_ukf_ros.base.settings`: what the section lacks takes the
         schema's default) with the shared ``urdf`` (empty: the packaged URDF)."""
         p, urdf = section_settings("plant", plant_section), section_settings("shared", plant_section).urdf
-        return cls(
-            dt=dt,
-            physics_rate=p.physics_rate,
-            contact_model=p.contact_model,
-            slip_compliance_longitudinal=p.slip_compliance_longitudinal,
-            slip_compliance_lateral=p.slip_compliance_lateral,
-            ground_incline=p.ground_incline,
-            friction_patches=p.friction_patches,
-            tow_force=p.tow_force,
-            payload_mass=p.payload_mass,
-            lateral_friction=p.lateral_friction,
-            spinning_friction=p.spinning_friction,
-            rolling_friction=p.rolling_friction,
-            anisotropic_friction=p.anisotropic_friction,
-            mu=p.mu,
-            mu2=p.mu2,
-            effort_limit=p.effort_limit,
-            measurement_noise_std=p.measurement_noise_std,
-            rng=rng,
-            initial_pose=p.initial_pose,
-            torso_times=p.torso_height_times,
-            torso_values=p.torso_height_values,
-            arm_times=p.arm_swing_times,
-            arm_values=p.arm_swing_values,
-            urdf_path=urdf or None,
-            gui=p.gui,
-        )
+        return cls(dt=dt, rng=rng, **same_named(cls, p), torso_times=p.torso_height_times,
+                   torso_values=p.torso_height_values, arm_times=p.arm_swing_times, arm_values=p.arm_swing_values,
+                   urdf_path=urdf or None)
 
     def _build(self) -> None:
         """(Re)create the world: ground, robot, friction, motors. Called by :meth:`reset`."""

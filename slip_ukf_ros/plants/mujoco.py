@@ -24,7 +24,7 @@ import numpy as np
 
 from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
-from slip_ukf_ros.base.settings import section_settings
+from slip_ukf_ros.base.settings import same_named, section_settings
 from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _profile, rigid_upper_body_urdf
@@ -129,19 +129,11 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
     def from_config(cls, plant_section: dict[str, Any], dt: float, rng: np.random.Generator) -> MujocoPlant:
         """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`."""
         p, urdf = section_settings("plant", plant_section), section_settings("shared", plant_section).urdf
-        return cls(
-            dt=dt, physics_rate=p.physics_rate, ground_incline=p.ground_incline,
-            friction_patches=p.friction_patches, tow_force=p.tow_force,
-            payload_mass=p.payload_mass, lateral_friction=p.lateral_friction,
-            spinning_friction=p.spinning_friction, rolling_friction=p.rolling_friction,
-            mu=p.mu, mu2=p.mu2, solref=p.mujoco.mujoco_solref,
-            solimp=p.mujoco.mujoco_solimp, solref_friction=p.mujoco.mujoco_solref_friction,
-            cone=p.mujoco.mujoco_cone, effort_limit=p.effort_limit,
-            measurement_noise_std=p.measurement_noise_std, rng=rng, initial_pose=p.initial_pose,
-            torso_times=p.torso_height_times, torso_values=p.torso_height_values,
-            arm_times=p.arm_swing_times, arm_values=p.arm_swing_values,
-            urdf_path=urdf or None,
-        )
+        m = p.mujoco  # the mujoco-only parameters
+        return cls(dt=dt, rng=rng, **same_named(cls, p), solref=m.mujoco_solref, solimp=m.mujoco_solimp,
+                   solref_friction=m.mujoco_solref_friction, cone=m.mujoco_cone, torso_times=p.torso_height_times,
+                   torso_values=p.torso_height_values, arm_times=p.arm_swing_times, arm_values=p.arm_swing_values,
+                   urdf_path=urdf or None)
 
     # ------------------------------------------------------------------ Plant protocol
     def reset(self) -> PlantSample:
