@@ -41,10 +41,10 @@ def run(seconds: float, **kw) -> dict[str, float]:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
             a = time.process_time()
-            plant._advance(list(TORQUE))  # the physics of Plant.step ...
+            plant.advance(list(TORQUE))  # the physics of Plant.step ...
             b = time.process_time()
             plant.t += plant.dt
-            sample = plant._sense()  # ... and its sensing, timed apart
+            sample = plant.sense()  # ... and its sensing, timed apart
             sensing += time.process_time() - b
             physics += b - a
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0

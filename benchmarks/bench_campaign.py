@@ -121,20 +121,20 @@ def bullet_calls_wrapped(wrap: Callable[[str, functools.partial], Callable]) -> 
     pybullet function, on the plant and its contact model) replaced by ``wrap(name, call)``."""
     from slip_ukf_ros.plants import bullet
 
-    real_bind = bullet.BulletPlant._bind
+    real_bind_world = bullet.BulletPlant.bind_world
 
-    def bind(self: Any, rb: int) -> None:
-        real_bind(self, rb)
+    def bind_world(self: Any, rb: int) -> None:
+        real_bind_world(self, rb)
         for owner in (self, getattr(self, "contact", None)):
             for attr, fn in list(vars(owner).items()) if owner is not None else []:
                 if isinstance(fn, functools.partial) and getattr(pybullet, fn.func.__name__, None) is fn.func:
                     setattr(owner, attr, wrap(fn.func.__name__, fn))
 
-    bullet.BulletPlant._bind = bind
+    bullet.BulletPlant.bind_world = bind_world
     try:
         yield
     finally:
-        bullet.BulletPlant._bind = real_bind
+        bullet.BulletPlant.bind_world = real_bind_world
 
 
 def _tasks(spec_path: Path, draws: int, duration: float | None) -> list:

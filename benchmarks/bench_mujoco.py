@@ -37,10 +37,10 @@ def run(plant, seconds: float, split: bool) -> dict[str, float]:
     for _ in range(steps):
         if split:
             a = time.process_time()
-            plant._advance(*TORQUE)
+            plant.advance(*TORQUE)
             b = time.process_time()
             plant.t += plant.dt
-            sample = plant._sense()
+            sample = plant.sense()
             sensing += time.process_time() - b
             physics += b - a
         else:

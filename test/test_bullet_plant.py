@@ -270,12 +270,12 @@ def _sideways_push(plant: BulletPlant, force: float = 150.0, seconds: float = 0.
     th = s0.pose[2]
     lateral = np.array([-math.sin(th), math.cos(th), 0.0])
     for _ in range(int(round(seconds / plant.physics_dt))):
-        plant._p_torque(forces=[0.0, 0.0])
+        c.setJointMotorControlArray(plant.robot, plant.wheels, pybullet.TORQUE_CONTROL, forces=[0.0, 0.0])
         com = c.getBasePositionAndOrientation(plant.robot)[0]
         c.applyExternalForce(plant.robot, -1, (force * lateral).tolist(), list(com), pybullet.WORLD_FRAME)
-        plant._p_step()
+        c.stepSimulation()
     plant.t += seconds
-    return float((plant._sense().pose[:2] - s0.pose[:2]) @ lateral[:2])
+    return float((plant.sense().pose[:2] - s0.pose[:2]) @ lateral[:2])
 
 
 def test_mu2_sets_the_sideways_friction_and_leaves_the_rolling_direction_alone() -> None:

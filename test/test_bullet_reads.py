@@ -39,7 +39,7 @@ def reference_step(plant: BulletPlant, tau: tuple[float, float]) -> PlantSample:
     lim = plant.effort_limit
     forces = [min(lim, max(-lim, tau[0])), min(lim, max(-lim, tau[1]))]
     plant.applied_torque = (forces[0], forces[1])
-    plant._after_step = None
+    plant.world_changed()
     plant._update_patch_friction(plant._p_wheel_links())
     for _ in range(plant.substeps):
         plant.contact.apply(forces, plant._p_wheel_links())
@@ -50,7 +50,7 @@ def reference_step(plant: BulletPlant, tau: tuple[float, float]) -> PlantSample:
         plant.contact.normal = plant._wheel_normal_forces(plant._p_contacts())
     plant.t += plant.dt
     plant._command_servos(plant.t)
-    return plant._sense()  # _after_step is None: sensing reads the world itself
+    return plant.sense()  # the world changed: sensing reads it itself
 
 
 def as_row(s: PlantSample) -> np.ndarray:

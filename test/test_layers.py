@@ -14,7 +14,9 @@ higher layer nor a sibling group of the same layer. The layers (README "Layout" 
     0  core      core/       (numpy/numba mathematics)
 
 A cycle among modules (function-level and ``if TYPE_CHECKING:`` imports included) also fails,
-naming the circle. Then the house rules on size: no module over 500 lines and no function over 80
+naming the circle. No module uses a private name (``_y``) of another module of the package, and
+neither do the tests and the benchmarks: they call the public API (their own helpers' privates
+are theirs). Then the house rules on size: no module over 500 lines and no function over 80
 (decorators and docstring included). Finally the process test: a trajectory / estimator /
 controller node process does not import pybullet, and the offline analysis does not import rclpy.
 """
@@ -31,6 +33,8 @@ import pytest
 
 PKG = "slip_ukf_ros"
 ROOT = Path(__file__).resolve().parents[1] / PKG
+#: Folders beside the package whose files use it as a client does (the public API only).
+CLIENTS = ("test", "benchmarks")
 MAX_MODULE_LINES = 500
 MAX_FUNCTION_LINES = 80
 
@@ -61,6 +65,14 @@ def all_modules(root: Path = ROOT) -> dict[str, Path]:
     return {module_name(p, root): p for p in sorted(root.rglob("*.py"))}
 
 
+def import_source(node: ast.ImportFrom, package: str) -> str:
+    """The module a ``from ... import`` statement reads (relative levels resolved in ``package``)."""
+    if not node.level:
+        return node.module or ""
+    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def imports_of(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
     """(imported module of the package, line) for every import in ``path``, function level and
     ``if TYPE_CHECKING:`` blocks included (a back-reference for annotations is a cycle too: the
@@ -76,11 +88,7 @@ def imports_of(name: str, path: Path, known: set[str]) -> list[tuple[str, int]]:
         if isinstance(node, ast.Import):
             found += [(a.name, node.lineno) for a in node.names if a.name.split(".")[0] == PKG]
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                target = ".".join(base + ([node.module] if node.module else []))
-            else:
-                target = node.module or ""
+            target = import_source(node, package)
             if target.split(".")[0] != PKG:
                 continue
             for alias in node.names:
@@ -175,6 +183,17 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return cycles
 
 
+def test_model_tracker_sits_below_its_users():
+    """The model tracker (compose/) serves the live nodes and the offline re-estimation from below
+    both: they import it from compose, and it imports nothing above compose."""
+    tracker = f"{PKG}.compose.model_tracker"
+    graph = import_graph()
+    users = {m for m, deps in graph.items() if tracker in deps}
+    assert {f"{PKG}.nodes.estimator", f"{PKG}.nodes.controller", f"{PKG}.analysis.reestimate"} <= users
+    assert all(layer_of(u)[1] > layer_of(tracker)[1] for u in users), users
+    assert all(layer_of(d)[1] <= layer_of(tracker)[1] for d in graph[tracker]), graph[tracker]
+
+
 def test_find_cycles_names_a_circle():
     """The cycle finder itself: a -> b -> c -> a is found, a DAG is not."""
     assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
@@ -253,6 +272,132 @@ def test_layering_rule_sees_a_violation(tmp_path):
     assert layer_of(PKG) == ("base", 1)
     assert layer_of("slip_ukf_ros.core.jit.warm") == ("core", 0)
     assert layer_of("slip_ukf_ros.nodes.estimator") == layer_of("slip_ukf_ros.app.sim") == ("app", 6)
+
+
+#: Underscore names that are public API: a named tuple's methods (sunder names ``_x_`` pass too).
+PUBLIC_UNDERSCORE = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
+#: Calls that name an attribute by a string: ``getattr(m, "_y")``, ``monkeypatch.setattr(m, "_y", v)``,
+#: ``patch("slip_ukf_ros.x._y")``.
+BY_STRING = {"getattr", "setattr", "delattr", "hasattr", "patch"}
+
+
+def is_private(name: str) -> bool:
+    """One leading underscore, not a dunder nor a sunder (``_y``; not ``__version__``, ``_value_``)."""
+    return (name.startswith("_") and not name.endswith("_") and not name.startswith("__")
+            and name not in PUBLIC_UNDERSCORE)
+
+
+def private_uses(path: Path, name: str | None, known: set[str]) -> list[str]:
+    """Every private name of a package module that the source at ``path`` uses, as ``line what``.
+
+    Caught: ``from slip_ukf_ros.x import _y``; ``m._y`` where ``m`` is bound by an import to a
+    package module (``import slip_ukf_ros.x as m``, ``from slip_ukf_ros import x``, the dotted
+    ``slip_ukf_ros.x._y``) or to a name defined in one (``from slip_ukf_ros.x import C``, then
+    ``C._y`` or ``x.C._y``); ``getattr``/``setattr``/``monkeypatch.setattr``/``patch`` naming such
+    a private by a string. ``name`` is the file's dotted module name (its own privates are its own);
+    ``None`` for a test or a benchmark, whose own modules' privates are theirs to use.
+    """
+    tree = ast.parse(path.read_text(), str(path))
+    package = "" if name is None else (name if path.name == "__init__.py" else name.rpartition(".")[0])
+    bound: dict[str, str] = {}  # local name -> the package module, or module.name, it is bound to
+    bad: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            bound.update({a.asname or PKG: a.name if a.asname else PKG
+                          for a in node.names if a.name.split(".")[0] == PKG})
+        elif isinstance(node, ast.ImportFrom) and (src := import_source(node, package)).split(".")[0] == PKG:
+            for a in node.names:
+                if is_private(a.name) and src != name:
+                    bad.append(f"{node.lineno} from {src} import {a.name}")
+                bound[a.asname or a.name] = f"{src}.{a.name}"
+
+    def owner(expr: ast.expr) -> str | None:
+        """The package module (or ``module.name``) an expression such as ``m`` or ``m.C`` stands for."""
+        if isinstance(expr, ast.Name):
+            return bound.get(expr.id)
+        if isinstance(expr, ast.Attribute) and (outer := owner(expr.value)) and not is_private(expr.attr):
+            return f"{outer}.{expr.attr}"
+        return None
+
+    def foreign(dotted: str | None) -> bool:
+        """Whether ``dotted`` is a package module other than this file's, or a name defined in one."""
+        return bool(dotted) and dotted != name and not dotted.startswith(f"{name}.")
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and is_private(node.attr) and foreign(where := owner(node.value)):
+            bad.append(f"{node.lineno} {where}.{node.attr}")
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func.id if isinstance(node.func, ast.Name) else getattr(node.func, "attr", "")
+            first, rest = node.args[0], node.args[1:]
+            if func not in BY_STRING:
+                continue
+            if isinstance(first, ast.Constant) and str(first.value).startswith(f"{PKG}."):
+                where, _, attr = str(first.value).rpartition(".")
+            elif rest and isinstance(rest[0], ast.Constant) and isinstance(rest[0].value, str):
+                where, attr = owner(first), rest[0].value
+            else:
+                continue
+            if is_private(attr) and foreign(where):
+                bad.append(f"{node.lineno} {func}({where}, {attr!r})")
+    return sorted(set(bad), key=lambda use: (int(use.split()[0]), use))
+
+
+def private_violations(root: Path, clients: tuple[Path, ...] = ()) -> list[str]:
+    """Every private name used across modules, in the package tree at ``root`` and in the client
+    folders ``clients`` (tests, benchmarks), one line each: ``path:line what``."""
+    modules = all_modules(root)
+    known = set(modules)
+    files = [(path, name) for name, path in modules.items()]
+    files += [(path, None) for folder in clients for path in sorted(folder.rglob("*.py"))]
+    return [f"{path.relative_to(root.parent)}:{use}" for path, name in files
+            for use in private_uses(path, name, known)]
+
+
+def test_no_private_name_across_modules():
+    """No module reaches into another's private names, nor do the tests and benchmarks."""
+    bad = private_violations(ROOT, tuple(ROOT.parent / c for c in CLIENTS))
+    assert not bad, "private names used outside their module:\n" + "\n".join(bad)
+
+
+def test_private_rule_sees_a_violation(tmp_path):
+    """The rule itself, on a tree of its own: each way of reaching a private is refused (import,
+    module attribute, a class's attribute, by string, from a test), while a module's own privates,
+    a dunder, a named tuple's ``_replace`` and a test helper's privates pass."""
+    root = _tree(
+        tmp_path,
+        {
+            "base/__init__.py": "",
+            "base/config.py": "def _range_text(s):\n    return s\n\n\nclass Spec:\n    _kind = 1\n\n\n"
+            "def text(s):\n    return _range_text(s) + Spec._kind\n",
+            "nodes/__init__.py": "",
+            "nodes/parameters.py": "from slip_ukf_ros.base import config as cfg\n"
+            "from slip_ukf_ros.base.config import Spec, _range_text\n"
+            "import slip_ukf_ros.base.config\n"
+            "from slip_ukf_ros import __version__\n"
+            "a = cfg._range_text('x')\nb = Spec._kind\nc = slip_ukf_ros.base.config._range_text\n"
+            "d = getattr(cfg, '_range_text')\ne = cfg.Spec._kind\nf = cfg.Spec()._replace()\n",
+        },
+    )
+    client = tmp_path / "test"
+    client.mkdir()
+    (client / "helpers.py").write_text("def _own():\n    return 1\n")
+    (client / "test_x.py").write_text(
+        "import helpers\nfrom helpers import _own\nimport slip_ukf_ros.base.config as config\n\n\n"
+        "def test_it(monkeypatch):\n    monkeypatch.setattr(config, '_range_text', str)\n"
+        "    monkeypatch.setattr('slip_ukf_ros.base.config._range_text', str)\n"
+        "    return helpers._own(), config.text('x')\n"
+    )
+    bad = private_violations(root, (client,))
+    assert sorted(bad) == sorted([
+        "slip_ukf_ros/nodes/parameters.py:2 from slip_ukf_ros.base.config import _range_text",
+        "slip_ukf_ros/nodes/parameters.py:5 slip_ukf_ros.base.config._range_text",
+        "slip_ukf_ros/nodes/parameters.py:6 slip_ukf_ros.base.config.Spec._kind",
+        "slip_ukf_ros/nodes/parameters.py:7 slip_ukf_ros.base.config._range_text",
+        "slip_ukf_ros/nodes/parameters.py:8 getattr(slip_ukf_ros.base.config, '_range_text')",
+        "slip_ukf_ros/nodes/parameters.py:9 slip_ukf_ros.base.config.Spec._kind",
+        "test/test_x.py:7 setattr(slip_ukf_ros.base.config, '_range_text')",
+        "test/test_x.py:8 setattr(slip_ukf_ros.base.config, '_range_text')",
+    ]), "\n".join(bad)
 
 
 def loaded_by(module: str, then: str = "") -> dict[str, bool]:

@@ -44,8 +44,8 @@ def test_bullet_braking_wheel_reports_the_estimators_slip(v: float, spins: tuple
             axis = c.getJointInfo(rb, joint)[13]  # joint axis in the wheel frame: ±y (the axle)
             sign = 1.0 if axis[1] > 0 else -1.0
             c.resetJointState(rb, joint, 0.0, targetVelocity=sign * spin)
-        plant._after_step = None  # read the world as set
-        sample = plant._sense()
+        plant.world_changed()  # read the world as set
+        sample = plant.sense()
         r = plant.base_params.r
     expected = np.array([1.0 - v / (r * w) for w in spins])
     assert sample.slip_valid.all()
@@ -62,7 +62,7 @@ def test_ode_braking_wheel_reports_the_estimators_slip(braking: float) -> None:
                      np.random.default_rng(0), np.zeros(3))
     plant.reset()
     plant.state[3:5] = (4.0, 5.0)  # known wheel speeds, rad/s
-    sample = plant._sample()
+    sample = plant.sense()
     v, w = sample.twist
     centre = (v - 0.5 * params.b * w, v + 0.5 * params.b * w)  # wheel centres' ground speeds
     for k in (0, 1):

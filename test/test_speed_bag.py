@@ -118,7 +118,7 @@ def test_fast_add_message_is_byte_identical_to_the_mcap_library(run, tmp_path, c
     for fast in (False, True):
         path = tmp_path / f"fast{fast}.mcap"
         with McapFileWriter(path, chunk_size=4096, compression=compression, fast=fast) as bag:
-            assert (bag._add_message == bag._library_add) != fast
+            assert bag.fast_path == fast
             for topic, typename in msgs.TOPICS.items():
                 bag.add_topic(topic, typename)
             for topic, t_ns, data in messages:

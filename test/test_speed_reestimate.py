@@ -24,7 +24,7 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
     from slip_ukf_ros.bag.writer import McapFileWriter
 
     T = msgs.rosbags_resolver()
-    twists, twist_covs = re.estimated_twists(re._Models(config.shared, inputs.torso), est.x, est.P)
+    twists, twist_covs = re.estimated_twists(re.StepModels(config.shared, inputs.torso), est.x, est.P)
     skip = {'/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/slip_ukf/covariance', '/diagnostics'}
     with McapFileWriter(path) as bag:
         for topic, typename in msgs.TOPICS.items():
@@ -92,7 +92,7 @@ def _batch(configs, inputs):
     """A fresh batch of ``configs`` as run_batch builds it, and its models."""
     from slip_ukf_ros.compose.factory import make_ukf, random_streams
 
-    models = re._Models(configs[0].shared, inputs.torso)
+    models = re.StepModels(configs[0].shared, inputs.torso)
     filters = [make_ukf(c.node("estimator"), models.at(0), random_streams(c.shared["seed"])[1]) for c in configs]
     batch = type(filters[0].batch)(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
                                    np.stack([f.P for f in filters]))
@@ -110,8 +110,8 @@ def _relative(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _both(configs, inputs):
-    fast = re._compiled_series(*_batch(configs, inputs), inputs, float(configs[0].shared["dt"]))
-    ref = re._engine_series(*_batch(configs, inputs), inputs, float(configs[0].shared["dt"]), None)
+    fast = re.compiled_series(*_batch(configs, inputs), inputs, float(configs[0].shared["dt"]))
+    ref = re.engine_series(*_batch(configs, inputs), inputs, float(configs[0].shared["dt"]), None)
     return fast, ref
 
 
@@ -175,7 +175,7 @@ def test_series_declines_what_it_does_not_cover(recorded):
     y[20, 1] = np.nan
     batch, models = _batch([config], recorded)
     x0 = batch.x.copy()
-    assert re._compiled_series(batch, models, dataclasses.replace(recorded, y=y), 0.01) is None
+    assert re.compiled_series(batch, models, dataclasses.replace(recorded, y=y), 0.01) is None
     assert np.array_equal(batch.x, x0)  # unchanged: the engine starts from the same state
     models.varying = True
-    assert re._compiled_series(*_batch([config], recorded)[:1], models, recorded, 0.01) is None
+    assert re.compiled_series(*_batch([config], recorded)[:1], models, recorded, 0.01) is None

@@ -61,7 +61,7 @@ def test_step_summaries_are_bounded_and_exact_while_they_can_be():
     assert nis.mean() == pytest.approx(np.mean([s for k, s in enumerate(samples[:1000]) if k % 3]), rel=1e-12)
     for s in samples[1000:]:
         times.append(float(s))
-    assert times._ring.nbytes == RING * 8 and len(times) == 3 * RING  # nothing grows with the run
+    assert times.nbytes == StepTimes().nbytes >= RING * 8 and len(times) == 3 * RING  # nothing grows with the run
     assert times.median() == pytest.approx(float(np.median(samples)), rel=0.006)  # a bin: 0.6 %
     np.testing.assert_array_equal(times.since(len(times) - 5), samples[-5:])
 

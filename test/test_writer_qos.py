@@ -7,8 +7,8 @@ from slip_ukf_ros.bag import writer
 
 def test_latched_qos_text_is_rosbags_dump():
     latched = [writer.qos(depth=1, transient_local=True)]
-    assert writer.LATCHED_QOS_YAML == writer._dump_qos(latched)
-    assert writer._qos_yaml(latched) == writer.LATCHED_QOS_YAML
+    assert writer.LATCHED_QOS_YAML == writer.dump_qos(latched)
+    assert writer.qos_yaml(latched) == writer.LATCHED_QOS_YAML
     other = [writer.qos(depth=5, reliable=False)]
-    assert writer._qos_yaml(other) == writer._dump_qos(other) != writer.LATCHED_QOS_YAML
-    assert writer._qos_yaml([]) == ""
+    assert writer.qos_yaml(other) == writer.dump_qos(other) != writer.LATCHED_QOS_YAML
+    assert writer.qos_yaml([]) == ""

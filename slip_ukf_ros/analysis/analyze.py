@@ -205,7 +205,7 @@ def _run(args: argparse.Namespace) -> int:
         m, s, label = analyze_run(path, args.reestimate_nis, args.params, args.set)
         results.append((label, m))
         aligned.append(s)
-    labels = figures._unique([lab for lab, _ in results])
+    labels = figures.unique_labels([lab for lab, _ in results])
     results = [(lab, m) for lab, (_, m) in zip(labels, results, strict=True)]
     out = Path(args.plots) if args.plots else None
     if out is not None:

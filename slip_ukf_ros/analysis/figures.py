@@ -278,12 +278,13 @@ def plot_runs(paths: Sequence[str | Path], out_dir: str | Path, labels: Sequence
         runs = [load_run(p)[0] for p in paths]
     if labels is None:
         labels = [locate(p).label for p in paths]
-    labels = _unique(labels)
+    labels = unique_labels(labels)
     return {name: save(fn(runs, labels)[0], Path(out_dir) / f'compare_{name}', fmt)
             for name, fn in COMPARISONS.items()}
 
 
-def _unique(labels: Sequence[str]) -> list[str]:
+def unique_labels(labels: Sequence[str]) -> list[str]:
+    """The labels in order, a repeated one suffixed `` (2)``, `` (3)`` ... so that every run's is its own."""
     out: list[str] = []
     for lab in labels:
         name, n = lab, 2

@@ -97,8 +97,11 @@ class Estimate:
     repairs: int
 
 
-class _Models:
-    """Model per step: the file's, or the URDF's at the torso height (as the estimator node)."""
+class StepModels:
+    """Model per step: the file's, or the URDF's at the torso height (as the estimator node).
+
+    ``shared`` is the configuration's shared section; ``torso`` the (K,) recorded torso height (m),
+    all NaN when the run records none (then every step has the file's model, :attr:`base`)."""
 
     def __init__(self, shared: dict[str, Any], torso: np.ndarray):
         self.base = robot_params(shared)
@@ -111,10 +114,11 @@ class _Models:
             self._tracker = ModelTracker(shared)
 
     def at(self, k: int) -> RobotParams:
+        """The model of step ``k``."""
         return self._tracker.at(float(self.torso[k])) if self.varying else self.base
 
 
-def estimated_twists(models: _Models, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def estimated_twists(models: StepModels, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2) body twists (v̂, ω̂) of the estimates and their (N, 2, 2) covariances
     (:mod:`slip_ukf_ros.core.twist`), with each step's model (batched when the model is fixed)."""
     from slip_ukf_ros.core.model import body_velocity
@@ -138,7 +142,7 @@ def _batch_key(config: Config) -> tuple:
             sh['wheel_radius'], sh['wheel_separation'], sh['mass'], sh['yaw_inertia'], sh['urdf'])
 
 
-def _compiled_series(batch: Any, models: _Models, inputs: Inputs, dt: float
+def compiled_series(batch: Any, models: StepModels, inputs: Inputs, dt: float
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """x (K, N, 7), P (K, N, 7, 7), NIS (K, N) of the series by :func:`core.jit.series.run_series`
     where it covers it (compiled filters, no NIS gate, a fixed model, no torque stamped between two
@@ -152,7 +156,7 @@ def _compiled_series(batch: Any, models: _Models, inputs: Inputs, dt: float
     return None if plan is None else series.run_series(batch, inputs.y, *plan)
 
 
-def _engine_series(batch: Any, models: _Models, inputs: Inputs, dt: float, bar: Any
+def engine_series(batch: Any, models: StepModels, inputs: Inputs, dt: float, bar: Any
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The same series step by step through the :class:`StepEngine` (the reference)."""
     K, N = inputs.steps, batch.n_filters
@@ -182,9 +186,9 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
     """All ``configs`` (same :func:`_batch_key`) as one batched filter over the K steps
     (``bar``: a progress bar advanced by the filter-steps done)."""
     cfg0 = configs[0]
-    models = _Models(cfg0.shared, inputs.torso)
+    models = StepModels(cfg0.shared, inputs.torso)
     if jit.enabled() and not models.varying:
-        warm.defer_filter_warmup()  # the series kernel steps them (_compiled_series), not the per-step ones
+        warm.defer_filter_warmup()  # the series kernel steps them (compiled_series), not the per-step ones
     filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
     batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
     batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.batch.x[0] for f in filters]),
@@ -195,13 +199,13 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
         batch.Q, batch.R = Qs, Rs  # (N, n, n): broadcast by the batch's arithmetic
     dt = float(cfg0.shared['dt'])
     K, N = inputs.steps, len(configs)
-    fast = _compiled_series(batch, models, inputs, dt)
+    fast = compiled_series(batch, models, inputs, dt)
     if fast is not None:  # the whole series in one compiled call (core/jit/series.py)
         X, P, nis = fast
         if bar is not None:
             bar.update(K * N)
     else:
-        X, P, nis = _engine_series(batch, models, inputs, dt, bar)
+        X, P, nis = engine_series(batch, models, inputs, dt, bar)
     truth = inputs.truth
     nees = np.full((K, N), np.nan)
     ok = np.isfinite(truth).all(axis=1)
@@ -363,7 +367,7 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     from slip_ukf_ros.bag.writer import McapFileWriter
 
     resolve = msgs.rosbags_resolver()
-    models = _Models(config.shared, inputs.torso)
+    models = StepModels(config.shared, inputs.torso)
     stamps = np.asarray(inputs.stamp_ns, dtype=np.int64)
     t_ns = np.rint((stamps.astype(np.float64) * 1e-9) * 1e9).astype(np.int64)  # msgs.to_ns(stamp * 1e-9)
     twist, twist_cov = estimated_twists(models, est.x, est.P)

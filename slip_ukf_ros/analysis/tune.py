@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.analysis.inputs import Inputs
-from slip_ukf_ros.analysis.reestimate import _Models
+from slip_ukf_ros.analysis.reestimate import StepModels
 from slip_ukf_ros.base.config import Config
 from slip_ukf_ros.compose.factory import make_ukf, random_streams
 from slip_ukf_ros.core import metrics as mx
@@ -150,7 +150,7 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
     """
     K = inputs.steps if steps is None else min(int(steps), inputs.steps)
     N = len(q)
-    models = _Models(config.shared, inputs.torso)
+    models = StepModels(config.shared, inputs.torso)
     est = {**config.node('estimator'), 'nis_gate': 0.0}
     one = make_ukf(est, models.at(0), random_streams(config.shared['seed'])[1])
     if not isinstance(one.batch, BatchedSlipUKF):

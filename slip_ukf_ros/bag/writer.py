@@ -82,7 +82,7 @@ def _qos_list(qos_profiles: str | Sequence[Any] | None) -> list[Any]:
 
 
 #: offered_qos_profiles of the latched topics (``qos(depth=1, transient_local=True)``) as
-#: :func:`_qos_yaml` dumps it (test/test_writer_qos.py compares): a run.mcap then needs neither
+#: :func:`qos_yaml` dumps it (test/test_writer_qos.py compares): a run.mcap then needs neither
 #: ``rosbags.rosbag2`` nor ruamel (~0.08 CPU s of imports)
 LATCHED_QOS_YAML = (
     '- avoid_ros_namespace_conventions: false\n  deadline:\n    nsec: 854775807\n    sec: 9223372036\n'
@@ -92,7 +92,7 @@ LATCHED_QOS_YAML = (
 _QOS_TEXT: dict[tuple, str] = {}
 
 
-def _qos_yaml(qos_list: list[Any]) -> str:
+def qos_yaml(qos_list: list[Any]) -> str:
     """offered_qos_profiles as rosbags' Writer puts it into the MCAP channel metadata (v9);
     remembered per QoS list, the latched topics' known beforehand."""
     if not qos_list:
@@ -101,12 +101,12 @@ def _qos_yaml(qos_list: list[Any]) -> str:
         _QOS_TEXT[(qos(depth=1, transient_local=True),)] = LATCHED_QOS_YAML
     known = _QOS_TEXT.get(tuple(qos_list))
     if known is None:
-        known = _QOS_TEXT[tuple(qos_list)] = _dump_qos(qos_list)
+        known = _QOS_TEXT[tuple(qos_list)] = dump_qos(qos_list)
     return known
 
 
-def _dump_qos(qos_list: list[Any]) -> str:
-    """:func:`_qos_yaml` by rosbags' ``dump_qos_v9`` and ruamel's safe dumper."""
+def dump_qos(qos_list: list[Any]) -> str:
+    """:func:`qos_yaml` by rosbags' ``dump_qos_v9`` and ruamel's safe dumper."""
     from io import StringIO
 
     from rosbags.rosbag2.metadata import dump_qos_v9
@@ -333,6 +333,12 @@ class McapFileWriter(_Base):
         self._channels: dict[str, int] = {}
 
     @property
+    def fast_path(self) -> bool:
+        """Whether the open file's messages go through the byte-level writer (bag/mcap_fast.py),
+        not the mcap library's ``add_message`` (``fast=False``, or a library it does not know)."""
+        return self._add_message is not None and self._add_message != self._library_add
+
+    @property
     def mcap_path(self) -> Path:
         return self.path
 
@@ -363,7 +369,7 @@ class McapFileWriter(_Base):
             topic=name,
             message_encoding='cdr',
             schema_id=self._schemas[typename],
-            metadata={'offered_qos_profiles': _qos_yaml(qos_list)},
+            metadata={'offered_qos_profiles': qos_yaml(qos_list)},
         )
 
     def _write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:

@@ -298,7 +298,8 @@ def schema_for(node: str) -> dict[str, Spec]:
     return {**SHARED_SCHEMA, **NODE_SCHEMA.get(node, {})}
 
 
-def _range_text(spec: Spec) -> str:
+def range_text(spec: Spec) -> str:
+    """What ``spec`` allows, as errors and node parameter descriptors say it ("a number in [0, 1]")."""
     if spec.choices:
         return "one of " + ", ".join(spec.choices)
     lo = "(" if spec.open_lo else "["
@@ -313,7 +314,7 @@ def _range_text(spec: Spec) -> str:
 def _check_scalar(where: str, spec: Spec, value: Any) -> float | int:
     kind = "int" if spec.kind in ("int", "ints") else "float"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}: expected {_range_text(spec)}, got {value!r}")
+        raise ConfigError(f"{where}: expected {range_text(spec)}, got {value!r}")
     if kind == "int" and not float(value).is_integer():
         raise ConfigError(f"{where}: expected an integer, got {value!r}")
     x = float(value)
@@ -325,7 +326,7 @@ def _check_scalar(where: str, spec: Spec, value: Any) -> float | int:
         or (spec.open_hi and x == spec.hi)
     )
     if bad:
-        raise ConfigError(f"{where}: {value!r} is out of range, allowed {_range_text(spec)}")
+        raise ConfigError(f"{where}: {value!r} is out of range, allowed {range_text(spec)}")
     return int(value) if kind == "int" else x
 
 
@@ -339,7 +340,7 @@ def check_value(where: str, spec: Spec, value: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         if spec.choices and value not in spec.choices:
-            raise ConfigError(f"{where}: {value!r} is not allowed, expected {_range_text(spec)}")
+            raise ConfigError(f"{where}: {value!r} is not allowed, expected {range_text(spec)}")
         return value
     if spec.kind == "bools":
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, bool) for v in value):
@@ -349,7 +350,7 @@ def check_value(where: str, spec: Spec, value: Any) -> Any:
         return list(value)
     if spec.kind in ("floats", "ints"):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list of {_range_text(spec)}, got {value!r}")
+            raise ConfigError(f"{where}: expected a list of {range_text(spec)}, got {value!r}")
         if spec.length is not None and len(value) != spec.length:
             raise ConfigError(f"{where}: expected {spec.length} values, got {len(value)}")
         return [_check_scalar(f"{where}[{k}]", spec, v) for k, v in enumerate(value)]

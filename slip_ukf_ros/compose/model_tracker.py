@@ -1,8 +1,8 @@
-"""The model (r, b, m, I) an estimator or controller uses at each step, and the estimated body
-twist: what the nodes and ``slip-ukf-reestimate`` share, importable without rclpy.
+"""The model (r, b, m, I) an estimator or controller uses at each step: what the estimator and
+controller nodes and ``slip-ukf-reestimate`` share, below both, importable without rclpy (the
+body twist of an estimate is :mod:`slip_ukf_ros.core.twist`).
 
-Units SI: r, b in m, m in kg, I in kg·m²; wheel speeds rad/s; the twist (v, ω) in m/s, rad/s in
-the base frame.
+Units SI: r, b in m, m in kg, I in kg·m²; the torso height in m.
 """
 
 from __future__ import annotations

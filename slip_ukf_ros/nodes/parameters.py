@@ -34,7 +34,7 @@ def descriptor_for(name: str, spec: cfg.Spec) -> ParameterDescriptor:
     """Descriptor of one schema parameter: description, constraints text, range, read-only."""
     d = ParameterDescriptor(
         name=name, type=_PTYPE[spec.kind].value, description=spec.doc, read_only=True,
-        additional_constraints=f"allowed: {cfg._range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
+        additional_constraints=f"allowed: {cfg.range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
     )
     finite = math.isfinite(spec.lo) or math.isfinite(spec.hi)
     if spec.kind == "float" and finite:

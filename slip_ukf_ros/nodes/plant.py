@@ -49,7 +49,7 @@ Bad commands and faults (docs/faults.md), counted in the ``running`` and ``final
 - a physics blow-up (a non-finite state, or the backend raising FloatingPointError) is never
   published: the plant sends an ERROR status, its final status (reason ``error: ...``), waits for
   the recorder and exits 1, which stops the run;
-- fault injection (all off by default), drawn per step from a third child of the seed's
+- fault injection (all off by default; :mod:`.plant_faults`), drawn per step from a third child of the seed's
   SeedSequence (:func:`factory.fault_stream`, so the plant noise and the filter do not change):
   ``fault_drop_fraction`` of the measurements (``/odom`` and ``/joint_states`` of a step) are not
   published; ``fault_delay_fraction`` go out ``fault_delay_steps`` steps late with their own
@@ -70,9 +70,10 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.compose.factory import fault_stream, make_plant, random_streams, robot_params, step_count
+from slip_ukf_ros.compose.factory import make_plant, random_streams, robot_params, step_count
 from slip_ukf_ros.core.torques import wheel_torque
 from slip_ukf_ros.nodes.common import RUN_CONTROL, RUN_NODES, START_LINE, SlipNode, percentiles_ms, yield_cpu
+from slip_ukf_ros.nodes.plant_faults import MeasurementFaults, break_value
 from slip_ukf_ros.nodes.runner import run
 from slip_ukf_ros.plants.sensors import SensorSuite
 from slip_ukf_ros.wire import msgs
@@ -154,10 +155,7 @@ class PlantNode(SlipNode):
         self.rejected_torques = 0
         self.clamped_torques = 0
         self.effort_limit = float(p["effort_limit"])
-        self.faults = {k: float(p[f"fault_{k}_fraction"]) for k in ("drop", "delay", "outlier", "nonfinite")}
-        self.fault_rng = fault_stream(self.shared["seed"]) if any(self.faults.values()) else None
-        self.fault_counts = dict.fromkeys(("fault_dropped", "fault_delayed", "fault_outliers", "fault_nonfinite"), 0)
-        self.delayed: list[tuple[int, Any, Any]] = []  # (release step, /odom, /joint_states)
+        self.faults = MeasurementFaults(p, self.shared["seed"])
         self.applied = np.zeros(2)  # the axle torques of the last step taken
         self.pending_js: tuple[Any, np.ndarray, float] | None = None  # tiago: joint_states waiting for its effort
         self._summary_misses = 0  # missed steps + deadline misses at the last summary
@@ -199,49 +197,11 @@ class PlantNode(SlipNode):
     def sim_time(self) -> float:
         return self.t_ns * 1e-9
 
-    def inject_faults(self, y: np.ndarray) -> tuple[np.ndarray, str | None, tuple[int, float] | None]:
-        """Faults for this step's measurement: (the values to send, 'drop' / 'delay' / None, the
-        value to break: (index in y, NaN or ±inf) or None). At most one fault per measurement, in
-        this order: drop, delay, non-finite value, outlier (so every count is exact downstream)."""
-        rng, f = self.fault_rng, self.faults
-        u = rng.random(6)  # a fixed number of draws per step: each kind keeps its own sequence
-        z = rng.standard_normal(5)
-        if u[0] < f["drop"]:
-            self.fault_counts["fault_dropped"] += 1
-            return y, "drop", None
-        if u[1] < f["delay"]:
-            self.fault_counts["fault_delayed"] += 1
-            return y, "delay", None
-        if u[3] < f["nonfinite"]:
-            self.fault_counts["fault_nonfinite"] += 1
-            return y, None, (min(4, int(u[4] * 5)), (math.nan, math.inf, -math.inf)[min(2, int(u[5] * 3))])
-        if u[2] < f["outlier"]:
-            self.fault_counts["fault_outliers"] += 1
-            return y + self.section["fault_outlier_std"] * z, None, None
-        return y, None, None
-
-    @staticmethod
-    def break_value(odom: Any, joints: Any, broken: tuple[int, float]) -> None:
-        """Put the non-finite value into the message field of y[index] (θ: the quaternion)."""
-        index, value = broken
-        if index == 0:
-            odom.pose.pose.position.x = value
-        elif index == 1:
-            odom.pose.pose.position.y = value
-        elif index == 2:
-            odom.pose.pose.orientation.z = value
-        else:
-            joints.velocity[index - 3] = value
-
     def release_delayed(self, everything: bool = False) -> None:
-        keep = []
-        for item in self.delayed:
-            if everything or item[0] <= self.k:
-                self.send("/odom", item[1])
-                self.send("/joint_states", item[2])
-            else:
-                keep.append(item)
-        self.delayed = keep
+        """Publish the delayed measurements due now (all of them: ``everything``)."""
+        for odom, joints in self.faults.due(self.k, everything):
+            self.send("/odom", odom)
+            self.send("/joint_states", joints)
 
     def publish_sample(self) -> None:
         if self.interface == "tiago":
@@ -252,8 +212,8 @@ class PlantNode(SlipNode):
         T, W = self.T, self.wire
         y = s.measurement
         fault, broken = None, None
-        if self.fault_rng is not None:
-            y, fault, broken = self.inject_faults(y)
+        if self.faults.on:
+            y, fault, broken = self.faults.draw(y)
             self.release_delayed()
         torso = float(s.extra.get("torso_height", 0.0)) if self.has_torso else None
         if fault != "drop":
@@ -263,9 +223,9 @@ class PlantNode(SlipNode):
             else:  # a message field broken by hand: rosbags dataclasses
                 odom = msgs.odometry(T, t, y[:3], (0.0, 0.0), self.odom_cov, **self.frames)
                 joints = msgs.measured_joint_states(T, t, y[3:5], torso, self.joints)
-                self.break_value(odom, joints, broken)
+                break_value(odom, joints, broken)
             if fault == "delay":
-                self.delayed.append((self.k + int(self.section["fault_delay_steps"]), odom, joints))
+                self.faults.hold(self.k, odom, joints)
             else:
                 self.send("/odom", odom)
                 self.send("/joint_states", joints)
@@ -397,7 +357,7 @@ class PlantNode(SlipNode):
     def end(self) -> None:
         if self.wall_end is None:
             self.wall_end = time.perf_counter()
-            if self.delayed:
+            if self.faults.delayed:
                 self.release_delayed(everything=True)
             if self.interface == "tiago":
                 self.flush_joint_states(self.held)  # the last step's torque is the one held
@@ -462,7 +422,7 @@ class PlantNode(SlipNode):
             "rejected": self.rejected,
             "rejected_torques": self.rejected_torques,
             "clamped_torques": self.clamped_torques,
-            **self.fault_counts,
+            **self.faults.counts,
             "wall_s": wall,
             "sim_s": sim,
             "real_time_factor": sim / wall if wall > 0 else math.nan,

@@ -40,6 +40,12 @@ class StepTimes:
         return self._n
 
     @property
+    def nbytes(self) -> int:
+        """Memory of what is kept (bytes): the ring of the last :data:`RING` samples and the
+        histogram, the same whatever the run's length."""
+        return self._ring.nbytes + self._hist.nbytes
+
+    @property
     def last(self) -> float:
         return float(self._ring[(self._n - 1) % RING]) if self._n else math.nan
 

@@ -31,7 +31,7 @@ class BulletSensing:
 
     def _wheel_links(self) -> Sequence[tuple]:
         """The wheels' link states (``getLinkStates`` with velocities): those read after the last
-        sub-step of ``_advance`` if it left them (:attr:`_after_step`), else read now."""
+        sub-step of ``advance`` if it left them (:attr:`_after_step`), else read now."""
         after = self._after_step
         return after[0] if after is not None else self._p_wheel_links()
 
@@ -82,7 +82,12 @@ class BulletSensing:
             self._model = RobotParams(r=self.base_params.r, b=self.base_params.b, m=m, I=inertia_zz)
         return self._model
 
-    def _sense(self) -> PlantSample:
+    def world_changed(self) -> None:
+        """The world was moved from outside the plant (a test or a tool setting a state): the next
+        :meth:`sense` reads it afresh instead of the reads the last sub-step left."""
+        self._after_step = None
+
+    def sense(self) -> PlantSample:
         """Read the world once (one control step): pose, twist, wheel slip, contact forces, model.
 
         Written with scalar arithmetic on PyBullet's tuples and one NumPy array for the sample's
@@ -105,7 +110,7 @@ class BulletSensing:
         axle = (m[1], m[4], m[7])
         norm = math.hypot(axle[0], axle[1]) or 1.0
         e = (axle[1] / norm, -axle[0] / norm)
-        v_ground, spin, slip, valid = self._read_slip(axle, e)
+        v_ground, spin, slip, valid = self.read_slip(axle, e)
         normal, f_long, f_lat, caster_load = self._read_contacts(axle, e)
         model = self._model_params(torso, arm)
         theta = self._theta
@@ -183,7 +188,7 @@ class BulletSensing:
             self._theta += wrap(yaw - self._theta)
         return pos, m, vx * math.cos(yaw) + vy * math.sin(yaw), wz
 
-    def _read_slip(self, axle: tuple[float, float, float], e: tuple[float, float]) -> tuple[list, list, list, list]:
+    def read_slip(self, axle: tuple[float, float, float], e: tuple[float, float]) -> tuple[list, list, list, list]:
         """Per wheel: ground speed v of the wheel centre along e (m/s), absolute spin about the axle
         (rad/s), true slip in the estimator's definition i = (rω − v)/(rω) and its validity
         (:func:`slip_ukf_ros.core.slip.true_slip`: masked where |rω| < SLIP_SPEED_FLOOR)."""

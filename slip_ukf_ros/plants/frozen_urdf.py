@@ -133,7 +133,10 @@ def frozen_urdf_file(urdf_path: Path, torso: float, arm: float) -> tuple[tempfil
     return tmpdir, path
 
 
-def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:
+def joint_profile(times: Sequence[float], values: Sequence[float], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """A joint's piecewise-linear target profile as checked arrays (times in s, values in the joint's
+    unit: m for the torso, rad for the arm); ``ValueError`` naming ``name`` when the two lengths differ,
+    either is empty or not finite, or the times decrease."""
     t = np.asarray(times, dtype=float).ravel()
     v = np.asarray(values, dtype=float).ravel()
     if t.size == 0 or t.size != v.size:
@@ -143,7 +146,7 @@ def _profile(times: Sequence[float], values: Sequence[float], name: str) -> tupl
     return t, v
 
 
-def _interp(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+def profile_at(t: float, times: np.ndarray, values: np.ndarray) -> tuple[float, float]:
     """Piecewise-linear profile value and slope at ``t`` (held constant outside the breakpoints)."""
     value = float(np.interp(t, times, values))
     k = int(np.searchsorted(times, t, side="right"))

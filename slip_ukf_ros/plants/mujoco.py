@@ -26,7 +26,7 @@ from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.plants import terrain
 from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
-from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, _interp, _profile, rigid_upper_body_urdf
+from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, joint_profile, profile_at, rigid_upper_body_urdf
 from slip_ukf_ros.plants.mujoco_friction import DEFAULT_SOLIMP, DEFAULT_SOLREF, wheel_contact
 from slip_ukf_ros.plants.mujoco_model import build_world, mujoco
 from slip_ukf_ros.plants.mujoco_sensing import MujocoSensing
@@ -60,8 +60,8 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         self.contact = wheel_contact(lateral_friction, spinning_friction, rolling_friction, mu, mu2,
                                      solref, solimp, solref_friction, cone)
         self._set_sensing(measurement_noise_std, rng, initial_pose)
-        self.torso_profile = _profile(torso_times, torso_values, "torso_height")
-        self.arm_profile = _profile(arm_times, arm_values, "arm_swing")
+        self.torso_profile = joint_profile(torso_times, torso_values, "torso_height")
+        self.arm_profile = joint_profile(arm_times, arm_values, "arm_swing")
         self.urdf_path = Path(urdf_path) if urdf_path else default_urdf_path()
         if not self.urdf_path.is_file():
             raise ValueError(f"{self.urdf_path}: no such URDF file")
@@ -156,18 +156,18 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         self._command_servos(0.0)
         for joint, profile in ((w.torso_qpos, self.torso_profile), (w.arm_qpos, self.arm_profile)):
             if joint is not None:
-                d.qpos[joint] = _interp(0.0, *profile)[0]
+                d.qpos[joint] = profile_at(0.0, *profile)[0]
         self._built = True
         self.applied_torque = (0.0, 0.0)
         for _ in range(int(round(self.settle_time / self.dt))):
-            self._advance(0.0, 0.0)
+            self.advance(0.0, 0.0)
         self._place_at_initial_pose()
         mujoco.mj_forward(m, d)
         self.t = 0.0
         self._theta: float | None = None
         self._model_key: tuple[float, float] | None = None
         self._model = self.base_params
-        return self._sense()
+        return self.sense()
 
     def _place_at_initial_pose(self) -> None:
         """The settled base moved to the exact initial x, y, θ (a turn about the world vertical)."""
@@ -198,14 +198,14 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
             raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}")
         lim = self.effort_limit
         self.applied_torque = (min(lim, max(-lim, tau_l)), min(lim, max(-lim, tau_r)))
-        self._advance(*self.applied_torque)
+        self.advance(*self.applied_torque)
         if not np.all(np.isfinite(self.data.qpos)):
             raise FloatingPointError(f"MuJoCo state became non-finite at t = {self.t + self.dt:.3f} s")
         self.t += self.dt
         self._command_servos(self.t)
-        return self._sense()
+        return self.sense()
 
-    def _advance(self, tau_l: float, tau_r: float) -> None:
+    def advance(self, tau_l: float, tau_r: float) -> None:
         """One control period: the wheel torques held over ``substeps`` physics steps; the patch μ
         under each wheel set first, the tow force renewed every physics step."""
         m, d, w = self.world.model, self.data, self.world
@@ -237,9 +237,9 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         """Torso and arm servo targets at ``t`` (their profiles)."""
         w, d = self.world, self.data
         if w.torso_actuator is not None:
-            d.ctrl[w.torso_actuator] = _interp(t, *self.torso_profile)[0]
+            d.ctrl[w.torso_actuator] = profile_at(t, *self.torso_profile)[0]
         if w.arm_actuator is not None:
-            d.ctrl[w.arm_actuator] = _interp(t, *self.arm_profile)[0]
+            d.ctrl[w.arm_actuator] = profile_at(t, *self.arm_profile)[0]
 
     def close(self) -> None:
         """Release the model and data (idempotent)."""

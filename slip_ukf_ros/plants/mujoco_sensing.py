@@ -2,7 +2,7 @@
 
 The same quantities as the PyBullet plant (:mod:`.bullet_sensing`), read from ``mjData``: the pose,
 twist and unwrapped yaw of ``base_link``; the true slip of each wheel, computed by the PyBullet
-plant's own function (``BulletSensing._read_slip``) from the wheel centre's ground velocity and its
+plant's own function (``BulletSensing.read_slip``) from the wheel centre's ground velocity and its
 absolute spin about the axle, so that both engines score slip by one definition; the contact
 forces per wheel (``mj_contactForce``, ground on wheel); the body's true acceleration and the
 gravity vector in ``base_link``; the model (m, I from Pinocchio at the torso/arm position). SI
@@ -113,7 +113,7 @@ class MujocoSensing:
         arm = float(qpos[w.arm_qpos]) if w.arm_qpos is not None else float(self.arm_profile[1][0])
         return torso, arm
 
-    def _sense(self) -> PlantSample:
+    def sense(self) -> PlantSample:
         """Read the world once (one control step): pose, twist, slip, forces, acceleration, model."""
         r = self.base_params.r
         d, w = self.data, self.world
@@ -124,7 +124,7 @@ class MujocoSensing:
         norm = math.hypot(axle[0], axle[1]) or 1.0
         e = (axle[1] / norm, -axle[0] / norm)
         links = self._wheel_velocities()
-        v_ground, spin, slip, valid = BulletSensing._read_slip(_WheelStates(self.base_params, links), axle, e)
+        v_ground, spin, slip, valid = BulletSensing.read_slip(_WheelStates(self.base_params, links), axle, e)
         normal, f_long, f_lat, caster_load = self._read_contacts(axle, e)
         model = self._model_params(torso, arm)
         v_ground, spin = [float(x) for x in v_ground], [float(x) for x in spin]

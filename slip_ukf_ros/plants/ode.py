@@ -106,7 +106,7 @@ class OdePlant:
         self.k = 0
         self.state = np.concatenate([self.initial_pose, np.zeros(2)])
         self.accel = np.zeros(3)
-        return self._sample()
+        return self.sense()
 
     def step(self, axle_torque: np.ndarray) -> PlantSample:
         axle = np.asarray(axle_torque, dtype=float)
@@ -128,9 +128,10 @@ class OdePlant:
         self.t = self.k * self.dt
         if not np.all(np.isfinite(self.state)):
             raise FloatingPointError(f"ODE plant state became non-finite at t = {self.t:.3f} s")
-        return self._sample()
+        return self.sense()
 
-    def _sample(self) -> PlantSample:
+    def sense(self) -> PlantSample:
+        """The sample of the state at ``t``: truth, and the measurement with its noise drawn now."""
         slip = self.slip(self.t)
         xi = self.state[3:5]
         y = self.state + self.noise_std * self.rng.standard_normal(5)
