@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -83,3 +84,18 @@ class ClosablePlant:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError(f"{type(self).__name__} is closed")
+
+
+def clamped_axle_torques(axle_torque: np.ndarray, limit: float) -> tuple[float, float]:
+    """(τ_L, τ_R) of ``axle_torque`` (N·m) clamped to ±``limit``, as a plant's ``step`` holds them;
+    ``ValueError`` unless it is two finite numbers."""
+    try:
+        if type(axle_torque) is np.ndarray and axle_torque.shape == (2,) and axle_torque.dtype == np.float64:
+            tau_l, tau_r = axle_torque.tolist()  # what the loops pass: the same floats, faster
+        else:
+            tau_l, tau_r = (float(v) for v in np.asarray(axle_torque, dtype=float).ravel())
+    except (TypeError, ValueError):
+        raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}") from None
+    if not (math.isfinite(tau_l) and math.isfinite(tau_r)):
+        raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}")
+    return (min(limit, max(-limit, tau_l)), min(limit, max(-limit, tau_r)))

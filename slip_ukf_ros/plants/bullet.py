@@ -25,7 +25,7 @@ from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
-from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
+from slip_ukf_ros.plants.base import ClosablePlant, PlantSample, clamped_axle_torques
 from slip_ukf_ros.plants.bullet_build import BulletBuild
 from slip_ukf_ros.plants.bullet_sensing import BulletSensing
 from slip_ukf_ros.plants.contact import (
@@ -284,17 +284,7 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
         self._check_open()
         if not self._built:
             raise RuntimeError("BulletPlant.step() before reset()")
-        try:
-            if type(axle_torque) is np.ndarray and axle_torque.shape == (2,) and axle_torque.dtype == np.float64:
-                tau_l, tau_r = axle_torque.tolist()  # what the loops pass: the same floats, faster
-            else:
-                tau_l, tau_r = (float(v) for v in np.asarray(axle_torque, dtype=float).ravel())
-        except (TypeError, ValueError):
-            raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}") from None
-        if not (math.isfinite(tau_l) and math.isfinite(tau_r)):
-            raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}")
-        lim = self.effort_limit
-        forces = [min(lim, max(-lim, tau_l)), min(lim, max(-lim, tau_r))]
+        forces = list(clamped_axle_torques(axle_torque, self.effort_limit))
         self.applied_torque = (forces[0], forces[1])
         self.advance(forces)
         self.t += self.dt

@@ -25,7 +25,7 @@ import numpy as np
 from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.plants import terrain
-from slip_ukf_ros.plants.base import ClosablePlant, PlantSample
+from slip_ukf_ros.plants.base import ClosablePlant, PlantSample, clamped_axle_torques
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, joint_profile, profile_at, rigid_upper_body_urdf
 from slip_ukf_ros.plants.mujoco_friction import DEFAULT_SOLIMP, DEFAULT_SOLREF, wheel_contact
 from slip_ukf_ros.plants.mujoco_model import build_world, mujoco
@@ -190,14 +190,7 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         self._check_open()
         if not self._built:
             raise RuntimeError("MujocoPlant.step() before reset()")
-        try:
-            tau_l, tau_r = (float(v) for v in np.asarray(axle_torque, dtype=float).ravel())
-        except (TypeError, ValueError):
-            raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}") from None
-        if not (math.isfinite(tau_l) and math.isfinite(tau_r)):
-            raise ValueError(f"axle_torque must be 2 finite numbers (N·m), got {axle_torque!r}")
-        lim = self.effort_limit
-        self.applied_torque = (min(lim, max(-lim, tau_l)), min(lim, max(-lim, tau_r)))
+        self.applied_torque = clamped_axle_torques(axle_torque, self.effort_limit)
         self.advance(*self.applied_torque)
         if not np.all(np.isfinite(self.data.qpos)):
             raise FloatingPointError(f"MuJoCo state became non-finite at t = {self.t + self.dt:.3f} s")
