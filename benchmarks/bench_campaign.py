@@ -130,11 +130,15 @@ def bullet_calls_wrapped(wrap: Callable[[str, functools.partial], Callable]) -> 
                 if isinstance(fn, functools.partial) and getattr(pybullet, fn.func.__name__, None) is fn.func:
                     setattr(owner, attr, wrap(fn.func.__name__, fn))
 
+    inherited = "bind_world" not in vars(bullet.BulletPlant)  # from plants/bullet_build.py's mixin
     bullet.BulletPlant.bind_world = bind_world
     try:
         yield
     finally:
-        bullet.BulletPlant.bind_world = real_bind_world
+        if inherited:
+            del bullet.BulletPlant.bind_world
+        else:
+            bullet.BulletPlant.bind_world = real_bind_world
 
 
 def _tasks(spec_path: Path, draws: int, duration: float | None) -> list:
