@@ -171,7 +171,7 @@ def test_the_package_reads_only_names_the_schema_has() -> None:
     sources = {str(p.relative_to(PACKAGE)): p.read_text() for p in sorted(PACKAGE.rglob("*.py"))}
     scanned = {k: unknown_setting_reads(text) for k, text in sources.items() if CANDIDATE.search(text)}
     assert {k: v for k, v in scanned.items() if v} == {}
-    assert {"plants/bullet.py", "compose/factory.py", "analysis/reestimate.py", "core/adaptive.py"} <= set(scanned)
+    assert {"plants/bullet.py", "plants/ode.py", "compose/factory.py", "analysis/reestimate.py"} <= set(scanned)
 
 
 # ---------------------------------------------------------------- mistakes found at load
