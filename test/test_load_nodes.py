@@ -109,6 +109,27 @@ def test_the_bag_has_the_load_estimate(load_run):
     assert np.all(P[-1, 7:, 7:].diagonal() > 0) and np.all(P[-1, 7:, 7:].diagonal() < prior)
 
 
+def test_the_sim_bag_and_the_node_bag_carry_the_same_topics(load_run):
+    """``slip-ukf-sim``'s run.mcap records ``/slip_ukf/load`` and the 9 × 9 covariance as the node
+    suite's bag does (both read back by mcap + mcap_ros2): the same set of topics, and the same
+    F̂, M̂ and 9 × 9 P at every step (to 1e-9)."""
+    sim_bag, node_bag = load_run["sim_dir"], load_run["launch_dir"] / "bag"
+    sim_topics, node_topics = channels(sim_bag), channels(node_bag)
+    assert LOAD_TOPIC in sim_topics and LOAD_TOPIC in node_topics
+    assert sim_topics == node_topics, sim_topics ^ node_topics
+    topics = (LOAD_TOPIC, "/slip_ukf/covariance")
+    sim, node = decoded(sim_bag, topics), decoded(node_bag, topics)
+    assert len(sim[LOAD_TOPIC]) == len(node[LOAD_TOPIC]) == load_run["sim"]["steps"] + 1
+    assert [stamp_ns(m) for m in sim[LOAD_TOPIC]] == [stamp_ns(m) for m in node[LOAD_TOPIC]]
+    for got, ref in zip(sim[LOAD_TOPIC], node[LOAD_TOPIC], strict=True):
+        assert got.header.frame_id == ref.header.frame_id == "base_link"
+        assert abs(got.wrench.force.x - ref.wrench.force.x) < 1e-9
+        assert abs(got.wrench.torque.z - ref.wrench.torque.z) < 1e-9
+    for got, ref in zip(sim["/slip_ukf/covariance"], node["/slip_ukf/covariance"], strict=True):
+        assert [d.size for d in got.layout.dim] == [d.size for d in ref.layout.dim] == [9, 9]
+        np.testing.assert_allclose(np.asarray(got.data), np.asarray(ref.data), rtol=1e-9, atol=1e-12)
+
+
 def test_reestimation_reproduces_the_load_node(load_run):
     out = load_run["launch_dir"]
     configs, _ = rees.grid_configs(out / "params.yaml", [], [])

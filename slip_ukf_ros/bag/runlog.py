@@ -35,6 +35,7 @@ import numpy as np
 from slip_ukf_ros import msgs, robot_msgs
 from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.bag.cdr_template import Template, diagnostic_array_cdr
+from slip_ukf_ros.bag.load_topic import covariance, load_messages
 from slip_ukf_ros.bag.track import run_log_track
 from slip_ukf_ros.bag.writer import McapFileWriter
 from slip_ukf_ros.config import Config
@@ -109,7 +110,7 @@ def step_messages(
         ("/slip_ukf/odom", msgs.odometry(resolve, t, x[:3], twist_hat, P[:3, :3], twist_cov)),
         ("/slip_ukf/slip", msgs.slip_estimate(resolve, t, x[5:7], np.diag(P)[5:7])),
         ("/slip_ukf/joint_states", msgs.joint_state(resolve, t, msgs.WHEEL_JOINTS, velocity=x[3:5])),
-        ("/slip_ukf/covariance", msgs.covariance_array(resolve, P)),
+        ("/slip_ukf/covariance", msgs.covariance_array(resolve, covariance(log)[k])),  # full P with the load
         ("/slip_ukf/nis", msgs.nis(resolve, t, float(log.nis[k]), N_MEAS, bool(log.gated[k]))),  # every row
     ]
     left, right = msgs.wheel_torques(resolve, t, log.axle[k])
@@ -147,7 +148,8 @@ def write_run_mcap_reference(
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
     twist_hat, twist_cov = _estimated_twist(log, params)
     diag = set(_diagnostic_rows(log.t))
-    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings))
+    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + load_messages(
+        log, config.shared["base_frame_id"])  # /slip_ukf/load with the load states (bag/load_topic.py)
     pending = _extra_by_step(extra, np.array([msgs.to_ns(t) for t in log.t], dtype=np.int64))
     with McapFileWriter(path) as bag:
         _add_topics(bag, extra)
@@ -285,6 +287,7 @@ def _topic_rows(
         "/wheel_left/torque": [("wrench.torque.y", log.axle[:, 0])],
         "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
         **estimate_columns(log.x_hat, log.P, twist_cov),
+        "/slip_ukf/covariance": [("data", covariance(log).reshape(len(log.t), -1))],  # full P with the load
         "/slip_ukf/nis": [("vector.x", np.asarray(log.nis, dtype=float)),  # y = N_MEAS rows: as row 0
                           ("vector.z", np.asarray(log.gated, dtype=float))],  # 1: the NIS gate rejected it
     }
@@ -386,7 +389,8 @@ def write_run_mcap(
     rows = _topic_rows(resolve, log, noise_var, _estimated_twist(log, params), t_ns)
     columns = [rows[topic] for topic in STEP_TOPICS]
     diag = _diagnostic_rows(log.t)
-    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings))
+    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + load_messages(
+        log, config.shared["base_frame_id"])  # /slip_ukf/load with the load states (bag/load_topic.py)
     pending = _extra_by_step(extra, t_ns)
     names, which, times, datas = _sequence(columns, t_ns, diag, pending, resolve, log)
     with McapFileWriter(path, overwrite=overwrite) as bag:

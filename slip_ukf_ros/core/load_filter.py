@@ -96,3 +96,18 @@ def make_load_ukf(params: RobotParams, settings: FilterSettings, x0: np.ndarray,
     P[:N_STATE, :N_STATE] = P0
     P[LOAD, LOAD] = np.diag(p_load)
     return LoadUKF(params, dataclasses.replace(settings, Q=Q), np.concatenate([x0, np.zeros(N_LOAD)]), P)
+
+
+def log_load_states(log: Any, k: int, filt: Any) -> None:
+    """Row k of a run log's load columns (``log.load`` (K, 2): F in N, M in N·m; ``log.P_full``
+    (K, n, n): the filter's whole P, as the estimator node publishes it), allocated at the first
+    row of a filter with load states; a filter without them leaves both None."""
+    batch = getattr(filt, "batch", None)
+    where = load_slice(batch) if batch is not None else None
+    if where is None:
+        return
+    if log.load is None:
+        n = batch.P.shape[-1]
+        log.load, log.P_full = np.full((len(log.t), N_LOAD), np.nan), np.full((len(log.t), n, n), np.nan)
+    log.load[k] = batch.x[0, where]
+    log.P_full[k] = batch.P[0]

@@ -30,7 +30,7 @@ from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
 from slip_ukf_ros.core.divergence import StopRun, truncated
 from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
-from slip_ukf_ros.core.load_filter import load_estimate
+from slip_ukf_ros.core.load_filter import load_estimate, log_load_states
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.torques import filter_uses_applied, plant_torque
 from slip_ukf_ros.core.trajectory import Reference
@@ -170,6 +170,9 @@ class RunLog:
     nis_dof: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # rows per update
     #: the base's sensor readings (core/readings.py) when sensors are on; None otherwise
     readings: list | None = None
+    #: with load states (core/load_filter.py): (F, M) per step (N, N·m) and the filter's full P
+    load: np.ndarray | None = None
+    P_full: np.ndarray | None = None
 
     @classmethod
     def allocate(cls, rows: int) -> RunLog:
@@ -271,3 +274,4 @@ def _log_step(log: RunLog, k: int, sample: Any, filt: Any, nis: float, out: Cont
     log.slip[k], log.slip_valid[k], log.slip_velocity[k] = sample.slip, sample.slip_valid, sample.slip_velocity
     log.mass[k], log.yaw_inertia[k] = sample.model.m, sample.model.I
     log.saturated_steps += out.saturated
+    log_load_states(log, k, filt)
