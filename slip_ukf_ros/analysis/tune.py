@@ -27,8 +27,11 @@ Search (:func:`search`)
        Hessian, whose Newton step is evaluated together with the next design. The variances are
        coupled (x, y, θ share the pose; Q and R of a channel trade off), which axis parabolas
        cannot see: they stall a few hundredths of a decade from the optimum.
-    The search ends after ``max_passes`` passes, when two passes gained less than ``tol`` nats,
-    or when s falls below ``min_step``.
+    The search ends when it has converged (two passes gained less than ``tol`` nats, s fell below
+    ``min_step``, or a polish step gained less than ``tol``) or at its pass budget
+    (:class:`Budget`): ``soft`` passes (20) when by then the held-out ANIS is inside its 95 % band
+    and the last two passes gained less than ½ nat per tuned variance (the result has stopped
+    moving by more than its own statistical uncertainty), else up to ``hard`` passes (60).
     Why batched: a pass over the data costs little more for ~10–30 filters than for one (numpy
     call overhead, ``benchmarks/bench_tune.py``), so methods that evaluate a set of points per
     pass use the batch; scipy's Nelder–Mead and Powell evaluate one point per pass (compared in
@@ -252,6 +255,54 @@ class Objective:
 # --------------------------------------------------------------------------- the search
 
 
+#: passes after which a search whose result is good enough stops, and the most it runs otherwise
+SOFT_PASSES, MAX_PASSES = 20, 60
+
+
+@dataclass
+class Budget:
+    """How many more passes a search may run: up to ``soft``; beyond it up to ``hard`` unless the
+    result is *settled*: the last two passes gained less than ½ nat per tuned variance (a
+    likelihood-ratio change within the estimate's own 1σ uncertainty) and ``good(theta)`` (the
+    best candidate's held-out ANIS inside its band: :func:`held_out_check`) holds. Without
+    ``good`` (or with ``hard`` ≤ ``soft``) the cap is ``min(soft, hard)``. ``stop`` says why the
+    search ended (metrics.json ``search.stop``)."""
+
+    soft: int = SOFT_PASSES
+    hard: int = MAX_PASSES
+    good: Callable[[np.ndarray], bool] | None = None
+    stop: str = 'converged'
+
+    def left(self, theta: np.ndarray, trace: list[float]) -> int:
+        """Passes still allowed after ``len(trace)`` passes whose best point is ``theta``."""
+        n, soft = len(trace), min(self.soft, self.hard)
+        if n + 1 < soft or self.good is None or self.hard <= soft:
+            self.stop = 'converged' if n < soft else f'cap ({soft} passes)'
+            return soft - n
+        gain = trace[-1] - trace[-3] if n >= 3 else np.inf
+        if gain < 0.5 * len(theta) and self.good(theta):
+            self.stop = f'settled (held-out ANIS in its band after {n} passes)'
+            return soft - n
+        self.stop = 'converged' if n < self.hard else f'cap ({self.hard} passes)'
+        return self.hard - n
+
+
+def held_out_check(inputs: Inputs, config: Config, layout: Layout, fit_steps: int) -> Callable[[np.ndarray], bool]:
+    """``good(theta)``: candidate ``theta``'s ANIS over the held-out steps is inside its 95 % band
+    (one filter over the whole run; the held-out part only decides when to stop, never where)."""
+    seen: dict[bytes, bool] = {}
+
+    def good(theta: np.ndarray) -> bool:
+        key = np.asarray(theta, dtype=float).tobytes()
+        if key not in seen:
+            q, r = layout.diagonals(config, theta)
+            anis, band = run_candidates(inputs, config, q, r).anis_band(0, slice(fit_steps, None))
+            seen[key] = anis is not None and band[0] <= anis <= band[1]
+        return seen[key]
+
+    return good
+
+
 @dataclass
 class SearchResult:
     """Best candidate (log10 values), its ℓ, the start's ℓ, and the search's cost."""
@@ -263,6 +314,7 @@ class SearchResult:
     candidates: int
     filter_steps: int
     trace: list[float]  # best ℓ after each pass
+    stop: str = 'converged'  # why the search ended (Budget.stop)
 
 
 def coarse_grid(layout: Layout, start: np.ndarray, offsets: Sequence[float]) -> np.ndarray:
@@ -302,12 +354,15 @@ TOWARDS = (0.5, 1.0)
 
 def search(objective: Callable[[np.ndarray], np.ndarray], start: np.ndarray, layout: Layout,
            grid_offsets: Sequence[float] = GRID_OFFSETS, step: float = 1.0, min_step: float = 0.03,
-           max_passes: int = 20, tol: float = 1.0, progress: Any = None) -> SearchResult:
+           max_passes: int = SOFT_PASSES, tol: float = 1.0, progress: Any = None,
+           budget: Budget | None = None) -> SearchResult:
     """Coarse grid, then batched diagonal-Newton refinement (module docstring). ``objective``
     maps (N, D) log10 candidates to (N,) ℓ; ``progress`` an optional tqdm-like bar (one tick a
-    pass). Every pass is one call of ``objective``; ``max_passes`` counts the grid's too; the
-    search also ends when two passes gained less than ``tol`` nats together (a likelihood-ratio
-    difference of 1 nat is far below what separates settings that behave differently)."""
+    pass). Every pass is one call of ``objective``; the pass count includes the grid's. The
+    passes allowed: ``budget`` (:class:`Budget`), else ``max_passes``. The search also ends when
+    two passes gained less than ``tol`` nats together (a likelihood-ratio difference of 1 nat is
+    far below what separates settings that behave differently)."""
+    budget = Budget(max_passes, max_passes) if budget is None else budget
     evals, trace = 0, []
 
     def run(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -326,7 +381,7 @@ def search(objective: Callable[[np.ndarray], np.ndarray], start: np.ndarray, lay
     trace.append(fc)
     s, D = float(step), len(start)
     targets: list[np.ndarray] = []  # where the last pass's axis model pointed (Newton, greedy)
-    while len(trace) < max_passes and s >= min_step and not (len(trace) > 3 and 0 < trace[-1] - trace[-3] < tol):
+    while budget.left(c, trace) > 0 and s >= min_step and not (len(trace) > 3 and 0 < trace[-1] - trace[-3] < tol):
         towards = [c + t * (a - c) for a in targets for t in TOWARDS]
         pts, vals = run(np.vstack([_axis_probes(c, s), *towards]))
         up, down = vals[1 : D + 1], vals[D + 1 : 2 * D + 1]
@@ -341,9 +396,10 @@ def search(objective: Callable[[np.ndarray], np.ndarray], start: np.ndarray, lay
         else:
             s *= 0.5
         trace.append(fc)
-    if max_passes - len(trace) >= 2:
-        c, fc = polish(run, c, fc, min(max(s, 2 * min_step), 0.2), max_passes - len(trace), tol, trace)
-    return SearchResult(c, fc, start_value, len(trace), evals, int(getattr(objective, 'filter_steps', 0)), trace)
+    if budget.left(c, trace) >= 2:
+        c, fc = polish(run, c, fc, min(max(s, 2 * min_step), 0.2), budget.left, tol, trace)
+    return SearchResult(c, fc, start_value, len(trace), evals, int(getattr(objective, 'filter_steps', 0)), trace,
+                        budget.stop)
 
 
 def quadratic_design(c: np.ndarray, s: float) -> np.ndarray:
@@ -375,18 +431,18 @@ def quadratic_step(values: np.ndarray, D: int, s: float, radius: float) -> np.nd
 
 
 def polish(run: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], c: np.ndarray, fc: float, s: float,
-           passes: int, tol: float, trace: list[float]) -> tuple[np.ndarray, float]:
+           left: Callable[[np.ndarray, list[float]], int], tol: float, trace: list[float]) -> tuple[np.ndarray, float]:
     """Full-quadratic Newton passes around the axis search's result: the channels' variances are
     coupled (x, y and θ share the pose; Q and R of one channel trade off), which the axis
     parabolas cannot see. A pass evaluates the step *and* the design around it, so an accepted
-    step costs one pass; a failed one halves s and models again around the best point."""
+    step costs one pass; a failed one halves s and models again around the best point.
+    ``left(best, trace)``: the passes still allowed (:meth:`Budget.left`)."""
     D = len(c)
     best, fbest = c.copy(), fc
 
     def model(at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        nonlocal best, fbest, passes
+        nonlocal best, fbest
         pts, vals = run(quadratic_design(at, s))
-        passes -= 1
         k = int(np.argmax(vals))
         if vals[k] > fbest:
             best, fbest = pts[k].copy(), float(vals[k])
@@ -394,7 +450,7 @@ def polish(run: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], c: np.nda
         return pts, vals
 
     _pts, vals = model(c)
-    while passes > 0:
+    while left(best, trace) > 0:
         target = np.clip(c + quadratic_step(vals, D, s, radius=4 * s * np.sqrt(D)), *LOG_BOUNDS)
         _pts, new_vals = model(target)
         if new_vals[0] > fc:  # the step gained: the design around it is the next model
@@ -402,7 +458,7 @@ def polish(run: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], c: np.nda
             c, fc, vals = target, float(new_vals[0]), new_vals
             if gain < tol:
                 break
-        elif passes > 0:  # it did not: a smaller design around the best point
+        elif left(best, trace) > 0:  # it did not: a smaller design around the best point
             s *= 0.5
             c, fc = best.copy(), fbest
             _pts, vals = model(c)

@@ -2,11 +2,14 @@
 
     slip-ukf-tune BAG_OR_DIR PARAMS.yaml [--set NODE.PARAM=V ...]
                   [--tune estimator.q_diag,estimator.r_diag] [--fit-fraction 0.7]
-                  [--topic-map FROM=TO,...] [--jobs N] [--quiet] --out DIR
+                  [--topic-map FROM=TO,...] [--jobs N] [--max-passes 60] [--quiet] --out DIR
 
 Maximises the innovation log-likelihood of the first ``--fit-fraction`` of the run's steps
 (:mod:`slip_ukf_ros.analysis.tune`: coarse grid, then batched diagonal-Newton refinement in log
-space) and reports NIS/ANIS on the rest (held out), before and after. Reads ``slip-ukf-sim`` runs
+space) and reports NIS/ANIS on the rest (held out), before and after. The search stops when it has
+converged, at 20 passes when by then its result is settled (held-out ANIS inside its band, the
+likelihood no longer moving: :class:`~slip_ukf_ros.analysis.tune.Budget`), else at ``--max-passes``.
+Reads ``slip-ukf-sim`` runs
 (``run.mcap``), node-suite bags and any bag with our topics; ``--topic-map /robot/odom=/odom,...``
 renames a bag's topics to ours. Writes ``DIR/tuned.yaml`` (the complete parameter file, tuned
 values in the ``estimator`` section), ``DIR/metrics.json``, ``DIR/tune.md`` and
@@ -179,7 +182,7 @@ def report_md(metrics: dict[str, Any]) -> str:
         for key in ('left', 'right', 'left_after_onset', 'right_after_onset'):
             lines.append(f'| slip RMSE {key} | {_fmt(b["slip_rmse"][key])} | {_fmt(a["slip_rmse"][key])} |')
     s = metrics['search']
-    lines += ['', f'Search: {s["method"]}; {s["passes"]} passes, {s["candidates"]} candidates, '
+    lines += ['', f'Search: {s["method"]}; {s["passes"]} passes ({s["stop"]}), {s["candidates"]} candidates, '
               f'{s["filter_steps"]} filter-steps, {s["wall_s"]:.1f} s. The likelihood is that of the filter '
               'without its NIS gate. Figure: likelihood.png.', '']
     return '\n'.join(lines)
@@ -199,7 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--fit-fraction', default='0.7', help='first part of the run fitted on, in (0, 1)')
     parser.add_argument('--topic-map', action='append', default=[], metavar='FROM=TO,...',
                         help='read the bag topic FROM as our topic TO (e.g. /robot/odom=/odom)')
-    parser.add_argument('--max-passes', type=int, default=20, help='most passes over the fit data (default 20)')
+    parser.add_argument('--max-passes', type=int, default=tu.MAX_PASSES,
+                        help=f'most passes over the fit data (default {tu.MAX_PASSES}); a search whose result is '
+                        f'settled by pass {tu.SOFT_PASSES} (held-out ANIS in its band) stops there')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes a pass is split over (default 1)')
     add_out_args(parser)
     return add_tail_args(parser, 'no progress bar')
@@ -261,7 +266,7 @@ def _run(args: argparse.Namespace) -> int:
         'before': before, 'after': after,
         'search': {'method': 'coarse grid + batched diagonal Newton (log10 space)', 'passes': result.passes,
                    'candidates': result.candidates, 'filter_steps': objective.filter_steps, 'wall_s': t_search,
-                   'read_s': t_read, 'trace': result.trace},
+                   'read_s': t_read, 'trace': result.trace, 'stop': result.stop},
         'params': doc_to_params(doc),
     }
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
@@ -279,8 +284,10 @@ def _search(objective: tu.Objective, start: np.ndarray, layout: tu.Layout, args:
     from tqdm import tqdm
 
     quiet = args.quiet or not sys.stderr.isatty()
+    good = tu.held_out_check(objective.inputs, objective.config, layout, objective.fit_steps)
+    budget = tu.Budget(tu.SOFT_PASSES, args.max_passes, good)
     with tqdm(total=args.max_passes, desc='slip-ukf-tune', unit='pass', disable=quiet, file=sys.stderr) as bar:
-        result = tu.search(objective, start, layout, max_passes=args.max_passes, progress=bar)
+        result = tu.search(objective, start, layout, progress=bar, budget=budget)
         bar.total = bar.n
         bar.refresh()
     return result
