@@ -262,8 +262,9 @@ E8_REPORT_ESTIMATOR = ["estimator.q_diag=[1e-5,1e-5,1e-5,1e-5,1e-5,1e-5,1e-5]",
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum (q_ω 0.014/0.018, "
-                   "slip Q 8e-8/2e-10) reads no slip: RMSE 0.0617/0.0591 -> 0.0612/0.0587 (x0.99), while "
+@pytest.mark.xfail(strict=True, reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum "
+                   "(q_ω 0.0147/0.0148, slip Q 7e-13/6e-13, 23 passes) reads no slip: RMSE 0.0617/0.0591 -> "
+                   "0.0613/0.0558 (x0.99/x0.94), while "
                    "Q = (1e-7·3, 0.1·2, 1e-6·2) gives 0.020/0.022 at 1 600 nats less (docs/tuning.md, 'Creep')")
 def test_e11_tow_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     """E11 recorded as its file runs it (the creep filter in the loop: compensation on, the robot
