@@ -44,14 +44,13 @@ def load_rows(resolve: msgs.Resolver, t_ns: np.ndarray, load: np.ndarray, frame:
     return tpl.rows_bytes()
 
 
-def load_messages(log: Any, frame: str = msgs.BASE_FRAME) -> list[Any]:
-    """``/slip_ukf/load`` of every step of ``log`` as :class:`~slip_ukf_ros.bag.runlog.ExtraMessage`
-    (written after the step's messages at its stamp); none for a run without load states."""
-    from slip_ukf_ros.bag.runlog import ExtraMessage
-
+def load_messages(log: Any, frame: str = msgs.BASE_FRAME) -> list[tuple[str, str, int, bytes]]:
+    """``/slip_ukf/load`` of every step of ``log`` as ``(topic, typename, stamp_ns, CDR bytes)``
+    (bag/runlog.py's ExtraMessage fields: written after the step's messages at its stamp); none
+    for a run without load states."""
     if not has_load(log) or not len(log.t):
         return []
     t_ns = np.rint(np.asarray(log.t, dtype=np.float64) * 1e9).astype(np.int64)  # = msgs.to_ns
     rows = load_rows(msgs.rosbags_resolver(), t_ns, np.asarray(log.load, dtype=float), frame)
     typename = robot_msgs.LOAD_TOPICS[robot_msgs.LOAD_TOPIC]
-    return [ExtraMessage(robot_msgs.LOAD_TOPIC, typename, int(t), data) for t, data in zip(t_ns, rows, strict=True)]
+    return [(robot_msgs.LOAD_TOPIC, typename, int(t), data) for t, data in zip(t_ns, rows, strict=True)]

@@ -148,8 +148,8 @@ def write_run_mcap_reference(
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
     twist_hat, twist_cov = _estimated_twist(log, params)
     diag = set(_diagnostic_rows(log.t))
-    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + load_messages(
-        log, config.shared["base_frame_id"])  # /slip_ukf/load with the load states (bag/load_topic.py)
+    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + [
+        ExtraMessage(*m) for m in load_messages(log, config.shared["base_frame_id"])]  # with the load states
     pending = _extra_by_step(extra, np.array([msgs.to_ns(t) for t in log.t], dtype=np.int64))
     with McapFileWriter(path) as bag:
         _add_topics(bag, extra)
@@ -389,8 +389,8 @@ def write_run_mcap(
     rows = _topic_rows(resolve, log, noise_var, _estimated_twist(log, params), t_ns)
     columns = [rows[topic] for topic in STEP_TOPICS]
     diag = _diagnostic_rows(log.t)
-    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + load_messages(
-        log, config.shared["base_frame_id"])  # /slip_ukf/load with the load states (bag/load_topic.py)
+    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + [
+        ExtraMessage(*m) for m in load_messages(log, config.shared["base_frame_id"])]  # with the load states
     pending = _extra_by_step(extra, t_ns)
     names, which, times, datas = _sequence(columns, t_ns, diag, pending, resolve, log)
     with McapFileWriter(path, overwrite=overwrite) as bag:
