@@ -1,9 +1,10 @@
 """The tuner's stopping rule (analysis/tune.Budget) on its own and in the search (no run needed).
 
 Up to the soft cap (20 passes) the search runs as before; there it stops if the result is settled
-(the last two passes gained < ½ nat per tuned variance and the held-out ANIS is inside its band),
-else it goes on to the hard cap (``--max-passes``, 60). The rule on real runs (E2 with R 100× too
-small: not settled at 20, settled at 30, every R row within 2 %) is test_tune_slip_steps.py's.
+(the last two passes gained < ½ nat per tuned variance and the held-out ANIS is in the central half
+of its band), else it goes on to the hard cap (``--max-passes``, 60). The rule on real runs (E2
+with R 100× too small: not settled at 20, converged at 31, every R row within 2 %) is
+test_tune_slip_steps.py's.
 """
 
 from __future__ import annotations
@@ -83,3 +84,10 @@ def test_the_search_follows_its_budget() -> None:
     # no budget: max_passes is the cap, as before the rule
     plain = tu.search(climbing_objective, start, layout, max_passes=7)
     assert plain.passes == 7 and plain.stop == "cap (7 passes)", plain.stop
+
+
+def test_settled_means_the_centre_of_the_band() -> None:
+    band = [4.887, 5.114]  # E2's held-out band (2 100 steps of five rows)
+    assert tu.settled_anis(5.0, band) and tu.settled_anis(4.95, band)
+    assert not tu.settled_anis(4.893, band)  # inside the band, at its edge: the search goes on
+    assert not tu.settled_anis(5.2, band) and not tu.settled_anis(None, band)

@@ -29,8 +29,8 @@ Search (:func:`search`)
        cannot see: they stall a few hundredths of a decade from the optimum.
     The search ends when it has converged (two passes gained less than ``tol`` nats, s fell below
     ``min_step``, or a polish step gained less than ``tol``) or at its pass budget
-    (:class:`Budget`): ``soft`` passes (20) when by then the held-out ANIS is inside its 95 % band
-    and the last two passes gained less than ½ nat per tuned variance (the result has stopped
+    (:class:`Budget`): ``soft`` passes (20) when by then the held-out ANIS is inside the central
+    half of its 95 % band and the last two passes gained less than ½ nat per tuned variance (the result has stopped
     moving by more than its own statistical uncertainty), else up to ``hard`` passes (60).
     Why batched: a pass over the data costs little more for ~10–30 filters than for one (numpy
     call overhead, ``benchmarks/bench_tune.py``), so methods that evaluate a set of points per
@@ -257,6 +257,8 @@ class Objective:
 
 #: passes after which a search whose result is good enough stops, and the most it runs otherwise
 SOFT_PASSES, MAX_PASSES = 20, 60
+#: the part of the held-out ANIS's 95 % band (its centre) a settled result must be in
+SETTLED_BAND = 0.5
 
 
 @dataclass
@@ -264,7 +266,7 @@ class Budget:
     """How many more passes a search may run: up to ``soft``; beyond it up to ``hard`` unless the
     result is *settled*: the last two passes gained less than ½ nat per tuned variance (a
     likelihood-ratio change within the estimate's own 1σ uncertainty) and ``good(theta)`` (the
-    best candidate's held-out ANIS inside its band: :func:`held_out_check`) holds. Without
+    best candidate's held-out ANIS in the central half of its band: :func:`held_out_check`) holds. Without
     ``good`` (or with ``hard`` ≤ ``soft``) the cap is ``min(soft, hard)``. ``stop`` says why the
     search ended (metrics.json ``search.stop``)."""
 
@@ -281,15 +283,16 @@ class Budget:
             return soft - n
         gain = trace[-1] - trace[-3] if n >= 3 else np.inf
         if gain < 0.5 * len(theta) and self.good(theta):
-            self.stop = f'settled (held-out ANIS in its band after {n} passes)'
+            self.stop = f'settled ({n} passes)'
             return soft - n
         self.stop = 'converged' if n < self.hard else f'cap ({self.hard} passes)'
         return self.hard - n
 
 
 def held_out_check(inputs: Inputs, config: Config, layout: Layout, fit_steps: int) -> Callable[[np.ndarray], bool]:
-    """``good(theta)``: candidate ``theta``'s ANIS over the held-out steps is inside its 95 % band
-    (one filter over the whole run; the held-out part only decides when to stop, never where)."""
+    """``good(theta)``: candidate ``theta``'s ANIS over the held-out steps is inside the central
+    half of its 95 % band (:data:`SETTLED_BAND`; one filter over the whole run; the held-out part
+    only decides when to stop, never where: a result at the band's edge searches on)."""
     seen: dict[bytes, bool] = {}
 
     def good(theta: np.ndarray) -> bool:
@@ -297,10 +300,17 @@ def held_out_check(inputs: Inputs, config: Config, layout: Layout, fit_steps: in
         if key not in seen:
             q, r = layout.diagonals(config, theta)
             anis, band = run_candidates(inputs, config, q, r).anis_band(0, slice(fit_steps, None))
-            seen[key] = anis is not None and band[0] <= anis <= band[1]
+            seen[key] = settled_anis(anis, band)
         return seen[key]
 
     return good
+
+
+def settled_anis(anis: float | None, band: Sequence[float]) -> bool:
+    """``anis`` lies in the central :data:`SETTLED_BAND` part of its 95 % ``band`` (lo, hi)."""
+    lo, hi = band
+    trim = 0.5 * (1.0 - SETTLED_BAND) * (hi - lo)
+    return anis is not None and lo + trim <= anis <= hi - trim
 
 
 @dataclass

@@ -7,8 +7,9 @@
 Maximises the innovation log-likelihood of the first ``--fit-fraction`` of the run's steps
 (:mod:`slip_ukf_ros.analysis.tune`: coarse grid, then batched diagonal-Newton refinement in log
 space) and reports NIS/ANIS on the rest (held out), before and after. The search stops when it has
-converged, at 20 passes when by then its result is settled (held-out ANIS inside its band, the
-likelihood no longer moving: :class:`~slip_ukf_ros.analysis.tune.Budget`), else at ``--max-passes``.
+converged, at 20 passes when by then its result is settled (held-out ANIS in the centre of its
+band, the likelihood no longer moving: :class:`~slip_ukf_ros.analysis.tune.Budget`), else at
+``--max-passes``.
 Reads ``slip-ukf-sim`` runs
 (``run.mcap``), node-suite bags and any bag with our topics; ``--topic-map /robot/odom=/odom,...``
 renames a bag's topics to ours. Writes ``DIR/tuned.yaml`` (the complete parameter file, tuned
@@ -204,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='read the bag topic FROM as our topic TO (e.g. /robot/odom=/odom)')
     parser.add_argument('--max-passes', type=int, default=tu.MAX_PASSES,
                         help=f'most passes over the fit data (default {tu.MAX_PASSES}); a search whose result is '
-                        f'settled by pass {tu.SOFT_PASSES} (held-out ANIS in its band) stops there')
+                        f'settled by pass {tu.SOFT_PASSES} (held-out ANIS in its band\'s centre) stops there')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes a pass is split over (default 1)')
     add_out_args(parser)
     return add_tail_args(parser, 'no progress bar')
