@@ -29,7 +29,7 @@ from slip_ukf_ros.base.param_file import (
     NODES,
     SHARED,
     ConfigError,
-    _nearest,
+    did_you_mean,
     parse_override,
     read_param_file,
 )
@@ -407,7 +407,7 @@ def config_from_sections(sections: dict[str, dict[str, Any]], where: str) -> Con
         spec = SHARED_SCHEMA.get(name)
         if spec is None:
             owners = [n for n in NODE_SCHEMA if name in NODE_SCHEMA[n]]
-            hint = f" (it belongs to section '{owners[0]}')" if owners else _nearest(name, list(SHARED_SCHEMA))
+            hint = f" (it belongs to section '{owners[0]}')" if owners else did_you_mean(name, list(SHARED_SCHEMA))
             raise ConfigError(f"{where}: unknown shared parameter '{name}'{hint}")
         shared[name] = check_value(f"{where}: /**.{name}", spec, value)
     nodes: dict[str, dict[str, Any]] = {}
@@ -417,7 +417,7 @@ def config_from_sections(sections: dict[str, dict[str, Any]], where: str) -> Con
         for name, value in sections.get(node, {}).items():
             spec = own.get(name) or SHARED_SCHEMA.get(name)
             if spec is None:
-                hint = _nearest(name, list(own) + list(SHARED_SCHEMA))
+                hint = did_you_mean(name, list(own) + list(SHARED_SCHEMA))
                 raise ConfigError(f"{where}: unknown parameter '{node}.{name}'{hint}")
             values[name] = check_value(f"{where}: {node}.{name}", spec, value)
         nodes[node] = values

@@ -39,7 +39,7 @@ def yaml_load(text: str):
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
 
 
-def _nearest(name: str, known: list[str]) -> str:
+def did_you_mean(name: str, known: list[str]) -> str:
     match = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
     return f" (did you mean '{match[0]}'?)" if match else ""
 
@@ -87,7 +87,7 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
         kind = section_kind(str(section))
         if kind is None:
             raise ConfigError(
-                f"{path}: unknown section '{section}'{_nearest(str(section), [*NODES, SHARED])}, "
+                f"{path}: unknown section '{section}'{did_you_mean(str(section), [*NODES, SHARED])}, "
                 f"allowed {', '.join([SHARED, *NODES])} (optionally under a namespace: /NS/NAME, /**/NAME)"
             )
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
