@@ -13,16 +13,19 @@ repair and predict are those of the 7-state UKF (:class:`~slip_ukf_ros.core.ukf.
 settings. The NIS gate is the 7-state filter's (:func:`~slip_ukf_ros.core.kalman.commit_update`),
 with the threshold the engine gives for the number of rows. Like :class:`BatchedFilter` it runs N
 filters at once (``x`` ``(N, n)``), so the :class:`~slip_ukf_ros.core.engine.StepEngine` drives it
-unchanged; it has no compiled kernels (the report's experiments keep the 7-state filter).
+unchanged. With ``compiled`` (``SLIP_UKF_JIT``, core/jit) predict and update run the kernels of
+``core/jit/fusion.py`` (the numpy code here stays the reference, and runs a step the kernels decline:
+a covariance to repair, a singular S, NaN).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.fusion_model import FusionLayout, measure, odom_from_map, process, row_residual
-from slip_ukf_ros.core.kalman import BatchedFilter, FilterSettings, _inverse_or_nan, commit_update
-from slip_ukf_ros.core.model import RobotParams
+from slip_ukf_ros.core.kalman import BatchedFilter, FilterSettings, _contiguous, _inverse_or_nan, commit_update
+from slip_ukf_ros.core.model import RobotParams, _inertia_matrices
 from slip_ukf_ros.core.ukf import SigmaPointFilter, merwe_weights, sigma_mean, weighted_outer
 
 
@@ -58,7 +61,16 @@ class FusionUKF(SigmaPointFilter):
         self.gate_openings = np.zeros(k, dtype=int)
         #: the map offset has been set from a first map pose (saved in the engine's snapshots)
         self.offset_set = np.array([not (init_offset_from_first_pose and layout.map_offset)] * k)
+        #: run the compiled kernels (core/jit/fusion.py); False: the numpy reference
+        self.compiled = jit.enabled()
         self._clip_slip()
+        if self.compiled and not FusionUKF._warmed:
+            FusionUKF._warmed = True
+            warm_kernels(params)
+
+    #: the kernels were loaded in this process (a node pays that where it builds its filter, ~0.3 s
+    #: from numba's disk cache, not at its first message)
+    _warmed = False
 
     @property
     def n_filters(self) -> int:
@@ -69,7 +81,8 @@ class FusionUKF(SigmaPointFilter):
 
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
-        self._predict_numpy(tau, dt)
+        if not (self.compiled and self._predict_compiled(tau, dt)):
+            self._predict_numpy(tau, dt)
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None, rows: tuple[int, ...] | None = None,
                gate: float | None = None, R: np.ndarray | None = None) -> np.ndarray:
@@ -86,6 +99,10 @@ class FusionUKF(SigmaPointFilter):
             R = np.asarray(self.settings.R, dtype=float)[np.ix_(rows, rows)]
         y = np.asarray(y, dtype=float).reshape(-1, len(rows))
         self._set_offset_from(y, rows)
+        if self.compiled:
+            nis = self._update_compiled(y, rows, R, mask, gate)
+            if nis is not None:
+                return nis
         X = self.sigma_points(self.x, self.P)
         Z = measure(self.params, self.layout, X, rows, slip_sum=(self.x[:, 5] + self.x[:, 6])[:, None])
         z_hat = sigma_mean(Z, self.Wm)
@@ -118,3 +135,68 @@ class FusionUKF(SigmaPointFilter):
 
     _clip_slip = BatchedFilter._clip_slip
 
+    # --- compiled path (core/jit/fusion.py); the numpy code above is the reference
+    def _plan(self) -> tuple:
+        """``(kernels module, consts, lay, bounds)`` of the model, weights and layout in force (cached)."""
+        plan = self.__dict__.get("_jit_plan")
+        p, bounds = self.params, self.settings.slip_bounds
+        if plan is None or plan[4] is not p or plan[5] != (self.slip_in_dynamics, bounds):
+            from slip_ukf_ros.core.jit import fusion as kernels
+
+            lay = self.layout
+            consts = np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4), [self.lam], self.Wm, self.Wc])
+            index = np.array([int(self.slip_in_dynamics), -1 if lay.load_states is None else lay.load_states.start,
+                              -1 if lay.bias is None else lay.bias, -1 if lay.offset is None else lay.offset.start],
+                             dtype=np.int64)
+            limits = np.array([0.0, 0.0, 0.0] if bounds is None else [1.0, bounds[0], bounds[1]], dtype=float)
+            plan = self._jit_plan = (kernels, consts, index, limits, p, (self.slip_in_dynamics, bounds))
+        return plan
+
+    def _predict_compiled(self, tau: np.ndarray, dt: float) -> bool:
+        """The predict by the kernel; False (nothing changed) where it declines."""
+        kernels, consts, index, _, _, _ = self._plan()
+        tau = _rows_of(tau, len(self.x), 2)
+        x, P, sigmas_f, ok = kernels.predict(_contiguous(self.x), _contiguous(self.P), tau, float(dt), consts,
+                                             index, _contiguous(self.Q))
+        if ok:
+            self.x, self.P, self.sigmas_f = x, P, sigmas_f
+        return bool(ok)
+
+    def _update_compiled(self, y: np.ndarray, rows: tuple[int, ...], R: np.ndarray, mask: np.ndarray | None,
+                         gate: float | None) -> np.ndarray | None:
+        """The update by the kernel, the gate and mask as the reference's; None (nothing changed)
+        where the kernel declines. The kernel applies the slip bounds to the updated state: the
+        same as bounding after the gate, since a state the gate keeps is inside them already."""
+        kernels, consts, index, limits, _, _ = self._plan()
+        index_of = self.__dict__.setdefault("_row_index", {})
+        if rows not in index_of:
+            index_of[rows] = np.array(rows, dtype=np.int64)
+        x_new, P_new, S, K, nu, nis, ok = kernels.update(
+            _contiguous(self.x), _contiguous(self.P), _rows_of(y, len(self.x), len(rows)), index_of[rows],
+            _contiguous(np.asarray(R)), consts, index, limits)
+        if not ok:
+            return None
+        self.gated = np.zeros(len(nis), dtype=bool)
+        nis = commit_update(self, x_new, P_new, nis, mask, gate)
+        self.S, self.innovation, self.K, self.y = S, nu, K, nu
+        self.nis = nis
+        return nis
+
+
+
+def _rows_of(a: np.ndarray, n: int, width: int) -> np.ndarray:
+    """``a`` as a C-contiguous float ``(n, width)`` array (itself when it is one: no copy)."""
+    a = np.asarray(a, dtype=float).reshape(-1, width)
+    return a if len(a) == n and a.flags.c_contiguous else np.array(np.broadcast_to(a, (n, width)))
+
+
+def warm_kernels(params: RobotParams) -> list[str]:
+    """Load (or compile) the fusion kernels by stepping a throw-away filter of the S2 layout
+    (every layout shares their one signature); ``python -m slip_ukf_ros.core.jit`` runs it too."""
+    layout = FusionLayout(gyro_bias=True, map_offset=True, load=True)
+    n = layout.n
+    f = FusionUKF(params, FilterSettings(Q=np.eye(n) * 1e-6), layout, np.zeros((1, n)), np.eye(n)[None])
+    f.compiled = True
+    f.predict(np.ones(2), 0.01)
+    f.update(np.zeros(3), rows=(6, 7, 8), R=np.eye(3))
+    return ["FusionUKF predict, update"]

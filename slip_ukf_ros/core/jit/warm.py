@@ -47,7 +47,10 @@ def _step_kernels() -> list[str]:
         f.predict(np.ones(2), 0.01)
         f.x  # noqa: B018 - reading the state runs the deferred predict alone
         done.append(name)
-    return done
+    from slip_ukf_ros.core.fusion import warm_kernels
+    from slip_ukf_ros.core.model import RobotParams
+
+    return done + warm_kernels(RobotParams(0.1, 0.4, 30.0, 1.5))
 
 
 def _whole_run_kernels() -> list[str]:
