@@ -334,8 +334,8 @@ def refuse_fused_inputs(config: Config) -> None:
     from slip_ukf_ros.core.fusion_inputs import inputs_from_config
 
     if inputs_from_config(config.node("estimator")):
-        raise ConfigError(f"{config.source}: estimator.odom0/imu0/pose0 declared: slip-ukf-reestimate replays "
-                          "the 7-state filter only (run slip-ukf-sim for the fused estimator)")
+        raise ConfigError(f"{config.source}: estimator.odom0/imu0/pose0 declared: a grid replays "
+                          "the 7-state filter only (the fused estimator re-estimates one point: --set)")
 
 
 def grid_configs(params: str | Path, sets: Sequence[str], grid: Sequence[str]) -> tuple[list[Config], list[dict]]:
@@ -433,6 +433,10 @@ def _main(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from slip_ukf_ros.analysis import reestimate_fused
+
+    if reestimate_fused.declared(args.params, args.set):  # estimator.odom0/imu0/pose0: the fusion estimator
+        return reestimate_fused.run(args, prepare_out_dir(args.out, args.overwrite))
     configs, rows = grid_configs(args.params, args.set, args.set_grid)  # every point validated first
     loc = ser.locate(args.bag)
     out = prepare_out_dir(args.out, args.overwrite)
