@@ -23,13 +23,13 @@ pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 
 
 def _jumping_synth() -> Synth:
-    """Gyro + map pose synthesised from the plant's truth, the pose 1 m off from 12 s to 13 s."""
+    """Gyro + map pose synthesised from the plant's truth, the pose 1 m off from 9 s to 10 s."""
     synth = Synth(np.random.default_rng(4), imu=True, loc=True, gyro_bias0=0.002, wheel_std=np.sqrt(1e-5))
     inner = synth._loc
 
     def jumping(sample, t_ns):
         r = inner(sample, t_ns)
-        if 12.0 <= sample.t < 13.0:
+        if 9.0 <= sample.t < 10.0:
             r = SensorReading(r.kind, r.stamp_ns, r.arrival_ns, r.frame_id, r.values + np.array([1.0, 0.0, 0.0]),
                               r.covariance)
         return r
@@ -65,9 +65,9 @@ def _parts(step) -> list[tuple[int, tuple[int, ...], float, bool]]:
     return [(s.stamp_ns, rows, float(nis[0]), bool(g[0])) for s in step.steps for rows, nis, g in s.parts]
 
 
-@pytest.mark.parametrize("seconds", [pytest.param(20.0, marks=pytest.mark.slow), 13.5])
+@pytest.mark.parametrize("seconds", [pytest.param(20.0, marks=pytest.mark.slow), 10.5])
 def test_compiled_fusion_equals_the_numpy_reference(monkeypatch, seconds) -> None:
-    """Slip onsets at 5 s and 8 s, the gated jump from 12 s, late poses throughout: kernels = reference."""
+    """Slip onsets at 5 s and 8 s, the gated jump from 9 s, late poses throughout: kernels = reference."""
     ref_log, ref_step, ref_calls = _run(monkeypatch, False, seconds)
     jit_log, jit_step, jit_calls = _run(monkeypatch, True, seconds)
     assert ref_calls["kernel"] == 0 and ref_calls["numpy"] > 1000, ref_calls

@@ -158,7 +158,8 @@ def _take(pool: dict[int, list[SensorReading]], stamp: int, rows: int, late: boo
     best: list[SensorReading] | None = None
     for mask in range(1, 1 << len(have)):
         pick = [r for i, r in enumerate(have) if mask >> i & 1]
-        if sum(size[r.kind] for r in pick) == rows and (best is None or late == any(r.kind == "loc_pose" for r in pick)):
+        posed = any(r.kind == "loc_pose" for r in pick)
+        if sum(size[r.kind] for r in pick) == rows and (best is None or late == posed):
             best = pick
     for r in best or []:
         have.remove(r)
