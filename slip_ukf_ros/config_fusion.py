@@ -35,7 +35,8 @@ def fusion_schema(Spec: Callable, _f: Callable, _pos: Callable) -> dict[str, Any
     return {
         **_input_specs(Spec, _f, "odom0", "nav_msgs/Odometry from the wheel encoders (diff_drive_controller): "
                        "used only as the wheel speeds its twist was computed from", "vx and vyaw together"),
-        **_input_specs(Spec, _f, "imu0", "sensor_msgs/Imu (TIAGo: base_imu)", "vyaw (the gyro's yaw rate)"),
+        **_input_specs(Spec, _f, "imu0", "sensor_msgs/Imu (TIAGo: base_imu)",
+                       "vyaw (the gyro's yaw rate), ay (the lateral accelerometer: v·θ̇ on level ground)"),
         **_input_specs(Spec, _f, "pose0", "geometry_msgs/PoseWithCovarianceStamped (TIAGo: amcl_pose)",
                        "any of x, y, yaw"),
         "pose0_frame": Spec("str", "map", "pose0's frame: map (through the estimated map → odom offset) or "

@@ -34,6 +34,7 @@ class Synth:
     loc_std: tuple[float, float, float] = (0.02, 0.02, 0.01)
     map_from_odom: tuple[float, float, float] = (2.0, -1.0, 0.3)
     zero_covariance: bool = False
+    accel_std: float = 0.0  # m/s²; > 0: the lateral axis reads v θ̇ plus this noise (else 0)
     _bias: float = field(default=np.nan)
     _next_loc: float = 0.0
 
@@ -58,8 +59,12 @@ class Synth:
         self._bias += self.gyro_bias_walk * np.sqrt(0.01) * self.rng.standard_normal()
         gz = sample.twist[1] + self._bias + self.gyro_std * self.rng.standard_normal()
         cov = np.zeros((3, 3)) if self.zero_covariance else np.eye(3) * self.gyro_std**2
-        return SensorReading("imu", t_ns, t_ns, "base_link", np.array([0.0, 0.0, gz, 0.0, 0.0, 9.81]),
-                             cov, np.eye(3) * 0.01)
+        ay = 0.0
+        if self.accel_std > 0:
+            ay = sample.twist[0] * sample.twist[1] + self.accel_std * self.rng.standard_normal()
+        accel_cov = np.eye(3) * (self.accel_std**2 if self.accel_std > 0 else 0.01)
+        return SensorReading("imu", t_ns, t_ns, "base_link", np.array([0.0, 0.0, gz, 0.0, ay, 9.81]),
+                             cov, accel_cov)
 
     def _loc(self, sample, t_ns: int) -> SensorReading:
         dx, dy, dth = self.map_from_odom

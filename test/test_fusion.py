@@ -172,7 +172,8 @@ def test_encoder_odometry_only_exits_2_naming_the_reason(tmp_path) -> None:
     assert len(run.stderr.strip().splitlines()) == 1 and "no input sees slip" in run.stderr, run.stderr
 
 
-def _ode_run(synth: Synth, sets: tuple[str, ...], imu: bool, pose: bool, seconds: float = 20.0):
+def _ode_run(synth: Synth, sets: tuple[str, ...], imu: bool, pose: bool, seconds: float = 20.0,
+             imu_config: list[bool] = IMU):
     config = load_config(E2, [f"duration={seconds}", *sets])
     params = robot_params(config.shared)
     plant_rng, filter_rng = random_streams(1)
@@ -180,7 +181,7 @@ def _ode_run(synth: Synth, sets: tuple[str, ...], imu: bool, pose: bool, seconds
     estimator, control = make_steps(config, params, filter_rng)
     est = dict(config.node("estimator"))
     if imu:
-        est.update(imu0="imu", imu0_config=IMU)
+        est.update(imu0="imu", imu0_config=imu_config)
     if pose:
         est.update(pose0="loc", pose0_config=POSE, pose0_rejection_threshold=4.0)
     specs = inputs_from_config(est)

@@ -1,11 +1,12 @@
 """The fusion UKF's compiled kernels (core/jit/fusion.py) against its numpy reference (core/fusion.py).
 
-One fused closed-loop run on the ODE plant (gyro, wheel speeds and a 5 Hz localization pose 0.15 s
-late, so every pose rewinds the filter and replays the steps after its stamp), with slip onsets on
-both wheels and a 1 m jump of the localization that the NIS gate rejects, run twice: once on the
-kernels, once on the reference. The estimates, covariances and every update's NIS agree to a
-tolerance (the kernels sum in another order: never bit-equality), the same updates are gated,
-and each run went the path it claims (the kernels' calls and the reference's are counted).
+One fused closed-loop run on the ODE plant (gyro and lateral accelerometer, wheel speeds and a 5 Hz
+localization pose 0.15 s late, so every pose rewinds the filter and replays the steps after its
+stamp), with slip onsets on both wheels and a 1 m jump of the localization that the NIS gate
+rejects, run twice: once on the kernels, once on the reference. The estimates, covariances and
+every update's NIS agree to a tolerance (the kernels sum in another order: never bit-equality),
+the same updates are gated, and each run went the path it claims (the kernels' calls and the
+reference's are counted).
 """
 
 from __future__ import annotations
@@ -19,12 +20,15 @@ from slip_ukf_ros.core import fusion as fusion_module
 from slip_ukf_ros.core.jit import HAVE_NUMBA
 from slip_ukf_ros.core.readings import SensorReading
 
+#: imu0 measures vyaw and ay (the gyro and the lateral accelerometer: rows 5 and 9)
+GYRO_ACCEL = [False] * 11 + [True, False, True, False]
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 
 
 def _jumping_synth() -> Synth:
     """Gyro + map pose synthesised from the plant's truth, the pose 1 m off from 9 s to 10 s."""
-    synth = Synth(np.random.default_rng(4), imu=True, loc=True, gyro_bias0=0.002, wheel_std=np.sqrt(1e-5))
+    synth = Synth(np.random.default_rng(4), imu=True, loc=True, gyro_bias0=0.002, wheel_std=np.sqrt(1e-5),
+                  accel_std=0.02)
     inner = synth._loc
 
     def jumping(sample, t_ns):
@@ -56,7 +60,7 @@ def _run(monkeypatch, compiled: bool, seconds: float):
     monkeypatch.setattr(fusion_module.FusionUKF, "_predict_numpy",
                         counted(fusion_module.FusionUKF._predict_numpy, "numpy"))
     monkeypatch.setenv("SLIP_UKF_JIT", "1" if compiled else "0")
-    log, step, _f = _ode_run(_jumping_synth(), SLIPS, imu=True, pose=True, seconds=seconds)
+    log, step, _f = _ode_run(_jumping_synth(), SLIPS, imu=True, pose=True, seconds=seconds, imu_config=GYRO_ACCEL)
     monkeypatch.undo()
     return log, step, calls
 
@@ -78,6 +82,7 @@ def test_compiled_fusion_equals_the_numpy_reference(monkeypatch, seconds) -> Non
     ref, got = _parts(ref_step), _parts(jit_step)
     assert [p[:2] + p[3:] for p in got] == [p[:2] + p[3:] for p in ref]
     assert sum(1 for p in ref if p[1] == (6, 7, 8) and p[3]) >= 4
+    assert sum(1 for p in ref if p[1] == (5, 9)) > 900  # the gyro with the lateral accelerometer (row 9)
     # α = 0.001 (E2's) amplifies rounding (W₀ ≈ −10⁶): measured over 20 s, NIS 3e-6 relative, the
     # states 4e-8 (wheel speeds, rad/s) and 5e-9 (slips), variances 1.3e-7 relative
     nis_ref, nis_jit = np.array([p[2] for p in ref]), np.array([p[2] for p in got])

@@ -9,13 +9,14 @@ gate). What each input may measure here (anything else is refused by :func:`inpu
 - ``odom0`` (``nav_msgs/Odometry`` of ``diff_drive_controller``, encoder odometry): ``vx`` and
   ``vyaw`` together, used *only* as the two wheel speeds they were computed from (nominal r, b);
   never its pose, which rolls with the wheels and is blind to slip;
-- ``imu0`` (``sensor_msgs/Imu``): ``vyaw``, the gyro's yaw rate (with the bias state);
+- ``imu0`` (``sensor_msgs/Imu``): ``vyaw``, the gyro's yaw rate (with the bias state), and ``ay``,
+  the accelerometer's lateral axis (centripetal ``v θ̇`` on level ground: fusion_model row 9);
 - ``pose0`` (``PoseWithCovarianceStamped``): any of ``x``, ``y``, ``yaw``; in ``map`` (through the
   map → odom offset state) or in ``odom`` (a motion-capture-like pose, today's pose rows).
 
-Covariances come from the message unless an override is set. A block that is all zero (the ROS
-convention for "unknown") is given the documented floor :data:`COVARIANCE_FLOOR` (variance per
-row) and counted; one with a non-finite entry, or an IMU block whose first entry is −1 ("not
+Covariances come from the message unless an override is set. A component whose covariance is
+all zero (the ROS convention for "unknown") is given the documented floor :data:`COVARIANCE_FLOOR`
+(variance per row) and counted; one with a non-finite entry, or an IMU block whose first entry is −1 ("not
 produced"), drops the reading (counted). It is never used as infinitely precise.
 """
 
@@ -27,18 +28,19 @@ from typing import Any
 import numpy as np
 
 from slip_ukf_ros.core.engine import Measurement
-from slip_ukf_ros.core.fusion_model import GYRO_ROWS, MAP_ROWS, MOCAP_ROWS, WHEEL_ROWS, FusionLayout
+from slip_ukf_ros.core.fusion_model import ACCEL_ROWS, GYRO_ROWS, MAP_ROWS, MOCAP_ROWS, WHEEL_ROWS, FusionLayout
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
 
 COMPONENTS: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz",
                                "vroll", "vpitch", "vyaw", "ax", "ay", "az")
-ALLOWED: dict[str, tuple[str, ...]] = {"odom0": ("vx", "vyaw"), "imu0": ("vyaw",), "pose0": ("x", "y", "yaw")}
+ALLOWED: dict[str, tuple[str, ...]] = {"odom0": ("vx", "vyaw"), "imu0": ("vyaw", "ay"), "pose0": ("x", "y", "yaw")}
 #: variance given to a row whose message covariance is all zero: (0.05 m)², (0.05 rad)²,
-#: (0.05 rad/s)² per wheel and (0.02 rad/s)² for the gyro (a MEMS gyro's noise is ~10× smaller:
-#: the floor is deliberately pessimistic, an override gives the sensor's own figure)
+#: (0.05 rad/s)² per wheel, (0.02 rad/s)² for the gyro and (0.05 m/s²)² for the accelerometer (a
+#: MEMS IMU's noise is ~2–10× smaller: the floor is deliberately pessimistic, an override gives the
+#: sensor's own figure)
 COVARIANCE_FLOOR: dict[int, float] = {0: 2.5e-3, 1: 2.5e-3, 2: 2.5e-3, 3: 2.5e-3, 4: 2.5e-3, 5: 4e-4,
-                                      6: 2.5e-3, 7: 2.5e-3, 8: 2.5e-3}
+                                      6: 2.5e-3, 7: 2.5e-3, 8: 2.5e-3, 9: 2.5e-3}
 _POSE_INDEX = {"x": 0, "y": 1, "yaw": 5}  # in the 6×6 pose covariance of the message
 
 
@@ -66,7 +68,7 @@ class InputSpec:
         if self.name == "odom0":
             return WHEEL_ROWS
         if self.name == "imu0":
-            return GYRO_ROWS
+            return tuple((GYRO_ROWS if c == "vyaw" else ACCEL_ROWS)[0] for c in self.components)
         base = MAP_ROWS if self.frame == "map" else MOCAP_ROWS
         return tuple(base[("x", "y", "yaw").index(c)] for c in self.components)
 
@@ -120,11 +122,17 @@ def layout_for(inputs: list[InputSpec]) -> FusionLayout:
 
 def _block(spec: InputSpec, reading: SensorReading, params: RobotParams) -> tuple[np.ndarray, np.ndarray] | None:
     """Values and message covariance of the components ``spec`` uses (None: not produced)."""
-    if spec.name == "imu0":
-        cov = np.asarray(reading.covariance, dtype=float)
-        if cov.reshape(-1)[0] == -1.0:
-            return None
-        return np.array([reading.values[2]]), cov.reshape(3, 3)[2:, 2:]
+    if spec.name == "imu0":  # vyaw: angular_velocity.z; ay: linear_acceleration.y
+        blocks = {"vyaw": (reading.covariance, 2), "ay": (reading.extra, 1)}
+        values, variances = [], []
+        for c in spec.components:
+            cov, i = blocks[c]
+            cov = np.asarray(cov if cov is not None else np.zeros(9), dtype=float).reshape(3, 3)
+            if cov[0, 0] == -1.0:
+                return None
+            values.append(reading.values[i if c == "vyaw" else 3 + i])
+            variances.append(cov[i, i])
+        return np.array(values), np.diag(variances)
     if spec.name == "odom0":
         v, w = reading.values[3], reading.values[4]
         J = np.array([[1.0, -0.5 * params.b], [1.0, 0.5 * params.b]]) / params.r
@@ -148,8 +156,9 @@ def to_measurement(spec: InputSpec, reading: SensorReading, params: RobotParams)
     rows = spec.rows
     if spec.override:
         cov = np.diag(np.asarray(spec.override, dtype=float)) if spec.name != "odom0" else _odom_override(spec, params)
-    elif not np.any(cov):
-        cov = np.diag([COVARIANCE_FLOOR[r] for r in rows])
+    elif not np.all(np.any(cov, axis=1)):  # a component whose covariance is all zero: the floor
+        unknown = ~np.any(cov, axis=1)
+        cov = np.where(np.outer(unknown, unknown), np.diag([COVARIANCE_FLOOR[r] for r in rows]), cov)
         spec.counts["floored"] += 1
     spec.counts["used"] += 1
     return Measurement(reading.stamp_ns, rows, values, cov=cov)

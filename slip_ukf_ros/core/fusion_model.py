@@ -17,10 +17,17 @@ row  name         model                                                       re
 3–4  ω_L, ω_R     the wheel speeds                                            ``wheel_speeds``
 5    gyro_z       ``θ̇ + b_g``, θ̇ = (r/b)[(1−i_R)ω_R − (1−i_L)ω_L]              ``imu``
 6–8  map pose     ``T_map_odom · (x, y, θ)``                                  ``loc_pose``
+9    accel_y      ``v θ̇``, the centripetal acceleration along base_link's y    ``imu``
 ==== ============ =========================================================== ==============
 
 Rows 0–4 are today's ``y = (x, y, θ, ω_L, ω_R)``, so a reading of the 7-state filter keeps its row
 numbers. The angle rows (2 and 8) are compared wrapped to (−π, π].
+
+Row 9 is the accelerometer's lateral axis on level ground, without lateral slip at the base_link
+origin: ``f_y = v̇_y + v θ̇ − g_y = v θ̇`` (m/s²) with ``v``, ``θ̇`` of the slip kinematics. On a
+curve it measures the forward speed, hence the slip *sum* that the gyro cannot see; on a slope the
+gravity along y (the tilt, not a state here) would enter it, on a straight line it says nothing
+(docs/fusion.md "The accelerometer").
 """
 
 from __future__ import annotations
@@ -39,9 +46,11 @@ MOCAP_ROWS: tuple[int, ...] = (0, 1, 2)
 WHEEL_ROWS: tuple[int, ...] = (3, 4)
 GYRO_ROWS: tuple[int, ...] = (5,)
 MAP_ROWS: tuple[int, ...] = (6, 7, 8)
-N_ROWS = 9
+ACCEL_ROWS: tuple[int, ...] = (9,)
+N_ROWS = 10
 ANGLE_ROWS: tuple[int, ...] = (2, 8)
-ROW_NAMES: tuple[str, ...] = ("x", "y", "theta", "omega_L", "omega_R", "gyro_z", "map_x", "map_y", "map_theta")
+ROW_NAMES: tuple[str, ...] = ("x", "y", "theta", "omega_L", "omega_R", "gyro_z", "map_x", "map_y", "map_theta",
+                              "accel_y")
 BASE_NAMES: tuple[str, ...] = ("x", "y", "theta", "omega_L", "omega_R", "i_L", "i_R")
 
 
@@ -94,7 +103,7 @@ class FusionLayout:
             rows += GYRO_ROWS
         if self.map_offset:
             rows += MAP_ROWS
-        return rows
+        return rows + ACCEL_ROWS
 
 
 def process(params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float, slip_in_dynamics: bool,
@@ -157,12 +166,20 @@ def measure(params: RobotParams, layout: FusionLayout, X: np.ndarray, rows: tupl
         bias = 0.0 if layout.bias is None else X[..., layout.bias]
         rate = yaw_rate(params, X) if slip_sum is None else gyro_yaw_rate(params, X, slip_sum)
         parts.append((rate + bias)[..., None])
-    high = [r - 6 for r in rows if r >= 6]
+    high = [r - 6 for r in rows if 6 <= r <= 8]
     if high:
         if layout.offset is None:
             raise ValueError("map pose rows measured but the filter has no map → odom offset state")
         parts.append(map_pose(X, layout.offset)[..., high])
+    if 9 in rows:
+        parts.append(lateral_acceleration(params, X)[..., None])
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=-1)
+
+
+def lateral_acceleration(params: RobotParams, X: np.ndarray) -> np.ndarray:
+    """``v θ̇`` (m/s²) of the slip kinematics for states ``X`` ``(..., n)``: row 9."""
+    v, omega = body_velocity(params, X[..., 3:5], X[..., 5:7])
+    return v * omega
 
 
 def row_residual(a: np.ndarray, b: np.ndarray, rows: tuple[int, ...]) -> np.ndarray:

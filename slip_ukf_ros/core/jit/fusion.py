@@ -127,7 +127,7 @@ def predict_into(x, P, tau0, tau1, dt, consts, lay, Q, xo, Po, sigf, A, L, sig, 
 @njit
 def measure_into(X, rows, ssum, consts, lay, out) -> None:
     """h(x) of one state ``X`` for ``rows`` (fusion_model.measure with the gyro row held at the
-    mean's slip sum ``ssum``: fusion_model.gyro_yaw_rate)."""
+    mean's slip sum ``ssum``: fusion_model.gyro_yaw_rate; row 9 with each state's own)."""
     for j in range(rows.shape[0]):
         row = rows[j]
         if row < 5:
@@ -137,6 +137,11 @@ def measure_into(X, rows, ssum, consts, lay, out) -> None:
             w_l, w_r = X[3], X[4]
             dd = X[6] - X[5]
             out[j] = (consts[0] / consts[1]) * ((w_r - w_l) * (1.0 - 0.5 * ssum) - 0.5 * dd * (w_r + w_l)) + bias
+        elif row == 9:  # v θ̇ (fusion_model.lateral_acceleration)
+            hr, rb = 0.5 * consts[0], consts[0] / consts[1]
+            kl = (1.0 - X[5]) * X[3]
+            kr = (1.0 - X[6]) * X[4]
+            out[j] = (kl * hr + kr * hr) * (kl * -rb + kr * rb)
         else:
             o = lay[3]
             dth = X[o + 2]
