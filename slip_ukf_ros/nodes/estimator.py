@@ -100,7 +100,7 @@ class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
         if not estimator_inputs.is_fused(self.ukf):  # fused inputs: a pose only as a declared pose0
             self.subscribe("/odom", self.on_odom, checked=True)
         else:  # ... /odom taken undecoded and unused: the lock-step plant's readiness counts its readers
-            self.subscribe("/odom", lambda _raw: None, decode=False)
+            self.subscribe("/odom", lambda _raw: None, publishers=0, decode=False)
         self.subscribe("/joint_states", self.on_joints, checked=True)
         if self.torque_source != "joint_states":  # applied: kept for readiness (the controller waits for 3)
             self.subscribe(msgs.TORQUE_TOPICS[0], lambda m: self.on_torque(0, m), checked=True)
