@@ -329,8 +329,9 @@ def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[str], list[Any]]]:
 
 
 def refuse_fused_inputs(config: Config) -> None:
-    """Re-estimation replays the 7-state filter on a bag's pose and wheel speeds: a configuration
-    that declares fused inputs (``estimator.odom0``/``imu0``/``pose0``) is refused, not run as another."""
+    """A grid replays the 7-state filter on a bag's pose and wheel speeds: a configuration that
+    declares fused inputs (``estimator.odom0``/``imu0``/``pose0``) is refused here, not run as
+    another (one point of it goes to analysis/reestimate_fused.py)."""
     from slip_ukf_ros.core.fusion_inputs import inputs_from_config
 
     if inputs_from_config(config.node("estimator")):
