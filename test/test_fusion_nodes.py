@@ -7,8 +7,9 @@
   :func:`ros_helpers.run_tiago_rig`): the README's S2 command gives an estimate for every
   measurement (its own, or a late pose's merged by rewinding, counted), none rejected, and meets
   S2's slip bound against the lock-step suite's S3 (today's pose sensor at 100 Hz) on the same
-  scenario (measured: 3602 + 60 for 3662 messages in each run; slip RMSE 0.0448 and 0.0776 against
-  0.0335, 1.34 × and 2.32 ×, at load 10–20: over 1.5 × it is an xfail with the value).
+  scenario (measured: 3602 + 60 for 3662 messages in each run; slip RMSE 0.0204 and 0.0162 against
+  0.0335, 0.61 × and 0.48 ×, at load 11–17 with the compiled fusion filter; 1.34 × and 2.32 × with
+  the numpy one at load 10–20: over 1.5 × it is an xfail with the value).
 """
 
 from __future__ import annotations
@@ -72,5 +73,5 @@ def test_s2_on_a_tiago_shaped_plant(tmp_path) -> None:
     print(json.dumps({"slip_rmse_s2_tiago": s2, "slip_rmse_s3_lockstep": s3, "ratio": s2 / s3,
                       "estimates": estimates, "measurements": sent}))
     if s2 > 1.5 * s3:  # a documented gap (README "On your robot"), not a pass: the counts above still hold
-        pytest.xfail(f"slip RMSE {s2:.4f} = {s2 / s3:.2f} × the lock-step S3's {s3:.4f} (measured: 1.34 × and "
-                     "2.32 × in two runs at load 10–20; the wall-clock loop's control delay grows with the load)")
+        pytest.xfail(f"slip RMSE {s2:.4f} = {s2 / s3:.2f} × the lock-step S3's {s3:.4f} (measured: 0.61 × and "
+                     "0.48 × in two runs at load 11–17; the wall-clock loop's control delay grows with the load)")
