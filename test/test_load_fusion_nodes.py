@@ -27,7 +27,7 @@ import ros_helpers as rh
 from test_load_nodes import decoded, rel_diff, stamp_ns
 from test_load_scenarios import LOAD_SETS
 
-from slip_ukf_ros.wire.robot_msgs import LOAD_TOPIC
+from slip_ukf_ros.wire import LOAD_TOPIC
 
 pytestmark = pytest.mark.slow
 

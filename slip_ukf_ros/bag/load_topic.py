@@ -16,8 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_ukf_ros.wire import msgs, robot_msgs
-from slip_ukf_ros.wire.cdr_template import Template
+from slip_ukf_ros.wire import Template, msgs, robot_msgs
 
 
 def has_load(log: Any) -> bool:
