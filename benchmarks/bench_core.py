@@ -62,8 +62,8 @@ def _time_steps(f, tau: np.ndarray, y: np.ndarray, steps: int, filterpy: bool, s
 
 def time_filters(log, params, est: dict, steps: int, repeat: int) -> dict[str, float]:
     """Best seconds per predict+update: compiled, numpy reference and FilterPy, interleaved."""
-    settings = UKFSettings(est["alpha"], est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]),
-                           None)
+    settings = UKFSettings(est["alpha"], est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]),
+                           slip_bounds=None)
     x0, P0 = np.asarray(est["x0"], dtype=float), np.diag(est["p0_diag"])
     tau = model_force(params, log.axle)
     best = {"compiled": np.inf, "split": np.inf, "numpy": np.inf, "filterpy": np.inf}

@@ -13,7 +13,7 @@ import pytest
 
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.ekf import BatchedSlipEKF
-from slip_ukf_ros.core.kalman import FilterSettings
+from slip_ukf_ros.core.kalman import UKFSettings as FilterSettings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.ukf import BatchedSlipUKF
 

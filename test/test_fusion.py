@@ -31,7 +31,7 @@ from slip_ukf_ros.core.fusion_inputs import COVARIANCE_FLOOR, InputSpec, inputs_
 from slip_ukf_ros.core.fusion_loop import FusionEstimatorStep, FusionPrior, FusionView, ReadingPlant, build_filter
 from slip_ukf_ros.core.fusion_model import FusionLayout
 from slip_ukf_ros.core.fusion_outputs import ImmobilizationDetector, SlipObservability
-from slip_ukf_ros.core.kalman import FilterSettings
+from slip_ukf_ros.core.kalman import UKFSettings as FilterSettings
 from slip_ukf_ros.core.loop import run_closed_loop
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading

@@ -22,7 +22,7 @@ def _compile(tmp: Path, types: tuple[str, ...], lock: Path) -> subprocess.Popen:
     code = textwrap.dedent(f"""
         import sys, numpy as np
         sys.path.insert(0, {str(tmp)!r})
-        from slip_ukf_ros.core.jit import warm
+        from slip_ukf_ros.core import warm
         assert warm.lock_cache_saves({str(lock)!r})
         import kernel
         for name, ndim in {types!r}:
@@ -82,7 +82,7 @@ def test_parallel_compile_leaves_nothing_to_compile(tmp_path):
     """The whole command on an empty cache, then every kernel of ``compile_all`` loads from it."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     subprocess.run([sys.executable, "-m", "slip_ukf_ros.core.jit"], env=env, check=True, timeout=1800)
-    out = subprocess.run([sys.executable, "-c", "from slip_ukf_ros.core.jit import warm; warm.compile_all()"],
+    out = subprocess.run([sys.executable, "-c", "from slip_ukf_ros.core import warm; warm.compile_all()"],
                          env={**env, "NUMBA_DEBUG_CACHE": "1"}, capture_output=True, text=True, timeout=1800)
     assert out.returncode == 0, out.stderr
     assert "data saved" not in out.stdout, "a kernel was compiled again after the parallel compile"

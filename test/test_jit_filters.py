@@ -20,7 +20,7 @@ from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.compose.factory import robot_params
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.ekf import BatchedSlipEKF, SlipEKF
-from slip_ukf_ros.core.kalman import FilterSettings
+from slip_ukf_ros.core.kalman import UKFSettings
 from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import BatchedSlipUKF, SlipUKF
 
@@ -37,8 +37,8 @@ def e2():
     return log, robot_params(config.shared), config.node("estimator")
 
 
-def _settings(est: dict, alpha: float, **kw) -> FilterSettings:
-    return FilterSettings(alpha, est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]), **kw)
+def _settings(est: dict, alpha: float, **kw) -> UKFSettings:
+    return UKFSettings(alpha, est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]), **kw)
 
 
 def _worst(cls, e2, settings, steps=None) -> tuple[float, float]:
@@ -178,10 +178,10 @@ def test_cache_dir_is_chosen_where_writable(monkeypatch, tmp_path):
     """NUMBA_CACHE_DIR when writable, else the XDG cache, else temp; None when nothing is."""
     bad = "/proc/slip_ukf_no_such_dir"  # cannot be created, even by root
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
-    assert jit._choose_cache_dir() == tmp_path / "numba"
+    assert jit.choose_cache_dir() == tmp_path / "numba"
     monkeypatch.setenv("NUMBA_CACHE_DIR", bad)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert jit._choose_cache_dir() == tmp_path / "xdg" / "slip_ukf_ros" / "numba"
+    assert jit.choose_cache_dir() == tmp_path / "xdg" / "slip_ukf_ros" / "numba"
     monkeypatch.setenv("XDG_CACHE_HOME", bad)
     monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
     (tmp_path / "tmp").mkdir()
@@ -189,9 +189,9 @@ def test_cache_dir_is_chosen_where_writable(monkeypatch, tmp_path):
 
     monkeypatch.setattr(tempfile, "tempdir", None)
     monkeypatch.setenv("HOME", bad)
-    assert jit._choose_cache_dir().parent == tmp_path / "tmp"
+    assert jit.choose_cache_dir().parent == tmp_path / "tmp"
     monkeypatch.setattr(jit, "_writable", lambda path: False)
-    assert jit._choose_cache_dir() is None
+    assert jit.choose_cache_dir() is None
 
 
 @pytest.mark.slow

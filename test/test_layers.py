@@ -14,7 +14,9 @@ higher layer nor a sibling group of the same layer. The layers (README "Layout" 
     0  core      core/       (numpy/numba mathematics)
 
 A cycle among modules (function-level and ``if TYPE_CHECKING:`` imports included) also fails,
-naming the circle. Then the house rules on size: no module over 500 lines and no function over 80
+naming the circle; so does one between a sub-package taken whole (``core/jit``) and the modules
+around it (a kernel module importing a filter that imports another kernel module). Then the
+house rules on size: no module over 500 lines and no function over 80
 (decorators and docstring included). Finally the process test: a trajectory / estimator /
 controller node process does not import pybullet, and the offline analysis does not import rclpy.
 """
@@ -127,12 +129,31 @@ def layering_violations(root: Path) -> list[str]:
     return bad
 
 
-def import_graph() -> dict[str, set[str]]:
+def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
     """Module -> the package modules it imports (function-level and ``TYPE_CHECKING`` imports included)."""
-    modules = all_modules()
+    modules = all_modules(root)
     known = set(modules)
     return {name: {t for t, _ in imports_of(name, path, known) if t != name}
             for name, path in modules.items()}
+
+
+def package_node(name: str) -> str:
+    """The node of module ``name`` in :func:`package_graph`: a module of a sub-package below a
+    layer folder (``slip_ukf_ros.core.jit.filters``) is its sub-package (``slip_ukf_ros.core.jit``);
+    any other module, and a ``__main__`` (an entry point: nothing imports it), is itself."""
+    parts = name.split(".")
+    return ".".join(parts[:3]) if len(parts) > 3 and parts[-1] != "__main__" else name
+
+
+def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """``graph`` with every sub-package below a layer folder as one node (:func:`package_node`):
+    ``core.kalman -> core.jit.filters`` and ``core.jit.warm -> core.kalman`` are two edges between
+    different modules, but one circle between ``core.kalman`` and the package ``core.jit``."""
+    out: dict[str, set[str]] = {}
+    for name, targets in graph.items():
+        node = package_node(name)
+        out.setdefault(node, set()).update(package_node(t) for t in targets if package_node(t) != node)
+    return out
 
 
 def test_no_upward_or_sideways_import():
@@ -181,15 +202,40 @@ def test_find_cycles_names_a_circle():
     assert find_cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
 
 
-def test_no_import_cycle():
-    graph = import_graph()
-    cycles = find_cycles(graph)
+def described_cycles(graph: dict[str, set[str]]) -> list[str]:
+    """Every cycle of ``graph`` and of its :func:`package_graph`, each as the edges of its circle."""
     described = []
-    for comp in cycles:
-        members = set(comp)
-        edges = sorted(f"{a} -> {b}" for a in comp for b in graph[a] if b in members)
-        described.append("; ".join(edges))
-    assert not cycles, "import cycles:\n" + "\n".join(described)
+    for g in (graph, package_graph(graph)):
+        for comp in find_cycles(g):
+            members = set(comp)
+            described.append("; ".join(sorted(f"{a} -> {b}" for a in comp for b in g[a] if b in members)))
+    return described
+
+
+def test_no_import_cycle():
+    described = described_cycles(import_graph())
+    assert not described, "import cycles:\n" + "\n".join(described)
+
+
+def test_cycle_through_a_sub_package_is_seen(tmp_path):
+    """A module that imports a kernel module of ``core/jit`` inside a function, while another
+    module of ``core/jit`` imports it back, is a cycle (no module pair imports the other); an
+    entry point ``__main__`` of the sub-package importing it is not; one-way imports are not."""
+    files = {
+        "core/__init__.py": "",
+        "core/kalman.py": "def f():\n    from slip_ukf_ros.core.jit import filters\n",
+        "core/jit/__init__.py": "",
+        "core/jit/filters.py": "from slip_ukf_ros.core.jit import layout\n",
+        "core/jit/layout.py": "",
+        "core/jit/__main__.py": "from slip_ukf_ros.core import kalman\n",
+    }
+    root = _tree(tmp_path / "one_way", files)
+    assert described_cycles(import_graph(root)) == []
+    files["core/jit/warm.py"] = "def g():\n    from slip_ukf_ros.core.kalman import f\n"
+    graph = import_graph(_tree(tmp_path / "back", files))
+    assert find_cycles(graph) == [], "no cycle among modules"
+    assert described_cycles(graph) == ["slip_ukf_ros.core.jit -> slip_ukf_ros.core.kalman; "
+                                       "slip_ukf_ros.core.kalman -> slip_ukf_ros.core.jit"]
 
 
 def test_module_sizes():

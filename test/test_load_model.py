@@ -14,7 +14,8 @@ from slip_ukf_ros.base.param_file import ConfigError
 from slip_ukf_ros.core.constraints import project_one
 from slip_ukf_ros.core.control import BacksteppingController, Gains
 from slip_ukf_ros.core.load_model import load_force
-from slip_ukf_ros.core.model import RobotParams, S_matrix, _inertia_matrices, model_force, wheel_acceleration
+from slip_ukf_ros.core.model import RobotParams, S_matrix, model_force, wheel_acceleration
+from slip_ukf_ros.core.model import inertia_matrices as _inertia_matrices
 
 PARAMS_TIAGO = RobotParams(r=0.0985, b=0.4044, m=62.758, I=1.64335)
 

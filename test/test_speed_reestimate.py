@@ -149,7 +149,7 @@ def test_compiled_series_predicts_through_a_gap(recorded):
                                  axle_prev=recorded.axle_prev[keep], torso=recorded.torso[keep],
                                  truth=recorded.truth[keep], recorded=None, torque_ns=recorded.torque_ns[held],
                                  torques=recorded.torques[held])
-    from slip_ukf_ros.core.jit.series import schedule
+    from slip_ukf_ros.core.series import schedule
 
     plan = schedule(inputs.stamp_ns, inputs.torque_ns, inputs.torques, 0.01, 0.1)
     assert plan is not None and plan[1].max() == 4  # the gap of 5, 6, 7: four predictions
@@ -165,7 +165,7 @@ def test_series_declines_what_it_does_not_cover(recorded):
     kernel cannot take (NaN: the reference handles it), a varying model: None, the engine runs."""
     import dataclasses
 
-    from slip_ukf_ros.core.jit.series import schedule
+    from slip_ukf_ros.core.series import schedule
 
     mid = recorded.torque_ns.copy()
     mid[10] += 3_000_000

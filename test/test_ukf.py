@@ -73,7 +73,8 @@ def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[
         config.shared["yaw_inertia"],
     )
     dt = config.shared["dt"]
-    settings = UKFSettings(alpha, est["beta"], est["kappa"], np.diag(est["q_diag"]), np.diag(est["r_diag"]), None)
+    settings = UKFSettings(alpha, est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]),
+                           slip_bounds=None)
     x0, P0 = np.asarray(est["x0"]), np.diag(est["p0_diag"])
     ours = SlipUKF(params, settings, x0, P0)
 

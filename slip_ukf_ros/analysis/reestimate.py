@@ -70,11 +70,10 @@ from slip_ukf_ros.base.cli import (
 from slip_ukf_ros.base.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
 from slip_ukf_ros.base.param_file import ConfigError, parse_override
 from slip_ukf_ros.compose.factory import make_ukf, model_used, random_streams, robot_params
-from slip_ukf_ros.core import jit
+from slip_ukf_ros.core import jit, warm
 from slip_ukf_ros.core import metrics as mx
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
-from slip_ukf_ros.core.jit import warm
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.wire import msgs
 
@@ -146,7 +145,7 @@ def _compiled_series(batch: Any, models: _Models, inputs: Inputs, dt: float
     if not (getattr(batch, 'compiled', False) and batch.settings.nis_gate == np.inf) or models.varying \
             or batch.settings.adaptive is not None:  # estimator.adaptive: the engine's step adapts Q, R
         return None
-    from slip_ukf_ros.core.jit import series
+    from slip_ukf_ros.core import series
 
     plan = series.schedule(inputs.stamp_ns, inputs.torque_ns, inputs.torques, dt, models.base.r)
     return None if plan is None else series.run_series(batch, inputs.y, *plan)

@@ -27,8 +27,7 @@ from slip_ukf_ros.base.cli import add_out_args, add_params_args, add_tail_args, 
 from slip_ukf_ros.base.config import Config, load_config, steady_start
 from slip_ukf_ros.compose import fusion_sim
 from slip_ukf_ros.compose.factory import make_plant, make_steps, random_streams, robot_params, step_count
-from slip_ukf_ros.core import divergence, jit
-from slip_ukf_ros.core.jit import warm
+from slip_ukf_ros.core import divergence, jit, warm
 from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep, RunLog, run_closed_loop
 from slip_ukf_ros.core.scoring import RunSeries
 
@@ -107,7 +106,7 @@ def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: 
     ``SLIP_UKF_JIT=0``, the NIS gate, a kernel that declined a step): run the per-step loop."""
     if not _fusable(plant):
         return None
-    from slip_ukf_ros.core.jit import closed_loop
+    from slip_ukf_ros.core import closed_loop
 
     if not closed_loop.covers(estimator, control):
         return None

@@ -13,13 +13,12 @@ loop slip → wheel-speed demand → slip has a negative gain there, so it canno
 is, and a sliding wheel (slip → 1) is driven as if there were no compensation at all. Creep slip
 below the knee (rubber and carpet: |i| ≲ 0.1–0.3 at the traction peak) is compensated in full.
 
-The oracle's true slip is low-pass filtered first (:class:`OracleFilter`): the instantaneous truth
-reacts to the torque within one step and closes a torque → slip loop of its own.
+The oracle's true slip is low-pass filtered first (:class:`~slip_ukf_ros.core.lowpass.LowPass`):
+the instantaneous truth reacts to the torque within one step and closes a torque → slip loop of
+its own.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,25 +33,6 @@ def shaped_slip(slip: np.ndarray, knee: float) -> np.ndarray:
     a = np.abs(i)
     out = np.where(a <= knee, i, np.sign(i) * np.maximum(2.0 * knee - a, 0.0))
     return out
-
-
-@dataclass
-class OracleFilter:
-    """First-order low-pass, time constant ``tau`` s (0: none), from zero: of the true slip fed to the
-    oracle, and of the load estimate fed forward (``controller.load_filter_tau``)."""
-
-    tau: float
-    dt: float
-    state: np.ndarray | None = field(default=None)
-
-    def __call__(self, slip_true: np.ndarray) -> np.ndarray:
-        s = np.asarray(slip_true, dtype=float)
-        if self.tau <= 0.0:
-            return s
-        if self.state is None:
-            self.state = np.zeros_like(s)
-        self.state = self.state + self.dt / (self.tau + self.dt) * (s - self.state)
-        return self.state
 
 
 def load_feedforward(params: RobotParams, load: np.ndarray) -> np.ndarray:

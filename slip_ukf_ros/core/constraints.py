@@ -45,9 +45,9 @@ _CF_TERMS = 60
 _NARROW = 1e-6
 
 
-def _cf(a: float, first: int) -> float:
+def continued_fraction(a: float, first: int) -> float:
     """Tail ``first/(a + (first+1)/(a + (first+2)/(a + …)))`` of Laplace's continued fraction for
-    Mills' ratio, ``Q(a)/φ(a) = 1/(a + _cf(a, 1))``; a ≥ 3, where it converges fast."""
+    Mills' ratio, ``Q(a)/φ(a) = 1/(a + continued_fraction(a, 1))``; a ≥ 3, where it converges fast."""
     t = 0.0
     for k in range(first + _CF_TERMS, first - 1, -1):
         t = k / (a + t)
@@ -58,7 +58,7 @@ def mills(a: float) -> float:
     """Mills' ratio ``Q(a)/φ(a)`` (Q the standard normal upper tail), a ≥ 0."""
     if a < _CF_FROM:
         return 0.5 * math.erfc(a / _SQRT2) / (_INV_SQRT_2PI * math.exp(-0.5 * a * a))
-    return 1.0 / (a + _cf(a, 1))
+    return 1.0 / (a + continued_fraction(a, 1))
 
 
 def truncated_second_moment(a: float, b: float, width: float) -> float:
@@ -74,7 +74,7 @@ def truncated_second_moment(a: float, b: float, width: float) -> float:
         return min(1.0, w * w / 3.0)
     rho = math.exp(-0.5 * w * (a + b)) if math.isfinite(b) else 0.0  # φ(b)/φ(a)
     if rho == 0.0 and a >= _CF_FROM:
-        r = _cf(a, 2)  # E[(z − a)²] = 1 + a² − a/M(a) = r/(a + r) exactly, no cancellation
+        r = continued_fraction(a, 2)  # E[(z − a)²] = 1 + a² − a/M(a) = r/(a + r) exactly, no cancellation
         return r / (a + r)
     # 1 + a² − (a·φ(a) + (b − 2a)·φ(b))/Z, scaled by φ(a); Z = Q(a) − Q(b)
     z = mills(a) - (mills(b) * rho if rho > 0.0 else 0.0)

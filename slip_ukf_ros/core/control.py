@@ -9,7 +9,7 @@ import numpy as np
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.compensation import load_feedforward
-from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, axle_torque, torque_for_acceleration
+from slip_ukf_ros.core.model import RobotParams, axle_torque, inertia_matrices, torque_for_acceleration
 
 LAWS = ("report", "linearized", "nonlinear")
 MIN_REF_SPEED = 0.05  # m/s: floor on |v_d| in the gain k2 = (a² − ω_d²)/v_d of the linearized law
@@ -150,7 +150,7 @@ class BacksteppingController:
 
         key = self.__dict__.get("_jit_key")
         if key is None or key[0] is not params or key[1] is not self.gains:
-            M0 = _inertia_matrices(params)[0]
+            M0 = inertia_matrices(params)[0]
             g = self.gains
             self._jit_args = (np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float),
                               np.array([params.r, params.b, M0[0, 0], M0[0, 1]]))

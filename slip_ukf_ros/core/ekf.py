@@ -9,13 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from slip_ukf_ros.core.kalman import (
-    N_STATE,
-    CompiledFilter,
-    FilterSettings,
-    SingleFilter,
-    process_model,
-)
+from slip_ukf_ros.core.compiled import CompiledFilter, PredictPlan
+from slip_ukf_ros.core.kalman import N_STATE, FilterSettings, SingleFilter, process_model
 from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration
 
 
@@ -55,11 +50,11 @@ class BatchedSlipEKF(CompiledFilter):
         P = F @ self.P @ np.swapaxes(F, -1, -2) + self.Q
         self.P = 0.5 * (P + np.swapaxes(P, -1, -2))
 
-    def _predict_plan(self) -> tuple:
+    def predict_plan(self) -> PredictPlan:
         plan = self.__dict__.get("_plan")
-        if plan is None or plan[4] is not self.params or plan[5] is not self.Q:
-            plan = self._plan = (self._kernel("ekf_predict"), self._kernel("ekf_step"), self._model_args(),
-                                 self._stack(self.Q, N_STATE), self.params, self.Q)
+        if plan is None or plan.params is not self.params or plan.Q_source is not self.Q:
+            plan = self._plan = PredictPlan(self._kernel("ekf_predict"), self._kernel("ekf_step"),
+                                            self.model_constants(), self._stack(self.Q, N_STATE), self.params, self.Q)
         return plan
 
 

@@ -21,9 +21,9 @@ from __future__ import annotations
 import numpy as np
 
 from slip_ukf_ros.core.fusion_model import FusionLayout, measure, odom_from_map, process, row_residual
-from slip_ukf_ros.core.kalman import BatchedFilter, FilterSettings, _inverse_or_nan, commit_update
+from slip_ukf_ros.core.kalman import BatchedFilter, FilterSettings, commit_update, inverse_or_nan
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.core.ukf import SigmaPointFilter, merwe_weights, sigma_mean, weighted_outer
+from slip_ukf_ros.core.ukf import SigmaPointFilter, settings_weights, sigma_mean, weighted_outer
 
 
 class FusionUKF(SigmaPointFilter):
@@ -47,7 +47,7 @@ class FusionUKF(SigmaPointFilter):
         if self.x.shape[1:] != (n,) or self.P.shape[1:] != (n, n) or self.Q.shape != (n, n):
             raise ValueError(f"x0 must be (N, {n}), P0 (N, {n}, {n}) and Q ({n}, {n}), "
                              f"got {self.x.shape}, {self.P.shape} and {self.Q.shape}")
-        self.lam, self.Wm, self.Wc = merwe_weights(n, settings.alpha, settings.beta, settings.kappa)
+        self.lam, self.Wm, self.Wc = settings_weights(n, settings)
         k = len(self.x)
         self.repairs = np.zeros(k, dtype=int)
         self.nis = np.zeros(k)
@@ -93,7 +93,7 @@ class FusionUKF(SigmaPointFilter):
         S = weighted_outer(self.Wc, dz, dz) + np.asarray(R, dtype=float)
         Pxz = weighted_outer(self.Wc, X - self.x[:, None, :], dz)
         nu = row_residual(np.broadcast_to(y, z_hat.shape), z_hat, rows)
-        SI = _inverse_or_nan(S)
+        SI = inverse_or_nan(S)
         K = Pxz @ SI
         w = SI @ nu[..., None]
         x_new = self.x + (Pxz @ w)[..., 0]

@@ -30,7 +30,7 @@ from slip_ukf_ros.core.engine import Measurement, Step, StepEngine
 from slip_ukf_ros.core.fusion import FusionUKF
 from slip_ukf_ros.core.fusion_inputs import InputSpec, layout_for, to_measurement
 from slip_ukf_ros.core.fusion_model import WHEEL_ROWS
-from slip_ukf_ros.core.kalman import FilterSettings, SingleFilter
+from slip_ukf_ros.core.kalman import SingleFilter, UKFSettings
 from slip_ukf_ros.core.load_model import is_load_model, load_noise
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
@@ -112,8 +112,8 @@ def build_filter(est: dict[str, Any], params: RobotParams, inputs: list[InputSpe
     if layout.load:  # the load (F, M) last (core/load_model.py)
         q_load, p_load = load_noise(est, dt)
         q, p0, x = q + list(q_load), p0 + list(p_load), x + [0.0, 0.0]
-    settings = FilterSettings(alpha=est["alpha"], beta=est["beta"], kappa=est["kappa"], Q=np.diag(q),
-                              R=np.diag(est["r_diag"]), slip_bounds=tuple(est["slip_bounds"]))
+    settings = UKFSettings(alpha=est["alpha"], beta=est["beta"], kappa=est["kappa"], Q=np.diag(q),
+                           R=np.diag(est["r_diag"]), slip_bounds=tuple(est["slip_bounds"]))
     return FusionUKF(params, settings, layout, np.array(x)[None], np.diag(p0)[None])
 
 

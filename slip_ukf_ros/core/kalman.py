@@ -5,7 +5,9 @@ Kalman update of the linear measurement model, slip bounds (the posterior trunca
 State ``x = (x, y, θ, ω_L, ω_R, i_L, i_R)`` (n = 7), input ``τ`` (model force, N), measurement
 ``y = (x, y, θ, ω_L, ω_R)`` with additive noise of covariance R. Every filter here is *batched*: N
 independent filters in arrays with a leading filter axis (``x`` ``(N, 7)``, ``P`` ``(N, 7, 7)``);
-:class:`SingleFilter` wraps N = 1 with un-batched accessors.
+:class:`SingleFilter` wraps N = 1 with un-batched accessors. The settings are
+:class:`FilterSettings` (what every filter shares) and :class:`UKFSettings` (with the sigma-point
+parameters); the compiled path of the UKF and EKF is :mod:`slip_ukf_ros.core.compiled`.
 """
 
 from __future__ import annotations
@@ -14,10 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.constraints import project_slip
-from slip_ukf_ros.core.model import RobotParams, _inertia_matrices, body_velocity, wheel_acceleration
+from slip_ukf_ros.core.model import RobotParams, body_velocity, wheel_acceleration
 
 N_STATE = 7
 N_MEAS = 5
@@ -50,18 +51,15 @@ def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return d
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FilterSettings:
-    """Tuning of a slip filter. α, β, κ are the UKF's sigma-point parameters (unused by the EKF);
+    """Tuning every slip filter shares (UKF, EKF, fusion; the UKF's own: :class:`UKFSettings`).
     ``slip_bounds=None`` leaves the slip states unclamped; ``nis_gate`` is a NIS threshold (e.g. a
     χ²(5) quantile) above which a measurement is rejected as an outlier. Outliers come alone: after
     ``nis_gate_max_rejects`` consecutive measurements over the gate (the plant changed, e.g. a slip
     step, rather than one bad reading) the gate is suspended until a measurement is within it
-    again, so the filter cannot lock itself out (0: never suspended)."""
+    again, so the filter cannot lock itself out (0: never suspended). Keyword arguments only."""
 
-    alpha: float = 0.001
-    beta: float = 2.0
-    kappa: float = 0.0
     Q: np.ndarray = field(default_factory=lambda: np.eye(N_STATE) * 1e-5)
     R: np.ndarray = field(default_factory=lambda: np.eye(N_MEAS) * 1e-5)
     slip_bounds: tuple[float, float] | None = (0.0, 0.95)
@@ -72,7 +70,26 @@ class FilterSettings:
     adaptive: object = None
 
 
-def _inverse_or_nan(S: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class UKFSettings(FilterSettings):
+    """:class:`FilterSettings` and the UKF's sigma-point parameters α, β, κ (van der Merwe's
+    scaled points: ``λ = α²(n+κ) − n``); α, β, κ may be given by position, the shared ones by
+    keyword. A UKF given plain :class:`FilterSettings` uses the defaults below."""
+
+    alpha: float = 0.001
+    beta: float = 2.0
+    kappa: float = 0.0
+
+
+def sigma_settings(settings: FilterSettings) -> UKFSettings:
+    """``settings`` where they are :class:`UKFSettings`, else the default sigma-point parameters."""
+    return settings if isinstance(settings, UKFSettings) else _DEFAULT_SIGMA
+
+
+_DEFAULT_SIGMA = UKFSettings()
+
+
+def inverse_or_nan(S: np.ndarray) -> np.ndarray:
     """``S⁻¹`` of each matrix of the stack ``S`` (N, m, m); NaN for one that is singular (a diverged
     filter: its update then gives a non-finite state, which the callers detect and report) instead
     of numpy's LinAlgError for the whole batch."""
@@ -149,8 +166,8 @@ class BatchedFilter:
         self.gate_rejects = np.zeros(n, dtype=int)  # consecutive measurements over the gate
         self.gate_open = np.zeros(n, dtype=bool)  # the gate is suspended (see FilterSettings)
         self.gate_openings = np.zeros(n, dtype=int)  # how often it was
-        #: run the compiled kernels (core/jit) where they cover the call; False: numpy reference
-        self.compiled = jit.enabled()
+        #: run compiled kernels where they cover the call (core/compiled.py); False: numpy reference
+        self.compiled = False
         self._clip_slip()
 
     @property
@@ -183,7 +200,7 @@ class BatchedFilter:
             nu = residual(y, measurement_model(self.x))
         else:
             Pxz, S, nu = self._rows_innovation(y, list(rows))
-        SI = _inverse_or_nan(S)
+        SI = inverse_or_nan(S)
         K = Pxz @ SI
         w = SI @ nu[..., None]  # S⁻¹ν: gives both the correction Kν = Pxz S⁻¹ν and the NIS νᵀS⁻¹ν
         x_new = self.x + (Pxz @ w)[..., 0]
@@ -213,229 +230,6 @@ class BatchedFilter:
         x, P = project_slip(self.x, self.P, self.settings.slip_bounds)
         if x is not self.x:
             self.x, self.P = x, P
-
-    # --- compiled path (core/jit/filters.py); the numpy code above is the reference
-    def _kernel(self, name: str):
-        """The serial or (from PARALLEL_FROM filters on) parallel compiled kernel ``name``."""
-        kernels = self.__dict__.setdefault("_kernels", {})
-        if name not in kernels:
-            from slip_ukf_ros.core.jit import filters
-
-            par = self.n_filters >= filters.PARALLEL_FROM
-            kernels[name] = getattr(filters, f"{name}_par" if par else name, None)
-        return kernels[name]
-
-    def _model_args(self) -> np.ndarray:
-        """``(r, b, M̄₀⁻¹ row-major)`` of the current model (m, m, 1/(kg·m²)) as the kernels take it."""
-        p = self.params
-        cached = self.__dict__.get("_model_cache")
-        if cached is None or cached[0] is not p:
-            cached = (p, np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
-            self._model_cache = cached
-        return cached[1]
-
-    def _batch_input(self, a: np.ndarray, width: int) -> np.ndarray:
-        """``a`` as a C-contiguous ``(N, width)`` float array (broadcast over the filters)."""
-        a = np.asarray(a, dtype=float).reshape(-1, width)
-        n = self.n_filters
-        if len(a) == n and a.flags.c_contiguous and a.flags.writeable:
-            return a
-        return np.array(np.broadcast_to(a, (n, width)))  # a writable C-contiguous copy
-
-    def _stack(self, M: np.ndarray, n: int) -> np.ndarray:
-        """Q or R as the kernels take it: a read-only ``(N, n, n)`` view (stride 0 when shared;
-        always this one array type, so one compiled signature). Cached per matrix object: a view,
-        so changes made in place to Q or R are seen."""
-        cache = self.__dict__.setdefault("_stacks", {})
-        hit = cache.get(n)
-        if hit is None or hit[0] is not M:
-            hit = (M, np.broadcast_to(_contiguous(M).reshape(-1, n, n), (self.n_filters, n, n)))
-            cache[n] = hit
-        return hit[1]
-
-    def _update_plan_now(self) -> tuple:
-        """``(R, slip bounds, update kernel, R stack, (clip?, lower, upper))`` in force (cached)."""
-        plan = self.__dict__.get("_update_plan")
-        bounds = self.settings.slip_bounds
-        if plan is None or plan[0] is not self.R or plan[1] is not bounds:
-            limits = np.array([0.0, 0.0, 0.0] if bounds is None else [1.0, bounds[0], bounds[1]], dtype=float)
-            plan = self._update_plan = (self.R, bounds, self._kernel("update"), self._stack(self.R, N_MEAS), limits)
-        return plan
-
-    def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
-        """The update without mask and gate by the compiled kernel; None (nothing changed) where
-        it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
-        plan = self._update_plan_now()
-        x_new, P_new, S, K, nu, nis, ok = plan[2](_contiguous(self.x), _contiguous(self.P),
-                                                  self._batch_input(y, N_MEAS), plan[3], plan[4])
-        if not ok:
-            return None
-        self.x, self.P = x_new, P_new
-        self.nis_raw = nis
-        self.S, self.innovation, self.K = S, nu, K
-        self.nis = nis
-        return nis
-
-
-def _all_none(args: tuple, kwargs: dict) -> bool:
-    return all(a is None for a in args) and all(v is None for v in kwargs.values())
-
-
-def _contiguous(a: np.ndarray) -> np.ndarray:
-    """``a`` itself when C-contiguous float64 (the usual case: no call), else a contiguous copy."""
-    return a if a.flags.c_contiguous and a.dtype == np.float64 else np.ascontiguousarray(a, dtype=float)
-
-
-def _deferred(name: str, doc: str) -> property:
-    """An attribute that a deferred predict changes: reading or setting it runs that predict first."""
-    key = "_" + name
-
-    def get(self):
-        if self._pending is not None:
-            self._flush()
-        try:
-            return self.__dict__[key]
-        except KeyError:
-            raise AttributeError(name) from None
-
-    def put(self, value) -> None:
-        if self._pending is not None:
-            self._flush()
-        self.__dict__[key] = value
-
-    return property(get, put, doc=doc)
-
-
-class CompiledFilter(BatchedFilter):
-    """A :class:`BatchedFilter` on the compiled kernels when ``compiled`` is True.
-
-    - ``predict`` is *deferred*: it records ``(τ, dt)`` and the model, Q in force, and the next
-      plain update (no mask, no NIS gate, no further options) runs predict and update in one
-      compiled call (``{ukf,ekf}_step``: the same arithmetic as the two kernels one after the
-      other, so the numbers do not change), serial below ``PARALLEL_FROM`` filters and parallel
-      from there on. Anything else that needs the predicted state first
-      (reading or setting ``x``, ``P``, ``repairs``, ``sigmas_f``, a second predict, any other
-      update) runs the deferred predict on its own, as before: the result is always that of the
-      eager sequence. Subclasses give ``_predict_numpy``, ``_predict_plan`` and ``_run_predict``.
-    - Where a kernel cannot decide (a covariance to repair, a singular S, NaN) nothing is
-      changed and the numpy reference runs the step, repairing and counting.
-
-    After a fused step ``S``, ``K`` and ``innovation`` are buffers of the filter written in place at
-    each fused step (copy them to keep them); ``x``, ``P`` and the NIS returned are new arrays.
-
-    The first filter of each class built in a process loads the kernels (from the disk cache,
-    ~0.3 s; compiling them if the cache is cold) by stepping a throw-away filter, so that cost is
-    paid where the filter is made (a node's start), not at its first measurement."""
-
-    _warmed: set[type] = set()
-    _pending: tuple | None = None  # (τ (N, 2), dt, plan) of a deferred predict
-    x = _deferred("x", "state (N, 7): x, y (m), θ (rad), ω_L, ω_R (rad/s), i_L, i_R (1)")
-    P = _deferred("P", "covariance of the state (N, 7, 7), units of x squared")
-    repairs = _deferred("repairs", "covariance repairs per filter (N,)")
-    sigmas_f = _deferred("sigmas_f", "propagated sigma points of the last UKF predict (N, 15, 7)")
-
-    def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
-        super().__init__(params, settings, x0, P0)
-        cls = type(self)
-        if self.compiled and cls not in CompiledFilter._warmed:
-            CompiledFilter._warmed.add(cls)
-            try:
-                dummy = cls(params, FilterSettings(), np.zeros((1, N_STATE)), np.eye(N_STATE)[None])
-            except TypeError:  # a subclass with another constructor: it loads at its first step
-                return
-            dummy.update(np.zeros(N_MEAS))  # the update kernel (first step: no predict)
-            dummy.predict(np.zeros(2), 0.01)
-            dummy.update(np.zeros(N_MEAS))  # the fused step
-            dummy.predict(np.zeros(2), 0.01)
-            dummy._flush()  # the predict kernel alone
-
-    @property
-    def n_filters(self) -> int:
-        return len(self.__dict__["_x"])  # (not through x: that would run a deferred predict)
-
-    # ---- what the subclasses provide
-    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
-        raise NotImplementedError
-
-    def _predict_plan(self) -> tuple:
-        """``(predict kernel, step kernel, model constants, Q stack)`` of the model and Q in force."""
-        raise NotImplementedError
-
-    # ---- predict, deferred
-    def predict(self, tau: np.ndarray, dt: float) -> None:
-        """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
-        if not self.compiled:
-            self._predict_numpy(tau, dt)
-            return
-        if self._pending is not None:
-            self._flush()
-        tau = np.array(tau, dtype=np.float64, ndmin=2)  # a copy: the caller may reuse its array
-        n = len(self.__dict__["_x"])
-        if tau.shape != (n, 2):
-            tau = np.array(np.broadcast_to(tau.reshape(-1, 2), (n, 2)))
-        self._pending = (tau, float(dt), self._predict_plan())
-
-    def _state_args(self) -> tuple[np.ndarray, np.ndarray]:
-        """``x``, ``P`` as the kernels take them (C-contiguous float64; those a kernel made are)."""
-        d = self.__dict__
-        x, P = d["_x"], d["_P"]
-        if x is not d.get("_x_made"):
-            x = _contiguous(x)
-        if P is not d.get("_P_made"):
-            P = _contiguous(P)
-        return x, P
-
-    def _set_state(self, x: np.ndarray, P: np.ndarray) -> None:
-        d = self.__dict__
-        d["_x"] = d["_x_made"] = x
-        d["_P"] = d["_P_made"] = P
-
-    def _flush(self) -> None:
-        """Run the deferred predict on its own (compiled; the numpy reference where it declines)."""
-        tau, dt, plan = self._pending
-        self._pending = None
-        out = plan[0](*self._state_args(), tau, dt, plan[2], plan[3])
-        if not out[-1]:
-            self._predict_numpy(tau, dt)
-            return
-        self._set_state(out[0], out[1])
-        if len(out) == 4:
-            self.__dict__["_sigmas_f"] = out[2]
-
-    def _step(self, y: np.ndarray) -> np.ndarray | None:
-        """The deferred predict and a plain update in one compiled call; None (nothing changed,
-        the predict still pending) where the kernel cannot decide. ``sigmas_f`` is left to the
-        predict alone (the step does not return it: it is dropped)."""
-        tau, dt, plan = self._pending
-        upd = self._update_plan_now()
-        y = np.array(y, dtype=np.float64, ndmin=2)
-        if y.shape != tau.shape[:1] + (N_MEAS,):
-            y = self._batch_input(y, N_MEAS)
-        d = self.__dict__
-        out = d.get("_step_out")
-        if out is None or len(out[0]) != len(y):
-            n = len(y)
-            out = (np.empty((n, N_MEAS, N_MEAS)), np.empty((n, N_STATE, N_MEAS)), np.empty((n, N_MEAS)))
-            d["_step_out"] = out
-        x_new, P_new, nis, ok = plan[1](*self._state_args(), tau, dt, plan[2], plan[3], y, upd[3], upd[4], *out)
-        if not ok:
-            return None
-        self._pending = None
-        self._set_state(x_new, P_new)
-        d.pop("_sigmas_f", None)
-        d["S"], d["K"], d["innovation"] = out
-        d["nis_raw"] = d["nis"] = nis
-        return nis
-
-    def update(self, y: np.ndarray, mask: np.ndarray | None = None, *args, **kwargs) -> np.ndarray:
-        if (self.compiled and mask is None and self.settings.nis_gate == np.inf
-                and (not (args or kwargs) or _all_none(args, kwargs))):
-            nis = self._step(y) if self._pending is not None and self._pending[2][1] is not None else None
-            if nis is None:
-                nis = self._update_compiled(y)  # (runs a pending predict first, through x)
-            if nis is not None:
-                return nis
-        return super().update(y, mask, *args, **kwargs)
 
 
 class SingleFilter:

@@ -17,7 +17,7 @@ import numpy as np
 from slip_ukf_ros.core.kalman import N_STATE, BatchedFilter, FilterSettings, SingleFilter, process_model
 from slip_ukf_ros.core.load_model import LOAD, N_LOAD, load_force, load_noise
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.core.ukf import SigmaPointFilter, merwe_weights
+from slip_ukf_ros.core.ukf import SigmaPointFilter, settings_weights
 
 
 def load_process(params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float, load: slice = LOAD) -> np.ndarray:
@@ -37,7 +37,7 @@ class BatchedLoadUKF(SigmaPointFilter, BatchedFilter):
     def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
         super().__init__(params, settings, x0, P0)
         self.compiled = False  # no compiled kernel covers nine states: the numpy reference runs
-        self.lam, self.Wm, self.Wc = merwe_weights(self.n_state, settings.alpha, settings.beta, settings.kappa)
+        self.lam, self.Wm, self.Wc = settings_weights(self.n_state, settings)
 
     def _process(self, X: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
         return load_process(self.params, X, tau, dt)

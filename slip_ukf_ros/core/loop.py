@@ -25,12 +25,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from slip_ukf_ros.core.angles import wire_yaw
-from slip_ukf_ros.core.compensation import OracleFilter, shaped_slip
+from slip_ukf_ros.core.compensation import shaped_slip
 from slip_ukf_ros.core.control import BacksteppingController, ControlOutput
 from slip_ukf_ros.core.divergence import StopRun, truncated
 from slip_ukf_ros.core.ekf import SlipEKF
 from slip_ukf_ros.core.engine import ALL_ROWS, Measurement, StepEngine
 from slip_ukf_ros.core.load_filter import load_estimate
+from slip_ukf_ros.core.lowpass import LowPass
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.torques import filter_uses_applied, plant_torque
 from slip_ukf_ros.core.trajectory import Reference
@@ -117,8 +118,8 @@ class ControllerStep:
     last_reference: tuple[np.ndarray, float, float] | None = None
 
     def __post_init__(self) -> None:
-        self.oracle = OracleFilter(self.oracle_filter_tau, self.controller.dt)
-        self.load_filter = OracleFilter(self.load_filter_tau, self.controller.dt)  # (the same first-order low-pass)
+        self.oracle = LowPass(self.oracle_filter_tau, self.controller.dt)
+        self.load_filter = LowPass(self.load_filter_tau, self.controller.dt)
 
     def __call__(
         self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams,

@@ -57,12 +57,12 @@ def body_velocity(params: RobotParams, xi: np.ndarray, slip: np.ndarray) -> tupl
     report's typo in ``T`` fixed), evaluated as one product ``[(1−i)ξ] Tᵀ`` with
     ``T = [[r/2, r/2], [−r/b, r/b]]``.
     """
-    vw = ((1.0 - slip) * xi) @ _velocity_map(params)
+    vw = ((1.0 - slip) * xi) @ velocity_map(params)
     return vw[..., 0], vw[..., 1]
 
 
 @functools.lru_cache(maxsize=64)
-def _velocity_map(params: RobotParams) -> np.ndarray:
+def velocity_map(params: RobotParams) -> np.ndarray:
     """``Tᵀ`` of :func:`body_velocity` (2×2)."""
     return np.array([[0.5 * params.r, -params.r / params.b], [0.5 * params.r, params.r / params.b]])
 
@@ -114,7 +114,7 @@ def _wheel_inertia_terms(params: RobotParams) -> tuple[float, float]:
 
 
 @functools.lru_cache(maxsize=64)
-def _inertia_matrices(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+def inertia_matrices(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
     """``M̄₀`` and ``M̄₀⁻¹`` (both symmetric 2×2) from :func:`_wheel_inertia_terms`."""
     A, C = _wheel_inertia_terms(params)
     M0 = np.array([[A, C], [C, A]])
@@ -123,12 +123,12 @@ def _inertia_matrices(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
 
 def wheel_acceleration(params: RobotParams, theta: np.ndarray, slip: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """Forward dynamics ``ξ̇ = M̄⁻¹ B̄ τ = r D⁻¹ M̄₀⁻¹ τ`` in rad/s², shape ``(..., 2)`` (θ-independent)."""
-    return (tau @ _inertia_matrices(params)[1]) * (params.r / (1.0 - slip))
+    return (tau @ inertia_matrices(params)[1]) * (params.r / (1.0 - slip))
 
 
 def torque_for_acceleration(params: RobotParams, theta: np.ndarray, slip: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Inverse dynamics ``τ = B̄⁻¹ M̄ u = M̄₀ D u / r`` (N) that makes the wheels accelerate at ``u`` (rad/s²)."""
-    return (((1.0 - slip) * u) @ _inertia_matrices(params)[0]) / params.r
+    return (((1.0 - slip) * u) @ inertia_matrices(params)[0]) / params.r
 
 
 def pose_rate(params: RobotParams, theta: np.ndarray, xi: np.ndarray, slip: np.ndarray) -> np.ndarray:

@@ -30,20 +30,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from slip_ukf_ros.core.compiled import CompiledFilter, PredictPlan
+from slip_ukf_ros.core.jit import layout
 from slip_ukf_ros.core.kalman import (
     N_STATE,
-    CompiledFilter,
     FilterSettings,
     SingleFilter,
+    UKFSettings,
     measurement_model,
     process_model,
     repair_covariance,
+    sigma_settings,
 )
 from slip_ukf_ros.core.model import RobotParams
 
-__all__ = ["BatchedSlipUKF", "SlipUKF", "UKFSettings", "measurement_model", "merwe_weights", "process_model"]
+__all__ = ["BatchedSlipUKF", "SlipUKF", "UKFSettings", "measurement_model", "merwe_weights", "process_model",
+           "settings_weights"]
 
-UKFSettings = FilterSettings
 
 def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, np.ndarray, np.ndarray]:
     """Scaled sigma-point weights (van der Merwe): ``λ = α²(n+κ) − n``; returns ``(λ, Wm, Wc)``."""
@@ -53,6 +56,13 @@ def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[floa
     Wm[0] = lam / (n + lam)
     Wc[0] = lam / (n + lam) + 1.0 - alpha**2 + beta
     return lam, Wm, Wc
+
+
+def settings_weights(n: int, settings: FilterSettings) -> tuple[float, np.ndarray, np.ndarray]:
+    """:func:`merwe_weights` of ``n`` states with the sigma-point parameters of ``settings``
+    (:class:`~slip_ukf_ros.core.kalman.UKFSettings`; plain FilterSettings: their defaults)."""
+    sigma = sigma_settings(settings)
+    return merwe_weights(n, sigma.alpha, sigma.beta, sigma.kappa)
 
 
 def sigma_mean(sigmas: np.ndarray, Wm: np.ndarray) -> np.ndarray:
@@ -124,14 +134,14 @@ class BatchedSlipUKF(SigmaPointFilter, CompiledFilter):
 
     def __init__(self, params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray) -> None:
         super().__init__(params, settings, x0, P0)
-        self.lam, self.Wm, self.Wc = merwe_weights(N_STATE, settings.alpha, settings.beta, settings.kappa)
+        self.lam, self.Wm, self.Wc = settings_weights(N_STATE, settings)
 
-    def _predict_plan(self) -> tuple:
+    def predict_plan(self) -> PredictPlan:
         plan = self.__dict__.get("_plan")
-        if plan is None or plan[4] is not self.params or plan[5] is not self.Q:
-            consts = np.concatenate([self._model_args(), [self.lam], self.Wm, self.Wc])
-            plan = self._plan = (self._kernel("ukf_predict"), self._kernel("ukf_step"), consts,
-                                 self._stack(self.Q, N_STATE), self.params, self.Q)
+        if plan is None or plan.params is not self.params or plan.Q_source is not self.Q:
+            consts = layout.ukf_constants(self.model_constants(), self.lam, self.Wm, self.Wc)
+            plan = self._plan = PredictPlan(self._kernel("ukf_predict"), self._kernel("ukf_step"), consts,
+                                            self._stack(self.Q, N_STATE), self.params, self.Q)
         return plan
 
 

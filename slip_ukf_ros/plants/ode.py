@@ -22,13 +22,13 @@ from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.angles import wrap_angle
 from slip_ukf_ros.core.model import (
     RobotParams,
-    _inertia_matrices,
-    _velocity_map,
     body_velocity,
     model_force,
     state_derivative,
     wheel_acceleration,
 )
+from slip_ukf_ros.core.model import inertia_matrices as _inertia_matrices
+from slip_ukf_ros.core.model import velocity_map as _velocity_map
 from slip_ukf_ros.core.profiles import PiecewiseLinear
 from slip_ukf_ros.plants.base import PlantSample
 from slip_ukf_ros.plants.terrain import GRAVITY

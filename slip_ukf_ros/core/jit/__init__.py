@@ -11,13 +11,22 @@ another order of floating-point operations (tests: ``test/test_jit*.py`` hold th
   when it is set and writable, else ``$XDG_CACHE_HOME/slip_ukf_ros/numba`` (``~/.cache/…``),
   else a per-user folder in the temp directory; when none is writable the kernels compile in
   memory at each start (never an error). :data:`CACHE_DIR` tells which was taken (None: none).
+- The kernels' entries sit in a sub-folder of it named by the sources they are compiled from
+  (:func:`kernel_cache_dir`): every module of ``core/jit`` and the ``core`` modules they import.
+  numba itself re-compiles a kernel only when the file that defines it changes, not when a
+  function it calls from another file does (``core/constraints.py``'s slip bounds, compiled
+  into the filter kernels): with the folder keyed on all of them, an edit anywhere there gives
+  freshly compiled kernels. Other code compiled with numba keeps ``CACHE_DIR`` itself.
 - ``OMP_WAIT_POLICY`` defaults to ``PASSIVE`` (below): idle OpenMP threads do not spin.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import importlib.util
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -34,7 +43,9 @@ def _writable(path: Path) -> bool:
         return False
 
 
-def _choose_cache_dir() -> Path | None:
+def choose_cache_dir() -> Path | None:
+    """The first writable of ``NUMBA_CACHE_DIR``, ``$XDG_CACHE_HOME/slip_ukf_ros/numba`` (or
+    ``~/.cache/…``) and a per-user folder of the temp directory; None: none is."""
     candidates = []
     if os.environ.get("NUMBA_CACHE_DIR"):
         candidates.append(Path(os.environ["NUMBA_CACHE_DIR"]))
@@ -51,7 +62,7 @@ def _choose_cache_dir() -> Path | None:
 
 def _safe_home_cache() -> Path | None:
     try:
-        return _choose_cache_dir()
+        return choose_cache_dir()
     except (RuntimeError, KeyError):  # Path.home() without a home: temp only
         path = Path(tempfile.gettempdir()) / "slip_ukf_ros-numba"
         return path if _writable(path) else None
@@ -69,7 +80,7 @@ if CACHE_DIR is not None:
 #: 0.47–0.59M against 0.75–0.77M (session 5; docs/performance.md, batched filters).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-#: numba is installed. It is imported only when a kernel module is (``_numba``): importing it
+#: numba is installed. It is imported only when a kernel module is (``numba_module``): importing it
 #: costs ~0.3 s and a process that never steps a filter, plant or controller (the trajectory
 #: node, the recorder, a pure bag reader) does not pay it.
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
@@ -78,17 +89,68 @@ numba = None
 CACHE = CACHE_DIR is not None
 
 
-def _numba():
+#: a ``core`` module imported by a kernel module: ``from slip_ukf_ros.core[.X] import Y``
+_CORE_IMPORT = re.compile(r"^\s*from slip_ukf_ros\.core(?:\.(\w+))? import (\w+)", re.MULTILINE)
+
+
+#: this folder (core/jit)
+JIT_DIR = Path(__file__).resolve().parent
+
+
+def kernel_sources(jit_dir: Path = JIT_DIR) -> list[Path]:
+    """The sources the kernels are compiled from: every module of ``jit_dir`` (``core/jit``; not
+    the entry point ``__main__``) and each ``core`` module outside it that one of them imports
+    (``core/constraints.py``)."""
+    own = sorted(p for p in jit_dir.glob("*.py") if p.name != "__main__.py")
+    core = jit_dir.parent
+    used: set[Path] = set()
+    for path in own:
+        for sub, name in _CORE_IMPORT.findall(path.read_text(encoding="utf-8")):
+            module = sub or name  # (from slip_ukf_ros.core import constraints: the module is the name)
+            if module != "jit" and (core / f"{module}.py").is_file():
+                used.add(core / f"{module}.py")
+    return own + sorted(used)
+
+
+def kernel_cache_dir(base: Path, jit_dir: Path = JIT_DIR) -> Path:
+    """``base/src-<hash>``: the cache folder of the kernels of ``jit_dir``, by the SHA-256 of the
+    names and bytes of :func:`kernel_sources` (any edit to one of them gives another folder)."""
+    digest = hashlib.sha256()
+    for path in kernel_sources(jit_dir):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return base / f"src-{digest.hexdigest()[:16]}"
+
+
+#: where the kernels of this tree are cached (None: not cached); set at the first :func:`numba_module`
+KERNEL_CACHE_DIR: Path | None = None
+
+
+def numba_module():
     """The numba module, imported at the first call with the cache directory chosen here."""
-    global numba
+    global numba, KERNEL_CACHE_DIR
     if numba is None:
         import numba as module
 
         if CACHE_DIR is not None:
             module.config.CACHE_DIR = str(CACHE_DIR)  # numba may have been imported before us
+            KERNEL_CACHE_DIR = kernel_cache_dir(CACHE_DIR)
         _import_arraymath_without_scipy_linalg()
         numba = module
     return numba
+
+
+@contextlib.contextmanager
+def _kernel_cache():
+    """numba's cache directory set to :data:`KERNEL_CACHE_DIR` while a kernel is made (numba
+    reads it when a cached function is created, at decoration), restored after."""
+    config = numba_module().config
+    saved = config.CACHE_DIR
+    if KERNEL_CACHE_DIR is not None:
+        config.CACHE_DIR = str(KERNEL_CACHE_DIR)
+    try:
+        yield
+    finally:
+        config.CACHE_DIR = saved
 
 
 def _import_arraymath_without_scipy_linalg() -> None:
@@ -119,8 +181,16 @@ def enabled() -> bool:
 
 
 def njit(*args, **kwargs):
-    """``numba.njit`` with the cache decided here (fastmath never: IEEE semantics as numpy)."""
+    """``numba.njit`` with the cache decided here, in :data:`KERNEL_CACHE_DIR` (fastmath never:
+    IEEE semantics as numpy). ``@njit``, ``njit(f)`` and ``njit(**options)(f)`` as numba's."""
     kwargs.setdefault("cache", CACHE)
     if not HAVE_NUMBA:  # the kernels are never called then (enabled() is False)
         return (lambda f: f) if not args or not callable(args[0]) else args[0]
-    return _numba().njit(*args, **kwargs)
+    function = args[0] if args and callable(args[0]) else None
+    decorate = numba_module().njit(*(args[1:] if function else args), **kwargs)
+
+    def make(f):
+        with _kernel_cache():
+            return decorate(f)
+
+    return make(function) if function is not None else make

@@ -2,7 +2,7 @@
 
 ``make setup`` runs it, so the first ``slip-ukf-sim`` or test of a machine does not pay the
 compile (49 s of CPU here, session 5). With two cores or more the two groups of
-:data:`warm.GROUPS` compile in two processes at once (numba's cache writes locked:
+:data:`slip_ukf_ros.core.warm.GROUPS` compile in two processes at once (numba's cache writes locked:
 :func:`warm.lock_cache_saves`), else, or where that cannot be done, one after the other. Prints
 the cache directory and the time taken.
 """
@@ -22,7 +22,7 @@ def main() -> int:
     if not jit.HAVE_NUMBA:
         print("numba not installed: the numpy reference runs everywhere")
         return 0
-    from slip_ukf_ros.core.jit import warm
+    from slip_ukf_ros.core import warm  # (the entry point: nothing in core/jit imports it)
 
     tic = time.perf_counter()
     names = None

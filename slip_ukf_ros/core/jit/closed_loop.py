@@ -16,8 +16,10 @@ trip, the reference is taken at the step's integer-ns stamp, the plant integrate
 clamped to ``effort_limit`` and the filter predicts with that applied torque or with the command
 as ``estimator.torque_source`` says (core/torques.py, the node suite's rule).
 
-Where a kernel cannot decide (a covariance to repair, a singular S, NaN) or the plant's state
-turns non-finite, the kernel stops and :func:`run_fused` returns None with the plant's Generator
+The kernel is :func:`loop`; the side of the step objects (which runs it covers, its inputs, the
+log it fills) is :mod:`slip_ukf_ros.core.closed_loop`. Where a kernel cannot decide (a covariance
+to repair, a singular S, NaN) or the plant's state turns non-finite, the kernel stops and
+``run_fused`` returns None with the plant's Generator
 restored: the caller then runs the per-step loop, which repairs, counts or raises as it always
 did. Units: m, rad, s, rad/s, N (model force), N·m (axle torque), as in the kernels called.
 """
@@ -25,12 +27,10 @@ did. Units: m, rad, s, rad/s, N (model force), N·m (axle torque), as in the ker
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from slip_ukf_ros.core.jit import njit
+from slip_ukf_ros.core.jit import layout, njit
 from slip_ukf_ros.core.jit.control import control_step
 from slip_ukf_ros.core.jit.filters import NS, NX, NY, ekf_predict_one, ukf_predict_one, update_one
 from slip_ukf_ros.core.jit.plant import rk4
@@ -58,18 +58,20 @@ def _filter_step(first, ukf, x, P, tau0, tau1, count, h, consts, Q, y, R, bounds
     """One engine step of one filter: ``count`` predicts by ``h`` s (none when ``first``), then
     the update with all of ``y``; returns the NIS (NaN: a kernel declined, stop)."""
     xp, Pp, sigf, S, Kg, nu = work
-    lam = consts[6] if ukf else 0.0
+    m = consts[0:layout.MODEL_LEN]
+    lam = consts[layout.UKF_LAM] if ukf else 0.0
+    Wm, Wc = consts[layout.UKF_WM:layout.UKF_WC], consts[layout.UKF_WC:layout.UKF_LEN]
     for _ in range(0 if first else count):
         if ukf:
-            ok = ukf_predict_one(x, P, tau0, tau1, h, consts[0:6], lam, consts[7:7 + NS],
-                                 consts[7 + NS:7 + 2 * NS], Q, xp, Pp, sigf)
+            ok = ukf_predict_one(x, P, tau0, tau1, h, m, lam, Wm, Wc, Q, xp, Pp, sigf)
         else:
-            ok = ekf_predict_one(x, P, tau0, tau1, h, consts[0:6], Q, xp, Pp)
+            ok = ekf_predict_one(x, P, tau0, tau1, h, m, Q, xp, Pp)
         if not ok:
             return np.nan
         x[:] = xp
         P[:, :] = Pp
-    return update_one(x, P, y, R, bounds[0] != 0.0, bounds[1], bounds[2], xo, Po, S, Kg, nu)
+    clip, lo, hi = bounds[layout.LIMIT_CLIP] != 0.0, bounds[layout.LIMIT_LOWER], bounds[layout.LIMIT_UPPER]
+    return update_one(x, P, y, R, clip, lo, hi, xo, Po, S, Kg, nu)
 
 
 @njit
@@ -106,7 +108,7 @@ def _compensated(mode, x_hat, slip_true, oracle, cf, out) -> None:
 
 
 @njit
-def _loop(ukf, x0, P0, consts, Q, R, bounds, count, h, state0, pm, noise_std, noise, slip, pf,
+def loop(ukf, x0, P0, consts, Q, R, bounds, count, h, state0, pm, noise_std, noise, slip, pf,
           law, mode, feedback, g, cm, cf, q_r, v_r, w_r, meas, xs, Ps, nis, err, axle, applied, states):
     """K + 1 rows of the closed loop (K = len(noise) − 1 plant steps) into the output arrays;
     returns ``(first step not taken (K + 1: none), saturated steps)``.
@@ -183,116 +185,3 @@ def reference_table(reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     pose = (1 - f)[:, None] * reference.pose[k] + f[:, None] * reference.pose[k + 1]
     return (pose, (1 - f) * reference.v[k] + f * reference.v[k + 1],
             (1 - f) * reference.omega[k] + f * reference.omega[k + 1])
-
-
-@dataclass
-class OdeInputs:
-    """What the fused loop needs of the ODE plant: model, period ``dt`` (s), initial state (5,),
-    noise standard deviations (5,), the Generator it draws from, the slip profiles and the effort
-    limit (N·m). Its model constants for core/jit/plant.rk4, ``(r, b, M̄₀⁻¹)``, are the filter's
-    (``_model_args`` of the same model)."""
-
-    params: object
-    dt: float
-    state0: np.ndarray
-    noise_std: np.ndarray
-    rng: np.random.Generator
-    slip_left: object
-    slip_right: object
-    effort_limit: float
-
-
-def covers(estimator, control) -> bool:
-    """The fused loop computes exactly what the per-step loop would with these steps: a fresh
-    compiled UKF or EKF (one filter, no NIS gate) and a compiled controller."""
-    from slip_ukf_ros.core.control import LAWS
-    from slip_ukf_ros.core.ekf import BatchedSlipEKF
-    from slip_ukf_ros.core.ukf import BatchedSlipUKF
-
-    batch = estimator.filter.batch
-    return (type(batch) in (BatchedSlipUKF, BatchedSlipEKF) and batch.compiled and batch.n_filters == 1
-            and batch.settings.nis_gate == np.inf and batch.settings.adaptive is None
-            and estimator.k == 0 and estimator.engine is None
-            and control.controller.compiled and control.controller.law in LAWS
-            and not control.controller._z.any() and control.oracle.state is None)
-
-
-def run_fused(plant: OdeInputs, estimator, control, steps: int):
-    """:func:`~slip_ukf_ros.core.loop.run_closed_loop` of ``steps`` plant steps with the sensor of
-    ``slip-ukf-sim`` (θ through the quaternion round trip) in one compiled call, when
-    :func:`covers` holds; returns its :class:`~slip_ukf_ros.core.loop.RunLog` or None where a
-    kernel declined (the plant's Generator is then as before: run the per-step loop). The step
-    objects are read, not advanced. ``wall_s`` is the compiled loop's (the kernel loaded first);
-    ``ukf_step_s`` holds one figure: the mean wall time of a whole closed-loop step, plant and
-    controller included (the filter's own step is not timed apart inside the kernel)."""
-    from slip_ukf_ros.core.control import LAWS, MIN_REF_SPEED
-    from slip_ukf_ros.core.engine import substeps
-    from slip_ukf_ros.core.loop import RunLog
-    from slip_ukf_ros.core.torques import filter_uses_applied
-    from slip_ukf_ros.core.ukf import BatchedSlipUKF
-
-    batch, ctl = estimator.filter.batch, control.controller
-    batch.params = plant.params  # what the engine sets from the plant's sample (and the RK4's model)
-    _, _, consts, Q, *_ = batch._predict_plan()
-    _, _, _, R, bounds = batch._update_plan_now()
-    dt_ns = int(round(float(estimator.dt) * 1e9))
-    count, h = substeps(dt_ns, dt_ns, float(estimator.dt))  # every interval is one step
-    rows = steps + 1
-    t = np.arange(rows, dtype=float) * plant.dt
-    slip = np.stack([profile_values(plant.slip_left, t), profile_values(plant.slip_right, t)], axis=1)
-    q_r, v_r, w_r = reference_table(control.reference, np.rint(t * 1e9) * 1e-9)  # loop.stamp_time
-    g, p = ctl.gains, plant.params
-    gains = np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float)
-    M0 = _inertia(p)
-    cm = np.array([p.r, p.b, M0[0, 0], M0[0, 1]])
-    oracle_on = control.oracle_filter_tau > 0.0
-    gain = control.oracle.dt / (control.oracle.tau + control.oracle.dt) if oracle_on else 0.0
-    cf = np.array([ctl.dt, ctl.filter_tau, MIN_REF_SPEED, ctl.slip_floor, ctl.slip_clamp, ctl.torque_limit,
-                   control.compensation_knee, gain, float(oracle_on)], dtype=float)
-    saved = plant.rng.bit_generator.state
-    noise = plant.rng.standard_normal((rows, 5))
-    log = RunLog.allocate(rows)
-    states = np.empty((rows, 5))
-    head = (isinstance(batch, BatchedSlipUKF), np.ascontiguousarray(batch.x[0]), np.ascontiguousarray(batch.P[0]),
-            consts, np.ascontiguousarray(Q[0]), np.ascontiguousarray(R[0]), bounds, count, h,
-            np.asarray(plant.state0, dtype=float), batch._model_args(), np.asarray(plant.noise_std, dtype=float))
-    uses_applied = float(filter_uses_applied(estimator.torque_source))
-    tail = (slip, np.array([plant.dt, plant.effort_limit, p.r, uses_applied], dtype=float), LAWS.index(ctl.law),
-            COMPENSATION.get(control.compensation, NO_COMPENSATION), 0 if control.feedback == "estimate" else 1,
-            gains, cm, cf, q_r, v_r, w_r, log.measurement, log.x_hat, log.P, log.nis, log.error, log.axle,
-            log.applied, states)
-    q_traj = q_r.copy()  # the reference as the trajectory computes it: logged (run.mcap's writer wires it)
-    warm_tail = tail[:8] + (q_r.copy(),) + tail[9:]  # (the kernel wires θ_r in place: not twice)
-    _loop(*head, noise[:1], *warm_tail)  # step 0 alone: loads the kernel (~0.3 s)
-    tic = time.perf_counter()  # wall_s: the loop itself, as the per-step loop's
-    done, saturated = _loop(*head, noise, *tail)
-    if done < rows:
-        plant.rng.bit_generator.state = saved
-        return None
-    _fill(log, t, states, slip, (q_traj, v_r, w_r), p)
-    log.saturated_steps = int(saturated)
-    log.wall_s = time.perf_counter() - tic
-    log.ukf_step_s = np.array([log.wall_s / rows])
-    return log
-
-
-def _inertia(params) -> np.ndarray:
-    from slip_ukf_ros.core.model import _inertia_matrices
-
-    return _inertia_matrices(params)[0]
-
-
-def _fill(log, t: np.ndarray, states: np.ndarray, slip: np.ndarray, reference: tuple, params) -> None:
-    """The plant's and the reference's columns of ``log`` (what PlantSample and the controller
-    step report), from the states and the profiles sampled beforehand."""
-    from slip_ukf_ros.core.model import body_velocity
-
-    q_r, v_r, w_r = reference
-    log.t[:] = t
-    log.reference[:, :3], log.reference[:, 3], log.reference[:, 4] = q_r, v_r, w_r
-    log.pose[:], log.wheel_speed[:] = states[:, :3], states[:, 3:5]
-    v, w = body_velocity(params, log.wheel_speed, slip)
-    log.twist[:, 0], log.twist[:, 1] = v, w
-    log.slip[:], log.slip_valid[:] = slip, True
-    log.slip_velocity[:] = -slip * (params.r * log.wheel_speed)
-    log.mass[:], log.yaw_inertia[:] = params.m, params.I

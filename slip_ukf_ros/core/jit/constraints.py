@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import types
 
-from slip_ukf_ros.core import constraints as _reference
+from slip_ukf_ros.core import constraints
 from slip_ukf_ros.core.jit import njit
 
 #: in dependency order: each is compiled with the ones before it in its globals
-_CHAIN = ("_cf", "mills", "truncated_second_moment", "project_one")
-_globals = dict(vars(_reference))
+_CHAIN = ("continued_fraction", "mills", "truncated_second_moment", "project_one")
+_globals = dict(vars(constraints))
 for _name in _CHAIN:
-    _f = getattr(_reference, _name)
+    _f = getattr(constraints, _name)
     _globals[_name] = njit(types.FunctionType(_f.__code__, _globals, _name, _f.__defaults__, _f.__closure__))
 
 project_slip = _globals["project_one"]

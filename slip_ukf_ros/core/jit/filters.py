@@ -33,13 +33,26 @@ import numpy as np
 
 from slip_ukf_ros.core.jit import HAVE_NUMBA, njit
 from slip_ukf_ros.core.jit.constraints import project_slip
+from slip_ukf_ros.core.jit.layout import (
+    LIMIT_CLIP,
+    LIMIT_LOWER,
+    LIMIT_UPPER,
+    MODEL_LEN,
+    NS,
+    NX,
+    NY,
+    UKF_LAM,
+    UKF_LEN,
+    UKF_WC,
+    UKF_WM,
+)
 
 if HAVE_NUMBA:
     from numba import prange
 else:  # pragma: no cover
     prange = range
 
-NX, NY, NS = 7, 5, 15
+__all__ = ["NS", "NX", "NY", "ekf_predict_one", "prange", "ukf_predict_one", "update_one"]
 
 
 @njit
@@ -329,8 +342,8 @@ def chunks(n: int) -> int:
 
 
 def _ukf_predict(x, P, tau, dt, consts, Q):
-    """consts = (m (6), λ, Wm (15), Wc (15)): one array, one argument to dispatch."""
-    m, lam, Wm, Wc = consts[0:6], consts[6], consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
+    """``consts``: the UKF constants (core/jit/layout.py): one array, one argument to dispatch."""
+    m, lam, Wm, Wc = consts[0:MODEL_LEN], consts[UKF_LAM], consts[UKF_WM:UKF_WC], consts[UKF_WC:UKF_LEN]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     sigf = np.empty((n, NS, NX))
@@ -363,8 +376,8 @@ def _ekf_predict(x, P, tau, dt, m, Q):
 
 
 def _update(x, P, y, R, bounds):
-    """bounds = (clip?, lower, upper) of the slip states: one array, one argument."""
-    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
+    """``bounds``: the slip limits (core/jit/layout.py): one array, one argument."""
+    clip, lo, hi = bounds[LIMIT_CLIP] != 0.0, bounds[LIMIT_LOWER], bounds[LIMIT_UPPER]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     S, K, nu = np.empty((n, NY, NY)), np.empty((n, NX, NY)), np.empty((n, NY))
@@ -389,8 +402,8 @@ def _ukf_step(x, P, tau, dt, consts, Q, y, R, bounds, S, K, nu):
     written in place (each array returned costs a boxing, ~0.4 µs); ``x``, ``P`` and the NIS are
     new arrays, as the callers may keep them; ``sigmas_f`` is not returned (the predicted
     ``x̄``, ``P̄`` and sigma points are per-block work arrays)."""
-    m, lam, Wm, Wc = consts[0:6], consts[6], consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
-    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
+    m, lam, Wm, Wc = consts[0:MODEL_LEN], consts[UKF_LAM], consts[UKF_WM:UKF_WC], consts[UKF_WC:UKF_LEN]
+    clip, lo, hi = bounds[LIMIT_CLIP] != 0.0, bounds[LIMIT_LOWER], bounds[LIMIT_UPPER]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     nis = np.empty(n)
@@ -416,7 +429,7 @@ def _ukf_step(x, P, tau, dt, consts, Q, y, R, bounds, S, K, nu):
 
 def _ekf_step(x, P, tau, dt, m, Q, y, R, bounds, S, K, nu):
     """One EKF predict then update (``_ekf_predict`` then ``_update``) in one call (as ``_ukf_step``)."""
-    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
+    clip, lo, hi = bounds[LIMIT_CLIP] != 0.0, bounds[LIMIT_LOWER], bounds[LIMIT_UPPER]
     n = x.shape[0]
     xo, Po = np.empty((n, NX)), np.empty((n, NX, NX))
     nis = np.empty(n)

@@ -1,19 +1,11 @@
-"""A whole measurement series through N filters in one compiled call (re-estimation, tuning).
+"""A whole measurement series through N filters in one compiled call (re-estimation, tuning):
+the kernel.
 
-The :class:`~slip_ukf_ros.core.engine.StepEngine` fed in stamp order with one full measurement
-per step (what ``analysis/reestimate.run_batch`` does) reduces, in the common case, to a fixed
-schedule: step k predicts ``count[k]`` times by ``h[k]`` seconds under the model force ``tau[k]``
-(N) in force since t_{k−1} (none at k = 0), then updates with all five rows of ``y[k]`` (slip
-bounds imposed as core/constraints.py does).
-:func:`schedule` derives that schedule from the stamps and torques exactly as the engine's
-``_predict`` does (or says the series is not of that kind: a torque stamped strictly between
-two steps splits the interval), and :func:`run_series` runs it with the kernels of
-``core/jit/filters.py`` — ``ukf_predict_one``/``ekf_predict_one`` then ``update_one``, the very
-calls of the fused step — without Python between the steps (~30 µs of engine bookkeeping a step).
-
-Where a kernel cannot decide (a covariance to repair, a singular S, NaN) :func:`run_series`
-returns None and the caller runs the engine, which repairs and counts: the results are those of
-the engine's compiled path (tests: test/test_speed_reestimate.py, to 1e-12 relative).
+Step k predicts ``count[k]`` times by ``h[k]`` seconds under the model force ``tau[k]`` (N), then
+updates with all five rows of ``y[k]`` (slip bounds imposed as core/constraints.py does), with
+the kernels of ``core/jit/filters.py`` — ``ukf_predict_one``/``ekf_predict_one`` then
+``update_one``, the very calls of the fused step — and no Python between the steps. The schedule
+and the filter's side are :mod:`slip_ukf_ros.core.series` (``schedule``, ``run_series``).
 """
 
 from __future__ import annotations
@@ -22,47 +14,19 @@ import math
 
 import numpy as np
 
-from slip_ukf_ros.core.engine import substeps
-from slip_ukf_ros.core.jit import njit
+from slip_ukf_ros.core.jit import layout, njit
 from slip_ukf_ros.core.jit.filters import NS, NX, NY, ekf_predict_one, prange, ukf_predict_one, update_one
 
 
-def schedule(stamp_ns: np.ndarray, torque_ns: np.ndarray, torques: np.ndarray, dt: float,
-             r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """``(tau (K, 2) N, count (K,), h (K,) s)`` of the measurement stamps ``stamp_ns`` (K,
-    increasing, ns) with axle torque pairs ``torques`` (M, 2) N·m stamped ``torque_ns`` (M,
-    sorted; the last of equal stamps wins, as ``StepEngine.add_torque`` replaces), wheel radius
-    ``r`` (m); None where a torque is stamped strictly inside an interval."""
-    stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
-    torque_ns = np.asarray(torque_ns, dtype=np.int64)
-    a, b = stamp_ns[:-1], stamp_ns[1:]
-    i = np.searchsorted(torque_ns, a, side="right")
-    if np.any(np.searchsorted(torque_ns, b, side="left") > i):
-        return None
-    dt = float(dt)
-    dt_ns = int(round(dt * 1e9))
-    length = b - a
-    plan = [substeps(int(n), dt_ns, dt) for n in length]  # the engine's rule, one interval at a time
-    count = np.array([m for m, _ in plan], dtype=np.int64)
-    h = np.array([step for _, step in plan], dtype=float)
-    axle = np.zeros((len(a), 2))
-    ok = i > 0
-    axle[ok] = np.asarray(torques, dtype=float).reshape(-1, 2)[i[ok] - 1]
-    K = len(stamp_ns)
-    tau, counts, hs = np.zeros((K, 2)), np.zeros(K, dtype=np.int64), np.zeros(K)
-    tau[1:], counts[1:], hs[1:] = axle / r, count, h  # = model.model_force(params, axle)
-    return tau, counts, hs
-
-
 def _series(ukf, x0, P0, tau, count, h, consts, Q, y, R, bounds, X, Ps, nis, failed):
-    """N filters over K steps; ``consts`` as the UKF kernels take them (m, λ, Wm, Wc) or the
-    EKF's model constants ``m`` (``ukf`` False). Writes X (K, N, 7), Ps (K, N, 7, 7), nis (K, N)
-    and ``failed[n]``: the first step filter n could not take (K: none)."""
-    clip, lo, hi = bounds[0] != 0.0, bounds[1], bounds[2]
+    """N filters over K steps; ``consts`` as the UKF kernels take them (the UKF constants of
+    core/jit/layout.py) or the EKF's model constants ``m`` (``ukf`` False). Writes X (K, N, 7),
+    Ps (K, N, 7, 7), nis (K, N) and ``failed[n]``: the first step filter n could not take (K: none)."""
+    clip, lo, hi = bounds[layout.LIMIT_CLIP] != 0.0, bounds[layout.LIMIT_LOWER], bounds[layout.LIMIT_UPPER]
     K, N = y.shape[0], x0.shape[0]
-    m = consts[0:6]
-    lam = consts[6] if ukf else 0.0
-    Wm, Wc = consts[7:7 + NS], consts[7 + NS:7 + 2 * NS]
+    m = consts[0:layout.MODEL_LEN]
+    lam = consts[layout.UKF_LAM] if ukf else 0.0
+    Wm, Wc = consts[layout.UKF_WM:layout.UKF_WC], consts[layout.UKF_WC:layout.UKF_LEN]
     for n in prange(N):
         x, P = x0[n].copy(), P0[n].copy()
         xp, Pp, sigf = np.empty(NX), np.empty((NX, NX)), np.empty((NS, NX))
@@ -90,28 +54,3 @@ def _series(ukf, x0, P0, tau, count, h, consts, Q, y, R, bounds, X, Ps, nis, fai
 
 series = njit(_series)
 series_par = njit(parallel=True)(_series)
-
-
-def run_series(batch, y: np.ndarray, tau: np.ndarray, count: np.ndarray, h: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """``(x (K, N, 7), P (K, N, 7, 7), NIS (K, N))`` of the compiled UKF or EKF batch ``batch``
-    (:class:`~slip_ukf_ros.core.kalman.CompiledFilter`, not yet stepped, ``compiled`` True, no NIS
-    gate) over measurements ``y`` (K, 5) with the :func:`schedule` ``tau, count, h``; the batch is
-    left at the last step. None where a kernel could not take a step (the batch is unchanged)."""
-    from slip_ukf_ros.core.jit.filters import PARALLEL_FROM
-    from slip_ukf_ros.core.ukf import BatchedSlipUKF
-
-    _, _, consts, Q, *_ = batch._predict_plan()
-    _, _, _, R, bounds = batch._update_plan_now()
-    x0, P0 = np.ascontiguousarray(batch.x, dtype=float), np.ascontiguousarray(batch.P, dtype=float)
-    K, N = len(y), len(x0)
-    X, Ps, nis = np.empty((K, N, NX)), np.empty((K, N, NX, NX)), np.empty((K, N))
-    failed = np.empty(N, dtype=np.int64)
-    kernel = series_par if N >= PARALLEL_FROM else series
-    kernel(isinstance(batch, BatchedSlipUKF), x0, P0, np.ascontiguousarray(tau, dtype=float),
-           np.ascontiguousarray(count, dtype=np.int64), np.ascontiguousarray(h, dtype=float),
-           consts, Q, np.ascontiguousarray(y, dtype=float), R, bounds, X, Ps, nis, failed)
-    if (failed < K).any():
-        return None
-    batch.x, batch.P = X[-1].copy(), Ps[-1].copy()
-    return X, Ps, nis

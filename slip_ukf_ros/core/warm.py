@@ -1,4 +1,6 @@
-"""Compile (or load from the cache) every kernel by calling it once on small arrays."""
+"""Compile (or load from the cache) every kernel of core/jit by calling it once on small arrays,
+through the filters, controller and loops that call them (so with the argument types they pass).
+``python -m slip_ukf_ros.core.jit`` runs it."""
 
 from __future__ import annotations
 
@@ -6,15 +8,15 @@ import numpy as np
 
 
 def defer_filter_warmup() -> None:
-    """For a command that steps its filters through whole-run kernels (core/jit/series.py,
-    core/jit/closed_loop.py): building a filter then does not load the per-step filter kernels
+    """For a command that steps its filters through whole-run kernels (core/series.py,
+    core/closed_loop.py): building a filter then does not load the per-step filter kernels
     (``CompiledFilter`` loads them with its first filter of a class, ~0.3 s at start-up); a fall-back
     to the per-step path loads them at its first step instead."""
+    from slip_ukf_ros.core.compiled import CompiledFilter
     from slip_ukf_ros.core.ekf import BatchedSlipEKF
-    from slip_ukf_ros.core.kalman import CompiledFilter
     from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
-    CompiledFilter._warmed.update((BatchedSlipUKF, BatchedSlipEKF))
+    CompiledFilter.defer_warmup((BatchedSlipUKF, BatchedSlipEKF))
 
 
 def _batches():
@@ -63,8 +65,8 @@ def _whole_run_kernels() -> list[str]:
 
 
 def _series(f) -> None:
-    """The whole-series kernel (core/jit/series.py) on the filter's own Q, R (shared or per filter)."""
-    from slip_ukf_ros.core.jit.series import run_series, schedule
+    """The whole-series kernel (core/series.py) on the filter's own Q, R (shared or per filter)."""
+    from slip_ukf_ros.core.series import run_series, schedule
 
     plan = schedule(np.array([0, 10_000_000]), np.array([0]), np.ones((1, 2)), 0.01, 0.1)
     run_series(f, np.zeros((2, 5)), *plan)
@@ -87,10 +89,10 @@ def _loop_kernels() -> list[str]:
 
 
 def _fused_kernel() -> list[str]:
-    """The fused closed loop of ``slip-ukf-sim`` (core/jit/closed_loop.py) through ``run_fused``,
+    """The fused closed loop of ``slip-ukf-sim`` (core/closed_loop.py) through ``run_fused``,
     so with the argument types it passes (one signature for the UKF and the EKF)."""
+    from slip_ukf_ros.core.closed_loop import OdeInputs, run_fused
     from slip_ukf_ros.core.control import BacksteppingController, Gains
-    from slip_ukf_ros.core.jit.closed_loop import OdeInputs, run_fused
     from slip_ukf_ros.core.kalman import FilterSettings
     from slip_ukf_ros.core.loop import ControllerStep, EstimatorStep
     from slip_ukf_ros.core.model import RobotParams
@@ -133,7 +135,7 @@ def lock_cache_saves(lock: str) -> bool:
     try:
         import fcntl
 
-        jit._numba()
+        jit.numba_module()
         from numba.core import caching
 
         save = caching.IndexDataCacheFile.save
