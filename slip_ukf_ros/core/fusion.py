@@ -23,10 +23,11 @@ from __future__ import annotations
 import numpy as np
 
 from slip_ukf_ros.core import jit
+from slip_ukf_ros.core.compiled import as_contiguous
 from slip_ukf_ros.core.fusion_model import FusionLayout, measure, odom_from_map, process, row_residual
-from slip_ukf_ros.core.kalman import BatchedFilter, FilterSettings, _contiguous, _inverse_or_nan, commit_update
-from slip_ukf_ros.core.model import RobotParams, _inertia_matrices
-from slip_ukf_ros.core.ukf import SigmaPointFilter, merwe_weights, sigma_mean, weighted_outer
+from slip_ukf_ros.core.kalman import BatchedFilter, FilterSettings, commit_update, inverse_or_nan
+from slip_ukf_ros.core.model import RobotParams, inertia_matrices
+from slip_ukf_ros.core.ukf import SigmaPointFilter, settings_weights, sigma_mean, weighted_outer
 
 
 class FusionUKF(SigmaPointFilter):
@@ -50,7 +51,7 @@ class FusionUKF(SigmaPointFilter):
         if self.x.shape[1:] != (n,) or self.P.shape[1:] != (n, n) or self.Q.shape != (n, n):
             raise ValueError(f"x0 must be (N, {n}), P0 (N, {n}, {n}) and Q ({n}, {n}), "
                              f"got {self.x.shape}, {self.P.shape} and {self.Q.shape}")
-        self.lam, self.Wm, self.Wc = merwe_weights(n, settings.alpha, settings.beta, settings.kappa)
+        self.lam, self.Wm, self.Wc = settings_weights(n, settings)
         k = len(self.x)
         self.repairs = np.zeros(k, dtype=int)
         self.nis = np.zeros(k)
@@ -110,7 +111,7 @@ class FusionUKF(SigmaPointFilter):
         S = weighted_outer(self.Wc, dz, dz) + np.asarray(R, dtype=float)
         Pxz = weighted_outer(self.Wc, X - self.x[:, None, :], dz)
         nu = row_residual(np.broadcast_to(y, z_hat.shape), z_hat, rows)
-        SI = _inverse_or_nan(S)
+        SI = inverse_or_nan(S)
         K = Pxz @ SI
         w = SI @ nu[..., None]
         x_new = self.x + (Pxz @ w)[..., 0]
@@ -144,7 +145,7 @@ class FusionUKF(SigmaPointFilter):
             from slip_ukf_ros.core.jit import fusion as kernels
 
             lay = self.layout
-            consts = np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4), [self.lam], self.Wm, self.Wc])
+            consts = np.concatenate([[p.r, p.b], inertia_matrices(p)[1].reshape(4), [self.lam], self.Wm, self.Wc])
             index = np.array([int(self.slip_in_dynamics), -1 if lay.load_states is None else lay.load_states.start,
                               -1 if lay.bias is None else lay.bias, -1 if lay.offset is None else lay.offset.start],
                              dtype=np.int64)
@@ -156,8 +157,8 @@ class FusionUKF(SigmaPointFilter):
         """The predict by the kernel; False (nothing changed) where it declines."""
         kernels, consts, index, _, _, _ = self._plan()
         tau = _rows_of(tau, len(self.x), 2)
-        x, P, sigmas_f, ok = kernels.predict(_contiguous(self.x), _contiguous(self.P), tau, float(dt), consts,
-                                             index, _contiguous(self.Q))
+        x, P, sigmas_f, ok = kernels.predict(as_contiguous(self.x), as_contiguous(self.P), tau, float(dt), consts,
+                                             index, as_contiguous(self.Q))
         if ok:
             self.x, self.P, self.sigmas_f = x, P, sigmas_f
         return bool(ok)
@@ -172,8 +173,8 @@ class FusionUKF(SigmaPointFilter):
         if rows not in index_of:
             index_of[rows] = np.array(rows, dtype=np.int64)
         x_new, P_new, S, K, nu, nis, ok = kernels.update(
-            _contiguous(self.x), _contiguous(self.P), _rows_of(y, len(self.x), len(rows)), index_of[rows],
-            _contiguous(np.asarray(R)), consts, index, limits)
+            as_contiguous(self.x), as_contiguous(self.P), _rows_of(y, len(self.x), len(rows)), index_of[rows],
+            as_contiguous(np.asarray(R)), consts, index, limits)
         if not ok:
             return None
         self.gated = np.zeros(len(nis), dtype=bool)
