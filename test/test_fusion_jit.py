@@ -57,8 +57,8 @@ def _run(monkeypatch, compiled: bool, seconds: float):
     monkeypatch.setattr(kernels, "update", counted(kernels.update, "kernel"))
     monkeypatch.setattr(kernels, "predict", counted(kernels.predict, "kernel"))
     monkeypatch.setattr(fusion_module, "measure", counted(fusion_module.measure, "numpy"))
-    monkeypatch.setattr(fusion_module.FusionUKF, "_predict_numpy",
-                        counted(fusion_module.FusionUKF._predict_numpy, "numpy"))
+    monkeypatch.setattr(fusion_module.FusionUKF, "predict_numpy",
+                        counted(fusion_module.FusionUKF.predict_numpy, "numpy"))
     monkeypatch.setenv("SLIP_UKF_JIT", "1" if compiled else "0")
     log, step, _f = _ode_run(_jumping_synth(), SLIPS, imu=True, pose=True, seconds=seconds, imu_config=GYRO_ACCEL)
     monkeypatch.undo()

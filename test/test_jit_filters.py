@@ -190,7 +190,7 @@ def test_cache_dir_is_chosen_where_writable(monkeypatch, tmp_path):
     monkeypatch.setattr(tempfile, "tempdir", None)
     monkeypatch.setenv("HOME", bad)
     assert jit.choose_cache_dir().parent == tmp_path / "tmp"
-    monkeypatch.setattr(jit, "_writable", lambda path: False)
+    monkeypatch.setattr(jit, "is_writable", lambda path: False)
     assert jit.choose_cache_dir() is None
 
 

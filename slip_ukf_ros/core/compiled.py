@@ -90,7 +90,7 @@ class CompiledFilter(BatchedFilter):
       from there on. Anything else that needs the predicted state first
       (reading or setting ``x``, ``P``, ``repairs``, ``sigmas_f``, a second predict, any other
       update) runs the deferred predict on its own, as before: the result is always that of the
-      eager sequence. Subclasses give ``_predict_numpy`` and ``predict_plan``.
+      eager sequence. Subclasses give ``predict_numpy`` and ``predict_plan``.
     - Where a kernel cannot decide (a covariance to repair, a singular S, NaN) nothing is
       changed and the numpy reference runs the step, repairing and counting.
 
@@ -193,7 +193,7 @@ class CompiledFilter(BatchedFilter):
         return nis
 
     # ---- what the subclasses provide
-    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
+    def predict_numpy(self, tau: np.ndarray, dt: float) -> None:
         raise NotImplementedError
 
     def predict_plan(self) -> PredictPlan:
@@ -210,7 +210,7 @@ class CompiledFilter(BatchedFilter):
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
         if not self.compiled:
-            self._predict_numpy(tau, dt)
+            self.predict_numpy(tau, dt)
             return
         if self._pending is not None:
             self._flush()
@@ -241,7 +241,7 @@ class CompiledFilter(BatchedFilter):
         self._pending = None
         out = plan.predict(*self._state_args(), tau, dt, plan.consts, plan.Q)
         if not out[-1]:
-            self._predict_numpy(tau, dt)
+            self.predict_numpy(tau, dt)
             return
         self._set_state(out[0], out[1])
         if len(out) == 4:

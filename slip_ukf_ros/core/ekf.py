@@ -42,7 +42,7 @@ def process_jacobian(params: RobotParams, x: np.ndarray, tau: np.ndarray, dt: fl
 class BatchedSlipEKF(CompiledFilter):
     """N independent slip EKFs advanced together."""
 
-    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
+    def predict_numpy(self, tau: np.ndarray, dt: float) -> None:
         """The reference predict: every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)``."""
         tau = np.broadcast_to(np.asarray(tau, dtype=float).reshape(-1, 2), (self.n_filters, 2))
         F = process_jacobian(self.params, self.x, tau, dt)

@@ -64,7 +64,7 @@ class FusionUKF(SigmaPointFilter):
         self.offset_set = np.array([not (init_offset_from_first_pose and layout.map_offset)] * k)
         #: run the compiled kernels (core/jit/fusion.py); False: the numpy reference
         self.compiled = jit.enabled()
-        self._clip_slip()
+        self.clip_slip()
         if self.compiled and not FusionUKF._warmed:
             FusionUKF._warmed = True
             warm_kernels(params)
@@ -83,7 +83,7 @@ class FusionUKF(SigmaPointFilter):
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
         if not (self.compiled and self._predict_compiled(tau, dt)):
-            self._predict_numpy(tau, dt)
+            self.predict_numpy(tau, dt)
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None, rows: tuple[int, ...] | None = None,
                gate: float | None = None, R: np.ndarray | None = None) -> np.ndarray:
@@ -120,7 +120,7 @@ class FusionUKF(SigmaPointFilter):
         self.gated = np.zeros(len(nis), dtype=bool)
         nis = commit_update(self, x_new, P_new, nis, mask, gate)
         self.S, self.innovation, self.K, self.y = S, nu, K, nu
-        self._clip_slip()
+        self.clip_slip()
         self.nis = nis
         return nis
 
@@ -134,7 +134,7 @@ class FusionUKF(SigmaPointFilter):
             self.x[k, off] = odom_from_map(y[min(k, len(y) - 1), j], self.x[k, :3])
         self.offset_set = np.ones_like(self.offset_set)
 
-    _clip_slip = BatchedFilter._clip_slip
+    clip_slip = BatchedFilter.clip_slip
 
     # --- compiled path (core/jit/fusion.py); the numpy code above is the reference
     def _plan(self) -> tuple:

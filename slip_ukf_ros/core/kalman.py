@@ -168,7 +168,7 @@ class BatchedFilter:
         self.gate_openings = np.zeros(n, dtype=int)  # how often it was
         #: run compiled kernels where they cover the call (core/compiled.py); False: numpy reference
         self.compiled = False
-        self._clip_slip()
+        self.clip_slip()
 
     @property
     def n_filters(self) -> int:
@@ -208,7 +208,7 @@ class BatchedFilter:
         nis = (nu[:, None, :] @ w)[:, 0, 0]
         nis = commit_update(self, x_new, P_new, nis, mask, gate)
         self.S, self.innovation, self.K = S, nu, K
-        self._clip_slip()
+        self.clip_slip()
         self.nis = nis
         return nis
 
@@ -224,7 +224,7 @@ class BatchedFilter:
         S = Pxz[:, rows, :] + self.R[..., rows, :][..., :, rows]
         return Pxz, S, nu
 
-    def _clip_slip(self) -> None:
+    def clip_slip(self) -> None:
         """Keep the slips in ``settings.slip_bounds``: where an update left them, the estimate and
         P become those of the posterior truncated to the bounds (core/constraints.py)."""
         x, P = project_slip(self.x, self.P, self.settings.slip_bounds)

@@ -44,7 +44,7 @@ class BatchedLoadUKF(SigmaPointFilter, BatchedFilter):
 
     def predict(self, tau: np.ndarray, dt: float) -> None:
         """Advance every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)`` or ``(2,)``."""
-        self._predict_numpy(tau, dt)
+        self.predict_numpy(tau, dt)
 
 
 class LoadUKF(SingleFilter):

@@ -118,7 +118,7 @@ class SigmaPointFilter:
         """The process model f applied to sigma points ``X`` (:func:`process_model`)."""
         return process_model(self.params, X, tau, dt)
 
-    def _predict_numpy(self, tau: np.ndarray, dt: float) -> None:
+    def predict_numpy(self, tau: np.ndarray, dt: float) -> None:
         """The reference predict: every filter by ``dt`` (s) under model forces ``tau`` ``(N, 2)``.
         ``process_model`` moves the first seven states and keeps any further ones (random walks)."""
         tau = np.asarray(tau, dtype=float).reshape(-1, 1, 2)

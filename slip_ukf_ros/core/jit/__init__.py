@@ -33,7 +33,7 @@ from pathlib import Path
 ENV = "SLIP_UKF_JIT"
 
 
-def _writable(path: Path) -> bool:
+def is_writable(path: Path) -> bool:
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path):
@@ -55,7 +55,7 @@ def choose_cache_dir() -> Path | None:
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     candidates.append(Path(tempfile.gettempdir()) / f"slip_ukf_ros-numba-{uid}")
     for path in candidates:
-        if _writable(path):
+        if is_writable(path):
             return path
     return None
 
@@ -65,7 +65,7 @@ def _safe_home_cache() -> Path | None:
         return choose_cache_dir()
     except (RuntimeError, KeyError):  # Path.home() without a home: temp only
         path = Path(tempfile.gettempdir()) / "slip_ukf_ros-numba"
-        return path if _writable(path) else None
+        return path if is_writable(path) else None
 
 
 CACHE_DIR: Path | None = _safe_home_cache()

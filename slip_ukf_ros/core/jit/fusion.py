@@ -105,7 +105,7 @@ def weighted_outer_into(Wc, a, b, C, out) -> None:
 
 @njit
 def predict_into(x, P, tau0, tau1, dt, consts, lay, Q, xo, Po, sigf, A, L, sig, d) -> bool:
-    """One predict of one filter (SigmaPointFilter._predict_numpy) into ``xo``, ``Po``, ``sigf``."""
+    """One predict of one filter (SigmaPointFilter.predict_numpy) into ``xo``, ``Po``, ``sigf``."""
     n = x.shape[0]
     ns = 2 * n + 1
     lam, Wm, Wc = consts[6], consts[7:7 + ns], consts[7 + ns:7 + 2 * ns]
