@@ -13,7 +13,7 @@ import pytest
 
 from slip_ukf_ros.core import jit
 from slip_ukf_ros.core.ekf import BatchedSlipEKF
-from slip_ukf_ros.core.kalman import UKFSettings as FilterSettings
+from slip_ukf_ros.core.kalman import UKFSettings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
@@ -28,7 +28,7 @@ def _batch(cls, n: int, seed: int = 0):
     x0 = np.tile([1.0, 1.0, 0.78, 3.0, 3.0, 0.1, 0.1], (n, 1)) + 0.05 * rng.standard_normal((n, 7))
     G = 0.03 * rng.standard_normal((n, 7, 7))
     P0 = G @ np.swapaxes(G, 1, 2) + 1e-3 * np.eye(7)
-    f = cls(PARAMS, FilterSettings(alpha=0.5, slip_bounds=(0.0, 0.3)), x0, P0)
+    f = cls(PARAMS, UKFSettings(alpha=0.5, slip_bounds=(0.0, 0.3)), x0, P0)
     tau = rng.normal(0.0, 5.0, (n, 2))
     y = x0[:, :5] + 0.01 * rng.standard_normal((n, 5))
     return f, x0, P0, tau, y

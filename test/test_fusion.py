@@ -31,7 +31,7 @@ from slip_ukf_ros.core.fusion_inputs import COVARIANCE_FLOOR, InputSpec, inputs_
 from slip_ukf_ros.core.fusion_loop import FusionEstimatorStep, FusionPrior, FusionView, ReadingPlant, build_filter
 from slip_ukf_ros.core.fusion_model import FusionLayout
 from slip_ukf_ros.core.fusion_outputs import ImmobilizationDetector, SlipObservability
-from slip_ukf_ros.core.kalman import UKFSettings as FilterSettings
+from slip_ukf_ros.core.kalman import UKFSettings
 from slip_ukf_ros.core.loop import run_closed_loop
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
@@ -50,7 +50,7 @@ def test_todays_rows_give_todays_filter() -> None:
     (closed-form linear update) step by step."""
     Q, R = np.diag([1e-6] * 3 + [1e-4] * 2 + [1e-5] * 2), np.eye(5) * 1e-4
     for alpha in (1.0, 0.001):
-        settings = FilterSettings(alpha=alpha, Q=Q, R=R, slip_bounds=(-0.5, 0.95))
+        settings = UKFSettings(alpha=alpha, Q=Q, R=R, slip_bounds=(-0.5, 0.95))
         x0, P0 = np.array([0.0, 0, 0.3, 1.0, 1.2, 0.0, 0.0]), np.diag([1e-4] * 3 + [1.0] * 2 + [1e-2] * 2)
         ref = SlipUKF(P, settings, x0, P0)
         ref.batch.compiled = False
@@ -72,7 +72,7 @@ def test_todays_rows_give_todays_filter() -> None:
 def _gyro_line(steps: int) -> tuple[FusionUKF, SlipObservability]:
     """A straight line at 6 rad/s, no slip: wheel speeds and a zero-bias gyro, both noisy."""
     Q = np.diag([1e-7] * 3 + [1.0] * 2 + [1e-6] * 2 + [1e-10])
-    f = FusionUKF(P, FilterSettings(Q=Q, slip_bounds=(-0.5, 0.95)), FusionLayout(gyro_bias=True),
+    f = FusionUKF(P, UKFSettings(Q=Q, slip_bounds=(-0.5, 0.95)), FusionLayout(gyro_bias=True),
                   np.array([[0, 0, 0, 6.0, 6.0, 0, 0, 0]]), np.diag([1e-4] * 3 + [1.0] * 2 + [1e-3] * 2 + [1e-6])[None])
     obs = SlipObservability(np.eye(2) * 1e-3, np.eye(2) * 1e-6)
     rng = np.random.default_rng(0)
