@@ -223,6 +223,36 @@ def _controller_ok_after(peer: Peer, t_s: float) -> bool:
     return sum(t > t_s for t in levels) >= 2
 
 
+#: lock-step: plant steps the controller is stopped for, once it answers again after the stall
+HELD_STEPS = 4
+
+
+def _plant_missed(out: Path) -> int:
+    """Steps the run's plant held its last pair on so far (its log's ``(N missed)``)."""
+    return max(map(int, re.findall(r"\((\d+) missed\)", (out / "logs" / "plant.log").read_text())), default=0)
+
+
+def _hold_controller(probe: Peer, out: Path, clock: Callable[[], float],
+                     clock_at: Callable[[float], Callable[[], bool]]) -> tuple[float, float]:
+    """Lock-step: stop the controller (SIGSTOP) until the plant held its last pair on
+    :data:`HELD_STEPS` more steps (``plant.step_timeout``; its log counts them), then continue
+    it. The controller, continued, answers those steps' estimates late (a few steps of sim time,
+    far inside ``estimate_timeout``: no watchdog): the bag's commands of those stamps are not what
+    the plant integrated, whatever the load. (The estimator's stall alone leaves no such command:
+    its stamps get none, or the watchdog's zeros, and the plant's hold is what the commands' own
+    fallback, the newest pair before, says.) The /clock (s) seen at the stop and at the continue."""
+    (pid,) = rh.node_pids("controller", str(out))
+    os.kill(pid, signal.SIGSTOP)
+    t0, held = clock(), _plant_missed(out)
+    try:
+        probe.wait(lambda: _plant_missed(out) >= held + HELD_STEPS, what=f"{HELD_STEPS} steps held")
+        t1 = clock()
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    probe.wait(clock_at(t1 + 0.5), what=f"/clock at {t1 + 0.5} s")  # the late answers are in the bag
+    return t0, t1
+
+
 def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     """One ``slip-ukf-launch`` E2 run (real processes over DDS) whose estimator is stopped with
     SIGSTOP once the run's /clock reached :data:`STALL_AT_S`, continued once the clock moved on by
@@ -232,7 +262,8 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     test_applied_torque and test_diagnostics (conftest.py's ``freerun_stall``). The dict: ``out``,
     ``mode``, ``sets``, ``metrics`` (metrics.json), ``run`` (the bag's series), ``t_stop`` and
     ``t_cont`` (the /clock, s, when the estimator was stopped and continued), ``back`` (the sim
-    time of the controller's 'estimates back', s)."""
+    time of the controller's 'estimates back', s), ``held`` (lock-step: the /clock at the stop and
+    the continue of the controller, s, :func:`_hold_controller`; free-run: None)."""
     from slip_ukf_ros.analysis import series as ser
 
     sets, stall_s = STALL_MODES[mode]
@@ -274,6 +305,7 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
         assert rh.wait_for_text(ctl_log, "estimates back", rh.HANG_GUARD, proc), "no estimate back"
         back = float(re.findall(r"estimates back at t = ([0-9.]+) s", ctl_log.read_text())[0])
         probe.wait(lambda: clock_at(back)() and _controller_ok_after(probe, back), what="the controller OK again")
+        held = _hold_controller(probe, out, clock, clock_at) if mode == "lockstep" else None
         proc.send_signal(signal.SIGINT)
         probe.close()
         probe = None
@@ -288,4 +320,4 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["messages_complete"], metrics["messages"]
     return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag"),
-            "t_stop": t_stop, "t_cont": t_cont, "back": back}
+            "t_stop": t_stop, "t_cont": t_cont, "back": back, "held": held}

@@ -11,8 +11,12 @@ torques; the estimator's backlog arrives late; the session's run, shared with te
   same code path in another process; the truth goes through a quaternion and back, ~1e-16), and it
   differs from the commands on the held steps (what the bag alone used to say);
   (free-run in the default suite, lock-step in ``make test-slow``)
-- re-estimation on the bag reproduces the node's recorded estimates to 1e-9 (with the commands
-  instead: 0.027 in slip in lock-step, 0.13 in free-run, measured);
+- re-estimation on the bag reproduces the node's recorded estimates to 1e-9: the node rejected
+  none of its input (a stall's backlog is no fault: a torque backlog taken before /clock's was once
+  refused as "future", and the node then predicted with pairs the bag did not show); with the
+  commands instead it does not (lock-step: the controller is also stopped for 4 plant steps once
+  it answers again, so that the plant holds pairs whose commands come late; free-run: 0.13 in
+  slip, measured);
 - the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
   stall), and in free-run no stamp inside the watchdog window got a non-zero pair.
 """
@@ -94,12 +98,16 @@ def test_reestimation_reproduces_the_node(stalled):
     configs, _ = rees.grid_configs(stalled["out"] / "params.yaml", [], [])
     inputs, _ = rees.load_inputs(stalled["out"] / "bag", applied=rees.uses_applied(configs[0]))
     assert inputs.torque_topic == APPLIED_TORQUE_TOPIC
+    faults = stalled["metrics"]["faults"]["estimator"]
+    refused = {k: v for k, v in faults.items() if k.startswith("rejected") and v}
+    assert not refused and faults["missing_torques"] == 0, faults  # the bag's inputs are the node's
     est = rees.reestimate(inputs, configs)[0]
     agree = rees.agreement(est.x, est.P, *inputs.recorded)
     assert agree["steps"] >= 100, agree
     assert agree["x"] <= REESTIMATE_TOL, agree
     commanded = rees.reestimate(rees.load_inputs(stalled["out"] / "bag", applied=False)[0], configs)[0]
-    assert rees.agreement(commanded.x, None, *inputs.recorded)["slip"] > 1e-3  # the commands alone: not the node
+    off = rees.agreement(commanded.x, None, *inputs.recorded)["slip"]
+    assert off > 1e-3, (off, stalled["held"])  # the commands alone: not the node
 
 
 def test_controller_answers_each_stamp_once(stalled):

@@ -78,3 +78,26 @@ def test_a_backlog_taken_before_the_newest_clock_is_on_time_but_an_outlier_is_no
     g.reset()  # forgets the clock's wall time with the streams
     assert g.check("/slip_ukf/applied_torque", 0, clock_ns=0) == "ok"
     assert g.future_offset(2_000 * MS, 0) > 0  # 2 s ahead of a clock just seen: rejected
+
+
+def test_a_torque_backlog_taken_before_the_clock_backlog_is_on_its_own_time():
+    """What the free-run stall of test_applied_torque met: after a 3 s stall the executor took the
+    whole backlog of applied torques (one event of ~300 messages) while /clock's own backlog, one
+    stale value after the other, was still queued: "now" was the old clock plus microseconds, and
+    255 torques were rejected as future stamps that the bag had (re-estimation then differed by
+    0.015 in slip). A stream's own newest stamp is a time too: its backlog, 10 ms a step, is on
+    time; an outlier an hour ahead stays rejected, and it does not move the stream's time."""
+    wall = [0.0]
+    g = TimeGuards(500 * MS, 100 * MS, wall=lambda: wall[0])
+    topic = "/slip_ukf/applied_torque"
+    for k in range(200):  # free-run: /clock, a measurement and the torque of each step together
+        wall[0] = k * 0.01
+        assert g.check("/odom", k * STEP, clock_ns=k * STEP) == "ok"
+        assert g.future(topic, k * STEP, k * STEP) == 0
+    wall[0] += 3.0  # stopped for 3 s; then /clock's backlog starts with the value after the stop
+    clock = 200 * STEP
+    assert g.check("/odom", clock, clock_ns=clock) == "ok"
+    backlog = [g.future(topic, k * STEP, clock) for k in range(200, 500)]  # up to 3 s ahead of it
+    assert backlog == [0] * len(backlog)
+    assert g.future(topic, 499 * STEP + 3_600_000 * MS, clock) > 0  # an outlier: still rejected
+    assert g.future(topic, 500 * STEP, clock) == 0  # ... and the stream's time is where it was

@@ -237,6 +237,18 @@ class TimeGuards:
         offsets = [g.offset(stamp, clock_ns) for g in self.guards.values() if g.newest is not None]
         return min(offsets) if offsets and min(offsets) > 0 else 0
 
+    def future(self, topic: str, stamp: int, clock_ns: int | None) -> int:
+        """:meth:`future_offset` of a stamp of ``topic`` (a torque: only a stamp far ahead is
+        refused), ``topic``'s own newest stamp one of the times; on time (0) the stamp is that
+        topic's newest. The executor takes a backlog a topic at a time: after a stall, the whole
+        backlog of one topic (one event of hundreds of messages) may be taken while /clock's own
+        backlog, one stale value after the other, still waits, and the other inputs' times are
+        then seconds behind; the topic's own stamps, a step apart, are its time."""
+        ahead = self.future_offset(stamp, clock_ns)
+        if ahead == 0:
+            self.guard(topic).accept(stamp)
+        return ahead
+
     def reset(self) -> None:
         self.guards.clear()
         self._clock = None
@@ -388,7 +400,7 @@ class InputChecks:
 
     def future(self, topic: str, stamp: int, clock_ns: int | None = None) -> bool:
         """A stamp far ahead of the stream (a torque echoing an outlier): True, counted, not kept."""
-        if self.time.future_offset(stamp, clock_ns) > 0:
+        if self.time.future(topic, stamp, clock_ns) > 0:
             self.rejections.reject("rejected_future_stamp", topic)
             return True
         return False
