@@ -16,7 +16,8 @@ the end, and the slip RMSE over the 10 s after the last fault against the fault-
 the same 10 s (target ≤ 1.2×).
 
     python benchmarks/bench_soak.py memory [--steps 1000000]
-    python benchmarks/bench_soak.py chaos [--sim-seconds 3600] [--seed 3] [--gap 2 8]
+    python benchmarks/bench_soak.py chaos [--sim-seconds 3600] [--seed 3] [--gap 2 8] [--parallel]
+                                          [--memory-trace DIR] [--bare]
 
 Prints one JSON line per run.
 """
@@ -84,17 +85,34 @@ def memory(steps: int) -> dict:
 PACE_STEPS = 10  # the robot waits for the nodes' answer to the quiet step this many steps back
 SETTLE_STEPS = 200  # steps after a fault before a step counts as quiet (one the nodes surely answer)
 RSS_EVERY = 6000  # steps between two RSS samples (60 s of simulated time)
+RECOVERY_S = 3.0  # s of stamps after the last fault from which every step must have its torques
 
 
-def run_chaos(sim_s: float, seed: int, faults: bool, workdir: Path, gap_s: tuple[float, float] = (2.0, 8.0)) -> dict:
-    """One run of the robot of benchmarks/soak_robot.py (with ``faults`` or without); its figures."""
+def run_chaos(sim_s: float, seed: int, faults: bool, workdir: Path, gap_s: tuple[float, float] = (2.0, 8.0),
+              memory_trace: Path | None = None, bare: bool = False) -> dict:
+    """One run of the robot of benchmarks/soak_robot.py (with ``faults`` or without); its figures.
+    ``memory_trace``: the nodes trace their memory into that folder (nodes/memory_trace.py);
+    ``bare``: a bare rclpy node with the same traffic beside them (benchmarks/bare_subscriber.py),
+    its RSS sampled with theirs."""
+    import subprocess
+
     import ros_helpers as rh
     from faults_peer import start_node, stop_node
     from soak_robot import Robot, schedule
 
+    from slip_ukf_ros.nodes.memory_trace import MEMORY_TRACE_ENV
+
     domain = rh.domain_id()
+    if memory_trace is not None:
+        memory_trace.mkdir(parents=True, exist_ok=True)
+        os.environ[MEMORY_TRACE_ENV] = str(memory_trace)  # the nodes' environment is this one's
     logs = {name: workdir / f"{name}.log" for name in ("estimator", "controller")}
     procs = {name: start_node(name, domain, log) for name, log in logs.items()}
+    if bare:
+        logs["bare"] = workdir / "bare.log"
+        cmd = [sys.executable, str(ROOT / "benchmarks" / "bare_subscriber.py"), str(domain)]
+        procs["bare"] = subprocess.Popen(cmd, env=rh.ros_env(domain), stdout=logs["bare"].open("w"),
+                                         stderr=subprocess.STDOUT)
     robot = Robot(domain, seed)
     for name, proc in procs.items():
         robot.peer.watch(proc, logs[name])  # a node that exits ends every wait at once
@@ -164,10 +182,14 @@ def _score(robot, plan: list[tuple[float, str]], sim_s: float, stamps: np.ndarra
     window = range(int(math.ceil(start / DT)), min(len(stamps), int(math.ceil((start + 10.0) / DT))))
     err = [got.slip[int(stamps[k])] - np.array([robot.truth[0](k * DT), robot.truth[1](k * DT)])
            for k in window if int(stamps[k]) in got.slip]
-    answered = sum(all(math.isfinite(v) for v in got.torque.get(int(stamps[k]), [math.nan])) for k in window)
+    answered = np.array([all(math.isfinite(v) for v in got.torque.get(int(stamps[k]), [math.nan])) for k in window])
+    late = np.flatnonzero(~answered)  # steps of the window without a torque pair
+    after = int(round(RECOVERY_S / DT))
     e = np.asarray(err)
     return {"window_s": (start, start + 10.0),
-            "window_steps": len(window), "estimates_in_window": len(e), "torques_in_window": answered,
+            "window_steps": len(window), "estimates_in_window": len(e), "torques_in_window": int(answered.sum()),
+            "torques_after_recovery": int(answered[after:].sum()), "steps_after_recovery": len(answered[after:]),
+            "answered_from_s": round((late[-1] + 1) * DT, 2) if len(late) else 0.0,
             "slip_rmse": float(np.sqrt(np.mean(e ** 2))) if len(e) else None, "estimates": got.estimates,
             "torque_pairs": got.torques, "nonfinite": dict(got.nonfinite), "all_finite": not got.nonfinite,
             "peak_torque": got.peak_torque, "torque_limit": robot.limit}
@@ -177,16 +199,19 @@ def rss_growth(rss: list[tuple]) -> dict[str, float]:
     """RSS growth (MB) of each node from the sample at 10 min (a sixth of a shorter run: start-up
     and the heap's settling left out) to the end."""
     first = next((r for r in rss if r[0] >= min(600, rss[-1][0] / 6)), rss[0])
-    return {"estimator": round(rss[-1][1] - first[1], 2), "controller": round(rss[-1][2] - first[2], 2),
-            "from_s": first[0]}
+    names = ("estimator", "controller", "bare")[: len(rss[-1]) - 1]
+    return {**{n: round(rss[-1][i + 1] - first[i + 1], 2) for i, n in enumerate(names)}, "from_s": first[0]}
 
 
-def chaos(sim_s: float, seed: int, gap_s: tuple[float, float] = (2.0, 8.0), parallel: bool = False) -> dict:
+def chaos(sim_s: float, seed: int, gap_s: tuple[float, float] = (2.0, 8.0), parallel: bool = False,
+          memory_trace: Path | None = None, bare: bool = False) -> dict:
     """The run with faults and the same run without (at once in two processes with ``parallel``:
     each run is paced by its own nodes' answers, so the two do not interact); both runs' figures
-    and the ratio of their slip RMSEs."""
+    and the ratio of their slip RMSEs. ``memory_trace``, ``bare``: :func:`run_chaos`'s (the
+    traces in ``memory_trace/chaos`` and ``memory_trace/clean``)."""
     with tempfile.TemporaryDirectory() as d:
-        jobs = [(sim_s, seed, name == "chaos", Path(d) / name, gap_s) for name in ("chaos", "clean")]
+        jobs = [(sim_s, seed, name == "chaos", Path(d) / name, gap_s,
+                 None if memory_trace is None else memory_trace / name, bare) for name in ("chaos", "clean")]
         for job in jobs:
             job[3].mkdir()
         if parallel:
@@ -216,9 +241,12 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--gap", type=float, nargs=2, default=(2.0, 8.0), metavar=("MIN", "MAX"),
                    help="s between two faults (uniform)")
     c.add_argument("--parallel", action="store_true", help="the two runs at once, in two processes")
+    c.add_argument("--memory-trace", type=Path, metavar="DIR",
+                   help="the nodes trace their memory (tracemalloc) into DIR/chaos and DIR/clean")
+    c.add_argument("--bare", action="store_true", help="a bare rclpy node with the same traffic beside the nodes")
     args = parser.parse_args(argv)
     result = memory(args.steps) if args.mode == "memory" else chaos(
-        args.sim_seconds, args.seed, tuple(args.gap), args.parallel)
+        args.sim_seconds, args.seed, tuple(args.gap), args.parallel, args.memory_trace, args.bare)
     print(json.dumps(result, default=str))
     return 0
 

@@ -18,7 +18,9 @@ torques; the estimator's backlog arrives late; the session's run, shared with te
   it answers again, so that the plant holds pairs whose commands come late; free-run: 0.13 in
   slip, measured);
 - the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
-  stall), and in free-run no stamp inside the watchdog window got a non-zero pair.
+  stall), and in free-run no stamp inside the watchdog window got a non-zero pair; in lock-step it
+  answers estimates again within 3 s of sim time of the estimator's return (0.07 s measured; it
+  took 1.2-38 s while its watchdog's zeros let the plant run ahead of the estimator's backlog).
 """
 
 from __future__ import annotations
@@ -119,6 +121,8 @@ def test_controller_answers_each_stamp_once(stalled):
     ctl = stalled["metrics"]["faults"]["controller"]
     assert ctl["watchdog_zero_torques"] >= 1, ctl  # the stall was longer than estimate_timeout in sim time
     assert ctl["stale_estimates"] >= 1, ctl  # the backlog's estimates of stamps answered by it: not sent
+    if stalled["mode"] == "lockstep":  # answering again within 3 s of the estimator's return (sim time)
+        assert stalled["back"] - stalled["t_cont"] <= 3.0, (stalled["t_cont"], stalled["back"])
 
 
 def test_fault_counters_from_the_node_logs_equal_the_bags(stalled):

@@ -30,7 +30,10 @@ def test_chaos_no_crash_no_nan_and_the_slip_recovers():
     assert 0.0 < chaos["peak_torque"] <= chaos["torque_limit"] == 6.0  # the 10 m jump included
     for run in (chaos, clean):  # the 10 s after the last fault (a NaN wheel speed): every step estimated
         assert run["estimates_in_window"] == run["window_steps"] == 1000
-        # the controller's answers there depend on the wall clock (its watchdog, without /clock,
-        # skips estimates that lag after a starved second): counted, not bounded
-        assert run["torques_in_window"] > 0
+        # ... and from 3 s of stamps after it every step answered with torques: the robot's flow
+        # control holds its stamps within 0.1 s of the answers from 2 s after a fault on
+        # (bench_soak.SETTLE_STEPS), so from then on no estimate is stale against the reference
+        # however long a node was starved (before: the watchdog, without /clock, on a starved
+        # second; the steps in the unpaced 2 s answered from 1.62 s on at load 30, measured)
+        assert run["torques_after_recovery"] == run["steps_after_recovery"] == 700, run["answered_from_s"]
     assert result["rmse_ratio"] <= 1.2, result

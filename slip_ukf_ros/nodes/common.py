@@ -21,6 +21,7 @@ from rclpy.qos import QoSProfile
 from rclpy.time import Time
 
 from slip_ukf_ros import msgs, robot_msgs
+from slip_ukf_ros.nodes.memory_trace import open_memory_trace
 from slip_ukf_ros.nodes.messaging import cdr_stamp_ns, qos_for
 from slip_ukf_ros.nodes.parameters import declare_schema_parameters, node_config
 from slip_ukf_ros.nodes.runner import settle_heap
@@ -120,6 +121,7 @@ class SlipNode(Node):
         self.log = self.get_logger()
         self.checks: Any = None  # the estimator's and controller's InputChecks (nodes/validation.py)
         self.trace = open_trace(self.NAME)  # None unless SLIP_UKF_TRACE_DIR is set
+        self.memory_trace = open_memory_trace(self.NAME)  # None unless SLIP_UKF_MEMORY_TRACE_DIR is set
         self.clock_topic = self.resolve_topic_name(msgs.relative("/clock"))  # remaps applied
         # recorder and plant read the run control statuses (the plant only until the run starts);
         # /diagnostics is for whoever listens (the recorder subscribes; readiness does not wait for it)

@@ -30,7 +30,10 @@ Faults (docs/faults.md), each counted in the ``running`` and ``final`` statuses:
   on, only a *fresh* estimate ends it — stamped within ``estimate_timeout`` of the newest stamp
   seen (``/clock``, the reference, the measurements): a stale one is counted and not answered; a
   fresh one for a stamp the watchdog answered ends it without being sent (in lock-step the
-  plant took that step on the zeros: the estimate of the next stamp answers it).
+  plant took that step on the zeros: the estimate of the next stamp answers it). On ``/clock``,
+  a new stamp that comes after estimates did (a stalled estimator's backlog draining) gets no
+  zeros: the plant holds the zeros it has (its ``step_timeout``) instead of running ahead on
+  ours, so the estimates catch up with its clock and are fresh again, whatever the load.
 """
 
 from __future__ import annotations
@@ -143,6 +146,7 @@ class ControllerNode(SlipNode):
         self.timed_out_since: int | None = None  # sim ns of the last estimate when the watchdog fired
         self._next_watchdog_status = 0
         self._zero_sent_ns = -1
+        self._estimates_came = False  # an estimate was admitted since the watchdog's last answer
         self.warm_up()
 
     def warm_up(self) -> None:
@@ -173,6 +177,7 @@ class ControllerNode(SlipNode):
         self.ctl = make_controller_step(self.section, self.reference)
         self.limiter.reset()
         self.last_ns = self.answered_ns = stamp - 1
+        self._zero_sent_ns = -1
         self.newest_ns = stamp
         self.last_rx_ns = self.now_ns()
 
@@ -204,6 +209,7 @@ class ControllerNode(SlipNode):
             return
         self.newest_ns = max(self.newest_ns, stamp)
         self.part_ns[topic] = max(stamp, self.part_ns.get(topic, stamp))
+        self._estimates_came |= topic in ESTIMATE_TOPICS
         if self.last_ns is not None and stamp <= self.last_ns:
             self.rejected += 1
             return
@@ -302,9 +308,13 @@ class ControllerNode(SlipNode):
         sim_ns = self.now_ns()
         on_clock = self.clock_ns is not None
         since = sim_ns - (self.last_ns if on_clock else self.last_rx_ns)
-        again = sim_ns > self.answered_ns if on_clock else sim_ns - self._zero_sent_ns >= self.dt_ns
+        again = sim_ns > max(self.answered_ns, self._zero_sent_ns) if on_clock else \
+            sim_ns - self._zero_sent_ns >= self.dt_ns
         if since > self.estimate_timeout_ns and again:
-            self._zero_sent_ns = sim_ns
+            came, self._estimates_came = self._estimates_came, False
+            self._zero_sent_ns = sim_ns  # (on /clock: this stamp decided, zeros or none)
+            if on_clock and came and self.timed_out_since is not None:
+                return  # estimates come, behind the clock: the plant waits for them (module notes)
             self.watchdog += 1
             first = self.timed_out_since is None
             if first:
