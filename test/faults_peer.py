@@ -24,12 +24,15 @@ from typing import Any
 import rclpy
 import ros_helpers as rh
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from slip_ukf_ros import msgs
 from slip_ukf_ros.nodes.common import START_LINE
 from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
 from slip_ukf_ros.nodes.runner import UP_LINE
 
+#: a reader that keeps only the newest message (reliable: it matches the suite's writers)
+NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
 _DOMAIN: list[int] = []
 _LOCKS: list[object] = []
 
@@ -93,7 +96,8 @@ class Peer:
         for _ in range(copies):
             self.pubs[topic].append(self.node.create_publisher(self._types(msgs.TOPICS[topic]), topic, qos_for(topic)))
 
-    def subscriber(self, topic: str, copies: int = 1) -> None:
+    def subscriber(self, topic: str, copies: int = 1, qos: Any = None) -> None:
+        """``qos``: the reader's own (default: the suite's, keep-all)."""
         typename = msgs.TOPICS[topic]
         store = self.T.typestore
 
@@ -102,8 +106,9 @@ class Peer:
 
         for k in range(copies):
             cb = on_raw if k == 0 else (lambda _raw: None)
+            default = STEP_QOS if topic != "/reference_path" else qos_for(topic)
             self.subs[topic].append(self.node.create_subscription(
-                self._types(typename), topic, cb, STEP_QOS if topic != "/reference_path" else qos_for(topic), raw=True))
+                self._types(typename), topic, cb, qos or default, raw=True))
 
     def send(self, topic: str, msg: Any, copy: int = 0) -> None:
         self.pubs[topic][copy].publish(bytes(self.T.typestore.serialize_cdr(msg, msgs.TOPICS[topic])))
@@ -279,7 +284,10 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     try:
         assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, rh.HANG_GUARD, proc), "the run did not start"
         probe = Peer(domain(), "stall_probe")  # after the start: the launcher looks for foreign nodes first
-        probe.subscriber("/clock")
+        # the newest /clock only: a keep-all reader of this process, starved on a loaded machine,
+        # fell 16 s of /clock behind, and the 3 s stall became 21.8 s (the estimator then started
+        # a new filter after its gap, which no bag shows)
+        probe.subscriber("/clock", qos=NEWEST_QOS)
         probe.subscriber("/diagnostics")
 
         def clock() -> float:

@@ -14,9 +14,9 @@ torques; the estimator's backlog arrives late; the session's run, shared with te
 - re-estimation on the bag reproduces the node's recorded estimates to 1e-9: the node rejected
   none of its input (a stall's backlog is no fault: a torque backlog taken before /clock's was once
   refused as "future", and the node then predicted with pairs the bag did not show); with the
-  commands instead it does not (lock-step: the controller is also stopped for 4 plant steps once
-  it answers again, so that the plant holds pairs whose commands come late; free-run: 0.13 in
-  slip, measured);
+  commands instead it does not (lock-step: once the controller answers again it is also stopped
+  until the plant held 4 more steps, whose commands then come late; free-run: 0.13 in slip,
+  measured);
 - the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
   stall), and in free-run no stamp inside the watchdog window got a non-zero pair; in lock-step it
   answers estimates again within 3 s of sim time of the estimator's return (0.07 s measured; it
