@@ -33,6 +33,8 @@ from slip_ukf_ros.nodes.runner import UP_LINE
 
 #: a reader that keeps only the newest message (reliable: it matches the suite's writers)
 NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+#: ... the newest 1000: a reader that falls behind loses the oldest, and never holds a writer up
+RECENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 _DOMAIN: list[int] = []
 _LOCKS: list[object] = []
 
@@ -288,7 +290,7 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
         # fell 16 s of /clock behind, and the 3 s stall became 21.8 s (the estimator then started
         # a new filter after its gap, which no bag shows)
         probe.subscriber("/clock", qos=NEWEST_QOS)
-        probe.subscriber("/diagnostics")
+        probe.subscriber("/diagnostics", qos=RECENT_QOS)  # (keep-all: the plant failed to publish once it was full)
 
         def clock() -> float:
             got = probe.got["/clock"]
