@@ -19,8 +19,9 @@ torques; the estimator's backlog arrives late; the session's run, shared with te
   measured);
 - the controller sent one torque pair per stamp (the issue saw 44 stamps answered twice after a
   stall), and in free-run no stamp inside the watchdog window got a non-zero pair; in lock-step it
-  answers estimates again within 3 s of sim time of the estimator's return (0.07 s measured; it
-  took 1.2-38 s while its watchdog's zeros let the plant run ahead of the estimator's backlog).
+  answers estimates again within 3 s of sim time of the estimator's return (measured: its
+  'estimates back' stamped 2.45-2.67 s, the estimator continued at a /clock of about 2.6 s; before,
+  3.8-40.8 s, while its watchdog's zeros let the plant run ahead of the estimator's backlog).
 """
 
 from __future__ import annotations
