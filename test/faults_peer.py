@@ -24,12 +24,17 @@ from typing import Any
 import rclpy
 import ros_helpers as rh
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from slip_ukf_ros.nodes.common import START_LINE
 from slip_ukf_ros.nodes.messaging import STEP_QOS, qos_for
 from slip_ukf_ros.nodes.runner import UP_LINE
 from slip_ukf_ros.wire import msgs
 
+#: a reader that keeps only the newest message (reliable: it matches the suite's writers)
+NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+#: ... the newest 1000: a reader that falls behind loses the oldest, and never holds a writer up
+RECENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 _DOMAIN: list[int] = []
 _LOCKS: list[object] = []
 
@@ -93,7 +98,8 @@ class Peer:
         for _ in range(copies):
             self.pubs[topic].append(self.node.create_publisher(self._types(msgs.TOPICS[topic]), topic, qos_for(topic)))
 
-    def subscriber(self, topic: str, copies: int = 1) -> None:
+    def subscriber(self, topic: str, copies: int = 1, qos: Any = None) -> None:
+        """``qos``: the reader's own (default: the suite's, keep-all)."""
         typename = msgs.TOPICS[topic]
         store = self.T.typestore
 
@@ -102,8 +108,9 @@ class Peer:
 
         for k in range(copies):
             cb = on_raw if k == 0 else (lambda _raw: None)
+            default = STEP_QOS if topic != "/reference_path" else qos_for(topic)
             self.subs[topic].append(self.node.create_subscription(
-                self._types(typename), topic, cb, STEP_QOS if topic != "/reference_path" else qos_for(topic), raw=True))
+                self._types(typename), topic, cb, qos or default, raw=True))
 
     def send(self, topic: str, msg: Any, copy: int = 0) -> None:
         self.pubs[topic][copy].publish(bytes(self.T.typestore.serialize_cdr(msg, msgs.TOPICS[topic])))
@@ -223,6 +230,36 @@ def _controller_ok_after(peer: Peer, t_s: float) -> bool:
     return sum(t > t_s for t in levels) >= 2
 
 
+#: lock-step: plant steps the controller is stopped for, once it answers again after the stall
+HELD_STEPS = 4
+
+
+def _plant_missed(out: Path) -> int:
+    """Steps the run's plant held its last pair on so far (its log's ``(N missed)``)."""
+    return max(map(int, re.findall(r"\((\d+) missed\)", (out / "logs" / "plant.log").read_text())), default=0)
+
+
+def _hold_controller(probe: Peer, out: Path, clock: Callable[[], float],
+                     clock_at: Callable[[float], Callable[[], bool]]) -> tuple[float, float]:
+    """Lock-step: stop the controller (SIGSTOP) until the plant held its last pair on
+    :data:`HELD_STEPS` more steps (``plant.step_timeout``; its log counts them), then continue
+    it. The controller, continued, answers those steps' estimates late (a few steps of sim time,
+    far inside ``estimate_timeout``: no watchdog): the bag's commands of those stamps are not what
+    the plant integrated, whatever the load. (The estimator's stall alone leaves no such command:
+    its stamps get none, or the watchdog's zeros, and the plant's hold is what the commands' own
+    fallback, the newest pair before, says.) The /clock (s) seen at the stop and at the continue."""
+    (pid,) = rh.node_pids("controller", str(out))
+    os.kill(pid, signal.SIGSTOP)
+    t0, held = clock(), _plant_missed(out)
+    try:
+        probe.wait(lambda: _plant_missed(out) >= held + HELD_STEPS, what=f"{HELD_STEPS} steps held")
+        t1 = clock()
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    probe.wait(clock_at(t1 + 0.5), what=f"/clock at {t1 + 0.5} s")  # the late answers are in the bag
+    return t0, t1
+
+
 def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     """One ``slip-ukf-launch`` E2 run (real processes over DDS) whose estimator is stopped with
     SIGSTOP once the run's /clock reached :data:`STALL_AT_S`, continued once the clock moved on by
@@ -232,7 +269,8 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     test_applied_torque and test_diagnostics (conftest.py's ``freerun_stall``). The dict: ``out``,
     ``mode``, ``sets``, ``metrics`` (metrics.json), ``run`` (the bag's series), ``t_stop`` and
     ``t_cont`` (the /clock, s, when the estimator was stopped and continued), ``back`` (the sim
-    time of the controller's 'estimates back', s)."""
+    time of the controller's 'estimates back', s), ``held`` (lock-step: the /clock at the stop and
+    the continue of the controller, s, :func:`_hold_controller`; free-run: None)."""
     from slip_ukf_ros.analysis import series as ser
 
     sets, stall_s = STALL_MODES[mode]
@@ -248,8 +286,11 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     try:
         assert rh.wait_for_text(out / "logs" / "plant.log", START_LINE, rh.HANG_GUARD, proc), "the run did not start"
         probe = Peer(domain(), "stall_probe")  # after the start: the launcher looks for foreign nodes first
-        probe.subscriber("/clock")
-        probe.subscriber("/diagnostics")
+        # the newest /clock only: a keep-all reader of this process, starved on a loaded machine,
+        # fell 16 s of /clock behind, and the 3 s stall became 21.8 s (the estimator then started
+        # a new filter after its gap, which no bag shows)
+        probe.subscriber("/clock", qos=NEWEST_QOS)
+        probe.subscriber("/diagnostics", qos=RECENT_QOS)  # (keep-all: the plant failed to publish once it was full)
 
         def clock() -> float:
             got = probe.got["/clock"]
@@ -274,6 +315,7 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
         assert rh.wait_for_text(ctl_log, "estimates back", rh.HANG_GUARD, proc), "no estimate back"
         back = float(re.findall(r"estimates back at t = ([0-9.]+) s", ctl_log.read_text())[0])
         probe.wait(lambda: clock_at(back)() and _controller_ok_after(probe, back), what="the controller OK again")
+        held = _hold_controller(probe, out, clock, clock_at) if mode == "lockstep" else None
         proc.send_signal(signal.SIGINT)
         probe.close()
         probe = None
@@ -288,4 +330,4 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["messages_complete"], metrics["messages"]
     return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag"),
-            "t_stop": t_stop, "t_cont": t_cont, "back": back}
+            "t_stop": t_stop, "t_cont": t_cont, "back": back, "held": held}
