@@ -41,8 +41,10 @@ test-slow: setup
 bench: setup
 	$(PY) benchmarks/run_all.py
 
+# One linter and one formatter over the tree (pyproject.toml [tool.ruff]); .ci/run runs this before the tests.
 lint: setup
-	$(VENV)/bin/ruff check slip_ukf_ros test benchmarks
+	$(VENV)/bin/ruff check slip_ukf_ros test benchmarks docs launch
+	$(VENV)/bin/ruff format --check slip_ukf_ros test benchmarks docs launch
 
 clean:
 	rm -rf $(VENV) build install log runs *.egg-info

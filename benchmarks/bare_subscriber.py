@@ -19,9 +19,21 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 #: what the estimator and the controller read and publish in the chaos run
-TOPICS = ("/odom", "/joint_states", "/reference", "/slip_ukf/applied_torque", "/slip_ukf/odom",
-          "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/slip_ukf/nis",
-          "/slip_ukf/step_status", "/wheel_left/torque", "/wheel_right/torque", "/diagnostics")
+TOPICS = (
+    "/odom",
+    "/joint_states",
+    "/reference",
+    "/slip_ukf/applied_torque",
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/slip_ukf/nis",
+    "/slip_ukf/step_status",
+    "/wheel_left/torque",
+    "/wheel_right/torque",
+    "/diagnostics",
+)
 ECHO = {"/odom": "/bare/odom", "/joint_states": "/bare/joint_states"}
 
 
@@ -45,6 +57,7 @@ def main(argv: list[str]) -> int:
             counts[topic] += 1
             if pub is not None:
                 pub.publish(raw)
+
         return cb
 
     for topic in TOPICS:

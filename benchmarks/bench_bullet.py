@@ -31,9 +31,7 @@ TORQUE = (0.6, 0.5)  # N·m: a gentle left curve, no slip
 
 
 def run(seconds: float, **kw) -> dict[str, float]:
-    plant = BulletPlant(
-        dt=0.01, rng=np.random.default_rng(1), initial_pose=(1.0, 1.0, math.pi / 4), **kw
-    )
+    plant = BulletPlant(dt=0.01, rng=np.random.default_rng(1), initial_pose=(1.0, 1.0, math.pi / 4), **kw)
     try:
         plant.reset()
         steps = int(round(seconds / plant.dt))
@@ -80,6 +78,7 @@ def counting(entry: list[float], fn: functools.partial):
         finally:
             entry[0] += 1
             entry[1] += clock() - t0
+
     return call
 
 
@@ -101,8 +100,10 @@ def profile(seconds: float) -> None:
     kw = {"dt": 0.01, "initial_pose": (1.0, 1.0, math.pi / 4)}
     calls: dict[str, list[float]] = {}
     total = 0.0
-    with BulletPlant(rng=np.random.default_rng(1), **kw) as plain, \
-            BulletPlant(rng=np.random.default_rng(1), **kw) as wrapped:
+    with (
+        BulletPlant(rng=np.random.default_rng(1), **kw) as plain,
+        BulletPlant(rng=np.random.default_rng(1), **kw) as wrapped,
+    ):
         plain.reset(), wrapped.reset()
         count_calls(wrapped, calls)
         for _ in range(blocks):
@@ -122,17 +123,21 @@ def profile(seconds: float) -> None:
     total /= steps
     rows = sorted(((n, c, t - c * inner) for n, (c, t) in counts.items()), key=lambda r: -r[2])
     spent = sum(t for _, _, t in rows)
-    print(f"\nprofile of one creep control step ({steps} steps, thread CPU time, load {os.getloadavg()[0]:.2f}): "
-          f"{total * 1e6:.0f} µs in all\n")
+    print(
+        f"\nprofile of one creep control step ({steps} steps, thread CPU time, load {os.getloadavg()[0]:.2f}): "
+        f"{total * 1e6:.0f} µs in all\n"
+    )
     print("| PyBullet call | calls per step | µs per step | µs per call |")
     print("|---|---|---|---|")
     for name, n, t in rows:
         print(f"| {name} | {n:.2f} | {t * 1e6:.1f} | {t / n * 1e6:.2f} |")
     print(f"| all | {sum(n for _, n, _ in rows):.2f} | {spent * 1e6:.1f} | |")
     step_s = next((t for n, _, t in rows if n == "stepSimulation"), 0.0)
-    print(f"\nstepSimulation {step_s * 1e6:.0f} µs = {step_s / total:.0%} of the step; the other PyBullet calls "
-          f"{(spent - step_s) * 1e6:.0f} µs = {(spent - step_s) / total:.0%}; the Python around them "
-          f"{(total - spent) * 1e6:.0f} µs = {(total - spent) / total:.0%}")
+    print(
+        f"\nstepSimulation {step_s * 1e6:.0f} µs = {step_s / total:.0%} of the step; the other PyBullet calls "
+        f"{(spent - step_s) * 1e6:.0f} µs = {(spent - step_s) / total:.0%}; the Python around them "
+        f"{(total - spent) * 1e6:.0f} µs = {(total - spent) / total:.0%}"
+    )
 
 
 def main() -> None:
@@ -149,8 +154,10 @@ def main() -> None:
         cases += [
             ("coulomb, explicit sub-steps (torque sent before each)", {**coulomb, "internal_substeps": False}),
             ("coulomb, full articulated model (torso/arm servos)", {**coulomb, "rigid_upper_body": False}),
-            ("creep, 60 N tow and 5° incline (extra forces each sub-step)",
-             {"tow_force": 60.0, "ground_incline": 0.087}),
+            (
+                "creep, 60 N tow and 5° incline (extra forces each sub-step)",
+                {"tow_force": 60.0, "ground_incline": 0.087},
+            ),
         ]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"PyBullet plant, 100 Hz control, {args.seconds:g} s simulated, torques {TORQUE} N·m")
@@ -171,8 +178,10 @@ def main() -> None:
         verdict = "meets" if r["rtf"] >= target else "MISSES"
         ratio = r["rtf"] / target
         print(f"\n{what}: real-time factor {r['rtf']:.1f}× = {ratio:.2f} × the {target:g}× target: {verdict} it")
-    print(f"creep / coulomb speed ratio in this run: {creep['rtf'] / rigid['rtf']:.2f} "
-          f"(CPU: {creep['rtf_cpu'] / rigid['rtf_cpu']:.2f})")
+    print(
+        f"creep / coulomb speed ratio in this run: {creep['rtf'] / rigid['rtf']:.2f} "
+        f"(CPU: {creep['rtf_cpu'] / rigid['rtf_cpu']:.2f})"
+    )
     print("(wall-clock numbers depend on what else runs on the machine; the CPU RTF column does less so)")
     profile(min(args.seconds, 10.0))
 

@@ -67,8 +67,19 @@ def run_campaign(spec: Path, draws: int, workers: int, out: Path) -> dict:
     """The command's wall and CPU seconds and its rows (from the journal)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     load0, tic = load(), time.perf_counter()
-    cmd = [sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", str(spec), "--out", str(out), "--workers",
-           str(workers), "--limit", str(draws), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "slip_ukf_ros.app.campaign.cli",
+        str(spec),
+        "--out",
+        str(out),
+        "--workers",
+        str(workers),
+        "--limit",
+        str(draws),
+        "--quiet",
+    ]
     subprocess.run(cmd, check=True, capture_output=True)
     wall = time.perf_counter() - tic
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -82,8 +93,10 @@ def report(name: str, spec: Path, draws: int, workers: int, duration: float, bas
     ok = [x for x in r["rows"] if x["status"] == "ok"]
     rtf = len(ok) * duration / r["wall"] / workers
     ideal = base * draws / workers
-    print(f"\n{name}: {draws} draws of {duration:g} s on {workers} workers ({len(ok)} ok); "
-          f"load average {r['load'][0]:.2f} -> {r['load'][1]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"\n{name}: {draws} draws of {duration:g} s on {workers} workers ({len(ok)} ok); "
+        f"load average {r['load'][0]:.2f} -> {r['load'][1]:.2f} on {os.cpu_count()} cores"
+    )
     print("| figure | value |\n|---|---|")
     print(f"| command wall s | {r['wall']:.1f} |")
     print(f"| draws per s | {draws / r['wall']:.1f} |")
@@ -106,12 +119,18 @@ PARTS = (
     ("creep contact (plants/contact.py)", lambda f, n: f.endswith("plants/contact.py")),
     ("PyBullet plant, our Python (sensing, sub-step loop, tow)", lambda f, n: "/plants/" in f),
     ("ODE closed loop, compiled (the simulation)", lambda f, n: f.endswith("jit/closed_loop.py")),
-    ("scoring (metrics.json)", lambda f, n: any(x in f for x in ("analysis/", "core/scoring", "core/metrics",
-                                                                 "linalg"))),
+    (
+        "scoring (metrics.json)",
+        lambda f, n: any(x in f for x in ("analysis/", "core/scoring", "core/metrics", "linalg")),
+    ),
     ("divergence scan", lambda f, n: f.endswith("core/divergence.py")),
     ("filter, controller, per-step loop", lambda f, n: "/core/" in f or "jit" in f),
-    ("configuration, draw, row", lambda f, n: any(x in f for x in ("slip_ukf_ros/app/campaign/", "slip_ukf_ros/config",
-                                                                   "param_file", "factory"))),
+    (
+        "configuration, draw, row",
+        lambda f, n: any(
+            x in f for x in ("slip_ukf_ros/app/campaign/", "slip_ukf_ros/config", "param_file", "factory")
+        ),
+    ),
 )
 
 
@@ -159,6 +178,7 @@ def named(_name: str, fn: functools.partial) -> Callable:
 
     def call(*args: Any, **kwargs: Any) -> Any:
         return func(*head, *args, **keywords, **kwargs)
+
     return call
 
 
@@ -184,8 +204,10 @@ def draw_profile(spec_path: Path, draws: int, duration: float | None = None) -> 
         label = next((lb for lb, test in PARTS if test(file, name)), "the rest (interpreter, numpy glue)")
         groups[label] = groups.get(label, 0.0) + tottime
     total = sum(groups.values())
-    print(f"\nwhere a draw's time goes: {spec_path.name}, {draws} draws in one process, cProfile own time "
-          f"({cpu / draws * 1e3:.0f} ms CPU a draw profiled; load {load():.2f})\n")
+    print(
+        f"\nwhere a draw's time goes: {spec_path.name}, {draws} draws in one process, cProfile own time "
+        f"({cpu / draws * 1e3:.0f} ms CPU a draw profiled; load {load():.2f})\n"
+    )
     print("| part | share |\n|---|---|")
     for label, t in sorted(groups.items(), key=lambda x: -x[1]):
         print(f"| {label} | {t / total:.1%} |")
@@ -211,11 +233,13 @@ def bullet_floor(duration: float) -> None:
     step_s = calls.get("stepSimulation", [0, 0.0])[1] / steps
     other = sum(t for n, (_, t) in calls.items() if n != "stepSimulation") / steps
     per = cpu / steps
-    print(f"\nE9 draw 0, {duration:g} s, not profiled (thread CPU, load {load():.2f}): {per * 1e6:.0f} µs a control "
-          f"step = {0.01 / per:.1f}× real time; stepSimulation {step_s * 1e6:.0f} µs ({step_s / per:.0%}), the other "
-          f"PyBullet calls {other * 1e6:.0f} µs ({other / per:.0%}), the rest (our Python: contact, sensing, filter, "
-          f"controller, loop) {(per - step_s - other) * 1e6:.0f} µs; the PyBullet calls alone would allow "
-          f"{0.01 / (step_s + other):.0f}× real time")
+    print(
+        f"\nE9 draw 0, {duration:g} s, not profiled (thread CPU, load {load():.2f}): {per * 1e6:.0f} µs a control "
+        f"step = {0.01 / per:.1f}× real time; stepSimulation {step_s * 1e6:.0f} µs ({step_s / per:.0%}), the other "
+        f"PyBullet calls {other * 1e6:.0f} µs ({other / per:.0%}), the rest (our Python: contact, sensing, filter, "
+        f"controller, loop) {(per - step_s - other) * 1e6:.0f} µs; the PyBullet calls alone would allow "
+        f"{0.01 / (step_s + other):.0f}× real time"
+    )
 
 
 def main() -> None:
@@ -236,15 +260,19 @@ def main() -> None:
         e2 = report("campaign_e2", E2, args.e2_draws, args.workers, 100.0, e2_base, Path(tmp))
         scaled = e2["wall"] * 1000 / args.e2_draws
         cpu_scaled = e2["cpu_wall"] * 1000 / args.e2_draws
-        print(f"\nE2: {scaled:.1f} s wall for 1000 draws (target ≤ {E2_TARGET_S:g} s): "
-              f"{'meets it' if scaled <= E2_TARGET_S else 'misses it'} ({E2_TARGET_S / scaled:.2f} × the target); "
-              f"CPU-bound {cpu_scaled:.1f} s ({E2_TARGET_S / cpu_scaled:.2f} × the target)")
+        print(
+            f"\nE2: {scaled:.1f} s wall for 1000 draws (target ≤ {E2_TARGET_S:g} s): "
+            f"{'meets it' if scaled <= E2_TARGET_S else 'misses it'} ({E2_TARGET_S / scaled:.2f} × the target); "
+            f"CPU-bound {cpu_scaled:.1f} s ({E2_TARGET_S / cpu_scaled:.2f} × the target)"
+        )
         e9_base = baseline_s(E9, max(1, args.baseline_draws // 20))
         e9 = report("campaign_e9", E9, args.e9_draws, args.workers, 60.0, e9_base, Path(tmp))
         verdict = "meets it" if e9["rtf"] >= E9_TARGET_RTF else "misses it"
-        print(f"\nE9: {e9['rtf']:.1f}× real time per core, wall (target ≥ {E9_TARGET_RTF:g}×): "
-              f"{verdict} ({e9['rtf'] / E9_TARGET_RTF:.2f} × the target); CPU {e9['cpu_rtf']:.1f}× "
-              f"({e9['cpu_rtf'] / E9_TARGET_RTF:.2f} × the target)")
+        print(
+            f"\nE9: {e9['rtf']:.1f}× real time per core, wall (target ≥ {E9_TARGET_RTF:g}×): "
+            f"{verdict} ({e9['rtf'] / E9_TARGET_RTF:.2f} × the target); CPU {e9['cpu_rtf']:.1f}× "
+            f"({e9['cpu_rtf'] / E9_TARGET_RTF:.2f} × the target)"
+        )
     print("(wall-clock numbers depend on what else runs on the machine: see the load averages)")
 
 

@@ -62,18 +62,24 @@ def _time_steps(f, tau: np.ndarray, y: np.ndarray, steps: int, filterpy: bool, s
 
 def time_filters(log, params, est: dict, steps: int, repeat: int) -> dict[str, float]:
     """Best seconds per predict+update: compiled, numpy reference and FilterPy, interleaved."""
-    settings = UKFSettings(est["alpha"], est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]),
-                           slip_bounds=None)
+    settings = UKFSettings(
+        est["alpha"], est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]), slip_bounds=None
+    )
     x0, P0 = np.asarray(est["x0"], dtype=float), np.diag(est["p0_diag"])
     tau = model_force(params, log.axle)
     best = {"compiled": np.inf, "split": np.inf, "numpy": np.inf, "filterpy": np.inf}
     for _ in range(repeat):
         for name in best:
             if name == "filterpy":
-                f = UnscentedKalmanFilter(7, 5, 0.01, hx=lambda x: x[:5].copy(),
-                                          fx=lambda x, dt, tau: process_model(params, x, tau, dt),
-                                          points=MerweScaledSigmaPoints(7, est["alpha"], est["beta"], est["kappa"]),
-                                          residual_z=_residual_z)
+                f = UnscentedKalmanFilter(
+                    7,
+                    5,
+                    0.01,
+                    hx=lambda x: x[:5].copy(),
+                    fx=lambda x, dt, tau: process_model(params, x, tau, dt),
+                    points=MerweScaledSigmaPoints(7, est["alpha"], est["beta"], est["kappa"]),
+                    residual_z=_residual_z,
+                )
                 f.x, f.P, f.Q, f.R = x0.copy(), P0.copy(), settings.Q, settings.R
                 n = max(steps // 10, 100)
             else:
@@ -102,8 +108,10 @@ def time_command(argv: list[str], repeat: int, env: dict | None = None) -> float
 def commands(tmp: Path, repeat: int) -> dict[str, float]:
     run = tmp / "run"
     sim = lambda out: [*_command("slip-ukf-sim"), str(E2), "--out", str(out), "--overwrite"]  # noqa: E731
-    out = {"sim": time_command(sim(run), repeat),
-           "sim_numpy": time_command(sim(tmp / "run_numpy"), 1, {"SLIP_UKF_JIT": "0"})}
+    out = {
+        "sim": time_command(sim(run), repeat),
+        "sim_numpy": time_command(sim(tmp / "run_numpy"), 1, {"SLIP_UKF_JIT": "0"}),
+    }
     reest = lambda o: [*_command("slip-ukf-reestimate"), str(run), str(E2), "--out", str(o), "--overwrite"]  # noqa: E731
     out["reestimate"] = time_command(reest(tmp / "re"), repeat)
     out["reestimate_numpy"] = time_command(reest(tmp / "re_numpy"), 1, {"SLIP_UKF_JIT": "0"})
@@ -140,17 +148,27 @@ def main() -> None:
     fp = t["filterpy"] / t["compiled"]
     ref = t["filterpy"] / t["numpy"]
     print(f"| FilterPy / compiled | {fp:.1f}× (numpy reference {ref:.1f}×) | ≥ 50× | {fp / 50:.2f} |")
-    print(f"| E2 100 s loop in-process (plant, filter, controller), fused in one compiled call | {wall:.3f} s "
-          f"= {100 / wall:.0f}× real time | | |")
-    print(f"| the same loop step by step (compiled steps; fused off) | {wall_steps:.3f} s = {100 / wall_steps:.0f}× "
-          f"real time (fused {wall_steps / wall:.0f}× faster) | | |")
-    print(f"| whole `slip-ukf-sim` E2 100 s, start to exit | {c['sim']:.2f} s = {100 / c['sim']:.0f}× real time "
-          f"(SLIP_UKF_JIT=0: {c['sim_numpy']:.2f} s) | ≥ 100× | {100 / c['sim'] / 100:.2f} |")
-    print(f"| `slip-ukf-reestimate` of that run, start to exit | {c['reestimate']:.2f} s "
-          f"(SLIP_UKF_JIT=0: {c['reestimate_numpy']:.2f} s) | ≤ 0.5 s | {0.5 / c['reestimate']:.2f} |")
+    print(
+        f"| E2 100 s loop in-process (plant, filter, controller), fused in one compiled call | {wall:.3f} s "
+        f"= {100 / wall:.0f}× real time | | |"
+    )
+    print(
+        f"| the same loop step by step (compiled steps; fused off) | {wall_steps:.3f} s = {100 / wall_steps:.0f}× "
+        f"real time (fused {wall_steps / wall:.0f}× faster) | | |"
+    )
+    print(
+        f"| whole `slip-ukf-sim` E2 100 s, start to exit | {c['sim']:.2f} s = {100 / c['sim']:.0f}× real time "
+        f"(SLIP_UKF_JIT=0: {c['sim_numpy']:.2f} s) | ≥ 100× | {100 / c['sim'] / 100:.2f} |"
+    )
+    print(
+        f"| `slip-ukf-reestimate` of that run, start to exit | {c['reestimate']:.2f} s "
+        f"(SLIP_UKF_JIT=0: {c['reestimate_numpy']:.2f} s) | ≤ 0.5 s | {0.5 / c['reestimate']:.2f} |"
+    )
     print(f"| python start + `import slip_ukf_ros.app.sim` (in both commands) | {c['python_start']:.2f} s | | |")
-    print(f"| batched UKF, N = 1000, compiled | {rate:,.0f} filter-steps/s (predict and update as two calls "
-          f"{rate_split:,.0f}; numpy {rate_np:,.0f}) | ≥ 1,000,000 | {rate / 1e6:.2f} |")
+    print(
+        f"| batched UKF, N = 1000, compiled | {rate:,.0f} filter-steps/s (predict and update as two calls "
+        f"{rate_split:,.0f}; numpy {rate_np:,.0f}) | ≥ 1,000,000 | {rate / 1e6:.2f} |"
+    )
 
 
 if __name__ == "__main__":

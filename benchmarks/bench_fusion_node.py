@@ -44,11 +44,30 @@ ROOT = Path(__file__).resolve().parents[1]
 S2 = ROOT / "params" / "e9_creep_incline_circle_s2.yaml"
 IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
 POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"
-S2_ARGS = ("-p", "estimator:imu0:=base_imu", "-p", f"estimator:imu0_config:={IMU0}", "-p", "estimator:pose0:=amcl_pose",
-           "-p", f"estimator:pose0_config:={POSE0}", "-p", "estimator:pose0_rejection_threshold:=5.0",
-           "-p", "estimator:torque_source:=joint_states", "-p", "estimator:sensor_timeout:=0.2")
-OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/slip_ukf/nis",
-           "/slip_ukf/step_status")
+S2_ARGS = (
+    "-p",
+    "estimator:imu0:=base_imu",
+    "-p",
+    f"estimator:imu0_config:={IMU0}",
+    "-p",
+    "estimator:pose0:=amcl_pose",
+    "-p",
+    f"estimator:pose0_config:={POSE0}",
+    "-p",
+    "estimator:pose0_rejection_threshold:=5.0",
+    "-p",
+    "estimator:torque_source:=joint_states",
+    "-p",
+    "estimator:sensor_timeout:=0.2",
+)
+OUTPUTS = (
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/slip_ukf/nis",
+    "/slip_ukf/step_status",
+)
 INPUTS = ("/joint_states", "/base_imu", "/amcl_pose")
 JS_OFFSET_NS = 3_000_000
 READY_LINE = "endpoints matched: ready"
@@ -69,12 +88,24 @@ def messages(duration: float) -> tuple[list[tuple[int, int, str, bytes]], dict]:
         if reading.kind in ("imu", "loc_pose"):
             topic = "/base_imu" if reading.kind == "imu" else "/amcl_pose"
             msg = robot_msgs.reading_message(T, reading)
-            out.append((reading.arrival_ns, reading.stamp_ns, topic,
-                        bytes(store.serialize_cdr(msg, robot_msgs.topic_type(topic)))))
+            out.append(
+                (
+                    reading.arrival_ns,
+                    reading.stamp_ns,
+                    topic,
+                    bytes(store.serialize_cdr(msg, robot_msgs.topic_type(topic))),
+                )
+            )
     for k, t in enumerate(log.t[:-1]):
         stamp = int(round(t * 1e9)) + JS_OFFSET_NS
-        msg = msgs.joint_state(T, msgs.Nanoseconds(stamp), msgs.WHEEL_JOINTS, position=(0.0, 0.0),
-                               velocity=log.measurement[k, 3:5], effort=log.applied[k])
+        msg = msgs.joint_state(
+            T,
+            msgs.Nanoseconds(stamp),
+            msgs.WHEEL_JOINTS,
+            position=(0.0, 0.0),
+            velocity=log.measurement[k, 3:5],
+            effort=log.applied[k],
+        )
         out.append((stamp, stamp, "/joint_states", bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))))
     out.sort(key=lambda m: (m[0], m[1]))
     return out, config.to_param_file()
@@ -132,12 +163,23 @@ def run(duration: float, folder: Path) -> dict:
     domain, lock = domains.acquire()
     profile = folder / "fastdds.xml"
     profile.write_text(FASTDDS_PROFILE)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               SLIP_UKF_TRACE_DIR=str(folder), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
-               FASTDDS_DEFAULT_PROFILES_FILE=str(profile), PYTHONUNBUFFERED="1")
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        SLIP_UKF_TRACE_DIR=str(folder),
+        FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
+        FASTDDS_DEFAULT_PROFILES_FILE=str(profile),
+        PYTHONUNBUFFERED="1",
+    )
     log = folder / "estimator.log"
-    proc = subprocess.Popen([sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "--params-file",
-                             str(params), *S2_ARGS], env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "--params-file", str(params), *S2_ARGS],
+        env=env,
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("feeder", context=ctx)
@@ -148,9 +190,17 @@ def run(duration: float, folder: Path) -> dict:
     # readiness wants a controller and a recorder on the outputs: best-effort stand-ins, so that this
     # busy process never holds the node's reliable writers back
     lossy = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-    subs = [node.create_subscription(types(robot_msgs.topic_type(t)), t, lambda _r: None,
-                                     lossy if t != msgs.RUN_CONTROL else qos_for(t), raw=True)
-            for t in (*OUTPUTS, msgs.RUN_CONTROL) for _ in range(2)]
+    subs = [
+        node.create_subscription(
+            types(robot_msgs.topic_type(t)),
+            t,
+            lambda _r: None,
+            lossy if t != msgs.RUN_CONTROL else qos_for(t),
+            raw=True,
+        )
+        for t in (*OUTPUTS, msgs.RUN_CONTROL)
+        for _ in range(2)
+    ]
     try:
         while READY_LINE not in log.read_text():  # its endpoints matched: it takes messages from now on
             executor.spin_once(timeout_sec=0.05)
@@ -185,15 +235,26 @@ def run(duration: float, folder: Path) -> dict:
     counts = {t: sum(1 for _, _, topic, _ in stream if topic == t) for t in INPUTS}
     final = [line for line in log.read_text().splitlines() if "final values" in line]
     values = json.loads(final[-1].split("final values ", 1)[1]) if final else {}
-    taken = {k: values.get(k) for k in ("joint_states_received", "imu0_received", "pose0_received", "steps",
-                                         "merged_late", "replayed")}
+    taken = {
+        k: values.get(k)
+        for k in ("joint_states_received", "imu0_received", "pose0_received", "steps", "merged_late", "replayed")
+    }
     taken_n = sum(int(taken[k] or 0) for k in ("joint_states_received", "imu0_received", "pose0_received"))
     cpu_us = 1e6 * cpu / max(taken_n, 1)
-    return {"duration_s": duration, "messages": counts, "estimator": taken,
-            "cpu_us_per_message": cpu_us, "cpu_percent_at_the_stream_rate": cpu_us * len(stream) / duration / 1e4,
-            "latency_ms_median": float(np.median(lat)), "latency_ms_p99": float(np.percentile(lat, 99)),
-            "latency_ms_max": float(lat.max()), "latencies": int(lat.size), "cpu_percent_of_one_core": 100 * cpu / wall,
-            "load_average_1min": os.getloadavg()[0], "targets": {"p99_ms": 2.0, "cpu_percent": 15.0}}
+    return {
+        "duration_s": duration,
+        "messages": counts,
+        "estimator": taken,
+        "cpu_us_per_message": cpu_us,
+        "cpu_percent_at_the_stream_rate": cpu_us * len(stream) / duration / 1e4,
+        "latency_ms_median": float(np.median(lat)),
+        "latency_ms_p99": float(np.percentile(lat, 99)),
+        "latency_ms_max": float(lat.max()),
+        "latencies": int(lat.size),
+        "cpu_percent_of_one_core": 100 * cpu / wall,
+        "load_average_1min": os.getloadavg()[0],
+        "targets": {"p99_ms": 2.0, "cpu_percent": 15.0},
+    }
 
 
 def main() -> int:

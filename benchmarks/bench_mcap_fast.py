@@ -44,13 +44,14 @@ def write(path: Path, messages: list[tuple[str, int, bytes]], how: str) -> float
     """Seconds to write ``messages`` into ``path`` the way ``how`` names."""
     topics = list(msgs.TOPICS)
     t0 = time.perf_counter()
-    with McapFileWriter(path, overwrite=True, fast=how != 'library') as bag:
+    with McapFileWriter(path, overwrite=True, fast=how != "library") as bag:
         for topic in topics:
             bag.add_topic(topic)
-        if how == 'write_many':
+        if how == "write_many":
             index = {t: j for j, t in enumerate(topics)}
-            bag.write_many(topics, [index[t] for t, _, _ in messages], [s for _, s, _ in messages],
-                           [d for _, _, d in messages])
+            bag.write_many(
+                topics, [index[t] for t, _, _ in messages], [s for _, s, _ in messages], [d for _, _, d in messages]
+            )
         else:
             for topic, t_ns, data in messages:
                 bag.write(topic, t_ns, data, trusted=True)
@@ -59,9 +60,9 @@ def write(path: Path, messages: list[tuple[str, int, bytes]], how: str) -> float
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=100.0)
-    ap.add_argument('--rate', type=float, default=100.0)
-    ap.add_argument('--repeat', type=int, default=3)
+    ap.add_argument("--duration", type=float, default=100.0)
+    ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     messages = run_messages(args.duration, args.rate)
     n = len(messages)
@@ -69,16 +70,16 @@ def main() -> None:
         best: dict[str, float] = {}
         files: dict[str, bytes] = {}
         for _ in range(args.repeat):
-            for how in ('library', 'write', 'write_many'):
-                path = Path(tmp) / f'{how}.mcap'
-                best[how] = min(best.get(how, float('inf')), write(path, messages, how))
+            for how in ("library", "write", "write_many"):
+                path = Path(tmp) / f"{how}.mcap"
+                best[how] = min(best.get(how, float("inf")), write(path, messages, how))
                 files[how] = path.read_bytes()
-    print(f'{n} messages, {len(files["library"]) / 1e6:.1f} MB (zstd), best of {args.repeat}:')
+    print(f"{n} messages, {len(files['library']) / 1e6:.1f} MB (zstd), best of {args.repeat}:")
     for how, dt in best.items():
-        print(f'  {how:<11} {dt:7.3f} s {n / dt:>11,.0f} msg/s  {best["library"] / dt:5.2f}x the library')
-    same = files['library'] == files['write'] == files['write_many']
-    print(f'files byte-identical: {same}')
+        print(f"  {how:<11} {dt:7.3f} s {n / dt:>11,.0f} msg/s  {best['library'] / dt:5.2f}x the library")
+    same = files["library"] == files["write"] == files["write_many"]
+    print(f"files byte-identical: {same}")
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     main()

@@ -48,8 +48,12 @@ def run(plant, seconds: float, split: bool) -> dict[str, float]:
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     assert np.all(np.isfinite(sample.pose))
     sim = steps * plant.dt
-    return {"rtf_cpu": sim / cpu, "rtf_wall": sim / wall, "physics_us": physics / steps * 1e6,
-            "sensing_us": sensing / steps * 1e6}
+    return {
+        "rtf_cpu": sim / cpu,
+        "rtf_wall": sim / wall,
+        "physics_us": physics / steps * 1e6,
+        "sensing_us": sensing / steps * 1e6,
+    }
 
 
 def main() -> int:
@@ -58,11 +62,14 @@ def main() -> int:
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; {args.seconds:g} s simulated per run")
     rows = {
-        "mujoco, E9 world (frozen upper body)": run(MujocoPlant(rng=np.random.default_rng(1), **E9), args.seconds,
-                                                    False),
+        "mujoco, E9 world (frozen upper body)": run(
+            MujocoPlant(rng=np.random.default_rng(1), **E9), args.seconds, False
+        ),
         "mujoco, full model (torso + arm servos)": run(
             MujocoPlant(rng=np.random.default_rng(1), torso_times=[0.0, 10.0], torso_values=[0.0, 0.2], **E9),
-            args.seconds, False),
+            args.seconds,
+            False,
+        ),
     }
     split = run(MujocoPlant(rng=np.random.default_rng(1), **E9), args.seconds, True)
     try:
@@ -80,8 +87,10 @@ def main() -> int:
     base = rows.get("pybullet creep, same world (baseline)")
     if base:
         print(f"mujoco / pybullet creep (same run, CPU): {head / base['rtf_cpu']:.2f}×")
-    print(f"target {TARGET_RTF:g}× on one core: {head:.1f}× ({head / TARGET_RTF:.2f} of the target) "
-          f"{'PASS' if ok else 'FAIL'}")
+    print(
+        f"target {TARGET_RTF:g}× on one core: {head:.1f}× ({head / TARGET_RTF:.2f} of the target) "
+        f"{'PASS' if ok else 'FAIL'}"
+    )
     return 0 if ok else 1
 
 

@@ -69,8 +69,9 @@ def best_fields(codes: list[str]) -> list[float]:
 def phases(run: Path, tmp: Path, repeat: int) -> list[float]:
     """Best CPU seconds of each phase (imports, read, numba import, estimate, write) and the wall total, each
     in a fresh interpreter."""
-    return best_fields([f"RUN = {str(run)!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
-                        for k in range(repeat)])
+    return best_fields(
+        [f"RUN = {str(run)!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES for k in range(repeat)]
+    )
 
 
 def main() -> None:
@@ -80,8 +81,11 @@ def main() -> None:
     bindir = Path(sys.executable).parent
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        subprocess.run([str(bindir / "slip-ukf-sim"), str(E2), "--out", str(tmp / "run"), "--quiet"],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [str(bindir / "slip-ukf-sim"), str(E2), "--out", str(tmp / "run"), "--quiet"],
+            check=True,
+            capture_output=True,
+        )
         run = tmp / "run" / "run.mcap"
         base = [str(bindir / "slip-ukf-reestimate"), str(run), str(E2), "--overwrite", "--quiet"]
         whole = command_s([*base, "--out", str(tmp / "re")], args.repeat)
@@ -91,15 +95,19 @@ def main() -> None:
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| figure | value | target | ratio to target |")
     print("|---|---|---|---|")
-    print(f"| `slip-ukf-reestimate` 100 s E2, start to exit | {whole:.2f} s | ≤ {TARGET_S} s "
-          f"| {TARGET_S / whole:.2f} |")
+    print(
+        f"| `slip-ukf-reestimate` 100 s E2, start to exit | {whole:.2f} s | ≤ {TARGET_S} s | {TARGET_S / whole:.2f} |"
+    )
     print(f"| the same with `--no-mcap` | {no_mcap:.2f} s | | {TARGET_S / no_mcap:.2f} |")
     print(f"| python start + `import slip_ukf_ros.analysis.reestimate` | {start:.2f} s | | |")
     total = imp + read + numba + est + write
-    for name, cpu in (("imports", imp), ("read the bag (load_inputs)", read),
-                      ("import numba and the kernel modules", numba),
-                      ("filter (reestimate: first kernel load, the series)", est),
-                      ("write reestimated.mcap", write)):
+    for name, cpu in (
+        ("imports", imp),
+        ("read the bag (load_inputs)", read),
+        ("import numba and the kernel modules", numba),
+        ("filter (reestimate: first kernel load, the series)", est),
+        ("write reestimated.mcap", write),
+    ):
         print(f"| phase: {name} | {cpu:.3f} CPU s ({cpu / total:.0%}) | | |")
     print(f"| phases in one process | {total:.3f} CPU s, {wall:.3f} s wall | | |")
 

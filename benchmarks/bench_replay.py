@@ -38,12 +38,20 @@ def replay_once(run: Path, tmp: Path, env: dict[str, str]) -> dict[str, float]:
     """One real-time replay of ``run``'s /clock: the figures in ms."""
     recorded = rd.read_series(run / "run.mcap", ["/clock"])["/clock"]["stamp_ns"]
     out = tmp / "arrivals.json"
-    probe = subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "clock_probe.py"), str(len(recorded)),
-                              str(out)], env=env, stdout=subprocess.PIPE, text=True)
+    probe = subprocess.Popen(
+        [sys.executable, str(ROOT / "benchmarks" / "clock_probe.py"), str(len(recorded)), str(out)],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert probe.stdout.readline().strip() == "probe up"
-        r = subprocess.run([str(BIN / "slip-ukf-replay"), str(run), "--topics", "/clock", "--wait-subscribers", "1",
-                            "--realtime"], env=env, capture_output=True, text=True)
+        r = subprocess.run(
+            [str(BIN / "slip-ukf-replay"), str(run), "--topics", "/clock", "--wait-subscribers", "1", "--realtime"],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if r.returncode != 0:
             raise SystemExit(f"slip-ukf-replay failed: {r.stderr}")
         probe.wait(120)
@@ -55,8 +63,12 @@ def replay_once(run: Path, tmp: Path, env: dict[str, str]) -> dict[str, float]:
         raise SystemExit(f"the probe got {len(rows)} of {len(recorded)} stamps (or out of order)")
     err_ms = np.abs(np.diff(rows[:, 0]) - np.diff(rows[:, 1])) / 1e6
     drift = ((rows[-1, 0] - rows[0, 0]) - (rows[-1, 1] - rows[0, 1])) / 1e6
-    return {"median": float(np.median(err_ms)), "p99": float(np.percentile(err_ms, 99)),
-            "max": float(err_ms.max()), "drift": abs(float(drift))}
+    return {
+        "median": float(np.median(err_ms)),
+        "p99": float(np.percentile(err_ms, 99)),
+        "max": float(err_ms.max()),
+        "drift": abs(float(drift)),
+    }
 
 
 def main() -> None:
@@ -65,12 +77,20 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     domain, lock = domains.acquire()
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain),
-           "PYTHONUNBUFFERED": "1"}
+    env = {
+        **os.environ,
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_DOMAIN_ID": str(domain),
+        "PYTHONUNBUFFERED": "1",
+    }
     with tempfile.TemporaryDirectory() as tmp_name, lock:
         tmp = Path(tmp_name)
-        sim = subprocess.run([str(BIN / "slip-ukf-sim"), str(E2), "--set", f"duration={args.duration}", "--out",
-                              str(tmp / "run")], env=env, capture_output=True, text=True)
+        sim = subprocess.run(
+            [str(BIN / "slip-ukf-sim"), str(E2), "--set", f"duration={args.duration}", "--out", str(tmp / "run")],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if sim.returncode != 0:
             raise SystemExit(f"slip-ukf-sim failed: {sim.stderr}")
         print(f"replay --realtime of /clock, {args.duration:g} s at 100 Hz, domain {domain}")

@@ -86,8 +86,10 @@ def main() -> None:
     fused, split = np.zeros(5), np.zeros(5)
     for i in range(5):
         fused[i], split[i] = batched_throughput(1000, 40), batched_throughput(1000, 40, split=True)
-    print(f"| batched UKF, N = 1000, best of 5 fused / split (predict, update: two calls) | {fused.max():,.0f} / "
-          f"{split.max():,.0f} filter-steps/s | | {fused.max() / split.max():.2f} |")
+    print(
+        f"| batched UKF, N = 1000, best of 5 fused / split (predict, update: two calls) | {fused.max():,.0f} / "
+        f"{split.max():,.0f} filter-steps/s | | {fused.max() / split.max():.2f} |"
+    )
     print(f"| load average after the batched rows | {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores | | |")
     rtf_ode, _ = loop_rtf("e2_ode_alpha0001_bezier.yaml", 20.0)
     rtf_bullet, plant_share = bullet_loop("e8_bullet_low_friction_tuned.yaml", 20.0)

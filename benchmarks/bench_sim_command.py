@@ -49,8 +49,12 @@ print(c1 - c0, c2 - c1, c3 - c2, c4 - c3, time.perf_counter() - w0, log.wall_s)
 def phases(sets: list[str], tmp: Path, repeat: int) -> list[float]:
     """Best CPU seconds of imports, numba import, loop, write, the wall total and the loop's own
     wall (``log.wall_s``), each in a fresh interpreter."""
-    return best_fields([f"PARAMS = {str(E2)!r}\nSETS = {sets!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
-                        for k in range(repeat)])
+    return best_fields(
+        [
+            f"PARAMS = {str(E2)!r}\nSETS = {sets!r}\nOUT = {str(tmp / f'phases{k}.mcap')!r}\n" + PHASES
+            for k in range(repeat)
+        ]
+    )
 
 
 def main() -> None:
@@ -70,13 +74,18 @@ def main() -> None:
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     print("| figure | value | target | ratio to target |")
     print("|---|---|---|---|")
-    print(f"| `slip-ukf-sim` E2 ODE {args.duration:g} s, start to exit | {whole:.2f} s = {rtf:.0f}× real time "
-          f"| ≥ {TARGET_RTF:.0f}× | {rtf / TARGET_RTF:.2f} |")
+    print(
+        f"| `slip-ukf-sim` E2 ODE {args.duration:g} s, start to exit | {whole:.2f} s = {rtf:.0f}× real time "
+        f"| ≥ {TARGET_RTF:.0f}× | {rtf / TARGET_RTF:.2f} |"
+    )
     print(f"| python start + `import slip_ukf_ros.app.sim` | {start:.2f} s | | |")
     total = imp + numba + loop + write
-    for name, cpu in (("imports", imp), ("import numba and the kernel modules", numba),
-                      ("closed loop + report (run_experiment: first kernel load, fused loop)", loop),
-                      ("write run.mcap", write)):
+    for name, cpu in (
+        ("imports", imp),
+        ("import numba and the kernel modules", numba),
+        ("closed loop + report (run_experiment: first kernel load, fused loop)", loop),
+        ("write run.mcap", write),
+    ):
         print(f"| phase: {name} | {cpu:.3f} CPU s ({cpu / total:.0%}) | | |")
     print(f"| phases in one process | {total:.3f} CPU s, {wall:.3f} s wall | | |")
     print(f"| the closed loop itself (metrics wall_s, kernel loaded) | {inner:.3f} s | | |")

@@ -53,8 +53,7 @@ def memory(steps: int) -> dict:
     from slip_ukf_ros.nodes.estimator import EstimatorNode
     from slip_ukf_ros.wire import msgs
 
-    rclpy.init(args=["--ros-args", "--params-file", str(rh.E2), "-r", "__node:=estimator"],
-               domain_id=rh.domain_id())
+    rclpy.init(args=["--ros-args", "--params-file", str(rh.E2), "-r", "__node:=estimator"], domain_id=rh.domain_id())
     node = EstimatorNode()
     T = msgs.rosbags_resolver()
     rng = np.random.default_rng(1)
@@ -75,9 +74,16 @@ def memory(steps: int) -> dict:
     node.destroy_node()
     rclpy.shutdown()
     start = marks.get(100_000, marks[min(marks)])
-    return {"bench": "soak_memory", "steps": steps, "published_steps": node.k + 1, "rss_mb": marks,
-            "growth_mb_after_1e5": marks[steps] - start, "target_mb": 5.0, "wall_s": wall,
-            "loadavg": os.getloadavg()}
+    return {
+        "bench": "soak_memory",
+        "steps": steps,
+        "published_steps": node.k + 1,
+        "rss_mb": marks,
+        "growth_mb_after_1e5": marks[steps] - start,
+        "target_mb": 5.0,
+        "wall_s": wall,
+        "loadavg": os.getloadavg(),
+    }
 
 
 # --------------------------------------------------------------------------- chaos
@@ -88,8 +94,15 @@ RSS_EVERY = 6000  # steps between two RSS samples (60 s of simulated time)
 RECOVERY_S = 3.0  # s of stamps after the last fault from which every step must have its torques
 
 
-def run_chaos(sim_s: float, seed: int, faults: bool, workdir: Path, gap_s: tuple[float, float] = (2.0, 8.0),
-              memory_trace: Path | None = None, bare: bool = False) -> dict:
+def run_chaos(
+    sim_s: float,
+    seed: int,
+    faults: bool,
+    workdir: Path,
+    gap_s: tuple[float, float] = (2.0, 8.0),
+    memory_trace: Path | None = None,
+    bare: bool = False,
+) -> dict:
     """One run of the robot of benchmarks/soak_robot.py (with ``faults`` or without); its figures.
     ``memory_trace``: the nodes trace their memory into that folder (nodes/memory_trace.py);
     ``bare``: a bare rclpy node with the same traffic beside them (benchmarks/bare_subscriber.py),
@@ -111,8 +124,9 @@ def run_chaos(sim_s: float, seed: int, faults: bool, workdir: Path, gap_s: tuple
     if bare:
         logs["bare"] = workdir / "bare.log"
         cmd = [sys.executable, str(ROOT / "benchmarks" / "bare_subscriber.py"), str(domain)]
-        procs["bare"] = subprocess.Popen(cmd, env=rh.ros_env(domain), stdout=logs["bare"].open("w"),
-                                         stderr=subprocess.STDOUT)
+        procs["bare"] = subprocess.Popen(
+            cmd, env=rh.ros_env(domain), stdout=logs["bare"].open("w"), stderr=subprocess.STDOUT
+        )
     robot = Robot(domain, seed)
     for name, proc in procs.items():
         robot.peer.watch(proc, logs[name])  # a node that exits ends every wait at once
@@ -163,9 +177,19 @@ def _loop(robot, plan: list[tuple[float, str]], sim_s: float, domain: int, procs
         sample = robot.plant.step(robot.tau)
         if (k + 1) % RSS_EVERY == 0 or k + 1 == steps:
             rss.append((round((k + 1) * DT), *(round(rss_mb(p.pid), 2) for p in procs.values())))
-            print(json.dumps({"progress": "faults" if plan else "clean", "sim_s": rss[-1][0], "rss_mb": rss[-1][1:],
-                              "wall_s": round(time.perf_counter() - tic, 1), "loadavg": os.getloadavg()[0]}),
-                  file=sys.stderr, flush=True)
+            print(
+                json.dumps(
+                    {
+                        "progress": "faults" if plan else "clean",
+                        "sim_s": rss[-1][0],
+                        "rss_mb": rss[-1][1:],
+                        "wall_s": round(time.perf_counter() - tic, 1),
+                        "loadavg": os.getloadavg()[0],
+                    }
+                ),
+                file=sys.stderr,
+                flush=True,
+            )
     last = int(stamps[-1])
     robot.wait_for(lambda: last in robot.got.slip and last in robot.got.torque, "the answers to the last step")
     robot.peer.spin(0.5)
@@ -180,19 +204,31 @@ def _score(robot, plan: list[tuple[float, str]], sim_s: float, stamps: np.ndarra
     got = robot.got
     start = last_fault_end(plan, sim_s)
     window = range(int(math.ceil(start / DT)), min(len(stamps), int(math.ceil((start + 10.0) / DT))))
-    err = [got.slip[int(stamps[k])] - np.array([robot.truth[0](k * DT), robot.truth[1](k * DT)])
-           for k in window if int(stamps[k]) in got.slip]
+    err = [
+        got.slip[int(stamps[k])] - np.array([robot.truth[0](k * DT), robot.truth[1](k * DT)])
+        for k in window
+        if int(stamps[k]) in got.slip
+    ]
     answered = np.array([all(math.isfinite(v) for v in got.torque.get(int(stamps[k]), [math.nan])) for k in window])
     late = np.flatnonzero(~answered)  # steps of the window without a torque pair
     after = int(round(RECOVERY_S / DT))
     e = np.asarray(err)
-    return {"window_s": (start, start + 10.0),
-            "window_steps": len(window), "estimates_in_window": len(e), "torques_in_window": int(answered.sum()),
-            "torques_after_recovery": int(answered[after:].sum()), "steps_after_recovery": len(answered[after:]),
-            "answered_from_s": round((late[-1] + 1) * DT, 2) if len(late) else 0.0,
-            "slip_rmse": float(np.sqrt(np.mean(e ** 2))) if len(e) else None, "estimates": got.estimates,
-            "torque_pairs": got.torques, "nonfinite": dict(got.nonfinite), "all_finite": not got.nonfinite,
-            "peak_torque": got.peak_torque, "torque_limit": robot.limit}
+    return {
+        "window_s": (start, start + 10.0),
+        "window_steps": len(window),
+        "estimates_in_window": len(e),
+        "torques_in_window": int(answered.sum()),
+        "torques_after_recovery": int(answered[after:].sum()),
+        "steps_after_recovery": len(answered[after:]),
+        "answered_from_s": round((late[-1] + 1) * DT, 2) if len(late) else 0.0,
+        "slip_rmse": float(np.sqrt(np.mean(e**2))) if len(e) else None,
+        "estimates": got.estimates,
+        "torque_pairs": got.torques,
+        "nonfinite": dict(got.nonfinite),
+        "all_finite": not got.nonfinite,
+        "peak_torque": got.peak_torque,
+        "torque_limit": robot.limit,
+    }
 
 
 def rss_growth(rss: list[tuple]) -> dict[str, float]:
@@ -203,15 +239,31 @@ def rss_growth(rss: list[tuple]) -> dict[str, float]:
     return {**{n: round(rss[-1][i + 1] - first[i + 1], 2) for i, n in enumerate(names)}, "from_s": first[0]}
 
 
-def chaos(sim_s: float, seed: int, gap_s: tuple[float, float] = (2.0, 8.0), parallel: bool = False,
-          memory_trace: Path | None = None, bare: bool = False) -> dict:
+def chaos(
+    sim_s: float,
+    seed: int,
+    gap_s: tuple[float, float] = (2.0, 8.0),
+    parallel: bool = False,
+    memory_trace: Path | None = None,
+    bare: bool = False,
+) -> dict:
     """The run with faults and the same run without (at once in two processes with ``parallel``:
     each run is paced by its own nodes' answers, so the two do not interact); both runs' figures
     and the ratio of their slip RMSEs. ``memory_trace``, ``bare``: :func:`run_chaos`'s (the
     traces in ``memory_trace/chaos`` and ``memory_trace/clean``)."""
     with tempfile.TemporaryDirectory() as d:
-        jobs = [(sim_s, seed, name == "chaos", Path(d) / name, gap_s,
-                 None if memory_trace is None else memory_trace / name, bare) for name in ("chaos", "clean")]
+        jobs = [
+            (
+                sim_s,
+                seed,
+                name == "chaos",
+                Path(d) / name,
+                gap_s,
+                None if memory_trace is None else memory_trace / name,
+                bare,
+            )
+            for name in ("chaos", "clean")
+        ]
         for job in jobs:
             job[3].mkdir()
         if parallel:
@@ -226,8 +278,16 @@ def chaos(sim_s: float, seed: int, gap_s: tuple[float, float] = (2.0, 8.0), para
     for run in runs.values():
         run["rss_growth_mb"] = rss_growth(run["rss_mb"])
     a, b = runs["chaos"]["slip_rmse"], runs["clean"]["slip_rmse"]
-    return {"bench": "soak_chaos", "sim_s": sim_s, "seed": seed, "gap_s": gap_s, **runs,
-            "rmse_ratio": a / b if a and b else None, "target_ratio": 1.2, "loadavg": os.getloadavg()}
+    return {
+        "bench": "soak_chaos",
+        "sim_s": sim_s,
+        "seed": seed,
+        "gap_s": gap_s,
+        **runs,
+        "rmse_ratio": a / b if a and b else None,
+        "target_ratio": 1.2,
+        "loadavg": os.getloadavg(),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -238,15 +298,23 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("chaos")
     c.add_argument("--sim-seconds", type=float, default=3600.0)
     c.add_argument("--seed", type=int, default=3)
-    c.add_argument("--gap", type=float, nargs=2, default=(2.0, 8.0), metavar=("MIN", "MAX"),
-                   help="s between two faults (uniform)")
+    c.add_argument(
+        "--gap", type=float, nargs=2, default=(2.0, 8.0), metavar=("MIN", "MAX"), help="s between two faults (uniform)"
+    )
     c.add_argument("--parallel", action="store_true", help="the two runs at once, in two processes")
-    c.add_argument("--memory-trace", type=Path, metavar="DIR",
-                   help="the nodes trace their memory (tracemalloc) into DIR/chaos and DIR/clean")
+    c.add_argument(
+        "--memory-trace",
+        type=Path,
+        metavar="DIR",
+        help="the nodes trace their memory (tracemalloc) into DIR/chaos and DIR/clean",
+    )
     c.add_argument("--bare", action="store_true", help="a bare rclpy node with the same traffic beside the nodes")
     args = parser.parse_args(argv)
-    result = memory(args.steps) if args.mode == "memory" else chaos(
-        args.sim_seconds, args.seed, tuple(args.gap), args.parallel, args.memory_trace, args.bare)
+    result = (
+        memory(args.steps)
+        if args.mode == "memory"
+        else chaos(args.sim_seconds, args.seed, tuple(args.gap), args.parallel, args.memory_trace, args.bare)
+    )
     print(json.dumps(result, default=str))
     return 0
 

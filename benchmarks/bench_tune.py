@@ -56,8 +56,9 @@ def scipy_run(objective: tu.Objective, start: np.ndarray, method: str, evals: in
 
     tic = time.perf_counter()
     options = {"maxfev": evals} if method == "Nelder-Mead" else {"maxfev": evals, "maxiter": evals}
-    minimize(f, start, method=method, bounds=[tu.LOG_BOUNDS] * len(start) if method == "Powell" else None,
-             options=options)
+    minimize(
+        f, start, method=method, bounds=[tu.LOG_BOUNDS] * len(start) if method == "Powell" else None, options=options
+    )
     return max(seen), time.perf_counter() - tic, len(seen)
 
 
@@ -84,19 +85,26 @@ def main() -> int:
             tic, cpu0 = time.perf_counter(), time.process_time()
             result = tu.search(ours, start, LAYOUT)
             timings[jobs], cpu = time.perf_counter() - tic, time.process_time() - cpu0
-        print(f"| grid + batched Newton (slip-ukf-tune --jobs {jobs}) | {result.passes} | {result.candidates} | "
-              f"{result.value:.1f} | {result.value - result.start_value:.1f} | {timings[jobs]:.1f} |", flush=True)
+        print(
+            f"| grid + batched Newton (slip-ukf-tune --jobs {jobs}) | {result.passes} | {result.candidates} | "
+            f"{result.value:.1f} | {result.value - result.start_value:.1f} | {timings[jobs]:.1f} |",
+            flush=True,
+        )
     t_ours = timings[2]
     grid = ours.history[0]
     g0 = grid[0][int(np.argmax(grid[1]))]  # scipy starts from the coarse grid's best, as ours refines it
     for method in () if args.skip_scipy else ("Nelder-Mead", "Powell"):
         obj = tu.Objective(inputs, config, LAYOUT, fit)
         best, wall, n = scipy_run(obj, g0, method, args.scipy_evals)
-        print(f"| coarse grid + scipy {method} ({n} evaluations) | {n} | {n} | {best:.1f} | "
-              f"{best - result.start_value:.1f} | {wall:.1f} |")
-    print(f"\ntarget: 12 numbers on a 100 s run <= 30 s on 2 cores: {t_ours:.1f} s with 2 jobs "
-          f"({'met' if t_ours <= 30 else 'missed'} in this run), 1 job / 2 jobs = {timings[1] / t_ours:.2f}; "
-          f"CPU time of the 1-job search {cpu:.1f} s (its wall time on an idle core)\n")
+        print(
+            f"| coarse grid + scipy {method} ({n} evaluations) | {n} | {n} | {best:.1f} | "
+            f"{best - result.start_value:.1f} | {wall:.1f} |"
+        )
+    print(
+        f"\ntarget: 12 numbers on a 100 s run <= 30 s on 2 cores: {t_ours:.1f} s with 2 jobs "
+        f"({'met' if t_ours <= 30 else 'missed'} in this run), 1 job / 2 jobs = {timings[1] / t_ours:.2f}; "
+        f"CPU time of the 1-job search {cpu:.1f} s (its wall time on an idle core)\n"
+    )
     print("| candidates per pass | s per pass | s per candidate | relative to 1 |")
     print("|---|---|---|---|")
     costs = pass_cost(tu.Objective(inputs, config, LAYOUT, fit), start, [1, 7, 25, 49, 91])

@@ -43,14 +43,17 @@ HOPS = (
     ("estimator rx -> /slip_ukf/slip tx", ("estimator", "rx", "/odom"), ("estimator", "tx", "/slip_ukf/slip")),
     ("plant /odom -> trajectory rx", ("plant", "tx", "/odom"), ("trajectory", "rx", "/odom")),
     ("trajectory rx -> /reference tx", ("trajectory", "rx", "/odom"), ("trajectory", "tx", "/reference")),
-    ("/slip_ukf/slip tx -> controller rx", ("estimator", "tx", "/slip_ukf/slip"),
-     ("controller", "rx", "/slip_ukf/slip")),
+    (
+        "/slip_ukf/slip tx -> controller rx",
+        ("estimator", "tx", "/slip_ukf/slip"),
+        ("controller", "rx", "/slip_ukf/slip"),
+    ),
     ("controller rx -> torque tx", ("controller", "rx", "/slip_ukf/slip"), ("controller", "tx", "/wheel_right/torque")),
     ("torque tx -> plant rx", ("controller", "tx", "/wheel_right/torque"), ("plant", "rx", "/wheel_right/torque")),
     ("measurement -> torque (round trip)", ("plant", "tx", "/odom"), ("plant", "rx", "/wheel_right/torque")),
 )
 
-SITECUSTOMIZE = '''
+SITECUSTOMIZE = """
 import atexit, cProfile, os, sys
 _dir = os.environ.get("SLIP_UKF_PROFILE_DIR")
 if _dir:
@@ -68,7 +71,7 @@ if _dir:
         _prof.dump_stats(os.path.join(_dir, f"{name}-{os.getpid()}.prof"))
 
     atexit.register(_dump)
-'''
+"""
 
 #: where a function's file says it belongs (the first match wins)
 BUCKETS = (
@@ -102,11 +105,13 @@ def summarise(path: Path, top: int) -> list[str]:
     for (filename, _, func), (_, _, tt, _, _) in stats.stats.items():
         key = bucket_of(filename, func)
         per[key] = per.get(key, 0.0) + tt
-    lines = [f"  total {total:.2f} s: " + ", ".join(f"{k} {v / total:.0%}" for k, v in
-                                                     sorted(per.items(), key=lambda kv: -kv[1]))]
+    lines = [
+        f"  total {total:.2f} s: "
+        + ", ".join(f"{k} {v / total:.0%}" for k, v in sorted(per.items(), key=lambda kv: -kv[1]))
+    ]
     ours = [(v[3], k) for k, v in stats.stats.items() if "slip_ukf_ros" in k[0]]
     for cum, (filename, line, func) in sorted(ours, reverse=True)[:top]:
-        short = filename[filename.index("slip_ukf_ros"):]
+        short = filename[filename.index("slip_ukf_ros") :]
         lines.append(f"    {cum:7.2f} s cumulative  {short}:{line} {func}")
     waits = [(v[2], k) for k, v in stats.stats.items() if k[0] == "~"]
     for tt, (_, _, func) in sorted(waits, reverse=True)[:3]:
@@ -132,8 +137,12 @@ def trace_report(folder: Path) -> list[str]:
     start = index[HOPS[0][1]]
     stamps = sorted(start)
     t0 = start[stamps[0]]
-    table = np.array([[(index[b][s] - index[a][s]) / 1e6 if s in index[a] and s in index[b] else np.nan
-                       for _, a, b in HOPS] for s in stamps])
+    table = np.array(
+        [
+            [(index[b][s] - index[a][s]) / 1e6 if s in index[a] and s in index[b] else np.nan for _, a, b in HOPS]
+            for s in stamps
+        ]
+    )
     lines = ["hop (ms over every step)                median     p99     max"]
     for j, (label, _, _) in enumerate(HOPS):
         col = table[:, j]
@@ -156,8 +165,11 @@ def trace_report(folder: Path) -> list[str]:
                 begun = None
     end = max(start.values())
     times = sorted(t for name in NODES for t, *_ in rows[name] if t0 <= t <= end)
-    gaps = [f"{(a - t0) / 1e9:.3f} s: {(b - a) / 1e6:.1f} ms"
-            for a, b in zip(times[:-1], times[1:], strict=True) if b - a > 20e6]
+    gaps = [
+        f"{(a - t0) / 1e9:.3f} s: {(b - a) / 1e6:.1f} ms"
+        for a, b in zip(times[:-1], times[1:], strict=True)
+        if b - a > 20e6
+    ]
     lines.append(f"every process silent > 20 ms (RT throttling, the VM descheduled): {', '.join(gaps) or 'never'}")
     return lines
 
@@ -181,10 +193,12 @@ def run_traced(args: argparse.Namespace) -> None:
             raise SystemExit(f"slip-ukf-launch failed ({run.returncode}):\n{run.stdout}\n{run.stderr[-3000:]}")
         m = json.loads((tmp / "run" / "metrics.json").read_text())
         t = m["timing"]
-        print(f"traced {'free-run PyBullet (E8)' if args.freerun else 'lock-step ODE (E2)'}, {args.duration:g} s: "
-              f"real-time factor {t['real_time_factor']:.2f}, deadline misses {m.get('deadline_misses')}, "
-              f"round trip median {t['round_trip_ms']['median']:.2f} ms, p99 {t['round_trip_ms']['p99']:.2f} ms; "
-              f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        print(
+            f"traced {'free-run PyBullet (E8)' if args.freerun else 'lock-step ODE (E2)'}, {args.duration:g} s: "
+            f"real-time factor {t['real_time_factor']:.2f}, deadline misses {m.get('deadline_misses')}, "
+            f"round trip median {t['round_trip_ms']['median']:.2f} ms, p99 {t['round_trip_ms']['p99']:.2f} ms; "
+            f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+        )
         print("\n".join(trace_report(tmp / "trace")))
 
 
@@ -205,12 +219,23 @@ def main() -> None:
         hook.mkdir()
         prof.mkdir(parents=True, exist_ok=True)
         (hook / "sitecustomize.py").write_text(SITECUSTOMIZE)
-        env = {**os.environ, "SLIP_UKF_PROFILE_DIR": str(prof),
-               "PYTHONPATH": os.pathsep.join([str(hook), *filter(None, [os.environ.get("PYTHONPATH")])])}
+        env = {
+            **os.environ,
+            "SLIP_UKF_PROFILE_DIR": str(prof),
+            "PYTHONPATH": os.pathsep.join([str(hook), *filter(None, [os.environ.get("PYTHONPATH")])]),
+        }
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         out = tmp / "run"
-        cmd = [sys.executable, "-m", "slip_ukf_ros.app.launch", str(E2), "--out", str(out), "--set",
-               f"duration={args.duration}"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "slip_ukf_ros.app.launch",
+            str(E2),
+            "--out",
+            str(out),
+            "--set",
+            f"duration={args.duration}",
+        ]
         tic = time.perf_counter()
         run = subprocess.run(cmd, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - tic
@@ -219,9 +244,11 @@ def main() -> None:
         metrics = json.loads((out / "metrics.json").read_text())
         t = metrics["timing"]
         print(f"node suite lock-step, ODE plant (E2), {args.duration:g} s simulated, every process under cProfile")
-        print(f"run wall {t['wall_s']:.2f} s = {t['real_time_factor']:.2f}× real time (profiled: slower than "
-              f"bench_nodes.py), {wall:.1f} s with start-up; load average {os.getloadavg()[0]:.1f} "
-              f"on {os.cpu_count()} cores\n")
+        print(
+            f"run wall {t['wall_s']:.2f} s = {t['real_time_factor']:.2f}× real time (profiled: slower than "
+            f"bench_nodes.py), {wall:.1f} s with start-up; load average {os.getloadavg()[0]:.1f} "
+            f"on {os.cpu_count()} cores\n"
+        )
         for path in sorted(prof.glob("*.prof")):
             print(path.stem.rsplit("-", 1)[0])
             print("\n".join(summarise(path, args.top)))

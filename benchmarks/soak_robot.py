@@ -31,11 +31,38 @@ import numpy as np
 DT = 0.01
 STEP_NS = 10_000_000
 HOUR_NS = 3_600_000_000_000
-FAULTS = ("future", "zero_stamps", "clock_back", "clock_forward", "zero_quat", "scaled_quat", "ref_quat",
-          "duplicate_joint", "short_array", "nan", "rogue", "flood", "dropout", "ref_jump")
-FAULT_S = {"future": 0.01, "zero_stamps": 0.5, "clock_back": 0.01, "clock_forward": 0.01, "zero_quat": 0.3,
-           "scaled_quat": 0.3, "ref_quat": 0.2, "duplicate_joint": 0.3, "short_array": 0.3, "nan": 0.2,
-           "rogue": 0.5, "flood": 0.5, "dropout": 0.5, "ref_jump": 0.5}
+FAULTS = (
+    "future",
+    "zero_stamps",
+    "clock_back",
+    "clock_forward",
+    "zero_quat",
+    "scaled_quat",
+    "ref_quat",
+    "duplicate_joint",
+    "short_array",
+    "nan",
+    "rogue",
+    "flood",
+    "dropout",
+    "ref_jump",
+)
+FAULT_S = {
+    "future": 0.01,
+    "zero_stamps": 0.5,
+    "clock_back": 0.01,
+    "clock_forward": 0.01,
+    "zero_quat": 0.3,
+    "scaled_quat": 0.3,
+    "ref_quat": 0.2,
+    "duplicate_joint": 0.3,
+    "short_array": 0.3,
+    "nan": 0.2,
+    "rogue": 0.5,
+    "flood": 0.5,
+    "dropout": 0.5,
+    "ref_jump": 0.5,
+}
 CLOCK_STEP_NS = {"clock_back": -1_000_000_000, "clock_forward": 5_000_000_000}
 SLIP_TRUE = (0.15, 0.05)
 FLOOD_COPIES = 10
@@ -44,8 +71,9 @@ PACE_LIMIT_S = 5.0  # wall s the robot waits for the nodes' answers before it go
 KEEP_STEPS = 3000  # steps whose stamps the robot remembers (to tell which step an answer is of)
 
 
-def schedule(sim_s: float, rng: np.random.Generator,
-             gap_s: tuple[float, float] = (2.0, 8.0)) -> list[tuple[float, str]]:
+def schedule(
+    sim_s: float, rng: np.random.Generator, gap_s: tuple[float, float] = (2.0, 8.0)
+) -> list[tuple[float, str]]:
     """(start s, fault) from t = 10 s until 20 s before the end, ``gap_s`` apart (uniform); the
     kinds in rounds of a random permutation of :data:`FAULTS`, so that every kind comes as often."""
     out, t, order = [], 10.0, []
@@ -103,13 +131,21 @@ class Robot:
         self.params = robot_params(config.shared)
         self.limit = default_torque_limit(config.shared)  # what the controller node takes
         self.reference = make_reference_from(config.node("trajectory"))
-        base = dict(config.node("controller"), slip_compensation="truth", feedback="measurement",
-                    torque_limit=self.limit)
+        base = dict(
+            config.node("controller"), slip_compensation="truth", feedback="measurement", torque_limit=self.limit
+        )
         self.base = make_controller_step(base, self.reference)
         self.truth = tuple(PiecewiseLinear((0.0, 5.0, 5.5), (0.0, 0.0, s)) for s in SLIP_TRUE)
         noise = np.asarray(config.node("plant")["measurement_noise_std"])
-        self.plant = OdePlant(self.params, DT, *self.truth, noise, np.random.default_rng(seed),
-                              np.asarray(config.node("plant")["initial_pose"]), self.limit)
+        self.plant = OdePlant(
+            self.params,
+            DT,
+            *self.truth,
+            noise,
+            np.random.default_rng(seed),
+            np.asarray(config.node("plant")["initial_pose"]),
+            self.limit,
+        )
         self.peer = Peer(domain, "chaos_robot")
         self.topics = ("/odom", "/joint_states", "/reference", robot_msgs.APPLIED_TORQUE_TOPIC)
         for topic in self.topics:
@@ -164,11 +200,15 @@ class Robot:
                 got.torques += 1
                 got.answered(stamp, 1)
 
-        subs = [("/slip_ukf/slip", on_slip), ("/slip_ukf/odom", on_odom),
-                (msgs.TORQUE_TOPICS[0], lambda raw: on_torque(0, raw)),
-                (msgs.TORQUE_TOPICS[1], lambda raw: on_torque(1, raw))]
-        self.peer.subs.update({t: [node.create_subscription(types(msgs.TOPICS[t]), t, cb, STEP_QOS, raw=True)]
-                               for t, cb in subs})
+        subs = [
+            ("/slip_ukf/slip", on_slip),
+            ("/slip_ukf/odom", on_odom),
+            (msgs.TORQUE_TOPICS[0], lambda raw: on_torque(0, raw)),
+            (msgs.TORQUE_TOPICS[1], lambda raw: on_torque(1, raw)),
+        ]
+        self.peer.subs.update(
+            {t: [node.create_subscription(types(msgs.TOPICS[t]), t, cb, STEP_QOS, raw=True)] for t, cb in subs}
+        )
 
     def answered(self, k: int) -> bool:
         """Both nodes have answered step ``k`` or a later one (an estimate, a torque pair)."""
@@ -178,8 +218,9 @@ class Robot:
         """Our endpoints matched, and the controller's readers of the estimates are in the graph."""
         node = self.peer.node
         return self.peer.matched(list(self.topics), ["/slip_ukf/slip", *self.msgs.TORQUE_TOPICS]) and all(
-            node.count_subscribers(t) >= n for t, n in (("/slip_ukf/slip", 2), ("/slip_ukf/odom", 2),
-                                                         ("/slip_ukf/joint_states", 1)))
+            node.count_subscribers(t) >= n
+            for t, n in (("/slip_ukf/slip", 2), ("/slip_ukf/odom", 2), ("/slip_ukf/joint_states", 1))
+        )
 
     # ---- one step
     def send(self, k: int, sample, fault: str | None) -> int:
@@ -191,8 +232,10 @@ class Robot:
         if len(self._sent) > KEEP_STEPS:
             self.got.step_of.pop(self._sent.popleft(), None)
         if self.prev_stamp is not None:  # what the base applied over [t_{k−1}, t_k]: the plant's own topic
-            self.peer.send(self.robot_msgs.APPLIED_TORQUE_TOPIC,
-                           self.robot_msgs.applied_torque(T, msgs.Nanoseconds(self.prev_stamp), self.tau))
+            self.peer.send(
+                self.robot_msgs.APPLIED_TORQUE_TOPIC,
+                self.robot_msgs.applied_torque(T, msgs.Nanoseconds(self.prev_stamp), self.tau),
+            )
         self.prev_stamp = stamp
         if fault == "dropout":
             return stamp

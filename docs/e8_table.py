@@ -32,8 +32,12 @@ def run(row: tuple[str, str, list[str]]) -> str:
     name, stem, sets = row
     _, m = run_experiment(load_config(f"params/{stem}.yaml", sets))
     te = m["tracking_error"]
-    cells = [f"{te['mean']:.3f} / {te['max']:.3f} / {te['final']:.3f}", pair(m["true_slip_mean"], "left", "right"),
-             pair(m["slip_estimate_mean"], "left", "right"), pair(m["slip_rmse"], "left", "right")]
+    cells = [
+        f"{te['mean']:.3f} / {te['max']:.3f} / {te['final']:.3f}",
+        pair(m["true_slip_mean"], "left", "right"),
+        pair(m["slip_estimate_mean"], "left", "right"),
+        pair(m["slip_rmse"], "left", "right"),
+    ]
     return f"| {name} | " + " | ".join(cells) + " |"
 
 

@@ -33,8 +33,10 @@ def main(argv: list[str]) -> int:
     out = Path(argv[0]) if argv else ROOT / "docs" / "figures" / "load_e9_e11.png"
     fig = Figure(figsize=(10, 7.5))
     for ax, name in zip(fig.subplots(len(SCENARIOS), 1), SCENARIOS, strict=True):
-        for label, file, color in (("slip compensation (today)", name, "tab:gray"),
-                                   ("+ load states and feed-forward", f"{name}_load", "tab:green")):
+        for label, file, color in (
+            ("slip compensation (today)", name, "tab:gray"),
+            ("+ load states and feed-forward", f"{name}_load", "tab:green"),
+        ):
             t, e = error_norm(file)
             ax.plot(t, e, color=color, lw=1.0, label=f"{label}: mean {e.mean():.3f} m, max {e.max():.3f} m")
         ax.set_title(name, fontsize=9)

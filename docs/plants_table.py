@@ -24,33 +24,52 @@ PARAMS = Path(__file__).resolve().parents[1] / "params"
 ONSET = 0.01
 #: scenario → (file per plant, wheels to score). None: the plant does not apply.
 SCENARIOS: dict[str, tuple[dict[str, tuple[str, list[str]]], tuple[int, ...]]] = {
-    "E8 high μ": ({
-        "PyBullet creep": ("e8_bullet_high_friction_tuned", ["plant.contact_model=creep", "plant.physics_rate=0"]),
-        "PyBullet coulomb": ("e8_bullet_high_friction_tuned", []),
-        "MuJoCo": ("e8_bullet_high_friction_tuned", ["plant.backend=mujoco", "plant.contact_model=creep",
-                                                     "plant.mu2=-1", "plant.physics_rate=0"]),
-    }, (0, 1)),
-    "E8 low μ": ({
-        "PyBullet creep": ("e8_bullet_low_friction_tuned", ["plant.contact_model=creep", "plant.physics_rate=0"]),
-        "PyBullet coulomb": ("e8_bullet_low_friction_tuned", []),
-        "MuJoCo": ("e8_bullet_low_friction_tuned", ["plant.backend=mujoco", "plant.contact_model=creep",
-                                                    "plant.mu2=-1", "plant.physics_rate=0"]),
-    }, (0, 1)),
-    "E9": ({
-        "PyBullet creep": ("e9_creep_incline_circle", []),
-        "PyBullet coulomb": ("e9_creep_incline_circle", ["plant.contact_model=coulomb"]),
-        "MuJoCo": ("e9_mujoco_incline_circle", []),
-    }, (0, 1)),
-    "E10": ({
-        "PyBullet creep": ("e10_creep_patch_line", []),
-        "PyBullet coulomb": ("e10_creep_patch_line", ["plant.contact_model=coulomb"]),
-        "MuJoCo": ("e10_mujoco_patch_line", []),
-    }, (0,)),
-    "E11": ({
-        "PyBullet creep": ("e11_creep_towing_circle", []),
-        "PyBullet coulomb": ("e11_creep_towing_circle", ["plant.contact_model=coulomb"]),
-        "MuJoCo": ("e11_mujoco_towing_circle", []),
-    }, (0, 1)),
+    "E8 high μ": (
+        {
+            "PyBullet creep": ("e8_bullet_high_friction_tuned", ["plant.contact_model=creep", "plant.physics_rate=0"]),
+            "PyBullet coulomb": ("e8_bullet_high_friction_tuned", []),
+            "MuJoCo": (
+                "e8_bullet_high_friction_tuned",
+                ["plant.backend=mujoco", "plant.contact_model=creep", "plant.mu2=-1", "plant.physics_rate=0"],
+            ),
+        },
+        (0, 1),
+    ),
+    "E8 low μ": (
+        {
+            "PyBullet creep": ("e8_bullet_low_friction_tuned", ["plant.contact_model=creep", "plant.physics_rate=0"]),
+            "PyBullet coulomb": ("e8_bullet_low_friction_tuned", []),
+            "MuJoCo": (
+                "e8_bullet_low_friction_tuned",
+                ["plant.backend=mujoco", "plant.contact_model=creep", "plant.mu2=-1", "plant.physics_rate=0"],
+            ),
+        },
+        (0, 1),
+    ),
+    "E9": (
+        {
+            "PyBullet creep": ("e9_creep_incline_circle", []),
+            "PyBullet coulomb": ("e9_creep_incline_circle", ["plant.contact_model=coulomb"]),
+            "MuJoCo": ("e9_mujoco_incline_circle", []),
+        },
+        (0, 1),
+    ),
+    "E10": (
+        {
+            "PyBullet creep": ("e10_creep_patch_line", []),
+            "PyBullet coulomb": ("e10_creep_patch_line", ["plant.contact_model=coulomb"]),
+            "MuJoCo": ("e10_mujoco_patch_line", []),
+        },
+        (0,),
+    ),
+    "E11": (
+        {
+            "PyBullet creep": ("e11_creep_towing_circle", []),
+            "PyBullet coulomb": ("e11_creep_towing_circle", ["plant.contact_model=coulomb"]),
+            "MuJoCo": ("e11_mujoco_towing_circle", []),
+        },
+        (0, 1),
+    ),
 }
 
 
@@ -60,11 +79,19 @@ def after_onset(slip: np.ndarray, valid: np.ndarray, estimate: np.ndarray) -> di
     true = np.where(valid, slip, 0.0)
     over = np.flatnonzero(np.abs(true) > ONSET)
     if over.size == 0:
-        return {"true": float(np.mean(np.abs(slip[valid]))), "estimate": float(np.mean(np.abs(estimate[valid]))),
-                "rmse": None, "onset_s": None}
+        return {
+            "true": float(np.mean(np.abs(slip[valid]))),
+            "estimate": float(np.mean(np.abs(estimate[valid]))),
+            "rmse": None,
+            "onset_s": None,
+        }
     sel = valid & (np.arange(len(slip)) >= over[0])
-    return {"true": float(np.mean(np.abs(slip[sel]))), "estimate": float(np.mean(np.abs(estimate[sel]))),
-            "rmse": float(np.sqrt(np.mean((estimate[sel] - slip[sel]) ** 2))), "onset_s": int(over[0])}
+    return {
+        "true": float(np.mean(np.abs(slip[sel]))),
+        "estimate": float(np.mean(np.abs(estimate[sel]))),
+        "rmse": float(np.sqrt(np.mean((estimate[sel] - slip[sel]) ** 2))),
+        "onset_s": int(over[0]),
+    }
 
 
 def run(job: tuple[str, str, str, list[str], tuple[int, ...]]) -> tuple[str, str, dict]:
@@ -82,9 +109,18 @@ def run(job: tuple[str, str, str, list[str], tuple[int, ...]]) -> tuple[str, str
         if stats["onset_s"] is not None:
             stats["onset_s"] *= dt
         wheels_out["LR"[k]] = stats
-    return scenario, plant, {"file": stem, "set": sets, "wheels": wheels_out,
-                             "e_compensated": metrics["tracking_error"]["mean"],
-                             "e_not": plain["tracking_error"]["mean"], "e_max": metrics["tracking_error"]["max"]}
+    return (
+        scenario,
+        plant,
+        {
+            "file": stem,
+            "set": sets,
+            "wheels": wheels_out,
+            "e_compensated": metrics["tracking_error"]["mean"],
+            "e_not": plain["tracking_error"]["mean"],
+            "e_max": metrics["tracking_error"]["max"],
+        },
+    )
 
 
 def fmt(x: float | None, digits: int = 4) -> str:
@@ -92,17 +128,22 @@ def fmt(x: float | None, digits: int = 4) -> str:
 
 
 def print_table(results: dict[str, dict[str, dict]]) -> None:
-    print("| scenario | plant | true slip (mean \\|i\\| after onset) | estimate (mean \\|î\\|) "
-          "| slip RMSE after onset | ‖e‖ mean compensated / not (m) |")
+    print(
+        "| scenario | plant | true slip (mean \\|i\\| after onset) | estimate (mean \\|î\\|) "
+        "| slip RMSE after onset | ‖e‖ mean compensated / not (m) |"
+    )
     print("|---|---|---|---|---|---|")
     for scenario, plants in results.items():
         for plant, r in plants.items():
             w = r["wheels"]
             sides = " / ".join(w)
-            cols = [" / ".join(fmt(w[s][key], 4 if key != "rmse" else 4) for s in w) for key in ("true", "estimate",
-                                                                                                  "rmse")]
-            print(f"| {scenario} | {plant} | {cols[0]} ({sides}) | {cols[1]} | {cols[2]} | "
-                  f"{fmt(r['e_compensated'], 3)} / {fmt(r['e_not'], 3)} |")
+            cols = [
+                " / ".join(fmt(w[s][key], 4 if key != "rmse" else 4) for s in w) for key in ("true", "estimate", "rmse")
+            ]
+            print(
+                f"| {scenario} | {plant} | {cols[0]} ({sides}) | {cols[1]} | {cols[2]} | "
+                f"{fmt(r['e_compensated'], 3)} / {fmt(r['e_not'], 3)} |"
+            )
 
 
 def main(argv: list[str]) -> None:
@@ -110,8 +151,12 @@ def main(argv: list[str]) -> None:
     parser.add_argument("scenarios", nargs="*", help="scenario names (default: all)")
     parser.add_argument("--json", type=Path, help="write the numbers there")
     args = parser.parse_args(argv)
-    jobs = [(s, plant, stem, sets, wheels) for s, (plants, wheels) in SCENARIOS.items()
-            if not args.scenarios or s in args.scenarios for plant, (stem, sets) in plants.items()]
+    jobs = [
+        (s, plant, stem, sets, wheels)
+        for s, (plants, wheels) in SCENARIOS.items()
+        if not args.scenarios or s in args.scenarios
+        for plant, (stem, sets) in plants.items()
+    ]
     results: dict[str, dict[str, dict]] = {s: {} for s, *_ in jobs}
     with ProcessPoolExecutor(max_workers=2) as pool:
         for scenario, plant, row in pool.map(run, jobs):

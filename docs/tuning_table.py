@@ -15,7 +15,7 @@ from pathlib import Path
 
 from slip_ukf_ros.analysis.tune_cli import main as tune_main
 from slip_ukf_ros.app.sim import main as sim_main
-from slip_ukf_ros.base.config import NODE_SCHEMA
+from slip_ukf_ros.base.schema import NODE_SCHEMA
 
 PARAMS = Path(__file__).resolve().parents[1] / "params"
 CREEP = ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "plant.tow_force=50.0"]
@@ -45,9 +45,11 @@ def _row(label: str, m: dict) -> str:
     def f(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.4f}"
 
-    return (f"| {label} | {f(te['mean'])} | {f(te['final'])} | {f(sr['left_after_onset'])} / "
-            f"{f(sr['right_after_onset'])} | {f(sr['left'])} / {f(sr['right'])} | {c['anis']:.3g} [{lo:.3g}, {hi:.3g}] "
-            f"{inside} |")
+    return (
+        f"| {label} | {f(te['mean'])} | {f(te['final'])} | {f(sr['left_after_onset'])} / "
+        f"{f(sr['right_after_onset'])} | {f(sr['left'])} / {f(sr['right'])} | {c['anis']:.3g} [{lo:.3g}, {hi:.3g}] "
+        f"{inside} |"
+    )
 
 
 def main() -> int:
@@ -56,8 +58,11 @@ def main() -> int:
     parser.add_argument("--only", action="append", default=[])
     args = parser.parse_args()
     base = Path(args.out)
-    rows = ["| scenario | filter | ‖e‖ mean | ‖e‖ final | slip RMSE after onset L / R | slip RMSE L / R | "
-            "ANIS [95 % band] |", "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| scenario | filter | ‖e‖ mean | ‖e‖ final | slip RMSE after onset L / R | slip RMSE L / R | "
+        "ANIS [95 % band] |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for k, (name, (file, sets, needs)) in enumerate(SCENARIOS.items()):
         if args.only and not any(o in name for o in args.only):
             continue
@@ -78,9 +83,12 @@ def main() -> int:
         rows.append(_row(f"{name} | tuned ({t['search']['passes']} passes, {t['search']['wall_s']:.0f} s)", tuned))
         ho_b, ho_a = t["anis"]["before"]["held_out"], t["anis"]["after"]["held_out"]
         lo, hi = t["anis_band"]["after"]["held_out"]
-        print(f"{name}: held-out ANIS (re-estimated) {ho_b:.3g} -> {ho_a:.3g} band [{lo:.3g}, {hi:.3g}]; "
-              f"q {[f'{v:.2g}' for v in t['tuned'].get('estimator.q_diag', [])]} "
-              f"r {[f'{v:.2g}' for v in t['tuned'].get('estimator.r_diag', [])]}", flush=True)
+        print(
+            f"{name}: held-out ANIS (re-estimated) {ho_b:.3g} -> {ho_a:.3g} band [{lo:.3g}, {hi:.3g}]; "
+            f"q {[f'{v:.2g}' for v in t['tuned'].get('estimator.q_diag', [])]} "
+            f"r {[f'{v:.2g}' for v in t['tuned'].get('estimator.r_diag', [])]}",
+            flush=True,
+        )
     print("\n".join(rows))
     return 0
 

@@ -49,10 +49,18 @@ def _suite(context: object) -> list:
 def generate_launch_description() -> LaunchDescription:
     """Declare the two arguments; the nodes are made once they are known (:func:`_suite`)."""
     share = get_package_share_directory(PACKAGE)
-    return LaunchDescription([
-        DeclareLaunchArgument("params_file", default_value=os.path.join(share, "params", DEFAULT_PARAMS),
-                              description="ROS 2 parameter file of the experiment"),
-        DeclareLaunchArgument("bag", default_value="",
-                              description="recorder bag directory (must not exist; empty: rosbag2_<date>-<time>)"),
-        OpaqueFunction(function=_suite),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "params_file",
+                default_value=os.path.join(share, "params", DEFAULT_PARAMS),
+                description="ROS 2 parameter file of the experiment",
+            ),
+            DeclareLaunchArgument(
+                "bag",
+                default_value="",
+                description="recorder bag directory (must not exist; empty: rosbag2_<date>-<time>)",
+            ),
+            OpaqueFunction(function=_suite),
+        ]
+    )

@@ -43,6 +43,7 @@ LONGEST_FIRST = ("test_tune", "test_sweep", "test_faults_launch", "test_creep_sc
 def pytest_collection_modifyitems(config, items):
     """Each module one xdist group (its module-scoped fixtures are computed once, in one worker),
     the modules of a shared run one group, the longest groups first."""
+
     def group(item) -> str:
         module = item.path.stem
         if module in E2_SUITE_MODULES:

@@ -62,8 +62,9 @@ def env(slot: int = 0) -> dict[str, str]:
     profile = Path(tempfile.gettempdir()) / f"slip_ukf_ros_faults_fastdds_{os.getpid()}.xml"
     if not profile.exists():
         profile.write_text(FASTDDS_PROFILE)
-    return rh.ros_env(domain(slot), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
-                      FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
+    return rh.ros_env(
+        domain(slot), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile), FASTDDS_DEFAULT_PROFILES_FILE=str(profile)
+    )
 
 
 def launch(params: Path, out: Path, *sets: str, timeout: float = 600.0):
@@ -109,8 +110,9 @@ class Peer:
         for k in range(copies):
             cb = on_raw if k == 0 else (lambda _raw: None)
             default = STEP_QOS if topic != "/reference_path" else qos_for(topic)
-            self.subs[topic].append(self.node.create_subscription(
-                self._types(typename), topic, cb, qos or default, raw=True))
+            self.subs[topic].append(
+                self.node.create_subscription(self._types(typename), topic, cb, qos or default, raw=True)
+            )
 
     def send(self, topic: str, msg: Any, copy: int = 0) -> None:
         self.pubs[topic][copy].publish(bytes(self.T.typestore.serialize_cdr(msg, msgs.TOPICS[topic])))
@@ -137,15 +139,18 @@ class Peer:
                     if predicate():
                         return
                     tail = "\n".join(log.read_text(errors="replace").splitlines()[-40:])
-                    raise AssertionError(f"waiting for {what or predicate}: the node exited with status "
-                                         f"{proc.returncode}; the end of {log.name}:\n{tail}")
+                    raise AssertionError(
+                        f"waiting for {what or predicate}: the node exited with status "
+                        f"{proc.returncode}; the end of {log.name}:\n{tail}"
+                    )
             if time.monotonic() > end:
                 raise AssertionError(f"timed out waiting for {what or predicate}")
             self.executor.spin_once(timeout_sec=0.01)
 
     def matched(self, pub_topics: list[str], sub_topics: list[str]) -> bool:
         return all(p.get_subscription_count() > 0 for t in pub_topics for p in self.pubs[t]) and all(
-            s.get_publisher_count() > 0 for t in sub_topics for s in self.subs[t])
+            s.get_publisher_count() > 0 for t in sub_topics for s in self.subs[t]
+        )
 
     def wait_ready(self, name: str, timeout: float = rh.HANG_GUARD) -> None:
         """Until node ``name`` reports ``ready`` (its endpoints matched, from its side too)."""
@@ -176,8 +181,13 @@ def start_node(name: str, domain: int, log: Path, *ros_args: str, params: Path =
     """``python -m slip_ukf_ros.nodes.NAME --ros-args --params-file params ros_args...``; waits for UP_LINE."""
     cmd = [sys.executable, "-m", f"slip_ukf_ros.nodes.{name}", "--ros-args", "--params-file", str(params), *ros_args]
     slot = _DOMAIN.index(domain) if domain in _DOMAIN else 0
-    proc = subprocess.Popen(cmd, env=env(slot) if domain in _DOMAIN else rh.ros_env(domain), stdout=log.open("w"),
-                            stderr=subprocess.STDOUT, cwd=rh.ROOT)
+    proc = subprocess.Popen(
+        cmd,
+        env=env(slot) if domain in _DOMAIN else rh.ros_env(domain),
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+        cwd=rh.ROOT,
+    )
     if not rh.wait_for_text(log, UP_LINE, rh.HANG_GUARD, proc):
         proc.kill()
         raise AssertionError(f"{name} did not come up:\n{log.read_text()}")
@@ -190,8 +200,9 @@ def stop_node(proc: subprocess.Popen, log: Path) -> int:
     return rc
 
 
-def wait_for_sim_time(domain: int, seconds: float, proc: subprocess.Popen | None = None,
-                      timeout: float = 600.0) -> None:
+def wait_for_sim_time(
+    domain: int, seconds: float, proc: subprocess.Popen | None = None, timeout: float = 600.0
+) -> None:
     """Until the run on ``domain`` has published ``/clock`` ≥ ``seconds`` (a subscriber of its own,
     closed again at once): how far a run got, counted in its steps, not in wall time. ``timeout``
     is a hang guard only; the wait ends early (and fails) if ``proc`` exits first."""
@@ -224,9 +235,13 @@ STALL_AT_S = 2.0  # sim time reached before the stop (two clean 1 Hz summaries b
 
 def _controller_ok_after(peer: Peer, t_s: float) -> bool:
     """Whether two 1 Hz summaries of the controller stamped after ``t_s`` (s) both said OK."""
-    levels = [msgs.stamp_to_ns(m.header.stamp) * 1e-9 for m in peer.got["/diagnostics"]
-              if (s := msgs.diagnostics_to_dict(m).get("slip_ukf/controller")) is not None
-              and "period_s" in s["values"] and s["level"] == 0]
+    levels = [
+        msgs.stamp_to_ns(m.header.stamp) * 1e-9
+        for m in peer.got["/diagnostics"]
+        if (s := msgs.diagnostics_to_dict(m).get("slip_ukf/controller")) is not None
+        and "period_s" in s["values"]
+        and s["level"] == 0
+    ]
     return sum(t > t_s for t in levels) >= 2
 
 
@@ -239,8 +254,9 @@ def _plant_missed(out: Path) -> int:
     return max(map(int, re.findall(r"\((\d+) missed\)", (out / "logs" / "plant.log").read_text())), default=0)
 
 
-def _hold_controller(probe: Peer, out: Path, clock: Callable[[], float],
-                     clock_at: Callable[[float], Callable[[], bool]]) -> tuple[float, float]:
+def _hold_controller(
+    probe: Peer, out: Path, clock: Callable[[], float], clock_at: Callable[[float], Callable[[], bool]]
+) -> tuple[float, float]:
     """Lock-step: stop the controller (SIGSTOP) until the plant held its last pair on
     :data:`HELD_STEPS` more steps (``plant.step_timeout``; its log counts them), then continue
     it. The controller, continued, answers those steps' estimates late (a few steps of sim time,
@@ -274,8 +290,13 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     from slip_ukf_ros.analysis import series as ser
 
     sets, stall_s = STALL_MODES[mode]
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
-           *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets, rh.UNTIL_STOPPED)]
+    cmd = [
+        str(rh.VENV_BIN / "slip-ukf-launch"),
+        str(rh.E2),
+        "--out",
+        str(out),
+        *rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS, *sets, rh.UNTIL_STOPPED),
+    ]
     if mode == "lockstep":
         # a lock-step suite at SCHED_FIFO keeps both cores busy, and this process's probe (normal
         # scheduling) was starved: its reliable /clock reader stopped draining until the plant's
@@ -300,6 +321,7 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
             def reached() -> bool:
                 assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before t = {seconds} s"
                 return clock() >= seconds
+
             return reached
 
         probe.wait(clock_at(STALL_AT_S), what=f"/clock at {STALL_AT_S} s")
@@ -329,5 +351,14 @@ def estimator_stall_run(out: Path, mode: str) -> dict[str, Any]:
     assert proc.returncode == 130, (stdout, stderr)  # stopped by SIGINT, the bag complete
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["messages_complete"], metrics["messages"]
-    return {"out": out, "mode": mode, "sets": sets, "metrics": metrics, "run": ser.read_run(out / "bag"),
-            "t_stop": t_stop, "t_cont": t_cont, "back": back, "held": held}
+    return {
+        "out": out,
+        "mode": mode,
+        "sets": sets,
+        "metrics": metrics,
+        "run": ser.read_run(out / "bag"),
+        "t_stop": t_stop,
+        "t_cont": t_cont,
+        "back": back,
+        "held": held,
+    }

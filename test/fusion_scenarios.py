@@ -18,8 +18,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"
-SCENARIOS = {"e9": ("e9_creep_incline_circle", (0, 1)), "e10": ("e10_creep_patch_line", (0,)),
-             "e11": ("e11_creep_towing_circle", (0, 1))}
+SCENARIOS = {
+    "e9": ("e9_creep_incline_circle", (0, 1)),
+    "e10": ("e10_creep_patch_line", (0,)),
+    "e11": ("e11_creep_towing_circle", (0, 1)),
+}
 
 
 def run(exp: str, sensors: str, sets: tuple[str, ...] = ()):
@@ -44,8 +47,15 @@ def encoder_odometry_end(log, config) -> np.ndarray:
 
     params = robot_params(config.shared)
     plant = config.node("plant")
-    odo = EncoderOdometry(params.r, params.b, 1.0 / config.shared["dt"], 1, [0.0] * 6, [0.0] * 6,
-                          np.asarray(plant["initial_pose"], dtype=float))
+    odo = EncoderOdometry(
+        params.r,
+        params.b,
+        1.0 / config.shared["dt"],
+        1,
+        [0.0] * 6,
+        [0.0] * 6,
+        np.asarray(plant["initial_pose"], dtype=float),
+    )
     last = None
     for t, y in zip(log.t, log.measurement, strict=True):
         out = odo.step(int(round(t * 1e9)), y[3:5])

@@ -40,14 +40,22 @@ class Synth:
 
     def __call__(self, sample) -> list[SensorReading]:
         t_ns = int(round(sample.t * 1e9))
-        out = [SensorReading("wheel_speeds", t_ns, t_ns, "base_link",
-                             sample.wheel_speed + self.wheel_std * self.rng.standard_normal(2),
-                             np.eye(2) * self.wheel_std**2)]
+        out = [
+            SensorReading(
+                "wheel_speeds",
+                t_ns,
+                t_ns,
+                "base_link",
+                sample.wheel_speed + self.wheel_std * self.rng.standard_normal(2),
+                np.eye(2) * self.wheel_std**2,
+            )
+        ]
         if self.imu:
             out.append(self._imu(sample, t_ns))
         if self.mocap:
-            out.append(SensorReading("mocap_pose", t_ns, t_ns, "odom", np.array(sample.measurement[:3]),
-                                     np.eye(3) * 1e-4))
+            out.append(
+                SensorReading("mocap_pose", t_ns, t_ns, "odom", np.array(sample.measurement[:3]), np.eye(3) * 1e-4)
+            )
         if self.loc and sample.t >= self._next_loc - 1e-9:
             self._next_loc += self.loc_period
             out.append(self._loc(sample, t_ns))
@@ -63,8 +71,7 @@ class Synth:
         if self.accel_std > 0:
             ay = sample.twist[0] * sample.twist[1] + self.accel_std * self.rng.standard_normal()
         accel_cov = np.eye(3) * (self.accel_std**2 if self.accel_std > 0 else 0.01)
-        return SensorReading("imu", t_ns, t_ns, "base_link", np.array([0.0, 0.0, gz, 0.0, ay, 9.81]),
-                             cov, accel_cov)
+        return SensorReading("imu", t_ns, t_ns, "base_link", np.array([0.0, 0.0, gz, 0.0, ay, 9.81]), cov, accel_cov)
 
     def _loc(self, sample, t_ns: int) -> SensorReading:
         dx, dy, dth = self.map_from_odom

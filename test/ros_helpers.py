@@ -129,8 +129,10 @@ def launch_and_sim(params: Path, base: Path, *sets: str) -> tuple[dict, dict]:
     assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{logs(base / 'launch')}"
     ref = sim(params, base / "sim", *sets)
     assert ref.returncode == 0, ref.stderr
-    return (json.loads((base / "launch" / "metrics.json").read_text()),
-            json.loads((base / "sim" / "metrics.json").read_text()))
+    return (
+        json.loads((base / "launch" / "metrics.json").read_text()),
+        json.loads((base / "sim" / "metrics.json").read_text()),
+    )
 
 
 def assert_suite_reproduces_sim(got: dict, ref: dict, rel: float = 1e-6) -> None:
@@ -144,14 +146,16 @@ def assert_suite_reproduces_sim(got: dict, ref: dict, rel: float = 1e-6) -> None
             assert got[key][side] == pytest.approx(ref[key][side], rel=rel, abs=1e-9), (key, side)
 
 
-def run_on_pty(args: list[str], cwd: Path, env: dict[str, str] | None = None,
-               timeout: float = 600.0) -> tuple[int, str, str]:
+def run_on_pty(
+    args: list[str], cwd: Path, env: dict[str, str] | None = None, timeout: float = 600.0
+) -> tuple[int, str, str]:
     """Run ``args`` with its stderr a 120-column pseudo-terminal (stdout a pipe): (exit status,
     stdout, what the command wrote to its terminal). ``env`` defaults to :func:`ros_env`."""
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
-    proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave,
-                            env=env or ros_env(), cwd=cwd)
+    proc = subprocess.Popen(
+        args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave, env=env or ros_env(), cwd=cwd
+    )
     os.close(slave)
     chunks: list[bytes] = []
 
@@ -186,14 +190,23 @@ def e2_sim_and_launch(base: Path, duration: float = E2_SUITE_DURATION) -> dict:
     sim_out, launch_out = base / "sim", base / "launch"
     ref = sim(E2, sim_out, f"duration={duration}")
     assert ref.returncode == 0, ref.stderr
-    cmd = [str(VENV_BIN / "slip-ukf-launch"), str(E2), "--out", str(launch_out),
-           *set_args(*NO_ACCIDENTAL_TIMEOUTS, f"duration={duration}")]
+    cmd = [
+        str(VENV_BIN / "slip-ukf-launch"),
+        str(E2),
+        "--out",
+        str(launch_out),
+        *set_args(*NO_ACCIDENTAL_TIMEOUTS, f"duration={duration}"),
+    ]
     rc, stdout, terminal = run_on_pty(cmd, base, launcher_env())
     assert rc == 0, f"{stdout}\n{terminal}\n{logs(launch_out)}"
     return {
         "sim": json.loads((sim_out / "metrics.json").read_text()),
         "launch": json.loads((launch_out / "metrics.json").read_text()),
-        "sim_dir": sim_out, "dir": launch_out, "stdout": stdout, "terminal": terminal, "sim_stderr": ref.stderr,
+        "sim_dir": sim_out,
+        "dir": launch_out,
+        "stdout": stdout,
+        "terminal": terminal,
+        "sim_stderr": ref.stderr,
     }
 
 
@@ -281,7 +294,11 @@ def colcon_install(base: Path) -> Path:
     env = ros_env()
     result = subprocess.run(
         [str(VENV_BIN / "colcon"), "build", "--build-base", str(ws / "build"), "--install-base", str(ws / "install")],
-        cwd=ws, env=env, capture_output=True, text=True, timeout=300,
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     if result.returncode != 0:
         log = f"{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
@@ -312,8 +329,9 @@ def ros2_run_path(package: str, executable: str, env: dict[str, str]) -> Path:
 TIAGO_REMAP = ("-r", "odom:=mobile_base_controller/odom")
 
 
-def tiago_param_file(path: Path, sets: tuple[str, ...], plant: dict | None = None,
-                     estimator: dict | None = None) -> tuple[Path, object]:
+def tiago_param_file(
+    path: Path, sets: tuple[str, ...], plant: dict | None = None, estimator: dict | None = None
+) -> tuple[Path, object]:
     """E2 with ``sets`` as a TIAGo-shaped run's parameter file at ``path``: ``plant.interface:
     tiago`` (its drivers' topics, stamps and wall clock), ``use_sim_time`` false, the estimator's
     torques from the efforts; ``plant``, ``estimator``: further parameters. Returns (path, config)."""
@@ -325,8 +343,7 @@ def tiago_param_file(path: Path, sets: tuple[str, ...], plant: dict | None = Non
     doc = config.to_param_file()
     doc["/**"]["ros__parameters"]["use_sim_time"] = False
     doc["plant"]["ros__parameters"].update(interface="tiago", **(plant or {}))
-    doc["estimator"]["ros__parameters"].update(torque_source="joint_states", history_length=0.05,
-                                               **(estimator or {}))
+    doc["estimator"]["ros__parameters"].update(torque_source="joint_states", history_length=0.05, **(estimator or {}))
     for section in doc.values():
         for key in [k for k, v in section["ros__parameters"].items() if isinstance(v, list) and not v]:
             del section["ros__parameters"][key]
@@ -351,8 +368,14 @@ def _estimator_done(peer, sent: int | None) -> int | None:
     return int(last["steps"]) if len(received) >= 10 and len(set(received[-10:])) == 1 else None
 
 
-def run_tiago_rig(tmp_path: Path, params: Path, listen: tuple[str, ...], estimator_args: tuple[str, ...] = (),
-                  drain: tuple[str, ...] = (), trajectory_args: tuple[str, ...] = TIAGO_REMAP):
+def run_tiago_rig(
+    tmp_path: Path,
+    params: Path,
+    listen: tuple[str, ...],
+    estimator_args: tuple[str, ...] = (),
+    drain: tuple[str, ...] = (),
+    trajectory_args: tuple[str, ...] = TIAGO_REMAP,
+):
     """Estimator, controller, trajectory and a TIAGo-shaped plant as the README's robot recipe
     starts them (real processes over DDS, SIGINT at the end as on a robot); a test peer takes
     ``listen`` (two subscriptions each: readiness counts a recorder too). The peer keeps each
@@ -386,8 +409,12 @@ def run_tiago_rig(tmp_path: Path, params: Path, listen: tuple[str, ...], estimat
             peer.subs[topic].append(peer.node.create_subscription(peer._types(typename), topic, cb, qos, raw=True))
     procs = {}
     try:
-        for name, args in (("estimator", (*TIAGO_REMAP, *estimator_args)), ("controller", ()),
-                           ("trajectory", trajectory_args), ("plant", ())):
+        for name, args in (
+            ("estimator", (*TIAGO_REMAP, *estimator_args)),
+            ("controller", ()),
+            ("trajectory", trajectory_args),
+            ("plant", ()),
+        ):
             log = tmp_path / f"{name}.log"
             procs[name] = (fp.start_node(name, peer.domain, log, *args, params=params), log)
         plant = procs["plant"][0]
@@ -396,8 +423,11 @@ def run_tiago_rig(tmp_path: Path, params: Path, listen: tuple[str, ...], estimat
         final = peer.statuses("plant", "final")[-1]["values"]
         sent = sum(int(final[f"published:{t}"]) for t in drain) if drain else None
         steps: list[int] = []
-        peer.wait(lambda: steps.append(_estimator_done(peer, sent) or 0) or steps[-1] > 0, HANG_GUARD,
-                  "the estimator's last step")
+        peer.wait(
+            lambda: steps.append(_estimator_done(peer, sent) or 0) or steps[-1] > 0,
+            HANG_GUARD,
+            "the estimator's last step",
+        )
         outputs = [t for t in ("/slip_ukf/slip", "/slip_ukf/step_status") if t in raw]
         # a reader drops what it has not taken when its writer leaves: take every step first
         peer.wait(lambda: all(len(raw[t]) >= steps[-1] for t in outputs), HANG_GUARD, "the estimator's outputs")

@@ -33,8 +33,13 @@ KNOWN_VARIANCES = np.array([0.005, 0.005, 0.002, 0.02, 0.02]) ** 2
 
 def e8(contact: str, mu: float, adaptive: str, duration: float) -> tuple:
     """The report's E8 filter (Q = 1e-5·I, R = 1e-4·I, step start, v = 0.8 m/s) on PyBullet."""
-    sets = [f"duration={duration}", f"plant.contact_model={contact}", f"plant.mu={mu}", f"plant.mu2={mu / 2}",
-            f"estimator.adaptive={adaptive}"]
+    sets = [
+        f"duration={duration}",
+        f"plant.contact_model={contact}",
+        f"plant.mu={mu}",
+        f"plant.mu2={mu / 2}",
+        f"estimator.adaptive={adaptive}",
+    ]
     if contact == "creep":
         sets.append("plant.physics_rate=0")  # the creep plant's own rate (500 Hz)
     return run_experiment(load_config(E8_LOW, sets))
@@ -45,9 +50,13 @@ def holds_circle_figures(log, metrics: dict) -> dict:
     mean true slip (where defined) and the mean estimate, per wheel."""
     half = log.t >= log.t[-1] / 2
     truth = np.where(log.slip_valid, log.slip, np.nan)[half]
-    return {"final": metrics["tracking_error"]["final"], "true": np.nanmean(truth, axis=0),
-            "estimate": log.x_hat[half, 5:7].mean(axis=0), "traction": metrics["traction"],
-            "nis_check": metrics["nis_check"]}
+    return {
+        "final": metrics["tracking_error"]["final"],
+        "true": np.nanmean(truth, axis=0),
+        "estimate": log.x_hat[half, 5:7].mean(axis=0),
+        "traction": metrics["traction"],
+        "nis_check": metrics["nis_check"],
+    }
 
 
 def _run_keeping_engine(config) -> tuple:
@@ -120,8 +129,12 @@ def test_reestimation_reproduces_the_simulators_adaptive_run(tmp_path):
 
     sets = ["--set", "duration=6.0", "--set", "estimator.adaptive=innovation"]
     assert sim_main([str(KNOWN), "--out", str(tmp_path / "run"), *sets]) == 0
-    assert reestimate_main([str(tmp_path / "run"), str(KNOWN), "--out", str(tmp_path / "re"), "--quiet",
-                            "--no-mcap", *sets]) == 0
+    assert (
+        reestimate_main(
+            [str(tmp_path / "run"), str(KNOWN), "--out", str(tmp_path / "re"), "--quiet", "--no-mcap", *sets]
+        )
+        == 0
+    )
     m = json.loads((tmp_path / "re" / "metrics.json").read_text())
     assert m["recorded_max_abs_diff"]["steps"] == 601
     assert m["recorded_max_abs_diff"]["x"] < 1e-9, m["recorded_max_abs_diff"]

@@ -26,6 +26,7 @@ from tolerance import assert_same_decoded
 
 from slip_ukf_ros.analysis import figures as fig
 from slip_ukf_ros.analysis import reestimate as rees
+from slip_ukf_ros.analysis import reestimate_grid
 from slip_ukf_ros.analysis import series as ser
 from slip_ukf_ros.bag import mcap_scan
 from slip_ukf_ros.bag import reader as rd
@@ -49,8 +50,9 @@ def ros_env() -> dict[str, str]:
 
 
 def cli(cmd: str, *args: str, env: dict[str, str] | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([str(BIN / cmd), *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          env=env or ros_env())
+    return subprocess.run(
+        [str(BIN / cmd), *map(str, args)], capture_output=True, text=True, timeout=timeout, env=env or ros_env()
+    )
 
 
 class Procs:
@@ -238,8 +240,9 @@ def test_grid_runs_batched_and_equals_single_points(wire_run, tmp_path) -> None:
     path, _ = wire_run
     out = tmp_path / "grid"
     grid = ["estimator.alpha=0.5,1.0", "estimator.r_diag=1e-5,[1e-4,1e-4,1e-4,1e-3,1e-3]"]
-    r = cli("slip-ukf-reestimate", path, E2, "--set", DURATION, *sum([["--set-grid", g] for g in grid], []),
-            "--out", out)
+    r = cli(
+        "slip-ukf-reestimate", path, E2, "--set", DURATION, *sum([["--set-grid", g] for g in grid], []), "--out", out
+    )
     assert r.returncode == 0, r.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert len(m["points"]) == 4 and m["batches"] == 2 and not (out / "reestimated.mcap").exists()
@@ -255,8 +258,8 @@ def test_grid_runs_batched_and_equals_single_points(wire_run, tmp_path) -> None:
 
 
 def test_grid_values_and_errors() -> None:
-    assert rees.split_values("1e-5,[1,2],3") == ["1e-5", "[1,2]", "3"]
-    axes = rees.parse_grid(["estimator.q_diag=1e-4"])
+    assert reestimate_grid.split_values("1e-5,[1,2],3") == ["1e-5", "[1,2]", "3"]
+    axes = reestimate_grid.parse_grid(["estimator.q_diag=1e-4"])
     assert json.loads(axes[0][1][0].split("=", 1)[1]) == [1e-4] * 7
     with pytest.raises(Exception, match="alpha"):
         rees.grid_configs(E2, [], ["estimator.alpha=0.5,2.0"])
@@ -298,8 +301,9 @@ def test_analyze_one_and_several_runs(sim_run, wire_run, tmp_path) -> None:
     r = cli("slip-ukf-analyze", sim_run, "--json")
     assert json.loads(r.stdout)["steps"] == 501
     out = tmp_path / "cmp"
-    r = cli("slip-ukf-analyze", sim_run, wire_run[0], "--plots", out, "--reestimate-nis", "--params", E2,
-            "--set", DURATION)
+    r = cli(
+        "slip-ukf-analyze", sim_run, wire_run[0], "--plots", out, "--reestimate-nis", "--params", E2, "--set", DURATION
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("| run |") and len((out / "comparison.csv").read_text().splitlines()) == 3
     assert {p.name for p in out.glob("compare_*.png")} == {f"compare_{n}.png" for n in fig.COMPARISONS}
@@ -342,8 +346,9 @@ KILLED_WRITER = textwrap.dedent("""
 
 def test_truncated_bag_is_read_to_its_last_chunk_with_one_warning(sim_run, tmp_path) -> None:
     bag = tmp_path / "killed"
-    p = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(sim_run / "run.mcap"), str(bag)],
-                         stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-c", KILLED_WRITER, str(sim_run / "run.mcap"), str(bag)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert p.stdout.readline().strip() == "written"
     finally:
@@ -395,8 +400,11 @@ def test_replay_keeps_the_recorded_timing_on_clock(sim_run, procs, tmp_path) -> 
 def _decoded(path: Path, skip_status: str | None = None) -> dict[str, list]:
     out: dict[str, list] = {}
     for topic, t_ns, m in rd.open_messages(path):
-        if topic in msgs.STATUS_TOPICS and skip_status and any(
-                s.name in (skip_status, f"slip_ukf/{skip_status}") for s in m.status):  # its summaries too
+        if (
+            topic in msgs.STATUS_TOPICS
+            and skip_status
+            and any(s.name in (skip_status, f"slip_ukf/{skip_status}") for s in m.status)
+        ):  # its summaries too
             continue
         out.setdefault(topic, []).append((t_ns, _plain(m)))
     return out
@@ -406,8 +414,11 @@ def _plain(m):
     import dataclasses
 
     if dataclasses.is_dataclass(m):
-        return tuple((f.name, _plain(getattr(m, f.name))) for f in dataclasses.fields(m)
-                     if not f.name.startswith("__") and not f.name.isupper())
+        return tuple(
+            (f.name, _plain(getattr(m, f.name)))
+            for f in dataclasses.fields(m)
+            if not f.name.startswith("__") and not f.name.isupper()
+        )
     if isinstance(m, np.ndarray):
         return tuple(np.where(np.isnan(m), np.inf, m).tolist()) if m.dtype.kind == "f" else tuple(m.tolist())
     if isinstance(m, (list, tuple)):
@@ -418,8 +429,9 @@ def _plain(m):
 def test_replay_then_record_gives_the_same_messages_in_the_same_order(sim_run, procs, tmp_path) -> None:
     env = ros_env()
     bag = tmp_path / "again"
-    _, rec_log = procs.start("recorder", [sys.executable, "-m", "slip_ukf_ros.nodes.recorder", "--ros-args",
-                                          "-p", f"out:={bag}"], env)
+    _, rec_log = procs.start(
+        "recorder", [sys.executable, "-m", "slip_ukf_ros.nodes.recorder", "--ros-args", "-p", f"out:={bag}"], env
+    )
     procs.wait_text(rec_log, "up")
     r = cli("slip-ukf-replay", sim_run, "--rate", "max", "--wait-subscribers", "1", "--linger", "2", env=env)
     assert r.returncode == 0, r.stderr
@@ -444,14 +456,31 @@ def test_live_and_offline_reestimation_agree(sim_run, procs, tmp_path) -> None:
     params = tmp_path / "other.yaml"
     params.write_text(yaml.safe_dump(doc))
     bag = tmp_path / "live"
-    _, est_log = procs.start("estimator", [sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args",
-                                           "--params-file", str(params)], env)
-    _, rec_log = procs.start("recorder", [sys.executable, "-m", "slip_ukf_ros.nodes.recorder", "--ros-args",
-                                          "-p", f"out:={bag}"], env)
+    _, est_log = procs.start(
+        "estimator",
+        [sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "--params-file", str(params)],
+        env,
+    )
+    _, rec_log = procs.start(
+        "recorder", [sys.executable, "-m", "slip_ukf_ros.nodes.recorder", "--ros-args", "-p", f"out:={bag}"], env
+    )
     procs.wait_text(est_log, "up")
     procs.wait_text(rec_log, "up")
-    r = cli("slip-ukf-replay", sim_run, "--rate", "max", "--topics", *ser.MEASUREMENT_TOPICS,
-            "--wait-subscribers", "2", "--sync-topic", "/slip_ukf/slip", "--sync-timeout", "300", env=env)
+    r = cli(
+        "slip-ukf-replay",
+        sim_run,
+        "--rate",
+        "max",
+        "--topics",
+        *ser.MEASUREMENT_TOPICS,
+        "--wait-subscribers",
+        "2",
+        "--sync-topic",
+        "/slip_ukf/slip",
+        "--sync-timeout",
+        "300",
+        env=env,
+    )
     assert r.returncode == 0 and "0 sync timeouts" in r.stdout, r.stdout + r.stderr
     procs.wait_text(rec_log, "closed")
     out = tmp_path / "offline"

@@ -56,8 +56,10 @@ def test_odometry_topics_equal_the_reference(sim_bag):
         np.testing.assert_array_equal(s["log_ns"], [t for t, _ in rows])
         np.testing.assert_array_equal(s["stamp_ns"], [stamp_ns(m) for _, m in rows])
         p = [m.pose.pose for _, m in rows]
-        pose = [(q.position.x, q.position.y, yaw_of(q.orientation.x, q.orientation.y, q.orientation.z,
-                                                    q.orientation.w)) for q in p]
+        pose = [
+            (q.position.x, q.position.y, yaw_of(q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w))
+            for q in p
+        ]
         assert_same_decoded(s["pose"], np.array(pose), topic)
         twist = [(m.twist.twist.linear.x, m.twist.twist.angular.z) for _, m in rows]
         assert_same_decoded(s["twist"], np.array(twist), topic)
@@ -68,8 +70,12 @@ def test_odometry_topics_equal_the_reference(sim_bag):
 def test_joint_states_slip_and_covariance_equal_the_reference(sim_bag):
     fast, ref = read_run(sim_bag), reference(sim_bag)
     by_name = lambda m, values: dict(zip(m.name, values, strict=True))  # noqa: E731
-    for topic, key, attr in (("/joint_states", "omega", "velocity"), ("/slip_ukf/slip", "i", "position"),
-                             ("/slip_ukf/slip", "var", "velocity"), ("/ground_truth/slip", "i", "position")):
+    for topic, key, attr in (
+        ("/joint_states", "omega", "velocity"),
+        ("/slip_ukf/slip", "i", "position"),
+        ("/slip_ukf/slip", "var", "velocity"),
+        ("/ground_truth/slip", "i", "position"),
+    ):
         rows = ref[topic]
         want = np.array([[by_name(m, getattr(m, attr)).get(j, np.nan) for j in msgs.WHEEL_JOINTS] for _, m in rows])
         assert_same_decoded(fast.series[topic][key], want, f"{topic} {key}")
@@ -90,8 +96,9 @@ def test_sim_bag_carries_the_estimators_twist_covariance(sim_bag):
     run = read_run(sim_bag)
     params = robot_params(load_config(E2).shared)
     S = run.series
-    x = np.concatenate([S["/slip_ukf/odom"]["pose"], S["/slip_ukf/joint_states"]["omega"],
-                        S["/slip_ukf/slip"]["i"]], axis=1)
+    x = np.concatenate(
+        [S["/slip_ukf/odom"]["pose"], S["/slip_ukf/joint_states"]["omega"], S["/slip_ukf/slip"]["i"]], axis=1
+    )
     P = S["/slip_ukf/covariance"]["P"]
     want = np.array([body_twist(params, xk, Pk)[1] for xk, Pk in zip(x, P, strict=True)])
     got = S["/slip_ukf/odom"]["twist_cov"]

@@ -146,8 +146,11 @@ def test_wheel_reversed_while_the_robot_slides_gives_the_exact_unclipped_slip() 
         r = plant.base_params.r
     braking = [s for s in samples if s.t > 1.5]
     assert all(np.all(np.isfinite(s.slip)) for s in braking)
-    opposite = [s for s in braking if s.slip_valid.all() and s.extra["wheel_spin_left"] < 0
-                and s.extra["wheel_ground_speed_left"] > 0]
+    opposite = [
+        s
+        for s in braking
+        if s.slip_valid.all() and s.extra["wheel_spin_left"] < 0 and s.extra["wheel_ground_speed_left"] > 0
+    ]
     assert opposite and max(s.slip.max() for s in opposite) > 1.0
     for s in braking:
         r_omega = r * np.array([s.extra["wheel_spin_left"], s.extra["wheel_spin_right"]])
@@ -230,8 +233,9 @@ def test_frozen_upper_body_model_matches_the_articulated_model() -> None:
 
 
 def test_full_model_follows_torso_and_arm_profiles_and_reports_their_inertia() -> None:
-    with make(torso_times=(0.0, 0.5, 2.0), torso_values=(0.0, 0.0, 0.1), arm_times=(0.0, 1.0, 2.0),
-              arm_values=(0.0, 0.0, 1.2)) as plant:
+    with make(
+        torso_times=(0.0, 0.5, 2.0), torso_values=(0.0, 0.0, 0.1), arm_times=(0.0, 1.0, 2.0), arm_values=(0.0, 0.0, 1.2)
+    ) as plant:
         assert not plant.rigid_upper_body
         samples = drive(plant, (0.5, 0.5), 2.5)
         urdf = plant.urdf_path

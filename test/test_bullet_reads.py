@@ -62,8 +62,9 @@ class ReferenceStep:
             if plant.tow_force > 0:
                 (px, py, pz), _ = c.getBasePositionAndOrientation(rb)
                 (vx, vy, _), _ = c.getBaseVelocity(rb)
-                c.applyExternalForce(rb, -1, terrain.tow_force(plant.tow_force, vx, vy), [px, py, pz],
-                                     flags=pybullet.WORLD_FRAME)
+                c.applyExternalForce(
+                    rb, -1, terrain.tow_force(plant.tow_force, vx, vy), [px, py, pz], flags=pybullet.WORLD_FRAME
+                )
             c.setJointMotorControlArray(rb, list(plant.wheels), pybullet.TORQUE_CONTROL, forces=forces)
             c.stepSimulation()
             plant.contact.normal = self.normal_forces(plant)
@@ -72,8 +73,14 @@ class ReferenceStep:
             target = profile_at(plant.t, *profile)
             if target != self.servo_target.get(joint):
                 self.servo_target[joint] = target
-                c.setJointMotorControl2(rb, joint, pybullet.POSITION_CONTROL, targetPosition=target[0],
-                                        targetVelocity=target[1], force=force)
+                c.setJointMotorControl2(
+                    rb,
+                    joint,
+                    pybullet.POSITION_CONTROL,
+                    targetPosition=target[0],
+                    targetVelocity=target[1],
+                    force=force,
+                )
         return plant.sense()  # the world changed: sensing reads it itself
 
     @staticmethod
@@ -115,8 +122,19 @@ class ReferenceStep:
 def as_row(s: PlantSample) -> np.ndarray:
     """Every number of a sample, extra diagnostics included, in a fixed order."""
     extra = [s.extra[k] for k in sorted(s.extra)]
-    return np.r_[s.t, s.measurement, s.pose, s.wheel_speed, s.twist, s.slip, s.slip_valid,
-                 s.slip_velocity, s.model.m, s.model.I, extra]
+    return np.r_[
+        s.t,
+        s.measurement,
+        s.pose,
+        s.wheel_speed,
+        s.twist,
+        s.slip,
+        s.slip_valid,
+        s.slip_velocity,
+        s.model.m,
+        s.model.I,
+        extra,
+    ]
 
 
 def run(step: Callable[[BulletPlant, tuple[float, float]], PlantSample], steps: int, **kw) -> np.ndarray:
@@ -146,6 +164,7 @@ def test_a_creep_control_step_reads_links_and_contacts_once_per_substep(monkeypa
         def call() -> list:
             calls[read.func.__name__] += 1
             return read()
+
         return call
 
     bind_world = BulletPlant.bind_world

@@ -74,8 +74,15 @@ def campaign(*args: str | Path, check: bool = True, timeout: float = 900) -> sub
 
 def campaigns(*arglists: list[str | Path]) -> None:
     """Several campaigns at once (each command to its end, exit 0)."""
-    procs = [subprocess.Popen([sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", *map(str, args), "--quiet"],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for args in arglists]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", *map(str, args), "--quiet"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for args in arglists
+    ]
     for proc in procs:
         _, err = proc.communicate(timeout=900)
         assert proc.returncode == 0, err[-3000:]
@@ -111,8 +118,10 @@ def local(specs, tmp_path_factory) -> dict[str, Path]:
     """Both campaigns on local pools (the ODE one of two workers, keeping its worst bag; the
     PyBullet one of one worker), at the same time."""
     tmp = tmp_path_factory.mktemp("local")
-    campaigns([specs["ode"], "--out", tmp / "ode", "--workers", "2", "--keep-bags", "worst:1"],
-              [specs["bullet"], "--out", tmp / "bullet", "--workers", "1"])
+    campaigns(
+        [specs["ode"], "--out", tmp / "ode", "--workers", "2", "--keep-bags", "worst:1"],
+        [specs["bullet"], "--out", tmp / "bullet", "--workers", "1"],
+    )
     return {"ode": tmp / "ode", "bullet": tmp / "bullet"}
 
 
@@ -120,10 +129,15 @@ def test_dask_cluster_of_two_workers_gives_the_same_table(specs, local, tmp_path
     """A real Dask LocalCluster (two worker processes on loopback, started here): every column but
     the wall times and the worker's name is identical to the local pool's, ODE and PyBullet draws."""
     distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
-        campaigns(*([specs[name], "--out", tmp_path / name, "--cluster", cluster.scheduler_address]
-                    for name in ("ode", "bullet")))
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        campaigns(
+            *(
+                [specs[name], "--out", tmp_path / name, "--cluster", cluster.scheduler_address]
+                for name in ("ode", "bullet")
+            )
+        )
     for name in ("ode", "bullet"):
         remote = rows(tmp_path / name)
         assert_same_tables(rows(local[name]), remote)
@@ -185,8 +199,9 @@ def test_a_draw_that_raises_or_times_out_is_a_row_with_its_error(tmp_path, capsy
     assert "draw 1" in capsys.readouterr().err and not (tmp_path / "refused").exists()
     spec = load_spec(spec_path, validate=False)
     results: dict[int, dict] = {}
-    engine.run_local([DrawTask.of(spec, k) for k in range(spec.total)], 2,
-                     lambda row: results.setdefault(row["draw"], row))
+    engine.run_local(
+        [DrawTask.of(spec, k) for k in range(spec.total)], 2, lambda row: results.setdefault(row["draw"], row)
+    )
     write_parquet(table_rows(spec, results), tmp_path / "draws.parquet")
     write_summary(spec, table_rows(spec, results), spec.rank_by, tmp_path)
     table = rows(tmp_path)
@@ -253,14 +268,18 @@ def test_sigkill_halfway_then_resume_does_every_draw_exactly_once(tmp_path) -> N
     """SIGKILL the command once some draws are journaled; its workers die with it; the same
     command again runs only the others: every draw once in the journal and the table, and the
     draws journaled before the kill are the first run's (not redone)."""
-    spec = write(tmp_path, "kill.yaml", f"""
+    spec = write(
+        tmp_path,
+        "kill.yaml",
+        f"""
         base: {E2}
         draws: 12
         seed: 3
         set: {{duration: 2.0}}
         parameters:
           "plant.slip_right.values[2,3]": {{uniform: [0.0, 0.3]}}
-        """)
+        """,
+    )
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "slip_ukf_ros.app.campaign.cli", str(spec), "--out", str(out)]
     cmd += ["--workers", "2", "--quiet"]
@@ -304,21 +323,31 @@ def _alive(pid: int) -> bool:
     return not Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("base: nowhere.yaml\ndraws: 2\nseed: 1\nparameters: {seed: {grid: [1]}}", "no such parameter file"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{plant.mu: {{uniform: [0.1, 1.0]}}}}", "no effect on backend ode"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{plant.muu: {{uniform: [0.1, 1.0]}}}}", "unknown parameter"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{controller.k1: {{gauss: [1, 2]}}}}", "KIND one of"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{controller.k1: {{uniform: [2, 1]}}}}", "lo <= hi"),
-    (f"base: {E2}\ndraws: 0\nseed: 1\nparameters: {{controller.k1: {{uniform: [1, 2]}}}}", "draws: expected"),
-    (f"base: {E2}\ndraws: 2\nparameters: {{controller.k1: {{uniform: [1, 2]}}}}", "seed: expected"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{controller.k1: {{uniform: [-2, -1]}}}}", "out of range"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{'plant.measurement_noise_std[7]': {{uniform: [0, 1]}}}}",
-     "index 7 out of range"),
-    (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{plant.mu2: {{grid: [1, 2], zip: {{plant.mu: [1]}}}}}}",
-     "1 values, but the grid has 2"),
-    (f"base: {E2}\nseed: 1\ndraws: 1\nextra: 3\nparameters: {{seed: {{grid: [1]}}}}", "unknown key 'extra'"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("base: nowhere.yaml\ndraws: 2\nseed: 1\nparameters: {seed: {grid: [1]}}", "no such parameter file"),
+        (
+            f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{plant.mu: {{uniform: [0.1, 1.0]}}}}",
+            "no effect on backend ode",
+        ),
+        (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{plant.muu: {{uniform: [0.1, 1.0]}}}}", "unknown parameter"),
+        (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{controller.k1: {{gauss: [1, 2]}}}}", "KIND one of"),
+        (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{controller.k1: {{uniform: [2, 1]}}}}", "lo <= hi"),
+        (f"base: {E2}\ndraws: 0\nseed: 1\nparameters: {{controller.k1: {{uniform: [1, 2]}}}}", "draws: expected"),
+        (f"base: {E2}\ndraws: 2\nparameters: {{controller.k1: {{uniform: [1, 2]}}}}", "seed: expected"),
+        (f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{controller.k1: {{uniform: [-2, -1]}}}}", "out of range"),
+        (
+            f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{'plant.measurement_noise_std[7]': {{uniform: [0, 1]}}}}",
+            "index 7 out of range",
+        ),
+        (
+            f"base: {E2}\ndraws: 2\nseed: 1\nparameters: {{plant.mu2: {{grid: [1, 2], zip: {{plant.mu: [1]}}}}}}",
+            "1 values, but the grid has 2",
+        ),
+        (f"base: {E2}\nseed: 1\ndraws: 1\nextra: 3\nparameters: {{seed: {{grid: [1]}}}}", "unknown key 'extra'"),
+    ],
+)
 def test_bad_spec_is_one_line_and_exit_2(tmp_path, capsys, text: str, message: str) -> None:
     assert cli.main([str(write(tmp_path, "bad.yaml", text)), "--out", str(tmp_path / "out")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
@@ -332,7 +361,10 @@ def test_out_of_another_campaign_is_refused(specs, local, capsys) -> None:
 
 
 def test_keep_bags_and_workers_options_are_checked(specs, tmp_path, capsys) -> None:
-    for args, message in ((["--keep-bags", "best:3"], "worst:N"), (["--workers", "0"], "at least 1"),
-                          (["--workers", "2", "--cluster", "tcp://127.0.0.1:1"], "give one of them")):
+    for args, message in (
+        (["--keep-bags", "best:3"], "worst:N"),
+        (["--workers", "0"], "at least 1"),
+        (["--workers", "2", "--cluster", "tcp://127.0.0.1:1"], "give one of them"),
+    ):
         assert cli.main([str(specs["ode"]), "--out", str(tmp_path / "x"), *args]) == 2
         assert message in capsys.readouterr().err

@@ -20,8 +20,7 @@ from slip_ukf_ros.core import divergence
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 E9 = PARAMS / "e9_creep_incline_circle.yaml"
 #: gains of 1e300 with the torque limits at 1e300: the first step's torque is 8.7e297 N·m
-BLOW_UP = ["controller.k4=1e300", "controller.k5=1e300", "controller.torque_limit=1e300",
-           "plant.effort_limit=1e300"]
+BLOW_UP = ["controller.k4=1e300", "controller.k5=1e300", "controller.torque_limit=1e300", "plant.effort_limit=1e300"]
 
 
 def test_sim_stops_a_diverged_run_with_one_line_and_exit_3(tmp_path) -> None:
@@ -29,8 +28,12 @@ def test_sim_stops_a_diverged_run_with_one_line_and_exit_3(tmp_path) -> None:
 
     out = tmp_path / "run"
     sets = [x for s in ["duration=4.0", *BLOW_UP] for x in ("--set", s)]
-    proc = subprocess.run([sys.executable, "-m", "slip_ukf_ros.app.sim", str(E2), *sets, "--out", str(out), "--quiet"],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "slip_ukf_ros.app.sim", str(E2), *sets, "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == EXIT_DIVERGED == 3, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.startswith("slip-ukf-sim")]
     assert len(lines) == 1 and "warning" not in proc.stderr, proc.stderr

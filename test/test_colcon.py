@@ -41,11 +41,18 @@ def test_installed_executable_reads_parameters(prefix, name):
     env = rh.installed_env(prefix)
     exe = rh.ros2_run_path("slip_ukf_ros", name, env)
     code = "import slip_ukf_ros, sys; print(slip_ukf_ros.__file__)"
-    where = subprocess.run([str(rh.VENV_BIN / "python"), "-c", code], env=env, capture_output=True, text=True,
-                           cwd=prefix)
+    where = subprocess.run(
+        [str(rh.VENV_BIN / "python"), "-c", code], env=env, capture_output=True, text=True, cwd=prefix
+    )
     assert str(prefix) in where.stdout, where.stdout + where.stderr
-    run = subprocess.run([str(exe), "--ros-args", "--params-file", str(rh.E2), "-p", "dt:=5.0"],
-                         env=env, capture_output=True, text=True, timeout=300, cwd=prefix)
+    run = subprocess.run(
+        [str(exe), "--ros-args", "--params-file", str(rh.E2), "-p", "dt:=5.0"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=prefix,
+    )
     assert run.returncode == 2, run.stdout + run.stderr
     lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and f"{name}.dt" in lines[0], run.stderr

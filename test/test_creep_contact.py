@@ -33,8 +33,9 @@ def drive(plant: BulletPlant, torque, seconds: float) -> list:
 def ratios(samples: list, t0: float) -> tuple[np.ndarray, np.ndarray]:
     """(F/N, slip) per wheel and sample from ``t0`` on."""
     later = [s for s in samples if s.t >= t0]
-    fn = np.array([[s.extra[f"friction_force_{w}"] / s.extra[f"normal_force_{w}"] for w in ("left", "right")]
-                   for s in later])
+    fn = np.array(
+        [[s.extra[f"friction_force_{w}"] / s.extra[f"normal_force_{w}"] for w in ("left", "right")] for s in later]
+    )
     return fn, np.array([s.slip for s in later])
 
 
@@ -169,10 +170,12 @@ def test_lateral_compliance_makes_the_wheels_creep_sideways_in_a_turn() -> None:
         with make(slip_compliance_lateral=c_lat, initial_pose=(0.0, 0.0, 0.0)) as plant:
             speeds = (4.0, 8.0)  # rad/s: a steady left turn
             samples = drive(
-                plant, lambda s: tuple(2.0 * (w_d - w) for w_d, w in zip(speeds, s.wheel_speed, strict=True)), 3.0)
+                plant, lambda s: tuple(2.0 * (w_d - w) for w_d, w in zip(speeds, s.wheel_speed, strict=True)), 3.0
+            )
             s = samples[-1]
-            ls = pybullet.getLinkState(plant.robot, plant.wheels[1], computeLinkVelocity=1,
-                                       physicsClientId=plant.client_id)
+            ls = pybullet.getLinkState(
+                plant.robot, plant.wheels[1], computeLinkVelocity=1, physicsClientId=plant.client_id
+            )
             yaw = s.pose[2]
             axle = (-math.sin(yaw), math.cos(yaw))
             v_lat = ls[6][0] * axle[0] + ls[6][1] * axle[1]

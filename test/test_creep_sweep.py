@@ -45,8 +45,13 @@ def test_report_e8_settings_lose_the_robot_at_no_friction_level(model: str) -> N
     start asks for 0.8 m/s at once and μg ≈ 0.5 m/s² is all the ground gives, so the robot first
     falls behind —, every other level and model mean < 0.25 m, max < 0.9 m."""
     for mu in LEVELS:
-        sets = [f"plant.contact_model={model}", "plant.physics_rate=0", f"plant.mu={mu}", f"plant.mu2={mu / 2}",
-                "duration=30"]
+        sets = [
+            f"plant.contact_model={model}",
+            "plant.physics_rate=0",
+            f"plant.mu={mu}",
+            f"plant.mu2={mu / 2}",
+            "duration=30",
+        ]
         _, m = run_experiment(load_config(PARAMS / "e8_bullet_low_friction.yaml", sets))
         print(model, mu, m["tracking_error"])
         assert m["tracking_error"]["final"] < 0.5 and m["tracking_error"]["max"] < 3.0, (model, mu, m["tracking_error"])

@@ -116,8 +116,11 @@ def test_a_bag_of_the_old_layout_still_analyses(lockstep, tmp_path) -> None:
 
 def _levels(bag, name: str) -> list[tuple[float, int, str]]:
     """(t, level, message) of the summaries of ``name`` (not its event statuses)."""
-    return [(ns * 1e-9, st["level"], st["message"]) for ns, n, st in _statuses(bag, "/diagnostics")
-            if n == name and "period_s" in st["values"]]
+    return [
+        (ns * 1e-9, st["level"], st["message"])
+        for ns, n, st in _statuses(bag, "/diagnostics")
+        if n == name and "period_s" in st["values"]
+    ]
 
 
 def test_levels_when_the_estimator_stops_in_free_run(freerun_stall) -> None:

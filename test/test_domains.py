@@ -33,10 +33,12 @@ def test_a_held_domain_is_not_handed_out_again_by_another_process(tmp_path) -> N
     """Three ids in the pool: this process holds two, a second process gets the third, then none."""
     env = {domains.RANGE_ENV: "40-42", "ROS_DOMAIN_ID": ""}
     held = [domains.acquire(env, tmp_path), domains.acquire(env, tmp_path)]
-    code = ("import sys; from pathlib import Path; from slip_ukf_ros import domains\n"
-            "env = {domains.RANGE_ENV: '40-42'}\n"
-            "d, fh = domains.acquire(env, Path(sys.argv[1])); print(d)\n"
-            "try:\n    domains.acquire(env, Path(sys.argv[1]))\nexcept domains.DomainError as e:\n    print(e)\n")
+    code = (
+        "import sys; from pathlib import Path; from slip_ukf_ros import domains\n"
+        "env = {domains.RANGE_ENV: '40-42'}\n"
+        "d, fh = domains.acquire(env, Path(sys.argv[1])); print(d)\n"
+        "try:\n    domains.acquire(env, Path(sys.argv[1]))\nexcept domains.DomainError as e:\n    print(e)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, check=True)
     first, second = out.stdout.splitlines()
     assert {int(first), *(d for d, _ in held)} == {40, 41, 42}
@@ -49,8 +51,11 @@ def test_a_held_domain_is_not_handed_out_again_by_another_process(tmp_path) -> N
 def test_launcher_with_a_bad_range_exits_2_with_one_line(tmp_path) -> None:
     env = rh.ros_env(SLIP_UKF_DOMAIN_RANGE="1-999")
     env.pop("ROS_DOMAIN_ID")  # the launcher picks its own from the (bad) range
-    r = rh.run_command([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(tmp_path / "run"),
-                        "--set", "duration=0.1"], env, timeout=300)
+    r = rh.run_command(
+        [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(tmp_path / "run"), "--set", "duration=0.1"],
+        env,
+        timeout=300,
+    )
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "SLIP_UKF_DOMAIN_RANGE" in lines[0], r.stderr
     assert "Traceback" not in r.stderr

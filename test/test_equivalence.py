@@ -37,8 +37,14 @@ REL = 1e-6  # metrics, launch vs sim
 STEP_TOL = 1e-9  # every step topic, launch vs sim (the same arithmetic in two processes)
 REESTIMATE_TOL = 1e-9  # re-estimation of the launch's bag vs the node's recorded estimate
 ONSET = 1.0  # s
-SHORT = ("duration=3.0", "seed=11", "plant.effort_limit=0.5", "controller.torque_limit=1.0e6",  # the plant clamps
-         f"plant.slip_right.times=[0.0,{ONSET},{ONSET},3.0]", "plant.slip_right.values=[0.0,0.0,0.3,0.3]")
+SHORT = (
+    "duration=3.0",
+    "seed=11",
+    "plant.effort_limit=0.5",
+    "controller.torque_limit=1.0e6",  # the plant clamps
+    f"plant.slip_right.times=[0.0,{ONSET},{ONSET},3.0]",
+    "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
+)
 
 
 def rel_diff(a: float, b: float) -> float:
@@ -73,8 +79,10 @@ def clamped_stamps(out) -> np.ndarray:
     applied_ns = ser.topic_ns(run, APPLIED_TORQUE_TOPIC)
     applied = np.asarray(run.series[APPLIED_TORQUE_TOPIC]["tau"])
     cmd = [ser.match(applied_ns, ser.topic_ns(run, t)) for t in ("/wheel_left/torque", "/wheel_right/torque")]
-    commanded = np.stack([run.series[t]["tau"][i] for t, i in zip(("/wheel_left/torque", "/wheel_right/torque"),
-                                                                 cmd, strict=True)], axis=1)
+    commanded = np.stack(
+        [run.series[t]["tau"][i] for t, i in zip(("/wheel_left/torque", "/wheel_right/torque"), cmd, strict=True)],
+        axis=1,
+    )
     return applied_ns[(commanded != applied).any(axis=1)]
 
 
@@ -157,16 +165,29 @@ SLOW_CASES = {  # (params, sets, what limits the torque: "plant" clamps it, the 
     "E2 100 s, clamped": (rh.E2, ("plant.effort_limit=6.0", "controller.torque_limit=1e6"), "plant"),
     # the file's torque_limit 6 N·m = effort_limit: the controller saturates, the plant never clamps
     "E8 step start, 30 s": (rh.PARAMS / "e8_bullet_low_friction.yaml", ("duration=30",), "controller"),
-    "E8 step start, plant clamps": (rh.PARAMS / "e8_bullet_low_friction.yaml",
-                                    ("duration=30", "controller.torque_limit=1e6"), "plant"),
+    "E8 step start, plant clamps": (
+        rh.PARAMS / "e8_bullet_low_friction.yaml",
+        ("duration=30", "controller.torque_limit=1e6"),
+        "plant",
+    ),
     "E9 creep, 60 s": (rh.PARAMS / "e9_creep_incline_circle.yaml", (), None),
     # the short file through the other branches of the filter and the controller: the NIS gate
     # (the per-step loop), the slip bounds and the knee; the low-passed oracle, measurement feedback
-    "short, NIS gate, bounds, knee": (rh.E2, (*SHORT, "estimator.nis_gate=0.01", "estimator.slip_bounds=[0.0,0.25]",
-                                              "controller.compensation_knee=0.2"), "plant"),
-    "short, oracle, measurement feedback": (rh.E2, (*SHORT, "controller.slip_compensation=truth",
-                                                    "controller.oracle_filter_tau=0.2",
-                                                    "controller.feedback=measurement"), "plant"),
+    "short, NIS gate, bounds, knee": (
+        rh.E2,
+        (*SHORT, "estimator.nis_gate=0.01", "estimator.slip_bounds=[0.0,0.25]", "controller.compensation_knee=0.2"),
+        "plant",
+    ),
+    "short, oracle, measurement feedback": (
+        rh.E2,
+        (
+            *SHORT,
+            "controller.slip_compensation=truth",
+            "controller.oracle_filter_tau=0.2",
+            "controller.feedback=measurement",
+        ),
+        "plant",
+    ),
     # the filter on the commands: the node reads them from the WrenchStamped, the simulator from the controller
     "short, torque_source wrench": (rh.E2, (*SHORT, "estimator.torque_source=wrench"), "plant"),
 }

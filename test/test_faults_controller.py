@@ -50,8 +50,9 @@ class Rig:
         self.core = make_controller(config.node("controller"))  # the same law, run in the test
         self.T = self.peer.T
 
-    def send(self, k: int, pose, omega, slip, q_r, v_r: float, w_r: float, estimate: bool = True,
-             clock: bool = True) -> None:
+    def send(
+        self, k: int, pose, omega, slip, q_r, v_r: float, w_r: float, estimate: bool = True, clock: bool = True
+    ) -> None:
         T, t = self.T, k * DT
         self.peer.send("/reference", msgs.odometry(T, t, q_r, (v_r, w_r)))
         if estimate:
@@ -67,8 +68,9 @@ class Rig:
     def torques(self, k: int, timeout: float = rh.HANG_GUARD) -> np.ndarray:
         stamp = t_ns(k)
         self.peer.wait(lambda: all(stamp in self.peer.stamps(t) for t in msgs.TORQUE_TOPICS), timeout, f"torques {k}")
-        return np.array([msgs.wrench_axle_torque(self.peer.got[t][self.peer.stamps(t).index(stamp)])
-                         for t in msgs.TORQUE_TOPICS])
+        return np.array(
+            [msgs.wrench_axle_torque(self.peer.got[t][self.peer.stamps(t).index(stamp)]) for t in msgs.TORQUE_TOPICS]
+        )
 
     def expected(self, pose, omega, slip, q_r, v_r: float, w_r: float) -> np.ndarray:
         """The core controller on what the node decodes (θ after the quaternion round trip)."""
@@ -156,8 +158,10 @@ def test_torques_saturated_slip_clamped_nonfinite_rejected(rig):
         assert np.all(np.isfinite(tau)) and np.abs(tau).max() <= 2.0
         want = r.expected(POSE, omega, np.clip(slip, 0.0, 0.9), q_r, 0.3, 0.0)  # clamped first
         np.testing.assert_allclose(tau, want, rtol=1e-12, atol=1e-12)
-    r.peer.wait(lambda: any(int(s["values"]["steps"]) >= 100 for s in r.statuses("running")),
-                what="the running status after step 100")  # /diagnostics is a topic of its own
+    r.peer.wait(
+        lambda: any(int(s["values"]["steps"]) >= 100 for s in r.statuses("running")),
+        what="the running status after step 100",
+    )  # /diagnostics is a topic of its own
     assert any(s["level"] == 2 for s in r.statuses("non-finite input: zero torques"))
     running = r.statuses("running")[-1]["values"]
     assert int(running["saturated_steps"]) >= 90 and int(running["rejected_nonfinite"]) == 1

@@ -23,8 +23,15 @@ FACTOR = 1.5
 LOSSY = "estimator.measurement_timeout=0.01"
 DROP = ("plant.fault_drop_fraction=0.1", LOSSY)
 OUTLIERS = ("plant.fault_outlier_fraction=0.01", "plant.fault_outlier_std=1.0", "estimator.nis_gate=0.999")
-ALL = ("plant.fault_drop_fraction=0.1", "plant.fault_delay_fraction=0.02", "plant.fault_delay_steps=5",
-       "plant.fault_outlier_fraction=0.01", "plant.fault_nonfinite_fraction=0.01", "estimator.nis_gate=0.999", LOSSY)
+ALL = (
+    "plant.fault_drop_fraction=0.1",
+    "plant.fault_delay_fraction=0.02",
+    "plant.fault_delay_steps=5",
+    "plant.fault_outlier_fraction=0.01",
+    "plant.fault_nonfinite_fraction=0.01",
+    "estimator.nis_gate=0.999",
+    LOSSY,
+)
 
 
 def _sim(tmp_path, duration: float) -> dict:

@@ -26,8 +26,16 @@ from slip_ukf_ros.wire import msgs
 DT = 0.01
 V = 0.2  # m/s along θ0
 POSE0 = np.array([1.0, 1.0, math.pi / 4])
-OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
-       msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
+OUT = (
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/diagnostics",
+    msgs.RUN_CONTROL,
+    "/slip_ukf/step_status",
+    "/slip_ukf/nis",
+)
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
 
 
@@ -108,8 +116,11 @@ class Rig:
         """Wait for the estimate stamped t_k; the 7-state."""
         stamp = t_ns(k)
         parts = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")  # three topics: any order
-        self.peer.wait(lambda: all(stamp in self.peer.stamps(t) for t in parts) and self.step_status(k) is not None,
-                       timeout, f"estimate at step {k}")
+        self.peer.wait(
+            lambda: all(stamp in self.peer.stamps(t) for t in parts) and self.step_status(k) is not None,
+            timeout,
+            f"estimate at step {k}",
+        )
         i = self.peer.stamps("/slip_ukf/odom").index(stamp)
         j = self.peer.stamps("/slip_ukf/joint_states").index(stamp)
         n = self.peer.stamps("/slip_ukf/slip").index(stamp)
@@ -311,8 +322,11 @@ def test_slip_estimates_held_inside_bounds(rig):
             _reset(r)  # the second case from a fresh filter (P of the slips has collapsed at 0.95)
             free.reset()
         s = 0.005 * max(0, k - 60)  # from step 60 on: 0.5 m/s on wheels turning at 1 rad/s
-        y = np.array([*POSE0, 20.0, 20.0]) if k < 60 else np.array(
-            [POSE0[0] + s * math.cos(POSE0[2]), POSE0[1] + s * math.sin(POSE0[2]), POSE0[2], 1.0, 1.0])
+        y = (
+            np.array([*POSE0, 20.0, 20.0])
+            if k < 60
+            else np.array([POSE0[0] + s * math.cos(POSE0[2]), POSE0[1] + s * math.sin(POSE0[2]), POSE0[2], 1.0, 1.0])
+        )
         slips.append(r.step(k, y)[5:7])
         unbounded.append(free.step(y)[5:7])
     slips, unbounded = np.asarray(slips), np.asarray(unbounded)

@@ -21,10 +21,19 @@ E2 = str(rh.E2)
 def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("inputs")
     f = {
-        "yaml": d / "unclosed.yaml", "binary": d / "binary.yaml", "dir": d / "adir.yaml", "list": d / "list.yaml",
-        "urdf": d / "broken.urdf", "nourdf": d / "missing.urdf", "mcap": d / "garbage.mcap",
-        "magic": d / "magic.mcap", "trunc": d / "cut.mcap", "bagdir": d / "badbag",
-        "empty": d / "empty.yaml", "comments": d / "comments.yaml", "foreign": d / "foreign.mcap",
+        "yaml": d / "unclosed.yaml",
+        "binary": d / "binary.yaml",
+        "dir": d / "adir.yaml",
+        "list": d / "list.yaml",
+        "urdf": d / "broken.urdf",
+        "nourdf": d / "missing.urdf",
+        "mcap": d / "garbage.mcap",
+        "magic": d / "magic.mcap",
+        "trunc": d / "cut.mcap",
+        "bagdir": d / "badbag",
+        "empty": d / "empty.yaml",
+        "comments": d / "comments.yaml",
+        "foreign": d / "foreign.mcap",
     }
     f["empty"].write_text("")
     f["comments"].write_text("# only a comment\n")
@@ -81,23 +90,44 @@ CASES = {
     "sim-yaml": (["slip-ukf-sim", "{yaml}", "--out", "{out}/a"], "{yaml}", "not valid YAML at line 4"),
     "sim-binary": (["slip-ukf-sim", "{binary}", "--out", "{out}/b"], "{binary}", "not a text (UTF-8) file"),
     "sim-urdf": (["slip-ukf-sim", E2, "--set", "urdf={urdf}", "--out", "{out}/c"], "{urdf}", "not valid XML"),
-    "sim-unknown": (["slip-ukf-sim", E2, "--set", "estimator.alpah=0.5", "--out", "{out}/d"],
-                    "estimator.alpah", "did you mean 'alpha'"),
-    "sim-range": (["slip-ukf-sim", E2, "--set", "plant.fault_drop_fraction=1.5", "--out", "{out}/e"],
-                  "plant.fault_drop_fraction", "allowed a number in [0, 1]"),
+    "sim-unknown": (
+        ["slip-ukf-sim", E2, "--set", "estimator.alpah=0.5", "--out", "{out}/d"],
+        "estimator.alpah",
+        "did you mean 'alpha'",
+    ),
+    "sim-range": (
+        ["slip-ukf-sim", E2, "--set", "plant.fault_drop_fraction=1.5", "--out", "{out}/e"],
+        "plant.fault_drop_fraction",
+        "allowed a number in [0, 1]",
+    ),
     "launch-dir": (["slip-ukf-launch", "{dir}", "--out", "{out}/f"], "{dir}", "is a directory"),
     "launch-urdf": (["slip-ukf-launch", E2, "--set", "urdf={nourdf}", "--out", "{out}/g"], "{nourdf}", "no such file"),
-    "launch-gate": (["slip-ukf-launch", E2, "--set", "estimator.nis_gate=1", "--out", "{out}/h"],
-                    "estimator.nis_gate", "allowed a number in [0, 1)"),
-    "sweep-yaml": (["slip-ukf-sweep", "{yaml}", "--set-grid", "seed=1,2", "--out", "{out}/i"],
-                   "{yaml}", "not valid YAML"),
-    "sweep-urdf": (["slip-ukf-sweep", E2, "--set", "urdf={urdf}", "--set-grid", "seed=1,2", "--out", "{out}/j"],
-                   "{urdf}", "not valid XML"),
-    "reestimate-list": (["slip-ukf-reestimate", "{trunc}", "{list}", "--out", "{out}/k"],
-                        "{list}", "expected a mapping"),
+    "launch-gate": (
+        ["slip-ukf-launch", E2, "--set", "estimator.nis_gate=1", "--out", "{out}/h"],
+        "estimator.nis_gate",
+        "allowed a number in [0, 1)",
+    ),
+    "sweep-yaml": (
+        ["slip-ukf-sweep", "{yaml}", "--set-grid", "seed=1,2", "--out", "{out}/i"],
+        "{yaml}",
+        "not valid YAML",
+    ),
+    "sweep-urdf": (
+        ["slip-ukf-sweep", E2, "--set", "urdf={urdf}", "--set-grid", "seed=1,2", "--out", "{out}/j"],
+        "{urdf}",
+        "not valid XML",
+    ),
+    "reestimate-list": (
+        ["slip-ukf-reestimate", "{trunc}", "{list}", "--out", "{out}/k"],
+        "{list}",
+        "expected a mapping",
+    ),
     "reestimate-bag": (["slip-ukf-reestimate", "{mcap}", E2, "--out", "{out}/l"], "{mcap}", "not an MCAP file"),
-    "reestimate-magic": (["slip-ukf-reestimate", "{magic}", E2, "--out", "{out}/m"],
-                         "{magic}", "MCAP magic, then no valid MCAP record"),
+    "reestimate-magic": (
+        ["slip-ukf-reestimate", "{magic}", E2, "--out", "{out}/m"],
+        "{magic}",
+        "MCAP magic, then no valid MCAP record",
+    ),
     "analyze-magic": (["slip-ukf-analyze", "{magic}"], "{magic}", "MCAP magic, then no valid MCAP record"),
     "analyze-bag": (["slip-ukf-analyze", "{mcap}"], "{mcap}", "not an MCAP file"),
     "analyze-cut": (["slip-ukf-analyze", "{trunc}"], "{trunc}", "missing required topics"),
@@ -106,33 +136,69 @@ CASES = {
     "replay-magic": (["slip-ukf-replay", "{magic}"], "{magic}", "MCAP magic, then no valid MCAP record"),
     "replay-bagdir": (["slip-ukf-replay", "{bagdir}"], "{bagdir}", "expected one .mcap file"),
     # limits a user can understand, empty files, foreign message types
-    "sim-inf": (["slip-ukf-sim", E2, "--set", "duration=.inf", "--out", "{out}/n"],
-                "duration inf s", "cap of 10000000 steps"),
-    "launch-huge": (["slip-ukf-launch", E2, "--set", "duration=1e308", "--out", "{out}/o"],
-                    "duration 1e+308 s", "cap of 10000000 steps"),
-    "sweep-inf": (["slip-ukf-sweep", E2, "--set", "duration=.inf", "--set-grid", "seed=1,2", "--out", "{out}/p"],
-                  "duration inf s", "cap of 10000000 steps"),
+    "sim-inf": (
+        ["slip-ukf-sim", E2, "--set", "duration=.inf", "--out", "{out}/n"],
+        "duration inf s",
+        "cap of 10000000 steps",
+    ),
+    "launch-huge": (
+        ["slip-ukf-launch", E2, "--set", "duration=1e308", "--out", "{out}/o"],
+        "duration 1e+308 s",
+        "cap of 10000000 steps",
+    ),
+    "sweep-inf": (
+        ["slip-ukf-sweep", E2, "--set", "duration=.inf", "--set-grid", "seed=1,2", "--out", "{out}/p"],
+        "duration inf s",
+        "cap of 10000000 steps",
+    ),
     "sim-empty": (["slip-ukf-sim", "{empty}", "--out", "{out}/q"], "{empty}", "empty parameter file"),
     "launch-comments": (["slip-ukf-launch", "{comments}", "--out", "{out}/r"], "{comments}", "empty parameter file"),
-    "analyze-foreign": (["slip-ukf-analyze", "{foreign}"], "{foreign}",
-                        "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry"),
-    "reestimate-foreign": (["slip-ukf-reestimate", "{foreign}", E2, "--out", "{out}/s"], "{foreign}",
-                           "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry"),
-    "replay-foreign": (["slip-ukf-replay", "{foreign}"], "{foreign}",
-                       "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry"),
+    "analyze-foreign": (
+        ["slip-ukf-analyze", "{foreign}"],
+        "{foreign}",
+        "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry",
+    ),
+    "reestimate-foreign": (
+        ["slip-ukf-reestimate", "{foreign}", E2, "--out", "{out}/s"],
+        "{foreign}",
+        "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry",
+    ),
+    "replay-foreign": (
+        ["slip-ukf-replay", "{foreign}"],
+        "{foreign}",
+        "topic /odom has message type std_msgs/msg/String, expected nav_msgs/msg/Odometry",
+    ),
     # the nodes, as ros2 run starts them
-    "node-yaml": (["-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "--params-file", "{yaml}"],
-                  "{yaml}", "not valid YAML"),
-    "node-list": (["-m", "slip_ukf_ros.nodes.plant", "--ros-args", "--params-file", "{list}"],
-                  "{list}", "expected a mapping"),
-    "node-missing": (["-m", "slip_ukf_ros.nodes.controller", "--ros-args", "--params-file", "{out}/none.yaml"],
-                     "none.yaml", "no such parameter file"),
-    "node-unknown": (["-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "-p", "nis_gat:=0.99"],
-                     "estimator.nis_gat", "did you mean 'nis_gate'"),
-    "node-range": (["-m", "slip_ukf_ros.nodes.plant", "--ros-args", "-p", "fault_outlier_fraction:=-0.1"],
-                   "plant.fault_outlier_fraction", "out of range"),
-    "node-urdf": (["-m", "slip_ukf_ros.nodes.controller", "--ros-args", "-p", "urdf:={urdf}"],
-                  "{urdf}", "not valid XML"),
+    "node-yaml": (
+        ["-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "--params-file", "{yaml}"],
+        "{yaml}",
+        "not valid YAML",
+    ),
+    "node-list": (
+        ["-m", "slip_ukf_ros.nodes.plant", "--ros-args", "--params-file", "{list}"],
+        "{list}",
+        "expected a mapping",
+    ),
+    "node-missing": (
+        ["-m", "slip_ukf_ros.nodes.controller", "--ros-args", "--params-file", "{out}/none.yaml"],
+        "none.yaml",
+        "no such parameter file",
+    ),
+    "node-unknown": (
+        ["-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "-p", "nis_gat:=0.99"],
+        "estimator.nis_gat",
+        "did you mean 'nis_gate'",
+    ),
+    "node-range": (
+        ["-m", "slip_ukf_ros.nodes.plant", "--ros-args", "-p", "fault_outlier_fraction:=-0.1"],
+        "plant.fault_outlier_fraction",
+        "out of range",
+    ),
+    "node-urdf": (
+        ["-m", "slip_ukf_ros.nodes.controller", "--ros-args", "-p", "urdf:={urdf}"],
+        "{urdf}",
+        "not valid XML",
+    ),
 }
 
 
@@ -163,20 +229,32 @@ def test_debug_shows_the_traceback(files):
 
 
 def test_every_new_parameter_is_off_by_default_and_validated():
-    from slip_ukf_ros.base.config import NODE_SCHEMA, load_config
+    from slip_ukf_ros.base.config import load_config
     from slip_ukf_ros.base.param_file import ConfigError
+    from slip_ukf_ros.base.schema import NODE_SCHEMA
 
     config = load_config(rh.E2)
     plant, est = config.node("plant"), config.node("estimator")
     for k in ("drop", "delay", "outlier", "nonfinite"):
         assert plant[f"fault_{k}_fraction"] == 0.0
     assert est["nis_gate"] == 0.0
-    for name, bad in (("plant.fault_delay_steps", 0), ("plant.fault_outlier_std", 0.0), ("estimator.nis_gate", -0.1),
-                      ("estimator.measurement_timeout", -1.0), ("plant.fault_delay_fraction", "x")):
+    for name, bad in (
+        ("plant.fault_delay_steps", 0),
+        ("plant.fault_outlier_std", 0.0),
+        ("estimator.nis_gate", -0.1),
+        ("estimator.measurement_timeout", -1.0),
+        ("plant.fault_delay_fraction", "x"),
+    ):
         with pytest.raises(ConfigError, match=name.replace(".", r"\.")):
             load_config(rh.E2, [f"{name}={json.dumps(bad) if isinstance(bad, str) else bad}"])
-    assert set(NODE_SCHEMA["plant"]) >= {"fault_drop_fraction", "fault_delay_fraction", "fault_delay_steps",
-                                        "fault_outlier_fraction", "fault_outlier_std", "fault_nonfinite_fraction"}
+    assert set(NODE_SCHEMA["plant"]) >= {
+        "fault_drop_fraction",
+        "fault_delay_fraction",
+        "fault_delay_steps",
+        "fault_outlier_fraction",
+        "fault_outlier_std",
+        "fault_nonfinite_fraction",
+    }
 
 
 def test_slip_rmse_after_an_onset_at_the_last_step_is_null():

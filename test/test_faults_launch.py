@@ -51,8 +51,9 @@ def _one_error_line(stderr: str) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
-                         ids=["SIGINT", "SIGTERM"])  # SIGTERM: the same path, in make test-slow (suite budget)
+@pytest.mark.parametrize(
+    "sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)], ids=["SIGINT", "SIGTERM"]
+)  # SIGTERM: the same path, in make test-slow (suite budget)
 def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
     out = tmp_path / "run"
     proc = _start(out, rh.UNTIL_STOPPED)
@@ -77,8 +78,14 @@ def test_signal_leaves_a_complete_readable_bag(tmp_path, sig):
 def test_plant_blow_up_stops_the_run_with_an_error_and_a_complete_bag(tmp_path):
     """Wheel-speed gains of 400/s at 100 Hz make the loop unstable: the ODE state overflows."""
     out = tmp_path / "run"
-    proc = _start(out, "duration=30", "controller.k4=400", "controller.k5=400", "controller.torque_limit=1e308",
-                  "plant.effort_limit=1e308")
+    proc = _start(
+        out,
+        "duration=30",
+        "controller.k4=400",
+        "controller.k5=400",
+        "controller.torque_limit=1e308",
+        "plant.effort_limit=1e308",
+    )
     stdout, stderr = _finish(proc)
     assert proc.returncode == 1, (stdout, stderr)
     assert "node 'plant' died (exit status 1): physics blow-up at t = " in stderr, stderr
@@ -132,8 +139,11 @@ def test_out_is_never_overwritten_without_overwrite(tmp_path):
 def test_output_that_is_a_file_or_cannot_be_created_fails_at_start(tmp_path):
     afile = tmp_path / "file"
     afile.write_text("x")
-    for out, text in ((afile, "exists and is not a directory"), (afile / "sub", "cannot create directory"),
-                      (Path("/proc/slip_ukf_ros_test"), "cannot create directory")):
+    for out, text in (
+        (afile, "exists and is not a directory"),
+        (afile / "sub", "cannot create directory"),
+        (Path("/proc/slip_ukf_ros_test"), "cannot create directory"),
+    ):
         r = fp.launch(rh.E2, out, "duration=0.2", timeout=300)
         assert r.returncode == 2, r.stderr
         line = _one_error_line(r.stderr)
@@ -175,8 +185,14 @@ def test_read_only_or_full_file_system_fails_at_start(tmp_path):
 def test_recorder_node_with_unwritable_output_exits_2_with_one_line(tmp_path):
     afile = tmp_path / "file"
     afile.write_text("x")
-    cmd = [str(rh.VENV_BIN / "python"), "-m", "slip_ukf_ros.nodes.recorder", "--ros-args",
-           "-p", f"out:={afile / 'bag'}"]
+    cmd = [
+        str(rh.VENV_BIN / "python"),
+        "-m",
+        "slip_ukf_ros.nodes.recorder",
+        "--ros-args",
+        "-p",
+        f"out:={afile / 'bag'}",
+    ]
     r = rh.run_command(cmd, fp.env(), timeout=300)
     assert r.returncode == 2
     line = _one_error_line(r.stderr)
@@ -192,8 +208,11 @@ def test_room_check_names_what_is_free_and_needed(tmp_path, monkeypatch):
 
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(launch.shutil, "disk_usage", lambda _p: usage(10 * 2**20, 9 * 2**20, 2**20))
-    with pytest.raises(UserError, match=r"not enough free space: 1\.0 MiB free, the run needs about 37\.5 MiB "
-                                        r"\(10000 steps\)"):
+    with pytest.raises(
+        UserError,
+        match=r"not enough free space: 1\.0 MiB free, the run needs about 37\.5 MiB "
+        r"\(10000 steps\)",
+    ):
         launch.check_room(tmp_path, 10000)
     monkeypatch.setattr(launch.shutil, "disk_usage", lambda _p: usage(10 * 2**30, 0, 10 * 2**30))
     assert launch.check_room(tmp_path, 10000) < 40 * 2**20
@@ -211,8 +230,18 @@ def test_disk_full_while_recording_stops_the_recorder_with_an_error_and_a_readab
         log = tmp_path / "recorder.log"
         proc = start_node("recorder", fp.domain(), log, "-p", f"out:={tiny / 'bag'}")
         try:
-            replay = rh.run_command([str(rh.VENV_BIN / "slip-ukf-replay"), str(tmp_path / "sim"), "--rate", "max",
-                                     "--wait-subscribers", "1"], fp.env(), timeout=600)
+            replay = rh.run_command(
+                [
+                    str(rh.VENV_BIN / "slip-ukf-replay"),
+                    str(tmp_path / "sim"),
+                    "--rate",
+                    "max",
+                    "--wait-subscribers",
+                    "1",
+                ],
+                fp.env(),
+                timeout=600,
+            )
             assert replay.returncode == 0, replay.stderr
             rc = proc.wait(timeout=300)
         finally:

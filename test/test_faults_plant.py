@@ -49,8 +49,9 @@ class Rig:
         """Announce the four nodes as ready (once the peer sees the plant's endpoints) until the
         plant publishes step 0."""
         topics = ["/clock", "/odom", "/joint_states", *GT]
-        self.peer.wait(lambda: self.peer.matched([*msgs.TORQUE_TOPICS, msgs.RUN_CONTROL], topics), rh.HANG_GUARD,
-                       "plant endpoints")
+        self.peer.wait(
+            lambda: self.peer.matched([*msgs.TORQUE_TOPICS, msgs.RUN_CONTROL], topics), rh.HANG_GUARD, "plant endpoints"
+        )
         while not self.peer.got["/clock"]:
             for copy, name in enumerate(RUN_NODES):
                 self.peer.send(msgs.RUN_CONTROL, msgs.diagnostics(self.T, 0.0, name, 0, "ready", {"node": name}), copy)
@@ -64,8 +65,9 @@ class Rig:
         """Answer each /clock t_k with the torques ``torque_at(k)`` (k = 0 … steps)."""
         for k in range(steps + 1):
             stamp = msgs.to_ns(k * DT)
-            self.peer.wait(lambda s=stamp: s in self.clock_stamps() or self.proc.poll() is not None, rh.HANG_GUARD,
-                           f"step {k}")
+            self.peer.wait(
+                lambda s=stamp: s in self.clock_stamps() or self.proc.poll() is not None, rh.HANG_GUARD, f"step {k}"
+            )
             if self.proc.poll() is not None:
                 return
             left, right = msgs.wheel_torques(self.T, k * DT, np.asarray(torque_at(k), dtype=float))
@@ -85,8 +87,6 @@ class Rig:
             self.peer.close()
 
 
-
-
 def test_nonfinite_torque_ignored_and_out_of_range_clamped(tmp_path):
     r = Rig(tmp_path, effort_limit=2.0, duration=1.05, step_timeout=600.0)  # a miss only if the peer hangs
     commanded = {5: (math.nan, 0.4), 8: (0.5, math.inf), 9: (-math.inf, math.nan), 10: (100.0, 0.4), 11: (0.5, -50.0)}
@@ -98,8 +98,15 @@ def test_nonfinite_torque_ignored_and_out_of_range_clamped(tmp_path):
         r.start()
         r.run(torque_at, 105)
         # the plant's last figures are in its final status, which it publishes on leaving
-        r.peer.wait(lambda: bool(r.peer.statuses("plant", "final")) and len(r.peer.got["/ground_truth/odom"]) >= 106
-                    or r.proc.poll() not in (None, 0), 600, "the plant's final status")
+        r.peer.wait(
+            lambda: (
+                bool(r.peer.statuses("plant", "final"))
+                and len(r.peer.got["/ground_truth/odom"]) >= 106
+                or r.proc.poll() not in (None, 0)
+            ),
+            600,
+            "the plant's final status",
+        )
     finally:
         rc = r.close()
     assert rc == 0, r.log.read_text()

@@ -106,7 +106,7 @@ def test_an_hour_ahead_stamp_is_rejected_and_a_clock_stepped_back_is_followed(ri
     for k in range(160, 190):  # the same filter, its time re-anchored: no prediction into the first stamp
         ref = rep.step(sent[k], predictions=0 if k == 160 else 1)
     _close(x, ref)
-    (_, status), = events(r, 2, "clock jumped back by 0.995 s")
+    ((_, status),) = events(r, 2, "clock jumped back by 0.995 s")
     assert "re-anchored" in status["message"]
     assert events(r, 2, "past stamp 0.995 s behind the stream")
     v = last_values(r)
@@ -241,5 +241,6 @@ def test_clean_50hz_input_with_the_default_dt_gives_no_warn(rig):
     r.peer.wait(lambda: len(r.peer.statuses("estimator", "step")) == 200, rh.HANG_GUARD, "200 step statuses")
     assert max(s["level"] for s in r.peer.statuses("estimator", "step")) == 0
     r.peer.spin(0.1)
-    assert all(s["level"] == 0 for s in r.peer.statuses("estimator") if s["message"] != "ready"), \
-        [s["message"] for s in r.peer.statuses("estimator") if s["level"]]
+    assert all(s["level"] == 0 for s in r.peer.statuses("estimator") if s["message"] != "ready"), [
+        s["message"] for s in r.peer.statuses("estimator") if s["level"]
+    ]

@@ -57,6 +57,7 @@ def controller_events(r: Rig, level: int, needle: str) -> list[tuple[int, dict]]
 
 def counters(r: Rig, ready) -> dict[str, str]:
     """The values of the newest 1 Hz summary for which ``ready(values)`` holds (waits for it)."""
+
     def found() -> list[dict]:
         return [s["values"] for s in r.statuses() if "period_s" in s["values"] and ready(s["values"])]
 
@@ -105,8 +106,11 @@ def test_reference_quaternion_not_unit_is_rejected_and_never_changes_the_yaw(rig
             continue
         np.testing.assert_allclose(torques_at(r, t_ns(k)), r.expected(POSE, OMEGA, SLIP, q_r, 0.3, 0.0), atol=1e-9)
     assert not {t_ns(k) for k in (5, 7, *range(10, 30))} & set(r.peer.stamps(msgs.TORQUE_TOPICS[0]))
-    r.peer.wait(lambda: bool(controller_events(r, 1, "rejecting input: rejected_quaternion on /reference")),
-                rh.HANG_GUARD, "the WARN")
+    r.peer.wait(
+        lambda: bool(controller_events(r, 1, "rejecting input: rejected_quaternion on /reference")),
+        rh.HANG_GUARD,
+        "the WARN",
+    )
     stamp = controller_events(r, 1, "rejected_quaternion")[0][0]
     assert stamp <= t_ns(10) + 1_000_000_000
     assert int(counters(r, lambda v: int(v["rejected_quaternion"]) == 22)["rejected_length"]) == 0
@@ -122,8 +126,9 @@ def test_a_10_m_reference_jump_never_commands_more_than_the_default_torque_limit
     from slip_ukf_ros.plants.ode import OdePlant
 
     r = rig(estimate_timeout=30.0)
-    limit = default_torque_limit(dict(urdf="", left_wheel_joint=msgs.WHEEL_JOINTS[0],
-                                      right_wheel_joint=msgs.WHEEL_JOINTS[1]))
+    limit = default_torque_limit(
+        dict(urdf="", left_wheel_joint=msgs.WHEEL_JOINTS[0], right_wheel_joint=msgs.WHEEL_JOINTS[1])
+    )
     assert limit == 6.0
     zero = PiecewiseLinear((0.0,), (0.0,))
     plant = OdePlant(r.params, DT, zero, zero, np.zeros(5), np.random.default_rng(0), np.zeros(3), 1e6)
@@ -137,8 +142,11 @@ def test_a_10_m_reference_jump_never_commands_more_than_the_default_torque_limit
         peak = max(peak, float(np.abs(tau).max()))
         sample = plant.step(tau)
     assert 0.0 < peak <= limit
-    r.peer.wait(lambda: any(int(s["values"].get("reference_limited", 0)) > 0 for s in r.statuses()),
-                rh.HANG_GUARD, "reference_limited counted")
+    r.peer.wait(
+        lambda: any(int(s["values"].get("reference_limited", 0)) > 0 for s in r.statuses()),
+        rh.HANG_GUARD,
+        "reference_limited counted",
+    )
 
 
 def test_the_watchdog_names_the_reference_when_it_is_the_input_missing(rig):
@@ -157,4 +165,3 @@ def test_the_watchdog_names_the_reference_when_it_is_the_input_missing(rig):
     r.peer.wait(lambda: bool(controller_events(r, 2, "no reference")), rh.HANG_GUARD, "'no reference'")
     assert not controller_events(r, 2, "no estimate")
     assert "no reference for" in (r.log.read_text())
-

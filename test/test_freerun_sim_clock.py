@@ -25,8 +25,11 @@ STEPS = 40  # /clock values 0.1, 0.2, ... 4.0 s
 
 def _clock_subscriptions(peer: Peer, topic: str, node: str, namespace: str) -> list[ReliabilityPolicy]:
     """The reliability of every ``topic`` subscription of ``namespace/node`` the peer sees."""
-    return [info.qos_profile.reliability for info in peer.node.get_subscriptions_info_by_topic(topic)
-            if info.node_name == node and info.node_namespace == namespace]
+    return [
+        info.qos_profile.reliability
+        for info in peer.node.get_subscriptions_info_by_topic(topic)
+        if info.node_name == node and info.node_namespace == namespace
+    ]
 
 
 def test_sim_time_follows_the_nodes_own_clock_subscription(tmp_path) -> None:
@@ -41,10 +44,14 @@ def test_sim_time_follows_the_nodes_own_clock_subscription(tmp_path) -> None:
         peer.subscriber("/diagnostics")
         ns_clock = peer.node.create_publisher(peer._types(msgs.TOPICS["/clock"]), "/r1/clock", qos_for("/clock"))
         reliable, best_effort = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
-        peer.wait(lambda: reliable in _clock_subscriptions(peer, "/clock", "trajectory", "/")
-                  and reliable in _clock_subscriptions(peer, "/r1/clock", "trajectory", "/r1")
-                  and best_effort in _clock_subscriptions(peer, "/clock", "trajectory", "/r1"),
-                  what="both nodes' /clock subscriptions discovered")
+        peer.wait(
+            lambda: (
+                reliable in _clock_subscriptions(peer, "/clock", "trajectory", "/")
+                and reliable in _clock_subscriptions(peer, "/r1/clock", "trajectory", "/r1")
+                and best_effort in _clock_subscriptions(peer, "/clock", "trajectory", "/r1")
+            ),
+            what="both nodes' /clock subscriptions discovered",
+        )
         peer.wait(lambda: peer.matched(["/clock"], ["/reference"]), what="peer matched")
         for k in range(1, STEPS + 1):
             stamp = msgs.to_ns(k * 0.1)

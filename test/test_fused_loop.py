@@ -17,8 +17,24 @@ from slip_ukf_ros.core.profiles import PiecewiseLinear
 
 pytestmark = pytest.mark.skipif(not jit.HAVE_NUMBA, reason="numba not installed")
 
-FIELDS = ("t", "measurement", "x_hat", "P", "nis", "reference", "error", "axle", "applied", "pose", "twist",
-          "wheel_speed", "slip", "slip_velocity", "mass", "yaw_inertia")
+FIELDS = (
+    "t",
+    "measurement",
+    "x_hat",
+    "P",
+    "nis",
+    "reference",
+    "error",
+    "axle",
+    "applied",
+    "pose",
+    "twist",
+    "wheel_speed",
+    "slip",
+    "slip_velocity",
+    "mass",
+    "yaw_inertia",
+)
 
 CASES = {
     "E2 alpha 0.001": ("e2_ode_alpha0001_bezier", []),
@@ -26,8 +42,9 @@ CASES = {
     "oracle low-pass": ("e2_ode_truth_oracle", ["controller.oracle_filter_tau=0.2"]),
     "EKF, nonlinear law": ("e3_ode_alpha1_step", ["estimator.method=ekf", "controller.law=nonlinear"]),
     "linearized, measurement feedback, knee": (
-        "e7_ode_line", ["controller.law=linearized", "controller.feedback=measurement",
-                        "controller.compensation_knee=0.1"]),
+        "e7_ode_line",
+        ["controller.law=linearized", "controller.feedback=measurement", "controller.compensation_knee=0.1"],
+    ),
     "saturating": ("own_small_robot_figure8", ["plant.effort_limit=0.05", "controller.torque_limit=0.1"]),
 }
 
@@ -96,8 +113,9 @@ def test_declined_step_falls_back():
     assert log.repairs > 0
     fresh, _, _ = _build(config)
     ref = run_closed_loop(fresh, *_build(config)[1:], step_count(config), wire=True)
-    np.testing.assert_allclose(log.measurement[:, :2] - log.pose[:, :2], ref.measurement[:, :2] - ref.pose[:, :2],
-                               rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        log.measurement[:, :2] - log.pose[:, :2], ref.measurement[:, :2] - ref.pose[:, :2], rtol=1e-12, atol=0
+    )
 
 
 def test_not_covered(monkeypatch):

@@ -72,8 +72,13 @@ def test_todays_rows_give_todays_filter() -> None:
 def _gyro_line(steps: int) -> tuple[FusionUKF, SlipObservability]:
     """A straight line at 6 rad/s, no slip: wheel speeds and a zero-bias gyro, both noisy."""
     Q = np.diag([1e-7] * 3 + [1.0] * 2 + [1e-6] * 2 + [1e-10])
-    f = FusionUKF(P, UKFSettings(Q=Q, slip_bounds=(-0.5, 0.95)), FusionLayout(gyro_bias=True),
-                  np.array([[0, 0, 0, 6.0, 6.0, 0, 0, 0]]), np.diag([1e-4] * 3 + [1.0] * 2 + [1e-3] * 2 + [1e-6])[None])
+    f = FusionUKF(
+        P,
+        UKFSettings(Q=Q, slip_bounds=(-0.5, 0.95)),
+        FusionLayout(gyro_bias=True),
+        np.array([[0, 0, 0, 6.0, 6.0, 0, 0, 0]]),
+        np.diag([1e-4] * 3 + [1.0] * 2 + [1e-3] * 2 + [1e-6])[None],
+    )
     obs = SlipObservability(np.eye(2) * 1e-3, np.eye(2) * 1e-6)
     rng = np.random.default_rng(0)
     for _ in range(steps):
@@ -98,8 +103,15 @@ def test_a_gyro_sees_the_slip_difference_and_not_the_sum() -> None:
 
 def _s2_engine(history_s: float) -> tuple[StepEngine, FusionUKF]:
     specs = inputs_from_config({"imu0": "imu", "imu0_config": IMU, "pose0": "loc", "pose0_config": POSE})
-    est = {"q_diag": [1e-7] * 3 + [1.0] * 2 + [1e-6] * 2, "p0_diag": [1e-4] * 3 + [1.0] * 2 + [1e-3] * 2,
-           "alpha": 0.001, "beta": 2.0, "kappa": 0.0, "slip_bounds": [-0.5, 0.95], "r_diag": [1e-4] * 5}
+    est = {
+        "q_diag": [1e-7] * 3 + [1.0] * 2 + [1e-6] * 2,
+        "p0_diag": [1e-4] * 3 + [1.0] * 2 + [1e-3] * 2,
+        "alpha": 0.001,
+        "beta": 2.0,
+        "kappa": 0.0,
+        "slip_bounds": [-0.5, 0.95],
+        "r_diag": [1e-4] * 5,
+    }
     f = build_filter(est, P, specs, np.array([0, 0, 0, 5.0, 5.0, 0, 0]), 0.01, FusionPrior())
     return StepEngine(f, 0.01, int(history_s * 1e9)), f
 
@@ -150,14 +162,30 @@ def test_covariance_floor_and_dropped_readings() -> None:
     assert to_measurement(override, zero, P).cov[0, 0] == 1e-6
 
 
-@pytest.mark.parametrize("sets, why", [
-    (["estimator.odom0=wheel_odom", "estimator.odom0_config=" + str([False] * 6 + [True] + [False] * 4 + [True]
-                                                                     + [False] * 3).lower()], "no input sees slip"),
-    (["estimator.odom0=wheel_odom", "estimator.odom0_config=" + str(POSE).lower(), "estimator.allow_unobservable=true"],
-     "blind to slip"),
-    (["estimator.imu0=imu", "estimator.imu0_config=" + str([False] * 12 + [True, False, False]).lower()],
-     "imu0 may measure vyaw"),
-])
+@pytest.mark.parametrize(
+    "sets, why",
+    [
+        (
+            [
+                "estimator.odom0=wheel_odom",
+                "estimator.odom0_config=" + str([False] * 6 + [True] + [False] * 4 + [True] + [False] * 3).lower(),
+            ],
+            "no input sees slip",
+        ),
+        (
+            [
+                "estimator.odom0=wheel_odom",
+                "estimator.odom0_config=" + str(POSE).lower(),
+                "estimator.allow_unobservable=true",
+            ],
+            "blind to slip",
+        ),
+        (
+            ["estimator.imu0=imu", "estimator.imu0_config=" + str([False] * 12 + [True, False, False]).lower()],
+            "imu0 may measure vyaw",
+        ),
+    ],
+)
 def test_unusable_declarations_are_refused(sets, why) -> None:
     with pytest.raises(ConfigError, match=why):
         load_config(E2, sets)
@@ -165,15 +193,28 @@ def test_unusable_declarations_are_refused(sets, why) -> None:
 
 def test_encoder_odometry_only_exits_2_naming_the_reason(tmp_path) -> None:
     odom = str([False] * 6 + [True] + [False] * 4 + [True] + [False] * 3).lower().replace(" ", "")
-    run = subprocess.run([str(Path(sys.executable).parent / "slip-ukf-sim"), str(E2), "--out", str(tmp_path / "o"),
-                          "--set", "estimator.odom0=mobile_base_controller/odom", "--set",
-                          f"estimator.odom0_config={odom}"], capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "slip-ukf-sim"),
+            str(E2),
+            "--out",
+            str(tmp_path / "o"),
+            "--set",
+            "estimator.odom0=mobile_base_controller/odom",
+            "--set",
+            f"estimator.odom0_config={odom}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 2, run.stderr
     assert len(run.stderr.strip().splitlines()) == 1 and "no input sees slip" in run.stderr, run.stderr
 
 
-def _ode_run(synth: Synth, sets: tuple[str, ...], imu: bool, pose: bool, seconds: float = 20.0,
-             imu_config: list[bool] = IMU):
+def _ode_run(
+    synth: Synth, sets: tuple[str, ...], imu: bool, pose: bool, seconds: float = 20.0, imu_config: list[bool] = IMU
+):
     config = load_config(E2, [f"duration={seconds}", *sets])
     params = robot_params(config.shared)
     plant_rng, filter_rng = random_streams(1)
@@ -192,11 +233,17 @@ def _ode_run(synth: Synth, sets: tuple[str, ...], imu: bool, pose: bool, seconds
     return log, step, f
 
 
-SLIPS = ("plant.slip_right.times=[0.0,5.0,5.0,20.0]", "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
-         "plant.slip_left.times=[0.0,8.0,8.0,20.0]", "plant.slip_left.values=[0.0,0.0,0.1,0.1]",
-         "plant.initial_pose=[0.0,0.0,0.0]", "trajectory.initial_pose=[0.0,0.0,0.0]",
-         "estimator.x0=[0.0,0.0,0.0,0.0,0.0,0.0,0.0]", "estimator.x0_noise_std=[0.0,0.0,0.0,0.01,0.01,0.01,0.01]",
-         "estimator.p0_diag=[1.0e-4,1.0e-4,1.0e-4,1.0,1.0,1.0e-3,1.0e-3]")
+SLIPS = (
+    "plant.slip_right.times=[0.0,5.0,5.0,20.0]",
+    "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
+    "plant.slip_left.times=[0.0,8.0,8.0,20.0]",
+    "plant.slip_left.values=[0.0,0.0,0.1,0.1]",
+    "plant.initial_pose=[0.0,0.0,0.0]",
+    "trajectory.initial_pose=[0.0,0.0,0.0]",
+    "estimator.x0=[0.0,0.0,0.0,0.0,0.0,0.0,0.0]",
+    "estimator.x0_noise_std=[0.0,0.0,0.0,0.01,0.01,0.01,0.01]",
+    "estimator.p0_diag=[1.0e-4,1.0e-4,1.0e-4,1.0,1.0,1.0e-3,1.0e-3]",
+)
 
 
 def test_s2_on_the_ode_plant_follows_both_slips_and_gates_a_jump() -> None:
@@ -249,8 +296,14 @@ def test_reestimation_refuses_fused_inputs_and_unobservable_ones() -> None:
     with pytest.raises(ConfigError, match="7-state filter only"):
         grid_configs(PARAMS / "e10_creep_patch_line_s2.yaml", [], [])
     with pytest.raises(ConfigError, match="no input sees slip"):
-        grid_configs(E2, ["estimator.odom0=wheel_odom", "estimator.odom0_config="
-                          + str([False] * 6 + [True] + [False] * 4 + [True] + [False] * 3).lower()], [])
+        grid_configs(
+            E2,
+            [
+                "estimator.odom0=wheel_odom",
+                "estimator.odom0_config=" + str([False] * 6 + [True] + [False] * 4 + [True] + [False] * 3).lower(),
+            ],
+            [],
+        )
     assert len(grid_configs(E2, [], [])[0]) == 1
 
 
@@ -279,11 +332,15 @@ def test_a_backlog_is_stepped_in_stamp_order_across_topics() -> None:
     while messages come, the rest when none does: no rewind, every message an estimate, in order,
     and the in-order filter's result."""
     rng = np.random.default_rng(2)
-    wheels = [Measurement(k * 10_000_000, (3, 4), np.array([5.0, 5.2]) + 0.01 * rng.standard_normal(2))
-              for k in range(100)]
+    wheels = [
+        Measurement(k * 10_000_000, (3, 4), np.array([5.0, 5.2]) + 0.01 * rng.standard_normal(2)) for k in range(100)
+    ]
     gyro = [Measurement(k * 5_000_000, (5,), np.array([0.05]), cov=np.eye(1) * 2.5e-5) for k in range(200)]
-    rounds = [(stream, m) for pair in zip(gyro[:100], wheels, strict=True) for stream, m in
-              zip(("imu0", "joint_states"), pair, strict=True)] + [("imu0", m) for m in gyro[100:]]
+    rounds = [
+        (stream, m)
+        for pair in zip(gyro[:100], wheels, strict=True)
+        for stream, m in zip(("imu0", "joint_states"), pair, strict=True)
+    ] + [("imu0", m) for m in gyro[100:]]
     eager, _ = _s2_engine(1.0)
     for _, m in rounds:
         eager.add(m)

@@ -27,15 +27,17 @@ pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 
 def _jumping_synth() -> Synth:
     """Gyro + map pose synthesised from the plant's truth, the pose 1 m off from 9 s to 10 s."""
-    synth = Synth(np.random.default_rng(4), imu=True, loc=True, gyro_bias0=0.002, wheel_std=np.sqrt(1e-5),
-                  accel_std=0.02)
+    synth = Synth(
+        np.random.default_rng(4), imu=True, loc=True, gyro_bias0=0.002, wheel_std=np.sqrt(1e-5), accel_std=0.02
+    )
     inner = synth._loc
 
     def jumping(sample, t_ns):
         r = inner(sample, t_ns)
         if 9.0 <= sample.t < 10.0:
-            r = SensorReading(r.kind, r.stamp_ns, r.arrival_ns, r.frame_id, r.values + np.array([1.0, 0.0, 0.0]),
-                              r.covariance)
+            r = SensorReading(
+                r.kind, r.stamp_ns, r.arrival_ns, r.frame_id, r.values + np.array([1.0, 0.0, 0.0]), r.covariance
+            )
         return r
 
     synth._loc = jumping
@@ -52,13 +54,15 @@ def _run(monkeypatch, compiled: bool, seconds: float):
         def wrapper(*args, **kwargs):
             calls[key] += 1
             return fn(*args, **kwargs)
+
         return wrapper
 
     monkeypatch.setattr(kernels, "update", counted(kernels.update, "kernel"))
     monkeypatch.setattr(kernels, "predict", counted(kernels.predict, "kernel"))
     monkeypatch.setattr(fusion_module, "measure", counted(fusion_module.measure, "numpy"))
-    monkeypatch.setattr(fusion_module.FusionUKF, "predict_numpy",
-                        counted(fusion_module.FusionUKF.predict_numpy, "numpy"))
+    monkeypatch.setattr(
+        fusion_module.FusionUKF, "predict_numpy", counted(fusion_module.FusionUKF.predict_numpy, "numpy")
+    )
     monkeypatch.setenv("SLIP_UKF_JIT", "1" if compiled else "0")
     log, step, _f = _ode_run(_jumping_synth(), SLIPS, imu=True, pose=True, seconds=seconds, imu_config=GYRO_ACCEL)
     monkeypatch.undo()

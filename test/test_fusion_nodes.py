@@ -29,14 +29,35 @@ IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
 POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"
 ODOM0 = "[" + ",".join(["false"] * 6 + ["true"] + ["false"] * 4 + ["true"] + ["false"] * 3) + "]"
 #: the README's S2 command's arguments (TIAGo topics), after --ros-args
-S2_ARGS = ("-p", "estimator:imu0:=base_imu", "-p", f"estimator:imu0_config:={IMU0}", "-p", "estimator:pose0:=amcl_pose",
-           "-p", f"estimator:pose0_config:={POSE0}", "-p", "estimator:pose0_rejection_threshold:=5.0",
-           "-p", "estimator:torque_source:=joint_states", "-p", "estimator:sensor_timeout:=0.2")
+S2_ARGS = (
+    "-p",
+    "estimator:imu0:=base_imu",
+    "-p",
+    f"estimator:imu0_config:={IMU0}",
+    "-p",
+    "estimator:pose0:=amcl_pose",
+    "-p",
+    f"estimator:pose0_config:={POSE0}",
+    "-p",
+    "estimator:pose0_rejection_threshold:=5.0",
+    "-p",
+    "estimator:torque_source:=joint_states",
+    "-p",
+    "estimator:sensor_timeout:=0.2",
+)
 
 
 def test_estimator_node_with_encoder_odometry_only_exits_2(tmp_path) -> None:
-    cmd = [sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args",
-           "-p", "odom0:=mobile_base_controller/odom", "-p", f"odom0_config:={ODOM0}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "slip_ukf_ros.nodes.estimator",
+        "--ros-args",
+        "-p",
+        "odom0:=mobile_base_controller/odom",
+        "-p",
+        f"odom0_config:={ODOM0}",
+    ]
     run = subprocess.run(cmd, env=fp.env(0), capture_output=True, text=True, timeout=rh.HANG_GUARD, cwd=rh.ROOT)
     assert run.returncode == 2, run.stdout + run.stderr
     text = (run.stdout + run.stderr).strip()
@@ -48,15 +69,22 @@ def test_s2_on_a_tiago_shaped_plant(tmp_path) -> None:
     # my_robot.yaml: the estimator's odom frame is where it starts, as encoder odometry's (the S1/S2
     # files' choice: no offset drawn on the initial pose, a tight pose prior, so that odom and map are
     # told apart), and the slip in the wheels' dynamics, which on the ODE plant are the model's
-    params, _ = rh.tiago_param_file(tmp_path / "tiago.yaml", SETS, estimator={
-        "x0_noise_std": [0.0, 0.0, 0.0, 0.01, 0.01, 0.01, 0.01],
-        "p0_diag": [1.0e-4, 1.0e-4, 1.0e-4, 1.0, 1.0, 1.0, 1.0], "slip_in_dynamics": True}, plant={
-        "imu_rate": 200.0, "localization_rate": 5.0, "localization_delay": 0.15, "encoder_odom_rate": 50.0})
+    params, _ = rh.tiago_param_file(
+        tmp_path / "tiago.yaml",
+        SETS,
+        estimator={
+            "x0_noise_std": [0.0, 0.0, 0.0, 0.01, 0.01, 0.01, 0.01],
+            "p0_diag": [1.0e-4, 1.0e-4, 1.0e-4, 1.0, 1.0, 1.0, 1.0],
+            "slip_in_dynamics": True,
+        },
+        plant={"imu_rate": 200.0, "localization_rate": 5.0, "localization_delay": 0.15, "encoder_odom_rate": 50.0},
+    )
     inputs = ("/joint_states", "/base_imu", "/amcl_pose")
     # the controller answers each estimate: the trajectory steps at the estimates' stamps (the fused
     # estimator's steps are the IMU's and joint_states' stamps, not the encoder odometry's)
-    peer, final = rh.run_tiago_rig(tmp_path, params, LISTEN, S2_ARGS, drain=inputs,
-                                   trajectory_args=("-r", "odom:=slip_ukf/odom"))
+    peer, final = rh.run_tiago_rig(
+        tmp_path, params, LISTEN, S2_ARGS, drain=inputs, trajectory_args=("-r", "odom:=slip_ukf/odom")
+    )
     sent = sum(int(final["plant"][f"published:{t}"]) for t in inputs)
     est = final["estimator"]
     status = [msgs.diagnostics_to_dict(m)["estimator"]["values"] for m in peer.got["/slip_ukf/step_status"]]
@@ -70,8 +98,19 @@ def test_s2_on_a_tiago_shaped_plant(tmp_path) -> None:
     assert int(est["rewinds"]) > 0 and int(est["pose0_used"]) == int(final["plant"]["published:/amcl_pose"]), est
     s2 = slip_rmse(*series(peer, "/slip_ukf/slip"), *series(peer, "/ground_truth/slip"), 1.0)
     s3 = lockstep_slip_rmse(tmp_path)
-    print(json.dumps({"slip_rmse_s2_tiago": s2, "slip_rmse_s3_lockstep": s3, "ratio": s2 / s3,
-                      "estimates": estimates, "measurements": sent}))
+    print(
+        json.dumps(
+            {
+                "slip_rmse_s2_tiago": s2,
+                "slip_rmse_s3_lockstep": s3,
+                "ratio": s2 / s3,
+                "estimates": estimates,
+                "measurements": sent,
+            }
+        )
+    )
     if s2 > 1.5 * s3:  # a documented gap (README "On your robot"), not a pass: the counts above still hold
-        pytest.xfail(f"slip RMSE {s2:.4f} = {s2 / s3:.2f} × the lock-step S3's {s3:.4f} (measured: 0.61 × and "
-                     "0.48 × in two runs at load 11–17; the wall-clock loop's control delay grows with the load)")
+        pytest.xfail(
+            f"slip RMSE {s2:.4f} = {s2 / s3:.2f} × the lock-step S3's {s3:.4f} (measured: 0.61 × and "
+            "0.48 × in two runs at load 11–17; the wall-clock loop's control delay grows with the load)"
+        )

@@ -33,12 +33,21 @@ from slip_ukf_ros.compose.factory import robot_params
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
 POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"
-FUSED = ["plant.imu_rate=200", "plant.localization_rate=5", "plant.localization_delay=0.15",
-         "plant.localization_jump=[2.5,0.6,1.0,0.0,0.0]",
-         "plant.slip_right.times=[0.0,1.0,1.0,10.0]", "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
-         "plant.slip_left.times=[0.0,1.5,1.5,10.0]", "plant.slip_left.values=[0.0,0.0,0.1,0.1]",
-         "estimator.imu0=imu", f"estimator.imu0_config={IMU0}", "estimator.pose0=localization_pose",
-         f"estimator.pose0_config={POSE0}", "estimator.pose0_rejection_threshold=4.0"]
+FUSED = [
+    "plant.imu_rate=200",
+    "plant.localization_rate=5",
+    "plant.localization_delay=0.15",
+    "plant.localization_jump=[2.5,0.6,1.0,0.0,0.0]",
+    "plant.slip_right.times=[0.0,1.0,1.0,10.0]",
+    "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
+    "plant.slip_left.times=[0.0,1.5,1.5,10.0]",
+    "plant.slip_left.values=[0.0,0.0,0.1,0.1]",
+    "estimator.imu0=imu",
+    f"estimator.imu0_config={IMU0}",
+    "estimator.pose0=localization_pose",
+    f"estimator.pose0_config={POSE0}",
+    "estimator.pose0_rejection_threshold=4.0",
+]
 
 
 def _check(inputs, est, seconds: float, atol: float) -> dict:
@@ -68,16 +77,46 @@ def test_a_simulator_bag_is_reestimated_as_recorded(tmp_path) -> None:
 @pytest.mark.slow
 def test_the_command_reestimates_a_simulator_bag(tmp_path) -> None:
     sets = [a for s in [*FUSED, "duration=4"] for a in ("--set", s)]
-    subprocess.run([sys.executable, "-m", "slip_ukf_ros.app.sim", str(E2), "--out", str(tmp_path / "run"), "--quiet",
-                    *sets], check=True, timeout=600)
-    out = subprocess.run([sys.executable, "-m", "slip_ukf_ros.analysis.reestimate", str(tmp_path / "run"), str(E2),
-                          *sets, "--out", str(tmp_path / "re")], capture_output=True, text=True, timeout=600)
+    subprocess.run(
+        [sys.executable, "-m", "slip_ukf_ros.app.sim", str(E2), "--out", str(tmp_path / "run"), "--quiet", *sets],
+        check=True,
+        timeout=600,
+    )
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "slip_ukf_ros.analysis.reestimate",
+            str(tmp_path / "run"),
+            str(E2),
+            *sets,
+            "--out",
+            str(tmp_path / "re"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr
     got = json.loads((tmp_path / "re" / "metrics.json").read_text())
     assert got["fused"] and got["recorded_max_abs_diff"]["x"] < 1e-6 and got["recorded_max_abs_diff"]["steps"] == 401
-    bad = subprocess.run([sys.executable, "-m", "slip_ukf_ros.analysis.reestimate", str(tmp_path / "run"), str(E2),
-                          *sets, "--set-grid", "estimator.alpha=0.001,0.01", "--out", str(tmp_path / "grid")],
-                         capture_output=True, text=True, timeout=600)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "slip_ukf_ros.analysis.reestimate",
+            str(tmp_path / "run"),
+            str(E2),
+            *sets,
+            "--set-grid",
+            "estimator.alpha=0.001,0.01",
+            "--out",
+            str(tmp_path / "grid"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--set-grid" in bad.stderr, bad.stderr
 
 
@@ -86,8 +125,13 @@ def test_a_node_suite_bag_is_reestimated_as_the_node_published_it(tmp_path) -> N
     seconds = 4.0
     sets = [a for s in [*FUSED, f"duration={seconds}"] for a in ("--set", s)]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    run = subprocess.run([sys.executable, "-m", "slip_ukf_ros.app.launch", str(E2), "--out", str(tmp_path / "run"),
-                          "--quiet", *sets], capture_output=True, text=True, timeout=900, env=env)
+    run = subprocess.run(
+        [sys.executable, "-m", "slip_ukf_ros.app.launch", str(E2), "--out", str(tmp_path / "run"), "--quiet", *sets],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=env,
+    )
     assert run.returncode == 0, run.stderr
     config = load_config(tmp_path / "run" / "params.yaml", [])
     inputs, est = rf.reestimate_bag(tmp_path / "run", config)

@@ -26,12 +26,15 @@ def test_s1_on_e10_sees_the_slip_difference_and_corrects_the_odometry() -> None:
     assert f["coverage_min"] >= 0.9, f
 
 
-_E9_S2 = pytest.mark.xfail(reason="measured on E9: S2 slip RMSE 0.0193 = 2.84 × S3's 0.0068, mean ‖e‖ 0.115 "
-                           "= +18 % of 0.097 (seed 2: 3.05 ×, +21 %): a 5 Hz, 0.05 m localization against a "
-                           "slip sum that turns with the incline every 63 s; its pose updates are consistent "
-                           "(ANIS 3.15 for 3 rows), a 10 × slip random walk is worse on both seeds, the gyro bias "
-                           "as the plant's IMU defines it gives 0.0194, and the lateral accelerometer would read the "
-                           "incline's gravity (docs/fusion.md \"The accelerometer\")", strict=True)
+_E9_S2 = pytest.mark.xfail(
+    reason="measured on E9: S2 slip RMSE 0.0193 = 2.84 × S3's 0.0068, mean ‖e‖ 0.115 "
+    "= +18 % of 0.097 (seed 2: 3.05 ×, +21 %): a 5 Hz, 0.05 m localization against a "
+    "slip sum that turns with the incline every 63 s; its pose updates are consistent "
+    "(ANIS 3.15 for 3 rows), a 10 × slip random walk is worse on both seeds, the gyro bias "
+    "as the plant's IMU defines it gives 0.0194, and the lateral accelerometer would read the "
+    'incline\'s gravity (docs/fusion.md "The accelerometer")',
+    strict=True,
+)
 
 
 @pytest.mark.slow
@@ -42,15 +45,21 @@ def test_s2_is_within_the_bound_of_s3(exp: str) -> None:
     assert abs(s2["e_mean"] - s3["e_mean"]) <= 0.1 * s3["e_mean"], (s2, s3)
 
 
-_E11_S1 = pytest.mark.xfail(reason="measured on E11 S1: 89.6 % (the unobserved slip sum's band, the prior's "
-                            "random walk, misses the tow's first 5 s; the gyro bias as the plant defines it: 89.6 %; "
-                            "with the lateral accelerometer the slip RMSE is 3 × smaller but the coverage 87.4 %: "
-                            "docs/fusion.md \"The accelerometer\")", strict=True)
+_E11_S1 = pytest.mark.xfail(
+    reason="measured on E11 S1: 89.6 % (the unobserved slip sum's band, the prior's "
+    "random walk, misses the tow's first 5 s; the gyro bias as the plant defines it: 89.6 %; "
+    "with the lateral accelerometer the slip RMSE is 3 × smaller but the coverage 87.4 %: "
+    'docs/fusion.md "The accelerometer")',
+    strict=True,
+)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("exp, sensors", [(e, s) for e in ("e9", "e10", "e11") for s in ("s1", "s2", "s3")
-                                          if (e, s) != ("e11", "s1")] + [pytest.param("e11", "s1", marks=_E11_S1)])
+@pytest.mark.parametrize(
+    "exp, sensors",
+    [(e, s) for e in ("e9", "e10", "e11") for s in ("s1", "s2", "s3") if (e, s) != ("e11", "s1")]
+    + [pytest.param("e11", "s1", marks=_E11_S1)],
+)
 def test_true_slip_inside_the_two_sigma_band(exp: str, sensors: str) -> None:
     f = measured(exp, sensors)
     assert f["coverage_min"] >= 0.9, f

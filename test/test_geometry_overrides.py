@@ -53,7 +53,7 @@ def test_reestimation_follows_the_overrides(tmp_path):
     inputs, _ = load_inputs(tmp_path / "sim" / "run.mcap")
     a, b = reestimate(inputs, [_config(), _config(*OVERRIDES)])
     assert np.abs(a.x - b.x).max() > 1e-3
-    again, = reestimate(inputs, [_config()])
+    (again,) = reestimate(inputs, [_config()])
     np.testing.assert_allclose(again.x, a.x, rtol=0, atol=1e-12)  # nothing else differs
     metrics = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     assert metrics["model"]["source"]["wheel_radius"] == "urdf"

@@ -27,8 +27,12 @@ pytestmark = pytest.mark.slow
 def _estimator_summaries(bag) -> list[tuple[float, dict]]:
     """(stamp s, status) of the estimator's 1 Hz summaries on /diagnostics."""
     s = read_series(bag, ["/diagnostics"])["/diagnostics"]
-    return [(ns * 1e-9, st) for ns, d in zip(s["stamp_ns"], s["status"], strict=True)
-            for name, st in d.items() if name == "slip_ukf/estimator" and "period_s" in st["values"]]
+    return [
+        (ns * 1e-9, st)
+        for ns, d in zip(s["stamp_ns"], s["status"], strict=True)
+        for name, st in d.items()
+        if name == "slip_ukf/estimator" and "period_s" in st["values"]
+    ]
 
 
 def test_inconsistent_filter_warns_within_5_s(tmp_path):

@@ -14,17 +14,33 @@ spec.loader.exec_module(install)
 
 
 def test_pip_options_become_uv_options():
-    config = {"extra-index-url": "file:///a/simple https://b/simple", "find-links": "/opt/wheels",
-              "constraint": "/etc/c.txt", "no-index": "true", "cert": "/ignored.pem"}
+    config = {
+        "extra-index-url": "file:///a/simple https://b/simple",
+        "find-links": "/opt/wheels",
+        "constraint": "/etc/c.txt",
+        "no-index": "true",
+        "cert": "/ignored.pem",
+    }
     assert install.uv_options(config) == [
-        "--index-strategy", "unsafe-best-match",
-        "--extra-index-url", "file:///a/simple", "--extra-index-url", "https://b/simple",
-        "--find-links", "/opt/wheels", "--constraint", "/etc/c.txt", "--no-index"]
+        "--index-strategy",
+        "unsafe-best-match",
+        "--extra-index-url",
+        "file:///a/simple",
+        "--extra-index-url",
+        "https://b/simple",
+        "--find-links",
+        "/opt/wheels",
+        "--constraint",
+        "/etc/c.txt",
+        "--no-index",
+    ]
 
 
 def test_the_strongest_pip_scope_wins(monkeypatch):
-    listing = ("global.find-links='/global'\n:env:.find-links='/from-env'\nuser.find-links='/user'\n"
-               "global.extra-index-url='file:///x/simple'\nnot a config line\n")
+    listing = (
+        "global.find-links='/global'\n:env:.find-links='/from-env'\nuser.find-links='/user'\n"
+        "global.extra-index-url='file:///x/simple'\nnot a config line\n"
+    )
     monkeypatch.setattr(subprocess, "run", lambda *a, **k: subprocess.CompletedProcess(a, 0, listing, ""))
     assert install.pip_config() == {"find-links": "/from-env", "extra-index-url": "file:///x/simple"}
 

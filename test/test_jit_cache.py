@@ -71,8 +71,9 @@ UPDATE = textwrap.dedent("""
 
 def _update(tmp_path: Path) -> tuple[int, int, str]:
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), jit.ENV: "1"}
-    out = subprocess.run([sys.executable, "-c", UPDATE, str(tmp_path)], capture_output=True, text=True, env=env,
-                         timeout=900)
+    out = subprocess.run(
+        [sys.executable, "-c", UPDATE, str(tmp_path)], capture_output=True, text=True, env=env, timeout=900
+    )
     assert out.returncode == 0, out.stderr
     hits, misses, where = out.stdout.split()
     return int(hits), int(misses), where

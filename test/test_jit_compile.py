@@ -48,8 +48,13 @@ def test_two_processes_saving_one_function_keep_every_signature_right(tmp_path):
             assert value.dtype == expected.dtype and (value == expected).all(), (name, value, expected)
         print(len(kernel.f.stats.cache_hits), sum(kernel.f.stats.cache_misses.values()))
     """)
-    out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=600,
-                         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+    out = subprocess.run(
+        [sys.executable, "-c", check],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")},
+    )
     assert out.returncode == 0, out.stderr
     hits, misses = map(int, out.stdout.split())
     assert (hits, misses) == (len(every), 0), "every signature loaded from the cache, none compiled again"
@@ -82,7 +87,12 @@ def test_parallel_compile_leaves_nothing_to_compile(tmp_path):
     """The whole command on an empty cache, then every kernel of ``compile_all`` loads from it."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     subprocess.run([sys.executable, "-m", "slip_ukf_ros.core.jit"], env=env, check=True, timeout=1800)
-    out = subprocess.run([sys.executable, "-c", "from slip_ukf_ros.core import warm; warm.compile_all()"],
-                         env={**env, "NUMBA_DEBUG_CACHE": "1"}, capture_output=True, text=True, timeout=1800)
+    out = subprocess.run(
+        [sys.executable, "-c", "from slip_ukf_ros.core import warm; warm.compile_all()"],
+        env={**env, "NUMBA_DEBUG_CACHE": "1"},
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
     assert out.returncode == 0, out.stderr
     assert "data saved" not in out.stdout, "a kernel was compiled again after the parallel compile"

@@ -55,8 +55,13 @@ def _worst(cls, e2, settings, steps=None) -> tuple[float, float]:
             if k:
                 f.predict(tau[k - 1], 0.01)
             f.update(log.measurement[k])
-        worst = np.maximum(worst, [np.linalg.norm(fast.x - ref.x) / np.linalg.norm(ref.x),
-                                   np.linalg.norm(fast.P - ref.P) / np.linalg.norm(ref.P)])
+        worst = np.maximum(
+            worst,
+            [
+                np.linalg.norm(fast.x - ref.x) / np.linalg.norm(ref.x),
+                np.linalg.norm(fast.P - ref.P) / np.linalg.norm(ref.P),
+            ],
+        )
     assert fast.repairs == ref.repairs == 0
     return float(worst[0]), float(worst[1])
 
@@ -137,8 +142,10 @@ def test_mask_and_gate_use_the_reference_update(e2):
     """Calls the kernel does not cover (mask, NIS gate on) run the numpy update itself: from the
     same state, the same numbers bit for bit (one code path), gate decisions included."""
     log, params, est = e2
-    for settings, mask in ((_settings(est, 1.0), np.array([True, False])),
-                           (_settings(est, 1.0, nis_gate=3.0, nis_gate_max_rejects=2), None)):
+    for settings, mask in (
+        (_settings(est, 1.0), np.array([True, False])),
+        (_settings(est, 1.0, nis_gate=3.0, nis_gate_max_rejects=2), None),
+    ):
         x0 = np.tile(np.asarray(est["x0"]), (2, 1))
         P0 = np.stack([np.diag(est["p0_diag"])] * 2)
         ref, fast = BatchedSlipUKF(params, settings, x0, P0), BatchedSlipUKF(params, settings, x0, P0)
@@ -200,17 +207,18 @@ def test_nothing_writable_still_runs(tmp_path):
     the kernels cache in the system temp directory and run (the case where even that is not
     writable, no cache at all, is test_cache_dir_is_chosen_where_writable's last line)."""
     bad = "/proc/slip_ukf_no_such_dir"
-    env = {**os.environ, "NUMBA_CACHE_DIR": bad, "XDG_CACHE_HOME": bad, "HOME": bad, "TMPDIR": bad,
-           "SLIP_UKF_JIT": "1"}
-    code = ("import numpy as np\n"
-            "from slip_ukf_ros.core import jit\n"
-            "from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings\n"
-            "from slip_ukf_ros.core.model import RobotParams\n"
-            "f = SlipUKF(RobotParams(0.1, 0.4, 30.0, 1.5), UKFSettings(), np.zeros(7), np.eye(7))\n"
-            "f.predict(np.ones(2), 0.01); f.update(np.zeros(5))\n"
-            "import tempfile\n"
-            "print(jit.CACHE_DIR.parent == __import__('pathlib').Path(tempfile.gettempdir()), jit.CACHE,"
-            " f.batch.compiled, np.isfinite(f.x).all())\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": bad, "XDG_CACHE_HOME": bad, "HOME": bad, "TMPDIR": bad, "SLIP_UKF_JIT": "1"}
+    code = (
+        "import numpy as np\n"
+        "from slip_ukf_ros.core import jit\n"
+        "from slip_ukf_ros.core.ukf import SlipUKF, UKFSettings\n"
+        "from slip_ukf_ros.core.model import RobotParams\n"
+        "f = SlipUKF(RobotParams(0.1, 0.4, 30.0, 1.5), UKFSettings(), np.zeros(7), np.eye(7))\n"
+        "f.predict(np.ones(2), 0.01); f.update(np.zeros(5))\n"
+        "import tempfile\n"
+        "print(jit.CACHE_DIR.parent == __import__('pathlib').Path(tempfile.gettempdir()), jit.CACHE,"
+        " f.batch.compiled, np.isfinite(f.x).all())\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["True", "True", "True", "True"]

@@ -141,8 +141,7 @@ def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
     """Module -> the package modules it imports (function-level and ``TYPE_CHECKING`` imports included)."""
     modules = all_modules(root)
     known = set(modules)
-    return {name: {t for t, _ in imports_of(name, path, known) if t != name}
-            for name, path in modules.items()}
+    return {name: {t for t, _ in imports_of(name, path, known) if t != name} for name, path in modules.items()}
 
 
 def package_node(name: str) -> str:
@@ -253,8 +252,9 @@ def test_cycle_through_a_sub_package_is_seen(tmp_path):
     files["core/jit/warm.py"] = "def g():\n    from slip_ukf_ros.core.kalman import f\n"
     graph = import_graph(_tree(tmp_path / "back", files))
     assert find_cycles(graph) == [], "no cycle among modules"
-    assert described_cycles(graph) == ["slip_ukf_ros.core.jit -> slip_ukf_ros.core.kalman; "
-                                       "slip_ukf_ros.core.kalman -> slip_ukf_ros.core.jit"]
+    assert described_cycles(graph) == [
+        "slip_ukf_ros.core.jit -> slip_ukf_ros.core.kalman; slip_ukf_ros.core.kalman -> slip_ukf_ros.core.jit"
+    ]
 
 
 def test_module_sizes():
@@ -329,8 +329,9 @@ BY_STRING = {"getattr", "setattr", "delattr", "hasattr", "patch"}
 
 def is_private(name: str) -> bool:
     """One leading underscore, not a dunder nor a sunder (``_y``; not ``__version__``, ``_value_``)."""
-    return (name.startswith("_") and not name.endswith("_") and not name.startswith("__")
-            and name not in PUBLIC_UNDERSCORE)
+    return (
+        name.startswith("_") and not name.endswith("_") and not name.startswith("__") and name not in PUBLIC_UNDERSCORE
+    )
 
 
 def private_uses(path: Path, name: str | None, known: set[str]) -> list[str]:
@@ -349,8 +350,9 @@ def private_uses(path: Path, name: str | None, known: set[str]) -> list[str]:
     bad: list[str] = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            bound.update({a.asname or PKG: a.name if a.asname else PKG
-                          for a in node.names if a.name.split(".")[0] == PKG})
+            bound.update(
+                {a.asname or PKG: a.name if a.asname else PKG for a in node.names if a.name.split(".")[0] == PKG}
+            )
         elif isinstance(node, ast.ImportFrom) and (src := import_source(node, package)).split(".")[0] == PKG:
             for a in node.names:
                 if is_private(a.name) and src != name:
@@ -395,8 +397,7 @@ def private_violations(root: Path, clients: tuple[Path, ...] = ()) -> list[str]:
     known = set(modules)
     files = [(path, name) for name, path in modules.items()]
     files += [(path, None) for folder in clients for path in sorted(folder.rglob("*.py"))]
-    return [f"{path.relative_to(root.parent)}:{use}" for path, name in files
-            for use in private_uses(path, name, known)]
+    return [f"{path.relative_to(root.parent)}:{use}" for path, name in files for use in private_uses(path, name, known)]
 
 
 def test_no_private_name_across_modules():
@@ -434,16 +435,18 @@ def test_private_rule_sees_a_violation(tmp_path):
         "    return helpers._own(), config.text('x')\n"
     )
     bad = private_violations(root, (client,))
-    assert sorted(bad) == sorted([
-        "slip_ukf_ros/nodes/parameters.py:2 from slip_ukf_ros.base.config import _range_text",
-        "slip_ukf_ros/nodes/parameters.py:5 slip_ukf_ros.base.config._range_text",
-        "slip_ukf_ros/nodes/parameters.py:6 slip_ukf_ros.base.config.Spec._kind",
-        "slip_ukf_ros/nodes/parameters.py:7 slip_ukf_ros.base.config._range_text",
-        "slip_ukf_ros/nodes/parameters.py:8 getattr(slip_ukf_ros.base.config, '_range_text')",
-        "slip_ukf_ros/nodes/parameters.py:9 slip_ukf_ros.base.config.Spec._kind",
-        "test/test_x.py:7 setattr(slip_ukf_ros.base.config, '_range_text')",
-        "test/test_x.py:8 setattr(slip_ukf_ros.base.config, '_range_text')",
-    ]), "\n".join(bad)
+    assert sorted(bad) == sorted(
+        [
+            "slip_ukf_ros/nodes/parameters.py:2 from slip_ukf_ros.base.config import _range_text",
+            "slip_ukf_ros/nodes/parameters.py:5 slip_ukf_ros.base.config._range_text",
+            "slip_ukf_ros/nodes/parameters.py:6 slip_ukf_ros.base.config.Spec._kind",
+            "slip_ukf_ros/nodes/parameters.py:7 slip_ukf_ros.base.config._range_text",
+            "slip_ukf_ros/nodes/parameters.py:8 getattr(slip_ukf_ros.base.config, '_range_text')",
+            "slip_ukf_ros/nodes/parameters.py:9 slip_ukf_ros.base.config.Spec._kind",
+            "test/test_x.py:7 setattr(slip_ukf_ros.base.config, '_range_text')",
+            "test/test_x.py:8 setattr(slip_ukf_ros.base.config, '_range_text')",
+        ]
+    ), "\n".join(bad)
 
 
 def loaded_by(module: str, then: str = "") -> dict[str, bool]:

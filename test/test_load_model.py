@@ -63,8 +63,9 @@ def test_the_wheel_loop_with_the_feedforward_decays_at_random_states(compiled: b
         plain = without.compute(PARAMS_TIAGO, q, xi, slip, q_r, 0.5, 0.1)
         fed = BacksteppingController(g, dt=0.01, slip_floor=-0.5)
         with_ = fed.compute(PARAMS_TIAGO, q, xi, slip, q_r, 0.5, 0.1, est)
-        np.testing.assert_allclose(with_.axle - plain.axle, -PARAMS_TIAGO.r * load_force(PARAMS_TIAGO, est),
-                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            with_.axle - plain.axle, -PARAMS_TIAGO.r * load_force(PARAMS_TIAGO, est), rtol=1e-9, atol=1e-12
+        )
 
 
 def test_a_slip_bound_moves_the_load_states_with_the_slip() -> None:
@@ -85,11 +86,14 @@ def test_a_slip_bound_moves_the_load_states_with_the_slip() -> None:
     assert np.all(np.linalg.eigvalsh(P - P9) >= -1e-12)
 
 
-@pytest.mark.parametrize("sets, needle", [
-    (["controller.load_compensation=true"], "needs estimator.model: load"),
-    (["estimator.model=load", "estimator.method=ekf"], "needs estimator.method: ukf"),
-    (["estimator.model=weight"], "one of report, slip, load"),
-])
+@pytest.mark.parametrize(
+    "sets, needle",
+    [
+        (["controller.load_compensation=true"], "needs estimator.model: load"),
+        (["estimator.model=load", "estimator.method=ekf"], "needs estimator.method: ukf"),
+        (["estimator.model=weight"], "one of report, slip, load"),
+    ],
+)
 def test_load_settings_that_cannot_work_are_refused_in_one_line(sets: list[str], needle: str) -> None:
     with pytest.raises(ConfigError) as err:
         load_config(PARAMS / "e11_creep_towing_circle.yaml", sets)
@@ -161,8 +165,12 @@ def test_reestimation_with_the_load_model_reproduces_the_run(tmp_path) -> None:
 
     params = str(PARAMS / "e11_creep_towing_circle_load.yaml")
     assert sim_main([params, "--set", "duration=3.0", "--out", str(tmp_path / "run"), "--quiet"]) == 0
-    assert reestimate_main([str(tmp_path / "run" / "run.mcap"), params, "--set", "duration=3.0",
-                            "--out", str(tmp_path / "again")]) == 0
+    assert (
+        reestimate_main(
+            [str(tmp_path / "run" / "run.mcap"), params, "--set", "duration=3.0", "--out", str(tmp_path / "again")]
+        )
+        == 0
+    )
     ran = json.loads((tmp_path / "run" / "metrics.json").read_text())["slip_rmse"]
     again = json.loads((tmp_path / "again" / "metrics.json").read_text())["slip_rmse"]
     for key in ("left", "right"):

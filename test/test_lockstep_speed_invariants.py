@@ -40,17 +40,37 @@ def _cases(rng: np.random.Generator):
     P = rng.normal(size=(7, 7))
     torso = float(v[6]) if rng.random() < 0.5 else None
     valid = (bool(rng.random() < 0.8), bool(rng.random() < 0.8))
-    yield ("odometry", W.odometry(t, v[:3], v[3:5], P[:3, :3], P[:2, :2], **FRAMES),
-           msgs.odometry(T, t, v[:3], v[3:5], P[:3, :3], P[:2, :2], **FRAMES), "nav_msgs/msg/Odometry")
+    yield (
+        "odometry",
+        W.odometry(t, v[:3], v[3:5], P[:3, :3], P[:2, :2], **FRAMES),
+        msgs.odometry(T, t, v[:3], v[3:5], P[:3, :3], P[:2, :2], **FRAMES),
+        "nav_msgs/msg/Odometry",
+    )
     yield ("reference", W.odometry(ts, v[:3], v[3:5]), msgs.odometry(T, ts, v[:3], v[3:5]), "nav_msgs/msg/Odometry")
-    yield ("measured", W.measured_joint_states(t, v[7:9], torso, JOINTS),
-           msgs.measured_joint_states(T, t, v[7:9], torso, JOINTS), "sensor_msgs/msg/JointState")
-    yield ("truth slip", W.true_slip(t, v[9:11], valid, JOINTS), msgs.true_slip(T, t, v[9:11], valid, JOINTS),
-           "sensor_msgs/msg/JointState")
-    yield ("joints", W.joint_state(t, JOINTS, velocity=v[11:13], effort=v[13:15]),
-           msgs.joint_state(T, t, JOINTS, velocity=v[11:13], effort=v[13:15]), "sensor_msgs/msg/JointState")
-    yield ("slip", W.joint_state(t, JOINTS, position=v[15:17], velocity=np.diag(P)[5:7]),
-           msgs.slip_estimate(T, t, v[15:17], np.diag(P)[5:7], JOINTS), "sensor_msgs/msg/JointState")
+    yield (
+        "measured",
+        W.measured_joint_states(t, v[7:9], torso, JOINTS),
+        msgs.measured_joint_states(T, t, v[7:9], torso, JOINTS),
+        "sensor_msgs/msg/JointState",
+    )
+    yield (
+        "truth slip",
+        W.true_slip(t, v[9:11], valid, JOINTS),
+        msgs.true_slip(T, t, v[9:11], valid, JOINTS),
+        "sensor_msgs/msg/JointState",
+    )
+    yield (
+        "joints",
+        W.joint_state(t, JOINTS, velocity=v[11:13], effort=v[13:15]),
+        msgs.joint_state(T, t, JOINTS, velocity=v[11:13], effort=v[13:15]),
+        "sensor_msgs/msg/JointState",
+    )
+    yield (
+        "slip",
+        W.joint_state(t, JOINTS, position=v[15:17], velocity=np.diag(P)[5:7]),
+        msgs.slip_estimate(T, t, v[15:17], np.diag(P)[5:7], JOINTS),
+        "sensor_msgs/msg/JointState",
+    )
     left, right = W.wheel_torques(t, v[17:19])
     ref_l, ref_r = msgs.wheel_torques(T, t, v[17:19])
     yield "wrench left", left, ref_l, "geometry_msgs/msg/WrenchStamped"
@@ -59,10 +79,19 @@ def _cases(rng: np.random.Generator):
     yield "clock", W.clock(t), msgs.clock(T, t), "rosgraph_msgs/msg/Clock"
     gated, rows, level = bool(rng.random() < 0.5), int(rng.integers(0, 6)), int(rng.integers(0, 3))
     yield "nis", W.nis(t, v[19], rows, gated), msgs.nis(T, t, v[19], rows, gated), "geometry_msgs/msg/Vector3Stamped"
-    values = {"step": int(rng.integers(0, 10_000)), "nis": float(v[19]), "updated": int(gated), "flag": gated,
-              "name": f"n{rows}"}
-    yield ("diagnostics", W.diagnostics(t, "estimator", level, "step", values),
-           msgs.diagnostics(T, t, "estimator", level, "step", values), "diagnostic_msgs/msg/DiagnosticArray")
+    values = {
+        "step": int(rng.integers(0, 10_000)),
+        "nis": float(v[19]),
+        "updated": int(gated),
+        "flag": gated,
+        "name": f"n{rows}",
+    }
+    yield (
+        "diagnostics",
+        W.diagnostics(t, "estimator", level, "step", values),
+        msgs.diagnostics(T, t, "estimator", level, "step", values),
+        "diagnostic_msgs/msg/DiagnosticArray",
+    )
 
 
 ENC = Encoder(T)

@@ -25,8 +25,9 @@ def arc(q: np.ndarray, v: float, w: float, t: float) -> np.ndarray:
     x, y, th = q
     if abs(w) < 1e-12:
         return np.array([x + v * t * np.cos(th), y + v * t * np.sin(th), th])
-    return np.array([x + v / w * (np.sin(th + w * t) - np.sin(th)), y - v / w * (np.cos(th + w * t) - np.cos(th)),
-                     th + w * t])
+    return np.array(
+        [x + v / w * (np.sin(th + w * t) - np.sin(th)), y - v / w * (np.cos(th + w * t) - np.cos(th)), th + w * t]
+    )
 
 
 def lyapunov(e: np.ndarray, g: Gains) -> float:

@@ -144,8 +144,11 @@ def test_friction_mapping() -> None:
 
 
 REFUSED = [
-    ("e9_creep_incline_circle", ["plant.backend=mujoco"],
-     "slip_compliance_longitudinal has no effect on backend mujoco"),
+    (
+        "e9_creep_incline_circle",
+        ["plant.backend=mujoco"],
+        "slip_compliance_longitudinal has no effect on backend mujoco",
+    ),
     ("e9_mujoco_incline_circle", ["plant.mu2=0.5"], "mu2"),
     ("e9_mujoco_incline_circle", ["plant.contact_model=coulomb"], "contact_model has no effect on backend mujoco"),
     ("e10_mujoco_patch_line", ["plant.friction_patches=[3,0,18,2,0.2,1.5]"], "patches carry mu only"),
@@ -165,15 +168,18 @@ def test_what_mujoco_cannot_honour_is_refused_with_exit_2(tmp_path, stem: str, s
 
 
 def test_a_machine_without_mujoco_is_told_how_to_get_it(tmp_path) -> None:
-    code = ("import sys; sys.modules['mujoco'] = None\n"  # as if the package were not installed
-            "from slip_ukf_ros.app.sim import main\n"
-            f"sys.exit(main([{str(PARAMS / 'e9_mujoco_incline_circle.yaml')!r}, '--out', {str(tmp_path / 'r')!r}]))")
+    code = (
+        "import sys; sys.modules['mujoco'] = None\n"  # as if the package were not installed
+        "from slip_ukf_ros.app.sim import main\n"
+        f"sys.exit(main([{str(PARAMS / 'e9_mujoco_incline_circle.yaml')!r}, '--out', {str(tmp_path / 'r')!r}]))"
+    )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 2, run.stderr
     assert "pip install 'mujoco==4.2.0'" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     # and the other backends do not need it
     code = code.replace("e9_mujoco_incline_circle", "e9_creep_incline_circle").replace(
-        "'--out'", "'--set', 'duration=0.5', '--out'")
+        "'--out'", "'--set', 'duration=0.5', '--out'"
+    )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
 
@@ -191,6 +197,7 @@ def test_only_the_mujoco_backend_imports_mujoco() -> None:
         f"m = load_config({str(PARAMS / 'e9_mujoco_incline_circle.yaml')!r})\n"
         "before = 'mujoco' in sys.modules\n"
         "make_plant(m, robot_params(m.shared), random_streams(1)[0]).close()\n"
-        "print(json.dumps([before, 'mujoco' in sys.modules]))\n")
+        "print(json.dumps([before, 'mujoco' in sys.modules]))\n"
+    )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert run.stdout.strip().splitlines()[-1] == "[false, true]"

@@ -121,9 +121,21 @@ def test_node_suite_reproduces_sim_on_mujoco_e9_60s(tmp_path) -> None:
 
 
 def test_the_sweep_runs_on_mujoco(tmp_path) -> None:
-    args = [sys.executable, "-m", "slip_ukf_ros.app.sweep", str(PARAMS / "e9_mujoco_incline_circle.yaml"),
-            "--set-grid", "plant.mu=1,0.05", "--set", "duration=3", "--via", "sim", "--no-progress",
-            "--out", str(tmp_path / "sweep")]
+    args = [
+        sys.executable,
+        "-m",
+        "slip_ukf_ros.app.sweep",
+        str(PARAMS / "e9_mujoco_incline_circle.yaml"),
+        "--set-grid",
+        "plant.mu=1,0.05",
+        "--set",
+        "duration=3",
+        "--via",
+        "sim",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "sweep"),
+    ]
     run = subprocess.run(args, capture_output=True, text=True, timeout=600, env=rh.ros_env())
     assert run.returncode == 0, run.stderr
     rows = list(csv.DictReader((tmp_path / "sweep" / "sweep.csv").open()))
@@ -135,8 +147,12 @@ def sweep_row(mu: float) -> tuple[float, float, float, float]:
     """(μ, mean |true slip|, mean |estimate| from 5 s on, both wheels, valid steps; max ‖e‖)."""
     log, m = run_experiment(load_config(PARAMS / "e9_mujoco_incline_circle.yaml", [f"plant.mu={mu}"]))
     sel = (log.t >= 5.0)[:, None] & log.slip_valid
-    return (mu, float(np.mean(np.abs(log.slip[sel]))), float(np.mean(np.abs(log.x_hat[:, 5:7][sel]))),
-            m["tracking_error"]["max"])
+    return (
+        mu,
+        float(np.mean(np.abs(log.slip[sel]))),
+        float(np.mean(np.abs(log.x_hat[:, 5:7][sel]))),
+        m["tracking_error"]["max"],
+    )
 
 
 @pytest.mark.slow
@@ -154,9 +170,12 @@ def test_e9_friction_sweep_on_mujoco() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: at μ = 0.05 on 2.5° MuJoCo loses the robot (mean |slip| 0.47, "
-                   "max ‖e‖ 24.7 m): μN ≈ 30 N against 27 N of slope, and the elliptic cone shares it with the "
-                   "side force (the creep plant's sideways grip is separate); README, docs/mujoco_plant.md")
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured: at μ = 0.05 on 2.5° MuJoCo loses the robot (mean |slip| 0.47, "
+    "max ‖e‖ 24.7 m): μN ≈ 30 N against 27 N of slope, and the elliptic cone shares it with the "
+    "side force (the creep plant's sideways grip is separate); README, docs/mujoco_plant.md",
+)
 def test_e9_on_mujoco_at_mu_005_keeps_the_robot() -> None:
     mu, true, est, e_max = sweep_row(0.05)
     print("\nμ = 0.05:", true, est, e_max)

@@ -27,9 +27,15 @@ STD = 0.01
 def asynchronous_run(seconds: float = 30.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """NIS, rows per update and NEES of the run described in the module docstring."""
     slip = (0.1, 0.2)
-    plant = OdePlant(PARAMS, DT, PiecewiseLinear((0.0, 1e3), (slip[0],) * 2),
-                     PiecewiseLinear((0.0, 1e3), (slip[1],) * 2), np.full(5, STD), np.random.default_rng(4),
-                     np.zeros(3))
+    plant = OdePlant(
+        PARAMS,
+        DT,
+        PiecewiseLinear((0.0, 1e3), (slip[0],) * 2),
+        PiecewiseLinear((0.0, 1e3), (slip[1],) * 2),
+        np.full(5, STD),
+        np.random.default_rng(4),
+        np.zeros(3),
+    )
     sample = plant.reset()
     settings = FilterSettings(Q=np.eye(7) * 1e-9, R=np.eye(5) * STD**2, slip_bounds=None)
     x0 = np.array([0, 0, 0, 0, 0, *slip], dtype=float)
@@ -72,5 +78,7 @@ def test_five_row_updates_keep_the_band_they_had() -> None:
     for dof in (None, 5, np.full(1000, 5)):
         c = metrics.consistency(np.zeros(0), nis, nis_dof=dof)
         assert c["nis_bounds"] == list(old)
-        assert c["nis_step_bounds"] == [metrics.chi2_quantile(-metrics.Z_975, 5),
-                                        metrics.chi2_quantile(metrics.Z_975, 5)]
+        assert c["nis_step_bounds"] == [
+            metrics.chi2_quantile(-metrics.Z_975, 5),
+            metrics.chi2_quantile(metrics.Z_975, 5),
+        ]

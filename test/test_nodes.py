@@ -153,9 +153,14 @@ def test_bag_read_by_mcap_reader_equals_published(e2_runs):
     assert_same_decoded(np.asarray(poses), ours["/ground_truth/odom"]["pose"], "/ground_truth/odom pose")
     assert_same_decoded(np.asarray(slips), ours["/slip_ukf/slip"]["i"], "/slip_ukf/slip i")
     assert_same_decoded(np.asarray(taus), ours["/wheel_left/torque"]["tau"], "/wheel_left/torque tau")
-    for topic, field in (("/ground_truth/odom", "pose"), ("/slip_ukf/slip", "i"), ("/wheel_left/torque", "tau"),
-                         ("/slip_ukf/covariance", "P"), ("/reference", "pose"),
-                         ("/slip_ukf/odom", "twist_cov")):  # one estimate-message content
+    for topic, field in (
+        ("/ground_truth/odom", "pose"),
+        ("/slip_ukf/slip", "i"),
+        ("/wheel_left/torque", "tau"),
+        ("/slip_ukf/covariance", "P"),
+        ("/reference", "pose"),
+        ("/slip_ukf/odom", "twist_cov"),
+    ):  # one estimate-message content
         np.testing.assert_array_equal(ours[topic]["t"], ref[topic]["t"])
         scale = float(np.abs(ref[topic][field]).max())  # 1e-6 of the series' scale
         np.testing.assert_allclose(ours[topic][field], ref[topic][field], rtol=0, atol=1e-6 * scale, err_msg=topic)
@@ -207,15 +212,25 @@ def test_each_node_starts_alone_and_stops_on_sigint(tmp_path_factory):
 
 E8 = {
     "/**": {"ros__parameters": {"dt": 0.01, "duration": 4.0, "seed": 1}},
-    "plant": {"ros__parameters": {
-        "backend": "pybullet", "initial_pose": [0.0, 0.0, 0.0], "lateral_friction": 0.5,
-        "measurement_noise_std": [0.01] * 5,
-    }},
+    "plant": {
+        "ros__parameters": {
+            "backend": "pybullet",
+            "initial_pose": [0.0, 0.0, 0.0],
+            "lateral_friction": 0.5,
+            "measurement_noise_std": [0.01] * 5,
+        }
+    },
     "estimator": {"ros__parameters": {"alpha": 0.001, "r_diag": [1e-4] * 5, "x0": [0.0] * 7}},
     "controller": {"ros__parameters": {"k1": 1.0, "k2": 8.0, "k3": 2.0, "k4": 3.0, "k5": 3.0}},
-    "trajectory": {"ros__parameters": {
-        "shape": "circle", "v": 0.8, "omega": 0.2, "ramp": "none", "initial_pose": [0.0, 0.0, 0.0],
-    }},
+    "trajectory": {
+        "ros__parameters": {
+            "shape": "circle",
+            "v": 0.8,
+            "omega": 0.2,
+            "ramp": "none",
+            "initial_pose": [0.0, 0.0, 0.0],
+        }
+    },
 }
 
 

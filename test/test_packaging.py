@@ -48,9 +48,20 @@ IMPORTS: dict[str, tuple[str, str]] = {
     "dask": ("", "dask[distributed]"),  # optional (slip-ukf-sweep/-campaign --cluster): the 'cluster' extra
     "pyarrow": ("", "pyarrow"),  # slip-ukf-campaign's Parquet table; no rosdep key
     "mujoco": ("", "mujoco"),  # optional (plant.backend: mujoco): the 'mujoco' extra; no rosdep key
-    **{name: (name, f"ros-jazzy-{name.replace('_', '-')}") for name in (
-        "rclpy", "std_msgs", "std_srvs", "nav_msgs", "sensor_msgs", "geometry_msgs", "diagnostic_msgs",
-        "rosgraph_msgs", "ament_index_python")},
+    **{
+        name: (name, f"ros-jazzy-{name.replace('_', '-')}")
+        for name in (
+            "rclpy",
+            "std_msgs",
+            "std_srvs",
+            "nav_msgs",
+            "sensor_msgs",
+            "geometry_msgs",
+            "diagnostic_msgs",
+            "rosgraph_msgs",
+            "ament_index_python",
+        )
+    },
     "rcl_interfaces": ("rcl_interfaces", "ros-jazzy-rclpy"),  # a dependency of the rclpy wheel
     "builtin_interfaces": ("builtin_interfaces", "ros-jazzy-rclpy"),
     # ROS 2 installs only (their code is skipped where they do not import): no wheel
@@ -100,8 +111,11 @@ def pip_requirements(files: tuple[str, ...] = (ROS_WHEELS,)) -> set[str]:
         lines += extra
     for name in files:
         lines += (ROOT / name).read_text().splitlines()
-    return requirement_names(lines) | {re.sub(r"\[.*", "", n) for n in requirement_names(lines)} | \
-        requirement_names([ln for ln in lines if "[" in ln])
+    return (
+        requirement_names(lines)
+        | {re.sub(r"\[.*", "", n) for n in requirement_names(lines)}
+        | requirement_names([ln for ln in lines if "[" in ln])
+    )
 
 
 def third_party_imports(*dirs: str) -> dict[str, str]:
@@ -170,8 +184,13 @@ def test_license_is_the_declared_apache_2():
 def launch_tree() -> dict[str, object]:
     """Module-level constants of the launch file and the keyword names of its Node(...) calls."""
     tree = ast.parse(LAUNCH_FILE.read_text())
-    consts = {t.id: ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
-              for t in n.targets if isinstance(t, ast.Name)}
+    consts = {
+        t.id: ast.literal_eval(n.value)
+        for n in tree.body
+        if isinstance(n, ast.Assign)
+        for t in n.targets
+        if isinstance(t, ast.Name)
+    }
     nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "Node"]
     consts["node_calls"] = [{kw.arg: ast.unparse(kw.value) for kw in n.keywords} for n in nodes]
     return consts
@@ -185,9 +204,15 @@ def test_launch_file_names_only_what_exists():
     assert c["NODES"] == launch.NODE_ORDER  # the nodes slip-ukf-launch starts, in its order
     scripts = {e.split("=")[0].strip() for e in setup_keywords().get("entry_points", {}).get("console_scripts", [])}
     if not scripts:  # console_scripts is computed in setup.py: read the NODES tuple it uses
-        scripts = set(ast.literal_eval(next(
-            n.value for n in ast.parse((ROOT / "setup.py").read_text()).body
-            if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "NODES")))
+        scripts = set(
+            ast.literal_eval(
+                next(
+                    n.value
+                    for n in ast.parse((ROOT / "setup.py").read_text()).body
+                    if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "NODES"
+                )
+            )
+        )
     assert set(c["NODES"]) <= scripts, f"not executables of the package: {set(c['NODES']) - scripts}"
     assert (ROOT / "params" / c["DEFAULT_PARAMS"]).is_file() and c["DEFAULT_PARAMS"] == demo.DEFAULT.name
     assert len(c["node_calls"]) == 1, "one Node(...) call, in the loop over NODES"
@@ -207,23 +232,33 @@ def test_colcon_installs_launch_file_and_license(prefix):
     assert (share / "LICENSE").is_file()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None,
-                    reason="launch_ros does not import (no ROS 2 install here; the ros-jazzy-* wheels lack it)")
+@pytest.mark.skipif(
+    importlib.util.find_spec("launch_ros") is None,
+    reason="launch_ros does not import (no ROS 2 install here; the ros-jazzy-* wheels lack it)",
+)
 def test_launch_file_runs_the_suite(prefix, tmp_path):
     """``ros2 launch``'s LaunchService on the installed launch file: a short E2 run is recorded."""
     params = yaml.safe_load(rh.E2.read_text())
     params["/**"]["ros__parameters"]["duration"] = 1.0
     (tmp_path / "short.yaml").write_text(yaml.safe_dump(params))
     bag = tmp_path / "bag"
-    code = ("import sys; from launch import LaunchService; "
-            "from launch.launch_description_sources import PythonLaunchDescriptionSource; "
-            "from launch.actions import IncludeLaunchDescription; from launch import LaunchDescription; "
-            f"ls = LaunchService(); ls.include_launch_description(IncludeLaunchDescription("
-            f"PythonLaunchDescriptionSource({str(prefix / 'share/slip_ukf_ros/launch/suite.launch.py')!r}), "
-            f"launch_arguments={{'params_file': {str(tmp_path / 'short.yaml')!r}, 'bag': {str(bag)!r}}}.items())); "
-            "sys.exit(ls.run())")
-    run = subprocess.run([sys.executable, "-c", code], env=rh.installed_env(prefix), capture_output=True,
-                         text=True, timeout=300, cwd=tmp_path)
+    code = (
+        "import sys; from launch import LaunchService; "
+        "from launch.launch_description_sources import PythonLaunchDescriptionSource; "
+        "from launch.actions import IncludeLaunchDescription; from launch import LaunchDescription; "
+        f"ls = LaunchService(); ls.include_launch_description(IncludeLaunchDescription("
+        f"PythonLaunchDescriptionSource({str(prefix / 'share/slip_ukf_ros/launch/suite.launch.py')!r}), "
+        f"launch_arguments={{'params_file': {str(tmp_path / 'short.yaml')!r}, 'bag': {str(bag)!r}}}.items())); "
+        "sys.exit(ls.run())"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code],
+        env=rh.installed_env(prefix),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     from rosbags.highlevel import AnyReader
 

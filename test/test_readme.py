@@ -28,7 +28,7 @@ SHORT = "duration=3"
 def quick_start() -> list[str]:
     """The command lines of the README's quick-start block (comments stripped)."""
     text = README.read_text()
-    section = text[text.index("## Quick start"):]
+    section = text[text.index("## Quick start") :]
     block = re.search(r"```bash\n(.*?)```", section, re.S)
     assert block, "no ```bash block in the quick start"
     lines = [ln.split("  #", 1)[0].strip() for ln in block.group(1).splitlines()]
@@ -94,8 +94,9 @@ def test_quick_start_runs_in_a_fresh_clone(clone):
             line = "make -o .venv/.installed demo"  # the .venv is ready (see the module docstring)
         script += [f"echo '+ {line}'", line]
     script.append('python -c "import slip_ukf_ros; print(slip_ukf_ros.__file__)"')
-    run = subprocess.run(["bash", "-c", "\n".join(script)], cwd=clone, env=rh.ros_env(), capture_output=True,
-                         text=True, timeout=1800)
+    run = subprocess.run(
+        ["bash", "-c", "\n".join(script)], cwd=clone, env=rh.ros_env(), capture_output=True, text=True, timeout=1800
+    )
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-4000:]
     assert run.stdout.strip().splitlines()[-1].startswith(str(clone))  # the clone's package ran
     runs = clone / "runs"

@@ -55,8 +55,9 @@ def test_repair_makes_the_bag_readable_by_anyreader_and_mcap(killed_run):
     bag, before = killed_run["bag"], killed_run["before"]
     assert before.truncated and before.counts["/clock"] > 0
     assert not (bag / "metadata.yaml").exists()
-    r = rh.run_command([str(rh.VENV_BIN / "slip-ukf-analyze"), str(killed_run["out"]), "--repair", "--json"],
-                       rh.ros_env(), timeout=600)
+    r = rh.run_command(
+        [str(rh.VENV_BIN / "slip-ukf-analyze"), str(killed_run["out"]), "--repair", "--json"], rh.ros_env(), timeout=600
+    )
     assert r.returncode == 0, r.stderr
     assert "repaired" in r.stderr and "Traceback" not in r.stderr
     assert (bag.parent / "bag.truncated").is_dir()  # the original is kept

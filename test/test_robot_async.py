@@ -27,8 +27,16 @@ DT = 0.01
 #: waiting for each estimate before it sends the next message, never leaves such a gap by accident
 #: on a loaded machine (0.3 s did: predictions between two sent messages)
 SENSOR_TIMEOUT_S = 2.0
-OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
-       msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
+OUT = (
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/diagnostics",
+    msgs.RUN_CONTROL,
+    "/slip_ukf/step_status",
+    "/slip_ukf/nis",
+)
 JOINTS = ("caster_left_joint", "wheel_right_joint", "arm_1_joint", "wheel_left_joint")  # a robot's order
 
 
@@ -50,8 +58,17 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
     for topic in OUT:
         peer.subscriber(topic, copies=1 if topic == "/slip_ukf/covariance" else 2)
     log = tmp_path / "estimator.log"
-    proc = start_node("estimator", domain, log, "-p", "estimator:torque_source:=joint_states",
-                      "-p", f"estimator:sensor_timeout:={SENSOR_TIMEOUT_S}", "-p", "estimator:history_length:=0.1")
+    proc = start_node(
+        "estimator",
+        domain,
+        log,
+        "-p",
+        "estimator:torque_source:=joint_states",
+        "-p",
+        f"estimator:sensor_timeout:={SENSOR_TIMEOUT_S}",
+        "-p",
+        "estimator:history_length:=0.1",
+    )
     try:
         peer.wait(lambda: peer.matched(["/odom", "/joint_states"], list(OUT[:3])), rh.HANG_GUARD, "estimator endpoints")
         peer.wait_ready("estimator")
@@ -75,8 +92,14 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
             else:
                 w = omega + 1e-2 * rng.standard_normal(2)
                 effort = np.array([0.4, 0.5])
-                msg = msgs.joint_state(T, t + 0.003 + 1e-4 * rng.uniform(), JOINTS, position=(0.0, 1.0, 0.2, 2.0),
-                                       velocity=(0.0, w[1], 0.0, w[0]), effort=(0.0, effort[1], 3.0, effort[0]))
+                msg = msgs.joint_state(
+                    T,
+                    t + 0.003 + 1e-4 * rng.uniform(),
+                    JOINTS,
+                    position=(0.0, 1.0, 0.2, 2.0),
+                    velocity=(0.0, w[1], 0.0, w[0]),
+                    effort=(0.0, effort[1], 3.0, effort[0]),
+                )
                 stamp = msgs.stamp_to_ns(msg.header.stamp)
                 replica.add_torque(stamp, effort)
                 replica.add(Measurement(stamp, WHEEL_ROWS, w))
@@ -87,8 +110,15 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
             if k == 0:
                 continue  # the first message waits for the second: are they halves of one stamp?
             for s in sent:
-                peer.wait(lambda s=s: s in peer.stamps("/slip_ukf/slip") and s in peer.stamps("/slip_ukf/odom")
-                          and s in peer.stamps("/slip_ukf/joint_states"), rh.HANG_GUARD, f"estimate of message {k}")
+                peer.wait(
+                    lambda s=s: (
+                        s in peer.stamps("/slip_ukf/slip")
+                        and s in peer.stamps("/slip_ukf/odom")
+                        and s in peer.stamps("/slip_ukf/joint_states")
+                    ),
+                    rh.HANG_GUARD,
+                    f"estimate of message {k}",
+                )
                 np.testing.assert_allclose(_estimate(peer, s), expected[s], rtol=0, atol=1e-9)
         assert peer.stamps("/slip_ukf/slip") == sent  # one estimate per message, in order
         assert peer.got["/slip_ukf/odom"][-1].child_frame_id == "base_link"  # the estimator's own frames
@@ -100,7 +130,7 @@ def test_async_wall_clock_robot_topics_estimate_per_message_and_predict_on_silen
         warned = peer.statuses("estimator", "no measurements: predicting")[before:]
         events = [s for s in warned if "period_s" not in s["values"]]  # not the 1 Hz summaries (WARN too)
         assert len(events) == 1 and all(s["level"] == 1 for s in warned)
-        extra = np.diff([sent[-1], *peer.stamps("/slip_ukf/slip")[len(sent):]])
+        extra = np.diff([sent[-1], *peer.stamps("/slip_ukf/slip")[len(sent) :]])
         assert np.all(extra > 0) and np.all(extra % msgs.to_ns(DT) == 0)
         peer.wait(lambda: len(peer.statuses("estimator", "step")) >= len(sent) + 5, rh.HANG_GUARD, "their statuses")
         last = peer.statuses("estimator", "step")[len(sent) + 4]["values"]

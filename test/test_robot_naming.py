@@ -26,8 +26,16 @@ from slip_ukf_ros.nodes.messaging import qos_for
 from slip_ukf_ros.wire import msgs
 
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
-OUT = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics",
-       msgs.RUN_CONTROL, "/slip_ukf/step_status", "/slip_ukf/nis")
+OUT = (
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/diagnostics",
+    msgs.RUN_CONTROL,
+    "/slip_ukf/step_status",
+    "/slip_ukf/nis",
+)
 
 
 class NsPeer(Peer):
@@ -49,26 +57,47 @@ class NsPeer(Peer):
             self.got[topic].append(store.deserialize_cdr(raw, typename))
 
         for k in range(copies):
-            self.subs[topic].append(self.node.create_subscription(
-                self._types(typename), self.ns + topic, on_raw if k == 0 else (lambda _r: None), qos_for(topic),
-                raw=True))
+            self.subs[topic].append(
+                self.node.create_subscription(
+                    self._types(typename),
+                    self.ns + topic,
+                    on_raw if k == 0 else (lambda _r: None),
+                    qos_for(topic),
+                    raw=True,
+                )
+            )
 
 
 def _robot(peer: NsPeer, k: int, offset: float, rng: np.random.Generator) -> np.ndarray:
     """(x, y, θ, ω_L, ω_R) of robot ``offset`` at step k: straight at 0.2 m/s, a little noise."""
     s = 0.2 * k * DT
-    y = np.array([1.0 + offset + s * math.cos(math.pi / 4), 1.0 + s * math.sin(math.pi / 4), math.pi / 4,
-                  0.2 / 0.0985, 0.2 / 0.0985])
+    y = np.array(
+        [
+            1.0 + offset + s * math.cos(math.pi / 4),
+            1.0 + s * math.sin(math.pi / 4),
+            math.pi / 4,
+            0.2 / 0.0985,
+            0.2 / 0.0985,
+        ]
+    )
     return y + 1e-3 * rng.standard_normal(5)
 
 
 def _estimate(peer: NsPeer, k: int) -> np.ndarray:
     stamp = t_ns(k)
-    peer.wait(lambda: stamp in peer.stamps("/slip_ukf/slip") and stamp in peer.stamps("/slip_ukf/odom")
-              and stamp in peer.stamps("/slip_ukf/joint_states"), 10, f"{peer.ns} estimate {k}")
+    peer.wait(
+        lambda: (
+            stamp in peer.stamps("/slip_ukf/slip")
+            and stamp in peer.stamps("/slip_ukf/odom")
+            and stamp in peer.stamps("/slip_ukf/joint_states")
+        ),
+        10,
+        f"{peer.ns} estimate {k}",
+    )
     pose = msgs.odometry_to_arrays(peer.got["/slip_ukf/odom"][peer.stamps("/slip_ukf/odom").index(stamp)])[1]
-    om = msgs.wheel_arrays(peer.got["/slip_ukf/joint_states"][peer.stamps("/slip_ukf/joint_states").index(stamp)],
-                           "velocity")
+    om = msgs.wheel_arrays(
+        peer.got["/slip_ukf/joint_states"][peer.stamps("/slip_ukf/joint_states").index(stamp)], "velocity"
+    )
     sl = msgs.wheel_arrays(peer.got["/slip_ukf/slip"][peer.stamps("/slip_ukf/slip").index(stamp)], "position")
     return np.concatenate([pose, om, sl])
 
@@ -122,8 +151,10 @@ def _param_services(peer: Peer, node: str, names: list[str]):
     from rcl_interfaces.srv import DescribeParameters, GetParameters
 
     out = []
-    for srv, suffix, req in ((GetParameters, "get_parameters", GetParameters.Request(names=names)),
-                             (DescribeParameters, "describe_parameters", DescribeParameters.Request(names=names))):
+    for srv, suffix, req in (
+        (GetParameters, "get_parameters", GetParameters.Request(names=names)),
+        (DescribeParameters, "describe_parameters", DescribeParameters.Request(names=names)),
+    ):
         client = peer.node.create_client(srv, f"/{node}/{suffix}")
         peer.wait(lambda c=client: c.service_is_ready(), rh.HANG_GUARD, f"{suffix} service")
         future = client.call_async(req)
@@ -143,10 +174,19 @@ def test_renamed_estimator_reads_its_section_and_answers_parameter_services(tmp_
     log = tmp_path / "estimator.log"
     proc = start_node("estimator", domain, log, "-r", "__node:=slip_estimator", params=params)
     try:
-        got, described = _param_services(peer, "slip_estimator", ["alpha", "history_length", "seed",
-                                                                    "base_frame_id", "use_sim_time"])
-        values = [v.double_value if v.type == 3 else v.integer_value if v.type == 2 else
-                  v.string_value if v.type == 4 else v.bool_value for v in got.values]
+        got, described = _param_services(
+            peer, "slip_estimator", ["alpha", "history_length", "seed", "base_frame_id", "use_sim_time"]
+        )
+        values = [
+            v.double_value
+            if v.type == 3
+            else v.integer_value
+            if v.type == 2
+            else v.string_value
+            if v.type == 4
+            else v.bool_value
+            for v in got.values
+        ]
         assert values == [0.5, 0.25, 4, "base_footprint", False]
         d = {p.name: p for p in described.descriptors}
         assert "sigma-point spread" in d["alpha"].description and d["alpha"].read_only
@@ -158,8 +198,18 @@ def test_renamed_estimator_reads_its_section_and_answers_parameter_services(tmp_
 
 
 def test_unknown_parameter_exits_2_naming_it(tmp_path) -> None:
-    cmd = [sys.executable, "-m", "slip_ukf_ros.nodes.estimator", "--ros-args", "-r", "__node:=slip_estimator",
-           "--params-file", str(rh.E2), "-p", "histroy_length:=1.0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "slip_ukf_ros.nodes.estimator",
+        "--ros-args",
+        "-r",
+        "__node:=slip_estimator",
+        "--params-file",
+        str(rh.E2),
+        "-p",
+        "histroy_length:=1.0",
+    ]
     out = subprocess.run(cmd, env=rh.ros_env(), capture_output=True, text=True, timeout=rh.HANG_GUARD, cwd=rh.ROOT)
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
@@ -182,8 +232,18 @@ def test_parameter_file_sections_under_namespaces_and_wildcards_work_in_the_sim(
 
 
 def test_launch_refuses_the_tiago_interface_before_anything_runs(tmp_path) -> None:
-    out = rh.run_command([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--set", "plant.interface=tiago",
-                          "--out", str(tmp_path / "run")], rh.ros_env(), timeout=rh.HANG_GUARD)
+    out = rh.run_command(
+        [
+            str(rh.VENV_BIN / "slip-ukf-launch"),
+            str(rh.E2),
+            "--set",
+            "plant.interface=tiago",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        rh.ros_env(),
+        timeout=rh.HANG_GUARD,
+    )
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and "plant.interface" in out.stderr and "suite" in out.stderr
     assert not (tmp_path / "run").exists()
@@ -232,5 +292,6 @@ def test_two_whole_suites_in_namespaces_run_as_if_alone(tmp_path) -> None:
         ours = series["/slip_ukf/slip"]["i"]
         scale = float(np.abs(log.x_hat[:, 5:7]).max())
         np.testing.assert_allclose(ours, log.x_hat[:, 5:7], rtol=0, atol=1e-6 * scale, err_msg=ns)
-    assert not np.allclose(read_series(tmp_path / "r1" / "bag")["/odom"]["pose"],
-                           read_series(tmp_path / "r2" / "bag")["/odom"]["pose"])  # two robots, two noises
+    assert not np.allclose(
+        read_series(tmp_path / "r1" / "bag")["/odom"]["pose"], read_series(tmp_path / "r2" / "bag")["/odom"]["pose"]
+    )  # two robots, two noises

@@ -51,12 +51,23 @@ def test_controller_outputs_for_robot_controllers(tmp_path, output) -> None:
         peer.publisher(t)
     _listen(peer, topic)
     log = tmp_path / "controller.log"
-    proc = start_node("controller", domain, log, "-p", f"controller:output:={output}",
-                      "-p", "base_frame_id:=base_footprint",
-                      "-p", "controller:torque_limit:=1000000.0")  # E2's, as load_config resolves it below
+    proc = start_node(
+        "controller",
+        domain,
+        log,
+        "-p",
+        f"controller:output:={output}",
+        "-p",
+        "base_frame_id:=base_footprint",
+        "-p",
+        "controller:torque_limit:=1000000.0",
+    )  # E2's, as load_config resolves it below
     try:
-        peer.wait(lambda: peer.subs[topic][0].get_publisher_count() > 0 and peer.matched(list(IN), []), rh.HANG_GUARD,
-                  "controller endpoints")
+        peer.wait(
+            lambda: peer.subs[topic][0].get_publisher_count() > 0 and peer.matched(list(IN), []),
+            rh.HANG_GUARD,
+            "controller endpoints",
+        )
         config = load_config(rh.E2)
         params = robot_params(config.shared)
         core = make_controller(config.node("controller"))

@@ -25,12 +25,30 @@ import ros_helpers as rh
 from slip_ukf_ros.bag.reader import read_series
 from slip_ukf_ros.wire import msgs
 
-SETS = ("duration=12.0", "plant.slip_right.times=[0.0,3.0,3.0,12.0]", "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
-        "plant.slip_left.times=[0.0,5.0,5.0,12.0]", "plant.slip_left.values=[0.0,0.0,0.2,0.2]")
+SETS = (
+    "duration=12.0",
+    "plant.slip_right.times=[0.0,3.0,3.0,12.0]",
+    "plant.slip_right.values=[0.0,0.0,0.3,0.3]",
+    "plant.slip_left.times=[0.0,5.0,5.0,12.0]",
+    "plant.slip_left.values=[0.0,0.0,0.2,0.2]",
+)
 #: what the peer takes: what a recorder of the run would (the estimator waits for a reader of each)
-LISTEN = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/slip_ukf/nis",
-          "/slip_ukf/step_status", "/reference", "/reference_path", "/ground_truth/odom", "/ground_truth/slip",
-          "/ground_truth/joint_states", *msgs.TORQUE_TOPICS, "/mobile_base_controller/odom", "/joint_states")
+LISTEN = (
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/slip_ukf/nis",
+    "/slip_ukf/step_status",
+    "/reference",
+    "/reference_path",
+    "/ground_truth/odom",
+    "/ground_truth/slip",
+    "/ground_truth/joint_states",
+    *msgs.TORQUE_TOPICS,
+    "/mobile_base_controller/odom",
+    "/joint_states",
+)
 
 
 def slip_rmse(t_est: np.ndarray, i_est: np.ndarray, t_true: np.ndarray, i_true: np.ndarray, t0: float) -> float:
@@ -53,8 +71,13 @@ def lockstep_slip_rmse(tmp_path) -> float:
     run = rh.launch(rh.E2, out, *SETS, env=fp.env(0))
     assert run.returncode == 0, run.stderr
     bag = read_series(out / "bag")
-    return slip_rmse(bag["/slip_ukf/slip"]["t"], bag["/slip_ukf/slip"]["i"],
-                     bag["/ground_truth/slip"]["t"], bag["/ground_truth/slip"]["i"], 1.0)
+    return slip_rmse(
+        bag["/slip_ukf/slip"]["t"],
+        bag["/slip_ukf/slip"]["i"],
+        bag["/ground_truth/slip"]["t"],
+        bag["/ground_truth/slip"]["i"],
+        1.0,
+    )
 
 
 @pytest.mark.slow
@@ -72,6 +95,16 @@ def test_estimator_on_a_tiago_shaped_plant(tmp_path) -> None:
     assert stamps == sorted(stamps) and stamps[0] > 1.5e18  # the wall clock's stamps, echoed
     tiago = slip_rmse(*series(peer, "/slip_ukf/slip"), *series(peer, "/ground_truth/slip"), 1.0)
     lock = lockstep_slip_rmse(tmp_path)
-    print(json.dumps({"slip_rmse_tiago": tiago, "slip_rmse_lockstep": lock, "ratio": tiago / lock,
-                      "estimates": estimates, "measurements": sent, "merged_late": est["merged_late"]}))
+    print(
+        json.dumps(
+            {
+                "slip_rmse_tiago": tiago,
+                "slip_rmse_lockstep": lock,
+                "ratio": tiago / lock,
+                "estimates": estimates,
+                "measurements": sent,
+                "merged_late": est["merged_late"],
+            }
+        )
+    )
     assert tiago <= 1.5 * lock, (tiago, lock)

@@ -71,7 +71,8 @@ def wheel_integral(omega: np.ndarray, t: np.ndarray, r: float, b: float, pose0: 
 def test_encoder_odometry_is_the_wheel_integral_and_blind_to_slip(slip_right):
     steps = 1000  # 10 s
     samples, readings, config = ode_run(
-        ["plant.encoder_odom_rate=50", f"plant.slip_right.values=[{slip_right}]", "duration=10"], steps)
+        ["plant.encoder_odom_rate=50", f"plant.slip_right.values=[{slip_right}]", "duration=10"], steps
+    )
     params = robot_params(config.shared)
     t = np.array([s.t for s in samples])
     measured = np.array([s.measurement[3:5] for s in samples])
@@ -86,7 +87,7 @@ def test_encoder_odometry_is_the_wheel_integral_and_blind_to_slip(slip_right):
     v = 0.5 * params.r * measured.sum(axis=1)
     w = params.r * (measured[:, 1] - measured[:, 0]) / params.b
     k = int(rows[-1])
-    np.testing.assert_allclose(values[-1, 3:], [v[k - 9:k + 1].mean(), w[k - 9:k + 1].mean()], atol=1e-12)
+    np.testing.assert_allclose(values[-1, 3:], [v[k - 9 : k + 1].mean(), w[k - 9 : k + 1].mean()], atol=1e-12)
     pose_cov = config.node("plant")["encoder_odom_pose_covariance_diagonal"]
     np.testing.assert_array_equal(np.diag(odom[0].covariance), pose_cov)
     drift = np.hypot(*(values[-1, :2] - truth[rows[-1], :2]))
@@ -166,8 +167,15 @@ def test_localization_pose_is_in_map_late_noisy_dropped_and_jumps_once():
     offset = [1.5, -0.8, 0.35]
     jump = [4.0, 2.0, 0.5, 0.0, 0.1]
     samples, readings, config = ode_run(
-        ["plant.localization_rate=5", "plant.localization_delay=0.15", "plant.localization_dropout=0.2",
-         "plant.localization_jump=" + str(jump), "duration=40"], 4000)
+        [
+            "plant.localization_rate=5",
+            "plant.localization_delay=0.15",
+            "plant.localization_dropout=0.2",
+            "plant.localization_jump=" + str(jump),
+            "duration=40",
+        ],
+        4000,
+    )
     loc = of_kind(readings, "loc_pose")
     assert 0.65 * 201 < len(loc) < 0.95 * 201, len(loc)  # 201 stamps, ~20 % dropped
     assert all(r.frame_id == "map" and r.arrival_ns - r.stamp_ns == 150_000_000 for r in loc)
@@ -196,8 +204,16 @@ def test_new_sensors_leave_the_plant_noise_and_the_run_unchanged():
     """The plant's measurements are the same with every new sensor on as with all off, bit for bit;
     the sensors' streams are children of the seed of their own."""
     off, r_off, _ = ode_run(["duration=2"], 200)
-    on, r_on, _ = ode_run(["plant.encoder_odom_rate=50", "plant.imu_rate=400", "plant.localization_rate=10",
-                           "plant.localization_dropout=0.5", "duration=2"], 200)
+    on, r_on, _ = ode_run(
+        [
+            "plant.encoder_odom_rate=50",
+            "plant.imu_rate=400",
+            "plant.localization_rate=10",
+            "plant.localization_dropout=0.5",
+            "duration=2",
+        ],
+        200,
+    )
     for a, b in zip(off, on, strict=True):
         np.testing.assert_array_equal(a.measurement, b.measurement)
         np.testing.assert_array_equal(a.pose, b.pose)
@@ -216,8 +232,17 @@ def test_pybullet_accelerometer_shows_the_incline(contact):
     from slip_ukf_ros.plants.terrain import GRAVITY
 
     alpha = 0.1
-    config = load_config(None, ["plant.backend=pybullet", f"plant.contact_model={contact}", "plant.imu_rate=200",
-                                f"plant.ground_incline={alpha}", "plant.initial_pose=[0, 0, 0]", "duration=4"])
+    config = load_config(
+        None,
+        [
+            "plant.backend=pybullet",
+            f"plant.contact_model={contact}",
+            "plant.imu_rate=200",
+            f"plant.ground_incline={alpha}",
+            "plant.initial_pose=[0, 0, 0]",
+            "duration=4",
+        ],
+    )
     plant = BulletPlant.from_config(config.node("plant"), config.shared["dt"], np.random.default_rng(0))
     suite = SensorSuite(config.node("plant"), robot_params(config.shared), config.shared["seed"])
     try:
@@ -236,7 +261,7 @@ def test_pybullet_accelerometer_shows_the_incline(contact):
     v = np.array([s.twist[0] for s in samples])
     for lo, hi in ((100, 200), (300, 400)):  # held, climbing (steps; the IMU at twice the rate)
         a_mean = (v[hi] - v[lo]) / (samples[hi].t - samples[lo].t)
-        accel = np.array([s.body_accel for s in samples[lo + 1:hi + 1]])
+        accel = np.array([s.body_accel for s in samples[lo + 1 : hi + 1]])
         assert abs(accel[:, 0].mean() - a_mean) <= 0.01 * max(abs(a_mean), 0.1), (accel[:, 0].mean(), a_mean)
         f = np.array([r.values for r in imu if lo * 10_000_000 < r.stamp_ns <= hi * 10_000_000])
         assert len(f) == 200

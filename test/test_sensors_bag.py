@@ -17,8 +17,13 @@ from slip_ukf_ros.compose.factory import make_plant, make_steps, random_streams,
 from slip_ukf_ros.core.loop import received_pose, run_closed_loop
 from slip_ukf_ros.plants.sensors import SensedPlant, SensorSuite, readings_from_log, run_readings
 
-SENSORS = ["plant.encoder_odom_rate=50", "plant.imu_rate=200", "plant.localization_rate=5",
-           "plant.slip_right.times=[0, 1]", "plant.slip_right.values=[0, 0.2]"]
+SENSORS = [
+    "plant.encoder_odom_rate=50",
+    "plant.imu_rate=200",
+    "plant.localization_rate=5",
+    "plant.slip_right.times=[0, 1]",
+    "plant.slip_right.values=[0, 0.2]",
+]
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +32,9 @@ def sensed_run():
     config = load_config(None, [*SENSORS, "duration=3"])
     params = robot_params(config.shared)
     plant_rng, filter_rng = random_streams(config.shared["seed"])
-    plant = SensedPlant(make_plant(config, params, plant_rng),
-                        SensorSuite(config.node("plant"), params, config.shared["seed"]))
+    plant = SensedPlant(
+        make_plant(config, params, plant_rng), SensorSuite(config.node("plant"), params, config.shared["seed"])
+    )
     estimator, control = make_steps(config, params, filter_rng)
     log = run_closed_loop(plant, estimator, control, step_count(config), sensor=received_pose)
     plant.close()
@@ -38,6 +44,7 @@ def sensed_run():
 def test_readings_from_the_log_are_the_plants(sensed_run):
     log, readings, config, params = sensed_run
     rebuilt = readings_from_log(log, config.node("plant"), params, config.shared["seed"])
+
     def keys(rs):
         return [(r.kind, r.stamp_ns, r.arrival_ns) for r in rs]
 
@@ -47,8 +54,9 @@ def test_readings_from_the_log_are_the_plants(sensed_run):
     assert keys(run_readings(log, config.node("plant"), params, config.shared["seed"])) == keys(readings)
     off = load_config(None, ["duration=3"])
     assert run_readings(log, off.node("plant"), params, 1) is None
-    counts = {k: sum(r.kind == k for r in readings) for k in ("mocap_pose", "wheel_speeds", "encoder_odom", "imu",
-                                                             "loc_pose")}
+    counts = {
+        k: sum(r.kind == k for r in readings) for k in ("mocap_pose", "wheel_speeds", "encoder_odom", "imu", "loc_pose")
+    }
     # 301 steps; IMU 601 stamps; localization stamps 0 … 3 s, the last ones still in flight (0.15 s)
     assert counts == {"mocap_pose": 301, "wheel_speeds": 301, "encoder_odom": 151, "imu": 601, "loc_pose": 15}
 
@@ -70,7 +78,10 @@ def test_run_mcap_holds_the_sensor_topics(sensed_run, tmp_path):
     counts = write_run_mcap(log, tmp_path / "with.mcap", config, params, readings=readings)
     bag = _read(tmp_path / "with.mcap")
     assert {t: len(bag[t]) for t in ("/wheel_odom", "/imu", "/localization_pose")} == {
-        "/wheel_odom": 151, "/imu": 601, "/localization_pose": 15}
+        "/wheel_odom": 151,
+        "/imu": 601,
+        "/localization_pose": 15,
+    }
     assert counts["/imu"] == 601
     t_imu, first = bag["/imu"][0]
     assert t_imu == 0 and first.orientation_covariance[0] == -1.0 and first.header.frame_id == "base_link"
@@ -85,8 +96,12 @@ def test_run_mcap_holds_the_sensor_topics(sensed_run, tmp_path):
     assert odom[0].header.frame_id == "odom" and odom[0].pose.covariance[35] == 0.01
     enc = [r for r in readings if r.kind == "encoder_odom"][-1]
     last = odom[-1]
-    assert (last.pose.pose.position.x, last.pose.pose.position.y, last.twist.twist.linear.x,
-            last.twist.twist.angular.z) == tuple(enc.values[[0, 1, 3, 4]])
+    assert (
+        last.pose.pose.position.x,
+        last.pose.pose.position.y,
+        last.twist.twist.linear.x,
+        last.twist.twist.angular.z,
+    ) == tuple(enc.values[[0, 1, 3, 4]])
     q = last.pose.pose.orientation
     assert abs(math.remainder(2 * math.atan2(q.z, q.w) - enc.values[2], 2 * math.pi)) < 1e-12
     # without readings the file is the one written before the sensors existed (same bytes)
@@ -125,10 +140,16 @@ def test_node_suite_publishes_and_records_the_sensors(tmp_path):
         for (log_time, m), r in zip(got, want, strict=True):
             assert log_time == r.stamp_ns
             if kind == "imu":
-                v = [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
-                     m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z]
+                v = [
+                    m.angular_velocity.x,
+                    m.angular_velocity.y,
+                    m.angular_velocity.z,
+                    m.linear_acceleration.x,
+                    m.linear_acceleration.y,
+                    m.linear_acceleration.z,
+                ]
             else:
                 p = m.pose.pose.position
                 v = [p.x, p.y]
-            np.testing.assert_allclose(v, r.values[:len(v)], rtol=0, atol=1e-6)
+            np.testing.assert_allclose(v, r.values[: len(v)], rtol=0, atol=1e-6)
     assert len(bag["/imu"]) == 401 and len(bag["/wheel_odom"]) == 101 and len(bag["/localization_pose"]) == 10

@@ -14,8 +14,14 @@ from test_sensors import wheel_integral
 from slip_ukf_ros.compose.factory import robot_params
 from slip_ukf_ros.wire import msgs
 
-SETS = ("duration=3.0", "plant.encoder_odom_rate=50", "plant.imu_rate=200", "plant.localization_rate=5",
-        "plant.slip_right.times=[0, 1]", "plant.slip_right.values=[0, 0.2]")
+SETS = (
+    "duration=3.0",
+    "plant.encoder_odom_rate=50",
+    "plant.imu_rate=200",
+    "plant.localization_rate=5",
+    "plant.slip_right.times=[0, 1]",
+    "plant.slip_right.values=[0, 0.2]",
+)
 TOPICS = ("/mobile_base_controller/odom", "/base_imu", "/amcl_pose", "/joint_states")
 
 

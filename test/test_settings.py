@@ -14,8 +14,9 @@ import pytest
 from slip_ukf_ros.analysis.reestimate import PER_FILTER, batch_key
 from slip_ukf_ros.app import sim
 from slip_ukf_ros.base import settings as st
-from slip_ukf_ros.base.config import NODE_SCHEMA, SHARED_SCHEMA, load_config
+from slip_ukf_ros.base.config import load_config
 from slip_ukf_ros.base.param_file import ConfigError
+from slip_ukf_ros.base.schema import NODE_SCHEMA, SHARED_SCHEMA
 
 PACKAGE = Path(__file__).resolve().parents[1] / "slip_ukf_ros"
 E2 = "params/e2_ode_alpha0001_bezier.yaml"
@@ -37,15 +38,25 @@ def test_every_schema_parameter_is_one_typed_field_with_the_schema_default() -> 
                 seen += [(f, getattr(value, f)) for f in st.names_of(value)]
             else:
                 seen.append((name, value))
-        expected = [(st.field_name(k), tuple(s.default) if isinstance(s.default, list) else s.default)
-                    for k, s in _schema(section).items()]
+        expected = [
+            (st.field_name(k), tuple(s.default) if isinstance(s.default, list) else s.default)
+            for k, s in _schema(section).items()
+        ]
         assert sorted(seen, key=str) == sorted(expected, key=str), section
     assert st.GROUPS["estimator"]["ukf"] == ("alpha", "beta", "kappa")  # the UKF-only settings, grouped
 
 
 def test_a_config_reads_as_typed_frozen_records() -> None:
-    config = load_config(E2, ["plant.slip_left.times=[0.0, 2.0]", "plant.slip_left.values=[0.0, 0.3]",
-                              "estimator.alpha=0.5", "estimator.model=load", "controller.slip_floor=-0.2"])
+    config = load_config(
+        E2,
+        [
+            "plant.slip_left.times=[0.0, 2.0]",
+            "plant.slip_left.values=[0.0, 0.3]",
+            "estimator.alpha=0.5",
+            "estimator.model=load",
+            "controller.slip_floor=-0.2",
+        ],
+    )
     s = st.settings_of(config)
     assert s.plant.ode.slip_left_times == (0.0, 2.0) and s.plant.ode.slip_left_values == (0.0, 0.3)
     assert s.estimator.ukf.alpha == 0.5 and s.estimator.load.model == "load" and s.controller.slip_floor == -0.2
@@ -128,9 +139,15 @@ def _visit(node: ast.AST, bound: dict[str, tuple[str, ...]], bad: list[str]) -> 
             bound.update({t.id: path for t in names if isinstance(t, ast.Name)})
     elif isinstance(node, ast.Attribute) and not isinstance(node.ctx, ast.Store):
         _path(node, bound, bad)
-    elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "get"
-          and node.args and isinstance(node.args[0], ast.Constant) and _is_section(node.func.value)
-          and node.args[0].value not in SCHEMA_NAMES):
+    elif (
+        isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Attribute)
+        and node.func.attr == "get"
+        and node.args
+        and isinstance(node.args[0], ast.Constant)
+        and _is_section(node.func.value)
+        and node.args[0].value not in SCHEMA_NAMES
+    ):
         bad.append(f"line {node.lineno}: .get({node.args[0].value!r}) of a config section")
     for child in ast.iter_child_nodes(node):
         _visit(child, bound, bad)
@@ -145,7 +162,7 @@ def _is_section(node: ast.AST) -> bool:
 
 
 def test_the_scan_finds_a_read_the_schema_lacks() -> None:
-    source = '''
+    source = """
 def build(config, plant_section):
     p = section_settings("plant", plant_section)
     slip = p.ode
@@ -154,17 +171,25 @@ def build(config, plant_section):
     return (p.contact_model, slip.slip_left_times, s.estimator.ukf.alpha, est.get("nis_gate", 0.0),
             p.contact_modle, slip.slip_times, s.estimator.ukf.gamma, s.estimatr, est.get("nis_gaet", 0.0),
             config.shared.get("urdff"), PlantSettings().mu3)
-'''
-    assert unknown_setting_reads(source) == sorted([
-        "line 8: settings.plant.contact_modle", "line 8: settings.plant.ode.slip_times",
-        "line 8: settings.estimator.ukf.gamma", "line 8: settings.estimatr",
-        "line 8: .get('nis_gaet') of a config section", "line 9: .get('urdff') of a config section",
-        "line 9: settings.plant.mu3"])
+"""
+    assert unknown_setting_reads(source) == sorted(
+        [
+            "line 8: settings.plant.contact_modle",
+            "line 8: settings.plant.ode.slip_times",
+            "line 8: settings.estimator.ukf.gamma",
+            "line 8: settings.estimatr",
+            "line 8: .get('nis_gaet') of a config section",
+            "line 9: .get('urdff') of a config section",
+            "line 9: settings.plant.mu3",
+        ]
+    )
 
 
 #: a source that may hold a read the scan checks (only those are parsed: the scan stays fast)
-CANDIDATE = re.compile(r"section_settings\(|settings_of\(|Settings\(|\.node\([^)]*\)\.get\(|\.shared\.get\("
-                       r"|\b(" + "|".join(SECTION_DICTS) + r")\.get\(")
+CANDIDATE = re.compile(
+    r"section_settings\(|settings_of\(|Settings\(|\.node\([^)]*\)\.get\(|\.shared\.get\("
+    r"|\b(" + "|".join(SECTION_DICTS) + r")\.get\("
+)
 
 
 def test_the_package_reads_only_names_the_schema_has() -> None:
@@ -177,8 +202,9 @@ def test_the_package_reads_only_names_the_schema_has() -> None:
 # ---------------------------------------------------------------- mistakes found at load
 def test_a_bad_friction_patch_is_a_one_line_error_at_load(tmp_path, capsys) -> None:
     out = tmp_path / "run"
-    code = sim.main(["params/e8_bullet_high_friction.yaml", "--out", str(out),
-                     "--set", "plant.friction_patches=[0,0,1,1,0.5,-1]"])
+    code = sim.main(
+        ["params/e8_bullet_high_friction.yaml", "--out", str(out), "--set", "plant.friction_patches=[0,0,1,1,0.5,-1]"]
+    )
     err = capsys.readouterr().err
     assert code == 2 and not out.exists(), err  # refused before the run directory is made
     assert err.strip().count("\n") == 0, err

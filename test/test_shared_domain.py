@@ -17,8 +17,13 @@ from slip_ukf_ros.app.launch import shared_topics
 
 
 def _launch(out, env) -> subprocess.Popen:
-    cmd = [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(out),
-           *rh.set_args("duration=1.0", *rh.NO_ACCIDENTAL_TIMEOUTS)]
+    cmd = [
+        str(rh.VENV_BIN / "slip-ukf-launch"),
+        str(rh.E2),
+        "--out",
+        str(out),
+        *rh.set_args("duration=1.0", *rh.NO_ACCIDENTAL_TIMEOUTS),
+    ]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -53,8 +58,11 @@ def test_explicit_domain_with_foreign_nodes_is_refused(tmp_path):
     domain = fp.domain()
     peer = Peer(domain, "somebody_elses_node")
     try:
-        r = rh.run_command([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(tmp_path / "run"),
-                            "--set", "duration=0.5"], rh.ros_env(domain, SLIP_UKF_DOMAIN_PROBE_S="300"), timeout=600)
+        r = rh.run_command(
+            [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(tmp_path / "run"), "--set", "duration=0.5"],
+            rh.ros_env(domain, SLIP_UKF_DOMAIN_PROBE_S="300"),
+            timeout=600,
+        )
     finally:
         peer.close()
     assert r.returncode == 1, r.stdout + r.stderr
@@ -67,13 +75,18 @@ def test_explicit_domain_held_by_another_process_is_refused(tmp_path):
     """A process that is not an ancestor of the launch holds the domain's lock (another run)."""
     domain = fp.domain()
     rh.release_domains()  # give it to the holder below
-    code = ("import sys, time; from slip_ukf_ros import domains\n"
-            "fh = domains.lock(int(sys.argv[1])); print('held' if fh else 'busy', flush=True); time.sleep(600)\n")
+    code = (
+        "import sys, time; from slip_ukf_ros import domains\n"
+        "fh = domains.lock(int(sys.argv[1])); print('held' if fh else 'busy', flush=True); time.sleep(600)\n"
+    )
     holder = subprocess.Popen([sys.executable, "-c", code, str(domain)], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
-        r = rh.run_command([str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(tmp_path / "run"),
-                            "--set", "duration=0.5"], rh.ros_env(domain), timeout=600)
+        r = rh.run_command(
+            [str(rh.VENV_BIN / "slip-ukf-launch"), str(rh.E2), "--out", str(tmp_path / "run"), "--set", "duration=0.5"],
+            rh.ros_env(domain),
+            timeout=600,
+        )
     finally:
         holder.kill()
         holder.wait()
@@ -84,6 +97,11 @@ def test_explicit_domain_held_by_another_process_is_refused(tmp_path):
 
 
 def test_more_recorded_than_published_is_a_shared_domain() -> None:
-    m = {"messages": {"/odom": {"published": 1001, "recorded": 2002}, "/clock": {"published": 5, "recorded": 5},
-                      "/x": {"published": None, "recorded": 3}}}
+    m = {
+        "messages": {
+            "/odom": {"published": 1001, "recorded": 2002},
+            "/clock": {"published": 5, "recorded": 5},
+            "/x": {"published": None, "recorded": 3},
+        }
+    }
     assert shared_topics(m) == ["/odom (2002 recorded, 1001 published)"]

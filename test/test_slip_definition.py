@@ -35,8 +35,9 @@ def test_bullet_braking_wheel_reports_the_estimators_slip(v: float, spins: tuple
     """Base moving at v (m/s) along its heading, wheels spinning at ``spins`` (rad/s, absolute,
     about the axle), no yaw rate: the truth is 1 − v/(rω) per wheel, exactly."""
     heading = 0.7
-    with BulletPlant(rng=np.random.default_rng(1), initial_pose=(0.0, 0.0, heading),
-                     measurement_noise_std=(0.0,) * 5) as plant:
+    with BulletPlant(
+        rng=np.random.default_rng(1), initial_pose=(0.0, 0.0, heading), measurement_noise_std=(0.0,) * 5
+    ) as plant:
         plant.reset()
         c, rb = plant.client, plant.robot
         c.resetBaseVelocity(rb, [v * math.cos(heading), v * math.sin(heading), 0.0], [0.0, 0.0, 0.0])
@@ -58,8 +59,15 @@ def test_bullet_braking_wheel_reports_the_estimators_slip(v: float, spins: tuple
 def test_ode_braking_wheel_reports_the_estimators_slip(braking: float) -> None:
     params = RobotParams(r=0.0985, b=0.4044, m=62.758, I=1.64335)
     profile = PiecewiseLinear((0.0, 10.0), (braking, braking))
-    plant = OdePlant(params, 0.01, profile, PiecewiseLinear((0.0, 10.0), (0.0, 0.0)), np.zeros(5),
-                     np.random.default_rng(0), np.zeros(3))
+    plant = OdePlant(
+        params,
+        0.01,
+        profile,
+        PiecewiseLinear((0.0, 10.0), (0.0, 0.0)),
+        np.zeros(5),
+        np.random.default_rng(0),
+        np.zeros(3),
+    )
     plant.reset()
     plant.state[3:5] = (4.0, 5.0)  # known wheel speeds, rad/s
     sample = plant.sense()
@@ -89,10 +97,14 @@ def test_a_braking_only_run_registers_its_onset_and_is_scored() -> None:
     10 s and the slip RMSE after it is that of the estimate against the braking truth."""
     from slip_ukf_ros.app.sim import run_experiment
 
-    sets = ["duration=30.0", "plant.slip_left.times=[0.0, 10.0, 10.0, 30.0]",
-            "plant.slip_left.values=[0.0, 0.0, -0.15, -0.15]",
-            "plant.slip_right.times=[0.0, 30.0]", "plant.slip_right.values=[0.0, 0.0]",
-            "estimator.slip_bounds=[-0.5, 0.95]"]
+    sets = [
+        "duration=30.0",
+        "plant.slip_left.times=[0.0, 10.0, 10.0, 30.0]",
+        "plant.slip_left.values=[0.0, 0.0, -0.15, -0.15]",
+        "plant.slip_right.times=[0.0, 30.0]",
+        "plant.slip_right.values=[0.0, 0.0]",
+        "estimator.slip_bounds=[-0.5, 0.95]",
+    ]
     log, m = run_experiment(load_config(PARAMS / "e2_ode_alpha0001_bezier.yaml", sets))
     assert np.all(log.slip[:, 0] <= 0.0) and np.all(log.slip[:, 1] == 0.0)
     after = m["slip_rmse"]["left_after_onset"]

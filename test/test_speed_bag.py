@@ -63,8 +63,12 @@ def test_extra_messages_are_appended_in_time_order(run, tmp_path):
     T = msgs.rosbags_resolver()
     stamps = [msgs.to_ns(log.t[0]), msgs.to_ns(log.t[150]) + 1, msgs.to_ns(log.t[-1]) + 10]
     extra = [
-        ExtraMessage("/extra_text", "std_msgs/msg/String", s,
-                     bytes(T.typestore.serialize_cdr(T("std_msgs/msg/String")(data=f"m{j}"), "std_msgs/msg/String")))
+        ExtraMessage(
+            "/extra_text",
+            "std_msgs/msg/String",
+            s,
+            bytes(T.typestore.serialize_cdr(T("std_msgs/msg/String")(data=f"m{j}"), "std_msgs/msg/String")),
+        )
         for j, s in reversed(list(enumerate(stamps)))
     ]
     path = tmp_path / "run.mcap"

@@ -24,7 +24,7 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
 
     T = msgs.rosbags_resolver()
     twists, twist_covs = re.estimated_twists(re.StepModels(config.shared, inputs.torso), est.x, est.P)
-    skip = {'/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/slip_ukf/covariance', '/diagnostics'}
+    skip = {"/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance", "/diagnostics"}
     with McapFileWriter(path) as bag:
         for topic, typename in msgs.TOPICS.items():
             bag.add_topic(topic, typename)
@@ -35,12 +35,17 @@ def reference_write_estimate_mcap(path: Path, run_path: Path, inputs, est, confi
             t = stamp * 1e-9
             x, P = est.x[k], est.P[k]
             odom = msgs.odometry(T, t, x[:3], twists[k], P[:3, :3], twist_covs[k])  # as the estimator node sends it
-            bag.write('/slip_ukf/odom', stamp, odom)
-            bag.write('/slip_ukf/joint_states', stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
-            bag.write('/slip_ukf/slip', stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
-            bag.write('/slip_ukf/covariance', stamp, msgs.covariance_array(T, P))
-            bag.write('/diagnostics', stamp, msgs.diagnostics(T, t, 'reestimate', 0, 'step', {
-                'step': k, 'nis': float(est.nis[k]), 'repairs': est.repairs}))
+            bag.write("/slip_ukf/odom", stamp, odom)
+            bag.write("/slip_ukf/joint_states", stamp, msgs.joint_state(T, t, msgs.WHEEL_JOINTS, velocity=x[3:5]))
+            bag.write("/slip_ukf/slip", stamp, msgs.slip_estimate(T, t, x[5:7], np.diag(P)[5:7]))
+            bag.write("/slip_ukf/covariance", stamp, msgs.covariance_array(T, P))
+            bag.write(
+                "/diagnostics",
+                stamp,
+                msgs.diagnostics(
+                    T, t, "reestimate", 0, "step", {"step": k, "nis": float(est.nis[k]), "repairs": est.repairs}
+                ),
+            )
         return bag.message_counts()
 
 
@@ -66,8 +71,11 @@ def test_diagnostic_cdr_equals_rosbags(values):
     for level in (0, 2):
         m = msgs.diagnostics(T, 12.345, "node", level, "message", values)
         want = bytes(T.typestore.serialize_cdr(m, "diagnostic_msgs/msg/DiagnosticArray"))
-        got = diagnostic_array_cdr(msgs.to_ns(12.345), "", [
-            (level, "node", "message", msgs.HARDWARE_ID, [(k, msgs.value_str(v)) for k, v in values.items()])])
+        got = diagnostic_array_cdr(
+            msgs.to_ns(12.345),
+            "",
+            [(level, "node", "message", msgs.HARDWARE_ID, [(k, msgs.value_str(v)) for k, v in values.items()])],
+        )
         assert got == want
 
 
@@ -93,8 +101,9 @@ def _batch(configs, inputs):
 
     models = re.StepModels(configs[0].shared, inputs.torso)
     filters = [make_ukf(c.node("estimator"), models.at(0), random_streams(c.shared["seed"])[1]) for c in configs]
-    batch = type(filters[0].batch)(models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]),
-                                   np.stack([f.P for f in filters]))
+    batch = type(filters[0].batch)(
+        models.at(0), filters[0].batch.settings, np.stack([f.x for f in filters]), np.stack([f.P for f in filters])
+    )
     Qs, Rs = np.stack([f.batch.Q for f in filters]), np.stack([f.batch.R for f in filters])
     if len(filters) > 1:
         batch.Q, batch.R = Qs, Rs
@@ -104,7 +113,7 @@ def _batch(configs, inputs):
 def _relative(a: np.ndarray, b: np.ndarray) -> float:
     """Worst step's Frobenius difference over the reference's norm (per step and filter)."""
     axes = tuple(range(2, a.ndim))
-    den = np.maximum(np.sqrt((b ** 2).sum(axis=axes)), 1e-300)
+    den = np.maximum(np.sqrt((b**2).sum(axis=axes)), 1e-300)
     return float((np.sqrt(((a - b) ** 2).sum(axis=axes)) / den).max())
 
 
@@ -127,8 +136,9 @@ def test_compiled_series_equals_the_engine(recorded, sets):
 @pytest.mark.parametrize("n", [3, 64])
 def test_compiled_series_of_a_grid_equals_the_engine(recorded, n):
     """Per-filter Q, R and seeds (a grid), serial kernel and (64 filters) the parallel one."""
-    configs = [load_config(E2, ["duration=3.0", f"seed={s}", f"estimator.q_diag={[1e-6 * (1 + s)] * 7}"])
-               for s in range(n)]
+    configs = [
+        load_config(E2, ["duration=3.0", f"seed={s}", f"estimator.q_diag={[1e-6 * (1 + s)] * 7}"]) for s in range(n)
+    ]
     fast, ref = _both(configs, recorded)
     assert fast is not None and fast[0].shape == (recorded.steps, n, 7)
     for a, b in zip(fast[:2], ref[:2], strict=True):
@@ -144,10 +154,17 @@ def test_compiled_series_predicts_through_a_gap(recorded):
     keep = np.ones(recorded.steps, dtype=bool)
     keep[[5, 6, 7, 40]] = False
     held = ~np.isin(recorded.torque_ns, recorded.stamp_ns[~keep])
-    inputs = dataclasses.replace(recorded, stamp_ns=recorded.stamp_ns[keep], y=recorded.y[keep],
-                                 axle_prev=recorded.axle_prev[keep], torso=recorded.torso[keep],
-                                 truth=recorded.truth[keep], recorded=None, torque_ns=recorded.torque_ns[held],
-                                 torques=recorded.torques[held])
+    inputs = dataclasses.replace(
+        recorded,
+        stamp_ns=recorded.stamp_ns[keep],
+        y=recorded.y[keep],
+        axle_prev=recorded.axle_prev[keep],
+        torso=recorded.torso[keep],
+        truth=recorded.truth[keep],
+        recorded=None,
+        torque_ns=recorded.torque_ns[held],
+        torques=recorded.torques[held],
+    )
     from slip_ukf_ros.core.series import schedule
 
     plan = schedule(inputs.stamp_ns, inputs.torque_ns, inputs.torques, 0.01, 0.1)

@@ -133,9 +133,20 @@ def _wait(proc: subprocess.Popen, predicate, what: str) -> None:
 
 def launch_sweep_args(out: Path, levels: list[str] = FAST_MU) -> list[str | Path]:
     """Friction ``levels`` (μ; μ2 = μ/2 zipped), 10 s runs, ``--via launch --jobs 2``."""
-    return [TUNED, *rh.set_args("duration=10", *rh.NO_ACCIDENTAL_TIMEOUTS),
-            "--set-grid", "plant.mu=" + ",".join(levels),
-            "--zip", "plant.mu2=" + half(levels), "--via", "launch", "--jobs", "2", "--out", out]
+    return [
+        TUNED,
+        *rh.set_args("duration=10", *rh.NO_ACCIDENTAL_TIMEOUTS),
+        "--set-grid",
+        "plant.mu=" + ",".join(levels),
+        "--zip",
+        "plant.mu2=" + half(levels),
+        "--via",
+        "launch",
+        "--jobs",
+        "2",
+        "--out",
+        out,
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -175,9 +186,15 @@ def interrupted_sweep(tmp_path_factory) -> dict:
             proc.kill()
             proc.wait()
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
-    interrupted = {"rc": proc.returncode, "stderr": stderr, "stop_s": time.monotonic() - tic - first_done,
-                   "done": completed(out), "first_done_s": first_done, "running": running,
-                   "left_behind": [line for line in ps.splitlines() if str(out) in line]}
+    interrupted = {
+        "rc": proc.returncode,
+        "stderr": stderr,
+        "stop_s": time.monotonic() - tic - first_done,
+        "done": completed(out),
+        "first_done_s": first_done,
+        "running": running,
+        "left_behind": [line for line in ps.splitlines() if str(out) in line],
+    }
     tic = time.monotonic()
     resumed = run_sweep(*args)
     resumed_s = time.monotonic() - tic
@@ -186,11 +203,21 @@ def interrupted_sweep(tmp_path_factory) -> dict:
     tic = time.monotonic()
     again = run_sweep(*args)
     again_s = time.monotonic() - tic
-    print(f"launch sweep: first run finished after {first_done:.1f} s, stopped {interrupted['stop_s']:.1f} s after "
-          f"it, resumed in {resumed_s:.1f} s, the re-run with nothing to do took {again_s:.1f} s")
-    return {"out": out, "interrupted": interrupted, "resumed": resumed, "resumed_s": resumed_s,
-            "csv_after_resume": csv_after_resume, "done_after_resume": done_after_resume,
-            "again": again, "again_s": again_s, "rows": by_mu(read_rows(out))}
+    print(
+        f"launch sweep: first run finished after {first_done:.1f} s, stopped {interrupted['stop_s']:.1f} s after "
+        f"it, resumed in {resumed_s:.1f} s, the re-run with nothing to do took {again_s:.1f} s"
+    )
+    return {
+        "out": out,
+        "interrupted": interrupted,
+        "resumed": resumed,
+        "resumed_s": resumed_s,
+        "csv_after_resume": csv_after_resume,
+        "done_after_resume": done_after_resume,
+        "again": again,
+        "again_s": again_s,
+        "rows": by_mu(read_rows(out)),
+    }
 
 
 @pytest.mark.slow  # four node-suite launches (suite budget); make test-slow
@@ -267,9 +294,21 @@ def test_launch_sweep_of_three_levels_less_grip_more_slip(interrupted_sweep) -> 
 # above the band; 1e-6: 6.4).
 MATCHED_Q = "[" + ",".join(["1e-9"] * 7) + "]"
 E2_Q = "[" + ",".join(["1e-5"] * 7) + "]"
-ODE_ARGS = [E2, "--set", "duration=20", "--set", "plant.slip_left.times=[0.0]",
-            "--set", "plant.slip_right.times=[0.0]", "--set-grid", "plant.slip_left.values=[0.0],[0.15],[0.3]",
-            "--zip", "plant.slip_right.values=[0.0],[0.1],[0.2]", "--set-grid", f"estimator.q_diag={MATCHED_Q},{E2_Q}"]
+ODE_ARGS = [
+    E2,
+    "--set",
+    "duration=20",
+    "--set",
+    "plant.slip_left.times=[0.0]",
+    "--set",
+    "plant.slip_right.times=[0.0]",
+    "--set-grid",
+    "plant.slip_left.values=[0.0],[0.15],[0.3]",
+    "--zip",
+    "plant.slip_right.values=[0.0],[0.1],[0.2]",
+    "--set-grid",
+    f"estimator.q_diag={MATCHED_Q},{E2_Q}",
+]
 
 
 @pytest.fixture(scope="module")
@@ -303,8 +342,9 @@ def test_dask_local_cluster_gives_the_same_table(ode_sweep, tmp_path) -> None:
     """The same ``--via sim`` sweep on a Dask ``LocalCluster`` (two worker processes, loopback):
     every column of sweep.csv but the wall time is identical."""
     distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         proc = run_sweep(*ODE_ARGS, "--scheduler", cluster.scheduler_address, "--out", tmp_path)
     assert "6/6 runs finished" in proc.stdout
     local, remote = ode_sweep["rows"], read_rows(tmp_path)
@@ -314,14 +354,30 @@ def test_dask_local_cluster_gives_the_same_table(ode_sweep, tmp_path) -> None:
 
 
 def test_scheduler_refuses_launch_runs(tmp_path) -> None:
-    proc = subprocess.run(sweep_cmd(TUNED, "--set-grid", "plant.mu=1,0.5", "--via", "launch", "--scheduler",
-                                    "tcp://127.0.0.1:1", "--out", tmp_path), capture_output=True, text=True)
+    proc = subprocess.run(
+        sweep_cmd(
+            TUNED,
+            "--set-grid",
+            "plant.mu=1,0.5",
+            "--via",
+            "launch",
+            "--scheduler",
+            "tcp://127.0.0.1:1",
+            "--out",
+            tmp_path,
+        ),
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "only --via sim" in proc.stderr
 
 
 def test_zip_needs_as_many_values_as_its_grid(tmp_path) -> None:
-    proc = subprocess.run(sweep_cmd(TUNED, "--set-grid", "plant.mu=1,0.5", "--zip", "plant.mu2=0.5", "--out", tmp_path),
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        sweep_cmd(TUNED, "--set-grid", "plant.mu=1,0.5", "--zip", "plant.mu2=0.5", "--out", tmp_path),
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "--zip" in proc.stderr and "1 values" in proc.stderr
 
 
@@ -335,8 +391,16 @@ def test_finished_run_of_another_sweep_is_not_reused(tmp_path) -> None:
 
 # --- the full sweep (make test-slow) ----------------------------------------------------------------
 
-FULL_ARGS = ["--set-grid", "plant.mu=" + ",".join(FULL_MU), "--zip", "plant.mu2=" + half(FULL_MU),
-             "--set-grid", "trajectory.shape=circle,line", "--zip", "trajectory.omega=0.2,0.0"]
+FULL_ARGS = [
+    "--set-grid",
+    "plant.mu=" + ",".join(FULL_MU),
+    "--zip",
+    "plant.mu2=" + half(FULL_MU),
+    "--set-grid",
+    "trajectory.shape=circle,line",
+    "--zip",
+    "trajectory.omega=0.2,0.0",
+]
 
 
 @pytest.fixture(scope="module")
@@ -348,12 +412,32 @@ def full_sweep(tmp_path_factory) -> dict:
     tic = time.monotonic()
     steady = rh.set_args(*rh.NO_ACCIDENTAL_TIMEOUTS)
     run_sweep(TUNED, *steady, *FULL_ARGS, "--via", "launch", "--jobs", "2", "--out", out / "friction", timeout=3600)
-    run_sweep(TUNED, *steady, "--set", f"plant.mu={FULL_MU[-1]}", "--set", f"plant.mu2={float(FULL_MU[-1]) / 2:g}",
-              "--set-grid", "controller.slip_compensation=estimate,none,truth",
-              "--set-grid", "trajectory.shape=circle,line", "--zip", "trajectory.omega=0.2,0.0",
-              "--via", "launch", "--jobs", "2", "--out", out / "compensation", timeout=3600)
-    return {"friction": read_rows(out / "friction"), "compensation": read_rows(out / "compensation"),
-            "wall_s": time.monotonic() - tic}
+    run_sweep(
+        TUNED,
+        *steady,
+        "--set",
+        f"plant.mu={FULL_MU[-1]}",
+        "--set",
+        f"plant.mu2={float(FULL_MU[-1]) / 2:g}",
+        "--set-grid",
+        "controller.slip_compensation=estimate,none,truth",
+        "--set-grid",
+        "trajectory.shape=circle,line",
+        "--zip",
+        "trajectory.omega=0.2,0.0",
+        "--via",
+        "launch",
+        "--jobs",
+        "2",
+        "--out",
+        out / "compensation",
+        timeout=3600,
+    )
+    return {
+        "friction": read_rows(out / "friction"),
+        "compensation": read_rows(out / "compensation"),
+        "wall_s": time.monotonic() - tic,
+    }
 
 
 @pytest.mark.slow
@@ -393,8 +477,11 @@ def test_full_sweep_compensation_does_not_help_on_coulomb_contact(full_sweep, sh
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="physically out of reach on PyBullet's Coulomb contact: without compensation "
-                   "the error at μ = 0.15 is 0.56× that with the estimate, not ≥ 2× (README, Friction sweep)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="physically out of reach on PyBullet's Coulomb contact: without compensation "
+    "the error at μ = 0.15 is 0.56× that with the estimate, not ≥ 2× (README, Friction sweep)",
+)
 def test_full_sweep_no_compensation_doubles_the_error(full_sweep) -> None:
     """The sweep's compensation target (README, Friction sweep), kept as a strict xfail so that a plant
     where it holds is noticed."""

@@ -167,8 +167,14 @@ def test_topic_map_reads_a_bag_with_other_names(known_run, short_r_search, tmp_p
     rename = {"/odom": "/robot/odom", "/joint_states": "/robot/joint_states"}
     other = _copy_bag(known_run / "run.mcap", tmp_path / "other.mcap", keep, rename)
     plain = short_r_search
-    mapped = tune(other, KNOWN, tmp_path / "mapped", *SHORT_R_SEARCH, "--topic-map",
-                  "/robot/odom=/odom,/robot/joint_states=/joint_states")
+    mapped = tune(
+        other,
+        KNOWN,
+        tmp_path / "mapped",
+        *SHORT_R_SEARCH,
+        "--topic-map",
+        "/robot/odom=/odom,/robot/joint_states=/joint_states",
+    )
     # the same bytes through the same code: the same numbers
     assert mapped["tuned"] == plain["tuned"] and mapped["steps"] == plain["steps"]
     assert mapped["topic_map"] == {"/robot/odom": "/odom", "/robot/joint_states": "/joint_states"}
@@ -179,10 +185,13 @@ def test_topic_map_reads_a_bag_with_other_names(known_run, short_r_search, tmp_p
 # --------------------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("keep, missing", [
-    ({"/odom", "/joint_states"}, "/wheel_left/torque"),
-    ({"/wheel_left/torque", "/wheel_right/torque"}, "/odom"),
-])
+@pytest.mark.parametrize(
+    "keep, missing",
+    [
+        ({"/odom", "/joint_states"}, "/wheel_left/torque"),
+        ({"/wheel_left/torque", "/wheel_right/torque"}, "/odom"),
+    ],
+)
 def test_bag_without_measurements_or_torques_exits_2(known_run, tmp_path, keep, missing) -> None:
     bag = _copy_bag(known_run / "run.mcap", tmp_path / "part.mcap", keep)
     out = tmp_path / "out"
@@ -192,18 +201,21 @@ def test_bag_without_measurements_or_torques_exits_2(known_run, tmp_path, keep, 
     assert not out.exists()  # nothing written before the inputs were known to be good
 
 
-@pytest.mark.parametrize("args, words", [
-    (("--tune", "estimator.alpha"), ("estimator.alpha", "estimator.q_diag", "estimator.r_diag")),
-    (("--tune", "controller.k1,estimator.r_diag"), ("controller.k1", "allowed")),
-    (("--fit-fraction", "0"), ("--fit-fraction", "(0, 1)")),
-    (("--fit-fraction", "1"), ("--fit-fraction", "(0, 1)")),
-    (("--fit-fraction", "1.5"), ("--fit-fraction", "(0, 1)")),
-    (("--fit-fraction", "abc"), ("--fit-fraction", "(0, 1)")),
-    (("--fit-fraction", "0.999"), ("--fit-fraction", "held out")),
-    (("--topic-map", "/a=/nope"), ("/nope", "allowed")),
-    (("--set", "estimator.method=ekf"), ("estimator.method", "ukf")),
-    (("--set", "estimator.q_diagg=[1]"), ("q_diagg",)),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (("--tune", "estimator.alpha"), ("estimator.alpha", "estimator.q_diag", "estimator.r_diag")),
+        (("--tune", "controller.k1,estimator.r_diag"), ("controller.k1", "allowed")),
+        (("--fit-fraction", "0"), ("--fit-fraction", "(0, 1)")),
+        (("--fit-fraction", "1"), ("--fit-fraction", "(0, 1)")),
+        (("--fit-fraction", "1.5"), ("--fit-fraction", "(0, 1)")),
+        (("--fit-fraction", "abc"), ("--fit-fraction", "(0, 1)")),
+        (("--fit-fraction", "0.999"), ("--fit-fraction", "held out")),
+        (("--topic-map", "/a=/nope"), ("/nope", "allowed")),
+        (("--set", "estimator.method=ekf"), ("estimator.method", "ukf")),
+        (("--set", "estimator.q_diagg=[1]"), ("q_diagg",)),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line(known_run, tmp_path, capsys, args, words) -> None:
     """In-process (the command's main, as the console script calls it; the bag cases above run the
     real console script): exit status 2, one stderr line naming the argument and what is allowed."""
@@ -227,8 +239,13 @@ def creep_sets() -> list[str]:
     """The creep contact (C = 1) with a 50 N tow that makes it slip steadily (20 s), recorded
     without slip compensation: with it, the report-settings filter's estimate runs away (0.58
     against a true 0.15, mean ‖e‖ 2.2 m, measured), and a lost robot is no run to tune on."""
-    return ["plant.contact_model=creep", "plant.slip_compliance_longitudinal=1.0", "duration=20.0",
-            "plant.tow_force=50.0", "controller.slip_compensation=none"]
+    return [
+        "plant.contact_model=creep",
+        "plant.slip_compliance_longitudinal=1.0",
+        "duration=20.0",
+        "plant.tow_force=50.0",
+        "controller.slip_compensation=none",
+    ]
 
 
 def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
@@ -256,16 +273,22 @@ def test_creep_plant_tuned_filter_reads_the_real_slip(tmp_path) -> None:
 
 
 #: the E8 report estimator (Q = 1e-5·I, R = 1e-4·I, P0 = I, slip kept in [0, 0.95]) on another scenario
-E8_REPORT_ESTIMATOR = ["estimator.q_diag=[1e-5,1e-5,1e-5,1e-5,1e-5,1e-5,1e-5]",
-                       "estimator.r_diag=[1e-4,1e-4,1e-4,1e-4,1e-4]", "estimator.p0_diag=[1,1,1,1,1,1,1]",
-                       "estimator.slip_bounds=[0.0,0.95]"]
+E8_REPORT_ESTIMATOR = [
+    "estimator.q_diag=[1e-5,1e-5,1e-5,1e-5,1e-5,1e-5,1e-5]",
+    "estimator.r_diag=[1e-4,1e-4,1e-4,1e-4,1e-4]",
+    "estimator.p0_diag=[1,1,1,1,1,1,1]",
+    "estimator.slip_bounds=[0.0,0.95]",
+]
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum "
-                   "(q_ω 0.0147/0.0148, slip Q 7e-13/6e-13, 23 passes) reads no slip: RMSE 0.0617/0.0591 -> "
-                   "0.0613/0.0558 (x0.99/x0.94), while "
-                   "Q = (1e-7·3, 0.1·2, 1e-6·2) gives 0.020/0.022 at 1 600 nats less (docs/tuning.md, 'Creep')")
+@pytest.mark.xfail(
+    strict=True,
+    reason="E11 (80 N tow, C = 3.3, slip 0.06): the likelihood's optimum "
+    "(q_ω 0.0147/0.0148, slip Q 7e-13/6e-13, 23 passes) reads no slip: RMSE 0.0617/0.0591 -> "
+    "0.0613/0.0558 (x0.99/x0.94), while "
+    "Q = (1e-7·3, 0.1·2, 1e-6·2) gives 0.020/0.022 at 1 600 nats less (docs/tuning.md, 'Creep')",
+)
 def test_e11_tow_tuned_filter_reads_the_real_slip(tmp_path) -> None:
     """E11 recorded as its file runs it (the creep filter in the loop: compensation on, the robot
     tracks, 25 s), then re-estimated with the E8 report estimator and with Q tuned from it (R at
@@ -327,8 +350,13 @@ def test_node_suite_bag(tmp_path) -> None:
     import ros_helpers as rh
 
     run = tmp_path / "launch"
-    r = subprocess.run([str(BIN / "slip-ukf-launch"), str(KNOWN), "--set", "duration=10.0", "--out", str(run)],
-                       capture_output=True, text=True, timeout=300, env=rh.ros_env(MPLBACKEND="Agg"))
+    r = subprocess.run(
+        [str(BIN / "slip-ukf-launch"), str(KNOWN), "--set", "duration=10.0", "--out", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=rh.ros_env(MPLBACKEND="Agg"),
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     m = tune(run, KNOWN, tmp_path / "tune", "--tune", "estimator.r_diag")
     assert m["steps"] == 1001 and m["bag"].endswith("bag")

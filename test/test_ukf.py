@@ -73,8 +73,9 @@ def _run_against_filterpy(config, log, alpha: float, sqrt_method=None) -> tuple[
         config.shared["yaw_inertia"],
     )
     dt = config.shared["dt"]
-    settings = UKFSettings(alpha, est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]),
-                           slip_bounds=None)
+    settings = UKFSettings(
+        alpha, est["beta"], est["kappa"], Q=np.diag(est["q_diag"]), R=np.diag(est["r_diag"]), slip_bounds=None
+    )
     x0, P0 = np.asarray(est["x0"]), np.diag(est["p0_diag"])
     ours = SlipUKF(params, settings, x0, P0)
 
@@ -142,8 +143,10 @@ def test_matches_filterpy_at_tiny_alpha_within_filterpys_own_rounding(e2_run) ->
     worst_x, worst_P, self_x, self_P = _run_against_filterpy(
         config, log, TINY_ALPHA, sqrt_method=lambda A: np.linalg.cholesky(A).T
     )
-    print(f"ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}; "
-          f"floor {ROUNDING_FLOOR:.3g}")
+    print(
+        f"ours-vs-FilterPy x {worst_x:.3g} P {worst_P:.3g}; FilterPy-vs-itself x {self_x:.3g} P {self_P:.3g}; "
+        f"floor {ROUNDING_FLOOR:.3g}"
+    )
     bound_x, bound_P = max(2 * self_x, ROUNDING_FLOOR), max(2 * self_P, ROUNDING_FLOOR)
     assert worst_x <= bound_x and worst_P <= bound_P, (worst_x, self_x, worst_P, self_P, ROUNDING_FLOOR)
 

@@ -82,8 +82,9 @@ def check_viewer_topics(topics: dict, meta: dict) -> None:
     omega = {stamp(m.header.stamp): m.velocity for _t, m in topics["/slip_ukf/joint_states"]}
     stamps = sorted(odom)
     for side, name in enumerate(("wheel_left_link", "wheel_right_link")):
-        phi = np.array([2 * math.atan2(frames[name][t].transform.rotation.y, frames[name][t].transform.rotation.w)
-                        for t in stamps])
+        phi = np.array(
+            [2 * math.atan2(frames[name][t].transform.rotation.y, frames[name][t].transform.rotation.w) for t in stamps]
+        )
         assert all(frames[name][t].header.frame_id == "base_link" for t in stamps)
         assert abs(frames[name][stamps[0]].transform.translation.y) == pytest.approx(0.2022)
         dphi = np.angle(np.exp(1j * np.diff(phi)))
@@ -114,8 +115,17 @@ def check_viewer_topics(topics: dict, meta: dict) -> None:
         s = slip[stamp(b.header.stamp)]
         assert list(b.name) == list(viewer.BOUND_NAMES)
         sd = np.sqrt(s.velocity)
-        np.testing.assert_allclose(b.position, [s.position[0] - 2 * sd[0], s.position[0] + 2 * sd[0],
-                                                s.position[1] - 2 * sd[1], s.position[1] + 2 * sd[1]], rtol=0, atol=TOL)
+        np.testing.assert_allclose(
+            b.position,
+            [
+                s.position[0] - 2 * sd[0],
+                s.position[0] + 2 * sd[0],
+                s.position[1] - 2 * sd[1],
+                s.position[1] + 2 * sd[1],
+            ],
+            rtol=0,
+            atol=TOL,
+        )
 
 
 @pytest.fixture(scope="module")
@@ -149,8 +159,10 @@ def test_node_suite_bag_has_viewer_topics(suite_run):
     assert meta_yaml["rosbag2_bagfile_information"]["ros_distro"] == "jazzy"
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tf2_msgs") is None,
-                    reason="tf2_msgs does not import (no ROS 2 install; no ros-jazzy wheel has it): no live /tf")
+@pytest.mark.skipif(
+    importlib.util.find_spec("tf2_msgs") is None,
+    reason="tf2_msgs does not import (no ROS 2 install; no ros-jazzy wheel has it): no live /tf",
+)
 def test_live_tf_of_the_estimate():
     """Where tf2_msgs imports: nodes/tf_live.py publishes odom → base_link of the estimate and the
     URDF (transient local), received here by a real subscription over DDS."""
@@ -168,8 +180,9 @@ def test_live_tf_of_the_estimate():
         got: dict[str, list] = {"/tf": [], "/robot_description": []}
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(T(viewer.TF_TYPE), "/tf", got["/tf"].append, 10)
-        node.create_subscription(T("std_msgs/msg/String"), "/robot_description", got["/robot_description"].append,
-                                 latched)
+        node.create_subscription(
+            T("std_msgs/msg/String"), "/robot_description", got["/robot_description"].append, latched
+        )
         live = tf_live.LiveTf(node)
         x = np.array([1.5, -0.5, 0.3, 2.0, 3.0, 0.1, 0.2])
         executor = SingleThreadedExecutor(context=context)
@@ -194,9 +207,14 @@ def test_templates_match_rosbags_serialisation():
     """The byte templates give rosbags' own bytes (same floats copied: exact, not a float path)."""
     rng = np.random.default_rng(3)
     t_ns = np.arange(40) * 10_000_000 + 1_234_500_000_000
-    track = viewer.Track(t_ns=t_ns, pose=planar_pose7(rng.normal(size=(40, 3))),
-                         wheel_speed=rng.normal(size=(40, 2)), pose_true=planar_pose7(rng.normal(size=(40, 3))),
-                         slip=rng.normal(size=(40, 2)) * 0.1, slip_var=rng.random((40, 2)) * 1e-3)
+    track = viewer.Track(
+        t_ns=t_ns,
+        pose=planar_pose7(rng.normal(size=(40, 3))),
+        wheel_speed=rng.normal(size=(40, 2)),
+        pose_true=planar_pose7(rng.normal(size=(40, 3))),
+        slip=rng.normal(size=(40, 2)) * 0.1,
+        slip_var=rng.random((40, 2)) * 1e-3,
+    )
     T = msgs.rosbags_resolver()
     store = T.typestore
     out = viewer.viewer_messages(track, URDF.read_text())
@@ -211,8 +229,9 @@ def test_templates_match_rosbags_serialisation():
 def test_non_finite_estimate_gets_no_frame():
     pose = planar_pose7(np.zeros((10, 3)))
     pose[4] = np.nan
-    out = viewer.viewer_messages(viewer.Track(t_ns=np.arange(10) * 100_000_000, pose=pose,
-                                              wheel_speed=np.ones((10, 2))), URDF.read_text())
+    out = viewer.viewer_messages(
+        viewer.Track(t_ns=np.arange(10) * 100_000_000, pose=pose, wheel_speed=np.ones((10, 2))), URDF.read_text()
+    )
     tf_stamps = [m[2] for m in out if m[0] == "/tf"]
     assert len(tf_stamps) == 9 and msgs.to_ns(0.4) not in tf_stamps
 
@@ -224,8 +243,9 @@ def test_urdf_joints_and_wheel_rotation():
     q = viewer.joint_rotation(left, np.array([math.pi / 2]))[0]
     np.testing.assert_allclose(q, [0, math.sin(math.pi / 4), 0, math.cos(math.pi / 4)], atol=1e-15)
     # rpy → quaternion: a roll of π/2 is (sin π/4, 0, 0, cos π/4)
-    np.testing.assert_allclose(viewer.rpy_to_quaternion(math.pi / 2, 0, 0), [math.sin(math.pi / 4), 0, 0,
-                                                                            math.cos(math.pi / 4)], atol=1e-15)
+    np.testing.assert_allclose(
+        viewer.rpy_to_quaternion(math.pi / 2, 0, 0), [math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4)], atol=1e-15
+    )
 
 
 def test_foxglove_layout_names_only_recorded_topics(sim_bag):

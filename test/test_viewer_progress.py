@@ -38,8 +38,9 @@ def test_reestimate_progress(sim_dir):
     rc, out, err = rh.run_on_pty([cmd("slip-ukf-reestimate"), str(sim_dir / "a"), str(rh.E2), "--out", "re"], sim_dir)
     assert rc == 0, out + err
     assert "slip-ukf-reestimate" in err and "301/301" in err and "filter-step" in err, err
-    rc, out, err = rh.run_on_pty([cmd("slip-ukf-reestimate"), str(sim_dir / "a"), str(rh.E2), "--out", "re2",
-                                  "--quiet"], sim_dir)
+    rc, out, err = rh.run_on_pty(
+        [cmd("slip-ukf-reestimate"), str(sim_dir / "a"), str(rh.E2), "--out", "re2", "--quiet"], sim_dir
+    )
     assert rc == 0 and err == "", err
 
 

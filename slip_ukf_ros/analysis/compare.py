@@ -32,17 +32,29 @@ from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC
 
 #: the topics compared, in the order of a step (measurement, estimate, reference, command, plant)
 STEP_TOPICS = (
-    '/odom', '/joint_states', '/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip',
-    '/slip_ukf/covariance', '/slip_ukf/nis', '/reference', '/wheel_left/torque', '/wheel_right/torque',
-    APPLIED_TORQUE_TOPIC, '/ground_truth/odom', '/ground_truth/joint_states', '/ground_truth/slip', '/clock',
+    "/odom",
+    "/joint_states",
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/slip_ukf/nis",
+    "/reference",
+    "/wheel_left/torque",
+    "/wheel_right/torque",
+    APPLIED_TORQUE_TOPIC,
+    "/ground_truth/odom",
+    "/ground_truth/joint_states",
+    "/ground_truth/slip",
+    "/clock",
 )
 #: fields that are not numbers of the message (times of the bag) or say the same as another field
-SKIP_FIELDS = frozenset({'t_log', 'log_ns', 't', 'stamp_ns', 'orientation'})
+SKIP_FIELDS = frozenset({"t_log", "log_ns", "t", "stamp_ns", "orientation"})
 #: fields each writer computes for the message from the step's state and no node reads back: the
 #: body twists (estimated, true). The estimator node computes one per step, ``slip-ukf-sim``'s
 #: run.mcap writer all at once (a (N, 2) @ (2, 2) product rounds unlike N (2,) @ (2, 2) ones, by
 #: ~1e-16): reported, but apart from the loop's own numbers (docs/equivalence.md)
-DERIVED = frozenset({('/slip_ukf/odom', 'twist'), ('/slip_ukf/odom', 'twist_cov'), ('/ground_truth/odom', 'twist')})
+DERIVED = frozenset({("/slip_ukf/odom", "twist"), ("/slip_ukf/odom", "twist_cov"), ("/ground_truth/odom", "twist")})
 
 
 @dataclass
@@ -81,7 +93,7 @@ def _per_step(a: np.ndarray, b: np.ndarray, field: str) -> tuple[np.ndarray, np.
         n = min(a.shape[1], b.shape[1])
         a, b = a[:, :n, :n], b[:, :n, :n]  # the states both carry
     d = a - b
-    if field == 'pose' and d.ndim == 2 and d.shape[1] == 3:
+    if field == "pose" and d.ndim == 2 and d.shape[1] == 3:
         d[:, 2] = np.remainder(d[:, 2] + np.pi, 2.0 * np.pi) - np.pi
     d = np.abs(d)
     both_nan = np.isnan(a) & np.isnan(b)
@@ -113,22 +125,28 @@ def compare_topic(run_a: Any, run_b: Any, topic: str, tolerance: float = 0.0) ->
         over = np.flatnonzero(d > tolerance)
         first = int(over[0]) if len(over) else None
         k = int(d.argmax()) if len(d) else None
-        out.append(FieldDiff(
-            topic, field, len(common), only_a, only_b,
-            None if first is None else common[first] * 1e-9,
-            None if first is None else int(common[first]),
-            None if first is None else float(d[first]),
-            None if first is None else float(d[first] / scale[first]) if scale[first] > 0 else math.inf,
-            float(d.max()) if len(d) else 0.0,
-            None if k is None else common[k] * 1e-9,
-            (topic, field) in DERIVED,
-        ))
+        out.append(
+            FieldDiff(
+                topic,
+                field,
+                len(common),
+                only_a,
+                only_b,
+                None if first is None else common[first] * 1e-9,
+                None if first is None else int(common[first]),
+                None if first is None else float(d[first]),
+                None if first is None else float(d[first] / scale[first]) if scale[first] > 0 else math.inf,
+                float(d.max()) if len(d) else 0.0,
+                None if k is None else common[k] * 1e-9,
+                (topic, field) in DERIVED,
+            )
+        )
     return out
 
 
 def _unrecorded(values: np.ndarray) -> bool:
     """A float column with no number in it: the run does not carry the field (e.g. no torso)."""
-    return values.dtype.kind == 'f' and len(values) > 0 and bool(np.isnan(values).all())
+    return values.dtype.kind == "f" and len(values) > 0 and bool(np.isnan(values).all())
 
 
 @dataclass
@@ -163,10 +181,16 @@ class Comparison:
     def as_dict(self) -> dict[str, Any]:
         first = self.first
         derived = self.parted(derived=True)
-        return {'a': self.a, 'b': self.b, 'tolerance': self.tolerance, 'same_steps': self.same_steps,
-                'first': None if first is None else asdict(first),
-                'first_derived': asdict(derived[0]) if derived else None, 'one_sided': self.one_sided,
-                'fields': [asdict(f) for f in self.fields]}
+        return {
+            "a": self.a,
+            "b": self.b,
+            "tolerance": self.tolerance,
+            "same_steps": self.same_steps,
+            "first": None if first is None else asdict(first),
+            "first_derived": asdict(derived[0]) if derived else None,
+            "one_sided": self.one_sided,
+            "fields": [asdict(f) for f in self.fields],
+        }
 
 
 def compare_runs(a: str | Path, b: str | Path, tolerance: float = 0.0) -> Comparison:
@@ -179,44 +203,53 @@ def compare_runs(a: str | Path, b: str | Path, tolerance: float = 0.0) -> Compar
         if na and nb:
             fields.extend(compare_topic(runs[0], runs[1], topic, tolerance))
         elif na or nb:
-            one_sided[topic] = 'a' if na else 'b'
+            one_sided[topic] = "a" if na else "b"
     return Comparison(str(a), str(b), float(tolerance), fields, one_sided)
 
 
 def _g(x: float | None) -> str:
-    return 'n/a' if x is None else f'{x:.3g}'
+    return "n/a" if x is None else f"{x:.3g}"
 
 
 def report(c: Comparison) -> str:
     """The comparison as text: the first parting, what only one run records, then every field."""
     first = c.first
-    lines = [f'A {c.a}', f'B {c.b}', f'tolerance {c.tolerance:g}']
+    lines = [f"A {c.a}", f"B {c.b}", f"tolerance {c.tolerance:g}"]
     if first is None:
         n = max((f.steps for f in c.fields), default=0)
-        lines.append(f'no parting on {len({f.topic for f in c.fields})} topics, up to {n} steps each')
+        lines.append(f"no parting on {len({f.topic for f in c.fields})} topics, up to {n} steps each")
     else:
-        lines.append(f'first parting: {first.topic} {first.field} at t = {first.first_t:.3f} s (stamp '
-                     f'{first.first_ns} ns): |Δ| {first.first_diff:.3g} (relative {_g(first.first_rel)})')
+        lines.append(
+            f"first parting: {first.topic} {first.field} at t = {first.first_t:.3f} s (stamp "
+            f"{first.first_ns} ns): |Δ| {first.first_diff:.3g} (relative {_g(first.first_rel)})"
+        )
     derived = c.parted(derived=True)
     if derived:
         d = derived[0]
-        lines.append(f'recomputed by the writers (no node reads them back): {d.topic} {d.field} first differs '
-                     f'at t = {d.first_t:.3f} s by {d.first_diff:.3g}')
+        lines.append(
+            f"recomputed by the writers (no node reads them back): {d.topic} {d.field} first differs "
+            f"at t = {d.first_t:.3f} s by {d.first_diff:.3g}"
+        )
     if c.one_sided:
-        lines.append('recorded in one run only: ' + ', '.join(f'{t} ({w.upper()})' for t, w in c.one_sided.items()))
+        lines.append("recorded in one run only: " + ", ".join(f"{t} ({w.upper()})" for t, w in c.one_sided.items()))
     if not c.same_steps:
         seen = {f.topic: f for f in c.fields if f.only_a or f.only_b}
-        lines.append('stamps differ: ' + ', '.join(f'{t} ({f.only_a} only in A, {f.only_b} only in B)'
-                                                   for t, f in seen.items()))
-    rows = ['| topic | field | steps | first parted (s) | |Δ| there | relative | max |Δ| | at (s) |',
-            '|---|---|---:|---:|---:|---:|---:|---:|']
+        lines.append(
+            "stamps differ: " + ", ".join(f"{t} ({f.only_a} only in A, {f.only_b} only in B)" for t, f in seen.items())
+        )
+    rows = [
+        "| topic | field | steps | first parted (s) | |Δ| there | relative | max |Δ| | at (s) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
     rank = {t: k for k, t in enumerate(STEP_TOPICS)}
     for f in sorted(c.fields, key=lambda f: (f.first_ns is None, f.first_ns or 0, rank.get(f.topic, 99))):
-        name = f'{f.field} (recomputed)' if f.derived else f.field
-        rows.append(f'| {f.topic} | {name} | {f.steps} | {"—" if f.first_t is None else f"{f.first_t:.3f}"} '
-                    f'| {_g(f.first_diff)} | {_g(f.first_rel)} | {f.max_diff:.3g} | '
-                    f'{"—" if f.max_t is None else f"{f.max_t:.3f}"} |')
-    return '\n'.join(lines) + '\n\n' + '\n'.join(rows) + '\n'
+        name = f"{f.field} (recomputed)" if f.derived else f.field
+        rows.append(
+            f"| {f.topic} | {name} | {f.steps} | {'—' if f.first_t is None else f'{f.first_t:.3f}'} "
+            f"| {_g(f.first_diff)} | {_g(f.first_rel)} | {f.max_diff:.3g} | "
+            f"{'—' if f.max_t is None else f'{f.max_t:.3f}'} |"
+        )
+    return "\n".join(lines) + "\n\n" + "\n".join(rows) + "\n"
 
 
 def to_json(c: Comparison) -> str:

@@ -69,13 +69,21 @@ def torque_pairs(run: BagSeries, applied: bool = True) -> tuple[np.ndarray, np.n
     ``applied`` and the bag has them, else the complete command pairs (both wheels stamped alike)."""
     if applied and run.counts.get(APPLIED_TORQUE_TOPIC, 0):
         ser_ns = ser.topic_ns(run, APPLIED_TORQUE_TOPIC)
-        order = np.argsort(ser_ns, kind='stable')
-        return ser_ns[order], np.asarray(run.series[APPLIED_TORQUE_TOPIC]['tau'], dtype=float)[order], \
-            APPLIED_TORQUE_TOPIC
+        order = np.argsort(ser_ns, kind="stable")
+        return (
+            ser_ns[order],
+            np.asarray(run.series[APPLIED_TORQUE_TOPIC]["tau"], dtype=float)[order],
+            APPLIED_TORQUE_TOPIC,
+        )
     left_ns, right_ns = ser.topic_ns(run, msgs.TORQUE_TOPICS[0]), ser.topic_ns(run, msgs.TORQUE_TOPICS[1])
     pair_ns = np.intersect1d(left_ns, right_ns)
-    pairs = np.stack([run.series[msgs.TORQUE_TOPICS[0]]['tau'][ser.match(pair_ns, left_ns)],
-                      run.series[msgs.TORQUE_TOPICS[1]]['tau'][ser.match(pair_ns, right_ns)]], axis=1)
+    pairs = np.stack(
+        [
+            run.series[msgs.TORQUE_TOPICS[0]]["tau"][ser.match(pair_ns, left_ns)],
+            run.series[msgs.TORQUE_TOPICS[1]]["tau"][ser.match(pair_ns, right_ns)],
+        ],
+        axis=1,
+    )
     return pair_ns, pairs.reshape(-1, 2), msgs.TORQUE_TOPICS[0]
 
 
@@ -87,54 +95,65 @@ def estimator_inputs(run: BagSeries, applied: bool = True) -> Inputs:
     if none), as the estimator node does, and counted in ``missing_torques``.
     """
     require_topics(run, ser.MEASUREMENT_TOPICS)
-    odom_ns, js_ns = ser.topic_ns(run, '/odom'), ser.topic_ns(run, '/joint_states')
+    odom_ns, js_ns = ser.topic_ns(run, "/odom"), ser.topic_ns(run, "/joint_states")
     steps = np.intersect1d(odom_ns, js_ns)
     dropped = {}
-    for topic, st in (('/odom', odom_ns), ('/joint_states', js_ns)):
+    for topic, st in (("/odom", odom_ns), ("/joint_states", js_ns)):
         n = len(np.setdiff1d(st, steps))
         if n:
-            dropped[f'only on {topic}'] = n
+            dropped[f"only on {topic}"] = n
     if len(steps) == 0:
-        raise BagError(f'{run.path}: no step has both /odom and /joint_states')
-    y = np.concatenate([_column(run, '/odom', 'pose', steps, 3), _column(run, '/joint_states', 'omega', steps, 2)],
-                       axis=1)
-    if 'orientation' in run.series['/odom']:  # θ exactly as the estimator node decodes it
-        q = _column(run, '/odom', 'orientation', steps, 4)
+        raise BagError(f"{run.path}: no step has both /odom and /joint_states")
+    y = np.concatenate(
+        [_column(run, "/odom", "pose", steps, 3), _column(run, "/joint_states", "omega", steps, 2)], axis=1
+    )
+    if "orientation" in run.series["/odom"]:  # θ exactly as the estimator node decodes it
+        q = _column(run, "/odom", "orientation", steps, 4)
         y[:, 2] = angles.quaternion_yaws(q)  # as the node decodes it, bit for bit (1 ulp → ~1e-9)
-    torso = _column(run, '/joint_states', 'torso', steps, None)
+    torso = _column(run, "/joint_states", "torso", steps, None)
     pair_ns, pairs, torque_topic = torque_pairs(run, applied)  # sorted by stamp
     prev = steps[:-1]
-    j = np.searchsorted(pair_ns, prev, side='right') - 1
+    j = np.searchsorted(pair_ns, prev, side="right") - 1
     exact = (j >= 0) & (pair_ns[np.maximum(j, 0)] == prev) if len(pair_ns) else np.zeros(len(prev), bool)
     axle_prev = np.zeros((len(steps), 2))
     axle_prev[1:] = np.where((j >= 0)[:, None], pairs[np.maximum(j, 0)] if len(pairs) else 0.0, 0.0)
-    truth = np.concatenate([
-        _column(run, '/ground_truth/odom', 'pose', steps, 3),
-        _column(run, '/ground_truth/joint_states', 'omega', steps, 2),
-        _column(run, '/ground_truth/slip', 'i', steps, 2),
-    ], axis=1)
+    truth = np.concatenate(
+        [
+            _column(run, "/ground_truth/odom", "pose", steps, 3),
+            _column(run, "/ground_truth/joint_states", "omega", steps, 2),
+            _column(run, "/ground_truth/slip", "i", steps, 2),
+        ],
+        axis=1,
+    )
     recorded = None
     if all(run.counts.get(t, 0) for t in ser.ESTIMATE_TOPICS):
-        x_rec = np.concatenate([_column(run, '/slip_ukf/odom', 'pose', steps, 3),
-                                _column(run, '/slip_ukf/joint_states', 'omega', steps, 2),
-                                _column(run, '/slip_ukf/slip', 'i', steps, 2)], axis=1)
+        x_rec = np.concatenate(
+            [
+                _column(run, "/slip_ukf/odom", "pose", steps, 3),
+                _column(run, "/slip_ukf/joint_states", "omega", steps, 2),
+                _column(run, "/slip_ukf/slip", "i", steps, 2),
+            ],
+            axis=1,
+        )
         P_rec = np.full((len(steps), 7, 7), np.nan)
-        i = ser.match(steps, ser.topic_ns(run, '/slip_ukf/covariance'))
-        P_rec[i >= 0] = run.series['/slip_ukf/covariance']['P'][i[i >= 0], :7, :7]  # (the load's rows: 7, 8)
+        i = ser.match(steps, ser.topic_ns(run, "/slip_ukf/covariance"))
+        P_rec[i >= 0] = run.series["/slip_ukf/covariance"]["P"][i[i >= 0], :7, :7]  # (the load's rows: 7, 8)
         recorded = (x_rec, P_rec)
-    return Inputs(steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns,
-                  pairs, torque_topic)
+    return Inputs(
+        steps, y, axle_prev, torso, truth, recorded, int((~exact).sum()), dropped, pair_ns, pairs, torque_topic
+    )
 
 
 def uses_applied(config: Config) -> bool:
     """Whether the estimator of ``config`` predicts with the plant's applied torques where recorded
     (core/torques.py, the rule of the node and the simulator; ``joint_states``: the wheels' effort,
     which re-estimation takes from the applied torques)."""
-    return filter_uses_applied(config.node('estimator')['torque_source'])
+    return filter_uses_applied(config.node("estimator")["torque_source"])
 
 
-def load_inputs(path: str | Path, topic_map: dict[str, str] | None = None,
-                applied: bool = True) -> tuple[Inputs, BagSeries]:
+def load_inputs(
+    path: str | Path, topic_map: dict[str, str] | None = None, applied: bool = True
+) -> tuple[Inputs, BagSeries]:
     """Read only the topics re-estimation (and tuning) needs, fast reader, bag topics renamed by
     ``topic_map`` {bag name: ours}, and build :class:`Inputs` (applied torques if ``applied``)."""
     loc = ser.locate(path)

@@ -36,7 +36,6 @@ and its 95 % band, ANEES, agreement with the recorded estimate when the bag has 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import sys
 import time
@@ -55,6 +54,7 @@ from slip_ukf_ros.analysis.inputs import (
     load_inputs,
     uses_applied,
 )
+from slip_ukf_ros.analysis.reestimate_grid import grid_configs
 from slip_ukf_ros.analysis.tables import grid_table
 from slip_ukf_ros.bag.mcap_scan import BagError
 from slip_ukf_ros.bag.reader import BagSeries
@@ -67,8 +67,7 @@ from slip_ukf_ros.base.cli import (
     prepare_out_dir,
     run_cli,
 )
-from slip_ukf_ros.base.config import NODE_SCHEMA, SHARED_SCHEMA, Config, load_config
-from slip_ukf_ros.base.param_file import ConfigError, parse_override
+from slip_ukf_ros.base.config import Config
 from slip_ukf_ros.base.settings import section_settings, values_of
 from slip_ukf_ros.compose.factory import GEOMETRY, make_ukf, model_used, random_streams, robot_params
 from slip_ukf_ros.core import jit, warm
@@ -135,24 +134,28 @@ def estimated_twists(models: StepModels, x: np.ndarray, P: np.ndarray) -> tuple[
 
 #: estimator settings a batch carries per filter (its Q, R, initial state and covariance): the others
 #: must agree within a batch (a parameter added to the schema is batch-wide until listed here)
-PER_FILTER = ('q_diag', 'r_diag', 'p0_diag', 'x0', 'x0_noise_std')
+PER_FILTER = ("q_diag", "r_diag", "p0_diag", "x0", "x0_noise_std")
 
 
 def batch_key(config: Config) -> tuple:
     """The settings every filter of one batch shares: the estimator's fields (typed record,
     :mod:`slip_ukf_ros.base.settings`) but :data:`PER_FILTER`, the step and the model geometry."""
-    sh = section_settings('shared', config.shared)
-    model = tuple(getattr(sh, k) for k in (*GEOMETRY, 'urdf'))
-    return (*values_of(section_settings('estimator', config.node('estimator')), PER_FILTER), sh.dt, *model)
+    sh = section_settings("shared", config.shared)
+    model = tuple(getattr(sh, k) for k in (*GEOMETRY, "urdf"))
+    return (*values_of(section_settings("estimator", config.node("estimator")), PER_FILTER), sh.dt, *model)
 
 
-def compiled_series(batch: Any, models: StepModels, inputs: Inputs, dt: float
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def compiled_series(
+    batch: Any, models: StepModels, inputs: Inputs, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """x (K, N, 7), P (K, N, 7, 7), NIS (K, N) of the series by :func:`core.jit.series.run_series`
     where it covers it (compiled filters, no NIS gate, a fixed model, no torque stamped between two
     steps, no step a kernel declines), else None: the engine runs it."""
-    if not (getattr(batch, 'compiled', False) and batch.settings.nis_gate == np.inf) or models.varying \
-            or batch.settings.adaptive is not None:  # estimator.adaptive: the engine's step adapts Q, R
+    if (
+        not (getattr(batch, "compiled", False) and batch.settings.nis_gate == np.inf)
+        or models.varying
+        or batch.settings.adaptive is not None
+    ):  # estimator.adaptive: the engine's step adapts Q, R
         return None
     from slip_ukf_ros.core import series
 
@@ -160,8 +163,9 @@ def compiled_series(batch: Any, models: StepModels, inputs: Inputs, dt: float
     return None if plan is None else series.run_series(batch, inputs.y, *plan)
 
 
-def engine_series(batch: Any, models: StepModels, inputs: Inputs, dt: float, bar: Any
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def engine_series(
+    batch: Any, models: StepModels, inputs: Inputs, dt: float, bar: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The same series step by step through the :class:`StepEngine` (the reference)."""
     K, N = inputs.steps, batch.n_filters
     X = np.empty((K, N, 7))
@@ -193,15 +197,19 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
     models = StepModels(cfg0.shared, inputs.torso)
     if jit.enabled() and not models.varying:
         warm.defer_filter_warmup()  # the series kernel steps them (compiled_series), not the per-step ones
-    filters = [make_ukf(c.node('estimator'), models.at(0), random_streams(c.shared['seed'])[1]) for c in configs]
+    filters = [make_ukf(c.node("estimator"), models.at(0), random_streams(c.shared["seed"])[1]) for c in configs]
     batched = type(filters[0].batch)  # BatchedSlipUKF, or the EKF baseline (estimator.method)
-    batch = batched(models.at(0), filters[0].batch.settings, np.stack([f.batch.x[0] for f in filters]),
-                    np.stack([f.batch.P[0] for f in filters]))  # every state (the load's too: core/load_filter.py)
+    batch = batched(
+        models.at(0),
+        filters[0].batch.settings,
+        np.stack([f.batch.x[0] for f in filters]),
+        np.stack([f.batch.P[0] for f in filters]),
+    )  # every state (the load's too: core/load_filter.py)
     Qs = np.stack([f.batch.Q for f in filters])
     Rs = np.stack([f.batch.R for f in filters])
     if len(filters) > 1 and not (np.all(Qs == Qs[0]) and np.all(Rs == Rs[0])):
         batch.Q, batch.R = Qs, Rs  # (N, n, n): broadcast by the batch's arithmetic
-    dt = float(cfg0.shared['dt'])
+    dt = float(cfg0.shared["dt"])
     K, N = inputs.steps, len(configs)
     fast = compiled_series(batch, models, inputs, dt)
     if fast is not None:  # the whole series in one compiled call (core/jit/series.py)
@@ -215,12 +223,14 @@ def run_batch(inputs: Inputs, configs: Sequence[Config], keep_P: bool = True, ba
     ok = np.isfinite(truth).all(axis=1)
     for n in range(N):
         nees[ok, n] = mx.nees(X[ok, n].copy(), P[ok, n], truth[ok])
-    return [Estimate(X[:, n], P[:, n] if keep_P else None, nis[:, n], nees[:, n], int(batch.repairs[n]))
-            for n in range(N)]
+    return [
+        Estimate(X[:, n], P[:, n] if keep_P else None, nis[:, n], nees[:, n], int(batch.repairs[n])) for n in range(N)
+    ]
 
 
-def reestimate(inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None,
-               bar: Any = None) -> list[Estimate]:
+def reestimate(
+    inputs: Inputs, configs: Sequence[Config], keep_P: bool | None = None, bar: Any = None
+) -> list[Estimate]:
     """Estimates for every config, batching those with equal sigma-point weights and model (in
     chunks of filters whose stored covariances fit :data:`P_STORE_BYTES`). ``keep_P``: keep the
     covariance series in the results (default: only for a single config)."""
@@ -257,13 +267,15 @@ def agreement(x: np.ndarray, P: np.ndarray | None, x_ref: np.ndarray, P_ref: np.
     d = x - x_ref
     d[:, 2] = wrap_angle(d[:, 2])
     ok = np.isfinite(d).all(axis=1)
-    out: dict[str, Any] = {'steps': int(ok.sum()),
-                           'x': float(np.abs(d[ok]).max()) if ok.any() else None,
-                           'slip': float(np.abs(d[ok, 5:7]).max()) if ok.any() else None}
+    out: dict[str, Any] = {
+        "steps": int(ok.sum()),
+        "x": float(np.abs(d[ok]).max()) if ok.any() else None,
+        "slip": float(np.abs(d[ok, 5:7]).max()) if ok.any() else None,
+    }
     if P is not None and P_ref is not None:
         dP = np.abs(P - P_ref)
         okP = np.isfinite(dP).all(axis=(1, 2))
-        out['P'] = float(dP[okP].max()) if okP.any() else None
+        out["P"] = float(dP[okP].max()) if okP.any() else None
     return out
 
 
@@ -272,99 +284,21 @@ def point_metrics(inputs: Inputs, est: Estimate) -> dict[str, Any]:
     valid = np.isfinite(truth_slip)
     out = mx.slip_scores(est.x[:, 5:7], np.nan_to_num(truth_slip), valid)
     cons = mx.consistency(est.nees, est.nis, nis_dof=len(ALL_ROWS))  # every re-estimated update has 5 rows
-    lo, hi = cons['nis_bounds']
-    cons['anis_in_bounds'] = cons['anis'] is not None and lo <= cons['anis'] <= hi
-    out['consistency'] = cons
-    out['repairs'] = est.repairs
+    lo, hi = cons["nis_bounds"]
+    cons["anis_in_bounds"] = cons["anis"] is not None and lo <= cons["anis"] <= hi
+    out["consistency"] = cons
+    out["repairs"] = est.repairs
     if inputs.recorded is not None:
-        out['recorded_max_abs_diff'] = agreement(est.x, est.P, *inputs.recorded)
+        out["recorded_max_abs_diff"] = agreement(est.x, est.P, *inputs.recorded)
     return out
 
 
 # --------------------------------------------------------------------------- the grid
 
 
-def split_values(text: str) -> list[str]:
-    """Split ``V1,V2,...`` on the commas outside brackets (so ``[1,2],[3,4]`` is two values)."""
-    out, depth, cur = [], 0, []
-    for ch in text:
-        if ch in '[{(':
-            depth += 1
-        elif ch in ']})':
-            depth -= 1
-        if ch == ',' and depth == 0:
-            out.append(''.join(cur).strip())
-            cur = []
-        else:
-            cur.append(ch)
-    out.append(''.join(cur).strip())
-    return [v for v in out if v != '']
-
-
-def _spec(node: str, name: str):
-    return (SHARED_SCHEMA if node == '/**' else {**SHARED_SCHEMA, **NODE_SCHEMA.get(node, {})}).get(name)
-
-
-def _override(node: str, name: str, raw: str) -> str:
-    """The ``--set`` text for one grid value; a number given to a fixed-length list fills it."""
-    from slip_ukf_ros.base.param_file import yaml_load
-
-    spec = _spec(node, name)
-    value = yaml_load(raw) if raw.strip() else ''
-    if spec is not None and spec.kind == 'floats' and spec.length and isinstance(value, (int, float)) \
-            and not isinstance(value, bool):
-        value = [float(value)] * spec.length
-    key = name if node == '/**' else f'{node}.{name}'
-    return f'{key}={json.dumps(value)}'
-
-
-def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[str], list[Any]]]:
-    """``NODE.PARAM=V1,V2`` texts → [(label, [--set texts], [values])]."""
-    from slip_ukf_ros.base.param_file import yaml_load
-
-    axes = []
-    for text in specs:
-        if '=' not in text:
-            raise ConfigError(f'--set-grid {text!r}: expected NODE.PARAM=V1,V2,...')
-        key, raw = text.split('=', 1)
-        node, name, _ = parse_override(f'{key}=0')
-        values = split_values(raw)
-        if not values:
-            raise ConfigError(f'--set-grid {text!r}: no values')
-        label = key if node != '/**' else name
-        sets = [_override(node, name, v) for v in values]
-        axes.append((label, sets, [yaml_load(v) for v in values]))
-    return axes
-
-
-def refuse_fused_inputs(config: Config) -> None:
-    """A grid replays the 7-state filter on a bag's pose and wheel speeds: a configuration that
-    declares fused inputs (``estimator.odom0``/``imu0``/``pose0``) is refused here, not run as
-    another (one point of it goes to analysis/reestimate_fused.py)."""
-    from slip_ukf_ros.core.fusion_inputs import inputs_from_config
-
-    if inputs_from_config(config.node("estimator")):
-        raise ConfigError(f"{config.source}: estimator.odom0/imu0/pose0 declared: a grid replays "
-                          "the 7-state filter only (the fused estimator re-estimates one point: --set)")
-
-
-def grid_configs(params: str | Path, sets: Sequence[str], grid: Sequence[str]) -> tuple[list[Config], list[dict]]:
-    """One validated Config per grid point (cartesian product) and its {label: value} row."""
-    axes = parse_grid(grid)
-    configs, rows = [], []
-    for combo in itertools.product(*[range(len(a[1])) for a in axes]) if axes else [()]:
-        extra = [axes[i][1][j] for i, j in enumerate(combo)]
-        configs.append(load_config(params, [*sets, *extra]))
-        refuse_fused_inputs(configs[-1])
-        rows.append({axes[i][0]: axes[i][2][j] for i, j in enumerate(combo)})
-    return configs, rows
-
-
-# --------------------------------------------------------------------------- outputs
-
-
-def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config,
-                        overwrite: bool = False) -> dict[str, int]:
+def write_estimate_mcap(
+    path: Path, run_path: Path, inputs: Inputs, est: Estimate, config: Config, overwrite: bool = False
+) -> dict[str, int]:
     """reestimated.mcap: the new estimator topics plus the bag's other topics copied raw (the
     estimator's messages serialised together from byte templates, bag/runlog.estimate_rows)."""
     from slip_ukf_ros.bag.mcap_scan import raw_in_file_order
@@ -379,13 +313,13 @@ def write_estimate_mcap(path: Path, run_path: Path, inputs: Inputs, est: Estimat
     rows = estimate_rows(resolve, t_ns, est.x, est.P, twist, twist_cov)
     columns = [rows[topic] for topic in ESTIMATE_TOPICS]
     columns.append(_status_rows(resolve, t_ns, est))
-    topics = (*ESTIMATE_TOPICS, '/diagnostics')
+    topics = (*ESTIMATE_TOPICS, "/diagnostics")
     # the bag's other topics first, as recorded (bytes of a bag already checked), then step by step
     # the new messages, each step's in the topics' order
     names, which, times, datas = raw_in_file_order(run_path, lambda t: t not in topics and t in msgs.TOPICS)
-    new: list[Any] = [b''] * (len(columns) * len(stamps))
+    new: list[Any] = [b""] * (len(columns) * len(stamps))
     for j, column in enumerate(columns):
-        new[j::len(columns)] = column
+        new[j :: len(columns)] = column
     names = [*names, *topics]
     which = np.concatenate([which, np.tile(np.arange(len(names) - len(topics), len(names)), len(stamps))])
     with McapFileWriter(path, overwrite=overwrite) as bag:
@@ -403,12 +337,20 @@ def _status_rows(resolve: msgs.Resolver, t_ns: np.ndarray, est: Estimate) -> lis
     from slip_ukf_ros.wire import status_rows
 
     nis = est.nis.tolist()
-    values = {'step': list(map(msgs.value_str, range(len(t_ns)))), 'nis': list(map(msgs.value_str, nis)),
-              'repairs': [msgs.value_str(est.repairs)] * len(t_ns)}
-    rows = status_rows(t_ns, 'reestimate', 'step', msgs.HARDWARE_ID, values)
-    if rows and diagnostics_rows(resolve, t_ns[:1], 'reestimate', 'step',
-                                 [{'step': 0, 'nis': nis[0], 'repairs': est.repairs}])[0] != rows[0]:
-        raise AssertionError('status_rows differs from serialize_cdr')
+    values = {
+        "step": list(map(msgs.value_str, range(len(t_ns)))),
+        "nis": list(map(msgs.value_str, nis)),
+        "repairs": [msgs.value_str(est.repairs)] * len(t_ns),
+    }
+    rows = status_rows(t_ns, "reestimate", "step", msgs.HARDWARE_ID, values)
+    if (
+        rows
+        and diagnostics_rows(
+            resolve, t_ns[:1], "reestimate", "step", [{"step": 0, "nis": nis[0], "repairs": est.repairs}]
+        )[0]
+        != rows[0]
+    ):
+        raise AssertionError("status_rows differs from serialize_cdr")
     return rows
 
 
@@ -416,15 +358,23 @@ def _status_rows(resolve: msgs.Resolver, t_ns: np.ndarray, est: Estimate) -> lis
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='slip-ukf-reestimate', description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog='\n'.join(__doc__.splitlines()[2:4]))
-    parser.add_argument('bag', help='rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)')
-    add_params_args(parser, 'ROS 2 parameter file (the estimator section and the model)')
-    parser.add_argument('--set-grid', action='append', default=[], metavar='NODE.PARAM=V1,V2,...',
-                        help='sweep a parameter (repeatable: cartesian product)')
+    parser = argparse.ArgumentParser(
+        prog="slip-ukf-reestimate",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.splitlines()[2:4]),
+    )
+    parser.add_argument("bag", help="rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)")
+    add_params_args(parser, "ROS 2 parameter file (the estimator section and the model)")
+    parser.add_argument(
+        "--set-grid",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=V1,V2,...",
+        help="sweep a parameter (repeatable: cartesian product)",
+    )
     add_out_args(parser)
-    parser.add_argument('--no-mcap', action='store_true', help='do not write reestimated.mcap (single point)')
+    parser.add_argument("--no-mcap", action="store_true", help="do not write reestimated.mcap (single point)")
     return add_tail_args(parser)
 
 
@@ -454,46 +404,55 @@ def _run(args: argparse.Namespace) -> int:
     inputs, run = load_inputs(loc.bag, applied=uses_applied(configs[0]))
     t_read = time.perf_counter() - tic
     single = len(configs) == 1
-    with progress.bar(inputs.steps * len(configs), 'slip-ukf-reestimate', unit='filter-step', quiet=args.quiet,
-                      unit_scale=True) as bar:
+    with progress.bar(
+        inputs.steps * len(configs), "slip-ukf-reestimate", unit="filter-step", quiet=args.quiet, unit_scale=True
+    ) as bar:
         estimates = reestimate(inputs, configs, keep_P=True if single else None, bar=bar)
     t_est = time.perf_counter() - tic - t_read
-    points = [{'grid': row, **point_metrics(inputs, e)} for row, e in zip(rows, estimates, strict=True)]
+    points = [{"grid": row, **point_metrics(inputs, e)} for row, e in zip(rows, estimates, strict=True)]
     hint = run_health.tune_hint(str(loc.bag), str(args.params))
     for point, config, e in zip(points, configs, estimates, strict=True):  # the running NIS check
-        point['nis_check'] = run_health.nis_check(config.node('estimator'), inputs.stamp_ns * 1e-9, e.nis,
-                                                  len(ALL_ROWS), hint)
-        run_health.warn(point, 'slip-ukf-reestimate' + (f" {point['grid']}" if point['grid'] else ''))
+        point["nis_check"] = run_health.nis_check(
+            config.node("estimator"), inputs.stamp_ns * 1e-9, e.nis, len(ALL_ROWS), hint
+        )
+        run_health.warn(point, "slip-ukf-reestimate" + (f" {point['grid']}" if point["grid"] else ""))
     result: dict[str, Any] = {
-        'bag': str(loc.bag),
-        'steps': inputs.steps,
-        'dropped_steps': inputs.dropped,
-        'missing_torques': inputs.missing_torques,
-        'torque_topic': inputs.torque_topic,
-        'truncated': run.truncated,
-        'grid': [a for a in rows[0]] if rows and rows[0] else [],
-        'batches': len({batch_key(c) for c in configs}),
-        'timing': {'read_s': t_read, 'estimate_s': t_est, 'total_s': t_read + t_est, 'filters': len(configs),
-                   'filter_steps_per_s': inputs.steps * len(configs) / t_est if t_est > 0 else None},
-        'points': points,
-        'params': configs[0].as_dict() if single else [c.as_dict()['estimator'] for c in configs],
-        'model': model_used(robot_params(configs[0].shared), configs[0].shared),
+        "bag": str(loc.bag),
+        "steps": inputs.steps,
+        "dropped_steps": inputs.dropped,
+        "missing_torques": inputs.missing_torques,
+        "torque_topic": inputs.torque_topic,
+        "truncated": run.truncated,
+        "grid": [a for a in rows[0]] if rows and rows[0] else [],
+        "batches": len({batch_key(c) for c in configs}),
+        "timing": {
+            "read_s": t_read,
+            "estimate_s": t_est,
+            "total_s": t_read + t_est,
+            "filters": len(configs),
+            "filter_steps_per_s": inputs.steps * len(configs) / t_est if t_est > 0 else None,
+        },
+        "points": points,
+        "params": configs[0].as_dict() if single else [c.as_dict()["estimator"] for c in configs],
+        "model": model_used(robot_params(configs[0].shared), configs[0].shared),
     }
     if single:
-        result.update({k: v for k, v in points[0].items() if k != 'grid'})
+        result.update({k: v for k, v in points[0].items() if k != "grid"})
     csv_text, md_text = grid_table(rows, points)
-    (out / 'grid.csv').write_text(csv_text)
-    (out / 'grid.md').write_text(md_text)
+    (out / "grid.csv").write_text(csv_text)
+    (out / "grid.md").write_text(md_text)
     if single and not args.no_mcap:
         t0 = time.perf_counter()
-        write_estimate_mcap(out / 'reestimated.mcap', loc.bag, inputs, estimates[0], configs[0], args.overwrite)
-        result['timing']['write_mcap_s'] = time.perf_counter() - t0
-    (out / 'metrics.json').write_text(json.dumps(result, indent=2) + '\n')
-    print(md_text, end='')
-    print(f'{inputs.steps} steps x {len(configs)} filter(s) in {result["batches"]} batch(es): read {t_read:.3f} s, '
-          f'estimate {t_est:.3f} s -> {out}')
+        write_estimate_mcap(out / "reestimated.mcap", loc.bag, inputs, estimates[0], configs[0], args.overwrite)
+        result["timing"]["write_mcap_s"] = time.perf_counter() - t0
+    (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(md_text, end="")
+    print(
+        f"{inputs.steps} steps x {len(configs)} filter(s) in {result['batches']} batch(es): read {t_read:.3f} s, "
+        f"estimate {t_est:.3f} s -> {out}"
+    )
     return 0
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

@@ -115,12 +115,17 @@ def step_readings(inputs: Inputs, specs: list[InputSpec]) -> list[SensorReading]
     return out
 
 
-def sim_schedule(readings: list[SensorReading], stamps: np.ndarray, delay_ns: int
-                 ) -> list[tuple[int, list[SensorReading]]]:
+def sim_schedule(
+    readings: list[SensorReading], stamps: np.ndarray, delay_ns: int
+) -> list[tuple[int, list[SensorReading]]]:
     """``(step index, readings)`` of a simulator's bag: each reading at the first step at or after
     its arrival (a localization pose ``delay_ns`` after its stamp), in arrival order."""
-    timed = [SensorReading(r.kind, r.stamp_ns, r.stamp_ns + delay_ns, r.frame_id, r.values, r.covariance, r.extra)
-             if r.kind == "loc_pose" else r for r in readings]
+    timed = [
+        SensorReading(r.kind, r.stamp_ns, r.stamp_ns + delay_ns, r.frame_id, r.values, r.covariance, r.extra)
+        if r.kind == "loc_pose"
+        else r
+        for r in readings
+    ]
     timed.sort(key=lambda r: (r.arrival_ns, TIE_ORDER[r.kind]))
     at = np.searchsorted(stamps, [r.arrival_ns for r in timed], side="left")
     plan: list[tuple[int, list[SensorReading]]] = [(k, []) for k in range(len(stamps))]
@@ -140,8 +145,13 @@ def published_order(run_path: Path) -> tuple[np.ndarray, list[tuple[int, int, bo
     if not run.counts.get(STEP_STATUS, 0):
         return None
     steps = ser.topic_ns(run, STEP_STATUS)
-    merged = np.array([int(float(s.get("estimator", {}).get("values", {}).get("merged_late", 0)))
-                       for s in run.series[STEP_STATUS]["status"]], dtype=np.int64)
+    merged = np.array(
+        [
+            int(float(s.get("estimator", {}).get("values", {}).get("merged_late", 0)))
+            for s in run.series[STEP_STATUS]["status"]
+        ],
+        dtype=np.int64,
+    )
     nis, newest, out = run.series["/slip_ukf/nis"], -1, []
     for stamp, rows in zip(ser.topic_ns(run, "/slip_ukf/nis").tolist(), nis["rows"].tolist(), strict=True):
         out.append((stamp, rows, stamp > newest))
@@ -186,7 +196,7 @@ def node_schedule(readings: list[SensorReading], order: tuple) -> list[tuple[int
             i += 1
         gated = int(merged[i] - (merged[i - 1] if i else 0)) - len(late)
         poses = sorted((s for s, rs in pool.items() for r in rs if r.kind == "loc_pose" and s < stamp))
-        for s in poses[:max(gated, 0)]:
+        for s in poses[: max(gated, 0)]:
             late += [r for r in pool[s] if r.kind == "loc_pose"]
             pool[s] = [r for r in pool[s] if r.kind != "loc_pose"]
         out.append((i, late + _take(pool, stamp, rows, False)))
@@ -202,8 +212,9 @@ def _start(config: Config) -> tuple[FusionEstimatorStep, Any]:
     return make_fusion_step(config, params, np.asarray(x0, dtype=float), inputs_from_config(est)), params
 
 
-def run_fused(inputs: Inputs, config: Config, plan: list[tuple[int, list[SensorReading]]],
-              stamps: np.ndarray, node: bool) -> FusedEstimate:
+def run_fused(
+    inputs: Inputs, config: Config, plan: list[tuple[int, list[SensorReading]]], stamps: np.ndarray, node: bool
+) -> FusedEstimate:
     """The fusion estimator through ``plan``: before the estimate at ``stamps[i]``, the readings
     given then (a node's late ones first, merged by rewinding to the step published before;
     ``node`` False: the simulator's step, predicted to the stamp where no reading is stamped so)."""
@@ -213,7 +224,7 @@ def run_fused(inputs: Inputs, config: Config, plan: list[tuple[int, list[SensorR
     X, P = np.full((len(stamps), 7), np.nan), np.full((len(stamps), 7, 7), np.nan)
     ledger, updates, j = UpdateLedger(), [], 0
     torque_ns = inputs.torque_ns.tolist()
-    for (i, given) in plan:
+    for i, given in plan:
         stamp = int(stamps[i])
         while j < len(torque_ns) and torque_ns[j] < stamp:  # a pair stamped t acts from t on
             engine.add_torque(torque_ns[j], inputs.torques[j])
@@ -247,9 +258,12 @@ def metrics(inputs: Inputs, est: FusedEstimate) -> dict[str, Any]:
         ok = np.isfinite(d).all(axis=1)
         dP = np.abs(est.P - P_rec)
         okP = np.isfinite(dP).all(axis=(1, 2))
-        out["recorded_max_abs_diff"] = {"steps": int(ok.sum()), "x": float(np.abs(d[ok]).max()) if ok.any() else None,
-                                        "slip": float(np.abs(d[ok, 5:7]).max()) if ok.any() else None,
-                                        "P": float(dP[okP].max()) if okP.any() else None}
+        out["recorded_max_abs_diff"] = {
+            "steps": int(ok.sum()),
+            "x": float(np.abs(d[ok]).max()) if ok.any() else None,
+            "slip": float(np.abs(d[ok, 5:7]).max()) if ok.any() else None,
+            "P": float(dP[okP].max()) if okP.any() else None,
+        }
     return out
 
 
@@ -263,8 +277,9 @@ def reestimate_bag(bag: str | Path, config: Config) -> tuple[Inputs, FusedEstima
     order = published_order(loc.bag)
     if order is None:
         delay_ns = int(round(1e9 * float(config.node("plant").get("localization_delay", 0.0))))
-        return inputs, run_fused(inputs, config, sim_schedule(readings, inputs.stamp_ns, delay_ns),
-                                 inputs.stamp_ns, node=False)
+        return inputs, run_fused(
+            inputs, config, sim_schedule(readings, inputs.stamp_ns, delay_ns), inputs.stamp_ns, node=False
+        )
     est = run_fused(inputs, config, node_schedule(readings, order), order[0], node=True)
     i = ser.match(inputs.stamp_ns, order[0])  # the published steps that are measurement steps
     X, P = np.full((inputs.steps, 7), np.nan), np.full((inputs.steps, 7, 7), np.nan)
@@ -277,17 +292,26 @@ def run(args: argparse.Namespace, out: Path) -> int:
     from slip_ukf_ros.base.param_file import ConfigError
 
     if args.set_grid:
-        raise ConfigError("--set-grid: the fusion estimator (estimator.odom0/imu0/pose0 declared) re-estimates "
-                          "one point at a time; give the values with --set")
+        raise ConfigError(
+            "--set-grid: the fusion estimator (estimator.odom0/imu0/pose0 declared) re-estimates "
+            "one point at a time; give the values with --set"
+        )
     config = load_config(args.params, args.set)
     tic = time.perf_counter()
     inputs, est = reestimate_bag(args.bag, config)
-    result = {"bag": str(ser.locate(args.bag).bag), "steps": inputs.steps, "fused": True,
-              "inputs": [s.name for s in inputs_from_config(config.node("estimator"))],
-              "timing": {"total_s": time.perf_counter() - tic}, **metrics(inputs, est)}
+    result = {
+        "bag": str(ser.locate(args.bag).bag),
+        "steps": inputs.steps,
+        "fused": True,
+        "inputs": [s.name for s in inputs_from_config(config.node("estimator"))],
+        "timing": {"total_s": time.perf_counter() - tic},
+        **metrics(inputs, est),
+    }
     (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     diff = result.get("recorded_max_abs_diff", {})
     rmse = result["slip_rmse"]
-    print(f"{inputs.steps} steps, fused ({', '.join(result['inputs'])}): slip RMSE L {rmse['left']:.4f} "
-          f"R {rmse['right']:.4f}, largest difference from the recorded estimate {diff.get('x')} -> {out}")
+    print(
+        f"{inputs.steps} steps, fused ({', '.join(result['inputs'])}): slip RMSE L {rmse['left']:.4f} "
+        f"R {rmse['right']:.4f}, largest difference from the recorded estimate {diff.get('x')} -> {out}"
+    )
     return 0

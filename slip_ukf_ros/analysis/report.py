@@ -51,7 +51,10 @@ class Timing:
 
 
 def build(
-    series: RunSeries, steady_from: float | None, timing: Timing | None = None, config: Config | None = None,
+    series: RunSeries,
+    steady_from: float | None,
+    timing: Timing | None = None,
+    config: Config | None = None,
     **figures: Any,
 ) -> dict[str, Any]:
     """metrics.json of a run: the scores of ``series`` (steady part from ``steady_from``, s), then
@@ -115,8 +118,8 @@ def message_figures(finals: dict[str, dict[str, str]], counts: dict[str, int]) -
     messages = {t: {"published": published.get(t), "recorded": counts.get(t, 0)} for t in sorted(counts)}
     return {
         "messages": messages,
-        "messages_complete": bool(finals) and all(
-            m["published"] is not None and m["published"] == m["recorded"] for m in messages.values()),
+        "messages_complete": bool(finals)
+        and all(m["published"] is not None and m["published"] == m["recorded"] for m in messages.values()),
         "nodes_final": sorted(finals),
     }
 
@@ -132,7 +135,8 @@ def node_suite_metrics(
     finals = final_statuses(run.series)
     plant, est, ctl = finals.get("plant", {}), finals.get("estimator", {}), finals.get("controller", {})
     timing = Timing(
-        wall_s=status_number(plant, "wall_s"), duration_s=config.shared["duration"],
+        wall_s=status_number(plant, "wall_s"),
+        duration_s=config.shared["duration"],
         ukf_step_us_median=status_number(est, "ukf_step_us_median"),
         extra={
             "steps_per_s": status_number(plant, "steps_per_s"),
@@ -141,7 +145,9 @@ def node_suite_metrics(
         },
     )
     metrics = build(
-        aligned, steady_start(config), timing,
+        aligned,
+        steady_start(config),
+        timing,
         steps=int(status_number(plant, "steps", step_count(config))),
         recorded_steps=aligned.steps,
         missed_steps=status_int(plant, "missed_steps"),

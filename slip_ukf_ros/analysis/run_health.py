@@ -34,8 +34,9 @@ def sim_figures(log: Any, config: Any, bag: str = "OUT/run.mcap", params: str | 
     figures = {"nis_check": nis_check(est, log.t, log.nis, dof, hint)}
     r = float(config.shared["wheel_radius"])
     mass = float(np.median(log.mass)) if len(log.mass) else float(config.shared["mass"])
-    figures["traction"] = traction.traction_check(log.t, log.applied, log.reference[:, 3], log.reference[:, 4], r,
-                                                  mass, traction.plant_mu(plant))
+    figures["traction"] = traction.traction_check(
+        log.t, log.applied, log.reference[:, 3], log.reference[:, 4], r, mass, traction.plant_mu(plant)
+    )
     return figures
 
 
@@ -46,7 +47,9 @@ def warn(metrics: dict[str, Any], command: str) -> None:
         print(line, file=sys.stderr)
     tr = metrics.get("traction")
     if tr and tr["traction_limited"]:
-        print(f"{command}: traction-limited: the run asked for up to {tr['requested_accel_max']:.2f} m/s², the "
-              f"ground gives μ·g = {tr['available_accel']:.2f} m/s² (μ = {tr['mu']:g}) for {tr['limited_s']:.1f} s "
-              f"in all ({tr['limited_longest_s']:.1f} s at most in a row): the wheels slide whatever the estimate",
-              file=sys.stderr)
+        print(
+            f"{command}: traction-limited: the run asked for up to {tr['requested_accel_max']:.2f} m/s², the "
+            f"ground gives μ·g = {tr['available_accel']:.2f} m/s² (μ = {tr['mu']:g}) for {tr['limited_s']:.1f} s "
+            f"in all ({tr['limited_longest_s']:.1f} s at most in a row): the wheels slide whatever the estimate",
+            file=sys.stderr,
+        )

@@ -36,11 +36,11 @@ from slip_ukf_ros.core import scoring
 from slip_ukf_ros.wire import msgs
 
 #: topics the scoring needs (a step missing on one of them is dropped)
-ESTIMATE_TOPICS = ('/slip_ukf/slip', '/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/covariance')
-TRUTH_TOPICS = ('/ground_truth/odom', '/ground_truth/joint_states', '/ground_truth/slip')
-SCORING_TOPICS = (*ESTIMATE_TOPICS, *TRUTH_TOPICS, '/reference', *msgs.TORQUE_TOPICS)
+ESTIMATE_TOPICS = ("/slip_ukf/slip", "/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/covariance")
+TRUTH_TOPICS = ("/ground_truth/odom", "/ground_truth/joint_states", "/ground_truth/slip")
+SCORING_TOPICS = (*ESTIMATE_TOPICS, *TRUTH_TOPICS, "/reference", *msgs.TORQUE_TOPICS)
 #: the plant's measurements and the torques: what re-estimation needs
-MEASUREMENT_TOPICS = ('/odom', '/joint_states', *msgs.TORQUE_TOPICS)
+MEASUREMENT_TOPICS = ("/odom", "/joint_states", *msgs.TORQUE_TOPICS)
 
 
 # --------------------------------------------------------------------------- aligning on the steps
@@ -58,8 +58,8 @@ class AlignedRun(scoring.RunSeries):
     stamp_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     measurement: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     dropped: dict[str, int] = field(default_factory=dict)
-    nis_source: str = ''
-    source: str = ''
+    nis_source: str = ""
+    source: str = ""
     truncated: bool = False
 
     @property
@@ -70,20 +70,20 @@ class AlignedRun(scoring.RunSeries):
 def topic_ns(run: BagSeries, topic: str) -> np.ndarray:
     """Integer ns the steps of ``topic`` are matched on: header stamp, else the log time."""
     s = run.series[topic]
-    if 'stamp_ns' in s and len(s['stamp_ns']) == run.counts.get(topic, 0):
-        return np.asarray(s['stamp_ns'], dtype=np.int64)
-    if 'log_ns' in s:
-        return np.asarray(s['log_ns'], dtype=np.int64)
-    return np.round(np.asarray(s['t_log'], dtype=np.float64) * 1e9).astype(np.int64)
+    if "stamp_ns" in s and len(s["stamp_ns"]) == run.counts.get(topic, 0):
+        return np.asarray(s["stamp_ns"], dtype=np.int64)
+    if "log_ns" in s:
+        return np.asarray(s["log_ns"], dtype=np.int64)
+    return np.round(np.asarray(s["t_log"], dtype=np.float64) * 1e9).astype(np.int64)
 
 
 def match(steps: np.ndarray, stamps: np.ndarray) -> np.ndarray:
     """Index into ``stamps`` of each of ``steps`` (the first message with that stamp), −1 if none."""
     if len(stamps) == 0:
         return np.full(len(steps), -1, dtype=np.int64)
-    order = np.argsort(stamps, kind='stable')
+    order = np.argsort(stamps, kind="stable")
     s = stamps[order]
-    pos = np.searchsorted(s, steps, side='left')
+    pos = np.searchsorted(s, steps, side="left")
     pos_c = np.minimum(pos, len(s) - 1)
     ok = (pos < len(s)) & (s[pos_c] == steps)
     return np.where(ok, order[pos_c], -1)
@@ -92,19 +92,19 @@ def match(steps: np.ndarray, stamps: np.ndarray) -> np.ndarray:
 def recorded_nis(run: BagSeries, steps: np.ndarray) -> tuple[np.ndarray, str]:
     """NIS at ``steps`` from the /diagnostics statuses carrying a ``nis`` value; NaN elsewhere."""
     nis = np.full(len(steps), np.nan)
-    own = run.series.get('/slip_ukf/nis', {})
-    if len(own.get('stamp_ns', [])):  # the estimator's NIS topic (older bags: its /diagnostics)
-        idx = match(steps, np.asarray(own['stamp_ns'], dtype=np.int64))
+    own = run.series.get("/slip_ukf/nis", {})
+    if len(own.get("stamp_ns", [])):  # the estimator's NIS topic (older bags: its /diagnostics)
+        idx = match(steps, np.asarray(own["stamp_ns"], dtype=np.int64))
         ok = idx >= 0
-        nis[ok] = np.asarray(own['nis'])[idx[ok]]
+        nis[ok] = np.asarray(own["nis"])[idx[ok]]
         got = int(np.isfinite(nis).sum())
-        return nis, f'/slip_ukf/nis: {got} of {len(steps)} steps' if got else 'none'
-    diag = run.series.get('/diagnostics', {})
+        return nis, f"/slip_ukf/nis: {got} of {len(steps)} steps" if got else "none"
+    diag = run.series.get("/diagnostics", {})
     stamps, values, names = [], [], set()
-    for st_ns, statuses in zip(diag.get('stamp_ns', []), diag.get('status', []), strict=True):
+    for st_ns, statuses in zip(diag.get("stamp_ns", []), diag.get("status", []), strict=True):
         for name, s in statuses.items():
-            v = s['values'].get('nis')
-            if v is not None and s['message'] not in ('ready', 'final'):
+            v = s["values"].get("nis")
+            if v is not None and s["message"] not in ("ready", "final"):
                 try:
                     values.append(float(v))
                 except ValueError:
@@ -116,7 +116,7 @@ def recorded_nis(run: BagSeries, steps: np.ndarray) -> tuple[np.ndarray, str]:
         ok = idx >= 0
         nis[ok] = np.asarray(values)[idx[ok]]
     got = int(np.isfinite(nis).sum())
-    src = f'diagnostics ({", ".join(sorted(names))}): {got} of {len(steps)} steps' if got else 'none'
+    src = f"diagnostics ({', '.join(sorted(names))}): {got} of {len(steps)} steps" if got else "none"
     return nis, src
 
 
@@ -124,7 +124,7 @@ def _update_rows(run: BagSeries, meas: np.ndarray) -> np.ndarray | None:
     """Rows each step's update measured (the NIS's degrees of freedom): the components of ``y``
     recorded at that very stamp on /odom (3) and /joint_states (2); None (five at every step)
     unless both topics were recorded."""
-    if not (run.counts.get('/odom', 0) and run.counts.get('/joint_states', 0)):
+    if not (run.counts.get("/odom", 0) and run.counts.get("/joint_states", 0)):
         return None
     rows = np.isfinite(meas).sum(axis=1)
     return np.where(rows > 0, rows, 5)
@@ -143,7 +143,7 @@ def scoring_series(run: BagSeries, required: Iterable[str] = SCORING_TOPICS) -> 
     required = tuple(required)
     require_topics(run, required)
     S = run.series
-    steps = np.unique(topic_ns(run, '/slip_ukf/slip'))
+    steps = np.unique(topic_ns(run, "/slip_ukf/slip"))
     idx: dict[str, np.ndarray] = {}
     dropped: dict[str, int] = {}
     keep = np.ones(len(steps), dtype=bool)
@@ -154,36 +154,48 @@ def scoring_series(run: BagSeries, required: Iterable[str] = SCORING_TOPICS) -> 
             dropped[topic] = int(miss.sum())
         keep &= ~miss
     if not keep.any():
-        raise BagError(f'{run.path}: no estimator step is on every topic of {", ".join(required)}')
+        raise BagError(f"{run.path}: no estimator step is on every topic of {', '.join(required)}")
     steps = steps[keep]
     idx = {t: i[keep] for t, i in idx.items()}
 
     def col(topic: str, key: str) -> np.ndarray:
         return np.asarray(S[topic][key])[idx[topic]]
 
-    x_hat = np.concatenate([col('/slip_ukf/odom', 'pose'), col('/slip_ukf/joint_states', 'omega'),
-                            col('/slip_ukf/slip', 'i')], axis=1)
-    pose = col('/ground_truth/odom', 'pose')
-    x_true = np.concatenate([pose, col('/ground_truth/joint_states', 'omega'), col('/ground_truth/slip', 'i')], axis=1)
-    axle = np.stack([col(msgs.TORQUE_TOPICS[0], 'tau'), col(msgs.TORQUE_TOPICS[1], 'tau')], axis=1)
-    ref = col('/reference', 'pose')
+    x_hat = np.concatenate(
+        [col("/slip_ukf/odom", "pose"), col("/slip_ukf/joint_states", "omega"), col("/slip_ukf/slip", "i")], axis=1
+    )
+    pose = col("/ground_truth/odom", "pose")
+    x_true = np.concatenate([pose, col("/ground_truth/joint_states", "omega"), col("/ground_truth/slip", "i")], axis=1)
+    axle = np.stack([col(msgs.TORQUE_TOPICS[0], "tau"), col(msgs.TORQUE_TOPICS[1], "tau")], axis=1)
+    ref = col("/reference", "pose")
     for a in (x_hat, pose, ref):
         a[:, 2] = _unwrap(a[:, 2])
     x_true[:, 2] = pose[:, 2]
     meas = np.full((len(steps), 5), np.nan)
-    if run.counts.get('/odom', 0):
-        i = match(steps, topic_ns(run, '/odom'))
-        meas[i >= 0, :3] = np.asarray(S['/odom']['pose'])[i[i >= 0]]
+    if run.counts.get("/odom", 0):
+        i = match(steps, topic_ns(run, "/odom"))
+        meas[i >= 0, :3] = np.asarray(S["/odom"]["pose"])[i[i >= 0]]
         meas[:, 2] = _unwrap(meas[:, 2]) if np.isfinite(meas[:, 2]).all() else meas[:, 2]
-    if run.counts.get('/joint_states', 0):
-        i = match(steps, topic_ns(run, '/joint_states'))
-        meas[i >= 0, 3:5] = np.asarray(S['/joint_states']['omega'])[i[i >= 0]]
+    if run.counts.get("/joint_states", 0):
+        i = match(steps, topic_ns(run, "/joint_states"))
+        meas[i >= 0, 3:5] = np.asarray(S["/joint_states"]["omega"])[i[i >= 0]]
     nis, nis_source = recorded_nis(run, steps)
-    return AlignedRun(nis_dof=_update_rows(run, meas),
-        t=steps * 1e-9, reference_pose=ref, pose=pose, x_hat=x_hat,
-        P=col('/slip_ukf/covariance', 'P')[:, :7, :7],  # the seven states (a load filter's P is 9 × 9)
-        x_true=x_true, nis=nis, axle=axle, stamp_ns=steps, measurement=meas, dropped=dropped,
-        nis_source=nis_source, source=str(run.path), truncated=run.truncated,
+    return AlignedRun(
+        nis_dof=_update_rows(run, meas),
+        t=steps * 1e-9,
+        reference_pose=ref,
+        pose=pose,
+        x_hat=x_hat,
+        P=col("/slip_ukf/covariance", "P")[:, :7, :7],  # the seven states (a load filter's P is 9 × 9)
+        x_true=x_true,
+        nis=nis,
+        axle=axle,
+        stamp_ns=steps,
+        measurement=meas,
+        dropped=dropped,
+        nis_source=nis_source,
+        source=str(run.path),
+        truncated=run.truncated,
     )
 
 
@@ -201,25 +213,25 @@ class RunLocation:
 
     @property
     def label(self) -> str:
-        return (self.run_dir or self.bag).name if self.bag.name in ('run.mcap', 'bag') else self.bag.stem
+        return (self.run_dir or self.bag).name if self.bag.name in ("run.mcap", "bag") else self.bag.stem
 
 
 def locate(path: str | Path) -> RunLocation:
     """Bag of a rosbag2 directory, a bare ``.mcap``, or a run directory holding ``run.mcap`` or ``bag/``."""
     p = Path(path)
     if not p.exists():
-        raise BagError(f'{p}: no such file or directory')
+        raise BagError(f"{p}: no such file or directory")
     if p.is_file():
         run_dir = p.parent
-    elif (p / 'run.mcap').is_file():
-        run_dir, p = p, p / 'run.mcap'
-    elif (p / 'bag').is_dir():
-        run_dir, p = p, p / 'bag'
-    elif (p / 'metadata.yaml').exists() or any(p.glob('*.mcap')):
+    elif (p / "run.mcap").is_file():
+        run_dir, p = p, p / "run.mcap"
+    elif (p / "bag").is_dir():
+        run_dir, p = p, p / "bag"
+    elif (p / "metadata.yaml").exists() or any(p.glob("*.mcap")):
         run_dir = p.parent
     else:
-        raise BagError(f'{p}: not a bag (rosbag2 directory or .mcap) nor a run directory with run.mcap or bag/')
-    m = run_dir / 'metrics.json'
+        raise BagError(f"{p}: not a bag (rosbag2 directory or .mcap) nor a run directory with run.mcap or bag/")
+    m = run_dir / "metrics.json"
     return RunLocation(p, run_dir, m if m.is_file() else None)
 
 
@@ -228,7 +240,7 @@ def run_params(loc: RunLocation) -> dict[str, Any] | None:
     if loc.metrics_file is None:
         return None
     try:
-        return json.loads(loc.metrics_file.read_text()).get('params')
+        return json.loads(loc.metrics_file.read_text()).get("params")
     except (OSError, ValueError):
         return None
 
@@ -242,8 +254,8 @@ def config_from_params(params: dict[str, Any]):
 
     from slip_ukf_ros.base.config import load_config
 
-    doc = {sec: {'ros__parameters': vals} for sec, vals in params.items()}
-    with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as fh:
+    doc = {sec: {"ros__parameters": vals} for sec, vals in params.items()}
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
         yaml.safe_dump(doc, fh)
     try:
         return load_config(fh.name)
@@ -284,22 +296,28 @@ def run_metrics(
 
             steady_from = steady_start(config)
     t = series.t
-    step_us = _diag_values(run, 'ukf_step_us')
+    step_us = _diag_values(run, "ukf_step_us")
     out = build(
-        series, steady_from, Timing.step_only(float(np.median(step_us))) if step_us.size else None,
-        steps=series.steps, dropped_steps=series.dropped, nis_source=series.nis_source,
-        messages={t: n for t, n in sorted(run.counts.items()) if n}, truncated=run.truncated,
-        source=str(run.path), duration_s=float(t[-1] - t[0]) if len(t) else 0.0,
+        series,
+        steady_from,
+        Timing.step_only(float(np.median(step_us))) if step_us.size else None,
+        steps=series.steps,
+        dropped_steps=series.dropped,
+        nis_source=series.nis_source,
+        messages={t: n for t, n in sorted(run.counts.items()) if n},
+        truncated=run.truncated,
+        source=str(run.path),
+        duration_s=float(t[-1] - t[0]) if len(t) else 0.0,
     )
     return out
 
 
 def _diag_values(run: BagSeries, key: str) -> np.ndarray:
     vals = []
-    for statuses in run.series.get('/diagnostics', {}).get('status', []):
+    for statuses in run.series.get("/diagnostics", {}).get("status", []):
         for s in statuses.values():
-            v = s['values'].get(key)
-            if v is not None and s['message'] not in ('ready', 'final'):
+            v = s["values"].get(key)
+            if v is not None and s["message"] not in ("ready", "final"):
                 try:
                     vals.append(float(v))
                 except ValueError:

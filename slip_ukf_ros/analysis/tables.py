@@ -82,10 +82,12 @@ def write_tables(rows: list[dict[str, Any]], out: Path, grid_keys: list[str] | N
         cells = [str(r.get(k, "–")) for k in grid_keys]
         for title, cols in columns:
             if title.startswith("estimate ± 2σ"):
-                cells.append(" / ".join(
-                    f"{_cell3(r.get(f'est_slip_steady_{s}'))} ± {_cell3(_twice(r.get(f'est_sigma_steady_{s}')))}"
-                    for s in ("left", "right")
-                ))
+                cells.append(
+                    " / ".join(
+                        f"{_cell3(r.get(f'est_slip_steady_{s}'))} ± {_cell3(_twice(r.get(f'est_sigma_steady_{s}')))}"
+                        for s in ("left", "right")
+                    )
+                )
             elif title.startswith("ANIS"):
                 cells.append(f"{_cell3(r.get('anis'))} [{_cell3(r.get('nis_lo'))}, {_cell3(r.get('nis_hi'))}]")
             else:
@@ -184,45 +186,45 @@ def _num(v: Any) -> float:
 
 
 COLUMNS = (
-    ('slip_rmse_left', lambda m: m['slip_rmse']['left']),
-    ('slip_rmse_right', lambda m: m['slip_rmse']['right']),
-    ('slip_rmse_left_after_onset', lambda m: m['slip_rmse']['left_after_onset']),
-    ('slip_rmse_right_after_onset', lambda m: m['slip_rmse']['right_after_onset']),
-    ('anis', lambda m: m['consistency']['anis']),
-    ('nis_lo', lambda m: m['consistency']['nis_bounds'][0]),
-    ('nis_hi', lambda m: m['consistency']['nis_bounds'][1]),
-    ('anis_in_bounds', lambda m: m['consistency']['anis_in_bounds']),
-    ('nis_in_step_band', lambda m: m['consistency']['nis_fraction_in_step_bounds']),
-    ('anees', lambda m: m['consistency']['anees']),
-    ('nees_lo', lambda m: m['consistency']['nees_bounds'][0]),
-    ('nees_hi', lambda m: m['consistency']['nees_bounds'][1]),
-    ('repairs', lambda m: m['repairs']),
+    ("slip_rmse_left", lambda m: m["slip_rmse"]["left"]),
+    ("slip_rmse_right", lambda m: m["slip_rmse"]["right"]),
+    ("slip_rmse_left_after_onset", lambda m: m["slip_rmse"]["left_after_onset"]),
+    ("slip_rmse_right_after_onset", lambda m: m["slip_rmse"]["right_after_onset"]),
+    ("anis", lambda m: m["consistency"]["anis"]),
+    ("nis_lo", lambda m: m["consistency"]["nis_bounds"][0]),
+    ("nis_hi", lambda m: m["consistency"]["nis_bounds"][1]),
+    ("anis_in_bounds", lambda m: m["consistency"]["anis_in_bounds"]),
+    ("nis_in_step_band", lambda m: m["consistency"]["nis_fraction_in_step_bounds"]),
+    ("anees", lambda m: m["consistency"]["anees"]),
+    ("nees_lo", lambda m: m["consistency"]["nees_bounds"][0]),
+    ("nees_hi", lambda m: m["consistency"]["nees_bounds"][1]),
+    ("repairs", lambda m: m["repairs"]),
 )
 
 
 def _cell(v: Any) -> str:
     if v is None:
-        return 'n/a'
+        return "n/a"
     if isinstance(v, bool):
-        return 'yes' if v else 'no'
+        return "yes" if v else "no"
     if isinstance(v, float):
-        return f'{v:.4g}' if math.isfinite(v) else str(v)
+        return f"{v:.4g}" if math.isfinite(v) else str(v)
     if isinstance(v, list):
-        return '[' + ' '.join(_cell(x) for x in v) + ']' if len(set(map(str, v))) > 1 else f'{_cell(v[0])}×{len(v)}'
+        return "[" + " ".join(_cell(x) for x in v) + "]" if len(set(map(str, v))) > 1 else f"{_cell(v[0])}×{len(v)}"
     return str(v)
 
 
 def grid_table(rows: list[dict], points: list[dict]) -> tuple[str, str]:
     """(CSV text, markdown text) of the grid: the grid values, then :data:`COLUMNS`."""
     keys = list(rows[0]) if rows else []
-    head = ['point', *keys, *[c for c, _ in COLUMNS]]
+    head = ["point", *keys, *[c for c, _ in COLUMNS]]
     pairs = enumerate(zip(rows, points, strict=True))
     body = [[i, *[r[k] for k in keys], *[f(m) for _, f in COLUMNS]] for i, (r, m) in pairs]
     buf = io.StringIO()
-    w = csv.writer(buf, lineterminator='\n')
+    w = csv.writer(buf, lineterminator="\n")
     w.writerow(head)
     for row in body:
-        w.writerow(['' if v is None else json.dumps(v) if isinstance(v, list) else v for v in row])
-    md = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
-    md += ['| ' + ' | '.join(_cell(v) for v in row) + ' |' for row in body]
-    return buf.getvalue(), '\n'.join(md) + '\n'
+        w.writerow(["" if v is None else json.dumps(v) if isinstance(v, list) else v for v in row])
+    md = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    md += ["| " + " | ".join(_cell(v) for v in row) + " |" for row in body]
+    return buf.getvalue(), "\n".join(md) + "\n"

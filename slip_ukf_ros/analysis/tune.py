@@ -56,7 +56,7 @@ from slip_ukf_ros.core.model import model_force
 from slip_ukf_ros.core.ukf import BatchedSlipUKF
 
 #: the parameters ``--tune`` accepts: name → number of diagonal entries
-TUNABLE = {'estimator.q_diag': N_STATE, 'estimator.r_diag': N_MEAS}
+TUNABLE = {"estimator.q_diag": N_STATE, "estimator.r_diag": N_MEAS}
 #: log10 bounds of every tuned variance (a variance of 1e-14 is as good as 0 here)
 LOG_BOUNDS = (-14.0, 2.0)
 
@@ -68,14 +68,14 @@ class TuneError(ValueError):
 def parse_tune(text: str) -> list[str]:
     """``estimator.q_diag,estimator.r_diag`` (or without ``estimator.``) → canonical names."""
     names = []
-    for raw in [t.strip() for t in text.split(',') if t.strip()]:
-        name = raw if '.' in raw else f'estimator.{raw}'
+    for raw in [t.strip() for t in text.split(",") if t.strip()]:
+        name = raw if "." in raw else f"estimator.{raw}"
         if name not in TUNABLE:
-            raise TuneError(f'--tune {raw}: not tunable, allowed {", ".join(TUNABLE)}')
+            raise TuneError(f"--tune {raw}: not tunable, allowed {', '.join(TUNABLE)}")
         if name not in names:
             names.append(name)
     if not names:
-        raise TuneError(f'--tune: no parameter given, allowed {", ".join(TUNABLE)}')
+        raise TuneError(f"--tune: no parameter given, allowed {', '.join(TUNABLE)}")
     return names
 
 
@@ -98,18 +98,18 @@ class Layout:
 
     def start(self, config: Config) -> np.ndarray:
         """log10 of the file's values of the tuned entries (clipped into :data:`LOG_BOUNDS`)."""
-        est = config.node('estimator')
-        vals = np.concatenate([np.asarray(est[n.split('.', 1)[1]], dtype=float) for n in self.names])
+        est = config.node("estimator")
+        vals = np.concatenate([np.asarray(est[n.split(".", 1)[1]], dtype=float) for n in self.names])
         return np.clip(np.log10(np.maximum(vals, 10 ** LOG_BOUNDS[0])), *LOG_BOUNDS)
 
     def diagonals(self, config: Config, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q (N, 7), r (N, 5)) diagonals for candidates ``theta`` (N, D) of log10 values."""
         theta = np.atleast_2d(theta)
-        est = config.node('estimator')
-        q = np.tile(np.asarray(est['q_diag'], dtype=float), (len(theta), 1))
-        r = np.tile(np.asarray(est['r_diag'], dtype=float), (len(theta), 1))
+        est = config.node("estimator")
+        q = np.tile(np.asarray(est["q_diag"], dtype=float), (len(theta), 1))
+        r = np.tile(np.asarray(est["r_diag"], dtype=float), (len(theta), 1))
         for n, sl in self.slices().items():
-            (q if n.endswith('q_diag') else r)[:] = 10.0 ** theta[:, sl]
+            (q if n.endswith("q_diag") else r)[:] = 10.0 ** theta[:, sl]
         return q, r
 
     def values(self, theta: np.ndarray) -> dict[str, list[float]]:
@@ -142,8 +142,9 @@ class Evaluation:
         return (float(nis[ok].mean()) if ok.any() else None), band
 
 
-def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray, steps: int | None = None,
-                   keep_x: bool = False) -> Evaluation:
+def run_candidates(
+    inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray, steps: int | None = None, keep_x: bool = False
+) -> Evaluation:
     """Run N filters (diagonals ``q`` (N, 7), ``r`` (N, 5)) over the first ``steps`` steps.
 
     Each step is :class:`~slip_ukf_ros.core.loop.EstimatorStep`'s (no prediction at k = 0), as
@@ -154,20 +155,20 @@ def run_candidates(inputs: Inputs, config: Config, q: np.ndarray, r: np.ndarray,
     K = inputs.steps if steps is None else min(int(steps), inputs.steps)
     N = len(q)
     models = StepModels(config.shared, inputs.torso)
-    est = {**config.node('estimator'), 'nis_gate': 0.0}
-    one = make_ukf(est, models.at(0), random_streams(config.shared['seed'])[1])
+    est = {**config.node("estimator"), "nis_gate": 0.0}
+    one = make_ukf(est, models.at(0), random_streams(config.shared["seed"])[1])
     if not isinstance(one.batch, BatchedSlipUKF):
-        raise TuneError('estimator.method: tuning needs the UKF (ukf), got ekf')
+        raise TuneError("estimator.method: tuning needs the UKF (ukf), got ekf")
     batch = BatchedSlipUKF(models.at(0), one.batch.settings, np.tile(one.x, (N, 1)), np.tile(one.P, (N, 1, 1)))
     batch.Q = q[:, :, None] * np.eye(N_STATE)
     batch.R = r[:, :, None] * np.eye(N_MEAS)
-    dt = float(config.shared['dt'])
+    dt = float(config.shared["dt"])
     ll = np.empty((K, N))
     nis = np.empty((K, N))
     X = np.empty((K, N, N_STATE)) if keep_x else None
     y, axle_prev = inputs.y, np.nan_to_num(inputs.axle_prev, nan=0.0, posinf=0.0, neginf=0.0)
     usable = np.isfinite(y).all(axis=1)
-    with np.errstate(invalid='ignore', over='ignore', divide='ignore'):
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for k in range(K):
             if k:
                 params = models.at(k)
@@ -197,7 +198,7 @@ def _worker_init(inputs: Inputs, config: Config, steps: int) -> None:
 
 
 def _worker_ll(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    return run_candidates(_WORKER['inputs'], _WORKER['config'], q, r, _WORKER['steps']).ll.sum(axis=0)
+    return run_candidates(_WORKER["inputs"], _WORKER["config"], q, r, _WORKER["steps"]).ll.sum(axis=0)
 
 
 @dataclass
@@ -228,8 +229,9 @@ class Objective:
             if self._pool is None:
                 import multiprocessing as mp
 
-                self._pool = mp.get_context('spawn').Pool(
-                    self.jobs, _worker_init, (self.inputs, self.config, self.fit_steps))
+                self._pool = mp.get_context("spawn").Pool(
+                    self.jobs, _worker_init, (self.inputs, self.config, self.fit_steps)
+                )
             chunks = np.array_split(np.arange(len(theta)), parts)
             value = np.concatenate(self._pool.starmap(_worker_ll, [(q[c], r[c]) for c in chunks]))
         else:
@@ -273,19 +275,19 @@ class Budget:
     soft: int = SOFT_PASSES
     hard: int = MAX_PASSES
     good: Callable[[np.ndarray], bool] | None = None
-    stop: str = 'converged'
+    stop: str = "converged"
 
     def left(self, theta: np.ndarray, trace: list[float]) -> int:
         """Passes still allowed after ``len(trace)`` passes whose best point is ``theta``."""
         n, soft = len(trace), min(self.soft, self.hard)
         if n + 1 < soft or self.good is None or self.hard <= soft:
-            self.stop = 'converged' if n < soft else f'cap ({soft} passes)'
+            self.stop = "converged" if n < soft else f"cap ({soft} passes)"
             return soft - n
         gain = trace[-1] - trace[-3] if n >= 3 else np.inf
         if gain < 0.5 * len(theta) and self.good(theta):
-            self.stop = f'settled ({n} passes)'
+            self.stop = f"settled ({n} passes)"
             return soft - n
-        self.stop = 'converged' if n < self.hard else f'cap ({self.hard} passes)'
+        self.stop = "converged" if n < self.hard else f"cap ({self.hard} passes)"
         return self.hard - n
 
 
@@ -324,13 +326,13 @@ class SearchResult:
     candidates: int
     filter_steps: int
     trace: list[float]  # best ℓ after each pass
-    stop: str = 'converged'  # why the search ended (Budget.stop)
+    stop: str = "converged"  # why the search ended (Budget.stop)
 
 
 def coarse_grid(layout: Layout, start: np.ndarray, offsets: Sequence[float]) -> np.ndarray:
     """Every combination of one log10 offset per tuned group added to ``start``."""
     groups = list(layout.slices().values())
-    combos = np.array(np.meshgrid(*[offsets] * len(groups), indexing='ij')).reshape(len(groups), -1).T
+    combos = np.array(np.meshgrid(*[offsets] * len(groups), indexing="ij")).reshape(len(groups), -1).T
     out = np.tile(start, (len(combos), 1))
     for g, sl in enumerate(groups):
         out[:, sl] += combos[:, g : g + 1]
@@ -351,7 +353,7 @@ def newton_step(f0: float, fp: np.ndarray, fm: np.ndarray, s: float) -> np.ndarr
     g = (fp - fm) / (2 * s)
     h = (fp - 2 * f0 + fm) / s**2
     towards_better = np.where(fp > fm, s, -s) * (np.maximum(fp, fm) > f0)
-    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         step = np.where(h < 0, -g / h, towards_better)
     return np.clip(np.nan_to_num(step), -2 * s, 2 * s)
 
@@ -362,10 +364,18 @@ GRID_OFFSETS = (-4.5, -3.0, -1.5, 0.0, 1.5, 3.0, 4.5)
 TOWARDS = (0.5, 1.0)
 
 
-def search(objective: Callable[[np.ndarray], np.ndarray], start: np.ndarray, layout: Layout,
-           grid_offsets: Sequence[float] = GRID_OFFSETS, step: float = 1.0, min_step: float = 0.03,
-           max_passes: int = SOFT_PASSES, tol: float = 1.0, progress: Any = None,
-           budget: Budget | None = None) -> SearchResult:
+def search(
+    objective: Callable[[np.ndarray], np.ndarray],
+    start: np.ndarray,
+    layout: Layout,
+    grid_offsets: Sequence[float] = GRID_OFFSETS,
+    step: float = 1.0,
+    min_step: float = 0.03,
+    max_passes: int = SOFT_PASSES,
+    tol: float = 1.0,
+    progress: Any = None,
+    budget: Budget | None = None,
+) -> SearchResult:
     """Coarse grid, then batched diagonal-Newton refinement (module docstring). ``objective``
     maps (N, D) log10 candidates to (N,) ℓ; ``progress`` an optional tqdm-like bar (one tick a
     pass). Every pass is one call of ``objective``; the pass count includes the grid's. The
@@ -408,8 +418,9 @@ def search(objective: Callable[[np.ndarray], np.ndarray], start: np.ndarray, lay
         trace.append(fc)
     if budget.left(c, trace) >= 2:
         c, fc = polish(run, c, fc, min(max(s, 2 * min_step), 0.2), budget.left, tol, trace)
-    return SearchResult(c, fc, start_value, len(trace), evals, int(getattr(objective, 'filter_steps', 0)), trace,
-                        budget.stop)
+    return SearchResult(
+        c, fc, start_value, len(trace), evals, int(getattr(objective, "filter_steps", 0)), trace, budget.stop
+    )
 
 
 def quadratic_design(c: np.ndarray, s: float) -> np.ndarray:
@@ -440,8 +451,15 @@ def quadratic_step(values: np.ndarray, D: int, s: float, radius: float) -> np.nd
     return step * (radius / norm) if norm > radius else step
 
 
-def polish(run: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], c: np.ndarray, fc: float, s: float,
-           left: Callable[[np.ndarray, list[float]], int], tol: float, trace: list[float]) -> tuple[np.ndarray, float]:
+def polish(
+    run: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    c: np.ndarray,
+    fc: float,
+    s: float,
+    left: Callable[[np.ndarray, list[float]], int],
+    tol: float,
+    trace: list[float],
+) -> tuple[np.ndarray, float]:
     """Full-quadratic Newton passes around the axis search's result: the channels' variances are
     coupled (x, y and θ share the pose; Q and R of one channel trade off), which the axis
     parabolas cannot see. A pass evaluates the step *and* the design around it, so an accepted

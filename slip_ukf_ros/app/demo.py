@@ -44,9 +44,11 @@ def _report(series: dict) -> None:
     print("\nslip, compensated run (|slip| means; + traction, − braking):")
     for k, side in enumerate(("left", "right")):
         err = slip_est[ok[:, k], k] - slip_true[ok[:, k], k]
-        print(f"  {side:5s}  true {np.mean(np.abs(slip_true[ok[:, k], k])):.4f}  "
-              f"estimate {np.mean(np.abs(slip_est[ok[:, k], k])):.4f}  RMSE {np.sqrt(np.mean(err**2)):.4f}  "
-              f"true range [{np.min(slip_true[ok[:, k], k]):+.3f}, {np.max(slip_true[ok[:, k], k]):+.3f}]")
+        print(
+            f"  {side:5s}  true {np.mean(np.abs(slip_true[ok[:, k], k])):.4f}  "
+            f"estimate {np.mean(np.abs(slip_est[ok[:, k], k])):.4f}  RMSE {np.sqrt(np.mean(err**2)):.4f}  "
+            f"true range [{np.min(slip_true[ok[:, k], k]):+.3f}, {np.max(slip_true[ok[:, k], k]):+.3f}]"
+        )
     print("\ntracking error ‖e‖ of the true pose (m):")
     for name, s in series.items():
         e = np.hypot(*(s.pose[:, :2] - s.reference_pose[:, :2]).T)
@@ -82,8 +84,9 @@ def main(argv: list[str] | None = None) -> int:
 
     params = Path(argv[0]) if argv else DEFAULT
     out = ROOT / "runs" / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
-    print(f"demo: {params.name}: node suite with compensation, in-process without, coulomb reference -> {out}",
-          flush=True)
+    print(
+        f"demo: {params.name}: node suite with compensation, in-process without, coulomb reference -> {out}", flush=True
+    )
     dirs = {}
     for k, (name, (how, sets)) in enumerate(RUNS.items()):
         dirs[name] = out / f"{k}_{how}"

@@ -100,8 +100,10 @@ def acquire(env: dict[str, str] | None = None, lock_dir: Path = LOCK_DIR) -> tup
         if fh is not None:
             return domain, fh
     spec = (os.environ if env is None else env).get(RANGE_ENV) or DEFAULT_RANGE
-    raise DomainError(f"no free ROS_DOMAIN_ID in {RANGE_ENV}={spec} (locks in {lock_dir}); "
-                      f"widen the range or wait for other runs to end")
+    raise DomainError(
+        f"no free ROS_DOMAIN_ID in {RANGE_ENV}={spec} (locks in {lock_dir}); "
+        f"widen the range or wait for other runs to end"
+    )
 
 
 def holder(domain: int, lock_dir: Path = LOCK_DIR, kind: str = "") -> int | None:
@@ -137,14 +139,18 @@ def claim(domain: int, lock_dir: Path = LOCK_DIR) -> list[IO[str]]:
     if fh is not None:
         held.append(fh)
     elif (pid := holder(domain, lock_dir)) not in ancestors():
-        raise DomainBusyError(f"ROS_DOMAIN_ID={domain} is in use by another slip_ukf_ros process (pid {pid}); "
-                          f"unset ROS_DOMAIN_ID to get a free one")
+        raise DomainBusyError(
+            f"ROS_DOMAIN_ID={domain} is in use by another slip_ukf_ros process (pid {pid}); "
+            f"unset ROS_DOMAIN_ID to get a free one"
+        )
     run = lock(domain, lock_dir, kind=".run")
     if run is None:
         for h in held:
             h.close()
-        raise DomainBusyError(f"ROS_DOMAIN_ID={domain} is in use by another slip-ukf-launch run "
-                          f"(pid {holder(domain, lock_dir, '.run')}); unset ROS_DOMAIN_ID to get a free one")
+        raise DomainBusyError(
+            f"ROS_DOMAIN_ID={domain} is in use by another slip-ukf-launch run "
+            f"(pid {holder(domain, lock_dir, '.run')}); unset ROS_DOMAIN_ID to get a free one"
+        )
     return [*held, run]
 
 
@@ -183,8 +189,9 @@ def for_run(env: dict[str, str]) -> tuple[int, list[IO[str]]]:
         run = lock(domain, kind=".run")
         if run is None:  # a run on an id handed down to it by the pool lock's holder
             fh.close()
-            raise DomainBusyError(f"ROS_DOMAIN_ID={domain} is in use by another slip-ukf-launch run "
-                                  f"(pid {holder(domain, kind='.run')})")
+            raise DomainBusyError(
+                f"ROS_DOMAIN_ID={domain} is in use by another slip-ukf-launch run (pid {holder(domain, kind='.run')})"
+            )
         return domain, [fh, run]
     if not given.isdigit() or int(given) > MAX_DOMAIN:
         raise DomainError(f"ROS_DOMAIN_ID={given!r}: expected an integer in 0-{MAX_DOMAIN}, or unset for a free one")
@@ -207,6 +214,8 @@ def for_run(env: dict[str, str]) -> tuple[int, list[IO[str]]]:
         for h in held:
             h.close()
         shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
-        raise DomainBusyError(f"ROS_DOMAIN_ID={domain} already has ROS 2 nodes that are not this run's ({shown}); "
-                              f"unset ROS_DOMAIN_ID to get a free one")
+        raise DomainBusyError(
+            f"ROS_DOMAIN_ID={domain} already has ROS 2 nodes that are not this run's ({shown}); "
+            f"unset ROS_DOMAIN_ID to get a free one"
+        )
     return domain, held

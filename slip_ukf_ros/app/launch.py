@@ -116,8 +116,14 @@ class Suite:
     """Starts the nodes, watches them, stops them."""
 
     def __init__(
-        self, out: Path, params: Path, env: dict[str, str], ready_timeout: float, timeout: float | None,
-        scheduling: str = "realtime", freerun: bool = False,
+        self,
+        out: Path,
+        params: Path,
+        env: dict[str, str],
+        ready_timeout: float,
+        timeout: float | None,
+        scheduling: str = "realtime",
+        freerun: bool = False,
     ):
         self.out, self.params, self.env = out, params, env
         self.scheduling, self.freerun = scheduling, freerun
@@ -212,8 +218,12 @@ class Suite:
         if "; published {" not in before or "Timeout (" not in after:  # no final report, or no guard
             return False
         self.teardown_killed.append(c.name)
-        print(f"slip-ukf-launch: warning: node '{c.name}' did not finish its teardown; it left by its "
-              f"guard (stacks in {c.log_path})", file=sys.stderr, flush=True)
+        print(
+            f"slip-ukf-launch: warning: node '{c.name}' did not finish its teardown; it left by its "
+            f"guard (stacks in {c.log_path})",
+            file=sys.stderr,
+            flush=True,
+        )
         return True
 
     def kill_hung_after_final(self) -> None:
@@ -227,8 +237,11 @@ class Suite:
                 c.signal(signal.SIGKILL)
                 c.proc.wait()
                 self.teardown_killed.append(c.name)
-                print(f"slip-ukf-launch: warning: node '{c.name}' hung after its final report; killed "
-                      f"(see {c.log_path})", file=sys.stderr, flush=True)
+                print(
+                    f"slip-ukf-launch: warning: node '{c.name}' hung after its final report; killed (see {c.log_path})",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     def stop(self) -> None:
         stop_children(self.children)
@@ -247,19 +260,27 @@ def recorded_sim_time(log_path: Path) -> float:
     except OSError:
         return 0.0
     found = [ln for ln in tail.splitlines() if ln.startswith(PROGRESS_PREFIX) and ln.endswith(" s")]
-    return float(found[-1][len(PROGRESS_PREFIX):-2]) if found else 0.0
+    return float(found[-1][len(PROGRESS_PREFIX) : -2]) if found else 0.0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="slip-ukf-launch", description=__doc__.splitlines()[0])
     cli.add_params_args(parser)
-    cli.add_out_args(parser, "output directory (bag/, logs/, params.yaml, metrics.json)",
-                     "allow reusing an existing run directory")
-    parser.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
-                        help="wall seconds for every node to match before the first step (default 60)")
+    cli.add_out_args(
+        parser, "output directory (bag/, logs/, params.yaml, metrics.json)", "allow reusing an existing run directory"
+    )
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wall seconds for every node to match before the first step (default 60)",
+    )
     parser.add_argument("--timeout", type=float, default=None, metavar="S", help="stop the run after S wall seconds")
     parser.add_argument(
-        "--scheduling", choices=("realtime", "normal"), default="realtime",
+        "--scheduling",
+        choices=("realtime", "normal"),
+        default="realtime",
         help="realtime (default): every node under SCHED_FIFO when permitted (root or CAP_SYS_NICE), "
         "else normal; normal: leave the scheduler alone",
     )
@@ -287,8 +308,11 @@ def claim_domain() -> tuple[int | None, list[IO[str]]]:
 def shared_topics(metrics: dict[str, Any]) -> list[str]:
     """Topics with more messages recorded than this run published: another run on the domain."""
     messages = metrics.get("messages") or {}
-    return [f"{t} ({m['recorded']} recorded, {m['published']} published)" for t, m in messages.items()
-            if m.get("published") is not None and m["recorded"] > m["published"]]
+    return [
+        f"{t} ({m['recorded']} recorded, {m['published']} published)"
+        for t, m in messages.items()
+        if m.get("published") is not None and m["recorded"] > m["published"]
+    ]
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -296,7 +320,8 @@ def _main(args: argparse.Namespace) -> int:
     if config.node("plant")["interface"] != "suite":
         raise UserError(
             f"plant.interface: {config.node('plant')['interface']!r} is a robot's topics, for nodes started by hand "
-            "(README 'On your robot'); slip-ukf-launch runs the suite: allowed plant.interface: suite")
+            "(README 'On your robot'); slip-ukf-launch runs the suite: allowed plant.interface: suite"
+        )
     domain, locks = claim_domain()
     if domain is None:
         return EXIT_FAILED
@@ -333,8 +358,9 @@ def _run(args: argparse.Namespace, config: Config, domain: int) -> int:
         print(f"slip-ukf-launch: ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, logs in {out / 'logs'}", flush=True)
         suite.start()
         try:
-            with progress.bar(config.shared["duration"], "slip-ukf-launch", unit="s", quiet=args.quiet,
-                              bar_format=PROGRESS_FORMAT) as bar:
+            with progress.bar(
+                config.shared["duration"], "slip-ukf-launch", unit="s", quiet=args.quiet, bar_format=PROGRESS_FORMAT
+            ) as bar:
                 suite.progress = bar
                 suite.watch()
         except RunFailedError as exc:
@@ -364,8 +390,11 @@ def _finish_partial(out: Path, config: Config, interrupted: int | None, failure:
     fill_published(metrics, out / "logs")
     metrics.setdefault("timing", {})["launch_wall_s"] = wall
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    counts = "every published message recorded" if metrics.get("messages_complete") else (
-        "bag counts differ from published counts (a node died without its final status)")
+    counts = (
+        "every published message recorded"
+        if metrics.get("messages_complete")
+        else ("bag counts differ from published counts (a node died without its final status)")
+    )
     if interrupted is not None:
         print(f"slip-ukf-launch: interrupted ({why}); bag in {bag}: {counts}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -385,8 +414,11 @@ def _finish_completed(out: Path, config: Config, domain: int, teardown_killed: l
         metrics["status"], metrics["reason"] = "failed", f"ROS_DOMAIN_ID={domain} shared with another run"
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if shared:
-        print(f"slip-ukf-launch: error: ROS_DOMAIN_ID={domain} was shared with another run: {', '.join(shared[:3])}; "
-              f"the bag in {bag} mixes both", file=sys.stderr)
+        print(
+            f"slip-ukf-launch: error: ROS_DOMAIN_ID={domain} was shared with another run: {', '.join(shared[:3])}; "
+            f"the bag in {bag} mixes both",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     te, sr = metrics["tracking_error"], metrics["slip_rmse"]
     rt = metrics["timing"]["round_trip_ms"]

@@ -40,9 +40,9 @@ from typing import Any
 from slip_ukf_ros.base.cli import UserError, run_cli
 from slip_ukf_ros.wire import msgs
 
-PROG = 'slip-ukf-replay'
+PROG = "slip-ukf-replay"
 BUSY_WAIT_S = 0.002  # the last part of every wait is a busy wait on perf_counter
-LATCHED = ('/reference_path', *msgs.VIEWER_LATCHED)
+LATCHED = ("/reference_path", *msgs.VIEWER_LATCHED)
 
 
 @dataclass
@@ -60,7 +60,7 @@ class Schedule:
     def topics(self) -> list[str]:
         seen = {t for _, _, m in self.instants for t, _ in m}
         if any(c is not None for _, c, _ in self.instants):
-            seen.add('/clock')
+            seen.add("/clock")
         return sorted(seen)
 
 
@@ -79,20 +79,23 @@ def load_schedule(path: str | Path, topics: list[str] | None = None, clock: bool
     else:
         missing = [t for t in topics if t not in types]
         if missing:
-            raise BagError(f'{bag}: no such topics in the bag: {", ".join(missing)}')
+            raise BagError(f"{bag}: no such topics in the bag: {', '.join(missing)}")
     raw.sort(key=lambda r: r[1])  # stable: one instant keeps the recorded order
     store = msgs.rosbags_resolver().typestore
-    clock_type = msgs.TOPICS['/clock']
+    clock_type = msgs.TOPICS["/clock"]
     instants: list[tuple[int, bytes | None, list[tuple[str, bytes]]]] = []
     for topic, t_ns, data in raw:
         if not instants or instants[-1][0] != t_ns:
-            c = bytes(store.serialize_cdr(msgs.clock(msgs.rosbags_resolver(), t_ns * 1e-9), clock_type)) \
-                if clock else None
+            c = (
+                bytes(store.serialize_cdr(msgs.clock(msgs.rosbags_resolver(), t_ns * 1e-9), clock_type))
+                if clock
+                else None
+            )
             instants.append((t_ns, c, []))
-        if topic != '/clock' or not clock:  # the generated clock replaces the recorded one
+        if topic != "/clock" or not clock:  # the generated clock replaces the recorded one
             instants[-1][2].append((topic, data))
     if clock:
-        types['/clock'] = clock_type
+        types["/clock"] = clock_type
     return Schedule(types, instants)
 
 
@@ -100,19 +103,31 @@ def qos_for(topic: str, as_fast_as_possible: bool) -> Any:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     if topic in LATCHED:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
     if as_fast_as_possible:
-        return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_ALL,
+            depth=1000,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
 
 
 class Replayer:
     """One rclpy node with a raw publisher per replayed topic."""
 
-    def __init__(self, schedule: Schedule, rate: float, node_name: str = 'replay'):
+    def __init__(self, schedule: Schedule, rate: float, node_name: str = "replay"):
         import rclpy
 
         self.rclpy = rclpy
@@ -125,7 +140,7 @@ class Replayer:
             try:
                 cls = resolve(schedule.types[topic])
             except (ImportError, AttributeError) as exc:
-                raise UserError(f'{topic}: message type {schedule.types[topic]} not available ({exc})') from None
+                raise UserError(f"{topic}: message type {schedule.types[topic]} not available ({exc})") from None
             self.pubs[topic] = self.node.create_publisher(cls, topic, qos_for(topic, rate <= 0))
         self.published = 0
         self.executor: Any = None
@@ -141,7 +156,7 @@ class Replayer:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         def seen(raw: bytes) -> None:
-            sec, nsec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
+            sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
             self.synced_ns = max(self.synced_ns, sec * 1_000_000_000 + nsec)
 
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -179,7 +194,7 @@ class Replayer:
 
     def play_once(self, stop: list[int], ack_every: int = 0) -> None:
         pubs = self.pubs
-        clock_pub = pubs.get('/clock')
+        clock_pub = pubs.get("/clock")
         instants = self.schedule.instants
         if not instants:
             return
@@ -204,8 +219,11 @@ class Replayer:
                 self.wait_acked(timeout=30.0)
             if self.executor is not None and not self.wait_synced(t_ns, self.sync_timeout):
                 if self.sync_timeouts == 1:
-                    print(f'{PROG}: warning: nothing stamped {t_ns * 1e-9:.3f} s on {self.sync_topic} within '
-                          f'{self.sync_timeout:g} s; going on (every miss counted)', file=sys.stderr)
+                    print(
+                        f"{PROG}: warning: nothing stamped {t_ns * 1e-9:.3f} s on {self.sync_topic} within "
+                        f"{self.sync_timeout:g} s; going on (every miss counted)",
+                        file=sys.stderr,
+                    )
 
     def _publish(self, pub: Any, data: bytes) -> None:
         """Publish; a keep-all writer whose history is full (a subscriber far behind) refuses after
@@ -240,11 +258,11 @@ def fast_heartbeat_profile(period_s: float = 0.01) -> Path | None:
 
     if processes.has_user_profile(os.environ):
         return None
-    if 'fastrtps' not in os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp'):
+    if "fastrtps" not in os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"):
         return None
-    fd, name = tempfile.mkstemp(prefix='slip_ukf_replay_', suffix='.xml')
+    fd, name = tempfile.mkstemp(prefix="slip_ukf_replay_", suffix=".xml")
     os.close(fd)
-    processes.install_heartbeat_profile(os.environ, Path(name), period_s, 'slip_ukf_replay_writer')
+    processes.install_heartbeat_profile(os.environ, Path(name), period_s, "slip_ukf_replay_writer")
     import atexit
 
     atexit.register(lambda: Path(name).unlink(missing_ok=True))
@@ -258,55 +276,89 @@ def realtime_priority(priority: int = 10) -> str:
 
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return 'SCHED_FIFO'
+        return "SCHED_FIFO"
     except (AttributeError, OSError, PermissionError):
         pass
     try:
         os.nice(-10)
-        return 'nice -10'
+        return "nice -10"
     except (AttributeError, OSError, PermissionError):
-        print(f'{PROG}: warning: --realtime: not permitted to raise the priority', file=sys.stderr)
-        return 'none'
+        print(f"{PROG}: warning: --realtime: not permitted to raise the priority", file=sys.stderr)
+        return "none"
 
 
 def parse_rate(text: str) -> float:
-    if text.strip().lower() in ('max', 'inf', 'fast'):
+    if text.strip().lower() in ("max", "inf", "fast"):
         return 0.0
     try:
         rate = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f'--rate: expected a positive number or "max", got {text!r}') from None
-    if not rate >= 0 or rate == float('inf'):
+    if not rate >= 0 or rate == float("inf"):
         raise argparse.ArgumentTypeError(f'--rate: expected a positive number or "max", got {text!r}')
     return rate
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog='\n'.join(__doc__.splitlines()[2:]))
-    parser.add_argument('bag', help='rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)')
-    parser.add_argument('--rate', type=parse_rate, default=1.0, metavar='X',
-                        help='time scale (1 = recorded timing); "max" or 0 = as fast as subscribers keep up')
-    parser.add_argument('--topics', nargs='+', metavar='T', help='replay only these topics')
-    parser.add_argument('--loop', action='store_true', help='start again at the end (until interrupted)')
-    parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
-    parser.add_argument('--wait-subscribers', type=int, default=None, metavar='N',
-                        help='wait until every replayed topic has N subscribers (default: 1 with --rate max, else 0)')
-    parser.add_argument('--wait-timeout', type=float, default=10.0, metavar='S', help='at most this long (s)')
-    parser.add_argument('--delay', type=float, default=0.5, metavar='S',
-                        help='seconds for discovery before the first message when not waiting for subscribers')
-    parser.add_argument('--ack-every', type=int, default=0, metavar='K',
-                        help='with --rate max: also wait for acknowledgements every K instants (0: only at the end)')
-    parser.add_argument('--sync-topic', metavar='T',
-                        help='lock-step: after each instant t wait for a message stamped t on T (e.g. /slip_ukf/slip)')
-    parser.add_argument('--sync-timeout', type=float, default=5.0, metavar='S', help='wait at most S s per instant')
-    parser.add_argument('--linger', type=float, default=0.0, metavar='S',
-                        help='keep the publishers S s after the end (slow subscribers finish processing)')
-    parser.add_argument('--realtime', action='store_true',
-                        help='run with SCHED_FIFO priority (or a lower nice value) for tighter timing, if allowed')
-    parser.add_argument('--node-name', default='replay', help='name of the replay node')
-    parser.add_argument('--debug', action='store_true', help='show tracebacks')
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(__doc__.splitlines()[2:]),
+    )
+    parser.add_argument("bag", help="rosbag2 directory, bare .mcap, or run directory (run.mcap or bag/)")
+    parser.add_argument(
+        "--rate",
+        type=parse_rate,
+        default=1.0,
+        metavar="X",
+        help='time scale (1 = recorded timing); "max" or 0 = as fast as subscribers keep up',
+    )
+    parser.add_argument("--topics", nargs="+", metavar="T", help="replay only these topics")
+    parser.add_argument("--loop", action="store_true", help="start again at the end (until interrupted)")
+    parser.add_argument("--no-clock", action="store_true", help="do not publish /clock")
+    parser.add_argument(
+        "--wait-subscribers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="wait until every replayed topic has N subscribers (default: 1 with --rate max, else 0)",
+    )
+    parser.add_argument("--wait-timeout", type=float, default=10.0, metavar="S", help="at most this long (s)")
+    parser.add_argument(
+        "--delay",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="seconds for discovery before the first message when not waiting for subscribers",
+    )
+    parser.add_argument(
+        "--ack-every",
+        type=int,
+        default=0,
+        metavar="K",
+        help="with --rate max: also wait for acknowledgements every K instants (0: only at the end)",
+    )
+    parser.add_argument(
+        "--sync-topic",
+        metavar="T",
+        help="lock-step: after each instant t wait for a message stamped t on T (e.g. /slip_ukf/slip)",
+    )
+    parser.add_argument("--sync-timeout", type=float, default=5.0, metavar="S", help="wait at most S s per instant")
+    parser.add_argument(
+        "--linger",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="keep the publishers S s after the end (slow subscribers finish processing)",
+    )
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run with SCHED_FIFO priority (or a lower nice value) for tighter timing, if allowed",
+    )
+    parser.add_argument("--node-name", default="replay", help="name of the replay node")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
 
@@ -322,14 +374,14 @@ def _main(args: argparse.Namespace) -> int:
     except BagError as exc:
         raise UserError(str(exc)) from None
     if not schedule.instants:
-        raise UserError(f'{args.bag}: nothing to replay')
+        raise UserError(f"{args.bag}: nothing to replay")
     if args.realtime:
         realtime_priority()
     fast_heartbeat_profile()
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=['--ros-args'], signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=["--ros-args"], signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _f: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     player = None
@@ -338,15 +390,18 @@ def _main(args: argparse.Namespace) -> int:
         if args.sync_topic:
             typename = schedule.types.get(args.sync_topic) or msgs.TOPICS.get(args.sync_topic)
             if typename is None:
-                raise UserError(f'--sync-topic {args.sync_topic}: unknown message type')
+                raise UserError(f"--sync-topic {args.sync_topic}: unknown message type")
             player.sync_on(args.sync_topic, typename)
             player.sync_timeout = args.sync_timeout
         want = args.wait_subscribers if args.wait_subscribers is not None else (1 if args.rate <= 0 else 0)
         if want > 0:
             if not player.wait_subscribers(want, args.wait_timeout):
                 counts = {t: p.get_subscription_count() for t, p in player.pubs.items()}
-                print(f'{PROG}: warning: not every topic has {want} subscriber(s) after {args.wait_timeout:g} s '
-                      f'({counts}); replaying anyway', file=sys.stderr)
+                print(
+                    f"{PROG}: warning: not every topic has {want} subscriber(s) after {args.wait_timeout:g} s "
+                    f"({counts}); replaying anyway",
+                    file=sys.stderr,
+                )
         else:
             time.sleep(max(0.0, args.delay))
         tic = time.perf_counter()
@@ -361,12 +416,15 @@ def _main(args: argparse.Namespace) -> int:
         if args.linger > 0 and not stop:
             time.sleep(args.linger)
         if not acked:
-            print(f'{PROG}: warning: not every subscriber acknowledged every message', file=sys.stderr)
-        rate = 'max' if args.rate <= 0 else f'{args.rate:g}'
-        sync = f', {player.sync_timeouts} sync timeouts' if args.sync_topic else ''
-        sync += f', {player.blocked} publishes retried (subscriber behind)' if player.blocked else ''
-        print(f'{PROG}: {player.published} messages ({len(schedule.topics)} topics, {rounds} round(s)) '
-              f'in {wall:.2f} s wall at rate {rate}{sync}' + (' (interrupted)' if stop else ''), flush=True)
+            print(f"{PROG}: warning: not every subscriber acknowledged every message", file=sys.stderr)
+        rate = "max" if args.rate <= 0 else f"{args.rate:g}"
+        sync = f", {player.sync_timeouts} sync timeouts" if args.sync_topic else ""
+        sync += f", {player.blocked} publishes retried (subscriber behind)" if player.blocked else ""
+        print(
+            f"{PROG}: {player.published} messages ({len(schedule.topics)} topics, {rounds} round(s)) "
+            f"in {wall:.2f} s wall at rate {rate}{sync}" + (" (interrupted)" if stop else ""),
+            flush=True,
+        )
         return 0
     finally:
         rclpy.try_shutdown()  # first (DESIGN.md: EventsExecutor)
@@ -376,5 +434,5 @@ def _main(args: argparse.Namespace) -> int:
             signal.signal(s, h)
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

@@ -41,8 +41,11 @@ def series_from_log(log: RunLog, estimator: Any = None) -> RunSeries:
     return RunSeries(log.t, log.reference[:, :3], log.pose, log.x_hat, log.P, x_true, log.nis, log.axle, dof, updates)
 
 
-def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[Any], Any] | None = None,
-                   ) -> tuple[RunLog, dict]:
+def run_experiment(
+    config: Config,
+    quiet: bool = True,
+    plant_wrapper: Callable[[Any], Any] | None = None,
+) -> tuple[RunLog, dict]:
     """Run one experiment in-process; return its log and its metrics (CONTRACT metrics.json).
     ``quiet=False``: a progress bar of the steps on stderr (when it is a terminal).
     ``plant_wrapper``: wraps the plant of the per-step loop (a campaign's per-draw deadline).
@@ -71,12 +74,18 @@ def run_experiment(config: Config, quiet: bool = True, plant_wrapper: Callable[[
     log, diverged = divergence.settle(log, guard.divergence)
     log.readings = sensor_readings(config, params, log, plant)
     simulated = config.shared["duration"] if diverged is None else float(log.t[-1])  # s
-    timing = Timing(wall_s=log.wall_s, duration_s=simulated,
-                    ukf_step_us_median=float(np.median(log.ukf_step_s) * 1e6))
+    timing = Timing(wall_s=log.wall_s, duration_s=simulated, ukf_step_us_median=float(np.median(log.ukf_step_s) * 1e6))
     metrics = report.build(
-        series_from_log(log, estimator), steady_start(config), timing, config,
-        steps=steps, missed_steps=0, repairs=log.repairs, saturated_steps=log.saturated_steps,
-        backend=config.node("plant")["backend"], trajectory=config.node("trajectory")["shape"],
+        series_from_log(log, estimator),
+        steady_start(config),
+        timing,
+        config,
+        steps=steps,
+        missed_steps=0,
+        repairs=log.repairs,
+        saturated_steps=log.saturated_steps,
+        backend=config.node("plant")["backend"],
+        trajectory=config.node("trajectory")["shape"],
         **outcome(diverged),
     )
     metrics.update(run_health.sim_figures(log, config))  # nis_check, traction
@@ -111,8 +120,15 @@ def fused_loop(plant, estimator: EstimatorStep, control: ControllerStep, steps: 
     if not closed_loop.covers(estimator, control):
         return None
     inputs = closed_loop.OdeInputs(
-        plant.params, plant.dt, np.concatenate([plant.initial_pose, np.zeros(2)]), plant.noise_std, plant.rng,
-        plant.slip_left, plant.slip_right, plant.effort_limit)
+        plant.params,
+        plant.dt,
+        np.concatenate([plant.initial_pose, np.zeros(2)]),
+        plant.noise_std,
+        plant.rng,
+        plant.slip_left,
+        plant.slip_right,
+        plant.effort_limit,
+    )
     return closed_loop.run_fused(inputs, estimator, control, steps)
 
 
@@ -165,8 +181,14 @@ def _main(args: argparse.Namespace) -> int:
     from slip_ukf_ros.bag.runlog import write_run_mcap
 
     try:
-        write_run_mcap(log, out / "run.mcap", config, robot_params(config.shared), extra=applied_messages(log),
-                       overwrite=args.overwrite)
+        write_run_mcap(
+            log,
+            out / "run.mcap",
+            config,
+            robot_params(config.shared),
+            extra=applied_messages(log),
+            overwrite=args.overwrite,
+        )
     except OSError as exc:
         raise disk_full(exc, out, metrics) from None
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -203,8 +225,12 @@ def disk_full(exc: OSError, out: Path, metrics: dict) -> OSError:
         (out / "metrics.json").write_text(json.dumps({**metrics, "run_mcap": note}, indent=2) + "\n")
     except OSError:
         pass  # no room for it either: the bag's chunks are what is left
-    return OSError(exc.errno, f"{exc.strerror} after {size} bytes; the steps written are readable "
-                   f"(slip-ukf-analyze {out} --repair for other readers)", str(bag))
+    return OSError(
+        exc.errno,
+        f"{exc.strerror} after {size} bytes; the steps written are readable "
+        f"(slip-ukf-analyze {out} --repair for other readers)",
+        str(bag),
+    )
 
 
 def _fmt(x: float | None) -> str:

@@ -87,9 +87,7 @@ def parse_grid(specs: list[str], zips: list[tuple[int, str]] | None = None) -> l
             raise ConfigError(f"--zip {spec!r}: must follow a --set-grid")
         keys, steps = axes[index]
         if len(values) != len(steps):
-            raise ConfigError(
-                f"--zip {spec!r}: {len(values)} values, but --set-grid {keys[0]} has {len(steps)}"
-            )
+            raise ConfigError(f"--zip {spec!r}: {len(values)} values, but --set-grid {keys[0]} has {len(steps)}")
         axes[index] = ([*keys, key], [(*s, v) for s, v in zip(steps, values, strict=True)])
     seen: set[str] = set()
     for keys, _ in axes:
@@ -241,7 +239,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--set-grid", action=_GridAction, dest="set_grid", default=[], required=True, metavar="NODE.PARAM=V1,V2,..."
     )
     parser.add_argument(
-        "--zip", action=_GridAction, dest="zip", default=[], metavar="NODE.PARAM=V1,V2,...",
+        "--zip",
+        action=_GridAction,
+        dest="zip",
+        default=[],
+        metavar="NODE.PARAM=V1,V2,...",
         help="vary this parameter together with the --set-grid before it (same number of values)",
     )
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
@@ -298,8 +300,10 @@ def _main(args: argparse.Namespace) -> int:
         write_tables(rows, out, [key for keys, _ in axes for key in keys])
         plot_sweep(rows, [keys for keys, _ in axes], out)
     if interrupted:
-        print(f"slip-ukf-sweep: interrupted; {len(rows)}/{len(points)} runs finished (kept in {out / 'runs'})",
-              file=sys.stderr)
+        print(
+            f"slip-ukf-sweep: interrupted; {len(rows)}/{len(points)} runs finished (kept in {out / 'runs'})",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     for message in failures:
         print(f"slip-ukf-sweep: run failed: {message}", file=sys.stderr)
@@ -347,8 +351,9 @@ def _execute(args: argparse.Namespace, params: str, points: list[GridPoint], out
     return results, failures, False
 
 
-def _execute_sim(args: argparse.Namespace, params: str, points: list[GridPoint],
-                 out: Path) -> tuple[dict, list[str], bool]:
+def _execute_sim(
+    args: argparse.Namespace, params: str, points: list[GridPoint], out: Path
+) -> tuple[dict, list[str], bool]:
     """``--via sim``: the points run in-process on the campaign engine (:mod:`slip_ukf_ros.app.campaign.engine`:
     a local pool of ``--jobs`` worker processes, or the Dask cluster at ``--scheduler``), each writing
     its ``run.mcap`` and ``metrics.json`` as ``slip-ukf-sim`` does; nothing per run starts a process."""
@@ -373,8 +378,9 @@ def _execute_sim(args: argparse.Namespace, params: str, points: list[GridPoint],
         run_dir.mkdir(parents=True)
         (run_dir / STAMP).write_text(json.dumps(point_stamp(params, overrides, "sim"), indent=2) + "\n")
         tasks.append(DrawTask(p.index, params, tuple(overrides), (), math.inf, str(run_dir)))
-    bar = tqdm(total=len(points), initial=len(results), desc="sweep", unit="run", disable=args.no_progress,
-               file=sys.stderr)
+    bar = tqdm(
+        total=len(points), initial=len(results), desc="sweep", unit="run", disable=args.no_progress, file=sys.stderr
+    )
 
     def on_row(row: dict) -> None:
         k = row["draw"]

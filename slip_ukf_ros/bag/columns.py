@@ -37,8 +37,8 @@ from slip_ukf_ros.bag.reader import BagSeries
 from slip_ukf_ros.core import angles
 from slip_ukf_ros.wire import msgs
 
-_U32 = struct.Struct('<I')
-_I32U32 = struct.Struct('<iI')
+_U32 = struct.Struct("<I")
+_I32U32 = struct.Struct("<iI")
 
 
 # --------------------------------------------------------------------------- CDR layout cursor
@@ -47,7 +47,7 @@ _I32U32 = struct.Struct('<iI')
 class _Cursor:
     """Walks one little-endian CDR message: offsets of float64 fields, structure byte ranges."""
 
-    __slots__ = ('b', 'p', 'structure')
+    __slots__ = ("b", "p", "structure")
 
     def __init__(self, b: memoryview | bytes) -> None:
         self.b = b
@@ -68,7 +68,7 @@ class _Cursor:
         n = self.u32()
         s = self.p
         if n == 0 or s + n > len(self.b):
-            raise BagError('bad CDR string')
+            raise BagError("bad CDR string")
         self.structure.append((s, s + n))
         self.p += n
         return bytes(self.b[s : s + n - 1]).decode()
@@ -94,21 +94,21 @@ class _Cursor:
 def _odometry_layout(c: _Cursor) -> dict[str, Any]:
     c.header()
     c.string()  # child_frame_id
-    return {'f': c.f64(85)}  # pose 7, pose cov 36, twist 6, twist cov 36
+    return {"f": c.f64(85)}  # pose 7, pose cov 36, twist 6, twist cov 36
 
 
 def _joint_state_layout(c: _Cursor) -> dict[str, Any]:
     c.header()
     names = [c.string() for _ in range(c.u32())]
-    out: dict[str, Any] = {'names': names}
-    for fld in ('position', 'velocity', 'effort'):
+    out: dict[str, Any] = {"names": names}
+    for fld in ("position", "velocity", "effort"):
         out[fld] = c.f64_seq()
     return out
 
 
 def _wrench_layout(c: _Cursor) -> dict[str, Any]:
     c.header()
-    return {'f': c.f64(6)}
+    return {"f": c.f64(6)}
 
 
 def _multiarray_layout(c: _Cursor) -> dict[str, Any]:
@@ -117,7 +117,7 @@ def _multiarray_layout(c: _Cursor) -> dict[str, Any]:
         c.string()
         dims.append((c.u32(), c.u32()))
     off = c.u32()
-    return {'dims': dims, 'data_offset': off, 'data': c.f64_seq()}
+    return {"dims": dims, "data_offset": off, "data": c.f64_seq()}
 
 
 def _clock_layout(c: _Cursor) -> dict[str, Any]:
@@ -126,24 +126,24 @@ def _clock_layout(c: _Cursor) -> dict[str, Any]:
 
 
 _LAYOUTS = {
-    'nav_msgs/msg/Odometry': _odometry_layout,
-    'sensor_msgs/msg/JointState': _joint_state_layout,
-    'geometry_msgs/msg/WrenchStamped': _wrench_layout,
-    'std_msgs/msg/Float64MultiArray': _multiarray_layout,
-    'rosgraph_msgs/msg/Clock': _clock_layout,
+    "nav_msgs/msg/Odometry": _odometry_layout,
+    "sensor_msgs/msg/JointState": _joint_state_layout,
+    "geometry_msgs/msg/WrenchStamped": _wrench_layout,
+    "std_msgs/msg/Float64MultiArray": _multiarray_layout,
+    "rosgraph_msgs/msg/Clock": _clock_layout,
 }
 
 
 def _f64_cols(A: np.ndarray, off: int, n: int) -> np.ndarray:
     """(rows, n) float64 starting at byte ``off`` of every row of the uint8 matrix ``A``."""
-    return np.ascontiguousarray(A[:, off : off + 8 * n]).view('<f8').reshape(len(A), n)
+    return np.ascontiguousarray(A[:, off : off + 8 * n]).view("<f8").reshape(len(A), n)
 
 
 def _stamps(A: np.ndarray) -> np.ndarray:
     """(rows, 2) int64 (sec, nanosec) at bytes 4..12 (header stamp or Clock value)."""
     raw = np.ascontiguousarray(A[:, 4:12])
-    sec = raw[:, 0:4].copy().view('<i4').reshape(-1).astype(np.int64)
-    nsec = raw[:, 4:8].copy().view('<u4').reshape(-1).astype(np.int64)
+    sec = raw[:, 0:4].copy().view("<i4").reshape(-1).astype(np.int64)
+    nsec = raw[:, 4:8].copy().view("<u4").reshape(-1).astype(np.int64)
     return np.stack([sec, nsec], axis=1)
 
 
@@ -153,7 +153,7 @@ def _stamps(A: np.ndarray) -> np.ndarray:
 def _joint_cols(A: np.ndarray, lay: dict[str, Any], fld: str, names: Iterable[str]) -> np.ndarray:
     """(rows, len(names)) of JointState field ``fld`` per wanted joint; NaN if absent or empty."""
     off, n = lay[fld]
-    have = lay['names']
+    have = lay["names"]
     names = list(names)
     out = np.full((len(A), len(names)), np.nan)
     if n != len(have) or n == 0:
@@ -166,34 +166,34 @@ def _joint_cols(A: np.ndarray, lay: dict[str, Any], fld: str, names: Iterable[st
 
 
 def _decode_odometry(A: np.ndarray, lay: dict[str, Any]) -> dict[str, np.ndarray]:
-    F = _f64_cols(A, lay['f'], 85)
+    F = _f64_cols(A, lay["f"], 85)
     yaw = angles.quaternion_yaws(F[:, 3:7])
     i, j = msgs.POSE_COV_INDEX, msgs.TWIST_COV_INDEX
     pc = F[:, 7:43].reshape(-1, 6, 6)
     tc = F[:, 49:85].reshape(-1, 6, 6)
     return {
-        'orientation': F[:, 3:7].copy(),
-        'pose': np.column_stack([F[:, 0], F[:, 1], yaw]),
-        'twist': np.column_stack([F[:, 43], F[:, 48]]),
-        'pose_cov': pc[:, i][:, :, i],
-        'twist_cov': tc[:, j][:, :, j],
+        "orientation": F[:, 3:7].copy(),
+        "pose": np.column_stack([F[:, 0], F[:, 1], yaw]),
+        "twist": np.column_stack([F[:, 43], F[:, 48]]),
+        "pose_cov": pc[:, i][:, :, i],
+        "twist_cov": tc[:, j][:, :, j],
     }
 
 
 def _decode_wrench(A: np.ndarray, lay: dict[str, Any]) -> dict[str, np.ndarray]:
-    return {'tau': _f64_cols(A, lay['f'], 6)[:, 4].copy()}
+    return {"tau": _f64_cols(A, lay["f"], 6)[:, 4].copy()}
 
 
 def _decode_covariance(A: np.ndarray, lay: dict[str, Any]) -> dict[str, np.ndarray]:
-    dims = lay['dims']
+    dims = lay["dims"]
     if len(dims) != 2:
-        raise BagError(f'/slip_ukf/covariance: expected a 2-D layout, got {len(dims)} dims')
+        raise BagError(f"/slip_ukf/covariance: expected a 2-D layout, got {len(dims)} dims")
     n, m = dims[0][0], dims[1][0]
-    off, count = lay['data']
-    d0 = lay['data_offset']
+    off, count = lay["data"]
+    d0 = lay["data_offset"]
     if d0 + n * m > count:
-        raise BagError('/slip_ukf/covariance: data shorter than its layout')
-    return {'P': _f64_cols(A, off + 8 * d0, n * m).reshape(-1, n, m)}
+        raise BagError("/slip_ukf/covariance: data shorter than its layout")
+    return {"P": _f64_cols(A, off + 8 * d0, n * m).reshape(-1, n, m)}
 
 
 def _joints(spec: dict[str, tuple[str, tuple[str, ...]]]):
@@ -201,7 +201,7 @@ def _joints(spec: dict[str, tuple[str, tuple[str, ...]]]):
         out = {}
         for key, (fld, names) in spec.items():
             cols = _joint_cols(A, lay, fld, names)
-            out[key] = cols[:, 0] if len(names) == 1 and key == 'torso' else cols
+            out[key] = cols[:, 0] if len(names) == 1 and key == "torso" else cols
         return out
 
     return decode
@@ -209,29 +209,34 @@ def _joints(spec: dict[str, tuple[str, tuple[str, ...]]]):
 
 _W = msgs.WHEEL_JOINTS
 _DECODERS: dict[str, Any] = {
-    '/clock': lambda A, lay: {},
-    '/odom': _decode_odometry,
-    '/reference': _decode_odometry,
-    '/slip_ukf/odom': _decode_odometry,
-    '/ground_truth/odom': _decode_odometry,
-    '/joint_states': _joints({'omega': ('velocity', _W), 'torso': ('position', (msgs.TORSO_JOINT,))}),
-    '/wheel_left/torque': _decode_wrench,
-    '/wheel_right/torque': _decode_wrench,
-    '/slip_ukf/slip': _joints({'i': ('position', _W), 'var': ('velocity', _W)}),
-    '/slip_ukf/joint_states': _joints({'omega': ('velocity', _W)}),
-    '/slip_ukf/covariance': _decode_covariance,
-    '/ground_truth/slip': _joints({'i': ('position', _W)}),
-    '/slip_ukf/applied_torque': _joints({'tau': ('effort', _W)}),  # the plant's (robot_msgs.applied_torque)
-    '/ground_truth/joint_states': _joints({'omega': ('velocity', _W), 'slip_velocity': ('effort', _W)}),
+    "/clock": lambda A, lay: {},
+    "/odom": _decode_odometry,
+    "/reference": _decode_odometry,
+    "/slip_ukf/odom": _decode_odometry,
+    "/ground_truth/odom": _decode_odometry,
+    "/joint_states": _joints({"omega": ("velocity", _W), "torso": ("position", (msgs.TORSO_JOINT,))}),
+    "/wheel_left/torque": _decode_wrench,
+    "/wheel_right/torque": _decode_wrench,
+    "/slip_ukf/slip": _joints({"i": ("position", _W), "var": ("velocity", _W)}),
+    "/slip_ukf/joint_states": _joints({"omega": ("velocity", _W)}),
+    "/slip_ukf/covariance": _decode_covariance,
+    "/ground_truth/slip": _joints({"i": ("position", _W)}),
+    "/slip_ukf/applied_torque": _joints({"tau": ("effort", _W)}),  # the plant's (robot_msgs.applied_torque)
+    "/ground_truth/joint_states": _joints({"omega": ("velocity", _W), "slip_velocity": ("effort", _W)}),
 }
-_STAMPED = {t for t in _DECODERS if t != '/slip_ukf/covariance'}
+_STAMPED = {t for t in _DECODERS if t != "/slip_ukf/covariance"}
 
 
 class _Rows:
     """The CDR messages of one topic: a list of buffers, or (start, length) into one big buffer."""
 
-    def __init__(self, datas: list[memoryview] | None = None, big: np.ndarray | None = None,
-                 starts: np.ndarray | None = None, lengths: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        datas: list[memoryview] | None = None,
+        big: np.ndarray | None = None,
+        starts: np.ndarray | None = None,
+        lengths: np.ndarray | None = None,
+    ) -> None:
         self.datas, self.big, self.starts = datas, big, starts
         if datas is not None:
             lengths = np.fromiter((len(d) for d in datas), dtype=np.int64, count=len(datas))
@@ -249,7 +254,7 @@ class _Rows:
     def matrix(self, rows: np.ndarray, L: int) -> np.ndarray:
         """(len(rows), L) uint8 of the given rows, all of length L."""
         if self.datas is not None:
-            return np.frombuffer(b''.join(self.datas[k] for k in rows), dtype=np.uint8).reshape(len(rows), L)
+            return np.frombuffer(b"".join(self.datas[k] for k in rows), dtype=np.uint8).reshape(len(rows), L)
         return np.lib.stride_tricks.sliding_window_view(self.big, L)[self.starts[rows]]  # copies n x L bytes
 
 
@@ -266,7 +271,7 @@ def _groups(datas: _Rows, typename: str) -> list[tuple[np.ndarray, np.ndarray, d
         A = datas.matrix(rows, int(L))
         while len(rows):
             first = A[0].tobytes()
-            if len(first) < 12 or first[:2] != b'\x00\x01':
+            if len(first) < 12 or first[:2] != b"\x00\x01":
                 out.append((rows[:1], A[:1], None))
                 rows, A = rows[1:], A[1:]
                 continue
@@ -274,7 +279,7 @@ def _groups(datas: _Rows, typename: str) -> list[tuple[np.ndarray, np.ndarray, d
             try:
                 lay = layout_of(c)
                 if c.p > len(first):
-                    raise BagError('short message')
+                    raise BagError("short message")
             except (BagError, struct.error, UnicodeDecodeError):
                 out.append((rows[:1], A[:1], None))
                 rows, A = rows[1:], A[1:]
@@ -303,9 +308,9 @@ def _decode_topic(topic: str, typename: str, datas: _Rows, store: Any) -> dict[s
             col.add(reader.deserialize_cdr(store, datas.item(k), typename))
         arr = col.arrays()
         st = np.zeros((len(slow), 2), dtype=np.int64)
-        if 'stamp_ns' in arr:
-            st[:, 0], st[:, 1] = np.divmod(arr['stamp_ns'], 1_000_000_000)
-        parts.append((np.array(slow), st, {k: v for k, v in arr.items() if k not in ('t', 'stamp_ns')}))
+        if "stamp_ns" in arr:
+            st[:, 0], st[:, 1] = np.divmod(arr["stamp_ns"], 1_000_000_000)
+        parts.append((np.array(slow), st, {k: v for k, v in arr.items() if k not in ("t", "stamp_ns")}))
     keys = parts[0][2].keys() if parts else _empty(topic).keys()
     out: dict[str, Any] = {}
     order = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
@@ -315,8 +320,8 @@ def _decode_topic(topic: str, typename: str, datas: _Rows, store: Any) -> dict[s
         out[key] = np.concatenate([p[2][key] for p in parts])[inv] if parts else _empty(topic)[key]
     st = np.concatenate([p[1] for p in parts])[inv] if parts else np.zeros((0, 2), dtype=np.int64)
     if topic in _STAMPED:
-        out['t'] = st[:, 0] + st[:, 1] * 1e-9
-        out['stamp_ns'] = st[:, 0] * 1_000_000_000 + st[:, 1]
+        out["t"] = st[:, 0] + st[:, 1] * 1e-9
+        out["stamp_ns"] = st[:, 0] * 1_000_000_000 + st[:, 1]
     return out
 
 
@@ -334,7 +339,7 @@ def _diagnostic_statuses(b: memoryview) -> tuple[int, int, dict[str, dict[str, A
         for _ in range(c.u32()):
             key = c.string()
             values[key] = c.string()
-        out[name] = {'level': int(level), 'message': message, 'hardware_id': hardware_id, 'values': values}
+        out[name] = {"level": int(level), "message": message, "hardware_id": hardware_id, "values": values}
     return sec, nsec, out
 
 
@@ -344,22 +349,26 @@ def _decode_diagnostics(datas: _Rows, store: Any) -> dict[str, Any]:
         d = datas.item(k)
         try:
             if d[1] != 1:
-                raise BagError('big-endian')
+                raise BagError("big-endian")
             sec, nsec, st = _diagnostic_statuses(d)
         except (BagError, struct.error, UnicodeDecodeError, IndexError):
-            msg = reader.deserialize_cdr(store, d, msgs.TOPICS['/diagnostics'])
+            msg = reader.deserialize_cdr(store, d, msgs.TOPICS["/diagnostics"])
             sec, nsec, st = msg.header.stamp.sec, msg.header.stamp.nanosec, msgs.diagnostics_to_dict(msg)
         stamps.append((sec, nsec))
         status.append(st)
     st = np.array(stamps, dtype=np.int64).reshape(-1, 2)
-    level = [max((s['level'] for s in d.values()), default=0) for d in status]
-    return {'t': st[:, 0] + st[:, 1] * 1e-9, 'stamp_ns': st[:, 0] * 1_000_000_000 + st[:, 1],
-            'level': np.array(level, dtype=np.int64), 'status': status}
+    level = [max((s["level"] for s in d.values()), default=0) for d in status]
+    return {
+        "t": st[:, 0] + st[:, 1] * 1e-9,
+        "stamp_ns": st[:, 0] * 1_000_000_000 + st[:, 1],
+        "level": np.array(level, dtype=np.int64),
+        "status": status,
+    }
 
 
 def _empty(topic: str) -> dict[str, np.ndarray]:
     col = reader.collector(topic)
-    return {k: v for k, v in col.arrays().items() if k not in ('t', 'stamp_ns')}
+    return {k: v for k, v in col.arrays().items() if k not in ("t", "stamp_ns")}
 
 
 def _linear_scan(path: Path, wanted: set[str] | None) -> tuple[Scan, dict[str, tuple[_Rows, np.ndarray]], bool]:
@@ -369,7 +378,7 @@ def _linear_scan(path: Path, wanted: set[str] | None) -> tuple[Scan, dict[str, t
     scan = Scan(mcap_file(path))
     truncated = False
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter('always', TruncatedBagWarning)
+        warnings.simplefilter("always", TruncatedBagWarning)
         chan: dict[int, tuple[list, list] | None] = {}
         for cid, t_ns, data in scan_records(path, scan):
             slot = chan.get(cid, ())
@@ -377,7 +386,8 @@ def _linear_scan(path: Path, wanted: set[str] | None) -> tuple[Scan, dict[str, t
                 topic = scan.channels[cid][0]
                 slot = chan[cid] = (
                     (datas.setdefault(topic, []), logs.setdefault(topic, []))
-                    if wanted is None or topic in wanted else None
+                    if wanted is None or topic in wanted
+                    else None
                 )
             if slot is not None:
                 slot[0].append(data)
@@ -405,8 +415,9 @@ class _LazyStore:
         return getattr(self.store, name)
 
 
-def read_run(path: str | Path, topics: Iterable[str] | None = None,
-             topic_map: dict[str, str] | None = None) -> BagSeries:
+def read_run(
+    path: str | Path, topics: Iterable[str] | None = None, topic_map: dict[str, str] | None = None
+) -> BagSeries:
     """Numpy series of a bag, as :func:`slip_ukf_ros.bag.reader.read_series` gives them, fast.
 
     ``topics`` restricts what is decoded (None: all; names after ``topic_map``). ``topic_map``
@@ -441,7 +452,7 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None,
     counts: dict[str, int] = {}
     for topic in sorted(names):
         ds, log_ns = rows.get(topic, (_Rows(datas=[]), np.zeros(0, dtype=np.int64)))
-        typename = types.get(topic, msgs.TOPICS.get(topic, ''))
+        typename = types.get(topic, msgs.TOPICS.get(topic, ""))
         if len(ds) and topic in _DECODERS and typename == msgs.TOPICS[topic]:
             arr = _decode_topic(topic, typename, ds, store)
         elif len(ds) and topic in msgs.STATUS_TOPICS and typename == msgs.TOPICS[topic]:
@@ -452,8 +463,8 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None,
                 col.add(reader.deserialize_cdr(store, ds.item(k), typename))
             arr = col.arrays()
         t_log = log_ns * 1e-9
-        out = {'t_log': t_log, 'log_ns': log_ns, **arr}
-        out.setdefault('t', t_log)
+        out = {"t_log": t_log, "log_ns": log_ns, **arr}
+        out.setdefault("t", t_log)
         series[topic] = out
         counts[topic] = len(log_ns)
     return BagSeries(path, series, counts, truncated)

@@ -39,11 +39,11 @@ from mcap.records import (
 )
 
 #: the 8 magic bytes that open and close an MCAP file (spec: "\x89MCAP0\r\n")
-MAGIC = b'\x89MCAP0\r\n'
-_MESSAGE_HEADER = struct.Struct('<BQHIQQ')  # Message record: opcode, length, channel, sequence, log, publish
+MAGIC = b"\x89MCAP0\r\n"
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # Message record: opcode, length, channel, sequence, log, publish
 _MESSAGE = int(Opcode.MESSAGE)
-_FOOTER_HEAD = struct.Struct('<BQQQ')  # Footer record up to its CRC: opcode, length, two offsets
-COMPRESSIONS = ('zstd', 'lz4', '')
+_FOOTER_HEAD = struct.Struct("<BQQQ")  # Footer record up to its CRC: opcode, length, two offsets
+COMPRESSIONS = ("zstd", "lz4", "")
 
 
 class FastMessageIndex(MessageIndex):
@@ -54,22 +54,22 @@ class FastMessageIndex(MessageIndex):
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
         stream.write4(len(self.records) * 16)
-        stream.write(np.array(self.records, dtype='<u8').reshape(-1, 2).tobytes())
+        stream.write(np.array(self.records, dtype="<u8").reshape(-1, 2).tobytes())
         stream.finish_record()
 
 
 def _compressor(compression: str) -> Any:
     """``bytes -> bytes`` of a chunk compression ('zstd', 'lz4' or '' for none), as the library's
     writer compresses (zstandard's and lz4.frame's defaults)."""
-    if compression == 'zstd':
+    if compression == "zstd":
         import zstandard
 
         return zstandard.compress
-    if compression == 'lz4':
+    if compression == "lz4":
         import lz4.frame
 
         return lz4.frame.compress
-    if compression == '':
+    if compression == "":
         return bytes
     raise ValueError(f"compression must be one of 'zstd', 'lz4', '', not {compression!r}")
 
@@ -89,16 +89,24 @@ class McapStreamWriter:
     ``compression``: 'zstd', 'lz4' or ''.
     """
 
-    def __init__(self, stream: BinaryIO, chunk_size: int = 1024 * 1024, compression: str = 'zstd'):
+    def __init__(self, stream: BinaryIO, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
         self.stream = stream
         self.chunk_size = int(chunk_size)
         self.compression = compression
         self._compress = _compressor(compression)
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
-        self.stats = Statistics(attachment_count=0, channel_count=0, channel_message_counts=defaultdict(int),
-                                chunk_count=0, message_count=0, metadata_count=0, message_start_time=0,
-                                message_end_time=0, schema_count=0)
+        self.stats = Statistics(
+            attachment_count=0,
+            channel_count=0,
+            channel_message_counts=defaultdict(int),
+            chunk_count=0,
+            message_count=0,
+            metadata_count=0,
+            message_start_time=0,
+            message_end_time=0,
+            schema_count=0,
+        )
         self._counts = self.stats.channel_message_counts  # messages per channel id
         self.chunk_indexes: list[ChunkIndex] = []
         self._chunk = io.BytesIO()  # the open chunk's uncompressed records
@@ -107,23 +115,29 @@ class McapStreamWriter:
         self._chunk_start = self._chunk_end = 0  # the open chunk's log time range (ns)
 
     # ---- records around the messages
-    def start(self, profile: str = '', library: str = '') -> None:
+    def start(self, profile: str = "", library: str = "") -> None:
         self.stream.write(MAGIC + _record_bytes(Header(profile=profile, library=library)))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         """A new schema's id (1, 2, ...), its record into the open chunk."""
         schema = self.schemas[len(self.schemas) + 1] = Schema(
-            id=len(self.schemas) + 1, name=name, encoding=encoding, data=data)
+            id=len(self.schemas) + 1, name=name, encoding=encoding, data=data
+        )
         self.stats.schema_count += 1
         self._chunk_record(schema)
         return schema.id
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: dict[str, str] | None = None) -> int:
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str] | None = None
+    ) -> int:
         """A new channel's id (1, 2, ...), its record into the open chunk."""
         channel = self.channels[len(self.channels) + 1] = Channel(
-            id=len(self.channels) + 1, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
-            metadata=dict(metadata or {}))
+            id=len(self.channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=dict(metadata or {}),
+        )
         self.stats.channel_count += 1
         self._chunk_record(channel)
         return channel.id
@@ -167,23 +181,33 @@ class McapStreamWriter:
             return
         lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
         ends = np.cumsum(lengths + 31)  # record end offsets, all records laid end to end
-        headers = list(map(_MESSAGE_HEADER.pack, [_MESSAGE] * n, (lengths + 22).tolist(), cids.tolist(),
-                           np.asarray(seqs).tolist(), times.tolist(), times.tolist()))
+        headers = list(
+            map(
+                _MESSAGE_HEADER.pack,
+                [_MESSAGE] * n,
+                (lengths + 22).tolist(),
+                cids.tolist(),
+                np.asarray(seqs).tolist(),
+                times.tolist(),
+                times.tolist(),
+            )
+        )
         start = 0
         while start < n:
             before = int(ends[start - 1]) if start else 0
             base = self._chunk.tell() - before  # chunk offset of record 0
             # through the record that overflows the chunk
-            stop = int(np.searchsorted(ends, self.chunk_size - base, side='right')) + 1
+            stop = int(np.searchsorted(ends, self.chunk_size - base, side="right")) + 1
             stop = min(max(stop, start + 1), n)
-            offsets = base + np.concatenate([[before], ends[start:stop - 1]])
+            offsets = base + np.concatenate([[before], ends[start : stop - 1]])
             self._add_chunk_part(cids[start:stop], times[start:stop], offsets, headers[start:stop], datas[start:stop])
             if self._chunk.tell() > self.chunk_size:
                 self._finish_chunk()
             start = stop
 
-    def _add_chunk_part(self, cids: Any, times: Any, offsets: Any, headers: list[bytes],
-                        datas: Sequence[bytes]) -> None:
+    def _add_chunk_part(
+        self, cids: Any, times: Any, offsets: Any, headers: list[bytes], datas: Sequence[bytes]
+    ) -> None:
         """Messages into the open chunk: statistics, time range, message index, the records."""
         stats = self.stats
         t_min, t_max = int(times.min()), int(times.max())
@@ -201,9 +225,9 @@ class McapStreamWriter:
             if index is None:
                 index = self._indices[cid] = FastMessageIndex(channel_id=cid, records=[])
             index.records.extend(zip(times[mine].tolist(), offsets[mine].tolist(), strict=True))
-        joined = [b''] * (2 * len(headers))
+        joined = [b""] * (2 * len(headers))
         joined[::2], joined[1::2] = headers, datas
-        self._chunk.write(b''.join(joined))
+        self._chunk.write(b"".join(joined))
 
     # ---- chunks and the summary
     def _finish_chunk(self) -> None:
@@ -213,15 +237,28 @@ class McapStreamWriter:
         self.stats.chunk_count += 1
         data = self._chunk.getvalue()
         packed = self._compress(data)
-        chunk = Chunk(compression=self.compression, data=packed, message_start_time=self._chunk_start,
-                      message_end_time=self._chunk_end, uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        chunk = Chunk(
+            compression=self.compression,
+            data=packed,
+            message_start_time=self._chunk_start,
+            message_end_time=self._chunk_end,
+            uncompressed_crc=zlib.crc32(data),
+            uncompressed_size=len(data),
+        )
         chunk_start = self.stream.tell()
         chunk_bytes = _record_bytes(chunk)
         self.stream.write(chunk_bytes)
-        index = ChunkIndex(message_start_time=self._chunk_start, message_end_time=self._chunk_end,
-                           chunk_start_offset=chunk_start, chunk_length=len(chunk_bytes), message_index_offsets={},
-                           message_index_length=0, compression=self.compression, compressed_size=len(packed),
-                           uncompressed_size=len(data))
+        index = ChunkIndex(
+            message_start_time=self._chunk_start,
+            message_end_time=self._chunk_end,
+            chunk_start_offset=chunk_start,
+            chunk_length=len(chunk_bytes),
+            message_index_offsets={},
+            message_index_length=0,
+            compression=self.compression,
+            compressed_size=len(packed),
+            uncompressed_size=len(data),
+        )
         indexes = RecordBuilder()
         for cid, message_index in self._indices.items():
             index.message_index_offsets[cid] = chunk_start + len(chunk_bytes) + indexes.count
@@ -243,20 +280,32 @@ class McapStreamWriter:
         summary_start = self.stream.tell()
         summary = RecordBuilder()
         offsets = []
-        groups = ((Opcode.SCHEMA, self.schemas.values()), (Opcode.CHANNEL, self.channels.values()),
-                  (Opcode.STATISTICS, [self.stats]), (Opcode.CHUNK_INDEX, self.chunk_indexes),
-                  (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX, []))
+        groups = (
+            (Opcode.SCHEMA, self.schemas.values()),
+            (Opcode.CHANNEL, self.channels.values()),
+            (Opcode.STATISTICS, [self.stats]),
+            (Opcode.CHUNK_INDEX, self.chunk_indexes),
+            (Opcode.ATTACHMENT_INDEX, []),
+            (Opcode.METADATA_INDEX, []),
+        )
         for opcode, records in groups:
             group_start = summary.count
             for record in records:
                 record.write(summary)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
-                                         group_length=summary.count - group_start))
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + group_start,
+                    group_length=summary.count - group_start,
+                )
+            )
         offset_start = summary_start + summary.count
         for offset in offsets:
             offset.write(summary)
         data = summary.end()
         crc = zlib.crc32(_FOOTER_HEAD.pack(Opcode.FOOTER, 20, summary_start, offset_start), zlib.crc32(data))
         self.stream.write(data)
-        self.stream.write(_record_bytes(Footer(summary_start=summary_start, summary_offset_start=offset_start,
-                                               summary_crc=crc)) + MAGIC)
+        self.stream.write(
+            _record_bytes(Footer(summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc))
+            + MAGIC
+        )

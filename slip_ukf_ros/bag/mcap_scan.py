@@ -20,13 +20,13 @@ import numpy as np
 
 from slip_ukf_ros.wire import msgs
 
-MAGIC = b'\x89MCAP0\r\n'
+MAGIC = b"\x89MCAP0\r\n"
 _OP_MESSAGE_INDEX = 0x07
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_FOOTER, _OP_DATA_END = 3, 4, 5, 6, 2, 0x0F
-_U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
-_REC = struct.Struct('<BQ')  # opcode, length
-_MSG = struct.Struct('<HIQQ')  # channel id, sequence, log time, publish time
-_CHUNK = struct.Struct('<QQQI')  # start, end, uncompressed size, crc
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_REC = struct.Struct("<BQ")  # opcode, length
+_MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK = struct.Struct("<QQQI")  # start, end, uncompressed size, crc
 
 
 class BagError(ValueError):
@@ -51,12 +51,12 @@ def mcap_file(path: str | Path) -> Path:
     """The ``.mcap`` file of a bare file or a rosbag2 directory (one storage file expected)."""
     path = Path(path)
     if not path.exists():
-        raise BagError(f'{path}: no such file or directory')
+        raise BagError(f"{path}: no such file or directory")
     if path.is_file():
         return path
-    files = sorted(path.glob('*.mcap'))
+    files = sorted(path.glob("*.mcap"))
     if len(files) != 1:
-        raise BagError(f'{path}: expected one .mcap file in the bag, found {len(files)}')
+        raise BagError(f"{path}: expected one .mcap file in the bag, found {len(files)}")
     return files[0]
 
 
@@ -64,12 +64,12 @@ def is_complete(path: str | Path) -> bool:
     """True when the MCAP file ends with a footer (and a directory has its metadata.yaml)."""
     path = Path(path)
     f = mcap_file(path)
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
+    if path.is_dir() and not (path / "metadata.yaml").exists():
         return False
     size = f.stat().st_size
     if size < 8 + 9 + 28 + 8:
         return False
-    with f.open('rb') as fh:
+    with f.open("rb") as fh:
         head = fh.read(8)
         fh.seek(size - 37)
         tail = fh.read(37)
@@ -100,7 +100,7 @@ def check_type(path: str | Path, topic: str, typename: str) -> None:
     bag whose ``/odom`` is ``std_msgs/msg/String`` is not a run of ours); other topics pass."""
     expected = msgs.TOPICS.get(topic)
     if expected is not None and typename != expected:
-        raise BagError(f'{path}: topic {topic} has message type {typename}, expected {expected}')
+        raise BagError(f"{path}: topic {topic} has message type {typename}, expected {expected}")
 
 
 def read_string(buf: memoryview, off: int) -> tuple[str, int]:
@@ -111,15 +111,15 @@ def read_string(buf: memoryview, off: int) -> tuple[str, int]:
 def decompress(data: memoryview, compression: str, size: int) -> bytes | memoryview:
     if not compression:
         return data
-    if compression == 'zstd':
+    if compression == "zstd":
         import zstandard
 
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == 'lz4':
+    if compression == "lz4":
         import lz4.frame
 
         return lz4.frame.decompress(data)
-    raise BagError(f'unsupported MCAP chunk compression {compression!r}')
+    raise BagError(f"unsupported MCAP chunk compression {compression!r}")
 
 
 def records(scan: Scan, buf: memoryview, top: bool) -> Iterator[tuple[int, int, memoryview]]:
@@ -151,9 +151,9 @@ def records(scan: Scan, buf: memoryview, top: bool) -> Iterator[tuple[int, int, 
             text, _ = read_string(buf, p)
             scan.schemas[sid] = (name, enc, text)
         elif op == _OP_CHANNEL:
-            cid, sid = struct.unpack_from('<HH', buf, body)
+            cid, sid = struct.unpack_from("<HH", buf, body)
             topic, _ = read_string(buf, body + 4)
-            check_type(scan.path, topic, scan.schemas[sid][0] if sid in scan.schemas else '')
+            check_type(scan.path, topic, scan.schemas[sid][0] if sid in scan.schemas else "")
             scan.channels[cid] = (topic, sid)
         elif top and op in (_OP_DATA_END, _OP_FOOTER):
             scan.complete = True
@@ -170,14 +170,14 @@ def scan_records(path: str | Path, scan: Scan | None = None) -> Iterator[tuple[i
     scan = scan if scan is not None else Scan(f)
     scan.size = len(data)
     if data[:8] != MAGIC:
-        raise BagError(f'{f}: not an MCAP file')
+        raise BagError(f"{f}: not an MCAP file")
     yield from records(scan, memoryview(data), True)
     if not scan.complete and scan.good_bytes <= len(MAGIC):
-        raise BagError(f'{f}: MCAP magic, then no valid MCAP record (the file is {scan.size} bytes of something else)')
+        raise BagError(f"{f}: MCAP magic, then no valid MCAP record (the file is {scan.size} bytes of something else)")
     if not scan.complete:
         warnings.warn(
-            f'{f}: truncated recording (writer killed?): read up to byte {scan.good_bytes} of '
-            f'{scan.size}, the last complete record',
+            f"{f}: truncated recording (writer killed?): read up to byte {scan.good_bytes} of "
+            f"{scan.size}, the last complete record",
             TruncatedBagWarning,
             stacklevel=3,
         )
@@ -205,7 +205,7 @@ def index_scan(path: Path, wanted: set[str] | None) -> tuple[Scan, dict[str, Ind
     f = mcap_file(path)
     data = f.read_bytes()
     if data[:8] != MAGIC:
-        raise BagError(f'{f}: not an MCAP file')
+        raise BagError(f"{f}: not an MCAP file")
     mv = memoryview(data)
     scan = Scan(f)
     scan.size = len(data)
@@ -239,7 +239,7 @@ def index_scan(path: Path, wanted: set[str] | None) -> tuple[Scan, dict[str, Ind
             indexed = True
             (cid,) = u16.unpack_from(data, body)
             (nbytes,) = u32.unpack_from(data, body + 2)
-            entries = np.frombuffer(data, dtype='<u8', count=nbytes // 8, offset=body + 6).reshape(-1, 2)
+            entries = np.frombuffer(data, dtype="<u8", count=nbytes // 8, offset=body + 6).reshape(-1, 2)
             if cid not in scan.channels and not cur_scanned and cur is not None:
                 for _ in records(scan, cur, False):  # registers the chunk's schemas/channels
                     pass
@@ -276,19 +276,20 @@ def _indexed_rows(big: np.ndarray, cid: int, plist: list[tuple[np.ndarray, np.nd
     None unless every offset holds a message record of that channel."""
     recs = np.concatenate([a for a, _ in plist])
     logs = np.concatenate([b for _, b in plist])
-    order = np.argsort(recs, kind='stable')  # file order
+    order = np.argsort(recs, kind="stable")  # file order
     recs, logs = recs[order], logs[order]
     if len(recs) and (recs.max() + 31 > len(big) or np.any(big[recs] != _OP_MESSAGE)):
         return None
     head = np.lib.stride_tricks.sliding_window_view(big, 11)[recs]  # opcode, length, channel id
-    reclen = head[:, 1:9].copy().view('<u8').reshape(-1).astype(np.int64)
-    if np.any(head[:, 9:11].copy().view('<u2').reshape(-1) != cid):
+    reclen = head[:, 1:9].copy().view("<u8").reshape(-1).astype(np.int64)
+    if np.any(head[:, 9:11].copy().view("<u2").reshape(-1) != cid):
         return None
     return IndexedRows(big, recs + 9 + 22, reclen - 22, logs)
 
 
-def raw_messages(path: str | Path, topics: Iterable[str] | None = None
-                 ) -> tuple[dict[str, str], list[tuple[str, int, bytes]]]:
+def raw_messages(
+    path: str | Path, topics: Iterable[str] | None = None
+) -> tuple[dict[str, str], list[tuple[str, int, bytes]]]:
     """({topic: message type} of every channel, [(topic, log ns, CDR bytes)] of ``topics`` in file
     order) of a bag, complete or truncated (one warning), by the linear scan."""
     wanted = None if topics is None else set(topics)
@@ -296,8 +297,8 @@ def raw_messages(path: str | Path, topics: Iterable[str] | None = None
     out: list[tuple[str, int, bytes]] = []
     keep: dict[int, str | None] = {}
     for cid, t_ns, data in scan_records(path, scan):
-        topic = keep.get(cid, '')
-        if topic == '':
+        topic = keep.get(cid, "")
+        if topic == "":
             name = scan.channels[cid][0]
             topic = keep[cid] = name if wanted is None or name in wanted else None
         if topic is not None:
@@ -315,21 +316,29 @@ def raw_in_file_order(path: str | Path, keep: Callable[[str], bool]) -> tuple[li
         rows = [m for m in iter_raw(path) if keep(m[0])]
         topics = list(dict.fromkeys(m[0] for m in rows))
         slot = {t: i for i, t in enumerate(topics)}
-        return topics, np.array([slot[m[0]] for m in rows], dtype=np.int64), \
-            np.array([m[1] for m in rows], dtype=np.int64), [m[2] for m in rows]
+        return (
+            topics,
+            np.array([slot[m[0]] for m in rows], dtype=np.int64),
+            np.array([m[1] for m in rows], dtype=np.int64),
+            [m[2] for m in rows],
+        )
     _, by_topic = found
     topics = [t for t in by_topic if keep(t)]
     if not topics:
         return [], np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), []
     parts = [by_topic[t] for t in topics]
     starts = np.concatenate([r.starts for r in parts])
-    order = np.argsort(starts, kind='stable')  # file order: offsets into the chunks laid end to end
+    order = np.argsort(starts, kind="stable")  # file order: offsets into the chunks laid end to end
     which = np.concatenate([np.full(len(r.starts), i, dtype=np.int64) for i, r in enumerate(parts)])[order]
     lengths = np.concatenate([r.lengths for r in parts])[order]
     log_ns = np.concatenate([r.log_ns for r in parts])[order]
     big = memoryview(parts[0].big)
-    return topics, which, log_ns, [big[a:b] for a, b in zip(starts[order].tolist(), (starts[order] + lengths).tolist(),
-                                                             strict=True)]
+    return (
+        topics,
+        which,
+        log_ns,
+        [big[a:b] for a, b in zip(starts[order].tolist(), (starts[order] + lengths).tolist(), strict=True)],
+    )
 
 
 def message_counts(path: str | Path) -> dict[str, int]:

@@ -56,15 +56,15 @@ def decode_cdr(store: Any, raw: bytes | memoryview, typename: str) -> tuple[Any,
     """
     view = memoryview(raw)
     if len(view) < 4 or view[0] != 0 or view[1] not in (0, 1):
-        raise BagError(f'{typename}: invalid or unsupported CDR encapsulation')
+        raise BagError(f"{typename}: invalid or unsupported CDR encapsulation")
     msgdef = store.get_msgdef(typename)
     func = msgdef.deserialize_cdr_le if view[1] else msgdef.deserialize_cdr_be
     try:
         msg, pos = func(view[4:], 0, msgdef.cls, store)
     except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:
-        raise BagError(f'could not deserialise {typename}: {err}') from err
+        raise BagError(f"could not deserialise {typename}: {err}") from err
     if pos + 4 > len(view):
-        raise BagError(f'{typename}: CDR data shorter than the message')
+        raise BagError(f"{typename}: CDR data shorter than the message")
     return msg, pos + 4
 
 
@@ -73,16 +73,15 @@ def deserialize_cdr(store: Any, raw: bytes | memoryview, typename: str) -> Any:
     return decode_cdr(store, raw, typename)[0]
 
 
-
 def typestore_from_schemas(schemas: Iterable[tuple[str, str, str]]) -> Any:
     """A typestore with the embedded definitions (the Jazzy store when none are embedded)."""
     from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
     typs: dict[str, Any] = {}
     for name, enc, text in schemas:
-        if enc == 'ros2msg':
+        if enc == "ros2msg":
             typs.update(get_types_from_msg(text, name))
-        elif enc == 'ros2idl':
+        elif enc == "ros2idl":
             typs.update(get_types_from_idl(text))
     if not typs:
         return msgs.rosbags_resolver().typestore
@@ -92,7 +91,7 @@ def typestore_from_schemas(schemas: Iterable[tuple[str, str, str]]) -> Any:
 
 
 def open_messages(
-    path: str | Path, topics: Iterable[str] | None = None, reader: str = 'auto'
+    path: str | Path, topics: Iterable[str] | None = None, reader: str = "auto"
 ) -> Iterator[tuple[str, int, Any]]:
     """(topic, log time ns, deserialised message) of a rosbag2 directory or bare ``.mcap``.
 
@@ -104,18 +103,18 @@ def open_messages(
     """
     path = Path(path)
     wanted = None if topics is None else set(topics)
-    if reader not in ('auto', 'rosbags', 'scan'):
+    if reader not in ("auto", "rosbags", "scan"):
         raise ValueError(f"reader must be 'auto', 'rosbags' or 'scan', not {reader!r}")
-    if reader == 'rosbags' or (reader == 'auto' and is_complete(path)):
+    if reader == "rosbags" or (reader == "auto" and is_complete(path)):
         from rosbags.highlevel import AnyReader, AnyReaderError
 
         any_reader = AnyReader([path])
         try:
             any_reader.open()
         except AnyReaderError as err:
-            if reader == 'rosbags':
-                raise BagError(f'{path}: {err}') from err
-            log.warning('%s: rosbags could not open it (%s); scanning the records', path, err)
+            if reader == "rosbags":
+                raise BagError(f"{path}: {err}") from err
+            log.warning("%s: rosbags could not open it (%s); scanning the records", path, err)
         else:
             try:
                 for c in any_reader.connections:
@@ -134,8 +133,7 @@ def open_messages(
         info = types.get(cid, ())
         if info == ():
             topic = scan.channels[cid][0]
-            info = types[cid] = (topic, scan.typename(cid)) if wanted is None or topic in wanted \
-                else None
+            info = types[cid] = (topic, scan.typename(cid)) if wanted is None or topic in wanted else None
             if info is not None and (store is None or info[1] not in store.types):
                 store = typestore_from_schemas(scan.schemas.values())
         if info is not None:
@@ -202,7 +200,7 @@ class _Collector:
     def arrays(self) -> dict[str, np.ndarray]:
         st = np.array(self.stamps, dtype=np.int64).reshape(-1, 2)
         ns = st[:, 0] * 1_000_000_000 + st[:, 1]
-        return {'t': st[:, 0] + st[:, 1] * 1e-9, 'stamp_ns': ns}
+        return {"t": st[:, 0] + st[:, 1] * 1e-9, "stamp_ns": ns}
 
 
 class _Clock(_Collector):
@@ -222,8 +220,7 @@ class _Odometry(_Collector):
         p = msg.pose.pose
         q = p.orientation
         tw = msg.twist.twist
-        self.rows.append((p.position.x, p.position.y, q.x, q.y, q.z, q.w, tw.linear.x,
-                          tw.angular.z))
+        self.rows.append((p.position.x, p.position.y, q.x, q.y, q.z, q.w, tw.linear.x, tw.angular.z))
         self.pcov.append(msg.pose.covariance)
         self.tcov.append(msg.twist.covariance)
 
@@ -231,23 +228,27 @@ class _Odometry(_Collector):
         out = super().arrays()
         A = np.array(self.rows, dtype=np.float64).reshape(-1, 8)
         yaw = quaternion_yaws(A[:, 2:6])
-        out['pose'] = np.column_stack([A[:, 0], A[:, 1], yaw])
-        out['twist'] = A[:, 6:8].copy()
+        out["pose"] = np.column_stack([A[:, 0], A[:, 1], yaw])
+        out["twist"] = A[:, 6:8].copy()
         i, j = msgs.POSE_COV_INDEX, msgs.TWIST_COV_INDEX
         pc = np.array(self.pcov, dtype=np.float64).reshape(-1, 6, 6)
         tc = np.array(self.tcov, dtype=np.float64).reshape(-1, 6, 6)
-        out['pose_cov'] = pc[:, i][:, :, i]
-        out['twist_cov'] = tc[:, j][:, :, j]
+        out["pose_cov"] = pc[:, i][:, :, i]
+        out["twist_cov"] = tc[:, j][:, :, j]
         return out
 
 
 class _Joints(_Collector):
     """JointState -> (N, len(names)) arrays of the chosen fields; NaN where a name is absent."""
 
-    FIELDS = ('position', 'velocity', 'effort')
+    FIELDS = ("position", "velocity", "effort")
 
-    def __init__(self, fields: dict[str, str], names: tuple[str, ...] = msgs.WHEEL_JOINTS,
-                 extra: dict[str, tuple[str, str]] | None = None) -> None:
+    def __init__(
+        self,
+        fields: dict[str, str],
+        names: tuple[str, ...] = msgs.WHEEL_JOINTS,
+        extra: dict[str, tuple[str, str]] | None = None,
+    ) -> None:
         super().__init__()
         self.fields = fields  # output key -> JointState field
         self.names = list(names)
@@ -289,7 +290,7 @@ class _Wrench(_Collector):
         self.tau.append(msg.wrench.torque.y)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {**super().arrays(), 'tau': np.array(self.tau, dtype=np.float64)}
+        return {**super().arrays(), "tau": np.array(self.tau, dtype=np.float64)}
 
 
 class _Covariance:
@@ -301,8 +302,8 @@ class _Covariance:
 
     def arrays(self) -> dict[str, np.ndarray]:
         if not self.P:
-            return {'P': np.zeros((0, len(msgs.STATE_NAMES), len(msgs.STATE_NAMES)))}
-        return {'P': np.stack(self.P)}
+            return {"P": np.zeros((0, len(msgs.STATE_NAMES), len(msgs.STATE_NAMES)))}
+        return {"P": np.stack(self.P)}
 
 
 class _Diagnostics(_Collector):
@@ -315,9 +316,8 @@ class _Diagnostics(_Collector):
         self.status.append(msgs.diagnostics_to_dict(msg))
 
     def arrays(self) -> dict[str, Any]:
-        level = [max((s['level'] for s in d.values()), default=0) for d in self.status]
-        return {**super().arrays(), 'level': np.array(level, dtype=np.int64),
-                'status': self.status}
+        level = [max((s["level"] for s in d.values()), default=0) for d in self.status]
+        return {**super().arrays(), "level": np.array(level, dtype=np.int64), "status": self.status}
 
 
 class _Nis(_Collector):
@@ -331,7 +331,7 @@ class _Nis(_Collector):
 
     def arrays(self) -> dict[str, np.ndarray]:
         a = np.array(self.rows, dtype=np.float64).reshape(-1, 3)
-        return {**super().arrays(), 'nis': a[:, 0], 'rows': a[:, 1].astype(np.int64), 'gated': a[:, 2] > 0}
+        return {**super().arrays(), "nis": a[:, 0], "rows": a[:, 1].astype(np.int64), "gated": a[:, 2] > 0}
 
 
 class _Path:
@@ -342,7 +342,7 @@ class _Path:
         self.poses = msgs.path_to_array(msg)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {'poses': self.poses}
+        return {"poses": self.poses}
 
 
 class _LogOnly:
@@ -354,33 +354,29 @@ class _LogOnly:
 
 
 _COLLECTORS: dict[str, Any] = {
-    '/clock': _Clock,
-    '/odom': _Odometry,
-    '/reference': _Odometry,
-    '/slip_ukf/odom': _Odometry,
-    '/ground_truth/odom': _Odometry,
-    '/joint_states': lambda: _Joints({'omega': 'velocity'},
-                                     extra={'torso': (msgs.TORSO_JOINT, 'position')}),
-    '/wheel_left/torque': _Wrench,
-    '/wheel_right/torque': _Wrench,
-    '/slip_ukf/applied_torque': lambda: _Joints({'tau': 'effort'}),  # the plant's (robot_msgs.applied_torque)
-    '/reference_path': _Path,
-    '/slip_ukf/slip': lambda: _Joints({'i': 'position', 'var': 'velocity'}),
-    '/slip_ukf/joint_states': lambda: _Joints({'omega': 'velocity'}),
-    '/slip_ukf/covariance': _Covariance,
-    '/ground_truth/slip': lambda: _Joints({'i': 'position'}),
-    '/ground_truth/joint_states': lambda: _Joints({'omega': 'velocity',
-                                                   'slip_velocity': 'effort'}),
-    '/diagnostics': _Diagnostics,
+    "/clock": _Clock,
+    "/odom": _Odometry,
+    "/reference": _Odometry,
+    "/slip_ukf/odom": _Odometry,
+    "/ground_truth/odom": _Odometry,
+    "/joint_states": lambda: _Joints({"omega": "velocity"}, extra={"torso": (msgs.TORSO_JOINT, "position")}),
+    "/wheel_left/torque": _Wrench,
+    "/wheel_right/torque": _Wrench,
+    "/slip_ukf/applied_torque": lambda: _Joints({"tau": "effort"}),  # the plant's (robot_msgs.applied_torque)
+    "/reference_path": _Path,
+    "/slip_ukf/slip": lambda: _Joints({"i": "position", "var": "velocity"}),
+    "/slip_ukf/joint_states": lambda: _Joints({"omega": "velocity"}),
+    "/slip_ukf/covariance": _Covariance,
+    "/ground_truth/slip": lambda: _Joints({"i": "position"}),
+    "/ground_truth/joint_states": lambda: _Joints({"omega": "velocity", "slip_velocity": "effort"}),
+    "/diagnostics": _Diagnostics,
     msgs.RUN_CONTROL: _Diagnostics,
-    '/slip_ukf/step_status': _Diagnostics,
-    '/slip_ukf/nis': _Nis,
+    "/slip_ukf/step_status": _Diagnostics,
+    "/slip_ukf/nis": _Nis,
 }
 
 
-def read_series(
-    path: str | Path, topics: Iterable[str] | None = None, reader: str = 'scan'
-) -> BagSeries:
+def read_series(path: str | Path, topics: Iterable[str] | None = None, reader: str = "scan") -> BagSeries:
     """Numpy time series of a run (see :class:`BagSeries` for the arrays per topic).
 
     Topics of :data:`slip_ukf_ros.wire.msgs.TOPICS` absent from the file are present with zero-length
@@ -393,7 +389,7 @@ def read_series(
     cols: dict[str, Any] = {}
     log_t: dict[str, list[int]] = {}
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter('always', TruncatedBagWarning)
+        warnings.simplefilter("always", TruncatedBagWarning)
         for topic, t_ns, msg in open_messages(path, wanted, reader=reader):
             col = cols.get(topic)
             if col is None:
@@ -417,8 +413,8 @@ def read_series(
     for topic in sorted(names):
         col = cols.get(topic) or _COLLECTORS.get(topic, _LogOnly)()
         t_log = np.array(log_t.get(topic, []), dtype=np.int64) * 1e-9
-        out = {'t_log': t_log, **col.arrays()}
-        out.setdefault('t', t_log)
+        out = {"t_log": t_log, **col.arrays()}
+        out.setdefault("t", t_log)
         series[topic] = out
         counts[topic] = len(t_log)
     return BagSeries(path, series, counts, truncated)
@@ -428,12 +424,10 @@ def require_topics(series: BagSeries, topics: Iterable[str]) -> None:
     """Raise :class:`BagError` naming every topic of ``topics`` with no message in ``series``."""
     missing = [t for t in topics if series.counts.get(t, 0) == 0]
     if missing:
-        raise BagError(f'{series.path}: missing required topics: {", ".join(missing)}')
+        raise BagError(f"{series.path}: missing required topics: {', '.join(missing)}")
 
 
 def collector(topic: str) -> Any:
     """A fresh collector of ``topic``'s messages (``add(msg)``, then ``arrays()``; topics we do not
     decode collect nothing)."""
     return _COLLECTORS.get(topic, _LogOnly)()
-
-

@@ -46,9 +46,20 @@ from slip_ukf_ros.wire import Template, diagnostic_array_cdr, msgs, robot_msgs
 DIAGNOSTICS_PERIOD = 1.0  # s between /diagnostics messages of the in-process run
 #: topics of one step in the order the nodes publish them (step_messages' order)
 STEP_TOPICS: tuple[str, ...] = (
-    "/clock", "/odom", "/joint_states", "/ground_truth/odom", "/ground_truth/slip",
-    "/ground_truth/joint_states", "/reference", "/slip_ukf/odom", "/slip_ukf/slip",
-    "/slip_ukf/joint_states", "/slip_ukf/covariance", "/slip_ukf/nis", "/wheel_left/torque", "/wheel_right/torque",
+    "/clock",
+    "/odom",
+    "/joint_states",
+    "/ground_truth/odom",
+    "/ground_truth/slip",
+    "/ground_truth/joint_states",
+    "/reference",
+    "/slip_ukf/odom",
+    "/slip_ukf/slip",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/covariance",
+    "/slip_ukf/nis",
+    "/wheel_left/torque",
+    "/wheel_right/torque",
 )
 
 
@@ -85,7 +96,11 @@ def _run_readings(log: RunLog, readings: Iterable[object] | None) -> Iterable[ob
 
 
 def step_messages(
-    resolve: msgs.Resolver, log: RunLog, k: int, noise_var: np.ndarray, twist_hat: np.ndarray,
+    resolve: msgs.Resolver,
+    log: RunLog,
+    k: int,
+    noise_var: np.ndarray,
+    twist_hat: np.ndarray,
     twist_cov: np.ndarray | None = None,
 ) -> list[tuple[str, object]]:
     """(topic, message) pairs of step k, in the order the nodes publish them (:data:`STEP_TOPICS`).
@@ -139,7 +154,11 @@ def _diagnostic_rows(t: np.ndarray) -> list[int]:
 
 
 def write_run_mcap_reference(
-    log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = (),
+    log: RunLog,
+    path: str | Path,
+    config: Config,
+    params: RobotParams,
+    extra: Iterable[ExtraMessage] = (),
     readings: Iterable[object] | None = None,
 ) -> dict[str, int]:
     """The whole run as one bare MCAP file, message by message through rosbags (the reference)."""
@@ -147,8 +166,12 @@ def write_run_mcap_reference(
     noise_var = np.asarray(config.node("plant")["measurement_noise_std"]) ** 2
     twist_hat, twist_cov = _estimated_twist(log, params)
     diag = set(_diagnostic_rows(log.t))
-    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + [
-        ExtraMessage(*m) for m in load_messages(log, config.shared["base_frame_id"])]  # with the load states
+    extra = (
+        viewer_extra(log, config)
+        + list(extra)
+        + sensor_messages(_run_readings(log, readings))
+        + [ExtraMessage(*m) for m in load_messages(log, config.shared["base_frame_id"])]
+    )  # with the load states
     pending = _extra_by_step(extra, np.array([msgs.to_ns(t) for t in log.t], dtype=np.int64))
     with McapFileWriter(path) as bag:
         _add_topics(bag, extra)
@@ -225,8 +248,10 @@ def estimate_columns(
     """Numeric fields of the estimator's topics (besides stamps, pose and twist) per step."""
     diagP = np.diagonal(P, axis1=1, axis2=2)
     return {
-        "/slip_ukf/odom": [("pose.covariance", _cov6(P[:, :3, :3], tuple(msgs.POSE_COV_INDEX))),
-                           ("twist.covariance", _cov6(twist_cov, tuple(msgs.TWIST_COV_INDEX)))],
+        "/slip_ukf/odom": [
+            ("pose.covariance", _cov6(P[:, :3, :3], tuple(msgs.POSE_COV_INDEX))),
+            ("twist.covariance", _cov6(twist_cov, tuple(msgs.TWIST_COV_INDEX))),
+        ],
         "/slip_ukf/slip": [("position", x_hat[:, 5:7]), ("velocity", diagP[:, 5:7])],
         "/slip_ukf/joint_states": [("velocity", x_hat[:, 3:5])],
         "/slip_ukf/covariance": [("data", P.reshape(len(P), -1))],
@@ -235,12 +260,21 @@ def estimate_columns(
 
 #: the estimator's topics, in the order an estimator step publishes them
 ESTIMATE_TOPICS: tuple[str, ...] = (
-    "/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/slip_ukf/covariance",
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
 )
 
 
-def estimate_rows(resolve: msgs.Resolver, t_ns: np.ndarray, x_hat: np.ndarray, P: np.ndarray,
-                  twist_hat: np.ndarray, twist_cov: np.ndarray) -> dict[str, list[bytes]]:
+def estimate_rows(
+    resolve: msgs.Resolver,
+    t_ns: np.ndarray,
+    x_hat: np.ndarray,
+    P: np.ndarray,
+    twist_hat: np.ndarray,
+    twist_cov: np.ndarray,
+) -> dict[str, list[bytes]]:
     """CDR bytes of :data:`ESTIMATE_TOPICS` for every step: estimates ``x_hat`` (N, 7), ``P``
     (N, 7, 7), body twist (v̂, ω̂) ``twist_hat`` (N, 2) and its covariance ``twist_cov`` (N, 2, 2)
     at stamps ``t_ns`` (the msgs builders' messages, byte for byte)."""
@@ -252,17 +286,28 @@ def estimate_rows(resolve: msgs.Resolver, t_ns: np.ndarray, x_hat: np.ndarray, P
         "/slip_ukf/covariance": msgs.covariance_array(resolve, P[0]),
     }
     columns = estimate_columns(x_hat, P, twist_cov)
-    return {topic: template_rows(resolve, topic, example[topic], t_ns, *((x_hat, twist_hat) if topic.endswith("odom")
-                                                                   else (None, None)), columns[topic])
-            for topic in ESTIMATE_TOPICS}
+    return {
+        topic: template_rows(
+            resolve,
+            topic,
+            example[topic],
+            t_ns,
+            *((x_hat, twist_hat) if topic.endswith("odom") else (None, None)),
+            columns[topic],
+        )
+        for topic in ESTIMATE_TOPICS
+    }
 
 
-def diagnostics_rows(resolve: msgs.Resolver, t_ns: np.ndarray, name: str, message: str,
-                     values: list[dict[str, float | int | str]]) -> list[bytes]:
+def diagnostics_rows(
+    resolve: msgs.Resolver, t_ns: np.ndarray, name: str, message: str, values: list[dict[str, float | int | str]]
+) -> list[bytes]:
     """CDR bytes of one /diagnostics status (level OK) per step, as msgs.diagnostics makes it."""
     hw = msgs.HARDWARE_ID
-    rows = [diagnostic_array_cdr(t, "", [(0, name, message, hw, [(k, msgs.value_str(v)) for k, v in vals.items()])])
-            for t, vals in zip(t_ns.tolist(), values, strict=True)]
+    rows = [
+        diagnostic_array_cdr(t, "", [(0, name, message, hw, [(k, msgs.value_str(v)) for k, v in vals.items()])])
+        for t, vals in zip(t_ns.tolist(), values, strict=True)
+    ]
     if rows:
         ref = msgs.diagnostics(resolve, float(t_ns[0]) * 1e-9, name, 0, message, values[0])
         if bytes(resolve.typestore.serialize_cdr(ref, msgs.TOPICS["/diagnostics"])) != rows[0]:
@@ -271,15 +316,22 @@ def diagnostics_rows(resolve: msgs.Resolver, t_ns: np.ndarray, name: str, messag
 
 
 def _topic_rows(
-    resolve: msgs.Resolver, log: RunLog, noise_var: np.ndarray, twist: tuple[np.ndarray, np.ndarray],
+    resolve: msgs.Resolver,
+    log: RunLog,
+    noise_var: np.ndarray,
+    twist: tuple[np.ndarray, np.ndarray],
     t_ns: np.ndarray,
 ) -> dict[str, list[bytes]]:
     """{topic: CDR bytes of every step's message} for :data:`STEP_TOPICS`; ``twist``: the
     estimated body twists and their covariances (:func:`_estimated_twist`)."""
     twist_hat, twist_cov = twist
     example = dict(step_messages(resolve, log, 0, noise_var, twist_hat[0], twist_cov[0]))
-    odometry = {"/odom": (log.measurement, None), "/ground_truth/odom": (log.pose, log.twist),
-                "/reference": (log.reference, log.reference[:, 3:5]), "/slip_ukf/odom": (log.x_hat, twist_hat)}
+    odometry = {
+        "/odom": (log.measurement, None),
+        "/ground_truth/odom": (log.pose, log.twist),
+        "/reference": (log.reference, log.reference[:, 3:5]),
+        "/slip_ukf/odom": (log.x_hat, twist_hat),
+    }
     columns = {
         "/joint_states": [("velocity", log.measurement[:, 3:5])],
         "/ground_truth/joint_states": [("velocity", log.wheel_speed), ("effort", log.slip_velocity)],
@@ -287,12 +339,18 @@ def _topic_rows(
         "/wheel_right/torque": [("wrench.torque.y", log.axle[:, 1])],
         **estimate_columns(log.x_hat, log.P, twist_cov),
         "/slip_ukf/covariance": [("data", covariance(log).reshape(len(log.t), -1))],  # full P with the load
-        "/slip_ukf/nis": [("vector.x", np.asarray(log.nis, dtype=float)),  # y = N_MEAS rows: as row 0
-                          ("vector.z", np.asarray(log.gated, dtype=float))],  # 1: the NIS gate rejected it
+        "/slip_ukf/nis": [
+            ("vector.x", np.asarray(log.nis, dtype=float)),  # y = N_MEAS rows: as row 0
+            ("vector.z", np.asarray(log.gated, dtype=float)),
+        ],  # 1: the NIS gate rejected it
     }
-    out = {topic: template_rows(resolve, topic, example[topic], t_ns, *odometry.get(topic, (None, None)),
-                                columns.get(topic, []))
-           for topic in STEP_TOPICS if topic != "/ground_truth/slip"}
+    out = {
+        topic: template_rows(
+            resolve, topic, example[topic], t_ns, *odometry.get(topic, (None, None)), columns.get(topic, [])
+        )
+        for topic in STEP_TOPICS
+        if topic != "/ground_truth/slip"
+    }
     out["/ground_truth/slip"] = _true_slip_rows(resolve, log, t_ns)
     return out
 
@@ -342,8 +400,14 @@ def _add_topics(bag: McapFileWriter, extra: list[ExtraMessage]) -> None:
         bag.add_topic(m.topic, m.typename)
 
 
-def _sequence(columns: list[list[bytes]], t_ns: np.ndarray, diag: list[int], pending: dict[int, list[ExtraMessage]],
-              resolve: msgs.Resolver, log: RunLog) -> tuple[list[str], np.ndarray, np.ndarray, list[bytes]]:
+def _sequence(
+    columns: list[list[bytes]],
+    t_ns: np.ndarray,
+    diag: list[int],
+    pending: dict[int, list[ExtraMessage]],
+    resolve: msgs.Resolver,
+    log: RunLog,
+) -> tuple[list[str], np.ndarray, np.ndarray, list[bytes]]:
     """The step messages (``columns`` per :data:`STEP_TOPICS`), then after step k its /diagnostics
     (steps ``diag``) and its extra messages, in the order of the message-by-message writer, as
     ``McapFileWriter.write_many`` takes them: (topics, topic index, stamps, CDR bytes)."""
@@ -364,17 +428,26 @@ def _sequence(columns: list[list[bytes]], t_ns: np.ndarray, diag: list[int], pen
             which.append(slot[m.topic])
             times.append(m.stamp_ns)
             datas.append(m.data)
-    order = np.lexsort((np.concatenate([np.tile(np.arange(n), K), np.zeros(len(after), dtype=np.int64)]),
-                        np.concatenate([np.full(n * K, -1), rank]),
-                        np.concatenate([np.repeat(np.arange(K), n), after])))
+    order = np.lexsort(
+        (
+            np.concatenate([np.tile(np.arange(n), K), np.zeros(len(after), dtype=np.int64)]),
+            np.concatenate([np.full(n * K, -1), rank]),
+            np.concatenate([np.repeat(np.arange(K), n), after]),
+        )
+    )
     which_all = np.concatenate([np.tile(np.arange(n), K), np.asarray(which, dtype=np.int64)])[order]
     times_all = np.concatenate([np.repeat(t_ns, n), np.asarray(times, dtype=np.int64)])[order]
     return names, which_all, times_all, [datas[i] for i in order.tolist()]
 
 
 def write_run_mcap(
-    log: RunLog, path: str | Path, config: Config, params: RobotParams, extra: Iterable[ExtraMessage] = (),
-    overwrite: bool = False, readings: Iterable[object] | None = None,
+    log: RunLog,
+    path: str | Path,
+    config: Config,
+    params: RobotParams,
+    extra: Iterable[ExtraMessage] = (),
+    overwrite: bool = False,
+    readings: Iterable[object] | None = None,
 ) -> dict[str, int]:
     """Write the whole run to one bare MCAP file; return the message count per topic.
 
@@ -388,8 +461,12 @@ def write_run_mcap(
     rows = _topic_rows(resolve, log, noise_var, _estimated_twist(log, params), t_ns)
     columns = [rows[topic] for topic in STEP_TOPICS]
     diag = _diagnostic_rows(log.t)
-    extra = viewer_extra(log, config) + list(extra) + sensor_messages(_run_readings(log, readings)) + [
-        ExtraMessage(*m) for m in load_messages(log, config.shared["base_frame_id"])]  # with the load states
+    extra = (
+        viewer_extra(log, config)
+        + list(extra)
+        + sensor_messages(_run_readings(log, readings))
+        + [ExtraMessage(*m) for m in load_messages(log, config.shared["base_frame_id"])]
+    )  # with the load states
     pending = _extra_by_step(extra, t_ns)
     names, which, times, datas = _sequence(columns, t_ns, diag, pending, resolve, log)
     with McapFileWriter(path, overwrite=overwrite) as bag:

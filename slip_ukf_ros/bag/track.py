@@ -72,7 +72,7 @@ class TrackBuilder:
     Big-endian CDR (no ROS 2 middleware here sends it) is skipped.
     """
 
-    SOURCES = ('/slip_ukf/odom', '/slip_ukf/joint_states', '/slip_ukf/slip', '/ground_truth/odom')
+    SOURCES = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip", "/ground_truth/odom")
 
     def __init__(self) -> None:
         self.rows: dict[str, dict[int, tuple[float, ...]]] = {s: {} for s in self.SOURCES}
@@ -81,16 +81,16 @@ class TrackBuilder:
         rows = self.rows.get(topic)
         if rows is None or len(raw) < 12 or raw[1] != 1:
             return
-        if topic.endswith('/odom'):
+        if topic.endswith("/odom"):
             t, pose = odometry_pose(raw)
             rows[t] = pose
         else:
             t, position, velocity = joint_state_arrays(raw)
-            rows[t] = (*position[:2], *velocity[:2]) if topic == '/slip_ukf/slip' else velocity[:2]
+            rows[t] = (*position[:2], *velocity[:2]) if topic == "/slip_ukf/slip" else velocity[:2]
 
     def track(self) -> Track | None:
         """The track so far (None before the first estimate)."""
-        stamps = np.array(sorted(self.rows['/slip_ukf/odom']), dtype=np.int64)
+        stamps = np.array(sorted(self.rows["/slip_ukf/odom"]), dtype=np.int64)
         if stamps.size == 0:
             return None
 
@@ -99,11 +99,16 @@ class TrackBuilder:
             nan = (math.nan,) * width
             return np.array([got.get(int(s), nan) if len(got.get(int(s), nan)) == width else nan for s in stamps])
 
-        truth = column('/ground_truth/odom', 7)
-        slip = column('/slip_ukf/slip', 4)
-        return Track(t_ns=stamps, pose=column('/slip_ukf/odom', 7), wheel_speed=column('/slip_ukf/joint_states', 2),
-                     pose_true=truth if np.isfinite(truth).any() else None,
-                     slip=slip[:, :2], slip_var=slip[:, 2:])
+        truth = column("/ground_truth/odom", 7)
+        slip = column("/slip_ukf/slip", 4)
+        return Track(
+            t_ns=stamps,
+            pose=column("/slip_ukf/odom", 7),
+            wheel_speed=column("/slip_ukf/joint_states", 2),
+            pose_true=truth if np.isfinite(truth).any() else None,
+            slip=slip[:, :2],
+            slip_var=slip[:, 2:],
+        )
 
 
 def run_log_track(log: Any) -> Track:
@@ -111,6 +116,11 @@ def run_log_track(log: Any) -> Track:
     from slip_ukf_ros.wire import to_ns
 
     P = np.asarray(log.P)
-    return Track(t_ns=np.array([to_ns(t) for t in log.t], dtype=np.int64), pose=planar_pose7(log.x_hat[:, :3]),
-                 wheel_speed=log.x_hat[:, 3:5], pose_true=planar_pose7(log.pose),
-                 slip=log.x_hat[:, 5:7], slip_var=np.stack([P[:, 5, 5], P[:, 6, 6]], axis=1))
+    return Track(
+        t_ns=np.array([to_ns(t) for t in log.t], dtype=np.int64),
+        pose=planar_pose7(log.x_hat[:, :3]),
+        wheel_speed=log.x_hat[:, 3:5],
+        pose_true=planar_pose7(log.pose),
+        slip=log.x_hat[:, 5:7],
+        slip_var=np.stack([P[:, 5, 5], P[:, 6, 6]], axis=1),
+    )

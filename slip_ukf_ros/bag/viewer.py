@@ -42,14 +42,14 @@ from slip_ukf_ros.wire import msgs
 
 ViewerMessage = tuple[str, str, int, bytes]  # topic, msgtype, log time (ns), CDR bytes
 
-TF_TYPE = 'tf2_msgs/msg/TFMessage'
+TF_TYPE = "tf2_msgs/msg/TFMessage"
 VIEWER_TOPICS = msgs.VIEWER_TOPICS
 LATCHED = msgs.VIEWER_LATCHED
-TRUE_BASE_FRAME = 'base_link_true'
+TRUE_BASE_FRAME = "base_link_true"
 PATH_PERIOD = 0.5  # s between path messages (2 Hz)
 PATH_POSE_PERIOD = 0.2  # s between the poses of a path
 BOUND_SIGMAS = 2.0  # half-width of /slip_ukf/slip_bounds in standard deviations
-BOUND_NAMES: tuple[str, ...] = tuple(f'{j}_{side}' for j in msgs.WHEEL_JOINTS for side in ('lower', 'upper'))
+BOUND_NAMES: tuple[str, ...] = tuple(f"{j}_{side}" for j in msgs.WHEEL_JOINTS for side in ("lower", "upper"))
 
 
 @dataclass(frozen=True)
@@ -73,24 +73,35 @@ def rpy_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, flo
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
 
 
 def urdf_joints(urdf_text: str) -> list[Joint]:
     """The joints of a URDF, in file order (origin and axis defaults as the URDF spec says)."""
+
     def floats(elem: Any, attr: str, default: str) -> tuple[float, ...]:
         return tuple(float(v) for v in (elem.get(attr, default) if elem is not None else default).split())
 
     out = []
-    for j in ET.fromstring(urdf_text).iter('joint'):
-        origin = j.find('origin')
-        xyz = floats(origin, 'xyz', '0 0 0')
-        out.append(Joint(
-            name=j.get('name', ''), kind=j.get('type', ''), parent=j.find('parent').get('link'),
-            child=j.find('child').get('link'), xyz=(xyz[0], xyz[1], xyz[2]),
-            quat=rpy_to_quaternion(*floats(origin, 'rpy', '0 0 0')), axis=floats(j.find('axis'), 'xyz', '1 0 0'),
-        ))
+    for j in ET.fromstring(urdf_text).iter("joint"):
+        origin = j.find("origin")
+        xyz = floats(origin, "xyz", "0 0 0")
+        out.append(
+            Joint(
+                name=j.get("name", ""),
+                kind=j.get("type", ""),
+                parent=j.find("parent").get("link"),
+                child=j.find("child").get("link"),
+                xyz=(xyz[0], xyz[1], xyz[2]),
+                quat=rpy_to_quaternion(*floats(origin, "rpy", "0 0 0")),
+                axis=floats(j.find("axis"), "xyz", "1 0 0"),
+            )
+        )
     return out
 
 
@@ -98,8 +109,15 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of (..., 4) quaternions (x, y, z, w)."""
     ax, ay, az, aw = np.moveaxis(a, -1, 0)
     bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
 
 
 def joint_rotation(joint: Joint, angle: np.ndarray) -> np.ndarray:
@@ -121,27 +139,39 @@ def wheel_angles(t_ns: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- builders (any resolver)
 
 
-def transform_stamped(resolve: msgs.Resolver, stamp: Any, parent: str, child: str, xyz: Sequence[float],
-                      quat: Sequence[float]) -> Any:
+def transform_stamped(
+    resolve: msgs.Resolver, stamp: Any, parent: str, child: str, xyz: Sequence[float], quat: Sequence[float]
+) -> Any:
     """geometry_msgs/TransformStamped ``parent`` → ``child`` (translation m, quaternion x, y, z, w)."""
-    V, Q = resolve('geometry_msgs/msg/Vector3'), resolve('geometry_msgs/msg/Quaternion')
-    return resolve('geometry_msgs/msg/TransformStamped')(
-        header=resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=parent), child_frame_id=child,
-        transform=resolve('geometry_msgs/msg/Transform')(
+    V, Q = resolve("geometry_msgs/msg/Vector3"), resolve("geometry_msgs/msg/Quaternion")
+    return resolve("geometry_msgs/msg/TransformStamped")(
+        header=resolve("std_msgs/msg/Header")(stamp=stamp, frame_id=parent),
+        child_frame_id=child,
+        transform=resolve("geometry_msgs/msg/Transform")(
             translation=V(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
-            rotation=Q(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3]))))
+            rotation=Q(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])),
+        ),
+    )
 
 
-def base_transform(resolve: msgs.Resolver, stamp: Any, pose3: Sequence[float], child: str = msgs.BASE_FRAME,
-                   parent: str = msgs.ODOM_FRAME) -> Any:
+def base_transform(
+    resolve: msgs.Resolver,
+    stamp: Any,
+    pose3: Sequence[float],
+    child: str = msgs.BASE_FRAME,
+    parent: str = msgs.ODOM_FRAME,
+) -> Any:
     """``odom`` → ``child`` for a planar pose (x, y, θ): the pose of an Odometry, z = 0."""
     return transform_stamped(resolve, stamp, parent, child, (pose3[0], pose3[1], 0.0), msgs.yaw_to_quaternion(pose3[2]))
 
 
 def static_transforms(resolve: msgs.Resolver, stamp: Any, joints: Sequence[Joint], moving: Sequence[str]) -> Any:
     """TFMessage of every joint not in ``moving``, at its origin (joint position 0)."""
-    return resolve(TF_TYPE)(transforms=[transform_stamped(resolve, stamp, j.parent, j.child, j.xyz, j.quat)
-                                  for j in joints if j.name not in moving])
+    return resolve(TF_TYPE)(
+        transforms=[
+            transform_stamped(resolve, stamp, j.parent, j.child, j.xyz, j.quat) for j in joints if j.name not in moving
+        ]
+    )
 
 
 def wheel_joints(joints: Sequence[Joint]) -> list[Joint]:
@@ -149,7 +179,7 @@ def wheel_joints(joints: Sequence[Joint]) -> list[Joint]:
     by_name = {j.name: j for j in joints}
     missing = [n for n in msgs.WHEEL_JOINTS if n not in by_name]
     if missing:
-        raise ValueError(f'URDF has no joint {missing[0]}')
+        raise ValueError(f"URDF has no joint {missing[0]}")
     return [by_name[n] for n in msgs.WHEEL_JOINTS]
 
 
@@ -166,8 +196,8 @@ def _sentinel(k: int) -> float:
 def _ns_to_stamp_bytes(t_ns: np.ndarray) -> np.ndarray:
     """(N, 8) little-endian (int32 sec, uint32 nanosec) of integer nanoseconds."""
     sec, nsec = np.divmod(np.asarray(t_ns, dtype=np.int64), 1_000_000_000)
-    out = np.empty((len(sec), 2), dtype='<u4')
-    out[:, 0] = sec.astype('<i4').view('<u4')
+    out = np.empty((len(sec), 2), dtype="<u4")
+    out[:, 0] = sec.astype("<i4").view("<u4")
     out[:, 1] = nsec
     return out.view(np.uint8).reshape(-1, 8)
 
@@ -182,17 +212,17 @@ class _Template:
     def __init__(self, msgtype: str, n: int, build: Callable[[Sequence[float], Any], Any]):
         resolve = msgs.rosbags_resolver()
         self.msgtype, self.n, self._build = msgtype, n, build
-        stamp = resolve('builtin_interfaces/msg/Time')(sec=_STAMP_SENTINEL[0], nanosec=_STAMP_SENTINEL[1])
+        stamp = resolve("builtin_interfaces/msg/Time")(sec=_STAMP_SENTINEL[0], nanosec=_STAMP_SENTINEL[1])
         data = bytes(resolve.typestore.serialize_cdr(build([_sentinel(k) for k in range(n)], stamp), msgtype))
         self.base = np.frombuffer(data, dtype=np.uint8)
         self.float_at = []
         for k in range(n):
-            pattern = struct.pack('<d', _sentinel(k))
+            pattern = struct.pack("<d", _sentinel(k))
             at = data.find(pattern)
             if at < 0 or data.find(pattern, at + 1) >= 0:
-                raise RuntimeError(f'{msgtype} template: float {k} not found exactly once')
+                raise RuntimeError(f"{msgtype} template: float {k} not found exactly once")
             self.float_at.append(at)
-        pattern, self.stamp_at = struct.pack('<II', *_STAMP_SENTINEL), []
+        pattern, self.stamp_at = struct.pack("<II", *_STAMP_SENTINEL), []
         at = data.find(pattern)
         while at >= 0:
             self.stamp_at.append(at)
@@ -200,30 +230,33 @@ class _Template:
 
     def rows(self, values: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
         """(N, size) uint8: row i is the message of ``values[i]`` (n floats) stamped ``t_ns[i]``."""
-        values = np.ascontiguousarray(values, dtype='<f8').reshape(len(t_ns), self.n)
+        values = np.ascontiguousarray(values, dtype="<f8").reshape(len(t_ns), self.n)
         out = np.tile(self.base, (len(t_ns), 1))
         vb = values.view(np.uint8).reshape(len(t_ns), self.n, 8)
         for k, at in enumerate(self.float_at):
-            out[:, at:at + 8] = vb[:, k]
+            out[:, at : at + 8] = vb[:, k]
         sb = _ns_to_stamp_bytes(t_ns)
         for at in self.stamp_at:
-            out[:, at:at + 8] = sb
+            out[:, at : at + 8] = sb
         return out
 
     def check(self, values: Sequence[float], t_ns: int) -> None:
         """Raise unless the template gives rosbags' bytes for one message (layout assumption)."""
         resolve = msgs.rosbags_resolver()
         sec, nsec = divmod(int(t_ns), 1_000_000_000)
-        ref = bytes(resolve.typestore.serialize_cdr(
-            self._build(list(values), resolve('builtin_interfaces/msg/Time')(sec=sec, nanosec=nsec)), self.msgtype))
+        ref = bytes(
+            resolve.typestore.serialize_cdr(
+                self._build(list(values), resolve("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec)), self.msgtype
+            )
+        )
         if self.rows(np.asarray([values]), np.asarray([t_ns])).tobytes() != ref:
-            raise RuntimeError(f'{self.msgtype} template differs from rosbags serialisation')
+            raise RuntimeError(f"{self.msgtype} template differs from rosbags serialisation")
 
 
 def _split(rows: np.ndarray) -> list[bytes]:
     blob = rows.tobytes()
     size = rows.shape[1]
-    return [blob[i * size:(i + 1) * size] for i in range(rows.shape[0])]
+    return [blob[i * size : (i + 1) * size] for i in range(rows.shape[0])]
 
 
 def _tf_template(frames: Sequence[tuple[str, str]]) -> _Template:
@@ -231,9 +264,13 @@ def _tf_template(frames: Sequence[tuple[str, str]]) -> _Template:
     resolve = msgs.rosbags_resolver()
 
     def build(v: Sequence[float], stamp: Any) -> Any:
-        return resolve(TF_TYPE)(transforms=[
-            transform_stamped(resolve, stamp, p, c, v[7 * i:7 * i + 3], v[7 * i + 3:7 * i + 7])
-            for i, (p, c) in enumerate(frames)])
+        return resolve(TF_TYPE)(
+            transforms=[
+                transform_stamped(resolve, stamp, p, c, v[7 * i : 7 * i + 3], v[7 * i + 3 : 7 * i + 7])
+                for i, (p, c) in enumerate(frames)
+            ]
+        )
+
     return _Template(TF_TYPE, 7 * len(frames), build)
 
 
@@ -244,38 +281,40 @@ def _path_templates() -> tuple[_Template, _Template]:
     by n elements: checked here against rosbags for 1 and 3 poses (the padding repeats).
     """
     resolve = msgs.rosbags_resolver()
-    P, Pose = resolve('geometry_msgs/msg/Point'), resolve('geometry_msgs/msg/Pose')
-    Q, PS = resolve('geometry_msgs/msg/Quaternion'), resolve('geometry_msgs/msg/PoseStamped')
+    P, Pose = resolve("geometry_msgs/msg/Point"), resolve("geometry_msgs/msg/Pose")
+    Q, PS = resolve("geometry_msgs/msg/Quaternion"), resolve("geometry_msgs/msg/PoseStamped")
 
     def element(v: Sequence[float], stamp: Any) -> Any:
-        return PS(header=resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=msgs.ODOM_FRAME),
-                  pose=Pose(position=P(x=v[0], y=v[1], z=v[2]), orientation=Q(x=v[3], y=v[4], z=v[5], w=v[6])))
+        return PS(
+            header=resolve("std_msgs/msg/Header")(stamp=stamp, frame_id=msgs.ODOM_FRAME),
+            pose=Pose(position=P(x=v[0], y=v[1], z=v[2]), orientation=Q(x=v[3], y=v[4], z=v[5], w=v[6])),
+        )
 
     def path(v: Sequence[float], stamp: Any) -> Any:
-        poses = [element(v[7 * i:7 * i + 7], stamp) for i in range(len(v) // 7)]
-        header = resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=msgs.ODOM_FRAME)
-        return resolve('nav_msgs/msg/Path')(header=header, poses=poses)
+        poses = [element(v[7 * i : 7 * i + 7], stamp) for i in range(len(v) // 7)]
+        header = resolve("std_msgs/msg/Header")(stamp=stamp, frame_id=msgs.ODOM_FRAME)
+        return resolve("nav_msgs/msg/Path")(header=header, poses=poses)
 
-    empty, one = _Template('nav_msgs/msg/Path', 0, path), _Template('nav_msgs/msg/Path', 7, path)
+    empty, one = _Template("nav_msgs/msg/Path", 0, path), _Template("nav_msgs/msg/Path", 7, path)
     cut = len(empty.base)
     elem = _Template.__new__(_Template)  # the bytes of `one` after the empty path's
-    elem.msgtype, elem.n, elem._build = 'geometry_msgs/msg/PoseStamped', 7, element
+    elem.msgtype, elem.n, elem._build = "geometry_msgs/msg/PoseStamped", 7, element
     elem.base = one.base[cut:]
     elem.float_at = [at - cut for at in one.float_at]
     elem.stamp_at = [at - cut for at in one.stamp_at if at >= cut]
     v3 = np.arange(21, dtype=np.float64)
-    t35 = resolve('builtin_interfaces/msg/Time')(sec=3, nanosec=5)
-    ref = bytes(resolve.typestore.serialize_cdr(path(list(v3), t35), 'nav_msgs/msg/Path'))
+    t35 = resolve("builtin_interfaces/msg/Time")(sec=3, nanosec=5)
+    ref = bytes(resolve.typestore.serialize_cdr(path(list(v3), t35), "nav_msgs/msg/Path"))
     mine = _path_bytes(empty, elem.rows(v3.reshape(3, 7), np.full(3, 3_000_000_005)).tobytes(), 3, 3_000_000_005)
     if mine != ref:
-        raise RuntimeError('nav_msgs/Path template differs from rosbags serialisation')
+        raise RuntimeError("nav_msgs/Path template differs from rosbags serialisation")
     return empty, elem
 
 
 def _path_bytes(empty: _Template, elements: bytes, n: int, t_ns: int) -> bytes:
     """A Path stamped ``t_ns`` with ``n`` pre-serialised ``elements``."""
     head = empty.rows(np.zeros((1, 0)), np.asarray([t_ns]))[0]
-    head[-4:] = np.frombuffer(struct.pack('<I', n), dtype=np.uint8)
+    head[-4:] = np.frombuffer(struct.pack("<I", n), dtype=np.uint8)
     return head.tobytes() + elements
 
 
@@ -309,7 +348,7 @@ def tf_messages(track: Track, joints: Sequence[Joint], ok: np.ndarray, t_ns: np.
     if len(values):
         template.check(values[0], int(t_ns[ok][0]))
     rows = template.rows(values, t_ns[ok])
-    return [('/tf', TF_TYPE, int(t), b) for t, b in zip(t_ns[ok], _split(rows), strict=True)]
+    return [("/tf", TF_TYPE, int(t), b) for t, b in zip(t_ns[ok], _split(rows), strict=True)]
 
 
 def path_messages(topic: str, t: np.ndarray, pose7: np.ndarray, t_ns: np.ndarray) -> list[ViewerMessage]:
@@ -327,8 +366,8 @@ def path_messages(topic: str, t: np.ndarray, pose7: np.ndarray, t_ns: np.ndarray
     when[np.flatnonzero(ok)[-1]] = True
     out = []
     for k in np.flatnonzero(when):
-        n = int(np.searchsorted(kept, k, side='right'))  # kept poses up to step k
-        body = blob[:n * size]
+        n = int(np.searchsorted(kept, k, side="right"))  # kept poses up to step k
+        body = blob[: n * size]
         if kept[n - 1] != k:
             body += elem.rows(pose7[[k]], t_ns[[k]]).tobytes()
             n += 1
@@ -341,16 +380,33 @@ def bounds_messages(track: Track, t_ns: np.ndarray) -> list[ViewerMessage]:
     if track.slip is None or track.slip_var is None:
         return []
     i, sd = np.asarray(track.slip, dtype=np.float64), np.sqrt(np.maximum(track.slip_var, 0.0))
-    values = np.stack([i[:, 0] - BOUND_SIGMAS * sd[:, 0], i[:, 0] + BOUND_SIGMAS * sd[:, 0],
-                       i[:, 1] - BOUND_SIGMAS * sd[:, 1], i[:, 1] + BOUND_SIGMAS * sd[:, 1]], axis=1)
+    values = np.stack(
+        [
+            i[:, 0] - BOUND_SIGMAS * sd[:, 0],
+            i[:, 0] + BOUND_SIGMAS * sd[:, 0],
+            i[:, 1] - BOUND_SIGMAS * sd[:, 1],
+            i[:, 1] + BOUND_SIGMAS * sd[:, 1],
+        ],
+        axis=1,
+    )
     ok = np.all(np.isfinite(values), axis=1)
     resolve = msgs.rosbags_resolver()
-    template = _Template('sensor_msgs/msg/JointState', 4, lambda v, stamp: resolve('sensor_msgs/msg/JointState')(
-        header=resolve('std_msgs/msg/Header')(stamp=stamp, frame_id=''), name=list(BOUND_NAMES),
-        position=np.asarray(v, dtype=np.float64), velocity=np.zeros(0), effort=np.zeros(0)))
+    template = _Template(
+        "sensor_msgs/msg/JointState",
+        4,
+        lambda v, stamp: resolve("sensor_msgs/msg/JointState")(
+            header=resolve("std_msgs/msg/Header")(stamp=stamp, frame_id=""),
+            name=list(BOUND_NAMES),
+            position=np.asarray(v, dtype=np.float64),
+            velocity=np.zeros(0),
+            effort=np.zeros(0),
+        ),
+    )
     rows = template.rows(values[ok], t_ns[ok])
-    return [('/slip_ukf/slip_bounds', VIEWER_TOPICS['/slip_ukf/slip_bounds'], int(t), b)
-            for t, b in zip(t_ns[ok], _split(rows), strict=True)]
+    return [
+        ("/slip_ukf/slip_bounds", VIEWER_TOPICS["/slip_ukf/slip_bounds"], int(t), b)
+        for t, b in zip(t_ns[ok], _split(rows), strict=True)
+    ]
 
 
 def latched_messages(urdf_text: str, t0_ns: int) -> list[ViewerMessage]:
@@ -358,12 +414,16 @@ def latched_messages(urdf_text: str, t0_ns: int) -> list[ViewerMessage]:
     resolve = msgs.rosbags_resolver()
     ser = resolve.typestore.serialize_cdr
     sec, nsec = divmod(int(t0_ns), 1_000_000_000)
-    stamp = resolve('builtin_interfaces/msg/Time')(sec=sec, nanosec=nsec)
+    stamp = resolve("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec)
     static = static_transforms(resolve, stamp, urdf_joints(urdf_text), msgs.WHEEL_JOINTS)
     return [
-        ('/robot_description', VIEWER_TOPICS['/robot_description'], int(t0_ns),
-         bytes(ser(resolve('std_msgs/msg/String')(data=urdf_text), VIEWER_TOPICS['/robot_description']))),
-        ('/tf_static', TF_TYPE, int(t0_ns), bytes(ser(static, TF_TYPE))),
+        (
+            "/robot_description",
+            VIEWER_TOPICS["/robot_description"],
+            int(t0_ns),
+            bytes(ser(resolve("std_msgs/msg/String")(data=urdf_text), VIEWER_TOPICS["/robot_description"])),
+        ),
+        ("/tf_static", TF_TYPE, int(t0_ns), bytes(ser(static, TF_TYPE))),
     ]
 
 
@@ -375,9 +435,9 @@ def viewer_messages(track: Track, urdf_text: str) -> list[ViewerMessage]:
     t = t_ns * 1e-9
     ok = np.all(np.isfinite(track.pose), axis=1)
     out = latched_messages(urdf_text, int(t_ns[0])) + tf_messages(track, urdf_joints(urdf_text), ok, t_ns)
-    out += path_messages('/slip_ukf/path', t, track.pose, t_ns)
+    out += path_messages("/slip_ukf/path", t, track.pose, t_ns)
     if track.pose_true is not None:
-        out += path_messages('/ground_truth/path', t, track.pose_true, t_ns)
+        out += path_messages("/ground_truth/path", t, track.pose_true, t_ns)
     out += bounds_messages(track, t_ns)
     out.sort(key=lambda m: m[2])  # stable: the latched ones first at t_0
     return out
@@ -392,11 +452,11 @@ def schemas() -> dict[str, str]:
 # --------------------------------------------------------------------------- into a bag
 
 
-def urdf_text(urdf: str = '') -> str:
+def urdf_text(urdf: str = "") -> str:
     """The URDF to publish: the file ``urdf`` (the shared ``urdf`` parameter) or the packaged one."""
     from slip_ukf_ros.base.resources import default_urdf_path
 
-    return open(urdf or default_urdf_path(), encoding='utf8').read()
+    return open(urdf or default_urdf_path(), encoding="utf8").read()
 
 
 def add_topics(bag: Any) -> None:
@@ -409,7 +469,7 @@ def add_topics(bag: Any) -> None:
         bag.add_topic(topic, typename, qos_profiles=[qos(depth=1 if latched else 100, transient_local=latched)])
 
 
-def write_viewer(bag: Any, track: Track | None, urdf: str = '') -> dict[str, int]:
+def write_viewer(bag: Any, track: Track | None, urdf: str = "") -> dict[str, int]:
     """Add the viewer topics to an open writer of :mod:`.writer` and write the messages of
     ``track`` (see :func:`viewer_messages`); returns {topic: messages written}."""
     add_topics(bag)

@@ -69,7 +69,8 @@ def qos(depth: int = 10, reliable: bool = True, transient_local: bool = False) -
 
 #: QoS offered on the latched topics (a late subscriber of a replay still gets the path)
 DEFAULT_QOS: dict[str, Any] = {
-    t: lambda: [qos(depth=1, transient_local=True)] for t in ('/reference_path', *VIEWER_LATCHED)}
+    t: lambda: [qos(depth=1, transient_local=True)] for t in ("/reference_path", *VIEWER_LATCHED)
+}
 
 
 def _qos_list(qos_profiles: str | Sequence[Any] | None) -> list[Any]:
@@ -86,10 +87,11 @@ def _qos_list(qos_profiles: str | Sequence[Any] | None) -> list[Any]:
 #: :func:`qos_yaml` dumps it (test/test_writer_qos.py compares): a run.mcap then needs neither
 #: ``rosbags.rosbag2`` nor ruamel (~0.08 CPU s of imports)
 LATCHED_QOS_YAML = (
-    '- avoid_ros_namespace_conventions: false\n  deadline:\n    nsec: 854775807\n    sec: 9223372036\n'
-    '  depth: 1\n  durability: transient_local\n  history: keep_last\n  lifespan:\n    nsec: 854775807\n'
-    '    sec: 9223372036\n  liveliness: automatic\n  liveliness_lease_duration:\n    nsec: 854775807\n'
-    '    sec: 9223372036\n  reliability: reliable')
+    "- avoid_ros_namespace_conventions: false\n  deadline:\n    nsec: 854775807\n    sec: 9223372036\n"
+    "  depth: 1\n  durability: transient_local\n  history: keep_last\n  lifespan:\n    nsec: 854775807\n"
+    "    sec: 9223372036\n  liveliness: automatic\n  liveliness_lease_duration:\n    nsec: 854775807\n"
+    "    sec: 9223372036\n  reliability: reliable"
+)
 _QOS_TEXT: dict[tuple, str] = {}
 
 
@@ -97,7 +99,7 @@ def qos_yaml(qos_list: list[Any]) -> str:
     """offered_qos_profiles as rosbags' Writer puts it into the MCAP channel metadata (v9);
     remembered per QoS list, the latched topics' known beforehand."""
     if not qos_list:
-        return ''
+        return ""
     if not _QOS_TEXT:
         _QOS_TEXT[(qos(depth=1, transient_local=True),)] = LATCHED_QOS_YAML
     known = _QOS_TEXT.get(tuple(qos_list))
@@ -114,7 +116,7 @@ def dump_qos(qos_list: list[Any]) -> str:
     from ruamel.yaml import YAML
 
     stream = StringIO()
-    yaml = YAML(typ='safe')
+    yaml = YAML(typ="safe")
     yaml.default_flow_style = False
     yaml.dump(dump_qos_v9(list(qos_list)), stream)
     return stream.getvalue().strip()
@@ -134,7 +136,7 @@ class _Base:
         self.path = Path(path)
         if self.path.exists():
             if not overwrite:
-                raise FileExistsError(f'{self.path} exists already (pass overwrite=True)')
+                raise FileExistsError(f"{self.path} exists already (pass overwrite=True)")
             _remove(self.path)
         self.typestore = rosbags_resolver().typestore
         self._types: dict[str, str] = {}
@@ -157,7 +159,7 @@ class _Base:
     # --- public interface
     def open(self) -> None:
         if self._open:
-            raise RuntimeError(f'{self.path} is already open')
+            raise RuntimeError(f"{self.path} is already open")
         self._open_storage()
         self._open = True
 
@@ -174,19 +176,17 @@ class _Base:
         self.close()  # a partial recording is still worth keeping, even after an error
         return False
 
-    def add_topic(
-        self, name: str, typename: str | None = None, qos_profiles: str | Sequence[Any] = ''
-    ) -> None:
+    def add_topic(self, name: str, typename: str | None = None, qos_profiles: str | Sequence[Any] = "") -> None:
         """Register ``name`` (type from :data:`TOPICS` when omitted); QoS as a rosbags ``Qos``
         list or the rosbag2 YAML string (default: transient local for /reference_path)."""
         if not self._open:
-            raise RuntimeError(f'{self.path} is not open')
+            raise RuntimeError(f"{self.path} is not open")
         typename = typename or TOPICS.get(name) or VIEWER_TOPICS.get(name)
         if typename is None:
-            raise KeyError(f'no type known for topic {name!r}: pass typename')
+            raise KeyError(f"no type known for topic {name!r}: pass typename")
         if name in self._types:
             if self._types[name] != typename:
-                raise ValueError(f'{name} already added as {self._types[name]}, not {typename}')
+                raise ValueError(f"{name} already added as {self._types[name]}, not {typename}")
             return
         qos_list = _qos_list(qos_profiles)
         if not qos_list and name in DEFAULT_QOS:
@@ -204,22 +204,23 @@ class _Base:
         strict ``deserialize_cdr`` would reject in any reader of the bag.
         """
         typename = self._types[topic]
-        if hasattr(type(msg), '__msgtype__'):  # rosbags typestore dataclass
+        if hasattr(type(msg), "__msgtype__"):  # rosbags typestore dataclass
             if msg.__msgtype__ != typename:
-                raise TypeError(f'{topic} is {typename}, got {msg.__msgtype__}')
+                raise TypeError(f"{topic} is {typename}, got {msg.__msgtype__}")
             return self.typestore.serialize_cdr(msg, typename)
         if not isinstance(msg, RAW_TYPES):  # an rclpy message object
-            if hasattr(type(msg), '_TYPE_SUPPORT') and \
-                    f'{type(msg).__module__.split(".")[0]}/msg/{type(msg).__name__}' != typename:
-                raise TypeError(f'{topic} is {typename}, got {type(msg).__module__}.'
-                                f'{type(msg).__name__}')
+            if (
+                hasattr(type(msg), "_TYPE_SUPPORT")
+                and f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}" != typename
+            ):
+                raise TypeError(f"{topic} is {typename}, got {type(msg).__module__}.{type(msg).__name__}")
             from rclpy.serialization import serialize_message
 
             msg = serialize_message(msg)
         try:
             _, end = decode_cdr(self.typestore, msg, typename)
         except BagError as err:
-            raise TypeError(f'{topic}: bytes are not a valid {typename}: {err}') from err
+            raise TypeError(f"{topic}: bytes are not a valid {typename}: {err}") from err
         return msg if end >= len(msg) - 3 else memoryview(msg)[:end]
 
     def write(self, topic: str, t_ns: int, msg: Any, trusted: bool = False) -> None:
@@ -256,9 +257,9 @@ class BagWriter(_Base):
     compression); '' writes plain chunks (about 11x larger here).
     """
 
-    def __init__(self, path: str | Path, overwrite: bool = False, compression: str = 'zstd'):
+    def __init__(self, path: str | Path, overwrite: bool = False, compression: str = "zstd"):
         super().__init__(path, overwrite)
-        if compression not in ('', 'zstd'):
+        if compression not in ("", "zstd"):
             raise ValueError(f"compression must be '' or 'zstd', not {compression!r}")
         self.compression = compression
         self._writer: Any = None
@@ -266,13 +267,13 @@ class BagWriter(_Base):
 
     @property
     def mcap_path(self) -> Path:
-        return self.path / f'{self.path.name}.mcap'
+        return self.path / f"{self.path.name}.mcap"
 
     def _open_storage(self) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        if self.compression == 'zstd':
+        if self.compression == "zstd":
             from rosbags.rosbag2 import CompressionFormat, CompressionMode
 
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -293,17 +294,17 @@ class BagWriter(_Base):
         close_storage = storage.close
         storage.close = lambda version, text: close_storage(version, fix(text))
         self._writer.close()
-        meta = self.path / 'metadata.yaml'
-        tmp = meta.with_suffix('.yaml.tmp')
-        tmp.write_text(fix(meta.read_text('utf8')), 'utf8')
+        meta = self.path / "metadata.yaml"
+        tmp = meta.with_suffix(".yaml.tmp")
+        tmp.write_text(fix(meta.read_text("utf8")), "utf8")
         tmp.replace(meta)
 
 
-ROS_DISTRO = 'jazzy'  #: ``ros_distro`` of the rosbag2 metadata (rosbags would write 'rosbags')
+ROS_DISTRO = "jazzy"  #: ``ros_distro`` of the rosbag2 metadata (rosbags would write 'rosbags')
 
 
 def _distro_fix(metadata_yaml: str) -> str:
-    return metadata_yaml.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
+    return metadata_yaml.replace("ros_distro: rosbags", f"ros_distro: {ROS_DISTRO}")
 
 
 class McapFileWriter(_Base):
@@ -321,7 +322,7 @@ class McapFileWriter(_Base):
         path: str | Path,
         overwrite: bool = False,
         chunk_size: int = 512 * 1024,
-        compression: str = 'zstd',
+        compression: str = "zstd",
         fast: bool = True,
     ):
         super().__init__(path, overwrite)
@@ -349,31 +350,32 @@ class McapFileWriter(_Base):
 
         from slip_ukf_ros import __version__
 
-        comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open('xb')
+        self._file = self.path.open("xb")
         if self.fast:
             self._writer = McapStreamWriter(self._file, chunk_size=self.chunk_size, compression=self.compression)
         else:
             self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp[self.compression])
-        self._writer.start(profile='ros2', library=f'slip_ukf_ros-{__version__}')
+        self._writer.start(profile="ros2", library=f"slip_ukf_ros-{__version__}")
         self._add_message = self._writer.add_message if self.fast else self._library_add
 
     def _library_add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
-                                 publish_time=publish_time, sequence=sequence)
+        self._writer.add_message(
+            channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time, sequence=sequence
+        )
 
     def _add(self, name: str, typename: str, qos_list: list[Any]) -> None:
         if typename not in self._schemas:
             msgdef, _ = self.typestore.generate_msgdef(typename, ros_version=2)
             self._schemas[typename] = self._writer.register_schema(
-                name=typename, encoding='ros2msg', data=msgdef.encode()
+                name=typename, encoding="ros2msg", data=msgdef.encode()
             )
         self._channels[name] = self._writer.register_channel(
             topic=name,
-            message_encoding='cdr',
+            message_encoding="cdr",
             schema_id=self._schemas[typename],
-            metadata={'offered_qos_profiles': qos_yaml(qos_list)},
+            metadata={"offered_qos_profiles": qos_yaml(qos_list)},
         )
 
     def _write(self, topic: str, t_ns: int, data: bytes | memoryview) -> None:

@@ -53,8 +53,11 @@ def add_params_args(parser: argparse.ArgumentParser, help: str = "ROS 2 paramete
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="override one parameter")
 
 
-def add_out_args(parser: argparse.ArgumentParser, help: str = "output directory",
-                 overwrite_help: str = "allow writing into an existing directory") -> None:
+def add_out_args(
+    parser: argparse.ArgumentParser,
+    help: str = "output directory",
+    overwrite_help: str = "allow writing into an existing directory",
+) -> None:
     """``--out DIR`` (required) and ``--overwrite``."""
     parser.add_argument("--out", required=True, help=help)
     parser.add_argument("--overwrite", action="store_true", help=overwrite_help)
@@ -84,8 +87,10 @@ def run_cli(parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace]
     debug = getattr(args, "debug", False)
     previous = warnings.showwarning
     if not debug:  # a warning is one line too (no source line, no file position)
+
         def one_line(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001, ARG001
             print(f"{parser.prog}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
         warnings.showwarning = one_line
     try:
         return body(args)

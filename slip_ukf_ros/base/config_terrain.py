@@ -18,12 +18,13 @@ def friction_patch_problem(flat: Sequence[float]) -> str | None:
     if len(values) % 6:
         return f"friction_patches: 6 numbers a patch ({', '.join(PATCH_FIELDS)}), got {len(values)}"
     for k in range(0, len(values), 6):
-        x_min, y_min, x_max, y_max, mu, compliance = values[k:k + 6]
-        if not all(math.isfinite(v) for v in values[k:k + 6]):
+        x_min, y_min, x_max, y_max, mu, compliance = values[k : k + 6]
+        if not all(math.isfinite(v) for v in values[k : k + 6]):
             return f"friction_patches: patch {k // 6} has a non-finite number"
         if x_max < x_min or y_max < y_min:
-            return f"friction_patches: patch {k // 6} needs x_min ≤ x_max and y_min ≤ y_max, got {values[k:k + 4]}"
+            return f"friction_patches: patch {k // 6} needs x_min ≤ x_max and y_min ≤ y_max, got {values[k : k + 4]}"
         if mu < 0 or compliance <= 0:
-            return (f"friction_patches: patch {k // 6} needs mu ≥ 0 and slip compliance > 0, "
-                    f"got {mu:g} and {compliance:g}")
+            return (
+                f"friction_patches: patch {k // 6} needs mu ≥ 0 and slip compliance > 0, got {mu:g} and {compliance:g}"
+            )
     return None

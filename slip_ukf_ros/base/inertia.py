@@ -175,9 +175,7 @@ def link_inertia(urdf_path: str | Path, link_name: str) -> pin.Inertia:
     mass = float(inertial.find("mass").get("value"))
     e = inertial.find("inertia")
     g = {k: float(e.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-    tensor = np.array(
-        [[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]], [g["ixz"], g["iyz"], g["izz"]]]
-    )
+    tensor = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]], [g["ixz"], g["iyz"], g["izz"]]])
     R = _rpy_matrix(rpy)
     return pin.Inertia(mass, xyz, R @ tensor @ R.T)
 

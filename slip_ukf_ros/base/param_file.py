@@ -29,7 +29,9 @@ class _Loader(yaml.SafeLoader):
 
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+$|^[-+]?\d+\.\d*$|^[-+]?\.\d+$|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"),
+    re.compile(
+        r"^[-+]?(?:\d+\.?\d*|\.\d+)[eE][-+]?\d+$|^[-+]?\d+\.\d*$|^[-+]?\.\d+$|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"
+    ),
     list("-+0123456789."),
 )
 
@@ -90,8 +92,10 @@ def read_param_file(path: str | Path) -> dict[str, dict[str, Any]]:
                 f"{path}: unknown section '{section}'{did_you_mean(str(section), [*NODES, SHARED])}, "
                 f"allowed {', '.join([SHARED, *NODES])} (optionally under a namespace: /NS/NAME, /**/NAME)"
             )
-        if not isinstance(body, dict) or set(body) != {"ros__parameters"} or not isinstance(
-            body["ros__parameters"], dict
+        if (
+            not isinstance(body, dict)
+            or set(body) != {"ros__parameters"}
+            or not isinstance(body["ros__parameters"], dict)
         ):
             raise ConfigError(f"{path}: section '{section}' must contain only a 'ros__parameters' mapping")
         sections.setdefault(kind, {}).update(_flatten(body["ros__parameters"]))

@@ -17,8 +17,7 @@ def bar(total: float | None, desc: str, unit: str = "step", quiet: bool = False,
     from tqdm import tqdm
 
     enabled = not quiet and sys.stderr.isatty()
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not enabled, dynamic_ncols=True,
-                **kwargs)
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not enabled, dynamic_ncols=True, **kwargs)
 
 
 class CountedPlant:

@@ -28,12 +28,12 @@ import inspect
 from collections.abc import Mapping
 from typing import Any
 
-from slip_ukf_ros.base.config import INPUT_CHECKS, NODE_SCHEMA, SENSOR_SCHEMA, SHARED_SCHEMA, Spec
 from slip_ukf_ros.base.config_backends import MUJOCO_ONLY, ODE_ONLY
 from slip_ukf_ros.base.config_fusion import fusion_schema
 from slip_ukf_ros.base.config_health import health_schema
 from slip_ukf_ros.base.config_load import load_schema
 from slip_ukf_ros.base.param_file import NODES
+from slip_ukf_ros.base.schema import INPUT_CHECKS, NODE_SCHEMA, SENSOR_SCHEMA, SHARED_SCHEMA, Spec
 
 #: the sections, in file order; ``shared`` is the file's ``/**`` section
 SECTIONS: tuple[str, ...] = ("shared", *NODES)
@@ -57,8 +57,15 @@ GROUPS: dict[str, dict[str, tuple[str, ...]]] = {
     },
     "controller": {"input_checks": tuple(INPUT_CHECKS)},
 }
-_TYPES = {"float": float, "int": int, "bool": bool, "str": str,
-          "floats": tuple[float, ...], "ints": tuple[int, ...], "bools": tuple[bool, ...]}
+_TYPES = {
+    "float": float,
+    "int": int,
+    "bool": bool,
+    "str": str,
+    "floats": tuple[float, ...],
+    "ints": tuple[int, ...],
+    "bools": tuple[bool, ...],
+}
 
 
 def field_name(key: str) -> str:
@@ -80,8 +87,9 @@ def _record(cls_name: str, specs: Mapping[str, Spec], nested: Mapping[str, type]
     names = [field_name(k) for k in specs]
     if len(set(names)) != len(names) or set(names) & set(nested):
         raise RuntimeError(f"{cls_name}: two schema names map onto one field: {sorted(names)}")
-    fields: list[Any] = [(field_name(k), _TYPES[s.kind], dataclasses.field(default=_frozen(s.default)))
-                         for k, s in specs.items()]
+    fields: list[Any] = [
+        (field_name(k), _TYPES[s.kind], dataclasses.field(default=_frozen(s.default))) for k, s in specs.items()
+    ]
     fields += [(name, cls, dataclasses.field(default_factory=cls)) for name, cls in nested.items()]
     doc = f"Typed ``{cls_name}`` settings generated from the schema (fields: {', '.join(names + list(nested))})."
     record = dataclasses.make_dataclass(cls_name, fields, frozen=True, slots=True, namespace={"__doc__": doc})
@@ -146,8 +154,10 @@ def section_settings(section: str, values: Mapping[str, Any]) -> Any:
         raise KeyError(f"{section} settings: {foreign[0]!r} is not in the {section} schema")
     own = GROUPS.get(section, {})
     grouped = {k for keys in own.values() for k in keys}
-    nested = {g: GROUP_RECORDS[section, g](**{field_name(k): _frozen(values[k]) for k in keys if k in values})
-              for g, keys in own.items()}
+    nested = {
+        g: GROUP_RECORDS[section, g](**{field_name(k): _frozen(values[k]) for k in keys if k in values})
+        for g, keys in own.items()
+    }
     flat = {field_name(k): _frozen(v) for k, v in values.items() if k in schema and k not in grouped}
     return RECORDS[section](**flat, **nested)
 

@@ -57,7 +57,7 @@ def geometry_overrides(shared: dict[str, Any]) -> dict[str, float]:
     A value set to exactly its default is not told apart from one not given: the URDF's is used."""
     if not section_settings("shared", shared).urdf:
         return {}
-    from slip_ukf_ros.base.config import SHARED_SCHEMA
+    from slip_ukf_ros.base.schema import SHARED_SCHEMA
 
     return {f: float(shared[k]) for k, f in GEOMETRY.items() if k in shared and shared[k] != SHARED_SCHEMA[k].default}
 
@@ -83,8 +83,13 @@ def model_used(params: RobotParams, shared: dict[str, Any]) -> dict[str, Any]:
     given = geometry_overrides(shared)
     urdf = bool(section_settings("shared", shared).urdf)
     source = {f: "override" if f in given else ("urdf" if urdf else "params") for f in GEOMETRY.values()}
-    return {"wheel_radius": params.r, "wheel_separation": params.b, "mass": params.m, "yaw_inertia": params.I,
-            "source": {k: source[f] for k, f in GEOMETRY.items()}}
+    return {
+        "wheel_radius": params.r,
+        "wheel_separation": params.b,
+        "mass": params.m,
+        "yaw_inertia": params.I,
+        "source": {k: source[f] for k, f in GEOMETRY.items()},
+    }
 
 
 def wheel_effort_limit(urdf_path: str, joints: tuple[str, str]) -> float | None:
@@ -130,7 +135,12 @@ def make_controller(ctl: dict[str, Any]) -> BacksteppingController:
     c = section_settings("controller", ctl)
     gains = Gains(c.k1, c.k2, c.k3, c.k4, c.k5, c.zeta, c.a)
     return BacksteppingController(
-        gains, c.law, section_settings("shared", ctl).dt, c.slip_clamp, c.torque_limit, c.xi_d_filter_tau,
+        gains,
+        c.law,
+        section_settings("shared", ctl).dt,
+        c.slip_clamp,
+        c.torque_limit,
+        c.xi_d_filter_tau,
         c.slip_floor,
     )
 
@@ -139,24 +149,48 @@ def make_controller_step(ctl: dict[str, Any], reference: Reference) -> Controlle
     """The controller's step (sim and node alike): law, compensation shaping, oracle filter."""
     c = section_settings("controller", ctl)
     return ControllerStep(
-        make_controller(ctl), reference, c.slip_compensation, c.feedback,
-        compensation_knee=c.compensation_knee, oracle_filter_tau=c.oracle_filter_tau,
-        load_compensation=bool(c.load_compensation), load_filter_tau=c.load_filter_tau,
+        make_controller(ctl),
+        reference,
+        c.slip_compensation,
+        c.feedback,
+        compensation_knee=c.compensation_knee,
+        oracle_filter_tau=c.oracle_filter_tau,
+        load_compensation=bool(c.load_compensation),
+        load_filter_tau=c.load_filter_tau,
     )
 
 
 def make_reference_from(traj: dict[str, Any]) -> Reference:
     """The reference of a ``trajectory`` section; the same section's is tabulated once per process
     (a campaign's draws share it) and shared read-only."""
-    return _reference(traj["shape"], traj["v"], traj["omega"], traj["duration"], tuple(traj["initial_pose"]),
-                      traj["ramp"], traj["ramp_time"], traj["period"], tuple(np.ravel(traj["waypoints"]).tolist()))
+    return _reference(
+        traj["shape"],
+        traj["v"],
+        traj["omega"],
+        traj["duration"],
+        tuple(traj["initial_pose"]),
+        traj["ramp"],
+        traj["ramp_time"],
+        traj["period"],
+        tuple(np.ravel(traj["waypoints"]).tolist()),
+    )
 
 
 @functools.lru_cache(maxsize=8)
-def _reference(shape: str, v: float, omega: float, duration: float, initial_pose: tuple, ramp: str,
-               ramp_time: float, period: float, waypoints: tuple) -> Reference:
-    ref = make_reference(shape, v, omega, duration, np.asarray(initial_pose), ramp, ramp_time, period,
-                         np.asarray(waypoints))
+def _reference(
+    shape: str,
+    v: float,
+    omega: float,
+    duration: float,
+    initial_pose: tuple,
+    ramp: str,
+    ramp_time: float,
+    period: float,
+    waypoints: tuple,
+) -> Reference:
+    ref = make_reference(
+        shape, v, omega, duration, np.asarray(initial_pose), ramp, ramp_time, period, np.asarray(waypoints)
+    )
     for table in (ref.t, ref.pose, ref.v, ref.omega):
         table.flags.writeable = False
     return ref
@@ -207,8 +241,9 @@ def make_steps(
 ) -> tuple[EstimatorStep, ControllerStep]:
     ctl = config.node("controller")
     est = config.node("estimator")
-    estimator = EstimatorStep(make_ukf(est, params, filter_rng), config.shared["dt"],
-                              torque_source=est["torque_source"])
+    estimator = EstimatorStep(
+        make_ukf(est, params, filter_rng), config.shared["dt"], torque_source=est["torque_source"]
+    )
     control = make_controller_step(ctl, make_reference_from(config.node("trajectory")))
     return estimator, control
 

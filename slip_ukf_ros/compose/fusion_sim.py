@@ -27,20 +27,23 @@ from slip_ukf_ros.core.model import RobotParams
 def prior_from(est: dict[str, Any]) -> FusionPrior:
     """The extra states' prior and random walks of an ``estimator`` section."""
     f = section_settings("estimator", est).fusion
-    return FusionPrior(f.gyro_bias_std0, f.gyro_bias_random_walk, tuple(f.map_offset_std0),
-                       tuple(f.map_offset_random_walk))
+    return FusionPrior(
+        f.gyro_bias_std0, f.gyro_bias_random_walk, tuple(f.map_offset_std0), tuple(f.map_offset_random_walk)
+    )
 
 
-def make_fusion_step(config: Config, params: RobotParams, x0: np.ndarray,
-                     inputs: list[InputSpec]) -> FusionEstimatorStep:
+def make_fusion_step(
+    config: Config, params: RobotParams, x0: np.ndarray, inputs: list[InputSpec]
+) -> FusionEstimatorStep:
     """The fusion estimator step of the ``estimator`` section (x0: the seven states' start)."""
     est = config.node("estimator")
     dt = config.shared["dt"]
     filt = build_filter(est, params, inputs, x0, dt, prior_from(est))
     e = section_settings("estimator", est)
     filt.slip_in_dynamics = bool(e.fusion.slip_in_dynamics)
-    return FusionEstimatorStep(FusionView(filt), dt, inputs, history_s=float(e.history_length),
-                               torque_source=e.torque_source)
+    return FusionEstimatorStep(
+        FusionView(filt), dt, inputs, history_s=float(e.history_length), torque_source=e.torque_source
+    )
 
 
 def fuse(config: Config, params: RobotParams, plant: Any, estimator: EstimatorStep) -> tuple[Any, Any]:

@@ -49,8 +49,9 @@ class ModelTracker:
             from slip_ukf_ros.compose.factory import geometry_overrides, with_overrides
             from slip_ukf_ros.plants.frozen_urdf import TORSO_JOINT  # not plants.bullet: no pybullet here
 
-            self._model = with_overrides(robot_params_from_urdf(self._urdf or default_urdf_path(),
-                                                                {TORSO_JOINT: float(torso)}),
-                                         geometry_overrides(self.shared))
+            self._model = with_overrides(
+                robot_params_from_urdf(self._urdf or default_urdf_path(), {TORSO_JOINT: float(torso)}),
+                geometry_overrides(self.shared),
+            )
             self._key = key
         return self._model

@@ -58,9 +58,11 @@ def settings_from(est: dict) -> AdaptiveSettings | None:
     """The ``estimator`` section's adaptive settings; None for ``adaptive: none``."""
     if est.get("adaptive", "none") == "none":
         return None
-    return AdaptiveSettings(window_s=float(est.get("adaptive_window", 2.0)),
-                            floor=float(est.get("adaptive_floor", 1e-2)),
-                            q_states=tuple(int(j) for j in est.get("adaptive_q_states", WHEEL_STATES)))
+    return AdaptiveSettings(
+        window_s=float(est.get("adaptive_window", 2.0)),
+        floor=float(est.get("adaptive_floor", 1e-2)),
+        q_states=tuple(int(j) for j in est.get("adaptive_q_states", WHEEL_STATES)),
+    )
 
 
 def _stack(M: np.ndarray, n_filters: int) -> np.ndarray:

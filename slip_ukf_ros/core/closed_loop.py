@@ -46,11 +46,19 @@ def covers(estimator, control) -> bool:
     """The fused loop computes exactly what the per-step loop would with these steps: a fresh
     compiled UKF or EKF (one filter, no NIS gate) and a compiled controller."""
     batch = estimator.filter.batch
-    return (type(batch) in (BatchedSlipUKF, BatchedSlipEKF) and batch.compiled and batch.n_filters == 1
-            and batch.settings.nis_gate == np.inf and batch.settings.adaptive is None
-            and estimator.k == 0 and estimator.engine is None
-            and control.controller.compiled and control.controller.law in LAWS
-            and not control.controller._z.any() and control.oracle.state is None)
+    return (
+        type(batch) in (BatchedSlipUKF, BatchedSlipEKF)
+        and batch.compiled
+        and batch.n_filters == 1
+        and batch.settings.nis_gate == np.inf
+        and batch.settings.adaptive is None
+        and estimator.k == 0
+        and estimator.engine is None
+        and control.controller.compiled
+        and control.controller.law in LAWS
+        and not control.controller._z.any()
+        and control.oracle.state is None
+    )
 
 
 def run_fused(plant: OdeInputs, estimator, control, steps: int):
@@ -73,27 +81,48 @@ def run_fused(plant: OdeInputs, estimator, control, steps: int):
     t = np.arange(rows, dtype=float) * plant.dt
     slip = np.stack([kernel.profile_values(plant.slip_left, t), kernel.profile_values(plant.slip_right, t)], axis=1)
     q_r, v_r, w_r = kernel.reference_table(control.reference, np.rint(t * 1e9) * 1e-9)  # loop.stamp_time
-    g, p = ctl.gains, plant.params
-    gains = np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float)
-    M0 = inertia_matrices(p)[0]
-    cm = np.array([p.r, p.b, M0[0, 0], M0[0, 1]])
-    oracle_on = control.oracle_filter_tau > 0.0
-    gain = control.oracle.dt / (control.oracle.tau + control.oracle.dt) if oracle_on else 0.0
-    cf = np.array([ctl.dt, ctl.filter_tau, MIN_REF_SPEED, ctl.slip_floor, ctl.slip_clamp, ctl.torque_limit,
-                   control.compensation_knee, gain, float(oracle_on)], dtype=float)
+    p = plant.params
+    gains, cm, cf = _control_constants(control, p)
     saved = plant.rng.bit_generator.state
     noise = plant.rng.standard_normal((rows, 5))
     log = RunLog.allocate(rows)
     states = np.empty((rows, 5))
-    head = (isinstance(batch, BatchedSlipUKF), np.ascontiguousarray(batch.x[0]), np.ascontiguousarray(batch.P[0]),
-            plan.consts, np.ascontiguousarray(plan.Q[0]), np.ascontiguousarray(upd.R[0]), upd.limits, count, h,
-            np.asarray(plant.state0, dtype=float), batch.model_constants(), np.asarray(plant.noise_std, dtype=float))
+    head = (
+        isinstance(batch, BatchedSlipUKF),
+        np.ascontiguousarray(batch.x[0]),
+        np.ascontiguousarray(batch.P[0]),
+        plan.consts,
+        np.ascontiguousarray(plan.Q[0]),
+        np.ascontiguousarray(upd.R[0]),
+        upd.limits,
+        count,
+        h,
+        np.asarray(plant.state0, dtype=float),
+        batch.model_constants(),
+        np.asarray(plant.noise_std, dtype=float),
+    )
     uses_applied = float(filter_uses_applied(estimator.torque_source))
-    tail = (slip, np.array([plant.dt, plant.effort_limit, p.r, uses_applied], dtype=float), LAWS.index(ctl.law),
-            kernel.COMPENSATION.get(control.compensation, kernel.NO_COMPENSATION),
-            0 if control.feedback == "estimate" else 1,
-            gains, cm, cf, q_r, v_r, w_r, log.measurement, log.x_hat, log.P, log.nis, log.error, log.axle,
-            log.applied, states)
+    tail = (
+        slip,
+        np.array([plant.dt, plant.effort_limit, p.r, uses_applied], dtype=float),
+        LAWS.index(ctl.law),
+        kernel.COMPENSATION.get(control.compensation, kernel.NO_COMPENSATION),
+        0 if control.feedback == "estimate" else 1,
+        gains,
+        cm,
+        cf,
+        q_r,
+        v_r,
+        w_r,
+        log.measurement,
+        log.x_hat,
+        log.P,
+        log.nis,
+        log.error,
+        log.axle,
+        log.applied,
+        states,
+    )
     q_traj = q_r.copy()  # the reference as the trajectory computes it: logged (run.mcap's writer wires it)
     warm_tail = tail[:8] + (q_r.copy(),) + tail[9:]  # (the kernel wires θ_r in place: not twice)
     kernel.loop(*head, noise[:1], *warm_tail)  # step 0 alone: loads the kernel (~0.3 s)
@@ -107,6 +136,33 @@ def run_fused(plant: OdeInputs, estimator, control, steps: int):
     log.wall_s = time.perf_counter() - tic
     log.ukf_step_s = np.array([log.wall_s / rows])
     return log
+
+
+def _control_constants(control, p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The controller step's gains, model (r, b, M0[0, 0], M0[0, 1]) and flat settings as the
+    closed-loop kernel reads them (``p``: the plant's :class:`~slip_ukf_ros.core.model.RobotParams`)."""
+    ctl = control.controller
+    g = ctl.gains
+    gains = np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float)
+    M0 = inertia_matrices(p)[0]
+    cm = np.array([p.r, p.b, M0[0, 0], M0[0, 1]])
+    oracle_on = control.oracle_filter_tau > 0.0
+    gain = control.oracle.dt / (control.oracle.tau + control.oracle.dt) if oracle_on else 0.0
+    cf = np.array(
+        [
+            ctl.dt,
+            ctl.filter_tau,
+            MIN_REF_SPEED,
+            ctl.slip_floor,
+            ctl.slip_clamp,
+            ctl.torque_limit,
+            control.compensation_knee,
+            gain,
+            float(oracle_on),
+        ],
+        dtype=float,
+    )
+    return gains, cm, cf
 
 
 def _fill(log, t: np.ndarray, states: np.ndarray, slip: np.ndarray, reference: tuple, params) -> None:

@@ -174,16 +174,18 @@ class CompiledFilter(BatchedFilter):
         plan = self.__dict__.get("_update_plan")
         bounds = self.settings.slip_bounds
         if plan is None or plan.R_source is not self.R or plan.bounds is not bounds:
-            plan = self._update_plan = UpdatePlan(self.R, bounds, self._kernel("update"), self._stack(self.R, N_MEAS),
-                                                  layout.slip_limits(bounds))
+            plan = self._update_plan = UpdatePlan(
+                self.R, bounds, self._kernel("update"), self._stack(self.R, N_MEAS), layout.slip_limits(bounds)
+            )
         return plan
 
     def _update_compiled(self, y: np.ndarray) -> np.ndarray | None:
         """The update without mask and gate by the compiled kernel; None (nothing changed) where
         it cannot decide: a singular S or NaN anywhere, which the numpy reference then handles."""
         plan = self.update_plan()
-        x_new, P_new, S, K, nu, nis, ok = plan.kernel(as_contiguous(self.x), as_contiguous(self.P),
-                                                      self._batch_input(y, N_MEAS), plan.R, plan.limits)
+        x_new, P_new, S, K, nu, nis, ok = plan.kernel(
+            as_contiguous(self.x), as_contiguous(self.P), self._batch_input(y, N_MEAS), plan.R, plan.limits
+        )
         if not ok:
             return None
         self.x, self.P = x_new, P_new
@@ -262,8 +264,7 @@ class CompiledFilter(BatchedFilter):
             n = len(y)
             out = (np.empty((n, N_MEAS, N_MEAS)), np.empty((n, N_STATE, N_MEAS)), np.empty((n, N_MEAS)))
             d["_step_out"] = out
-        x_new, P_new, nis, ok = plan.step(*self._state_args(), tau, dt, plan.consts, plan.Q, y, upd.R, upd.limits,
-                                          *out)
+        x_new, P_new, nis, ok = plan.step(*self._state_args(), tau, dt, plan.consts, plan.Q, y, upd.R, upd.limits, *out)
         if not ok:
             return None
         self._pending = None
@@ -274,8 +275,12 @@ class CompiledFilter(BatchedFilter):
         return nis
 
     def update(self, y: np.ndarray, mask: np.ndarray | None = None, *args, **kwargs) -> np.ndarray:
-        if (self.compiled and mask is None and self.settings.nis_gate == np.inf
-                and (not (args or kwargs) or _all_none(args, kwargs))):
+        if (
+            self.compiled
+            and mask is None
+            and self.settings.nis_gate == np.inf
+            and (not (args or kwargs) or _all_none(args, kwargs))
+        ):
             nis = self._step(y) if self._pending is not None and self._pending.plan.step is not None else None
             if nis is None:
                 nis = self._update_compiled(y)  # (runs a pending predict first, through x)

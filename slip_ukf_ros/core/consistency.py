@@ -59,8 +59,13 @@ class NisMonitor:
         tune_hint: the command a user runs to fix a mistuned filter (named in the message).
     """
 
-    def __init__(self, window_s: float = 5.0, probability: float = 0.99, min_updates: int = 20,
-                 tune_hint: str = "slip-ukf-tune BAG PARAMS.yaml --tune estimator.q_diag,estimator.r_diag") -> None:
+    def __init__(
+        self,
+        window_s: float = 5.0,
+        probability: float = 0.99,
+        min_updates: int = 20,
+        tune_hint: str = "slip-ukf-tune BAG PARAMS.yaml --tune estimator.q_diag,estimator.r_diag",
+    ) -> None:
         if not window_s > 0 or not 0 < probability < 1 or min_updates < 1:
             raise ValueError("NisMonitor: window_s > 0, 0 < probability < 1 and min_updates ≥ 1 are required")
         self.window_ns = int(round(window_s * 1e9))
@@ -116,9 +121,11 @@ class NisMonitor:
     def _message(self, status: str, per_dof: float, lo: float, hi: float) -> str:
         band = f"NIS/dof {per_dof:.3g} outside [{lo:.3g}, {hi:.3g}]"
         if status == HIGH:
-            return (f"filter inconsistent: {band}: innovations larger than Q and R allow (R or Q too small, "
-                    f"or a force the model lacks: load, slope, contact); fix: {self.tune_hint}"
-                    + (", or estimator.adaptive: innovation" if self.suggest_adaptive else ""))
+            return (
+                f"filter inconsistent: {band}: innovations larger than Q and R allow (R or Q too small, "
+                f"or a force the model lacks: load, slope, contact); fix: {self.tune_hint}"
+                + (", or estimator.adaptive: innovation" if self.suggest_adaptive else "")
+            )
         if status == LOW:
             return f"filter over-cautious: {band}: R or Q too large; fix: {self.tune_hint}"
         return f"NIS/dof {per_dof:.3g} inside [{lo:.3g}, {hi:.3g}]"
@@ -128,8 +135,12 @@ def monitor_from(est: dict, tune_hint: str | None = None) -> NisMonitor:
     """The :class:`NisMonitor` of an ``estimator`` section (``nis_check_window``,
     ``nis_check_probability``, ``nis_check_min_updates``)."""
     kw = {} if tune_hint is None else {"tune_hint": tune_hint}
-    monitor = NisMonitor(float(est.get("nis_check_window", 5.0)), float(est.get("nis_check_probability", 0.99)),
-                         int(est.get("nis_check_min_updates", 20)), **kw)
+    monitor = NisMonitor(
+        float(est.get("nis_check_window", 5.0)),
+        float(est.get("nis_check_probability", 0.99)),
+        int(est.get("nis_check_min_updates", 20)),
+        **kw,
+    )
     monitor.suggest_adaptive = est.get("adaptive", "none") == "none"
     return monitor
 
@@ -145,8 +156,9 @@ def scan(monitor: NisMonitor, t: np.ndarray, nis: np.ndarray, dof: np.ndarray | 
     high: tuple[float, Verdict] | None = None
     judged = out = 0
     verdict = monitor.verdict()
-    for tk, value, m in zip(np.asarray(t, dtype=float).tolist(), np.asarray(nis, dtype=float).tolist(),
-                            dof.tolist(), strict=True):
+    for tk, value, m in zip(
+        np.asarray(t, dtype=float).tolist(), np.asarray(nis, dtype=float).tolist(), dof.tolist(), strict=True
+    ):
         monitor.add(int(round(tk * 1e9)), value, int(m))
         verdict = monitor.verdict()
         if math.isfinite(verdict.nis_per_dof):
@@ -158,13 +170,16 @@ def scan(monitor: NisMonitor, t: np.ndarray, nis: np.ndarray, dof: np.ndarray | 
             high = (tk, verdict)
     lo, hi = verdict.band_per_dof
     return {
-        "window_s": monitor.window_ns * 1e-9, "first_inconsistent_s": None if first is None else first[0],
+        "window_s": monitor.window_ns * 1e-9,
+        "first_inconsistent_s": None if first is None else first[0],
         "first_status": None if first is None else first[1].status,
         "first_message": None if first is None else first[1].message,
         "first_high_s": None if high is None else high[0],
         "first_high_message": None if high is None else high[1].message,
-        "fraction_out": out / judged if judged else None, "windows_high": monitor.windows_high,
-        "windows_low": monitor.windows_low, "final_status": verdict.status,
+        "fraction_out": out / judged if judged else None,
+        "windows_high": monitor.windows_high,
+        "windows_low": monitor.windows_low,
+        "final_status": verdict.status,
         "final_nis_per_dof": None if not math.isfinite(verdict.nis_per_dof) else verdict.nis_per_dof,
         "final_band_per_dof": None if not math.isfinite(lo) else [lo, hi],
     }
@@ -177,5 +192,7 @@ def stderr_line(figures: dict, where: str) -> str | None:
         return None
     frac = figures["fraction_out"]
     share = "" if frac is None else f", {100 * frac:.0f} % of the run out of band"
-    return (f"{where}: NIS check at t = {figures['first_high_s']:.2f} s: {figures['first_high_message']}"
-            f" (final {figures['final_status']}{share})")
+    return (
+        f"{where}: NIS check at t = {figures['first_high_s']:.2f} s: {figures['first_high_message']}"
+        f" (final {figures['final_status']}{share})"
+    )

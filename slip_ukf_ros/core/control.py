@@ -152,13 +152,27 @@ class BacksteppingController:
         if key is None or key[0] is not params or key[1] is not self.gains:
             M0 = inertia_matrices(params)[0]
             g = self.gains
-            self._jit_args = (np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float),
-                              np.array([params.r, params.b, M0[0, 0], M0[0, 1]]))
+            self._jit_args = (
+                np.array([g.k1, g.k2, g.k3, g.k4, g.k5, g.zeta, g.a], dtype=float),
+                np.array([params.r, params.b, M0[0, 0], M0[0, 1]]),
+            )
             self._jit_key = (params, self.gains)
         g_arr, m_arr = self._jit_args
-        out = control_step(np.asarray(q, dtype=float), np.asarray(xi, dtype=float), slip_e,
-                           np.asarray(q_r, dtype=float), float(v_r), float(w_r), LAWS.index(self.law),
-                           g_arr, m_arr, self._z, float(self.dt), float(self.filter_tau), MIN_REF_SPEED)
+        out = control_step(
+            np.asarray(q, dtype=float),
+            np.asarray(xi, dtype=float),
+            slip_e,
+            np.asarray(q_r, dtype=float),
+            float(v_r),
+            float(w_r),
+            LAWS.index(self.law),
+            g_arr,
+            m_arr,
+            self._z,
+            float(self.dt),
+            float(self.filter_tau),
+            MIN_REF_SPEED,
+        )
         self._z = out[9:11]
         axle = out[11:13] if extra is None else out[11:13] + extra
         limited = np.minimum(np.maximum(axle, -self.torque_limit), self.torque_limit)  # = np.clip

@@ -45,8 +45,11 @@ LOGGED = (
     ("error", (0, 1), "tracking error e", "m"),
 )
 #: PlantSample fields the guard checks (each against RUNAWAY on the columns given)
-SAMPLED = (("pose", (0, 1), "true position", "m"), ("twist", (0, 1), "true body twist", "m/s, rad/s"),
-           ("wheel_speed", (0, 1), "true wheel speed", "rad/s"))
+SAMPLED = (
+    ("pose", (0, 1), "true position", "m"),
+    ("twist", (0, 1), "true body twist", "m/s, rad/s"),
+    ("wheel_speed", (0, 1), "true wheel speed", "rad/s"),
+)
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,7 @@ def settle(log: Any, stopped: Divergence | None) -> tuple[Any, Divergence | None
 def nulled(metrics: dict[str, Any], keep: tuple[str, ...] = ("params", "model")) -> dict[str, Any]:
     """``metrics`` with every non-finite number replaced by None (JSON null), ``keep``'s entries
     as they are: a run that diverged at its first step has figures of nothing finite."""
+
     def clean(x: Any) -> Any:
         if isinstance(x, dict):
             return {k: clean(v) for k, v in x.items()}
@@ -177,8 +181,12 @@ class Guard:
         filt = getattr(self._estimator, "filter", None)
         if filt is not None and not _fine(filt.x, (0, 1, 3, 4), filt.P):
             self.k -= 1
-            self._stop(t - float(self._plant.dt), _verdict(filt.x, (0, 1, 3, 4), "estimate x̂", "m, rad/s")
-                       or _verdict(filt.P, None, "estimate covariance P", "") or "estimate")
+            self._stop(
+                t - float(self._plant.dt),
+                _verdict(filt.x, (0, 1, 3, 4), "estimate x̂", "m, rad/s")
+                or _verdict(filt.P, None, "estimate covariance P", "")
+                or "estimate",
+            )
         try:
             sample = self._plant.step(*args, **kwargs)
         except FloatingPointError as exc:

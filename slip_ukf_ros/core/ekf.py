@@ -53,8 +53,14 @@ class BatchedSlipEKF(CompiledFilter):
     def predict_plan(self) -> PredictPlan:
         plan = self.__dict__.get("_plan")
         if plan is None or plan.params is not self.params or plan.Q_source is not self.Q:
-            plan = self._plan = PredictPlan(self._kernel("ekf_predict"), self._kernel("ekf_step"),
-                                            self.model_constants(), self._stack(self.Q, N_STATE), self.params, self.Q)
+            plan = self._plan = PredictPlan(
+                self._kernel("ekf_predict"),
+                self._kernel("ekf_step"),
+                self.model_constants(),
+                self._stack(self.Q, N_STATE),
+                self.params,
+                self.Q,
+            )
         return plan
 
 

@@ -54,6 +54,8 @@ def substeps(length_ns: int, dt_ns: int, dt: float) -> tuple[int, float]:
     m = max(1, math.ceil((length_ns - DT_TOLERANCE_NS) / dt_ns))
     h = dt if abs(length_ns - m * dt_ns) <= DT_TOLERANCE_NS else length_ns * 1e-9 / m
     return m, h
+
+
 #: filter attributes a snapshot saves (state, covariance, the gate's and the repairs' memory)
 STATE_FIELDS = ("x", "P", "repairs", "gate_rejects", "gate_open", "gate_openings", "offset_set")
 REJECTED_KEPT = 100
@@ -140,8 +142,9 @@ class StepEngine:
     ``settings.nis_gate``, meant for all five).
     """
 
-    def __init__(self, filt: BatchedFilter, dt: float, history_ns: int = 0,
-                 gates: Mapping[int, float] | None = None) -> None:
+    def __init__(
+        self, filt: BatchedFilter, dt: float, history_ns: int = 0, gates: Mapping[int, float] | None = None
+    ) -> None:
         self.dt = float(dt)
         self.dt_ns = int(round(self.dt * 1e9))
         self.history_ns = int(history_ns)
@@ -282,10 +285,10 @@ class StepEngine:
             return False
         if j == len(self.history) - 1:
             return True  # nothing to undo
-        for snap in self.history[j + 1:]:
+        for snap in self.history[j + 1 :]:
             self.pending.setdefault(snap.stamp_ns, [])[:0] = snap.group  # type: ignore[index]
             self._replaying.add(snap.stamp_ns)  # type: ignore[arg-type]
-        del self.history[j + 1:]
+        del self.history[j + 1 :]
         self._restore(self.history[j])
         self.count["rewinds"] += 1
         return True

@@ -38,9 +38,16 @@ class FusionUKF(SigmaPointFilter):
     prior need not be near the truth. ``slip_in_dynamics``: see :func:`~slip_ukf_ros.core.fusion_model.process`
     (off by default: on a real base the torque-to-acceleration relation is not the model's)."""
 
-    def __init__(self, params: RobotParams, settings: FilterSettings, layout: FusionLayout,
-                 x0: np.ndarray, P0: np.ndarray, init_offset_from_first_pose: bool = True,
-                 slip_in_dynamics: bool = False) -> None:
+    def __init__(
+        self,
+        params: RobotParams,
+        settings: FilterSettings,
+        layout: FusionLayout,
+        x0: np.ndarray,
+        P0: np.ndarray,
+        init_offset_from_first_pose: bool = True,
+        slip_in_dynamics: bool = False,
+    ) -> None:
         self.params, self.settings, self.layout = params, settings, layout
         self.slip_in_dynamics = slip_in_dynamics
         self.n_state = layout.n
@@ -49,8 +56,10 @@ class FusionUKF(SigmaPointFilter):
         self.Q = np.asarray(settings.Q, dtype=float)
         n = self.n_state
         if self.x.shape[1:] != (n,) or self.P.shape[1:] != (n, n) or self.Q.shape != (n, n):
-            raise ValueError(f"x0 must be (N, {n}), P0 (N, {n}, {n}) and Q ({n}, {n}), "
-                             f"got {self.x.shape}, {self.P.shape} and {self.Q.shape}")
+            raise ValueError(
+                f"x0 must be (N, {n}), P0 (N, {n}, {n}) and Q ({n}, {n}), "
+                f"got {self.x.shape}, {self.P.shape} and {self.Q.shape}"
+            )
         self.lam, self.Wm, self.Wc = settings_weights(n, settings)
         k = len(self.x)
         self.repairs = np.zeros(k, dtype=int)
@@ -85,8 +94,14 @@ class FusionUKF(SigmaPointFilter):
         if not (self.compiled and self._predict_compiled(tau, dt)):
             self.predict_numpy(tau, dt)
 
-    def update(self, y: np.ndarray, mask: np.ndarray | None = None, rows: tuple[int, ...] | None = None,
-               gate: float | None = None, R: np.ndarray | None = None) -> np.ndarray:
+    def update(
+        self,
+        y: np.ndarray,
+        mask: np.ndarray | None = None,
+        rows: tuple[int, ...] | None = None,
+        gate: float | None = None,
+        R: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Correct with the measured ``rows`` (increasing, :mod:`~slip_ukf_ros.core.fusion_model`)
         of values ``y`` ``(N, m)`` and covariance ``R`` ``(m, m)`` (None: the block of
         ``settings.R`` for rows 0–4, today's measurement); NIS per filter (NaN
@@ -146,9 +161,15 @@ class FusionUKF(SigmaPointFilter):
 
             lay = self.layout
             consts = np.concatenate([[p.r, p.b], inertia_matrices(p)[1].reshape(4), [self.lam], self.Wm, self.Wc])
-            index = np.array([int(self.slip_in_dynamics), -1 if lay.load_states is None else lay.load_states.start,
-                              -1 if lay.bias is None else lay.bias, -1 if lay.offset is None else lay.offset.start],
-                             dtype=np.int64)
+            index = np.array(
+                [
+                    int(self.slip_in_dynamics),
+                    -1 if lay.load_states is None else lay.load_states.start,
+                    -1 if lay.bias is None else lay.bias,
+                    -1 if lay.offset is None else lay.offset.start,
+                ],
+                dtype=np.int64,
+            )
             limits = np.array([0.0, 0.0, 0.0] if bounds is None else [1.0, bounds[0], bounds[1]], dtype=float)
             plan = self._jit_plan = (kernels, consts, index, limits, p, (self.slip_in_dynamics, bounds))
         return plan
@@ -157,14 +178,16 @@ class FusionUKF(SigmaPointFilter):
         """The predict by the kernel; False (nothing changed) where it declines."""
         kernels, consts, index, _, _, _ = self._plan()
         tau = _rows_of(tau, len(self.x), 2)
-        x, P, sigmas_f, ok = kernels.predict(as_contiguous(self.x), as_contiguous(self.P), tau, float(dt), consts,
-                                             index, as_contiguous(self.Q))
+        x, P, sigmas_f, ok = kernels.predict(
+            as_contiguous(self.x), as_contiguous(self.P), tau, float(dt), consts, index, as_contiguous(self.Q)
+        )
         if ok:
             self.x, self.P, self.sigmas_f = x, P, sigmas_f
         return bool(ok)
 
-    def _update_compiled(self, y: np.ndarray, rows: tuple[int, ...], R: np.ndarray, mask: np.ndarray | None,
-                         gate: float | None) -> np.ndarray | None:
+    def _update_compiled(
+        self, y: np.ndarray, rows: tuple[int, ...], R: np.ndarray, mask: np.ndarray | None, gate: float | None
+    ) -> np.ndarray | None:
         """The update by the kernel, the gate and mask as the reference's; None (nothing changed)
         where the kernel declines. The kernel applies the slip bounds to the updated state: the
         same as bounding after the gate, since a state the gate keeps is inside them already."""
@@ -173,8 +196,15 @@ class FusionUKF(SigmaPointFilter):
         if rows not in index_of:
             index_of[rows] = np.array(rows, dtype=np.int64)
         x_new, P_new, S, K, nu, nis, ok = kernels.update(
-            as_contiguous(self.x), as_contiguous(self.P), _rows_of(y, len(self.x), len(rows)), index_of[rows],
-            as_contiguous(np.asarray(R)), consts, index, limits)
+            as_contiguous(self.x),
+            as_contiguous(self.P),
+            _rows_of(y, len(self.x), len(rows)),
+            index_of[rows],
+            as_contiguous(np.asarray(R)),
+            consts,
+            index,
+            limits,
+        )
         if not ok:
             return None
         self.gated = np.zeros(len(nis), dtype=bool)
@@ -182,7 +212,6 @@ class FusionUKF(SigmaPointFilter):
         self.S, self.innovation, self.K, self.y = S, nu, K, nu
         self.nis = nis
         return nis
-
 
 
 def _rows_of(a: np.ndarray, n: int, width: int) -> np.ndarray:

@@ -32,15 +32,40 @@ from slip_ukf_ros.core.fusion_model import ACCEL_ROWS, GYRO_ROWS, MAP_ROWS, MOCA
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.core.readings import SensorReading
 
-COMPONENTS: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz",
-                               "vroll", "vpitch", "vyaw", "ax", "ay", "az")
+COMPONENTS: tuple[str, ...] = (
+    "x",
+    "y",
+    "z",
+    "roll",
+    "pitch",
+    "yaw",
+    "vx",
+    "vy",
+    "vz",
+    "vroll",
+    "vpitch",
+    "vyaw",
+    "ax",
+    "ay",
+    "az",
+)
 ALLOWED: dict[str, tuple[str, ...]] = {"odom0": ("vx", "vyaw"), "imu0": ("vyaw", "ay"), "pose0": ("x", "y", "yaw")}
 #: variance given to a row whose message covariance is all zero: (0.05 m)², (0.05 rad)²,
 #: (0.05 rad/s)² per wheel, (0.02 rad/s)² for the gyro and (0.05 m/s²)² for the accelerometer (a
 #: MEMS IMU's noise is ~2–10× smaller: the floor is deliberately pessimistic, an override gives the
 #: sensor's own figure)
-COVARIANCE_FLOOR: dict[int, float] = {0: 2.5e-3, 1: 2.5e-3, 2: 2.5e-3, 3: 2.5e-3, 4: 2.5e-3, 5: 4e-4,
-                                      6: 2.5e-3, 7: 2.5e-3, 8: 2.5e-3, 9: 2.5e-3}
+COVARIANCE_FLOOR: dict[int, float] = {
+    0: 2.5e-3,
+    1: 2.5e-3,
+    2: 2.5e-3,
+    3: 2.5e-3,
+    4: 2.5e-3,
+    5: 4e-4,
+    6: 2.5e-3,
+    7: 2.5e-3,
+    8: 2.5e-3,
+    9: 2.5e-3,
+}
 _POSE_INDEX = {"x": 0, "y": 1, "yaw": 5}  # in the 6×6 pose covariance of the message
 
 
@@ -84,22 +109,39 @@ def inputs_from_config(est: dict[str, Any]) -> list[InputSpec]:
         used = tuple(c for c, on in zip(COMPONENTS, flags, strict=True) if on)
         bad = [c for c in used if c not in ALLOWED[name]]
         if bad or not used:
-            why = (" (encoder odometry rolls with the wheels: its pose is blind to slip)"
-                   if name == "odom0" and set(bad) & {"x", "y", "yaw"} else "")
-            raise InputError(f"estimator.{name}_config: {', '.join(bad) or 'nothing'} measured; "
-                             f"{name} may measure {', '.join(ALLOWED[name])}{why}")
+            why = (
+                " (encoder odometry rolls with the wheels: its pose is blind to slip)"
+                if name == "odom0" and set(bad) & {"x", "y", "yaw"}
+                else ""
+            )
+            raise InputError(
+                f"estimator.{name}_config: {', '.join(bad) or 'nothing'} measured; "
+                f"{name} may measure {', '.join(ALLOWED[name])}{why}"
+            )
         if name == "odom0" and set(used) != {"vx", "vyaw"}:
             raise InputError("estimator.odom0_config: vx and vyaw together (they are the two wheel speeds)")
         if est.get(f"{name}_differential", False):
-            raise InputError(f"estimator.{name}_differential: true is not supported (the map → odom offset "
-                             "state absorbs a pose's slow drift); set false")
+            raise InputError(
+                f"estimator.{name}_differential: true is not supported (the map → odom offset "
+                "state absorbs a pose's slow drift); set false"
+            )
         override = tuple(est.get(f"{name}_covariance", []))
         if override and len(override) != len(used):
-            raise InputError(f"estimator.{name}_covariance: {len(override)} variances for {len(used)} "
-                             f"components ({', '.join(used)}); give one per component or none")
+            raise InputError(
+                f"estimator.{name}_covariance: {len(override)} variances for {len(used)} "
+                f"components ({', '.join(used)}); give one per component or none"
+            )
         threshold = float(est.get(f"{name}_rejection_threshold", 0.0))
-        out.append(InputSpec(name, topic, used, est.get("pose0_frame", "map") if name == "pose0" else "",
-                             override, threshold if threshold > 0 else np.inf))
+        out.append(
+            InputSpec(
+                name,
+                topic,
+                used,
+                est.get("pose0_frame", "map") if name == "pose0" else "",
+                override,
+                threshold if threshold > 0 else np.inf,
+            )
+        )
     return out
 
 
@@ -109,15 +151,19 @@ def observability_problem(inputs: list[InputSpec]) -> str | None:
     if any(s.name in ("imu0", "pose0") for s in inputs):
         return None
     have = ", ".join(s.name for s in inputs) or "none besides joint_states"
-    return (f"no input sees slip (declared: {have}): wheel speeds and encoder odometry turn with the wheels; "
-            "declare estimator.imu0 (gyro vyaw) or estimator.pose0 (localization), "
-            "or set estimator.allow_unobservable: true")
+    return (
+        f"no input sees slip (declared: {have}): wheel speeds and encoder odometry turn with the wheels; "
+        "declare estimator.imu0 (gyro vyaw) or estimator.pose0 (localization), "
+        "or set estimator.allow_unobservable: true"
+    )
 
 
 def layout_for(inputs: list[InputSpec]) -> FusionLayout:
     """The state the inputs need: a gyro bias with ``imu0``, the map offset with a ``map`` pose."""
-    return FusionLayout(gyro_bias=any(s.name == "imu0" for s in inputs),
-                        map_offset=any(s.name == "pose0" and s.frame == "map" for s in inputs))
+    return FusionLayout(
+        gyro_bias=any(s.name == "imu0" for s in inputs),
+        map_offset=any(s.name == "pose0" and s.frame == "map" for s in inputs),
+    )
 
 
 def _block(spec: InputSpec, reading: SensorReading, params: RobotParams) -> tuple[np.ndarray, np.ndarray] | None:

@@ -37,8 +37,12 @@ from slip_ukf_ros.core.readings import SensorReading
 
 #: history kept when a pose input is declared and ``estimator.history_length`` is 0, s
 POSE_HISTORY_S = 1.0
-_KIND_INPUT = {"imu": ("imu0", ""), "encoder_odom": ("odom0", ""), "loc_pose": ("pose0", "map"),
-               "mocap_pose": ("pose0", "odom")}
+_KIND_INPUT = {
+    "imu": ("imu0", ""),
+    "encoder_odom": ("odom0", ""),
+    "loc_pose": ("pose0", "map"),
+    "mocap_pose": ("pose0", "odom"),
+}
 
 
 def _updates(step: Step) -> list[tuple[tuple[int, ...], float]]:
@@ -93,8 +97,9 @@ class FusionPrior:
     offset_walk: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
 
 
-def build_filter(est: dict[str, Any], params: RobotParams, inputs: list[InputSpec], x0: np.ndarray,
-                 dt: float, prior: FusionPrior) -> FusionUKF:
+def build_filter(
+    est: dict[str, Any], params: RobotParams, inputs: list[InputSpec], x0: np.ndarray, dt: float, prior: FusionPrior
+) -> FusionUKF:
     """The fusion UKF for the declared ``inputs``: the seven states' Q, P0 from the ``estimator``
     section, the extra states' from ``prior`` (random walks as variance per ``dt``)."""
     layout = dataclasses.replace(layout_for(inputs), load=is_load_model(est))
@@ -112,8 +117,14 @@ def build_filter(est: dict[str, Any], params: RobotParams, inputs: list[InputSpe
     if layout.load:  # the load (F, M) last (core/load_model.py)
         q_load, p_load = load_noise(est, dt)
         q, p0, x = q + list(q_load), p0 + list(p_load), x + [0.0, 0.0]
-    settings = UKFSettings(alpha=est["alpha"], beta=est["beta"], kappa=est["kappa"], Q=np.diag(q),
-                           R=np.diag(est["r_diag"]), slip_bounds=tuple(est["slip_bounds"]))
+    settings = UKFSettings(
+        alpha=est["alpha"],
+        beta=est["beta"],
+        kappa=est["kappa"],
+        Q=np.diag(q),
+        R=np.diag(est["r_diag"]),
+        slip_bounds=tuple(est["slip_bounds"]),
+    )
     return FusionUKF(params, settings, layout, np.array(x)[None], np.diag(p0)[None])
 
 
@@ -160,8 +171,11 @@ class FusionEstimatorStep:
 
     def __post_init__(self) -> None:
         by_name = {s.name: s for s in self.inputs}
-        self._route = {kind: by_name.get(name) for kind, (name, frame) in _KIND_INPUT.items()
-                       if name in by_name and (not frame or by_name[name].frame == frame)}
+        self._route = {
+            kind: by_name.get(name)
+            for kind, (name, frame) in _KIND_INPUT.items()
+            if name in by_name and (not frame or by_name[name].frame == frame)
+        }
         history = self.history_s or (POSE_HISTORY_S if "pose0" in by_name else 0.0)
         self.engine = StepEngine(self.filter.batch, self.dt, int(round(history * 1e9)))
         #: NIS threshold per input: its rejection threshold (a Mahalanobis distance) squared
@@ -222,8 +236,9 @@ class ReadingPlant:
     the plant stepped (a :class:`~slip_ukf_ros.plants.sensors.SensedPlant` in ``slip-ukf-sim``:
     its readings go to run.mcap)."""
 
-    def __init__(self, plant: Any, estimator: FusionEstimatorStep,
-                 source: Callable[[Any], list[SensorReading]]) -> None:
+    def __init__(
+        self, plant: Any, estimator: FusionEstimatorStep, source: Callable[[Any], list[SensorReading]]
+    ) -> None:
         self.plant, self.estimator, self.source = plant, estimator, source
         self.dt = plant.dt
 

@@ -49,8 +49,18 @@ MAP_ROWS: tuple[int, ...] = (6, 7, 8)
 ACCEL_ROWS: tuple[int, ...] = (9,)
 N_ROWS = 10
 ANGLE_ROWS: tuple[int, ...] = (2, 8)
-ROW_NAMES: tuple[str, ...] = ("x", "y", "theta", "omega_L", "omega_R", "gyro_z", "map_x", "map_y", "map_theta",
-                              "accel_y")
+ROW_NAMES: tuple[str, ...] = (
+    "x",
+    "y",
+    "theta",
+    "omega_L",
+    "omega_R",
+    "gyro_z",
+    "map_x",
+    "map_y",
+    "map_theta",
+    "accel_y",
+)
 BASE_NAMES: tuple[str, ...] = ("x", "y", "theta", "omega_L", "omega_R", "i_L", "i_R")
 
 
@@ -106,8 +116,9 @@ class FusionLayout:
         return rows + ACCEL_ROWS
 
 
-def process(params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float, slip_in_dynamics: bool,
-            load: slice | None = None) -> np.ndarray:
+def process(
+    params: RobotParams, X: np.ndarray, tau: np.ndarray, dt: float, slip_in_dynamics: bool, load: slice | None = None
+) -> np.ndarray:
     """The process model of the 7-state filter (:func:`~slip_ukf_ros.core.kalman.process_model`)
     on the extended state (the extra states are random walks: unchanged). ``slip_in_dynamics``
     False: the wheels accelerate as at zero slip, ``ξ̇ = r M̄₀⁻¹ τ``, so the torque-to-wheel
@@ -153,8 +164,13 @@ def map_pose(X: np.ndarray, offset: slice) -> np.ndarray:
     return np.stack([dx + c * x - s * y, dy + s * x + c * y, X[..., 2] + dth], axis=-1)
 
 
-def measure(params: RobotParams, layout: FusionLayout, X: np.ndarray, rows: tuple[int, ...],
-            slip_sum: np.ndarray | float | None = None) -> np.ndarray:
+def measure(
+    params: RobotParams,
+    layout: FusionLayout,
+    X: np.ndarray,
+    rows: tuple[int, ...],
+    slip_sum: np.ndarray | float | None = None,
+) -> np.ndarray:
     """h(x): the measurement components ``rows`` (increasing) of states ``X`` ``(..., n)`` → ``(..., m)``.
     ``slip_sum`` (the mean's ``i_L + i_R``, shaped to broadcast against ``X[..., 0]``): the gyro
     row by :func:`gyro_yaw_rate`; None: by :func:`yaw_rate`, each state's own sum."""
@@ -196,5 +212,6 @@ def odom_from_map(map_xyt: np.ndarray, odom_xyt: np.ndarray) -> np.ndarray:
     ``odom``) to ``map_xyt`` (in ``map``): the offset's value from one localization pose."""
     dth = float(wrap_angle(map_xyt[2] - odom_xyt[2]))
     c, s = np.cos(dth), np.sin(dth)
-    return np.array([map_xyt[0] - (c * odom_xyt[0] - s * odom_xyt[1]),
-                     map_xyt[1] - (s * odom_xyt[0] + c * odom_xyt[1]), dth])
+    return np.array(
+        [map_xyt[0] - (c * odom_xyt[0] - s * odom_xyt[1]), map_xyt[1] - (s * odom_xyt[0] + c * odom_xyt[1]), dth]
+    )

@@ -76,8 +76,11 @@ class ImmobilizationDetector:
         wheel = (slip >= self.stall_slip) & turning
         v = float(body_velocity(params, xi, slip)[0])
         rim = 0.5 * params.r * float(np.abs(xi).sum())
-        now = {"left": bool(wheel[0]), "right": bool(wheel[1]),
-               "base": bool(wheel.all()) or (abs(v) < STILL and rim > ROLLING)}
+        now = {
+            "left": bool(wheel[0]),
+            "right": bool(wheel[1]),
+            "base": bool(wheel.all()) or (abs(v) < STILL and rim > ROLLING),
+        }
         window_ns = int(round(self.window_s * 1e9))
         for key, on in now.items():
             if not on:

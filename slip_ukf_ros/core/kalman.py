@@ -122,8 +122,9 @@ def apply_gate(filt, nis: np.ndarray, mask: np.ndarray | None, gate: float) -> n
     return passed & used
 
 
-def commit_update(filt, x_new: np.ndarray, P_new: np.ndarray, nis: np.ndarray, mask: np.ndarray | None,
-                  gate: float | None) -> np.ndarray:
+def commit_update(
+    filt, x_new: np.ndarray, P_new: np.ndarray, nis: np.ndarray, mask: np.ndarray | None, gate: float | None
+) -> np.ndarray:
     """Take an update's ``x_new``/``P_new`` into ``filt`` where the NIS gate (``gate``; None: the
     settings') and ``mask`` let it through; returns the NIS, NaN where a filter was not updated.
     Records ``nis_raw`` (before the gate). Shared by every linear-update filter."""
@@ -175,7 +176,10 @@ class BatchedFilter:
         return len(self.x)
 
     def update(
-        self, y: np.ndarray, mask: np.ndarray | None = None, rows: tuple[int, ...] | None = None,
+        self,
+        y: np.ndarray,
+        mask: np.ndarray | None = None,
+        rows: tuple[int, ...] | None = None,
         gate: float | None = None,
     ) -> np.ndarray:
         """Correct with measurements ``y`` ``(N, 5)``; filters where ``mask`` is False, or whose NIS

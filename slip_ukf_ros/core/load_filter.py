@@ -84,8 +84,9 @@ def load_estimate(filt: Any) -> np.ndarray | None:
     return None if where is None else np.array(batch.x[0, where], dtype=float)
 
 
-def make_load_ukf(params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray,
-                  est: dict[str, Any], dt: float) -> LoadUKF:
+def make_load_ukf(
+    params: RobotParams, settings: FilterSettings, x0: np.ndarray, P0: np.ndarray, est: dict[str, Any], dt: float
+) -> LoadUKF:
     """The load UKF of an ``estimator`` section: the seven states' ``settings``, ``x0`` (7,) and
     ``P0`` (7, 7) extended by the load's zero mean, prior and random walk (:func:`load_noise`)."""
     q_load, p_load = load_noise(est, dt)

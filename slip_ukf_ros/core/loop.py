@@ -122,8 +122,14 @@ class ControllerStep:
         self.load_filter = LowPass(self.load_filter_tau, self.controller.dt)
 
     def __call__(
-        self, t: float, x_hat: np.ndarray, y: np.ndarray, slip_true: np.ndarray | None, params: RobotParams,
-        reference: tuple[np.ndarray, float, float] | None = None, load: np.ndarray | None = None,
+        self,
+        t: float,
+        x_hat: np.ndarray,
+        y: np.ndarray,
+        slip_true: np.ndarray | None,
+        params: RobotParams,
+        reference: tuple[np.ndarray, float, float] | None = None,
+        load: np.ndarray | None = None,
     ) -> ControlOutput:
         """τ_k at time ``t`` (s) against ``self.reference.at(t)``, or ``reference`` = (q_r, v_r, ω_r)
         where the caller has it (as received on ``/reference``); ``load`` (F in N, M in N·m) is fed
@@ -257,8 +263,16 @@ def run_closed_loop(
     return log
 
 
-def _log_step(log: RunLog, k: int, sample: Any, filt: Any, nis: float, out: ControlOutput,
-              reference: tuple[np.ndarray, float, float] | None, filt_step: Any = None) -> None:
+def _log_step(
+    log: RunLog,
+    k: int,
+    sample: Any,
+    filt: Any,
+    nis: float,
+    out: ControlOutput,
+    reference: tuple[np.ndarray, float, float] | None,
+    filt_step: Any = None,
+) -> None:
     """Row k of ``log``: the plant's sample, the estimate, the controller's output and reference."""
     q_r, v_r, w_r = reference  # type: ignore[misc]
     log.t[k] = sample.t

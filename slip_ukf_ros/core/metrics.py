@@ -99,7 +99,10 @@ def sum_chi2_band(total_dof: float, samples: int) -> tuple[float, float]:
 
 
 def consistency(
-    nees_values: np.ndarray, nis_values: np.ndarray, n_state: int = 7, n_meas: int = 5,
+    nees_values: np.ndarray,
+    nis_values: np.ndarray,
+    n_state: int = 7,
+    n_meas: int = 5,
     nis_dof: np.ndarray | int | None = None,
 ) -> dict:
     """ANEES, ANIS and the 95 % bands of their averages (finite samples only).

@@ -24,8 +24,9 @@ from slip_ukf_ros.core.compiled import CompiledFilter
 from slip_ukf_ros.core.engine import substeps
 
 
-def schedule(stamp_ns: np.ndarray, torque_ns: np.ndarray, torques: np.ndarray, dt: float,
-             r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def schedule(
+    stamp_ns: np.ndarray, torque_ns: np.ndarray, torques: np.ndarray, dt: float, r: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """``(tau (K, 2) N, count (K,), h (K,) s)`` of the measurement stamps ``stamp_ns`` (K,
     increasing, ns) with axle torque pairs ``torques`` (M, 2) N·m stamped ``torque_ns`` (M,
     sorted; the last of equal stamps wins, as ``StepEngine.add_torque`` replaces), wheel radius
@@ -51,8 +52,9 @@ def schedule(stamp_ns: np.ndarray, torque_ns: np.ndarray, torques: np.ndarray, d
     return tau, counts, hs
 
 
-def run_series(batch: CompiledFilter, y: np.ndarray, tau: np.ndarray, count: np.ndarray, h: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def run_series(
+    batch: CompiledFilter, y: np.ndarray, tau: np.ndarray, count: np.ndarray, h: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """``(x (K, N, 7), P (K, N, 7, 7), NIS (K, N))`` of the compiled UKF or EKF batch ``batch``
     (:class:`~slip_ukf_ros.core.kalman.CompiledFilter`, not yet stepped, ``compiled`` True, no NIS
     gate) over measurements ``y`` (K, 5) with the :func:`schedule` ``tau, count, h``; the batch is
@@ -68,9 +70,23 @@ def run_series(batch: CompiledFilter, y: np.ndarray, tau: np.ndarray, count: np.
     X, Ps, nis = np.empty((K, N, n)), np.empty((K, N, n, n)), np.empty((K, N))
     failed = np.empty(N, dtype=np.int64)
     kernel = series.series_par if N >= PARALLEL_FROM else series.series
-    kernel(isinstance(batch, BatchedSlipUKF), x0, P0, np.ascontiguousarray(tau, dtype=float),
-           np.ascontiguousarray(count, dtype=np.int64), np.ascontiguousarray(h, dtype=float),
-           plan.consts, plan.Q, np.ascontiguousarray(y, dtype=float), upd.R, upd.limits, X, Ps, nis, failed)
+    kernel(
+        isinstance(batch, BatchedSlipUKF),
+        x0,
+        P0,
+        np.ascontiguousarray(tau, dtype=float),
+        np.ascontiguousarray(count, dtype=np.int64),
+        np.ascontiguousarray(h, dtype=float),
+        plan.consts,
+        plan.Q,
+        np.ascontiguousarray(y, dtype=float),
+        upd.R,
+        upd.limits,
+        X,
+        Ps,
+        nis,
+        failed,
+    )
     if (failed < K).any():
         return None
     batch.x, batch.P = X[-1].copy(), Ps[-1].copy()

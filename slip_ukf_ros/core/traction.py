@@ -16,8 +16,16 @@ import numpy as np
 G = 9.80665  # m/s²
 
 
-def traction_check(t: np.ndarray, applied: np.ndarray, v_r: np.ndarray, w_r: np.ndarray, r: float, m: float,
-                   mu: float | None, limited_s: float = 1.0) -> dict | None:
+def traction_check(
+    t: np.ndarray,
+    applied: np.ndarray,
+    v_r: np.ndarray,
+    w_r: np.ndarray,
+    r: float,
+    m: float,
+    mu: float | None,
+    limited_s: float = 1.0,
+) -> dict | None:
     """Figures for metrics.json's ``traction``: ``mu``, ``available_accel`` (μ·g, m/s²), the peak
     ``requested_accel`` (m/s²), the time and the longest stretch with the request above what is
     available (s), and ``traction_limited``: at least ``limited_s`` s in all (a traction-limited
@@ -35,9 +43,14 @@ def traction_check(t: np.ndarray, applied: np.ndarray, v_r: np.ndarray, w_r: np.
     for flag in over.tolist():
         run = run + 1 if flag else 0
         longest = max(longest, run)
-    return {"mu": mu, "available_accel": available, "requested_accel_max": float(a_req.max()),
-            "limited_s": float(over.sum() * dt), "limited_longest_s": float(longest * dt),
-            "traction_limited": bool(over.sum() * dt >= limited_s)}
+    return {
+        "mu": mu,
+        "available_accel": available,
+        "requested_accel_max": float(a_req.max()),
+        "limited_s": float(over.sum() * dt),
+        "limited_longest_s": float(longest * dt),
+        "traction_limited": bool(over.sum() * dt >= limited_s),
+    }
 
 
 def plant_mu(plant: dict) -> float | None:

@@ -44,8 +44,15 @@ from slip_ukf_ros.core.kalman import (
 )
 from slip_ukf_ros.core.model import RobotParams
 
-__all__ = ["BatchedSlipUKF", "SlipUKF", "UKFSettings", "measurement_model", "merwe_weights", "process_model",
-           "settings_weights"]
+__all__ = [
+    "BatchedSlipUKF",
+    "SlipUKF",
+    "UKFSettings",
+    "measurement_model",
+    "merwe_weights",
+    "process_model",
+    "settings_weights",
+]
 
 
 def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, np.ndarray, np.ndarray]:
@@ -140,8 +147,14 @@ class BatchedSlipUKF(SigmaPointFilter, CompiledFilter):
         plan = self.__dict__.get("_plan")
         if plan is None or plan.params is not self.params or plan.Q_source is not self.Q:
             consts = layout.ukf_constants(self.model_constants(), self.lam, self.Wm, self.Wc)
-            plan = self._plan = PredictPlan(self._kernel("ukf_predict"), self._kernel("ukf_step"), consts,
-                                            self._stack(self.Q, N_STATE), self.params, self.Q)
+            plan = self._plan = PredictPlan(
+                self._kernel("ukf_predict"),
+                self._kernel("ukf_step"),
+                consts,
+                self._stack(self.Q, N_STATE),
+                self.params,
+                self.Q,
+            )
         return plan
 
 

@@ -143,8 +143,13 @@ class SlipNode(Node):
         return pub
 
     def subscribe(
-        self, topic: str, callback: Callable[[Any], None], publishers: int = 1, decode: bool = True,
-        qos: QoSProfile | None = None, checked: bool = False,
+        self,
+        topic: str,
+        callback: Callable[[Any], None],
+        publishers: int = 1,
+        decode: bool = True,
+        qos: QoSProfile | None = None,
+        checked: bool = False,
     ) -> Any:
         """Raw subscription; ``callback`` gets the rosbags-deserialised message (or the bytes).
         ``checked``: only messages of the topic's writer (:meth:`InputChecks.writer`) get through."""
@@ -159,6 +164,7 @@ class SlipNode(Node):
                     return  # the final status is out: nothing more is stepped or published
                 callback(deser(raw))
         elif guard:
+
             def handler(raw: bytes) -> None:
                 if not self.finishing:
                     callback(raw)
@@ -170,6 +176,7 @@ class SlipNode(Node):
             def handler(raw: bytes) -> None:
                 self.set_sim_time(raw)
                 guarded(raw)
+
         if self.trace is not None:
             handler = self.trace.wrap(topic, handler)
         if checked and self.checks is not None:
@@ -399,8 +406,10 @@ class SlipNode(Node):
     def _on_control(self, raw: bytes) -> None:
         if not self.finishing:
             if b"final" in raw and self._finish_at is None and self.params["use_sim_time"]:
-                if any(s.name == "plant" and s.message == "final"
-                       for s in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status):
+                if any(
+                    s.name == "plant" and s.message == "final"
+                    for s in self._deser(raw, msgs.TOPICS[RUN_CONTROL]).status
+                ):
                     self._finish_at = time.monotonic() + DRAIN_TIME  # the plant's last step is out
             self.on_run_control(raw)
         elif RECORDED_MESSAGE.encode() in raw:  # cheap filter before decoding

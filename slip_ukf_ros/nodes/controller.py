@@ -253,9 +253,14 @@ class ControllerNode(SlipNode):
         q_r = self.reference.sample[0]
         if self.timed_out_since is not None:
             self.back(stamp)
-        finite_in = np.all(np.isfinite(x_hat)) and np.all(np.isfinite(y)) and np.all(np.isfinite(q_r)) and (
-            math.isfinite(v_r) and math.isfinite(w_r)) and (slip_true is None or np.all(np.isfinite(slip_true))) and (
-            load is None or np.all(np.isfinite(load)))
+        finite_in = (
+            np.all(np.isfinite(x_hat))
+            and np.all(np.isfinite(y))
+            and np.all(np.isfinite(q_r))
+            and (math.isfinite(v_r) and math.isfinite(w_r))
+            and (slip_true is None or np.all(np.isfinite(slip_true)))
+            and (load is None or np.all(np.isfinite(load)))
+        )
         if not finite_in:
             self.nonfinite_inputs += 1
             self.diagnose(t, 2, "non-finite input: zero torques", self.final_values())
@@ -308,8 +313,11 @@ class ControllerNode(SlipNode):
         sim_ns = self.now_ns()
         on_clock = self.clock_ns is not None
         since = sim_ns - (self.last_ns if on_clock else self.last_rx_ns)
-        again = sim_ns > max(self.answered_ns, self._zero_sent_ns) if on_clock else \
-            sim_ns - self._zero_sent_ns >= self.dt_ns
+        again = (
+            sim_ns > max(self.answered_ns, self._zero_sent_ns)
+            if on_clock
+            else sim_ns - self._zero_sent_ns >= self.dt_ns
+        )
         if since > self.estimate_timeout_ns and again:
             came, self._estimates_came = self._estimates_came, False
             self._zero_sent_ns = sim_ns  # (on /clock: this stamp decided, zeros or none)
@@ -325,9 +333,12 @@ class ControllerNode(SlipNode):
                 self.answered_ns = max(self.answered_ns, sim_ns)
             if first or sim_ns >= self._next_watchdog_status:
                 self._next_watchdog_status = sim_ns + 1_000_000_000
-                self.diagnose(sim_ns * 1e-9, 2, f"no {self.missing()}", {
-                    "since_s": since * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9,
-                    **self.final_values()})
+                self.diagnose(
+                    sim_ns * 1e-9,
+                    2,
+                    f"no {self.missing()}",
+                    {"since_s": since * 1e-9, "timeout_s": self.estimate_timeout_ns * 1e-9, **self.final_values()},
+                )
 
     def missing(self) -> str:
         """What the watchdog waits for: ``estimate`` unless the estimates come and another input

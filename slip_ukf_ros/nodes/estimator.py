@@ -56,16 +56,36 @@ from slip_ukf_ros.wire import APPLIED_TORQUE_TOPIC, msgs
 OUTPUTS = ("/slip_ukf/odom", "/slip_ukf/joint_states", "/slip_ukf/slip")
 MAX_GAP_STEPS = 1000  # a longer gap between two processed stamps re-initialises the filter
 COUNTERS = (
-    "rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete", "gated",
-    "predicted_only", "missing_torques", "rejected_torques", "resets", "gap_steps", "partial_updates",
-    "sensor_timeouts", "merged_late",
+    "rejected_nonfinite",
+    "rejected_old",
+    "rejected_duplicate",
+    "rejected_incomplete",
+    "gated",
+    "predicted_only",
+    "missing_torques",
+    "rejected_torques",
+    "resets",
+    "gap_steps",
+    "partial_updates",
+    "sensor_timeouts",
+    "merged_late",
 )
 
 
 def _finite_pose(msg: Any) -> bool:
     p = msg.pose.pose
-    return all(math.isfinite(v) for v in (p.position.x, p.position.y, p.position.z, p.orientation.x,
-                                           p.orientation.y, p.orientation.z, p.orientation.w))
+    return all(
+        math.isfinite(v)
+        for v in (
+            p.position.x,
+            p.position.y,
+            p.position.z,
+            p.orientation.x,
+            p.orientation.y,
+            p.orientation.z,
+            p.orientation.w,
+        )
+    )
 
 
 class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
@@ -288,8 +308,12 @@ class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
             self.silent = True
             self.count["sensor_timeouts"] += 1
             self.log.warning(f"no measurement for {quiet:.2f} s: publishing predictions")
-            self.diagnose(self.t_last, 1, "no measurements: predicting", {
-                "since_s": quiet, "sensor_timeout_s": self.sensor_timeout, **self.figures()})
+            self.diagnose(
+                self.t_last,
+                1,
+                "no measurements: predicting",
+                {"since_s": quiet, "sensor_timeout_s": self.sensor_timeout, **self.figures()},
+            )
         n = (self.rx_stamp + msgs.to_ns(quiet) - self.last_ns) // self.dt_ns
         if n >= 1:
             stamp = self.last_ns + n * self.dt_ns
@@ -349,6 +373,7 @@ class EstimatorNode(GuardedInputs, TorqueInputs, EstimatorOutputs, SlipNode):
         if m is None:
             self.count["predicted_only"] += 1
         self.publish_step(result, tic, repairs)
+
 
 def main(args: list[str] | None = None) -> int:
     return run(EstimatorNode, args)

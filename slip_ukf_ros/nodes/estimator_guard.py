@@ -28,8 +28,10 @@ class GuardedInputs:
         if verdict == "jump":
             self.forget_time()
             self.engine.reset(self.ukf.batch)  # its time forgotten, its state kept
-            self.log.warning(f"filter re-anchored: time jumped by {self.checks.time.jump_ns * 1e-9:.3f} s on "
-                             f"{topic}; its state kept, the next measurement updates it")
+            self.log.warning(
+                f"filter re-anchored: time jumped by {self.checks.time.jump_ns * 1e-9:.3f} s on "
+                f"{topic}; its state kept, the next measurement updates it"
+            )
         return verdict != "rejected"
 
     def clock_back(self, t_ns: int) -> None:

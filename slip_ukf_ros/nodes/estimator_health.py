@@ -63,6 +63,11 @@ class EstimatorHealth:
     def figures(self) -> dict[str, Any]:
         """The check's values for the summary and the final status."""
         v = self.verdict
-        return {"nis_check": v.status, "nis_per_dof": v.nis_per_dof, "nis_band_lo": v.band_per_dof[0],
-                "nis_band_hi": v.band_per_dof[1], "nis_windows_high": self.monitor.windows_high,
-                "nis_windows_low": self.monitor.windows_low}
+        return {
+            "nis_check": v.status,
+            "nis_per_dof": v.nis_per_dof,
+            "nis_band_lo": v.band_per_dof[0],
+            "nis_band_hi": v.band_per_dof[1],
+            "nis_windows_high": self.monitor.windows_high,
+            "nis_windows_low": self.monitor.windows_low,
+        }

@@ -47,10 +47,17 @@ MIN_HISTORY_S = 1.0
 STALL_TOPIC = "/slip_ukf/stall"
 _DIAG = "diagnostic_msgs/msg/DiagnosticArray"
 _KIND = {"odom0": "encoder_odom", "imu0": "imu", "pose0": "loc_pose"}
-_TYPE = {"odom0": "nav_msgs/msg/Odometry", "imu0": "sensor_msgs/msg/Imu",
-         "pose0": "geometry_msgs/msg/PoseWithCovarianceStamped"}
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+_TYPE = {
+    "odom0": "nav_msgs/msg/Odometry",
+    "imu0": "sensor_msgs/msg/Imu",
+    "pose0": "geometry_msgs/msg/PoseWithCovarianceStamped",
+}
+INPUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 
 
 def new_filter(config: Any, section: dict[str, Any], params: RobotParams, rng: np.random.Generator) -> Any:
@@ -98,8 +105,14 @@ class FusedInputs:
         topic = spec.topic if spec.topic.startswith("/") else "/" + spec.topic
         if node.trace is not None:  # SLIP_UKF_TRACE_DIR (nodes/trace.py): arrivals on the node's clock
             handler = node.trace.wrap(topic, handler)
-        node.create_subscription(node._rclpy_types(_TYPE[spec.name]), msgs.relative(topic), handler, INPUT_QOS,
-                                 raw=True, qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        node.create_subscription(
+            node._rclpy_types(_TYPE[spec.name]),
+            msgs.relative(topic),
+            handler,
+            INPUT_QOS,
+            raw=True,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+        )
 
     def on_message(self, spec: InputSpec, msg: Any) -> None:
         """One message of a declared input: a measurement at its stamp, then the engine's queue."""
@@ -129,8 +142,13 @@ class FusedInputs:
             self._flags = flags
             level = 1 if flags["base"] or flags["left"] or flags["right"] else 0
             text = "immobilized" if flags["base"] else ("wheel stalled" if level else "moving")
-            values = {"left_stalled": int(flags["left"]), "right_stalled": int(flags["right"]),
-                      "immobilized": int(flags["base"]), "i_L": float(result.x[0, 5]), "i_R": float(result.x[0, 6])}
+            values = {
+                "left_stalled": int(flags["left"]),
+                "right_stalled": int(flags["right"]),
+                "immobilized": int(flags["base"]),
+                "i_L": float(result.x[0, 5]),
+                "i_R": float(result.x[0, 6]),
+            }
             node.send(STALL_TOPIC, node.wire.diagnostics(result.stamp_ns * 1e-9, node.NAME, level, text, values))
 
     def figures(self) -> dict[str, Any]:
@@ -140,8 +158,14 @@ class FusedInputs:
         out: dict[str, Any] = {"slip_observed": ", ".join(self.observability.observed(P)) or "none"}
         out.update({f"slip_variance_ratio[{k}]": v for k, v in ratios.items()})
         flags = self.stall.flags
-        out.update({"left_stalled": int(flags["left"]), "right_stalled": int(flags["right"]),
-                    "immobilized": int(flags["base"]), "immobilized_events": self.stall.raised})
+        out.update(
+            {
+                "left_stalled": int(flags["left"]),
+                "right_stalled": int(flags["right"]),
+                "immobilized": int(flags["base"]),
+                "immobilized_events": self.stall.raised,
+            }
+        )
         for spec in self.inputs:
             out.update({f"{spec.name}_{k}": v for k, v in spec.counts.items()})
         out.update(self.order.figures())

@@ -96,8 +96,12 @@ class StampOrder:
             node.count["merged_late"] += len(new)  # in the estimate by rewinding
             counted = [(n, m) for n, m in new if math.isfinite(n)]
             if counted:  # its NIS too, out of stamp order
-                node.send("/slip_ukf/nis", node.wire.nis(msgs.Nanoseconds(result.stamp_ns), sum(n for n, _ in counted),
-                                                         sum(m for _, m in counted), False))
+                node.send(
+                    "/slip_ukf/nis",
+                    node.wire.nis(
+                        msgs.Nanoseconds(result.stamp_ns), sum(n for n, _ in counted), sum(m for _, m in counted), False
+                    ),
+                )
         self.waiting = bool(node.engine.pending)
 
     def figures(self) -> dict[str, int]:

@@ -92,8 +92,10 @@ class EstimatorOutputs:
         engine = self.engine.figures()  # late input of the asynchronous path (rewound or rejected)
         for key in ("rejected_old", "rejected_duplicate"):
             count[key] += engine.pop(key)
-        rejected = sum(count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate",
-                                           "rejected_incomplete")) + self.checks.rejections.rejected
+        rejected = (
+            sum(count[k] for k in ("rejected_nonfinite", "rejected_old", "rejected_duplicate", "rejected_incomplete"))
+            + self.checks.rejections.rejected
+        )
         count.update(self.checks.figures())
         openings = self.openings_before + int(self.ukf.batch.gate_openings[0])
         return {"repairs": self.repairs, "rejected": rejected, **count, **engine, "gate_suspensions": openings}

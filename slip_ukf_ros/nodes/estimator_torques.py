@@ -33,8 +33,10 @@ class TorqueInputs:
         if self.torque_source == "auto":
             applied = self._subs[APPLIED_TORQUE_TOPIC].get_publisher_count() > 0
             self.torque_source = resolve_source("auto", applied)  # the simulator's rule too
-            self.log.info(f"torque source: {self.torque_source} ("
-                          f"{APPLIED_TORQUE_TOPIC if applied else 'no applied torque published: the commands'})")
+            self.log.info(
+                f"torque source: {self.torque_source} ("
+                f"{APPLIED_TORQUE_TOPIC if applied else 'no applied torque published: the commands'})"
+            )
             if not applied:
                 self.unsubscribe(APPLIED_TORQUE_TOPIC)
         if self.torque_source == "applied" and msgs.TORQUE_TOPICS[0] in self._subs:

@@ -68,8 +68,15 @@ class MemoryTrace:
         if self.base is None:
             return []
         stats = tracemalloc.take_snapshot().compare_to(self.base[1], "lineno")
-        return [{"where": str(s.traceback[0]), "growth_kb": round(s.size_diff / 1024, 1),
-                 "size_kb": round(s.size / 1024, 1), "blocks_growth": s.count_diff} for s in stats[:TOP]]
+        return [
+            {
+                "where": str(s.traceback[0]),
+                "growth_kb": round(s.size_diff / 1024, 1),
+                "size_kb": round(s.size / 1024, 1),
+                "blocks_growth": s.count_diff,
+            }
+            for s in stats[:TOP]
+        ]
 
 
 def open_memory_trace(node_name: str) -> MemoryTrace | None:

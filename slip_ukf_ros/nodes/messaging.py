@@ -11,12 +11,16 @@ from slip_ukf_ros.wire import RUN_CONTROL
 
 #: every step topic: reliable, keep-all (nothing dropped, a slow reader slows the writer instead)
 STEP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_ALL,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 #: /reference_path: latched for late joiners
 LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 LATCHED_TOPICS = ("/reference_path",)
@@ -24,7 +28,9 @@ LATCHED_TOPICS = ("/reference_path",)
 #: that matches late (the recorder, under load) still gets every status published before: a bag's
 #: recorded count then equals the published one (seen: a 'ready' sent before the recorder matched)
 CONTROL_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_ALL,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 

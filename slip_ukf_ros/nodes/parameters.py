@@ -15,8 +15,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from slip_ukf_ros.base import config as cfg
+from slip_ukf_ros.base import schema as sch
 from slip_ukf_ros.base.config import Config
-from slip_ukf_ros.base.param_file import ConfigError
+from slip_ukf_ros.base.param_file import NODES, ConfigError
 from slip_ukf_ros.base.settings import section_settings
 
 _PTYPE = {
@@ -31,23 +32,33 @@ _PTYPE = {
 _FMAX = sys.float_info.max
 _IMAX = 2**63 - 1
 
-def descriptor_for(name: str, spec: cfg.Spec) -> ParameterDescriptor:
+
+def descriptor_for(name: str, spec: sch.Spec) -> ParameterDescriptor:
     """Descriptor of one schema parameter: description, constraints text, range, read-only."""
     d = ParameterDescriptor(
-        name=name, type=_PTYPE[spec.kind].value, description=spec.doc, read_only=True,
-        additional_constraints=f"allowed: {cfg.range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
+        name=name,
+        type=_PTYPE[spec.kind].value,
+        description=spec.doc,
+        read_only=True,
+        additional_constraints=f"allowed: {sch.range_text(spec)}" + (f", {spec.length} values" if spec.length else ""),
     )
     finite = math.isfinite(spec.lo) or math.isfinite(spec.hi)
     if spec.kind == "float" and finite:
-        d.floating_point_range = [FloatingPointRange(
-            from_value=spec.lo if math.isfinite(spec.lo) else -_FMAX,
-            to_value=spec.hi if math.isfinite(spec.hi) else _FMAX, step=0.0,
-        )]
+        d.floating_point_range = [
+            FloatingPointRange(
+                from_value=spec.lo if math.isfinite(spec.lo) else -_FMAX,
+                to_value=spec.hi if math.isfinite(spec.hi) else _FMAX,
+                step=0.0,
+            )
+        ]
     elif spec.kind == "int" and finite:
-        d.integer_range = [IntegerRange(
-            from_value=int(spec.lo) if math.isfinite(spec.lo) else -_IMAX,
-            to_value=int(spec.hi) if math.isfinite(spec.hi) else _IMAX, step=1,
-        )]
+        d.integer_range = [
+            IntegerRange(
+                from_value=int(spec.lo) if math.isfinite(spec.lo) else -_IMAX,
+                to_value=int(spec.hi) if math.isfinite(spec.hi) else _IMAX,
+                step=1,
+            )
+        ]
     return d
 
 
@@ -58,7 +69,7 @@ def _plain(value: Any) -> Any:
     return list(value)
 
 
-def _typed(spec: cfg.Spec, value: Any) -> Any:
+def _typed(spec: sch.Spec, value: Any) -> Any:
     if spec.kind == "floats":
         return [float(v) for v in value]
     if spec.kind == "ints":
@@ -77,7 +88,7 @@ def declare_schema_parameters(node: Node, kind: str) -> dict[str, Any]:
     unknown parameter or a value outside its allowed range.
     """
     name = node.get_name()
-    schema = cfg.schema_for(kind)
+    schema = sch.schema_for(kind)
     overrides: dict[str, Parameter] = node._parameter_overrides  # rclpy: params-file/CLI values
     for key in overrides:
         if key not in schema and key != "use_sim_time" and not key.startswith("qos_overrides."):
@@ -102,7 +113,7 @@ def declare_schema_parameters(node: Node, kind: str) -> dict[str, Any]:
         got = node.get_parameter_or(pname, Parameter(pname, value=None)).value
         values[pname] = value if got is None else _typed(spec, _plain(got))
     if "use_sim_time" not in overrides:  # the schema's default (false, as in ROS; the launcher sets true)
-        default = bool(cfg.SHARED_SCHEMA["use_sim_time"].default)
+        default = bool(sch.SHARED_SCHEMA["use_sim_time"].default)
         node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, default)])
     values["use_sim_time"] = bool(node.get_parameter("use_sim_time").value)
     return values
@@ -110,11 +121,11 @@ def declare_schema_parameters(node: Node, kind: str) -> dict[str, Any]:
 
 def node_config(name: str, values: dict[str, Any]) -> Config:
     """A validated :class:`Config` seen from node ``name``: its values, defaults elsewhere."""
-    shared = {k: copy.deepcopy(s.default) for k, s in cfg.SHARED_SCHEMA.items()}
+    shared = {k: copy.deepcopy(s.default) for k, s in sch.SHARED_SCHEMA.items()}
     own = {}
     for k, v in values.items():
-        (shared if k in cfg.SHARED_SCHEMA else own)[k] = v
-    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in cfg.NODE_SCHEMA[n].items()}} for n in cfg.NODES}
+        (shared if k in sch.SHARED_SCHEMA else own)[k] = v
+    nodes = {n: {**shared, **{k: copy.deepcopy(s.default) for k, s in sch.NODE_SCHEMA[n].items()}} for n in NODES}
     nodes[name].update(own)
     if nodes["controller"]["torque_limit"] == 0.0:  # the default, a node on its own: the URDF's wheel effort limit
         nodes["controller"]["torque_limit"] = default_torque_limit(shared)
@@ -135,4 +146,4 @@ def default_torque_limit(shared: dict[str, Any]) -> float:
 
     sh = section_settings("shared", shared)
     limit = wheel_effort_limit(str(sh.urdf or default_urdf_path()), (sh.left_wheel_joint, sh.right_wheel_joint))
-    return limit if limit is not None else float(cfg.NODE_SCHEMA["plant"]["effort_limit"].default)
+    return limit if limit is not None else float(sch.NODE_SCHEMA["plant"]["effort_limit"].default)

@@ -235,8 +235,9 @@ class PlantNode(SlipNode):
         yield_cpu()  # estimator and trajectory first, then the ground truth and /clock
         self.send("/ground_truth/odom", W.odometry(t, s.pose, s.twist, **self.frames))
         self.send("/ground_truth/slip", W.true_slip(t, s.slip, s.slip_valid, self.joints))
-        self.send("/ground_truth/joint_states", W.joint_state(
-            t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
+        self.send(
+            "/ground_truth/joint_states", W.joint_state(t, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity)
+        )
         self.send("/clock", W.clock(t))
 
     def publish_tiago(self) -> None:
@@ -260,8 +261,10 @@ class PlantNode(SlipNode):
         truth = msgs.Nanoseconds(base)
         self.send("/ground_truth/odom", msgs.odometry(T, truth, s.pose, s.twist, **self.frames))
         self.send("/ground_truth/slip", msgs.true_slip(T, truth, s.slip, s.slip_valid, self.joints))
-        self.send("/ground_truth/joint_states", msgs.joint_state(
-            T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity))
+        self.send(
+            "/ground_truth/joint_states",
+            msgs.joint_state(T, truth, self.joints, velocity=s.wheel_speed, effort=s.slip_velocity),
+        )
 
     def publish_readings(self, offset_ns: int = 0, odom_jitter_ns: int = 0) -> None:
         """This sample's sensor readings in arrival order, stamped ``offset_ns`` (tiago: the start's
@@ -279,8 +282,11 @@ class PlantNode(SlipNode):
             return
         t, omega, torso = self.pending_js
         self.pending_js = None
-        values = {self.joints[0]: (0.0, omega[0], effort[0]), self.joints[1]: (0.0, omega[1], effort[1]),
-                  msgs.TORSO_JOINT: (torso, 0.0, 0.0)}
+        values = {
+            self.joints[0]: (0.0, omega[0], effort[0]),
+            self.joints[1]: (0.0, omega[1], effort[1]),
+            msgs.TORSO_JOINT: (torso, 0.0, 0.0),
+        }
         rows = [values.get(name, (0.0, 0.0, 0.0)) for name in self.urdf_joints]
         pos, vel, eff = ([float(r[i]) for r in rows] for i in range(3))
         msg = msgs.joint_state(self.T, t, self.urdf_joints, position=pos, velocity=vel, effort=eff)
@@ -328,8 +334,11 @@ class PlantNode(SlipNode):
         except FloatingPointError as exc:
             self.blow_up(t_next, str(exc))
             return
-        bad = [name for name in ("measurement", "pose", "twist", "wheel_speed")
-               if not np.all(np.isfinite(getattr(sample, name)))]
+        bad = [
+            name
+            for name in ("measurement", "pose", "twist", "wheel_speed")
+            if not np.all(np.isfinite(getattr(sample, name)))
+        ]
         if bad:
             self.blow_up(t_next, f"non-finite {', '.join(bad)}")
             return
@@ -350,8 +359,9 @@ class PlantNode(SlipNode):
         """Physics blow-up: nothing of it is published; ERROR status, final status, exit 1."""
         self.wall_end = time.perf_counter()
         applied = ", ".join(f"{v:.6g}" for v in self.held)
-        self.fail(f"physics blow-up at t = {t:.3f} s ({what}; torques {applied} N m): run stopped",
-                  {"step": self.k, "t": t})
+        self.fail(
+            f"physics blow-up at t = {t:.3f} s ({what}; torques {applied} N m): run stopped", {"step": self.k, "t": t}
+        )
 
     def end(self) -> None:
         if self.wall_end is None:
@@ -386,8 +396,10 @@ class PlantNode(SlipNode):
                         if self.trace is not None:
                             self.trace.event("deadline_miss", self.t_ns)
                         if self.deadline_misses <= 10:  # logged after the step (a log line costs ~1 ms)
-                            miss = (f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
-                                    f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement")
+                            miss = (
+                                f"deadline miss at step {self.k} (t = {self.sample.t:.3f} s), "
+                                f"{(now - self.sent_at) * 1e3:.2f} ms after the measurement"
+                            )
                     if self.k >= self.steps:
                         self.end()
                     else:
@@ -398,7 +410,8 @@ class PlantNode(SlipNode):
                 self.missed += 1
                 self.log.warning(
                     f"step {self.k} (t = {self.sample.t:.3f} s): no torques within {self.step_timeout} s, "
-                    f"holding the last pair ({self.missed} missed)")
+                    f"holding the last pair ({self.missed} missed)"
+                )
                 self.diagnose(self.sample.t, 1, "missed step", self.figures())
                 self.got_current = True
                 self.advance(self.held)

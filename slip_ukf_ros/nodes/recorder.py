@@ -49,8 +49,10 @@ from slip_ukf_ros.wire import cdr_end, msgs, robot_msgs
 NO_HEADER = {"/slip_ukf/covariance": "/slip_ukf/odom"}  # header-less topic → its stamped partner
 #: the base's sensor topics recorded when published (the suite's names; a TIAGo's IMU and AMCL pose)
 RECORDED_SENSOR_TOPICS: tuple[str, ...] = (
-    *robot_msgs.SENSOR_TOPICS["suite"].values(), robot_msgs.SENSOR_TOPICS["tiago"]["imu"],
-    robot_msgs.SENSOR_TOPICS["tiago"]["loc_pose"])
+    *robot_msgs.SENSOR_TOPICS["suite"].values(),
+    robot_msgs.SENSOR_TOPICS["tiago"]["imu"],
+    robot_msgs.SENSOR_TOPICS["tiago"]["loc_pose"],
+)
 FINAL_TIMEOUT = 3.0  # s (wall) to see the own final status recorded
 LINGER_TIMEOUT = 10.0  # s (wall) after the plant's final status for the other publishers to leave
 FOREIGN_DRAIN = 2.0  # s (wall) with no publisher left before a recording without our plant ends
@@ -89,8 +91,12 @@ class RecorderNode(SlipNode):
         except OSError as exc:
             raise ConfigError(f"recorder.out: cannot write {self.out} ({exc.strerror or exc})") from None
         for topic in msgs.TOPICS:
-            self.writer.add_topic(topic, qos_profiles=[qos(depth=1 if topic == "/reference_path" else 1000,
-                                                           transient_local=topic == "/reference_path")])
+            self.writer.add_topic(
+                topic,
+                qos_profiles=[
+                    qos(depth=1 if topic == "/reference_path" else 1000, transient_local=topic == "/reference_path")
+                ],
+            )
         self.counts = dict.fromkeys(msgs.TOPICS, 0)
         viewer.add_topics(self.writer)  # /tf & co., derived from what is recorded (write_viewer)
         self.track = TrackBuilder()
@@ -138,6 +144,7 @@ class RecorderNode(SlipNode):
                     counts[topic] += 1
                 else:
                     pending.append(raw)
+
             return on_headerless
         paired = [(t, self.pending[t]) for t, p in NO_HEADER.items() if p == topic]
         partner_stamps = self.partner_stamps.get(topic)
@@ -176,6 +183,7 @@ class RecorderNode(SlipNode):
                     self.plant_final_at = time.monotonic()
                 if self.NAME in names and self.state == "final sent":
                     self.close_bag()
+
         return on_message
 
     def _sensor_callback(self, topic: str):
@@ -196,6 +204,7 @@ class RecorderNode(SlipNode):
                 self.on_write_error(exc)
                 return
             self.counts[topic] += 1
+
         return on_sensor
 
     def on_clock(self, t_ns: int) -> None:

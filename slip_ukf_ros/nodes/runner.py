@@ -90,7 +90,7 @@ def settle_heap() -> None:
 def _params_file_error(args: list[str]) -> str | None:
     """Our one-line message for a ``--params-file`` we cannot read (before rcl parses it and
     logs its own multi-line error); sections of other nodes are left to rcl, which ignores them."""
-    ros = args[args.index("--ros-args"):] if "--ros-args" in args else []
+    ros = args[args.index("--ros-args") :] if "--ros-args" in args else []
     for path in [ros[k + 1] for k, a in enumerate(ros[:-1]) if a == "--params-file"]:
         try:
             cfg.read_param_file(path)

@@ -26,16 +26,24 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from slip_ukf_ros.bag import viewer
 from slip_ukf_ros.wire import msgs
 
-TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LIVE_TOPICS = ('/tf', '/tf_static', '/robot_description')
+TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+LIVE_TOPICS = ("/tf", "/tf_static", "/robot_description")
 
 
 def available() -> bool:
     """True where the tf2_msgs Python package imports (a ROS 2 install)."""
-    return importlib.util.find_spec('tf2_msgs') is not None
+    return importlib.util.find_spec("tf2_msgs") is not None
 
 
 def _qos(topic: str) -> QoSProfile:
@@ -45,7 +53,7 @@ def _qos(topic: str) -> QoSProfile:
 class LiveTf:
     """The estimator's live frames (see the module docstring); ``node`` is a SlipNode."""
 
-    def __init__(self, node: Any, urdf: str = '') -> None:
+    def __init__(self, node: Any, urdf: str = "") -> None:
         self.node = node
         self.T = msgs.rclpy_resolver()
         urdf_text = viewer.urdf_text(urdf)
@@ -55,9 +63,10 @@ class LiveTf:
         self.angle = np.zeros(2)  # wheel angles φ_L, φ_R, rad
         self.t_last: float | None = None
         stamp = msgs.stamp(self.T, 0.0)
-        self._publish('/robot_description', self.T('std_msgs/msg/String')(data=urdf_text))
-        self._publish('/tf_static', viewer.static_transforms(
-            self.T, stamp, viewer.urdf_joints(urdf_text), msgs.WHEEL_JOINTS))
+        self._publish("/robot_description", self.T("std_msgs/msg/String")(data=urdf_text))
+        self._publish(
+            "/tf_static", viewer.static_transforms(self.T, stamp, viewer.urdf_joints(urdf_text), msgs.WHEEL_JOINTS)
+        )
 
     def _publish(self, topic: str, msg: Any) -> None:
         self.pubs[topic].publish(msg)
@@ -75,9 +84,9 @@ class LiveTf:
         for k, j in enumerate(self.wheels):
             q = viewer.joint_rotation(j, np.array([self.angle[k]]))[0]
             transforms.append(viewer.transform_stamped(self.T, stamp, j.parent, j.child, j.xyz, q))
-        self._publish('/tf', self.T(viewer.TF_TYPE)(transforms=transforms))
+        self._publish("/tf", self.T(viewer.TF_TYPE)(transforms=transforms))
 
 
 def attach(node: Any) -> LiveTf | None:
     """The estimator's :class:`LiveTf`, or None where tf2_msgs does not import."""
-    return LiveTf(node, node.shared.get('urdf') or '') if available() else None
+    return LiveTf(node, node.shared.get("urdf") or "") if available() else None

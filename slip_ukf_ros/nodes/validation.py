@@ -36,8 +36,13 @@ from typing import Any
 from slip_ukf_ros.core.angles import yaw_of
 
 CAUSES = (
-    "rejected_quaternion", "rejected_duplicate_joint", "rejected_length", "rejected_conflicting_publisher",
-    "rejected_future_stamp", "rejected_past_stamp", "rejected_zero_stamp",
+    "rejected_quaternion",
+    "rejected_duplicate_joint",
+    "rejected_length",
+    "rejected_conflicting_publisher",
+    "rejected_future_stamp",
+    "rejected_past_stamp",
+    "rejected_zero_stamp",
 )
 SUSTAINED_COUNT = 5  # rejections of one cause ...
 SUSTAINED_WINDOW = 100  # ... among this many input messages: sustained (WARN)
@@ -181,8 +186,9 @@ class TimeGuards:
     the old clock) takes its own time back without a jump, so two streams a jump apart never
     throw each other back and forth."""
 
-    def __init__(self, threshold_ns: int, confirm_ns: int, history_ns: int = 0,
-                 wall: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, threshold_ns: int, confirm_ns: int, history_ns: int = 0, wall: Callable[[], float] = time.monotonic
+    ) -> None:
         self.threshold, self.confirm, self.history = int(threshold_ns), int(confirm_ns), int(history_ns)
         self.guards: dict[str, TimeGuard] = {}
         self.jump_ns = 0
@@ -216,8 +222,11 @@ class TimeGuards:
         g = self.guard(topic)
         old = g.newest
         clock_ns = self.clock_now(clock_ns)
-        floor = None if clock_ns is not None else max(
-            (t for t in (o.now() for o in self.guards.values() if o is not g) if t is not None), default=None)
+        floor = (
+            None
+            if clock_ns is not None
+            else max((t for t in (o.now() for o in self.guards.values() if o is not g) if t is not None), default=None)
+        )
         kind = g.check(stamp, clock_ns, floor)
         self.fresh = g.fresh
         if kind == "jump":
@@ -285,8 +294,13 @@ class Rejections:
     time); ``log(text)`` and ``error(text)`` write the WARN and ERROR log lines;
     ``publishers(topic)`` names a topic's writers."""
 
-    def __init__(self, report: Callable[[int, str, dict[str, Any]], None], log: Callable[[str], None],
-                 publishers: Callable[[str], str], error: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        report: Callable[[int, str, dict[str, Any]], None],
+        log: Callable[[str], None],
+        publishers: Callable[[str], str],
+        error: Callable[[str], None] | None = None,
+    ) -> None:
         self.count = dict.fromkeys((*CAUSES, "time_jumps"), 0)
         self.report, self.log, self.publishers = report, log, publishers
         self.error = error or log
@@ -324,8 +338,10 @@ class Rejections:
         sign = "ahead of" if offset_ns > 0 else "behind"
         if followed:
             self.count["time_jumps"] += 1
-            text = f"time jump: clock jumped {'forward' if offset_ns > 0 else 'back'} by " \
-                   f"{abs(offset_ns) * 1e-9:.3f} s on {topic}: re-anchored"
+            text = (
+                f"time jump: clock jumped {'forward' if offset_ns > 0 else 'back'} by "
+                f"{abs(offset_ns) * 1e-9:.3f} s on {topic}: re-anchored"
+            )
         else:
             text = f"time jump: {kind} stamp {abs(offset_ns) * 1e-9:.3f} s {sign} the stream on {topic}: rejected"
         self.error(text)
@@ -360,12 +376,16 @@ class InputChecks:
 
     def __init__(self, node: Any, section: dict[str, Any], history_ns: int = 0) -> None:
         self.tolerance = float(section["quaternion_tolerance"])
-        self.time = TimeGuards(int(round(section["time_jump_threshold"] * 1e9)),
-                               int(round(section["time_jump_confirm"] * 1e9)), history_ns)
+        self.time = TimeGuards(
+            int(round(section["time_jump_threshold"] * 1e9)), int(round(section["time_jump_confirm"] * 1e9)), history_ns
+        )
         self.writers = PublisherWatch(lambda topic: node._subs[topic].get_publisher_count())
         self.rejections = Rejections(
             lambda level, text, values: node.diagnose(node.sim_time(), level, text, values),
-            node.log.warning, lambda topic: publisher_names(node, topic), node.log.error)
+            node.log.warning,
+            lambda topic: publisher_names(node, topic),
+            node.log.error,
+        )
         self.count = self.rejections.count
         self.admitted = True  # the last stamp checked was on the stream's time (or started a new one)
 
@@ -383,8 +403,9 @@ class InputChecks:
         kind = self.time.check(topic, stamp, clock_ns)
         self.admitted = kind in ("ok", "jump", "rejoin")
         if kind == "rejoin":
-            self.rejections.log(f"{topic}: its stamps go on from before the other inputs' time jump: "
-                                "it lagged, its own time taken back")
+            self.rejections.log(
+                f"{topic}: its stamps go on from before the other inputs' time jump: it lagged, its own time taken back"
+            )
             return "ok"
         if kind == "ok":
             return kind

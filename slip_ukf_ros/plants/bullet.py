@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import pybullet
 
-from slip_ukf_ros.base.config import NODE_SCHEMA
 from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
+from slip_ukf_ros.base.schema import NODE_SCHEMA
 from slip_ukf_ros.base.settings import PlantSettings, same_named, section_settings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
@@ -94,11 +94,31 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-        self._set_contact(dt, physics_rate, contact_model, internal_substeps,
-                          (slip_compliance_longitudinal, slip_compliance_lateral, ground_incline, friction_patches,
-                           tow_force, payload_mass, spinning_friction))
-        friction = wheel_friction(lateral_friction, spinning_friction, rolling_friction, anisotropic_friction,
-                                  mu, mu2, contact_model == "creep", self.compliance_lat)
+        self._set_contact(
+            dt,
+            physics_rate,
+            contact_model,
+            internal_substeps,
+            (
+                slip_compliance_longitudinal,
+                slip_compliance_lateral,
+                ground_incline,
+                friction_patches,
+                tow_force,
+                payload_mass,
+                spinning_friction,
+            ),
+        )
+        friction = wheel_friction(
+            lateral_friction,
+            spinning_friction,
+            rolling_friction,
+            anisotropic_friction,
+            mu,
+            mu2,
+            contact_model == "creep",
+            self.compliance_lat,
+        )
         self.friction, self.mu2_ratio = friction.mu, friction.mu2_ratio
         self.anisotropic_friction, self.rolling_friction = friction.anisotropic, friction.rolling
         self._set_sensing(effort_limit, measurement_noise_std, rng, initial_pose)
@@ -108,6 +128,10 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
         self.num_solver_iterations = int(num_solver_iterations)
         self.solver_residual_threshold = float(solver_residual_threshold)
         self.settle_time = float(settle_time)
+        self._connect(gui)
+
+    def _connect(self, gui: bool) -> None:
+        """A PyBullet client of its own (``gui``: with a window); the world is built at :meth:`reset`."""
         self.gui = bool(gui)
         self.client = bullet_world.connect(self.gui)
         self.client_id = self.client._client
@@ -122,8 +146,14 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
         self._after_step: tuple[Sequence[tuple], Sequence[tuple]] | None = None
         self.t = 0.0
 
-    def _set_contact(self, dt: float, physics_rate: float | None, contact_model: str,
-                     internal_substeps: bool | None, terrain_args: tuple) -> None:
+    def _set_contact(
+        self,
+        dt: float,
+        physics_rate: float | None,
+        contact_model: str,
+        internal_substeps: bool | None,
+        terrain_args: tuple,
+    ) -> None:
         """Contact model, terrain and load (:meth:`_set_terrain`), physics rate and sub-stepping."""
         if contact_model not in CONTACT_MODELS:
             raise ValueError(f"contact_model must be one of {', '.join(CONTACT_MODELS)}, got {contact_model!r}")
@@ -151,8 +181,13 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
         exact = exact and not self.substep_forces
         self.internal_substeps = exact if internal_substeps is None else bool(internal_substeps)
 
-    def _set_sensing(self, effort_limit: float, measurement_noise_std: Sequence[float],
-                     rng: np.random.Generator | None, initial_pose: Sequence[float]) -> None:
+    def _set_sensing(
+        self,
+        effort_limit: float,
+        measurement_noise_std: Sequence[float],
+        rng: np.random.Generator | None,
+        initial_pose: Sequence[float],
+    ) -> None:
         """Torque limit (N·m), measurement noise (σ of x, y, θ, ω_L, ω_R), noise generator, start pose."""
         if not (math.isfinite(effort_limit) and effort_limit > 0):
             raise ValueError(f"effort_limit must be a positive torque in N·m, got {effort_limit!r}")
@@ -167,8 +202,15 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
             raise ValueError(f"initial_pose must be 3 finite numbers (x, y, θ), got {initial_pose!r}")
         self.initial_pose = pose0
 
-    def _set_body(self, torso_times: Sequence[float], torso_values: Sequence[float], arm_times: Sequence[float],
-                  arm_values: Sequence[float], urdf_path: str | Path | None, rigid_upper_body: bool | None) -> None:
+    def _set_body(
+        self,
+        torso_times: Sequence[float],
+        torso_values: Sequence[float],
+        arm_times: Sequence[float],
+        arm_values: Sequence[float],
+        urdf_path: str | Path | None,
+        rigid_upper_body: bool | None,
+    ) -> None:
         """Torso (m) and arm (rad) profiles, the URDF, and the frozen upper body when they stay still."""
         self.torso_profile = joint_profile(torso_times, torso_values, "torso_height")
         if np.any(self.torso_profile[1] < 0) or np.any(self.torso_profile[1] > 0.35):
@@ -188,11 +230,18 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
         self._sim_urdf = self.urdf_path
         if self.rigid_upper_body:
             self._tmpdir, self._sim_urdf = frozen_urdf_file(
-                self.urdf_path, float(self.torso_profile[1][0]), float(self.arm_profile[1][0]))
+                self.urdf_path, float(self.torso_profile[1][0]), float(self.arm_profile[1][0])
+            )
 
     def _set_terrain(
-        self, compliance_long: float, compliance_lat: float, incline: float, patches: Sequence[float],
-        tow: float, payload: float, spinning: float,
+        self,
+        compliance_long: float,
+        compliance_lat: float,
+        incline: float,
+        patches: Sequence[float],
+        tow: float,
+        payload: float,
+        spinning: float,
     ) -> None:
         """Validate and keep the contact, terrain and load settings (see :mod:`.terrain`)."""
         checks = (
@@ -228,9 +277,16 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
         read as its typed record (:mod:`slip_ukf_ros.base.settings`: what the section lacks takes the
         schema's default) with the shared ``urdf`` (empty: the packaged URDF)."""
         p, urdf = section_settings("plant", plant_section), section_settings("shared", plant_section).urdf
-        return cls(dt=dt, rng=rng, **same_named(cls, p), torso_times=p.torso_height_times,
-                   torso_values=p.torso_height_values, arm_times=p.arm_swing_times, arm_values=p.arm_swing_values,
-                   urdf_path=urdf or None)
+        return cls(
+            dt=dt,
+            rng=rng,
+            **same_named(cls, p),
+            torso_times=p.torso_height_times,
+            torso_values=p.torso_height_values,
+            arm_times=p.arm_swing_times,
+            arm_values=p.arm_swing_values,
+            urdf_path=urdf or None,
+        )
 
     # ------------------------------------------------------------------ Plant protocol
     def reset(self) -> PlantSample:
@@ -246,8 +302,13 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
             self.advance([0.0, 0.0])
         pos, R, _, _ = self._link_pose()
         bullet_world.place_at_initial_pose(
-            self.client, self.robot, self.wheels, (pos, R), initial_pose=self.initial_pose,
-            inertial_pos=self._inertial_pos, inertial_rot=self._inertial_rot,
+            self.client,
+            self.robot,
+            self.wheels,
+            (pos, R),
+            initial_pose=self.initial_pose,
+            inertial_pos=self._inertial_pos,
+            inertial_rot=self._inertial_rot,
         )
         self._after_step = None  # moved: read afresh
         self.t = 0.0
@@ -333,4 +394,3 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
             if self._tmpdir is not None:
                 self._tmpdir.cleanup()
                 self._tmpdir = None
-

@@ -71,7 +71,12 @@ class BulletBuild:
 
         rolling = 0.0 if self.contact_model == "creep" else self.rolling_friction
         bullet_world.set_link_dynamics(
-            self.client, rb, movable, self.wheels, friction=self.friction, rolling_friction=rolling,
+            self.client,
+            rb,
+            movable,
+            self.wheels,
+            friction=self.friction,
+            rolling_friction=rolling,
             anisotropic_friction=self.anisotropic_friction,
         )
         self.bind_world(rb)
@@ -113,19 +118,31 @@ class BulletBuild:
         # linkIndexA = linkIndexB = -2: every link (PyBullet's default)
         self._p_contacts = partial(pybullet.getContactPoints, rb, self.ground, -2, -2, cid)
         self._grip_default = WheelGrip(
-            self.friction, self.friction * self.mu2_ratio, self.compliance_long, self.compliance_lat)
+            self.friction, self.friction * self.mu2_ratio, self.compliance_long, self.compliance_lat
+        )
         self._patch_mu: list[float | None] = [None, None]
         if self.payload_mass > 0:
             c.changeDynamics(rb, -1, mass=c.getDynamicsInfo(rb, -1)[0] + self.payload_mass)
         total = sum(c.getDynamicsInfo(rb, j)[0] for j in range(-1, c.getNumJoints(rb)))
         params = self.base_params
         self.contact = CreepContact(
-            cid, rb, self.wheels, params.r, c.getDynamicsInfo(rb, self.wheels[0])[2][1], total, 0.5 * params.b,
-            params.I, self.physics_dt, self.grip if self.patches else self._grip_default, self.spinning_friction,
-            self.contact_model == "creep", self.rolling_friction,
+            cid,
+            rb,
+            self.wheels,
+            params.r,
+            c.getDynamicsInfo(rb, self.wheels[0])[2][1],
+            total,
+            0.5 * params.b,
+            params.I,
+            self.physics_dt,
+            self.grip if self.patches else self._grip_default,
+            self.spinning_friction,
+            self.contact_model == "creep",
+            self.rolling_friction,
         )
-        self._p_force = functools.partial(pybullet.applyExternalForce, rb, -1, flags=pybullet.WORLD_FRAME,
-                                          physicsClientId=cid)
+        self._p_force = functools.partial(
+            pybullet.applyExternalForce, rb, -1, flags=pybullet.WORLD_FRAME, physicsClientId=cid
+        )
         self._built = True
 
     def _command_servos(self, t: float) -> None:
@@ -141,6 +158,10 @@ class BulletBuild:
             if target != self._servo_target.get(joint):
                 self._servo_target[joint] = target
                 self.client.setJointMotorControl2(
-                    self.robot, joint, pybullet.POSITION_CONTROL,
-                    targetPosition=target[0], targetVelocity=target[1], force=force,
+                    self.robot,
+                    joint,
+                    pybullet.POSITION_CONTROL,
+                    targetPosition=target[0],
+                    targetVelocity=target[1],
+                    force=force,
                 )

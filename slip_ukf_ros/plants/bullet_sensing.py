@@ -147,9 +147,19 @@ class BulletSensing:
         }
         accel, gravity, rate = self._inertial(m, first)
         return PlantSample(
-            t=self.t, measurement=measurement, pose=v[0:3], wheel_speed=v[3:5], twist=v[5:7], slip=v[7:9],
-            slip_valid=np.array(valid), slip_velocity=v[9:11], model=model, extra=extra,
-            body_accel=accel, gravity_body=gravity, body_rate=rate,
+            t=self.t,
+            measurement=measurement,
+            pose=v[0:3],
+            wheel_speed=v[3:5],
+            twist=v[5:7],
+            slip=v[7:9],
+            slip_valid=np.array(valid),
+            slip_velocity=v[9:11],
+            model=model,
+            extra=extra,
+            body_accel=accel,
+            gravity_body=gravity,
+            body_rate=rate,
         )
 
     def _inertial(self, m: tuple[float, ...], first: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

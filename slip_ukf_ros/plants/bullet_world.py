@@ -52,7 +52,13 @@ def substeps_exact(dt: float, n: int) -> bool:
 
 
 def set_link_dynamics(
-    c: Any, rb: int, movable: list[int], wheels: Sequence[int], *, friction: float, rolling_friction: float,
+    c: Any,
+    rb: int,
+    movable: list[int],
+    wheels: Sequence[int],
+    *,
+    friction: float,
+    rolling_friction: float,
     anisotropic_friction: Sequence[float],
 ) -> None:
     """Motors off, no damping; wheel friction (Bullet's part of the contact model); soft casters.
@@ -90,8 +96,14 @@ def set_link_dynamics(
 
 
 def place_at_initial_pose(
-    c: Any, robot: int, wheels: Sequence[int], link_pose: tuple[Sequence[float], Sequence[float]], *,
-    initial_pose: Sequence[float], inertial_pos: Sequence[float], inertial_rot: Sequence[float],
+    c: Any,
+    robot: int,
+    wheels: Sequence[int],
+    link_pose: tuple[Sequence[float], Sequence[float]],
+    *,
+    initial_pose: Sequence[float],
+    inertial_pos: Sequence[float],
+    inertial_rot: Sequence[float],
 ) -> None:
     """Move the settled robot (keeping its height, pitch and roll) to the initial x, y, θ (m, rad, world).
 

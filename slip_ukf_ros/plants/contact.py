@@ -78,8 +78,9 @@ def saturation_slip(grip: WheelGrip) -> tuple[float, float]:
     return slip_from_kappa(k), slip_from_kappa(-k)
 
 
-def creep_force(v_s_pred: float, scale: float, normal: float, compliance: float,
-                limit: float, h: float, k_eff: float) -> float:
+def creep_force(
+    v_s_pred: float, scale: float, normal: float, compliance: float, limit: float, h: float, k_eff: float
+) -> float:
     """Linearly implicit creep force (N, ground on wheel) along the direction of ``v_s_pred``.
 
     ``v_s_pred`` is the slip velocity (m/s) predicted at the end of the sub-step without the force,
@@ -186,8 +187,9 @@ class CreepContact:
                 tz = self._spin_torque(wz, n) if self.spin_mu > 0.0 else 0.0
                 self._torque(self.wheels[k], (t_roll * ax, t_roll * ay, tz), *self._frame)
 
-    def _lateral(self, k: int, v_lat: float, scale: float, n: float, g: WheelGrip,
-                 fx: float, fy: float, ax: float, ay: float) -> tuple[float, float]:
+    def _lateral(
+        self, k: int, v_lat: float, scale: float, n: float, g: WheelGrip, fx: float, fy: float, ax: float, ay: float
+    ) -> tuple[float, float]:
         """Add wheel k's sideways creep force (N, along the axle (ax, ay)) to (fx, fy) (world)."""
         h = self.h
         v_prev = self._vlat_prev[k]
@@ -217,8 +219,14 @@ class WheelFriction:
 
 
 def wheel_friction(
-    lateral_friction: float, spinning_friction: float, rolling_friction: float, anisotropic_friction: Sequence[float],
-    mu: float | None, mu2: float | None, creep: bool, compliance_lat: float,
+    lateral_friction: float,
+    spinning_friction: float,
+    rolling_friction: float,
+    anisotropic_friction: Sequence[float],
+    mu: float | None,
+    mu2: float | None,
+    creep: bool,
+    compliance_lat: float,
 ) -> WheelFriction:
     """Validate the plant's friction parameters and map them to Bullet's wheel-link settings.
 

@@ -76,7 +76,8 @@ def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> s
         if joint.find("parent").get("link") in wheel_links:
             raise ValueError(f"{urdf_path}: the wheel links must be leaves, {joint.get('name')} hangs on one")
     colliders = [
-        name for name, link in links.items()
+        name
+        for name, link in links.items()
         if name not in wheel_links and name != "base_link" and link.find("collision") is not None
     ]
     placements = inertia.link_placements(urdf_path, q_named)
@@ -91,9 +92,14 @@ def rigid_upper_body_urdf(urdf_path: str | Path, q_named: dict[str, float]) -> s
     ET.SubElement(inertial, "mass", value=repr(float(m)))
     Ic = [[float(v) for v in row] for row in inertia_c]
     ET.SubElement(
-        inertial, "inertia",
-        ixx=repr(Ic[0][0]), ixy=repr(Ic[0][1]), ixz=repr(Ic[0][2]),
-        iyy=repr(Ic[1][1]), iyz=repr(Ic[1][2]), izz=repr(Ic[2][2]),
+        inertial,
+        "inertia",
+        ixx=repr(Ic[0][0]),
+        ixy=repr(Ic[0][1]),
+        ixz=repr(Ic[0][2]),
+        iyy=repr(Ic[1][1]),
+        iyz=repr(Ic[1][2]),
+        izz=repr(Ic[2][2]),
     )
     for name, link in links.items():
         if name in wheel_links or name in colliders:

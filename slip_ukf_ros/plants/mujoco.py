@@ -45,21 +45,39 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
     """
 
     def __init__(
-        self, *, dt: float = 0.01, physics_rate: float | None = None, ground_incline: float = 0.0,
-        friction_patches: Sequence[float] = (), tow_force: float = 0.0, payload_mass: float = 0.0,
-        lateral_friction: float = 1.0, spinning_friction: float = 0.0, rolling_friction: float = 0.0,
-        mu: float | None = None, mu2: float | None = None, solref: Sequence[float] = DEFAULT_SOLREF,
-        solimp: Sequence[float] = DEFAULT_SOLIMP, solref_friction: Sequence[float] = (0.0, 0.0),
-        cone: str = "elliptic", effort_limit: float = 6.0,
-        measurement_noise_std: Sequence[float] = (math.sqrt(1e-5),) * 5, rng: np.random.Generator | None = None,
-        initial_pose: Sequence[float] = (0.0, 0.0, 0.0), torso_times: Sequence[float] = (0.0,),
-        torso_values: Sequence[float] = (0.0,), arm_times: Sequence[float] = (0.0,),
-        arm_values: Sequence[float] = (0.0,), urdf_path: str | Path | None = None, settle_time: float = SETTLE_TIME,
+        self,
+        *,
+        dt: float = 0.01,
+        physics_rate: float | None = None,
+        ground_incline: float = 0.0,
+        friction_patches: Sequence[float] = (),
+        tow_force: float = 0.0,
+        payload_mass: float = 0.0,
+        lateral_friction: float = 1.0,
+        spinning_friction: float = 0.0,
+        rolling_friction: float = 0.0,
+        mu: float | None = None,
+        mu2: float | None = None,
+        solref: Sequence[float] = DEFAULT_SOLREF,
+        solimp: Sequence[float] = DEFAULT_SOLIMP,
+        solref_friction: Sequence[float] = (0.0, 0.0),
+        cone: str = "elliptic",
+        effort_limit: float = 6.0,
+        measurement_noise_std: Sequence[float] = (math.sqrt(1e-5),) * 5,
+        rng: np.random.Generator | None = None,
+        initial_pose: Sequence[float] = (0.0, 0.0, 0.0),
+        torso_times: Sequence[float] = (0.0,),
+        torso_values: Sequence[float] = (0.0,),
+        arm_times: Sequence[float] = (0.0,),
+        arm_values: Sequence[float] = (0.0,),
+        urdf_path: str | Path | None = None,
+        settle_time: float = SETTLE_TIME,
     ) -> None:
         self._set_rates(dt, physics_rate)
         self._set_terrain(ground_incline, tow_force, payload_mass, effort_limit, friction_patches)
-        self.contact = wheel_contact(lateral_friction, spinning_friction, rolling_friction, mu, mu2,
-                                     solref, solimp, solref_friction, cone)
+        self.contact = wheel_contact(
+            lateral_friction, spinning_friction, rolling_friction, mu, mu2, solref, solimp, solref_friction, cone
+        )
         self._set_sensing(measurement_noise_std, rng, initial_pose)
         self.torso_profile = joint_profile(torso_times, torso_values, "torso_height")
         self.arm_profile = joint_profile(arm_times, arm_values, "arm_swing")
@@ -69,9 +87,15 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         self.base_params = robot_params_from_urdf(self.urdf_path)
         self.rigid_upper_body = all(bool(np.all(p[1] == p[1][0])) for p in (self.torso_profile, self.arm_profile))
         self.settle_time = float(settle_time)
-        self.world = build_world(self._urdf_text(), self.contact, physics_dt=self.dt / self.substeps,
-                                 wheel_radius=self.base_params.r, incline=self.ground_incline,
-                                 payload_mass=self.payload_mass, effort_limit=self.effort_limit)
+        self.world = build_world(
+            self._urdf_text(),
+            self.contact,
+            physics_dt=self.dt / self.substeps,
+            wheel_radius=self.base_params.r,
+            incline=self.ground_incline,
+            payload_mass=self.payload_mass,
+            effort_limit=self.effort_limit,
+        )
         self.data = mujoco.MjData(self.world.model)
         self._vel6 = np.zeros(6)
         self._gravity = tuple(self.world.model.opt.gravity.tolist())  # m/s², world
@@ -91,11 +115,16 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
             raise ValueError(f"physics_rate {rate:g} Hz must be an integer multiple of the control rate 1/dt")
         self.dt, self.physics_rate, self.substeps = float(dt), rate, int(round(sub))
 
-    def _set_terrain(self, incline: float, tow: float, payload: float, effort_limit: float,
-                     patches: Sequence[float]) -> None:
+    def _set_terrain(
+        self, incline: float, tow: float, payload: float, effort_limit: float, patches: Sequence[float]
+    ) -> None:
         """Incline (rad), tow (N), payload (kg), torque limit (N·m), friction patches (:mod:`.terrain`)."""
-        checks = (("ground_incline", incline, abs(incline) < 0.5 * math.pi), ("tow_force", tow, tow >= 0),
-                  ("payload_mass", payload, payload >= 0), ("effort_limit", effort_limit, effort_limit > 0))
+        checks = (
+            ("ground_incline", incline, abs(incline) < 0.5 * math.pi),
+            ("tow_force", tow, tow >= 0),
+            ("payload_mass", payload, payload >= 0),
+            ("effort_limit", effort_limit, effort_limit > 0),
+        )
         for name, value, ok in checks:
             if not (math.isfinite(value) and ok):
                 raise ValueError(f"{name}: {value!r} is out of range")
@@ -103,8 +132,9 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         self.payload_mass, self.effort_limit = float(payload), float(effort_limit)
         self.patches = terrain.parse_patches(patches)
 
-    def _set_sensing(self, noise_std: Sequence[float], rng: np.random.Generator | None,
-                     initial_pose: Sequence[float]) -> None:
+    def _set_sensing(
+        self, noise_std: Sequence[float], rng: np.random.Generator | None, initial_pose: Sequence[float]
+    ) -> None:
         """Measurement noise (σ of x, y, θ, ω_L, ω_R), its generator and the start pose (m, m, rad)."""
         std = np.asarray(noise_std, dtype=float).ravel()
         if std.shape != (5,) or not np.all(np.isfinite(std)) or np.any(std < 0):
@@ -130,10 +160,20 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         """Build from the merged ``plant`` section of :func:`slip_ukf_ros.base.config.load_config`."""
         p, urdf = section_settings("plant", plant_section), section_settings("shared", plant_section).urdf
         m = p.mujoco  # the mujoco-only parameters
-        return cls(dt=dt, rng=rng, **same_named(cls, p), solref=m.mujoco_solref, solimp=m.mujoco_solimp,
-                   solref_friction=m.mujoco_solref_friction, cone=m.mujoco_cone, torso_times=p.torso_height_times,
-                   torso_values=p.torso_height_values, arm_times=p.arm_swing_times, arm_values=p.arm_swing_values,
-                   urdf_path=urdf or None)
+        return cls(
+            dt=dt,
+            rng=rng,
+            **same_named(cls, p),
+            solref=m.mujoco_solref,
+            solimp=m.mujoco_solimp,
+            solref_friction=m.mujoco_solref_friction,
+            cone=m.mujoco_cone,
+            torso_times=p.torso_height_times,
+            torso_values=p.torso_height_values,
+            arm_times=p.arm_swing_times,
+            arm_values=p.arm_swing_values,
+            urdf_path=urdf or None,
+        )
 
     # ------------------------------------------------------------------ Plant protocol
     def reset(self) -> PlantSample:
@@ -144,8 +184,8 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         mujoco.mj_resetData(m, d)
         x0, y0, th0 = (float(v) for v in self.initial_pose)
         q = w.qpos_base
-        d.qpos[q:q + 3] = (x0, y0, self.base_params.r)
-        d.qpos[q + 3:q + 7] = (math.cos(0.5 * th0), 0.0, 0.0, math.sin(0.5 * th0))
+        d.qpos[q : q + 3] = (x0, y0, self.base_params.r)
+        d.qpos[q + 3 : q + 7] = (math.cos(0.5 * th0), 0.0, 0.0, math.sin(0.5 * th0))
         self._command_servos(0.0)
         for joint, profile in ((w.torso_qpos, self.torso_profile), (w.arm_qpos, self.arm_profile)):
             if joint is not None:
@@ -166,15 +206,15 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
         """The settled base moved to the exact initial x, y, θ (a turn about the world vertical)."""
         d, q = self.data, self.world.qpos_base
         x0, y0, th0 = (float(v) for v in self.initial_pose)
-        quat = np.array(d.qpos[q + 3:q + 7])
+        quat = np.array(d.qpos[q + 3 : q + 7])
         R = np.zeros(9)
         mujoco.mju_quat2Mat(R, quat)
         turn = th0 - math.atan2(R[3], R[0])
         spin = np.array((math.cos(0.5 * turn), 0.0, 0.0, math.sin(0.5 * turn)))
         out = np.zeros(4)
         mujoco.mju_mulQuat(out, spin, quat)
-        d.qpos[q:q + 2] = (x0, y0)
-        d.qpos[q + 3:q + 7] = out
+        d.qpos[q : q + 2] = (x0, y0)
+        d.qpos[q + 3 : q + 7] = out
         d.qvel[:] = 0.0
         d.qacc_warmstart[:] = 0.0
 
@@ -204,7 +244,7 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
             return
         base = w.base_body
         for _ in range(self.substeps):
-            vel = d.qvel[w.dof_base:w.dof_base + 2]  # world velocity of base_link's origin
+            vel = d.qvel[w.dof_base : w.dof_base + 2]  # world velocity of base_link's origin
             d.xfrc_applied[base, 0:3] = terrain.tow_force(self.tow_force, float(vel[0]), float(vel[1]))
             mujoco.mj_step(m, d)
 
@@ -230,4 +270,3 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
     def close(self) -> None:
         """Release the model and data (idempotent)."""
         self._closed = True
-

@@ -95,14 +95,21 @@ def check_solimp(name: str, values: Sequence[float]) -> tuple[float, float, floa
     if not (0.0 <= dmin <= dmax < 1.0 and width > 0 and 0.0 < mid < 1.0 and power >= 1.0):
         raise ValueError(
             f"{name} needs 0 <= d_min <= d_max < 1, width > 0 m, 0 < mid < 1 and power >= 1, got "
-            f"{[dmin, dmax, width, mid, power]}")
+            f"{[dmin, dmax, width, mid, power]}"
+        )
     return (dmin, dmax, width, mid, power)
 
 
 def wheel_contact(
-    lateral_friction: float, spinning_friction: float, rolling_friction: float, mu: float | None,
-    mu2: float | None, solref: Sequence[float] = DEFAULT_SOLREF, solimp: Sequence[float] = DEFAULT_SOLIMP,
-    solref_friction: Sequence[float] = (0.0, 0.0), cone: str = "elliptic",
+    lateral_friction: float,
+    spinning_friction: float,
+    rolling_friction: float,
+    mu: float | None,
+    mu2: float | None,
+    solref: Sequence[float] = DEFAULT_SOLREF,
+    solimp: Sequence[float] = DEFAULT_SOLIMP,
+    solref_friction: Sequence[float] = (0.0, 0.0),
+    cone: str = "elliptic",
 ) -> WheelContact:
     """The wheel–floor pair from the plant's friction parameters (module docstring: the mapping).
 
@@ -115,7 +122,8 @@ def wheel_contact(
     if mu2 is not None and mu2 >= 0 and mu2 != sliding:
         raise ValueError(
             f"plant.mu2 {mu2:g} differs from mu {sliding:g}: backend mujoco has isotropic wheel friction "
-            "(a sphere-plane contact's tangent frame does not follow the wheel); unset mu2 or set it to mu")
+            "(a sphere-plane contact's tangent frame does not follow the wheel); unset mu2 or set it to mu"
+        )
     for name, value in (("spinning_friction", spinning_friction), ("rolling_friction", rolling_friction)):
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be a length >= 0 m, got {value!r}")

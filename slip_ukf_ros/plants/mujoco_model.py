@@ -20,7 +20,8 @@ try:
 except ImportError as exc:  # pragma: no cover - exercised on machines without the package
     raise ImportError(
         "plant.backend mujoco needs the mujoco package: pip install 'mujoco==4.2.0' "
-        "(or pip install -e '.[mujoco]'; make setup installs it)") from exc
+        "(or pip install -e '.[mujoco]'; make setup installs it)"
+    ) from exc
 
 from slip_ukf_ros.base.inertia import WHEEL_JOINTS
 from slip_ukf_ros.plants import terrain
@@ -115,8 +116,14 @@ def _add_actuators(spec: mujoco.MjSpec, effort_limit: float) -> None:
 
 
 def build_world(
-    urdf_text: str, contact: WheelContact, *, physics_dt: float, wheel_radius: float, incline: float = 0.0,
-    payload_mass: float = 0.0, effort_limit: float = 6.0,
+    urdf_text: str,
+    contact: WheelContact,
+    *,
+    physics_dt: float,
+    wheel_radius: float,
+    incline: float = 0.0,
+    payload_mass: float = 0.0,
+    effort_limit: float = 6.0,
 ) -> World:
     """Compile the world (module docstring) from the URDF's text; ValueError on a URDF without the
     wheel joints. ``physics_dt`` s, ``wheel_radius`` m (the base's start height), ``incline`` rad,

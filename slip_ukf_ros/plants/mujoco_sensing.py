@@ -37,6 +37,11 @@ class _WheelStates:
         return self._links
 
 
+def _in_body(R: list[float], a0: float, a1: float, a2: float) -> tuple[float, float, float]:
+    """Rᵀ·a: a world vector (a0, a1, a2) in base_link's axes; ``R`` row-major 3×3 (flat, 9)."""
+    return (R[0] * a0 + R[3] * a1 + R[6] * a2, R[1] * a0 + R[4] * a1 + R[7] * a2, R[2] * a0 + R[5] * a1 + R[8] * a2)
+
+
 class MujocoSensing:
     """Sensing methods of :class:`slip_ukf_ros.plants.mujoco.MujocoPlant` (it sets every attribute)."""
 
@@ -131,33 +136,49 @@ class MujocoSensing:
         sv_l, sv_r = v_ground[0] - r * spin[0], v_ground[1] - r * spin[1]
         # free joint: qacc[0:3] is d/dt of the world velocity of base_link's origin (gravity excluded);
         # both vectors to base_link with Rᵀ
-        a0, a1, a2 = d.qacc[w.dof_base:w.dof_base + 3].tolist()
+        a0, a1, a2 = d.qacc[w.dof_base : w.dof_base + 3].tolist()
         g0, g1, g2 = self._gravity
-        v = np.array((pos[0], pos[1], self._theta, wheel_l, wheel_r, v_body, omega_body, slip[0], slip[1], sv_l, sv_r,
-                      R[0] * a0 + R[3] * a1 + R[6] * a2, R[1] * a0 + R[4] * a1 + R[7] * a2,
-                      R[2] * a0 + R[5] * a1 + R[8] * a2,
-                      R[0] * g0 + R[3] * g1 + R[6] * g2, R[1] * g0 + R[4] * g1 + R[7] * g2,
-                      R[2] * g0 + R[5] * g1 + R[8] * g2))
+        twist = (pos[0], pos[1], self._theta, wheel_l, wheel_r, v_body, omega_body)
+        v = np.array((*twist, slip[0], slip[1], sv_l, sv_r, *_in_body(R, a0, a1, a2), *_in_body(R, g0, g1, g2)))
         measurement = self.rng.standard_normal(5)
         measurement *= self.noise_std
         measurement += v[:5]
         measurement[2] = wire_yaw(float(measurement[2]))
         extra = {
-            "normal_force_left": normal[0], "normal_force_right": normal[1],
-            "friction_force_left": f_long[0], "friction_force_right": f_long[1],
-            "lateral_force_left": f_lat[0], "lateral_force_right": f_lat[1],
-            "caster_normal_force": caster_load, "payload_mass": self.payload_mass,
-            "wheel_ground_speed_left": v_ground[0], "wheel_ground_speed_right": v_ground[1],
-            "wheel_spin_left": spin[0], "wheel_spin_right": spin[1],
+            "normal_force_left": normal[0],
+            "normal_force_right": normal[1],
+            "friction_force_left": f_long[0],
+            "friction_force_right": f_long[1],
+            "lateral_force_left": f_lat[0],
+            "lateral_force_right": f_lat[1],
+            "caster_normal_force": caster_load,
+            "payload_mass": self.payload_mass,
+            "wheel_ground_speed_left": v_ground[0],
+            "wheel_ground_speed_right": v_ground[1],
+            "wheel_spin_left": spin[0],
+            "wheel_spin_right": spin[1],
             "encoder_slip_velocity_left": v_ground[0] - r * wheel_l,
             "encoder_slip_velocity_right": v_ground[1] - r * wheel_r,
-            "applied_torque_left": self.applied_torque[0], "applied_torque_right": self.applied_torque[1],
-            "torso_height": torso, "arm_swing": arm, "base_height": pos[2],
+            "applied_torque_left": self.applied_torque[0],
+            "applied_torque_right": self.applied_torque[1],
+            "torso_height": torso,
+            "arm_swing": arm,
+            "base_height": pos[2],
             "pitch": math.asin(max(-1.0, min(1.0, -R[6]))),
-            "mass": model.m, "yaw_inertia": model.I,
+            "mass": model.m,
+            "yaw_inertia": model.I,
         }
         return PlantSample(
-            t=self.t, measurement=measurement, pose=v[0:3], wheel_speed=v[3:5], twist=v[5:7], slip=v[7:9],
-            slip_valid=np.array(valid), slip_velocity=v[9:11], model=model, extra=extra,
-            body_accel=v[11:14], gravity_body=v[14:17],
+            t=self.t,
+            measurement=measurement,
+            pose=v[0:3],
+            wheel_speed=v[3:5],
+            twist=v[5:7],
+            slip=v[7:9],
+            slip_valid=np.array(valid),
+            slip_velocity=v[9:11],
+            model=model,
+            extra=extra,
+            body_accel=v[11:14],
+            gravity_body=v[14:17],
         )

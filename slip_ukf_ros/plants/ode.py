@@ -122,8 +122,9 @@ class OdePlant:
             if self._model is None or self._model[0] is not self.params:
                 p = self.params
                 self._model = (p, np.concatenate([[p.r, p.b], _inertia_matrices(p)[1].reshape(4)]))
-            self.state = rk4(self.state, float(tau[0]), float(tau[1]), float(slip[0]), float(slip[1]),
-                             float(self.dt), self._model[1])
+            self.state = rk4(
+                self.state, float(tau[0]), float(tau[1]), float(slip[0]), float(slip[1]), float(self.dt), self._model[1]
+            )
         else:
             self.state = rk4_step(self.params, self.state, tau, slip, self.dt)
         self.accel = body_acceleration(self.params, self.state[3:5], tau, slip)

@@ -79,15 +79,26 @@ class SensorSuite:
         self.encoder = None
         if plant["encoder_odom_rate"] > 0:
             self.encoder = EncoderOdometry(
-                params.r, params.b, plant["encoder_odom_rate"], int(plant["encoder_odom_rolling_window"]),
-                plant["encoder_odom_pose_covariance_diagonal"], plant["encoder_odom_twist_covariance_diagonal"], pose0)
+                params.r,
+                params.b,
+                plant["encoder_odom_rate"],
+                int(plant["encoder_odom_rolling_window"]),
+                plant["encoder_odom_pose_covariance_diagonal"],
+                plant["encoder_odom_twist_covariance_diagonal"],
+                pose0,
+            )
         self.imu = ImuModel(imu_spec(plant), sensor_stream(seed, "imu")) if plant["imu_rate"] > 0 else None
         self.localization = None
         if plant["localization_rate"] > 0:
             self.localization = Localization(
-                plant["localization_rate"], plant["localization_delay"], plant["localization_noise_std"],
-                plant["map_to_odom"], plant["localization_dropout"], plant["localization_jump"],
-                sensor_stream(seed, "localization"))
+                plant["localization_rate"],
+                plant["localization_delay"],
+                plant["localization_noise_std"],
+                plant["map_to_odom"],
+                plant["localization_dropout"],
+                plant["localization_jump"],
+                sensor_stream(seed, "localization"),
+            )
         self.previous: PlantSample | None = None
         self.pending: list[tuple[int, int, int, SensorReading]] = []  # (arrival, stamp, order, reading)
         self._order = 0
@@ -204,11 +215,22 @@ def ode_samples_from_log(log: Any, plant: Mapping[str, Any], params: RobotParams
         else:
             axle = np.clip(log.axle[k - 1], -limit, limit) if limit < np.inf else log.axle[k - 1]
             accel = body_acceleration(params, log.wheel_speed[k], model_force(params, axle), log.slip[k - 1])
-        out.append(PlantSample(
-            t=float(log.t[k]), measurement=log.measurement[k], pose=log.pose[k], wheel_speed=log.wheel_speed[k],
-            twist=log.twist[k], slip=log.slip[k], slip_valid=log.slip_valid[k], slip_velocity=log.slip_velocity[k],
-            model=params, body_accel=accel, gravity_body=gravity.copy(),
-            body_rate=np.array([0.0, 0.0, float(log.twist[k, 1])])))
+        out.append(
+            PlantSample(
+                t=float(log.t[k]),
+                measurement=log.measurement[k],
+                pose=log.pose[k],
+                wheel_speed=log.wheel_speed[k],
+                twist=log.twist[k],
+                slip=log.slip[k],
+                slip_valid=log.slip_valid[k],
+                slip_velocity=log.slip_velocity[k],
+                model=params,
+                body_accel=accel,
+                gravity_body=gravity.copy(),
+                body_rate=np.array([0.0, 0.0, float(log.twist[k, 1])]),
+            )
+        )
     return out
 
 
@@ -222,8 +244,9 @@ def readings_from_log(log: Any, plant: Mapping[str, Any], params: RobotParams, s
     return [r for sample in ode_samples_from_log(log, plant, params) for r in suite.readings(sample)]
 
 
-def run_readings(log: Any, plant: Mapping[str, Any], params: RobotParams, seed: int,
-                 stepped: Any = None) -> list[SensorReading] | None:
+def run_readings(
+    log: Any, plant: Mapping[str, Any], params: RobotParams, seed: int, stepped: Any = None
+) -> list[SensorReading] | None:
     """The sensor readings of an in-process run for its run.mcap (``bag.runlog.write_run_mcap``'s
     ``readings=``): those of ``stepped`` if the loop stepped a :class:`SensedPlant`, else rebuilt
     from an ODE log; None when no sensor is on (or a PyBullet run stepped without a SensedPlant)."""

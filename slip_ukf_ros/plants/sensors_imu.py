@@ -102,8 +102,7 @@ class ImuModel:
         truth = np.concatenate([np.asarray(body_rate, dtype=float), np.asarray(specific_force, dtype=float)])
         values = truth + self.offset + self.bias + self.white_std * z[:6]
         self.bias = self.phi * self.bias + self.bias_step * z[6:]
-        return SensorReading("imu", stamp_ns, stamp_ns, IMU_FRAME, values, self.gyro_cov.copy(),
-                             self.accel_cov.copy())
+        return SensorReading("imu", stamp_ns, stamp_ns, IMU_FRAME, values, self.gyro_cov.copy(), self.accel_cov.copy())
 
     def stamps_until(self, t_ns: int) -> list[int]:
         """The IMU's stamps not yet read up to and including ``t_ns``."""

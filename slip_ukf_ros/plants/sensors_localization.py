@@ -46,8 +46,16 @@ def pose_cov6(std3: Sequence[float]) -> np.ndarray:
 class Localization:
     """The AMCL-like pose source (see the module docstring)."""
 
-    def __init__(self, rate: float, delay: float, noise_std: Sequence[float], map_to_odom: Sequence[float],
-                 dropout: float, jump: Sequence[float], rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        rate: float,
+        delay: float,
+        noise_std: Sequence[float],
+        map_to_odom: Sequence[float],
+        dropout: float,
+        jump: Sequence[float],
+        rng: np.random.Generator,
+    ) -> None:
         self.schedule = Schedule(rate, "localization")
         self.delay_ns = int(round(1e9 * delay))
         self.noise_std = np.asarray(noise_std, dtype=float)

@@ -66,8 +66,9 @@ class DiffDriveOdometry:
     """The controller's odometry state: pose (x, y, heading) in ``odom`` (m, m, rad, heading not
     wrapped) and the rolling-mean twist (linear m/s, angular rad/s)."""
 
-    def __init__(self, wheel_radius: float, wheel_separation: float, window: int = 10,
-                 pose0: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+    def __init__(
+        self, wheel_radius: float, wheel_separation: float, window: int = 10, pose0: Sequence[float] = (0.0, 0.0, 0.0)
+    ) -> None:
         self.r, self.b = float(wheel_radius), float(wheel_separation)
         self.x, self.y, self.heading = (float(v) for v in pose0)
         self.linear = self.angular = 0.0
@@ -117,9 +118,16 @@ class EncoderOdometry:
     (Hz; the controller's ``publish_rate``, 50 by default): a reading whenever a publish period has
     passed (stamps on the integer-nanosecond schedule j/rate, taken at the first step at or past it)."""
 
-    def __init__(self, wheel_radius: float, wheel_separation: float, rate: float, window: int,
-                 pose_cov_diagonal: Sequence[float], twist_cov_diagonal: Sequence[float],
-                 pose0: Sequence[float]) -> None:
+    def __init__(
+        self,
+        wheel_radius: float,
+        wheel_separation: float,
+        rate: float,
+        window: int,
+        pose_cov_diagonal: Sequence[float],
+        twist_cov_diagonal: Sequence[float],
+        pose0: Sequence[float],
+    ) -> None:
         self.odometry = DiffDriveOdometry(wheel_radius, wheel_separation, window, pose0)
         self.schedule = Schedule(rate, "encoder odometry")
         self.pose_cov = np.diag(np.asarray(pose_cov_diagonal, dtype=float))
@@ -133,5 +141,6 @@ class EncoderOdometry:
         if not self.schedule.due(t_ns):
             return []
         values = np.array([o.x, o.y, o.heading, o.linear, o.angular])
-        return [SensorReading("encoder_odom", t_ns, t_ns, ODOM_FRAME, values, self.pose_cov.copy(),
-                              self.twist_cov.copy())]
+        return [
+            SensorReading("encoder_odom", t_ns, t_ns, ODOM_FRAME, values, self.pose_cov.copy(), self.twist_cov.copy())
+        ]

@@ -43,7 +43,7 @@ def parse_patches(flat: Sequence[float]) -> tuple[Patch, ...]:
     if problem := friction_patch_problem(flat):
         raise ValueError(problem)
     values = [float(v) for v in flat]
-    return tuple(Patch(*values[k:k + 6]) for k in range(0, len(values), 6))
+    return tuple(Patch(*values[k : k + 6]) for k in range(0, len(values), 6))
 
 
 def patch_at(patches: Sequence[Patch], x: float, y: float) -> Patch | None:

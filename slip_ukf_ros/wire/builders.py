@@ -45,7 +45,7 @@ class _Resolver:
         return self._lookup(typename)
 
     def __repr__(self) -> str:
-        return f'<{self.kind} message resolver>'
+        return f"<{self.kind} message resolver>"
 
 
 @functools.lru_cache(maxsize=1)
@@ -57,7 +57,7 @@ def rosbags_resolver() -> _Resolver:
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    return _Resolver('rosbags', lambda name: store.types[name], store)
+    return _Resolver("rosbags", lambda name: store.types[name], store)
 
 
 @functools.lru_cache(maxsize=1)
@@ -66,10 +66,10 @@ def rclpy_resolver() -> _Resolver:
     import importlib
 
     def lookup(name: str) -> Any:
-        pkg, kind, cls = name.split('/')
-        return getattr(importlib.import_module(f'{pkg}.{kind}'), cls)
+        pkg, kind, cls = name.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), cls)
 
-    return _Resolver('rclpy', lookup)
+    return _Resolver("rclpy", lookup)
 
 
 # --------------------------------------------------------------------------- time
@@ -97,15 +97,15 @@ def stamp_parts(t: float) -> tuple[int, int]:
 def stamp(resolve: Resolver, t: float) -> Any:
     """builtin_interfaces/Time for ``t`` seconds (:func:`stamp_parts`)."""
     sec, nanosec = stamp_parts(t)
-    return resolve('builtin_interfaces/msg/Time')(sec=sec, nanosec=nanosec)
+    return resolve("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
 
 
-def header(resolve: Resolver, t: float, frame_id: str = '') -> Any:
-    return resolve('std_msgs/msg/Header')(stamp=stamp(resolve, t), frame_id=frame_id)
+def header(resolve: Resolver, t: float, frame_id: str = "") -> Any:
+    return resolve("std_msgs/msg/Header")(stamp=stamp(resolve, t), frame_id=frame_id)
 
 
 def clock(resolve: Resolver, t: float) -> Any:
-    return resolve('rosgraph_msgs/msg/Clock')(clock=stamp(resolve, t))
+    return resolve("rosgraph_msgs/msg/Clock")(clock=stamp(resolve, t))
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -115,23 +115,22 @@ def f64(values: Any, n: int | None = None) -> np.ndarray:
     """``values`` as a flat contiguous float64 array; ValueError unless it has ``n`` values (if given)."""
     a = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
     if n is not None and a.size != n:
-        raise ValueError(f'expected {n} values, got {a.size}')
+        raise ValueError(f"expected {n} values, got {a.size}")
     return a
-
 
 
 def vector3(resolve: Resolver, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
     """geometry_msgs/Vector3 (x, y, z)."""
-    return resolve('geometry_msgs/msg/Vector3')(x=float(x), y=float(y), z=float(z))
+    return resolve("geometry_msgs/msg/Vector3")(x=float(x), y=float(y), z=float(z))
 
 
 def planar_pose(resolve: Resolver, pose3: Any) -> Any:
     """geometry_msgs/Pose of a planar pose (x, y, θ) in m, rad: z = 0, the quaternion of the yaw θ."""
     x, y, yaw = (float(v) for v in f64(pose3, 3))
     qx, qy, qz, qw = yaw_to_quaternion(yaw)
-    return resolve('geometry_msgs/msg/Pose')(
-        position=resolve('geometry_msgs/msg/Point')(x=x, y=y, z=0.0),
-        orientation=resolve('geometry_msgs/msg/Quaternion')(x=qx, y=qy, z=qz, w=qw),
+    return resolve("geometry_msgs/msg/Pose")(
+        position=resolve("geometry_msgs/msg/Point")(x=x, y=y, z=0.0),
+        orientation=resolve("geometry_msgs/msg/Quaternion")(x=qx, y=qy, z=qz, w=qw),
     )
 
 
@@ -170,14 +169,14 @@ def odometry(
     other diagonal entries of that 6x6 matrix are :data:`UNOBSERVED_VARIANCE`; ``None`` -> all 0.
     """
     v, w = (float(u) for u in f64(twist2, 2))
-    return resolve('nav_msgs/msg/Odometry')(
+    return resolve("nav_msgs/msg/Odometry")(
         header=header(resolve, t, frame),
         child_frame_id=child,
-        pose=resolve('geometry_msgs/msg/PoseWithCovariance')(
+        pose=resolve("geometry_msgs/msg/PoseWithCovariance")(
             pose=planar_pose(resolve, pose3), covariance=np.array(cov6(pose_cov3x3, POSE_COV_INDEX))
         ),
-        twist=resolve('geometry_msgs/msg/TwistWithCovariance')(
-            twist=resolve('geometry_msgs/msg/Twist')(linear=vector3(resolve, x=v), angular=vector3(resolve, z=w)),
+        twist=resolve("geometry_msgs/msg/TwistWithCovariance")(
+            twist=resolve("geometry_msgs/msg/Twist")(linear=vector3(resolve, x=v), angular=vector3(resolve, z=w)),
             covariance=np.array(cov6(twist_cov2x2, TWIST_COV_INDEX)),
         ),
     )
@@ -194,19 +193,19 @@ def joint_state(
     """sensor_msgs/JointState; each of position/velocity/effort is empty or one value per name."""
     names = [str(n) for n in names]
     arrays = {}
-    for field, values in (('position', position), ('velocity', velocity), ('effort', effort)):
+    for field, values in (("position", position), ("velocity", velocity), ("effort", effort)):
         a = f64(values)
         if a.size not in (0, len(names)):
-            raise ValueError(f'JointState.{field}: {a.size} values for {len(names)} names')
+            raise ValueError(f"JointState.{field}: {a.size} values for {len(names)} names")
         arrays[field] = a
-    return resolve('sensor_msgs/msg/JointState')(header=header(resolve, t, ''), name=names, **arrays)
+    return resolve("sensor_msgs/msg/JointState")(header=header(resolve, t, ""), name=names, **arrays)
 
 
 def wrench(resolve: Resolver, t: float, frame: str, axle_torque: float) -> Any:
     """geometry_msgs/WrenchStamped with torque.y = axle torque (N·m), all else 0."""
-    return resolve('geometry_msgs/msg/WrenchStamped')(
+    return resolve("geometry_msgs/msg/WrenchStamped")(
         header=header(resolve, t, frame),
-        wrench=resolve('geometry_msgs/msg/Wrench')(
+        wrench=resolve("geometry_msgs/msg/Wrench")(
             force=vector3(resolve), torque=vector3(resolve, y=float(axle_torque))
         ),
     )
@@ -222,21 +221,21 @@ def covariance_array(resolve: Resolver, P: Any) -> Any:
     """std_msgs/Float64MultiArray: square P row-major, layout dims 'row' and 'col'."""
     P = np.asarray(P, dtype=np.float64)
     if P.ndim != 2 or P.shape[0] != P.shape[1]:
-        raise ValueError(f'covariance must be square, got shape {P.shape}')
+        raise ValueError(f"covariance must be square, got shape {P.shape}")
     n = P.shape[0]
-    Dim = resolve('std_msgs/msg/MultiArrayDimension')
-    layout = resolve('std_msgs/msg/MultiArrayLayout')(
-        dim=[Dim(label='row', size=n, stride=n * n), Dim(label='col', size=n, stride=n)],
+    Dim = resolve("std_msgs/msg/MultiArrayDimension")
+    layout = resolve("std_msgs/msg/MultiArrayLayout")(
+        dim=[Dim(label="row", size=n, stride=n * n), Dim(label="col", size=n, stride=n)],
         data_offset=0,
     )
-    return resolve('std_msgs/msg/Float64MultiArray')(layout=layout, data=f64(P))
+    return resolve("std_msgs/msg/Float64MultiArray")(layout=layout, data=f64(P))
 
 
 def path(resolve: Resolver, t: float, poses: Any, frame: str = ODOM_FRAME) -> Any:
     """nav_msgs/Path of an (N, 3) array of (x, y, θ), every pose stamped ``t``."""
     P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    PoseStamped = resolve('geometry_msgs/msg/PoseStamped')
-    return resolve('nav_msgs/msg/Path')(
+    PoseStamped = resolve("geometry_msgs/msg/PoseStamped")
+    return resolve("nav_msgs/msg/Path")(
         header=header(resolve, t, frame),
         poses=[PoseStamped(header=header(resolve, t, frame), pose=planar_pose(resolve, p)) for p in P],
     )
@@ -267,8 +266,8 @@ def diagnostics(
     ``level`` is 0 OK, 1 WARN, 2 ERROR, 3 STALE (rclpy wants ``bytes`` for ``byte``, rosbags an
     ``int``: the class constant ``OK`` tells which).
     """
-    Status = resolve('diagnostic_msgs/msg/DiagnosticStatus')
-    KeyValue = resolve('diagnostic_msgs/msg/KeyValue')
+    Status = resolve("diagnostic_msgs/msg/DiagnosticStatus")
+    KeyValue = resolve("diagnostic_msgs/msg/KeyValue")
     lvl = bytes([int(level)]) if isinstance(Status.OK, bytes) else int(level)
     status = Status(
         level=lvl,
@@ -277,13 +276,14 @@ def diagnostics(
         hardware_id=HARDWARE_ID,
         values=[KeyValue(key=str(k), value=value_str(v)) for k, v in (values or {}).items()],
     )
-    return resolve('diagnostic_msgs/msg/DiagnosticArray')(header=header(resolve, t, ''), status=[status])
+    return resolve("diagnostic_msgs/msg/DiagnosticArray")(header=header(resolve, t, ""), status=[status])
 
 
 def nis(T: Resolver, t: float, value: float, rows: int, gated: bool) -> Any:
     """/slip_ukf/nis: geometry_msgs/Vector3Stamped (x NIS, y measured rows, z 1 if gated)."""
-    return T('geometry_msgs/msg/Vector3Stamped')(
-        header=header(T, t, ''), vector=vector3(T, value, float(rows), 1.0 if gated else 0.0))
+    return T("geometry_msgs/msg/Vector3Stamped")(
+        header=header(T, t, ""), vector=vector3(T, value, float(rows), 1.0 if gated else 0.0)
+    )
 
 
 def measured_joint_states(
@@ -295,10 +295,8 @@ def measured_joint_states(
     w = f64(omega2, 2)
     if torso is None:
         return joint_state(resolve, t, tuple(joints), velocity=w)
-    nan = float('nan')
-    return joint_state(
-        resolve, t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan)
-    )
+    nan = float("nan")
+    return joint_state(resolve, t, (*joints, TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan))
 
 
 def slip_estimate(resolve: Resolver, t: float, i2: Any, var2: Any, joints: Sequence[str] = WHEEL_JOINTS) -> Any:

@@ -20,9 +20,19 @@ import numpy as np
 
 #: CDR primitive -> little-endian numpy dtype
 PRIMITIVES: dict[str, str] = {
-    'bool': 'u1', 'byte': 'u1', 'char': 'u1', 'int8': 'i1', 'uint8': 'u1',
-    'int16': '<i2', 'uint16': '<u2', 'int32': '<i4', 'uint32': '<u4', 'float32': '<f4',
-    'int64': '<i8', 'uint64': '<u8', 'float64': '<f8',
+    "bool": "u1",
+    "byte": "u1",
+    "char": "u1",
+    "int8": "i1",
+    "uint8": "u1",
+    "int16": "<i2",
+    "uint16": "<u2",
+    "int32": "<i4",
+    "uint32": "<u4",
+    "float32": "<f4",
+    "int64": "<i8",
+    "uint64": "<u8",
+    "float64": "<f8",
 }
 ENCAPSULATION_BYTES = 4  # CDR encapsulation header bytes before the body
 
@@ -50,14 +60,14 @@ class _Walker:
 
     def message(self, typename: str, msg: Any, prefix: str) -> None:
         for name, desc in self.fielddefs[typename][1]:
-            self.field(desc, getattr(msg, name), f'{prefix}{name}')
+            self.field(desc, getattr(msg, name), f"{prefix}{name}")
 
     def field(self, desc: tuple, value: Any, path: str) -> None:
         from rosbags.interfaces import Nodetype
 
         kind, rest = desc
         if kind == Nodetype.NAME:
-            self.message(rest, value, f'{path}.')
+            self.message(rest, value, f"{path}.")
         elif kind == Nodetype.BASE:
             self.base(rest[0], value, path)
         elif kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
@@ -74,12 +84,12 @@ class _Walker:
                     self.pos += size * count
             else:
                 for k, item in enumerate(value):
-                    self.field((ekind, erest), item, f'{path}[{k}]')
+                    self.field((ekind, erest), item, f"{path}[{k}]")
         else:
-            raise TypeError(f'{path}: field kind {kind} has no fixed layout')
+            raise TypeError(f"{path}: field kind {kind} has no fixed layout")
 
     def base(self, prim: str, value: Any, path: str) -> None:
-        if prim == 'string':
+        if prim == "string":
             self.pos = _align(self.pos, 4) + 4 + len(value.encode()) + 1
             return
         dtype = PRIMITIVES[prim]
@@ -92,7 +102,7 @@ class _Walker:
 def cdr_layout(typestore: Any, typename: str, msg: Any) -> dict[str, Slot]:
     """{'header.stamp.sec': Slot, 'pose.covariance': Slot(count=36), …} of ``msg``'s CDR bytes."""
     walker = _Walker(typestore)
-    walker.message(typename, msg, '')
+    walker.message(typename, msg, "")
     return walker.slots
 
 
@@ -114,13 +124,13 @@ class Template:
         slot = self.slots[path]
         size = np.dtype(slot.dtype).itemsize * slot.count
         col = np.ascontiguousarray(values, dtype=slot.dtype).reshape(self.rows, slot.count)
-        self.buf[:, slot.offset:slot.offset + size] = col.view(np.uint8).reshape(self.rows, size)
+        self.buf[:, slot.offset : slot.offset + size] = col.view(np.uint8).reshape(self.rows, size)
 
     def fill_stamp(self, path: str, t_ns: np.ndarray) -> None:
         """builtin_interfaces/Time field ``path`` from integer nanoseconds (msgs.stamp's split)."""
         sec, nanosec = np.divmod(np.asarray(t_ns, dtype=np.int64), 1_000_000_000)
-        self.fill(f'{path}.sec', sec)
-        self.fill(f'{path}.nanosec', nanosec)
+        self.fill(f"{path}.sec", sec)
+        self.fill(f"{path}.nanosec", nanosec)
 
     def row(self, k: int) -> bytes:
         return self.buf[k].tobytes()
@@ -133,18 +143,18 @@ class Template:
         """Raise if row ``k`` differs from rosbags' serialisation of ``msg`` (a layout bug)."""
         expected = bytes(typestore.serialize_cdr(msg, self.typename))
         if self.row(k) != expected:
-            raise AssertionError(f'{self.typename}: template row {k} differs from serialize_cdr')
+            raise AssertionError(f"{self.typename}: template row {k} differs from serialize_cdr")
 
 
 #: builtin_interfaces/Time in CDR: int32 sec, uint32 nanosec
-STAMP = struct.Struct('<iI')
-_PAD = (b'', b'\0', b'\0\0', b'\0\0\0')
+STAMP = struct.Struct("<iI")
+_PAD = (b"", b"\0", b"\0\0", b"\0\0\0")
 
 
 def put_u32(out: bytearray, value: int) -> None:
     """Append a CDR uint32 to ``out`` (encapsulation header included: the body starts at 4)."""
     out += _PAD[-len(out) % 4]
-    out += value.to_bytes(4, 'little')
+    out += value.to_bytes(4, "little")
 
 
 def put_string(out: bytearray, text: str) -> int:
@@ -152,10 +162,10 @@ def put_string(out: bytearray, text: str) -> int:
     returns the offset of its first byte of text in ``out``."""
     data = text.encode()
     out += _PAD[-len(out) % 4]
-    out += (len(data) + 1).to_bytes(4, 'little')
+    out += (len(data) + 1).to_bytes(4, "little")
     start = len(out)
     out += data
-    out += b'\0'
+    out += b"\0"
     return start
 
 
@@ -163,15 +173,16 @@ def put_string(out: bytearray, text: str) -> int:
 StatusRow = tuple[int, str, str, str, list[tuple[str, str]]]
 
 
-def diagnostic_array_cdr(stamp_ns: int, frame_id: str, statuses: list[StatusRow],
-                         value_offsets: list[int] | None = None) -> bytes:
+def diagnostic_array_cdr(
+    stamp_ns: int, frame_id: str, statuses: list[StatusRow], value_offsets: list[int] | None = None
+) -> bytes:
     """CDR of a diagnostic_msgs/DiagnosticArray: header (``stamp_ns``, ``frame_id``) and statuses
     ``(level, name, message, hardware_id, [(key, value), …])``; equal to rosbags' serialize_cdr
     of the same message (tested, and checked once per run by the writers). Alignment is relative
     to the body, which starts after the 4-byte encapsulation header: a multiple of 4 either way.
     ``value_offsets``, if given, gets the byte offset of every value string's text, in order (a
     template's fields: :func:`slip_ukf_ros.wire.status_rows.status_rows`)."""
-    out = bytearray(b'\x00\x01\x00\x00')
+    out = bytearray(b"\x00\x01\x00\x00")
     out += STAMP.pack(*divmod(int(stamp_ns), 1_000_000_000))
     put_string(out, frame_id)
     put_u32(out, len(statuses))

@@ -17,14 +17,12 @@ def quaternion_to_yaw(q: Any) -> float:
     return yaw_of(float(q.x), float(q.y), float(q.z), float(q.w))
 
 
-
 def stamp_to_ns(st: Any) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
 def stamp_to_sec(st: Any) -> float:
     return int(st.sec) + int(st.nanosec) * 1e-9
-
 
 
 def odometry_to_arrays(msg: Any) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
@@ -54,7 +52,7 @@ def wheel_arrays(msg: Any, field: str, joints: Sequence[str] = WHEEL_JOINTS) -> 
     """(2,) values of ``field`` ('position'|'velocity'|'effort') for the two wheel joints
     (``joints``: left, right names), NaN where a wheel is not listed or the field is empty."""
     d = joint_state_to_dict(msg)
-    k = ('position', 'velocity', 'effort').index(field)
+    k = ("position", "velocity", "effort").index(field)
     return np.array([d[n][k] if n in d else np.nan for n in joints])
 
 
@@ -67,7 +65,7 @@ def covariance_from_array(msg: Any) -> np.ndarray:
     dims = list(msg.layout.dim)
     data = np.asarray(msg.data, dtype=np.float64)
     if len(dims) != 2:
-        raise ValueError(f'expected a 2-D layout, got {len(dims)} dims')
+        raise ValueError(f"expected a 2-D layout, got {len(dims)} dims")
     n, m = int(dims[0].size), int(dims[1].size)
     off = int(msg.layout.data_offset)
     return data[off : off + n * m].reshape(n, m).copy()
@@ -76,8 +74,7 @@ def covariance_from_array(msg: Any) -> np.ndarray:
 def path_to_array(msg: Any) -> np.ndarray:
     """(N, 3) array of (x, y, θ) of a nav_msgs/Path."""
     return np.array(
-        [[p.pose.position.x, p.pose.position.y, quaternion_to_yaw(p.pose.orientation)]
-         for p in msg.poses],
+        [[p.pose.position.x, p.pose.position.y, quaternion_to_yaw(p.pose.orientation)] for p in msg.poses],
         dtype=np.float64,
     ).reshape(-1, 3)
 
@@ -89,9 +86,9 @@ def diagnostics_to_dict(msg: Any) -> dict[str, dict[str, Any]]:
         lvl = s.level
         lvl = lvl[0] if isinstance(lvl, (bytes, bytearray)) else int(lvl)
         out[s.name] = {
-            'level': lvl,
-            'message': s.message,
-            'hardware_id': s.hardware_id,
-            'values': {kv.key: kv.value for kv in s.values},
+            "level": lvl,
+            "message": s.message,
+            "hardware_id": s.hardware_id,
+            "values": {kv.key: kv.value for kv in s.values},
         }
     return out

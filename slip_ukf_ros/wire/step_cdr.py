@@ -35,8 +35,18 @@ from slip_ukf_ros.wire.builders import cov6, stamp_parts, to_ns, value_str
 from slip_ukf_ros.wire.cdr_template import STAMP, cdr_layout, diagnostic_array_cdr
 
 #: numpy dtype of a CDR number -> struct code
-_CODES = {"u1": "B", "i1": "b", "<i2": "h", "<u2": "H", "<i4": "i", "<u4": "I", "<f4": "f",
-          "<i8": "q", "<u8": "Q", "<f8": "d"}
+_CODES = {
+    "u1": "B",
+    "i1": "b",
+    "<i2": "h",
+    "<u2": "H",
+    "<i4": "i",
+    "<u4": "I",
+    "<f4": "f",
+    "<i8": "q",
+    "<u8": "Q",
+    "<f8": "d",
+}
 _SIZES = {"B": 1, "b": 1, "h": 2, "H": 2, "i": 4, "I": 4, "f": 4, "q": 8, "Q": 8, "d": 8}
 
 
@@ -46,13 +56,14 @@ class Shape:
 
     def __init__(self, reference: bytes, typestore: Any, typename: str, example: Any, fixed: tuple[str, ...] = ()):
         self.base = bytes(reference)
-        slots = sorted((s.offset, s) for path, s in cdr_layout(typestore, typename, example).items()
-                       if not path.startswith(fixed))
+        slots = sorted(
+            (s.offset, s) for path, s in cdr_layout(typestore, typename, example).items() if not path.startswith(fixed)
+        )
         runs: list[list[Any]] = []  # [offset, format, end, n values]
         for offset, slot in slots:
             code = _CODES[slot.dtype]
             gap = offset - runs[-1][2] if runs else -1
-            if runs and gap >= 0 and not any(self.base[runs[-1][2]:offset]):  # only alignment zeros between
+            if runs and gap >= 0 and not any(self.base[runs[-1][2] : offset]):  # only alignment zeros between
                 runs[-1][1] += "x" * gap + f"{slot.count}{code}"
             else:
                 runs.append([offset, f"{slot.count}{code}", offset, 0])
@@ -64,7 +75,7 @@ class Shape:
         buf = bytearray(self.base)
         i = 0
         for offset, st, n in self.runs:
-            st.pack_into(buf, offset, *values[i:i + n])
+            st.pack_into(buf, offset, *values[i : i + n])
             i += n
         return bytes(buf)
 
@@ -78,8 +89,9 @@ class Encoder:
         self.shapes: dict[tuple, Shape] = {}
         self.diagnostics_checked = False
 
-    def encode(self, typename: str, key: tuple, values: Sequence[Any], build: Callable[[], Any],
-               fixed: tuple[str, ...] = ()) -> bytes:
+    def encode(
+        self, typename: str, key: tuple, values: Sequence[Any], build: Callable[[], Any], fixed: tuple[str, ...] = ()
+    ) -> bytes:
         """The bytes of the message ``build()`` makes, from ``values`` once ``key``'s shape is known.
 
         The first message of a key is serialised by rosbags; its template filled with ``values``
@@ -96,25 +108,42 @@ class Encoder:
         return reference
 
     # ---- the builders of msgs, same arguments
-    def odometry(self, t: float, pose3: Any, twist2: Any = (0.0, 0.0), pose_cov3x3: Any = None,
-                 twist_cov2x2: Any = None, frame: str = topics.ODOM_FRAME, child: str = topics.BASE_FRAME) -> bytes:
+    def odometry(
+        self,
+        t: float,
+        pose3: Any,
+        twist2: Any = (0.0, 0.0),
+        pose_cov3x3: Any = None,
+        twist_cov2x2: Any = None,
+        frame: str = topics.ODOM_FRAME,
+        child: str = topics.BASE_FRAME,
+    ) -> bytes:
         """:func:`builders.odometry` (pose (x, y, θ) in m, rad; twist (v, ω) in m/s, rad/s)."""
         x, y, yaw = np.ascontiguousarray(pose3, dtype=np.float64).reshape(3).tolist()
         v, w = np.ascontiguousarray(twist2, dtype=np.float64).reshape(2).tolist()
         pc = cov6(pose_cov3x3, topics.POSE_COV_INDEX)
         tc = cov6(twist_cov2x2, topics.TWIST_COV_INDEX)
         values = (*stamp_parts(t), x, y, 0.0, *yaw_to_quaternion(yaw), *pc, v, 0.0, 0.0, 0.0, 0.0, w, *tc)
-        return self.encode("nav_msgs/msg/Odometry", ("odom", frame, child), values, lambda: builders.odometry(
-            self.T, t, pose3, twist2, pose_cov3x3, twist_cov2x2, frame, child))
+        return self.encode(
+            "nav_msgs/msg/Odometry",
+            ("odom", frame, child),
+            values,
+            lambda: builders.odometry(self.T, t, pose3, twist2, pose_cov3x3, twist_cov2x2, frame, child),
+        )
 
-    def joint_state(self, t: float, names: Sequence[str], position: Any = (), velocity: Any = (),
-                    effort: Any = ()) -> bytes:
+    def joint_state(
+        self, t: float, names: Sequence[str], position: Any = (), velocity: Any = (), effort: Any = ()
+    ) -> bytes:
         """:func:`builders.joint_state` (one value per name or none in each field)."""
         names = tuple(str(n) for n in names)
         cols = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1).tolist() for a in (position, velocity, effort)]
         key = ("js", names, *(len(c) for c in cols))
-        return self.encode("sensor_msgs/msg/JointState", key, (*stamp_parts(t), *cols[0], *cols[1], *cols[2]),
-                           lambda: builders.joint_state(self.T, t, names, position, velocity, effort))
+        return self.encode(
+            "sensor_msgs/msg/JointState",
+            key,
+            (*stamp_parts(t), *cols[0], *cols[1], *cols[2]),
+            lambda: builders.joint_state(self.T, t, names, position, velocity, effort),
+        )
 
     def measured_joint_states(self, t: float, omega2: Any, torso: float | None, joints: Sequence[str]) -> bytes:
         """:func:`builders.measured_joint_states` (wheel speeds rad/s; the torso height m, if any)."""
@@ -122,8 +151,7 @@ class Encoder:
             return self.joint_state(t, joints, velocity=omega2)
         w = np.ascontiguousarray(omega2, dtype=np.float64).reshape(2)
         nan = float("nan")
-        return self.joint_state(t, (*joints, topics.TORSO_JOINT), position=(nan, nan, float(torso)),
-                                velocity=(*w, nan))
+        return self.joint_state(t, (*joints, topics.TORSO_JOINT), position=(nan, nan, float(torso)), velocity=(*w, nan))
 
     def true_slip(self, t: float, i2: Any, valid2: Any, joints: Sequence[str]) -> bytes:
         """:func:`builders.true_slip`: only the wheels with a defined slip ratio are listed."""
@@ -137,8 +165,12 @@ class Encoder:
     def wrench(self, t: float, frame: str, axle_torque: float) -> bytes:
         """:func:`builders.wrench`: torque.y = the axle torque (N·m)."""
         values = (*stamp_parts(t), 0.0, 0.0, 0.0, 0.0, float(axle_torque), 0.0)
-        return self.encode("geometry_msgs/msg/WrenchStamped", ("wrench", frame), values,
-                           lambda: builders.wrench(self.T, t, frame, axle_torque))
+        return self.encode(
+            "geometry_msgs/msg/WrenchStamped",
+            ("wrench", frame),
+            values,
+            lambda: builders.wrench(self.T, t, frame, axle_torque),
+        )
 
     def wheel_torques(self, t: float, tau2: Any) -> tuple[bytes, bytes]:
         tl, tr = np.ascontiguousarray(tau2, dtype=np.float64).reshape(2).tolist()
@@ -147,22 +179,29 @@ class Encoder:
     def covariance_array(self, P: Any) -> bytes:
         """:func:`builders.covariance_array` of a square ``P``."""
         P = np.asarray(P, dtype=np.float64)
-        return self.encode("std_msgs/msg/Float64MultiArray", ("cov", P.shape), P.reshape(-1).tolist(),
-                           lambda: builders.covariance_array(self.T, P), fixed=("layout",))
+        return self.encode(
+            "std_msgs/msg/Float64MultiArray",
+            ("cov", P.shape),
+            P.reshape(-1).tolist(),
+            lambda: builders.covariance_array(self.T, P),
+            fixed=("layout",),
+        )
 
     def nis(self, t: float, value: float, rows: int, gated: bool) -> bytes:
         values = (*stamp_parts(t), float(value), float(rows), 1.0 if gated else 0.0)
-        return self.encode("geometry_msgs/msg/Vector3Stamped", ("nis",), values,
-                           lambda: builders.nis(self.T, t, value, rows, gated))
+        return self.encode(
+            "geometry_msgs/msg/Vector3Stamped", ("nis",), values, lambda: builders.nis(self.T, t, value, rows, gated)
+        )
 
     def diagnostics(self, t: float, name: str, level: int, message: str, values: dict[str, Any] | None = None) -> bytes:
         """:func:`builders.diagnostics` (one status) by :func:`~slip_ukf_ros.wire.cdr_template.diagnostic_array_cdr`;
         its first message is compared with rosbags' bytes (as the bag writers do once per run)."""
         pairs = [(str(k), value_str(v)) for k, v in (values or {}).items()]
-        data = diagnostic_array_cdr(to_ns(t), '', [(int(level), name, message, topics.HARDWARE_ID, pairs)])
+        data = diagnostic_array_cdr(to_ns(t), "", [(int(level), name, message, topics.HARDWARE_ID, pairs)])
         if not self.diagnostics_checked:
-            reference = self.store.serialize_cdr(builders.diagnostics(self.T, t, name, level, message, values),
-                                                 "diagnostic_msgs/msg/DiagnosticArray")
+            reference = self.store.serialize_cdr(
+                builders.diagnostics(self.T, t, name, level, message, values), "diagnostic_msgs/msg/DiagnosticArray"
+            )
             if bytes(reference) != data:
                 raise AssertionError(f"diagnostics {name} {message}: the fast encoding differs from serialize_cdr")
             self.diagnostics_checked = True
@@ -192,7 +231,7 @@ class CdrReader:
 
     def string(self) -> str:
         n = self.u32()
-        s = self.raw[self.off:self.off + n - 1].decode()
+        s = self.raw[self.off : self.off + n - 1].decode()
         self.off += n
         return s
 
@@ -224,9 +263,12 @@ def _odometry(r: CdrReader) -> SimpleNamespace:
     v = r.f64s(85)  # position 3, orientation 4, covariance 36, linear 3, angular 3, covariance 36
     pose = SimpleNamespace(position=_xyz(v[0:3]), orientation=SimpleNamespace(x=v[3], y=v[4], z=v[5], w=v[6]))
     twist = SimpleNamespace(linear=_xyz(v[43:46]), angular=_xyz(v[46:49]))
-    return SimpleNamespace(header=header, child_frame_id=child,
-                           pose=SimpleNamespace(pose=pose, covariance=np.array(v[7:43])),
-                           twist=SimpleNamespace(twist=twist, covariance=np.array(v[49:85])))
+    return SimpleNamespace(
+        header=header,
+        child_frame_id=child,
+        pose=SimpleNamespace(pose=pose, covariance=np.array(v[7:43])),
+        twist=SimpleNamespace(twist=twist, covariance=np.array(v[49:85])),
+    )
 
 
 def _joint_state(r: CdrReader) -> SimpleNamespace:
@@ -242,8 +284,11 @@ def _wrench(r: CdrReader) -> SimpleNamespace:
     return SimpleNamespace(header=header, wrench=SimpleNamespace(force=_xyz(v[0:3]), torque=_xyz(v[3:6])))
 
 
-_DECODERS = {"nav_msgs/msg/Odometry": _odometry, "sensor_msgs/msg/JointState": _joint_state,
-             "geometry_msgs/msg/WrenchStamped": _wrench}
+_DECODERS = {
+    "nav_msgs/msg/Odometry": _odometry,
+    "sensor_msgs/msg/JointState": _joint_state,
+    "geometry_msgs/msg/WrenchStamped": _wrench,
+}
 
 
 def decoder(typestore: Any, typename: str) -> Callable[[bytes], Any]:
@@ -256,6 +301,7 @@ def decoder(typestore: Any, typename: str) -> Callable[[bytes], Any]:
 
     def decode(raw: bytes) -> Any:
         return fast(CdrReader(raw)) if raw[1] == 1 else deser(raw, typename)
+
     return decode
 
 
@@ -302,10 +348,12 @@ def _end_diagnostic_array(r: CdrReader) -> int:
 
 
 _ENDS: dict[str, Callable[[CdrReader], int]] = {
-    "nav_msgs/msg/Odometry": _end_odometry, "sensor_msgs/msg/JointState": _end_joint_state,
+    "nav_msgs/msg/Odometry": _end_odometry,
+    "sensor_msgs/msg/JointState": _end_joint_state,
     "geometry_msgs/msg/WrenchStamped": lambda r: _end_header(r, 6),
     "geometry_msgs/msg/Vector3Stamped": lambda r: _end_header(r, 3),
-    "rosgraph_msgs/msg/Clock": lambda r: 12, "std_msgs/msg/Float64MultiArray": _end_float64_multi_array,
+    "rosgraph_msgs/msg/Clock": lambda r: 12,
+    "std_msgs/msg/Float64MultiArray": _end_float64_multi_array,
     "diagnostic_msgs/msg/DiagnosticArray": _end_diagnostic_array,
 }
 

@@ -62,59 +62,59 @@ Header stamps are the step time t_k (sim time); the bag's log time is the same i
 from __future__ import annotations
 
 TOPICS: dict[str, str] = {
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    '/odom': 'nav_msgs/msg/Odometry',
-    '/joint_states': 'sensor_msgs/msg/JointState',
-    '/wheel_left/torque': 'geometry_msgs/msg/WrenchStamped',
-    '/wheel_right/torque': 'geometry_msgs/msg/WrenchStamped',
-    '/slip_ukf/applied_torque': 'sensor_msgs/msg/JointState',  # the plant's: robot_msgs.applied_torque
-    '/reference': 'nav_msgs/msg/Odometry',
-    '/reference_path': 'nav_msgs/msg/Path',
-    '/slip_ukf/odom': 'nav_msgs/msg/Odometry',
-    '/slip_ukf/slip': 'sensor_msgs/msg/JointState',
-    '/slip_ukf/joint_states': 'sensor_msgs/msg/JointState',
-    '/slip_ukf/covariance': 'std_msgs/msg/Float64MultiArray',
-    '/ground_truth/odom': 'nav_msgs/msg/Odometry',
-    '/ground_truth/slip': 'sensor_msgs/msg/JointState',
-    '/ground_truth/joint_states': 'sensor_msgs/msg/JointState',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/slip_ukf/run_control': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/slip_ukf/nis': 'geometry_msgs/msg/Vector3Stamped',
-    '/slip_ukf/step_status': 'diagnostic_msgs/msg/DiagnosticArray',
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/odom": "nav_msgs/msg/Odometry",
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/wheel_left/torque": "geometry_msgs/msg/WrenchStamped",
+    "/wheel_right/torque": "geometry_msgs/msg/WrenchStamped",
+    "/slip_ukf/applied_torque": "sensor_msgs/msg/JointState",  # the plant's: robot_msgs.applied_torque
+    "/reference": "nav_msgs/msg/Odometry",
+    "/reference_path": "nav_msgs/msg/Path",
+    "/slip_ukf/odom": "nav_msgs/msg/Odometry",
+    "/slip_ukf/slip": "sensor_msgs/msg/JointState",
+    "/slip_ukf/joint_states": "sensor_msgs/msg/JointState",
+    "/slip_ukf/covariance": "std_msgs/msg/Float64MultiArray",
+    "/ground_truth/odom": "nav_msgs/msg/Odometry",
+    "/ground_truth/slip": "sensor_msgs/msg/JointState",
+    "/ground_truth/joint_states": "sensor_msgs/msg/JointState",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/slip_ukf/run_control": "diagnostic_msgs/msg/DiagnosticArray",
+    "/slip_ukf/nis": "geometry_msgs/msg/Vector3Stamped",
+    "/slip_ukf/step_status": "diagnostic_msgs/msg/DiagnosticArray",
 }
 #: the run protocol's topic (ready / final / recorded statuses; on /diagnostics in older bags)
-RUN_CONTROL = '/slip_ukf/run_control'
+RUN_CONTROL = "/slip_ukf/run_control"
 #: topics holding DiagnosticArrays
-STATUS_TOPICS = ('/diagnostics', RUN_CONTROL, '/slip_ukf/step_status')
+STATUS_TOPICS = ("/diagnostics", RUN_CONTROL, "/slip_ukf/step_status")
 #: topics for viewers (Foxglove, RViz) derived from a run by :mod:`slip_ukf_ros.bag.viewer` (the
 #: recorder and ``slip-ukf-sim`` write them; live ``/tf`` only where tf2_msgs imports): not
 #: subscribed by the nodes, so not in :data:`TOPICS`
 VIEWER_TOPICS: dict[str, str] = {
-    '/tf': 'tf2_msgs/msg/TFMessage',
-    '/tf_static': 'tf2_msgs/msg/TFMessage',
-    '/robot_description': 'std_msgs/msg/String',
-    '/slip_ukf/path': 'nav_msgs/msg/Path',
-    '/ground_truth/path': 'nav_msgs/msg/Path',
-    '/slip_ukf/slip_bounds': 'sensor_msgs/msg/JointState',
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+    "/robot_description": "std_msgs/msg/String",
+    "/slip_ukf/path": "nav_msgs/msg/Path",
+    "/ground_truth/path": "nav_msgs/msg/Path",
+    "/slip_ukf/slip_bounds": "sensor_msgs/msg/JointState",
 }
 #: viewer topics offered transient local (depth 1): a late viewer still gets them
-VIEWER_LATCHED: tuple[str, ...] = ('/tf_static', '/robot_description')
+VIEWER_LATCHED: tuple[str, ...] = ("/tf_static", "/robot_description")
 
 
 def relative(topic: str) -> str:
     """The name a node creates for a topic: relative (``odom``,
     ``slip_ukf/slip``, ``wheel_left/torque``), so ``__ns`` and remaps move it; in the root namespace
     it resolves to the key itself (``/odom``), the name recorded in bags."""
-    return topic.lstrip('/')
+    return topic.lstrip("/")
 
 
-ODOM_FRAME = 'odom'
-BASE_FRAME = 'base_link'
-WHEEL_JOINTS: tuple[str, str] = ('wheel_left_joint', 'wheel_right_joint')
-WHEEL_FRAMES: tuple[str, str] = ('wheel_left_link', 'wheel_right_link')
-TORQUE_TOPICS: tuple[str, str] = ('/wheel_left/torque', '/wheel_right/torque')
-TORSO_JOINT = 'torso_lift_joint'
-HARDWARE_ID = 'slip_ukf_ros'
+ODOM_FRAME = "odom"
+BASE_FRAME = "base_link"
+WHEEL_JOINTS: tuple[str, str] = ("wheel_left_joint", "wheel_right_joint")
+WHEEL_FRAMES: tuple[str, str] = ("wheel_left_link", "wheel_right_link")
+TORQUE_TOPICS: tuple[str, str] = ("/wheel_left/torque", "/wheel_right/torque")
+TORSO_JOINT = "torso_lift_joint"
+HARDWARE_ID = "slip_ukf_ros"
 #: variance put on the pose/twist axes a planar estimate does not observe (REP-105 habit)
 UNOBSERVED_VARIANCE = 1e6
 #: indices of x, y, yaw in the 6x6 pose covariance (x, y, z, roll, pitch, yaw)
@@ -122,4 +122,4 @@ POSE_COV_INDEX: tuple[int, int, int] = (0, 1, 5)
 #: indices of v_x, ω_z in the 6x6 twist covariance
 TWIST_COV_INDEX: tuple[int, int] = (0, 5)
 #: state order of the 7x7 covariance on /slip_ukf/covariance
-STATE_NAMES: tuple[str, ...] = ('x', 'y', 'theta', 'omega_l', 'omega_r', 'i_l', 'i_r')
+STATE_NAMES: tuple[str, ...] = ("x", "y", "theta", "omega_l", "omega_r", "i_l", "i_r")

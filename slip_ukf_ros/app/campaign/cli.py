@@ -68,11 +68,18 @@ def parse_keep(text: str | None) -> int:
 
 def stamp(spec: CampaignSpec) -> dict[str, Any]:
     """What a campaign directory was made with (a resumed campaign must match it)."""
+
     def digest(path: Path) -> str:
         return hashlib.sha256(path.read_bytes()).hexdigest()
 
-    return {"spec": str(spec.path), "spec_sha256": digest(spec.path), "base": str(spec.base),
-            "base_sha256": digest(spec.base), "draws": spec.total, "columns": spec.columns}
+    return {
+        "spec": str(spec.path),
+        "spec_sha256": digest(spec.path),
+        "base": str(spec.base),
+        "base_sha256": digest(spec.base),
+        "draws": spec.total,
+        "columns": spec.columns,
+    }
 
 
 def prepare(out: Path, spec: CampaignSpec) -> None:
@@ -92,8 +99,9 @@ def prepare(out: Path, spec: CampaignSpec) -> None:
             old = {}
         for key, what in (("spec_sha256", "another SPEC"), ("base_sha256", "another base parameter file")):
             if old.get(key) != mine[key]:
-                raise UserError(f"--out {out}: holds a campaign of {what} ({old.get('spec')}); "
-                                "use another --out or delete it")
+                raise UserError(
+                    f"--out {out}: holds a campaign of {what} ({old.get('spec')}); use another --out or delete it"
+                )
     elif any(out.iterdir()):
         raise UserError(f"--out {out}: directory is not empty and holds no campaign")
     path.write_text(json.dumps(mine, indent=2) + "\n")
@@ -125,14 +133,19 @@ def _main(args: argparse.Namespace) -> int:
         write_outputs(spec, rows, out, wall)
     failed = sum(r["status"] != "ok" for r in rows)
     if interrupted:
-        print(f"slip-ukf-campaign: interrupted; {len(rows)}/{spec.total} draws done (journaled in {out}; "
-              "the same command goes on)", file=sys.stderr)
+        print(
+            f"slip-ukf-campaign: interrupted; {len(rows)}/{spec.total} draws done (journaled in {out}; "
+            "the same command goes on)",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     if keep:
         keep_bags(spec, rows, keep, out, args, workers)
     rate = f", {done / wall:.1f} draws/s" if done and wall > 0 else ""
-    print(f"{len(rows)}/{spec.total} draws ({failed} failed; {done} run now in {wall:.1f} s{rate}, "
-          f"{before} from before) -> {out / 'summary.md'}")
+    print(
+        f"{len(rows)}/{spec.total} draws ({failed} failed; {done} run now in {wall:.1f} s{rate}, "
+        f"{before} from before) -> {out / 'summary.md'}"
+    )
     return 0
 
 
@@ -190,8 +203,11 @@ class Meter:
             self.last = now
             rate = (self.done - self.start_done) / (now - self.tic)
             eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-            print(f"slip-ukf-campaign: {self.done}/{self.total} draws, {rate:.1f} draws/s, ETA {eta:.0f} s, "
-                  f"{self.failed} failed", file=sys.stderr)
+            print(
+                f"slip-ukf-campaign: {self.done}/{self.total} draws, {rate:.1f} draws/s, ETA {eta:.0f} s, "
+                f"{self.failed} failed",
+                file=sys.stderr,
+            )
 
     def close(self) -> None:
         self.bar.close()
@@ -208,8 +224,9 @@ def write_outputs(spec: CampaignSpec, rows: list[dict[str, Any]], out: Path, wal
     plot_figures(spec, rows, figures, out / "figures.png")
 
 
-def keep_bags(spec: CampaignSpec, rows: list[dict[str, Any]], n: int, out: Path, args: argparse.Namespace,
-              workers: int) -> None:
+def keep_bags(
+    spec: CampaignSpec, rows: list[dict[str, Any]], n: int, out: Path, args: argparse.Namespace, workers: int
+) -> None:
     """Run the ``n`` worst successful draws again with their bag in ``out/bags/draw_NNNNNN``; warn
     where a re-run's figures differ from the journaled ones (they should not: a draw is a function
     of the SPEC and its index)."""
@@ -222,11 +239,21 @@ def keep_bags(spec: CampaignSpec, rows: list[dict[str, Any]], n: int, out: Path,
 
     def check(row: dict[str, Any]) -> None:
         old = by_draw[row["draw"]]
-        diff = [k for k, v in row.items() if k not in skip and not k.startswith("timing.") and k in old
-                and old[k] != v and not (v != v and old[k] != old[k])]  # NaN is NaN
+        diff = [
+            k
+            for k, v in row.items()
+            if k not in skip
+            and not k.startswith("timing.")
+            and k in old
+            and old[k] != v
+            and not (v != v and old[k] != old[k])
+        ]  # NaN is NaN
         if row["status"] != "ok" or diff:
-            print(f"slip-ukf-campaign: warning: draw {row['draw']} re-run with its bag differs "
-                  f"({row['error'] or ', '.join(diff[:5])})", file=sys.stderr)
+            print(
+                f"slip-ukf-campaign: warning: draw {row['draw']} re-run with its bag differs "
+                f"({row['error'] or ', '.join(diff[:5])})",
+                file=sys.stderr,
+            )
 
     if tasks and args.cluster:
         engine.run_dask(tasks, args.cluster, check)

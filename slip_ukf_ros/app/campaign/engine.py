@@ -92,8 +92,12 @@ def run_local(tasks: Iterable[DrawTask], workers: int, on_row: Callable[[dict[st
         return
     restarts = 0
     while pending:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                   initializer=_pool_initializer, initargs=(next(iter(pending.values())),))
+        pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=get_context("spawn"),
+            initializer=_pool_initializer,
+            initargs=(next(iter(pending.values())),),
+        )
         futures = {pool.submit(run_draw, t): t.index for t in pending.values()}
         try:
             for fut in as_completed(futures):
@@ -103,10 +107,11 @@ def run_local(tasks: Iterable[DrawTask], workers: int, on_row: Callable[[dict[st
         except BrokenProcessPool:
             restarts += 1
             if restarts > MAX_POOL_RESTARTS:
-                raise UserError(f"worker processes died {restarts} times; {len(pending)} draws not run "
-                                "(the finished ones are journaled: run the same command again)") from None
-            print(f"slip-ukf-campaign: a worker process died; {len(pending)} draws go to a new pool",
-                  file=sys.stderr)
+                raise UserError(
+                    f"worker processes died {restarts} times; {len(pending)} draws not run "
+                    "(the finished ones are journaled: run the same command again)"
+                ) from None
+            print(f"slip-ukf-campaign: a worker process died; {len(pending)} draws go to a new pool", file=sys.stderr)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             _kill_workers(pool)
@@ -122,8 +127,9 @@ def _kill_workers(pool: ProcessPoolExecutor) -> None:
             proc.kill()
 
 
-def run_dask(tasks: Iterable[DrawTask], address: str, on_row: Callable[[dict[str, Any]], None],
-             option: str = "--cluster") -> None:
+def run_dask(
+    tasks: Iterable[DrawTask], address: str, on_row: Callable[[dict[str, Any]], None], option: str = "--cluster"
+) -> None:
     """Run ``tasks`` on the Dask scheduler at ``address`` (given by ``option``, for errors); ``on_row``
     gets each row as it finishes."""
     try:
@@ -139,8 +145,7 @@ def run_dask(tasks: Iterable[DrawTask], address: str, on_row: Callable[[dict[str
         tasks = list(tasks)
         if not tasks:
             return
-        futures = client.map(run_draw, tasks, key=[f"slip-ukf-draw-{t.index}-{id(tasks)}" for t in tasks],
-                             pure=False)
+        futures = client.map(run_draw, tasks, key=[f"slip-ukf-draw-{t.index}-{id(tasks)}" for t in tasks], pure=False)
         try:
             for fut in dask_completed(futures):
                 on_row(fut.result())

@@ -37,8 +37,14 @@ def plot_figures(spec: CampaignSpec, rows: list[dict[str, Any]], figures: list[s
     ok = [r for r in rows if r["status"] == "ok"]
     params = spec.columns
     log_axes = {p.target.column for p in spec.random if p.kind == "log_uniform"}
-    fig, axes = plt.subplots(len(figures), len(params), figsize=(2.6 * len(params) + 0.8, 2.0 * len(figures) + 0.8),
-                             squeeze=False, sharex="col", sharey="row")
+    fig, axes = plt.subplots(
+        len(figures),
+        len(params),
+        figsize=(2.6 * len(params) + 0.8, 2.0 * len(figures) + 0.8),
+        squeeze=False,
+        sharex="col",
+        sharey="row",
+    )
     for j, param in enumerate(params):
         x, labels = _positions([r[param] for r in ok])
         for i, figure in enumerate(figures):

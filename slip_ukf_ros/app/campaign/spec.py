@@ -43,8 +43,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from slip_ukf_ros.base.config import SHARED_SCHEMA, Config, Spec, config_from_sections, load_config, schema_for
+from slip_ukf_ros.base.config import Config, config_from_sections, load_config
 from slip_ukf_ros.base.param_file import SHARED, ConfigError, parse_override, read_param_file, yaml_load
+from slip_ukf_ros.base.schema import SHARED_SCHEMA, Spec, schema_for
 
 RANDOM = ("uniform", "log_uniform", "normal", "choice")
 KINDS = (*RANDOM, "grid")
@@ -186,7 +187,6 @@ class CampaignSpec:
         except ConfigError as exc:
             raise ConfigError(f"{self.path}: draw {draw.index} ({_brief(draw.values)}): {exc}") from None
 
-
     def base_file(self) -> BaseFile:
         return BaseFile(self.base, self.fixed)
 
@@ -264,8 +264,9 @@ def _build(path: Path, data: dict[str, Any]) -> CampaignSpec:
     config = load_config(base, fixed)  # the base file and the fixed overrides, validated
     raw = data.get("parameters") or {}
     if not isinstance(raw, dict) or not raw:
-        raise ConfigError(f"{path}: parameters: expected a mapping NODE.PARAM: {{KIND: ARGS}}, KIND one of "
-                          f"{', '.join(KINDS)}")
+        raise ConfigError(
+            f"{path}: parameters: expected a mapping NODE.PARAM: {{KIND: ARGS}}, KIND one of {', '.join(KINDS)}"
+        )
     params = [_parameter(path, str(key), entry, config) for key, entry in raw.items()]
     targets = [t for p in params for t in (p.target, *(z for z, _ in p.zipped))]
     _check_overlaps(path, targets)
@@ -280,10 +281,23 @@ def _build(path: Path, data: dict[str, Any]) -> CampaignSpec:
     base_values = {t.key: _base_value(config, t.key) for t in targets if t.index}
     rank_by = data.get("rank_by", DEFAULT_RANK_BY)
     if not isinstance(rank_by, str) or not re.fullmatch(r"[\w.\[\]]+", rank_by):
-        raise ConfigError(f"{path}: rank_by: expected a figure of metrics.json as a dotted name "
-                          f"(e.g. {DEFAULT_RANK_BY}), got {rank_by!r}")
-    return CampaignSpec(path, base, draws, seed, float(timeout), tuple(fixed),
-                        tuple(p for p in params if p.kind != "grid"), grids, base_values, draw_seed, rank_by)
+        raise ConfigError(
+            f"{path}: rank_by: expected a figure of metrics.json as a dotted name "
+            f"(e.g. {DEFAULT_RANK_BY}), got {rank_by!r}"
+        )
+    return CampaignSpec(
+        path,
+        base,
+        draws,
+        seed,
+        float(timeout),
+        tuple(fixed),
+        tuple(p for p in params if p.kind != "grid"),
+        grids,
+        base_values,
+        draw_seed,
+        rank_by,
+    )
 
 
 def _fixed(path: Path, raw: Any) -> tuple[str, ...]:
@@ -325,9 +339,11 @@ def _target(path: Path, key: str, config: Config) -> tuple[Target, Spec]:
     if target.index:
         size = len(_base_value(config, target.key)) if schema.kind in ("floats", "ints") else 0
         if not size:
-            raise ConfigError(f"{path}: parameters: {key}: [i] indexes a list parameter; {target.key} is a "
-                              f"{schema.kind}" if schema.kind not in ("floats", "ints") else
-                              f"{path}: parameters: {key}: the base value of {target.key} is empty")
+            raise ConfigError(
+                f"{path}: parameters: {key}: [i] indexes a list parameter; {target.key} is a {schema.kind}"
+                if schema.kind not in ("floats", "ints")
+                else f"{path}: parameters: {key}: the base value of {target.key} is empty"
+            )
         bad = [i for i in target.index if i >= size]
         if bad:
             raise ConfigError(f"{path}: parameters: {key}: index {bad[0]} out of range, {target.key} has {size} values")
@@ -362,8 +378,11 @@ def _parameter(path: Path, key: str, entry: Any, config: Config) -> Parameter:
 
 
 def _numbers(where: str, kind: str, args: Any) -> tuple[float, float]:
-    ok = isinstance(args, list) and len(args) == 2 and all(
-        isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in args)
+    ok = (
+        isinstance(args, list)
+        and len(args) == 2
+        and all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in args)
+    )
     if not ok or (kind != "normal" and args[0] > args[1]):
         what = "[mean, std]" if kind == "normal" else "[lo, hi] with lo <= hi"
         raise ConfigError(f"{where}: {kind}: expected {what}, two finite numbers, got {args!r}")

@@ -27,8 +27,14 @@ from slip_ukf_ros.app.campaign.worker import STATUSES
 FIXED_COLUMNS = ("draw",)
 STATUS_COLUMNS = ("status", "error", "wall_s", "worker")
 #: the figures plotted against every drawn parameter (those present in the table)
-FIGURES_OF_MERIT = ("tracking_error.mean", "tracking_error.max", "slip_rmse.left", "slip_rmse.right",
-                    "consistency.anis", "consistency.anees")
+FIGURES_OF_MERIT = (
+    "tracking_error.mean",
+    "tracking_error.max",
+    "slip_rmse.left",
+    "slip_rmse.right",
+    "consistency.anis",
+    "consistency.anees",
+)
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 WORST = 10
 
@@ -88,20 +94,33 @@ def summary(spec: CampaignSpec, rows: list[dict[str, Any]], rank_by: str, out: P
     for c in figures:
         x = np.array([r[c] for r in ok if r.get(c) is not None], dtype=float)
         x = x[np.isfinite(x)]
-        quantiles[c] = {"n": int(x.size), "mean": float(x.mean()) if x.size else None,
-                        **{f"q{round(q * 100):02d}": float(np.quantile(x, q)) if x.size else None for q in QUANTILES}}
+        quantiles[c] = {
+            "n": int(x.size),
+            "mean": float(x.mean()) if x.size else None,
+            **{f"q{round(q * 100):02d}": float(np.quantile(x, q)) if x.size else None for q in QUANTILES},
+        }
     if rank_by not in figures:
         rank_by = DEFAULT_RANK_BY
     worst = sorted(rows, key=lambda r: (r["status"] == "ok", -_finite(r.get(rank_by))))[:WORST]
     counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     return {
-        "draws": spec.total, "done": len(rows), **counts,
+        "draws": spec.total,
+        "done": len(rows),
+        **counts,
         "success_rate": counts["ok"] / len(rows) if rows else None,
-        "rank_by": rank_by, "quantiles": quantiles,
-        "worst": [{"draw": r["draw"], "status": r["status"], "error": r["error"], rank_by: r.get(rank_by),
-                   "values": spec.draw(r["draw"]).values, "command": reproduce_command(
-                       spec, spec.draw(r["draw"]), str(out / "worst" / f"draw_{r['draw']:06d}"))}
-                  for r in worst],
+        "rank_by": rank_by,
+        "quantiles": quantiles,
+        "worst": [
+            {
+                "draw": r["draw"],
+                "status": r["status"],
+                "error": r["error"],
+                rank_by: r.get(rank_by),
+                "values": spec.draw(r["draw"]).values,
+                "command": reproduce_command(spec, spec.draw(r["draw"]), str(out / "worst" / f"draw_{r['draw']:06d}")),
+            }
+            for r in worst
+        ],
     }
 
 
@@ -114,9 +133,13 @@ def summary_markdown(s: dict[str, Any], wall_s: float | None) -> str:
     """summary.md of :func:`summary`'s result."""
     rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.1f} %"
     took = f"; {wall_s:.1f} s wall" if wall_s else ""
-    lines = ["# Campaign summary\n", f"{s['done']}/{s['draws']} draws done: {s['ok']} ok, {s['diverged']} diverged, "
-             f"{s['error']} error, {s['timeout']} timeout (success rate {rate}){took}.\n",
-             "| figure | n | mean | min | 5 % | 25 % | median | 75 % | 95 % | max |", "|---" * 10 + "|"]
+    lines = [
+        "# Campaign summary\n",
+        f"{s['done']}/{s['draws']} draws done: {s['ok']} ok, {s['diverged']} diverged, "
+        f"{s['error']} error, {s['timeout']} timeout (success rate {rate}){took}.\n",
+        "| figure | n | mean | min | 5 % | 25 % | median | 75 % | 95 % | max |",
+        "|---" * 10 + "|",
+    ]
     for c, q in s["quantiles"].items():
         vals = [q["mean"], *(q[f"q{round(p * 100):02d}"] for p in QUANTILES)]
         lines.append(f"| {c} | {q['n']} | " + " | ".join("–" if v is None else f"{v:.4g}" for v in vals) + " |")
@@ -127,8 +150,9 @@ def summary_markdown(s: dict[str, Any], wall_s: float | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_summary(spec: CampaignSpec, rows: list[dict[str, Any]], rank_by: str, out: Path,
-                  wall_s: float | None = None) -> dict[str, Any]:
+def write_summary(
+    spec: CampaignSpec, rows: list[dict[str, Any]], rank_by: str, out: Path, wall_s: float | None = None
+) -> dict[str, Any]:
     s = summary(spec, rows, rank_by, out)
     (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     (out / "summary.md").write_text(summary_markdown(s, wall_s))

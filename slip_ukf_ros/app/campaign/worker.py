@@ -125,8 +125,10 @@ class DeadlinePlant:
 
     def step(self, *args: Any, **kwargs: Any) -> Any:
         if time.monotonic() > self._deadline:
-            raise DrawTimeoutError(f"stopped at t = {getattr(self._plant, 't', float('nan')):.2f} s of simulated time: "
-                              f"more than the timeout {self._timeout:g} s of wall time")
+            raise DrawTimeoutError(
+                f"stopped at t = {getattr(self._plant, 't', float('nan')):.2f} s of simulated time: "
+                f"more than the timeout {self._timeout:g} s of wall time"
+            )
         return self._plant.step(*args, **kwargs)
 
 

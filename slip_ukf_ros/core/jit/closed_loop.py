@@ -58,9 +58,9 @@ def _filter_step(first, ukf, x, P, tau0, tau1, count, h, consts, Q, y, R, bounds
     """One engine step of one filter: ``count`` predicts by ``h`` s (none when ``first``), then
     the update with all of ``y``; returns the NIS (NaN: a kernel declined, stop)."""
     xp, Pp, sigf, S, Kg, nu = work
-    m = consts[0:layout.MODEL_LEN]
+    m = consts[0 : layout.MODEL_LEN]
     lam = consts[layout.UKF_LAM] if ukf else 0.0
-    Wm, Wc = consts[layout.UKF_WM:layout.UKF_WC], consts[layout.UKF_WC:layout.UKF_LEN]
+    Wm, Wc = consts[layout.UKF_WM : layout.UKF_WC], consts[layout.UKF_WC : layout.UKF_LEN]
     for _ in range(0 if first else count):
         if ukf:
             ok = ukf_predict_one(x, P, tau0, tau1, h, m, lam, Wm, Wc, Q, xp, Pp, sigf)
@@ -109,7 +109,7 @@ def _compensated(mode, x_hat, slip_true, oracle, cf, out) -> None:
 
 @njit
 def loop(ukf, x0, P0, consts, Q, R, bounds, count, h, state0, pm, noise_std, noise, slip, pf,
-          law, mode, feedback, g, cm, cf, q_r, v_r, w_r, meas, xs, Ps, nis, err, axle, applied, states):
+         law, mode, feedback, g, cm, cf, q_r, v_r, w_r, meas, xs, Ps, nis, err, axle, applied, states):  # fmt: skip
     """K + 1 rows of the closed loop (K = len(noise) − 1 plant steps) into the output arrays;
     returns ``(first step not taken (K + 1: none), saturated steps)``.
     ``pf = (plant dt, effort limit, wheel radius, filter sees the applied torque (1) or the command)``;
@@ -118,8 +118,7 @@ def loop(ukf, x0, P0, consts, Q, R, bounds, count, h, state0, pm, noise_std, noi
     ``/reference`` carries here (in place: pass a copy to keep it)."""
     K = noise.shape[0] - 1
     x, P = x0.copy(), P0.copy()
-    work = (np.empty(NX), np.empty((NX, NX)), np.empty((NS, NX)), np.empty((NY, NY)), np.empty((NX, NY)),
-            np.empty(NY))
+    work = (np.empty(NX), np.empty((NX, NX)), np.empty((NS, NX)), np.empty((NY, NY)), np.empty((NX, NY)), np.empty(NY))
     state = state0.copy()
     y_est, slip_e, oracle, z, fb = np.empty(NY), np.empty(2), np.zeros(2), np.zeros(2), np.empty(NY)
     tau0 = tau1 = 0.0
@@ -132,8 +131,7 @@ def loop(ukf, x0, P0, consts, Q, R, bounds, count, h, state0, pm, noise_std, noi
         meas[k, 2] = _wrap(meas[k, 2])
         y_est[:] = meas[k]
         y_est[2] = _wire_yaw(meas[k, 2])
-        nis[k] = _filter_step(k == 0, ukf, x, P, tau0, tau1, count, h, consts, Q, y_est, R, bounds, work,
-                              xs[k], Ps[k])
+        nis[k] = _filter_step(k == 0, ukf, x, P, tau0, tau1, count, h, consts, Q, y_est, R, bounds, work, xs[k], Ps[k])
         if math.isnan(nis[k]):
             return k, saturated
         x[:] = xs[k]
@@ -183,5 +181,8 @@ def reference_table(reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     k = np.minimum(u.astype(np.int64), len(rt) - 2)
     f = u - k
     pose = (1 - f)[:, None] * reference.pose[k] + f[:, None] * reference.pose[k + 1]
-    return (pose, (1 - f) * reference.v[k] + f * reference.v[k + 1],
-            (1 - f) * reference.omega[k] + f * reference.omega[k + 1])
+    return (
+        pose,
+        (1 - f) * reference.v[k] + f * reference.v[k + 1],
+        (1 - f) * reference.omega[k] + f * reference.omega[k + 1],
+    )

@@ -24,8 +24,9 @@ def _wrap(a: float) -> float:
 
 
 @njit
-def _law(law: int, e1: float, e2: float, e3: float, v_r: float, w_r: float, g: np.ndarray,
-         min_speed: float) -> tuple[float, float]:
+def _law(
+    law: int, e1: float, e2: float, e3: float, v_r: float, w_r: float, g: np.ndarray, min_speed: float
+) -> tuple[float, float]:
     k1, k2, k3, zeta, a = g[0], g[1], g[2], g[5], g[6]
     if law == REPORT:
         w = w_r + 0.5 * v_r * (k3 * (e2 + k3 * e3) + math.sin(e3) / k2)

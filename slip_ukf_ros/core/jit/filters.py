@@ -353,8 +353,9 @@ def _ukf_predict(x, P, tau, dt, consts, Q):
         A, L, sig, d, e = ukf_work()
         b = 0
         for k in range(c * n // nc, (c + 1) * n // nc):
-            if not ukf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xo[k], Po[k],
-                                    sigf[k], A, L, sig, d, e):
+            if not ukf_predict_into(
+                x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xo[k], Po[k], sigf[k], A, L, sig, d, e
+            ):
                 b += 1
         bad += b
     return xo, Po, sigf, bad == 0
@@ -388,8 +389,7 @@ def _update(x, P, y, R, bounds):
         SI, lu, perm, w = update_work()
         b = 0
         for k in range(c * n // nc, (c + 1) * n // nc):
-            nis[k] = update_into(x[k], P[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k],
-                                 SI, lu, perm, w)
+            nis[k] = update_into(x[k], P[k], y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k], SI, lu, perm, w)
             if math.isnan(nis[k]):
                 b += 1
         bad += b
@@ -415,10 +415,10 @@ def _ukf_step(x, P, tau, dt, consts, Q, y, R, bounds, S, K, nu):
         SI, lu, perm, w = update_work()
         b = 0
         for k in range(c * n // nc, (c + 1) * n // nc):
-            if ukf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xp, Pp, sigf,
-                                A, L, sig, d, e):
-                nis[k] = update_into(xp, Pp, y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k],
-                                     SI, lu, perm, w)
+            if ukf_predict_into(
+                x[k], P[k], tau[k, 0], tau[k, 1], dt, m, lam, Wm, Wc, Q[k], xp, Pp, sigf, A, L, sig, d, e
+            ):
+                nis[k] = update_into(xp, Pp, y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k], SI, lu, perm, w)
             else:
                 nis[k] = np.nan
             if math.isnan(nis[k]):
@@ -442,8 +442,7 @@ def _ekf_step(x, P, tau, dt, m, Q, y, R, bounds, S, K, nu):
         b = 0
         for k in range(c * n // nc, (c + 1) * n // nc):
             if ekf_predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, m, Q[k], xp, Pp, F, FP, T, Z):
-                nis[k] = update_into(xp, Pp, y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k],
-                                     SI, lu, perm, w)
+                nis[k] = update_into(xp, Pp, y[k], R[k], clip, lo, hi, xo[k], Po[k], S[k], K[k], nu[k], SI, lu, perm, w)
             else:
                 nis[k] = np.nan
             if math.isnan(nis[k]):

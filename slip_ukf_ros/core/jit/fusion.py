@@ -108,7 +108,7 @@ def predict_into(x, P, tau0, tau1, dt, consts, lay, Q, xo, Po, sigf, A, L, sig, 
     """One predict of one filter (SigmaPointFilter.predict_numpy) into ``xo``, ``Po``, ``sigf``."""
     n = x.shape[0]
     ns = 2 * n + 1
-    lam, Wm, Wc = consts[6], consts[7:7 + ns], consts[7 + ns:7 + 2 * ns]
+    lam, Wm, Wc = consts[6], consts[7 : 7 + ns], consts[7 + ns : 7 + 2 * ns]
     if not sigma_points_into(x, P, lam, A, L, sig):
         return False
     for s in range(ns):
@@ -164,9 +164,19 @@ def wrap(a: float) -> float:
 def update_work(n: int, m: int) -> tuple:
     """Work arrays of :func:`update_into` for n states and m rows."""
     ns = 2 * n + 1
-    return (np.empty((n, n)), np.empty((n, n)), np.empty((ns, n)), np.empty((ns, m)), np.empty((ns, n)),
-            np.empty(m), np.empty((m, m)), np.empty((m, m)), np.empty(m, dtype=np.int64), np.empty(m),
-            np.empty((n, m)))
+    return (
+        np.empty((n, n)),
+        np.empty((n, n)),
+        np.empty((ns, n)),
+        np.empty((ns, m)),
+        np.empty((ns, n)),
+        np.empty(m),
+        np.empty((m, m)),
+        np.empty((m, m)),
+        np.empty(m, dtype=np.int64),
+        np.empty(m),
+        np.empty((n, m)),
+    )
 
 
 @njit
@@ -177,7 +187,7 @@ def update_into(x, P, y, rows, R, consts, lay, bounds, xo, Po, S, K, nu, work) -
     A, L, X, Z, dX, zh, SI, lu, perm, w, Pxz = work
     n, m = x.shape[0], rows.shape[0]
     ns = 2 * n + 1
-    lam, Wm, Wc = consts[6], consts[7:7 + ns], consts[7 + ns:7 + 2 * ns]
+    lam, Wm, Wc = consts[6], consts[7 : 7 + ns], consts[7 + ns : 7 + 2 * ns]
     if not sigma_points_into(x, P, lam, A, L, X):
         return np.nan
     ssum = x[5] + x[6]
@@ -248,8 +258,10 @@ def predict(x, P, tau, dt, consts, lay, Q):
     A, L, sig, d = np.empty((n, n)), np.empty((n, n)), np.empty((ns, n)), np.empty((ns, n))
     ok = True
     for k in range(N):
-        ok = predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, consts, lay, Q, xo[k], Po[k], sigf[k],
-                          A, L, sig, d) and ok
+        ok = (
+            predict_into(x[k], P[k], tau[k, 0], tau[k, 1], dt, consts, lay, Q, xo[k], Po[k], sigf[k], A, L, sig, d)
+            and ok
+        )
     return xo, Po, sigf, ok
 
 

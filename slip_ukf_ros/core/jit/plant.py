@@ -15,8 +15,7 @@ from slip_ukf_ros.core.jit import njit
 
 
 @njit
-def derivative(q: np.ndarray, tau0: float, tau1: float, i0: float, i1: float, m: np.ndarray,
-               out: np.ndarray) -> None:
+def derivative(q: np.ndarray, tau0: float, tau1: float, i0: float, i1: float, m: np.ndarray, out: np.ndarray) -> None:
     """model.state_derivative of one state ``q`` (5,) into ``out``."""
     r, b = m[0], m[1]
     kl = (1.0 - i0) * q[3]
@@ -30,8 +29,7 @@ def derivative(q: np.ndarray, tau0: float, tau1: float, i0: float, i1: float, m:
 
 
 @njit
-def rk4(state: np.ndarray, tau0: float, tau1: float, i0: float, i1: float, dt: float,
-        m: np.ndarray) -> np.ndarray:
+def rk4(state: np.ndarray, tau0: float, tau1: float, i0: float, i1: float, dt: float, m: np.ndarray) -> np.ndarray:
     """One classical Runge–Kutta step over ``dt``; returns the new state (5,)."""
     s = np.empty((4, 5))
     q = np.empty(5)

@@ -24,9 +24,9 @@ def _series(ukf, x0, P0, tau, count, h, consts, Q, y, R, bounds, X, Ps, nis, fai
     Ps (K, N, 7, 7), nis (K, N) and ``failed[n]``: the first step filter n could not take (K: none)."""
     clip, lo, hi = bounds[layout.LIMIT_CLIP] != 0.0, bounds[layout.LIMIT_LOWER], bounds[layout.LIMIT_UPPER]
     K, N = y.shape[0], x0.shape[0]
-    m = consts[0:layout.MODEL_LEN]
+    m = consts[0 : layout.MODEL_LEN]
     lam = consts[layout.UKF_LAM] if ukf else 0.0
-    Wm, Wc = consts[layout.UKF_WM:layout.UKF_WC], consts[layout.UKF_WC:layout.UKF_LEN]
+    Wm, Wc = consts[layout.UKF_WM : layout.UKF_WC], consts[layout.UKF_WC : layout.UKF_LEN]
     for n in prange(N):
         x, P = x0[n].copy(), P0[n].copy()
         xp, Pp, sigf = np.empty(NX), np.empty((NX, NX)), np.empty((NS, NX))
