@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -84,6 +85,24 @@ class ClosablePlant:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError(f"{type(self).__name__} is closed")
+
+
+def body_arguments(plant: Any, urdf: str) -> dict[str, Any]:
+    """The constructor arguments every physics plant takes from its typed ``plant`` settings beyond
+    the same-named ones: the torso and arm profiles (s, m / rad) and the URDF (empty: packaged)."""
+    return {
+        "torso_times": plant.torso_height_times,
+        "torso_values": plant.torso_height_values,
+        "arm_times": plant.arm_swing_times,
+        "arm_values": plant.arm_swing_values,
+        "urdf_path": urdf or None,
+    }
+
+
+def left_right(**pairs: Sequence[float]) -> dict[str, float]:
+    """``PlantSample.extra`` entries of per-wheel quantities: ``name=(left, right)`` gives
+    ``name_left`` and ``name_right``, in the order given."""
+    return {f"{name}_{side}": value[k] for name, value in pairs.items() for k, side in enumerate(("left", "right"))}
 
 
 def clamped_axle_torques(axle_torque: np.ndarray, limit: float) -> tuple[float, float]:

@@ -27,7 +27,7 @@ from slip_ukf_ros.base.schema import NODE_SCHEMA
 from slip_ukf_ros.base.settings import PlantSettings, same_named, section_settings
 from slip_ukf_ros.core.model import RobotParams
 from slip_ukf_ros.plants import bullet_world, terrain
-from slip_ukf_ros.plants.base import ClosablePlant, PlantSample, clamped_axle_torques
+from slip_ukf_ros.plants.base import ClosablePlant, PlantSample, body_arguments, clamped_axle_torques
 from slip_ukf_ros.plants.bullet_build import BulletBuild
 from slip_ukf_ros.plants.bullet_sensing import BulletSensing
 from slip_ukf_ros.plants.contact import (
@@ -281,11 +281,7 @@ class BulletPlant(BulletBuild, BulletSensing, ClosablePlant):
             dt=dt,
             rng=rng,
             **same_named(cls, p),
-            torso_times=p.torso_height_times,
-            torso_values=p.torso_height_values,
-            arm_times=p.arm_swing_times,
-            arm_values=p.arm_swing_values,
-            urdf_path=urdf or None,
+            **body_arguments(p, urdf),
         )
 
     # ------------------------------------------------------------------ Plant protocol

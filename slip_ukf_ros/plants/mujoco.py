@@ -26,7 +26,7 @@ from slip_ukf_ros.base.inertia import robot_params_from_urdf
 from slip_ukf_ros.base.resources import default_urdf_path
 from slip_ukf_ros.base.settings import same_named, section_settings
 from slip_ukf_ros.plants import terrain
-from slip_ukf_ros.plants.base import ClosablePlant, PlantSample, clamped_axle_torques
+from slip_ukf_ros.plants.base import ClosablePlant, PlantSample, body_arguments, clamped_axle_torques
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT, joint_profile, profile_at, rigid_upper_body_urdf
 from slip_ukf_ros.plants.mujoco_friction import DEFAULT_SOLIMP, DEFAULT_SOLREF, wheel_contact
 from slip_ukf_ros.plants.mujoco_model import build_world, mujoco
@@ -168,11 +168,7 @@ class MujocoPlant(MujocoSensing, ClosablePlant):
             solimp=m.mujoco_solimp,
             solref_friction=m.mujoco_solref_friction,
             cone=m.mujoco_cone,
-            torso_times=p.torso_height_times,
-            torso_values=p.torso_height_values,
-            arm_times=p.arm_swing_times,
-            arm_values=p.arm_swing_values,
-            urdf_path=urdf or None,
+            **body_arguments(p, urdf),
         )
 
     # ------------------------------------------------------------------ Plant protocol

@@ -19,7 +19,7 @@ import numpy as np
 from slip_ukf_ros.base import inertia
 from slip_ukf_ros.core.angles import wire_yaw, wrap
 from slip_ukf_ros.core.model import RobotParams
-from slip_ukf_ros.plants.base import PlantSample
+from slip_ukf_ros.plants.base import PlantSample, left_right
 from slip_ukf_ros.plants.bullet_sensing import BulletSensing
 from slip_ukf_ros.plants.frozen_urdf import ARM_JOINT, TORSO_JOINT
 from slip_ukf_ros.plants.mujoco_model import mujoco
@@ -144,23 +144,13 @@ class MujocoSensing:
         measurement *= self.noise_std
         measurement += v[:5]
         measurement[2] = wire_yaw(float(measurement[2]))
+        slip_velocity = (v_ground[0] - r * wheel_l, v_ground[1] - r * wheel_r)
         extra = {
-            "normal_force_left": normal[0],
-            "normal_force_right": normal[1],
-            "friction_force_left": f_long[0],
-            "friction_force_right": f_long[1],
-            "lateral_force_left": f_lat[0],
-            "lateral_force_right": f_lat[1],
+            **left_right(normal_force=normal, friction_force=f_long, lateral_force=f_lat),
             "caster_normal_force": caster_load,
             "payload_mass": self.payload_mass,
-            "wheel_ground_speed_left": v_ground[0],
-            "wheel_ground_speed_right": v_ground[1],
-            "wheel_spin_left": spin[0],
-            "wheel_spin_right": spin[1],
-            "encoder_slip_velocity_left": v_ground[0] - r * wheel_l,
-            "encoder_slip_velocity_right": v_ground[1] - r * wheel_r,
-            "applied_torque_left": self.applied_torque[0],
-            "applied_torque_right": self.applied_torque[1],
+            **left_right(wheel_ground_speed=v_ground, wheel_spin=spin, encoder_slip_velocity=slip_velocity),
+            **left_right(applied_torque=self.applied_torque),
             "torso_height": torso,
             "arm_swing": arm,
             "base_height": pos[2],
