@@ -40,26 +40,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+import ros_helpers  # noqa: E402 - the README's S2 arguments, shared with the test
+
 ROOT = Path(__file__).resolve().parents[1]
 S2 = ROOT / "params" / "e9_creep_incline_circle_s2.yaml"
-IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
-POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"
-S2_ARGS = (
-    "-p",
-    "estimator:imu0:=base_imu",
-    "-p",
-    f"estimator:imu0_config:={IMU0}",
-    "-p",
-    "estimator:pose0:=amcl_pose",
-    "-p",
-    f"estimator:pose0_config:={POSE0}",
-    "-p",
-    "estimator:pose0_rejection_threshold:=5.0",
-    "-p",
-    "estimator:torque_source:=joint_states",
-    "-p",
-    "estimator:sensor_timeout:=0.2",
-)
+S2_ARGS = ros_helpers.S2_ESTIMATOR_ARGS
 OUTPUTS = (
     "/slip_ukf/odom",
     "/slip_ukf/joint_states",

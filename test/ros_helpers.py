@@ -29,12 +29,43 @@ import pytest
 
 from slip_ukf_ros.app import domains
 from slip_ukf_ros.nodes.common import START_LINE
+from slip_ukf_ros.wire import RUN_CONTROL
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "params"
 E2 = PARAMS / "e2_ode_alpha0001_bezier.yaml"
 VENV_BIN = Path(sys.executable).parent
 NODES = ("plant", "estimator", "controller", "trajectory", "recorder")
+#: the README's S2 estimator command: gyro yaw rate from base_imu, x, y, yaw from amcl_pose (robot_localization order)
+IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
+POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"
+S2_ESTIMATOR_ARGS = (
+    "-p",
+    "estimator:imu0:=base_imu",
+    "-p",
+    f"estimator:imu0_config:={IMU0}",
+    "-p",
+    "estimator:pose0:=amcl_pose",
+    "-p",
+    f"estimator:pose0_config:={POSE0}",
+    "-p",
+    "estimator:pose0_rejection_threshold:=5.0",
+    "-p",
+    "estimator:torque_source:=joint_states",
+    "-p",
+    "estimator:sensor_timeout:=0.2",
+)
+#: what the estimator node publishes (a peer that feeds it by hand subscribes to all of them)
+ESTIMATOR_OUTPUTS = (
+    "/slip_ukf/odom",
+    "/slip_ukf/joint_states",
+    "/slip_ukf/slip",
+    "/slip_ukf/covariance",
+    "/diagnostics",
+    RUN_CONTROL,
+    "/slip_ukf/step_status",
+    "/slip_ukf/nis",
+)
 SOURCES = ("setup.py", "setup.cfg", "package.xml", "LICENSE", "resource", "slip_ukf_ros", "params", "urdf", "launch")
 #: --set overrides of every launch a test starts, so that no wall timeout of a node fires because the
 #: machine was busy: the lock-step plant counts a step as missed when its torques take longer than

@@ -26,16 +26,7 @@ from slip_ukf_ros.wire import msgs
 DT = 0.01
 V = 0.2  # m/s along θ0
 POSE0 = np.array([1.0, 1.0, math.pi / 4])
-OUT = (
-    "/slip_ukf/odom",
-    "/slip_ukf/joint_states",
-    "/slip_ukf/slip",
-    "/slip_ukf/covariance",
-    "/diagnostics",
-    msgs.RUN_CONTROL,
-    "/slip_ukf/step_status",
-    "/slip_ukf/nis",
-)
+OUT = rh.ESTIMATOR_OUTPUTS
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
 
 

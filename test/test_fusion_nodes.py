@@ -25,26 +25,9 @@ from test_robot_tiago import LISTEN, SETS, lockstep_slip_rmse, series, slip_rmse
 
 from slip_ukf_ros.wire import msgs
 
-IMU0 = "[" + ",".join(["false"] * 11 + ["true"] + ["false"] * 3) + "]"
-POSE0 = "[true,true,false,false,false,true," + ",".join(["false"] * 9) + "]"
 ODOM0 = "[" + ",".join(["false"] * 6 + ["true"] + ["false"] * 4 + ["true"] + ["false"] * 3) + "]"
 #: the README's S2 command's arguments (TIAGo topics), after --ros-args
-S2_ARGS = (
-    "-p",
-    "estimator:imu0:=base_imu",
-    "-p",
-    f"estimator:imu0_config:={IMU0}",
-    "-p",
-    "estimator:pose0:=amcl_pose",
-    "-p",
-    f"estimator:pose0_config:={POSE0}",
-    "-p",
-    "estimator:pose0_rejection_threshold:=5.0",
-    "-p",
-    "estimator:torque_source:=joint_states",
-    "-p",
-    "estimator:sensor_timeout:=0.2",
-)
+S2_ARGS = rh.S2_ESTIMATOR_ARGS
 
 
 def test_estimator_node_with_encoder_odometry_only_exits_2(tmp_path) -> None:

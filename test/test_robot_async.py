@@ -27,16 +27,7 @@ DT = 0.01
 #: waiting for each estimate before it sends the next message, never leaves such a gap by accident
 #: on a loaded machine (0.3 s did: predictions between two sent messages)
 SENSOR_TIMEOUT_S = 2.0
-OUT = (
-    "/slip_ukf/odom",
-    "/slip_ukf/joint_states",
-    "/slip_ukf/slip",
-    "/slip_ukf/covariance",
-    "/diagnostics",
-    msgs.RUN_CONTROL,
-    "/slip_ukf/step_status",
-    "/slip_ukf/nis",
-)
+OUT = rh.ESTIMATOR_OUTPUTS
 JOINTS = ("caster_left_joint", "wheel_right_joint", "arm_1_joint", "wheel_left_joint")  # a robot's order
 
 

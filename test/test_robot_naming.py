@@ -26,16 +26,7 @@ from slip_ukf_ros.nodes.messaging import qos_for
 from slip_ukf_ros.wire import msgs
 
 IN = ("/odom", "/joint_states", "/clock", *msgs.TORQUE_TOPICS)
-OUT = (
-    "/slip_ukf/odom",
-    "/slip_ukf/joint_states",
-    "/slip_ukf/slip",
-    "/slip_ukf/covariance",
-    "/diagnostics",
-    msgs.RUN_CONTROL,
-    "/slip_ukf/step_status",
-    "/slip_ukf/nis",
-)
+OUT = rh.ESTIMATOR_OUTPUTS
 
 
 class NsPeer(Peer):
